@@ -1,0 +1,10 @@
+//! guvsort — real-time mechanical sorting of giant unilamellar vesicles in RT-DC.
+//!
+//! From a vesicle's traced contour to its area expansion modulus K (the direct law of
+//! Kloppe et al.), a population assignment (a Gaussian mixture on ln K) and a sort
+//! decision. See `ARCHITECTURE.md` for the map and `SCIENCE` notes in each module.
+
+pub mod features;
+pub mod geometry;
+pub mod physics;
+pub mod rng;
