@@ -6,5 +6,6 @@
 
 pub mod features;
 pub mod geometry;
+pub mod measurement;
 pub mod physics;
 pub mod rng;
