@@ -1,0 +1,601 @@
+//! `.rtdc` files (HDF5, as written by Shape-In and dclab): metadata, feature columns,
+//! contours — stored, or traced from the stored masks.
+//!
+//! Offline runs, calibration and the tests read recorded measurements. The layout
+//! (dclab's "HDF5 file format"):
+//!
+//! * root attributes `section:key` — text as scalar strings (UTF-8 or byte strings),
+//!   integers, floats, booleans (an HDF5 enum `FALSE`/`TRUE`);
+//! * `events/<feature>` — one value per event (any numeric type, bool enums too);
+//! * `events/contour/<i>` — the contour of event `i`, N×2 integers (x, y);
+//! * `events/mask` — events × height × width, nonzero = inside.
+//!
+//! `rust-hdf5` reads are type-strict, so every read branches on the stored datatype.
+//! Masks are read one HDF5 chunk row at a time and cached (memory bounded by one
+//! chunk row, at most [`MASK_CACHE_BYTES`]), so walking a file event by event
+//! decompresses each chunk once and never loads the whole mask dataset.
+//!
+//! Every call into `rust-hdf5` runs under `catch_unwind`: a panic in the crate on a
+//! malformed file becomes an [`IoError`], never a crash of the caller.
+
+use super::IoError;
+use crate::geometry::Point;
+use crate::measurement::RawMeta;
+use crate::trace::Tracer;
+use rust_hdf5::{DatatypeMessage, H5Dataset, H5File};
+use std::collections::BTreeMap;
+use std::panic::{catch_unwind, AssertUnwindSafe};
+use std::path::{Path, PathBuf};
+
+/// Upper bound of the mask cache: a chunk row larger than this is read one event at
+/// a time instead.
+pub const MASK_CACHE_BYTES: usize = 32 << 20;
+
+/// A root attribute's value.
+#[derive(Debug, Clone, PartialEq)]
+pub enum AttrValue {
+    /// Text (UTF-8 or byte string).
+    Str(String),
+    /// Integer (any width that fits `i64`).
+    Int(i64),
+    /// Floating point (f16/f32/f64, widened exactly); also unsigned integers above
+    /// `i64::MAX`.
+    Float(f64),
+    /// An HDF5 enum with members `FALSE`/`TRUE` (h5py's bool).
+    Bool(bool),
+    /// Anything else (arrays, compound types, unreadable values): a description.
+    Other(String),
+}
+
+impl AttrValue {
+    /// The value as a number, if it is an integer or a float.
+    pub fn as_f64(&self) -> Option<f64> {
+        match *self {
+            AttrValue::Int(i) => Some(i as f64),
+            AttrValue::Float(f) => Some(f),
+            _ => None,
+        }
+    }
+
+    fn kind(&self) -> String {
+        match self {
+            AttrValue::Str(s) => format!("string {s:?}"),
+            AttrValue::Int(i) => format!("integer {i}"),
+            AttrValue::Float(f) => format!("float {f}"),
+            AttrValue::Bool(b) => format!("bool {b}"),
+            AttrValue::Other(d) => d.clone(),
+        }
+    }
+}
+
+/// Where [`RtdcFile::contour`] gets its contours.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ContourSource {
+    /// Stored contours `events/contour/<i>`.
+    Contours,
+    /// Traced from `events/mask` (frames of `width` × `height` pixels).
+    Masks { width: usize, height: usize },
+    /// Neither is stored.
+    None,
+}
+
+/// Runs `f`, turning a panic inside it into `Err(message)`.
+fn catch<T>(f: impl FnOnce() -> T) -> Result<T, String> {
+    catch_unwind(AssertUnwindSafe(f)).map_err(|p| {
+        let msg = p
+            .downcast_ref::<&str>()
+            .map(|s| s.to_string())
+            .or_else(|| p.downcast_ref::<String>().cloned())
+            .unwrap_or_else(|| "unknown panic".into());
+        format!("the HDF5 reader panicked ({msg})")
+    })
+}
+
+/// A short name of a datatype for error messages: `u16`, `f32`, `string`, …
+fn describe(dt: &DatatypeMessage) -> String {
+    match dt {
+        DatatypeMessage::FixedPoint { size, signed, .. } => format!("{}{}", if *signed { "i" } else { "u" }, size * 8),
+        DatatypeMessage::FloatingPoint { size, .. } => format!("f{}", size * 8),
+        DatatypeMessage::BitField { size, .. } => format!("bitfield{}", size * 8),
+        DatatypeMessage::FixedString { .. } | DatatypeMessage::VarLenString { .. } => "string".into(),
+        DatatypeMessage::Enum { base, .. } => format!("enum({})", describe(base)),
+        DatatypeMessage::Compound { .. } => "compound".into(),
+        DatatypeMessage::Array { .. } => "array".into(),
+        DatatypeMessage::Opaque { .. } => "opaque".into(),
+        DatatypeMessage::VarLenSequence { .. } => "vlen sequence".into(),
+        DatatypeMessage::Reference { .. } => "reference".into(),
+    }
+}
+
+/// Integer-like datatypes and whether they are signed.
+fn int_signed(dt: &DatatypeMessage) -> Option<bool> {
+    match dt {
+        DatatypeMessage::FixedPoint { signed, .. } => Some(*signed),
+        DatatypeMessage::BitField { .. } => Some(false),
+        DatatypeMessage::Enum { base, .. } => int_signed(base),
+        _ => None,
+    }
+}
+
+fn is_bool_enum(dt: &DatatypeMessage) -> bool {
+    match dt {
+        DatatypeMessage::Enum { members, .. } => {
+            members.len() == 2 && members.iter().all(|m| m.name.eq_ignore_ascii_case("false") || m.name.eq_ignore_ascii_case("true"))
+        }
+        _ => false,
+    }
+}
+
+/// Numeric values of a dataset (or a slice of it) as `f64`.
+fn numeric_f64(ds: &H5Dataset, dt: &DatatypeMessage) -> Result<Vec<f64>, String> {
+    match dt {
+        DatatypeMessage::FloatingPoint { .. } => ds.read_numeric_as::<f64>().map_err(|e| e.to_string()),
+        _ => match int_signed(dt) {
+            Some(true) => ds.read_numeric_as::<i64>().map(|v| v.into_iter().map(|x| x as f64).collect()).map_err(|e| e.to_string()),
+            Some(false) => ds.read_numeric_as::<u64>().map(|v| v.into_iter().map(|x| x as f64).collect()).map_err(|e| e.to_string()),
+            None => Err(format!("expected numbers, found {}", describe(dt))),
+        },
+    }
+}
+
+fn read_attr(file: &H5File, name: &str) -> AttrValue {
+    let res: Result<AttrValue, String> = (|| {
+        let a = file.attr(name).map_err(|e| e.to_string())?;
+        let dt = a.datatype().map_err(|e| e.to_string())?;
+        match &dt {
+            DatatypeMessage::FixedString { .. } | DatatypeMessage::VarLenString { .. } => {
+                a.read_string().map(AttrValue::Str).map_err(|e| format!("unreadable string ({e})"))
+            }
+            DatatypeMessage::FloatingPoint { .. } => {
+                let v = a.read_numeric_as::<f64>().map_err(|e| e.to_string())?;
+                match v.as_slice() {
+                    [x] => Ok(AttrValue::Float(*x)),
+                    _ => Ok(AttrValue::Other(format!("array of {} {}", v.len(), describe(&dt)))),
+                }
+            }
+            _ if int_signed(&dt).is_some() => {
+                let v: Vec<f64>;
+                let one = if int_signed(&dt) == Some(true) {
+                    let w = a.read_numeric_as::<i64>().map_err(|e| e.to_string())?;
+                    v = w.iter().map(|&x| x as f64).collect();
+                    w.first().copied().map(AttrValue::Int)
+                } else {
+                    let w = a.read_numeric_as::<u64>().map_err(|e| e.to_string())?;
+                    v = w.iter().map(|&x| x as f64).collect();
+                    w.first().map(|&x| i64::try_from(x).map(AttrValue::Int).unwrap_or(AttrValue::Float(x as f64)))
+                };
+                match (v.len(), one) {
+                    (1, Some(AttrValue::Int(i))) if is_bool_enum(&dt) => Ok(AttrValue::Bool(i != 0)),
+                    (1, Some(x)) => Ok(x),
+                    _ => Ok(AttrValue::Other(format!("array of {} {}", v.len(), describe(&dt)))),
+                }
+            }
+            other => Ok(AttrValue::Other(format!("unsupported type {}", describe(other)))),
+        }
+    })();
+    res.unwrap_or_else(|e| AttrValue::Other(format!("unreadable: {e}")))
+}
+
+/// Event-wise storage found at open.
+#[derive(Debug, Clone)]
+struct ScalarFeature {
+    len: usize,
+}
+
+struct MaskCache {
+    ds: H5Dataset,
+    n: usize,
+    height: usize,
+    width: usize,
+    /// Events per read (the chunk's first dimension, bounded by MASK_CACHE_BYTES).
+    block: usize,
+    /// First event in `data`, and how many events it holds.
+    first: usize,
+    count: usize,
+    data: Vec<u8>,
+}
+
+/// An open `.rtdc` file.
+///
+/// ```no_run
+/// use guvsort::io::RtdcFile;
+/// let mut f = RtdcFile::open("m.rtdc".as_ref())?;
+/// let px = f.meta().pixel_size_um;
+/// let mut c = Vec::new();
+/// for i in 0..f.len() {
+///     f.contour(i, &mut c)?;
+/// }
+/// let deform = f.feature("deform")?;
+/// # Ok::<(), guvsort::io::IoError>(())
+/// ```
+pub struct RtdcFile {
+    path: PathBuf,
+    file: H5File,
+    attrs: BTreeMap<String, AttrValue>,
+    meta: RawMeta,
+    len: usize,
+    features: BTreeMap<String, ScalarFeature>,
+    source: ContourSource,
+    mask: Option<MaskCache>,
+    tracer: Tracer,
+}
+
+impl std::fmt::Debug for RtdcFile {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("RtdcFile")
+            .field("path", &self.path)
+            .field("len", &self.len)
+            .field("source", &self.source)
+            .field("meta", &self.meta)
+            .finish_non_exhaustive()
+    }
+}
+
+impl RtdcFile {
+    /// Opens `path`, reads the root attributes and checks the event layout.
+    ///
+    /// The event count is the common length of all 1-D `events/*` datasets, of
+    /// `events/mask` (first dimension) and of `events/contour` (number of datasets,
+    /// which must be named `0`…`n−1`); they must agree with each other and with
+    /// `experiment:event count` where present.
+    ///
+    /// # Errors
+    /// [`IoError::Os`] if the file cannot be opened (missing, permissions),
+    /// [`IoError::Hdf5`] if it is not readable HDF5 (not HDF5, truncated),
+    /// [`IoError::Dataset`] for a missing `events` group or inconsistent lengths,
+    /// [`IoError::Attribute`] if a metadata attribute has the wrong type or
+    /// disagrees with the data.
+    pub fn open(path: &Path) -> Result<Self, IoError> {
+        let p = path.to_path_buf();
+        let md = std::fs::metadata(path).map_err(|source| IoError::Os { path: p.clone(), source })?;
+        if !md.is_file() {
+            return Err(IoError::Os { path: p, source: std::io::Error::other("not a regular file") });
+        }
+        let hdf5 = |what: String| IoError::Hdf5 { path: p.clone(), what };
+        check_not_truncated(path, md.len()).map_err(hdf5)?;
+        let file = catch(|| H5File::open(path)).map_err(hdf5)?.map_err(|e| hdf5(e.to_string()))?;
+
+        let attrs: BTreeMap<String, AttrValue> = catch(|| -> Result<_, String> {
+            let names = file.attr_names().map_err(|e| e.to_string())?;
+            Ok(names.into_iter().map(|n| {
+                let v = read_attr(&file, &n);
+                (n, v)
+            }).collect())
+        })
+        .and_then(|r| r)
+        .map_err(|e| hdf5(format!("root attributes: {e}")))?;
+
+        let dserr = |dataset: &str, what: String| IoError::Dataset { path: p.clone(), dataset: dataset.to_string(), what };
+
+        // Layout of `events`.
+        let layout = catch(|| -> Result<_, IoError> {
+            let events = file.root_group().group("events").map_err(|e| dserr("events", format!("group missing or unreadable ({e}); not an .rtdc file")))?;
+            let names = events.dataset_names().map_err(|e| dserr("events", e.to_string()))?;
+            let groups = events.group_names().map_err(|e| dserr("events", e.to_string()))?;
+            let mut features = BTreeMap::new();
+            let mut lengths: Vec<(String, usize)> = Vec::new();
+            let mut mask = None;
+            for n in names {
+                let full = format!("events/{n}");
+                let ds = file.dataset(&full).map_err(|e| dserr(&full, e.to_string()))?;
+                let shape = ds.shape();
+                if shape.len() == 1 {
+                    lengths.push((full, shape[0]));
+                    features.insert(n, ScalarFeature { len: shape[0] });
+                } else if n == "mask" {
+                    if shape.len() != 3 {
+                        return Err(dserr(&full, format!("expected events × height × width, found shape {shape:?}")));
+                    }
+                    lengths.push((full, shape[0]));
+                    mask = Some((ds, shape));
+                }
+            }
+            let mut has_contours = false;
+            if groups.iter().any(|g| g == "contour") {
+                let cg = events.group("contour").map_err(|e| dserr("events/contour", e.to_string()))?;
+                let cn = cg.dataset_names().map_err(|e| dserr("events/contour", e.to_string()))?;
+                let mut idx = Vec::with_capacity(cn.len());
+                for n in &cn {
+                    idx.push(n.parse::<usize>().map_err(|_| dserr("events/contour", format!("dataset name {n:?} is not an event index")))?);
+                }
+                idx.sort_unstable();
+                if let Some(pos) = idx.iter().enumerate().position(|(k, &i)| k != i) {
+                    return Err(dserr("events/contour", format!("contours are not numbered 0…{}: event {pos} is missing", idx.len() - 1)));
+                }
+                if !idx.is_empty() {
+                    has_contours = true;
+                    lengths.push(("events/contour".into(), idx.len()));
+                }
+            }
+            Ok((features, lengths, mask, has_contours))
+        })
+        .map_err(hdf5)??;
+        let (features, lengths, mask, has_contours) = layout;
+
+        let len = match lengths.first() {
+            None => 0,
+            Some((_, n0)) => {
+                if let Some((name, n)) = lengths.iter().find(|(_, n)| n != n0) {
+                    return Err(dserr(name, format!("has {n} events, but {} has {n0}", lengths[0].0)));
+                }
+                *n0
+            }
+        };
+        if let Some(v) = attrs.get("experiment:event count") {
+            match v {
+                AttrValue::Int(c) if *c >= 0 && *c as usize == len => {}
+                AttrValue::Int(c) => {
+                    return Err(IoError::Attribute { path: p, attribute: "experiment:event count".into(), what: format!("says {c} events, the event datasets hold {len}") });
+                }
+                other => {
+                    return Err(IoError::Attribute { path: p, attribute: "experiment:event count".into(), what: format!("expected an integer, found {}", other.kind()) });
+                }
+            }
+        }
+
+        let mask = match mask {
+            None => None,
+            Some((ds, shape)) => {
+                let (n, height, width) = (shape[0], shape[1], shape[2]);
+                let frame = height.checked_mul(width).filter(|&f| f > 0).ok_or_else(|| dserr("events/mask", format!("frames of {height} × {width} pixels")))?;
+                let c0 = catch(|| ds.chunk_dims()).map_err(hdf5)?.and_then(|c| c.first().copied()).unwrap_or(1);
+                let block = c0.clamp(1, (MASK_CACHE_BYTES / frame).max(1));
+                Some(MaskCache { ds, n, height, width, block, first: 0, count: 0, data: Vec::new() })
+            }
+        };
+        let source = if has_contours {
+            ContourSource::Contours
+        } else if let Some(m) = &mask {
+            ContourSource::Masks { width: m.width, height: m.height }
+        } else {
+            ContourSource::None
+        };
+        let meta = meta_from_attrs(&p, &attrs)?;
+        Ok(RtdcFile { path: p, file, attrs, meta, len, features, source, mask, tracer: Tracer::new() })
+    }
+
+    /// The file's path.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Measurement metadata from the root attributes.
+    pub fn meta(&self) -> &RawMeta {
+        &self.meta
+    }
+
+    /// All root attributes.
+    pub fn attrs(&self) -> &BTreeMap<String, AttrValue> {
+        &self.attrs
+    }
+
+    /// Number of events.
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    /// Whether the file holds no events.
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    /// Where [`contour`](Self::contour) takes contours from (stored contours win).
+    pub fn source(&self) -> ContourSource {
+        self.source
+    }
+
+    /// Names of the scalar features (1-D datasets under `events`), sorted.
+    pub fn feature_names(&self) -> Vec<String> {
+        self.features.keys().cloned().collect()
+    }
+
+    fn ds_err(&self, dataset: impl Into<String>, what: impl Into<String>) -> IoError {
+        IoError::Dataset { path: self.path.clone(), dataset: dataset.into(), what: what.into() }
+    }
+
+    fn check_index(&self, i: usize) -> Result<(), IoError> {
+        if i >= self.len {
+            return Err(IoError::EventIndex { path: self.path.clone(), index: i, len: self.len });
+        }
+        Ok(())
+    }
+
+    /// The scalar feature `events/<name>` as `f64` (any numeric type; bool enums
+    /// give 0/1), or `None` if the file has no such dataset.
+    ///
+    /// # Errors
+    /// [`IoError::Dataset`] if the dataset is not one-dimensional, not numeric or
+    /// unreadable.
+    pub fn feature(&self, name: &str) -> Result<Option<Vec<f64>>, IoError> {
+        let full = format!("events/{name}");
+        let Some(info) = self.features.get(name) else {
+            let exists = catch(|| self.file.dataset(&full).map(|d| d.shape())).map_err(|e| self.ds_err(&full, e))?;
+            return match exists {
+                Ok(shape) => Err(self.ds_err(&full, format!("not a scalar feature: shape {shape:?}"))),
+                Err(_) => Ok(None),
+            };
+        };
+        let v = catch(|| -> Result<Vec<f64>, String> {
+            let ds = self.file.dataset(&full).map_err(|e| e.to_string())?;
+            let dt = ds.datatype().map_err(|e| e.to_string())?;
+            numeric_f64(&ds, &dt)
+        })
+        .and_then(|r| r)
+        .map_err(|e| self.ds_err(&full, e))?;
+        if v.len() != info.len {
+            return Err(self.ds_err(&full, format!("read {} values, shape says {}", v.len(), info.len)));
+        }
+        Ok(Some(v))
+    }
+
+    /// The contour of event `i` into `out` (cleared first): the stored
+    /// `events/contour/<i>` if the file has contours, else the outer boundary traced
+    /// from `events/mask[i]` ([`crate::trace`]).
+    ///
+    /// # Errors
+    /// [`IoError::EventIndex`] for `i ≥ len`, [`IoError::NoContours`] if the file
+    /// has neither contours nor masks, [`IoError::Dataset`] if the contour is not
+    /// N×2 integers fitting `i32`, unreadable, or the mask is empty.
+    pub fn contour(&mut self, i: usize, out: &mut Vec<Point>) -> Result<(), IoError> {
+        out.clear();
+        self.check_index(i)?;
+        match self.source {
+            ContourSource::Contours => self.stored_contour(i, out),
+            ContourSource::Masks { width, height } => {
+                self.load_mask(i)?;
+                let m = self.mask.as_ref().expect("mask source has a mask");
+                let frame = width * height;
+                let off = (i - m.first) * frame;
+                let data = &m.data[off..off + frame];
+                self.tracer.trace(data, width, height, out).map(|_| ()).map_err(|e| IoError::Dataset {
+                    path: self.path.clone(),
+                    dataset: format!("events/mask[{i}]"),
+                    what: e.to_string(),
+                })
+            }
+            ContourSource::None => Err(IoError::NoContours { path: self.path.clone() }),
+        }
+    }
+
+    /// The mask of event `i` (row-major, height × width, nonzero = inside).
+    ///
+    /// # Errors
+    /// [`IoError::EventIndex`] for `i ≥ len`, [`IoError::Dataset`] if the file has no
+    /// `events/mask` or it is unreadable.
+    pub fn mask(&mut self, i: usize) -> Result<&[u8], IoError> {
+        self.check_index(i)?;
+        self.load_mask(i)?;
+        let m = self.mask.as_ref().expect("loaded");
+        let frame = m.width * m.height;
+        let off = (i - m.first) * frame;
+        Ok(&m.data[off..off + frame])
+    }
+
+    fn load_mask(&mut self, i: usize) -> Result<(), IoError> {
+        let path = self.path.clone();
+        let Some(m) = self.mask.as_mut() else {
+            return Err(IoError::Dataset { path, dataset: "events/mask".into(), what: "the file stores no masks".into() });
+        };
+        if i >= m.first && i < m.first + m.count {
+            return Ok(());
+        }
+        let first = i - i % m.block;
+        let count = m.block.min(m.n - first);
+        let (h, w) = (m.height, m.width);
+        let ds = &m.ds;
+        let data = catch(|| ds.read_numeric_slice_as::<u8>(&[first, 0, 0], &[count, h, w]).map_err(|e| e.to_string()))
+            .and_then(|r| r)
+            .map_err(|e| IoError::Dataset { path: path.clone(), dataset: format!("events/mask[{first}..{}]", first + count), what: e })?;
+        if data.len() != count * h * w {
+            m.count = 0;
+            return Err(IoError::Dataset { path, dataset: "events/mask".into(), what: format!("read {} bytes, expected {}", data.len(), count * h * w) });
+        }
+        m.data = data;
+        m.first = first;
+        m.count = count;
+        Ok(())
+    }
+
+    fn stored_contour(&self, i: usize, out: &mut Vec<Point>) -> Result<(), IoError> {
+        let name = format!("events/contour/{i}");
+        let r = catch(|| -> Result<(), String> {
+            let ds = self.file.dataset(&name).map_err(|e| e.to_string())?;
+            let shape = ds.shape();
+            let dt = ds.datatype().map_err(|e| e.to_string())?;
+            let signed = int_signed(&dt);
+            if shape.len() != 2 || shape[1] != 2 || shape[0] == 0 || signed.is_none() || is_bool_enum(&dt) {
+                return Err(format!("expected N×2 integers, found shape {shape:?} {}", describe(&dt)));
+            }
+            let v: Vec<i64> = if signed == Some(true) {
+                ds.read_numeric_as::<i64>().map_err(|e| e.to_string())?
+            } else {
+                ds.read_numeric_as::<u64>().map_err(|e| e.to_string())?.into_iter().map(|x| i64::try_from(x).unwrap_or(i64::MAX)).collect()
+            };
+            if v.len() != shape[0] * 2 {
+                return Err(format!("read {} values, shape {shape:?} needs {}", v.len(), shape[0] * 2));
+            }
+            out.reserve(shape[0]);
+            for (k, xy) in v.chunks_exact(2).enumerate() {
+                match (i32::try_from(xy[0]), i32::try_from(xy[1])) {
+                    (Ok(x), Ok(y)) => out.push(Point::new(x, y)),
+                    _ => return Err(format!("point {k} = ({}, {}) does not fit i32", xy[0], xy[1])),
+                }
+            }
+            Ok(())
+        })
+        .and_then(|r| r);
+        r.map_err(|e| {
+            out.clear();
+            self.ds_err(name, e)
+        })
+    }
+}
+
+/// HDF5 signature at the start of a superblock.
+const SIGNATURE: [u8; 8] = [0x89, b'H', b'D', b'F', b'\r', b'\n', 0x1a, b'\n'];
+
+/// Checks the superblock's end-of-file address against the file length, as libhdf5
+/// does on open ("truncated file"). `rust-hdf5` only notices truncation when a read
+/// reaches the missing part, so a file cut inside data that is never read (images,
+/// fluorescence traces) would otherwise open and read "fine".
+///
+/// A file without a recognisable superblock passes; `rust-hdf5` then reports it.
+fn check_not_truncated(path: &Path, file_len: u64) -> Result<(), String> {
+    use std::io::{Read, Seek, SeekFrom};
+    let mut f = std::fs::File::open(path).map_err(|e| e.to_string())?;
+    // The superblock is at 0, 512, 1024, 2048, … (after a user block).
+    let mut pos = 0u64;
+    while pos + 64 <= file_len {
+        let mut buf = [0u8; 64];
+        f.seek(SeekFrom::Start(pos)).and_then(|_| f.read_exact(&mut buf)).map_err(|e| e.to_string())?;
+        if buf[..8] == SIGNATURE {
+            let (o, addrs) = match buf[8] {
+                0 => (buf[13] as usize, 24),
+                1 => (buf[13] as usize, 28),
+                2 | 3 => (buf[9] as usize, 12),
+                v => return Err(format!("unknown superblock version {v}")),
+            };
+            if !matches!(o, 2 | 4 | 8) || addrs + 3 * o > buf.len() {
+                return Err(format!("superblock: invalid size of offsets {o}"));
+            }
+            let addr = |k: usize| buf[addrs + k * o..addrs + (k + 1) * o].iter().rev().fold(0u64, |a, &b| (a << 8) | b as u64);
+            let base = addr(0);
+            let eof = addr(2);
+            let end = base.saturating_add(eof);
+            if end > file_len {
+                return Err(format!("file is truncated: its superblock says it ends at byte {end}, the file has {file_len} bytes"));
+            }
+            return Ok(());
+        }
+        pos = if pos == 0 { 512 } else { pos * 2 };
+    }
+    Ok(())
+}
+
+fn meta_from_attrs(path: &Path, attrs: &BTreeMap<String, AttrValue>) -> Result<RawMeta, IoError> {
+    let err = |a: &str, v: &AttrValue, want: &str| IoError::Attribute { path: path.to_path_buf(), attribute: a.into(), what: format!("expected {want}, found {}", v.kind()) };
+    let num = |a: &str| -> Result<Option<f64>, IoError> {
+        match attrs.get(a) {
+            None => Ok(None),
+            Some(v) => v.as_f64().map(Some).ok_or_else(|| err(a, v, "a number")),
+        }
+    };
+    let text = |a: &str| -> Result<Option<String>, IoError> {
+        match attrs.get(a) {
+            None => Ok(None),
+            Some(AttrValue::Str(s)) => Ok(Some(s.clone())),
+            Some(v) => Err(err(a, v, "text")),
+        }
+    };
+    Ok(RawMeta {
+        pixel_size_um: num("imaging:pixel size")?,
+        flow_rate_ul_s: num("setup:flow rate")?,
+        channel_width_um: num("setup:channel width")?,
+        medium: text("setup:medium")?,
+        temperature_c: num("setup:temperature")?,
+        viscosity_mpa_s: num("setup:viscosity")?,
+        chip_region: text("setup:chip region")?,
+        frame_rate_hz: num("imaging:frame rate")?,
+        sample: text("experiment:sample")?,
+    })
+}
