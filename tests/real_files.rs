@@ -116,7 +116,7 @@ fn traced_masks_reproduce_stored_contours() {
     let mut traced = Vec::new();
     let mut tracer = Tracer::new();
     let mut revisits = 0;
-    for i in 0..f.len() {
+    for (i, &msd) in area_msd.iter().enumerate() {
         f.contour(i, &mut stored).unwrap();
         let mask = f.mask(i).unwrap().to_vec();
         let info = tracer.trace(&mask, 250, 80, &mut traced).unwrap();
@@ -129,7 +129,7 @@ fn traced_masks_reproduce_stored_contours() {
         assert_eq!(set(&traced), set(&stored), "event {i}: vertex sets differ");
         // Same sequence, so the same shoelace area.
         assert_eq!(traced, stored, "event {i}: sequence differs");
-        assert_eq!(guvsort::geometry::shoelace_area(&traced), area_msd[i], "event {i}");
+        assert_eq!(guvsort::geometry::shoelace_area(&traced), msd, "event {i}");
         assert_eq!(info.other_blobs, 0);
         revisits += stored.len() - set(&stored).len();
         // The pixel count of the blob is not area_msd (SCIENCE §2).
@@ -241,7 +241,7 @@ fn truncated_copies_give_errors_not_panics() {
     let dir = tempfile::tempdir().unwrap();
     for name in ["mask_contour_reference.rtdc", "calibration_beads.rtdc"] {
         let bytes = std::fs::read(path(name)).unwrap();
-        assert_eq!(read_all(&path(name)).unwrap() > 0, true);
+        assert!(read_all(&path(name)).unwrap() > 0, "the intact file reads");
         for frac in [0.02, 0.25, 0.5, 0.75, 0.98] {
             let cut = (bytes.len() as f64 * frac) as usize;
             let p = dir.path().join(format!("cut_{cut}_{name}"));
@@ -252,4 +252,35 @@ fn truncated_copies_give_errors_not_panics() {
             eprintln!("{name} cut at {cut}: {msg}");
         }
     }
+}
+
+/// Overwrites 16 bytes at many places of each real file (same length, so the
+/// truncation check passes): every read must end in `Ok` or an `IoError` that names
+/// the file — never a panic out of the reader.
+#[test]
+fn corrupted_copies_never_panic() {
+    let dir = tempfile::tempdir().unwrap();
+    let (mut errors, mut total) = (0, 0);
+    for name in ["mask_contour_reference.rtdc", "calibration_beads.rtdc"] {
+        let bytes = std::fs::read(path(name)).unwrap();
+        let mut rng = guvsort::rng::Rng::new(20261213);
+        let p = dir.path().join(format!("corrupt_{name}"));
+        let mut at = 0;
+        while at + 16 < bytes.len() {
+            let mut b = bytes.clone();
+            for v in &mut b[at..at + 16] {
+                *v = rng.below(256) as u8;
+            }
+            std::fs::write(&p, &b).unwrap();
+            total += 1;
+            if let Err(e) = read_all(&p) {
+                errors += 1;
+                let msg = e.to_string();
+                assert!(msg.contains(&p.display().to_string()), "offset {at}: {msg}");
+            }
+            at += if at < 8192 { 97 } else { 1499 };
+        }
+    }
+    eprintln!("corrupted copies: {errors} of {total} gave an IoError, the rest read without error");
+    assert!(errors > 0);
 }

@@ -599,3 +599,200 @@ fn meta_from_attrs(path: &Path, attrs: &BTreeMap<String, AttrValue>) -> Result<R
         sample: text("experiment:sample")?,
     })
 }
+
+#[cfg(test)]
+mod tests {
+    //! Synthetic files written with `rust-hdf5`, for the layouts the two real files
+    //! do not cover (int32 contours, bool features, byte strings, broken layouts).
+    use super::*;
+    use rust_hdf5::types::HBool;
+
+    struct Spec {
+        n: usize,
+        event_count: Option<i64>,
+        contours: Option<Vec<Vec<[i32; 2]>>>,
+        float_contour_at: Option<usize>,
+        masks: Option<(usize, usize, Vec<u8>, usize)>, // height, width, data, chunk events
+        deform_len: usize,
+    }
+
+    fn spec(n: usize) -> Spec {
+        Spec { n, event_count: Some(n as i64), contours: None, float_contour_at: None, masks: None, deform_len: n }
+    }
+
+    fn write(dir: &tempfile::TempDir, name: &str, s: &Spec) -> PathBuf {
+        let p = dir.path().join(name);
+        let file = H5File::create(&p).unwrap();
+        file.set_attr_numeric("imaging:pixel size", &0.34f64).unwrap();
+        file.set_attr_numeric("setup:flow rate", &0.04f64).unwrap();
+        file.set_attr_numeric("setup:channel width", &30i64).unwrap();
+        file.set_attr_numeric("setup:temperature", &23.5f32).unwrap();
+        file.set_attr_string("setup:medium", "CellCarrierB").unwrap();
+        // A byte string, as h5py writes numpy.bytes_.
+        let text = b"guv batch 3";
+        file.set_attr_typed("experiment:sample", DatatypeMessage::fixed_string(text.len() as u32), text.to_vec()).unwrap();
+        file.set_attr_numeric("online_contour:no absdiff", &HBool(1)).unwrap();
+        if let Some(c) = s.event_count {
+            file.set_attr_numeric("experiment:event count", &c).unwrap();
+        }
+        let ev = file.create_group("events").unwrap();
+        let deform: Vec<f32> = (0..s.deform_len).map(|i| 0.01 * i as f32).collect();
+        ev.new_dataset::<f32>().shape([s.deform_len]).create("deform").unwrap().write_raw(&deform).unwrap();
+        let flags: Vec<HBool> = (0..s.n).map(|i| HBool((i % 2) as u8)).collect();
+        ev.new_dataset::<HBool>().shape([s.n]).create("userdef_flag").unwrap().write_raw(&flags).unwrap();
+        let idx: Vec<u16> = (0..s.n as u16).collect();
+        ev.new_dataset::<u16>().shape([s.n]).create("index").unwrap().write_raw(&idx).unwrap();
+        if let Some(cs) = &s.contours {
+            let cg = ev.create_group("contour").unwrap();
+            for (i, c) in cs.iter().enumerate() {
+                if s.float_contour_at == Some(i) {
+                    let v: Vec<f32> = c.iter().flat_map(|p| [p[0] as f32, p[1] as f32]).collect();
+                    cg.new_dataset::<f32>().shape([c.len(), 2]).create(&i.to_string()).unwrap().write_raw(&v).unwrap();
+                } else {
+                    let v: Vec<i32> = c.iter().flat_map(|p| [p[0], p[1]]).collect();
+                    cg.new_dataset::<i32>().shape([c.len(), 2]).create(&i.to_string()).unwrap().write_raw(&v).unwrap();
+                }
+            }
+        }
+        if let Some((h, w, data, chunk)) = &s.masks {
+            ev.new_dataset::<u8>().shape([s.n, *h, *w]).chunk(&[*chunk, *h, *w]).deflate(4).create("mask").unwrap().write_raw(data).unwrap();
+        }
+        file.close().unwrap();
+        p
+    }
+
+    fn square(x0: i32, y0: i32, k: i32) -> Vec<[i32; 2]> {
+        // Corners and edge pixels of a k×k square, counter-clockwise on screen.
+        let mut v = Vec::new();
+        for y in 0..k {
+            v.push([x0, y0 + y]);
+        }
+        for x in 1..k {
+            v.push([x0 + x, y0 + k - 1]);
+        }
+        for y in (0..k - 1).rev() {
+            v.push([x0 + k - 1, y0 + y]);
+        }
+        for x in (1..k - 1).rev() {
+            v.push([x0 + x, y0]);
+        }
+        v
+    }
+
+    #[test]
+    fn int32_contours_bool_features_byte_strings() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut s = spec(3);
+        s.contours = Some(vec![square(2, 3, 4), square(-5, 100_000, 2), square(0, 0, 6)]);
+        let p = write(&dir, "a.rtdc", &s);
+        let mut f = RtdcFile::open(&p).unwrap();
+        assert_eq!(f.len(), 3);
+        assert_eq!(f.source(), ContourSource::Contours);
+        let m = f.meta();
+        assert_eq!(m.channel_width_um, Some(30.0), "integer attribute read as a number");
+        assert_eq!(m.temperature_c, Some(23.5));
+        assert_eq!(m.medium.as_deref(), Some("CellCarrierB"));
+        assert_eq!(m.sample.as_deref(), Some("guv batch 3"));
+        assert_eq!(f.attrs()["online_contour:no absdiff"], AttrValue::Bool(true));
+        assert_eq!(f.feature("userdef_flag").unwrap(), Some(vec![0.0, 1.0, 0.0]));
+        assert_eq!(f.feature("index").unwrap(), Some(vec![0.0, 1.0, 2.0]));
+        assert_eq!(f.feature("deform").unwrap().unwrap()[2], 0.02f32 as f64);
+        assert_eq!(f.feature_names(), ["deform", "index", "userdef_flag"]);
+        let mut c = Vec::new();
+        f.contour(1, &mut c).unwrap();
+        assert_eq!(c, square(-5, 100_000, 2).iter().map(|p| Point::new(p[0], p[1])).collect::<Vec<_>>());
+        f.contour(0, &mut c).unwrap();
+        assert_eq!(c.len(), 12);
+        assert_eq!(crate::geometry::shoelace_area(&c), 9.0);
+        let e = f.mask(0).unwrap_err();
+        assert!(e.to_string().contains("dataset events/mask: the file stores no masks"), "{e}");
+    }
+
+    #[test]
+    fn float_contour_is_an_error_naming_dataset_shape_and_type() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut s = spec(2);
+        s.contours = Some(vec![square(0, 0, 3), square(0, 0, 3)]);
+        s.float_contour_at = Some(1);
+        let p = write(&dir, "f.rtdc", &s);
+        let mut f = RtdcFile::open(&p).unwrap();
+        let mut c = vec![Point::new(1, 1)];
+        f.contour(0, &mut c).unwrap();
+        let e = f.contour(1, &mut c).unwrap_err();
+        assert!(c.is_empty());
+        let msg = e.to_string();
+        assert!(msg.contains("f.rtdc: dataset events/contour/1: expected N×2 integers, found shape [8, 2] f32"), "{msg}");
+    }
+
+    #[test]
+    fn inconsistent_lengths_are_errors() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut s = spec(3);
+        s.event_count = Some(5);
+        let e = RtdcFile::open(&write(&dir, "c.rtdc", &s)).unwrap_err();
+        assert!(matches!(e, IoError::Attribute { ref attribute, .. } if attribute == "experiment:event count"), "{e}");
+        assert!(e.to_string().contains("says 5 events, the event datasets hold 3"), "{e}");
+        let mut s = spec(3);
+        s.deform_len = 2;
+        let e = RtdcFile::open(&write(&dir, "d.rtdc", &s)).unwrap_err();
+        assert!(e.to_string().contains("events/") && e.to_string().contains("has 3 events, but events/deform has 2"), "{e}");
+        let mut s = spec(3);
+        s.contours = Some(vec![square(0, 0, 3); 2]);
+        let e = RtdcFile::open(&write(&dir, "e.rtdc", &s)).unwrap_err();
+        assert!(e.to_string().contains("events/contour"), "{e}");
+    }
+
+    #[test]
+    fn no_contours_no_masks() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut f = RtdcFile::open(&write(&dir, "n.rtdc", &spec(2))).unwrap();
+        assert_eq!(f.source(), ContourSource::None);
+        let mut c = Vec::new();
+        assert!(matches!(f.contour(0, &mut c), Err(IoError::NoContours { .. })));
+    }
+
+    #[test]
+    fn masks_are_read_chunk_row_wise_and_traced() {
+        // 7 events of 5×6 frames, chunks of 3 events: a k×k square at (k, 1) in
+        // event k (k = 0 leaves the frame empty).
+        let (n, h, w) = (7usize, 5usize, 9usize);
+        let mut data = vec![0u8; n * h * w];
+        for k in 1..n {
+            let side = 1 + k % 4;
+            for y in 0..side {
+                for x in 0..side {
+                    data[k * h * w + (1 + y) * w + (k.min(4) + x)] = 255;
+                }
+            }
+        }
+        let dir = tempfile::tempdir().unwrap();
+        let mut s = spec(n);
+        s.masks = Some((h, w, data.clone(), 3));
+        let mut f = RtdcFile::open(&write(&dir, "m.rtdc", &s)).unwrap();
+        assert_eq!(f.source(), ContourSource::Masks { width: w, height: h });
+        assert_eq!(f.mask.as_ref().unwrap().block, 3);
+        let mut c = Vec::new();
+        for k in [5, 1, 6, 2, 4, 3] {
+            assert_eq!(f.mask(k).unwrap(), &data[k * h * w..(k + 1) * h * w], "event {k}");
+            f.contour(k, &mut c).unwrap();
+            let side = (1 + k % 4) as f64;
+            assert_eq!(crate::geometry::shoelace_area(&c), (side - 1.0) * (side - 1.0), "event {k}");
+            let cached = f.mask.as_ref().unwrap();
+            assert!(cached.first <= k && k < cached.first + cached.count && cached.count <= 3);
+        }
+        let e = f.contour(0, &mut c).unwrap_err();
+        assert!(e.to_string().contains("dataset events/mask[0]: mask is empty"), "{e}");
+    }
+
+    #[test]
+    fn superblock_truncation_check() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = write(&dir, "t.rtdc", &spec(2));
+        let len = std::fs::metadata(&p).unwrap().len();
+        assert_eq!(check_not_truncated(&p, len), Ok(()));
+        let bytes = std::fs::read(&p).unwrap();
+        std::fs::write(&p, &bytes[..bytes.len() - 1]).unwrap();
+        let e = check_not_truncated(&p, len - 1).unwrap_err();
+        assert!(e.contains(&format!("ends at byte {len}")), "{e}");
+    }
+}
