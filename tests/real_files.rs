@@ -17,7 +17,9 @@ fn path(name: &str) -> PathBuf {
 }
 
 fn col(f: &RtdcFile, name: &str) -> Vec<f64> {
-    f.feature(name).unwrap().unwrap_or_else(|| panic!("{} has no events/{name}", f.path().display()))
+    f.feature(name)
+        .unwrap()
+        .unwrap_or_else(|| panic!("{} has no events/{name}", f.path().display()))
 }
 
 /// Maximum deviations found, printed with `--nocapture` for the report.
@@ -55,7 +57,12 @@ fn check_features(name: &str) -> (MaxDev, usize) {
         let g: Features = fx.compute(&c, px).unwrap();
         let ctx = format!("{name} event {i}");
         let dev = (g.deform - deform[i]).abs();
-        assert!(dev <= 1e-6, "{ctx}: deform {} vs stored {}", g.deform, deform[i]);
+        assert!(
+            dev <= 1e-6,
+            "{ctx}: deform {} vs stored {}",
+            g.deform,
+            deform[i]
+        );
         d.deform_abs = d.deform_abs.max(dev);
         let (got, want) = match (&area_um, &area_cvx) {
             (Some(a), _) => (g.area_um, a[i]),
@@ -67,16 +74,36 @@ fn check_features(name: &str) -> (MaxDev, usize) {
         d.area_rel = d.area_rel.max(rel);
         if let Some(a) = &area_cvx {
             let rel = ((g.area_cvx - a[i]) / a[i]).abs();
-            assert!(rel <= 1e-6, "{ctx}: area_cvx {} vs stored {}", g.area_cvx, a[i]);
+            assert!(
+                rel <= 1e-6,
+                "{ctx}: area_cvx {} vs stored {}",
+                g.area_cvx,
+                a[i]
+            );
         }
         let dev = (g.area_ratio - area_ratio[i]).abs();
-        assert!(dev <= 1e-6, "{ctx}: area_ratio {} vs stored {}", g.area_ratio, area_ratio[i]);
+        assert!(
+            dev <= 1e-6,
+            "{ctx}: area_ratio {} vs stored {}",
+            g.area_ratio,
+            area_ratio[i]
+        );
         d.area_ratio_abs = d.area_ratio_abs.max(dev);
         let dev = (g.pos_x - pos_x[i]).abs();
-        assert!(dev <= 1e-5, "{ctx}: pos_x {} vs stored {}", g.pos_x, pos_x[i]);
+        assert!(
+            dev <= 1e-5,
+            "{ctx}: pos_x {} vs stored {}",
+            g.pos_x,
+            pos_x[i]
+        );
         d.pos_x_abs = d.pos_x_abs.max(dev);
         let dev = (g.size_x - size_x[i]).abs();
-        assert!(dev <= 1e-5, "{ctx}: size_x {} vs stored {}", g.size_x, size_x[i]);
+        assert!(
+            dev <= 1e-5,
+            "{ctx}: size_x {} vs stored {}",
+            g.size_x,
+            size_x[i]
+        );
         d.size_x_abs = d.size_x_abs.max(dev);
         if let Some(a) = &area_msd {
             let dev = (g.area_msd - a[i]).abs();
@@ -101,9 +128,19 @@ fn reference_file_features_from_stored_contours() {
 #[test]
 fn beads_features_from_traced_masks() {
     let f = RtdcFile::open(&path("calibration_beads.rtdc")).unwrap();
-    assert_eq!(f.source(), ContourSource::Masks { width: 250, height: 80 });
+    assert_eq!(
+        f.source(),
+        ContourSource::Masks {
+            width: 250,
+            height: 80
+        }
+    );
     assert_eq!(f.len(), 7);
-    assert_eq!(f.feature("area_um").unwrap(), None, "this file stores no area_um");
+    assert_eq!(
+        f.feature("area_um").unwrap(),
+        None,
+        "this file stores no area_um"
+    );
     let (_, n) = check_features("calibration_beads.rtdc");
     assert_eq!(n, 7);
 }
@@ -154,9 +191,18 @@ fn metadata_is_read() {
     assert_eq!(m.sample.as_deref(), Some("20180411_Hdf5_tests"));
     assert_eq!(m.temperature_c, None);
     assert_eq!(a.attrs()["experiment:event count"], AttrValue::Int(8));
-    assert_eq!(a.attrs()["online_contour:no absdiff"], AttrValue::Bool(true));
-    assert_eq!(a.attrs()["online_filter:size_x soft limit"], AttrValue::Bool(false));
-    assert_eq!(a.attrs()["setup:identifier"], AttrValue::Str("ZMDD-AcC-8ecba5-cd57e2".into()));
+    assert_eq!(
+        a.attrs()["online_contour:no absdiff"],
+        AttrValue::Bool(true)
+    );
+    assert_eq!(
+        a.attrs()["online_filter:size_x soft limit"],
+        AttrValue::Bool(false)
+    );
+    assert_eq!(
+        a.attrs()["setup:identifier"],
+        AttrValue::Str("ZMDD-AcC-8ecba5-cd57e2".into())
+    );
 
     let b = RtdcFile::open(&path("calibration_beads.rtdc")).unwrap();
     let m = b.meta();
@@ -166,7 +212,10 @@ fn metadata_is_read() {
     assert_eq!(m.medium.as_deref(), Some("CellCarrierB"));
     assert_eq!(m.frame_rate_hz, Some(1600.0));
     assert_eq!(b.attrs()["imaging:roi size x"], AttrValue::Int(250));
-    assert_eq!(b.attrs()["setup:software version"], AttrValue::Str("ShapeIn 2.0.5 | dclab 0.10.3".into()));
+    assert_eq!(
+        b.attrs()["setup:software version"],
+        AttrValue::Str("ShapeIn 2.0.5 | dclab 0.10.3".into())
+    );
 }
 
 #[test]
@@ -181,10 +230,15 @@ fn feature_columns_of_any_numeric_type() {
     assert_eq!(col(&b, "size_x")[1], 6.8f32 as f64);
     let names = b.feature_names();
     assert!(names.iter().any(|n| n == "fl3_width"));
-    assert!(!names.iter().any(|n| n == "mask" || n == "image" || n == "trace"));
+    assert!(!names
+        .iter()
+        .any(|n| n == "mask" || n == "image" || n == "trace"));
     assert_eq!(b.feature("no_such_feature").unwrap(), None);
     let e = b.feature("mask").unwrap_err();
-    assert!(e.to_string().contains("events/mask") && e.to_string().contains("not a scalar feature"), "{e}");
+    assert!(
+        e.to_string().contains("events/mask") && e.to_string().contains("not a scalar feature"),
+        "{e}"
+    );
 }
 
 #[test]
@@ -192,7 +246,17 @@ fn event_index_past_the_end_is_an_error() {
     let mut f = RtdcFile::open(&path("calibration_beads.rtdc")).unwrap();
     let mut c = Vec::new();
     let e = f.contour(7, &mut c).unwrap_err();
-    assert!(matches!(e, IoError::EventIndex { index: 7, len: 7, .. }), "{e}");
+    assert!(
+        matches!(
+            e,
+            IoError::EventIndex {
+                index: 7,
+                len: 7,
+                ..
+            }
+        ),
+        "{e}"
+    );
     assert!(e.to_string().contains("calibration_beads.rtdc"));
     // Random access across mask chunks works after the error.
     f.contour(6, &mut c).unwrap();
@@ -220,7 +284,10 @@ fn non_hdf5_file_is_an_hdf5_error_naming_it() {
     assert!(e.to_string().contains("notes.rtdc"), "{e}");
     let p = dir.path().join("empty.rtdc");
     std::fs::write(&p, b"").unwrap();
-    assert!(matches!(RtdcFile::open(&p).unwrap_err(), IoError::Hdf5 { .. }));
+    assert!(matches!(
+        RtdcFile::open(&p).unwrap_err(),
+        IoError::Hdf5 { .. }
+    ));
 }
 
 /// Opens and reads everything; the first error is returned.
@@ -246,9 +313,15 @@ fn truncated_copies_give_errors_not_panics() {
             let cut = (bytes.len() as f64 * frac) as usize;
             let p = dir.path().join(format!("cut_{cut}_{name}"));
             std::fs::write(&p, &bytes[..cut]).unwrap();
-            let e = read_all(&p).expect_err(&format!("{name} cut at {cut} of {} bytes read without error", bytes.len()));
+            let e = read_all(&p).expect_err(&format!(
+                "{name} cut at {cut} of {} bytes read without error",
+                bytes.len()
+            ));
             let msg = e.to_string();
-            assert!(msg.contains(&p.display().to_string()), "message does not name the file: {msg}");
+            assert!(
+                msg.contains(&p.display().to_string()),
+                "message does not name the file: {msg}"
+            );
             eprintln!("{name} cut at {cut}: {msg}");
         }
     }

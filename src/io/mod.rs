@@ -36,20 +36,41 @@ pub enum IoError {
     Hdf5 { path: PathBuf, what: String },
     /// A dataset is missing, unreadable, or has the wrong shape or type.
     #[error("{}: dataset {dataset}: {what}", path.display())]
-    Dataset { path: PathBuf, dataset: String, what: String },
+    Dataset {
+        path: PathBuf,
+        dataset: String,
+        what: String,
+    },
     /// A root attribute is unreadable or has the wrong type or value.
     #[error("{}: attribute {attribute:?}: {what}", path.display())]
-    Attribute { path: PathBuf, attribute: String, what: String },
+    Attribute {
+        path: PathBuf,
+        attribute: String,
+        what: String,
+    },
     /// An event index past the end.
     #[error("{}: event {index} requested, the file has {len} events", path.display())]
-    EventIndex { path: PathBuf, index: usize, len: usize },
+    EventIndex {
+        path: PathBuf,
+        index: usize,
+        len: usize,
+    },
     /// The file has neither `events/contour` nor `events/mask`.
     #[error("{}: no contours: the file has neither events/contour nor events/mask", path.display())]
     NoContours { path: PathBuf },
     /// A text table with a malformed line or value.
     #[error("{}: line {line}{}: {what}", path.display(), column.as_ref().map(|c| format!(", column {c:?}")).unwrap_or_default())]
-    Table { path: PathBuf, line: usize, column: Option<String>, what: String },
+    Table {
+        path: PathBuf,
+        line: usize,
+        column: Option<String>,
+        what: String,
+    },
     /// A text table lacks a required column.
     #[error("{}: missing required column {column:?} (found: {found})", path.display())]
-    MissingColumn { path: PathBuf, column: String, found: String },
+    MissingColumn {
+        path: PathBuf,
+        column: String,
+        found: String,
+    },
 }

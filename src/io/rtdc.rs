@@ -16,7 +16,13 @@
 //! decompresses each chunk once and never loads the whole mask dataset.
 //!
 //! Every call into `rust-hdf5` runs under `catch_unwind`: a panic in the crate on a
-//! malformed file becomes an [`IoError`], never a crash of the caller.
+//! malformed file becomes an [`IoError`], never a crash of the caller (none was seen
+//! in `tests/real_files.rs`, which reads hundreds of corrupted copies). Truncated
+//! files are caught at open by comparing the superblock's end-of-file address with
+//! the file length, as libhdf5 does.
+//!
+//! [`RtdcFile`] is not `Send` (`rust-hdf5` shares its file handle through `Rc`):
+//! open the file in the thread that reads it.
 
 use super::IoError;
 use crate::geometry::Point;
@@ -94,10 +100,14 @@ fn catch<T>(f: impl FnOnce() -> T) -> Result<T, String> {
 /// A short name of a datatype for error messages: `u16`, `f32`, `string`, …
 fn describe(dt: &DatatypeMessage) -> String {
     match dt {
-        DatatypeMessage::FixedPoint { size, signed, .. } => format!("{}{}", if *signed { "i" } else { "u" }, size * 8),
+        DatatypeMessage::FixedPoint { size, signed, .. } => {
+            format!("{}{}", if *signed { "i" } else { "u" }, size * 8)
+        }
         DatatypeMessage::FloatingPoint { size, .. } => format!("f{}", size * 8),
         DatatypeMessage::BitField { size, .. } => format!("bitfield{}", size * 8),
-        DatatypeMessage::FixedString { .. } | DatatypeMessage::VarLenString { .. } => "string".into(),
+        DatatypeMessage::FixedString { .. } | DatatypeMessage::VarLenString { .. } => {
+            "string".into()
+        }
         DatatypeMessage::Enum { base, .. } => format!("enum({})", describe(base)),
         DatatypeMessage::Compound { .. } => "compound".into(),
         DatatypeMessage::Array { .. } => "array".into(),
@@ -120,7 +130,10 @@ fn int_signed(dt: &DatatypeMessage) -> Option<bool> {
 fn is_bool_enum(dt: &DatatypeMessage) -> bool {
     match dt {
         DatatypeMessage::Enum { members, .. } => {
-            members.len() == 2 && members.iter().all(|m| m.name.eq_ignore_ascii_case("false") || m.name.eq_ignore_ascii_case("true"))
+            members.len() == 2
+                && members.iter().all(|m| {
+                    m.name.eq_ignore_ascii_case("false") || m.name.eq_ignore_ascii_case("true")
+                })
         }
         _ => false,
     }
@@ -129,10 +142,18 @@ fn is_bool_enum(dt: &DatatypeMessage) -> bool {
 /// Numeric values of a dataset (or a slice of it) as `f64`.
 fn numeric_f64(ds: &H5Dataset, dt: &DatatypeMessage) -> Result<Vec<f64>, String> {
     match dt {
-        DatatypeMessage::FloatingPoint { .. } => ds.read_numeric_as::<f64>().map_err(|e| e.to_string()),
+        DatatypeMessage::FloatingPoint { .. } => {
+            ds.read_numeric_as::<f64>().map_err(|e| e.to_string())
+        }
         _ => match int_signed(dt) {
-            Some(true) => ds.read_numeric_as::<i64>().map(|v| v.into_iter().map(|x| x as f64).collect()).map_err(|e| e.to_string()),
-            Some(false) => ds.read_numeric_as::<u64>().map(|v| v.into_iter().map(|x| x as f64).collect()).map_err(|e| e.to_string()),
+            Some(true) => ds
+                .read_numeric_as::<i64>()
+                .map(|v| v.into_iter().map(|x| x as f64).collect())
+                .map_err(|e| e.to_string()),
+            Some(false) => ds
+                .read_numeric_as::<u64>()
+                .map(|v| v.into_iter().map(|x| x as f64).collect())
+                .map_err(|e| e.to_string()),
             None => Err(format!("expected numbers, found {}", describe(dt))),
         },
     }
@@ -143,14 +164,19 @@ fn read_attr(file: &H5File, name: &str) -> AttrValue {
         let a = file.attr(name).map_err(|e| e.to_string())?;
         let dt = a.datatype().map_err(|e| e.to_string())?;
         match &dt {
-            DatatypeMessage::FixedString { .. } | DatatypeMessage::VarLenString { .. } => {
-                a.read_string().map(AttrValue::Str).map_err(|e| format!("unreadable string ({e})"))
-            }
+            DatatypeMessage::FixedString { .. } | DatatypeMessage::VarLenString { .. } => a
+                .read_string()
+                .map(AttrValue::Str)
+                .map_err(|e| format!("unreadable string ({e})")),
             DatatypeMessage::FloatingPoint { .. } => {
                 let v = a.read_numeric_as::<f64>().map_err(|e| e.to_string())?;
                 match v.as_slice() {
                     [x] => Ok(AttrValue::Float(*x)),
-                    _ => Ok(AttrValue::Other(format!("array of {} {}", v.len(), describe(&dt)))),
+                    _ => Ok(AttrValue::Other(format!(
+                        "array of {} {}",
+                        v.len(),
+                        describe(&dt)
+                    ))),
                 }
             }
             _ if int_signed(&dt).is_some() => {
@@ -162,15 +188,28 @@ fn read_attr(file: &H5File, name: &str) -> AttrValue {
                 } else {
                     let w = a.read_numeric_as::<u64>().map_err(|e| e.to_string())?;
                     v = w.iter().map(|&x| x as f64).collect();
-                    w.first().map(|&x| i64::try_from(x).map(AttrValue::Int).unwrap_or(AttrValue::Float(x as f64)))
+                    w.first().map(|&x| {
+                        i64::try_from(x)
+                            .map(AttrValue::Int)
+                            .unwrap_or(AttrValue::Float(x as f64))
+                    })
                 };
                 match (v.len(), one) {
-                    (1, Some(AttrValue::Int(i))) if is_bool_enum(&dt) => Ok(AttrValue::Bool(i != 0)),
+                    (1, Some(AttrValue::Int(i))) if is_bool_enum(&dt) => {
+                        Ok(AttrValue::Bool(i != 0))
+                    }
                     (1, Some(x)) => Ok(x),
-                    _ => Ok(AttrValue::Other(format!("array of {} {}", v.len(), describe(&dt)))),
+                    _ => Ok(AttrValue::Other(format!(
+                        "array of {} {}",
+                        v.len(),
+                        describe(&dt)
+                    ))),
                 }
             }
-            other => Ok(AttrValue::Other(format!("unsupported type {}", describe(other)))),
+            other => Ok(AttrValue::Other(format!(
+                "unsupported type {}",
+                describe(other)
+            ))),
         }
     })();
     res.unwrap_or_else(|e| AttrValue::Other(format!("unreadable: {e}")))
@@ -247,44 +286,76 @@ impl RtdcFile {
     /// disagrees with the data.
     pub fn open(path: &Path) -> Result<Self, IoError> {
         let p = path.to_path_buf();
-        let md = std::fs::metadata(path).map_err(|source| IoError::Os { path: p.clone(), source })?;
+        let md = std::fs::metadata(path).map_err(|source| IoError::Os {
+            path: p.clone(),
+            source,
+        })?;
         if !md.is_file() {
-            return Err(IoError::Os { path: p, source: std::io::Error::other("not a regular file") });
+            return Err(IoError::Os {
+                path: p,
+                source: std::io::Error::other("not a regular file"),
+            });
         }
-        let hdf5 = |what: String| IoError::Hdf5 { path: p.clone(), what };
+        let hdf5 = |what: String| IoError::Hdf5 {
+            path: p.clone(),
+            what,
+        };
         check_not_truncated(path, md.len()).map_err(hdf5)?;
-        let file = catch(|| H5File::open(path)).map_err(hdf5)?.map_err(|e| hdf5(e.to_string()))?;
+        let file = catch(|| H5File::open(path))
+            .map_err(hdf5)?
+            .map_err(|e| hdf5(e.to_string()))?;
 
         let attrs: BTreeMap<String, AttrValue> = catch(|| -> Result<_, String> {
             let names = file.attr_names().map_err(|e| e.to_string())?;
-            Ok(names.into_iter().map(|n| {
-                let v = read_attr(&file, &n);
-                (n, v)
-            }).collect())
+            Ok(names
+                .into_iter()
+                .map(|n| {
+                    let v = read_attr(&file, &n);
+                    (n, v)
+                })
+                .collect())
         })
         .and_then(|r| r)
         .map_err(|e| hdf5(format!("root attributes: {e}")))?;
 
-        let dserr = |dataset: &str, what: String| IoError::Dataset { path: p.clone(), dataset: dataset.to_string(), what };
+        let dserr = |dataset: &str, what: String| IoError::Dataset {
+            path: p.clone(),
+            dataset: dataset.to_string(),
+            what,
+        };
 
         // Layout of `events`.
         let layout = catch(|| -> Result<_, IoError> {
-            let events = file.root_group().group("events").map_err(|e| dserr("events", format!("group missing or unreadable ({e}); not an .rtdc file")))?;
-            let names = events.dataset_names().map_err(|e| dserr("events", e.to_string()))?;
-            let groups = events.group_names().map_err(|e| dserr("events", e.to_string()))?;
+            let events = file.root_group().group("events").map_err(|e| {
+                dserr(
+                    "events",
+                    format!("group missing or unreadable ({e}); not an .rtdc file"),
+                )
+            })?;
+            let names = events
+                .dataset_names()
+                .map_err(|e| dserr("events", e.to_string()))?;
+            let groups = events
+                .group_names()
+                .map_err(|e| dserr("events", e.to_string()))?;
             let mut features = BTreeMap::new();
             let mut lengths: Vec<(String, usize)> = Vec::new();
             let mut mask = None;
             for n in names {
                 let full = format!("events/{n}");
-                let ds = file.dataset(&full).map_err(|e| dserr(&full, e.to_string()))?;
+                let ds = file
+                    .dataset(&full)
+                    .map_err(|e| dserr(&full, e.to_string()))?;
                 let shape = ds.shape();
                 if shape.len() == 1 {
                     lengths.push((full, shape[0]));
                     features.insert(n, ScalarFeature { len: shape[0] });
                 } else if n == "mask" {
                     if shape.len() != 3 {
-                        return Err(dserr(&full, format!("expected events × height × width, found shape {shape:?}")));
+                        return Err(dserr(
+                            &full,
+                            format!("expected events × height × width, found shape {shape:?}"),
+                        ));
                     }
                     lengths.push((full, shape[0]));
                     mask = Some((ds, shape));
@@ -292,15 +363,30 @@ impl RtdcFile {
             }
             let mut has_contours = false;
             if groups.iter().any(|g| g == "contour") {
-                let cg = events.group("contour").map_err(|e| dserr("events/contour", e.to_string()))?;
-                let cn = cg.dataset_names().map_err(|e| dserr("events/contour", e.to_string()))?;
+                let cg = events
+                    .group("contour")
+                    .map_err(|e| dserr("events/contour", e.to_string()))?;
+                let cn = cg
+                    .dataset_names()
+                    .map_err(|e| dserr("events/contour", e.to_string()))?;
                 let mut idx = Vec::with_capacity(cn.len());
                 for n in &cn {
-                    idx.push(n.parse::<usize>().map_err(|_| dserr("events/contour", format!("dataset name {n:?} is not an event index")))?);
+                    idx.push(n.parse::<usize>().map_err(|_| {
+                        dserr(
+                            "events/contour",
+                            format!("dataset name {n:?} is not an event index"),
+                        )
+                    })?);
                 }
                 idx.sort_unstable();
                 if let Some(pos) = idx.iter().enumerate().position(|(k, &i)| k != i) {
-                    return Err(dserr("events/contour", format!("contours are not numbered 0…{}: event {pos} is missing", idx.len() - 1)));
+                    return Err(dserr(
+                        "events/contour",
+                        format!(
+                            "contours are not numbered 0…{}: event {pos} is missing",
+                            idx.len() - 1
+                        ),
+                    ));
                 }
                 if !idx.is_empty() {
                     has_contours = true;
@@ -316,7 +402,10 @@ impl RtdcFile {
             None => 0,
             Some((_, n0)) => {
                 if let Some((name, n)) = lengths.iter().find(|(_, n)| n != n0) {
-                    return Err(dserr(name, format!("has {n} events, but {} has {n0}", lengths[0].0)));
+                    return Err(dserr(
+                        name,
+                        format!("has {n} events, but {} has {n0}", lengths[0].0),
+                    ));
                 }
                 *n0
             }
@@ -325,10 +414,18 @@ impl RtdcFile {
             match v {
                 AttrValue::Int(c) if *c >= 0 && *c as usize == len => {}
                 AttrValue::Int(c) => {
-                    return Err(IoError::Attribute { path: p, attribute: "experiment:event count".into(), what: format!("says {c} events, the event datasets hold {len}") });
+                    return Err(IoError::Attribute {
+                        path: p,
+                        attribute: "experiment:event count".into(),
+                        what: format!("says {c} events, the event datasets hold {len}"),
+                    });
                 }
                 other => {
-                    return Err(IoError::Attribute { path: p, attribute: "experiment:event count".into(), what: format!("expected an integer, found {}", other.kind()) });
+                    return Err(IoError::Attribute {
+                        path: p,
+                        attribute: "experiment:event count".into(),
+                        what: format!("expected an integer, found {}", other.kind()),
+                    });
                 }
             }
         }
@@ -337,21 +434,54 @@ impl RtdcFile {
             None => None,
             Some((ds, shape)) => {
                 let (n, height, width) = (shape[0], shape[1], shape[2]);
-                let frame = height.checked_mul(width).filter(|&f| f > 0).ok_or_else(|| dserr("events/mask", format!("frames of {height} × {width} pixels")))?;
-                let c0 = catch(|| ds.chunk_dims()).map_err(hdf5)?.and_then(|c| c.first().copied()).unwrap_or(1);
+                let frame = height
+                    .checked_mul(width)
+                    .filter(|&f| f > 0)
+                    .ok_or_else(|| {
+                        dserr(
+                            "events/mask",
+                            format!("frames of {height} × {width} pixels"),
+                        )
+                    })?;
+                let c0 = catch(|| ds.chunk_dims())
+                    .map_err(hdf5)?
+                    .and_then(|c| c.first().copied())
+                    .unwrap_or(1);
                 let block = c0.clamp(1, (MASK_CACHE_BYTES / frame).max(1));
-                Some(MaskCache { ds, n, height, width, block, first: 0, count: 0, data: Vec::new() })
+                Some(MaskCache {
+                    ds,
+                    n,
+                    height,
+                    width,
+                    block,
+                    first: 0,
+                    count: 0,
+                    data: Vec::new(),
+                })
             }
         };
         let source = if has_contours {
             ContourSource::Contours
         } else if let Some(m) = &mask {
-            ContourSource::Masks { width: m.width, height: m.height }
+            ContourSource::Masks {
+                width: m.width,
+                height: m.height,
+            }
         } else {
             ContourSource::None
         };
         let meta = meta_from_attrs(&p, &attrs)?;
-        Ok(RtdcFile { path: p, file, attrs, meta, len, features, source, mask, tracer: Tracer::new() })
+        Ok(RtdcFile {
+            path: p,
+            file,
+            attrs,
+            meta,
+            len,
+            features,
+            source,
+            mask,
+            tracer: Tracer::new(),
+        })
     }
 
     /// The file's path.
@@ -390,12 +520,20 @@ impl RtdcFile {
     }
 
     fn ds_err(&self, dataset: impl Into<String>, what: impl Into<String>) -> IoError {
-        IoError::Dataset { path: self.path.clone(), dataset: dataset.into(), what: what.into() }
+        IoError::Dataset {
+            path: self.path.clone(),
+            dataset: dataset.into(),
+            what: what.into(),
+        }
     }
 
     fn check_index(&self, i: usize) -> Result<(), IoError> {
         if i >= self.len {
-            return Err(IoError::EventIndex { path: self.path.clone(), index: i, len: self.len });
+            return Err(IoError::EventIndex {
+                path: self.path.clone(),
+                index: i,
+                len: self.len,
+            });
         }
         Ok(())
     }
@@ -409,9 +547,12 @@ impl RtdcFile {
     pub fn feature(&self, name: &str) -> Result<Option<Vec<f64>>, IoError> {
         let full = format!("events/{name}");
         let Some(info) = self.features.get(name) else {
-            let exists = catch(|| self.file.dataset(&full).map(|d| d.shape())).map_err(|e| self.ds_err(&full, e))?;
+            let exists = catch(|| self.file.dataset(&full).map(|d| d.shape()))
+                .map_err(|e| self.ds_err(&full, e))?;
             return match exists {
-                Ok(shape) => Err(self.ds_err(&full, format!("not a scalar feature: shape {shape:?}"))),
+                Ok(shape) => {
+                    Err(self.ds_err(&full, format!("not a scalar feature: shape {shape:?}")))
+                }
                 Err(_) => Ok(None),
             };
         };
@@ -423,7 +564,10 @@ impl RtdcFile {
         .and_then(|r| r)
         .map_err(|e| self.ds_err(&full, e))?;
         if v.len() != info.len {
-            return Err(self.ds_err(&full, format!("read {} values, shape says {}", v.len(), info.len)));
+            return Err(self.ds_err(
+                &full,
+                format!("read {} values, shape says {}", v.len(), info.len),
+            ));
         }
         Ok(Some(v))
     }
@@ -447,13 +591,18 @@ impl RtdcFile {
                 let frame = width * height;
                 let off = (i - m.first) * frame;
                 let data = &m.data[off..off + frame];
-                self.tracer.trace(data, width, height, out).map(|_| ()).map_err(|e| IoError::Dataset {
-                    path: self.path.clone(),
-                    dataset: format!("events/mask[{i}]"),
-                    what: e.to_string(),
-                })
+                self.tracer
+                    .trace(data, width, height, out)
+                    .map(|_| ())
+                    .map_err(|e| IoError::Dataset {
+                        path: self.path.clone(),
+                        dataset: format!("events/mask[{i}]"),
+                        what: e.to_string(),
+                    })
             }
-            ContourSource::None => Err(IoError::NoContours { path: self.path.clone() }),
+            ContourSource::None => Err(IoError::NoContours {
+                path: self.path.clone(),
+            }),
         }
     }
 
@@ -474,7 +623,11 @@ impl RtdcFile {
     fn load_mask(&mut self, i: usize) -> Result<(), IoError> {
         let path = self.path.clone();
         let Some(m) = self.mask.as_mut() else {
-            return Err(IoError::Dataset { path, dataset: "events/mask".into(), what: "the file stores no masks".into() });
+            return Err(IoError::Dataset {
+                path,
+                dataset: "events/mask".into(),
+                what: "the file stores no masks".into(),
+            });
         };
         if i >= m.first && i < m.first + m.count {
             return Ok(());
@@ -483,12 +636,23 @@ impl RtdcFile {
         let count = m.block.min(m.n - first);
         let (h, w) = (m.height, m.width);
         let ds = &m.ds;
-        let data = catch(|| ds.read_numeric_slice_as::<u8>(&[first, 0, 0], &[count, h, w]).map_err(|e| e.to_string()))
-            .and_then(|r| r)
-            .map_err(|e| IoError::Dataset { path: path.clone(), dataset: format!("events/mask[{first}..{}]", first + count), what: e })?;
+        let data = catch(|| {
+            ds.read_numeric_slice_as::<u8>(&[first, 0, 0], &[count, h, w])
+                .map_err(|e| e.to_string())
+        })
+        .and_then(|r| r)
+        .map_err(|e| IoError::Dataset {
+            path: path.clone(),
+            dataset: format!("events/mask[{first}..{}]", first + count),
+            what: e,
+        })?;
         if data.len() != count * h * w {
             m.count = 0;
-            return Err(IoError::Dataset { path, dataset: "events/mask".into(), what: format!("read {} bytes, expected {}", data.len(), count * h * w) });
+            return Err(IoError::Dataset {
+                path,
+                dataset: "events/mask".into(),
+                what: format!("read {} bytes, expected {}", data.len(), count * h * w),
+            });
         }
         m.data = data;
         m.first = first;
@@ -503,22 +667,43 @@ impl RtdcFile {
             let shape = ds.shape();
             let dt = ds.datatype().map_err(|e| e.to_string())?;
             let signed = int_signed(&dt);
-            if shape.len() != 2 || shape[1] != 2 || shape[0] == 0 || signed.is_none() || is_bool_enum(&dt) {
-                return Err(format!("expected N×2 integers, found shape {shape:?} {}", describe(&dt)));
+            if shape.len() != 2
+                || shape[1] != 2
+                || shape[0] == 0
+                || signed.is_none()
+                || is_bool_enum(&dt)
+            {
+                return Err(format!(
+                    "expected N×2 integers, found shape {shape:?} {}",
+                    describe(&dt)
+                ));
             }
             let v: Vec<i64> = if signed == Some(true) {
                 ds.read_numeric_as::<i64>().map_err(|e| e.to_string())?
             } else {
-                ds.read_numeric_as::<u64>().map_err(|e| e.to_string())?.into_iter().map(|x| i64::try_from(x).unwrap_or(i64::MAX)).collect()
+                ds.read_numeric_as::<u64>()
+                    .map_err(|e| e.to_string())?
+                    .into_iter()
+                    .map(|x| i64::try_from(x).unwrap_or(i64::MAX))
+                    .collect()
             };
             if v.len() != shape[0] * 2 {
-                return Err(format!("read {} values, shape {shape:?} needs {}", v.len(), shape[0] * 2));
+                return Err(format!(
+                    "read {} values, shape {shape:?} needs {}",
+                    v.len(),
+                    shape[0] * 2
+                ));
             }
             out.reserve(shape[0]);
             for (k, xy) in v.chunks_exact(2).enumerate() {
                 match (i32::try_from(xy[0]), i32::try_from(xy[1])) {
                     (Ok(x), Ok(y)) => out.push(Point::new(x, y)),
-                    _ => return Err(format!("point {k} = ({}, {}) does not fit i32", xy[0], xy[1])),
+                    _ => {
+                        return Err(format!(
+                            "point {k} = ({}, {}) does not fit i32",
+                            xy[0], xy[1]
+                        ))
+                    }
                 }
             }
             Ok(())
@@ -547,7 +732,9 @@ fn check_not_truncated(path: &Path, file_len: u64) -> Result<(), String> {
     let mut pos = 0u64;
     while pos + 64 <= file_len {
         let mut buf = [0u8; 64];
-        f.seek(SeekFrom::Start(pos)).and_then(|_| f.read_exact(&mut buf)).map_err(|e| e.to_string())?;
+        f.seek(SeekFrom::Start(pos))
+            .and_then(|_| f.read_exact(&mut buf))
+            .map_err(|e| e.to_string())?;
         if buf[..8] == SIGNATURE {
             let (o, addrs) = match buf[8] {
                 0 => (buf[13] as usize, 24),
@@ -558,7 +745,12 @@ fn check_not_truncated(path: &Path, file_len: u64) -> Result<(), String> {
             if !matches!(o, 2 | 4 | 8) || addrs + 3 * o > buf.len() {
                 return Err(format!("superblock: invalid size of offsets {o}"));
             }
-            let addr = |k: usize| buf[addrs + k * o..addrs + (k + 1) * o].iter().rev().fold(0u64, |a, &b| (a << 8) | b as u64);
+            let addr = |k: usize| {
+                buf[addrs + k * o..addrs + (k + 1) * o]
+                    .iter()
+                    .rev()
+                    .fold(0u64, |a, &b| (a << 8) | b as u64)
+            };
             let base = addr(0);
             let eof = addr(2);
             let end = base.saturating_add(eof);
@@ -573,7 +765,11 @@ fn check_not_truncated(path: &Path, file_len: u64) -> Result<(), String> {
 }
 
 fn meta_from_attrs(path: &Path, attrs: &BTreeMap<String, AttrValue>) -> Result<RawMeta, IoError> {
-    let err = |a: &str, v: &AttrValue, want: &str| IoError::Attribute { path: path.to_path_buf(), attribute: a.into(), what: format!("expected {want}, found {}", v.kind()) };
+    let err = |a: &str, v: &AttrValue, want: &str| IoError::Attribute {
+        path: path.to_path_buf(),
+        attribute: a.into(),
+        what: format!("expected {want}, found {}", v.kind()),
+    };
     let num = |a: &str| -> Result<Option<f64>, IoError> {
         match attrs.get(a) {
             None => Ok(None),
@@ -617,45 +813,94 @@ mod tests {
     }
 
     fn spec(n: usize) -> Spec {
-        Spec { n, event_count: Some(n as i64), contours: None, float_contour_at: None, masks: None, deform_len: n }
+        Spec {
+            n,
+            event_count: Some(n as i64),
+            contours: None,
+            float_contour_at: None,
+            masks: None,
+            deform_len: n,
+        }
     }
 
     fn write(dir: &tempfile::TempDir, name: &str, s: &Spec) -> PathBuf {
         let p = dir.path().join(name);
         let file = H5File::create(&p).unwrap();
-        file.set_attr_numeric("imaging:pixel size", &0.34f64).unwrap();
+        file.set_attr_numeric("imaging:pixel size", &0.34f64)
+            .unwrap();
         file.set_attr_numeric("setup:flow rate", &0.04f64).unwrap();
-        file.set_attr_numeric("setup:channel width", &30i64).unwrap();
-        file.set_attr_numeric("setup:temperature", &23.5f32).unwrap();
-        file.set_attr_string("setup:medium", "CellCarrierB").unwrap();
+        file.set_attr_numeric("setup:channel width", &30i64)
+            .unwrap();
+        file.set_attr_numeric("setup:temperature", &23.5f32)
+            .unwrap();
+        file.set_attr_string("setup:medium", "CellCarrierB")
+            .unwrap();
         // A byte string, as h5py writes numpy.bytes_.
         let text = b"guv batch 3";
-        file.set_attr_typed("experiment:sample", DatatypeMessage::fixed_string(text.len() as u32), text.to_vec()).unwrap();
-        file.set_attr_numeric("online_contour:no absdiff", &HBool(1)).unwrap();
+        file.set_attr_typed(
+            "experiment:sample",
+            DatatypeMessage::fixed_string(text.len() as u32),
+            text.to_vec(),
+        )
+        .unwrap();
+        file.set_attr_numeric("online_contour:no absdiff", &HBool(1))
+            .unwrap();
         if let Some(c) = s.event_count {
             file.set_attr_numeric("experiment:event count", &c).unwrap();
         }
         let ev = file.create_group("events").unwrap();
         let deform: Vec<f32> = (0..s.deform_len).map(|i| 0.01 * i as f32).collect();
-        ev.new_dataset::<f32>().shape([s.deform_len]).create("deform").unwrap().write_raw(&deform).unwrap();
+        ev.new_dataset::<f32>()
+            .shape([s.deform_len])
+            .create("deform")
+            .unwrap()
+            .write_raw(&deform)
+            .unwrap();
         let flags: Vec<HBool> = (0..s.n).map(|i| HBool((i % 2) as u8)).collect();
-        ev.new_dataset::<HBool>().shape([s.n]).create("userdef_flag").unwrap().write_raw(&flags).unwrap();
+        ev.new_dataset::<HBool>()
+            .shape([s.n])
+            .create("userdef_flag")
+            .unwrap()
+            .write_raw(&flags)
+            .unwrap();
         let idx: Vec<u16> = (0..s.n as u16).collect();
-        ev.new_dataset::<u16>().shape([s.n]).create("index").unwrap().write_raw(&idx).unwrap();
+        ev.new_dataset::<u16>()
+            .shape([s.n])
+            .create("index")
+            .unwrap()
+            .write_raw(&idx)
+            .unwrap();
         if let Some(cs) = &s.contours {
             let cg = ev.create_group("contour").unwrap();
             for (i, c) in cs.iter().enumerate() {
                 if s.float_contour_at == Some(i) {
                     let v: Vec<f32> = c.iter().flat_map(|p| [p[0] as f32, p[1] as f32]).collect();
-                    cg.new_dataset::<f32>().shape([c.len(), 2]).create(&i.to_string()).unwrap().write_raw(&v).unwrap();
+                    cg.new_dataset::<f32>()
+                        .shape([c.len(), 2])
+                        .create(&i.to_string())
+                        .unwrap()
+                        .write_raw(&v)
+                        .unwrap();
                 } else {
                     let v: Vec<i32> = c.iter().flat_map(|p| [p[0], p[1]]).collect();
-                    cg.new_dataset::<i32>().shape([c.len(), 2]).create(&i.to_string()).unwrap().write_raw(&v).unwrap();
+                    cg.new_dataset::<i32>()
+                        .shape([c.len(), 2])
+                        .create(&i.to_string())
+                        .unwrap()
+                        .write_raw(&v)
+                        .unwrap();
                 }
             }
         }
         if let Some((h, w, data, chunk)) = &s.masks {
-            ev.new_dataset::<u8>().shape([s.n, *h, *w]).chunk(&[*chunk, *h, *w]).deflate(4).create("mask").unwrap().write_raw(data).unwrap();
+            ev.new_dataset::<u8>()
+                .shape([s.n, *h, *w])
+                .chunk(&[*chunk, *h, *w])
+                .deflate(4)
+                .create("mask")
+                .unwrap()
+                .write_raw(data)
+                .unwrap();
         }
         file.close().unwrap();
         p
@@ -683,29 +928,53 @@ mod tests {
     fn int32_contours_bool_features_byte_strings() {
         let dir = tempfile::tempdir().unwrap();
         let mut s = spec(3);
-        s.contours = Some(vec![square(2, 3, 4), square(-5, 100_000, 2), square(0, 0, 6)]);
+        s.contours = Some(vec![
+            square(2, 3, 4),
+            square(-5, 100_000, 2),
+            square(0, 0, 6),
+        ]);
         let p = write(&dir, "a.rtdc", &s);
         let mut f = RtdcFile::open(&p).unwrap();
         assert_eq!(f.len(), 3);
         assert_eq!(f.source(), ContourSource::Contours);
         let m = f.meta();
-        assert_eq!(m.channel_width_um, Some(30.0), "integer attribute read as a number");
+        assert_eq!(
+            m.channel_width_um,
+            Some(30.0),
+            "integer attribute read as a number"
+        );
         assert_eq!(m.temperature_c, Some(23.5));
         assert_eq!(m.medium.as_deref(), Some("CellCarrierB"));
         assert_eq!(m.sample.as_deref(), Some("guv batch 3"));
-        assert_eq!(f.attrs()["online_contour:no absdiff"], AttrValue::Bool(true));
-        assert_eq!(f.feature("userdef_flag").unwrap(), Some(vec![0.0, 1.0, 0.0]));
+        assert_eq!(
+            f.attrs()["online_contour:no absdiff"],
+            AttrValue::Bool(true)
+        );
+        assert_eq!(
+            f.feature("userdef_flag").unwrap(),
+            Some(vec![0.0, 1.0, 0.0])
+        );
         assert_eq!(f.feature("index").unwrap(), Some(vec![0.0, 1.0, 2.0]));
         assert_eq!(f.feature("deform").unwrap().unwrap()[2], 0.02f32 as f64);
         assert_eq!(f.feature_names(), ["deform", "index", "userdef_flag"]);
         let mut c = Vec::new();
         f.contour(1, &mut c).unwrap();
-        assert_eq!(c, square(-5, 100_000, 2).iter().map(|p| Point::new(p[0], p[1])).collect::<Vec<_>>());
+        assert_eq!(
+            c,
+            square(-5, 100_000, 2)
+                .iter()
+                .map(|p| Point::new(p[0], p[1]))
+                .collect::<Vec<_>>()
+        );
         f.contour(0, &mut c).unwrap();
         assert_eq!(c.len(), 12);
         assert_eq!(crate::geometry::shoelace_area(&c), 9.0);
         let e = f.mask(0).unwrap_err();
-        assert!(e.to_string().contains("dataset events/mask: the file stores no masks"), "{e}");
+        assert!(
+            e.to_string()
+                .contains("dataset events/mask: the file stores no masks"),
+            "{e}"
+        );
     }
 
     #[test]
@@ -721,7 +990,12 @@ mod tests {
         let e = f.contour(1, &mut c).unwrap_err();
         assert!(c.is_empty());
         let msg = e.to_string();
-        assert!(msg.contains("f.rtdc: dataset events/contour/1: expected N×2 integers, found shape [8, 2] f32"), "{msg}");
+        assert!(
+            msg.contains(
+                "f.rtdc: dataset events/contour/1: expected N×2 integers, found shape [8, 2] f32"
+            ),
+            "{msg}"
+        );
     }
 
     #[test]
@@ -730,12 +1004,24 @@ mod tests {
         let mut s = spec(3);
         s.event_count = Some(5);
         let e = RtdcFile::open(&write(&dir, "c.rtdc", &s)).unwrap_err();
-        assert!(matches!(e, IoError::Attribute { ref attribute, .. } if attribute == "experiment:event count"), "{e}");
-        assert!(e.to_string().contains("says 5 events, the event datasets hold 3"), "{e}");
+        assert!(
+            matches!(e, IoError::Attribute { ref attribute, .. } if attribute == "experiment:event count"),
+            "{e}"
+        );
+        assert!(
+            e.to_string()
+                .contains("says 5 events, the event datasets hold 3"),
+            "{e}"
+        );
         let mut s = spec(3);
         s.deform_len = 2;
         let e = RtdcFile::open(&write(&dir, "d.rtdc", &s)).unwrap_err();
-        assert!(e.to_string().contains("events/") && e.to_string().contains("has 3 events, but events/deform has 2"), "{e}");
+        assert!(
+            e.to_string().contains("events/")
+                && e.to_string()
+                    .contains("has 3 events, but events/deform has 2"),
+            "{e}"
+        );
         let mut s = spec(3);
         s.contours = Some(vec![square(0, 0, 3); 2]);
         let e = RtdcFile::open(&write(&dir, "e.rtdc", &s)).unwrap_err();
@@ -748,7 +1034,10 @@ mod tests {
         let mut f = RtdcFile::open(&write(&dir, "n.rtdc", &spec(2))).unwrap();
         assert_eq!(f.source(), ContourSource::None);
         let mut c = Vec::new();
-        assert!(matches!(f.contour(0, &mut c), Err(IoError::NoContours { .. })));
+        assert!(matches!(
+            f.contour(0, &mut c),
+            Err(IoError::NoContours { .. })
+        ));
     }
 
     #[test]
@@ -769,19 +1058,37 @@ mod tests {
         let mut s = spec(n);
         s.masks = Some((h, w, data.clone(), 3));
         let mut f = RtdcFile::open(&write(&dir, "m.rtdc", &s)).unwrap();
-        assert_eq!(f.source(), ContourSource::Masks { width: w, height: h });
+        assert_eq!(
+            f.source(),
+            ContourSource::Masks {
+                width: w,
+                height: h
+            }
+        );
         assert_eq!(f.mask.as_ref().unwrap().block, 3);
         let mut c = Vec::new();
         for k in [5, 1, 6, 2, 4, 3] {
-            assert_eq!(f.mask(k).unwrap(), &data[k * h * w..(k + 1) * h * w], "event {k}");
+            assert_eq!(
+                f.mask(k).unwrap(),
+                &data[k * h * w..(k + 1) * h * w],
+                "event {k}"
+            );
             f.contour(k, &mut c).unwrap();
             let side = (1 + k % 4) as f64;
-            assert_eq!(crate::geometry::shoelace_area(&c), (side - 1.0) * (side - 1.0), "event {k}");
+            assert_eq!(
+                crate::geometry::shoelace_area(&c),
+                (side - 1.0) * (side - 1.0),
+                "event {k}"
+            );
             let cached = f.mask.as_ref().unwrap();
             assert!(cached.first <= k && k < cached.first + cached.count && cached.count <= 3);
         }
         let e = f.contour(0, &mut c).unwrap_err();
-        assert!(e.to_string().contains("dataset events/mask[0]: mask is empty"), "{e}");
+        assert!(
+            e.to_string()
+                .contains("dataset events/mask[0]: mask is empty"),
+            "{e}"
+        );
     }
 
     #[test]

@@ -46,7 +46,10 @@ pub struct Table {
 impl Table {
     /// The values of column `name`, if present.
     pub fn column(&self, name: &str) -> Option<&[f64]> {
-        self.columns.iter().position(|c| c == name).map(|i| self.data[i].as_slice())
+        self.columns
+            .iter()
+            .position(|c| c == name)
+            .map(|i| self.data[i].as_slice())
     }
 
     /// Number of rows.
@@ -67,7 +70,8 @@ const SEPARATORS: [char; 3] = ['\t', ';', ','];
 
 fn is_name(s: &str) -> bool {
     let mut c = s.chars();
-    matches!(c.next(), Some(ch) if ch.is_ascii_alphabetic() || ch == '_') && c.all(|ch| ch.is_ascii_alphanumeric() || ch == '_')
+    matches!(c.next(), Some(ch) if ch.is_ascii_alphabetic() || ch == '_')
+        && c.all(|ch| ch.is_ascii_alphanumeric() || ch == '_')
 }
 
 fn split(line: &str, sep: char) -> Vec<&str> {
@@ -99,14 +103,27 @@ fn parse_number(s: &str) -> Option<f64> {
 /// `area_um` or `deform` is absent.
 pub fn read_table(path: &Path) -> Result<Table, IoError> {
     let p = path.to_path_buf();
-    let bytes = std::fs::read(path).map_err(|source| IoError::Os { path: p.clone(), source })?;
-    let text = String::from_utf8(bytes).map_err(|e| IoError::Table { path: p.clone(), line: 0, column: None, what: format!("not UTF-8 text ({e})") })?;
+    let bytes = std::fs::read(path).map_err(|source| IoError::Os {
+        path: p.clone(),
+        source,
+    })?;
+    let text = String::from_utf8(bytes).map_err(|e| IoError::Table {
+        path: p.clone(),
+        line: 0,
+        column: None,
+        what: format!("not UTF-8 text ({e})"),
+    })?;
     parse_table(&p, &text)
 }
 
 fn parse_table(p: &Path, text: &str) -> Result<Table, IoError> {
     let text = text.strip_prefix('\u{feff}').unwrap_or(text);
-    let terr = |line: usize, column: Option<&str>, what: String| IoError::Table { path: p.to_path_buf(), line, column: column.map(String::from), what };
+    let terr = |line: usize, column: Option<&str>, what: String| IoError::Table {
+        path: p.to_path_buf(),
+        line,
+        column: column.map(String::from),
+        what,
+    };
     let mut config = BTreeMap::new();
     let mut header: Option<(char, Vec<String>)> = None;
     let mut labels: Option<Vec<String>> = None;
@@ -150,25 +167,43 @@ fn parse_table(p: &Path, text: &str) -> Result<Table, IoError> {
             continue;
         }
         if fields.len() != names.len() {
-            return Err(terr(line_no, None, format!("{} fields, the header has {} ({})", fields.len(), names.len(), names.join(", "))));
+            return Err(terr(
+                line_no,
+                None,
+                format!(
+                    "{} fields, the header has {} ({})",
+                    fields.len(),
+                    names.len(),
+                    names.join(", ")
+                ),
+            ));
         }
         if data.is_empty() {
             data = vec![Vec::new(); names.len()];
         }
         for (j, f) in fields.iter().enumerate() {
-            let v = parse_number(f).ok_or_else(|| terr(line_no, Some(&names[j]), format!("{f:?} is not a number")))?;
+            let v = parse_number(f)
+                .ok_or_else(|| terr(line_no, Some(&names[j]), format!("{f:?} is not a number")))?;
             data[j].push(v);
         }
     }
     let Some((_, columns)) = header else {
-        return Err(terr(0, None, "no header line of feature names found".into()));
+        return Err(terr(
+            0,
+            None,
+            "no header line of feature names found".into(),
+        ));
     };
     if data.is_empty() {
         data = vec![Vec::new(); columns.len()];
     }
     for req in REQUIRED {
         if !columns.iter().any(|c| c == req) {
-            return Err(IoError::MissingColumn { path: p.to_path_buf(), column: req.into(), found: columns.join(", ") });
+            return Err(IoError::MissingColumn {
+                path: p.to_path_buf(),
+                column: req.into(),
+                found: columns.join(", "),
+            });
         }
     }
     let num = |key: &str| -> Result<Option<f64>, IoError> {
@@ -192,7 +227,14 @@ fn parse_table(p: &Path, text: &str) -> Result<Table, IoError> {
         frame_rate_hz: num("imaging:frame rate")?,
         sample: config.get("experiment:sample").cloned(),
     };
-    Ok(Table { path: p.to_path_buf(), columns, data, labels, config, meta })
+    Ok(Table {
+        path: p.to_path_buf(),
+        columns,
+        data,
+        labels,
+        config,
+        meta,
+    })
 }
 
 #[cfg(test)]
@@ -208,7 +250,8 @@ mod tests {
 
     /// Verbatim head (config shortened) and data of `dclab` 0.73.4's `export.tsv` of
     /// `calibration_beads.rtdc` with features area_ratio, area_um, deform.
-    const DCLAB_EXPORT: &str = "\u{feff}# dclab version: 0.73.4\n#\n# Original dataset configuration:\n\
+    const DCLAB_EXPORT: &str =
+        "\u{feff}# dclab version: 0.73.4\n#\n# Original dataset configuration:\n\
 # dc:experiment:sample = calibration_beads\n\
 # dc:imaging:pixel size = 0.3400000035762787\n\
 # dc:online_filter:area_ratio max = 1.0499999523162842\n\
@@ -244,7 +287,10 @@ mod tests {
         assert_eq!(t.meta.channel_width_um, Some(20.0));
         assert_eq!(t.meta.medium.as_deref(), Some("CellCarrierB"));
         assert_eq!(t.meta.sample.as_deref(), Some("calibration_beads"));
-        assert_eq!(t.config["setup:module composition"], "AcCellerator,FluorescenceModule");
+        assert_eq!(
+            t.config["setup:module composition"],
+            "AcCellerator,FluorescenceModule"
+        );
         assert!(t.column("area_msd").is_none());
     }
 
@@ -253,7 +299,10 @@ mod tests {
         let f = write(b"area_um,deform,pos_x\num^2,,um\n100.5,0.01,12\n\n200,0.02,-3.5\r\n");
         let t = read_table(f.path()).unwrap();
         assert_eq!(t.columns, ["area_um", "deform", "pos_x"]);
-        assert_eq!(t.data, vec![vec![100.5, 200.0], vec![0.01, 0.02], vec![12.0, -3.5]]);
+        assert_eq!(
+            t.data,
+            vec![vec![100.5, 200.0], vec![0.01, 0.02], vec![12.0, -3.5]]
+        );
         let f = write(b"# exported by hand\ndeform;area_um\n0.5;nan\n1e-3;7\n");
         let t = read_table(f.path()).unwrap();
         assert_eq!(t.column("deform").unwrap(), &[0.5, 1e-3]);
@@ -266,8 +315,14 @@ mod tests {
         let f = write(b"area_um\tpos_x\n1\t2\n");
         let e = read_table(f.path()).unwrap_err();
         let msg = e.to_string();
-        assert!(matches!(e, IoError::MissingColumn { ref column, .. } if column == "deform"), "{msg}");
-        assert!(msg.contains(&f.path().display().to_string()) && msg.contains("\"deform\""), "{msg}");
+        assert!(
+            matches!(e, IoError::MissingColumn { ref column, .. } if column == "deform"),
+            "{msg}"
+        );
+        assert!(
+            msg.contains(&f.path().display().to_string()) && msg.contains("\"deform\""),
+            "{msg}"
+        );
     }
 
     #[test]
@@ -275,24 +330,80 @@ mod tests {
         let f = write(b"# c\narea_um\tdeform\n1\t0.1\n2\tx0.2\n");
         let e = read_table(f.path()).unwrap_err();
         let msg = e.to_string();
-        assert!(matches!(e, IoError::Table { line: 4, column: Some(ref c), .. } if c == "deform"), "{msg}");
-        assert!(msg.contains("line 4") && msg.contains("\"deform\"") && msg.contains("x0.2"), "{msg}");
+        assert!(
+            matches!(e, IoError::Table { line: 4, column: Some(ref c), .. } if c == "deform"),
+            "{msg}"
+        );
+        assert!(
+            msg.contains("line 4") && msg.contains("\"deform\"") && msg.contains("x0.2"),
+            "{msg}"
+        );
         // A bad value in the first data row is not mistaken for a units line.
         let f = write(b"area_um\tdeform\n1\tbad\n");
-        assert!(matches!(read_table(f.path()).unwrap_err(), IoError::Table { line: 2, .. }));
+        assert!(matches!(
+            read_table(f.path()).unwrap_err(),
+            IoError::Table { line: 2, .. }
+        ));
     }
 
     #[test]
     fn wrong_field_count_and_no_header() {
         let f = write(b"area_um\tdeform\n1\t2\t3\n");
         let e = read_table(f.path()).unwrap_err();
-        assert!(matches!(e, IoError::Table { line: 2, column: None, .. }), "{e}");
+        assert!(
+            matches!(
+                e,
+                IoError::Table {
+                    line: 2,
+                    column: None,
+                    ..
+                }
+            ),
+            "{e}"
+        );
         let f = write(b"1\t2\n");
-        assert!(matches!(read_table(f.path()).unwrap_err(), IoError::Table { line: 1, .. }));
+        assert!(matches!(
+            read_table(f.path()).unwrap_err(),
+            IoError::Table { line: 1, .. }
+        ));
         let f = write(b"# only comments\n");
-        assert!(matches!(read_table(f.path()).unwrap_err(), IoError::Table { .. }));
+        assert!(matches!(
+            read_table(f.path()).unwrap_err(),
+            IoError::Table { .. }
+        ));
         let e = read_table(Path::new("/nonexistent/x.tsv")).unwrap_err();
         assert!(matches!(e, IoError::Os { .. }) && e.to_string().contains("/nonexistent/x.tsv"));
+    }
+
+    proptest::proptest! {
+        /// Any table written with any of the separators, with or without a comment
+        /// header and a units line, reads back exactly (Rust's float formatting
+        /// round-trips).
+        #[test]
+        fn round_trip(
+            rows in proptest::collection::vec(proptest::collection::vec(-1e6f64..1e6, 3), 0..20),
+            sep in 0usize..3, commented in proptest::bool::ANY, units in proptest::bool::ANY,
+        ) {
+            let sep = SEPARATORS[sep];
+            let names = ["deform", "area_um", "pos_x"];
+            let mut text = String::from("# written by a test\n");
+            if commented { text.push_str("# "); }
+            text.push_str(&names.join(&sep.to_string()));
+            text.push('\n');
+            if units { text.push_str(&["", "um^2", "um"].join(&sep.to_string())); text.push('\n'); }
+            for r in &rows {
+                let f: Vec<String> = r.iter().map(|v| format!("{v:?}")).collect();
+                text.push_str(&f.join(&sep.to_string()));
+                text.push('\n');
+            }
+            let t = parse_table(Path::new("mem.tsv"), &text).unwrap();
+            proptest::prop_assert_eq!(&t.columns, &names);
+            for (j, _) in names.iter().enumerate() {
+                let col: Vec<f64> = rows.iter().map(|r| r[j]).collect();
+                proptest::prop_assert_eq!(&t.data[j], &col);
+            }
+            proptest::prop_assert_eq!(t.labels.is_some(), units);
+        }
     }
 
     #[test]
