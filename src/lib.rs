@@ -6,6 +6,7 @@
 
 pub mod features;
 pub mod geometry;
+pub mod io;
 pub mod measurement;
 pub mod physics;
 pub mod rng;

@@ -1,0 +1,1 @@
+pub mod rtdc_write;
