@@ -18,7 +18,10 @@ Checks (exit status 1 and a line "FAIL: ..." for every failed one, 0 when all pa
    (1 - 2 sqrt(pi A_hull)/P_hull), `area_ratio`, `size_x`, `size_y`; and dclab's own
    ancillary `volume` (computed from the contour) is finite and positive.
 5. With masks: dclab's own contour tracer (`dclab.features.contour.get_contour`) finds
-   the same boundary pixels in each mask as the stored contour.
+   the same boundary pixels in each mask as the stored contour (for a mask cut by the
+   ROI edge, where skimage leaves the contour open, a subset of them; for 1-2 pixel or
+   line masks dclab finds none, which is accepted when the stored contour is
+   degenerate too).
 Events whose contour has fewer than 3 distinct or only collinear points are skipped in
 4 (their stored features are NaN, which is checked).
 """
@@ -113,6 +116,7 @@ def main():
             px = ds.config["imaging"]["pixel size"]
             worst = {}
             skipped = 0
+            regular = []
             for i in range(n):
                 c_dclab = np.asarray(ds["contour"][i])
                 c_h5 = h5[f"events/contour/{i}"][:]
@@ -126,6 +130,8 @@ def main():
                         fail(f"event {i}: degenerate contour but a finite stored deform")
                     continue
                 a_cvx, p_cvx, a_msd = hf
+                if len(c_h5) >= 4:
+                    regular.append(i)
                 want = {
                     "area_cvx": a_cvx,
                     "area_msd": a_msd,
@@ -143,37 +149,52 @@ def main():
                             fail(f"event {i}: stored {feat} = {ds[feat][i]!r}, recomputed {w!r}")
             print(f"recomputed features on {n - skipped} events ({skipped} degenerate skipped); "
                   "max abs difference:", {k: f"{v:.2e}" for k, v in worst.items()})
-            if n - skipped > 0 and "pos_x" in ds.features_innate:
-                vol = np.asarray(ds["volume"])
+            if regular and "pos_x" in ds.features_innate:
+                # dclab's own volume (rotation of the contour about the flow axis), per
+                # regular event: dclab's vectorised ancillary fails on 1-point contours.
+                from dclab.features.volume import get_volume
+                vol = np.array([get_volume(np.asarray(ds["contour"][i]), ds["pos_x"][i],
+                                           ds["pos_y"][i], px) for i in regular])
                 ok = np.isfinite(vol) & (vol > 0)
-                print(f"dclab volume (ancillary, from contours): median {np.nanmedian(vol):.1f} um^3, "
-                      f"{int(ok.sum())} of {n} finite and positive")
-                if ok.sum() < n - skipped:
+                print(f"dclab volume (from contours): median {np.nanmedian(vol):.1f} um^3, "
+                      f"{int(ok.sum())} of {len(regular)} regular events finite and positive")
+                if ok.sum() < len(regular):
                     fail(f"dclab's volume is finite and positive for only {int(ok.sum())} of "
-                         f"{n - skipped} regular events")
+                         f"{len(regular)} regular events (contour orientation?)")
 
         if "mask" in ds.features_innate:
-            from dclab.features.contour import get_contour
+            from dclab.features.contour import get_contour, NoValidContourFoundError
             bad = 0
             checked = 0
+            border = 0
             for i in range(n):
                 m = np.asarray(ds["mask"][i])
                 if not m.any():
                     continue
                 try:
                     cc = get_contour(m)
-                except Exception as e:  # noqa: BLE001
-                    fail(f"event {i}: dclab cannot trace the mask: {e}")
+                except (Exception, NoValidContourFoundError) as e:  # noqa: BLE001
+                    if hull_features(h5[f"events/contour/{i}"][:]) is None:
+                        # 1-2 pixels or a line: dclab's tracer finds no contour either
+                        print(f"event {i}: degenerate mask, dclab: {e}")
+                    else:
+                        fail(f"event {i}: dclab cannot trace the mask: {e}")
                     continue
                 checked += 1
                 a = {tuple(p) for p in np.asarray(cc).reshape(-1, 2)}
                 b = {tuple(p) for p in h5[f"events/contour/{i}"][:]}
-                if a != b:
+                touches = m[0, :].any() or m[-1, :].any() or m[:, 0].any() or m[:, -1].any()
+                if touches and a <= b:
+                    # skimage (dclab's tracer) leaves a blob cut by the ROI edge open; the
+                    # stored contour also runs along the edge: dclab's points are a subset.
+                    border += 1
+                elif a != b:
                     bad += 1
                     if bad <= 5:
                         fail(f"event {i}: dclab's mask contour ({len(a)} px) differs from the "
                              f"stored one ({len(b)} px): {len(a ^ b)} differing")
-            print(f"masks: dclab's tracer agrees with the stored contour on {checked - bad} of {checked}")
+            print(f"masks: dclab's tracer agrees with the stored contour on {checked - bad} of {checked}"
+                  f" ({border} cut by the ROI edge: dclab's open contour is a subset of the stored one)")
             if bad > 5:
                 fail(f"{bad} masks disagree in total")
 

@@ -10,4 +10,5 @@ pub mod io;
 pub mod measurement;
 pub mod physics;
 pub mod rng;
+pub mod simulate;
 pub mod trace;
