@@ -1022,6 +1022,35 @@ mod tests {
         assert_eq!(f.attr_string("setup:medium").unwrap(), "CellCarrierB");
     }
 
+    /// Branch io's reader (`RtdcFile`) reads a written scene back: the same contours,
+    /// metadata, masks, features and ground truth.
+    #[test]
+    fn rtdc_reader_reads_written_file_back() {
+        use crate::io::RtdcFile;
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("dopc.rtdc");
+        let s = simulate(Scene::Dopc, 120, 14);
+        assert_eq!(write_with_masks(&s, &p).unwrap(), 120);
+        let mut f = RtdcFile::open(&p).unwrap();
+        assert_eq!(f.len(), 120);
+        assert_eq!(f.meta(), &s.meta);
+        let area = f.feature("area_um").unwrap().unwrap();
+        let class = f.feature("userdef1").unwrap().unwrap();
+        let kind = f.feature("userdef4").unwrap().unwrap();
+        let mut fx = FeatureExtractor::new();
+        let (mut c, mut frame) = (Vec::new(), Vec::new());
+        for (i, e) in s.events.iter().enumerate() {
+            f.contour(i, &mut c).unwrap();
+            assert_eq!(c, e.contour, "contour {i}");
+            e.mask.paint(&mut frame);
+            let m = f.mask(i).unwrap();
+            assert!(m.iter().zip(&frame).all(|(&a, &b)| (a != 0) == (b != 0)), "mask {i}");
+            assert_eq!(area[i], s.features(&mut fx, i).area_um);
+            assert_eq!(class[i], e.true_class as f64);
+            assert_eq!(kind[i], e.kind.code() as f64);
+        }
+    }
+
     /// dclab opens written scenes (with masks) and agrees with them; skipped with a
     /// printed reason when /tmp/venv has no dclab.
     #[test]
