@@ -27,9 +27,18 @@
 //!    inside the ellipse; pixels outside the 250 × 80 ROI are dropped.
 //! 7. Trace the 8-connected outer boundary; features by [`FeatureExtractor`].
 //!
-//! Measured on 400 such ellipses (test `pixelation_statistics`): after the correction
-//! of SCIENCE §3, median(D_corr − D_true) and its scatter are as SCIENCE §8 says
-//! (numbers in the test and in the report of the commit that added this module).
+//! Measured on 2000 such ellipses (A 70–210 µm², D 0–0.03; test
+//! `pixelation_statistics`): uncorrected D is too high by 4.6e-3 in the median; after
+//! the correction of SCIENCE §3 the median of D_corr − D_true is −0.9e-4 (−0.8 … −1.3e-4
+//! over seeds and D ranges, so at SCIENCE's "below 1e-4" bound) and its scatter 1.1e-3
+//! (sd and IQR/1.349). The direct law on corrected features recovers the true K of
+//! DOPC vesicles to 0.95 in the median (test `direct_law_recovers_k_for_dopc`); for
+//! `smchol` (Q 0.08) 10.1 % of the vesicles have a corrected D ≤ 0 (SCIENCE: about
+//! 8 %), 13.6 % at Q 0.04.
+//!
+//! Contours come out in Shape-In's orientation (the tracer's; negative shoelace sign
+//! in x, y), which dclab's `volume` assumes: it is positive for every regular event of
+//! the written files (scripts/check_dclab.py).
 //!
 //! ## Outliers (true class 0, true K and true D NaN)
 //! * **Doublet**: two vesicles of the scene (each A in [40, 120] µm², own K and D)
@@ -268,8 +277,9 @@ impl MaskCrop {
     }
 }
 
-/// One synthetic event with its ground truth.
-#[derive(Debug, Clone, PartialEq)]
+/// One synthetic event with its ground truth. (No `PartialEq`: the NaN truth of
+/// outliers would make an event unequal to itself.)
+#[derive(Debug, Clone)]
 pub struct SimEvent {
     /// Traced contour (Shape-In order), ROI pixel coordinates.
     pub contour: Vec<Point>,
@@ -289,7 +299,7 @@ pub struct SimEvent {
 }
 
 /// A synthetic measurement.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone)]
 pub struct SimMeasurement {
     pub scene: Scene,
     pub seed: u64,
@@ -824,6 +834,19 @@ mod tests {
         assert_eq!(count(&m, |e| e.true_class == 1), 960);
         assert_eq!(count(&m, |e| e.true_class == 2), 960);
         assert_eq!(m.params.flow_rate_ul_s, 0.08);
+
+        let d = simulate(Scene::Drift, 1000, 4);
+        assert_eq!(count(&d, |e| e.kind == SimKind::Doublet), 20);
+        assert_eq!(count(&d, |e| e.kind == SimKind::Jagged), 20);
+        assert_eq!(count(&d, |e| e.kind == SimKind::MissedEdge), 10);
+        assert_eq!(count(&d, |e| e.true_class == 1), 950);
+        let x = simulate(Scene::Extremes, 100, 4);
+        for kind in [SimKind::Tiny, SimKind::Huge, SimKind::VeryStiff, SimKind::Degenerate, SimKind::BorderTouching] {
+            assert_eq!(count(&x, |e| e.kind == kind), 20, "{kind:?}");
+        }
+        assert_eq!(count(&x, |e| e.true_class == 0), 40);
+        assert_eq!(count(&x, |e| e.true_class == 1), 40);
+        assert_eq!(count(&x, |e| e.true_class == 2), 20);
 
         let sc = simulate(Scene::SmChol, 500, 3);
         assert_eq!(count(&sc, |e| e.true_class == 2), 480);

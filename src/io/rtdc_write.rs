@@ -8,7 +8,7 @@
 //! | object | layout |
 //! |---|---|
 //! | root attributes `section:key` | scalar strings (variable-length UTF-8), `int64`, `float64`; every name has exactly one `:` (dclab splits on it) |
-//! | `events/contour/<i>` | `N × 2` `int32`, columns (x, y) in pixels, one dataset per event, `i` from 0 |
+//! | `events/contour/<i>` | `N × 2` `int32`, columns (x, y) in pixels, one dataset per event, `i` from 0; in Shape-In's orientation (negative shoelace sign in x, y, as [`crate::trace`] gives): dclab's `volume` comes out negative for the reverse order |
 //! | `events/<feature>` | 1-D `float64`: `area_um`, `deform`, `area_msd`, `area_cvx`, `area_ratio`, `pos_x`, `pos_y`, `size_x`, `size_y`, `index` (1-based, as the checker demands), `frame`, `time` (s) |
 //! | `events/userdef<k>` | 1-D `float64`, per-event extra values (ground truth of synthetic files) |
 //! | `events/mask` | optional `N × H × W` `uint8` 0/255 with fixed-length ASCII attributes `CLASS = IMAGE`, `IMAGE_SUBCLASS = IMAGE_GRAYSCALE`, `IMAGE_VERSION = 1.2` |
@@ -30,8 +30,10 @@
 //! in memory), each contour is its own dataset. [`RtdcWriter::finish`] writes the
 //! event count (`experiment:event count`), flushes the chunk buffers and closes the
 //! file. A writer dropped or crashed before `finish` leaves a file without event count
-//! whose HDF5 index structures may be incomplete: it is not guaranteed to open.
-//! Crash-safe recording (periodic consistent flushes) is future work.
+//! whose HDF5 index structures may be incomplete: it is not guaranteed to open
+//! (rust-hdf5's `H5File::flush` hands bytes to the OS but leaves object headers and the
+//! superblock to `close`). Crash-safe recording needs rust-hdf5's SWMR writer
+//! (`swmr::SwmrFileWriter`) or a rotation into closed segment files: future work.
 
 use crate::features::Features;
 use crate::geometry::Point;
