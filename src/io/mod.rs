@@ -13,6 +13,7 @@
 //! [`IoError::Hdf5`].
 
 pub mod rtdc;
+pub mod rtdc_write;
 pub mod tsv;
 
 pub use rtdc::{AttrValue, ContourSource, RtdcFile};
