@@ -1,0 +1,299 @@
+//! Gaussian mixtures on x = ln K (K in N/m), the population model of the paper's
+//! "combined fitting" (SCIENCE §6).
+//!
+//! Why this module exists: the direct law gives one ln K per event; the events of a
+//! measurement are a mix of vesicle populations plus outliers (doublets, bad contours:
+//! too high D, hence too low K). A 1-D Gaussian mixture on ln K separates them; each
+//! event is hard-assigned to its most probable component, and the component with the
+//! lowest mean is the outlier class. [`batch`] fits the mixture offline (EM, several
+//! initialisations, BIC for the number of components); [`online`] keeps it up to date
+//! in the live service without allocating per event.
+//!
+//! A [`Gmm`] built by [`Gmm::new`] or by a batch fit has its components **sorted by
+//! mean** (index 0 = lowest mean = outlier class). A snapshot of an online model
+//! ([`online::OnlineGmm::model`]) keeps the online labels instead
+//! ([`Gmm::new_labelled`]), so that a component's index is its identity over time.
+//!
+//! Density of component j (x in ln(N/m), domain all reals):
+//! `ln N(x; μⱼ, σⱼ) = −½·ln(2π) − ln σⱼ − ½·((x − μⱼ)/σⱼ)²`, and of the mixture
+//! `ln p(x) = logsumexp_j (ln wⱼ + ln N(x; μⱼ, σⱼ))`.
+
+pub mod batch;
+
+pub use batch::{fit, Components, FitOptions, FitResult};
+
+/// Largest number of components of any mixture here: evaluation, batch EM and the
+/// online model use fixed arrays of this size (no allocation per event).
+pub const MAX_COMPONENTS: usize = 8;
+
+/// ½·ln(2π).
+pub(crate) const HALF_LN_2PI: f64 = 0.918_938_533_204_672_8;
+
+/// Errors of the mixture code. Every constructor validates its input and returns one
+/// of these rather than producing NaN later.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum MixtureError {
+    #[error("no events to fit a mixture to")]
+    Empty,
+    #[error("value at index {index} is not finite ({value})")]
+    NonFinite { index: usize, value: f64 },
+    #[error("a mixture needs at least one component (got {0})")]
+    NoComponents(usize),
+    #[error("{0} components requested; at most {max} are supported", max = MAX_COMPONENTS)]
+    TooManyComponents(usize),
+    #[error("option {name} = {value} is invalid: {why}")]
+    InvalidOption { name: &'static str, value: f64, why: &'static str },
+    #[error("invalid mixture model: {0}")]
+    InvalidModel(&'static str),
+}
+
+/// A 1-D Gaussian mixture: weights wⱼ (sum 1, each > 0), means μⱼ and standard
+/// deviations σⱼ > 0, in the units of x (ln(N/m) here).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Gmm {
+    weights: Vec<f64>,
+    means: Vec<f64>,
+    sds: Vec<f64>,
+}
+
+impl Gmm {
+    /// A mixture with its components sorted by mean (ties keep their given order).
+    /// Weights are normalised to sum 1.
+    ///
+    /// # Errors
+    /// [`MixtureError::NoComponents`] for no components,
+    /// [`MixtureError::TooManyComponents`] for more than [`MAX_COMPONENTS`] (= 8; keeps
+    /// every evaluation allocation-free); [`MixtureError::InvalidModel`]
+    /// when the lengths differ, a weight is not finite and > 0, a mean is not finite or
+    /// an sd is not finite and > 0.
+    pub fn new(weights: Vec<f64>, means: Vec<f64>, sds: Vec<f64>) -> Result<Gmm, MixtureError> {
+        let g = Gmm::new_labelled(weights, means, sds)?;
+        let mut idx: Vec<usize> = (0..g.means.len()).collect();
+        idx.sort_by(|&a, &b| g.means[a].total_cmp(&g.means[b]));
+        Ok(Gmm {
+            weights: idx.iter().map(|&i| g.weights[i]).collect(),
+            means: idx.iter().map(|&i| g.means[i]).collect(),
+            sds: idx.iter().map(|&i| g.sds[i]).collect(),
+        })
+    }
+
+    /// Like [`Gmm::new`] but keeps the given component order (labels), not sorted by
+    /// mean. Used for snapshots of an online model whose labels must not change.
+    ///
+    /// # Errors
+    /// As [`Gmm::new`].
+    pub fn new_labelled(weights: Vec<f64>, means: Vec<f64>, sds: Vec<f64>) -> Result<Gmm, MixtureError> {
+        let k = weights.len();
+        if k == 0 {
+            return Err(MixtureError::NoComponents(0));
+        }
+        if k > MAX_COMPONENTS {
+            return Err(MixtureError::TooManyComponents(k));
+        }
+        if means.len() != k || sds.len() != k {
+            return Err(MixtureError::InvalidModel("weights, means and sds differ in length"));
+        }
+        if weights.iter().any(|w| !(w.is_finite() && *w > 0.0)) {
+            return Err(MixtureError::InvalidModel("weights must be finite and > 0"));
+        }
+        if means.iter().any(|m| !m.is_finite()) {
+            return Err(MixtureError::InvalidModel("means must be finite"));
+        }
+        if sds.iter().any(|s| !(s.is_finite() && *s > 0.0)) {
+            return Err(MixtureError::InvalidModel("sds must be finite and > 0"));
+        }
+        let total: f64 = weights.iter().sum();
+        if !(total.is_finite() && total > 0.0) {
+            return Err(MixtureError::InvalidModel("weights must have a finite positive sum"));
+        }
+        Ok(Gmm { weights: weights.iter().map(|w| w / total).collect(), means, sds })
+    }
+
+    pub fn n_components(&self) -> usize {
+        self.weights.len()
+    }
+    pub fn weights(&self) -> &[f64] {
+        &self.weights
+    }
+    pub fn means(&self) -> &[f64] {
+        &self.means
+    }
+    pub fn sds(&self) -> &[f64] {
+        &self.sds
+    }
+
+    /// Writes `ln wⱼ + ln N(x; μⱼ, σⱼ)` into `out[..k]` and returns their maximum.
+    ///
+    /// Far tails: x is first clamped to `[min μ − R, max μ + R]` with
+    /// `R = 1e100·min σ`; there every component's density is below e^(−1e199) already,
+    /// the ordering of the components (the widest one wins far out) is kept, and z²
+    /// cannot overflow. So the result is finite for every finite x (also ±1e300).
+    fn log_terms(&self, x: f64, out: &mut [f64]) -> f64 {
+        log_terms(&self.weights, &self.means, &self.sds, x, out)
+    }
+
+    /// ln p(x), the mixture's log-density at x (x in the units of the means). Finite
+    /// for every finite x: beyond `R = 1e100·min σ` outside the means x is clamped, so
+    /// far out the value (below about −1e199) is a finite stand-in for "−∞".
+    pub fn log_pdf(&self, x: f64) -> f64 {
+        let mut t = [0.0; MAX_COMPONENTS];
+        let k = self.n_components();
+        let m = self.log_terms(x, &mut t[..k]);
+        m + t[..k].iter().map(|v| (v - m).exp()).sum::<f64>().ln()
+    }
+
+    /// Posterior probabilities P(j | x) into `out[..k]` (log-sum-exp, no allocation);
+    /// returns the most probable component (lowest index on ties). They sum to 1 within
+    /// rounding and are finite for every finite x.
+    ///
+    /// # Panics
+    /// When `out.len() < self.n_components()`.
+    pub fn posteriors(&self, x: f64, out: &mut [f64]) -> usize {
+        let k = self.n_components();
+        assert!(out.len() >= k, "posteriors: buffer of {} for {} components", out.len(), k);
+        let out = &mut out[..k];
+        let m = self.log_terms(x, out);
+        normalise_log(out, m)
+    }
+
+    /// Mean log-likelihood per event, `(1/n)·Σᵢ ln p(xᵢ)`; `None` for an empty slice.
+    pub fn mean_log_likelihood(&self, x: &[f64]) -> Option<f64> {
+        if x.is_empty() {
+            return None;
+        }
+        Some(x.iter().map(|&v| self.log_pdf(v)).sum::<f64>() / x.len() as f64)
+    }
+
+    /// Number of free parameters of a 1-D k-component mixture: k means, k variances,
+    /// k − 1 weights, `p = 3k − 1`.
+    pub fn n_parameters(&self) -> usize {
+        3 * self.n_components() - 1
+    }
+
+    /// Bayesian information criterion on the events `x` (lower is better), as in
+    /// scikit-learn: `BIC = −2·Σᵢ ln p(xᵢ) + p·ln n`, p = 3k − 1. `+∞` for an empty
+    /// slice (no evidence).
+    pub fn bic(&self, x: &[f64]) -> f64 {
+        match self.mean_log_likelihood(x) {
+            Some(ll) => bic_from(ll, x.len(), self.n_components()),
+            None => f64::INFINITY,
+        }
+    }
+}
+
+/// BIC from a mean log-likelihood: `−2·n·ll + (3k − 1)·ln n`.
+pub(crate) fn bic_from(mean_ll: f64, n: usize, k: usize) -> f64 {
+    -2.0 * n as f64 * mean_ll + (3 * k - 1) as f64 * (n as f64).ln()
+}
+
+/// Shared by [`Gmm`] and the online model (which stores fixed arrays).
+pub(crate) fn log_terms(weights: &[f64], means: &[f64], sds: &[f64], x: f64, out: &mut [f64]) -> f64 {
+    let k = out.len();
+    let (mut lo, mut hi, mut smin) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY);
+    for j in 0..k {
+        lo = lo.min(means[j]);
+        hi = hi.max(means[j]);
+        smin = smin.min(sds[j]);
+    }
+    let r = 1e100 * smin;
+    let xc = x.clamp(lo - r, hi + r);
+    let mut best = f64::NEG_INFINITY;
+    for j in 0..k {
+        let z = (xc - means[j]) / sds[j];
+        let t = weights[j].ln() - sds[j].ln() - HALF_LN_2PI - 0.5 * (z * z).min(f64::MAX);
+        out[j] = t;
+        if t > best {
+            best = t;
+        }
+    }
+    best
+}
+
+/// Turns log terms with maximum `m` into probabilities in place; returns the argmax.
+pub(crate) fn normalise_log(out: &mut [f64], m: f64) -> usize {
+    let mut sum = 0.0;
+    let mut arg = 0;
+    let mut best = f64::NEG_INFINITY;
+    for (j, v) in out.iter_mut().enumerate() {
+        if *v > best {
+            best = *v;
+            arg = j;
+        }
+        *v = (*v - m).exp();
+        sum += *v;
+    }
+    // sum ≥ 1 (the maximum contributes exp(0) = 1), so this never divides by zero.
+    for v in out.iter_mut() {
+        *v /= sum;
+    }
+    arg
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn two() -> Gmm {
+        Gmm::new(vec![0.3, 0.7], vec![1.0, -1.0], vec![0.5, 2.0]).unwrap()
+    }
+
+    #[test]
+    fn sorted_and_normalised() {
+        let g = Gmm::new(vec![3.0, 7.0], vec![1.0, -1.0], vec![0.5, 2.0]).unwrap();
+        assert_eq!(g.means(), &[-1.0, 1.0]);
+        assert_eq!(g.sds(), &[2.0, 0.5]);
+        assert!((g.weights()[0] - 0.7).abs() < 1e-15 && (g.weights()[1] - 0.3).abs() < 1e-15);
+        let l = Gmm::new_labelled(vec![3.0, 7.0], vec![1.0, -1.0], vec![0.5, 2.0]).unwrap();
+        assert_eq!(l.means(), &[1.0, -1.0]);
+    }
+
+    #[test]
+    fn rejects_bad_models() {
+        assert_eq!(Gmm::new(vec![], vec![], vec![]), Err(MixtureError::NoComponents(0)));
+        assert!(Gmm::new(vec![1.0], vec![0.0, 1.0], vec![1.0]).is_err());
+        assert!(Gmm::new(vec![0.0, 1.0], vec![0.0, 1.0], vec![1.0, 1.0]).is_err());
+        assert!(Gmm::new(vec![1.0], vec![f64::NAN], vec![1.0]).is_err());
+        assert!(Gmm::new(vec![1.0], vec![0.0], vec![0.0]).is_err());
+        assert!(Gmm::new(vec![1.0], vec![0.0], vec![f64::INFINITY]).is_err());
+    }
+
+    /// Closed form: log_pdf of a two-component mixture evaluated by hand.
+    #[test]
+    fn log_pdf_closed_form() {
+        let g = two();
+        for x in [-3.0, 0.0, 0.7, 4.0] {
+            let n = |m: f64, s: f64| (-(x - m) * (x - m) / (2.0 * s * s)).exp() / (s * (2.0 * std::f64::consts::PI).sqrt());
+            let p = 0.7 * n(-1.0, 2.0) + 0.3 * n(1.0, 0.5);
+            assert!((g.log_pdf(x) - p.ln()).abs() < 1e-12, "x = {x}");
+            let mut post = [0.0; 2];
+            let arg = g.posteriors(x, &mut post);
+            assert!((post[0] - 0.7 * n(-1.0, 2.0) / p).abs() < 1e-12);
+            assert_eq!(arg, if post[0] >= post[1] { 0 } else { 1 });
+        }
+    }
+
+    /// Far tails: finite, sum to 1, and the widest component wins.
+    #[test]
+    fn far_tails_are_finite() {
+        let g = two();
+        for x in [1e300, -1e300, f64::MAX, -f64::MAX, 1e20] {
+            let mut post = [0.0; 2];
+            let arg = g.posteriors(x, &mut post);
+            assert!(post.iter().all(|p| p.is_finite()));
+            assert!((post.iter().sum::<f64>() - 1.0).abs() < 1e-12);
+            assert_eq!(arg, 0, "x = {x}: the sd-2 component dominates far out");
+            assert!(g.log_pdf(x).is_finite() && g.log_pdf(x) < -1e30);
+        }
+    }
+
+    /// BIC = −2·Σ ln p + (3k − 1)·ln n by hand.
+    #[test]
+    fn bic_by_hand() {
+        let g = two();
+        let x = [0.1, -0.5, 2.0];
+        let s: f64 = x.iter().map(|&v| g.log_pdf(v)).sum();
+        assert!((g.bic(&x) - (-2.0 * s + 5.0 * 3f64.ln())).abs() < 1e-12);
+        assert_eq!(g.bic(&[]), f64::INFINITY);
+    }
+}
