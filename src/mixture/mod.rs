@@ -19,8 +19,10 @@
 //! `ln p(x) = logsumexp_j (ln wⱼ + ln N(x; μⱼ, σⱼ))`.
 
 pub mod batch;
+pub mod online;
 
 pub use batch::{fit, Components, FitOptions, FitResult};
+pub use online::{OnlineGmm, OnlineParams};
 
 /// Largest number of components of any mixture here: evaluation, batch EM and the
 /// online model use fixed arrays of this size (no allocation per event).
