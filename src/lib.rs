@@ -10,3 +10,4 @@ pub mod measurement;
 pub mod physics;
 pub mod rng;
 pub mod mixture;
+pub mod population;
