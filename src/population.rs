@@ -694,12 +694,17 @@ mod tests {
 
     proptest! {
         #![proptest_config(ProptestConfig::with_cases(128))]
-        /// Streaming == batch (φ = 1), and with forgetting == batch with weights wᵢ·φ^(n−i).
+        /// Streaming == batch (φ = 1), and with forgetting == batch with weights wᵢ·φ^(n−i);
+        /// slope, intercept and slope_se within 1e-9 relative. `signal` adds a DOPC-like
+        /// slope (r² near 1 for small scatter) to stress SS_res = S_DD − S_AD²/S_AA.
         #[test]
         fn streaming_equals_batch(
-            pts in prop::collection::vec((40.0f64..250.0, -0.01f64..0.08, 0.1f64..5.0), 3..200),
+            raw in prop::collection::vec((40.0f64..250.0, -0.01f64..0.08, 0.1f64..5.0), 3..200),
             phi in prop::sample::select(vec![1.0, 0.999, 0.99, 0.9]),
+            signal in prop::sample::select(vec![0.0, 1.2e-4]),
+            scatter in prop::sample::select(vec![1.0, 0.01]),
         ) {
+            let pts: Vec<(f64, f64, f64)> = raw.iter().map(|&(a, d, w)| (a, signal * a + scatter * d, w)).collect();
             let n = pts.len();
             let mut s = RunningLineFit::new(phi).unwrap();
             for &(a, d, w) in &pts { s.update(a, d, w); }
@@ -713,7 +718,7 @@ mod tests {
             prop_assert!((f.intercept - b.intercept).abs() <= 1e-9 * b.intercept.abs().max(b.slope.abs() * 250.0).max(1e-12));
             prop_assert!(rel(f.weight_sum, b.weight_sum));
             match (f.slope_se, b.slope_se) {
-                (Some(x), Some(y)) => prop_assert!((x - y).abs() <= 1e-6 * y.max(1e-12)),
+                (Some(x), Some(y)) => prop_assert!((x - y).abs() <= 1e-9 * y.max(1e-12), "se {} vs {}", x, y),
                 (None, None) => {}
                 other => prop_assert!(false, "se {:?}", other),
             }
