@@ -10,5 +10,7 @@ pub mod io;
 pub mod measurement;
 pub mod physics;
 pub mod rng;
+pub mod mixture;
+pub mod population;
 pub mod simulate;
 pub mod trace;
