@@ -1,0 +1,244 @@
+use super::*;
+
+fn sample_event() -> ContourEvent {
+    let mut e = ContourEvent::new(7, 42, 1_000_000_123, 99);
+    let pts: Vec<(u16, u16)> = (0..300u16).map(|i| (i, 1000 - i)).collect();
+    e.set_points(&pts).unwrap();
+    e
+}
+
+#[test]
+fn event_bytes_round_trip() {
+    let e = sample_event();
+    let bytes = e.as_bytes();
+    assert_eq!(bytes.len(), 16_424);
+    let back = ContourEvent::from_bytes(bytes).unwrap();
+    assert_eq!(back, e);
+    assert_eq!(back.points().len(), 300);
+    assert_eq!(back.points()[299], PointU16 { x: 299, y: 701 });
+}
+
+#[test]
+fn from_bytes_accepts_unaligned_input() {
+    let d = SortDecision::new(&sample_event(), Verdict::Sort, ReasonCode::SORT);
+    let mut buf = vec![0u8; size_of::<SortDecision>() + 1];
+    buf[1..].copy_from_slice(d.as_bytes());
+    assert_eq!(SortDecision::from_bytes(&buf[1..]).unwrap(), d);
+}
+
+#[test]
+fn layout_is_little_endian_at_documented_offsets() {
+    let e = sample_event();
+    let b = e.as_bytes();
+    assert_eq!(u16::from_le_bytes([b[0], b[1]]), PROTO_VERSION);
+    assert_eq!(u32::from_le_bytes(b[4..8].try_into().unwrap()), 7);
+    assert_eq!(u64::from_le_bytes(b[8..16].try_into().unwrap()), 42);
+    assert_eq!(u32::from_le_bytes(b[32..36].try_into().unwrap()), 300);
+    // point 1 = (1, 999) at 40 + 4
+    assert_eq!(u16::from_le_bytes([b[44], b[45]]), 1);
+    assert_eq!(u16::from_le_bytes([b[46], b[47]]), 999);
+}
+
+#[test]
+fn wrong_length_is_refused() {
+    let e = sample_event();
+    let b = e.as_bytes();
+    assert_eq!(
+        ContourEvent::from_bytes(&b[..b.len() - 1]),
+        Err(WireError::Length { type_name: ContourEvent::TYPE_NAME, expected: 16_424, got: 16_423 })
+    );
+    assert!(matches!(MeasurementInfo::from_bytes(&[]), Err(WireError::Length { got: 0, .. })));
+    let mut long = b.to_vec();
+    long.push(0);
+    assert!(matches!(ContourEvent::from_bytes(&long), Err(WireError::Length { .. })));
+}
+
+#[test]
+fn wrong_version_is_refused() {
+    let mut d = SortDecision::new(&sample_event(), Verdict::NoSort, ReasonCode::NOT_TARGET);
+    d.version = 2;
+    assert_eq!(
+        SortDecision::from_bytes(d.as_bytes()),
+        Err(WireError::Version { type_name: SortDecision::TYPE_NAME, got: 2 })
+    );
+    let mut m = MeasurementInfo::new(1, 0.34, 0.04, 20.0);
+    m.version = 0;
+    assert!(matches!(MeasurementInfo::from_bytes(m.as_bytes()), Err(WireError::Version { got: 0, .. })));
+}
+
+#[test]
+fn n_points_beyond_capacity_is_refused() {
+    let mut e = sample_event();
+    e.n_points = MAX_POINTS as u32 + 1;
+    assert_eq!(ContourEvent::from_bytes(e.as_bytes()), Err(WireError::TooManyPoints { got: 4097 }));
+    assert_eq!(e.points().len(), MAX_POINTS);
+    let mut r = PopulationReport::new(1, 0, 0);
+    r.n_classes = 9;
+    assert_eq!(r.validate(), Err(WireError::TooManyClasses { got: 9 }));
+}
+
+#[test]
+fn set_points_never_truncates() {
+    let mut e = sample_event();
+    let too_many = vec![(1u16, 2u16); MAX_POINTS + 1];
+    assert_eq!(e.set_points(&too_many), Err(TooManyPoints { got: MAX_POINTS + 1 }));
+    assert_eq!(e, sample_event(), "a refused contour must leave the event unchanged");
+    let exactly = vec![(3u16, 4u16); MAX_POINTS];
+    e.set_points(&exactly).unwrap();
+    assert_eq!(e.points().len(), MAX_POINTS);
+}
+
+#[test]
+fn reason_codes_are_stable() {
+    let expected = [
+        "SORT", "NOT_TARGET", "LOW_CONFIDENCE", "WARMUP", "REJECT_POROSITY", "REJECT_AREA",
+        "REJECT_DEFORM", "REJECT_CONTOUR", "OUTSIDE_LAW_RANGE", "STIFF_CENSORED",
+        "UNKNOWN_MEASUREMENT", "DEADLINE", "REJECT_TOO_MANY_POINTS", "REJECT_VERSION",
+        "DUPLICATE_INDEX",
+    ];
+    assert_eq!(ReasonCode::COUNT, expected.len());
+    for (i, name) in expected.iter().enumerate() {
+        let c = ReasonCode::from_u16(i as u16).unwrap();
+        assert_eq!(c.name(), *name);
+        assert_eq!(c.code(), i as u16);
+        assert_eq!(ReasonCode::from_name(name), Some(c));
+    }
+    assert_eq!(ReasonCode::from_u16(expected.len() as u16), None);
+    assert_eq!(ReasonCode::from_u16(u16::MAX), None);
+    assert_eq!(DropReason::from_repr(0), Some(DropReason::QUEUE_FULL));
+    assert_eq!(DropReason::SHUTDOWN.name(), "SHUTDOWN");
+    assert_eq!(DropReason::from_repr(200), None);
+    assert_eq!(Verdict::from_repr(2), Some(Verdict::Reject));
+    assert_eq!(MediumCode::from_repr(4), Some(MediumCode::Water));
+}
+
+#[test]
+fn no_implicit_padding() {
+    for t in layouts() {
+        let sum: usize = t.fields.iter().map(|f| f.size).sum();
+        assert_eq!(sum, t.size, "{} has implicit padding", t.name);
+        let mut end = 0;
+        for f in &t.fields {
+            assert_eq!(f.offset, end, "{}.{} is not contiguous", t.name, f.name);
+            end = f.offset + f.size;
+        }
+    }
+}
+
+/// The tables in the crate docs must say what the definitions say.
+#[test]
+fn doc_tables_match_layouts() {
+    let src = include_str!("lib.rs");
+    let mut tables: Vec<(String, Vec<(usize, String, String)>)> = Vec::new();
+    for line in src.lines() {
+        let Some(l) = line.strip_prefix("//!") else { continue };
+        let l = l.trim();
+        if let Some(h) = l.strip_prefix("## `") {
+            let name = h.split('`').next().unwrap().to_owned();
+            tables.push((name, Vec::new()));
+        } else if l.starts_with('|') {
+            let cells: Vec<&str> = l.trim_matches('|').split('|').map(str::trim).collect();
+            if let (Some((_, rows)), Ok(off)) = (tables.last_mut(), cells[0].parse::<usize>()) {
+                rows.push((off, cells[1].to_owned(), cells[2].to_owned()));
+            }
+        }
+    }
+    let ls = layouts();
+    assert_eq!(tables.len(), ls.len() - 1, "one doc table per type except PointU16");
+    for (name, rows) in tables {
+        let l = ls.iter().find(|l| l.name == name).unwrap_or_else(|| panic!("no layout {name}"));
+        let got: Vec<(usize, String, String)> =
+            l.fields.iter().map(|f| (f.offset, f.name.to_owned(), f.ty.to_owned())).collect();
+        assert_eq!(rows, got, "doc table of {name}");
+    }
+}
+
+#[test]
+fn layouts_report_sizes_and_type_names() {
+    let ls = layouts();
+    let ev = ls.iter().find(|l| l.name == "ContourEvent").unwrap();
+    assert_eq!((ev.size, ev.align, ev.type_name), (16_424, 8, "guvsort.ContourEvent.v1"));
+    let pts = ev.fields.iter().find(|f| f.name == "points").unwrap();
+    assert_eq!((pts.offset, pts.size), (40, 4 * MAX_POINTS));
+    let json = serde_json_like(&ls);
+    assert!(json.contains("guvsort.PopulationReport.v1"));
+}
+
+// serde is a dependency, serde_json is not: check Serialize through Debug of a tiny
+// serializer-free path (the derive compiling is the real check).
+fn serde_json_like(ls: &[TypeLayout]) -> String {
+    fn assert_ser<T: Serialize>(_: &T) {}
+    assert_ser(&ls.to_vec());
+    format!("{ls:?}")
+}
+
+#[test]
+fn summary_maps_flags_to_options_and_names() {
+    let mut r = PopulationReport::new(3, 5, 77);
+    r.events_in = 10;
+    r.decisions[ReasonCode::SORT.code() as usize] = 4;
+    r.decisions[ReasonCode::WARMUP.code() as usize] = 6;
+    r.decisions[31] = 1;
+    r.drops[DropReason::QUEUE_FULL.code() as usize] = 2;
+    r.n_classes = 2;
+    r.classes[0] = ClassStats {
+        flags: class_flags::VALID | class_flags::CI_HI_UNBOUNDED,
+        _pad0: 0,
+        n: 4,
+        weight: 0.4,
+        lnk_mean: -2.0,
+        lnk_sd: 0.1,
+        k_running: 0.135,
+        k_ci_lo: 0.1,
+        k_ci_hi: 0.0,
+        k_direct_median: 0.13,
+    };
+    r.classes[1] = ClassStats { flags: class_flags::VALID | class_flags::NO_DIRECT_MEDIAN, ..Default::default() };
+    let s = PopulationSummary::from(&r);
+    assert_eq!(s.decisions, vec![("SORT".into(), 4), ("WARMUP".into(), 6), ("CODE_31".into(), 1)]);
+    assert_eq!(s.drops, vec![("QUEUE_FULL".into(), 2)]);
+    assert_eq!(s.classes.len(), 2);
+    assert_eq!(s.classes[0].k_ci_lo, Some(0.1));
+    assert_eq!(s.classes[0].k_ci_hi, None);
+    assert_eq!(s.classes[1].k_direct_median, None);
+}
+
+#[test]
+fn decision_ln_k_is_never_nan_on_the_wire() {
+    let mut d = SortDecision::new(&sample_event(), Verdict::Reject, ReasonCode::REJECT_AREA);
+    assert_eq!(d.ln_k(), None);
+    d.set_ln_k(Some(-2.5));
+    assert_eq!(d.ln_k(), Some(-2.5));
+    d.set_ln_k(Some(f64::NAN));
+    assert_eq!((d.ln_k(), d.ln_k, d.flags & decision_flags::HAS_LN_K), (None, 0.0, 0));
+    assert_eq!(d.acq_timestamp_ns, 1_000_000_123);
+    assert_eq!(d.reason(), Some(ReasonCode::REJECT_AREA));
+}
+
+#[test]
+fn instrument_id_is_nul_padded_ascii() {
+    let mut m = MeasurementInfo::new(1, 0.34, 0.04, 20.0);
+    m.set_instrument_id("AcCellerator-7").unwrap();
+    assert_eq!(m.instrument_id(), Some("AcCellerator-7"));
+    assert_eq!(m.instrument_id[14], 0);
+    assert!(m.set_instrument_id("ä").is_err());
+    assert!(m.set_instrument_id(&"x".repeat(33)).is_err());
+    assert_eq!(m.instrument_id(), Some("AcCellerator-7"));
+    // NaN travels intact for "unknown"
+    let back = MeasurementInfo::from_bytes(m.as_bytes()).unwrap();
+    assert!(back.temperature_c.is_nan());
+}
+
+#[cfg(feature = "iceoryx2")]
+#[test]
+fn iceoryx2_type_names_match_wire_names() {
+    use iceoryx2::prelude::ZeroCopySend;
+    unsafe {
+        assert_eq!(<ContourEvent as ZeroCopySend>::type_name(), ContourEvent::TYPE_NAME);
+        assert_eq!(<MeasurementInfo as ZeroCopySend>::type_name(), MeasurementInfo::TYPE_NAME);
+        assert_eq!(<SortDecision as ZeroCopySend>::type_name(), SortDecision::TYPE_NAME);
+        assert_eq!(<PopulationReport as ZeroCopySend>::type_name(), PopulationReport::TYPE_NAME);
+        assert_eq!(<PointU16 as ZeroCopySend>::type_name(), "guvsort.PointU16.v1");
+        assert_eq!(<ClassStats as ZeroCopySend>::type_name(), "guvsort.ClassStats.v1");
+    }
+}
