@@ -9,3 +9,4 @@ pub mod geometry;
 pub mod measurement;
 pub mod physics;
 pub mod rng;
+pub mod transport;

@@ -666,6 +666,35 @@ pub trait Wire: Copy + sealed::Sealed + 'static {
         v.validate()?;
         Ok(v)
     }
+
+    /// Overwrites `self` with `bytes` (any alignment), checking only the length — for a
+    /// receiver that reuses one buffer and answers a bad version itself (the sorter
+    /// replies `REJECT_VERSION`). Call [`validate`](Self::validate) before trusting the
+    /// contents.
+    ///
+    /// # Errors
+    ///
+    /// [`WireError::Length`] if `bytes.len() != size_of::<Self>()`; `self` is then
+    /// unchanged.
+    fn copy_from_bytes(&mut self, bytes: &[u8]) -> Result<(), WireError> {
+        if bytes.len() != size_of::<Self>() {
+            return Err(WireError::Length {
+                type_name: Self::TYPE_NAME,
+                expected: size_of::<Self>(),
+                got: bytes.len(),
+            });
+        }
+        // SAFETY: the length was checked; source and destination cannot overlap (one is
+        // borrowed shared, the other exclusively); every bit pattern is a valid `Self`.
+        unsafe {
+            core::ptr::copy_nonoverlapping(
+                bytes.as_ptr(),
+                (self as *mut Self).cast::<u8>(),
+                size_of::<Self>(),
+            );
+        }
+        Ok(())
+    }
 }
 
 impl sealed::Sealed for MeasurementInfo {}

@@ -242,3 +242,18 @@ fn iceoryx2_type_names_match_wire_names() {
         assert_eq!(<ClassStats as ZeroCopySend>::type_name(), "guvsort.ClassStats.v1");
     }
 }
+
+#[test]
+fn copy_from_bytes_checks_length_only() {
+    let src = sample_event();
+    let mut dst = ContourEvent::new(0, 0, 0, 0);
+    dst.copy_from_bytes(src.as_bytes()).unwrap();
+    assert_eq!(dst, src);
+    let mut bad = src;
+    bad.version = 9;
+    dst.copy_from_bytes(bad.as_bytes()).unwrap();
+    assert_eq!(dst.validate(), Err(WireError::Version { type_name: ContourEvent::TYPE_NAME, got: 9 }));
+    let before = dst;
+    assert!(matches!(dst.copy_from_bytes(&[0u8; 3]), Err(WireError::Length { got: 3, .. })));
+    assert_eq!(dst, before);
+}

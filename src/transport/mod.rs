@@ -1,0 +1,321 @@
+//! Moving wire messages between processes: contour events and measurement info in,
+//! sort decisions and population reports out — over iceoryx2 (shared memory, same host)
+//! or zenoh (TCP, same host or network).
+//!
+//! This is the only module that knows iceoryx2 or zenoh; the rest of guvsort sees the
+//! [`proto`](guvsort_proto) types and the traits here. The byte layouts themselves are
+//! defined only in `guvsort-proto`.
+//!
+//! # Which part to use
+//!
+//! * The **sorter** reads through an [`EventSource`] and writes through a
+//!   [`DecisionSink`]: [`iceoryx2::Source`] / [`iceoryx2::Sink`] (feature `iceoryx2`) or
+//!   [`zenoh::Source`] / [`zenoh::Sink`] (feature `zenoh`).
+//! * **Clients** use the other direction of the same services: replay (or an acquisition
+//!   simulator) an `EventPublisher`, a sort gate a `DecisionSubscriber`, a monitor a
+//!   `ReportSubscriber` — one of each per transport module.
+//! * Names: [`ServiceNames`] turns a prefix and an instrument id into the four service
+//!   names / key expressions `<prefix>/<instrument>/{events,measurements,decisions,population}`.
+//!
+//! The hot path never copies an event needlessly: [`EventSource::poll`] hands a
+//! reference into the received sample ([`Incoming::Event`]) to a callback; with iceoryx2
+//! that reference points straight into shared memory, with zenoh into one decode buffer
+//! owned by the source.
+//!
+//! # Behaviour you will run into
+//!
+//! **Late subscribers.** Events and decisions have no history: a sorter (or gate) that
+//! starts late sees only what is published after it connected. Measurement info and
+//! population reports keep the last value for late subscribers on iceoryx2 (history 1);
+//! zenoh keeps nothing, so a zenoh publisher must publish the measurement after
+//! its peer is connected (`EventPublisher::wait_for_subscribers`). An event whose
+//! measurement the sorter has not seen is answered `UNKNOWN_MEASUREMENT` by the sorter,
+//! not dropped here.
+//!
+//! **Back-pressure.** Nothing here ever blocks the sorter. A sorter that falls behind
+//! loses the *oldest* events (iceoryx2 safe overflow; zenoh: a full bounded queue drops
+//! the newest arrivals) and the loss is counted ([`SourceStats`]: `sequence_gaps` from
+//! gaps in `event_index`, `queue_full` for zenoh). A slow gate loses decisions for
+//! itself only; the sorter counts them ([`SinkStats::decisions_discarded`]) and carries
+//! on. Client-side event publishers (replay) may block instead, so that tests and replays
+//! are complete.
+//!
+//! **Silence and disconnection.** [`EventSource::wait`] returns `Ok(0)` when nothing
+//! arrived before its timeout — a silent feed is detected by the caller, not hidden.
+//! A publisher that goes away is not an error on either transport: the source simply
+//! stays silent. Stale iceoryx2 resources of crashed processes are removed when a node
+//! is created.
+//!
+//! **Malformed input.** The transports check only what they must to build a value (the
+//! byte length on zenoh); version and `n_points` are left to the sorter, which answers
+//! `REJECT_VERSION` / `REJECT_TOO_MANY_POINTS` (see `Wire::validate`). A mismatched
+//! iceoryx2 *type name* (another protocol version) is refused when the port is created:
+//! [`TransportError::IncompatibleTypes`].
+
+use core::fmt;
+use core::time::Duration;
+
+use guvsort_proto::{ContourEvent, MeasurementInfo, PopulationReport, SortDecision};
+
+#[cfg(feature = "iceoryx2")]
+pub mod iceoryx2;
+
+/// One received message, borrowed from the transport for the duration of a callback.
+#[derive(Debug, Clone, Copy)]
+pub enum Incoming<'a> {
+    /// Measurement info (new or changed). Small; by value.
+    Measurement(MeasurementInfo),
+    /// One contour event, borrowed from the received sample (no copy). Not validated:
+    /// call `Wire::validate` and answer with the matching reason code.
+    Event(&'a ContourEvent),
+}
+
+/// Counters of an [`EventSource`]. Monotonic over the source's life.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct SourceStats {
+    /// Events handed to the callback.
+    pub events: u64,
+    /// Measurement infos handed to the callback.
+    pub measurements: u64,
+    /// Events missing according to gaps in `event_index` within one measurement
+    /// (lost to overflow upstream, or never sent).
+    pub sequence_gaps: u64,
+    /// Messages dropped because the bounded queue to the hot loop was full (zenoh only).
+    pub queue_full: u64,
+    /// Payloads of the wrong length (zenoh only); not handed to the callback.
+    pub malformed: u64,
+    /// Calls of [`EventSource::wait`] that ended with nothing received.
+    pub silent_timeouts: u64,
+}
+
+/// Counters of a [`DecisionSink`]. Monotonic over the sink's life.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct SinkStats {
+    /// Decisions handed to the transport.
+    pub decisions_sent: u64,
+    /// Decision copies discarded because a receiver's buffer was full (iceoryx2: counted
+    /// per slow receiver that has received at least once — iceoryx2 drops for a receiver
+    /// that never polled without telling; zenoh: not observable, stays 0, congestion
+    /// drops happen inside zenoh).
+    pub decisions_discarded: u64,
+    /// Reports handed to the transport.
+    pub reports_sent: u64,
+}
+
+/// Where the sorter's incoming messages come from.
+pub trait EventSource {
+    /// Hands every message that has arrived to `f`, without waiting; returns how many.
+    ///
+    /// # Errors
+    ///
+    /// [`TransportError::Receive`] if the transport failed (a broken connection or
+    /// corrupted shared memory), not when there is simply nothing to receive.
+    fn poll(&mut self, f: &mut dyn FnMut(Incoming<'_>)) -> Result<usize, TransportError>;
+
+    /// Like [`poll`](Self::poll), but first waits up to `timeout` for something to
+    /// arrive (busy-polling or sleeping, as the source was configured). `Ok(0)` means
+    /// the feed was silent for the whole `timeout`.
+    ///
+    /// # Errors
+    ///
+    /// As [`poll`](Self::poll); also [`TransportError::Interrupted`] if a signal ended
+    /// the wait.
+    fn wait(
+        &mut self,
+        timeout: Duration,
+        f: &mut dyn FnMut(Incoming<'_>),
+    ) -> Result<usize, TransportError>;
+
+    /// The counters so far.
+    fn stats(&self) -> SourceStats;
+}
+
+/// Where the sorter's decisions and reports go.
+pub trait DecisionSink {
+    /// Publishes one decision. Never blocks on a slow receiver.
+    ///
+    /// # Errors
+    ///
+    /// [`TransportError::Send`] if the transport could not take the message at all
+    /// (out of shared memory, closed session). A slow receiver is not an error.
+    fn send_decision(&mut self, d: &SortDecision) -> Result<(), TransportError>;
+
+    /// Publishes one population report. Never blocks on a slow receiver.
+    ///
+    /// # Errors
+    ///
+    /// As [`send_decision`](Self::send_decision).
+    fn send_report(&mut self, r: &PopulationReport) -> Result<(), TransportError>;
+
+    /// The counters so far.
+    fn stats(&self) -> SinkStats;
+}
+
+/// The four service names (iceoryx2) or key expressions (zenoh) of one instrument.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ServiceNames {
+    /// `<prefix>/<instrument>/events` — [`ContourEvent`].
+    pub events: String,
+    /// `<prefix>/<instrument>/measurements` — [`MeasurementInfo`].
+    pub measurements: String,
+    /// `<prefix>/<instrument>/decisions` — [`SortDecision`].
+    pub decisions: String,
+    /// `<prefix>/<instrument>/population` — [`PopulationReport`].
+    pub population: String,
+}
+
+/// The default prefix.
+pub const DEFAULT_PREFIX: &str = "guvsort";
+
+impl ServiceNames {
+    /// Names under `prefix` (e.g. [`DEFAULT_PREFIX`], may contain `/`) for `instrument`.
+    ///
+    /// Both parts are restricted to ASCII letters, digits, `-`, `_`, `.` (and `/` inside
+    /// the prefix, without empty segments), so that every name is valid for iceoryx2 and
+    /// for zenoh (which reserves `*`, `$`, `?`, `#`).
+    ///
+    /// # Errors
+    ///
+    /// [`TransportError::Config`] naming the offending part.
+    pub fn new(prefix: &str, instrument: &str) -> Result<Self, TransportError> {
+        fn ok_segment(s: &str) -> bool {
+            !s.is_empty()
+                && s.bytes().all(|b| b.is_ascii_alphanumeric() || matches!(b, b'-' | b'_' | b'.'))
+        }
+        if !prefix.split('/').all(ok_segment) {
+            return Err(TransportError::Config(format!(
+                "service prefix {prefix:?}: use ASCII letters, digits, '-', '_', '.', and '/' between non-empty segments"
+            )));
+        }
+        if !ok_segment(instrument) {
+            return Err(TransportError::Config(format!(
+                "instrument id {instrument:?}: use ASCII letters, digits, '-', '_', '.'"
+            )));
+        }
+        let base = format!("{prefix}/{instrument}");
+        Ok(ServiceNames {
+            events: format!("{base}/events"),
+            measurements: format!("{base}/measurements"),
+            decisions: format!("{base}/decisions"),
+            population: format!("{base}/population"),
+        })
+    }
+}
+
+/// What went wrong in a transport. Messages are lowercase and name the service.
+#[derive(Debug, Clone, PartialEq, Eq)]
+#[non_exhaustive]
+pub enum TransportError {
+    /// A name, endpoint or option is invalid.
+    Config(String),
+    /// The service exists with a different payload type (another protocol version, or a
+    /// client whose type name / size does not match).
+    IncompatibleTypes {
+        /// Service name.
+        service: String,
+        /// The type name this build speaks.
+        type_name: &'static str,
+    },
+    /// The service exists with incompatible settings (history, buffer, overflow).
+    IncompatibleQos {
+        /// Service name.
+        service: String,
+        /// What the transport reported.
+        detail: String,
+    },
+    /// Creating a node, session, service or port failed for another reason.
+    Setup {
+        /// What was being created.
+        what: String,
+        /// What the transport reported.
+        detail: String,
+    },
+    /// Sending failed.
+    Send {
+        /// Service name.
+        service: String,
+        /// What the transport reported.
+        detail: String,
+    },
+    /// Receiving failed.
+    Receive {
+        /// Service name.
+        service: String,
+        /// What the transport reported.
+        detail: String,
+    },
+    /// A wait was ended by a signal (SIGINT/SIGTERM).
+    Interrupted,
+    /// Waiting for a peer or subscriber timed out.
+    Timeout(String),
+}
+
+impl fmt::Display for TransportError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            TransportError::Config(m) => write!(f, "invalid transport configuration: {m}"),
+            TransportError::IncompatibleTypes { service, type_name } => write!(
+                f,
+                "service {service:?} carries a different payload type than {type_name:?} (protocol version mismatch?)"
+            ),
+            TransportError::IncompatibleQos { service, detail } => {
+                write!(f, "service {service:?} exists with incompatible settings: {detail}")
+            }
+            TransportError::Setup { what, detail } => write!(f, "cannot create {what}: {detail}"),
+            TransportError::Send { service, detail } => {
+                write!(f, "sending on {service:?} failed: {detail}")
+            }
+            TransportError::Receive { service, detail } => {
+                write!(f, "receiving on {service:?} failed: {detail}")
+            }
+            TransportError::Interrupted => write!(f, "wait interrupted by a signal"),
+            TransportError::Timeout(m) => write!(f, "timed out {m}"),
+        }
+    }
+}
+
+impl std::error::Error for TransportError {}
+
+#[cfg(test)]
+pub(crate) mod test_util {
+    use std::sync::atomic::{AtomicU32, Ordering};
+
+    /// A prefix no other test (or nextest process) uses: pid + test name + counter.
+    pub fn unique_prefix(test: &str) -> String {
+        static COUNTER: AtomicU32 = AtomicU32::new(0);
+        let n = COUNTER.fetch_add(1, Ordering::Relaxed);
+        format!("guvsort-test/{}-{}-{}", std::process::id(), test, n)
+    }
+
+    /// An event whose contents depend on `i`, so that reordering or corruption shows.
+    pub fn event(measurement_id: u32, i: u64) -> guvsort_proto::ContourEvent {
+        let mut e = guvsort_proto::ContourEvent::new(measurement_id, i, 1_000 + i, 10 * i);
+        let n = 20 + (i as usize * 37) % 500;
+        let pts: Vec<(u16, u16)> =
+            (0..n).map(|k| ((k as u16).wrapping_mul(3) ^ i as u16, (k as u16) + i as u16)).collect();
+        e.set_points(&pts).unwrap();
+        e
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn names_follow_the_scheme() {
+        let n = ServiceNames::new("guvsort", "acc-7").unwrap();
+        assert_eq!(n.events, "guvsort/acc-7/events");
+        assert_eq!(n.measurements, "guvsort/acc-7/measurements");
+        assert_eq!(n.decisions, "guvsort/acc-7/decisions");
+        assert_eq!(n.population, "guvsort/acc-7/population");
+        assert!(ServiceNames::new("lab/guvsort", "x").is_ok());
+    }
+
+    #[test]
+    fn names_refuse_zenoh_wildcards_and_empty_segments() {
+        for (p, i) in [("guvsort", "a*"), ("guv$", "a"), ("a//b", "x"), ("", "x"), ("g", ""), ("g", "a/b")] {
+            assert!(matches!(ServiceNames::new(p, i), Err(TransportError::Config(_))), "{p:?} {i:?}");
+        }
+    }
+}
