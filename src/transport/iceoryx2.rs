@@ -73,7 +73,7 @@ use ::iceoryx2::service::port_factory::{event as event_factory, publish_subscrib
 use guvsort_proto::{ContourEvent, MeasurementInfo, PopulationReport, SortDecision, Wire};
 
 use super::{
-    DecisionSink, EventSource, Incoming, ServiceNames, SinkStats, SourceStats, TransportError,
+    count_gap, DecisionSink, EventSource, Incoming, ServiceNames, SinkStats, SourceStats, TransportError,
 };
 
 type Ipc = ipc::Service;
@@ -383,16 +383,6 @@ fn drain(
         }
     }
     Ok(n)
-}
-
-/// Counts events missing between consecutive indices of one measurement.
-pub(super) fn count_gap(stats: &mut SourceStats, last: &mut Option<(u32, u64)>, e: &ContourEvent) {
-    if let Some((m, i)) = *last {
-        if m == e.measurement_id && e.event_index > i.saturating_add(1) {
-            stats.sequence_gaps += e.event_index - i - 1;
-        }
-    }
-    *last = Some((e.measurement_id, e.event_index));
 }
 
 impl EventSource for Source {

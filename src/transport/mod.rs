@@ -59,6 +59,8 @@ use guvsort_proto::{ContourEvent, MeasurementInfo, PopulationReport, SortDecisio
 
 #[cfg(feature = "iceoryx2")]
 pub mod iceoryx2;
+#[cfg(feature = "zenoh")]
+pub mod zenoh;
 
 /// One received message, borrowed from the transport for the duration of a callback.
 #[derive(Debug, Clone, Copy)]
@@ -86,6 +88,18 @@ pub struct SourceStats {
     pub malformed: u64,
     /// Calls of [`EventSource::wait`] that ended with nothing received.
     pub silent_timeouts: u64,
+}
+
+/// Counts events missing between consecutive indices of one measurement (shared by the
+/// transports so that both count gaps the same way).
+#[cfg_attr(not(any(feature = "iceoryx2", feature = "zenoh")), allow(dead_code))]
+pub(crate) fn count_gap(stats: &mut SourceStats, last: &mut Option<(u32, u64)>, e: &ContourEvent) {
+    if let Some((m, i)) = *last {
+        if m == e.measurement_id && e.event_index > i.saturating_add(1) {
+            stats.sequence_gaps += e.event_index - i - 1;
+        }
+    }
+    *last = Some((e.measurement_id, e.event_index));
 }
 
 /// Counters of a [`DecisionSink`]. Monotonic over the sink's life.

@@ -1,0 +1,751 @@
+//! zenoh transport: the same four messages over TCP, for a sorter on another host or a
+//! client that cannot use shared memory.
+//!
+//! Each message is one zenoh sample whose payload is the raw bytes of the repr(C) type
+//! (`Wire::as_bytes`); key expressions are the [`ServiceNames`]
+//! `<prefix>/<instrument>/{events,measurements,decisions,population}`. Sessions run in
+//! peer mode on explicit endpoints only: multicast and gossip scouting are off (no UDP
+//! socket is opened), the sorter usually listens (`tcp/127.0.0.1:PORT`) and clients
+//! connect, retrying every 100 ms rising to 1 s until the listener is there.
+//!
+//! Reliability is zenoh's default (reliable; the per-publisher setting is unstable API).
+//!
+//! | key | publisher settings | why |
+//! |---|---|---|
+//! | `…/events` | `CongestionControl::Block` (replay) | a replay must be complete; acquisition software may choose `Drop` |
+//! | `…/measurements` | `Block`, priority `DataHigh` | rare and must arrive before the events that need it |
+//! | `…/decisions` | `CongestionControl::Drop` (default, [`SinkOptions`]), priority `RealTime`, express, real-time TX queue 16 batches | a congested link must never block the sorter; express skips batching |
+//! | `…/population` | `Drop`, priority `Data` | the next report replaces a lost one |
+//!
+//! zenoh's async machinery runs on a tokio multi-thread runtime owned by [`Session`]
+//! (zenoh panics on a current-thread runtime). Received samples are moved from zenoh's
+//! threads to the caller's synchronous loop through a bounded crossbeam channel.
+//!
+//! # Behaviour you will run into
+//!
+//! **Connecting takes time.** `Session::open` returns before the TCP link is up and
+//! anything put before a subscriber is known is dropped by zenoh. Publishers therefore
+//! offer `wait_for_subscribers` (zenoh matching status) — call it before the first put.
+//!
+//! **No history.** zenoh (without zenoh-ext) keeps nothing for late joiners: publish the
+//! measurement info after `wait_for_subscribers`, and again whenever a sorter may have
+//! (re)joined.
+//!
+//! **Back-pressure.** The channel between zenoh and the hot loop holds
+//! [`SourceOptions::queue_capacity`] messages; when it is full new arrivals are dropped
+//! and counted ([`SourceStats::queue_full`]) — zenoh's own threads are never blocked by
+//! a slow sorter. Decision and report puts never block; what zenoh drops under congestion
+//! is not visible to the sender.
+//!
+//! **Malformed payloads.** A payload whose length is not the type's size is counted
+//! ([`SourceStats::malformed`]) and skipped; version checks are left to the caller, as on
+//! iceoryx2.
+//!
+//! **Where to call from.** All methods are synchronous; call them from plain threads (or
+//! from a multi-thread tokio runtime via `spawn_blocking`), never from inside a
+//! current-thread runtime.
+
+use core::time::Duration;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
+use std::time::Instant;
+
+use ::zenoh::bytes::ZBytes;
+use ::zenoh::pubsub::{Publisher, Subscriber};
+use ::zenoh::qos::{CongestionControl, Priority};
+use ::zenoh::{Config, Wait};
+use crossbeam_channel::{Receiver, RecvTimeoutError, TryRecvError, TrySendError};
+use guvsort_proto::{ContourEvent, MeasurementInfo, PopulationReport, SortDecision, Wire};
+
+use super::{
+    DecisionSink, EventSource, Incoming, ServiceNames, SinkStats, SourceStats, TransportError,
+};
+
+/// Endpoints of a session.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct SessionConfig {
+    /// Endpoints to listen on, e.g. `tcp/127.0.0.1:7447`.
+    pub listen: Vec<String>,
+    /// Endpoints to connect to (retried until they answer).
+    pub connect: Vec<String>,
+}
+
+impl SessionConfig {
+    fn to_zenoh(&self) -> Result<Config, TransportError> {
+        let bad = |what: &str, e: ::zenoh::Error| TransportError::Config(format!("zenoh {what}: {e}"));
+        let list = |v: &[String]| serde_json::to_string(v).expect("strings serialize");
+        let mut c = Config::default();
+        c.insert_json5("mode", r#""peer""#).map_err(|e| bad("mode", e))?;
+        c.insert_json5("listen/endpoints", &list(&self.listen)).map_err(|e| bad("listen endpoints", e))?;
+        c.insert_json5("connect/endpoints", &list(&self.connect)).map_err(|e| bad("connect endpoints", e))?;
+        c.insert_json5("connect/exit_on_failure", "false").map_err(|e| bad("connect/exit_on_failure", e))?;
+        c.insert_json5("connect/retry", r#"{ period_init_ms: 100, period_max_ms: 1000, period_increase_factor: 2 }"#)
+            .map_err(|e| bad("connect/retry", e))?;
+        c.insert_json5("scouting/multicast/enabled", "false").map_err(|e| bad("multicast scouting", e))?;
+        c.insert_json5("scouting/gossip/enabled", "false").map_err(|e| bad("gossip scouting", e))?;
+        // Decisions are express (one batch each): room for 16 instead of 2 in flight
+        // before CongestionControl::Drop starts dropping (1 MiB at most).
+        c.insert_json5("transport/link/tx/queue/size/real_time", "16")
+            .map_err(|e| bad("real-time tx queue size", e))?;
+        Ok(c)
+    }
+}
+
+/// A zenoh session plus the runtime it runs on, and the key expressions to use.
+/// Cheap to clone; all ports of one process can share one session.
+#[derive(Clone)]
+pub struct Session {
+    names: ServiceNames,
+    session: ::zenoh::Session,
+    // Declared last: dropped after the session (and with the last clone).
+    runtime: Arc<tokio::runtime::Runtime>,
+}
+
+impl Session {
+    /// Opens a peer session on the configured endpoints.
+    ///
+    /// # Errors
+    ///
+    /// [`TransportError::Config`] for an endpoint zenoh cannot parse,
+    /// [`TransportError::Setup`] if the runtime cannot start or a listen endpoint cannot
+    /// be bound (port in use).
+    pub fn open(names: &ServiceNames, config: &SessionConfig) -> Result<Self, TransportError> {
+        let cfg = config.to_zenoh()?;
+        let runtime = tokio::runtime::Builder::new_multi_thread()
+            .worker_threads(1)
+            .thread_name("guvsort-zenoh")
+            .enable_all()
+            .build()
+            .map_err(|e| TransportError::Setup { what: "tokio runtime for zenoh".into(), detail: e.to_string() })?;
+        let session = runtime
+            .block_on(async { ::zenoh::open(cfg).await })
+            .map_err(|e| TransportError::Setup { what: "zenoh session".into(), detail: e.to_string() })?;
+        Ok(Session { names: names.clone(), session, runtime: Arc::new(runtime) })
+    }
+
+    /// The key expressions in use.
+    pub fn names(&self) -> &ServiceNames {
+        &self.names
+    }
+
+    /// Number of zenoh peers currently connected.
+    pub fn peers(&self) -> usize {
+        self.session.info().peers_zid().wait().count()
+    }
+
+    fn publisher(
+        &self,
+        key: &str,
+        cc: CongestionControl,
+        prio: Priority,
+        express: bool,
+    ) -> Result<Publisher<'static>, TransportError> {
+        let _rt = self.runtime.enter();
+        self.session
+            .declare_publisher(key.to_owned())
+            .congestion_control(cc)
+            .priority(prio)
+            .express(express)
+            .wait()
+            .map_err(|e| TransportError::Setup { what: format!("zenoh publisher on {key:?}"), detail: e.to_string() })
+    }
+
+    fn subscriber<T: Send + 'static>(
+        &self,
+        key: &str,
+        tx: crossbeam_channel::Sender<T>,
+        wrap: fn(ZBytes) -> T,
+        full: Arc<AtomicU64>,
+    ) -> Result<Subscriber<()>, TransportError> {
+        let _rt = self.runtime.enter();
+        self.session
+            .declare_subscriber(key.to_owned())
+            .callback(move |sample| match tx.try_send(wrap(sample.payload().clone())) {
+                Ok(()) | Err(TrySendError::Disconnected(_)) => {}
+                Err(TrySendError::Full(_)) => {
+                    full.fetch_add(1, Ordering::Relaxed);
+                }
+            })
+            .wait()
+            .map_err(|e| TransportError::Setup { what: format!("zenoh subscriber on {key:?}"), detail: e.to_string() })
+    }
+}
+
+fn send_error(key: &str, e: ::zenoh::Error) -> TransportError {
+    TransportError::Send { service: key.to_owned(), detail: e.to_string() }
+}
+
+fn wait_for_match(p: &Publisher<'static>, timeout: Duration) -> Result<(), TransportError> {
+    let deadline = Instant::now() + timeout;
+    loop {
+        let matching = p
+            .matching_status()
+            .wait()
+            .map_err(|e| TransportError::Receive { service: p.key_expr().to_string(), detail: e.to_string() })?
+            .matching();
+        if matching {
+            return Ok(());
+        }
+        if Instant::now() >= deadline {
+            return Err(TransportError::Timeout(format!("waiting for a subscriber on {:?}", p.key_expr().as_str())));
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+// ---------------------------------------------------------------------------------------
+// Sorter side
+// ---------------------------------------------------------------------------------------
+
+/// Options of a [`Source`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SourceOptions {
+    /// Messages (events + measurements) buffered between zenoh and the hot loop.
+    pub queue_capacity: usize,
+}
+
+impl Default for SourceOptions {
+    fn default() -> Self {
+        SourceOptions { queue_capacity: 1024 }
+    }
+}
+
+enum Msg {
+    Measurement(ZBytes),
+    Event(ZBytes),
+}
+
+/// The sorter's input over zenoh.
+pub struct Source {
+    names: ServiceNames,
+    rx: Receiver<Msg>,
+    queue_full: Arc<AtomicU64>,
+    // One decode buffer: events are copied once out of the zenoh payload, then lent.
+    scratch: Box<ContourEvent>,
+    stats: SourceStats,
+    last: Option<(u32, u64)>,
+    _events: Subscriber<()>,
+    _measurements: Subscriber<()>,
+    _session: Session,
+}
+
+impl Source {
+    /// Subscribes to `…/events` and `…/measurements`.
+    ///
+    /// # Errors
+    ///
+    /// [`TransportError::Setup`] if zenoh refuses a subscriber.
+    pub fn new(session: &Session, options: SourceOptions) -> Result<Self, TransportError> {
+        let (tx, rx) = crossbeam_channel::bounded(options.queue_capacity.max(1));
+        let queue_full = Arc::new(AtomicU64::new(0));
+        let names = session.names.clone();
+        let events = session.subscriber(&names.events, tx.clone(), Msg::Event, Arc::clone(&queue_full))?;
+        let measurements = session.subscriber(&names.measurements, tx, Msg::Measurement, Arc::clone(&queue_full))?;
+        Ok(Source {
+            names,
+            rx,
+            queue_full,
+            scratch: Box::new(ContourEvent::new(0, 0, 0, 0)),
+            stats: SourceStats::default(),
+            last: None,
+            _events: events,
+            _measurements: measurements,
+            _session: session.clone(),
+        })
+    }
+
+    fn handle(&mut self, msg: Msg, f: &mut dyn FnMut(Incoming<'_>)) -> bool {
+        match msg {
+            Msg::Measurement(b) => {
+                match MeasurementInfo::from_bytes(&b.to_bytes()) {
+                    // A wrong version is for the caller to judge, like on iceoryx2.
+                    Ok(m) => {
+                        self.stats.measurements += 1;
+                        f(Incoming::Measurement(m));
+                    }
+                    Err(guvsort_proto::WireError::Version { .. }) => {
+                        let mut m = MeasurementInfo::new(0, 0.0, 0.0, 0.0);
+                        m.copy_from_bytes(&b.to_bytes()).expect("length was right");
+                        self.stats.measurements += 1;
+                        f(Incoming::Measurement(m));
+                    }
+                    Err(_) => {
+                        self.stats.malformed += 1;
+                        return false;
+                    }
+                }
+            }
+            Msg::Event(b) => {
+                if self.scratch.copy_from_bytes(&b.to_bytes()).is_err() {
+                    self.stats.malformed += 1;
+                    return false;
+                }
+                super::count_gap(&mut self.stats, &mut self.last, &self.scratch);
+                self.stats.events += 1;
+                f(Incoming::Event(&self.scratch));
+            }
+        }
+        true
+    }
+}
+
+impl EventSource for Source {
+    fn poll(&mut self, f: &mut dyn FnMut(Incoming<'_>)) -> Result<usize, TransportError> {
+        let mut n = 0;
+        loop {
+            match self.rx.try_recv() {
+                Ok(msg) => n += usize::from(self.handle(msg, f)),
+                Err(TryRecvError::Empty) => break,
+                Err(TryRecvError::Disconnected) => {
+                    return Err(TransportError::Receive {
+                        service: self.names.events.clone(),
+                        detail: "zenoh subscribers are gone".into(),
+                    })
+                }
+            }
+        }
+        Ok(n)
+    }
+
+    fn wait(
+        &mut self,
+        timeout: Duration,
+        f: &mut dyn FnMut(Incoming<'_>),
+    ) -> Result<usize, TransportError> {
+        let deadline = Instant::now() + timeout;
+        loop {
+            let first = match self.rx.recv_deadline(deadline) {
+                Ok(m) => m,
+                Err(RecvTimeoutError::Timeout) => {
+                    self.stats.silent_timeouts += 1;
+                    return Ok(0);
+                }
+                Err(RecvTimeoutError::Disconnected) => {
+                    return Err(TransportError::Receive {
+                        service: self.names.events.clone(),
+                        detail: "zenoh subscribers are gone".into(),
+                    })
+                }
+            };
+            let n = usize::from(self.handle(first, f)) + self.poll(f)?;
+            if n > 0 {
+                return Ok(n);
+            }
+            // Only malformed payloads arrived: keep waiting for the rest of the timeout.
+        }
+    }
+
+    fn stats(&self) -> SourceStats {
+        SourceStats { queue_full: self.queue_full.load(Ordering::Relaxed), ..self.stats }
+    }
+}
+
+/// Options of a [`Sink`].
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct SinkOptions {
+    /// `false` (default, production): a decision that cannot be queued within zenoh's
+    /// `wait_before_drop` (1 ms) is dropped — the sorter never stalls. `true`: the put
+    /// waits for the link (for tests and offline replays that must see every decision).
+    pub block_when_congested: bool,
+}
+
+/// The sorter's output over zenoh.
+pub struct Sink {
+    names: ServiceNames,
+    decisions: Publisher<'static>,
+    population: Publisher<'static>,
+    stats: SinkStats,
+    _session: Session,
+}
+
+impl Sink {
+    /// Declares the `…/decisions` and `…/population` publishers.
+    ///
+    /// # Errors
+    ///
+    /// [`TransportError::Setup`] if zenoh refuses a publisher.
+    pub fn new(session: &Session, options: SinkOptions) -> Result<Self, TransportError> {
+        let names = session.names.clone();
+        let cc = if options.block_when_congested { CongestionControl::Block } else { CongestionControl::Drop };
+        let decisions = session.publisher(&names.decisions, cc, Priority::RealTime, true)?;
+        let population = session.publisher(&names.population, CongestionControl::Drop, Priority::Data, false)?;
+        Ok(Sink { names, decisions, population, stats: SinkStats::default(), _session: session.clone() })
+    }
+
+    /// Waits until a subscriber (gate) matches `…/decisions`.
+    ///
+    /// # Errors
+    ///
+    /// [`TransportError::Timeout`] if none appears within `timeout`.
+    pub fn wait_for_decision_subscribers(&self, timeout: Duration) -> Result<(), TransportError> {
+        wait_for_match(&self.decisions, timeout)
+    }
+
+    /// Waits until a subscriber (monitor) matches `…/population`.
+    ///
+    /// # Errors
+    ///
+    /// [`TransportError::Timeout`] if none appears within `timeout`.
+    pub fn wait_for_report_subscribers(&self, timeout: Duration) -> Result<(), TransportError> {
+        wait_for_match(&self.population, timeout)
+    }
+}
+
+impl DecisionSink for Sink {
+    fn send_decision(&mut self, d: &SortDecision) -> Result<(), TransportError> {
+        self.decisions.put(d.as_bytes()).wait().map_err(|e| send_error(&self.names.decisions, e))?;
+        self.stats.decisions_sent += 1;
+        Ok(())
+    }
+
+    fn send_report(&mut self, r: &PopulationReport) -> Result<(), TransportError> {
+        self.population.put(r.as_bytes()).wait().map_err(|e| send_error(&self.names.population, e))?;
+        self.stats.reports_sent += 1;
+        Ok(())
+    }
+
+    fn stats(&self) -> SinkStats {
+        self.stats
+    }
+}
+
+// ---------------------------------------------------------------------------------------
+// Client side
+// ---------------------------------------------------------------------------------------
+
+/// Publishes events and measurement info (replay, an acquisition simulator).
+pub struct EventPublisher {
+    names: ServiceNames,
+    events: Publisher<'static>,
+    measurements: Publisher<'static>,
+    _session: Session,
+}
+
+impl EventPublisher {
+    /// Declares the `…/events` and `…/measurements` publishers. With `block_when_congested`
+    /// a put waits for the link instead of dropping (what a replay wants).
+    ///
+    /// # Errors
+    ///
+    /// [`TransportError::Setup`] if zenoh refuses a publisher.
+    pub fn new(session: &Session, block_when_congested: bool) -> Result<Self, TransportError> {
+        let names = session.names.clone();
+        let cc = if block_when_congested { CongestionControl::Block } else { CongestionControl::Drop };
+        let events = session.publisher(&names.events, cc, Priority::Data, false)?;
+        let measurements = session.publisher(&names.measurements, CongestionControl::Block, Priority::DataHigh, false)?;
+        Ok(EventPublisher { names, events, measurements, _session: session.clone() })
+    }
+
+    /// Waits until a sorter subscribes to both `…/events` and `…/measurements`.
+    ///
+    /// # Errors
+    ///
+    /// [`TransportError::Timeout`] if none appears within `timeout`.
+    pub fn wait_for_subscribers(&self, timeout: Duration) -> Result<(), TransportError> {
+        let deadline = Instant::now() + timeout;
+        wait_for_match(&self.events, timeout)?;
+        wait_for_match(&self.measurements, deadline.saturating_duration_since(Instant::now()))
+    }
+
+    /// Puts measurement info.
+    ///
+    /// # Errors
+    ///
+    /// [`TransportError::Send`] if zenoh refuses the put (closed session).
+    pub fn publish_measurement(&mut self, m: &MeasurementInfo) -> Result<(), TransportError> {
+        self.measurements.put(m.as_bytes()).wait().map_err(|e| send_error(&self.names.measurements, e))
+    }
+
+    /// Puts one event (its 16 424 bytes).
+    ///
+    /// # Errors
+    ///
+    /// [`TransportError::Send`] if zenoh refuses the put (closed session).
+    pub fn publish_event(&mut self, e: &ContourEvent) -> Result<(), TransportError> {
+        self.events.put(e.as_bytes()).wait().map_err(|err| send_error(&self.names.events, err))
+    }
+}
+
+/// A client subscription to `…/decisions` ([`DecisionSubscriber`]) or `…/population`
+/// ([`ReportSubscriber`]).
+pub struct Subscription<T: Wire> {
+    key: String,
+    rx: Receiver<ZBytes>,
+    queue_full: Arc<AtomicU64>,
+    malformed: u64,
+    _sub: Subscriber<()>,
+    _session: Session,
+    _t: core::marker::PhantomData<T>,
+}
+
+/// A gate's view of the decisions.
+pub type DecisionSubscriber = Subscription<SortDecision>;
+/// A monitor's view of the population reports.
+pub type ReportSubscriber = Subscription<PopulationReport>;
+
+impl Subscription<SortDecision> {
+    /// Subscribes to `…/decisions`, buffering up to `capacity` decisions.
+    ///
+    /// # Errors
+    ///
+    /// [`TransportError::Setup`] if zenoh refuses the subscriber.
+    pub fn new(session: &Session, capacity: usize) -> Result<Self, TransportError> {
+        Self::open(session, &session.names.decisions.clone(), capacity)
+    }
+}
+
+impl Subscription<PopulationReport> {
+    /// Subscribes to `…/population`, buffering up to `capacity` reports.
+    ///
+    /// # Errors
+    ///
+    /// [`TransportError::Setup`] if zenoh refuses the subscriber.
+    pub fn new(session: &Session, capacity: usize) -> Result<Self, TransportError> {
+        Self::open(session, &session.names.population.clone(), capacity)
+    }
+}
+
+impl<T: Wire> Subscription<T> {
+    fn open(session: &Session, key: &str, capacity: usize) -> Result<Self, TransportError> {
+        let (tx, rx) = crossbeam_channel::bounded(capacity.max(1));
+        let queue_full = Arc::new(AtomicU64::new(0));
+        let sub = session.subscriber(key, tx, |b| b, Arc::clone(&queue_full))?;
+        Ok(Subscription {
+            key: key.to_owned(),
+            rx,
+            queue_full,
+            malformed: 0,
+            _sub: sub,
+            _session: session.clone(),
+            _t: core::marker::PhantomData,
+        })
+    }
+
+    fn handle(&mut self, b: ZBytes, f: &mut impl FnMut(&T)) -> bool {
+        match T::from_bytes(&b.to_bytes()) {
+            Ok(v) => {
+                f(&v);
+                true
+            }
+            Err(_) => {
+                self.malformed += 1;
+                false
+            }
+        }
+    }
+
+    /// Hands every received, valid message to `f` without waiting; returns how many.
+    ///
+    /// # Errors
+    ///
+    /// [`TransportError::Receive`] if the subscriber is gone.
+    pub fn poll(&mut self, mut f: impl FnMut(&T)) -> Result<usize, TransportError> {
+        let mut n = 0;
+        loop {
+            match self.rx.try_recv() {
+                Ok(b) => n += usize::from(self.handle(b, &mut f)),
+                Err(TryRecvError::Empty) => return Ok(n),
+                Err(TryRecvError::Disconnected) => {
+                    return Err(TransportError::Receive { service: self.key.clone(), detail: "subscriber is gone".into() })
+                }
+            }
+        }
+    }
+
+    /// Like [`poll`](Self::poll) after waiting up to `timeout` for a message; `Ok(0)`
+    /// when none came.
+    ///
+    /// # Errors
+    ///
+    /// As [`poll`](Self::poll).
+    pub fn wait(&mut self, timeout: Duration, mut f: impl FnMut(&T)) -> Result<usize, TransportError> {
+        match self.rx.recv_timeout(timeout) {
+            Ok(b) => {
+                let n = usize::from(self.handle(b, &mut f));
+                Ok(n + self.poll(f)?)
+            }
+            Err(RecvTimeoutError::Timeout) => Ok(0),
+            Err(RecvTimeoutError::Disconnected) => {
+                Err(TransportError::Receive { service: self.key.clone(), detail: "subscriber is gone".into() })
+            }
+        }
+    }
+
+    /// Messages dropped because the buffer was full, and payloads that were not a valid
+    /// `T` (wrong length or version).
+    pub fn losses(&self) -> (u64, u64) {
+        (self.queue_full.load(Ordering::Relaxed), self.malformed)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::transport::test_util::{event, unique_prefix};
+    use guvsort_proto::{ReasonCode, Verdict};
+
+    const TIMEOUT: Duration = Duration::from_secs(20);
+
+    fn free_port() -> u16 {
+        std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
+    }
+
+    /// A listening (sorter) and a connecting (client) session on a fresh port.
+    fn pair(test: &str) -> (Session, Session) {
+        let names = ServiceNames::new(&unique_prefix(test), "inst").unwrap();
+        let ep = format!("tcp/127.0.0.1:{}", free_port());
+        let server = Session::open(&names, &SessionConfig { listen: vec![ep.clone()], connect: vec![] }).unwrap();
+        let client = Session::open(&names, &SessionConfig { listen: vec![], connect: vec![ep] }).unwrap();
+        (server, client)
+    }
+
+    #[test]
+    fn events_and_decisions_round_trip() {
+        let (server, client) = pair("zroundtrip");
+        let mut src = Source::new(&server, SourceOptions::default()).unwrap();
+        // Blocking, so that every decision must arrive (the default drops under
+        // congestion, which a loaded CI machine can produce).
+        let mut sink = Sink::new(&server, SinkOptions { block_when_congested: true }).unwrap();
+        let mut publ = EventPublisher::new(&client, true).unwrap();
+        let mut gate = DecisionSubscriber::new(&client, 1024).unwrap();
+        publ.wait_for_subscribers(TIMEOUT).unwrap();
+        sink.wait_for_decision_subscribers(TIMEOUT).unwrap();
+        assert!(server.peers() >= 1);
+
+        let m = MeasurementInfo::new(4, 0.34, 0.04, 20.0);
+        publ.publish_measurement(&m).unwrap();
+        const N: u64 = 200;
+        let sent: Vec<ContourEvent> = (0..N).map(|i| event(4, i)).collect();
+        for e in &sent {
+            publ.publish_event(e).unwrap();
+        }
+
+        let (mut ms, mut got) = (Vec::new(), Vec::new());
+        let deadline = Instant::now() + TIMEOUT;
+        while got.len() < sent.len() {
+            assert!(Instant::now() < deadline, "only {} of {N} events arrived", got.len());
+            src.wait(Duration::from_millis(200), &mut |inc| match inc {
+                Incoming::Measurement(m) => ms.push(m),
+                Incoming::Event(e) => {
+                    got.push(*e);
+                    let mut d = SortDecision::new(e, Verdict::Sort, ReasonCode::SORT);
+                    d.set_ln_k(Some(-(e.event_index as f64)));
+                    sink.send_decision(&d).unwrap();
+                }
+            })
+            .unwrap();
+        }
+        assert_eq!(ms.len(), 1);
+        assert_eq!(ms[0].as_bytes(), m.as_bytes());
+        assert!(got.iter().zip(&sent).all(|(g, s)| g.as_bytes() == s.as_bytes()), "same bytes, same order");
+        let st = src.stats();
+        assert_eq!((st.events, st.sequence_gaps, st.queue_full, st.malformed), (N, 0, 0, 0));
+
+        let mut decisions = Vec::new();
+        let deadline = Instant::now() + TIMEOUT;
+        while decisions.len() < sent.len() && Instant::now() < deadline {
+            gate.wait(Duration::from_millis(200), |d| decisions.push(*d)).unwrap();
+        }
+        assert_eq!(decisions.len(), sent.len());
+        for (d, e) in decisions.iter().zip(&sent) {
+            assert_eq!((d.event_index, d.acq_timestamp_ns, d.ln_k()), (e.event_index, e.timestamp_ns, Some(-(e.event_index as f64))));
+        }
+    }
+
+    #[test]
+    fn reports_reach_a_monitor() {
+        let (server, client) = pair("zreports");
+        let mut sink = Sink::new(&server, SinkOptions::default()).unwrap();
+        let mut monitor = ReportSubscriber::new(&client, 8).unwrap();
+        sink.wait_for_report_subscribers(TIMEOUT).unwrap();
+        let mut r = PopulationReport::new(2, 7, 1234);
+        r.events_in = 99;
+        sink.send_report(&r).unwrap();
+        let mut got = Vec::new();
+        let deadline = Instant::now() + TIMEOUT;
+        while got.is_empty() && Instant::now() < deadline {
+            monitor.wait(Duration::from_millis(200), |r| got.push(*r)).unwrap();
+        }
+        assert_eq!(got.len(), 1);
+        assert_eq!(got[0].as_bytes(), r.as_bytes());
+    }
+
+    #[test]
+    fn default_drop_qos_delivers_a_decision_on_an_idle_link() {
+        let (server, client) = pair("zdropqos");
+        let mut sink = Sink::new(&server, SinkOptions::default()).unwrap();
+        let mut gate = DecisionSubscriber::new(&client, 16).unwrap();
+        sink.wait_for_decision_subscribers(TIMEOUT).unwrap();
+        // One message into empty queues is never dropped, whatever the load.
+        let d = SortDecision::new(&event(1, 5), Verdict::Reject, ReasonCode::REJECT_POROSITY);
+        sink.send_decision(&d).unwrap();
+        let mut got = Vec::new();
+        let deadline = Instant::now() + TIMEOUT;
+        while got.is_empty() && Instant::now() < deadline {
+            gate.wait(Duration::from_millis(200), |d| got.push(*d)).unwrap();
+        }
+        assert_eq!(got.len(), 1);
+        assert_eq!(got[0].as_bytes(), d.as_bytes());
+        assert_eq!(gate.losses(), (0, 0));
+    }
+
+    #[test]
+    fn full_queue_drops_and_counts_instead_of_blocking_zenoh() {
+        let (server, client) = pair("zqueue");
+        let mut src = Source::new(&server, SourceOptions { queue_capacity: 4 }).unwrap();
+        let mut publ = EventPublisher::new(&client, true).unwrap();
+        publ.wait_for_subscribers(TIMEOUT).unwrap();
+        const N: u64 = 20;
+        for i in 0..N {
+            publ.publish_event(&event(1, i)).unwrap();
+        }
+        // Nothing is read until every event is accounted for: queued (4) or dropped.
+        let deadline = Instant::now() + TIMEOUT;
+        while src.stats().queue_full < N - 4 {
+            assert!(Instant::now() < deadline, "drops counted: {}", src.stats().queue_full);
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        let mut got = Vec::new();
+        src.poll(&mut |inc| {
+            if let Incoming::Event(e) = inc {
+                got.push(e.event_index)
+            }
+        })
+        .unwrap();
+        assert_eq!(got, vec![0, 1, 2, 3], "the oldest four were queued, the rest dropped");
+        assert_eq!(src.stats().queue_full, N - 4);
+    }
+
+    #[test]
+    fn wrong_length_payload_is_counted_not_delivered() {
+        let (server, client) = pair("zmalformed");
+        let mut src = Source::new(&server, SourceOptions::default()).unwrap();
+        let raw = client.publisher(&client.names.events, CongestionControl::Block, Priority::Data, false).unwrap();
+        wait_for_match(&raw, TIMEOUT).unwrap();
+        raw.put(vec![0u8; 100]).wait().unwrap();
+        let mut publ = EventPublisher::new(&client, true).unwrap();
+        publ.wait_for_subscribers(TIMEOUT).unwrap();
+        publ.publish_event(&event(1, 0)).unwrap();
+        let mut got = Vec::new();
+        let deadline = Instant::now() + TIMEOUT;
+        while (got.is_empty() || src.stats().malformed == 0) && Instant::now() < deadline {
+            src.wait(Duration::from_millis(200), &mut |inc| {
+                if let Incoming::Event(e) = inc {
+                    got.push(*e)
+                }
+            })
+            .unwrap();
+        }
+        assert_eq!(got.len(), 1);
+        assert_eq!(got[0].as_bytes(), event(1, 0).as_bytes());
+        assert_eq!(src.stats().malformed, 1);
+    }
+
+    #[test]
+    fn silent_feed_returns_zero() {
+        let (server, _client) = pair("zsilent");
+        let mut src = Source::new(&server, SourceOptions::default()).unwrap();
+        assert_eq!(src.wait(Duration::from_millis(20), &mut |_| panic!("nothing sent")).unwrap(), 0);
+        assert_eq!(src.stats().silent_timeouts, 1);
+    }
+}
