@@ -14,3 +14,4 @@ pub mod mixture;
 pub mod population;
 pub mod simulate;
 pub mod trace;
+pub mod transport;
