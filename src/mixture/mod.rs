@@ -52,11 +52,29 @@ pub enum MixtureError {
 
 /// A 1-D Gaussian mixture: weights wⱼ (sum 1, each > 0), means μⱼ and standard
 /// deviations σⱼ > 0, in the units of x (ln(N/m) here).
+/// Deserialisation goes through [`Gmm::new_labelled`], so a stored model is validated
+/// like a constructed one (and keeps its stored order).
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(try_from = "GmmParts")]
 pub struct Gmm {
     weights: Vec<f64>,
     means: Vec<f64>,
     sds: Vec<f64>,
+}
+
+#[derive(serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct GmmParts {
+    weights: Vec<f64>,
+    means: Vec<f64>,
+    sds: Vec<f64>,
+}
+
+impl TryFrom<GmmParts> for Gmm {
+    type Error = MixtureError;
+    fn try_from(p: GmmParts) -> Result<Gmm, MixtureError> {
+        Gmm::new_labelled(p.weights, p.means, p.sds)
+    }
 }
 
 impl Gmm {
@@ -287,6 +305,15 @@ mod tests {
             assert_eq!(arg, 0, "x = {x}: the sd-2 component dominates far out");
             assert!(g.log_pdf(x).is_finite() && g.log_pdf(x) < -1e30);
         }
+    }
+
+    #[test]
+    fn serde_validates() {
+        let g = two();
+        let back: Gmm = serde_json::from_str(&serde_json::to_string(&g).unwrap()).unwrap();
+        assert_eq!(back, g);
+        assert!(serde_json::from_str::<Gmm>(r#"{"weights":[1.0],"means":[0.0],"sds":[-1.0]}"#).is_err());
+        assert!(serde_json::from_str::<Gmm>(r#"{"weights":[1.0,1.0],"means":[0.0],"sds":[1.0]}"#).is_err());
     }
 
     /// BIC = −2·Σ ln p + (3k − 1)·ln n by hand.
