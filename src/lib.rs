@@ -4,12 +4,17 @@
 //! Kloppe et al.), a population assignment (a Gaussian mixture on ln K) and a sort
 //! decision. See `ARCHITECTURE.md` for the map and `SCIENCE` notes in each module.
 
+pub mod analysis;
+pub mod cli;
 pub mod features;
 pub mod geometry;
 pub mod io;
 pub mod measurement;
 pub mod physics;
+pub mod plot;
+pub mod policy;
 pub mod rng;
+pub mod service;
 pub mod mixture;
 pub mod population;
 pub mod simulate;

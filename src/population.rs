@@ -410,7 +410,7 @@ pub fn student_t_cdf(t: f64, nu: f64) -> f64 {
 
 /// Complementary error function, Numerical Recipes `erfcc` (fractional error
 /// < 1.2e-7 everywhere). Only used for the ν = ∞ limit of [`student_t_cdf`].
-fn erfc(x: f64) -> f64 {
+pub fn erfc(x: f64) -> f64 {
     let z = x.abs();
     let t = 1.0 / (1.0 + 0.5 * z);
     let r = t * (-z * z - 1.265_512_23

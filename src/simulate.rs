@@ -49,6 +49,12 @@
 //!   porosity up.
 //! * **Missed edge**: a vesicle ellipse with a disc of radius 0.45 b cut out at a random
 //!   boundary point (part of the edge not detected): concave, porosity up, D up.
+//! * **Unsteady** (convex outlier): a vesicle ellipse drawn like a vesicle of apparent
+//!   K = 0.35·K_soft·exp(0.45·N(0,1)) (so σ(ln K) ≈ 0.55 with the scene's σ_lnK, the
+//!   paper's σ_O) — a vesicle not yet in its stationary shape,
+//!   or a doublet fused into one convex blob. Porosity ≈ 1: the porosity filter keeps
+//!   it, and the mixture's outlier class must take it, as in the paper (K_O ≈ 0.08 vs
+//!   K_A ≈ 0.24 N/m, ω_O ≈ 0.04 after filtering). 5 % of every scene but `extremes`.
 //!
 //! ## Scenes
 //! Outlier counts are `round(fraction·n)` of each kind, placed at random positions;
@@ -56,11 +62,11 @@
 //!
 //! | scene | vesicles: K_pop (N/m), class | σ_lnK | Q (µL/s) | L (µm) | medium, T | η (mPa·s) | area (µm²) | outliers |
 //! |---|---|---|---|---|---|---|---|---|
-//! | `dopc` | 0.186, class 1 | 0.30 | 0.04 | 20 | CellCarrierB, 23.7 °C | 6.273 | 60–225 | 6 %: 2 % doublet, 2 % jagged, 2 % missed edge |
-//! | `smchol` | 2.5, class 2 | 0.30 | 0.08 | 20 | CellCarrierB, 23.7 °C | 4.713 | 60–225 | 4 %: 2 % doublet, 2 % jagged |
-//! | `smchol-q04` | 2.5, class 2 | 0.30 | 0.04 | 20 | CellCarrierB, 23.7 °C | 6.273 | 60–225 | 4 %: 2 % doublet, 2 % jagged |
-//! | `mixed` | 0.186 (class 1) and 2.5 (class 2), the non-outliers split 1:1 (the paper's 1000 + 1000) | 0.30 | 0.08 | 20 | CellCarrierB, 23.7 °C | 4.713 | 60–225 | 4 %: 2 % doublet, 2 % jagged |
-//! | `drift` | 0.18 for events `i < n/2`, then a step to 0.30 (class 1) | 0.30 | 0.04 | 20 | CellCarrierB, 23.7 °C | 6.273 | 60–225 | 5 %: 2 % doublet, 2 % jagged, 1 % missed edge |
+//! | `dopc` | 0.186, class 1 | 0.30 | 0.04 | 20 | CellCarrierB, 23.7 °C | 6.273 | 60–225 | 11 %: 2 % doublet, 2 % jagged, 2 % missed edge, 5 % unsteady |
+//! | `smchol` | 2.5, class 2 | 0.30 | 0.08 | 20 | CellCarrierB, 23.7 °C | 4.713 | 60–225 | 9 %: 2 % doublet, 2 % jagged, 5 % unsteady |
+//! | `smchol-q04` | 2.5, class 2 | 0.30 | 0.04 | 20 | CellCarrierB, 23.7 °C | 6.273 | 60–225 | 9 %: 2 % doublet, 2 % jagged, 5 % unsteady |
+//! | `mixed` | 0.186 (class 1) and 2.5 (class 2), the non-outliers split 1:1 (the paper's 1000 + 1000) | 0.30 | 0.08 | 20 | CellCarrierB, 23.7 °C | 4.713 | 60–225 | 9 %: 2 % doublet, 2 % jagged, 5 % unsteady |
+//! | `drift` | 0.18 for events `i < n/2`, then a step to 0.30 (class 1) | 0.30 | 0.04 | 20 | CellCarrierB, 23.7 °C | 6.273 | 60–225 | 10 %: 2 % doublet, 2 % jagged, 1 % missed edge, 5 % unsteady |
 //! | `extremes` | events cycle through 5 kinds: tiny (A 5–19 µm², K 0.186, class 1), huge (A 420–490 µm², traced area > 400, K 0.186, class 1), very stiff (K 1000 N/m so D_law ≈ 0, A 60–225, class 2), degenerate (1 pixel, 2 pixels, a straight 12-pixel line in turn; class 0), ROI-border touching (a DOPC vesicle centred 2 px from the top edge, class 0) | 0.30 | 0.04 | 20 | CellCarrierB, 23.7 °C | 6.273 | per kind | the degenerate and border events |
 //!
 //! In `extremes` the degenerate contours have no features ([`FeatureExtractor`]
@@ -151,6 +157,8 @@ impl Scene {
             doublet_fraction: 0.02,
             jagged_fraction: 0.02,
             missed_edge_fraction: 0.0,
+            unsteady_fraction: 0.05,
+            unsteady_k_ratio: 0.35,
             stiff_share: 0.0,
         };
         match self {
@@ -159,7 +167,7 @@ impl Scene {
             Scene::SmCholQ04 => SceneParams { stiff_share: 1.0, ..base },
             Scene::Mixed => SceneParams { flow_rate_ul_s: 0.08, stiff_share: 0.5, ..base },
             Scene::Drift => SceneParams { k_soft: 0.18, k_after_step: Some(0.30), missed_edge_fraction: 0.01, ..base },
-            Scene::Extremes => SceneParams { doublet_fraction: 0.0, jagged_fraction: 0.0, ..base },
+            Scene::Extremes => SceneParams { doublet_fraction: 0.0, jagged_fraction: 0.0, unsteady_fraction: 0.0, ..base },
         }
     }
 }
@@ -203,6 +211,11 @@ pub struct SceneParams {
     pub doublet_fraction: f64,
     pub jagged_fraction: f64,
     pub missed_edge_fraction: f64,
+    /// Convex outliers ([`SimKind::Unsteady`]).
+    pub unsteady_fraction: f64,
+    /// Their apparent K relative to the soft population's (the paper's
+    /// K_O / K_A ≈ 0.08 / 0.24 ≈ 0.35 in the direct-law mixture).
+    pub unsteady_k_ratio: f64,
     /// Share of the vesicles that are stiff (class 2).
     pub stiff_share: f64,
 }
@@ -221,6 +234,10 @@ pub enum SimKind {
     Doublet,
     Jagged,
     MissedEdge,
+    /// A convex outlier: a vesicle not (yet) in its stationary shape, or a doublet
+    /// fused into one convex blob — high D, porosity ≈ 1, so the porosity filter keeps
+    /// it and the mixture must find it (the paper's outlier class, ω_O ≈ 0.04).
+    Unsteady,
     /// `extremes`: a vesicle with A < 20 µm².
     Tiny,
     /// `extremes`: a vesicle with A > 400 µm².
@@ -246,11 +263,12 @@ impl SimKind {
             SimKind::VeryStiff => 6,
             SimKind::Degenerate => 7,
             SimKind::BorderTouching => 8,
+            SimKind::Unsteady => 9,
         }
     }
 
     pub fn is_outlier(self) -> bool {
-        matches!(self, SimKind::Doublet | SimKind::Jagged | SimKind::MissedEdge | SimKind::Degenerate | SimKind::BorderTouching)
+        matches!(self, SimKind::Doublet | SimKind::Jagged | SimKind::MissedEdge | SimKind::Unsteady | SimKind::Degenerate | SimKind::BorderTouching)
     }
 }
 
@@ -533,6 +551,7 @@ pub fn simulate(scene: Scene, n: usize, seed: u64) -> SimMeasurement {
             (SimKind::Doublet, (p.doublet_fraction * n as f64).round() as usize),
             (SimKind::Jagged, (p.jagged_fraction * n as f64).round() as usize),
             (SimKind::MissedEdge, (p.missed_edge_fraction * n as f64).round() as usize),
+            (SimKind::Unsteady, (p.unsteady_fraction * n as f64).round() as usize),
         ];
         let mut at = 0;
         for (kind, c) in counts {
@@ -576,6 +595,13 @@ pub fn simulate(scene: Scene, n: usize, seed: u64) -> SimMeasurement {
             SimKind::Doublet => (g.doublet(k_pop), 0),
             SimKind::Jagged => (g.jagged(k_pop), 0),
             SimKind::MissedEdge => (g.missed_edge(k_pop), 0),
+            SimKind::Unsteady => {
+                // Wider than a population: σ(ln K) ≈ 0.55 in all, the paper's σ_O.
+                let k_app = p.unsteady_k_ratio * k_soft * (0.45 * g.rng.normal()).exp();
+                let mut sh = g.vesicle(k_app, p.area_range_um2);
+                (sh.true_k, sh.true_deform) = (f64::NAN, f64::NAN);
+                (sh, 0)
+            }
             SimKind::Tiny => (g.vesicle(p.k_soft, (5.0, 19.0)), 1),
             SimKind::Huge => (g.vesicle(p.k_soft, (420.0, 490.0)), 1),
             SimKind::VeryStiff => (g.vesicle(1000.0, p.area_range_um2), 2),
@@ -631,7 +657,7 @@ pub const USERDEF: [&str; 5] = [
     "true class: 0 outlier, 1 DOPC-like (soft), 2 SM/Chol-like (stiff)",
     "true D of the undistorted shape before pixelation, NaN for outliers",
     "true area of the undistorted shape (um^2)",
-    "kind: 0 vesicle 1 doublet 2 jagged 3 missed edge 4 tiny 5 huge 6 stiff 7 degen. 8 border",
+    "kind: 0 vesicle 1 doublet 2 jagged 3 missed 4 tiny 5 huge 6 stiff 7 degen 8 border 9 unsteady",
 ];
 
 impl SimMeasurement {

@@ -339,6 +339,8 @@ pub mod class_flags {
     pub const CI_HI_UNBOUNDED: u32 = 1 << 2;
     /// No direct-law median yet (written as 0.0).
     pub const NO_DIRECT_MEDIAN: u32 = 1 << 3;
+    /// No running K yet (too few events, or a non-positive D(A) slope; written as 0.0).
+    pub const NO_K_RUNNING: u32 = 1 << 4;
 }
 
 // ---------------------------------------------------------------------------------------

@@ -515,14 +515,20 @@ pub(crate) mod tests {
         assert!(last.iter().all(|&b| b == 0 || b == 255));
     }
 
-    /// The Python with dclab, or the reason there is none.
-    pub(crate) fn dclab_python() -> Result<&'static str, String> {
-        let py = "/tmp/venv/bin/python";
-        match std::process::Command::new(py).args(["-c", "import dclab, h5py, scipy"]).output() {
-            Ok(o) if o.status.success() => Ok(py),
+    /// The Python with dclab (`$GUVSORT_PYTHON`, which `.ci/run` sets to its venv, else
+    /// `/tmp/venv/bin/python`), or the reason there is none. Under CI (`CI` set) a missing
+    /// dclab is a failure, not a skip.
+    pub(crate) fn dclab_python() -> Result<String, String> {
+        let py = std::env::var("GUVSORT_PYTHON").unwrap_or_else(|_| "/tmp/venv/bin/python".into());
+        let r = match std::process::Command::new(&py).args(["-c", "import dclab, h5py, scipy"]).output() {
+            Ok(o) if o.status.success() => return Ok(py),
             Ok(o) => Err(format!("{py} lacks dclab/h5py/scipy: {}", String::from_utf8_lossy(&o.stderr).trim())),
             Err(e) => Err(format!("{py} not runnable: {e}")),
+        };
+        if std::env::var_os("CI").is_some() {
+            panic!("CI must run the dclab cross-check: {}", r.as_ref().unwrap_err());
         }
+        r
     }
 
     /// Runs scripts/check_dclab.py on `path`; `None` (with "SKIPPED" printed) without dclab.
@@ -535,7 +541,7 @@ pub(crate) mod tests {
             }
         };
         let script = concat!(env!("CARGO_MANIFEST_DIR"), "/scripts/check_dclab.py");
-        let o = std::process::Command::new(py).arg(script).arg(path).output().expect("run check_dclab.py");
+        let o = std::process::Command::new(&py).arg(script).arg(path).output().expect("run check_dclab.py");
         let out = format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
         println!("{out}");
         assert!(o.status.success(), "check_dclab.py failed on {}:\n{out}", path.display());

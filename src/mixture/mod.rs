@@ -230,6 +230,43 @@ pub(crate) fn log_terms(weights: &[f64], means: &[f64], sds: &[f64], x: f64, out
     best
 }
 
+/// ln of the standard normal survival function, ln(1 − Φ(z)), finite for every finite z:
+/// `erfc` for z < 8, the asymptotic series ln φ(z) − ln z + ln(1 − 1/z² + 3/z⁴) beyond
+/// (relative error below 1e-6 there).
+pub fn ln_normal_sf(z: f64) -> f64 {
+    if z < 8.0 {
+        (0.5 * crate::population::erfc(z / std::f64::consts::SQRT_2)).max(f64::MIN_POSITIVE).ln()
+    } else {
+        let z = z.min(1e150);
+        let z2 = z * z;
+        -0.5 * z2 - HALF_LN_2PI - z.ln() + (1.0 - 1.0 / z2 + 3.0 / (z2 * z2)).ln()
+    }
+}
+
+/// Posteriors of a **censored** observation, x ≥ `x_floor` (a stiff event whose ln K is
+/// only a lower bound): P(j | x ≥ x₀) ∝ wⱼ·(1 − Φ((x₀ − μⱼ)/σⱼ)), in log space, into
+/// `out[..k]`; returns the argmax. No allocation.
+pub(crate) fn censored_terms(weights: &[f64], means: &[f64], sds: &[f64], x_floor: f64, out: &mut [f64]) -> usize {
+    let mut m = f64::NEG_INFINITY;
+    for j in 0..weights.len() {
+        let t = weights[j].ln() + ln_normal_sf((x_floor - means[j]) / sds[j]);
+        out[j] = t;
+        m = m.max(t);
+    }
+    normalise_log(&mut out[..weights.len()], m)
+}
+
+impl Gmm {
+    /// Posteriors of a censored observation x ≥ `x_floor` into `out[..k]`; returns the
+    /// argmax. See [`censored_terms`].
+    ///
+    /// # Panics
+    /// When `out.len() < self.n_components()`.
+    pub fn censored_posteriors(&self, x_floor: f64, out: &mut [f64]) -> usize {
+        censored_terms(&self.weights, &self.means, &self.sds, x_floor, out)
+    }
+}
+
 /// Turns log terms with maximum `m` into probabilities in place; returns the argmax.
 pub(crate) fn normalise_log(out: &mut [f64], m: f64) -> usize {
     let mut sum = 0.0;
@@ -256,6 +293,36 @@ mod tests {
 
     fn two() -> Gmm {
         Gmm::new(vec![0.3, 0.7], vec![1.0, -1.0], vec![0.5, 2.0]).unwrap()
+    }
+
+    /// ln(1 − Φ(z)) against tabulated values (Abramowitz & Stegun 26.2): 1 − Φ(0) = 0.5,
+    /// 1 − Φ(1.96) = 0.0249979, 1 − Φ(5) = 2.866516e-7, 1 − Φ(10) = 7.619853e-24.
+    #[test]
+    fn normal_survival_reference_values() {
+        for (z, p) in [(0.0, 0.5), (1.96, 0.024997895), (5.0, 2.8665157e-7), (10.0, 7.6198530e-24), (-3.0, 0.99865010)] {
+            let got = ln_normal_sf(z);
+            assert!((got - f64::ln(p)).abs() < 2e-6, "z = {z}: {got} vs {}", f64::ln(p));
+        }
+        assert!(ln_normal_sf(1e200).is_finite());
+        // Continuity at the switch between the two branches.
+        assert!((ln_normal_sf(8.0 - 1e-9) - ln_normal_sf(8.0)).abs() < 1e-5);
+    }
+
+    /// A censored value far above every mean goes to the widest/highest component; its
+    /// posteriors sum to 1 and agree with the direct formula where that is computable.
+    #[test]
+    fn censored_posteriors_closed_form() {
+        let g = Gmm::new(vec![0.5, 0.5], vec![-1.5, 1.0], vec![0.5, 1.0]).unwrap();
+        let mut out = [0.0; 2];
+        let c = g.censored_posteriors(0.0, &mut out);
+        let sf = |z: f64| 0.5 * crate::population::erfc(z / std::f64::consts::SQRT_2);
+        let (a, b) = (0.5 * sf(1.5 / 0.5), 0.5 * sf(-1.0));
+        assert_eq!(c, 1);
+        assert!((out[1] - b / (a + b)).abs() < 1e-12, "{out:?}");
+        assert!((out[0] + out[1] - 1.0).abs() < 1e-15);
+        let c = g.censored_posteriors(1e6, &mut out);
+        assert_eq!(c, 1);
+        assert!(out.iter().all(|p| p.is_finite()));
     }
 
     #[test]

@@ -270,6 +270,16 @@ impl OnlineGmm {
         (arg, out[arg])
     }
 
+    /// Posteriors of a censored observation x ≥ `x_floor` (stiff event, ln K only a
+    /// lower bound) under the current parameters; returns the most probable label and
+    /// its posterior. No allocation. Censored events do not update the model.
+    pub fn censored_posterior(&self, x_floor: f64, out: &mut [f64; MAX_COMPONENTS]) -> (usize, f64) {
+        let k = self.k;
+        out[k..].iter_mut().for_each(|v| *v = 0.0);
+        let arg = super::censored_terms(&self.w[..k], &self.mu[..k], &self.sd[..k], x_floor, &mut out[..k]);
+        (arg, out[arg])
+    }
+
     /// Updates the model with one event (see the module docs for the rule) and returns
     /// the event's classification *before* the update. A non-finite x is counted in
     /// [`OnlineGmm::skipped`] and changes nothing. For the statistics x is clamped to

@@ -1,0 +1,420 @@
+//! The paper's batch method ("combined fitting", SCIENCE §6) over one measurement.
+//!
+//! ```text
+//! events ─▶ features ─▶ filters (porosity, area, D) ─▶ pixelation correction
+//!        ─▶ direct law: x = ln K per event (D below the floor: censored lower bound)
+//!        ─▶ Gaussian mixture on x (uncensored events) ─▶ hard assignment
+//!        ─▶ per class: collective law on (A, D_corrected) with a 95 % CI,
+//!           direct-law median and mean of K
+//! ```
+//!
+//! Censored events (corrected D below the resolution floor, a vesicle too stiff to
+//! resolve) carry no finite ln K. They are kept out of the EM fit, given to the
+//! stiffest class (highest mean ln K), counted, and — as ordinary measurements of D —
+//! take part in that class's collective regression: dropping them would bias a stiff
+//! population's K upward (SCIENCE §6). Their posterior is the censored-likelihood one,
+//! P(k | x ≥ x_floor) ∝ w_k·(1 − Φ((x_floor − μ_k)/σ_k)).
+//!
+//! Roles: with two or more components the one with the lowest mean is the `outlier`
+//! class (doublets and bad contours show a high D, hence a low K); the others are
+//! `vesicle` classes. With one component it is a `vesicle` class.
+//!
+//! This module does no I/O: it takes per-event measured values and returns an
+//! [`Analysis`], which serialises to the `analyze --json` schema (README).
+
+use crate::features::{ContourError, Features};
+use crate::measurement::Measurement;
+use crate::mixture::{self, Components, FitOptions, Gmm};
+use crate::physics::laws::{CollectiveLaw, DirectLaw, LawFlags};
+use crate::physics::pixelation::pixelation_offset;
+use crate::population::{self, CollectiveK};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+
+/// What is known of one event before any decision: its measured shape values.
+/// Contours give all of them; a TSV export may give only `area_um` and `deform`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Measured {
+    pub area_um: f64,
+    /// Uncorrected D, as Shape-In stores it.
+    pub deform: f64,
+    pub area_ratio: Option<f64>,
+    pub area_msd: Option<f64>,
+    pub pos_x: Option<f64>,
+    pub size_x: Option<f64>,
+}
+
+impl From<&Features> for Measured {
+    fn from(f: &Features) -> Self {
+        Measured { area_um: f.area_um, deform: f.deform, area_ratio: Some(f.area_ratio), area_msd: Some(f.area_msd), pos_x: Some(f.pos_x), size_x: Some(f.size_x) }
+    }
+}
+
+/// Why an event was not used for the population. Names are stable (JSON keys).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RejectReason {
+    /// The contour is degenerate (fewer than 3 distinct points, collinear, zero area).
+    Contour,
+    /// area_ratio above the porosity limit (doublets, jagged contours).
+    Porosity,
+    /// Area outside the configured range.
+    Area,
+    /// Corrected D above the configured maximum.
+    Deform,
+    /// A measured value is not a finite number (TSV input).
+    NotFinite,
+}
+
+impl RejectReason {
+    pub fn name(self) -> &'static str {
+        match self {
+            RejectReason::Contour => "contour",
+            RejectReason::Porosity => "porosity",
+            RejectReason::Area => "area",
+            RejectReason::Deform => "deform",
+            RejectReason::NotFinite => "not_finite",
+        }
+    }
+}
+
+/// The paper's event filters (SCIENCE §6, paper "Data analysis"); all configurable.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Filters {
+    /// Maximum porosity (area_ratio). Paper: 1.03.
+    pub max_area_ratio: f64,
+    /// Area range, µm². Paper: [60, 225].
+    pub area_um: (f64, f64),
+    /// Maximum corrected D. Paper: 0.1.
+    pub max_deform: f64,
+}
+
+impl Default for Filters {
+    fn default() -> Self {
+        Filters { max_area_ratio: 1.03, area_um: (60.0, 225.0), max_deform: 0.1 }
+    }
+}
+
+impl Filters {
+    /// The first filter an event fails, in the order porosity, area, deform.
+    pub fn check(&self, m: &Measured, deform_corrected: f64) -> Option<RejectReason> {
+        if !(m.area_um.is_finite() && m.deform.is_finite() && m.area_ratio.is_none_or(f64::is_finite)) {
+            return Some(RejectReason::NotFinite);
+        }
+        if m.area_ratio.is_some_and(|r| r > self.max_area_ratio) {
+            return Some(RejectReason::Porosity);
+        }
+        if m.area_um < self.area_um.0 || m.area_um > self.area_um.1 {
+            return Some(RejectReason::Area);
+        }
+        if deform_corrected > self.max_deform {
+            return Some(RejectReason::Deform);
+        }
+        None
+    }
+}
+
+/// Everything the batch method can be told.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct AnalysisConfig {
+    pub filters: Filters,
+    /// Apply the pixelation correction (off when the input is already corrected).
+    pub pixelation_correction: bool,
+    pub direct_law: DirectLaw,
+    pub collective_law: CollectiveLaw,
+    pub components: Components,
+    pub seed: u64,
+    /// Confidence level of the collective K interval.
+    pub confidence: f64,
+}
+
+impl Default for AnalysisConfig {
+    fn default() -> Self {
+        AnalysisConfig {
+            filters: Filters::default(),
+            pixelation_correction: true,
+            direct_law: DirectLaw::default(),
+            collective_law: CollectiveLaw::default(),
+            components: Components::Fixed(2),
+            seed: 0,
+            confidence: 0.95,
+        }
+    }
+}
+
+/// One event's results (a row of `analyze --events`).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct EventResult {
+    pub index: usize,
+    /// `None` when the contour was degenerate.
+    pub measured: Option<Measured>,
+    pub deform_corrected: Option<f64>,
+    /// ln K (N/m) by the direct law; a lower bound when censored.
+    pub ln_k: Option<f64>,
+    pub flags: LawFlags,
+    pub reject: Option<RejectReason>,
+    /// Class index into [`Analysis::populations`] (sorted by mean ln K).
+    pub class: Option<usize>,
+    pub posterior: Option<f64>,
+    /// Why the contour was rejected, in words.
+    pub contour_error: Option<String>,
+}
+
+/// Role of a mixture component.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Role {
+    Outlier,
+    Vesicle,
+}
+
+/// One class of the combined fit (an element of `populations` in the JSON).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Population {
+    pub role: Role,
+    /// Mixture weight.
+    pub weight: f64,
+    /// Events hard-assigned to the class (censored included).
+    pub n: usize,
+    /// Of those, censored (stiff) events.
+    pub n_censored: usize,
+    pub lnk_mean: f64,
+    pub lnk_sd: f64,
+    /// Median of the direct-law K of the class's events (censored at their bound), N/m.
+    pub k_direct_median: Option<f64>,
+    /// Mean of the direct-law K of the class's uncensored events, N/m.
+    pub k_direct_mean: Option<f64>,
+    /// K from the collective law on the class's events ("combined" K), N/m.
+    pub k_collective: Option<f64>,
+    /// Its confidence interval `[lo, hi]`; an end is `null` when unbounded (the slope's
+    /// interval reaches 0), the whole is `null` without a fit.
+    pub k_collective_ci: Option<[Option<f64>; 2]>,
+    /// Slope (1/µm²) and intercept of D_corrected = s·A + c.
+    pub slope: Option<f64>,
+    pub slope_se: Option<f64>,
+    pub intercept: Option<f64>,
+    /// Notes such as "median is a lower bound (most events censored)".
+    pub flags: Vec<String>,
+}
+
+/// Counts of what happened to the events.
+#[derive(Debug, Clone, PartialEq, Default, Serialize)]
+pub struct EventCounts {
+    pub total: usize,
+    pub used: usize,
+    pub rejected: BTreeMap<&'static str, usize>,
+    pub censored: usize,
+    pub outside_law_range: usize,
+}
+
+/// The mixture fit behind the classes.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct MixtureSummary {
+    pub components: usize,
+    pub log_likelihood: f64,
+    pub bic: f64,
+    pub converged: bool,
+    pub n_fit: usize,
+}
+
+/// The result of the batch method on one measurement.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Analysis {
+    pub measurement: MeasurementSummary,
+    pub events: EventCounts,
+    pub populations: Vec<Population>,
+    pub mixture: Option<MixtureSummary>,
+    pub warnings: Vec<String>,
+    #[serde(skip)]
+    pub per_event: Vec<EventResult>,
+    #[serde(skip)]
+    pub model: Option<Gmm>,
+}
+
+/// The measurement block of the JSON output.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct MeasurementSummary {
+    pub pixel_size_um: f64,
+    pub flow_rate_ul_s: f64,
+    pub channel_width_um: f64,
+    pub viscosity_mpa_s: f64,
+    pub temperature_c: Option<f64>,
+}
+
+impl From<&Measurement> for MeasurementSummary {
+    fn from(m: &Measurement) -> Self {
+        MeasurementSummary {
+            pixel_size_um: m.pixel_size_um,
+            flow_rate_ul_s: m.flow_rate_ul_s,
+            channel_width_um: m.channel_width_um,
+            viscosity_mpa_s: m.viscosity_mpa_s,
+            temperature_c: m.temperature_c,
+        }
+    }
+}
+
+/// Why the batch method could not run.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum AnalysisError {
+    #[error("no event passed the filters ({total} read; rejected: {rejected}) — loosen the filters or check the metadata")]
+    NoEvents { total: usize, rejected: String },
+    #[error("mixture fit failed: {0}")]
+    Mixture(#[from] mixture::MixtureError),
+}
+
+/// Per-event stage shared by the batch method and the live service: correction, direct
+/// law, filters. Returns (D_corrected, direct K, reject reason).
+pub fn per_event(m: &Measured, meas: &Measurement, ln_scale: f64, cfg: &AnalysisConfig) -> (f64, crate::physics::DirectK, Option<RejectReason>) {
+    let dc = if cfg.pixelation_correction { m.deform - pixelation_offset(m.area_um, meas.pixel_size_um) } else { m.deform };
+    let k = cfg.direct_law.ln_k(dc, m.area_um, meas.channel_width_um, ln_scale);
+    (dc, k, cfg.filters.check(m, dc))
+}
+
+fn median_sorted(v: &[f64]) -> Option<f64> {
+    let n = v.len();
+    match n {
+        0 => None,
+        _ if n % 2 == 1 => Some(v[n / 2]),
+        _ => Some(0.5 * (v[n / 2 - 1] + v[n / 2])),
+    }
+}
+
+/// Runs the batch method on the events of one measurement. `events[i]` is event i's
+/// measured values, or why its contour gave none.
+///
+/// # Errors
+/// [`AnalysisError::NoEvents`] when no event passes the filters;
+/// [`AnalysisError::Mixture`] when the mixture cannot be fitted.
+pub fn analyze(events: &[Result<Measured, ContourError>], meas: &Measurement, cfg: &AnalysisConfig) -> Result<Analysis, AnalysisError> {
+    let ln_scale = meas.ln_scale();
+    let mut counts = EventCounts { total: events.len(), ..EventCounts::default() };
+    let mut warnings = Vec::new();
+    if let crate::measurement::ViscositySource::Model { medium, extrapolated: true } = meas.viscosity_source {
+        let (lo, hi) = medium.valid_temperature();
+        warnings.push(format!("viscosity of {medium} extrapolated: temperature {:?} °C is outside the model's {lo}–{hi} °C", meas.temperature_c));
+    }
+    let mut rows = Vec::with_capacity(events.len());
+    for (index, ev) in events.iter().enumerate() {
+        let r = match ev {
+            Err(e) => EventResult { index, measured: None, deform_corrected: None, ln_k: None, flags: LawFlags::empty(), reject: Some(RejectReason::Contour), class: None, posterior: None, contour_error: Some(e.to_string()) },
+            Ok(m) => {
+                let (dc, k, reject) = per_event(m, meas, ln_scale, cfg);
+                let finite = reject != Some(RejectReason::NotFinite);
+                EventResult {
+                    index,
+                    measured: Some(*m),
+                    deform_corrected: finite.then_some(dc),
+                    ln_k: finite.then_some(k.ln_k),
+                    flags: if finite { k.flags } else { LawFlags::empty() },
+                    reject,
+                    class: None,
+                    posterior: None,
+                    contour_error: None,
+                }
+            }
+        };
+        match r.reject {
+            Some(reason) => *counts.rejected.entry(reason.name()).or_default() += 1,
+            None => {
+                counts.used += 1;
+                if r.flags.contains(LawFlags::STIFF_CENSORED) {
+                    counts.censored += 1;
+                }
+                if r.flags.contains(LawFlags::OUTSIDE_LAW_RANGE) {
+                    counts.outside_law_range += 1;
+                }
+            }
+        }
+        rows.push(r);
+    }
+    if !events.iter().any(|e| e.as_ref().is_ok_and(|m| m.area_ratio.is_some())) && !events.is_empty() {
+        warnings.push("no area_ratio in the input: the porosity filter was not applied".into());
+    }
+    let used: Vec<usize> = rows.iter().filter(|r| r.reject.is_none()).map(|r| r.index).collect();
+    if used.is_empty() {
+        let rejected = counts.rejected.iter().map(|(k, v)| format!("{k} {v}")).collect::<Vec<_>>().join(", ");
+        return Err(AnalysisError::NoEvents { total: counts.total, rejected });
+    }
+    let censored: Vec<bool> = rows.iter().map(|r| r.flags.contains(LawFlags::STIFF_CENSORED)).collect();
+    let is_censored = |i: usize| censored[i];
+    let x: Vec<f64> = used.iter().copied().filter(|&i| !is_censored(i)).map(|i| rows[i].ln_k.unwrap_or_default()).collect();
+    if x.is_empty() {
+        warnings.push("every used event is censored (too stiff to resolve): no mixture, one class".into());
+    }
+    let (model, mixture_summary) = if x.is_empty() {
+        (None, None)
+    } else {
+        let fit = mixture::fit(&x, &FitOptions { components: cfg.components, seed: cfg.seed, ..FitOptions::default() })?;
+        let s = MixtureSummary { components: fit.model.n_components(), log_likelihood: fit.log_likelihood, bic: fit.bic, converged: fit.converged, n_fit: x.len() };
+        if !fit.converged {
+            warnings.push("mixture EM did not converge within max_iter".into());
+        }
+        (Some(fit.model), Some(s))
+    };
+    let k = model.as_ref().map_or(1, Gmm::n_components);
+    let mut post = vec![0.0; k];
+    for &i in &used {
+        let (class, p) = match &model {
+            None => (0, 1.0),
+            Some(g) if is_censored(i) => {
+                // The stiffest class takes a censored event (SCIENCE §6); its posterior
+                // is the censored-likelihood one.
+                g.censored_posteriors(rows[i].ln_k.unwrap_or_default(), &mut post);
+                (k - 1, post[k - 1])
+            }
+            Some(g) => {
+                let c = g.posteriors(rows[i].ln_k.unwrap_or_default(), &mut post);
+                (c, post[c])
+            }
+        };
+        rows[i].class = Some(class);
+        rows[i].posterior = Some(p);
+    }
+    let mut populations = Vec::with_capacity(k);
+    for c in 0..k {
+        let members: Vec<usize> = used.iter().copied().filter(|&i| rows[i].class == Some(c)).collect();
+        let n_censored = members.iter().filter(|&&i| is_censored(i)).count();
+        let a: Vec<f64> = members.iter().map(|&i| rows[i].measured.map_or(0.0, |m| m.area_um)).collect();
+        let d: Vec<f64> = members.iter().map(|&i| rows[i].deform_corrected.unwrap_or_default()).collect();
+        let mut lnk: Vec<f64> = members.iter().map(|&i| rows[i].ln_k.unwrap_or_default()).collect();
+        lnk.sort_by(f64::total_cmp);
+        let k_direct_median = median_sorted(&lnk).map(f64::exp);
+        let unc: Vec<f64> = members.iter().filter(|&&i| !is_censored(i)).map(|&i| rows[i].ln_k.unwrap_or_default().exp()).collect();
+        let k_direct_mean = (!unc.is_empty()).then(|| unc.iter().sum::<f64>() / unc.len() as f64);
+        let mut flags = Vec::new();
+        if n_censored * 2 >= members.len().max(1) && n_censored > 0 {
+            flags.push("k_direct_median_is_lower_bound".to_string());
+        }
+        let fit = population::fit_line(&a, &d, None);
+        let ck: Option<CollectiveK> = fit.as_ref().and_then(|f| population::collective_k(f, &cfg.collective_law, meas.channel_width_um, ln_scale, cfg.confidence).ok());
+        if fit.is_none() {
+            flags.push("too_few_events_for_collective_fit".to_string());
+        } else if ck.as_ref().is_some_and(|c| c.k.is_none()) {
+            flags.push("non_positive_slope".to_string());
+        }
+        let (weight, lnk_mean, lnk_sd) = match &model {
+            Some(g) => (g.weights()[c], g.means()[c], g.sds()[c]),
+            None => (1.0, lnk.iter().sum::<f64>() / lnk.len().max(1) as f64, 0.0),
+        };
+        populations.push(Population {
+            role: if k >= 2 && c == 0 { Role::Outlier } else { Role::Vesicle },
+            weight,
+            n: members.len(),
+            n_censored,
+            lnk_mean,
+            lnk_sd,
+            k_direct_median,
+            k_direct_mean,
+            k_collective: ck.as_ref().and_then(|c| c.k),
+            k_collective_ci: ck.as_ref().filter(|c| c.k.is_some() && !c.no_interval).map(|c| [c.ci_lo, c.ci_hi]),
+            slope: fit.as_ref().map(|f| f.slope),
+            slope_se: fit.as_ref().and_then(|f| f.slope_se),
+            intercept: fit.as_ref().map(|f| f.intercept),
+            flags,
+        });
+    }
+    Ok(Analysis { measurement: meas.into(), events: counts, populations, mixture: mixture_summary, warnings, per_event: rows, model })
+}

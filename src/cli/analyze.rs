@@ -1,0 +1,269 @@
+//! `guvsort analyze`: the paper's batch method on one file.
+
+use super::{exit, CliError, CliResult, MetaArgs, Progress};
+use crate::analysis::{self, Analysis, AnalysisConfig, AnalysisError, Measured};
+use crate::features::{ContourError, FeatureExtractor};
+use crate::geometry::Point;
+use crate::io::rtdc::RtdcFile;
+use crate::io::tsv;
+use crate::measurement::{Measurement, RawMeta};
+use crate::mixture::Components;
+use clap::Args;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+#[derive(Debug, Clone, Args)]
+#[command(after_help = "\
+Examples:
+  guvsort analyze m.rtdc                         table of classes and K
+  guvsort analyze m.rtdc --components 3 --json   the paper's 3-class fit, as JSON
+  guvsort analyze m.tsv --pixel-size 0.34 --flow-rate 0.04 --channel-width 20 \\
+      --medium CellCarrierB --temperature 23.7   a dclab TSV export (area_um, deform)
+
+The JSON schema is documented in the README (`analyze --json`).")]
+pub struct AnalyzeArgs {
+    /// Measurement: .rtdc (HDF5, Shape-In/dclab) or a TSV/CSV export with at least
+    /// `area_um` and `deform` columns.
+    pub file: PathBuf,
+    /// Mixture components on ln K: 2 (vesicles + outliers), 3 (two vesicle kinds +
+    /// outliers), any count up to 8, or `auto` (lowest BIC over 1–4).
+    #[arg(long, default_value = "2", value_parser = parse_components)]
+    pub components: Components,
+    /// Print one JSON object on stdout instead of the table.
+    #[arg(long)]
+    pub json: bool,
+    /// Write one row per event (tab-separated) to this file.
+    #[arg(long, value_name = "OUT.tsv")]
+    pub events: Option<PathBuf>,
+    /// Write an SVG figure: ln K histogram with components, D vs A with fit lines.
+    #[arg(long, value_name = "OUT.svg")]
+    pub plot: Option<PathBuf>,
+    #[command(flatten)]
+    pub meta: MetaArgs,
+    #[command(flatten)]
+    pub filters: FilterArgs,
+    /// Seed of the mixture initialisation (results are deterministic given the seed).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+}
+
+/// Event filters and law settings shared by `analyze` and the live service's config.
+#[derive(Debug, Clone, Args)]
+pub struct FilterArgs {
+    /// Drop events with porosity (area_ratio) above this.
+    #[arg(long, default_value_t = 1.03, value_name = "RATIO")]
+    pub max_area_ratio: f64,
+    /// Smallest area kept, µm².
+    #[arg(long, default_value_t = 60.0, value_name = "UM2")]
+    pub area_min: f64,
+    /// Largest area kept, µm².
+    #[arg(long, default_value_t = 225.0, value_name = "UM2")]
+    pub area_max: f64,
+    /// Largest corrected D kept.
+    #[arg(long, default_value_t = 0.1, value_name = "D")]
+    pub max_deform: f64,
+    /// Resolution floor of the corrected D: below it an event is censored (K is a
+    /// lower bound, flag stiff_censored).
+    #[arg(long, default_value_t = crate::physics::DirectLaw::DEFAULT_D_FLOOR, value_name = "D")]
+    pub d_floor: f64,
+    /// Do not apply the pixelation correction (input already corrected).
+    #[arg(long)]
+    pub no_pixelation_correction: bool,
+}
+
+impl FilterArgs {
+    pub fn config(&self, components: Components, seed: u64) -> Result<AnalysisConfig, CliError> {
+        let bad = |what: &str, v: f64| CliError::bad_input(anyhow::anyhow!("{what} = {v} is not valid"));
+        if !(self.max_area_ratio.is_finite() && self.max_area_ratio >= 1.0) {
+            return Err(bad("--max-area-ratio (must be ≥ 1)", self.max_area_ratio));
+        }
+        if !(self.area_min.is_finite() && self.area_max.is_finite() && self.area_min < self.area_max) {
+            return Err(bad("--area-min/--area-max (need min < max)", self.area_min));
+        }
+        if !self.max_deform.is_finite() {
+            return Err(bad("--max-deform", self.max_deform));
+        }
+        if !(self.d_floor.is_finite() && self.d_floor > 0.0) {
+            return Err(bad("--d-floor (must be > 0)", self.d_floor));
+        }
+        let mut cfg = AnalysisConfig { components, seed, pixelation_correction: !self.no_pixelation_correction, ..AnalysisConfig::default() };
+        cfg.filters.max_area_ratio = self.max_area_ratio;
+        cfg.filters.area_um = (self.area_min, self.area_max);
+        cfg.filters.max_deform = self.max_deform;
+        cfg.direct_law.d_floor = self.d_floor;
+        Ok(cfg)
+    }
+}
+
+fn parse_components(s: &str) -> Result<Components, String> {
+    if s.eq_ignore_ascii_case("auto") {
+        return Ok(Components::Auto { max: 4 });
+    }
+    match s.parse::<usize>() {
+        Ok(k) if (1..=8).contains(&k) => Ok(Components::Fixed(k)),
+        _ => Err(format!("{s:?} is not a component count: give 1–8 or `auto`")),
+    }
+}
+
+/// A measurement loaded from a file: metadata and per-event measured values.
+pub struct Loaded {
+    pub meta: RawMeta,
+    pub events: Vec<Result<Measured, ContourError>>,
+}
+
+fn is_table(path: &Path) -> bool {
+    matches!(path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).as_deref(), Some("tsv" | "csv" | "txt" | "tab"))
+}
+
+/// Loads `path` (.rtdc via contours or traced masks; TSV/CSV via its columns).
+/// Features of contours are computed at `pixel_size_um` when given, else at the
+/// file's pixel size.
+///
+/// # Errors
+/// A [`CliError`] with exit code 3 naming the file and what is wrong.
+pub fn load(path: &Path, pixel_size_um: Option<f64>) -> Result<Loaded, CliError> {
+    if is_table(path) {
+        let t = tsv::read_table(path).map_err(CliError::bad_input)?;
+        let col = |n: &str| t.column(n);
+        let (area, deform) = (col("area_um").unwrap_or_default(), col("deform").unwrap_or_default());
+        let (ratio, msd, posx, sizex) = (col("area_ratio"), col("area_msd"), col("pos_x"), col("size_x"));
+        let events = (0..area.len())
+            .map(|i| {
+                Ok(Measured {
+                    area_um: area[i],
+                    deform: deform[i],
+                    area_ratio: ratio.map(|c| c[i]),
+                    area_msd: msd.map(|c| c[i]),
+                    pos_x: posx.map(|c| c[i]),
+                    size_x: sizex.map(|c| c[i]),
+                })
+            })
+            .collect();
+        return Ok(Loaded { meta: t.meta.clone(), events });
+    }
+    let mut f = RtdcFile::open(path).map_err(CliError::bad_input)?;
+    let meta = f.meta().clone();
+    let n = f.len();
+    let px = pixel_size_um.or(meta.pixel_size_um);
+    let mut fx = FeatureExtractor::new();
+    let mut contour: Vec<Point> = Vec::new();
+    let mut events = Vec::with_capacity(n);
+    let mut progress = Progress::new("reading events", n);
+    for i in 0..n {
+        f.contour(i, &mut contour).map_err(CliError::bad_input)?;
+        // Without a pixel size the features cannot be computed; Measurement::resolve
+        // reports that (with the flag to give it) before anything is used.
+        let r = fx.compute(&contour, px.unwrap_or(f64::NAN)).map(|ft| Measured::from(&ft));
+        events.push(r);
+        progress.tick(i + 1);
+    }
+    Ok(Loaded { meta, events })
+}
+
+pub fn run(args: &AnalyzeArgs) -> CliResult {
+    let cfg = args.filters.config(args.components, args.seed)?;
+    let overrides = args.meta.overrides();
+    let loaded = load(&args.file, overrides.pixel_size_um)?;
+    let meas = Measurement::resolve(&loaded.meta, &overrides).map_err(|e| CliError::bad_input(anyhow::anyhow!("{}: {e}", args.file.display())))?;
+    let a = analysis::analyze(&loaded.events, &meas, &cfg).map_err(|e| match e {
+        AnalysisError::NoEvents { .. } => CliError { code: exit::NO_EVENTS, error: anyhow::anyhow!("{}: {e}", args.file.display()) },
+        other => CliError::from(anyhow::anyhow!("{}: {other}", args.file.display())),
+    })?;
+    if let Some(p) = &args.events {
+        write_events(p, &a).map_err(|e| anyhow::anyhow!("writing {}: {e}", p.display()))?;
+    }
+    if let Some(p) = &args.plot {
+        let title = format!("{} — {} events used", args.file.file_name().map_or_else(|| args.file.display().to_string(), |n| n.to_string_lossy().into_owned()), a.events.used);
+        std::fs::write(p, crate::plot::render(&a, &title)).map_err(|e| anyhow::anyhow!("writing {}: {e}", p.display()))?;
+    }
+    let stdout = std::io::stdout();
+    let mut out = stdout.lock();
+    if args.json {
+        serde_json::to_writer_pretty(&mut out, &a)?;
+        writeln!(out)?;
+    } else {
+        print_table(&mut out, &args.file, &a)?;
+    }
+    Ok(())
+}
+
+fn opt(v: Option<f64>) -> String {
+    v.filter(|x| x.is_finite()).map_or(String::new(), |x| format!("{x}"))
+}
+
+/// Writes the per-event table: header first, tab-separated, empty where a value does
+/// not exist (never NaN).
+pub fn write_events(path: &Path, a: &Analysis) -> std::io::Result<()> {
+    let mut w = std::io::BufWriter::new(std::fs::File::create(path)?);
+    writeln!(w, "index\tarea_um\tdeform\tdeform_corrected\tarea_ratio\tarea_msd\tpos_x\tsize_x\tk_direct\tclass\tposterior\tflags\treject")?;
+    for r in &a.per_event {
+        let m = r.measured;
+        writeln!(
+            w,
+            "{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}",
+            r.index,
+            opt(m.map(|m| m.area_um)),
+            opt(m.map(|m| m.deform)),
+            opt(r.deform_corrected),
+            opt(m.and_then(|m| m.area_ratio)),
+            opt(m.and_then(|m| m.area_msd)),
+            opt(m.and_then(|m| m.pos_x)),
+            opt(m.and_then(|m| m.size_x)),
+            opt(r.ln_k.map(f64::exp)),
+            r.class.map_or(String::new(), |c| c.to_string()),
+            opt(r.posterior),
+            r.flags.to_list(),
+            r.reject.map_or("-", |x| x.name()),
+        )?;
+    }
+    w.flush()
+}
+
+fn print_table(out: &mut impl Write, file: &Path, a: &Analysis) -> std::io::Result<()> {
+    let m = &a.measurement;
+    writeln!(out, "{}", file.display())?;
+    writeln!(
+        out,
+        "  pixel {} µm, flow {} µL/s, channel {} µm, viscosity {:.3} mPa·s{}",
+        m.pixel_size_um,
+        m.flow_rate_ul_s,
+        m.channel_width_um,
+        m.viscosity_mpa_s,
+        m.temperature_c.map_or(String::new(), |t| format!(", {t} °C"))
+    )?;
+    let rej: Vec<String> = a.events.rejected.iter().map(|(k, v)| format!("{k} {v}")).collect();
+    writeln!(
+        out,
+        "  events: {} read, {} used ({} censored stiff, {} outside the law's range), rejected: {}",
+        a.events.total,
+        a.events.used,
+        a.events.censored,
+        a.events.outside_law_range,
+        if rej.is_empty() { "none".to_string() } else { rej.join(", ") }
+    )?;
+    writeln!(out)?;
+    writeln!(out, "  class role     weight     n  ln K mean  ln K sd  K direct median  K direct mean  K collective [95 % CI]        N/m")?;
+    for (i, p) in a.populations.iter().enumerate() {
+        let f3 = |v: Option<f64>| v.map_or("-".to_string(), |x| format!("{x:.3}"));
+        let end = |v: Option<f64>, none: &str| v.map_or(none.to_string(), |x| format!("{x:.3}"));
+        let ci = p.k_collective_ci.map_or(String::new(), |[lo, hi]| format!("[{}, {}]", end(lo, "0"), end(hi, "unbounded")));
+        writeln!(
+            out,
+            "  {i:>5} {:<8} {:>6.3} {:>5} {:>10.3} {:>8.3} {:>16} {:>14} {:>13} {:<18} {}",
+            format!("{:?}", p.role).to_lowercase(),
+            p.weight,
+            p.n,
+            p.lnk_mean,
+            p.lnk_sd,
+            f3(p.k_direct_median),
+            f3(p.k_direct_mean),
+            f3(p.k_collective),
+            ci,
+            p.flags.join(",")
+        )?;
+    }
+    for w in &a.warnings {
+        writeln!(out, "  warning: {w}")?;
+    }
+    Ok(())
+}

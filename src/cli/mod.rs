@@ -1,0 +1,162 @@
+//! The command line: argument definitions and the commands that wire library parts
+//! together. `main.rs` only calls [`run`]; every command's logic lives in the library
+//! modules, this module does argument parsing, file I/O at the edges and printing.
+//!
+//! Exit codes (also in `--help`): 0 success, 1 runtime failure, 2 usage error,
+//! 3 bad input (file, metadata, config), 4 nothing to analyse (no event passed).
+
+pub mod analyze;
+pub mod simulate;
+
+use clap::{Args, Parser, Subcommand};
+
+/// Exit codes of the `guvsort` binary.
+pub mod exit {
+    pub const OK: i32 = 0;
+    pub const FAILURE: i32 = 1;
+    pub const USAGE: i32 = 2;
+    pub const BAD_INPUT: i32 = 3;
+    pub const NO_EVENTS: i32 = 4;
+}
+
+/// An error with the exit code it maps to.
+#[derive(Debug)]
+pub struct CliError {
+    pub code: i32,
+    pub error: anyhow::Error,
+}
+
+impl CliError {
+    pub fn bad_input(e: impl Into<anyhow::Error>) -> Self {
+        CliError { code: exit::BAD_INPUT, error: e.into() }
+    }
+}
+
+impl<E: Into<anyhow::Error>> From<E> for CliError {
+    fn from(e: E) -> Self {
+        CliError { code: exit::FAILURE, error: e.into() }
+    }
+}
+
+pub type CliResult = Result<(), CliError>;
+
+const AFTER_HELP: &str = "\
+Start with `guvsort demo` (a simulated mixed DOPC + SM/Chol measurement, replayed through
+the live service) or `guvsort analyze FILE.rtdc` (the paper's batch method on a file).
+
+Units: area µm², channel width µm, flow rate µL/s, viscosity mPa·s, K in N/m.
+The science (features, pixelation correction, viscosity, both K laws and their unit
+convention) is documented in the module docs and in the README.
+
+Exit codes: 0 success, 1 runtime failure, 2 usage error, 3 bad input (file, metadata,
+config), 4 nothing to analyse (no event passed the filters).";
+
+/// guvsort — real-time mechanical sorting of giant unilamellar vesicles (RT-DC).
+///
+/// Turns each vesicle's contour into deformation D and area A, D into the membrane's
+/// area expansion modulus K (Kloppe et al.'s direct law), assigns it to a population
+/// (Gaussian mixture on ln K) and decides whether to sort it.
+#[derive(Debug, Parser)]
+#[command(name = "guvsort", version, about, long_about, after_long_help = AFTER_HELP, after_help = AFTER_HELP)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Batch analysis of one measurement (.rtdc, or a TSV/CSV export): features,
+    /// pixelation correction, direct-law K, Gaussian mixture, collective K per class.
+    Analyze(analyze::AnalyzeArgs),
+    /// Write a synthetic measurement (.rtdc) with ground truth, built as SCIENCE §8
+    /// says: shapes rasterised on the pixel grid and traced, so pixelation is real.
+    Simulate(simulate::SimulateArgs),
+}
+
+/// Measurement metadata given on the command line; each wins over the file's value.
+#[derive(Debug, Clone, Default, Args)]
+pub struct MetaArgs {
+    /// Pixel size in µm/pixel [file: imaging:pixel size].
+    #[arg(long, value_name = "UM")]
+    pub pixel_size: Option<f64>,
+    /// Total flow rate (sample + sheath) in µL/s [file: setup:flow rate].
+    #[arg(long, value_name = "UL_S")]
+    pub flow_rate: Option<f64>,
+    /// Channel width in µm [file: setup:channel width].
+    #[arg(long, value_name = "UM")]
+    pub channel_width: Option<f64>,
+    /// Medium: CellCarrier (0.49 % MC-PBS), CellCarrierB (0.59 %), 0.83%, water
+    /// [file: setup:medium]. Its viscosity is computed from temperature, flow rate and
+    /// channel width (Büyükurgancı 2022; water: Kestin 1978).
+    #[arg(long, value_name = "NAME")]
+    pub medium: Option<String>,
+    /// Temperature in °C [file: setup:temperature].
+    #[arg(long, value_name = "C")]
+    pub temperature: Option<f64>,
+    /// Viscosity in mPa·s; skips the medium model.
+    #[arg(long, value_name = "MPA_S")]
+    pub viscosity: Option<f64>,
+}
+
+impl MetaArgs {
+    pub fn overrides(&self) -> crate::measurement::Overrides {
+        crate::measurement::Overrides {
+            pixel_size_um: self.pixel_size,
+            flow_rate_ul_s: self.flow_rate,
+            channel_width_um: self.channel_width,
+            medium: self.medium.clone(),
+            temperature_c: self.temperature,
+            viscosity_mpa_s: self.viscosity,
+        }
+    }
+}
+
+/// Parses the arguments and runs the command; returns the process exit code.
+pub fn run<I, T>(args: I) -> i32
+where
+    I: IntoIterator<Item = T>,
+    T: Into<std::ffi::OsString> + Clone,
+{
+    let cli = match Cli::try_parse_from(args) {
+        Ok(c) => c,
+        Err(e) => {
+            let _ = e.print();
+            return if e.use_stderr() { exit::USAGE } else { exit::OK };
+        }
+    };
+    let r = match cli.command {
+        Command::Analyze(a) => analyze::run(&a),
+        Command::Simulate(a) => simulate::run(&a),
+    };
+    match r {
+        Ok(()) => exit::OK,
+        Err(e) => {
+            eprintln!("guvsort: error: {:#}", e.error);
+            e.code
+        }
+    }
+}
+
+/// A progress line on stderr for long work, shown only when stderr is a terminal.
+pub struct Progress {
+    label: &'static str,
+    total: usize,
+    shown: bool,
+    last: std::time::Instant,
+}
+
+impl Progress {
+    pub fn new(label: &'static str, total: usize) -> Self {
+        use std::io::IsTerminal;
+        Progress { label, total, shown: total >= 5000 && std::io::stderr().is_terminal(), last: std::time::Instant::now() }
+    }
+    pub fn tick(&mut self, done: usize) {
+        if self.shown && (self.last.elapsed().as_millis() >= 200 || done == self.total) {
+            self.last = std::time::Instant::now();
+            eprint!("\r{}: {done}/{} ({:.0} %)", self.label, self.total, 100.0 * done as f64 / self.total.max(1) as f64);
+            if done == self.total {
+                eprintln!();
+            }
+        }
+    }
+}

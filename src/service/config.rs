@@ -1,0 +1,245 @@
+//! The scene configuration of the live service (`guvsort serve --config SCENE.toml`).
+//!
+//! Every section and key is optional and has a default; an unknown key or a bad value
+//! is an error that names it. A complete, commented example is `deploy/scenes/sort-stiff.toml`.
+//!
+//! ```toml
+//! instrument = "rtdc1"                 # names services and key expressions
+//!
+//! [transport]
+//! input = "iceoryx2"                   # events in: "iceoryx2" | "zenoh"
+//! decisions = ["iceoryx2"]             # decisions out to any of "iceoryx2", "zenoh"
+//! reports = ["zenoh"]                  # population reports out (empty: none)
+//! wait = "busy"                        # iceoryx2 wait mode: "busy" | "event"
+//! service_prefix = "guvsort"           # iceoryx2 services "<prefix>/<instrument>/events" …
+//! idle_timeout_ms = 0                  # exit after this long without events (0 = never)
+//!
+//! [zenoh]
+//! listen = []                          # e.g. ["tcp/127.0.0.1:7447"]
+//! connect = []
+//!
+//! [stages]
+//! pixelation_correction = true         # off when the feed is pre-corrected
+//! mixture = true                       # off for a fixed K gate (policy.target = { k_min, k_max })
+//! population = true                    # running K reports
+//!
+//! [warmup]
+//! events = 500                         # batch EM on the first N accepted events
+//!
+//! [mixture]
+//! components = { fixed = 3 }           # or { auto = { max = 4 } }
+//! seed = 0
+//! [mixture.online]                     # see mixture::online for the update rule
+//!
+//! [population]
+//! forgetting = 1.0                     # 1 = none; 0.999 ≈ memory of 1000 events
+//! posterior_weighting = false          # weight the running fit by the posterior
+//! report_interval_ms = 500
+//!
+//! [policy]                             # see policy.rs
+//! target = "stiff"
+//! min_posterior = 0.95
+//! deadline_us = 1000
+//!
+//! [measurement]                        # overrides of what the acquisition sends
+//! # viscosity_mpa_s = 4.7
+//! ```
+
+use crate::measurement::Overrides;
+use crate::mixture::{Components, OnlineParams};
+use crate::physics::{CollectiveLaw, DirectLaw};
+use crate::policy::PolicyConfig;
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// Which transport carries what.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum TransportKind {
+    Iceoryx2,
+    Zenoh,
+}
+
+/// How the iceoryx2 receiver waits for events.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum WaitMode {
+    /// Spin on the subscriber: lowest latency, one core busy.
+    Busy,
+    /// Sleep on an iceoryx2 event until the publisher notifies.
+    Event,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TransportSection {
+    pub input: TransportKind,
+    pub decisions: Vec<TransportKind>,
+    pub reports: Vec<TransportKind>,
+    pub wait: WaitMode,
+    pub service_prefix: String,
+    pub idle_timeout_ms: u64,
+}
+
+impl Default for TransportSection {
+    fn default() -> Self {
+        TransportSection {
+            input: TransportKind::Iceoryx2,
+            decisions: vec![TransportKind::Iceoryx2],
+            reports: vec![],
+            wait: WaitMode::Busy,
+            service_prefix: "guvsort".into(),
+            idle_timeout_ms: 0,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ZenohSection {
+    pub listen: Vec<String>,
+    pub connect: Vec<String>,
+    /// Decisions wait for a congested link instead of being dropped (offline replays
+    /// and tests that must see every decision; never on the live sort path).
+    pub block_when_congested: bool,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Stages {
+    pub pixelation_correction: bool,
+    pub mixture: bool,
+    pub population: bool,
+}
+
+impl Default for Stages {
+    fn default() -> Self {
+        Stages { pixelation_correction: true, mixture: true, population: true }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct WarmupSection {
+    pub events: usize,
+}
+
+impl Default for WarmupSection {
+    fn default() -> Self {
+        WarmupSection { events: 500 }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MixtureSection {
+    pub components: Components,
+    pub seed: u64,
+    pub online: OnlineParams,
+}
+
+impl Default for MixtureSection {
+    fn default() -> Self {
+        MixtureSection { components: Components::Fixed(2), seed: 0, online: OnlineParams::default() }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PopulationSection {
+    pub forgetting: f64,
+    pub posterior_weighting: bool,
+    pub report_interval_ms: u64,
+}
+
+impl Default for PopulationSection {
+    fn default() -> Self {
+        PopulationSection { forgetting: 1.0, posterior_weighting: false, report_interval_ms: 500 }
+    }
+}
+
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LawsSection {
+    pub direct: DirectLaw,
+    pub collective: CollectiveLaw,
+}
+
+/// The whole scene configuration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SorterConfig {
+    pub instrument: String,
+    pub transport: TransportSection,
+    pub zenoh: ZenohSection,
+    pub stages: Stages,
+    pub warmup: WarmupSection,
+    pub mixture: MixtureSection,
+    pub population: PopulationSection,
+    pub policy: PolicyConfig,
+    pub laws: LawsSection,
+    pub measurement: Overrides,
+}
+
+impl Default for SorterConfig {
+    fn default() -> Self {
+        SorterConfig {
+            instrument: "rtdc1".into(),
+            transport: TransportSection::default(),
+            zenoh: ZenohSection::default(),
+            stages: Stages::default(),
+            warmup: WarmupSection::default(),
+            mixture: MixtureSection::default(),
+            population: PopulationSection::default(),
+            policy: PolicyConfig::default(),
+            laws: LawsSection::default(),
+            measurement: Overrides::default(),
+        }
+    }
+}
+
+impl SorterConfig {
+    /// Parses a TOML scene config. `origin` names the file in errors.
+    ///
+    /// # Errors
+    /// The TOML error (it names the key and line), or a semantic check failure.
+    pub fn from_toml(text: &str, origin: &str) -> Result<SorterConfig, String> {
+        let c: SorterConfig = toml::from_str(text).map_err(|e| format!("{origin}: {e}"))?;
+        c.validate().map_err(|e| format!("{origin}: {e}"))?;
+        Ok(c)
+    }
+
+    /// Reads and parses a scene config file.
+    ///
+    /// # Errors
+    /// As [`SorterConfig::from_toml`], or the file cannot be read.
+    pub fn load(path: &Path) -> Result<SorterConfig, String> {
+        let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+        Self::from_toml(&text, &path.display().to_string())
+    }
+
+    /// Semantic checks that TOML types cannot express.
+    ///
+    /// # Errors
+    /// A message naming the key.
+    pub fn validate(&self) -> Result<(), String> {
+        self.policy.validate().map_err(|e| e.to_string())?;
+        if self.stages.mixture && self.warmup.events < 2 {
+            return Err(format!("warmup.events = {} must be ≥ 2 when the mixture stage is on", self.warmup.events));
+        }
+        let f = self.population.forgetting;
+        if !(f > 0.0 && f <= 1.0) {
+            return Err(format!("population.forgetting = {f} must be in (0, 1]"));
+        }
+        if !self.stages.mixture && !matches!(self.policy.target, crate::policy::Target::KRange { .. }) {
+            return Err("stages.mixture = false needs a K-range target: policy.target = { k_min = …, k_max = … }".into());
+        }
+        if !(self.laws.direct.d_floor.is_finite() && self.laws.direct.d_floor > 0.0) {
+            return Err(format!("laws.direct.d_floor = {} must be > 0", self.laws.direct.d_floor));
+        }
+        if self.instrument.is_empty() || !self.instrument.chars().all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c)) {
+            return Err(format!("instrument = {:?} must be non-empty ASCII letters, digits, '-', '_' or '.'", self.instrument));
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,486 @@
+//! The live sorter: one [`SortDecision`] per [`ContourEvent`], and running population
+//! statistics, independent of any transport.
+//!
+//! ```text
+//!            ┌──────────────── critical path (Sorter::decide) ───────────────┐
+//! event ──▶ validate ─▶ features ─▶ pixelation ─▶ ln K ─▶ posterior ─▶ policy ─▶ decision
+//!            └───────────────────────────────────────────────────────────────┘
+//!                                   then, off the critical path (Sorter::learn):
+//!                                   online mixture update, per-class running fit,
+//!                                   running direct-law median
+//! ```
+//!
+//! The transport loop ([`serve`]) calls [`Sorter::decide`], publishes the decision, and
+//! only then calls [`Sorter::learn`] with the [`Learn`] token `decide` returned. Nothing
+//! on the critical path allocates once the sorter is built: the contour buffer, the
+//! feature extractor's hull buffers and the warm-up buffers are sized at start-up.
+//!
+//! # Every event gets exactly one decision
+//! `decide` returns a decision for every event it is given, whatever its content: an
+//! unknown measurement, a wrong version, too many points, a degenerate contour all get a
+//! `Reject` decision with their reason code. The counters ([`Counters`]) count every
+//! decision by reason, and the transport loop counts what it loses by drop reason, so
+//! that `events_in == decisions + drops` holds at every report.
+//!
+//! # Warm-up
+//! The first `warmup.events` accepted events get `NoSort`/`WARMUP`; their ln K values are
+//! kept in a buffer allocated at start. When it is full, a batch EM fit
+//! ([`crate::mixture::fit`]) gives the starting model of the online mixture (this one
+//! step allocates and takes a few milliseconds; events arriving meanwhile queue in the
+//! transport). A prior model (the `analyze --json` of a calibration run, or a persisted
+//! state) skips the warm-up.
+//!
+//! # Clocks
+//! `recv_ns`/`send_ns` and the deadline use `CLOCK_MONOTONIC` ([`monotonic_ns`]), which
+//! on Linux is shared by all processes of a machine, so a replayer or gate on the same
+//! host can compare it with its own reading.
+
+pub mod config;
+#[cfg(any(feature = "iceoryx2", feature = "zenoh"))]
+pub mod serve;
+
+pub use config::SorterConfig;
+
+use crate::analysis::Measured;
+use crate::features::FeatureExtractor;
+use crate::geometry::Point;
+use crate::measurement::{Measurement, Overrides, RawMeta};
+use crate::mixture::{self, FitOptions, Gmm, OnlineGmm, MAX_COMPONENTS};
+use crate::physics::{pixelation_offset, LawFlags};
+use crate::policy::Classification;
+use crate::population::{self, HistogramMedian, RunningLineFit};
+use guvsort_proto::{class_flags, decision_flags, ClassStats, ContourEvent, DropReason, MeasurementInfo, MediumCode, PopulationReport, ReasonCode, SortDecision, Verdict, MAX_CLASSES, MAX_POINTS, PROTO_VERSION};
+
+/// Nanoseconds of `CLOCK_MONOTONIC`.
+pub fn monotonic_ns() -> u64 {
+    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    // SAFETY: clock_gettime writes into the timespec we own; CLOCK_MONOTONIC always exists on Linux.
+    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
+/// Decision and drop counters. `events_in == decided() + dropped()` is the invariant
+/// the service keeps.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Counters {
+    pub events_in: u64,
+    pub decisions: [u64; guvsort_proto::MAX_REASONS],
+    pub drops: [u64; guvsort_proto::MAX_DROP_REASONS],
+    /// Sorted / not sorted / rejected.
+    pub verdicts: [u64; 3],
+}
+
+impl Counters {
+    pub fn decided(&self) -> u64 {
+        self.decisions.iter().sum()
+    }
+    pub fn dropped(&self) -> u64 {
+        self.drops.iter().sum()
+    }
+    pub fn drop(&mut self, r: DropReason, n: u64) {
+        self.drops[r.code() as usize] += n;
+    }
+}
+
+/// What [`Sorter::learn`] needs of a decided event (a small `Copy` token).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Learn {
+    kind: LearnKind,
+    ln_k: f64,
+    area_um: f64,
+    deform_corrected: f64,
+    censored: bool,
+    class: usize,
+    posterior: f64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum LearnKind {
+    /// Nothing to learn (rejected or not a vesicle).
+    Nothing,
+    /// A warm-up event to buffer.
+    Warmup,
+    /// An event classified by the online model.
+    Online,
+    /// An event decided without a mixture.
+    NoMixture,
+}
+
+const NOTHING: Learn = Learn { kind: LearnKind::Nothing, ln_k: 0.0, area_um: 0.0, deform_corrected: 0.0, censored: false, class: 0, posterior: 0.0 };
+
+/// Per-class running statistics.
+#[derive(Debug, Clone)]
+struct ClassPop {
+    n: u64,
+    line: RunningLineFit,
+    median: HistogramMedian,
+}
+
+enum Model {
+    Warmup { ln_k: Vec<f64>, area: Vec<f64>, deform: Vec<f64>, censored: Vec<bool> },
+    Online(Box<OnlineGmm>),
+    Disabled,
+}
+
+/// Why the sorter could not start or take a measurement.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum ServiceError {
+    #[error("measurement {id}: {source}")]
+    Measurement { id: u32, source: crate::measurement::MetaError },
+    #[error("measurement {id}: version {got}, this sorter speaks version {PROTO_VERSION}")]
+    Version { id: u32, got: u16 },
+    #[error("prior model: {0}")]
+    Prior(String),
+    #[error("mixture: {0}")]
+    Mixture(#[from] mixture::MixtureError),
+    #[error("config: {0}")]
+    Config(String),
+}
+
+struct KnownMeasurement {
+    id: u32,
+    meas: Measurement,
+    ln_scale: f64,
+    /// Highest event index decided so far.
+    last_index: Option<u64>,
+}
+
+/// The per-event pipeline and its state.
+pub struct Sorter {
+    cfg: SorterConfig,
+    measurements: Vec<KnownMeasurement>,
+    fx: FeatureExtractor,
+    contour: Vec<Point>,
+    model: Model,
+    classes: Vec<ClassPop>,
+    counters: Counters,
+    reports: u64,
+    current_measurement: u32,
+}
+
+impl Sorter {
+    /// A sorter that warms up on its first events, or starts from `prior` (a model with
+    /// labels in class order, e.g. from `analyze --json` or a persisted state).
+    ///
+    /// # Errors
+    /// [`ServiceError::Config`] for an invalid configuration.
+    pub fn new(cfg: SorterConfig, prior: Option<Gmm>) -> Result<Sorter, ServiceError> {
+        cfg.validate().map_err(ServiceError::Config)?;
+        let model = if !cfg.stages.mixture {
+            Model::Disabled
+        } else if let Some(g) = prior {
+            Model::Online(Box::new(OnlineGmm::from_model(&g, cfg.mixture.online)?))
+        } else {
+            let n = cfg.warmup.events;
+            Model::Warmup { ln_k: Vec::with_capacity(n), area: Vec::with_capacity(n), deform: Vec::with_capacity(n), censored: Vec::with_capacity(n) }
+        };
+        let n_classes = match &model {
+            Model::Online(g) => g.n_components(),
+            _ => 1,
+        };
+        let mut s = Sorter {
+            fx: FeatureExtractor::with_capacity(MAX_POINTS),
+            contour: Vec::with_capacity(MAX_POINTS),
+            measurements: Vec::with_capacity(16),
+            classes: Vec::new(),
+            counters: Counters::default(),
+            reports: 0,
+            current_measurement: 0,
+            model,
+            cfg,
+        };
+        s.reset_classes(n_classes);
+        Ok(s)
+    }
+
+    fn reset_classes(&mut self, n: usize) {
+        // The forgetting factor was validated with the config.
+        let phi = self.cfg.population.forgetting;
+        self.classes = (0..n.max(1)).map(|_| ClassPop { n: 0, line: RunningLineFit::new(phi).unwrap_or_else(|_| RunningLineFit::new(1.0).expect("φ = 1 is valid")), median: HistogramMedian::for_ln_k() }).collect();
+    }
+
+    pub fn config(&self) -> &SorterConfig {
+        &self.cfg
+    }
+
+    pub fn counters(&self) -> &Counters {
+        &self.counters
+    }
+
+    /// Counts `n` events lost before they reached [`Sorter::decide`] (they count as
+    /// received).
+    pub fn count_drop(&mut self, r: DropReason, n: u64) {
+        self.counters.events_in += n;
+        self.counters.drop(r, n);
+    }
+
+    /// The current mixture model (`None` while warming up or without a mixture stage).
+    pub fn model(&self) -> Option<Gmm> {
+        match &self.model {
+            Model::Online(g) => Some(g.model()),
+            _ => None,
+        }
+    }
+
+    /// Whether the warm-up is over (or not needed).
+    pub fn warmed_up(&self) -> bool {
+        !matches!(self.model, Model::Warmup { .. })
+    }
+
+    /// Takes (or updates) a measurement's metadata. Events of a measurement the sorter
+    /// has not been told about are rejected with `UNKNOWN_MEASUREMENT`.
+    ///
+    /// # Errors
+    /// A version mismatch or invalid metadata (the measurement stays unknown).
+    pub fn on_measurement(&mut self, info: &MeasurementInfo, overrides: &Overrides) -> Result<&Measurement, ServiceError> {
+        if info.version != PROTO_VERSION {
+            return Err(ServiceError::Version { id: info.measurement_id, got: info.version });
+        }
+        let finite = |v: f64| v.is_finite().then_some(v);
+        let medium = match info.medium() {
+            Some(MediumCode::CellCarrier) => Some("CellCarrier"),
+            Some(MediumCode::CellCarrierB) => Some("CellCarrierB"),
+            Some(MediumCode::Mc083) => Some("0.83%"),
+            Some(MediumCode::Water) => Some("water"),
+            _ => None,
+        };
+        let raw = RawMeta {
+            pixel_size_um: Some(info.pixel_size_um),
+            flow_rate_ul_s: Some(info.flow_rate_ul_s),
+            channel_width_um: Some(info.channel_width_um),
+            medium: medium.map(str::to_string),
+            temperature_c: finite(info.temperature_c),
+            viscosity_mpa_s: finite(info.viscosity_mpa_s),
+            ..RawMeta::default()
+        };
+        let meas = Measurement::resolve(&raw, overrides).map_err(|source| ServiceError::Measurement { id: info.measurement_id, source })?;
+        let ln_scale = meas.ln_scale();
+        let id = info.measurement_id;
+        self.current_measurement = id;
+        let pos = match self.measurements.iter().position(|m| m.id == id) {
+            Some(i) => {
+                self.measurements[i].meas = meas;
+                self.measurements[i].ln_scale = ln_scale;
+                i
+            }
+            None => {
+                self.measurements.push(KnownMeasurement { id, meas, ln_scale, last_index: None });
+                self.measurements.len() - 1
+            }
+        };
+        Ok(&self.measurements[pos].meas)
+    }
+
+    fn finish(&mut self, mut d: SortDecision, verdict: Verdict, reason: ReasonCode, recv_ns: u64) -> SortDecision {
+        let (verdict, reason) = if self.cfg.policy.deadline_us > 0 && verdict != Verdict::Reject && monotonic_ns().saturating_sub(recv_ns) > self.cfg.policy.deadline_us * 1000 {
+            (self.cfg.policy.fail_safe.verdict(), ReasonCode::DEADLINE)
+        } else {
+            (verdict, reason)
+        };
+        d.verdict = verdict.code();
+        d.reason = reason.code();
+        self.counters.decisions[reason.code() as usize] += 1;
+        self.counters.verdicts[verdict.code() as usize] += 1;
+        d.send_ns = monotonic_ns();
+        d
+    }
+
+    /// Decides one event. Always returns a decision; the [`Learn`] token goes to
+    /// [`Sorter::learn`] after the decision has been published.
+    pub fn decide(&mut self, ev: &ContourEvent, recv_ns: u64) -> (SortDecision, Learn) {
+        self.counters.events_in += 1;
+        let mut d = SortDecision::new(ev, Verdict::Reject, ReasonCode::REJECT_CONTOUR);
+        d.recv_ns = recv_ns;
+        if ev.version != PROTO_VERSION {
+            return (self.finish(d, Verdict::Reject, ReasonCode::REJECT_VERSION, recv_ns), NOTHING);
+        }
+        let Some(mi) = self.measurements.iter().position(|m| m.id == ev.measurement_id) else {
+            return (self.finish(d, Verdict::Reject, ReasonCode::UNKNOWN_MEASUREMENT, recv_ns), NOTHING);
+        };
+        if ev.n_points as usize > MAX_POINTS {
+            return (self.finish(d, Verdict::Reject, ReasonCode::REJECT_TOO_MANY_POINTS, recv_ns), NOTHING);
+        }
+        {
+            let km = &mut self.measurements[mi];
+            if km.last_index.is_some_and(|l| ev.event_index <= l) {
+                return (self.finish(d, Verdict::Reject, ReasonCode::DUPLICATE_INDEX, recv_ns), NOTHING);
+            }
+            km.last_index = Some(ev.event_index);
+        }
+        let (meas, ln_scale) = (self.measurements[mi].meas, self.measurements[mi].ln_scale);
+        self.contour.clear();
+        self.contour.extend(ev.points().iter().map(|p| Point::new(p.x as i32, p.y as i32)));
+        let f = match self.fx.compute(&self.contour, meas.pixel_size_um) {
+            Ok(f) => f,
+            Err(_) => return (self.finish(d, Verdict::Reject, ReasonCode::REJECT_CONTOUR, recv_ns), NOTHING),
+        };
+        let m = Measured::from(&f);
+        let dc = if self.cfg.stages.pixelation_correction { f.deform - pixelation_offset(f.area_um, meas.pixel_size_um) } else { f.deform };
+        let k = self.cfg.laws.direct.ln_k(dc, f.area_um, meas.channel_width_um, ln_scale);
+        d.ln_k = k.ln_k;
+        d.deform_corrected = dc as f32;
+        d.area_um = f.area_um as f32;
+        d.flags = decision_flags::HAS_LN_K | decision_flags::HAS_DEFORM | decision_flags::HAS_AREA | (k.flags.0 << 8);
+        if let Some(reason) = self.cfg.policy.gate(&m, dc) {
+            return (self.finish(d, Verdict::Reject, reason, recv_ns), NOTHING);
+        }
+        let censored = k.flags.contains(LawFlags::STIFF_CENSORED);
+        let mut learn = Learn { kind: LearnKind::NoMixture, ln_k: k.ln_k, area_um: f.area_um, deform_corrected: dc, censored, class: 0, posterior: 1.0 };
+        let classification = match &self.model {
+            Model::Warmup { .. } => {
+                learn.kind = LearnKind::Warmup;
+                Classification::Warmup
+            }
+            Model::Disabled => Classification::None,
+            Model::Online(g) => {
+                let mut post = [0.0; MAX_COMPONENTS];
+                let n = g.n_components();
+                let (class, p) = if censored {
+                    // Censored: x ≥ ln K at the floor; the stiffest class takes it.
+                    g.censored_posterior(k.ln_k, &mut post);
+                    (n - 1, post[n - 1])
+                } else {
+                    g.posterior(k.ln_k, &mut post)
+                };
+                learn.kind = LearnKind::Online;
+                learn.class = class;
+                learn.posterior = p;
+                d.class = class as i8;
+                d.posterior = p as f32;
+                d.flags |= decision_flags::HAS_POSTERIOR;
+                Classification::Class { class, posterior: p, n_classes: n }
+            }
+        };
+        let (verdict, reason) = self.cfg.policy.decide(k.ln_k, k.flags, classification);
+        (self.finish(d, verdict, reason, recv_ns), learn)
+    }
+
+    /// Updates the mixture and the population statistics with a decided event — off
+    /// the critical path, after the decision was published.
+    ///
+    /// # Errors
+    /// Only when the warm-up fit fails (then the warm-up restarts).
+    pub fn learn(&mut self, l: Learn) -> Result<(), ServiceError> {
+        match l.kind {
+            LearnKind::Nothing => Ok(()),
+            LearnKind::NoMixture => {
+                self.add_to_class(0, &l, 1.0);
+                Ok(())
+            }
+            LearnKind::Online => {
+                if let Model::Online(g) = &mut self.model {
+                    if !l.censored {
+                        g.update(l.ln_k);
+                    }
+                }
+                let w = if self.cfg.population.posterior_weighting { l.posterior } else { 1.0 };
+                self.add_to_class(l.class, &l, w);
+                Ok(())
+            }
+            LearnKind::Warmup => {
+                let full = if let Model::Warmup { ln_k, area, deform, censored } = &mut self.model {
+                    ln_k.push(l.ln_k);
+                    area.push(l.area_um);
+                    deform.push(l.deform_corrected);
+                    censored.push(l.censored);
+                    ln_k.len() >= self.cfg.warmup.events
+                } else {
+                    false
+                };
+                if full {
+                    self.end_warmup()
+                } else {
+                    Ok(())
+                }
+            }
+        }
+    }
+
+    fn add_to_class(&mut self, class: usize, l: &Learn, w: f64) {
+        if let Some(c) = self.classes.get_mut(class) {
+            c.n += 1;
+            c.line.update(l.area_um, l.deform_corrected, w);
+            c.median.update(l.ln_k);
+        }
+    }
+
+    fn end_warmup(&mut self) -> Result<(), ServiceError> {
+        let Model::Warmup { ln_k, area, deform, censored } = std::mem::replace(&mut self.model, Model::Disabled) else {
+            return Ok(());
+        };
+        let x: Vec<f64> = ln_k.iter().zip(&censored).filter(|(_, c)| !**c).map(|(x, _)| *x).collect();
+        let fit = mixture::fit(&x, &FitOptions { components: self.cfg.mixture.components, seed: self.cfg.mixture.seed, ..FitOptions::default() });
+        let fit = match fit {
+            Ok(f) => f,
+            Err(e) => {
+                // Start the warm-up over with fresh buffers of the same capacity.
+                let n = self.cfg.warmup.events;
+                self.model = Model::Warmup { ln_k: Vec::with_capacity(n), area: Vec::with_capacity(n), deform: Vec::with_capacity(n), censored: Vec::with_capacity(n) };
+                return Err(e.into());
+            }
+        };
+        let g = OnlineGmm::from_model(&fit.model, self.cfg.mixture.online)?;
+        let n = g.n_components();
+        self.reset_classes(n);
+        // Seed the populations with the warm-up events, hard-assigned by the fitted model.
+        let mut post = [0.0; MAX_COMPONENTS];
+        for i in 0..ln_k.len() {
+            let (class, p) = if censored[i] {
+                g.censored_posterior(ln_k[i], &mut post);
+                (n - 1, post[n - 1])
+            } else {
+                g.posterior(ln_k[i], &mut post)
+            };
+            let l = Learn { kind: LearnKind::Online, ln_k: ln_k[i], area_um: area[i], deform_corrected: deform[i], censored: censored[i], class, posterior: p };
+            let w = if self.cfg.population.posterior_weighting { p } else { 1.0 };
+            self.add_to_class(class, &l, w);
+        }
+        self.model = Model::Online(Box::new(g));
+        Ok(())
+    }
+
+    /// The running population report.
+    pub fn report(&mut self) -> PopulationReport {
+        let mut r = PopulationReport::new(self.current_measurement, self.reports, monotonic_ns());
+        self.reports += 1;
+        r.events_in = self.counters.events_in;
+        r.decisions = self.counters.decisions;
+        r.drops = self.counters.drops;
+        let model = self.model();
+        let km = self.measurements.iter().find(|m| m.id == self.current_measurement);
+        let n = self.classes.len().min(MAX_CLASSES);
+        r.n_classes = n as u8;
+        for (i, c) in self.classes.iter().take(n).enumerate() {
+            let mut s = ClassStats { flags: class_flags::VALID, n: c.n, ..ClassStats::default() };
+            if let Some(g) = &model {
+                s.weight = g.weights()[i];
+                s.lnk_mean = g.means()[i];
+                s.lnk_sd = g.sds()[i];
+            } else {
+                s.weight = 1.0;
+            }
+            match c.median.median() {
+                Some(m) => s.k_direct_median = m.value.exp(),
+                None => s.flags |= class_flags::NO_DIRECT_MEDIAN,
+            }
+            let ck = km.and_then(|km| c.line.fit().and_then(|f| population::collective_k(&f, &self.cfg.laws.collective, km.meas.channel_width_um, km.ln_scale, 0.95).ok()));
+            match ck.as_ref().and_then(|ck| ck.k.map(|k| (k, ck))) {
+                Some((k, ck)) => {
+                    s.k_running = k;
+                    match ck.ci_lo {
+                        Some(lo) => s.k_ci_lo = lo,
+                        None => s.flags |= class_flags::CI_LO_UNBOUNDED,
+                    }
+                    match ck.ci_hi {
+                        Some(hi) => s.k_ci_hi = hi,
+                        None => s.flags |= class_flags::CI_HI_UNBOUNDED,
+                    }
+                }
+                None => s.flags |= class_flags::NO_K_RUNNING | class_flags::CI_LO_UNBOUNDED | class_flags::CI_HI_UNBOUNDED,
+            }
+            r.classes[i] = s;
+        }
+        r
+    }
+}
