@@ -6,6 +6,8 @@
 
 pub mod analysis;
 pub mod cli;
+#[cfg(any(feature = "iceoryx2", feature = "zenoh"))]
+pub mod client;
 pub mod features;
 pub mod geometry;
 pub mod io;

@@ -6,6 +6,10 @@
 //! 3 bad input (file, metadata, config), 4 nothing to analyse (no event passed).
 
 pub mod analyze;
+#[cfg(any(feature = "iceoryx2", feature = "zenoh"))]
+pub mod demo;
+#[cfg(any(feature = "iceoryx2", feature = "zenoh"))]
+pub mod live;
 pub mod simulate;
 
 use clap::{Args, Parser, Subcommand};
@@ -71,6 +75,24 @@ pub enum Command {
     /// Write a synthetic measurement (.rtdc) with ground truth, built as SCIENCE §8
     /// says: shapes rasterised on the pixel grid and traced, so pixelation is real.
     Simulate(simulate::SimulateArgs),
+    /// The live sorter: contours in over iceoryx2 or zenoh, one sort decision per event
+    /// out, running population K reports.
+    #[cfg(any(feature = "iceoryx2", feature = "zenoh"))]
+    Serve(live::ServeArgs),
+    /// Publish a recorded (or simulated) measurement's contours as the acquisition
+    /// software would, and check that every event gets exactly one decision.
+    #[cfg(any(feature = "iceoryx2", feature = "zenoh"))]
+    Replay(live::ReplayArgs),
+    /// The sort-gate trigger consumer: fires (prints) a trigger per SORT decision.
+    #[cfg(any(feature = "iceoryx2", feature = "zenoh"))]
+    Gate(live::GateArgs),
+    /// Live table of the population reports (K per class ± CI, weights, counts, rates).
+    #[cfg(any(feature = "iceoryx2", feature = "zenoh"))]
+    Monitor(live::MonitorArgs),
+    /// The README's main command: a simulated mixed measurement through replay → serve →
+    /// gate on this machine, compared with the batch analysis.
+    #[cfg(any(feature = "iceoryx2", feature = "zenoh"))]
+    Demo(demo::DemoArgs),
 }
 
 /// Measurement metadata given on the command line; each wins over the file's value.
@@ -127,6 +149,16 @@ where
     let r = match cli.command {
         Command::Analyze(a) => analyze::run(&a),
         Command::Simulate(a) => simulate::run(&a),
+        #[cfg(any(feature = "iceoryx2", feature = "zenoh"))]
+        Command::Serve(a) => live::run_serve(&a),
+        #[cfg(any(feature = "iceoryx2", feature = "zenoh"))]
+        Command::Replay(a) => live::run_replay(&a),
+        #[cfg(any(feature = "iceoryx2", feature = "zenoh"))]
+        Command::Gate(a) => live::run_gate(&a),
+        #[cfg(any(feature = "iceoryx2", feature = "zenoh"))]
+        Command::Monitor(a) => live::run_monitor(&a),
+        #[cfg(any(feature = "iceoryx2", feature = "zenoh"))]
+        Command::Demo(a) => demo::run(&a),
     };
     match r {
         Ok(()) => exit::OK,

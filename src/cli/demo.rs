@@ -1,0 +1,202 @@
+//! `guvsort demo`: the whole sort path on this machine, on a simulated measurement.
+//!
+//! A `mixed` scene (DOPC + SM/Chol, the paper's 1000 + 1000, with outliers) is built in
+//! memory; three threads — replay (the acquisition side), serve (the sorter) and gate
+//! (the sort-gate driver) — talk over iceoryx2 services under a private prefix; then the
+//! batch analysis of the same events is run and compared with what the live sorter did.
+
+use super::{CliError, CliResult};
+use crate::analysis::{self, AnalysisConfig};
+use crate::client::{self, Client, ClientTransport, GateOptions, Rate, ReplayOptions};
+use crate::measurement::{Measurement, Overrides};
+use crate::mixture::Components;
+use crate::service::config::{SorterConfig, TransportKind, WaitMode};
+use crate::service::serve::{self, ServeOptions};
+use crate::simulate::{self, Scene};
+use crate::transport::ServiceNames;
+use clap::Args;
+use guvsort_proto::ReasonCode;
+use std::time::Duration;
+
+#[derive(Debug, Clone, Args)]
+#[command(after_help = "\
+What it prints: decisions by reason, the running K per class against the batch
+(`analyze`) result on the same events, the fraction of post-warm-up events the live
+sorter put in the same class as the batch analysis, and the send → decision latency.
+Absolute latencies are this machine's; compare them with `bench`.")]
+pub struct DemoArgs {
+    /// Events of the simulated `mixed` scene.
+    #[arg(long, default_value_t = 2000)]
+    pub events: usize,
+    /// Seed of the scene.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Replay rate, events/s (the instrument's ~1000–4000), or `max`.
+    #[arg(long, default_value = "4000")]
+    pub rate: String,
+    /// Warm-up events of the live mixture.
+    #[arg(long, default_value_t = 500)]
+    pub warmup: usize,
+    /// Print one JSON object.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// The demo's result.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct DemoResult {
+    pub events_in: u64,
+    pub decisions: u64,
+    pub drops: u64,
+    pub decisions_by_reason: std::collections::BTreeMap<String, u64>,
+    pub gate_triggers: u64,
+    /// Post-warm-up events (classified live and by the batch) in the same class.
+    pub agreement_with_batch: f64,
+    pub agreement_events: u64,
+    pub latency_us: serde_json::Value,
+    pub decision_age_at_gate_us: serde_json::Value,
+    pub rate_hz: f64,
+    pub classes: Vec<DemoClass>,
+}
+
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct DemoClass {
+    pub class: usize,
+    pub role: String,
+    pub n_live: u64,
+    pub k_running: Option<f64>,
+    pub k_running_ci: [Option<f64>; 2],
+    pub k_batch: Option<f64>,
+    pub k_truth: Option<f64>,
+}
+
+pub fn run(a: &DemoArgs) -> CliResult {
+    let r = demo(a)?;
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&r)?);
+        return Ok(());
+    }
+    println!("guvsort demo: simulated `mixed` scene ({} events, seed {}), replay → serve → gate over iceoryx2", a.events, a.seed);
+    println!("  events in {}, decisions {}, drops {}, gate triggers {} (rate {:.0} events/s)", r.events_in, r.decisions, r.drops, r.gate_triggers, r.rate_hz);
+    println!("  decisions by reason: {}", r.decisions_by_reason.iter().map(|(k, v)| format!("{k} {v}")).collect::<Vec<_>>().join(", "));
+    println!("  agreement with the batch analysis after warm-up: {:.2} % of {} events", 100.0 * r.agreement_with_batch, r.agreement_events);
+    println!();
+    println!("  class role      n live   running K [95 % CI] (N/m)      batch K   truth");
+    for c in &r.classes {
+        let f = |v: Option<f64>| v.map_or("-".to_string(), |x| format!("{x:.3}"));
+        println!("  {:>5} {:<8} {:>7}   {:>7} [{}, {}]   {:>14} {:>7}", c.class, c.role, c.n_live, f(c.k_running), f(c.k_running_ci[0]), f(c.k_running_ci[1]), f(c.k_batch), f(c.k_truth));
+    }
+    if let Some(l) = r.latency_us.as_object() {
+        println!();
+        println!("  send → decision latency (µs): p50 {} p99 {} p99.9 {} max {}", l["p50"], l["p99"], l["p999"], l["max"]);
+    }
+    Ok(())
+}
+
+/// Runs the demo and returns its numbers.
+///
+/// # Errors
+/// A transport that cannot be set up, or a failed analysis.
+pub fn demo(a: &DemoArgs) -> Result<DemoResult, CliError> {
+    let rate = match a.rate.as_str() {
+        "max" => Rate::Max { window: 64 },
+        s => Rate::Hz(s.parse::<f64>().ok().filter(|r| *r > 0.0).ok_or_else(|| CliError::bad_input(anyhow::anyhow!("--rate {s:?}: events per second or `max`")))?),
+    };
+    if a.events < a.warmup + 10 {
+        return Err(CliError::bad_input(anyhow::anyhow!("--events {} must exceed --warmup {} by at least 10", a.events, a.warmup)));
+    }
+    let sim = simulate::simulate(Scene::Mixed, a.events, a.seed);
+    let contours: Vec<_> = sim.events.iter().map(|e| e.contour.clone()).collect();
+    let prefix = format!("guvsort-demo/p{}", std::process::id());
+    let instrument = "demo";
+    let names = ServiceNames::new(&prefix, instrument).map_err(CliError::from)?;
+    let mut cfg = SorterConfig { instrument: instrument.into(), ..SorterConfig::default() };
+    cfg.transport.service_prefix = prefix.clone();
+    cfg.transport.input = TransportKind::Iceoryx2;
+    cfg.transport.wait = WaitMode::Busy;
+    cfg.transport.decisions = vec![TransportKind::Iceoryx2];
+    cfg.transport.reports = vec![];
+    cfg.mixture.components = Components::Fixed(3);
+    cfg.warmup.events = a.warmup;
+    cfg.policy.deadline_us = 0;
+    let n = contours.len() as u64;
+
+    // The sorter.
+    let serve_cfg = cfg.clone();
+    let server = std::thread::spawn(move || serve::serve(&serve_cfg, ServeOptions { max_events: Some(n), ..ServeOptions::default() }));
+    // The gate subscribes before any event flows.
+    let (ready_tx, ready_rx) = crossbeam_channel::bounded::<Result<(), String>>(1);
+    let gate_names = names.clone();
+    let gate = std::thread::spawn(move || {
+        let c = match Client::open(ClientTransport::Iceoryx2, gate_names).and_then(|c| c.decisions().map(|d| (c, d))) {
+            Ok(x) => x,
+            Err(e) => {
+                let _ = ready_tx.send(Err(e.to_string()));
+                return None;
+            }
+        };
+        let (_client, mut d) = c;
+        let _ = ready_tx.send(Ok(()));
+        client::gate(&mut d, &GateOptions { count: Some(n), idle_timeout: Some(Duration::from_secs(10)), print_triggers: false }, &|| false).ok()
+    });
+    ready_rx.recv().map_err(|e| anyhow::anyhow!("gate thread: {e}"))?.map_err(|e| anyhow::anyhow!("gate: {e}"))?;
+    // The acquisition side.
+    let c = Client::open(ClientTransport::Iceoryx2, names).map_err(CliError::from)?;
+    let mut feeder = c.feeder(true)?;
+    let mut decisions = c.decisions()?;
+    feeder.wait_for_sorter(Duration::from_secs(20))?;
+    let info = client::measurement_info(1, &sim.meta, instrument);
+    let st = client::replay(&contours, &info, &mut feeder, &mut decisions, &ReplayOptions { rate, loops: 1, measurement_id: 1, drain_timeout: Duration::from_secs(20) })?;
+    let summary = server.join().map_err(|_| anyhow::anyhow!("the serve thread panicked"))?.map_err(|e| anyhow::anyhow!(e))?;
+    let gate_stats = gate.join().map_err(|_| anyhow::anyhow!("the gate thread panicked"))?;
+
+    // The batch analysis of the same events.
+    let meas = Measurement::resolve(&sim.meta, &Overrides::default()).map_err(CliError::bad_input)?;
+    let acfg = AnalysisConfig { components: Components::Fixed(3), ..AnalysisConfig::default() };
+    let batch = analysis::analyze(&client::features_of(&contours, meas.pixel_size_um), &meas, &acfg).map_err(|e| anyhow::anyhow!(e))?;
+    let (mut agree, mut total) = (0u64, 0u64);
+    for (i, d) in st.per_event.iter().enumerate() {
+        let (Some(d), Some(bc)) = (d, batch.per_event[i].class) else { continue };
+        if d.class < 0 || d.reason == ReasonCode::WARMUP.code() {
+            continue;
+        }
+        total += 1;
+        if d.class as usize == bc {
+            agree += 1;
+        }
+    }
+    let rep = &summary.final_report;
+    use guvsort_proto::class_flags as f;
+    let truth = [None, Some(sim.params.k_soft), Some(sim.params.k_stiff)];
+    let classes = rep
+        .classes()
+        .iter()
+        .enumerate()
+        .map(|(i, c)| {
+            let opt = |flag: u32, v: f64| (c.flags & flag == 0).then_some(v);
+            DemoClass {
+                class: i,
+                role: batch.populations.get(i).map_or("vesicle".into(), |p| format!("{:?}", p.role).to_lowercase()),
+                n_live: c.n,
+                k_running: opt(f::NO_K_RUNNING, c.k_running),
+                k_running_ci: [opt(f::CI_LO_UNBOUNDED | f::NO_K_RUNNING, c.k_ci_lo), opt(f::CI_HI_UNBOUNDED | f::NO_K_RUNNING, c.k_ci_hi)],
+                k_batch: batch.populations.get(i).and_then(|p| p.k_collective),
+                k_truth: truth.get(i).copied().flatten(),
+            }
+        })
+        .collect();
+    let counters = &summary.counters;
+    Ok(DemoResult {
+        events_in: counters.events_in,
+        decisions: counters.decided(),
+        drops: counters.dropped(),
+        decisions_by_reason: client::reason_counts(&counters.decisions).into_iter().map(|(k, v)| (k.to_string(), v)).collect(),
+        gate_triggers: gate_stats.as_ref().map_or(0, |g| g.triggers),
+        agreement_with_batch: if total > 0 { agree as f64 / total as f64 } else { 0.0 },
+        agreement_events: total,
+        latency_us: super::live::percentiles(&st.latency_us),
+        decision_age_at_gate_us: gate_stats.as_ref().map_or(serde_json::Value::Null, |g| super::live::percentiles(&g.age_us)),
+        rate_hz: st.rate(),
+        classes,
+    })
+}

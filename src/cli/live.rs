@@ -1,0 +1,347 @@
+//! `guvsort serve`, `replay`, `gate`, `monitor`: the live sort path and its ends.
+
+use super::{exit, CliError, CliResult};
+use crate::client::{self, Client, ClientTransport, GateOptions, Rate, ReplayOptions};
+use crate::mixture::Gmm;
+use crate::service::config::SorterConfig;
+use crate::service::serve::{self, ServeOptions};
+use crate::transport::{ServiceNames, DEFAULT_PREFIX};
+use clap::{Args, ValueEnum};
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum TransportArg {
+    Iceoryx2,
+    Zenoh,
+}
+
+/// Where a client finds the sorter.
+#[derive(Debug, Clone, Args)]
+pub struct ClientArgs {
+    /// Instrument id (names the services: <prefix>/<instrument>/events, …).
+    #[arg(long, default_value = "rtdc1")]
+    pub instrument: String,
+    /// Service-name prefix.
+    #[arg(long, default_value = DEFAULT_PREFIX)]
+    pub service_prefix: String,
+    /// zenoh endpoint(s) to connect to, e.g. tcp/127.0.0.1:7447.
+    #[arg(long, value_name = "ENDPOINT")]
+    pub connect: Vec<String>,
+    /// zenoh endpoint(s) to listen on.
+    #[arg(long, value_name = "ENDPOINT")]
+    pub listen: Vec<String>,
+}
+
+impl ClientArgs {
+    fn open(&self, t: TransportArg) -> Result<Client, CliError> {
+        let names = ServiceNames::new(&self.service_prefix, &self.instrument).map_err(CliError::bad_input)?;
+        let transport = match t {
+            TransportArg::Iceoryx2 => ClientTransport::Iceoryx2,
+            TransportArg::Zenoh => ClientTransport::Zenoh { listen: self.listen.clone(), connect: self.connect.clone() },
+        };
+        Client::open(transport, names).map_err(CliError::from)
+    }
+}
+
+#[derive(Debug, Clone, Args)]
+#[command(after_help = "\
+The scene config (TOML) is documented in guvsort::service::config and in deploy/scenes/.
+SIGINT/SIGTERM: the events already received are decided, the final report is emitted,
+exit 0. Example:
+  guvsort serve --config deploy/scenes/sort-stiff.toml
+  guvsort replay mixed.rtdc --to iceoryx2 --rate 4000")]
+pub struct ServeArgs {
+    /// Scene config (TOML). Without it: defaults (iceoryx2 in, busy-poll, 2 components).
+    #[arg(long, value_name = "SCENE.toml")]
+    pub config: Option<PathBuf>,
+    /// Start from this model instead of warming up: the `analyze --json` output of a
+    /// calibration run (its populations' weight, lnk_mean, lnk_sd).
+    #[arg(long, value_name = "ANALYSIS.json")]
+    pub prior: Option<PathBuf>,
+    /// Stop after this many events.
+    #[arg(long)]
+    pub max_events: Option<u64>,
+    /// Print the summary as JSON on stdout.
+    #[arg(long)]
+    pub json: bool,
+    /// Log measurements and each population report on stderr.
+    #[arg(long, short)]
+    pub verbose: bool,
+}
+
+/// Reads a prior model from an `analyze --json` file.
+///
+/// # Errors
+/// A message naming the file and what is missing.
+pub fn load_prior(path: &Path) -> Result<Gmm, String> {
+    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| format!("{}: not JSON: {e}", path.display()))?;
+    let pops = v.get("populations").and_then(|p| p.as_array()).ok_or_else(|| format!("{}: no `populations` array (expected `guvsort analyze --json` output)", path.display()))?;
+    let mut w = Vec::new();
+    let mut m = Vec::new();
+    let mut s = Vec::new();
+    for (i, p) in pops.iter().enumerate() {
+        let get = |k: &str| p.get(k).and_then(|x| x.as_f64()).ok_or_else(|| format!("{}: populations[{i}].{k} missing or not a number", path.display()));
+        w.push(get("weight")?);
+        m.push(get("lnk_mean")?);
+        s.push(get("lnk_sd")?);
+    }
+    Gmm::new(w, m, s).map_err(|e| format!("{}: {e}", path.display()))
+}
+
+pub fn run_serve(a: &ServeArgs) -> CliResult {
+    let cfg = match &a.config {
+        Some(p) => SorterConfig::load(p).map_err(|e| CliError::bad_input(anyhow::anyhow!(e)))?,
+        None => SorterConfig::default(),
+    };
+    let prior = a.prior.as_deref().map(load_prior).transpose().map_err(|e| CliError::bad_input(anyhow::anyhow!(e)))?;
+    serve::install_signal_handlers();
+    if a.verbose {
+        eprintln!("guvsort serve: instrument {}, input {:?} ({:?}), decisions {:?}, reports {:?}", cfg.instrument, cfg.transport.input, cfg.transport.wait, cfg.transport.decisions, cfg.transport.reports);
+    }
+    let s = serve::serve(&cfg, ServeOptions { max_events: a.max_events, stop: None, prior, verbose: a.verbose }).map_err(|e| CliError::from(anyhow::anyhow!(e)))?;
+    let c = &s.counters;
+    let reasons = client::reason_counts(&c.decisions);
+    let drops: Vec<(&str, u64)> = guvsort_proto::DropReason::ALL.iter().filter(|r| c.drops[r.code() as usize] > 0).map(|r| (r.name(), c.drops[r.code() as usize])).collect();
+    if a.json {
+        let v = serde_json::json!({
+            "events_in": c.events_in,
+            "decisions": c.decided(),
+            "drops": c.dropped(),
+            "decisions_by_reason": reasons.iter().map(|(k, v)| (k.to_string(), *v)).collect::<std::collections::BTreeMap<_, _>>(),
+            "drops_by_reason": drops.iter().map(|(k, v)| (k.to_string(), *v)).collect::<std::collections::BTreeMap<_, _>>(),
+            "decisions_unsent": s.decisions_unsent,
+            "reports_sent": s.reports_sent,
+            "elapsed_s": s.elapsed.as_secs_f64(),
+            "classes": report_json(&s.final_report),
+        });
+        println!("{}", serde_json::to_string_pretty(&v)?);
+    } else {
+        println!("guvsort serve: {} events in, {} decisions, {} drops ({:.1} s)", c.events_in, c.decided(), c.dropped(), s.elapsed.as_secs_f64());
+        println!("  decisions by reason: {}", reasons.iter().map(|(k, v)| format!("{k} {v}")).collect::<Vec<_>>().join(", "));
+        if !drops.is_empty() {
+            println!("  drops by reason: {}", drops.iter().map(|(k, v)| format!("{k} {v}")).collect::<Vec<_>>().join(", "));
+        }
+        println!("  {}", serve::report_line(&s.final_report));
+    }
+    Ok(())
+}
+
+/// The classes of a report as JSON (NaN-free: unbounded ends are null).
+pub fn report_json(r: &guvsort_proto::PopulationReport) -> serde_json::Value {
+    use guvsort_proto::class_flags as f;
+    let classes: Vec<serde_json::Value> = r
+        .classes()
+        .iter()
+        .map(|c| {
+            let opt = |flag: u32, v: f64| if c.flags & flag != 0 { serde_json::Value::Null } else { serde_json::json!(v) };
+            serde_json::json!({
+                "n": c.n, "weight": c.weight, "lnk_mean": c.lnk_mean, "lnk_sd": c.lnk_sd,
+                "k_running": opt(f::NO_K_RUNNING, c.k_running),
+                "k_ci": [opt(f::CI_LO_UNBOUNDED, c.k_ci_lo), opt(f::CI_HI_UNBOUNDED, c.k_ci_hi)],
+                "k_direct_median": opt(f::NO_DIRECT_MEDIAN, c.k_direct_median),
+            })
+        })
+        .collect();
+    serde_json::Value::Array(classes)
+}
+
+#[derive(Debug, Clone, Args)]
+#[command(after_help = "\
+Publishes the measurement info, then every contour as a ContourEvent with increasing
+event_index and CLOCK_MONOTONIC acquisition timestamps, and collects the decisions:
+every event must get exactly one. `--rate max` keeps at most --window events in flight.")]
+pub struct ReplayArgs {
+    /// Measurement (.rtdc) to replay.
+    pub file: PathBuf,
+    /// Transport to publish on.
+    #[arg(long, value_enum)]
+    pub to: TransportArg,
+    /// Events per second, or `max`.
+    #[arg(long, default_value = "4000")]
+    pub rate: String,
+    /// Events in flight with `--rate max`.
+    #[arg(long, default_value_t = 64)]
+    pub window: usize,
+    /// Replay the file this many times (indices continue).
+    #[arg(long = "loop", default_value_t = 1)]
+    pub loops: usize,
+    /// Measurement id to publish under.
+    #[arg(long, default_value_t = 1)]
+    pub measurement_id: u32,
+    /// Seconds to wait for a sorter, and for the last decisions.
+    #[arg(long, default_value_t = 10.0)]
+    pub timeout: f64,
+    #[command(flatten)]
+    pub client: ClientArgs,
+    #[arg(long)]
+    pub json: bool,
+}
+
+fn parse_rate(s: &str, window: usize) -> Result<Rate, CliError> {
+    if s.eq_ignore_ascii_case("max") {
+        return Ok(Rate::Max { window: window.max(1) });
+    }
+    match s.parse::<f64>() {
+        Ok(hz) if hz.is_finite() && hz > 0.0 => Ok(Rate::Hz(hz)),
+        _ => Err(CliError::bad_input(anyhow::anyhow!("--rate {s:?}: give events per second (> 0) or `max`"))),
+    }
+}
+
+pub fn run_replay(a: &ReplayArgs) -> CliResult {
+    let rate = parse_rate(&a.rate, a.window)?;
+    let (meta, contours) = client::load_contours(&a.file).map_err(CliError::bad_input)?;
+    if contours.is_empty() {
+        return Err(CliError { code: exit::NO_EVENTS, error: anyhow::anyhow!("{}: no events to replay", a.file.display()) });
+    }
+    let c = a.client.open(a.to)?;
+    let mut feeder = c.feeder(true)?;
+    let mut decisions = c.decisions()?;
+    let timeout = Duration::from_secs_f64(a.timeout.max(0.1));
+    feeder.wait_for_sorter(timeout).map_err(|e| anyhow::anyhow!("no sorter subscribed to the events ({e}); is `guvsort serve` running with the same --instrument/--service-prefix?"))?;
+    let info = client::measurement_info(a.measurement_id, &meta, &a.client.instrument);
+    let st = client::replay(&contours, &info, &mut feeder, &mut decisions, &ReplayOptions { rate, loops: a.loops, measurement_id: a.measurement_id, drain_timeout: timeout })?;
+    print_replay(&st, a.json)?;
+    if st.missing > 0 || st.duplicates > 0 {
+        return Err(CliError::from(anyhow::anyhow!("{} events got no decision, {} got more than one", st.missing, st.duplicates)));
+    }
+    Ok(())
+}
+
+/// Latency percentiles of a histogram, µs.
+pub fn percentiles(h: &hdrhistogram::Histogram<u64>) -> serde_json::Value {
+    if h.is_empty() {
+        return serde_json::json!(null);
+    }
+    serde_json::json!({ "p50": h.value_at_quantile(0.5), "p90": h.value_at_quantile(0.9), "p99": h.value_at_quantile(0.99), "p999": h.value_at_quantile(0.999), "max": h.max(), "n": h.len() })
+}
+
+fn print_replay(st: &client::ReplayStats, json: bool) -> anyhow::Result<()> {
+    let reasons = client::reason_counts(&st.by_reason);
+    if json {
+        let v = serde_json::json!({
+            "sent": st.sent, "decisions": st.decisions, "missing": st.missing, "duplicates": st.duplicates, "unexpected": st.unexpected,
+            "rate_hz": st.rate(), "elapsed_s": st.elapsed.as_secs_f64(),
+            "by_reason": reasons.iter().map(|(k, v)| (k.to_string(), *v)).collect::<std::collections::BTreeMap<_, _>>(),
+            "latency_us": percentiles(&st.latency_us),
+        });
+        println!("{}", serde_json::to_string_pretty(&v)?);
+    } else {
+        println!("replay: {} events sent at {:.0} events/s, {} decisions, {} missing, {} duplicate", st.sent, st.rate(), st.decisions, st.missing, st.duplicates);
+        println!("  by reason: {}", reasons.iter().map(|(k, v)| format!("{k} {v}")).collect::<Vec<_>>().join(", "));
+        let h = &st.latency_us;
+        if !h.is_empty() {
+            println!("  send → decision latency µs: p50 {} p90 {} p99 {} p99.9 {} max {}", h.value_at_quantile(0.5), h.value_at_quantile(0.9), h.value_at_quantile(0.99), h.value_at_quantile(0.999), h.max());
+        }
+    }
+    Ok(())
+}
+
+#[derive(Debug, Clone, Args)]
+#[command(after_help = "\
+Prints `TRIGGER event … class … posterior … K … age … µs` for every SORT decision (as a
+gate driver would fire the deflector), and a summary at exit: verdicts, reasons, and the
+decision age at arrival (gate clock − acquisition timestamp, CLOCK_MONOTONIC).")]
+pub struct GateArgs {
+    /// Transport to read decisions from.
+    #[arg(long, value_enum)]
+    pub from: TransportArg,
+    /// Stop after this many decisions.
+    #[arg(long)]
+    pub count: Option<u64>,
+    /// Stop after this many seconds without a decision (after the first).
+    #[arg(long)]
+    pub idle_timeout: Option<f64>,
+    /// Do not print a line per trigger.
+    #[arg(long, short)]
+    pub quiet: bool,
+    #[command(flatten)]
+    pub client: ClientArgs,
+    #[arg(long)]
+    pub json: bool,
+}
+
+pub fn run_gate(a: &GateArgs) -> CliResult {
+    let c = a.client.open(a.from)?;
+    let mut d = c.decisions()?;
+    serve::install_signal_handlers();
+    let opts = GateOptions { count: a.count, idle_timeout: a.idle_timeout.map(Duration::from_secs_f64), print_triggers: !a.quiet && !a.json };
+    let st = client::gate(&mut d, &opts, &serve::signalled)?;
+    print_gate(&st, a.json)?;
+    Ok(())
+}
+
+/// Prints a gate summary.
+pub fn print_gate(st: &client::GateStats, json: bool) -> anyhow::Result<()> {
+    let reasons = client::reason_counts(&st.by_reason);
+    if json {
+        let v = serde_json::json!({
+            "decisions": st.decisions, "triggers": st.triggers,
+            "verdicts": { "no_sort": st.by_verdict[0], "sort": st.by_verdict[1], "reject": st.by_verdict[2] },
+            "by_reason": reasons.iter().map(|(k, v)| (k.to_string(), *v)).collect::<std::collections::BTreeMap<_, _>>(),
+            "decision_age_us": percentiles(&st.age_us),
+        });
+        println!("{}", serde_json::to_string_pretty(&v)?);
+    } else {
+        println!("gate: {} decisions, {} triggers (sort {}, no-sort {}, reject {})", st.decisions, st.triggers, st.by_verdict[1], st.by_verdict[0], st.by_verdict[2]);
+        println!("  by reason: {}", reasons.iter().map(|(k, v)| format!("{k} {v}")).collect::<Vec<_>>().join(", "));
+        let h = &st.age_us;
+        if !h.is_empty() {
+            println!("  decision age at arrival µs: p50 {} p99 {} p99.9 {} max {}", h.value_at_quantile(0.5), h.value_at_quantile(0.99), h.value_at_quantile(0.999), h.max());
+        }
+    }
+    Ok(())
+}
+
+#[derive(Debug, Clone, Args)]
+#[command(after_help = "\
+Shows each population report as a table: per class weight, n, mean and sd of ln K, the
+running collective K with its 95 % CI and the direct-law median, and the counters.
+Example (the sorter listens on tcp/127.0.0.1:7447, see deploy/scenes/monitor-zenoh.toml):
+  guvsort monitor --connect tcp/127.0.0.1:7447")]
+pub struct MonitorArgs {
+    /// Transport to read reports from.
+    #[arg(long, value_enum, default_value = "zenoh")]
+    pub from: TransportArg,
+    /// Stop after this many reports.
+    #[arg(long)]
+    pub count: Option<u64>,
+    /// Print each report as one JSON line instead of a table.
+    #[arg(long)]
+    pub json: bool,
+    #[command(flatten)]
+    pub client: ClientArgs,
+}
+
+pub fn run_monitor(a: &MonitorArgs) -> CliResult {
+    let c = a.client.open(a.from)?;
+    let mut r = c.reports()?;
+    serve::install_signal_handlers();
+    let mut seen = 0u64;
+    let mut last: Option<(u64, u64)> = None;
+    while !serve::signalled() && a.count.is_none_or(|n| seen < n) {
+        let mut out = Vec::new();
+        r.wait(Duration::from_millis(200), |rep| out.push(*rep))?;
+        for rep in out {
+            seen += 1;
+            let decided: u64 = rep.decisions.iter().sum();
+            let rate = last.map(|(t, n)| (decided.saturating_sub(n)) as f64 / ((rep.time_ns.saturating_sub(t)) as f64 * 1e-9).max(1e-9));
+            last = Some((rep.time_ns, decided));
+            if a.json {
+                let v = serde_json::json!({ "report": rep.report_index, "measurement": rep.measurement_id, "events_in": rep.events_in, "decisions": decided, "drops": rep.drops.iter().sum::<u64>(), "decisions_per_s": rate, "by_reason": client::reason_counts(&rep.decisions).into_iter().map(|(k, v)| (k.to_string(), v)).collect::<std::collections::BTreeMap<_, _>>(), "classes": report_json(&rep) });
+                println!("{v}");
+            } else {
+                println!("report {} (measurement {}): {} events in, {} decisions, {} drops{}", rep.report_index, rep.measurement_id, rep.events_in, decided, rep.drops.iter().sum::<u64>(), rate.map_or(String::new(), |r| format!(", {r:.0} decisions/s")));
+                println!("  class  weight      n  ln K mean  ln K sd   K running [95 % CI] (N/m)   K direct median");
+                for (i, c) in rep.classes().iter().enumerate() {
+                    use guvsort_proto::class_flags as f;
+                    let v = |flag: u32, x: f64| if c.flags & flag != 0 { "-".to_string() } else { format!("{x:.3}") };
+                    println!("  {i:>5} {:>7.3} {:>6} {:>10.3} {:>8.3}   {:>7} [{}, {}]   {:>10}", c.weight, c.n, c.lnk_mean, c.lnk_sd, v(f::NO_K_RUNNING, c.k_running), v(f::CI_LO_UNBOUNDED, c.k_ci_lo), v(f::CI_HI_UNBOUNDED, c.k_ci_hi), v(f::NO_DIRECT_MEDIAN, c.k_direct_median));
+                }
+                println!("  decisions: {}", client::reason_counts(&rep.decisions).iter().map(|(k, v)| format!("{k} {v}")).collect::<Vec<_>>().join(", "));
+            }
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,481 @@
+//! The other ends of the sort path: a **replayer** that publishes a measurement's
+//! contours as acquisition software would and collects the decisions (latency,
+//! completeness), and a **gate** that consumes decisions as a sort-gate driver would.
+//!
+//! Both work over iceoryx2 or zenoh through [`Feeder`] and [`DecisionStream`], which
+//! wrap the transport's client ports.
+//!
+//! # Replay pacing and flow control
+//! With a rate, event *i* is sent at `t₀ + i/rate` (spinning for the last 200 µs, so the
+//! pacing jitter stays in the microseconds) with its acquisition timestamp taken at the
+//! send. With `max`, events are sent as fast as the sorter answers, with at most
+//! `window` events in flight — the highest rate the sorter sustains without loss.
+//!
+//! Latency is measured at the replayer: from just before `publish_event` to the receipt
+//! of that event's decision, on `CLOCK_MONOTONIC`, into an HDR histogram (µs, 3
+//! significant digits).
+
+use crate::features::FeatureExtractor;
+use crate::geometry::Point;
+use crate::measurement::RawMeta;
+use crate::service::monotonic_ns;
+use crate::transport::{ServiceNames, TransportError};
+use guvsort_proto::{ContourEvent, MeasurementInfo, MediumCode, PopulationReport, ReasonCode, SortDecision, Verdict, MAX_POINTS};
+use hdrhistogram::Histogram;
+use std::time::{Duration, Instant};
+
+/// Which transport a client uses.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum ClientTransport {
+    Iceoryx2,
+    /// zenoh peer with these endpoints (e.g. connect to the sorter's listen endpoint).
+    Zenoh { listen: Vec<String>, connect: Vec<String> },
+}
+
+/// Publishes measurement info and events.
+pub enum Feeder {
+    #[cfg(feature = "iceoryx2")]
+    Iceoryx2(crate::transport::iceoryx2::EventPublisher),
+    #[cfg(feature = "zenoh")]
+    Zenoh(crate::transport::zenoh::EventPublisher),
+}
+
+/// Receives decisions.
+pub enum DecisionStream {
+    #[cfg(feature = "iceoryx2")]
+    Iceoryx2(crate::transport::iceoryx2::DecisionSubscriber),
+    #[cfg(feature = "zenoh")]
+    Zenoh(crate::transport::zenoh::DecisionSubscriber),
+}
+
+/// Receives population reports.
+pub enum ReportStream {
+    #[cfg(feature = "iceoryx2")]
+    Iceoryx2(crate::transport::iceoryx2::ReportSubscriber),
+    #[cfg(feature = "zenoh")]
+    Zenoh(crate::transport::zenoh::ReportSubscriber),
+}
+
+impl ReportStream {
+    /// Waits up to `timeout` for reports, then hands them to `f`.
+    ///
+    /// # Errors
+    /// The transport failed.
+    pub fn wait(&mut self, timeout: Duration, f: impl FnMut(&PopulationReport)) -> Result<usize, TransportError> {
+        match self {
+            #[cfg(feature = "iceoryx2")]
+            ReportStream::Iceoryx2(s) => s.wait(timeout, f),
+            #[cfg(feature = "zenoh")]
+            ReportStream::Zenoh(s) => s.wait(timeout, f),
+        }
+    }
+}
+
+/// An open client connection: one feeder and/or one decision stream.
+pub struct Client {
+    #[cfg(feature = "zenoh")]
+    session: Option<crate::transport::zenoh::Session>,
+    transport: ClientTransport,
+    names: ServiceNames,
+}
+
+fn not_built(what: &str) -> TransportError {
+    TransportError::Config(format!("transport {what} is not built into this binary (cargo feature {what:?})"))
+}
+
+impl Client {
+    /// Prepares a client for `names` over `transport` (zenoh: opens the session).
+    ///
+    /// # Errors
+    /// The transport cannot be set up, or is not built in.
+    pub fn open(transport: ClientTransport, names: ServiceNames) -> Result<Client, TransportError> {
+        match &transport {
+            ClientTransport::Iceoryx2 => {
+                if cfg!(not(feature = "iceoryx2")) {
+                    return Err(not_built("iceoryx2"));
+                }
+                Ok(Client {
+                    #[cfg(feature = "zenoh")]
+                    session: None,
+                    transport,
+                    names,
+                })
+            }
+            #[cfg(feature = "zenoh")]
+            ClientTransport::Zenoh { listen, connect } => {
+                let sc = crate::transport::zenoh::SessionConfig { listen: listen.clone(), connect: connect.clone() };
+                let session = crate::transport::zenoh::Session::open(&names, &sc)?;
+                Ok(Client { session: Some(session), transport, names })
+            }
+            #[cfg(not(feature = "zenoh"))]
+            ClientTransport::Zenoh { .. } => Err(not_built("zenoh")),
+        }
+    }
+
+    /// A feeder of events. `block`: wait for a congested link rather than drop (zenoh).
+    ///
+    /// # Errors
+    /// The transport refuses the publisher (e.g. incompatible payload types).
+    pub fn feeder(&self, block: bool) -> Result<Feeder, TransportError> {
+        let _ = block;
+        match &self.transport {
+            #[cfg(feature = "iceoryx2")]
+            ClientTransport::Iceoryx2 => Ok(Feeder::Iceoryx2(crate::transport::iceoryx2::EventPublisher::new(&self.names)?)),
+            #[cfg(feature = "zenoh")]
+            ClientTransport::Zenoh { .. } => Ok(Feeder::Zenoh(crate::transport::zenoh::EventPublisher::new(self.session.as_ref().expect("zenoh session"), block)?)),
+            #[allow(unreachable_patterns)]
+            _ => Err(not_built("transport")),
+        }
+    }
+
+    /// A subscriber of decisions.
+    ///
+    /// # Errors
+    /// The transport refuses the subscriber.
+    pub fn decisions(&self) -> Result<DecisionStream, TransportError> {
+        match &self.transport {
+            #[cfg(feature = "iceoryx2")]
+            ClientTransport::Iceoryx2 => Ok(DecisionStream::Iceoryx2(crate::transport::iceoryx2::DecisionSubscriber::new(&self.names)?)),
+            #[cfg(feature = "zenoh")]
+            ClientTransport::Zenoh { .. } => Ok(DecisionStream::Zenoh(crate::transport::zenoh::DecisionSubscriber::new(self.session.as_ref().expect("zenoh session"), 1 << 16)?)),
+            #[allow(unreachable_patterns)]
+            _ => Err(not_built("transport")),
+        }
+    }
+}
+
+impl Client {
+    /// A subscriber of population reports.
+    ///
+    /// # Errors
+    /// The transport refuses the subscriber.
+    pub fn reports(&self) -> Result<ReportStream, TransportError> {
+        match &self.transport {
+            #[cfg(feature = "iceoryx2")]
+            ClientTransport::Iceoryx2 => Ok(ReportStream::Iceoryx2(crate::transport::iceoryx2::ReportSubscriber::new(&self.names)?)),
+            #[cfg(feature = "zenoh")]
+            ClientTransport::Zenoh { .. } => Ok(ReportStream::Zenoh(crate::transport::zenoh::ReportSubscriber::new(self.session.as_ref().expect("zenoh session"), 256)?)),
+            #[allow(unreachable_patterns)]
+            _ => Err(not_built("transport")),
+        }
+    }
+}
+
+impl Feeder {
+    /// # Errors
+    /// The transport failed.
+    pub fn publish_measurement(&mut self, m: &MeasurementInfo) -> Result<(), TransportError> {
+        match self {
+            #[cfg(feature = "iceoryx2")]
+            Feeder::Iceoryx2(p) => p.publish_measurement(m),
+            #[cfg(feature = "zenoh")]
+            Feeder::Zenoh(p) => p.publish_measurement(m),
+        }
+    }
+
+    /// # Errors
+    /// The transport failed.
+    pub fn publish_event(&mut self, e: &ContourEvent) -> Result<(), TransportError> {
+        match self {
+            #[cfg(feature = "iceoryx2")]
+            Feeder::Iceoryx2(p) => p.publish_event(e),
+            #[cfg(feature = "zenoh")]
+            Feeder::Zenoh(p) => p.publish_event(e),
+        }
+    }
+
+    /// Waits until a sorter subscribes to the events.
+    ///
+    /// # Errors
+    /// [`TransportError::Timeout`] when none came within `timeout`.
+    pub fn wait_for_sorter(&self, timeout: Duration) -> Result<(), TransportError> {
+        match self {
+            #[cfg(feature = "iceoryx2")]
+            Feeder::Iceoryx2(p) => p.wait_for_subscribers(1, timeout),
+            #[cfg(feature = "zenoh")]
+            Feeder::Zenoh(p) => p.wait_for_subscribers(timeout),
+        }
+    }
+}
+
+impl DecisionStream {
+    /// Hands every decision that has arrived to `f`.
+    ///
+    /// # Errors
+    /// The transport failed.
+    pub fn poll(&mut self, f: impl FnMut(&SortDecision)) -> Result<usize, TransportError> {
+        match self {
+            #[cfg(feature = "iceoryx2")]
+            DecisionStream::Iceoryx2(s) => s.poll(f),
+            #[cfg(feature = "zenoh")]
+            DecisionStream::Zenoh(s) => s.poll(f),
+        }
+    }
+
+    /// Waits up to `timeout` for decisions, then hands them to `f`.
+    ///
+    /// # Errors
+    /// The transport failed.
+    pub fn wait(&mut self, timeout: Duration, f: impl FnMut(&SortDecision)) -> Result<usize, TransportError> {
+        match self {
+            #[cfg(feature = "iceoryx2")]
+            DecisionStream::Iceoryx2(s) => s.wait(timeout, f),
+            #[cfg(feature = "zenoh")]
+            DecisionStream::Zenoh(s) => s.wait(timeout, f),
+        }
+    }
+}
+
+/// The measurement info an acquisition system would send for `meta`.
+pub fn measurement_info(id: u32, meta: &RawMeta, instrument: &str) -> MeasurementInfo {
+    let mut m = MeasurementInfo::new(id, meta.pixel_size_um.unwrap_or(f64::NAN), meta.flow_rate_ul_s.unwrap_or(f64::NAN), meta.channel_width_um.unwrap_or(f64::NAN));
+    m.temperature_c = meta.temperature_c.unwrap_or(f64::NAN);
+    m.viscosity_mpa_s = meta.viscosity_mpa_s.unwrap_or(f64::NAN);
+    let medium = meta.medium.as_deref().and_then(|s| s.parse::<crate::physics::Medium>().ok());
+    m.medium = match medium {
+        Some(crate::physics::Medium::CellCarrier) => MediumCode::CellCarrier,
+        Some(crate::physics::Medium::CellCarrierB) => MediumCode::CellCarrierB,
+        Some(crate::physics::Medium::Mc083) => MediumCode::Mc083,
+        Some(crate::physics::Medium::Water) => MediumCode::Water,
+        None => MediumCode::Unknown,
+    }
+    .code();
+    let _ = m.set_instrument_id(instrument);
+    m
+}
+
+/// Fills `ev` with a contour (pixel coordinates clamped into u16; more than
+/// [`MAX_POINTS`] points are not truncated: `n_points` says how many there were and the
+/// sorter rejects the event with `REJECT_TOO_MANY_POINTS`).
+pub fn fill_event(ev: &mut ContourEvent, contour: &[Point]) {
+    let n = contour.len().min(MAX_POINTS);
+    for (slot, p) in ev.points.iter_mut().zip(&contour[..n]) {
+        slot.x = p.x.clamp(0, u16::MAX as i32) as u16;
+        slot.y = p.y.clamp(0, u16::MAX as i32) as u16;
+    }
+    ev.n_points = contour.len().min(u32::MAX as usize) as u32;
+}
+
+/// How a replay is paced.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Rate {
+    /// Events per second.
+    Hz(f64),
+    /// As fast as the sorter answers, with at most this many events in flight.
+    Max { window: usize },
+}
+
+/// Options of [`replay`].
+#[derive(Debug, Clone)]
+pub struct ReplayOptions {
+    pub rate: Rate,
+    pub loops: usize,
+    pub measurement_id: u32,
+    /// How long to wait for outstanding decisions at the end.
+    pub drain_timeout: Duration,
+}
+
+/// What a replay saw.
+#[derive(Debug, Clone)]
+pub struct ReplayStats {
+    pub sent: u64,
+    pub decisions: u64,
+    /// Events without a decision when the replay ended.
+    pub missing: u64,
+    /// Decisions for an index that already had one (must stay 0).
+    pub duplicates: u64,
+    /// Decisions for an index this replay never sent.
+    pub unexpected: u64,
+    pub by_reason: [u64; guvsort_proto::MAX_REASONS],
+    pub by_verdict: [u64; 3],
+    /// Send → decision, µs.
+    pub latency_us: Histogram<u64>,
+    /// The decision per event index (`None` if missing).
+    pub per_event: Vec<Option<SortDecision>>,
+    pub elapsed: Duration,
+}
+
+impl ReplayStats {
+    /// Achieved event rate, events/s.
+    pub fn rate(&self) -> f64 {
+        self.sent as f64 / self.elapsed.as_secs_f64().max(1e-9)
+    }
+}
+
+fn spin_until(t: Instant) {
+    loop {
+        let now = Instant::now();
+        if now >= t {
+            return;
+        }
+        let left = t - now;
+        if left > Duration::from_micros(300) {
+            std::thread::sleep(left - Duration::from_micros(200));
+        } else {
+            std::hint::spin_loop();
+        }
+    }
+}
+
+/// Publishes `contours` (event i has index `loop·n + i`) after `info`, and collects one
+/// decision per event.
+///
+/// # Errors
+/// A transport failure while publishing or receiving.
+pub fn replay(contours: &[Vec<Point>], info: &MeasurementInfo, feeder: &mut Feeder, decisions: &mut DecisionStream, opts: &ReplayOptions) -> Result<ReplayStats, TransportError> {
+    let n = contours.len();
+    let total = n * opts.loops.max(1);
+    let mut st = ReplayStats {
+        sent: 0,
+        decisions: 0,
+        missing: 0,
+        duplicates: 0,
+        unexpected: 0,
+        by_reason: [0; guvsort_proto::MAX_REASONS],
+        by_verdict: [0; 3],
+        latency_us: Histogram::new_with_bounds(1, 60_000_000, 3).expect("valid histogram bounds"),
+        per_event: vec![None; total],
+        elapsed: Duration::ZERO,
+    };
+    let mut sent_at = vec![0u64; total];
+    feeder.publish_measurement(info)?;
+    let mut ev = Box::new(ContourEvent::new(opts.measurement_id, 0, 0, 0));
+    let start = Instant::now();
+    let mid = opts.measurement_id;
+    let on_decision = |d: &SortDecision, st: &mut ReplayStats, sent_at: &[u64]| {
+        let now = monotonic_ns();
+        let i = d.event_index as usize;
+        if d.measurement_id != mid || i >= total || sent_at[i] == 0 {
+            st.unexpected += 1;
+            return;
+        }
+        if st.per_event[i].is_some() {
+            st.duplicates += 1;
+            return;
+        }
+        st.per_event[i] = Some(*d);
+        st.decisions += 1;
+        st.by_reason[(d.reason as usize).min(guvsort_proto::MAX_REASONS - 1)] += 1;
+        st.by_verdict[(d.verdict as usize).min(2)] += 1;
+        let _ = st.latency_us.record(((now.saturating_sub(sent_at[i])) / 1000).max(1));
+    };
+    let mut frame = 0u64;
+    for idx in 0..total {
+        let c = &contours[idx % n];
+        match opts.rate {
+            Rate::Hz(hz) => spin_until(start + Duration::from_secs_f64(idx as f64 / hz)),
+            Rate::Max { window } => {
+                // Keep at most `window` events in flight.
+                let deadline = Instant::now() + Duration::from_secs(5);
+                while st.sent - st.decisions >= window as u64 && Instant::now() < deadline {
+                    decisions.poll(|d| on_decision(d, &mut st, &sent_at))?;
+                }
+            }
+        }
+        frame += 1;
+        ev.event_index = idx as u64;
+        ev.frame = frame;
+        fill_event(&mut ev, c);
+        let t = monotonic_ns();
+        ev.timestamp_ns = t;
+        sent_at[idx] = t.max(1);
+        feeder.publish_event(&ev)?;
+        st.sent += 1;
+        decisions.poll(|d| on_decision(d, &mut st, &sent_at))?;
+    }
+    let deadline = Instant::now() + opts.drain_timeout;
+    while st.decisions < st.sent && Instant::now() < deadline {
+        decisions.wait(Duration::from_millis(10), |d| on_decision(d, &mut st, &sent_at))?;
+    }
+    st.elapsed = start.elapsed();
+    st.missing = st.sent - st.decisions;
+    Ok(st)
+}
+
+/// Loads a measurement's contours (stored or traced from masks) for replay.
+///
+/// # Errors
+/// The file cannot be read.
+pub fn load_contours(path: &std::path::Path) -> Result<(RawMeta, Vec<Vec<Point>>), crate::io::IoError> {
+    let mut f = crate::io::rtdc::RtdcFile::open(path)?;
+    let mut out = Vec::with_capacity(f.len());
+    for i in 0..f.len() {
+        let mut c = Vec::new();
+        f.contour(i, &mut c)?;
+        out.push(c);
+    }
+    Ok((f.meta().clone(), out))
+}
+
+/// What a gate saw.
+#[derive(Debug, Clone)]
+pub struct GateStats {
+    pub decisions: u64,
+    pub triggers: u64,
+    pub by_reason: [u64; guvsort_proto::MAX_REASONS],
+    pub by_verdict: [u64; 3],
+    /// Decision age at arrival (gate clock − acquisition timestamp), µs.
+    pub age_us: Histogram<u64>,
+    pub elapsed: Duration,
+}
+
+/// Options of [`gate`].
+#[derive(Debug, Clone, Default)]
+pub struct GateOptions {
+    /// Stop after this many decisions.
+    pub count: Option<u64>,
+    /// Stop after this long without a decision (after the first one).
+    pub idle_timeout: Option<Duration>,
+    /// Print a trigger line per SORT decision.
+    pub print_triggers: bool,
+}
+
+/// Consumes decisions until stopped (count, idle timeout, SIGINT/SIGTERM or `stop`),
+/// firing (printing) a trigger for every SORT.
+///
+/// # Errors
+/// A transport failure.
+pub fn gate(decisions: &mut DecisionStream, opts: &GateOptions, stop: &dyn Fn() -> bool) -> Result<GateStats, TransportError> {
+    let mut st = GateStats { decisions: 0, triggers: 0, by_reason: [0; guvsort_proto::MAX_REASONS], by_verdict: [0; 3], age_us: Histogram::new_with_bounds(1, 60_000_000, 3).expect("valid histogram bounds"), elapsed: Duration::ZERO };
+    let start = Instant::now();
+    let mut last = Instant::now();
+    let out = std::io::stdout();
+    loop {
+        let got = decisions.wait(Duration::from_millis(20), |d| {
+            let now = monotonic_ns();
+            st.decisions += 1;
+            st.by_reason[(d.reason as usize).min(guvsort_proto::MAX_REASONS - 1)] += 1;
+            st.by_verdict[(d.verdict as usize).min(2)] += 1;
+            let _ = st.age_us.record((now.saturating_sub(d.acq_timestamp_ns) / 1000).max(1));
+            if d.verdict == Verdict::Sort.code() {
+                st.triggers += 1;
+                if opts.print_triggers {
+                    use std::io::Write;
+                    let _ = writeln!(out.lock(), "TRIGGER event {} class {} posterior {:.3} K {:.3} N/m age {} µs", d.event_index, d.class, d.posterior, d.ln_k.exp(), now.saturating_sub(d.acq_timestamp_ns) / 1000);
+                }
+            }
+        })?;
+        if got > 0 {
+            last = Instant::now();
+        }
+        if opts.count.is_some_and(|c| st.decisions >= c) || stop() || (st.decisions > 0 && opts.idle_timeout.is_some_and(|t| last.elapsed() >= t)) {
+            break;
+        }
+    }
+    st.elapsed = start.elapsed();
+    Ok(st)
+}
+
+/// Counts by reason as `(name, count)` for every reason with a non-zero count.
+pub fn reason_counts(by_reason: &[u64]) -> Vec<(&'static str, u64)> {
+    ReasonCode::ALL.iter().filter_map(|r| {
+        let c = by_reason[r.code() as usize];
+        (c > 0).then(|| (r.name(), c))
+    }).collect()
+}
+
+/// The features of a contour at pixel size `px` (for batch comparisons of replays).
+pub fn features_of(contours: &[Vec<Point>], px: f64) -> Vec<Result<crate::analysis::Measured, crate::features::ContourError>> {
+    let mut fx = FeatureExtractor::new();
+    contours.iter().map(|c| fx.compute(c, px).map(|f| crate::analysis::Measured::from(&f))).collect()
+}
