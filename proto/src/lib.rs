@@ -347,7 +347,11 @@ pub mod class_flags {
 
 /// One contour point, pixel coordinates in the ROI.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
-#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend), type_name("guvsort.PointU16.v1"))]
+#[cfg_attr(
+    feature = "iceoryx2",
+    derive(ZeroCopySend),
+    type_name("guvsort.PointU16.v1")
+)]
 #[repr(C)]
 pub struct PointU16 {
     /// Column, px.
@@ -396,7 +400,11 @@ pub struct MeasurementInfo {
 
 /// One traced vesicle contour: the hot-path message (16 424 bytes).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend), type_name("guvsort.ContourEvent.v1"))]
+#[cfg_attr(
+    feature = "iceoryx2",
+    derive(ZeroCopySend),
+    type_name("guvsort.ContourEvent.v1")
+)]
 #[repr(C)]
 pub struct ContourEvent {
     /// [`PROTO_VERSION`].
@@ -422,7 +430,11 @@ pub struct ContourEvent {
 
 /// The sorter's answer for one event.
 #[derive(Debug, Clone, Copy, PartialEq)]
-#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend), type_name("guvsort.SortDecision.v1"))]
+#[cfg_attr(
+    feature = "iceoryx2",
+    derive(ZeroCopySend),
+    type_name("guvsort.SortDecision.v1")
+)]
 #[repr(C)]
 pub struct SortDecision {
     /// [`PROTO_VERSION`].
@@ -461,7 +473,11 @@ pub struct SortDecision {
 
 /// Statistics of one population class inside a [`PopulationReport`].
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
-#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend), type_name("guvsort.ClassStats.v1"))]
+#[cfg_attr(
+    feature = "iceoryx2",
+    derive(ZeroCopySend),
+    type_name("guvsort.ClassStats.v1")
+)]
 #[repr(C)]
 pub struct ClassStats {
     /// [`class_flags`].
@@ -523,8 +539,7 @@ const _: () = assert!(size_of::<MeasurementInfo>() == 88 && align_of::<Measureme
 const _: () = assert!(size_of::<ContourEvent>() == 16_424 && align_of::<ContourEvent>() == 8);
 const _: () = assert!(size_of::<SortDecision>() == 72 && align_of::<SortDecision>() == 8);
 const _: () = assert!(size_of::<ClassStats>() == 72 && align_of::<ClassStats>() == 8);
-const _: () =
-    assert!(size_of::<PopulationReport>() == 928 && align_of::<PopulationReport>() == 8);
+const _: () = assert!(size_of::<PopulationReport>() == 928 && align_of::<PopulationReport>() == 8);
 const _: () = assert!(offset_of!(ContourEvent, points) == 40);
 const _: () = assert!(offset_of!(PopulationReport, classes) == 352);
 
@@ -541,7 +556,11 @@ pub struct TooManyPoints {
 
 impl core::fmt::Display for TooManyPoints {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
-        write!(f, "contour has {} points, more than the {MAX_POINTS} a ContourEvent holds", self.got)
+        write!(
+            f,
+            "contour has {} points, more than the {MAX_POINTS} a ContourEvent holds",
+            self.got
+        )
     }
 }
 
@@ -582,11 +601,18 @@ pub enum WireError {
 impl core::fmt::Display for WireError {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         match self {
-            WireError::Length { type_name, expected, got } => {
+            WireError::Length {
+                type_name,
+                expected,
+                got,
+            } => {
                 write!(f, "{type_name}: expected {expected} bytes, got {got}")
             }
             WireError::Version { type_name, got } => {
-                write!(f, "{type_name}: protocol version {got}, this build speaks {PROTO_VERSION}")
+                write!(
+                    f,
+                    "{type_name}: protocol version {got}, this build speaks {PROTO_VERSION}"
+                )
             }
             WireError::TooManyPoints { got } => {
                 write!(f, "ContourEvent: n_points {got} exceeds {MAX_POINTS}")
@@ -629,7 +655,10 @@ pub trait Wire: Copy + sealed::Sealed + 'static {
     /// the arrays.
     fn validate(&self) -> Result<(), WireError> {
         if self.version() != PROTO_VERSION {
-            return Err(WireError::Version { type_name: Self::TYPE_NAME, got: self.version() });
+            return Err(WireError::Version {
+                type_name: Self::TYPE_NAME,
+                got: self.version(),
+            });
         }
         Ok(())
     }
@@ -716,7 +745,10 @@ impl Wire for ContourEvent {
     }
     fn validate(&self) -> Result<(), WireError> {
         if self.version != PROTO_VERSION {
-            return Err(WireError::Version { type_name: Self::TYPE_NAME, got: self.version });
+            return Err(WireError::Version {
+                type_name: Self::TYPE_NAME,
+                got: self.version,
+            });
         }
         if self.n_points as usize > MAX_POINTS {
             return Err(WireError::TooManyPoints { got: self.n_points });
@@ -739,10 +771,15 @@ impl Wire for PopulationReport {
     }
     fn validate(&self) -> Result<(), WireError> {
         if self.version != PROTO_VERSION {
-            return Err(WireError::Version { type_name: Self::TYPE_NAME, got: self.version });
+            return Err(WireError::Version {
+                type_name: Self::TYPE_NAME,
+                got: self.version,
+            });
         }
         if self.n_classes as usize > MAX_CLASSES {
-            return Err(WireError::TooManyClasses { got: self.n_classes });
+            return Err(WireError::TooManyClasses {
+                got: self.n_classes,
+            });
         }
         Ok(())
     }
@@ -755,7 +792,12 @@ impl Wire for PopulationReport {
 impl MeasurementInfo {
     /// A measurement with the given id and numbers; temperature and viscosity unknown
     /// (NaN), medium unknown, empty instrument id.
-    pub fn new(measurement_id: u32, pixel_size_um: f64, flow_rate_ul_s: f64, channel_width_um: f64) -> Self {
+    pub fn new(
+        measurement_id: u32,
+        pixel_size_um: f64,
+        flow_rate_ul_s: f64,
+        channel_width_um: f64,
+    ) -> Self {
         MeasurementInfo {
             version: PROTO_VERSION,
             medium: MediumCode::Unknown.code(),
@@ -790,7 +832,11 @@ impl MeasurementInfo {
 
     /// The instrument id up to the first NUL; `None` if those bytes are not ASCII.
     pub fn instrument_id(&self) -> Option<&str> {
-        let end = self.instrument_id.iter().position(|&b| b == 0).unwrap_or(INSTRUMENT_ID_LEN);
+        let end = self
+            .instrument_id
+            .iter()
+            .position(|&b| b == 0)
+            .unwrap_or(INSTRUMENT_ID_LEN);
         let s = &self.instrument_id[..end];
         if s.is_ascii() {
             core::str::from_utf8(s).ok()
@@ -992,10 +1038,12 @@ pub struct PopulationSummary {
 impl From<&PopulationReport> for PopulationSummary {
     fn from(r: &PopulationReport) -> Self {
         let name_reason = |i: usize| {
-            ReasonCode::from_u16(i as u16).map_or_else(|| format!("CODE_{i}"), |c| c.name().to_owned())
+            ReasonCode::from_u16(i as u16)
+                .map_or_else(|| format!("CODE_{i}"), |c| c.name().to_owned())
         };
         let name_drop = |i: usize| {
-            DropReason::from_repr(i as u8).map_or_else(|| format!("CODE_{i}"), |c| c.name().to_owned())
+            DropReason::from_repr(i as u8)
+                .map_or_else(|| format!("CODE_{i}"), |c| c.name().to_owned())
         };
         let opt = |v: f64, flags: u32, bit: u32| (flags & bit == 0).then_some(v);
         PopulationSummary {
@@ -1100,75 +1148,99 @@ macro_rules! layout {
 /// writing a matching Python ctypes Structure.
 pub fn layouts() -> Vec<TypeLayout> {
     vec![
-        layout!(PointU16, "guvsort.PointU16.v1", [(x, "u16", "px"), (y, "u16", "px")]),
-        layout!(MeasurementInfo, MeasurementInfo::TYPE_NAME, [
-            (version, "u16", "-"),
-            (medium, "u8", "-"),
-            (_pad0, "u8", "-"),
-            (measurement_id, "u32", "-"),
-            (pixel_size_um, "f64", "um/px"),
-            (flow_rate_ul_s, "f64", "uL/s"),
-            (channel_width_um, "f64", "um"),
-            (temperature_c, "f64", "degC"),
-            (viscosity_mpa_s, "f64", "mPa*s"),
-            (roi_width, "u16", "px"),
-            (roi_height, "u16", "px"),
-            (_pad1, "u32", "-"),
-            (instrument_id, "[u8; 32]", "-"),
-        ]),
-        layout!(ContourEvent, ContourEvent::TYPE_NAME, [
-            (version, "u16", "-"),
-            (flags, "u16", "-"),
-            (measurement_id, "u32", "-"),
-            (event_index, "u64", "-"),
-            (timestamp_ns, "u64", "ns"),
-            (frame, "u64", "-"),
-            (n_points, "u32", "-"),
-            (_pad0, "u32", "-"),
-            (points, "[PointU16; 4096]", "px"),
-        ]),
-        layout!(SortDecision, SortDecision::TYPE_NAME, [
-            (version, "u16", "-"),
-            (verdict, "u8", "-"),
-            (class, "i8", "-"),
-            (measurement_id, "u32", "-"),
-            (event_index, "u64", "-"),
-            (reason, "u16", "-"),
-            (_pad0, "u16", "-"),
-            (flags, "u32", "-"),
-            (posterior, "f32", "-"),
-            (deform_corrected, "f32", "-"),
-            (ln_k, "f64", "ln(N/m)"),
-            (area_um, "f32", "um^2"),
-            (_pad1, "u32", "-"),
-            (recv_ns, "u64", "ns"),
-            (send_ns, "u64", "ns"),
-            (acq_timestamp_ns, "u64", "ns"),
-        ]),
-        layout!(ClassStats, "guvsort.ClassStats.v1", [
-            (flags, "u32", "-"),
-            (_pad0, "u32", "-"),
-            (n, "u64", "-"),
-            (weight, "f64", "-"),
-            (lnk_mean, "f64", "ln(N/m)"),
-            (lnk_sd, "f64", "ln(N/m)"),
-            (k_running, "f64", "N/m"),
-            (k_ci_lo, "f64", "N/m"),
-            (k_ci_hi, "f64", "N/m"),
-            (k_direct_median, "f64", "N/m"),
-        ]),
-        layout!(PopulationReport, PopulationReport::TYPE_NAME, [
-            (version, "u16", "-"),
-            (n_classes, "u8", "-"),
-            (_pad0, "u8", "-"),
-            (measurement_id, "u32", "-"),
-            (report_index, "u64", "-"),
-            (time_ns, "u64", "ns"),
-            (events_in, "u64", "-"),
-            (decisions, "[u64; 32]", "-"),
-            (drops, "[u64; 8]", "-"),
-            (classes, "[ClassStats; 8]", "-"),
-        ]),
+        layout!(
+            PointU16,
+            "guvsort.PointU16.v1",
+            [(x, "u16", "px"), (y, "u16", "px")]
+        ),
+        layout!(
+            MeasurementInfo,
+            MeasurementInfo::TYPE_NAME,
+            [
+                (version, "u16", "-"),
+                (medium, "u8", "-"),
+                (_pad0, "u8", "-"),
+                (measurement_id, "u32", "-"),
+                (pixel_size_um, "f64", "um/px"),
+                (flow_rate_ul_s, "f64", "uL/s"),
+                (channel_width_um, "f64", "um"),
+                (temperature_c, "f64", "degC"),
+                (viscosity_mpa_s, "f64", "mPa*s"),
+                (roi_width, "u16", "px"),
+                (roi_height, "u16", "px"),
+                (_pad1, "u32", "-"),
+                (instrument_id, "[u8; 32]", "-"),
+            ]
+        ),
+        layout!(
+            ContourEvent,
+            ContourEvent::TYPE_NAME,
+            [
+                (version, "u16", "-"),
+                (flags, "u16", "-"),
+                (measurement_id, "u32", "-"),
+                (event_index, "u64", "-"),
+                (timestamp_ns, "u64", "ns"),
+                (frame, "u64", "-"),
+                (n_points, "u32", "-"),
+                (_pad0, "u32", "-"),
+                (points, "[PointU16; 4096]", "px"),
+            ]
+        ),
+        layout!(
+            SortDecision,
+            SortDecision::TYPE_NAME,
+            [
+                (version, "u16", "-"),
+                (verdict, "u8", "-"),
+                (class, "i8", "-"),
+                (measurement_id, "u32", "-"),
+                (event_index, "u64", "-"),
+                (reason, "u16", "-"),
+                (_pad0, "u16", "-"),
+                (flags, "u32", "-"),
+                (posterior, "f32", "-"),
+                (deform_corrected, "f32", "-"),
+                (ln_k, "f64", "ln(N/m)"),
+                (area_um, "f32", "um^2"),
+                (_pad1, "u32", "-"),
+                (recv_ns, "u64", "ns"),
+                (send_ns, "u64", "ns"),
+                (acq_timestamp_ns, "u64", "ns"),
+            ]
+        ),
+        layout!(
+            ClassStats,
+            "guvsort.ClassStats.v1",
+            [
+                (flags, "u32", "-"),
+                (_pad0, "u32", "-"),
+                (n, "u64", "-"),
+                (weight, "f64", "-"),
+                (lnk_mean, "f64", "ln(N/m)"),
+                (lnk_sd, "f64", "ln(N/m)"),
+                (k_running, "f64", "N/m"),
+                (k_ci_lo, "f64", "N/m"),
+                (k_ci_hi, "f64", "N/m"),
+                (k_direct_median, "f64", "N/m"),
+            ]
+        ),
+        layout!(
+            PopulationReport,
+            PopulationReport::TYPE_NAME,
+            [
+                (version, "u16", "-"),
+                (n_classes, "u8", "-"),
+                (_pad0, "u8", "-"),
+                (measurement_id, "u32", "-"),
+                (report_index, "u64", "-"),
+                (time_ns, "u64", "ns"),
+                (events_in, "u64", "-"),
+                (decisions, "[u64; 32]", "-"),
+                (drops, "[u64; 8]", "-"),
+                (classes, "[ClassStats; 8]", "-"),
+            ]
+        ),
     ]
 }
 

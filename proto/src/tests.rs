@@ -45,12 +45,22 @@ fn wrong_length_is_refused() {
     let b = e.as_bytes();
     assert_eq!(
         ContourEvent::from_bytes(&b[..b.len() - 1]),
-        Err(WireError::Length { type_name: ContourEvent::TYPE_NAME, expected: 16_424, got: 16_423 })
+        Err(WireError::Length {
+            type_name: ContourEvent::TYPE_NAME,
+            expected: 16_424,
+            got: 16_423
+        })
     );
-    assert!(matches!(MeasurementInfo::from_bytes(&[]), Err(WireError::Length { got: 0, .. })));
+    assert!(matches!(
+        MeasurementInfo::from_bytes(&[]),
+        Err(WireError::Length { got: 0, .. })
+    ));
     let mut long = b.to_vec();
     long.push(0);
-    assert!(matches!(ContourEvent::from_bytes(&long), Err(WireError::Length { .. })));
+    assert!(matches!(
+        ContourEvent::from_bytes(&long),
+        Err(WireError::Length { .. })
+    ));
 }
 
 #[test]
@@ -59,18 +69,27 @@ fn wrong_version_is_refused() {
     d.version = 2;
     assert_eq!(
         SortDecision::from_bytes(d.as_bytes()),
-        Err(WireError::Version { type_name: SortDecision::TYPE_NAME, got: 2 })
+        Err(WireError::Version {
+            type_name: SortDecision::TYPE_NAME,
+            got: 2
+        })
     );
     let mut m = MeasurementInfo::new(1, 0.34, 0.04, 20.0);
     m.version = 0;
-    assert!(matches!(MeasurementInfo::from_bytes(m.as_bytes()), Err(WireError::Version { got: 0, .. })));
+    assert!(matches!(
+        MeasurementInfo::from_bytes(m.as_bytes()),
+        Err(WireError::Version { got: 0, .. })
+    ));
 }
 
 #[test]
 fn n_points_beyond_capacity_is_refused() {
     let mut e = sample_event();
     e.n_points = MAX_POINTS as u32 + 1;
-    assert_eq!(ContourEvent::from_bytes(e.as_bytes()), Err(WireError::TooManyPoints { got: 4097 }));
+    assert_eq!(
+        ContourEvent::from_bytes(e.as_bytes()),
+        Err(WireError::TooManyPoints { got: 4097 })
+    );
     assert_eq!(e.points().len(), MAX_POINTS);
     let mut r = PopulationReport::new(1, 0, 0);
     r.n_classes = 9;
@@ -81,8 +100,17 @@ fn n_points_beyond_capacity_is_refused() {
 fn set_points_never_truncates() {
     let mut e = sample_event();
     let too_many = vec![(1u16, 2u16); MAX_POINTS + 1];
-    assert_eq!(e.set_points(&too_many), Err(TooManyPoints { got: MAX_POINTS + 1 }));
-    assert_eq!(e, sample_event(), "a refused contour must leave the event unchanged");
+    assert_eq!(
+        e.set_points(&too_many),
+        Err(TooManyPoints {
+            got: MAX_POINTS + 1
+        })
+    );
+    assert_eq!(
+        e,
+        sample_event(),
+        "a refused contour must leave the event unchanged"
+    );
     let exactly = vec![(3u16, 4u16); MAX_POINTS];
     e.set_points(&exactly).unwrap();
     assert_eq!(e.points().len(), MAX_POINTS);
@@ -91,9 +119,20 @@ fn set_points_never_truncates() {
 #[test]
 fn reason_codes_are_stable() {
     let expected = [
-        "SORT", "NOT_TARGET", "LOW_CONFIDENCE", "WARMUP", "REJECT_POROSITY", "REJECT_AREA",
-        "REJECT_DEFORM", "REJECT_CONTOUR", "OUTSIDE_LAW_RANGE", "STIFF_CENSORED",
-        "UNKNOWN_MEASUREMENT", "DEADLINE", "REJECT_TOO_MANY_POINTS", "REJECT_VERSION",
+        "SORT",
+        "NOT_TARGET",
+        "LOW_CONFIDENCE",
+        "WARMUP",
+        "REJECT_POROSITY",
+        "REJECT_AREA",
+        "REJECT_DEFORM",
+        "REJECT_CONTOUR",
+        "OUTSIDE_LAW_RANGE",
+        "STIFF_CENSORED",
+        "UNKNOWN_MEASUREMENT",
+        "DEADLINE",
+        "REJECT_TOO_MANY_POINTS",
+        "REJECT_VERSION",
         "DUPLICATE_INDEX",
     ];
     assert_eq!(ReasonCode::COUNT, expected.len());
@@ -129,9 +168,12 @@ fn no_implicit_padding() {
 #[test]
 fn doc_tables_match_layouts() {
     let src = include_str!("lib.rs");
-    let mut tables: Vec<(String, Vec<(usize, String, String)>)> = Vec::new();
+    type Row = (usize, String, String);
+    let mut tables: Vec<(String, Vec<Row>)> = Vec::new();
     for line in src.lines() {
-        let Some(l) = line.strip_prefix("//!") else { continue };
+        let Some(l) = line.strip_prefix("//!") else {
+            continue;
+        };
         let l = l.trim();
         if let Some(h) = l.strip_prefix("## `") {
             let name = h.split('`').next().unwrap().to_owned();
@@ -144,11 +186,21 @@ fn doc_tables_match_layouts() {
         }
     }
     let ls = layouts();
-    assert_eq!(tables.len(), ls.len() - 1, "one doc table per type except PointU16");
+    assert_eq!(
+        tables.len(),
+        ls.len() - 1,
+        "one doc table per type except PointU16"
+    );
     for (name, rows) in tables {
-        let l = ls.iter().find(|l| l.name == name).unwrap_or_else(|| panic!("no layout {name}"));
-        let got: Vec<(usize, String, String)> =
-            l.fields.iter().map(|f| (f.offset, f.name.to_owned(), f.ty.to_owned())).collect();
+        let l = ls
+            .iter()
+            .find(|l| l.name == name)
+            .unwrap_or_else(|| panic!("no layout {name}"));
+        let got: Vec<Row> = l
+            .fields
+            .iter()
+            .map(|f| (f.offset, f.name.to_owned(), f.ty.to_owned()))
+            .collect();
         assert_eq!(rows, got, "doc table of {name}");
     }
 }
@@ -157,7 +209,10 @@ fn doc_tables_match_layouts() {
 fn layouts_report_sizes_and_type_names() {
     let ls = layouts();
     let ev = ls.iter().find(|l| l.name == "ContourEvent").unwrap();
-    assert_eq!((ev.size, ev.align, ev.type_name), (16_424, 8, "guvsort.ContourEvent.v1"));
+    assert_eq!(
+        (ev.size, ev.align, ev.type_name),
+        (16_424, 8, "guvsort.ContourEvent.v1")
+    );
     let pts = ev.fields.iter().find(|f| f.name == "points").unwrap();
     assert_eq!((pts.offset, pts.size), (40, 4 * MAX_POINTS));
     let json = serde_json_like(&ls);
@@ -193,9 +248,19 @@ fn summary_maps_flags_to_options_and_names() {
         k_ci_hi: 0.0,
         k_direct_median: 0.13,
     };
-    r.classes[1] = ClassStats { flags: class_flags::VALID | class_flags::NO_DIRECT_MEDIAN, ..Default::default() };
+    r.classes[1] = ClassStats {
+        flags: class_flags::VALID | class_flags::NO_DIRECT_MEDIAN,
+        ..Default::default()
+    };
     let s = PopulationSummary::from(&r);
-    assert_eq!(s.decisions, vec![("SORT".into(), 4), ("WARMUP".into(), 6), ("CODE_31".into(), 1)]);
+    assert_eq!(
+        s.decisions,
+        vec![
+            ("SORT".into(), 4),
+            ("WARMUP".into(), 6),
+            ("CODE_31".into(), 1)
+        ]
+    );
     assert_eq!(s.drops, vec![("QUEUE_FULL".into(), 2)]);
     assert_eq!(s.classes.len(), 2);
     assert_eq!(s.classes[0].k_ci_lo, Some(0.1));
@@ -210,7 +275,10 @@ fn decision_ln_k_is_never_nan_on_the_wire() {
     d.set_ln_k(Some(-2.5));
     assert_eq!(d.ln_k(), Some(-2.5));
     d.set_ln_k(Some(f64::NAN));
-    assert_eq!((d.ln_k(), d.ln_k, d.flags & decision_flags::HAS_LN_K), (None, 0.0, 0));
+    assert_eq!(
+        (d.ln_k(), d.ln_k, d.flags & decision_flags::HAS_LN_K),
+        (None, 0.0, 0)
+    );
     assert_eq!(d.acq_timestamp_ns, 1_000_000_123);
     assert_eq!(d.reason(), Some(ReasonCode::REJECT_AREA));
 }
@@ -234,12 +302,30 @@ fn instrument_id_is_nul_padded_ascii() {
 fn iceoryx2_type_names_match_wire_names() {
     use iceoryx2::prelude::ZeroCopySend;
     unsafe {
-        assert_eq!(<ContourEvent as ZeroCopySend>::type_name(), ContourEvent::TYPE_NAME);
-        assert_eq!(<MeasurementInfo as ZeroCopySend>::type_name(), MeasurementInfo::TYPE_NAME);
-        assert_eq!(<SortDecision as ZeroCopySend>::type_name(), SortDecision::TYPE_NAME);
-        assert_eq!(<PopulationReport as ZeroCopySend>::type_name(), PopulationReport::TYPE_NAME);
-        assert_eq!(<PointU16 as ZeroCopySend>::type_name(), "guvsort.PointU16.v1");
-        assert_eq!(<ClassStats as ZeroCopySend>::type_name(), "guvsort.ClassStats.v1");
+        assert_eq!(
+            <ContourEvent as ZeroCopySend>::type_name(),
+            ContourEvent::TYPE_NAME
+        );
+        assert_eq!(
+            <MeasurementInfo as ZeroCopySend>::type_name(),
+            MeasurementInfo::TYPE_NAME
+        );
+        assert_eq!(
+            <SortDecision as ZeroCopySend>::type_name(),
+            SortDecision::TYPE_NAME
+        );
+        assert_eq!(
+            <PopulationReport as ZeroCopySend>::type_name(),
+            PopulationReport::TYPE_NAME
+        );
+        assert_eq!(
+            <PointU16 as ZeroCopySend>::type_name(),
+            "guvsort.PointU16.v1"
+        );
+        assert_eq!(
+            <ClassStats as ZeroCopySend>::type_name(),
+            "guvsort.ClassStats.v1"
+        );
     }
 }
 
@@ -252,8 +338,17 @@ fn copy_from_bytes_checks_length_only() {
     let mut bad = src;
     bad.version = 9;
     dst.copy_from_bytes(bad.as_bytes()).unwrap();
-    assert_eq!(dst.validate(), Err(WireError::Version { type_name: ContourEvent::TYPE_NAME, got: 9 }));
+    assert_eq!(
+        dst.validate(),
+        Err(WireError::Version {
+            type_name: ContourEvent::TYPE_NAME,
+            got: 9
+        })
+    );
     let before = dst;
-    assert!(matches!(dst.copy_from_bytes(&[0u8; 3]), Err(WireError::Length { got: 3, .. })));
+    assert!(matches!(
+        dst.copy_from_bytes(&[0u8; 3]),
+        Err(WireError::Length { got: 3, .. })
+    ));
     assert_eq!(dst, before);
 }

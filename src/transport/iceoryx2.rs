@@ -62,7 +62,6 @@ use ::iceoryx2::port::notifier::Notifier;
 use ::iceoryx2::port::publisher::Publisher;
 use ::iceoryx2::port::subscriber::Subscriber;
 use ::iceoryx2::port::update_connections::UpdateConnections;
-use ::iceoryx2::waitset::WaitSetRunResult;
 use ::iceoryx2::port::{BackpressureAction, BackpressureInfo};
 use ::iceoryx2::prelude::*;
 use ::iceoryx2::service::builder::event::EventOpenOrCreateError;
@@ -70,10 +69,12 @@ use ::iceoryx2::service::builder::publish_subscribe::{
     PublishSubscribeOpenError, PublishSubscribeOpenOrCreateError,
 };
 use ::iceoryx2::service::port_factory::{event as event_factory, publish_subscribe};
+use ::iceoryx2::waitset::WaitSetRunResult;
 use guvsort_proto::{ContourEvent, MeasurementInfo, PopulationReport, SortDecision, Wire};
 
 use super::{
-    count_gap, DecisionSink, EventSource, Incoming, ServiceNames, SinkStats, SourceStats, TransportError,
+    count_gap, DecisionSink, EventSource, Incoming, ServiceNames, SinkStats, SourceStats,
+    TransportError,
 };
 
 type Ipc = ipc::Service;
@@ -93,16 +94,33 @@ pub struct Qos {
 }
 
 /// `…/events`: see the module table.
-pub const EVENTS_QOS: Qos = Qos { history: 0, buffer: 128, safe_overflow: true, max_subscribers: 4 };
+pub const EVENTS_QOS: Qos = Qos {
+    history: 0,
+    buffer: 128,
+    safe_overflow: true,
+    max_subscribers: 4,
+};
 /// `…/measurements`.
-pub const MEASUREMENTS_QOS: Qos =
-    Qos { history: 1, buffer: 4, safe_overflow: true, max_subscribers: 8 };
+pub const MEASUREMENTS_QOS: Qos = Qos {
+    history: 1,
+    buffer: 4,
+    safe_overflow: true,
+    max_subscribers: 8,
+};
 /// `…/decisions`.
-pub const DECISIONS_QOS: Qos =
-    Qos { history: 0, buffer: 1024, safe_overflow: false, max_subscribers: 8 };
+pub const DECISIONS_QOS: Qos = Qos {
+    history: 0,
+    buffer: 1024,
+    safe_overflow: false,
+    max_subscribers: 8,
+};
 /// `…/population`.
-pub const POPULATION_QOS: Qos =
-    Qos { history: 1, buffer: 8, safe_overflow: true, max_subscribers: 8 };
+pub const POPULATION_QOS: Qos = Qos {
+    history: 1,
+    buffer: 8,
+    safe_overflow: true,
+    max_subscribers: 8,
+};
 
 /// How [`Source::wait`] waits.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -133,7 +151,10 @@ fn node(name: &str) -> Result<Node<Ipc>, TransportError> {
         .name(&node_name)
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<Ipc>()
-        .map_err(|e| TransportError::Setup { what: format!("iceoryx2 node {name:?}"), detail: format!("{e:?}") })?;
+        .map_err(|e| TransportError::Setup {
+            what: format!("iceoryx2 node {name:?}"),
+            detail: format!("{e:?}"),
+        })?;
     // Resources of crashed processes would otherwise keep services half-alive.
     let _ = node.try_cleanup_dead_nodes();
     Ok(node)
@@ -159,11 +180,18 @@ fn open_pubsub<T: Debug + ZeroCopySend + Wire>(
         .map_err(|e| open_error(e, name, T::TYPE_NAME))
 }
 
-fn open_error(e: PublishSubscribeOpenOrCreateError, name: &str, type_name: &'static str) -> TransportError {
+fn open_error(
+    e: PublishSubscribeOpenOrCreateError,
+    name: &str,
+    type_name: &'static str,
+) -> TransportError {
     use PublishSubscribeOpenError as O;
     match e {
         PublishSubscribeOpenOrCreateError::PublishSubscribeOpenError(O::IncompatibleTypes) => {
-            TransportError::IncompatibleTypes { service: name.to_owned(), type_name }
+            TransportError::IncompatibleTypes {
+                service: name.to_owned(),
+                type_name,
+            }
         }
         PublishSubscribeOpenOrCreateError::PublishSubscribeOpenError(
             o @ (O::IncompatibleOverflowBehavior
@@ -175,7 +203,10 @@ fn open_error(e: PublishSubscribeOpenOrCreateError, name: &str, type_name: &'sta
             | O::DoesNotSupportRequestedAmountOfPublishers
             | O::DoesNotSupportRequestedAmountOfSubscribers
             | O::DoesNotSupportRequestedAmountOfNodes),
-        ) => TransportError::IncompatibleQos { service: name.to_owned(), detail: format!("{o:?}") },
+        ) => TransportError::IncompatibleQos {
+            service: name.to_owned(),
+            detail: format!("{o:?}"),
+        },
         other => TransportError::Setup {
             what: format!("iceoryx2 service {name:?}"),
             detail: format!("{other:?}"),
@@ -183,22 +214,38 @@ fn open_error(e: PublishSubscribeOpenOrCreateError, name: &str, type_name: &'sta
     }
 }
 
-fn open_event(node: &Node<Ipc>, name: &str) -> Result<event_factory::PortFactory<Ipc>, TransportError> {
-    node.service_builder(&service_name(name)?).event().open_or_create().map_err(|e: EventOpenOrCreateError| {
-        TransportError::Setup { what: format!("iceoryx2 event service {name:?}"), detail: format!("{e:?}") }
-    })
+fn open_event(
+    node: &Node<Ipc>,
+    name: &str,
+) -> Result<event_factory::PortFactory<Ipc>, TransportError> {
+    node.service_builder(&service_name(name)?)
+        .event()
+        .open_or_create()
+        .map_err(|e: EventOpenOrCreateError| TransportError::Setup {
+            what: format!("iceoryx2 event service {name:?}"),
+            detail: format!("{e:?}"),
+        })
 }
 
 fn port_error(what: &str, name: &str, e: impl Debug) -> TransportError {
-    TransportError::Setup { what: format!("iceoryx2 {what} on {name:?}"), detail: format!("{e:?}") }
+    TransportError::Setup {
+        what: format!("iceoryx2 {what} on {name:?}"),
+        detail: format!("{e:?}"),
+    }
 }
 
 fn send_error(name: &str, e: impl Debug) -> TransportError {
-    TransportError::Send { service: name.to_owned(), detail: format!("{e:?}") }
+    TransportError::Send {
+        service: name.to_owned(),
+        detail: format!("{e:?}"),
+    }
 }
 
 fn recv_error(name: &str, e: impl Debug) -> TransportError {
-    TransportError::Receive { service: name.to_owned(), detail: format!("{e:?}") }
+    TransportError::Receive {
+        service: name.to_owned(),
+        detail: format!("{e:?}"),
+    }
 }
 
 fn wait_error(name: &str, e: ListenerWaitError) -> TransportError {
@@ -287,11 +334,18 @@ impl Source {
     ) -> Result<(), TransportError> {
         // Anything that arrived before the WaitSet existed would not wake it.
         let mut stop = false;
-        drain(&self.events, &self.measurements, &self.names, &mut self.stats, &mut self.last, &mut |m| {
-            let r = f(Wake::Message(m));
-            stop = r.is_break();
-            r
-        })?;
+        drain(
+            &self.events,
+            &self.measurements,
+            &self.names,
+            &mut self.stats,
+            &mut self.last,
+            &mut |m| {
+                let r = f(Wake::Message(m));
+                stop = r.is_break();
+                r
+            },
+        )?;
         if stop {
             return Ok(());
         }
@@ -366,7 +420,10 @@ fn drain(
     f: &mut dyn FnMut(Incoming<'_>) -> ControlFlow<()>,
 ) -> Result<usize, TransportError> {
     let mut n = 0;
-    while let Some(s) = measurements.receive().map_err(|e| recv_error(&names.measurements, e))? {
+    while let Some(s) = measurements
+        .receive()
+        .map_err(|e| recv_error(&names.measurements, e))?
+    {
         stats.measurements += 1;
         n += 1;
         if f(Incoming::Measurement(*s.payload())).is_break() {
@@ -387,10 +444,17 @@ fn drain(
 
 impl EventSource for Source {
     fn poll(&mut self, f: &mut dyn FnMut(Incoming<'_>)) -> Result<usize, TransportError> {
-        drain(&self.events, &self.measurements, &self.names, &mut self.stats, &mut self.last, &mut |m| {
-            f(m);
-            ControlFlow::Continue(())
-        })
+        drain(
+            &self.events,
+            &self.measurements,
+            &self.names,
+            &mut self.stats,
+            &mut self.last,
+            &mut |m| {
+                f(m);
+                ControlFlow::Continue(())
+            },
+        )
     }
 
     fn wait(
@@ -447,7 +511,8 @@ impl Sink {
     /// As [`Source::new`].
     pub fn new(names: &ServiceNames) -> Result<Self, TransportError> {
         let node = node("guvsort-sorter-out")?;
-        let decisions_service = open_pubsub::<SortDecision>(&node, &names.decisions, DECISIONS_QOS)?;
+        let decisions_service =
+            open_pubsub::<SortDecision>(&node, &names.decisions, DECISIONS_QOS)?;
         let population_service =
             open_pubsub::<PopulationReport>(&node, &names.population, POPULATION_QOS)?;
         let discarded = Arc::new(AtomicU64::new(0));
@@ -479,28 +544,44 @@ impl Sink {
 
     /// Subscribers currently connected to `…/decisions` (gates, recorders).
     pub fn decision_subscribers(&self) -> usize {
-        self.decisions_service.dynamic_config().number_of_subscribers()
+        self.decisions_service
+            .dynamic_config()
+            .number_of_subscribers()
     }
 }
 
 impl DecisionSink for Sink {
     fn send_decision(&mut self, d: &SortDecision) -> Result<(), TransportError> {
-        let sample = self.decisions.loan_uninit().map_err(|e| send_error(&self.names.decisions, e))?;
-        sample.write_payload(*d).send().map_err(|e| send_error(&self.names.decisions, e))?;
+        let sample = self
+            .decisions
+            .loan_uninit()
+            .map_err(|e| send_error(&self.names.decisions, e))?;
+        sample
+            .write_payload(*d)
+            .send()
+            .map_err(|e| send_error(&self.names.decisions, e))?;
         self.stats.decisions_sent += 1;
         Ok(())
     }
 
     fn send_report(&mut self, r: &PopulationReport) -> Result<(), TransportError> {
-        let sample =
-            self.population.loan_uninit().map_err(|e| send_error(&self.names.population, e))?;
-        sample.write_payload(*r).send().map_err(|e| send_error(&self.names.population, e))?;
+        let sample = self
+            .population
+            .loan_uninit()
+            .map_err(|e| send_error(&self.names.population, e))?;
+        sample
+            .write_payload(*r)
+            .send()
+            .map_err(|e| send_error(&self.names.population, e))?;
         self.stats.reports_sent += 1;
         Ok(())
     }
 
     fn stats(&self) -> SinkStats {
-        SinkStats { decisions_discarded: self.discarded.load(Ordering::Relaxed), ..self.stats }
+        SinkStats {
+            decisions_discarded: self.discarded.load(Ordering::Relaxed),
+            ..self.stats
+        }
     }
 }
 
@@ -563,9 +644,14 @@ impl EventPublisher {
     ///
     /// [`TransportError::Send`] if no sample could be loaned or sending failed.
     pub fn publish_measurement(&mut self, m: &MeasurementInfo) -> Result<(), TransportError> {
-        let sample =
-            self.measurements.loan_uninit().map_err(|e| send_error(&self.names.measurements, e))?;
-        sample.write_payload(*m).send().map_err(|e| send_error(&self.names.measurements, e))?;
+        let sample = self
+            .measurements
+            .loan_uninit()
+            .map_err(|e| send_error(&self.names.measurements, e))?;
+        sample
+            .write_payload(*m)
+            .send()
+            .map_err(|e| send_error(&self.names.measurements, e))?;
         self.notify()
     }
 
@@ -580,16 +666,24 @@ impl EventPublisher {
         self.measurements
             .update_connections()
             .map_err(|err| send_error(&self.names.measurements, err))?;
-        let mut sample = self.events.loan_uninit().map_err(|err| send_error(&self.names.events, err))?;
+        let mut sample = self
+            .events
+            .loan_uninit()
+            .map_err(|err| send_error(&self.names.events, err))?;
         sample.payload_mut().write(*e);
         // SAFETY: the payload was fully written on the line above.
         let sample = unsafe { sample.assume_init() };
-        sample.send().map_err(|err| send_error(&self.names.events, err))?;
+        sample
+            .send()
+            .map_err(|err| send_error(&self.names.events, err))?;
         self.notify()
     }
 
     fn notify(&self) -> Result<(), TransportError> {
-        self.notifier.notify().map(|_| ()).map_err(|e| send_error(&self.names.events, e))
+        self.notifier
+            .notify()
+            .map(|_| ())
+            .map_err(|e| send_error(&self.names.events, e))
     }
 
     /// Sorters (subscribers) currently connected to `…/events`.
@@ -603,8 +697,12 @@ impl EventPublisher {
     ///
     /// [`TransportError::Timeout`] if they are not there within `timeout`.
     pub fn wait_for_subscribers(&self, n: usize, timeout: Duration) -> Result<(), TransportError> {
-        wait_until(timeout, || self.subscribers() >= n)
-            .map_err(|()| TransportError::Timeout(format!("waiting for {n} subscribers on {:?}", self.names.events)))
+        wait_until(timeout, || self.subscribers() >= n).map_err(|()| {
+            TransportError::Timeout(format!(
+                "waiting for {n} subscribers on {:?}",
+                self.names.events
+            ))
+        })
     }
 }
 
@@ -641,7 +739,11 @@ impl Subscription<SortDecision> {
     ///
     /// As [`Source::new`].
     pub fn new(names: &ServiceNames) -> Result<Self, TransportError> {
-        Self::open(&names.decisions, DECISIONS_QOS, "guvsort-decision-subscriber")
+        Self::open(
+            &names.decisions,
+            DECISIONS_QOS,
+            "guvsort-decision-subscriber",
+        )
     }
 }
 
@@ -652,7 +754,11 @@ impl Subscription<PopulationReport> {
     ///
     /// As [`Source::new`].
     pub fn new(names: &ServiceNames) -> Result<Self, TransportError> {
-        Self::open(&names.population, POPULATION_QOS, "guvsort-report-subscriber")
+        Self::open(
+            &names.population,
+            POPULATION_QOS,
+            "guvsort-report-subscriber",
+        )
     }
 }
 
@@ -665,7 +771,12 @@ impl<T: Debug + ZeroCopySend + Wire> Subscription<T> {
             .buffer_size(qos.buffer)
             .create()
             .map_err(|e| port_error("subscriber", name, e))?;
-        Ok(Subscription { service_name: name.to_owned(), sub, _service: service, _node: node })
+        Ok(Subscription {
+            service_name: name.to_owned(),
+            sub,
+            _service: service,
+            _node: node,
+        })
     }
 
     /// Hands every received message to `f` without waiting; returns how many.
@@ -675,7 +786,11 @@ impl<T: Debug + ZeroCopySend + Wire> Subscription<T> {
     /// [`TransportError::Receive`] if receiving failed.
     pub fn poll(&mut self, mut f: impl FnMut(&T)) -> Result<usize, TransportError> {
         let mut n = 0;
-        while let Some(s) = self.sub.receive().map_err(|e| recv_error(&self.service_name, e))? {
+        while let Some(s) = self
+            .sub
+            .receive()
+            .map_err(|e| recv_error(&self.service_name, e))?
+        {
             f(s.payload());
             n += 1;
         }
@@ -688,7 +803,11 @@ impl<T: Debug + ZeroCopySend + Wire> Subscription<T> {
     /// # Errors
     ///
     /// As [`poll`](Self::poll).
-    pub fn wait(&mut self, timeout: Duration, mut f: impl FnMut(&T)) -> Result<usize, TransportError> {
+    pub fn wait(
+        &mut self,
+        timeout: Duration,
+        mut f: impl FnMut(&T),
+    ) -> Result<usize, TransportError> {
         let deadline = Instant::now() + timeout;
         loop {
             let n = self.poll(&mut f)?;
@@ -717,7 +836,11 @@ mod tests {
         let (mut ms, mut es) = (Vec::new(), Vec::new());
         let deadline = Instant::now() + TIMEOUT;
         while es.len() < n {
-            assert!(Instant::now() < deadline, "only {} of {n} events arrived", es.len());
+            assert!(
+                Instant::now() < deadline,
+                "only {} of {n} events arrived",
+                es.len()
+            );
             src.wait(Duration::from_millis(200), &mut |m| match m {
                 Incoming::Measurement(m) => ms.push(m),
                 Incoming::Event(e) => es.push(*e),
@@ -790,7 +913,10 @@ mod tests {
         })
         .unwrap();
         assert_eq!(got.len(), sent.len());
-        assert!(got.iter().zip(&sent).all(|(g, s)| g.as_bytes() == s.as_bytes()));
+        assert!(got
+            .iter()
+            .zip(&sent)
+            .all(|(g, s)| g.as_bytes() == s.as_bytes()));
         assert!(silent >= 1 && src.stats().silent_timeouts >= 1);
     }
 
@@ -798,7 +924,11 @@ mod tests {
     fn silent_feed_returns_zero() {
         let names = names("silent");
         let mut src = Source::new(&names, WaitMode::EventDriven).unwrap();
-        let n = src.wait(Duration::from_millis(20), &mut |_| panic!("nothing was sent")).unwrap();
+        let n = src
+            .wait(Duration::from_millis(20), &mut |_| {
+                panic!("nothing was sent")
+            })
+            .unwrap();
         assert_eq!(n, 0);
         assert_eq!(src.stats().silent_timeouts, 1);
     }
@@ -856,15 +986,26 @@ mod tests {
         let mut got = Vec::new();
         let deadline = Instant::now() + TIMEOUT;
         while got.len() < sent.len() && Instant::now() < deadline {
-            gate.wait(Duration::from_millis(100), |d| got.push(*d)).unwrap();
+            gate.wait(Duration::from_millis(100), |d| got.push(*d))
+                .unwrap();
         }
         assert_eq!(got.len(), sent.len());
-        assert!(got.iter().zip(&sent).all(|(g, s)| g.as_bytes() == s.as_bytes()));
+        assert!(got
+            .iter()
+            .zip(&sent)
+            .all(|(g, s)| g.as_bytes() == s.as_bytes()));
         let mut reports = Vec::new();
         monitor.wait(TIMEOUT, |r| reports.push(*r)).unwrap();
         assert_eq!(reports.len(), 1);
         assert_eq!(reports[0].as_bytes(), r.as_bytes());
-        assert_eq!(sink.stats(), SinkStats { decisions_sent: 100, decisions_discarded: 0, reports_sent: 1 });
+        assert_eq!(
+            sink.stats(),
+            SinkStats {
+                decisions_sent: 100,
+                decisions_discarded: 0,
+                reports_sent: 1
+            }
+        );
     }
 
     #[test]
@@ -908,10 +1049,15 @@ mod tests {
             .max_subscribers(EVENTS_QOS.max_subscribers)
             .create()
             .unwrap();
-        let err = Source::new(&names, WaitMode::BusyPoll).err().expect("must be refused");
+        let err = Source::new(&names, WaitMode::BusyPoll)
+            .err()
+            .expect("must be refused");
         assert_eq!(
             err,
-            TransportError::IncompatibleTypes { service: names.events.clone(), type_name: "guvsort.ContourEvent.v1" }
+            TransportError::IncompatibleTypes {
+                service: names.events.clone(),
+                type_name: "guvsort.ContourEvent.v1"
+            }
         );
         assert!(err.to_string().contains("guvsort.ContourEvent.v1"));
         let err = EventPublisher::new(&names).err().expect("must be refused");
@@ -930,7 +1076,12 @@ mod tests {
             .enable_safe_overflow(true)
             .create()
             .unwrap();
-        let err = DecisionSubscriber::new(&names).err().expect("must be refused");
-        assert!(matches!(err, TransportError::IncompatibleQos { .. }), "{err:?}");
+        let err = DecisionSubscriber::new(&names)
+            .err()
+            .expect("must be refused");
+        assert!(
+            matches!(err, TransportError::IncompatibleQos { .. }),
+            "{err:?}"
+        );
     }
 }

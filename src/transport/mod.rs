@@ -194,7 +194,8 @@ impl ServiceNames {
     pub fn new(prefix: &str, instrument: &str) -> Result<Self, TransportError> {
         fn ok_segment(s: &str) -> bool {
             !s.is_empty()
-                && s.bytes().all(|b| b.is_ascii_alphanumeric() || matches!(b, b'-' | b'_' | b'.'))
+                && s.bytes()
+                    .all(|b| b.is_ascii_alphanumeric() || matches!(b, b'-' | b'_' | b'.'))
         }
         if !prefix.split('/').all(ok_segment) {
             return Err(TransportError::Config(format!(
@@ -290,7 +291,7 @@ impl fmt::Display for TransportError {
 
 impl std::error::Error for TransportError {}
 
-#[cfg(test)]
+#[cfg(all(test, any(feature = "iceoryx2", feature = "zenoh")))]
 pub(crate) mod test_util {
     use std::sync::atomic::{AtomicU32, Ordering};
 
@@ -305,8 +306,9 @@ pub(crate) mod test_util {
     pub fn event(measurement_id: u32, i: u64) -> guvsort_proto::ContourEvent {
         let mut e = guvsort_proto::ContourEvent::new(measurement_id, i, 1_000 + i, 10 * i);
         let n = 20 + (i as usize * 37) % 500;
-        let pts: Vec<(u16, u16)> =
-            (0..n).map(|k| ((k as u16).wrapping_mul(3) ^ i as u16, (k as u16) + i as u16)).collect();
+        let pts: Vec<(u16, u16)> = (0..n)
+            .map(|k| ((k as u16).wrapping_mul(3) ^ i as u16, (k as u16) + i as u16))
+            .collect();
         e.set_points(&pts).unwrap();
         e
     }
@@ -328,8 +330,18 @@ mod tests {
 
     #[test]
     fn names_refuse_zenoh_wildcards_and_empty_segments() {
-        for (p, i) in [("guvsort", "a*"), ("guv$", "a"), ("a//b", "x"), ("", "x"), ("g", ""), ("g", "a/b")] {
-            assert!(matches!(ServiceNames::new(p, i), Err(TransportError::Config(_))), "{p:?} {i:?}");
+        for (p, i) in [
+            ("guvsort", "a*"),
+            ("guv$", "a"),
+            ("a//b", "x"),
+            ("", "x"),
+            ("g", ""),
+            ("g", "a/b"),
+        ] {
+            assert!(
+                matches!(ServiceNames::new(p, i), Err(TransportError::Config(_))),
+                "{p:?} {i:?}"
+            );
         }
     }
 }

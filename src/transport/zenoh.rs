@@ -72,17 +72,27 @@ pub struct SessionConfig {
 
 impl SessionConfig {
     fn to_zenoh(&self) -> Result<Config, TransportError> {
-        let bad = |what: &str, e: ::zenoh::Error| TransportError::Config(format!("zenoh {what}: {e}"));
+        let bad =
+            |what: &str, e: ::zenoh::Error| TransportError::Config(format!("zenoh {what}: {e}"));
         let list = |v: &[String]| serde_json::to_string(v).expect("strings serialize");
         let mut c = Config::default();
-        c.insert_json5("mode", r#""peer""#).map_err(|e| bad("mode", e))?;
-        c.insert_json5("listen/endpoints", &list(&self.listen)).map_err(|e| bad("listen endpoints", e))?;
-        c.insert_json5("connect/endpoints", &list(&self.connect)).map_err(|e| bad("connect endpoints", e))?;
-        c.insert_json5("connect/exit_on_failure", "false").map_err(|e| bad("connect/exit_on_failure", e))?;
-        c.insert_json5("connect/retry", r#"{ period_init_ms: 100, period_max_ms: 1000, period_increase_factor: 2 }"#)
-            .map_err(|e| bad("connect/retry", e))?;
-        c.insert_json5("scouting/multicast/enabled", "false").map_err(|e| bad("multicast scouting", e))?;
-        c.insert_json5("scouting/gossip/enabled", "false").map_err(|e| bad("gossip scouting", e))?;
+        c.insert_json5("mode", r#""peer""#)
+            .map_err(|e| bad("mode", e))?;
+        c.insert_json5("listen/endpoints", &list(&self.listen))
+            .map_err(|e| bad("listen endpoints", e))?;
+        c.insert_json5("connect/endpoints", &list(&self.connect))
+            .map_err(|e| bad("connect endpoints", e))?;
+        c.insert_json5("connect/exit_on_failure", "false")
+            .map_err(|e| bad("connect/exit_on_failure", e))?;
+        c.insert_json5(
+            "connect/retry",
+            r#"{ period_init_ms: 100, period_max_ms: 1000, period_increase_factor: 2 }"#,
+        )
+        .map_err(|e| bad("connect/retry", e))?;
+        c.insert_json5("scouting/multicast/enabled", "false")
+            .map_err(|e| bad("multicast scouting", e))?;
+        c.insert_json5("scouting/gossip/enabled", "false")
+            .map_err(|e| bad("gossip scouting", e))?;
         // Decisions are express (one batch each): room for 16 instead of 2 in flight
         // before CongestionControl::Drop starts dropping (1 MiB at most).
         c.insert_json5("transport/link/tx/queue/size/real_time", "16")
@@ -116,11 +126,21 @@ impl Session {
             .thread_name("guvsort-zenoh")
             .enable_all()
             .build()
-            .map_err(|e| TransportError::Setup { what: "tokio runtime for zenoh".into(), detail: e.to_string() })?;
+            .map_err(|e| TransportError::Setup {
+                what: "tokio runtime for zenoh".into(),
+                detail: e.to_string(),
+            })?;
         let session = runtime
             .block_on(async { ::zenoh::open(cfg).await })
-            .map_err(|e| TransportError::Setup { what: "zenoh session".into(), detail: e.to_string() })?;
-        Ok(Session { names: names.clone(), session, runtime: Arc::new(runtime) })
+            .map_err(|e| TransportError::Setup {
+                what: "zenoh session".into(),
+                detail: e.to_string(),
+            })?;
+        Ok(Session {
+            names: names.clone(),
+            session,
+            runtime: Arc::new(runtime),
+        })
     }
 
     /// The key expressions in use.
@@ -147,7 +167,10 @@ impl Session {
             .priority(prio)
             .express(express)
             .wait()
-            .map_err(|e| TransportError::Setup { what: format!("zenoh publisher on {key:?}"), detail: e.to_string() })
+            .map_err(|e| TransportError::Setup {
+                what: format!("zenoh publisher on {key:?}"),
+                detail: e.to_string(),
+            })
     }
 
     fn subscriber<T: Send + 'static>(
@@ -160,19 +183,27 @@ impl Session {
         let _rt = self.runtime.enter();
         self.session
             .declare_subscriber(key.to_owned())
-            .callback(move |sample| match tx.try_send(wrap(sample.payload().clone())) {
-                Ok(()) | Err(TrySendError::Disconnected(_)) => {}
-                Err(TrySendError::Full(_)) => {
-                    full.fetch_add(1, Ordering::Relaxed);
-                }
-            })
+            .callback(
+                move |sample| match tx.try_send(wrap(sample.payload().clone())) {
+                    Ok(()) | Err(TrySendError::Disconnected(_)) => {}
+                    Err(TrySendError::Full(_)) => {
+                        full.fetch_add(1, Ordering::Relaxed);
+                    }
+                },
+            )
             .wait()
-            .map_err(|e| TransportError::Setup { what: format!("zenoh subscriber on {key:?}"), detail: e.to_string() })
+            .map_err(|e| TransportError::Setup {
+                what: format!("zenoh subscriber on {key:?}"),
+                detail: e.to_string(),
+            })
     }
 }
 
 fn send_error(key: &str, e: ::zenoh::Error) -> TransportError {
-    TransportError::Send { service: key.to_owned(), detail: e.to_string() }
+    TransportError::Send {
+        service: key.to_owned(),
+        detail: e.to_string(),
+    }
 }
 
 fn wait_for_match(p: &Publisher<'static>, timeout: Duration) -> Result<(), TransportError> {
@@ -181,13 +212,19 @@ fn wait_for_match(p: &Publisher<'static>, timeout: Duration) -> Result<(), Trans
         let matching = p
             .matching_status()
             .wait()
-            .map_err(|e| TransportError::Receive { service: p.key_expr().to_string(), detail: e.to_string() })?
+            .map_err(|e| TransportError::Receive {
+                service: p.key_expr().to_string(),
+                detail: e.to_string(),
+            })?
             .matching();
         if matching {
             return Ok(());
         }
         if Instant::now() >= deadline {
-            return Err(TransportError::Timeout(format!("waiting for a subscriber on {:?}", p.key_expr().as_str())));
+            return Err(TransportError::Timeout(format!(
+                "waiting for a subscriber on {:?}",
+                p.key_expr().as_str()
+            )));
         }
         std::thread::sleep(Duration::from_millis(5));
     }
@@ -206,7 +243,9 @@ pub struct SourceOptions {
 
 impl Default for SourceOptions {
     fn default() -> Self {
-        SourceOptions { queue_capacity: 1024 }
+        SourceOptions {
+            queue_capacity: 1024,
+        }
     }
 }
 
@@ -239,8 +278,18 @@ impl Source {
         let (tx, rx) = crossbeam_channel::bounded(options.queue_capacity.max(1));
         let queue_full = Arc::new(AtomicU64::new(0));
         let names = session.names.clone();
-        let events = session.subscriber(&names.events, tx.clone(), Msg::Event, Arc::clone(&queue_full))?;
-        let measurements = session.subscriber(&names.measurements, tx, Msg::Measurement, Arc::clone(&queue_full))?;
+        let events = session.subscriber(
+            &names.events,
+            tx.clone(),
+            Msg::Event,
+            Arc::clone(&queue_full),
+        )?;
+        let measurements = session.subscriber(
+            &names.measurements,
+            tx,
+            Msg::Measurement,
+            Arc::clone(&queue_full),
+        )?;
         Ok(Source {
             names,
             rx,
@@ -336,7 +385,10 @@ impl EventSource for Source {
     }
 
     fn stats(&self) -> SourceStats {
-        SourceStats { queue_full: self.queue_full.load(Ordering::Relaxed), ..self.stats }
+        SourceStats {
+            queue_full: self.queue_full.load(Ordering::Relaxed),
+            ..self.stats
+        }
     }
 }
 
@@ -366,10 +418,25 @@ impl Sink {
     /// [`TransportError::Setup`] if zenoh refuses a publisher.
     pub fn new(session: &Session, options: SinkOptions) -> Result<Self, TransportError> {
         let names = session.names.clone();
-        let cc = if options.block_when_congested { CongestionControl::Block } else { CongestionControl::Drop };
+        let cc = if options.block_when_congested {
+            CongestionControl::Block
+        } else {
+            CongestionControl::Drop
+        };
         let decisions = session.publisher(&names.decisions, cc, Priority::RealTime, true)?;
-        let population = session.publisher(&names.population, CongestionControl::Drop, Priority::Data, false)?;
-        Ok(Sink { names, decisions, population, stats: SinkStats::default(), _session: session.clone() })
+        let population = session.publisher(
+            &names.population,
+            CongestionControl::Drop,
+            Priority::Data,
+            false,
+        )?;
+        Ok(Sink {
+            names,
+            decisions,
+            population,
+            stats: SinkStats::default(),
+            _session: session.clone(),
+        })
     }
 
     /// Waits until a subscriber (gate) matches `…/decisions`.
@@ -393,13 +460,19 @@ impl Sink {
 
 impl DecisionSink for Sink {
     fn send_decision(&mut self, d: &SortDecision) -> Result<(), TransportError> {
-        self.decisions.put(d.as_bytes()).wait().map_err(|e| send_error(&self.names.decisions, e))?;
+        self.decisions
+            .put(d.as_bytes())
+            .wait()
+            .map_err(|e| send_error(&self.names.decisions, e))?;
         self.stats.decisions_sent += 1;
         Ok(())
     }
 
     fn send_report(&mut self, r: &PopulationReport) -> Result<(), TransportError> {
-        self.population.put(r.as_bytes()).wait().map_err(|e| send_error(&self.names.population, e))?;
+        self.population
+            .put(r.as_bytes())
+            .wait()
+            .map_err(|e| send_error(&self.names.population, e))?;
         self.stats.reports_sent += 1;
         Ok(())
     }
@@ -430,10 +503,24 @@ impl EventPublisher {
     /// [`TransportError::Setup`] if zenoh refuses a publisher.
     pub fn new(session: &Session, block_when_congested: bool) -> Result<Self, TransportError> {
         let names = session.names.clone();
-        let cc = if block_when_congested { CongestionControl::Block } else { CongestionControl::Drop };
+        let cc = if block_when_congested {
+            CongestionControl::Block
+        } else {
+            CongestionControl::Drop
+        };
         let events = session.publisher(&names.events, cc, Priority::Data, false)?;
-        let measurements = session.publisher(&names.measurements, CongestionControl::Block, Priority::DataHigh, false)?;
-        Ok(EventPublisher { names, events, measurements, _session: session.clone() })
+        let measurements = session.publisher(
+            &names.measurements,
+            CongestionControl::Block,
+            Priority::DataHigh,
+            false,
+        )?;
+        Ok(EventPublisher {
+            names,
+            events,
+            measurements,
+            _session: session.clone(),
+        })
     }
 
     /// Waits until a sorter subscribes to both `…/events` and `…/measurements`.
@@ -444,7 +531,10 @@ impl EventPublisher {
     pub fn wait_for_subscribers(&self, timeout: Duration) -> Result<(), TransportError> {
         let deadline = Instant::now() + timeout;
         wait_for_match(&self.events, timeout)?;
-        wait_for_match(&self.measurements, deadline.saturating_duration_since(Instant::now()))
+        wait_for_match(
+            &self.measurements,
+            deadline.saturating_duration_since(Instant::now()),
+        )
     }
 
     /// Puts measurement info.
@@ -453,7 +543,10 @@ impl EventPublisher {
     ///
     /// [`TransportError::Send`] if zenoh refuses the put (closed session).
     pub fn publish_measurement(&mut self, m: &MeasurementInfo) -> Result<(), TransportError> {
-        self.measurements.put(m.as_bytes()).wait().map_err(|e| send_error(&self.names.measurements, e))
+        self.measurements
+            .put(m.as_bytes())
+            .wait()
+            .map_err(|e| send_error(&self.names.measurements, e))
     }
 
     /// Puts one event (its 16 424 bytes).
@@ -462,7 +555,10 @@ impl EventPublisher {
     ///
     /// [`TransportError::Send`] if zenoh refuses the put (closed session).
     pub fn publish_event(&mut self, e: &ContourEvent) -> Result<(), TransportError> {
-        self.events.put(e.as_bytes()).wait().map_err(|err| send_error(&self.names.events, err))
+        self.events
+            .put(e.as_bytes())
+            .wait()
+            .map_err(|err| send_error(&self.names.events, err))
     }
 }
 
@@ -546,7 +642,10 @@ impl<T: Wire> Subscription<T> {
                 Ok(b) => n += usize::from(self.handle(b, &mut f)),
                 Err(TryRecvError::Empty) => return Ok(n),
                 Err(TryRecvError::Disconnected) => {
-                    return Err(TransportError::Receive { service: self.key.clone(), detail: "subscriber is gone".into() })
+                    return Err(TransportError::Receive {
+                        service: self.key.clone(),
+                        detail: "subscriber is gone".into(),
+                    })
                 }
             }
         }
@@ -558,16 +657,21 @@ impl<T: Wire> Subscription<T> {
     /// # Errors
     ///
     /// As [`poll`](Self::poll).
-    pub fn wait(&mut self, timeout: Duration, mut f: impl FnMut(&T)) -> Result<usize, TransportError> {
+    pub fn wait(
+        &mut self,
+        timeout: Duration,
+        mut f: impl FnMut(&T),
+    ) -> Result<usize, TransportError> {
         match self.rx.recv_timeout(timeout) {
             Ok(b) => {
                 let n = usize::from(self.handle(b, &mut f));
                 Ok(n + self.poll(f)?)
             }
             Err(RecvTimeoutError::Timeout) => Ok(0),
-            Err(RecvTimeoutError::Disconnected) => {
-                Err(TransportError::Receive { service: self.key.clone(), detail: "subscriber is gone".into() })
-            }
+            Err(RecvTimeoutError::Disconnected) => Err(TransportError::Receive {
+                service: self.key.clone(),
+                detail: "subscriber is gone".into(),
+            }),
         }
     }
 
@@ -587,15 +691,33 @@ mod tests {
     const TIMEOUT: Duration = Duration::from_secs(20);
 
     fn free_port() -> u16 {
-        std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
+        std::net::TcpListener::bind("127.0.0.1:0")
+            .unwrap()
+            .local_addr()
+            .unwrap()
+            .port()
     }
 
     /// A listening (sorter) and a connecting (client) session on a fresh port.
     fn pair(test: &str) -> (Session, Session) {
         let names = ServiceNames::new(&unique_prefix(test), "inst").unwrap();
         let ep = format!("tcp/127.0.0.1:{}", free_port());
-        let server = Session::open(&names, &SessionConfig { listen: vec![ep.clone()], connect: vec![] }).unwrap();
-        let client = Session::open(&names, &SessionConfig { listen: vec![], connect: vec![ep] }).unwrap();
+        let server = Session::open(
+            &names,
+            &SessionConfig {
+                listen: vec![ep.clone()],
+                connect: vec![],
+            },
+        )
+        .unwrap();
+        let client = Session::open(
+            &names,
+            &SessionConfig {
+                listen: vec![],
+                connect: vec![ep],
+            },
+        )
+        .unwrap();
         (server, client)
     }
 
@@ -605,7 +727,13 @@ mod tests {
         let mut src = Source::new(&server, SourceOptions::default()).unwrap();
         // Blocking, so that every decision must arrive (the default drops under
         // congestion, which a loaded CI machine can produce).
-        let mut sink = Sink::new(&server, SinkOptions { block_when_congested: true }).unwrap();
+        let mut sink = Sink::new(
+            &server,
+            SinkOptions {
+                block_when_congested: true,
+            },
+        )
+        .unwrap();
         let mut publ = EventPublisher::new(&client, true).unwrap();
         let mut gate = DecisionSubscriber::new(&client, 1024).unwrap();
         publ.wait_for_subscribers(TIMEOUT).unwrap();
@@ -623,7 +751,11 @@ mod tests {
         let (mut ms, mut got) = (Vec::new(), Vec::new());
         let deadline = Instant::now() + TIMEOUT;
         while got.len() < sent.len() {
-            assert!(Instant::now() < deadline, "only {} of {N} events arrived", got.len());
+            assert!(
+                Instant::now() < deadline,
+                "only {} of {N} events arrived",
+                got.len()
+            );
             src.wait(Duration::from_millis(200), &mut |inc| match inc {
                 Incoming::Measurement(m) => ms.push(m),
                 Incoming::Event(e) => {
@@ -637,18 +769,30 @@ mod tests {
         }
         assert_eq!(ms.len(), 1);
         assert_eq!(ms[0].as_bytes(), m.as_bytes());
-        assert!(got.iter().zip(&sent).all(|(g, s)| g.as_bytes() == s.as_bytes()), "same bytes, same order");
+        assert!(
+            got.iter()
+                .zip(&sent)
+                .all(|(g, s)| g.as_bytes() == s.as_bytes()),
+            "same bytes, same order"
+        );
         let st = src.stats();
-        assert_eq!((st.events, st.sequence_gaps, st.queue_full, st.malformed), (N, 0, 0, 0));
+        assert_eq!(
+            (st.events, st.sequence_gaps, st.queue_full, st.malformed),
+            (N, 0, 0, 0)
+        );
 
         let mut decisions = Vec::new();
         let deadline = Instant::now() + TIMEOUT;
         while decisions.len() < sent.len() && Instant::now() < deadline {
-            gate.wait(Duration::from_millis(200), |d| decisions.push(*d)).unwrap();
+            gate.wait(Duration::from_millis(200), |d| decisions.push(*d))
+                .unwrap();
         }
         assert_eq!(decisions.len(), sent.len());
         for (d, e) in decisions.iter().zip(&sent) {
-            assert_eq!((d.event_index, d.acq_timestamp_ns, d.ln_k()), (e.event_index, e.timestamp_ns, Some(-(e.event_index as f64))));
+            assert_eq!(
+                (d.event_index, d.acq_timestamp_ns, d.ln_k()),
+                (e.event_index, e.timestamp_ns, Some(-(e.event_index as f64)))
+            );
         }
     }
 
@@ -664,7 +808,9 @@ mod tests {
         let mut got = Vec::new();
         let deadline = Instant::now() + TIMEOUT;
         while got.is_empty() && Instant::now() < deadline {
-            monitor.wait(Duration::from_millis(200), |r| got.push(*r)).unwrap();
+            monitor
+                .wait(Duration::from_millis(200), |r| got.push(*r))
+                .unwrap();
         }
         assert_eq!(got.len(), 1);
         assert_eq!(got[0].as_bytes(), r.as_bytes());
@@ -682,7 +828,8 @@ mod tests {
         let mut got = Vec::new();
         let deadline = Instant::now() + TIMEOUT;
         while got.is_empty() && Instant::now() < deadline {
-            gate.wait(Duration::from_millis(200), |d| got.push(*d)).unwrap();
+            gate.wait(Duration::from_millis(200), |d| got.push(*d))
+                .unwrap();
         }
         assert_eq!(got.len(), 1);
         assert_eq!(got[0].as_bytes(), d.as_bytes());
@@ -702,7 +849,11 @@ mod tests {
         // Nothing is read until every event is accounted for: queued (4) or dropped.
         let deadline = Instant::now() + TIMEOUT;
         while src.stats().queue_full < N - 4 {
-            assert!(Instant::now() < deadline, "drops counted: {}", src.stats().queue_full);
+            assert!(
+                Instant::now() < deadline,
+                "drops counted: {}",
+                src.stats().queue_full
+            );
             std::thread::sleep(Duration::from_millis(5));
         }
         let mut got = Vec::new();
@@ -712,7 +863,11 @@ mod tests {
             }
         })
         .unwrap();
-        assert_eq!(got, vec![0, 1, 2, 3], "the oldest four were queued, the rest dropped");
+        assert_eq!(
+            got,
+            vec![0, 1, 2, 3],
+            "the oldest four were queued, the rest dropped"
+        );
         assert_eq!(src.stats().queue_full, N - 4);
     }
 
@@ -720,7 +875,14 @@ mod tests {
     fn wrong_length_payload_is_counted_not_delivered() {
         let (server, client) = pair("zmalformed");
         let mut src = Source::new(&server, SourceOptions::default()).unwrap();
-        let raw = client.publisher(&client.names.events, CongestionControl::Block, Priority::Data, false).unwrap();
+        let raw = client
+            .publisher(
+                &client.names.events,
+                CongestionControl::Block,
+                Priority::Data,
+                false,
+            )
+            .unwrap();
         wait_for_match(&raw, TIMEOUT).unwrap();
         raw.put(vec![0u8; 100]).wait().unwrap();
         let mut publ = EventPublisher::new(&client, true).unwrap();
@@ -745,7 +907,11 @@ mod tests {
     fn silent_feed_returns_zero() {
         let (server, _client) = pair("zsilent");
         let mut src = Source::new(&server, SourceOptions::default()).unwrap();
-        assert_eq!(src.wait(Duration::from_millis(20), &mut |_| panic!("nothing sent")).unwrap(), 0);
+        assert_eq!(
+            src.wait(Duration::from_millis(20), &mut |_| panic!("nothing sent"))
+                .unwrap(),
+            0
+        );
         assert_eq!(src.stats().silent_timeouts, 1);
     }
 }
