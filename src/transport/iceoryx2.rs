@@ -949,6 +949,25 @@ mod tests {
     }
 
     #[test]
+    fn wrong_version_event_is_handed_on_for_the_sorter_to_reject() {
+        let names = names("version");
+        let mut src = Source::new(&names, WaitMode::BusyPoll).unwrap();
+        let mut publ = EventPublisher::new(&names).unwrap();
+        publ.wait_for_subscribers(1, TIMEOUT).unwrap();
+        let mut e = event(1, 0);
+        e.version = 2;
+        publ.publish_event(&e).unwrap();
+        let (_, es) = collect(&mut src, 1);
+        assert_eq!(
+            es[0].validate(),
+            Err(guvsort_proto::WireError::Version {
+                type_name: ContourEvent::TYPE_NAME,
+                got: 2
+            })
+        );
+    }
+
+    #[test]
     fn gaps_in_event_index_are_counted() {
         let names = names("gaps");
         let mut src = Source::new(&names, WaitMode::BusyPoll).unwrap();

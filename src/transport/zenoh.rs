@@ -306,23 +306,14 @@ impl Source {
     fn handle(&mut self, msg: Msg, f: &mut dyn FnMut(Incoming<'_>)) -> bool {
         match msg {
             Msg::Measurement(b) => {
-                match MeasurementInfo::from_bytes(&b.to_bytes()) {
-                    // A wrong version is for the caller to judge, like on iceoryx2.
-                    Ok(m) => {
-                        self.stats.measurements += 1;
-                        f(Incoming::Measurement(m));
-                    }
-                    Err(guvsort_proto::WireError::Version { .. }) => {
-                        let mut m = MeasurementInfo::new(0, 0.0, 0.0, 0.0);
-                        m.copy_from_bytes(&b.to_bytes()).expect("length was right");
-                        self.stats.measurements += 1;
-                        f(Incoming::Measurement(m));
-                    }
-                    Err(_) => {
-                        self.stats.malformed += 1;
-                        return false;
-                    }
+                // Length only: a wrong version is for the caller to judge, as on iceoryx2.
+                let mut m = MeasurementInfo::new(0, 0.0, 0.0, 0.0);
+                if m.copy_from_bytes(&b.to_bytes()).is_err() {
+                    self.stats.malformed += 1;
+                    return false;
                 }
+                self.stats.measurements += 1;
+                f(Incoming::Measurement(m));
             }
             Msg::Event(b) => {
                 if self.scratch.copy_from_bytes(&b.to_bytes()).is_err() {
@@ -901,6 +892,35 @@ mod tests {
         assert_eq!(got.len(), 1);
         assert_eq!(got[0].as_bytes(), event(1, 0).as_bytes());
         assert_eq!(src.stats().malformed, 1);
+    }
+
+    #[test]
+    fn wrong_version_event_is_handed_on_for_the_sorter_to_reject() {
+        let (server, client) = pair("zversion");
+        let mut src = Source::new(&server, SourceOptions::default()).unwrap();
+        let mut publ = EventPublisher::new(&client, true).unwrap();
+        publ.wait_for_subscribers(TIMEOUT).unwrap();
+        let mut e = event(1, 0);
+        e.version = 2;
+        publ.publish_event(&e).unwrap();
+        let mut got = Vec::new();
+        let deadline = Instant::now() + TIMEOUT;
+        while got.is_empty() && Instant::now() < deadline {
+            src.wait(Duration::from_millis(200), &mut |inc| {
+                if let Incoming::Event(e) = inc {
+                    got.push(e.validate())
+                }
+            })
+            .unwrap();
+        }
+        assert_eq!(
+            got,
+            vec![Err(guvsort_proto::WireError::Version {
+                type_name: ContourEvent::TYPE_NAME,
+                got: 2
+            })]
+        );
+        assert_eq!(src.stats().malformed, 0);
     }
 
     #[test]
