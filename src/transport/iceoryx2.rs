@@ -1028,6 +1028,25 @@ mod tests {
     }
 
     #[test]
+    fn late_monitor_gets_the_last_report_with_the_next_one() {
+        let names = names("latemonitor");
+        let mut sink = Sink::new(&names).unwrap();
+        let r1 = PopulationReport::new(1, 0, 100);
+        sink.send_report(&r1).unwrap();
+        let mut monitor = ReportSubscriber::new(&names).unwrap();
+        let r2 = PopulationReport::new(1, 1, 200);
+        sink.send_report(&r2).unwrap(); // also delivers the history to the new monitor
+        let mut got = Vec::new();
+        let deadline = Instant::now() + TIMEOUT;
+        while got.len() < 2 && Instant::now() < deadline {
+            monitor
+                .wait(Duration::from_millis(100), |r| got.push(r.report_index))
+                .unwrap();
+        }
+        assert_eq!(got, vec![0, 1]);
+    }
+
+    #[test]
     fn slow_gate_never_blocks_the_sorter_and_losses_are_counted() {
         let names = names("slowgate");
         let mut gate = DecisionSubscriber::new(&names).unwrap();
