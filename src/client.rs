@@ -6,9 +6,9 @@
 //! wrap the transport's client ports.
 //!
 //! # Replay pacing and flow control
-//! With a rate, event *i* is sent at `t₀ + i/rate` (spinning for the last 200 µs, so the
-//! pacing jitter stays in the microseconds) with its acquisition timestamp taken at the
-//! send. With `max`, events are sent as fast as the sorter answers, with at most
+//! With a rate, event *i* is sent at `t₀ + i/rate`, with its acquisition timestamp
+//! taken at the send; between sends the replayer spins polling for decisions (one core
+//! busy), so pacing jitter and latency resolution stay in the microseconds. With `max`, events are sent as fast as the sorter answers, with at most
 //! `window` events in flight — the highest rate the sorter sustains without loss.
 //!
 //! Latency is measured at the replayer: from just before `publish_event` to the receipt
@@ -302,21 +302,6 @@ impl ReplayStats {
     }
 }
 
-fn spin_until(t: Instant) {
-    loop {
-        let now = Instant::now();
-        if now >= t {
-            return;
-        }
-        let left = t - now;
-        if left > Duration::from_micros(300) {
-            std::thread::sleep(left - Duration::from_micros(200));
-        } else {
-            std::hint::spin_loop();
-        }
-    }
-}
-
 /// Publishes `contours` (event i has index `loop·n + i`) after `info`, and collects one
 /// decision per event.
 ///
@@ -363,7 +348,16 @@ pub fn replay(contours: &[Vec<Point>], info: &MeasurementInfo, feeder: &mut Feed
     for idx in 0..total {
         let c = &contours[idx % n];
         match opts.rate {
-            Rate::Hz(hz) => spin_until(start + Duration::from_secs_f64(idx as f64 / hz)),
+            Rate::Hz(hz) => {
+                // Poll for decisions while waiting for the send time: the latency is
+                // then measured to within a poll, not to within the send period.
+                let t = start + Duration::from_secs_f64(idx as f64 / hz);
+                while Instant::now() < t {
+                    if decisions.poll(|d| on_decision(d, &mut st, &sent_at))? == 0 {
+                        std::hint::spin_loop();
+                    }
+                }
+            }
             Rate::Max { window } => {
                 // Keep at most `window` events in flight.
                 let deadline = Instant::now() + Duration::from_secs(5);
@@ -428,6 +422,9 @@ pub struct GateOptions {
     pub idle_timeout: Option<Duration>,
     /// Print a trigger line per SORT decision.
     pub print_triggers: bool,
+    /// Sleep this long when no decision is waiting (`None`: spin, yielding — the
+    /// lowest decision age, one core busy; a gate on a shared machine sleeps).
+    pub idle_sleep: Option<Duration>,
 }
 
 /// Consumes decisions until stopped (count, idle timeout, SIGINT/SIGTERM or `stop`),
@@ -441,7 +438,7 @@ pub fn gate(decisions: &mut DecisionStream, opts: &GateOptions, stop: &dyn Fn() 
     let mut last = Instant::now();
     let out = std::io::stdout();
     loop {
-        let got = decisions.wait(Duration::from_millis(20), |d| {
+        let on = |d: &SortDecision, st: &mut GateStats| {
             let now = monotonic_ns();
             st.decisions += 1;
             st.by_reason[(d.reason as usize).min(guvsort_proto::MAX_REASONS - 1)] += 1;
@@ -454,7 +451,17 @@ pub fn gate(decisions: &mut DecisionStream, opts: &GateOptions, stop: &dyn Fn() 
                     let _ = writeln!(out.lock(), "TRIGGER event {} class {} posterior {:.3} K {:.3} N/m age {} µs", d.event_index, d.class, d.posterior, d.ln_k.exp(), now.saturating_sub(d.acq_timestamp_ns) / 1000);
                 }
             }
-        })?;
+        };
+        let got = match opts.idle_sleep {
+            None => decisions.wait(Duration::from_millis(20), |d| on(d, &mut st))?,
+            Some(t) => {
+                let n = decisions.poll(|d| on(d, &mut st))?;
+                if n == 0 {
+                    std::thread::sleep(t);
+                }
+                n
+            }
+        };
         if got > 0 {
             last = Instant::now();
         }

@@ -137,7 +137,7 @@ pub fn demo(a: &DemoArgs) -> Result<DemoResult, CliError> {
         };
         let (_client, mut d) = c;
         let _ = ready_tx.send(Ok(()));
-        client::gate(&mut d, &GateOptions { count: Some(n), idle_timeout: Some(Duration::from_secs(10)), print_triggers: false }, &|| false).ok()
+        client::gate(&mut d, &GateOptions { count: Some(n), idle_timeout: Some(Duration::from_secs(10)), print_triggers: false, idle_sleep: Some(Duration::from_micros(200)) }, &|| false).ok()
     });
     ready_rx.recv().map_err(|e| anyhow::anyhow!("gate thread: {e}"))?.map_err(|e| anyhow::anyhow!("gate: {e}"))?;
     // The acquisition side.

@@ -253,6 +253,9 @@ pub struct GateArgs {
     /// Stop after this many seconds without a decision (after the first).
     #[arg(long)]
     pub idle_timeout: Option<f64>,
+    /// Sleep this many µs when no decision is waiting (0: spin on a core of its own).
+    #[arg(long, default_value_t = 0)]
+    pub idle_sleep_us: u64,
     /// Do not print a line per trigger.
     #[arg(long, short)]
     pub quiet: bool,
@@ -266,7 +269,7 @@ pub fn run_gate(a: &GateArgs) -> CliResult {
     let c = a.client.open(a.from)?;
     let mut d = c.decisions()?;
     serve::install_signal_handlers();
-    let opts = GateOptions { count: a.count, idle_timeout: a.idle_timeout.map(Duration::from_secs_f64), print_triggers: !a.quiet && !a.json };
+    let opts = GateOptions { count: a.count, idle_timeout: a.idle_timeout.map(Duration::from_secs_f64), print_triggers: !a.quiet && !a.json, idle_sleep: (a.idle_sleep_us > 0).then(|| Duration::from_micros(a.idle_sleep_us)) };
     let st = client::gate(&mut d, &opts, &serve::signalled)?;
     print_gate(&st, a.json)?;
     Ok(())

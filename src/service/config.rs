@@ -25,6 +25,7 @@
 //!
 //! [warmup]
 //! events = 500                         # batch EM on the first N accepted events
+//! background = true                    # fit on its own thread (false: in line, reproducible)
 //!
 //! [mixture]
 //! components = { fixed = 3 }           # or { auto = { max = 4 } }
@@ -122,11 +123,16 @@ impl Default for Stages {
 #[serde(deny_unknown_fields, default)]
 pub struct WarmupSection {
     pub events: usize,
+    /// Fit the warm-up model on a thread of its own (the hot path keeps deciding, with
+    /// `WARMUP`, while EM runs). `false`: fit in line — the events that arrive meanwhile
+    /// wait in the transport's queue, and every run of the same input gives the same
+    /// decisions (tests, reproducible replays).
+    pub background: bool,
 }
 
 impl Default for WarmupSection {
     fn default() -> Self {
-        WarmupSection { events: 500 }
+        WarmupSection { events: 500, background: true }
     }
 }
 

@@ -116,8 +116,25 @@ struct ClassPop {
     median: HistogramMedian,
 }
 
+/// Warm-up events, in buffers sized at start-up.
+struct WarmupBuf {
+    ev: Vec<Learn>,
+}
+
+impl WarmupBuf {
+    fn new(n: usize) -> Self {
+        WarmupBuf { ev: Vec::with_capacity(n) }
+    }
+    fn uncensored_ln_k(&self) -> Vec<f64> {
+        self.ev.iter().filter(|l| !l.censored).map(|l| l.ln_k).collect()
+    }
+}
+
 enum Model {
-    Warmup { ln_k: Vec<f64>, area: Vec<f64>, deform: Vec<f64>, censored: Vec<bool> },
+    Warmup(WarmupBuf),
+    /// The warm-up fit runs on its own thread; events meanwhile get `WARMUP` and are
+    /// kept (up to the warm-up size) to be learned when the model arrives.
+    Fitting { fitted: WarmupBuf, during: WarmupBuf, rx: crossbeam_channel::Receiver<Result<Gmm, mixture::MixtureError>> },
     Online(Box<OnlineGmm>),
     Disabled,
 }
@@ -172,8 +189,7 @@ impl Sorter {
         } else if let Some(g) = prior {
             Model::Online(Box::new(OnlineGmm::from_model(&g, cfg.mixture.online)?))
         } else {
-            let n = cfg.warmup.events;
-            Model::Warmup { ln_k: Vec::with_capacity(n), area: Vec::with_capacity(n), deform: Vec::with_capacity(n), censored: Vec::with_capacity(n) }
+            Model::Warmup(WarmupBuf::new(cfg.warmup.events))
         };
         let n_classes = match &model {
             Model::Online(g) => g.n_components(),
@@ -225,7 +241,7 @@ impl Sorter {
 
     /// Whether the warm-up is over (or not needed).
     pub fn warmed_up(&self) -> bool {
-        !matches!(self.model, Model::Warmup { .. })
+        !matches!(self.model, Model::Warmup(_) | Model::Fitting { .. })
     }
 
     /// Takes (or updates) a measurement's metadata. Events of a measurement the sorter
@@ -328,7 +344,7 @@ impl Sorter {
         let censored = k.flags.contains(LawFlags::STIFF_CENSORED);
         let mut learn = Learn { kind: LearnKind::NoMixture, ln_k: k.ln_k, area_um: f.area_um, deform_corrected: dc, censored, class: 0, posterior: 1.0 };
         let classification = match &self.model {
-            Model::Warmup { .. } => {
+            Model::Warmup(_) | Model::Fitting { .. } => {
                 learn.kind = LearnKind::Warmup;
                 Classification::Warmup
             }
@@ -379,20 +395,23 @@ impl Sorter {
                 Ok(())
             }
             LearnKind::Warmup => {
-                let full = if let Model::Warmup { ln_k, area, deform, censored } = &mut self.model {
-                    ln_k.push(l.ln_k);
-                    area.push(l.area_um);
-                    deform.push(l.deform_corrected);
-                    censored.push(l.censored);
-                    ln_k.len() >= self.cfg.warmup.events
-                } else {
-                    false
+                let full = match &mut self.model {
+                    Model::Warmup(buf) => {
+                        buf.ev.push(l);
+                        buf.ev.len() >= self.cfg.warmup.events
+                    }
+                    Model::Fitting { during, .. } => {
+                        if during.ev.len() < during.ev.capacity() {
+                            during.ev.push(l);
+                        }
+                        false
+                    }
+                    _ => false,
                 };
                 if full {
-                    self.end_warmup()
-                } else {
-                    Ok(())
+                    self.start_fit();
                 }
+                self.poll_background()
             }
         }
     }
@@ -405,36 +424,72 @@ impl Sorter {
         }
     }
 
-    fn end_warmup(&mut self) -> Result<(), ServiceError> {
-        let Model::Warmup { ln_k, area, deform, censored } = std::mem::replace(&mut self.model, Model::Disabled) else {
+    /// Fits the warm-up model: on a thread of its own (`warmup.background`, the
+    /// default, so the hot path never waits for EM), or right here.
+    fn start_fit(&mut self) {
+        let Model::Warmup(buf) = std::mem::replace(&mut self.model, Model::Disabled) else {
+            return;
+        };
+        let x = buf.uncensored_ln_k();
+        // Fewer starts and a looser tolerance than the batch defaults: the online
+        // updates refine the model from here, and the fit must end within a few
+        // hundred events' time.
+        let opts = FitOptions { components: self.cfg.mixture.components, seed: self.cfg.mixture.seed, n_init: 4, max_iter: 500, tol: 1e-7, ..FitOptions::default() };
+        let (tx, rx) = crossbeam_channel::bounded(1);
+        let fit = move || {
+            let _ = tx.send(mixture::fit(&x, &opts).map(|f| f.model));
+        };
+        if self.cfg.warmup.background {
+            std::thread::Builder::new().name("guvsort-warmup-fit".into()).spawn(fit).expect("spawn the warm-up fit thread");
+        } else {
+            fit();
+        }
+        let n = self.cfg.warmup.events;
+        self.model = Model::Fitting { fitted: buf, during: WarmupBuf::new(n), rx };
+    }
+
+    /// Takes the warm-up model when its fit has finished. Called by `learn` and by the
+    /// serve loop between batches.
+    ///
+    /// # Errors
+    /// The warm-up fit failed (the warm-up then starts over).
+    pub fn poll_background(&mut self) -> Result<(), ServiceError> {
+        let result = match &self.model {
+            Model::Fitting { rx, .. } => match rx.try_recv() {
+                Ok(r) => r,
+                Err(crossbeam_channel::TryRecvError::Empty) => return Ok(()),
+                Err(crossbeam_channel::TryRecvError::Disconnected) => Err(mixture::MixtureError::InvalidModel("the warm-up fit thread ended without a result")),
+            },
+            _ => return Ok(()),
+        };
+        let Model::Fitting { fitted, during, .. } = std::mem::replace(&mut self.model, Model::Disabled) else {
             return Ok(());
         };
-        let x: Vec<f64> = ln_k.iter().zip(&censored).filter(|(_, c)| !**c).map(|(x, _)| *x).collect();
-        let fit = mixture::fit(&x, &FitOptions { components: self.cfg.mixture.components, seed: self.cfg.mixture.seed, ..FitOptions::default() });
-        let fit = match fit {
-            Ok(f) => f,
+        let model = match result {
+            Ok(m) => m,
             Err(e) => {
-                // Start the warm-up over with fresh buffers of the same capacity.
-                let n = self.cfg.warmup.events;
-                self.model = Model::Warmup { ln_k: Vec::with_capacity(n), area: Vec::with_capacity(n), deform: Vec::with_capacity(n), censored: Vec::with_capacity(n) };
+                self.model = Model::Warmup(WarmupBuf::new(self.cfg.warmup.events));
                 return Err(e.into());
             }
         };
-        let g = OnlineGmm::from_model(&fit.model, self.cfg.mixture.online)?;
+        let mut g = OnlineGmm::from_model(&model, self.cfg.mixture.online)?;
         let n = g.n_components();
         self.reset_classes(n);
-        // Seed the populations with the warm-up events, hard-assigned by the fitted model.
+        // Seed the populations with the warm-up events, hard-assigned by the fitted
+        // model; the events decided while it was fitted also update the model.
         let mut post = [0.0; MAX_COMPONENTS];
-        for i in 0..ln_k.len() {
-            let (class, p) = if censored[i] {
-                g.censored_posterior(ln_k[i], &mut post);
+        for (i, l) in fitted.ev.iter().chain(during.ev.iter()).enumerate() {
+            let (class, p) = if l.censored {
+                g.censored_posterior(l.ln_k, &mut post);
                 (n - 1, post[n - 1])
             } else {
-                g.posterior(ln_k[i], &mut post)
+                g.posterior(l.ln_k, &mut post)
             };
-            let l = Learn { kind: LearnKind::Online, ln_k: ln_k[i], area_um: area[i], deform_corrected: deform[i], censored: censored[i], class, posterior: p };
+            if i >= fitted.ev.len() && !l.censored {
+                g.update(l.ln_k);
+            }
             let w = if self.cfg.population.posterior_weighting { p } else { 1.0 };
-            self.add_to_class(class, &l, w);
+            self.add_to_class(class, l, w);
         }
         self.model = Model::Online(Box::new(g));
         Ok(())

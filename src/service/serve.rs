@@ -210,6 +210,9 @@ pub fn serve(cfg: &SorterConfig, opts: ServeOptions) -> Result<ServeSummary, Ser
             Ok(_) | Err(TransportError::Interrupted) => {}
             Err(e) => return Err(e.into()),
         }
+        if let Err(e) = sorter.poll_background() {
+            eprintln!("guvsort serve: warm-up fit failed ({e}); warming up again");
+        }
         // What the transport lost counts as received and dropped.
         let st = source.stats();
         for (now, before, reason) in [(st.sequence_gaps, &mut seen.gaps, DropReason::SEQUENCE_GAP), (st.queue_full, &mut seen.queue_full, DropReason::QUEUE_FULL), (st.malformed, &mut seen.malformed, DropReason::MALFORMED)] {
