@@ -851,21 +851,23 @@ mod tests {
         assert_eq!(count(&s, |e| e.kind == SimKind::Doublet), 20);
         assert_eq!(count(&s, |e| e.kind == SimKind::Jagged), 20);
         assert_eq!(count(&s, |e| e.kind == SimKind::MissedEdge), 20);
-        assert_eq!(count(&s, |e| e.true_class == 1), 940);
-        assert_eq!(count(&s, |e| e.true_class == 0), 60);
+        assert_eq!(count(&s, |e| e.kind == SimKind::Unsteady), 50);
+        assert_eq!(count(&s, |e| e.true_class == 1), 890);
+        assert_eq!(count(&s, |e| e.true_class == 0), 110);
 
-        // The paper's mix: 1000 + 1000 vesicles, 4 % outliers of the total.
+        // The paper's mix: vesicles split 1:1; 4 % doublets and jagged contours (which
+        // the porosity filter removes) and 5 % convex outliers (which it keeps).
         let m = simulate(Scene::Mixed, 2000, 2);
-        assert_eq!(count(&m, |e| e.true_class == 0), 80);
-        assert_eq!(count(&m, |e| e.true_class == 1), 960);
-        assert_eq!(count(&m, |e| e.true_class == 2), 960);
+        assert_eq!(count(&m, |e| e.true_class == 0), 180);
+        assert_eq!(count(&m, |e| e.true_class == 1), 910);
+        assert_eq!(count(&m, |e| e.true_class == 2), 910);
         assert_eq!(m.params.flow_rate_ul_s, 0.08);
 
         let d = simulate(Scene::Drift, 1000, 4);
         assert_eq!(count(&d, |e| e.kind == SimKind::Doublet), 20);
         assert_eq!(count(&d, |e| e.kind == SimKind::Jagged), 20);
         assert_eq!(count(&d, |e| e.kind == SimKind::MissedEdge), 10);
-        assert_eq!(count(&d, |e| e.true_class == 1), 950);
+        assert_eq!(count(&d, |e| e.true_class == 1), 900);
         let x = simulate(Scene::Extremes, 100, 4);
         for kind in [SimKind::Tiny, SimKind::Huge, SimKind::VeryStiff, SimKind::Degenerate, SimKind::BorderTouching] {
             assert_eq!(count(&x, |e| e.kind == kind), 20, "{kind:?}");
@@ -875,7 +877,7 @@ mod tests {
         assert_eq!(count(&x, |e| e.true_class == 2), 20);
 
         let sc = simulate(Scene::SmChol, 500, 3);
-        assert_eq!(count(&sc, |e| e.true_class == 2), 480);
+        assert_eq!(count(&sc, |e| e.true_class == 2), 455);
         assert_eq!(count(&sc, |e| e.true_class == 1), 0);
 
         // Outliers are spread over the run, not bunched at the start.

@@ -231,15 +231,16 @@ pub(crate) fn log_terms(weights: &[f64], means: &[f64], sds: &[f64], x: f64, out
 }
 
 /// ln of the standard normal survival function, ln(1 − Φ(z)), finite for every finite z:
-/// `erfc` for z < 8, the asymptotic series ln φ(z) − ln z + ln(1 − 1/z² + 3/z⁴) beyond
-/// (relative error below 1e-6 there).
+/// `erfc` for z < 8, the asymptotic series ln φ(z) − ln z + ln(1 − 1/z² + 3/z⁴ − 15/z⁶
+/// + 105/z⁸) beyond (relative error below 1e-6 there).
 pub fn ln_normal_sf(z: f64) -> f64 {
     if z < 8.0 {
         (0.5 * crate::population::erfc(z / std::f64::consts::SQRT_2)).max(f64::MIN_POSITIVE).ln()
     } else {
         let z = z.min(1e150);
         let z2 = z * z;
-        -0.5 * z2 - HALF_LN_2PI - z.ln() + (1.0 - 1.0 / z2 + 3.0 / (z2 * z2)).ln()
+        let u = 1.0 / z2;
+        -0.5 * z2 - HALF_LN_2PI - z.ln() + (1.0 - u * (1.0 - 3.0 * u * (1.0 - 5.0 * u * (1.0 - 7.0 * u)))).ln()
     }
 }
 
