@@ -4,6 +4,11 @@
 //! Kloppe et al.), a population assignment (a Gaussian mixture on ln K) and a sort
 //! decision. See `ARCHITECTURE.md` for the map and `SCIENCE` notes in each module.
 
+/// Command-line pieces. On branch `clients` only `cli::proto` lives here; the lead's
+/// `src/cli/mod.rs` replaces this inline module (add `pub mod proto;` there).
+pub mod cli {
+    pub mod proto;
+}
 pub mod features;
 pub mod geometry;
 pub mod io;
