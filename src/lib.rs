@@ -16,3 +16,4 @@ pub mod measurement;
 pub mod physics;
 pub mod rng;
 pub mod trace;
+pub mod transport;
