@@ -1,0 +1,346 @@
+//! A Python client (`clients/python`, only PyPI `iceoryx2` / `eclipse-zenoh`) and the
+//! Rust transport (`guvsort::transport`) understand each other — before `serve` exists.
+//!
+//! Why: labs write acquisition and gate code in Python. iceoryx2 matches payloads only by
+//! type name, size and alignment, and zenoh carries raw bytes, so the only proof that the
+//! two sides agree is a real round trip. Each test starts
+//! `clients/python/tests/interop_peer.py` with the interpreter named by `GUVSORT_PYTHON`
+//! and checks:
+//!
+//! * Python publishes a MeasurementInfo and N events; the Rust `Source` receives every
+//!   one **byte-identical** to the same event built in Rust ([`expected_event`]).
+//! * Rust publishes N varied `SortDecision`s; the Python subscriber prints each one's
+//!   bytes (compared byte for byte) and its decoded fields (verdict and reason names,
+//!   class, ln K, flags-dependent absent values).
+//! * Mismatched clients are refused, with their reason: a Python mirror with type name
+//!   `guvsort.ContourEvent.v0` gets `IncompatibleTypes` from iceoryx2 (whichever side
+//!   opens second); a message with version field 0 is refused by the version check on
+//!   the receiving side (Python decisions; Rust events via `Wire::validate`).
+//!
+//! iceoryx2 services use a unique prefix per test (pid + test name); zenoh uses a free
+//! loopback port. Every wait is bounded. Without `GUVSORT_PYTHON` each test prints
+//! `SKIPPED: GUVSORT_PYTHON not set` and passes; CI always sets it.
+
+use std::ffi::OsString;
+use std::io::{BufRead, BufReader, Write};
+use std::path::Path;
+use std::process::{Child, ChildStdin, Command, Stdio};
+use std::sync::mpsc::{self, Receiver, RecvTimeoutError};
+use std::time::{Duration, Instant};
+
+use guvsort::transport::{DecisionSink, EventSource, Incoming, ServiceNames};
+use guvsort_proto::{
+    decision_flags, ContourEvent, MeasurementInfo, MediumCode, ReasonCode, SortDecision, Verdict, Wire, WireError,
+};
+
+const TIMEOUT: Duration = Duration::from_secs(30);
+
+fn python() -> Option<OsString> {
+    let p = std::env::var_os("GUVSORT_PYTHON");
+    if p.is_none() {
+        println!("SKIPPED: GUVSORT_PYTHON not set");
+    }
+    p
+}
+
+fn prefix(test: &str) -> String {
+    format!("guvsort-test/{}-{}", std::process::id(), test)
+}
+
+/// The Python peer process with its stdout lines on a channel (for bounded reads).
+struct Peer {
+    child: Child,
+    stdin: Option<ChildStdin>,
+    lines: Receiver<String>,
+    seen: Vec<String>,
+}
+
+impl Peer {
+    fn start(python: &OsString, args: &[&str]) -> Peer {
+        let client = Path::new(env!("CARGO_MANIFEST_DIR")).join("clients/python");
+        let mut child = Command::new(python)
+            .arg(client.join("tests/interop_peer.py"))
+            .args(args)
+            .env("PYTHONPATH", &client)
+            .env("PYTHONDONTWRITEBYTECODE", "1")
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .unwrap_or_else(|e| panic!("cannot start {python:?}: {e}"));
+        let stdout = child.stdout.take().unwrap();
+        let (tx, lines) = mpsc::channel();
+        std::thread::spawn(move || {
+            for line in BufReader::new(stdout).lines() {
+                let Ok(line) = line else { break };
+                if tx.send(line).is_err() {
+                    break;
+                }
+            }
+        });
+        let stdin = child.stdin.take();
+        Peer { child, stdin, lines, seen: Vec::new() }
+    }
+
+    /// The next line starting with `prefix` (other lines are kept in `seen`).
+    fn expect(&mut self, prefix: &str) -> String {
+        let deadline = Instant::now() + TIMEOUT;
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            match self.lines.recv_timeout(left) {
+                Ok(l) if l.starts_with(prefix) => return l,
+                Ok(l) => self.seen.push(l),
+                Err(RecvTimeoutError::Timeout) => panic!("no {prefix:?} line from Python within {TIMEOUT:?}; saw {:?}", self.seen),
+                Err(RecvTimeoutError::Disconnected) => {
+                    panic!("Python exited before printing {prefix:?} ({:?}); saw {:?}", self.child.wait(), self.seen)
+                }
+            }
+        }
+    }
+
+    /// Lines until one starts with `END` (inclusive).
+    fn until_end(&mut self) -> Vec<String> {
+        let mut out = Vec::new();
+        loop {
+            let l = self.expect("");
+            let end = l.starts_with("END");
+            out.push(l);
+            if end {
+                return out;
+            }
+        }
+    }
+
+    /// Lets the peer exit and returns its exit code (bounded wait, killed if stuck).
+    fn finish(mut self) -> i32 {
+        if let Some(mut s) = self.stdin.take() {
+            let _ = writeln!(s, "DONE");
+        }
+        let deadline = Instant::now() + TIMEOUT;
+        loop {
+            if let Some(st) = self.child.try_wait().unwrap() {
+                return st.code().unwrap_or(-1);
+            }
+            if Instant::now() >= deadline {
+                let _ = self.child.kill();
+                panic!("Python peer did not exit");
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    }
+}
+
+impl Drop for Peer {
+    fn drop(&mut self) {
+        if matches!(self.child.try_wait(), Ok(None)) {
+            let _ = self.child.kill();
+            let _ = self.child.wait();
+        }
+    }
+}
+
+/// The measurement `interop_peer.py::test_measurement` sends.
+fn expected_measurement() -> MeasurementInfo {
+    let mut m = MeasurementInfo::new(5, 0.34, 0.04, 20.0);
+    m.temperature_c = 22.5;
+    m.medium = MediumCode::CellCarrierB.code();
+    m.roi_width = 250;
+    m.roi_height = 80;
+    m.set_instrument_id("inst").unwrap();
+    m
+}
+
+/// Event `i` as `interop_peer.py::test_event` builds it.
+fn expected_event(i: u64) -> ContourEvent {
+    let mut e = ContourEvent::new(5, i, 1000 + i, 10 * i);
+    let n = 20 + (i as usize * 37) % 500;
+    let pts: Vec<(u16, u16)> =
+        (0..n).map(|k| ((k as u16).wrapping_mul(3) ^ i as u16, (k as u16).wrapping_add(i as u16))).collect();
+    e.set_points(&pts).unwrap();
+    e
+}
+
+/// Receives until `n` events arrived (bounded).
+fn collect(src: &mut dyn EventSource, n: usize) -> (Vec<MeasurementInfo>, Vec<ContourEvent>) {
+    let (mut ms, mut es) = (Vec::new(), Vec::new());
+    let deadline = Instant::now() + TIMEOUT;
+    while es.len() < n {
+        assert!(Instant::now() < deadline, "only {} of {n} events arrived from Python", es.len());
+        src.wait(Duration::from_millis(200), &mut |m| match m {
+            Incoming::Measurement(m) => ms.push(m),
+            Incoming::Event(e) => es.push(*e),
+        })
+        .unwrap();
+    }
+    (ms, es)
+}
+
+fn assert_events_identical(ms: &[MeasurementInfo], es: &[ContourEvent], n: u64) {
+    assert_eq!(ms.len(), 1, "one MeasurementInfo");
+    assert_eq!(ms[0].as_bytes(), expected_measurement().as_bytes(), "MeasurementInfo bytes");
+    assert_eq!(es.len() as u64, n);
+    for (i, e) in es.iter().enumerate() {
+        assert_eq!(e.as_bytes(), expected_event(i as u64).as_bytes(), "event {i} bytes");
+        e.validate().unwrap();
+    }
+}
+
+/// N decisions that differ in every field a gate reads.
+fn decisions(n: u64) -> Vec<SortDecision> {
+    (0..n)
+        .map(|i| {
+            let (v, r) = match i % 3 {
+                0 => (Verdict::Sort, ReasonCode::SORT),
+                1 => (Verdict::NoSort, ReasonCode::LOW_CONFIDENCE),
+                _ => (Verdict::Reject, ReasonCode::REJECT_POROSITY),
+            };
+            let mut d = SortDecision::new(&expected_event(i), v, r);
+            if r != ReasonCode::REJECT_POROSITY {
+                d.class = (i % 2) as i8;
+                d.set_ln_k(Some(-3.0 + i as f64 / 8.0));
+                d.posterior = 0.5 + i as f32 / 128.0;
+                d.flags |= decision_flags::HAS_POSTERIOR;
+            }
+            d.recv_ns = 1_000_000 + i;
+            d.send_ns = 1_000_500 + i;
+            d
+        })
+        .collect()
+}
+
+fn hex(b: &[u8]) -> String {
+    b.iter().map(|x| format!("{x:02x}")).collect()
+}
+
+/// Checks the Python peer's `DECISION` lines against what was sent.
+fn assert_decisions_received(lines: &[String], sent: &[SortDecision]) {
+    let got: Vec<&String> = lines.iter().filter(|l| l.starts_with("DECISION ")).collect();
+    assert_eq!(got.len(), sent.len(), "decisions received by Python: {lines:?}");
+    for (l, d) in got.iter().zip(sent) {
+        let mut parts = l.splitn(3, ' ');
+        parts.next();
+        assert_eq!(parts.next().unwrap(), hex(d.as_bytes()), "decision {} bytes", d.event_index);
+        let j: serde_json::Value = serde_json::from_str(parts.next().unwrap()).unwrap();
+        assert_eq!(j["event_index"], d.event_index);
+        assert_eq!(j["measurement_id"], d.measurement_id);
+        assert_eq!(j["verdict"], d.verdict().unwrap().name());
+        assert_eq!(j["reason"], d.reason().unwrap().name());
+        assert_eq!(j["ln_k"].as_f64(), d.ln_k());
+        assert_eq!(j["class"].as_i64(), (d.class >= 0).then_some(i64::from(d.class)));
+        assert_eq!(j["posterior"].as_f64().map(|p| p as f32), (d.flags & decision_flags::HAS_POSTERIOR != 0).then_some(d.posterior));
+        assert_eq!(j["acq_timestamp_ns"], d.acq_timestamp_ns);
+        assert_eq!(j["send_ns"], d.send_ns);
+    }
+    assert_eq!(lines.last().unwrap(), &format!("END {} 0", sent.len()));
+}
+
+// ---------------------------------------------------------------------------------------
+// iceoryx2
+// ---------------------------------------------------------------------------------------
+
+mod iceoryx2 {
+    use super::*;
+    use guvsort::transport::iceoryx2::{Sink, Source, WaitMode};
+    use guvsort::transport::TransportError;
+
+    const N: u64 = 60; // below the events buffer (128): nothing may overflow
+
+    #[test]
+    fn python_events_reach_the_rust_source_byte_identical() {
+        let Some(py) = python() else { return };
+        let p = prefix("iox-events");
+        let names = ServiceNames::new(&p, "inst").unwrap();
+        // Event-driven: also shows that the Python publisher notifies.
+        let mut src = Source::new(&names, WaitMode::EventDriven).unwrap();
+        let mut peer = Peer::start(&py, &["publish", "--transport", "iceoryx2", "--prefix", &p, "--n", &N.to_string()]);
+        let (ms, es) = collect(&mut src, N as usize);
+        assert_eq!(peer.expect("SENT"), format!("SENT {N}"));
+        assert_events_identical(&ms, &es, N);
+        assert_eq!(src.stats().sequence_gaps, 0);
+        assert_eq!(peer.finish(), 0);
+    }
+
+    #[test]
+    fn rust_decisions_reach_the_python_gate_decoded() {
+        let Some(py) = python() else { return };
+        let p = prefix("iox-decisions");
+        let names = ServiceNames::new(&p, "inst").unwrap();
+        let sent = decisions(40);
+        let mut peer = Peer::start(&py, &["decisions", "--transport", "iceoryx2", "--prefix", &p, "--n", &sent.len().to_string()]);
+        peer.expect("READY");
+        let mut sink = Sink::new(&names).unwrap();
+        assert_eq!(sink.decision_subscribers(), 1, "the Python gate is subscribed");
+        for d in &sent {
+            sink.send_decision(d).unwrap();
+        }
+        let lines = peer.until_end();
+        assert_decisions_received(&lines, &sent);
+        assert_eq!(peer.finish(), 0);
+        assert_eq!(sink.stats().decisions_discarded, 0);
+    }
+
+    #[test]
+    fn python_mirror_with_v0_type_name_is_refused_when_it_connects() {
+        let Some(py) = python() else { return };
+        let p = prefix("iox-v0-client");
+        let names = ServiceNames::new(&p, "inst").unwrap();
+        let _src = Source::new(&names, WaitMode::BusyPoll).unwrap();
+        let mut peer =
+            Peer::start(&py, &["publish", "--transport", "iceoryx2", "--prefix", &p, "--type-name-version", "0"]);
+        let line = peer.expect("REFUSED");
+        assert!(line.starts_with("REFUSED IncompatibleTypes:"), "{line}");
+        assert!(line.contains("guvsort.ContourEvent.v0") && line.contains(&names.events), "{line}");
+        assert_eq!(peer.finish(), 3);
+    }
+
+    #[test]
+    fn rust_source_is_refused_by_a_v0_service_python_created() {
+        let Some(py) = python() else { return };
+        let p = prefix("iox-v0-service");
+        let names = ServiceNames::new(&p, "inst").unwrap();
+        let mut peer = Peer::start(&py, &["hold", "--prefix", &p]);
+        peer.expect("READY");
+        let err = Source::new(&names, WaitMode::BusyPoll).err().expect("a v0 service must refuse the v1 source");
+        assert_eq!(
+            err,
+            TransportError::IncompatibleTypes { service: names.events.clone(), type_name: "guvsort.ContourEvent.v1" }
+        );
+        assert_eq!(peer.finish(), 0);
+    }
+
+    #[test]
+    fn version_0_is_refused_on_both_sides() {
+        let Some(py) = python() else { return };
+        // Python -> Rust: events with version 0 arrive (same type name) but do not validate.
+        let p = prefix("iox-version0-events");
+        let names = ServiceNames::new(&p, "inst").unwrap();
+        let mut src = Source::new(&names, WaitMode::BusyPoll).unwrap();
+        let peer = Peer::start(&py, &["publish", "--transport", "iceoryx2", "--prefix", &p, "--n", "3", "--version", "0"]);
+        let (_, es) = collect(&mut src, 3);
+        for e in &es {
+            assert_eq!(e.validate(), Err(WireError::Version { type_name: "guvsort.ContourEvent.v1", got: 0 }));
+        }
+        assert_eq!(peer.finish(), 0);
+
+        // Rust -> Python: a version-0 decision is refused with its reason, the valid one
+        // after it is delivered.
+        let p = prefix("iox-version0-decisions");
+        let names = ServiceNames::new(&p, "inst").unwrap();
+        let mut peer = Peer::start(&py, &["decisions", "--transport", "iceoryx2", "--prefix", &p, "--n", "2"]);
+        peer.expect("READY");
+        let mut sink = Sink::new(&names).unwrap();
+        let good = decisions(1)[0];
+        let mut bad = good;
+        bad.version = 0;
+        sink.send_decision(&bad).unwrap();
+        sink.send_decision(&good).unwrap();
+        let lines = peer.until_end();
+        assert!(
+            lines.iter().any(|l| l.starts_with("REFUSED guvsort.SortDecision.v1: protocol version 0")),
+            "{lines:?}"
+        );
+        assert_eq!(lines.iter().filter(|l| l.starts_with("DECISION ")).count(), 1);
+        assert_eq!(lines.last().unwrap(), "END 1 1");
+        assert_eq!(peer.finish(), 0);
+    }
+}
