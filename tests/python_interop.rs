@@ -344,3 +344,103 @@ mod iceoryx2 {
         assert_eq!(peer.finish(), 0);
     }
 }
+
+// ---------------------------------------------------------------------------------------
+// zenoh (the sorter side listens on loopback, the Python client connects)
+// ---------------------------------------------------------------------------------------
+
+mod zenoh {
+    use super::*;
+    use guvsort::transport::zenoh::{Session, SessionConfig, Sink, SinkOptions, Source, SourceOptions};
+
+    const N: u64 = 60;
+
+    fn free_port() -> u16 {
+        std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
+    }
+
+    /// A listening Rust session under a unique prefix, and its endpoint.
+    fn listening(test: &str) -> (String, Session, String) {
+        let p = prefix(test);
+        let names = ServiceNames::new(&p, "inst").unwrap();
+        let ep = format!("tcp/127.0.0.1:{}", free_port());
+        let s = Session::open(&names, &SessionConfig { listen: vec![ep.clone()], connect: vec![] }).unwrap();
+        (p, s, ep)
+    }
+
+    #[test]
+    fn python_events_reach_the_rust_source_byte_identical() {
+        let Some(py) = python() else { return };
+        let (p, session, ep) = listening("zenoh-events");
+        let mut src = Source::new(&session, SourceOptions::default()).unwrap();
+        let mut peer = Peer::start(
+            &py,
+            &["publish", "--transport", "zenoh", "--prefix", &p, "--endpoint", &ep, "--n", &N.to_string()],
+        );
+        let (ms, es) = collect(&mut src, N as usize);
+        assert_eq!(peer.expect("SENT"), format!("SENT {N}"));
+        assert_events_identical(&ms, &es, N);
+        let st = src.stats();
+        assert_eq!((st.sequence_gaps, st.malformed, st.queue_full), (0, 0, 0));
+        assert_eq!(peer.finish(), 0);
+    }
+
+    #[test]
+    fn rust_decisions_reach_the_python_gate_decoded() {
+        let Some(py) = python() else { return };
+        let (p, session, ep) = listening("zenoh-decisions");
+        let sent = decisions(40);
+        let mut sink = Sink::new(&session, SinkOptions { block_when_congested: true }).unwrap();
+        let mut peer = Peer::start(
+            &py,
+            &["decisions", "--transport", "zenoh", "--prefix", &p, "--endpoint", &ep, "--n", &sent.len().to_string()],
+        );
+        peer.expect("READY");
+        sink.wait_for_decision_subscribers(TIMEOUT).unwrap();
+        for d in &sent {
+            sink.send_decision(d).unwrap();
+        }
+        let lines = peer.until_end();
+        assert_decisions_received(&lines, &sent);
+        assert_eq!(peer.finish(), 0);
+    }
+
+    #[test]
+    fn version_0_is_refused_on_both_sides() {
+        let Some(py) = python() else { return };
+        // Python -> Rust: the bytes arrive, the version check refuses them.
+        let (p, session, ep) = listening("zenoh-version0-events");
+        let mut src = Source::new(&session, SourceOptions::default()).unwrap();
+        let peer = Peer::start(
+            &py,
+            &["publish", "--transport", "zenoh", "--prefix", &p, "--endpoint", &ep, "--n", "3", "--version", "0"],
+        );
+        let (_, es) = collect(&mut src, 3);
+        for e in &es {
+            assert_eq!(e.validate(), Err(WireError::Version { type_name: "guvsort.ContourEvent.v1", got: 0 }));
+            assert!(matches!(ContourEvent::from_bytes(e.as_bytes()), Err(WireError::Version { got: 0, .. })));
+        }
+        assert_eq!(peer.finish(), 0);
+
+        // Rust -> Python: refused with its reason; the valid decision after it arrives.
+        let (p, session, ep) = listening("zenoh-version0-decisions");
+        let mut sink = Sink::new(&session, SinkOptions { block_when_congested: true }).unwrap();
+        let mut peer =
+            Peer::start(&py, &["decisions", "--transport", "zenoh", "--prefix", &p, "--endpoint", &ep, "--n", "2"]);
+        peer.expect("READY");
+        sink.wait_for_decision_subscribers(TIMEOUT).unwrap();
+        let good = decisions(1)[0];
+        let mut bad = good;
+        bad.version = 0;
+        sink.send_decision(&bad).unwrap();
+        sink.send_decision(&good).unwrap();
+        let lines = peer.until_end();
+        assert!(
+            lines.iter().any(|l| l.starts_with("REFUSED guvsort.SortDecision.v1: protocol version 0")),
+            "{lines:?}"
+        );
+        assert_eq!(lines.iter().filter(|l| l.starts_with("DECISION ")).count(), 1);
+        assert_eq!(lines.last().unwrap(), "END 1 1");
+        assert_eq!(peer.finish(), 0);
+    }
+}
