@@ -56,10 +56,25 @@ struct Peer {
 }
 
 impl Peer {
+    /// `interop_peer.py` with `args`.
     fn start(python: &OsString, args: &[&str]) -> Peer {
         let client = Path::new(env!("CARGO_MANIFEST_DIR")).join("clients/python");
+        let script = client.join("tests/interop_peer.py");
+        let mut all = vec![script.to_str().unwrap()];
+        all.extend_from_slice(args);
+        Self::spawn(python, &all)
+    }
+
+    /// `python -m <module> args` (the client's command-line tools).
+    fn module(python: &OsString, module: &str, args: &[&str]) -> Peer {
+        let mut all = vec!["-m", module];
+        all.extend_from_slice(args);
+        Self::spawn(python, &all)
+    }
+
+    fn spawn(python: &OsString, args: &[&str]) -> Peer {
+        let client = Path::new(env!("CARGO_MANIFEST_DIR")).join("clients/python");
         let mut child = Command::new(python)
-            .arg(client.join("tests/interop_peer.py"))
             .args(args)
             .env("PYTHONPATH", &client)
             .env("PYTHONDONTWRITEBYTECODE", "1")
@@ -360,6 +375,10 @@ mod zenoh {
     }
 
     /// A listening Rust session under a unique prefix, and its endpoint.
+    pub(super) fn listening_session(test: &str) -> (String, Session, String) {
+        listening(test)
+    }
+
     fn listening(test: &str) -> (String, Session, String) {
         let p = prefix(test);
         let names = ServiceNames::new(&p, "inst").unwrap();
@@ -441,6 +460,215 @@ mod zenoh {
         );
         assert_eq!(lines.iter().filter(|l| l.starts_with("DECISION ")).count(), 1);
         assert_eq!(lines.last().unwrap(), "END 1 1");
+        assert_eq!(peer.finish(), 0);
+    }
+}
+
+// ---------------------------------------------------------------------------------------
+// The command-line tools: replay (a real .rtdc file) and the example gate
+// ---------------------------------------------------------------------------------------
+
+/// The real file with stored contours (8 events), beside the repository.
+const REPLAY_FILE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/data/rtdc/mask_contour_reference.rtdc");
+
+/// The answer the sorter stand-in gives: even events sorted, odd ones not.
+fn answer(e: &ContourEvent) -> SortDecision {
+    let mut d = if e.event_index % 2 == 0 {
+        SortDecision::new(e, Verdict::Sort, ReasonCode::SORT)
+    } else {
+        SortDecision::new(e, Verdict::NoSort, ReasonCode::NOT_TARGET)
+    };
+    d.class = (e.event_index % 2) as i8;
+    d.set_ln_k(Some(-2.0 - e.event_index as f64 / 10.0));
+    d
+}
+
+/// A stand-in for `guvsort serve` (which does not exist yet) over the real transport:
+/// receives until `n` events arrived, answering each at once with [`answer`].
+fn serve_stand_in(
+    src: &mut dyn EventSource,
+    sink: &mut dyn DecisionSink,
+    n: usize,
+) -> (Vec<MeasurementInfo>, Vec<ContourEvent>) {
+    let (mut ms, mut es) = (Vec::new(), Vec::new());
+    let deadline = Instant::now() + TIMEOUT;
+    while es.len() < n {
+        assert!(Instant::now() < deadline, "only {} of {n} events arrived from the replay", es.len());
+        let before = es.len();
+        src.wait(Duration::from_millis(200), &mut |m| match m {
+            Incoming::Measurement(m) => ms.push(m),
+            Incoming::Event(e) => es.push(*e),
+        })
+        .unwrap();
+        for e in &es[before..] {
+            sink.send_decision(&answer(e)).unwrap();
+        }
+    }
+    (ms, es)
+}
+
+/// What the replay must have sent for the file: the file's own numbers and contours
+/// (read independently with `guvsort::io`), indices from 0, increasing timestamps.
+fn assert_replay_stream(ms: &[MeasurementInfo], es: &[ContourEvent]) {
+    use guvsort::io::RtdcFile;
+    let mut f = RtdcFile::open(Path::new(REPLAY_FILE)).unwrap();
+    assert_eq!(ms.len(), 1, "one MeasurementInfo, before the events");
+    let m = &ms[0];
+    m.validate().unwrap();
+    let raw = f.meta().clone();
+    assert_eq!(m.measurement_id, 1);
+    assert_eq!(Some(m.pixel_size_um), raw.pixel_size_um);
+    assert_eq!(Some(m.flow_rate_ul_s), raw.flow_rate_ul_s);
+    assert_eq!(Some(m.channel_width_um), raw.channel_width_um);
+    assert_eq!(m.medium(), Some(MediumCode::CellCarrier), "setup:medium {:?}", raw.medium);
+    assert!(raw.temperature_c.is_none() && m.temperature_c.is_nan(), "no temperature in the file -> NaN");
+    assert!(m.viscosity_mpa_s.is_nan());
+    assert_eq!((m.roi_width, m.roi_height), (250, 80));
+    assert_eq!(m.instrument_id(), Some("inst"));
+
+    assert_eq!(es.len(), f.len());
+    let frames = f.feature("frame").unwrap().expect("events/frame");
+    let mut pts = Vec::new();
+    for (i, e) in es.iter().enumerate() {
+        e.validate().unwrap();
+        assert_eq!((e.measurement_id, e.event_index), (1, i as u64));
+        if i > 0 {
+            assert!(e.timestamp_ns > es[i - 1].timestamp_ns, "timestamps strictly increase");
+        }
+        assert_eq!(e.frame as f64, frames[i], "frame of event {i}");
+        f.contour(i, &mut pts).unwrap();
+        let want: Vec<(u16, u16)> = pts.iter().map(|p| (p.x as u16, p.y as u16)).collect();
+        let got: Vec<(u16, u16)> = e.points().iter().map(|p| (p.x, p.y)).collect();
+        assert_eq!(got, want, "contour of event {i}");
+    }
+}
+
+fn assert_replay_summary(line: &str, n: usize) {
+    let s: serde_json::Value = serde_json::from_str(line).unwrap_or_else(|e| panic!("{e}: {line}"));
+    assert_eq!(s["events_sent"], n);
+    assert_eq!(s["decisions"], n, "{s}");
+    assert_eq!(s["n_missing"], 0);
+    assert_eq!(s["duplicates"], 0);
+    assert_eq!(s["refused_decisions"].as_array().unwrap().len(), 0);
+    let sorted: Vec<u64> = (0..n as u64).filter(|i| i % 2 == 0).collect();
+    assert_eq!(s["sorted_event_indices"], serde_json::json!(sorted));
+    assert_eq!(s["verdicts"]["Sort"], sorted.len());
+    assert_eq!(s["verdicts"]["NoSort"], n - sorted.len());
+    assert_eq!(s["reasons"]["NOT_TARGET"], n - sorted.len());
+}
+
+mod tools {
+    use super::*;
+    use guvsort::transport::{iceoryx2 as iox, zenoh as zen};
+
+    fn file_present() -> bool {
+        let ok = Path::new(REPLAY_FILE).exists();
+        if !ok {
+            println!("SKIPPED: {REPLAY_FILE} not present");
+        }
+        ok
+    }
+
+    #[test]
+    fn replay_over_iceoryx2_publishes_the_file_and_collects_every_decision() {
+        let Some(py) = python() else { return };
+        if !file_present() {
+            return;
+        }
+        let p = prefix("replay-iox");
+        let names = ServiceNames::new(&p, "inst").unwrap();
+        let mut src = iox::Source::new(&names, iox::WaitMode::EventDriven).unwrap();
+        let mut sink = iox::Sink::new(&names).unwrap();
+        let mut peer = Peer::module(
+            &py,
+            "guvsort_client.replay",
+            &[REPLAY_FILE, "--to", "iceoryx2", "--prefix", &p, "--instrument", "inst", "--rate", "0", "--json"],
+        );
+        let (ms, es) = serve_stand_in(&mut src, &mut sink, 8);
+        assert_replay_stream(&ms, &es);
+        assert_replay_summary(&peer.expect("{"), 8);
+        assert_eq!(peer.finish(), 0);
+    }
+
+    #[test]
+    fn replay_over_zenoh_publishes_the_file_and_collects_every_decision() {
+        let Some(py) = python() else { return };
+        if !file_present() {
+            return;
+        }
+        let (p, session, ep) = zenoh::listening_session("replay-zenoh");
+        let mut src = zen::Source::new(&session, zen::SourceOptions::default()).unwrap();
+        let mut sink = zen::Sink::new(&session, zen::SinkOptions { block_when_congested: true }).unwrap();
+        let mut peer = Peer::module(
+            &py,
+            "guvsort_client.replay",
+            &[REPLAY_FILE, "--to", "zenoh", "--connect", &ep, "--prefix", &p, "--instrument", "inst", "--json"],
+        );
+        sink.wait_for_decision_subscribers(TIMEOUT).unwrap();
+        let (ms, es) = serve_stand_in(&mut src, &mut sink, 8);
+        assert_replay_stream(&ms, &es);
+        assert_replay_summary(&peer.expect("{"), 8);
+        assert_eq!(peer.finish(), 0);
+    }
+
+    fn check_gate_output(peer: &mut Peer, sent: &[SortDecision]) {
+        let sorts: Vec<&SortDecision> = sent.iter().filter(|d| d.verdict == Verdict::Sort.code()).collect();
+        for d in &sorts {
+            let l = peer.expect("SORT ");
+            assert!(
+                l.starts_with(&format!("SORT measurement={} event={} class=", d.measurement_id, d.event_index)),
+                "{l}"
+            );
+            assert!(l.contains(&format!("ln_k={:.2}", d.ln_k().unwrap())), "{l}");
+        }
+        let s: serde_json::Value = serde_json::from_str(&peer.expect("{")).unwrap();
+        assert_eq!(s["decisions"], sent.len());
+        assert_eq!(s["sorted"].as_array().unwrap().len(), sorts.len());
+        assert_eq!(s["index_gaps"], 0);
+        assert_eq!(s["n_refused"], 0);
+        assert_eq!(peer.seen.iter().filter(|l| l.starts_with("SORT")).count(), 0, "no SORT line for other verdicts");
+    }
+
+    #[test]
+    fn gate_over_iceoryx2_triggers_once_per_sort_decision() {
+        let Some(py) = python() else { return };
+        let p = prefix("gate-iox");
+        let names = ServiceNames::new(&p, "inst").unwrap();
+        let mut sink = iox::Sink::new(&names).unwrap();
+        let sent: Vec<SortDecision> = (0..20).map(|i| answer(&expected_event(i))).collect();
+        let mut peer = Peer::module(
+            &py,
+            "guvsort_client.gate",
+            &["--from", "iceoryx2", "--prefix", &p, "--instrument", "inst", "--count", "20", "--json"],
+        );
+        let deadline = Instant::now() + TIMEOUT;
+        while sink.decision_subscribers() == 0 {
+            assert!(Instant::now() < deadline, "the gate did not subscribe");
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        for d in &sent {
+            sink.send_decision(d).unwrap();
+        }
+        check_gate_output(&mut peer, &sent);
+        assert_eq!(peer.finish(), 0);
+    }
+
+    #[test]
+    fn gate_over_zenoh_triggers_once_per_sort_decision() {
+        let Some(py) = python() else { return };
+        let (p, session, ep) = zenoh::listening_session("gate-zenoh");
+        let mut sink = zen::Sink::new(&session, zen::SinkOptions { block_when_congested: true }).unwrap();
+        let sent: Vec<SortDecision> = (0..20).map(|i| answer(&expected_event(i))).collect();
+        let mut peer = Peer::module(
+            &py,
+            "guvsort_client.gate",
+            &["--from", "zenoh", "--connect", &ep, "--prefix", &p, "--instrument", "inst", "--count", "20", "--json"],
+        );
+        sink.wait_for_decision_subscribers(TIMEOUT).unwrap();
+        for d in &sent {
+            sink.send_decision(d).unwrap();
+        }
+        check_gate_output(&mut peer, &sent);
         assert_eq!(peer.finish(), 0);
     }
 }
