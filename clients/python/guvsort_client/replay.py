@@ -94,8 +94,8 @@ def read_measurement(path: str, measurement_id: int, instrument: str):
         )
         if "events" not in f or "contour" not in f["events"]:
             raise BadInput(
-                f"{path}: no events/contour (a mask-only file); trace it first, e.g. with "
-                "guvsort's own replay, which traces masks"
+                f"{path}: no events/contour (masks only); this replay needs stored contours "
+                "(guvsort itself traces masks when it reads a file)"
             )
         group = f["events/contour"]
         n = len(group)
