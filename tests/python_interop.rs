@@ -672,3 +672,46 @@ mod tools {
         assert_eq!(peer.finish(), 0);
     }
 }
+
+/// The ten-line example in `clients/python/README.md` runs as written against the Rust
+/// iceoryx2 transport (with a sorter stand-in), so the README cannot rot.
+#[test]
+fn readme_example_runs_against_the_rust_transport() {
+    let Some(py) = python() else { return };
+    let readme = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("clients/python/README.md")).unwrap();
+    let after = &readme[readme.find("## Hooking up").expect("README section")..];
+    let start = after.find("```python\n").unwrap() + "```python\n".len();
+    let snippet = &after[start..start + after[start..].find("```").unwrap()];
+    // A unique instrument instead of the README's, so that parallel runs do not meet.
+    let instrument = format!("readme-{}", std::process::id());
+    let snippet = snippet.replace("\"acc-7\"", &format!("{instrument:?}"));
+    let n = 12u64;
+    let program = format!(
+        "import numpy as np, time\n\
+         def camera_events():\n    for i in range({n}):\n        yield np.array([[10 + i, 20], [11 + i, 21], [12 + i, 20]]), 1000 + i, i\n\
+         fired = []\nfire_gate = fired.append\n\
+         {snippet}\
+         deadline = time.monotonic() + 30\n\
+         while len(fired) < {sorted} and time.monotonic() < deadline:\n    \
+             fired += [d.event_index for d in gate.wait(0.1) if d.verdict == wire.Verdict.Sort]\n\
+         print('FIRED', fired, flush=True)\n\
+         import sys; sys.stdin.readline()\n",
+        sorted = n.div_ceil(2)
+    );
+    let dir = tempfile::tempdir().unwrap();
+    let script = dir.path().join("readme_example.py");
+    std::fs::write(&script, program).unwrap();
+
+    use guvsort::transport::iceoryx2::{Sink, Source, WaitMode};
+    let names = ServiceNames::new(guvsort::transport::DEFAULT_PREFIX, &instrument).unwrap();
+    let mut src = Source::new(&names, WaitMode::EventDriven).unwrap();
+    let mut sink = Sink::new(&names).unwrap();
+    let mut peer = Peer::spawn(&py, &[script.to_str().unwrap()]);
+    let (ms, es) = serve_stand_in(&mut src, &mut sink, n as usize);
+    assert_eq!(ms.len(), 1);
+    assert_eq!(ms[0].medium(), Some(MediumCode::CellCarrierB));
+    assert_eq!(es.iter().map(|e| e.event_index).collect::<Vec<_>>(), (0..n).collect::<Vec<_>>());
+    let want: Vec<String> = (0..n).filter(|i| i % 2 == 0).map(|i| i.to_string()).collect();
+    assert_eq!(peer.expect("FIRED"), format!("FIRED [{}]", want.join(", ")));
+    assert_eq!(peer.finish(), 0);
+}
