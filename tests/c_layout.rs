@@ -56,7 +56,11 @@ fn enum_constant(enum_name: &str, variant: &str) -> String {
         "MediumCode" => "GUVSORT_MEDIUM_",
         other => panic!("enum {other} has no header mapping; add one to the header and here"),
     };
-    let v = if variant.chars().any(|c| c.is_ascii_lowercase()) { upper_snake(variant) } else { variant.to_owned() };
+    let v = if variant.chars().any(|c| c.is_ascii_lowercase()) {
+        upper_snake(variant)
+    } else {
+        variant.to_owned()
+    };
     format!("{prefix}{v}")
 }
 
@@ -97,7 +101,10 @@ int main(void) {
         for f in &t.fields {
             let cf = c_field(f.name);
             let (elem_expr, count_expr) = if f.ty.starts_with('[') {
-                (format!("((({ct}*)0)->{cf}[0])"), format!("(sizeof((({ct}*)0)->{cf}) / sizeof((({ct}*)0)->{cf}[0]))"))
+                (
+                    format!("((({ct}*)0)->{cf}[0])"),
+                    format!("(sizeof((({ct}*)0)->{cf}) / sizeof((({ct}*)0)->{cf}[0]))"),
+                )
             } else {
                 (format!("((({ct}*)0)->{cf})"), "(size_t)1".to_owned())
             };
@@ -122,12 +129,21 @@ int main(void) {
     for (enum_name, codes) in j["enums"].as_object().unwrap() {
         for (variant, _) in codes.as_object().unwrap() {
             let c = enum_constant(enum_name, variant);
-            let _ = writeln!(p, "  printf(\"E {enum_name} {variant} %lld\\n\", (long long)({c}));");
+            let _ = writeln!(
+                p,
+                "  printf(\"E {enum_name} {variant} %lld\\n\", (long long)({c}));"
+            );
         }
     }
-    for (group, prefix) in [("decision_flags", "GUVSORT_DECISION_"), ("class_flags", "GUVSORT_CLASS_")] {
+    for (group, prefix) in [
+        ("decision_flags", "GUVSORT_DECISION_"),
+        ("class_flags", "GUVSORT_CLASS_"),
+    ] {
         for (bit, _) in j["flags"][group].as_object().unwrap() {
-            let _ = writeln!(p, "  printf(\"B {group} {bit} %lld\\n\", (long long)({prefix}{bit}));");
+            let _ = writeln!(
+                p,
+                "  printf(\"B {group} {bit} %lld\\n\", (long long)({prefix}{bit}));"
+            );
         }
     }
     p.push_str("  return 0;\n}\n");
@@ -135,7 +151,9 @@ int main(void) {
 }
 
 fn run_ok(cmd: &mut Command) -> String {
-    let out = cmd.output().unwrap_or_else(|e| panic!("cannot run {cmd:?}: {e}"));
+    let out = cmd
+        .output()
+        .unwrap_or_else(|e| panic!("cannot run {cmd:?}: {e}"));
     assert!(
         out.status.success(),
         "{cmd:?} failed ({}):\n{}\n{}",
@@ -173,7 +191,11 @@ fn c_compiler_sees_the_rust_layout() {
             "T" => {
                 let t = layouts().into_iter().find(|t| t.name == w[1]).unwrap();
                 assert_eq!(
-                    (w[2].parse::<usize>().unwrap(), w[3].parse::<usize>().unwrap(), w[4]),
+                    (
+                        w[2].parse::<usize>().unwrap(),
+                        w[3].parse::<usize>().unwrap(),
+                        w[4]
+                    ),
                     (t.size, t.align, t.type_name),
                     "C {} (size, align, type name)",
                     t.name
@@ -185,7 +207,12 @@ fn c_compiler_sees_the_rust_layout() {
                 let f = t.fields.iter().find(|f| f.name == w[2]).unwrap();
                 let (elem, count) = element(f.ty);
                 assert_eq!(
-                    (w[3].parse::<usize>().unwrap(), w[4].parse::<usize>().unwrap(), w[5], w[6].parse::<usize>().unwrap()),
+                    (
+                        w[3].parse::<usize>().unwrap(),
+                        w[4].parse::<usize>().unwrap(),
+                        w[5],
+                        w[6].parse::<usize>().unwrap()
+                    ),
                     (f.offset, f.size, elem, count),
                     "C {}.{} (offset, size, element type, count)",
                     t.name,
@@ -194,15 +221,32 @@ fn c_compiler_sees_the_rust_layout() {
                 checked_fields += 1;
             }
             "C" => {
-                assert_eq!(j[w[1]].as_i64().unwrap(), w[2].parse::<i64>().unwrap(), "constant {}", w[1]);
+                assert_eq!(
+                    j[w[1]].as_i64().unwrap(),
+                    w[2].parse::<i64>().unwrap(),
+                    "constant {}",
+                    w[1]
+                );
                 checked_consts += 1;
             }
             "E" => {
-                assert_eq!(j["enums"][w[1]][w[2]].as_i64().unwrap(), w[3].parse::<i64>().unwrap(), "{}::{}", w[1], w[2]);
+                assert_eq!(
+                    j["enums"][w[1]][w[2]].as_i64().unwrap(),
+                    w[3].parse::<i64>().unwrap(),
+                    "{}::{}",
+                    w[1],
+                    w[2]
+                );
                 checked_consts += 1;
             }
             "B" => {
-                assert_eq!(j["flags"][w[1]][w[2]].as_i64().unwrap(), w[3].parse::<i64>().unwrap(), "{}::{}", w[1], w[2]);
+                assert_eq!(
+                    j["flags"][w[1]][w[2]].as_i64().unwrap(),
+                    w[3].parse::<i64>().unwrap(),
+                    "{}::{}",
+                    w[1],
+                    w[2]
+                );
                 checked_consts += 1;
             }
             other => panic!("unexpected line {other:?}"),
@@ -210,8 +254,14 @@ fn c_compiler_sees_the_rust_layout() {
     }
     let ls = layouts();
     assert_eq!(types_seen, ls.iter().map(|t| t.name).collect::<Vec<_>>());
-    assert_eq!(checked_fields, ls.iter().map(|t| t.fields.len()).sum::<usize>());
-    assert!(checked_consts > 30, "only {checked_consts} constants compared");
+    assert_eq!(
+        checked_fields,
+        ls.iter().map(|t| t.fields.len()).sum::<usize>()
+    );
+    assert!(
+        checked_consts > 30,
+        "only {checked_consts} constants compared"
+    );
 }
 
 #[test]
@@ -228,17 +278,35 @@ fn header_enum_counts_match() {
     )
     .unwrap();
     let cc = std::env::var("CC").unwrap_or_else(|_| "cc".to_owned());
-    run_ok(Command::new(&cc).args(["-std=c11", "-I"]).arg(header_dir()).arg(&src).arg("-o").arg(&exe));
+    run_ok(
+        Command::new(&cc)
+            .args(["-std=c11", "-I"])
+            .arg(header_dir())
+            .arg(&src)
+            .arg("-o")
+            .arg(&exe),
+    );
     let out = run_ok(&mut Command::new(&exe));
     let got: Vec<usize> = out.split_whitespace().map(|s| s.parse().unwrap()).collect();
     use guvsort_proto::{DropReason, MediumCode, ReasonCode, Verdict};
-    assert_eq!(got, vec![ReasonCode::COUNT, DropReason::COUNT, Verdict::COUNT, MediumCode::COUNT]);
+    assert_eq!(
+        got,
+        vec![
+            ReasonCode::COUNT,
+            DropReason::COUNT,
+            Verdict::COUNT,
+            MediumCode::COUNT
+        ]
+    );
 }
 
 #[test]
 fn header_compiles_as_cpp() {
     let cxx = std::env::var("CXX").ok().or_else(|| {
-        ["c++", "g++", "clang++"].into_iter().find(|c| Command::new(c).arg("--version").output().is_ok()).map(str::to_owned)
+        ["c++", "g++", "clang++"]
+            .into_iter()
+            .find(|c| Command::new(c).arg("--version").output().is_ok())
+            .map(str::to_owned)
     });
     let Some(cxx) = cxx else {
         println!("SKIPPED: no C++ compiler (c++, g++, clang++) found and CXX not set");
@@ -269,7 +337,14 @@ int main() {
     .unwrap();
     run_ok(
         Command::new(&cxx)
-            .args(["-std=c++11", "-Wall", "-Wextra", "-Werror", "-pedantic", "-I"])
+            .args([
+                "-std=c++11",
+                "-Wall",
+                "-Wextra",
+                "-Werror",
+                "-pedantic",
+                "-I",
+            ])
             .arg(header_dir())
             .arg(&src)
             .arg("-o")

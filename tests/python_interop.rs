@@ -30,7 +30,8 @@ use std::time::{Duration, Instant};
 
 use guvsort::transport::{DecisionSink, EventSource, Incoming, ServiceNames};
 use guvsort_proto::{
-    decision_flags, ContourEvent, MeasurementInfo, MediumCode, ReasonCode, SortDecision, Verdict, Wire, WireError,
+    decision_flags, ContourEvent, MeasurementInfo, MediumCode, ReasonCode, SortDecision, Verdict,
+    Wire, WireError,
 };
 
 const TIMEOUT: Duration = Duration::from_secs(30);
@@ -94,7 +95,12 @@ impl Peer {
             }
         });
         let stdin = child.stdin.take();
-        Peer { child, stdin, lines, seen: Vec::new() }
+        Peer {
+            child,
+            stdin,
+            lines,
+            seen: Vec::new(),
+        }
     }
 
     /// The next line starting with `prefix` (other lines are kept in `seen`).
@@ -105,9 +111,16 @@ impl Peer {
             match self.lines.recv_timeout(left) {
                 Ok(l) if l.starts_with(prefix) => return l,
                 Ok(l) => self.seen.push(l),
-                Err(RecvTimeoutError::Timeout) => panic!("no {prefix:?} line from Python within {TIMEOUT:?}; saw {:?}", self.seen),
+                Err(RecvTimeoutError::Timeout) => panic!(
+                    "no {prefix:?} line from Python within {TIMEOUT:?}; saw {:?}",
+                    self.seen
+                ),
                 Err(RecvTimeoutError::Disconnected) => {
-                    panic!("Python exited before printing {prefix:?} ({:?}); saw {:?}", self.child.wait(), self.seen)
+                    panic!(
+                        "Python exited before printing {prefix:?} ({:?}); saw {:?}",
+                        self.child.wait(),
+                        self.seen
+                    )
                 }
             }
         }
@@ -169,8 +182,14 @@ fn expected_measurement() -> MeasurementInfo {
 fn expected_event(i: u64) -> ContourEvent {
     let mut e = ContourEvent::new(5, i, 1000 + i, 10 * i);
     let n = 20 + (i as usize * 37) % 500;
-    let pts: Vec<(u16, u16)> =
-        (0..n).map(|k| ((k as u16).wrapping_mul(3) ^ i as u16, (k as u16).wrapping_add(i as u16))).collect();
+    let pts: Vec<(u16, u16)> = (0..n)
+        .map(|k| {
+            (
+                (k as u16).wrapping_mul(3) ^ i as u16,
+                (k as u16).wrapping_add(i as u16),
+            )
+        })
+        .collect();
     e.set_points(&pts).unwrap();
     e
 }
@@ -180,7 +199,11 @@ fn collect(src: &mut dyn EventSource, n: usize) -> (Vec<MeasurementInfo>, Vec<Co
     let (mut ms, mut es) = (Vec::new(), Vec::new());
     let deadline = Instant::now() + TIMEOUT;
     while es.len() < n {
-        assert!(Instant::now() < deadline, "only {} of {n} events arrived from Python", es.len());
+        assert!(
+            Instant::now() < deadline,
+            "only {} of {n} events arrived from Python",
+            es.len()
+        );
         src.wait(Duration::from_millis(200), &mut |m| match m {
             Incoming::Measurement(m) => ms.push(m),
             Incoming::Event(e) => es.push(*e),
@@ -192,10 +215,18 @@ fn collect(src: &mut dyn EventSource, n: usize) -> (Vec<MeasurementInfo>, Vec<Co
 
 fn assert_events_identical(ms: &[MeasurementInfo], es: &[ContourEvent], n: u64) {
     assert_eq!(ms.len(), 1, "one MeasurementInfo");
-    assert_eq!(ms[0].as_bytes(), expected_measurement().as_bytes(), "MeasurementInfo bytes");
+    assert_eq!(
+        ms[0].as_bytes(),
+        expected_measurement().as_bytes(),
+        "MeasurementInfo bytes"
+    );
     assert_eq!(es.len() as u64, n);
     for (i, e) in es.iter().enumerate() {
-        assert_eq!(e.as_bytes(), expected_event(i as u64).as_bytes(), "event {i} bytes");
+        assert_eq!(
+            e.as_bytes(),
+            expected_event(i as u64).as_bytes(),
+            "event {i} bytes"
+        );
         e.validate().unwrap();
     }
 }
@@ -229,20 +260,38 @@ fn hex(b: &[u8]) -> String {
 
 /// Checks the Python peer's `DECISION` lines against what was sent.
 fn assert_decisions_received(lines: &[String], sent: &[SortDecision]) {
-    let got: Vec<&String> = lines.iter().filter(|l| l.starts_with("DECISION ")).collect();
-    assert_eq!(got.len(), sent.len(), "decisions received by Python: {lines:?}");
+    let got: Vec<&String> = lines
+        .iter()
+        .filter(|l| l.starts_with("DECISION "))
+        .collect();
+    assert_eq!(
+        got.len(),
+        sent.len(),
+        "decisions received by Python: {lines:?}"
+    );
     for (l, d) in got.iter().zip(sent) {
         let mut parts = l.splitn(3, ' ');
         parts.next();
-        assert_eq!(parts.next().unwrap(), hex(d.as_bytes()), "decision {} bytes", d.event_index);
+        assert_eq!(
+            parts.next().unwrap(),
+            hex(d.as_bytes()),
+            "decision {} bytes",
+            d.event_index
+        );
         let j: serde_json::Value = serde_json::from_str(parts.next().unwrap()).unwrap();
         assert_eq!(j["event_index"], d.event_index);
         assert_eq!(j["measurement_id"], d.measurement_id);
         assert_eq!(j["verdict"], d.verdict().unwrap().name());
         assert_eq!(j["reason"], d.reason().unwrap().name());
         assert_eq!(j["ln_k"].as_f64(), d.ln_k());
-        assert_eq!(j["class"].as_i64(), (d.class >= 0).then_some(i64::from(d.class)));
-        assert_eq!(j["posterior"].as_f64().map(|p| p as f32), (d.flags & decision_flags::HAS_POSTERIOR != 0).then_some(d.posterior));
+        assert_eq!(
+            j["class"].as_i64(),
+            (d.class >= 0).then_some(i64::from(d.class))
+        );
+        assert_eq!(
+            j["posterior"].as_f64().map(|p| p as f32),
+            (d.flags & decision_flags::HAS_POSTERIOR != 0).then_some(d.posterior)
+        );
         assert_eq!(j["acq_timestamp_ns"], d.acq_timestamp_ns);
         assert_eq!(j["send_ns"], d.send_ns);
     }
@@ -267,7 +316,18 @@ mod iceoryx2 {
         let names = ServiceNames::new(&p, "inst").unwrap();
         // Event-driven: also shows that the Python publisher notifies.
         let mut src = Source::new(&names, WaitMode::EventDriven).unwrap();
-        let mut peer = Peer::start(&py, &["publish", "--transport", "iceoryx2", "--prefix", &p, "--n", &N.to_string()]);
+        let mut peer = Peer::start(
+            &py,
+            &[
+                "publish",
+                "--transport",
+                "iceoryx2",
+                "--prefix",
+                &p,
+                "--n",
+                &N.to_string(),
+            ],
+        );
         let (ms, es) = collect(&mut src, N as usize);
         assert_eq!(peer.expect("SENT"), format!("SENT {N}"));
         assert_events_identical(&ms, &es, N);
@@ -281,10 +341,25 @@ mod iceoryx2 {
         let p = prefix("iox-decisions");
         let names = ServiceNames::new(&p, "inst").unwrap();
         let sent = decisions(40);
-        let mut peer = Peer::start(&py, &["decisions", "--transport", "iceoryx2", "--prefix", &p, "--n", &sent.len().to_string()]);
+        let mut peer = Peer::start(
+            &py,
+            &[
+                "decisions",
+                "--transport",
+                "iceoryx2",
+                "--prefix",
+                &p,
+                "--n",
+                &sent.len().to_string(),
+            ],
+        );
         peer.expect("READY");
         let mut sink = Sink::new(&names).unwrap();
-        assert_eq!(sink.decision_subscribers(), 1, "the Python gate is subscribed");
+        assert_eq!(
+            sink.decision_subscribers(),
+            1,
+            "the Python gate is subscribed"
+        );
         for d in &sent {
             sink.send_decision(d).unwrap();
         }
@@ -300,11 +375,24 @@ mod iceoryx2 {
         let p = prefix("iox-v0-client");
         let names = ServiceNames::new(&p, "inst").unwrap();
         let _src = Source::new(&names, WaitMode::BusyPoll).unwrap();
-        let mut peer =
-            Peer::start(&py, &["publish", "--transport", "iceoryx2", "--prefix", &p, "--type-name-version", "0"]);
+        let mut peer = Peer::start(
+            &py,
+            &[
+                "publish",
+                "--transport",
+                "iceoryx2",
+                "--prefix",
+                &p,
+                "--type-name-version",
+                "0",
+            ],
+        );
         let line = peer.expect("REFUSED");
         assert!(line.starts_with("REFUSED IncompatibleTypes:"), "{line}");
-        assert!(line.contains("guvsort.ContourEvent.v0") && line.contains(&names.events), "{line}");
+        assert!(
+            line.contains("guvsort.ContourEvent.v0") && line.contains(&names.events),
+            "{line}"
+        );
         assert_eq!(peer.finish(), 3);
     }
 
@@ -315,10 +403,15 @@ mod iceoryx2 {
         let names = ServiceNames::new(&p, "inst").unwrap();
         let mut peer = Peer::start(&py, &["hold", "--prefix", &p]);
         peer.expect("READY");
-        let err = Source::new(&names, WaitMode::BusyPoll).err().expect("a v0 service must refuse the v1 source");
+        let err = Source::new(&names, WaitMode::BusyPoll)
+            .err()
+            .expect("a v0 service must refuse the v1 source");
         assert_eq!(
             err,
-            TransportError::IncompatibleTypes { service: names.events.clone(), type_name: "guvsort.ContourEvent.v1" }
+            TransportError::IncompatibleTypes {
+                service: names.events.clone(),
+                type_name: "guvsort.ContourEvent.v1"
+            }
         );
         assert_eq!(peer.finish(), 0);
     }
@@ -330,10 +423,29 @@ mod iceoryx2 {
         let p = prefix("iox-version0-events");
         let names = ServiceNames::new(&p, "inst").unwrap();
         let mut src = Source::new(&names, WaitMode::BusyPoll).unwrap();
-        let peer = Peer::start(&py, &["publish", "--transport", "iceoryx2", "--prefix", &p, "--n", "3", "--version", "0"]);
+        let peer = Peer::start(
+            &py,
+            &[
+                "publish",
+                "--transport",
+                "iceoryx2",
+                "--prefix",
+                &p,
+                "--n",
+                "3",
+                "--version",
+                "0",
+            ],
+        );
         let (_, es) = collect(&mut src, 3);
         for e in &es {
-            assert_eq!(e.validate(), Err(WireError::Version { type_name: "guvsort.ContourEvent.v1", got: 0 }));
+            assert_eq!(
+                e.validate(),
+                Err(WireError::Version {
+                    type_name: "guvsort.ContourEvent.v1",
+                    got: 0
+                })
+            );
         }
         assert_eq!(peer.finish(), 0);
 
@@ -341,7 +453,18 @@ mod iceoryx2 {
         // after it is delivered.
         let p = prefix("iox-version0-decisions");
         let names = ServiceNames::new(&p, "inst").unwrap();
-        let mut peer = Peer::start(&py, &["decisions", "--transport", "iceoryx2", "--prefix", &p, "--n", "2"]);
+        let mut peer = Peer::start(
+            &py,
+            &[
+                "decisions",
+                "--transport",
+                "iceoryx2",
+                "--prefix",
+                &p,
+                "--n",
+                "2",
+            ],
+        );
         peer.expect("READY");
         let mut sink = Sink::new(&names).unwrap();
         let good = decisions(1)[0];
@@ -351,10 +474,15 @@ mod iceoryx2 {
         sink.send_decision(&good).unwrap();
         let lines = peer.until_end();
         assert!(
-            lines.iter().any(|l| l.starts_with("REFUSED guvsort.SortDecision.v1: protocol version 0")),
+            lines
+                .iter()
+                .any(|l| l.starts_with("REFUSED guvsort.SortDecision.v1: protocol version 0")),
             "{lines:?}"
         );
-        assert_eq!(lines.iter().filter(|l| l.starts_with("DECISION ")).count(), 1);
+        assert_eq!(
+            lines.iter().filter(|l| l.starts_with("DECISION ")).count(),
+            1
+        );
         assert_eq!(lines.last().unwrap(), "END 1 1");
         assert_eq!(peer.finish(), 0);
     }
@@ -366,12 +494,18 @@ mod iceoryx2 {
 
 mod zenoh {
     use super::*;
-    use guvsort::transport::zenoh::{Session, SessionConfig, Sink, SinkOptions, Source, SourceOptions};
+    use guvsort::transport::zenoh::{
+        Session, SessionConfig, Sink, SinkOptions, Source, SourceOptions,
+    };
 
     const N: u64 = 60;
 
     fn free_port() -> u16 {
-        std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
+        std::net::TcpListener::bind("127.0.0.1:0")
+            .unwrap()
+            .local_addr()
+            .unwrap()
+            .port()
     }
 
     /// A listening Rust session under a unique prefix, and its endpoint.
@@ -383,7 +517,14 @@ mod zenoh {
         let p = prefix(test);
         let names = ServiceNames::new(&p, "inst").unwrap();
         let ep = format!("tcp/127.0.0.1:{}", free_port());
-        let s = Session::open(&names, &SessionConfig { listen: vec![ep.clone()], connect: vec![] }).unwrap();
+        let s = Session::open(
+            &names,
+            &SessionConfig {
+                listen: vec![ep.clone()],
+                connect: vec![],
+            },
+        )
+        .unwrap();
         (p, s, ep)
     }
 
@@ -394,7 +535,17 @@ mod zenoh {
         let mut src = Source::new(&session, SourceOptions::default()).unwrap();
         let mut peer = Peer::start(
             &py,
-            &["publish", "--transport", "zenoh", "--prefix", &p, "--endpoint", &ep, "--n", &N.to_string()],
+            &[
+                "publish",
+                "--transport",
+                "zenoh",
+                "--prefix",
+                &p,
+                "--endpoint",
+                &ep,
+                "--n",
+                &N.to_string(),
+            ],
         );
         let (ms, es) = collect(&mut src, N as usize);
         assert_eq!(peer.expect("SENT"), format!("SENT {N}"));
@@ -409,10 +560,26 @@ mod zenoh {
         let Some(py) = python() else { return };
         let (p, session, ep) = listening("zenoh-decisions");
         let sent = decisions(40);
-        let mut sink = Sink::new(&session, SinkOptions { block_when_congested: true }).unwrap();
+        let mut sink = Sink::new(
+            &session,
+            SinkOptions {
+                block_when_congested: true,
+            },
+        )
+        .unwrap();
         let mut peer = Peer::start(
             &py,
-            &["decisions", "--transport", "zenoh", "--prefix", &p, "--endpoint", &ep, "--n", &sent.len().to_string()],
+            &[
+                "decisions",
+                "--transport",
+                "zenoh",
+                "--prefix",
+                &p,
+                "--endpoint",
+                &ep,
+                "--n",
+                &sent.len().to_string(),
+            ],
         );
         peer.expect("READY");
         sink.wait_for_decision_subscribers(TIMEOUT).unwrap();
@@ -432,20 +599,59 @@ mod zenoh {
         let mut src = Source::new(&session, SourceOptions::default()).unwrap();
         let peer = Peer::start(
             &py,
-            &["publish", "--transport", "zenoh", "--prefix", &p, "--endpoint", &ep, "--n", "3", "--version", "0"],
+            &[
+                "publish",
+                "--transport",
+                "zenoh",
+                "--prefix",
+                &p,
+                "--endpoint",
+                &ep,
+                "--n",
+                "3",
+                "--version",
+                "0",
+            ],
         );
         let (_, es) = collect(&mut src, 3);
         for e in &es {
-            assert_eq!(e.validate(), Err(WireError::Version { type_name: "guvsort.ContourEvent.v1", got: 0 }));
-            assert!(matches!(ContourEvent::from_bytes(e.as_bytes()), Err(WireError::Version { got: 0, .. })));
+            assert_eq!(
+                e.validate(),
+                Err(WireError::Version {
+                    type_name: "guvsort.ContourEvent.v1",
+                    got: 0
+                })
+            );
+            assert!(matches!(
+                ContourEvent::from_bytes(e.as_bytes()),
+                Err(WireError::Version { got: 0, .. })
+            ));
         }
         assert_eq!(peer.finish(), 0);
 
         // Rust -> Python: refused with its reason; the valid decision after it arrives.
         let (p, session, ep) = listening("zenoh-version0-decisions");
-        let mut sink = Sink::new(&session, SinkOptions { block_when_congested: true }).unwrap();
-        let mut peer =
-            Peer::start(&py, &["decisions", "--transport", "zenoh", "--prefix", &p, "--endpoint", &ep, "--n", "2"]);
+        let mut sink = Sink::new(
+            &session,
+            SinkOptions {
+                block_when_congested: true,
+            },
+        )
+        .unwrap();
+        let mut peer = Peer::start(
+            &py,
+            &[
+                "decisions",
+                "--transport",
+                "zenoh",
+                "--prefix",
+                &p,
+                "--endpoint",
+                &ep,
+                "--n",
+                "2",
+            ],
+        );
         peer.expect("READY");
         sink.wait_for_decision_subscribers(TIMEOUT).unwrap();
         let good = decisions(1)[0];
@@ -455,10 +661,15 @@ mod zenoh {
         sink.send_decision(&good).unwrap();
         let lines = peer.until_end();
         assert!(
-            lines.iter().any(|l| l.starts_with("REFUSED guvsort.SortDecision.v1: protocol version 0")),
+            lines
+                .iter()
+                .any(|l| l.starts_with("REFUSED guvsort.SortDecision.v1: protocol version 0")),
             "{lines:?}"
         );
-        assert_eq!(lines.iter().filter(|l| l.starts_with("DECISION ")).count(), 1);
+        assert_eq!(
+            lines.iter().filter(|l| l.starts_with("DECISION ")).count(),
+            1
+        );
         assert_eq!(lines.last().unwrap(), "END 1 1");
         assert_eq!(peer.finish(), 0);
     }
@@ -469,11 +680,14 @@ mod zenoh {
 // ---------------------------------------------------------------------------------------
 
 /// The real file with stored contours (8 events), beside the repository.
-const REPLAY_FILE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/data/rtdc/mask_contour_reference.rtdc");
+const REPLAY_FILE: &str = concat!(
+    env!("CARGO_MANIFEST_DIR"),
+    "/../shared/data/rtdc/mask_contour_reference.rtdc"
+);
 
 /// The answer the sorter stand-in gives: even events sorted, odd ones not.
 fn answer(e: &ContourEvent) -> SortDecision {
-    let mut d = if e.event_index % 2 == 0 {
+    let mut d = if e.event_index.is_multiple_of(2) {
         SortDecision::new(e, Verdict::Sort, ReasonCode::SORT)
     } else {
         SortDecision::new(e, Verdict::NoSort, ReasonCode::NOT_TARGET)
@@ -493,7 +707,11 @@ fn serve_stand_in(
     let (mut ms, mut es) = (Vec::new(), Vec::new());
     let deadline = Instant::now() + TIMEOUT;
     while es.len() < n {
-        assert!(Instant::now() < deadline, "only {} of {n} events arrived from the replay", es.len());
+        assert!(
+            Instant::now() < deadline,
+            "only {} of {n} events arrived from the replay",
+            es.len()
+        );
         let before = es.len();
         src.wait(Duration::from_millis(200), &mut |m| match m {
             Incoming::Measurement(m) => ms.push(m),
@@ -520,8 +738,16 @@ fn assert_replay_stream(ms: &[MeasurementInfo], es: &[ContourEvent]) {
     assert_eq!(Some(m.pixel_size_um), raw.pixel_size_um);
     assert_eq!(Some(m.flow_rate_ul_s), raw.flow_rate_ul_s);
     assert_eq!(Some(m.channel_width_um), raw.channel_width_um);
-    assert_eq!(m.medium(), Some(MediumCode::CellCarrier), "setup:medium {:?}", raw.medium);
-    assert!(raw.temperature_c.is_none() && m.temperature_c.is_nan(), "no temperature in the file -> NaN");
+    assert_eq!(
+        m.medium(),
+        Some(MediumCode::CellCarrier),
+        "setup:medium {:?}",
+        raw.medium
+    );
+    assert!(
+        raw.temperature_c.is_none() && m.temperature_c.is_nan(),
+        "no temperature in the file -> NaN"
+    );
     assert!(m.viscosity_mpa_s.is_nan());
     assert_eq!((m.roi_width, m.roi_height), (250, 80));
     assert_eq!(m.instrument_id(), Some("inst"));
@@ -533,7 +759,10 @@ fn assert_replay_stream(ms: &[MeasurementInfo], es: &[ContourEvent]) {
         e.validate().unwrap();
         assert_eq!((e.measurement_id, e.event_index), (1, i as u64));
         if i > 0 {
-            assert!(e.timestamp_ns > es[i - 1].timestamp_ns, "timestamps strictly increase");
+            assert!(
+                e.timestamp_ns > es[i - 1].timestamp_ns,
+                "timestamps strictly increase"
+            );
         }
         assert_eq!(e.frame as f64, frames[i], "frame of event {i}");
         f.contour(i, &mut pts).unwrap();
@@ -582,7 +811,18 @@ mod tools {
         let mut peer = Peer::module(
             &py,
             "guvsort_client.replay",
-            &[REPLAY_FILE, "--to", "iceoryx2", "--prefix", &p, "--instrument", "inst", "--rate", "0", "--json"],
+            &[
+                REPLAY_FILE,
+                "--to",
+                "iceoryx2",
+                "--prefix",
+                &p,
+                "--instrument",
+                "inst",
+                "--rate",
+                "0",
+                "--json",
+            ],
         );
         let (ms, es) = serve_stand_in(&mut src, &mut sink, 8);
         assert_replay_stream(&ms, &es);
@@ -598,11 +838,28 @@ mod tools {
         }
         let (p, session, ep) = zenoh::listening_session("replay-zenoh");
         let mut src = zen::Source::new(&session, zen::SourceOptions::default()).unwrap();
-        let mut sink = zen::Sink::new(&session, zen::SinkOptions { block_when_congested: true }).unwrap();
+        let mut sink = zen::Sink::new(
+            &session,
+            zen::SinkOptions {
+                block_when_congested: true,
+            },
+        )
+        .unwrap();
         let mut peer = Peer::module(
             &py,
             "guvsort_client.replay",
-            &[REPLAY_FILE, "--to", "zenoh", "--connect", &ep, "--prefix", &p, "--instrument", "inst", "--json"],
+            &[
+                REPLAY_FILE,
+                "--to",
+                "zenoh",
+                "--connect",
+                &ep,
+                "--prefix",
+                &p,
+                "--instrument",
+                "inst",
+                "--json",
+            ],
         );
         sink.wait_for_decision_subscribers(TIMEOUT).unwrap();
         let (ms, es) = serve_stand_in(&mut src, &mut sink, 8);
@@ -612,11 +869,17 @@ mod tools {
     }
 
     fn check_gate_output(peer: &mut Peer, sent: &[SortDecision]) {
-        let sorts: Vec<&SortDecision> = sent.iter().filter(|d| d.verdict == Verdict::Sort.code()).collect();
+        let sorts: Vec<&SortDecision> = sent
+            .iter()
+            .filter(|d| d.verdict == Verdict::Sort.code())
+            .collect();
         for d in &sorts {
             let l = peer.expect("SORT ");
             assert!(
-                l.starts_with(&format!("SORT measurement={} event={} class=", d.measurement_id, d.event_index)),
+                l.starts_with(&format!(
+                    "SORT measurement={} event={} class=",
+                    d.measurement_id, d.event_index
+                )),
                 "{l}"
             );
             assert!(l.contains(&format!("ln_k={:.2}", d.ln_k().unwrap())), "{l}");
@@ -626,7 +889,11 @@ mod tools {
         assert_eq!(s["sorted"].as_array().unwrap().len(), sorts.len());
         assert_eq!(s["index_gaps"], 0);
         assert_eq!(s["n_refused"], 0);
-        assert_eq!(peer.seen.iter().filter(|l| l.starts_with("SORT")).count(), 0, "no SORT line for other verdicts");
+        assert_eq!(
+            peer.seen.iter().filter(|l| l.starts_with("SORT")).count(),
+            0,
+            "no SORT line for other verdicts"
+        );
     }
 
     #[test]
@@ -639,7 +906,17 @@ mod tools {
         let mut peer = Peer::module(
             &py,
             "guvsort_client.gate",
-            &["--from", "iceoryx2", "--prefix", &p, "--instrument", "inst", "--count", "20", "--json"],
+            &[
+                "--from",
+                "iceoryx2",
+                "--prefix",
+                &p,
+                "--instrument",
+                "inst",
+                "--count",
+                "20",
+                "--json",
+            ],
         );
         let deadline = Instant::now() + TIMEOUT;
         while sink.decision_subscribers() == 0 {
@@ -657,12 +934,30 @@ mod tools {
     fn gate_over_zenoh_triggers_once_per_sort_decision() {
         let Some(py) = python() else { return };
         let (p, session, ep) = zenoh::listening_session("gate-zenoh");
-        let mut sink = zen::Sink::new(&session, zen::SinkOptions { block_when_congested: true }).unwrap();
+        let mut sink = zen::Sink::new(
+            &session,
+            zen::SinkOptions {
+                block_when_congested: true,
+            },
+        )
+        .unwrap();
         let sent: Vec<SortDecision> = (0..20).map(|i| answer(&expected_event(i))).collect();
         let mut peer = Peer::module(
             &py,
             "guvsort_client.gate",
-            &["--from", "zenoh", "--connect", &ep, "--prefix", &p, "--instrument", "inst", "--count", "20", "--json"],
+            &[
+                "--from",
+                "zenoh",
+                "--connect",
+                &ep,
+                "--prefix",
+                &p,
+                "--instrument",
+                "inst",
+                "--count",
+                "20",
+                "--json",
+            ],
         );
         sink.wait_for_decision_subscribers(TIMEOUT).unwrap();
         for d in &sent {
@@ -678,7 +973,10 @@ mod tools {
 #[test]
 fn readme_example_runs_against_the_rust_transport() {
     let Some(py) = python() else { return };
-    let readme = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("clients/python/README.md")).unwrap();
+    let readme = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("clients/python/README.md"),
+    )
+    .unwrap();
     let after = &readme[readme.find("## Hooking up").expect("README section")..];
     let start = after.find("```python\n").unwrap() + "```python\n".len();
     let snippet = &after[start..start + after[start..].find("```").unwrap()];
@@ -710,8 +1008,14 @@ fn readme_example_runs_against_the_rust_transport() {
     let (ms, es) = serve_stand_in(&mut src, &mut sink, n as usize);
     assert_eq!(ms.len(), 1);
     assert_eq!(ms[0].medium(), Some(MediumCode::CellCarrierB));
-    assert_eq!(es.iter().map(|e| e.event_index).collect::<Vec<_>>(), (0..n).collect::<Vec<_>>());
-    let want: Vec<String> = (0..n).filter(|i| i % 2 == 0).map(|i| i.to_string()).collect();
+    assert_eq!(
+        es.iter().map(|e| e.event_index).collect::<Vec<_>>(),
+        (0..n).collect::<Vec<_>>()
+    );
+    let want: Vec<String> = (0..n)
+        .filter(|i| i % 2 == 0)
+        .map(|i| i.to_string())
+        .collect();
     assert_eq!(peer.expect("FIRED"), format!("FIRED [{}]", want.join(", ")));
     assert_eq!(peer.finish(), 0);
 }

@@ -26,10 +26,22 @@ fn python_mirrors_match_layout_json() {
     let client = root.join("clients/python");
     let dir = tempfile::tempdir().unwrap();
     let json_path = dir.path().join("layout.json");
-    std::fs::write(&json_path, serde_json::to_vec_pretty(&guvsort::cli::proto::layout_json()).unwrap()).unwrap();
+    std::fs::write(
+        &json_path,
+        serde_json::to_vec_pretty(&guvsort::cli::proto::layout_json()).unwrap(),
+    )
+    .unwrap();
 
     let out = Command::new(&python)
-        .args(["-m", "pytest", "-q", "-p", "no:cacheprovider", "tests/test_layout.py", "tests/test_wire.py"])
+        .args([
+            "-m",
+            "pytest",
+            "-q",
+            "-p",
+            "no:cacheprovider",
+            "tests/test_layout.py",
+            "tests/test_wire.py",
+        ])
         .current_dir(&client)
         .env("GUVSORT_LAYOUT_JSON", &json_path)
         // The package is importable from the source tree whether or not the venv has it
@@ -40,8 +52,16 @@ fn python_mirrors_match_layout_json() {
         .unwrap_or_else(|e| panic!("cannot run GUVSORT_PYTHON={python:?}: {e}"));
     let stdout = String::from_utf8_lossy(&out.stdout);
     println!("{stdout}");
-    assert!(out.status.success(), "pytest failed ({}):\n{stdout}\n{}", out.status, String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "pytest failed ({}):\n{stdout}\n{}",
+        out.status,
+        String::from_utf8_lossy(&out.stderr)
+    );
     // A suite that collected nothing would also exit 0 with some plugins; insist on passes.
     assert!(stdout.contains(" passed"), "pytest ran no tests:\n{stdout}");
-    assert!(!stdout.contains("skipped"), "layout tests must not skip:\n{stdout}");
+    assert!(
+        !stdout.contains("skipped"),
+        "layout tests must not skip:\n{stdout}"
+    );
 }

@@ -131,15 +131,26 @@ pub fn layout_json() -> Value {
 /// `## Layout` (checked by a test).
 pub fn layout_tables() -> String {
     let mut s = String::new();
-    let _ = writeln!(s, "Protocol version {PROTO_VERSION}. Offsets and sizes in bytes, little-endian.");
+    let _ = writeln!(
+        s,
+        "Protocol version {PROTO_VERSION}. Offsets and sizes in bytes, little-endian."
+    );
     for t in layouts() {
         let _ = writeln!(s);
-        let _ = writeln!(s, "### `{}` — `{}`, {} bytes, align {}", t.name, t.type_name, t.size, t.align);
+        let _ = writeln!(
+            s,
+            "### `{}` — `{}`, {} bytes, align {}",
+            t.name, t.type_name, t.size, t.align
+        );
         let _ = writeln!(s);
         let _ = writeln!(s, "| offset | field | size | type | unit |");
         let _ = writeln!(s, "|---:|---|---:|---|---|");
         for f in &t.fields {
-            let _ = writeln!(s, "| {} | `{}` | {} | `{}` | {} |", f.offset, f.name, f.size, f.ty, f.unit);
+            let _ = writeln!(
+                s,
+                "| {} | `{}` | {} | `{}` | {} |",
+                f.offset, f.name, f.size, f.ty, f.unit
+            );
         }
     }
     s
@@ -163,10 +174,16 @@ mod tests {
         let path = concat!(env!("CARGO_MANIFEST_DIR"), "/proto/README.md");
         let readme = std::fs::read_to_string(path).expect("proto/README.md");
         if std::env::var_os("GUVSORT_BLESS").is_some() {
-            let start = readme.find("\n## Layout\n").expect("a `## Layout` heading") + "\n## Layout\n".len();
+            let start = readme.find("\n## Layout\n").expect("a `## Layout` heading")
+                + "\n## Layout\n".len();
             let rest = &readme[start..];
             let end = rest.find("\n## ").map_or(rest.len(), |i| i + 1);
-            let new = format!("{}\n{}\n{}", &readme[..start], layout_tables(), &rest[end..]);
+            let new = format!(
+                "{}\n{}\n{}",
+                &readme[..start],
+                layout_tables(),
+                &rest[end..]
+            );
             std::fs::write(path, new).expect("write proto/README.md");
             return;
         }
@@ -202,7 +219,10 @@ mod tests {
             assert_eq!(end, t.size, "{} trailing padding", t.name);
         }
         assert_eq!(v["enums"]["ReasonCode"]["SORT"], 0);
-        assert_eq!(v["enums"]["ReasonCode"].as_object().unwrap().len(), ReasonCode::COUNT);
+        assert_eq!(
+            v["enums"]["ReasonCode"].as_object().unwrap().len(),
+            ReasonCode::COUNT
+        );
         assert_eq!(v["enums"]["Verdict"]["Sort"], 1);
         assert_eq!(v["proto_version"], PROTO_VERSION);
     }
@@ -210,6 +230,10 @@ mod tests {
     #[test]
     fn run_needs_layout() {
         assert!(run(&ProtoArgs::default()).is_err());
-        assert!(run(&ProtoArgs { layout: true, json: true }).is_ok());
+        assert!(run(&ProtoArgs {
+            layout: true,
+            json: true
+        })
+        .is_ok());
     }
 }
