@@ -6,8 +6,8 @@
 //! it made of the header — `sizeof`, `_Alignof`, `offsetof`, and each field's element
 //! type (via `_Generic`) and element count — and compares every number with
 //! `guvsort_proto::layouts()`. It also compares the header's type-name strings,
-//! `GUVSORT_PROTO_VERSION`, array capacities, enum constants and flag bits with the Rust
-//! definitions, and compiles the header as C++ (if a C++ compiler exists) so that C++
+//! `GUVSORT_PROTO_VERSION`, array capacities, enum constants, flag bits, service-name
+//! patterns and iceoryx2 service settings with the Rust definitions, and compiles the header as C++ (if a C++ compiler exists) so that C++
 //! users are not broken by C-only constructs.
 //!
 //! The C program is generated from `layouts()` (which expressions to print), but every
@@ -146,6 +146,30 @@ int main(void) {
             );
         }
     }
+    // Service names: the header's printf patterns applied to a prefix and an instrument.
+    let _ = writeln!(
+        p,
+        "  printf(\"S default_prefix %s\\n\", GUVSORT_DEFAULT_PREFIX);"
+    );
+    for kind in ["events", "measurements", "decisions", "population"] {
+        let m = format!("GUVSORT_SERVICE_{}_FMT", kind.to_ascii_uppercase());
+        let _ = writeln!(
+            p,
+            "  printf(\"S {kind} \"); printf({m}, \"lab/guvsort\", \"inst-1\"); printf(\"\\n\");"
+        );
+    }
+    if let Some(q) = j["iceoryx2_qos"].as_object() {
+        for (svc, settings) in q {
+            for (k, _) in settings.as_object().unwrap() {
+                let m = format!(
+                    "GUVSORT_IOX_{}_{}",
+                    svc.to_ascii_uppercase(),
+                    k.to_ascii_uppercase()
+                );
+                let _ = writeln!(p, "  printf(\"Q {svc} {k} %lld\\n\", (long long)({m}));");
+            }
+        }
+    }
     p.push_str("  return 0;\n}\n");
     p
 }
@@ -185,6 +209,8 @@ fn c_compiler_sees_the_rust_layout() {
     let mut checked_fields = 0;
     let mut types_seen = Vec::new();
     let mut checked_consts = 0;
+    let mut checked_services = 0;
+    let mut checked_qos = 0;
     for line in out.lines() {
         let w: Vec<&str> = line.split(' ').collect();
         match w[0] {
@@ -248,6 +274,34 @@ fn c_compiler_sees_the_rust_layout() {
                     w[2]
                 );
                 checked_consts += 1;
+            }
+            "S" => {
+                let want = if w[1] == "default_prefix" {
+                    guvsort::transport::DEFAULT_PREFIX.to_owned()
+                } else {
+                    let n = guvsort::transport::ServiceNames::new("lab/guvsort", "inst-1").unwrap();
+                    match w[1] {
+                        "events" => n.events,
+                        "measurements" => n.measurements,
+                        "decisions" => n.decisions,
+                        "population" => n.population,
+                        other => panic!("service {other}"),
+                    }
+                };
+                assert_eq!(w[2], want, "service name {}", w[1]);
+                checked_services += 1;
+            }
+            "Q" => {
+                let v = &j["iceoryx2_qos"][w[1]][w[2]];
+                let want = v.as_i64().or_else(|| v.as_bool().map(i64::from)).unwrap();
+                assert_eq!(
+                    w[3].parse::<i64>().unwrap(),
+                    want,
+                    "iceoryx2 {} {}",
+                    w[1],
+                    w[2]
+                );
+                checked_qos += 1;
             }
             other => panic!("unexpected line {other:?}"),
         }

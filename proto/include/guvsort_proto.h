@@ -57,6 +57,27 @@ extern "C" {
 #define GUVSORT_SERVICE_DECISIONS_FMT "%s/%s/decisions"
 #define GUVSORT_SERVICE_POPULATION_FMT "%s/%s/population"
 
+/* iceoryx2 publish-subscribe settings per service (src/transport/iceoryx2.rs). A port
+ * that opens a service with other settings than its creator is refused
+ * (IncompatibleQos): request exactly these (history_size, subscriber_max_buffer_size,
+ * enable_safe_overflow, max_subscribers; subscriber buffer_size = BUFFER). */
+#define GUVSORT_IOX_EVENTS_HISTORY 0
+#define GUVSORT_IOX_EVENTS_BUFFER 128
+#define GUVSORT_IOX_EVENTS_SAFE_OVERFLOW 1
+#define GUVSORT_IOX_EVENTS_MAX_SUBSCRIBERS 4
+#define GUVSORT_IOX_MEASUREMENTS_HISTORY 1
+#define GUVSORT_IOX_MEASUREMENTS_BUFFER 4
+#define GUVSORT_IOX_MEASUREMENTS_SAFE_OVERFLOW 1
+#define GUVSORT_IOX_MEASUREMENTS_MAX_SUBSCRIBERS 8
+#define GUVSORT_IOX_DECISIONS_HISTORY 0
+#define GUVSORT_IOX_DECISIONS_BUFFER 1024
+#define GUVSORT_IOX_DECISIONS_SAFE_OVERFLOW 0
+#define GUVSORT_IOX_DECISIONS_MAX_SUBSCRIBERS 8
+#define GUVSORT_IOX_POPULATION_HISTORY 1
+#define GUVSORT_IOX_POPULATION_BUFFER 8
+#define GUVSORT_IOX_POPULATION_SAFE_OVERFLOW 1
+#define GUVSORT_IOX_POPULATION_MAX_SUBSCRIBERS 8
+
 /* ---- Codes ---------------------------------------------------------------------- */
 
 /* SortDecision.reason (uint16_t); indexes PopulationReport.decisions. */

@@ -16,11 +16,19 @@
 //!                "fields": [ { "name", "offset", "size", "type", "unit" } ] } ],
 //!   "enums": { "ReasonCode": { "SORT": 0, ... }, "DropReason": ..., "Verdict": ...,
 //!              "MediumCode": ... },
-//!   "flags": { "decision_flags": { "HAS_LN_K": 1, ... }, "class_flags": ... } }
+//!   "flags": { "decision_flags": { "HAS_LN_K": 1, ... }, "class_flags": ... },
+//!   "services": { "default_prefix": "guvsort",
+//!                 "events": "{prefix}/{instrument}/events", ... },
+//!   "iceoryx2_qos": { "events": { "history", "buffer", "safe_overflow",
+//!                                 "max_subscribers" }, ... } }
 //! ```
 //!
 //! Enums and flag bits are included because a mirror must agree on them too (a gate
-//! that confuses `SORT` with `NOT_TARGET` is worse than one that does not connect).
+//! that confuses `SORT` with `NOT_TARGET` is worse than one that does not connect);
+//! service names and the iceoryx2 service settings because a client that opens a
+//! service with other settings is refused (`IncompatibleQos`). They come from
+//! `guvsort::transport`, so a change there shows up here and in the mirrors' tests.
+//! `iceoryx2_qos` is present only in builds with the `iceoryx2` feature.
 
 use std::fmt::Write as _;
 
@@ -30,6 +38,8 @@ use guvsort_proto::{
     INSTRUMENT_ID_LEN, MAX_CLASSES, MAX_DROP_REASONS, MAX_POINTS, MAX_REASONS, PROTO_VERSION,
 };
 use serde_json::{json, Map, Value};
+
+use crate::transport::{ServiceNames, DEFAULT_PREFIX};
 
 /// Arguments of `guvsort proto`.
 #[derive(Debug, Clone, Default, Args)]
@@ -82,6 +92,49 @@ fn type_json(t: &TypeLayout) -> Value {
     })
 }
 
+/// The service-name patterns, computed by [`ServiceNames`] itself (placeholders put in
+/// as a prefix and instrument it accepts, then renamed).
+fn services_json() -> Value {
+    let n = ServiceNames::new("PREFIX", "INSTRUMENT").expect("placeholder names are valid");
+    let pat = |s: &str| {
+        s.replace("PREFIX", "{prefix}")
+            .replace("INSTRUMENT", "{instrument}")
+    };
+    json!({
+        "default_prefix": DEFAULT_PREFIX,
+        "events": pat(&n.events),
+        "measurements": pat(&n.measurements),
+        "decisions": pat(&n.decisions),
+        "population": pat(&n.population),
+    })
+}
+
+#[cfg(feature = "iceoryx2")]
+fn iceoryx2_qos_json() -> Option<Value> {
+    use crate::transport::iceoryx2::{
+        Qos, DECISIONS_QOS, EVENTS_QOS, MEASUREMENTS_QOS, POPULATION_QOS,
+    };
+    let q = |q: Qos| {
+        json!({
+            "history": q.history,
+            "buffer": q.buffer,
+            "safe_overflow": q.safe_overflow,
+            "max_subscribers": q.max_subscribers,
+        })
+    };
+    Some(json!({
+        "events": q(EVENTS_QOS),
+        "measurements": q(MEASUREMENTS_QOS),
+        "decisions": q(DECISIONS_QOS),
+        "population": q(POPULATION_QOS),
+    }))
+}
+
+#[cfg(not(feature = "iceoryx2"))]
+fn iceoryx2_qos_json() -> Option<Value> {
+    None
+}
+
 fn codes<T: Copy>(all: &[T], name: impl Fn(T) -> &'static str, code: impl Fn(T) -> u64) -> Value {
     let mut m = Map::new();
     for &c in all {
@@ -90,11 +143,11 @@ fn codes<T: Copy>(all: &[T], name: impl Fn(T) -> &'static str, code: impl Fn(T) 
     Value::Object(m)
 }
 
-/// The layout of every wire type, the protocol constants, enum codes and flag bits as
-/// one JSON object (see the module docs for the shape). Pure: computed from
+/// The layout of every wire type, the protocol constants, enum codes, flag bits,
+/// service-name patterns and iceoryx2 service settings as one JSON object (see the module docs for the shape). Pure: computed from
 /// `guvsort_proto`, nothing read from disk.
 pub fn layout_json() -> Value {
-    json!({
+    let mut v = json!({
         "proto_version": PROTO_VERSION,
         "max_points": MAX_POINTS,
         "max_classes": MAX_CLASSES,
@@ -122,7 +175,12 @@ pub fn layout_json() -> Value {
                 "NO_DIRECT_MEDIAN": class_flags::NO_DIRECT_MEDIAN,
             },
         },
-    })
+        "services": services_json(),
+    });
+    if let Some(q) = iceoryx2_qos_json() {
+        v["iceoryx2_qos"] = q;
+    }
+    v
 }
 
 /// The layout as Markdown tables: one `###` section per type with its type name, size
@@ -225,6 +283,10 @@ mod tests {
         );
         assert_eq!(v["enums"]["Verdict"]["Sort"], 1);
         assert_eq!(v["proto_version"], PROTO_VERSION);
+        assert_eq!(v["services"]["events"], "{prefix}/{instrument}/events");
+        assert_eq!(v["services"]["default_prefix"], "guvsort");
+        #[cfg(feature = "iceoryx2")]
+        assert_eq!(v["iceoryx2_qos"]["decisions"]["safe_overflow"], false);
     }
 
     #[test]

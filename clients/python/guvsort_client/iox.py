@@ -7,7 +7,8 @@ from the requested ones (``IncompatibleQos``) and refuses another payload type n
 size or alignment (``IncompatibleTypes``). Whoever comes first creates the service, so
 a Python client must ask for exactly what the Rust sorter asks for
 (``src/transport/iceoryx2.rs``: ``EVENTS_QOS``, ``MEASUREMENTS_QOS``, ``DECISIONS_QOS``,
-``POPULATION_QOS``):
+``POPULATION_QOS``; mirrored in :mod:`guvsort_client.qos` and compared with the Rust
+values by ``tests/test_layout.py``):
 
 ============== ======= ====== ============= ===============
 service        history buffer safe overflow max subscribers
@@ -37,12 +38,12 @@ from __future__ import annotations
 
 import ctypes
 import time
-from dataclasses import dataclass
 from typing import Callable, List, Optional, Type, TypeVar
 
 import iceoryx2 as iox
 
 from . import wire
+from .qos import DECISIONS_QOS, EVENTS_QOS, MEASUREMENTS_QOS, POPULATION_QOS, Qos
 
 _LOG_LEVEL_SET = False
 
@@ -58,22 +59,6 @@ class IncompatibleTypes(TransportError):
 
 class IncompatibleQos(TransportError):
     """The service exists with other settings (history, buffer, overflow, limits)."""
-
-
-@dataclass(frozen=True)
-class Qos:
-    """Publish-subscribe settings of one service; must equal the Rust side's."""
-
-    history: int
-    buffer: int
-    safe_overflow: bool
-    max_subscribers: int
-
-
-EVENTS_QOS = Qos(history=0, buffer=128, safe_overflow=True, max_subscribers=4)
-MEASUREMENTS_QOS = Qos(history=1, buffer=4, safe_overflow=True, max_subscribers=8)
-DECISIONS_QOS = Qos(history=0, buffer=1024, safe_overflow=False, max_subscribers=8)
-POPULATION_QOS = Qos(history=1, buffer=8, safe_overflow=True, max_subscribers=8)
 
 
 def _node(name: str) -> "iox.Node":

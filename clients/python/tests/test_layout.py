@@ -126,3 +126,25 @@ def test_version_field_first(cls):
     # Receivers check the version before anything else; it must be the u16 at 0.
     f = TYPES[cls.__name__]["fields"][0]
     assert (f["name"], f["offset"], f["type"]) == ("version", 0, "u16")
+
+
+def test_service_names_follow_the_rust_patterns():
+    svc = LAYOUT["services"]
+    assert wire.DEFAULT_PREFIX == svc["default_prefix"]
+    n = wire.ServiceNames("inst-1", prefix="lab/guvsort")
+    for kind in ("events", "measurements", "decisions", "population"):
+        want = svc[kind].format(prefix="lab/guvsort", instrument="inst-1")
+        assert getattr(n, kind) == want, kind
+
+
+def test_iceoryx2_settings_equal_the_rust_side():
+    # A client asking for other settings than the sorter is refused (IncompatibleQos).
+    from guvsort_client import qos
+
+    ref = LAYOUT.get("iceoryx2_qos")
+    assert ref is not None, "guvsort was built without the iceoryx2 feature"
+    assert set(ref) == set(qos.BY_SERVICE)
+    for kind, q in qos.BY_SERVICE.items():
+        got = {"history": q.history, "buffer": q.buffer, "safe_overflow": q.safe_overflow,
+               "max_subscribers": q.max_subscribers}
+        assert got == ref[kind], kind
