@@ -316,6 +316,10 @@ fn c_compiler_sees_the_rust_layout() {
         checked_consts > 30,
         "only {checked_consts} constants compared"
     );
+    assert_eq!(checked_services, 5, "service names compared");
+    if cfg!(feature = "iceoryx2") {
+        assert_eq!(checked_qos, 16, "iceoryx2 settings compared");
+    }
 }
 
 #[test]
