@@ -14,6 +14,8 @@ What keeps these mirrors honest:
 * Receiving always goes through :func:`decode` (or :func:`validate` for an object that
   came from shared memory): a wrong length, a wrong ``version`` or a count beyond its
   array is refused with :class:`WireError`, never misread.
+* Field names are the Rust ones, except ``SortDecision.class_`` (``class`` is a Python
+  keyword; the C header spells it the same way). Names do not travel, offsets do.
 * Integer fields use the fixed-width ctypes (``c_uint8`` for ``u8``, never ``c_byte``,
   which is signed); padding fields are explicit and stay zero.
 
@@ -213,7 +215,7 @@ class SortDecision(ctypes.Structure):
     _fields_ = [
         ("version", c_uint16),
         ("verdict", c_uint8),
-        ("class", c_int8),
+        ("class_", c_int8),  # "class" in Rust; a Python keyword
         ("measurement_id", c_uint32),
         ("event_index", c_uint64),
         ("reason", c_uint16),
@@ -483,7 +485,7 @@ def decision_to_dict(d: SortDecision) -> Dict[str, Any]:
         "event_index": d.event_index,
         "verdict": _code_name(Verdict, d.verdict),
         "reason": _code_name(ReasonCode, d.reason),
-        "class": None if getattr(d, "class") < 0 else getattr(d, "class"),
+        "class": None if d.class_ < 0 else d.class_,
         "posterior": d.posterior if f & DecisionFlags.HAS_POSTERIOR else None,
         "deform_corrected": d.deform_corrected if f & DecisionFlags.HAS_DEFORM else None,
         "ln_k": d.ln_k if f & DecisionFlags.HAS_LN_K else None,

@@ -58,6 +58,10 @@ _SCALARS = {
 }
 
 
+# Python spellings of Rust field names that are Python keywords.
+PY_FIELD = {"class": "class_"}
+
+
 def rust_type(ct):
     """The Rust layout spelling of a ctypes field type: ``u16``, ``[u8; 32]``, ``PointU16``."""
     for c, name in _SCALARS.items():
@@ -91,7 +95,7 @@ def test_size_alignment_type_name(cls):
 @pytest.mark.parametrize("cls", wire.WIRE_TYPES, ids=lambda c: c.__name__)
 def test_fields(cls):
     ref = TYPES[cls.__name__]["fields"]
-    assert [f[0] for f in cls._fields_] == [f["name"] for f in ref], "field names / order"
+    assert [f[0] for f in cls._fields_] == [PY_FIELD.get(f["name"], f["name"]) for f in ref], "field names / order"
     for (name, ct), rf in zip(cls._fields_, ref):
         desc = getattr(cls, name)
         got = (desc.offset, desc.size, rust_type(ct))

@@ -59,7 +59,7 @@ def test_decision_decode_and_refusals():
     d = wire.SortDecision()
     d.version = wire.PROTO_VERSION
     d.verdict = wire.Verdict.Sort
-    setattr(d, "class", 1)
+    d.class_ = 1
     d.event_index = 17
     d.reason = wire.ReasonCode.SORT
     d.flags = wire.DecisionFlags.HAS_LN_K
