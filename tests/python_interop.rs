@@ -790,20 +790,9 @@ mod tools {
     use super::*;
     use guvsort::transport::{iceoryx2 as iox, zenoh as zen};
 
-    fn file_present() -> bool {
-        let ok = Path::new(REPLAY_FILE).exists();
-        if !ok {
-            println!("SKIPPED: {REPLAY_FILE} not present");
-        }
-        ok
-    }
-
     #[test]
     fn replay_over_iceoryx2_publishes_the_file_and_collects_every_decision() {
         let Some(py) = python() else { return };
-        if !file_present() {
-            return;
-        }
         let p = prefix("replay-iox");
         let names = ServiceNames::new(&p, "inst").unwrap();
         let mut src = iox::Source::new(&names, iox::WaitMode::EventDriven).unwrap();
@@ -833,9 +822,6 @@ mod tools {
     #[test]
     fn replay_over_zenoh_publishes_the_file_and_collects_every_decision() {
         let Some(py) = python() else { return };
-        if !file_present() {
-            return;
-        }
         let (p, session, ep) = zenoh::listening_session("replay-zenoh");
         let mut src = zen::Source::new(&session, zen::SourceOptions::default()).unwrap();
         let mut sink = zen::Sink::new(
