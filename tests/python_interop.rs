@@ -30,8 +30,8 @@ use std::time::{Duration, Instant};
 
 use guvsort::transport::{DecisionSink, EventSource, Incoming, ServiceNames};
 use guvsort_proto::{
-    decision_flags, ContourEvent, MeasurementInfo, MediumCode, ReasonCode, SortDecision, Verdict,
-    Wire, WireError,
+    class_flags, decision_flags, ContourEvent, DropReason, MeasurementInfo, MediumCode,
+    PopulationReport, PopulationSummary, ReasonCode, SortDecision, Verdict, Wire, WireError,
 };
 
 const TIMEOUT: Duration = Duration::from_secs(30);
@@ -298,6 +298,62 @@ fn assert_decisions_received(lines: &[String], sent: &[SortDecision]) {
     assert_eq!(lines.last().unwrap(), &format!("END {} 0", sent.len()));
 }
 
+/// Two population reports with classes, flags and counters filled in.
+fn reports() -> Vec<PopulationReport> {
+    (0..2u64)
+        .map(|k| {
+            let mut r = PopulationReport::new(5, k, 7_000 + k);
+            r.events_in = 100 + k;
+            r.decisions[ReasonCode::SORT.code() as usize] = 40 + k;
+            r.decisions[ReasonCode::NOT_TARGET.code() as usize] = 60;
+            r.drops[DropReason::SEQUENCE_GAP.code() as usize] = k;
+            r.n_classes = 2;
+            for (c, st) in r.classes.iter_mut().take(2).enumerate() {
+                st.flags = class_flags::VALID
+                    | if c == 1 {
+                        class_flags::CI_HI_UNBOUNDED
+                    } else {
+                        0
+                    };
+                st.n = 50 + c as u64;
+                st.weight = 0.5;
+                st.lnk_mean = -3.0 + c as f64;
+                st.lnk_sd = 0.25;
+                st.k_running = 0.05 * (c + 1) as f64;
+                st.k_ci_lo = 0.04;
+                st.k_ci_hi = if c == 1 { 0.0 } else { 0.06 };
+                st.k_direct_median = 0.05;
+            }
+            r
+        })
+        .collect()
+}
+
+/// Checks the Python peer's `REPORT` lines: bytes, and the decoded summary equals the
+/// Rust `PopulationSummary` of the same report (names, omitted zeros, absent = null).
+fn assert_reports_received(lines: &[String], sent: &[PopulationReport]) {
+    let got: Vec<&String> = lines.iter().filter(|l| l.starts_with("REPORT ")).collect();
+    assert_eq!(
+        got.len(),
+        sent.len(),
+        "reports received by Python: {lines:?}"
+    );
+    for (l, r) in got.iter().zip(sent) {
+        let mut parts = l.splitn(3, ' ');
+        parts.next();
+        assert_eq!(
+            parts.next().unwrap(),
+            hex(r.as_bytes()),
+            "report {} bytes",
+            r.report_index
+        );
+        let py: serde_json::Value = serde_json::from_str(parts.next().unwrap()).unwrap();
+        let rust = serde_json::to_value(PopulationSummary::from(r)).unwrap();
+        assert_eq!(py, rust, "report {} decoded", r.report_index);
+    }
+    assert_eq!(lines.last().unwrap(), &format!("END {} 0", sent.len()));
+}
+
 // ---------------------------------------------------------------------------------------
 // iceoryx2
 // ---------------------------------------------------------------------------------------
@@ -367,6 +423,33 @@ mod iceoryx2 {
         assert_decisions_received(&lines, &sent);
         assert_eq!(peer.finish(), 0);
         assert_eq!(sink.stats().decisions_discarded, 0);
+    }
+
+    #[test]
+    fn rust_reports_reach_the_python_monitor_decoded() {
+        let Some(py) = python() else { return };
+        let p = prefix("iox-reports");
+        let names = ServiceNames::new(&p, "inst").unwrap();
+        let sent = reports();
+        let mut peer = Peer::start(
+            &py,
+            &[
+                "reports",
+                "--transport",
+                "iceoryx2",
+                "--prefix",
+                &p,
+                "--n",
+                "2",
+            ],
+        );
+        peer.expect("READY");
+        let mut sink = Sink::new(&names).unwrap();
+        for r in &sent {
+            sink.send_report(r).unwrap();
+        }
+        assert_reports_received(&peer.until_end(), &sent);
+        assert_eq!(peer.finish(), 0);
     }
 
     #[test]
@@ -588,6 +671,41 @@ mod zenoh {
         }
         let lines = peer.until_end();
         assert_decisions_received(&lines, &sent);
+        assert_eq!(peer.finish(), 0);
+    }
+
+    #[test]
+    fn rust_reports_reach_the_python_monitor_decoded() {
+        let Some(py) = python() else { return };
+        let (p, session, ep) = listening("zenoh-reports");
+        let sent = reports();
+        let mut sink = Sink::new(
+            &session,
+            SinkOptions {
+                block_when_congested: true,
+            },
+        )
+        .unwrap();
+        let mut peer = Peer::start(
+            &py,
+            &[
+                "reports",
+                "--transport",
+                "zenoh",
+                "--prefix",
+                &p,
+                "--endpoint",
+                &ep,
+                "--n",
+                "2",
+            ],
+        );
+        peer.expect("READY");
+        sink.wait_for_report_subscribers(TIMEOUT).unwrap();
+        for r in &sent {
+            sink.send_report(r).unwrap();
+        }
+        assert_reports_received(&peer.until_end(), &sent);
         assert_eq!(peer.finish(), 0);
     }
 

@@ -17,6 +17,7 @@ Commands:
 ``decisions`` subscribe, print ``READY``, then one ``DECISION <hex> <json>`` line per valid
               decision and ``REFUSED <why>`` per refused one until N arrived in total
               (bounded), then ``END <valid> <refused>``.
+``reports``   the same for PopulationReports (``REPORT <hex> <json>`` lines).
 ``hold``      create the events service with a ``.v0`` type name, print ``READY``, wait for
               stdin (to show that the Rust source is refused).
 """
@@ -93,22 +94,24 @@ def cmd_publish(a):
 
 
 def cmd_decisions(a):
+    reports = a.command == "reports"
     if a.transport == "iceoryx2":
         from guvsort_client import iox
 
-        sub = iox.DecisionSubscriber(a.instrument, a.prefix)
+        sub = (iox.ReportSubscriber if reports else iox.DecisionSubscriber)(a.instrument, a.prefix)
     else:
         from guvsort_client import zen
 
         session = zen.Session(a.instrument, a.prefix, connect=[a.endpoint])
         session.wait_for_peer(TIMEOUT)
-        sub = zen.DecisionSubscriber(session)
+        sub = (zen.ReportSubscriber if reports else zen.DecisionSubscriber)(session)
+    to_dict, tag = (wire.report_to_dict, "REPORT") if reports else (wire.decision_to_dict, "DECISION")
     say("READY")
     valid, reported = 0, 0
     deadline = time.monotonic() + TIMEOUT
     while valid + len(sub.refusals) < a.n and time.monotonic() < deadline:
         for d in sub.wait(0.2):
-            say("DECISION", bytes(d).hex(), json.dumps(wire.decision_to_dict(d)))
+            say(tag, bytes(d).hex(), json.dumps(to_dict(d)))
             valid += 1
         for r in sub.refusals[reported:]:
             say("REFUSED", r)
@@ -130,7 +133,7 @@ def cmd_hold(a):
 
 def main():
     p = argparse.ArgumentParser()
-    p.add_argument("command", choices=["publish", "decisions", "hold"])
+    p.add_argument("command", choices=["publish", "decisions", "reports", "hold"])
     p.add_argument("--transport", choices=["iceoryx2", "zenoh"], default="iceoryx2")
     p.add_argument("--prefix", required=True)
     p.add_argument("--instrument", default="inst")
@@ -139,7 +142,7 @@ def main():
     p.add_argument("--version", type=int, default=wire.PROTO_VERSION)
     p.add_argument("--type-name-version", type=int)
     a = p.parse_args()
-    return {"publish": cmd_publish, "decisions": cmd_decisions, "hold": cmd_hold}[a.command](a)
+    return {"publish": cmd_publish, "decisions": cmd_decisions, "reports": cmd_decisions, "hold": cmd_hold}[a.command](a)
 
 
 if __name__ == "__main__":
