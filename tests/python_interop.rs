@@ -12,6 +12,12 @@
 //! * Rust publishes N varied `SortDecision`s; the Python subscriber prints each one's
 //!   bytes (compared byte for byte) and its decoded fields (verdict and reason names,
 //!   class, ln K, flags-dependent absent values).
+//! * Rust publishes `PopulationReport`s; Python receives the same bytes and its decoded
+//!   summary equals the Rust `PopulationSummary` of the same report.
+//! * `python -m guvsort_client.replay` publishes a real `.rtdc` file (checked event by
+//!   event against the file read with `guvsort::io`) and collects every decision of a
+//!   sorter stand-in (`serve` does not exist yet); `python -m guvsort_client.gate`
+//!   prints one trigger line per SORT decision; the README's ten-line example runs.
 //! * Mismatched clients are refused, with their reason: a Python mirror with type name
 //!   `guvsort.ContourEvent.v0` gets `IncompatibleTypes` from iceoryx2 (whichever side
 //!   opens second); a message with version field 0 is refused by the version check on
