@@ -10,6 +10,7 @@ pub mod analyze;
 pub mod demo;
 #[cfg(any(feature = "iceoryx2", feature = "zenoh"))]
 pub mod live;
+pub mod proto;
 pub mod simulate;
 
 use clap::{Args, Parser, Subcommand};
@@ -93,6 +94,10 @@ pub enum Command {
     /// gate on this machine, compared with the batch analysis.
     #[cfg(any(feature = "iceoryx2", feature = "zenoh"))]
     Demo(demo::DemoArgs),
+    /// The wire format as data: every type's iceoryx2 type name, size, alignment and
+    /// each field's offset, type and unit (`--layout [--json]`), for clients in other
+    /// languages.
+    Proto(proto::ProtoArgs),
 }
 
 /// Measurement metadata given on the command line; each wins over the file's value.
@@ -159,6 +164,7 @@ where
         Command::Monitor(a) => live::run_monitor(&a),
         #[cfg(any(feature = "iceoryx2", feature = "zenoh"))]
         Command::Demo(a) => demo::run(&a),
+        Command::Proto(a) => proto::run(&a).map_err(CliError::from),
     };
     match r {
         Ok(()) => exit::OK,
