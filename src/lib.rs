@@ -12,3 +12,4 @@ pub mod physics;
 pub mod rng;
 pub mod simulate;
 pub mod trace;
+pub mod transport;
