@@ -9,6 +9,7 @@ pub mod geometry;
 pub mod io;
 pub mod measurement;
 pub mod physics;
+pub mod record;
 pub mod rng;
 pub mod simulate;
 pub mod trace;

@@ -32,8 +32,9 @@
 //! file. A writer dropped or crashed before `finish` leaves a file without event count
 //! whose HDF5 index structures may be incomplete: it is not guaranteed to open
 //! (rust-hdf5's `H5File::flush` hands bytes to the OS but leaves object headers and the
-//! superblock to `close`). Crash-safe recording needs rust-hdf5's SWMR writer
-//! (`swmr::SwmrFileWriter`) or a rotation into closed segment files: future work.
+//! superblock to `close`). Crash-safe recording is [`crate::record`]: it rotates into
+//! closed segment files (rust-hdf5's SWMR writer cannot commit the per-event contour
+//! datasets dclab needs before `close`; see there).
 
 use crate::features::Features;
 use crate::geometry::Point;
