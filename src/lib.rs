@@ -5,6 +5,7 @@
 //! decision. See `ARCHITECTURE.md` for the map and `SCIENCE` notes in each module.
 
 pub mod features;
+pub mod dashboard;
 pub mod geometry;
 pub mod io;
 pub mod measurement;

@@ -1,0 +1,38 @@
+//! Live dashboard: one web page at the instrument showing what the sorter sees.
+//!
+//! Why a page and not a GUI: the sorter runs headless next to the acquisition PC; a
+//! browser on that PC (or, if the operator configures a non-loopback address, on a
+//! laptop) is all it takes. One page, no build step and no CDN (the instrument PCs are
+//! offline): HTML, inline JS and inline SVG embedded with `include_str!`.
+//!
+//! # Data flow
+//! The service (or its zenoh subscriber of `guvsort/<instrument>/population` and of a
+//! down-sampled decision stream) pushes [`DashboardUpdate`]s into a bounded channel
+//! ([`dashboard_channel`]; [`DashboardSender::try_send`] never blocks and counts what
+//! it refuses). An ingest thread applies them to a [`DashboardState`] (per instrument:
+//! a ring of the last [`Limits::events`] events, a history of [`Limits::history`]
+//! points built from successive reports, the last report; at most
+//! [`Limits::instruments`] instruments — memory is bounded however long it runs) and
+//! every `push_interval` broadcasts what changed to the pages over server-sent events
+//! (`GET /api/events`: a `snapshot` event first, then `delta`s numbered by `seq`; a page
+//! that lags behind the 64-delta broadcast buffer is sent a fresh snapshot).
+//! `GET /api/snapshot` gives the state as JSON.
+//!
+//! # What the page shows, per instrument
+//! D (corrected) vs A of the recent events coloured by class, with each class's running
+//! collective fit line and the direct law's validity box (Â in [0.12, 0.56], i.e.
+//! A in [48, 224] µm² at L = 20 µm; D in (0, 0.06]); the ln K histogram of the recent
+//! events with the current mixture components (weight · normal(mean, sd), scaled to
+//! the counts); the running K per class with its 95 % CI over time (log axis);
+//! decisions per second by reason; decision latency p50/p99.9; sort fraction and
+//! drops; a table per class. The class with the lowest mean ln K is drawn grey as the
+//! outlier class (SCIENCE §6). The page's `section.panel` elements carry `data-*`
+//! attributes (classes, events-in, updates, points) for tests.
+
+mod types;
+pub use types::{verdict_name, ClassFit, ClassPoint, ClassView, DashboardEvent, DashboardReport, DashboardState, DashboardUpdate, HistoryPoint, Limits, Panel, PanelDelta, Snapshot};
+
+#[cfg(feature = "dashboard")]
+mod server;
+#[cfg(feature = "dashboard")]
+pub use server::{dashboard_channel, serve_dashboard, DashboardConfig, DashboardError, DashboardFeed, DashboardSender, DashboardServer};

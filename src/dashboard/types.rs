@@ -1,0 +1,411 @@
+//! What the dashboard is fed with, and the bounded per-instrument state it keeps.
+//! Compiled without the `dashboard` feature too, so the service can build updates
+//! (and tests can check the state) without axum.
+
+use guvsort_proto::{class_flags, decision_flags, DropReason, PopulationReport, ReasonCode, SortDecision, Verdict};
+use serde::{Deserialize, Serialize};
+use std::collections::{BTreeMap, VecDeque};
+
+/// One (down-sampled) event as the scatter and the histogram show it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct DashboardEvent {
+    pub event_index: u64,
+    /// Area A, µm².
+    pub area_um: f32,
+    /// D after pixelation correction.
+    pub deform_corrected: f32,
+    /// ln K (K in N/m), direct law; `None` when censored or rejected.
+    pub ln_k: Option<f32>,
+    /// Mixture class, −1 none.
+    pub class: i8,
+    /// `guvsort_proto::Verdict` code.
+    pub verdict: u8,
+    /// `guvsort_proto::ReasonCode` code.
+    pub reason: u16,
+}
+
+impl DashboardEvent {
+    /// From a decision; `None` if it carries no area or corrected D (nothing to plot).
+    pub fn from_decision(d: &SortDecision) -> Option<DashboardEvent> {
+        let need = decision_flags::HAS_AREA | decision_flags::HAS_DEFORM;
+        (d.flags & need == need).then(|| DashboardEvent {
+            event_index: d.event_index,
+            area_um: d.area_um,
+            deform_corrected: d.deform_corrected,
+            ln_k: d.ln_k().map(|v| v as f32),
+            class: d.class,
+            verdict: d.verdict,
+            reason: d.reason,
+        })
+    }
+}
+
+/// One population class as the dashboard shows it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ClassView {
+    pub class: u8,
+    /// Events assigned.
+    pub n: u64,
+    /// Mixture weight.
+    pub weight: f64,
+    /// Mixture component: mean and sd of ln K.
+    pub lnk_mean: f64,
+    pub lnk_sd: f64,
+    /// Running (collective-law) K, N/m, and its 95 % CI (`None` = unbounded).
+    pub k_running: f64,
+    pub k_ci_lo: Option<f64>,
+    pub k_ci_hi: Option<f64>,
+    /// Median of the per-event direct K, N/m.
+    pub k_direct_median: Option<f64>,
+    /// Running collective fit D = slope·A + intercept (A in µm²), if the service has one.
+    pub fit_slope_per_um2: Option<f64>,
+    pub fit_intercept: Option<f64>,
+}
+
+/// A population report as the dashboard shows it: the wire report plus what the
+/// wire type does not carry (collective fit lines, latency, recorder drops, L).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DashboardReport {
+    /// Sorter time, s.
+    pub time_s: f64,
+    pub report_index: u64,
+    pub events_in: u64,
+    /// Cumulative decisions by reason name (non-zero ones).
+    pub decisions: Vec<(String, u64)>,
+    /// Cumulative drops by reason name (non-zero ones).
+    pub drops: Vec<(String, u64)>,
+    /// The recorder's `record_dropped`.
+    pub record_dropped: u64,
+    /// Decision latency percentiles, µs.
+    pub latency_p50_us: Option<f64>,
+    pub latency_p999_us: Option<f64>,
+    /// Channel width L, µm (places the law's validity box: A in [0.12, 0.56]·L²).
+    pub channel_width_um: f64,
+    /// Class that is sorted, if any.
+    pub target_class: Option<u8>,
+    pub classes: Vec<ClassView>,
+}
+
+/// Per-class extras for [`DashboardReport::from_report`].
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ClassFit {
+    /// Collective fit D = slope·A + intercept.
+    pub slope_per_um2: Option<f64>,
+    pub intercept: Option<f64>,
+}
+
+impl DashboardReport {
+    /// From the wire report. `fits[c]` is class `c`'s running collective fit (missing
+    /// entries: none); latency percentiles and `record_dropped` as the service has them.
+    pub fn from_report(r: &PopulationReport, channel_width_um: f64, fits: &[ClassFit], latency_us: (Option<f64>, Option<f64>), record_dropped: u64, target_class: Option<u8>) -> DashboardReport {
+        let decisions = r
+            .decisions
+            .iter()
+            .enumerate()
+            .filter(|(_, &n)| n > 0)
+            .map(|(i, &n)| (ReasonCode::from_u16(i as u16).map_or_else(|| format!("CODE_{i}"), |c| c.name().to_string()), n))
+            .collect();
+        let drops = r
+            .drops
+            .iter()
+            .enumerate()
+            .filter(|(_, &n)| n > 0)
+            .map(|(i, &n)| (DropReason::from_repr(i as u8).map_or_else(|| format!("CODE_{i}"), |c| c.name().to_string()), n))
+            .collect();
+        let classes = r
+            .classes()
+            .iter()
+            .enumerate()
+            .filter(|(_, c)| c.flags & class_flags::VALID != 0)
+            .map(|(i, c)| {
+                let opt = |v: f64, bit: u32| (c.flags & bit == 0 && v.is_finite()).then_some(v);
+                let fit = fits.get(i).copied().unwrap_or_default();
+                ClassView {
+                    class: i as u8,
+                    n: c.n,
+                    weight: c.weight,
+                    lnk_mean: c.lnk_mean,
+                    lnk_sd: c.lnk_sd,
+                    k_running: c.k_running,
+                    k_ci_lo: opt(c.k_ci_lo, class_flags::CI_LO_UNBOUNDED),
+                    k_ci_hi: opt(c.k_ci_hi, class_flags::CI_HI_UNBOUNDED),
+                    k_direct_median: opt(c.k_direct_median, class_flags::NO_DIRECT_MEDIAN),
+                    fit_slope_per_um2: fit.slope_per_um2,
+                    fit_intercept: fit.intercept,
+                }
+            })
+            .collect();
+        DashboardReport {
+            time_s: r.time_ns as f64 * 1e-9,
+            report_index: r.report_index,
+            events_in: r.events_in,
+            decisions,
+            drops,
+            record_dropped,
+            latency_p50_us: latency_us.0,
+            latency_p999_us: latency_us.1,
+            channel_width_um,
+            target_class,
+            classes,
+        }
+    }
+
+    fn decided(&self) -> u64 {
+        self.decisions.iter().map(|(_, n)| n).sum()
+    }
+
+    fn sorted(&self) -> u64 {
+        self.decisions.iter().filter(|(r, _)| r == ReasonCode::SORT.name()).map(|(_, n)| n).sum()
+    }
+
+    fn dropped(&self) -> u64 {
+        self.drops.iter().map(|(_, n)| n).sum::<u64>() + self.record_dropped
+    }
+}
+
+/// An update for the dashboard, for one instrument.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "type", rename_all = "snake_case")]
+pub enum DashboardUpdate {
+    Report { instrument: String, report: DashboardReport },
+    Events { instrument: String, events: Vec<DashboardEvent> },
+}
+
+impl DashboardUpdate {
+    pub fn instrument(&self) -> &str {
+        match self {
+            DashboardUpdate::Report { instrument, .. } | DashboardUpdate::Events { instrument, .. } => instrument,
+        }
+    }
+}
+
+/// Per class at one point of the history.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ClassPoint {
+    pub class: u8,
+    pub k: f64,
+    pub lo: Option<f64>,
+    pub hi: Option<f64>,
+    pub weight: f64,
+}
+
+/// One point of the time history, made from two successive reports.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct HistoryPoint {
+    pub time_s: f64,
+    pub events_in: u64,
+    /// Decisions per second by reason over the interval since the previous report.
+    pub rates: Vec<(String, f64)>,
+    /// Sorted / decided over the interval; `None` without decisions.
+    pub sort_fraction: Option<f64>,
+    /// Drops (transport + recorder) over the interval.
+    pub drops: u64,
+    pub latency_p50_us: Option<f64>,
+    pub latency_p999_us: Option<f64>,
+    pub classes: Vec<ClassPoint>,
+}
+
+/// Limits of the kept state (memory is bounded by these however long it runs).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Limits {
+    /// Recent events kept per instrument.
+    pub events: usize,
+    /// History points kept per instrument.
+    pub history: usize,
+    /// Instruments shown; updates for more are counted in `ignored`.
+    pub instruments: usize,
+}
+
+impl Default for Limits {
+    fn default() -> Self {
+        Limits { events: 3000, history: 900, instruments: 16 }
+    }
+}
+
+/// One instrument's panel.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Panel {
+    pub events: VecDeque<DashboardEvent>,
+    pub history: VecDeque<HistoryPoint>,
+    pub report: Option<DashboardReport>,
+    /// Updates received for this instrument.
+    pub updates: u64,
+}
+
+/// Everything the page shows; what a newly connected page gets first.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Snapshot {
+    pub instruments: BTreeMap<String, Panel>,
+    /// Updates refused because the feed channel was full (sender side).
+    pub feed_dropped: u64,
+    /// Updates for instruments beyond [`Limits::instruments`].
+    pub ignored: u64,
+    pub limits_events: usize,
+    pub limits_history: usize,
+}
+
+/// What changed for one instrument since the last delta.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct PanelDelta {
+    pub events: Vec<DashboardEvent>,
+    pub history: Vec<HistoryPoint>,
+    pub report: Option<DashboardReport>,
+    pub updates: u64,
+}
+
+/// The state with its limits; applies updates and collects deltas for live clients.
+#[derive(Debug, Clone)]
+pub struct DashboardState {
+    limits: Limits,
+    snap: Snapshot,
+    pending: BTreeMap<String, PanelDelta>,
+}
+
+impl DashboardState {
+    pub fn new(limits: Limits) -> Self {
+        let limits = Limits { events: limits.events.max(1), history: limits.history.max(2), instruments: limits.instruments.max(1) };
+        DashboardState { limits, snap: Snapshot { limits_events: limits.events, limits_history: limits.history, ..Snapshot::default() }, pending: BTreeMap::new() }
+    }
+
+    pub fn snapshot(&self) -> &Snapshot {
+        &self.snap
+    }
+
+    pub fn set_feed_dropped(&mut self, n: u64) {
+        self.snap.feed_dropped = n;
+    }
+
+    /// Applies one update (ring buffers keep the newest `limits`).
+    pub fn apply(&mut self, u: DashboardUpdate) {
+        let id = u.instrument().to_string();
+        if !self.snap.instruments.contains_key(&id) && self.snap.instruments.len() >= self.limits.instruments {
+            self.snap.ignored += 1;
+            return;
+        }
+        let lim = self.limits;
+        let panel = self.snap.instruments.entry(id.clone()).or_default();
+        let delta = self.pending.entry(id).or_default();
+        panel.updates += 1;
+        delta.updates = panel.updates;
+        match u {
+            DashboardUpdate::Events { events, .. } => {
+                let skip = events.len().saturating_sub(lim.events);
+                for e in events.into_iter().skip(skip) {
+                    if panel.events.len() == lim.events {
+                        panel.events.pop_front();
+                    }
+                    panel.events.push_back(e);
+                    if delta.events.len() == lim.events {
+                        delta.events.remove(0);
+                    }
+                    delta.events.push(e);
+                }
+            }
+            DashboardUpdate::Report { report, .. } => {
+                if let Some(prev) = &panel.report {
+                    let dt = report.time_s - prev.time_s;
+                    if dt > 0.0 && report.decided() >= prev.decided() {
+                        let point = history_point(prev, &report, dt);
+                        if panel.history.len() == lim.history {
+                            panel.history.pop_front();
+                        }
+                        panel.history.push_back(point.clone());
+                        if delta.history.len() == lim.history {
+                            delta.history.remove(0);
+                        }
+                        delta.history.push(point);
+                    }
+                }
+                delta.report = Some(report.clone());
+                panel.report = Some(report);
+            }
+        }
+    }
+
+    /// The changes since the last call (empty if none).
+    pub fn take_delta(&mut self) -> BTreeMap<String, PanelDelta> {
+        std::mem::take(&mut self.pending)
+    }
+}
+
+fn history_point(prev: &DashboardReport, r: &DashboardReport, dt: f64) -> HistoryPoint {
+    let before: BTreeMap<&str, u64> = prev.decisions.iter().map(|(k, n)| (k.as_str(), *n)).collect();
+    let rates = r.decisions.iter().map(|(k, n)| (k.clone(), n.saturating_sub(*before.get(k.as_str()).unwrap_or(&0)) as f64 / dt)).collect();
+    let decided = r.decided() - prev.decided();
+    let sorted = r.sorted().saturating_sub(prev.sorted());
+    HistoryPoint {
+        time_s: r.time_s,
+        events_in: r.events_in,
+        rates,
+        sort_fraction: (decided > 0).then(|| sorted as f64 / decided as f64),
+        drops: r.dropped().saturating_sub(prev.dropped()),
+        latency_p50_us: r.latency_p50_us,
+        latency_p999_us: r.latency_p999_us,
+        classes: r.classes.iter().map(|c| ClassPoint { class: c.class, k: c.k_running, lo: c.k_ci_lo, hi: c.k_ci_hi, weight: c.weight }).collect(),
+    }
+}
+
+/// The verdict name of a code, for labels.
+pub fn verdict_name(code: u8) -> &'static str {
+    Verdict::from_repr(code).map_or("?", |v| v.name())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use guvsort_proto::ClassStats;
+
+    fn report(i: u64, t: f64, sorted: u64, other: u64) -> DashboardReport {
+        let mut r = PopulationReport::new(1, i, (t * 1e9) as u64);
+        r.events_in = sorted + other;
+        r.decisions[ReasonCode::SORT.code() as usize] = sorted;
+        r.decisions[ReasonCode::NOT_TARGET.code() as usize] = other;
+        r.n_classes = 2;
+        for c in 0..2 {
+            r.classes[c] = ClassStats { flags: class_flags::VALID | class_flags::CI_HI_UNBOUNDED, n: 10, weight: 0.5, lnk_mean: -1.0 + c as f64, lnk_sd: 0.5, k_running: 0.2 + c as f64, k_ci_lo: 0.1, k_ci_hi: 0.0, k_direct_median: 0.3, ..ClassStats::default() };
+        }
+        let fits = [ClassFit { slope_per_um2: Some(4e-5), intercept: Some(0.001) }];
+        DashboardReport::from_report(&r, 20.0, &fits, (Some(12.0), None), 3, Some(1))
+    }
+
+    #[test]
+    fn report_conversion_keeps_absent_values_absent() {
+        let r = report(0, 1.0, 5, 7);
+        assert_eq!(r.decisions, vec![("SORT".to_string(), 5), ("NOT_TARGET".to_string(), 7)]);
+        assert_eq!(r.classes.len(), 2);
+        assert_eq!(r.classes[0].k_ci_hi, None);
+        assert_eq!(r.classes[0].k_ci_lo, Some(0.1));
+        assert_eq!(r.classes[0].fit_slope_per_um2, Some(4e-5));
+        assert_eq!(r.classes[1].fit_slope_per_um2, None);
+        let json = serde_json::to_string(&DashboardUpdate::Report { instrument: "a".into(), report: r.clone() }).unwrap();
+        assert!(json.starts_with(r#"{"type":"report","instrument":"a""#), "{json}");
+        let back: DashboardUpdate = serde_json::from_str(&json).unwrap();
+        assert_eq!(back, DashboardUpdate::Report { instrument: "a".into(), report: r });
+    }
+
+    #[test]
+    fn history_rates_and_bounded_memory() {
+        let mut s = DashboardState::new(Limits { events: 50, history: 10, instruments: 2 });
+        for i in 0..100u64 {
+            s.apply(DashboardUpdate::Report { instrument: "a".into(), report: report(i, i as f64 * 0.5, 10 * i, 30 * i) });
+            let ev = DashboardEvent { event_index: i, area_um: 100.0, deform_corrected: 0.01, ln_k: Some(-1.5), class: 1, verdict: 0, reason: 1 };
+            s.apply(DashboardUpdate::Events { instrument: "a".into(), events: vec![ev; 3] });
+        }
+        s.apply(DashboardUpdate::Events { instrument: "b".into(), events: vec![] });
+        s.apply(DashboardUpdate::Events { instrument: "c".into(), events: vec![] });
+        let snap = s.snapshot();
+        assert_eq!(snap.ignored, 1, "a third instrument beyond the limit");
+        let a = &snap.instruments["a"];
+        assert_eq!((a.events.len(), a.history.len(), a.updates), (50, 10, 200));
+        assert_eq!(a.events.back().unwrap().event_index, 99);
+        let h = a.history.back().unwrap();
+        // 10 sorted and 30 others per 0.5 s.
+        assert_eq!(h.rates, vec![("SORT".to_string(), 20.0), ("NOT_TARGET".to_string(), 60.0)]);
+        assert_eq!(h.sort_fraction, Some(0.25));
+        assert_eq!(h.drops, 0);
+        let d = s.take_delta();
+        assert_eq!(d["a"].events.len(), 50);
+        assert_eq!(d["a"].history.len(), 10);
+        assert!(s.take_delta().is_empty());
+    }
+}
