@@ -161,10 +161,12 @@ impl RecorderConfig {
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum RecordError {
+    /// Writing a segment or the merged file failed (boxed: the error is large).
     #[error(transparent)]
-    Write(#[from] WriteError),
+    Write(Box<WriteError>),
+    /// Reading a segment back for the merge failed.
     #[error(transparent)]
-    Read(#[from] IoError),
+    Read(Box<IoError>),
     #[error("{}: {source}", path.display())]
     Os {
         path: PathBuf,
@@ -175,6 +177,18 @@ pub enum RecordError {
     Invalid { path: PathBuf, why: String },
     #[error("recorder thread panicked")]
     Panicked,
+}
+
+impl From<WriteError> for RecordError {
+    fn from(e: WriteError) -> Self {
+        RecordError::Write(Box::new(e))
+    }
+}
+
+impl From<IoError> for RecordError {
+    fn from(e: IoError) -> Self {
+        RecordError::Read(Box::new(e))
+    }
 }
 
 fn os(path: &Path) -> impl FnOnce(std::io::Error) -> RecordError + '_ {

@@ -148,7 +148,7 @@ impl Feeder {
             if self.batch.len() == 10 {
                 self.tx.try_send(DashboardUpdate::Events { instrument: self.id.clone(), events: std::mem::take(&mut self.batch) });
             }
-            if self.events_in % 30 == 0 {
+            if self.events_in.is_multiple_of(30) {
                 self.report(self.t_offset + e.time_s);
             }
             std::thread::sleep(Duration::from_millis(2));

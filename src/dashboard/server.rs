@@ -149,6 +149,7 @@ fn ingest(app: Arc<App>, feed: DashboardFeed, push_interval: Duration, stop: Arc
                     for u in feed.rx.try_iter().take(4096) {
                         sh.state.apply(u);
                     }
+                    sh.state.set_feed_dropped(feed.dropped.load(Ordering::Relaxed));
                 }
                 Err(RecvTimeoutError::Timeout) => {}
                 Err(RecvTimeoutError::Disconnected) => connected = false,
@@ -318,5 +319,80 @@ impl DashboardServer {
 impl Drop for DashboardServer {
     fn drop(&mut self) {
         let _ = self.shutdown();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dashboard::DashboardEvent;
+    use std::io::{BufRead, BufReader, Read, Write};
+    use std::net::TcpStream;
+
+    fn request(addr: SocketAddr, path: &str) -> TcpStream {
+        let mut s = TcpStream::connect(addr).unwrap();
+        s.set_read_timeout(Some(Duration::from_secs(20))).unwrap();
+        write!(s, "GET {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n\r\n").unwrap();
+        s
+    }
+
+    fn get(addr: SocketAddr, path: &str) -> String {
+        let mut out = String::new();
+        request(addr, path).read_to_string(&mut out).unwrap();
+        out
+    }
+
+    fn ev(i: u64) -> DashboardEvent {
+        DashboardEvent { event_index: i, area_um: 120.0, deform_corrected: 0.012, ln_k: Some(-1.6), class: 1, verdict: 0, reason: 1 }
+    }
+
+    /// Page, snapshot and the event stream over real HTTP; loopback by default; a
+    /// full feed refuses without blocking; stop disconnects a live stream.
+    #[test]
+    fn serves_page_snapshot_and_stream() {
+        assert!(DashboardConfig::default().addr.ip().is_loopback());
+        let (tx, feed) = dashboard_channel(8);
+        let cfg = DashboardConfig { addr: "127.0.0.1:0".parse().unwrap(), title: "bench <1>".into(), push_interval: Duration::from_millis(20), ..DashboardConfig::default() };
+        // Before the server reads: the ninth update does not fit.
+        for i in 0..9 {
+            let ok = tx.try_send(DashboardUpdate::Events { instrument: "i1".into(), events: vec![ev(i)] });
+            assert_eq!(ok, i < 8);
+        }
+        assert_eq!(tx.dropped(), 1);
+        let server = DashboardServer::start(cfg, feed).unwrap();
+        let addr = server.local_addr();
+        let page = get(addr, "/");
+        assert!(page.starts_with("HTTP/1.1 200"), "{page:.200}");
+        assert!(page.contains("bench &lt;1&gt;") && page.contains("new EventSource"));
+        assert!(!page.contains("http://") && !page.contains("https://"), "no external resources");
+        let t0 = Instant::now();
+        loop {
+            let snap = get(addr, "/api/snapshot");
+            if snap.contains("\"event_index\":7") && snap.contains("\"feed_dropped\":1") {
+                break;
+            }
+            assert!(t0.elapsed() < Duration::from_secs(20), "{snap}");
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        // The stream: a snapshot first, then a delta with what was fed after it.
+        let mut r = BufReader::new(request(addr, "/api/events"));
+        let mut line = String::new();
+        let mut seen = Vec::new();
+        let mut fed = false;
+        while !seen.iter().any(|l: &String| l.contains("\"event_index\":100")) {
+            line.clear();
+            assert!(r.read_line(&mut line).unwrap() > 0, "stream ended: {seen:?}");
+            if line.starts_with("event: snapshot") && !fed {
+                assert!(tx.try_send(DashboardUpdate::Events { instrument: "i1".into(), events: vec![ev(100)] }));
+                fed = true;
+            }
+            seen.push(line.clone());
+        }
+        let delta = seen.iter().rposition(|l| l.starts_with("event: delta")).expect("delta event");
+        assert!(seen[delta + 1].starts_with("data: {\"seq\":"), "{seen:?}");
+        // Stopping ends the open stream instead of waiting for it.
+        server.stop().unwrap();
+        let mut rest = String::new();
+        let _ = r.read_to_string(&mut rest);
     }
 }
