@@ -30,7 +30,7 @@
 //! attributes (classes, events-in, updates, points) for tests.
 
 mod types;
-pub use types::{verdict_name, ClassFit, ClassPoint, ClassView, DashboardEvent, DashboardReport, DashboardState, DashboardUpdate, HistoryPoint, Limits, Panel, PanelDelta, Snapshot};
+pub use types::{verdict_name, ClassFit, EventBatcher, ClassPoint, ClassView, DashboardEvent, DashboardReport, DashboardState, DashboardUpdate, HistoryPoint, Limits, Panel, PanelDelta, Snapshot};
 
 #[cfg(feature = "dashboard")]
 mod server;

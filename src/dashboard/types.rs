@@ -40,6 +40,43 @@ impl DashboardEvent {
     }
 }
 
+/// Down-samples and batches the decision stream for the dashboard on the service side:
+/// keeps every `keep_every`-th plottable decision and hands out one
+/// [`DashboardUpdate::Events`] per `batch` kept events, so the feed carries a few
+/// updates per second instead of one per event.
+#[derive(Debug, Clone)]
+pub struct EventBatcher {
+    instrument: String,
+    keep_every: u64,
+    batch: usize,
+    seen: u64,
+    pending: Vec<DashboardEvent>,
+}
+
+impl EventBatcher {
+    /// `keep_every` and `batch` of 0 count as 1.
+    pub fn new(instrument: impl Into<String>, keep_every: u64, batch: usize) -> Self {
+        let batch = batch.max(1);
+        EventBatcher { instrument: instrument.into(), keep_every: keep_every.max(1), batch, seen: 0, pending: Vec::with_capacity(batch) }
+    }
+
+    /// Offers one decision; returns a full batch when there is one.
+    pub fn push(&mut self, d: &SortDecision) -> Option<DashboardUpdate> {
+        let e = DashboardEvent::from_decision(d)?;
+        self.seen += 1;
+        if (self.seen - 1) % self.keep_every != 0 {
+            return None;
+        }
+        self.pending.push(e);
+        (self.pending.len() >= self.batch).then(|| self.flush()).flatten()
+    }
+
+    /// The kept events not yet handed out (e.g. before a report), if any.
+    pub fn flush(&mut self) -> Option<DashboardUpdate> {
+        (!self.pending.is_empty()).then(|| DashboardUpdate::Events { instrument: self.instrument.clone(), events: std::mem::replace(&mut self.pending, Vec::with_capacity(self.batch)) })
+    }
+}
+
 /// One population class as the dashboard shows it.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ClassView {
@@ -381,6 +418,33 @@ mod tests {
         assert!(json.starts_with(r#"{"type":"report","instrument":"a""#), "{json}");
         let back: DashboardUpdate = serde_json::from_str(&json).unwrap();
         assert_eq!(back, DashboardUpdate::Report { instrument: "a".into(), report: r });
+    }
+
+    #[test]
+    fn batcher_keeps_every_nth_plottable_decision() {
+        let ce = guvsort_proto::ContourEvent::new(1, 0, 0, 0);
+        let mut b = EventBatcher::new("i", 3, 2);
+        let mut got = Vec::new();
+        for i in 0..20u64 {
+            let mut d = SortDecision::new(&ce, Verdict::NoSort, ReasonCode::NOT_TARGET);
+            d.event_index = i;
+            d.area_um = 100.0;
+            d.deform_corrected = 0.01;
+            // Every fifth decision has nothing to plot (e.g. a rejected contour).
+            if i % 5 != 4 {
+                d.flags = decision_flags::HAS_AREA | decision_flags::HAS_DEFORM;
+            }
+            if let Some(DashboardUpdate::Events { events, .. }) = b.push(&d) {
+                assert_eq!(events.len(), 2);
+                got.extend(events.iter().map(|e| e.event_index));
+            }
+        }
+        if let Some(DashboardUpdate::Events { events, .. }) = b.flush() {
+            got.extend(events.iter().map(|e| e.event_index));
+        }
+        // Plottable: 0 1 2 3 5 6 7 8 10 11 12 13 15 16 17 18; every third of those.
+        assert_eq!(got, vec![0, 3, 7, 11, 15, 18]);
+        assert!(b.flush().is_none());
     }
 
     #[test]
