@@ -37,6 +37,15 @@
 //! crossbeam channel with `try_send`. A full channel or an empty pool counts the event
 //! in `record_dropped` ([`RecorderStats::dropped`]) and returns `false` at once.
 //!
+//! # Use from the service
+//! At measurement start `Recorder::start(RecorderConfig::new(path, meta, config_text))`
+//! (`meta` from the measurement, `userdef` left empty); give the decision loop a
+//! [`Recorder::sender`]; per decided event `sender.try_record_u16(&EventRecord {
+//! features, decision }, event.points())` (ignore the `bool`, the drop is counted;
+//! report [`RecordSender::stats`]`().dropped` as `record_dropped`); at shutdown
+//! `recorder.finish(Some(&last_report))`. At startup, if [`segments`] of the target
+//! path is non-empty, an earlier run crashed: call [`recover`] (or pick a new path).
+//!
 //! # Layout of the recorded files
 //! As [`crate::io::rtdc_write`]: contours `events/contour/<i>`, Shape-In features
 //! (`area_um`, `deform` uncorrected, `area_msd`, `area_cvx`, `area_ratio`, `pos_x`,
