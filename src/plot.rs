@@ -68,6 +68,16 @@ fn fmt_tick(v: f64) -> String {
     }
 }
 
+/// Two significant digits, for K in N/m on the ln K axis.
+fn fmt_sig(v: f64) -> String {
+    if v >= 100.0 || v < 0.001 {
+        format!("{v:.1e}")
+    } else {
+        let d = (1 - v.log10().floor() as i32).max(0) as usize;
+        format!("{v:.d$}")
+    }
+}
+
 fn normal_pdf(x: f64, m: f64, s: f64) -> f64 {
     (-(x - m) * (x - m) / (2.0 * s * s)).exp() / (s * (2.0 * std::f64::consts::PI).sqrt())
 }
@@ -119,7 +129,7 @@ fn hist_panel(s: &mut String, a: &Analysis, x0: f64, y0: f64) {
         }
     }
     let ax = Axes { x0, y0, xr: (lo, hi), yr: (0.0, ymax * 1.08) };
-    let xt: Vec<(f64, String)> = nice_ticks(lo, hi, 6).into_iter().map(|v| (v, format!("{} ({})", fmt_tick(v), fmt_tick(v.exp())))).collect();
+    let xt: Vec<(f64, String)> = nice_ticks(lo, hi, 6).into_iter().map(|v| (v, format!("{} ({})", fmt_tick(v), fmt_sig(v.exp())))).collect();
     let yt: Vec<(f64, String)> = nice_ticks(0.0, ymax * 1.08, 5).into_iter().map(|v| (v, fmt_tick(v))).collect();
     ax.frame(s, "direct law: ln K with mixture components", "ln K  (K in N/m)", "density", &xt, &yt);
     for (i, d) in dens.iter().enumerate() {
@@ -173,5 +183,8 @@ mod tests {
         assert!(t.iter().all(|v| (*v * 2.0).fract().abs() < 1e-9 || (*v).fract().abs() < 1e-9));
         assert_eq!(fmt_tick(0.25), "0.25");
         assert_eq!(fmt_tick(0.001), "1e-3");
+        assert_eq!(fmt_sig(54.598), "55");
+        assert_eq!(fmt_sig(7.389), "7.4");
+        assert_eq!(fmt_sig(0.135), "0.14");
     }
 }

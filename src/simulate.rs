@@ -882,7 +882,8 @@ mod tests {
 
         // Outliers are spread over the run, not bunched at the start.
         let first_half = s.events[..500].iter().filter(|e| e.true_class == 0).count();
-        assert!((15..=45).contains(&first_half), "{first_half} of 60 outliers in the first half");
+        // (110 outliers: binomial(110, ½) has sd 5.2, so 35..=75 is ±3.8 sd.)
+        assert!((35..=75).contains(&first_half), "{first_half} of 110 outliers in the first half");
 
         // Frames and times increase.
         assert!(s.events.windows(2).all(|w| w[1].frame > w[0].frame && w[1].time_s > w[0].time_s));
