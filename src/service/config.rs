@@ -126,7 +126,9 @@ pub struct WarmupSection {
     /// Fit the warm-up model on a thread of its own (the hot path keeps deciding, with
     /// `WARMUP`, while EM runs). `false`: fit in line — the events that arrive meanwhile
     /// wait in the transport's queue, and every run of the same input gives the same
-    /// decisions (tests, reproducible replays).
+    /// decisions (tests, reproducible replays). A background fit that has not finished
+    /// when another `events` accepted events have arrived is waited for (a slow or
+    /// overloaded machine), so the warm-up never lasts more than twice `events`.
     pub background: bool,
 }
 

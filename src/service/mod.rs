@@ -404,6 +404,13 @@ impl Sorter {
                         if during.ev.len() < during.ev.capacity() {
                             during.ev.push(l);
                         }
+                        if during.ev.len() >= during.ev.capacity() {
+                            // The fit has taken a whole warm-up's worth of events (a
+                            // slow or overloaded machine: a debug build on shared
+                            // cores took > 1000 events). Wait for it rather than
+                            // decide WARMUP for the rest of the run.
+                            return self.wait_background();
+                        }
                         false
                     }
                     _ => false,
@@ -454,11 +461,22 @@ impl Sorter {
     /// # Errors
     /// The warm-up fit failed (the warm-up then starts over).
     pub fn poll_background(&mut self) -> Result<(), ServiceError> {
+        self.take_background(false)
+    }
+
+    /// Blocks until the warm-up fit has finished, then takes its model.
+    fn wait_background(&mut self) -> Result<(), ServiceError> {
+        self.take_background(true)
+    }
+
+    fn take_background(&mut self, block: bool) -> Result<(), ServiceError> {
+        let lost = || mixture::MixtureError::InvalidModel("the warm-up fit thread ended without a result");
         let result = match &self.model {
+            Model::Fitting { rx, .. } if block => rx.recv().unwrap_or_else(|_| Err(lost())),
             Model::Fitting { rx, .. } => match rx.try_recv() {
                 Ok(r) => r,
                 Err(crossbeam_channel::TryRecvError::Empty) => return Ok(()),
-                Err(crossbeam_channel::TryRecvError::Disconnected) => Err(mixture::MixtureError::InvalidModel("the warm-up fit thread ended without a result")),
+                Err(crossbeam_channel::TryRecvError::Disconnected) => Err(lost()),
             },
             _ => return Ok(()),
         };
