@@ -50,8 +50,10 @@ pub struct DemoResult {
     pub drops: u64,
     pub decisions_by_reason: std::collections::BTreeMap<String, u64>,
     pub gate_triggers: u64,
-    /// Post-warm-up events (classified live and by the batch) in the same class.
-    pub agreement_with_batch: f64,
+    /// Post-warm-up events (classified live and by the batch) in the same class;
+    /// `null` when no event was classified live (the warm-up did not end: e.g. most
+    /// events were lost because the sorter could not keep up with `--rate`).
+    pub agreement_with_batch: Option<f64>,
     pub agreement_events: u64,
     pub latency_us: serde_json::Value,
     pub decision_age_at_gate_us: serde_json::Value,
@@ -79,7 +81,10 @@ pub fn run(a: &DemoArgs) -> CliResult {
     println!("guvsort demo: simulated `mixed` scene ({} events, seed {}), replay → serve → gate over iceoryx2", a.events, a.seed);
     println!("  events in {}, decisions {}, drops {}, gate triggers {} (rate {:.0} events/s)", r.events_in, r.decisions, r.drops, r.gate_triggers, r.rate_hz);
     println!("  decisions by reason: {}", r.decisions_by_reason.iter().map(|(k, v)| format!("{k} {v}")).collect::<Vec<_>>().join(", "));
-    println!("  agreement with the batch analysis after warm-up: {:.2} % of {} events", 100.0 * r.agreement_with_batch, r.agreement_events);
+    match r.agreement_with_batch {
+        Some(a) => println!("  agreement with the batch analysis after warm-up: {:.2} % of {} events", 100.0 * a, r.agreement_events),
+        None => println!("  agreement with the batch analysis: no event was classified live (warm-up not over; {} drops — try --rate max)", r.drops),
+    }
     println!();
     println!("  class role      n live   running K [95 % CI] (N/m)      batch K   truth");
     for c in &r.classes {
@@ -192,7 +197,7 @@ pub fn demo(a: &DemoArgs) -> Result<DemoResult, CliError> {
         drops: counters.dropped(),
         decisions_by_reason: client::reason_counts(&counters.decisions).into_iter().map(|(k, v)| (k.to_string(), v)).collect(),
         gate_triggers: gate_stats.as_ref().map_or(0, |g| g.triggers),
-        agreement_with_batch: if total > 0 { agree as f64 / total as f64 } else { 0.0 },
+        agreement_with_batch: (total > 0).then(|| agree as f64 / total as f64),
         agreement_events: total,
         latency_us: super::live::percentiles(&st.latency_us),
         decision_age_at_gate_us: gate_stats.as_ref().map_or(serde_json::Value::Null, |g| super::live::percentiles(&g.age_us)),

@@ -1,0 +1,191 @@
+//! The `guvsort` binary as a user runs it: `demo`, `simulate` + `analyze` on the
+//! synthetic scenes against their ground truth, error exits, and every `--help`.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn guvsort(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_guvsort")).args(args).env("IOX2_LOG_LEVEL", "Error").output().expect("run guvsort")
+}
+
+fn ok_json(args: &[&str]) -> serde_json::Value {
+    let o = guvsort(args);
+    let (out, err) = (String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
+    assert_eq!(o.status.code(), Some(0), "guvsort {args:?}: {err}");
+    serde_json::from_str(&out).unwrap_or_else(|e| panic!("guvsort {args:?}: not JSON ({e}): {out}"))
+}
+
+fn simulated(dir: &Path, scene: &str, n: usize) -> PathBuf {
+    let p = dir.join(format!("{scene}.rtdc"));
+    let o = guvsort(&["simulate", "--scene", scene, "--events", &n.to_string(), "--seed", "1", "--out", p.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(0), "simulate {scene}: {}", String::from_utf8_lossy(&o.stderr));
+    p
+}
+
+fn vesicle_ks(a: &serde_json::Value) -> Vec<f64> {
+    a["populations"].as_array().unwrap().iter().filter(|p| p["role"] == "vesicle").map(|p| p["k_collective"].as_f64().expect("k_collective")).collect()
+}
+
+/// The per-event table of `analyze --events`: header → column index, rows.
+fn events_table(p: &Path) -> (Vec<String>, Vec<Vec<String>>) {
+    let text = std::fs::read_to_string(p).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<String> = lines.next().unwrap().split('\t').map(str::to_string).collect();
+    let rows = lines.map(|l| l.split('\t').map(str::to_string).collect::<Vec<_>>()).collect::<Vec<_>>();
+    (header, rows)
+}
+
+fn col(header: &[String], name: &str) -> usize {
+    header.iter().position(|h| h == name).unwrap_or_else(|| panic!("no column {name} in {header:?}"))
+}
+
+fn assert_latency(v: &serde_json::Value) {
+    for k in ["p50", "p90", "p99", "p999", "max", "n"] {
+        assert!(v[k].as_u64().is_some(), "latency field {k} missing: {v}");
+    }
+}
+
+/// `guvsort demo --json` at its default rate (4000 events/s). In a debug build on a
+/// shared machine the sorter may not keep up: the events service then loses the oldest
+/// events by design (counted as drops), so only the accounting and the fields are
+/// checked here; the agreement is checked with flow control below.
+#[test]
+fn demo_json_accounts_for_every_event() {
+    let d = ok_json(&["demo", "--json"]);
+    let (inn, dec, drops) = (d["events_in"].as_u64().unwrap(), d["decisions"].as_u64().unwrap(), d["drops"].as_u64().unwrap());
+    println!("demo: events_in {inn} decisions {dec} drops {drops} agreement {} over {} events, latency {}", d["agreement_with_batch"], d["agreement_events"], d["latency_us"]);
+    assert_eq!(inn, 2000);
+    assert_eq!(inn, dec + drops);
+    assert_latency(&d["latency_us"]);
+    assert!(d["decision_age_at_gate_us"].is_object());
+    // No agreement number without live classifications (never a misleading 0).
+    match d["agreement_events"].as_u64().unwrap() {
+        0 => assert!(d["agreement_with_batch"].is_null(), "{d}"),
+        n if n >= 500 => assert!(d["agreement_with_batch"].as_f64().unwrap() >= 0.99, "{d}"),
+        _ => assert!(d["agreement_with_batch"].as_f64().is_some()),
+    }
+}
+
+/// The demo with flow control (`--rate max`): nothing lost, agreement ≥ 99 %.
+#[test]
+fn demo_json_agrees_with_the_batch_analysis() {
+    let d = ok_json(&["demo", "--json", "--rate", "max"]);
+    println!("demo --rate max: agreement {} over {} events, classes {}", d["agreement_with_batch"], d["agreement_events"], d["classes"]);
+    assert_eq!(d["events_in"], 2000);
+    assert_eq!(d["decisions"], 2000);
+    assert_eq!(d["drops"], 0);
+    assert_latency(&d["latency_us"]);
+    assert!(d["agreement_events"].as_u64().unwrap() > 0);
+    assert!(d["agreement_with_batch"].as_f64().unwrap() >= 0.99, "{d}");
+}
+
+#[test]
+fn analyze_dopc_recovers_k() {
+    let dir = tempfile::tempdir().unwrap();
+    let f = simulated(dir.path(), "dopc", 2000);
+    let a = ok_json(&["analyze", f.to_str().unwrap(), "--json"]);
+    let ks = vesicle_ks(&a);
+    assert_eq!(ks.len(), 1, "{a}");
+    let err = (ks[0] - 0.186) / 0.186;
+    println!("dopc: combined K {:.4} N/m, {:+.1} % vs 0.186", ks[0], 100.0 * err);
+    assert!(err.abs() < 0.10);
+}
+
+#[test]
+fn analyze_mixed_three_components_recovers_both_populations() {
+    let dir = tempfile::tempdir().unwrap();
+    let f = simulated(dir.path(), "mixed", 2000);
+    let ev = dir.path().join("mixed-events.tsv");
+    let a = ok_json(&["analyze", f.to_str().unwrap(), "--components", "3", "--json", "--events", ev.to_str().unwrap()]);
+    let pops = a["populations"].as_array().unwrap();
+    assert_eq!(pops.len(), 3, "{a}");
+    assert_eq!(pops[0]["role"], "outlier");
+    let ks = vesicle_ks(&a);
+    assert_eq!(ks.len(), 2);
+    for (k, truth) in ks.iter().zip([0.186, 2.5]) {
+        println!("mixed: K {k:.4} N/m, {:+.1} % vs {truth}", 100.0 * (k / truth - 1.0));
+        assert!((k / truth - 1.0).abs() < 0.15, "K {k} vs truth {truth}");
+    }
+    // Classes are in order of mean ln K: 0 outlier, 1 DOPC, 2 SM/Chol — the codes of
+    // the ground truth in userdef1.
+    let truth = guvsort::io::rtdc::RtdcFile::open(&f).unwrap().feature("userdef1").unwrap().expect("userdef1");
+    let (h, rows) = events_table(&ev);
+    assert_eq!(rows.len(), truth.len());
+    let (ci, ii) = (col(&h, "class"), col(&h, "index"));
+    let (mut right, mut total) = (0, 0);
+    for r in &rows {
+        let i: usize = r[ii].parse().unwrap();
+        let t = truth[i] as i64;
+        if t == 0 || r[ci].is_empty() {
+            continue; // outliers, and events the filters rejected
+        }
+        total += 1;
+        if r[ci].parse::<i64>().unwrap() == t {
+            right += 1;
+        }
+    }
+    let frac = right as f64 / total as f64;
+    println!("mixed: {right}/{total} = {frac:.4} of the classified non-outlier events in their true class");
+    assert!(total > 1500);
+    assert!(frac >= 0.95);
+}
+
+#[test]
+fn analyze_smchol_counts_censored_events() {
+    let dir = tempfile::tempdir().unwrap();
+    let f = simulated(dir.path(), "smchol", 2000);
+    let ev = dir.path().join("smchol-events.tsv");
+    let a = ok_json(&["analyze", f.to_str().unwrap(), "--json", "--events", ev.to_str().unwrap()]);
+    let ks = vesicle_ks(&a);
+    assert_eq!(ks.len(), 1);
+    let censored = a["events"]["censored"].as_u64().unwrap();
+    println!("smchol: K {:.3} N/m, {censored} censored events", ks[0]);
+    assert!((1.5..=3.6).contains(&ks[0]), "K {} outside 1.5–3.6 N/m", ks[0]);
+    assert!(censored > 0);
+    let (h, rows) = events_table(&ev);
+    let (fl, rj) = (col(&h, "flags"), col(&h, "reject"));
+    // events.censored counts the censored events that were used (not rejected by a
+    // filter); a rejected event keeps its law flags in the table too.
+    let flagged = rows.iter().filter(|r| r[rj] == "-" && r[fl].split(',').any(|x| x == "stiff_censored")).count() as u64;
+    assert_eq!(flagged, censored, "used rows flagged stiff_censored vs events.censored");
+    // Censored events are kept and classified (given to the stiffest class).
+    let ci = col(&h, "class");
+    assert!(rows.iter().filter(|r| r[rj] == "-" && r[fl].contains("stiff_censored")).all(|r| !r[ci].is_empty()));
+}
+
+fn assert_bad_input(args: &[&str], needle: &str) {
+    let o = guvsort(args);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(3), "guvsort {args:?}: {err}");
+    assert!(err.contains(needle), "guvsort {args:?}: message does not name {needle:?}: {err}");
+}
+
+#[test]
+fn bad_input_exits_3_with_a_message_naming_the_problem() {
+    let dir = tempfile::tempdir().unwrap();
+    let missing = dir.path().join("nope.rtdc");
+    assert_bad_input(&["analyze", missing.to_str().unwrap()], "nope.rtdc");
+    let not_hdf5 = dir.path().join("text.rtdc");
+    std::fs::write(&not_hdf5, "this is not an HDF5 file\n").unwrap();
+    assert_bad_input(&["analyze", not_hdf5.to_str().unwrap()], "text.rtdc");
+    // A table export without any metadata: each missing value is named with its flag,
+    // one at a time, until all are given.
+    let tsv = dir.path().join("export.tsv");
+    std::fs::write(&tsv, "area_um\tdeform\n100\t0.01\n120\t0.012\n").unwrap();
+    let t = tsv.to_str().unwrap();
+    assert_bad_input(&["analyze", t], "--pixel-size");
+    assert_bad_input(&["analyze", t, "--pixel-size", "0.34"], "--flow-rate");
+    assert_bad_input(&["analyze", t, "--pixel-size", "0.34", "--flow-rate", "0.04"], "--channel-width");
+    assert_bad_input(&["analyze", t, "--pixel-size", "0.34", "--flow-rate", "0.04", "--channel-width", "20"], "--medium");
+}
+
+#[test]
+fn every_subcommand_has_help() {
+    let o = guvsort(&["--help"]);
+    assert_eq!(o.status.code(), Some(0));
+    for sub in ["analyze", "simulate", "serve", "replay", "gate", "monitor", "demo", "proto"] {
+        let o = guvsort(&[sub, "--help"]);
+        assert_eq!(o.status.code(), Some(0), "{sub} --help: {}", String::from_utf8_lossy(&o.stderr));
+        assert!(!o.stdout.is_empty(), "{sub} --help printed nothing");
+    }
+}
