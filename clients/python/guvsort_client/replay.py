@@ -16,7 +16,9 @@ Order of things (what the sorter expects):
    0, ``timestamp_ns`` is this process's monotonic clock at publication (strictly
    increasing), ``frame`` comes from ``events/frame`` when present. ``--rate`` paces the
    events (default 500 Hz; 0 = as fast as possible — on iceoryx2 a sorter that falls
-   more than 128 events behind then loses the oldest).
+   more than 128 events behind then loses the oldest). ``--window N`` keeps at most N
+   events without a decision in flight (flow control for offline replays: nothing is
+   lost however slow the sorter is; N below the events buffer of 128).
 5. Collect decisions until every event has one or nothing arrived for ``--timeout``
    seconds, then print a summary (``--json``: one JSON object).
 
@@ -68,6 +70,12 @@ def _attr(f, key: str, path: str, required: bool) -> Any:
 
 def read_measurement(path: str, measurement_id: int, instrument: str):
     """(MeasurementInfo, list of (N, 2) contours, list of frames) from an .rtdc file."""
+    try:
+        # Registers the Zstd filter (32015) with h5py: Shape-In, dclab and
+        # `guvsort simulate` write Zstd-compressed datasets, which h5py alone cannot read.
+        import hdf5plugin  # noqa: F401
+    except ImportError:
+        pass
     import h5py
     import numpy as np
 
@@ -166,6 +174,11 @@ def replay(args: argparse.Namespace) -> Dict[str, Any]:
                 continue
             pub.publish_event(event)
             take(decisions_sub.poll())
+            if args.window > 0:
+                # Flow control: at most `window` events of this replay without a decision.
+                deadline = time.monotonic() + args.timeout
+                while (i + 1 - len(refused)) - len(decided) >= args.window and time.monotonic() < deadline:
+                    take(decisions_sub.wait(0.01))
         sent = len(contours) - len(refused)
         expected = set(range(len(contours))) - not_sent
 
@@ -207,6 +220,11 @@ def replay(args: argparse.Namespace) -> Dict[str, Any]:
         "round_trip_us": {"p50": pct(0.5), "p99": pct(0.99), "max": pct(1.0)},
         "last_report": wire.report_to_dict(reports[-1]) if reports else None,
     }
+    if args.per_event:
+        summary["per_event"] = [
+            {k: v for k, v in wire.decision_to_dict(decided[i]).items() if k in ("event_index", "verdict", "reason", "class")}
+            for i in sorted(decided)
+        ]
     return summary
 
 
@@ -231,6 +249,10 @@ def main(argv: Optional[List[str]] = None) -> int:
     p.add_argument("file", help=".rtdc measurement with events/contour")
     add_transport_args(p, "--to")
     p.add_argument("--rate", type=float, default=500.0, help="events per second; 0 = unthrottled (default: %(default)s)")
+    p.add_argument("--window", type=int, default=0,
+                   help="at most this many events without a decision in flight; 0 = no flow control (default: %(default)s)")
+    p.add_argument("--per-event", action="store_true",
+                   help="with --json: add per_event, the decision (event_index, verdict, reason, class) of every event")
     p.add_argument("--measurement-id", type=int, default=1)
     p.add_argument("--wait-sorter", type=float, default=30.0, help="seconds to wait for a sorter (default: %(default)s)")
     p.add_argument("--timeout", type=float, default=5.0,
