@@ -288,16 +288,23 @@ impl Source {
         let measurements_service =
             open_pubsub::<MeasurementInfo>(&node, &names.measurements, MEASUREMENTS_QOS)?;
         let wakeup_service = open_event(&node, &names.events)?;
-        let events = events_service
-            .subscriber_builder()
-            .buffer_size(EVENTS_QOS.buffer)
-            .create()
-            .map_err(|e| port_error("subscriber", &names.events, e))?;
+        // Measurements first: a publisher waits for the *events* subscriber
+        // (`wait_for_subscribers`) and then sends the measurement info, which must reach
+        // this subscriber directly. Created the other way round, a publisher that saw
+        // the events subscriber sent the measurement info before the measurement
+        // subscriber existed; it then came with a later event's connection update, and
+        // the events before were rejected UNKNOWN_MEASUREMENT (seen: the first 10 of a
+        // replay into a `guvsort serve` process on a loaded machine).
         let measurements = measurements_service
             .subscriber_builder()
             .buffer_size(MEASUREMENTS_QOS.buffer)
             .create()
             .map_err(|e| port_error("subscriber", &names.measurements, e))?;
+        let events = events_service
+            .subscriber_builder()
+            .buffer_size(EVENTS_QOS.buffer)
+            .create()
+            .map_err(|e| port_error("subscriber", &names.events, e))?;
         let listener = wakeup_service
             .listener_builder()
             .create()

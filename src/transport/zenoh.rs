@@ -278,16 +278,19 @@ impl Source {
         let (tx, rx) = crossbeam_channel::bounded(options.queue_capacity.max(1));
         let queue_full = Arc::new(AtomicU64::new(0));
         let names = session.names.clone();
-        let events = session.subscriber(
-            &names.events,
-            tx.clone(),
-            Msg::Event,
-            Arc::clone(&queue_full),
-        )?;
+        // Measurements first: a publisher waits for the *events* subscriber before it
+        // sends the measurement info, which must then already have a receiver
+        // (declarations travel in order), else its first events are UNKNOWN_MEASUREMENT.
         let measurements = session.subscriber(
             &names.measurements,
-            tx,
+            tx.clone(),
             Msg::Measurement,
+            Arc::clone(&queue_full),
+        )?;
+        let events = session.subscriber(
+            &names.events,
+            tx,
+            Msg::Event,
             Arc::clone(&queue_full),
         )?;
         Ok(Source {
