@@ -124,3 +124,33 @@ fn running_k_follows_a_step_with_forgetting() {
         println!("φ = {phi}: recovery {:?} events; end {:.4} N/m", recovery(&t, step_at, k_after), t.last().unwrap().1);
     }
 }
+
+/// The background warm-up fit is waited for once another warm-up's worth of events
+/// has been decided WARMUP (a machine too slow for the fit to finish meanwhile), so the
+/// warm-up ends within 2 × `warmup.events` accepted events however slow the machine.
+/// Before, a debug `guvsort demo` on two shared cores decided WARMUP for the whole run.
+#[test]
+fn background_warmup_ends_within_two_warmups() {
+    let sim = simulate::simulate(Scene::Mixed, 1500, 1);
+    let mut cfg = drift_config(1.0);
+    cfg.mixture.components = Components::Fixed(3);
+    cfg.warmup.events = 300;
+    cfg.warmup.background = true;
+    let mut s = Sorter::new(cfg, None).unwrap();
+    s.on_measurement(&client::measurement_info(1, &sim.meta, "drift"), &Overrides::default()).unwrap();
+    let mut ev = Box::new(ContourEvent::new(1, 0, 0, 0));
+    let mut warmup_decisions = 0;
+    for (i, e) in sim.events.iter().enumerate() {
+        ev.event_index = i as u64;
+        ev.timestamp_ns = i as u64 + 1;
+        client::fill_event(&mut ev, &e.contour);
+        let (d, learn) = s.decide(&ev, 0);
+        if d.reason == guvsort_proto::ReasonCode::WARMUP.code() {
+            warmup_decisions += 1;
+        }
+        s.learn(learn).unwrap();
+    }
+    assert!(s.warmed_up());
+    println!("background warm-up: {warmup_decisions} WARMUP decisions (warmup.events 300)");
+    assert!((300..=600).contains(&warmup_decisions), "{warmup_decisions} WARMUP decisions");
+}
