@@ -39,6 +39,7 @@ fn col(header: &[String], name: &str) -> usize {
     header.iter().position(|h| h == name).unwrap_or_else(|| panic!("no column {name} in {header:?}"))
 }
 
+#[allow(dead_code)] // only the demo tests (transport features) use it
 fn assert_latency(v: &serde_json::Value) {
     for k in ["p50", "p90", "p99", "p999", "max", "n"] {
         assert!(v[k].as_u64().is_some(), "latency field {k} missing: {v}");
@@ -49,6 +50,7 @@ fn assert_latency(v: &serde_json::Value) {
 /// shared machine the sorter may not keep up: the events service then loses the oldest
 /// events by design (counted as drops), so only the accounting and the fields are
 /// checked here; the agreement is checked with flow control below.
+#[cfg(feature = "iceoryx2")]
 #[test]
 fn demo_json_accounts_for_every_event() {
     let d = ok_json(&["demo", "--json"]);
@@ -67,6 +69,7 @@ fn demo_json_accounts_for_every_event() {
 }
 
 /// The demo with flow control (`--rate max`): nothing lost, agreement ≥ 99 %.
+#[cfg(feature = "iceoryx2")]
 #[test]
 fn demo_json_agrees_with_the_batch_analysis() {
     let d = ok_json(&["demo", "--json", "--rate", "max"]);
@@ -183,7 +186,11 @@ fn bad_input_exits_3_with_a_message_naming_the_problem() {
 fn every_subcommand_has_help() {
     let o = guvsort(&["--help"]);
     assert_eq!(o.status.code(), Some(0));
-    for sub in ["analyze", "simulate", "serve", "replay", "gate", "monitor", "demo", "proto"] {
+    let mut subs = vec!["analyze", "simulate", "proto"];
+    if cfg!(any(feature = "iceoryx2", feature = "zenoh")) {
+        subs.extend(["serve", "replay", "gate", "monitor", "demo"]);
+    }
+    for sub in subs {
         let o = guvsort(&[sub, "--help"]);
         assert_eq!(o.status.code(), Some(0), "{sub} --help: {}", String::from_utf8_lossy(&o.stderr));
         assert!(!o.stdout.is_empty(), "{sub} --help printed nothing");

@@ -25,6 +25,7 @@
 //! 1230 events; φ = 0.99: its scatter (≈ 100 effective events) crosses 10 % again until
 //! ≈ 1940 events. The run is deterministic (no transport, in-line warm-up); the test
 //! asserts recovery within `MAX_RECOVERY` = 600 events, twice the measured 290.
+#![cfg(any(feature = "iceoryx2", feature = "zenoh"))]
 
 use guvsort::analysis::{self, AnalysisConfig, Role};
 use guvsort::client;

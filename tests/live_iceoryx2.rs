@@ -1,6 +1,7 @@
 //! The whole live path over iceoryx2 (issue 3): a simulated `mixed` measurement (2000
 //! events, DOPC + SM/Chol + outliers) replayed into an in-process `serve`, decisions to
 //! the replayer and to a gate, compared with the batch analysis of the same events.
+#![cfg(feature = "iceoryx2")]
 
 mod common;
 use common::live::{self, Via};

@@ -1,5 +1,6 @@
 //! The whole live path over zenoh (issue 3): as `live_iceoryx2`, with the sorter
 //! listening on its own free loopback TCP port and the replayer and gate connecting.
+#![cfg(feature = "zenoh")]
 
 mod common;
 use common::live::{self, Via};

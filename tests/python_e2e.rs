@@ -18,6 +18,7 @@
 //! Needs `GUVSORT_PYTHON`: an interpreter with `iceoryx2==0.10.0 eclipse-zenoh==1.10.2
 //! h5py numpy hdf5plugin` (hdf5plugin reads the Zstd datasets). Without it every test
 //! prints `SKIPPED: GUVSORT_PYTHON not set` and passes.
+#![cfg(all(feature = "iceoryx2", feature = "zenoh"))]
 
 use guvsort::client::{self, Client, ClientTransport, Rate, ReplayOptions};
 use guvsort::transport::ServiceNames;
