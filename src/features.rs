@@ -46,6 +46,11 @@ pub struct Features {
     pub size_y: f64,
 }
 
+/// Largest pixel size [`FeatureExtractor::compute`] accepts, µm (RT-DC cameras have
+/// ~0.1–1 µm). Up to it every feature of any `i32` contour is finite (areas below 2⁶⁴
+/// px² times 10⁶); a larger finite pixel size could give `area_um = inf`.
+pub const MAX_PIXEL_SIZE_UM: f64 = 1000.0;
+
 /// Why a contour gives no features. Maps to the reason code `REJECT_CONTOUR`.
 #[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
 #[non_exhaustive]
@@ -59,8 +64,8 @@ pub enum ContourError {
     /// The raw contour encloses no area (e.g. it walks forth and back along a line).
     #[error("raw contour encloses zero area")]
     ZeroArea,
-    /// The pixel size is not a positive finite number.
-    #[error("pixel size {0} µm is not a positive finite number")]
+    /// The pixel size is not a positive number of at most [`MAX_PIXEL_SIZE_UM`].
+    #[error("pixel size {0} µm is not a positive number of at most {max} µm", max = MAX_PIXEL_SIZE_UM)]
     BadPixelSize(f64),
 }
 
@@ -91,9 +96,10 @@ impl FeatureExtractor {
     ///
     /// # Errors
     /// [`ContourError`] for a degenerate contour (fewer than 3 distinct points,
-    /// collinear points, zero raw area) or a pixel size that is not positive.
+    /// collinear points, zero raw area) or a pixel size that is not in
+    /// (0, [`MAX_PIXEL_SIZE_UM`]].
     pub fn compute(&mut self, contour: &[Point], px: f64) -> Result<Features, ContourError> {
-        if !(px.is_finite() && px > 0.0) {
+        if !(px > 0.0 && px <= MAX_PIXEL_SIZE_UM) {
             return Err(ContourError::BadPixelSize(px));
         }
         geometry::convex_hull(contour, &mut self.scratch, &mut self.hull);
@@ -129,8 +135,9 @@ impl FeatureExtractor {
             area_ratio: area_cvx / area_msd,
             pos_x: cx * px,
             pos_y: cy * px,
-            size_x: (xmax - xmin + 1) as f64 * px,
-            size_y: (ymax - ymin + 1) as f64 * px,
+            // In i64: the i32 difference overflows for far apart points.
+            size_x: (xmax as i64 - xmin as i64 + 1) as f64 * px,
+            size_y: (ymax as i64 - ymin as i64 + 1) as f64 * px,
         })
     }
 }

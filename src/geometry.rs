@@ -22,17 +22,18 @@ impl Point {
 }
 
 /// Twice the signed area of a closed polygon (positive for counter-clockwise in a
-/// y-up frame). Exact in `i64` for any contour of up to 2³¹ points of `i32` coordinates
-/// that fit a camera frame.
-pub fn signed_area2(poly: &[Point]) -> i64 {
+/// y-up frame). Exact for any `i32` coordinates and any length: each term is below
+/// 2⁶³ in magnitude and the sum is kept in `i128` (an `i64` sum overflows for far
+/// apart points, found by fuzzing).
+pub fn signed_area2(poly: &[Point]) -> i128 {
     let n = poly.len();
     if n < 3 {
         return 0;
     }
-    let mut s: i64 = 0;
+    let mut s: i128 = 0;
     let mut prev = poly[n - 1];
     for &p in poly {
-        s += prev.x as i64 * p.y as i64 - p.x as i64 * prev.y as i64;
+        s += (prev.x as i64 * p.y as i64 - p.x as i64 * prev.y as i64) as i128;
         prev = p;
     }
     s
@@ -53,8 +54,9 @@ pub fn perimeter(poly: &[Point]) -> f64 {
     let mut s = 0.0;
     let mut prev = poly[n - 1];
     for &p in poly {
-        let dx = (p.x - prev.x) as f64;
-        let dy = (p.y - prev.y) as f64;
+        // Differences in i64: an i32 difference overflows for far apart points.
+        let dx = (p.x as i64 - prev.x as i64) as f64;
+        let dy = (p.y as i64 - prev.y as i64) as f64;
         s += (dx * dx + dy * dy).sqrt();
         prev = p;
     }
@@ -72,8 +74,8 @@ pub fn centroid(poly: &[Point]) -> Option<(f64, f64)> {
     let (mut a2, mut cx, mut cy) = (0.0f64, 0.0f64, 0.0f64);
     let mut prev = poly[n - 1];
     for &p in poly {
-        let (x0, y0) = ((prev.x - o.x) as f64, (prev.y - o.y) as f64);
-        let (x1, y1) = ((p.x - o.x) as f64, (p.y - o.y) as f64);
+        let d = |q: Point| ((q.x as i64 - o.x as i64) as f64, (q.y as i64 - o.y as i64) as f64);
+        let ((x0, y0), (x1, y1)) = (d(prev), d(p));
         let c = x0 * y1 - x1 * y0;
         a2 += c;
         cx += (x0 + x1) * c;
@@ -86,8 +88,11 @@ pub fn centroid(poly: &[Point]) -> Option<(f64, f64)> {
     Some((cx / (3.0 * a2) + o.x as f64, cy / (3.0 * a2) + o.y as f64))
 }
 
-fn cross(o: Point, a: Point, b: Point) -> i64 {
-    (a.x - o.x) as i64 * (b.y - o.y) as i64 - (a.y - o.y) as i64 * (b.x - o.x) as i64
+/// Exact for any `i32` points: differences (< 2³²) in i64, products (< 2⁶⁴) in i128.
+fn cross(o: Point, a: Point, b: Point) -> i128 {
+    let d = |p: Point, q: Point| ((p.x as i64 - q.x as i64) as i128, (p.y as i64 - q.y as i64) as i128);
+    let ((ax, ay), (bx, by)) = (d(a, o), d(b, o));
+    ax * by - ay * bx
 }
 
 /// Convex hull of `points` (Andrew's monotone chain), written counter-clockwise into

@@ -57,3 +57,39 @@ fn harness_accepts_trivial_inputs() {
         run(target, b"\x01\x02\x03");
     }
 }
+
+// ---- features_contour -------------------------------------------------------------
+
+/// geometry.rs: `cross`, `perimeter`, `centroid` took differences of two `i32`
+/// coordinates in `i32` ("attempt to subtract with overflow" for points ~2³¹ apart),
+/// and `signed_area2` summed in `i64`. Now differences are `i64`, products and sums
+/// `i128`.
+#[test]
+fn features_i32_overflow_far_apart_points() {
+    run("features_contour", &input("features_contour", "i32_overflow_far_apart_points"));
+    use guvsort::features::FeatureExtractor;
+    use guvsort::geometry::{shoelace_area, Point};
+    let (lo, hi) = (i32::MIN, i32::MAX);
+    let tri = [Point::new(lo, lo), Point::new(hi, lo), Point::new(lo, hi)];
+    let span = hi as f64 - lo as f64;
+    assert_eq!(shoelace_area(&tri), span * span / 2.0);
+    let f = FeatureExtractor::new().compute(&tri, 1.0).unwrap();
+    assert_eq!(f.size_x, span + 1.0);
+    assert_eq!(f.area_cvx, span * span / 2.0);
+}
+
+/// features.rs: any finite positive pixel size was accepted, so 2.8e157 µm gave
+/// `area_um = inf`. Pixel sizes above `MAX_PIXEL_SIZE_UM` (1000 µm) are now
+/// `BadPixelSize`.
+#[test]
+fn features_infinite_area_at_huge_pixel_size() {
+    run("features_contour", &input("features_contour", "infinite_area_at_huge_pixel_size"));
+    use guvsort::features::{ContourError, FeatureExtractor, MAX_PIXEL_SIZE_UM};
+    use guvsort::geometry::Point;
+    let sq = [Point::new(0, 0), Point::new(0, 9), Point::new(9, 9), Point::new(9, 0)];
+    let mut fe = FeatureExtractor::new();
+    assert!(fe.compute(&sq, MAX_PIXEL_SIZE_UM).unwrap().area_um.is_finite());
+    let e = fe.compute(&sq, 1e200).unwrap_err();
+    assert_eq!(e, ContourError::BadPixelSize(1e200));
+    assert!(e.to_string().ends_with(" µm is not a positive number of at most 1000 µm"), "{e}");
+}
