@@ -11,7 +11,9 @@ mod harness;
 use std::path::{Path, PathBuf};
 
 fn dir(target: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fuzz-regressions").join(target)
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fuzz-regressions")
+        .join(target)
 }
 
 fn input(target: &str, name: &str) -> Vec<u8> {
@@ -34,8 +36,16 @@ fn run(target: &str, data: &[u8]) {
 #[test]
 fn every_committed_input_passes() {
     let mut n = 0;
-    for target in ["proto_decode", "rtdc_open", "trace_mask", "tsv_read", "features_contour"] {
-        let Ok(rd) = std::fs::read_dir(dir(target)) else { continue };
+    for target in [
+        "proto_decode",
+        "rtdc_open",
+        "trace_mask",
+        "tsv_read",
+        "features_contour",
+    ] {
+        let Ok(rd) = std::fs::read_dir(dir(target)) else {
+            continue;
+        };
         for e in rd {
             let p = e.unwrap().path();
             if p.extension().is_some_and(|x| x == "md") || !p.is_file() {
@@ -52,7 +62,13 @@ fn every_committed_input_passes() {
 #[test]
 fn harness_accepts_trivial_inputs() {
     // The checks themselves hold on empty and tiny inputs (guards the harness).
-    for target in ["proto_decode", "rtdc_open", "trace_mask", "tsv_read", "features_contour"] {
+    for target in [
+        "proto_decode",
+        "rtdc_open",
+        "trace_mask",
+        "tsv_read",
+        "features_contour",
+    ] {
         run(target, b"");
         run(target, b"\x01\x02\x03");
     }
@@ -66,7 +82,10 @@ fn harness_accepts_trivial_inputs() {
 /// `i128`.
 #[test]
 fn features_i32_overflow_far_apart_points() {
-    run("features_contour", &input("features_contour", "i32_overflow_far_apart_points"));
+    run(
+        "features_contour",
+        &input("features_contour", "i32_overflow_far_apart_points"),
+    );
     use guvsort::features::FeatureExtractor;
     use guvsort::geometry::{shoelace_area, Point};
     let (lo, hi) = (i32::MIN, i32::MAX);
@@ -83,13 +102,88 @@ fn features_i32_overflow_far_apart_points() {
 /// `BadPixelSize`.
 #[test]
 fn features_infinite_area_at_huge_pixel_size() {
-    run("features_contour", &input("features_contour", "infinite_area_at_huge_pixel_size"));
+    run(
+        "features_contour",
+        &input("features_contour", "infinite_area_at_huge_pixel_size"),
+    );
     use guvsort::features::{ContourError, FeatureExtractor, MAX_PIXEL_SIZE_UM};
     use guvsort::geometry::Point;
-    let sq = [Point::new(0, 0), Point::new(0, 9), Point::new(9, 9), Point::new(9, 0)];
+    let sq = [
+        Point::new(0, 0),
+        Point::new(0, 9),
+        Point::new(9, 9),
+        Point::new(9, 0),
+    ];
     let mut fe = FeatureExtractor::new();
-    assert!(fe.compute(&sq, MAX_PIXEL_SIZE_UM).unwrap().area_um.is_finite());
+    assert!(fe
+        .compute(&sq, MAX_PIXEL_SIZE_UM)
+        .unwrap()
+        .area_um
+        .is_finite());
     let e = fe.compute(&sq, 1e200).unwrap_err();
     assert_eq!(e, ContourError::BadPixelSize(1e200));
-    assert!(e.to_string().ends_with(" µm is not a positive number of at most 1000 µm"), "{e}");
+    assert!(
+        e.to_string()
+            .ends_with(" µm is not a positive number of at most 1000 µm"),
+        "{e}"
+    );
+}
+
+// ---- rtdc_open --------------------------------------------------------------------
+
+/// The shared real file, with the first dimension of every 1-D feature's HDF5 chunk
+/// (layout message v3: `08 00 18 00`, 4 bytes, `03 02 02`, 8-byte address, then
+/// the chunk dimensions as u32) set to `chunk0`. `None` where the shared data is not
+/// laid out beside the repository.
+fn beads_with_chunk_dim(chunk0: u32) -> Option<Vec<u8>> {
+    let p =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/rtdc/calibration_beads.rtdc");
+    let mut b = std::fs::read(&p).ok()?;
+    let mut patched = 0;
+    let mut i = 0;
+    while i + 27 <= b.len() {
+        if b[i..i + 4] == [0x08, 0x00, 0x18, 0x00] && b[i + 8..i + 11] == [0x03, 0x02, 0x02] {
+            b[i + 19..i + 23].copy_from_slice(&chunk0.to_le_bytes());
+            patched += 1;
+        }
+        i += 1;
+    }
+    assert!(patched > 10, "layout messages not found ({patched})");
+    Some(b)
+}
+
+/// rtdc.rs: a feature whose chunk layout claims 4·10⁹ values (4 bytes changed in a
+/// real file; fuzzer input `oom-8d6d8a84…`, 209 kB, not committed since it is the
+/// shared file) made rust-hdf5 allocate the 17 GB chunk image
+/// (libFuzzer: out-of-memory, malloc(17179637788)). Reads are now refused above
+/// `MAX_READ_BYTES`, per dataset and per chunk, with an error naming the dataset.
+#[test]
+fn rtdc_huge_chunk_claim_is_an_error_not_an_allocation() {
+    let Some(bytes) = beads_with_chunk_dim(0xFFFF_1E07) else {
+        eprintln!("skipped: ../shared/data/rtdc/calibration_beads.rtdc not found");
+        return;
+    };
+    let tmp = tempfile::tempdir().unwrap();
+    let p = tmp.path().join("huge_chunk.rtdc");
+    std::fs::write(&p, &bytes).unwrap();
+    run("rtdc_open", &bytes);
+    let f = guvsort::io::RtdcFile::open(&p).unwrap();
+    let mut refused = 0;
+    for name in f.feature_names() {
+        match f.feature(&name) {
+            Err(e @ guvsort::io::IoError::Dataset { .. }) => {
+                let msg = e.to_string();
+                assert!(msg.contains(&format!("events/{name}")), "{msg}");
+                assert!(
+                    msg.contains("exceed the 268435456 bytes read at once"),
+                    "{msg}"
+                );
+                refused += 1;
+            }
+            other => {
+                panic!("feature {name}: expected the chunk claim to be refused, got {other:?}")
+            }
+        }
+    }
+    assert!(refused > 10, "{refused}");
 }

@@ -34,8 +34,42 @@ use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::path::{Path, PathBuf};
 
 /// Upper bound of the mask cache: a chunk row larger than this is read one event at
-/// a time instead.
+/// a time instead. Also the largest mask frame accepted (a frame must fit the cache).
 pub const MASK_CACHE_BYTES: usize = 32 << 20;
+
+/// Largest read of one dataset, and largest HDF5 chunk of a dataset that is read
+/// (`rust-hdf5` allocates every chunk's decompressed image whole, at the size the
+/// chunk layout claims). 256 MiB: 33 million events of an `f64` feature, far beyond
+/// any RT-DC measurement. A corrupt file can claim any size in a few bytes; without
+/// this bound such a claim made the reader allocate it (17 GB from a 4-byte change of
+/// a chunk dimension, found by fuzzing `rtdc_open`).
+pub const MAX_READ_BYTES: usize = 256 << 20;
+
+/// Refuses to read `elems` values of `ds` (converted to values of `out_size` bytes)
+/// if that, or one chunk of the dataset, claims more than [`MAX_READ_BYTES`].
+fn check_read_size(ds: &H5Dataset, elems: usize, out_size: usize) -> Result<(), String> {
+    let esize = ds.element_size();
+    let width = esize.max(out_size);
+    match elems.checked_mul(width) {
+        Some(b) if b <= MAX_READ_BYTES => {}
+        _ => {
+            return Err(format!(
+                "claims {elems} values of {esize} bytes, more than the {MAX_READ_BYTES} bytes read at once (corrupt file?)"
+            ))
+        }
+    }
+    if let Some(chunk) = ds.chunk_dims() {
+        let bytes = chunk
+            .iter()
+            .try_fold(esize.max(1), |a, &d| a.checked_mul(d));
+        if !bytes.is_some_and(|b| b <= MAX_READ_BYTES) {
+            return Err(format!(
+                "chunks of {chunk:?} values of {esize} bytes exceed the {MAX_READ_BYTES} bytes read at once (corrupt file?)"
+            ));
+        }
+    }
+    Ok(())
+}
 
 /// A root attribute's value.
 #[derive(Debug, Clone, PartialEq)]
@@ -443,6 +477,21 @@ impl RtdcFile {
                             format!("frames of {height} × {width} pixels"),
                         )
                     })?;
+                // A frame is read whole (and traced with scratch of its size): a
+                // claimed frame beyond the cache is a corrupt file, not a camera.
+                let esize = catch(|| ds.element_size()).map_err(hdf5)?;
+                if frame
+                    .checked_mul(esize.max(1))
+                    .is_none_or(|b| b > MASK_CACHE_BYTES)
+                {
+                    return Err(dserr(
+                        "events/mask",
+                        format!("frames of {height} × {width} pixels of {esize} bytes exceed the {MASK_CACHE_BYTES} bytes a frame may have (corrupt file?)"),
+                    ));
+                }
+                catch(|| check_read_size(&ds, frame, 1))
+                    .and_then(|r| r)
+                    .map_err(|e| dserr("events/mask", e))?;
                 let c0 = catch(|| ds.chunk_dims())
                     .map_err(hdf5)?
                     .and_then(|c| c.first().copied())
@@ -559,6 +608,7 @@ impl RtdcFile {
         let v = catch(|| -> Result<Vec<f64>, String> {
             let ds = self.file.dataset(&full).map_err(|e| e.to_string())?;
             let dt = ds.datatype().map_err(|e| e.to_string())?;
+            check_read_size(&ds, info.len, size_of::<f64>())?;
             numeric_f64(&ds, &dt)
         })
         .and_then(|r| r)
@@ -678,6 +728,7 @@ impl RtdcFile {
                     describe(&dt)
                 ));
             }
+            check_read_size(&ds, shape[0].saturating_mul(2), size_of::<i64>())?;
             let v: Vec<i64> = if signed == Some(true) {
                 ds.read_numeric_as::<i64>().map_err(|e| e.to_string())?
             } else {
@@ -1087,6 +1138,52 @@ mod tests {
         assert!(
             e.to_string()
                 .contains("dataset events/mask[0]: mask is empty"),
+            "{e}"
+        );
+    }
+
+    /// Claimed sizes that no camera or measurement has, in a file of a few kB
+    /// (chunked datasets without written chunks): refused with an error naming the
+    /// dataset instead of allocating them (the fuzzer's `rtdc_open` found a 17 GB
+    /// allocation from a 4-byte change; see tests/fuzz_regressions.rs).
+    #[test]
+    fn huge_claimed_sizes_are_errors_not_allocations() {
+        let dir = tempfile::tempdir().unwrap();
+        // A 2^26-event feature: 512 MiB as f64.
+        let p = dir.path().join("big_feature.rtdc");
+        let file = H5File::create(&p).unwrap();
+        let ev = file.create_group("events").unwrap();
+        ev.new_dataset::<f32>()
+            .shape([1usize << 26])
+            .chunk(&[1 << 20])
+            .create("deform")
+            .unwrap();
+        file.close().unwrap();
+        assert!(std::fs::metadata(&p).unwrap().len() < 1 << 20);
+        let f = RtdcFile::open(&p).unwrap();
+        assert_eq!(f.len(), 1 << 26);
+        let e = f
+            .feature("deform")
+            .err()
+            .expect("a 512 MiB read is refused")
+            .to_string();
+        assert!(
+            e.contains("dataset events/deform: claims 67108864 values of 4 bytes, more than the 268435456 bytes read at once"),
+            "{e}"
+        );
+        // 8192 × 8192 mask frames: 64 MiB each.
+        let p = dir.path().join("big_frame.rtdc");
+        let file = H5File::create(&p).unwrap();
+        let ev = file.create_group("events").unwrap();
+        ev.new_dataset::<u8>()
+            .shape([2, 8192, 8192])
+            .chunk(&[1, 64, 64])
+            .create("mask")
+            .unwrap();
+        file.close().unwrap();
+        let e = RtdcFile::open(&p).unwrap_err().to_string();
+        assert!(
+            e.contains("dataset events/mask: frames of 8192 × 8192 pixels of 1 bytes exceed the 33554432 bytes"),
             "{e}"
         );
     }
