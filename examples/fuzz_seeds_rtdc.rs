@@ -9,7 +9,7 @@
 //!
 //! Layouts: stored int32 contours with float, integer and bool features and
 //! metadata attributes; masks in deflate-compressed chunks of 2 events (traced
-//! contours); masks stored contiguously with u16 contours; an empty `events` group.
+//! contours) with a chunked, compressed feature; masks stored contiguously with u16 contours; an empty `events` group.
 
 use rust_hdf5::types::HBool;
 use rust_hdf5::H5File;
@@ -57,7 +57,9 @@ fn masks(n: usize, h: usize, w: usize) -> Vec<u8> {
 }
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
-    let dir = std::env::args().nth(1).ok_or("usage: fuzz_seeds_rtdc DIR")?;
+    let dir = std::env::args()
+        .nth(1)
+        .ok_or("usage: fuzz_seeds_rtdc DIR")?;
     let dir = Path::new(&dir);
     std::fs::create_dir_all(dir)?;
 
@@ -65,14 +67,29 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let f = H5File::create(dir.join("seed_contours.rtdc"))?;
     attrs(&f, 3)?;
     let ev = f.create_group("events")?;
-    ev.new_dataset::<f32>().shape([3]).create("deform")?.write_raw(&[0.01f32, 0.02, 0.03])?;
-    ev.new_dataset::<f64>().shape([3]).create("area_um")?.write_raw(&[10.0f64, 20.0, 30.0])?;
-    ev.new_dataset::<u16>().shape([3]).create("index")?.write_raw(&[0u16, 1, 2])?;
-    ev.new_dataset::<HBool>().shape([3]).create("userdef_flag")?.write_raw(&[HBool(0), HBool(1), HBool(0)])?;
+    ev.new_dataset::<f32>()
+        .shape([3])
+        .create("deform")?
+        .write_raw(&[0.01f32, 0.02, 0.03])?;
+    ev.new_dataset::<f64>()
+        .shape([3])
+        .create("area_um")?
+        .write_raw(&[10.0f64, 20.0, 30.0])?;
+    ev.new_dataset::<u16>()
+        .shape([3])
+        .create("index")?
+        .write_raw(&[0u16, 1, 2])?;
+    ev.new_dataset::<HBool>()
+        .shape([3])
+        .create("userdef_flag")?
+        .write_raw(&[HBool(0), HBool(1), HBool(0)])?;
     let cg = ev.create_group("contour")?;
     for (i, k) in [3, 4, 2].into_iter().enumerate() {
         let v = square(2, 3, k);
-        cg.new_dataset::<i32>().shape([v.len() / 2, 2]).create(&i.to_string())?.write_raw(&v)?;
+        cg.new_dataset::<i32>()
+            .shape([v.len() / 2, 2])
+            .create(&i.to_string())?
+            .write_raw(&v)?;
     }
     f.close()?;
 
@@ -82,8 +99,18 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     attrs(&f, n as i64)?;
     let ev = f.create_group("events")?;
     let d: Vec<f32> = (0..n).map(|i| i as f32 * 0.01).collect();
-    ev.new_dataset::<f32>().shape([n]).create("deform")?.write_raw(&d)?;
-    ev.new_dataset::<u8>().shape([n, h, w]).chunk(&[2, h, w]).deflate(4).create("mask")?.write_raw(&masks(n, h, w))?;
+    ev.new_dataset::<f32>()
+        .shape([n])
+        .chunk(&[3])
+        .deflate(4)
+        .create("deform")?
+        .write_raw(&d)?;
+    ev.new_dataset::<u8>()
+        .shape([n, h, w])
+        .chunk(&[2, h, w])
+        .deflate(4)
+        .create("mask")?
+        .write_raw(&masks(n, h, w))?;
     f.close()?;
 
     // 3. Contiguous masks and u16 contours.
@@ -91,11 +118,20 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let f = H5File::create(dir.join("seed_masks_contiguous.rtdc"))?;
     attrs(&f, n as i64)?;
     let ev = f.create_group("events")?;
-    ev.new_dataset::<u8>().shape([n, h, w]).create("mask")?.write_raw(&masks(n, h, w))?;
+    ev.new_dataset::<u8>()
+        .shape([n, h, w])
+        .create("mask")?
+        .write_raw(&masks(n, h, w))?;
     let cg = ev.create_group("contour")?;
     for i in 0..n {
-        let v: Vec<u16> = square(1, 1, 2 + i as i32).into_iter().map(|x| x as u16).collect();
-        cg.new_dataset::<u16>().shape([v.len() / 2, 2]).create(&i.to_string())?.write_raw(&v)?;
+        let v: Vec<u16> = square(1, 1, 2 + i as i32)
+            .into_iter()
+            .map(|x| x as u16)
+            .collect();
+        cg.new_dataset::<u16>()
+            .shape([v.len() / 2, 2])
+            .create(&i.to_string())?
+            .write_raw(&v)?;
     }
     f.close()?;
 

@@ -35,7 +35,11 @@ pub fn run(data: &[u8]) {
             break;
         }
         let (x, y) = (u.i32(), u.i32());
-        pts.push(if wide { Point::new(x, y) } else { Point::new(x % 4096, y % 4096) });
+        pts.push(if wide {
+            Point::new(x, y)
+        } else {
+            Point::new(x % 4096, y % 4096)
+        });
     }
     let mut second = Vec::new();
     while !u.is_empty() {
@@ -52,11 +56,18 @@ pub fn run(data: &[u8]) {
             let (o, a, b) = (h[i], h[(i + 1) % h.len()], h[(i + 2) % h.len()]);
             let cross = (a.x as i128 - o.x as i128) * (b.y as i128 - o.y as i128)
                 - (a.y as i128 - o.y as i128) * (b.x as i128 - o.x as i128);
-            assert!(cross > 0, "hull not strictly convex counter-clockwise at {i}: {h:?}");
+            assert!(
+                cross > 0,
+                "hull not strictly convex counter-clockwise at {i}: {h:?}"
+            );
         }
     }
     let r2 = fe.compute(&second, px);
     check(&r2, px);
     let fresh = FeatureExtractor::new().compute(&second, px);
-    assert_eq!(format!("{r2:?}"), format!("{fresh:?}"), "reused extractor differs");
+    assert_eq!(
+        format!("{r2:?}"),
+        format!("{fresh:?}"),
+        "reused extractor differs"
+    );
 }

@@ -70,9 +70,16 @@ pub fn check_features(f: &guvsort::features::Features, px: f64) {
     ] {
         assert!(v.is_finite(), "{name} = {v} (px {px}) in {f:?}");
     }
-    assert!((0.0..1.0).contains(&f.deform), "deform {} in {f:?}", f.deform);
+    assert!(
+        (0.0..1.0).contains(&f.deform),
+        "deform {} in {f:?}",
+        f.deform
+    );
     assert!(f.area_ratio >= 0.0, "{f:?}");
-    assert!(f.area_msd > 0.0 && f.area_cvx > 0.0 && f.perimeter_cvx > 0.0, "{f:?}");
+    assert!(
+        f.area_msd > 0.0 && f.area_cvx > 0.0 && f.perimeter_cvx > 0.0,
+        "{f:?}"
+    );
     assert!(f.size_x > 0.0 && f.size_y > 0.0, "{f:?}");
 }
 

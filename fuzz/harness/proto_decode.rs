@@ -7,8 +7,8 @@
 //! `n_points` / `n_classes` and the accessors. On `Ok`: re-encoding gives back the
 //! exact input bytes, and every accessor stays in bounds.
 use guvsort_proto::{
-    ContourEvent, DropReason, MeasurementInfo, PopulationReport, PopulationSummary,
-    ReasonCode, SortDecision, Wire, WireError, MAX_CLASSES, MAX_POINTS, PROTO_VERSION,
+    ContourEvent, DropReason, MeasurementInfo, PopulationReport, PopulationSummary, ReasonCode,
+    SortDecision, Wire, WireError, MAX_CLASSES, MAX_POINTS, PROTO_VERSION,
 };
 
 fn check<T: Wire + core::fmt::Debug>(bytes: &[u8], extra: impl Fn(&T)) {
@@ -28,7 +28,11 @@ fn check<T: Wire + core::fmt::Debug>(bytes: &[u8], extra: impl Fn(&T)) {
             let msg = e.to_string();
             assert!(!msg.is_empty());
             match e {
-                WireError::Length { type_name, expected, got } => {
+                WireError::Length {
+                    type_name,
+                    expected,
+                    got,
+                } => {
                     assert_eq!(type_name, T::TYPE_NAME);
                     assert_eq!(expected, size_of::<T>());
                     assert_eq!(got, bytes.len());
@@ -55,7 +59,11 @@ fn event(v: &ContourEvent) {
     let mut c = *v;
     let pts: Vec<(u16, u16)> = v.points().iter().map(|p| (p.x, p.y)).collect();
     c.set_points(&pts).expect("at most MAX_POINTS");
-    assert_eq!(c.as_bytes(), v.as_bytes(), "set_points of the same points changes nothing");
+    assert_eq!(
+        c.as_bytes(),
+        v.as_bytes(),
+        "set_points of the same points changes nothing"
+    );
 }
 
 fn decision(v: &SortDecision) {
@@ -102,7 +110,10 @@ pub fn run(data: &[u8]) {
     match sel & 0x03 {
         0 => {
             check::<MeasurementInfo>(payload, measurement);
-            check::<MeasurementInfo>(&sized(payload, size_of::<MeasurementInfo>(), fix), measurement);
+            check::<MeasurementInfo>(
+                &sized(payload, size_of::<MeasurementInfo>(), fix),
+                measurement,
+            );
         }
         1 => {
             check::<ContourEvent>(payload, event);

@@ -33,7 +33,10 @@ pub fn install_hook() {
     }
     static SEEN: Mutex<Option<HashSet<String>>> = Mutex::new(None);
     std::panic::set_hook(Box::new(|info| {
-        let loc = info.location().map(|l| format!("{}:{}", l.file(), l.line())).unwrap_or_default();
+        let loc = info
+            .location()
+            .map(|l| format!("{}:{}", l.file(), l.line()))
+            .unwrap_or_default();
         let mut seen = SEEN.lock().unwrap_or_else(|e| e.into_inner());
         if seen.get_or_insert_with(HashSet::new).insert(loc.clone()) {
             eprintln!("rtdc_open: caught-or-not panic at {loc}: {info}");
@@ -43,12 +46,17 @@ pub fn install_hook() {
 
 /// The whole check of one input, using `p` as the scratch file.
 pub fn run_at(data: &[u8], p: &Path) {
-    std::fs::File::create(p).and_then(|mut f| f.write_all(data)).expect("temp file");
+    std::fs::File::create(p)
+        .and_then(|mut f| f.write_all(data))
+        .expect("temp file");
     let mut f = match RtdcFile::open(p) {
         Ok(f) => f,
         Err(e) => {
             let msg = e.to_string();
-            assert!(msg.contains(&*p.to_string_lossy()), "error does not name the file: {msg}");
+            assert!(
+                msg.contains(&*p.to_string_lossy()),
+                "error does not name the file: {msg}"
+            );
             return;
         }
     };
@@ -57,23 +65,34 @@ pub fn run_at(data: &[u8], p: &Path) {
     assert_eq!(f.is_empty(), n == 0);
     let mut c = Vec::new();
     // Past the end: an index error, never a panic.
-    assert!(matches!(f.contour(n, &mut c), Err(IoError::EventIndex { .. })));
+    assert!(matches!(
+        f.contour(n, &mut c),
+        Err(IoError::EventIndex { .. })
+    ));
     assert!(c.is_empty());
     assert!(matches!(f.mask(n), Err(IoError::EventIndex { .. })));
     // Events from both ends (the last chunk row is often the odd one).
-    let idx: Vec<usize> = (0..n.min(MAX_EVENTS / 2)).chain(n.saturating_sub(MAX_EVENTS / 2).max(MAX_EVENTS / 2)..n).collect();
+    let idx: Vec<usize> = (0..n.min(MAX_EVENTS / 2))
+        .chain(n.saturating_sub(MAX_EVENTS / 2).max(MAX_EVENTS / 2)..n)
+        .collect();
     for &i in &idx {
         match f.contour(i, &mut c) {
             Ok(()) => assert!(!c.is_empty(), "event {i}: Ok with an empty contour"),
             Err(e) => {
                 assert!(c.is_empty(), "event {i}: error but contour left filled");
-                assert!(!matches!(e, IoError::EventIndex { .. }), "event {i} < len {n}: {e}");
+                assert!(
+                    !matches!(e, IoError::EventIndex { .. }),
+                    "event {i} < len {n}: {e}"
+                );
             }
         }
         match (f.source(), f.mask(i)) {
             (ContourSource::Masks { width, height }, Ok(m)) => assert_eq!(m.len(), width * height),
             (_, Ok(m)) => assert!(!m.is_empty()),
-            (_, Err(e)) => assert!(!matches!(e, IoError::EventIndex { .. }), "event {i} < len {n}: {e}"),
+            (_, Err(e)) => assert!(
+                !matches!(e, IoError::EventIndex { .. }),
+                "event {i} < len {n}: {e}"
+            ),
         }
     }
     for name in f.feature_names().into_iter().take(MAX_FEATURES) {

@@ -21,20 +21,26 @@ pub fn run(data: &[u8]) {
     // Dense masks from bits (mode odd: 1 bit per pixel, so small inputs fill whole
     // frames) or from bytes (nonzero = inside, any value).
     let mask: Vec<u8> = if mode & 1 == 1 {
-        (0..n).map(|i| rest.get(i / 8).map_or(0, |b| (b >> (i % 8)) & 1) * 255).collect()
+        (0..n)
+            .map(|i| rest.get(i / 8).map_or(0, |b| (b >> (i % 8)) & 1) * 255)
+            .collect()
     } else {
         (0..n).map(|i| rest.get(i).copied().unwrap_or(0)).collect()
     };
     let mut t = Tracer::new();
     let mut out = vec![Point::new(-7, -7)]; // must be cleared
-    // A wrong buffer size is an error, not a panic.
+                                            // A wrong buffer size is an error, not a panic.
     if mode & 2 == 2 {
         let e = t.trace(&mask[..n - 1], w, h, &mut out).unwrap_err();
         assert!(matches!(e, TraceError::BufferSize { .. }), "{e:?}");
         assert!(out.is_empty());
     }
     let inside = |p: &Point| {
-        p.x >= 0 && p.y >= 0 && (p.x as usize) < w && (p.y as usize) < h && mask[p.y as usize * w + p.x as usize] != 0
+        p.x >= 0
+            && p.y >= 0
+            && (p.x as usize) < w
+            && (p.y as usize) < h
+            && mask[p.y as usize * w + p.x as usize] != 0
     };
     match t.trace(&mask, w, h, &mut out) {
         Err(TraceError::Empty) => {
@@ -53,7 +59,10 @@ pub fn run(data: &[u8]) {
             let k = out.len();
             for i in 0..k {
                 let (a, b) = (out[i], out[(i + 1) % k]);
-                assert!((a.x - b.x).abs() <= 1 && (a.y - b.y).abs() <= 1, "{a:?} -> {b:?} not 8-connected");
+                assert!(
+                    (a.x - b.x).abs() <= 1 && (a.y - b.y).abs() <= 1,
+                    "{a:?} -> {b:?} not 8-connected"
+                );
                 if k > 1 {
                     assert_ne!(a, b, "repeated vertex at {i}");
                 }
@@ -65,7 +74,10 @@ pub fn run(data: &[u8]) {
             let s = info.start;
             for (dx, dy) in [(-1, 0), (-1, -1), (0, -1), (1, -1)] {
                 let q = Point::new(s.x + dx, s.y + dy);
-                assert!(!inside(&q), "start {s:?} has a foreground neighbour {q:?} before it");
+                assert!(
+                    !inside(&q),
+                    "start {s:?} has a foreground neighbour {q:?} before it"
+                );
             }
             // The tracer is reusable: a second trace of the same mask gives the same.
             let mut again = Vec::new();
@@ -78,7 +90,10 @@ pub fn run(data: &[u8]) {
                 Ok(f) => {
                     check_features(&f, px);
                     // A traced contour lies in the frame.
-                    assert!(f.size_x <= w as f64 * px * (1.0 + 1e-12) && f.size_y <= h as f64 * px * (1.0 + 1e-12));
+                    assert!(
+                        f.size_x <= w as f64 * px * (1.0 + 1e-12)
+                            && f.size_y <= h as f64 * px * (1.0 + 1e-12)
+                    );
                 }
             }
         }

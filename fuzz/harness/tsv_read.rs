@@ -10,7 +10,9 @@ use std::path::Path;
 
 /// The whole check of one input, using `p` as the scratch file.
 pub fn run_at(data: &[u8], p: &Path) {
-    std::fs::File::create(p).and_then(|mut f| f.write_all(data)).expect("scratch file");
+    std::fs::File::create(p)
+        .and_then(|mut f| f.write_all(data))
+        .expect("scratch file");
     match read_table(p) {
         Ok(t) => {
             assert_eq!(t.data.len(), t.columns.len());
@@ -22,7 +24,10 @@ pub fn run_at(data: &[u8], p: &Path) {
         }
         Err(e) => {
             let msg = e.to_string();
-            assert!(msg.contains(&*p.to_string_lossy()), "error does not name the file: {msg}");
+            assert!(
+                msg.contains(&*p.to_string_lossy()),
+                "error does not name the file: {msg}"
+            );
             assert!(!matches!(e, IoError::Os { .. }), "{msg}");
         }
     }
