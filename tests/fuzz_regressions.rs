@@ -21,6 +21,15 @@ fn input(target: &str, name: &str) -> Vec<u8> {
     std::fs::read(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
 }
 
+const TARGETS: [&str; 6] = [
+    "proto_decode",
+    "rtdc_open",
+    "trace_mask",
+    "tsv_read",
+    "features_contour",
+    "config_parse",
+];
+
 fn run(target: &str, data: &[u8]) {
     let tmp = tempfile::tempdir().unwrap();
     match target {
@@ -29,6 +38,7 @@ fn run(target: &str, data: &[u8]) {
         "trace_mask" => harness::trace_mask::run(data),
         "tsv_read" => harness::tsv_read::run_at(data, &tmp.path().join("in.tsv")),
         "features_contour" => harness::features_contour::run(data),
+        "config_parse" => harness::config_parse::run(data),
         t => panic!("unknown target {t}"),
     }
 }
@@ -36,13 +46,7 @@ fn run(target: &str, data: &[u8]) {
 #[test]
 fn every_committed_input_passes() {
     let mut n = 0;
-    for target in [
-        "proto_decode",
-        "rtdc_open",
-        "trace_mask",
-        "tsv_read",
-        "features_contour",
-    ] {
+    for target in TARGETS {
         let Ok(rd) = std::fs::read_dir(dir(target)) else {
             continue;
         };
@@ -62,13 +66,7 @@ fn every_committed_input_passes() {
 #[test]
 fn harness_accepts_trivial_inputs() {
     // The checks themselves hold on empty and tiny inputs (guards the harness).
-    for target in [
-        "proto_decode",
-        "rtdc_open",
-        "trace_mask",
-        "tsv_read",
-        "features_contour",
-    ] {
+    for target in TARGETS {
         run(target, b"");
         run(target, b"\x01\x02\x03");
     }
@@ -186,4 +184,26 @@ fn rtdc_huge_chunk_claim_is_an_error_not_an_allocation() {
         }
     }
     assert!(refused > 10, "{refused}");
+}
+
+// ---- config_parse -----------------------------------------------------------------
+
+/// The shipped scene configs pass the `config_parse` checks (parse, validate, TOML
+/// round trip), so the target's round-trip check holds on real configs.
+#[test]
+fn config_parse_checks_hold_on_the_shipped_scenes() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("deploy/scenes");
+    let mut n = 0;
+    for e in std::fs::read_dir(&dir).unwrap() {
+        let p = e.unwrap().path();
+        if p.extension().is_some_and(|x| x == "toml") {
+            let text = std::fs::read(&p).unwrap();
+            let s = std::str::from_utf8(&text).unwrap();
+            guvsort::service::SorterConfig::from_toml(s, "scene")
+                .unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+            run("config_parse", &text);
+            n += 1;
+        }
+    }
+    assert!(n >= 3, "{n} scenes");
 }

@@ -7,6 +7,7 @@
 //! hand with [`Bytes`].
 #![allow(dead_code)]
 
+pub mod config_parse;
 pub mod features_contour;
 pub mod proto_decode;
 pub mod rtdc_open;
