@@ -68,6 +68,10 @@ pub struct ServeArgs {
     /// Log measurements and each population report on stderr.
     #[arg(long, short)]
     pub verbose: bool,
+    /// Record every decided event (contour, features, decision) to this .rtdc file,
+    /// crash-safe in segments (`[record] path` in the scene config; this wins).
+    #[arg(long, value_name = "OUT.rtdc")]
+    pub record: Option<PathBuf>,
 }
 
 /// Reads a prior model from an `analyze --json` file.
@@ -91,16 +95,20 @@ pub fn load_prior(path: &Path) -> Result<Gmm, String> {
 }
 
 pub fn run_serve(a: &ServeArgs) -> CliResult {
-    let cfg = match &a.config {
+    let mut cfg = match &a.config {
         Some(p) => SorterConfig::load(p).map_err(|e| CliError::bad_input(anyhow::anyhow!(e)))?,
         None => SorterConfig::default(),
     };
+    if let Some(p) = &a.record {
+        cfg.record.path = Some(p.clone());
+        cfg.validate().map_err(|e| CliError::bad_input(anyhow::anyhow!("--record: {e}")))?;
+    }
     let prior = a.prior.as_deref().map(load_prior).transpose().map_err(|e| CliError::bad_input(anyhow::anyhow!(e)))?;
     serve::install_signal_handlers();
     if a.verbose {
         eprintln!("guvsort serve: instrument {}, input {:?} ({:?}), decisions {:?}, reports {:?}", cfg.instrument, cfg.transport.input, cfg.transport.wait, cfg.transport.decisions, cfg.transport.reports);
     }
-    let s = serve::serve(&cfg, ServeOptions { max_events: a.max_events, stop: None, prior, verbose: a.verbose }).map_err(|e| CliError::from(anyhow::anyhow!(e)))?;
+    let s = serve::serve(&cfg, ServeOptions { max_events: a.max_events, stop: None, prior, verbose: a.verbose, dashboard_addr: None }).map_err(|e| CliError::from(anyhow::anyhow!(e)))?;
     let c = &s.counters;
     let reasons = client::reason_counts(&c.decisions);
     let drops: Vec<(&str, u64)> = guvsort_proto::DropReason::ALL.iter().filter(|r| c.drops[r.code() as usize] > 0).map(|r| (r.name(), c.drops[r.code() as usize])).collect();
@@ -113,6 +121,9 @@ pub fn run_serve(a: &ServeArgs) -> CliResult {
             "drops_by_reason": drops.iter().map(|(k, v)| (k.to_string(), *v)).collect::<std::collections::BTreeMap<_, _>>(),
             "decisions_unsent": s.decisions_unsent,
             "reports_sent": s.reports_sent,
+            "record_dropped": s.record_dropped,
+            "record": s.record.as_ref().map(|r| serde_json::json!({ "path": r.path, "events": r.events, "segments": r.segments })),
+            "recovered": s.recovered.as_ref().map(|r| serde_json::json!({ "path": r.path, "events": r.events, "segments": r.segments })),
             "elapsed_s": s.elapsed.as_secs_f64(),
             "classes": report_json(&s.final_report),
         });
@@ -124,6 +135,9 @@ pub fn run_serve(a: &ServeArgs) -> CliResult {
             println!("  drops by reason: {}", drops.iter().map(|(k, v)| format!("{k} {v}")).collect::<Vec<_>>().join(", "));
         }
         println!("  {}", serve::report_line(&s.final_report));
+        if let Some(r) = &s.record {
+            println!("  recorded {} events to {} (record_dropped {})", r.events, r.path.display(), s.record_dropped);
+        }
     }
     Ok(())
 }

@@ -44,6 +44,15 @@
 //!
 //! [measurement]                        # overrides of what the acquisition sends
 //! # viscosity_mpa_s = 4.7
+//!
+//! [record]                             # off unless path is set (or serve --record)
+//! path = "run1.rtdc"                   # every decided event + result, crash-safe segments
+//! flush_every_events = 5000            # close a segment (survives a kill) after N events
+//! flush_every_ms = 2000                # … or after this long with events pending
+//!
+//! [dashboard]                          # off unless http is set
+//! http = "127.0.0.1:8080"              # live page served by this process (no zenoh)
+//! events_every = 10                    # every n-th decision goes to the scatter/histogram
 //! ```
 
 use crate::measurement::Overrides;
@@ -171,6 +180,43 @@ pub struct LawsSection {
     pub collective: CollectiveLaw,
 }
 
+/// `[record]`: record every decided event with its result to an `.rtdc` file
+/// ([`crate::record`]). Off unless `path` is set (or `serve --record OUT.rtdc`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RecordSection {
+    /// The final file; segments `<stem>.seg<k>.rtdc` and the index go next to it.
+    pub path: Option<std::path::PathBuf>,
+    /// Close (make crash-safe) a segment after this many events.
+    pub flush_every_events: usize,
+    /// … or after this long with events pending.
+    pub flush_every_ms: u64,
+}
+
+impl Default for RecordSection {
+    fn default() -> Self {
+        RecordSection { path: None, flush_every_events: 5000, flush_every_ms: 2000 }
+    }
+}
+
+/// `[dashboard]`: serve the live page from the serve process itself, fed in-process
+/// (no zenoh). Off unless `http` is set.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DashboardSection {
+    /// Listen address, e.g. `"127.0.0.1:8080"` (port 0: any free port). The page has no
+    /// authentication: a non-loopback address exposes it to the network.
+    pub http: Option<String>,
+    /// Keep every n-th plottable decision for the page's scatter and histogram.
+    pub events_every: u64,
+}
+
+impl Default for DashboardSection {
+    fn default() -> Self {
+        DashboardSection { http: None, events_every: 10 }
+    }
+}
+
 /// The whole scene configuration.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -185,6 +231,8 @@ pub struct SorterConfig {
     pub policy: PolicyConfig,
     pub laws: LawsSection,
     pub measurement: Overrides,
+    pub record: RecordSection,
+    pub dashboard: DashboardSection,
 }
 
 impl Default for SorterConfig {
@@ -200,6 +248,8 @@ impl Default for SorterConfig {
             policy: PolicyConfig::default(),
             laws: LawsSection::default(),
             measurement: Overrides::default(),
+            record: RecordSection::default(),
+            dashboard: DashboardSection::default(),
         }
     }
 }
@@ -243,9 +293,37 @@ impl SorterConfig {
         if !(self.laws.direct.d_floor.is_finite() && self.laws.direct.d_floor > 0.0) {
             return Err(format!("laws.direct.d_floor = {} must be > 0", self.laws.direct.d_floor));
         }
+        if self.record.flush_every_events == 0 {
+            return Err("record.flush_every_events must be ≥ 1".into());
+        }
+        if self.record.path.as_ref().is_some_and(|p| p.file_stem().is_none()) {
+            return Err(format!("record.path = {:?} needs a file name", self.record.path));
+        }
+        if let Some(a) = &self.dashboard.http {
+            a.parse::<std::net::SocketAddr>().map_err(|e| format!("dashboard.http = {a:?}: {e} (give ip:port, e.g. \"127.0.0.1:8080\")"))?;
+        }
         if self.instrument.is_empty() || !self.instrument.chars().all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c)) {
             return Err(format!("instrument = {:?} must be non-empty ASCII letters, digits, '-', '_' or '.'", self.instrument));
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn record_and_dashboard_sections_parse_and_round_trip() {
+        let c = SorterConfig::from_toml("[record]\npath = \"out/run1.rtdc\"\nflush_every_events = 100\n[dashboard]\nhttp = \"127.0.0.1:0\"\nevents_every = 5\n", "t").unwrap();
+        assert_eq!(c.record.path.as_deref(), Some(Path::new("out/run1.rtdc")));
+        assert_eq!((c.record.flush_every_events, c.record.flush_every_ms), (100, 2000));
+        assert_eq!((c.dashboard.http.as_deref(), c.dashboard.events_every), (Some("127.0.0.1:0"), 5));
+        // The effective config is what the recorder stores as its log: it must read back.
+        let text = toml::to_string(&c).unwrap();
+        assert_eq!(SorterConfig::from_toml(&text, "round trip").unwrap(), c);
+        assert_eq!(toml::from_str::<SorterConfig>(&toml::to_string(&SorterConfig::default()).unwrap()).unwrap(), SorterConfig::default());
+        assert!(SorterConfig::from_toml("[dashboard]\nhttp = \"localhost\"\n", "t").unwrap_err().contains("dashboard.http"));
+        assert!(SorterConfig::from_toml("[record]\nflush_every = 3\n", "t").unwrap_err().contains("flush_every"));
     }
 }

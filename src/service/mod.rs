@@ -42,7 +42,7 @@ pub mod serve;
 pub use config::SorterConfig;
 
 use crate::analysis::Measured;
-use crate::features::FeatureExtractor;
+use crate::features::{FeatureExtractor, Features};
 use crate::geometry::Point;
 use crate::measurement::{Measurement, Overrides, RawMeta};
 use crate::mixture::{self, FitOptions, Gmm, OnlineGmm, MAX_COMPONENTS};
@@ -174,6 +174,8 @@ pub struct Sorter {
     counters: Counters,
     reports: u64,
     current_measurement: u32,
+    /// Shape features of the last event [`Sorter::decide`] computed them for.
+    last_features: Option<Features>,
 }
 
 impl Sorter {
@@ -203,6 +205,7 @@ impl Sorter {
             counters: Counters::default(),
             reports: 0,
             current_measurement: 0,
+            last_features: None,
             model,
             cfg,
         };
@@ -237,6 +240,33 @@ impl Sorter {
             Model::Online(g) => Some(g.model()),
             _ => None,
         }
+    }
+
+    /// The shape features (uncorrected, Shape-In convention) of the event the last
+    /// [`Sorter::decide`] call was given; `None` when that event was rejected before its
+    /// features were computed (unknown measurement, version, too many points, duplicate
+    /// index, degenerate contour). A copy kept in the sorter: no allocation. For the
+    /// recorder, which stores them with the decision.
+    pub fn last_features(&self) -> Option<&Features> {
+        self.last_features.as_ref()
+    }
+
+    /// The resolved metadata of the measurement the last report is about (the one last
+    /// announced), if it was accepted.
+    pub fn current_measurement(&self) -> Option<&Measurement> {
+        self.measurements.iter().find(|m| m.id == self.current_measurement).map(|m| &m.meas)
+    }
+
+    /// `ln_scale` (viscosity, flow rate, channel width) of [`Sorter::current_measurement`].
+    pub fn current_ln_scale(&self) -> Option<f64> {
+        self.measurements.iter().find(|m| m.id == self.current_measurement).map(|m| m.ln_scale)
+    }
+
+    /// Each class's running collective fit D = slope·A + intercept (A in µm²), in class
+    /// order as in [`Sorter::report`]; `None` while a class has no fit. Not on the wire
+    /// (the report layout stays as it is); the in-process dashboard draws these lines.
+    pub fn class_lines(&self) -> Vec<Option<(f64, f64)>> {
+        self.classes.iter().take(MAX_CLASSES).map(|c| c.line.fit().map(|f| (f.slope, f.intercept))).collect()
     }
 
     /// Whether the warm-up is over (or not needed).
@@ -306,6 +336,7 @@ impl Sorter {
     /// [`Sorter::learn`] after the decision has been published.
     pub fn decide(&mut self, ev: &ContourEvent, recv_ns: u64) -> (SortDecision, Learn) {
         self.counters.events_in += 1;
+        self.last_features = None;
         let mut d = SortDecision::new(ev, Verdict::Reject, ReasonCode::REJECT_CONTOUR);
         d.recv_ns = recv_ns;
         if ev.version != PROTO_VERSION {
@@ -331,6 +362,7 @@ impl Sorter {
             Ok(f) => f,
             Err(_) => return (self.finish(d, Verdict::Reject, ReasonCode::REJECT_CONTOUR, recv_ns), NOTHING),
         };
+        self.last_features = Some(f);
         let m = Measured::from(&f);
         let dc = if self.cfg.stages.pixelation_correction { f.deform - pixelation_offset(f.area_um, meas.pixel_size_um) } else { f.deform };
         let k = self.cfg.laws.direct.ln_k(dc, f.area_um, meas.channel_width_um, ln_scale);

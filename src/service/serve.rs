@@ -11,12 +11,43 @@
 //! received are decided; then the final report is published and returned. With
 //! `transport.idle_timeout_ms > 0` the loop also ends after that long without events,
 //! and [`ServeOptions::max_events`] ends it after so many events.
+//!
+//! # Recording (`[record]`, `serve --record OUT.rtdc`)
+//! After a decision has been sent on every sink, the event (its contour, the shape
+//! features [`Sorter::decide`] computed — [`Sorter::last_features`] — its camera frame
+//! and time since the first recorded event, and the decision) is offered to a
+//! [`crate::record::Recorder`] with `try_record_u16`, which never blocks: what it
+//! refuses is counted and returned as [`ServeSummary::record_dropped`] (the serve JSON's
+//! `record_dropped`). Events rejected before their features exist are recorded with
+//! zero features (their userdef verdict/reason say why). The recorder is created on the
+//! first accepted measurement (its pixel size, flow rate, channel width, medium and
+//! temperature are the file's metadata; events decided before it are not recorded);
+//! the effective configuration (`toml::to_string`) is its `guvsort-config` log. If
+//! segments of an earlier run that crashed are found for the path at that moment, they
+//! are first merged into the final file by [`crate::record::recover`] (said on stderr),
+//! and the new recording then replaces it only if it was recovered under the same
+//! name — so the recovered file is moved aside to `<stem>.recovered-<n>.rtdc`. At
+//! shutdown the recorder is finished with the final report.
+//!
+//! # Dashboard (`[dashboard]`, feature `dashboard`)
+//! With `dashboard.http` set, the process serves the live page itself
+//! ([`crate::dashboard::DashboardServer`]) and feeds it in-process: every
+//! `events_every`-th decision through an [`crate::dashboard::EventBatcher`], and each
+//! population report as a [`crate::dashboard::DashboardReport`] with the sorter's own
+//! running fit lines ([`Sorter::class_lines`]), the decision latency p50/p99.9 since the
+//! previous report (`send_ns − recv_ns`), and `record_dropped`. The feed's `try_send`
+//! never blocks; what it refuses is counted by the dashboard.
 
 use super::config::{SorterConfig, TransportKind, WaitMode};
 use super::{Counters, ServiceError, Sorter};
 use crate::mixture::Gmm;
 use crate::transport::{DecisionSink, EventSource, Incoming, ServiceNames, TransportError};
-use guvsort_proto::{DropReason, PopulationReport};
+use crate::features::Features;
+use crate::io::rtdc_write::{EventFeatures, WriteMeta};
+use crate::measurement::Measurement;
+use crate::record::{self, EventRecord, RecordError, RecordSender, Recorder, RecorderConfig};
+use guvsort_proto::{ContourEvent, DropReason, MeasurementInfo, PopulationReport, SortDecision};
+use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -52,6 +83,8 @@ pub struct ServeOptions {
     pub prior: Option<Gmm>,
     /// Called with each population report (e.g. to print a live line).
     pub verbose: bool,
+    /// Told the dashboard's address once it listens (`[dashboard] http` may use port 0).
+    pub dashboard_addr: Option<crossbeam_channel::Sender<std::net::SocketAddr>>,
 }
 
 /// What a [`serve`] run did.
@@ -64,6 +97,12 @@ pub struct ServeSummary {
     pub reports_sent: u64,
     pub model: Option<Gmm>,
     pub elapsed: Duration,
+    /// Events the recorder refused (queue full or no buffer): `record_dropped`.
+    pub record_dropped: u64,
+    /// The finished recording, with `[record]`/`--record` (none if no measurement came).
+    pub record: Option<crate::record::RecordSummary>,
+    /// A recording found from an earlier crashed run and merged at start.
+    pub recovered: Option<crate::record::RecordSummary>,
 }
 
 /// Why serving stopped with an error.
@@ -76,6 +115,10 @@ pub enum ServeError {
     Transport(#[from] TransportError),
     #[error("transport {0:?} is not built into this binary (cargo feature {0:?})")]
     NotBuilt(&'static str),
+    #[error("record: {0}")]
+    Record(#[from] crate::record::RecordError),
+    #[error("{0}")]
+    Dashboard(String),
 }
 
 /// Transports opened once per run: one zenoh session serves every zenoh port.
@@ -172,6 +215,14 @@ pub fn serve(cfg: &SorterConfig, opts: ServeOptions) -> Result<ServeSummary, Ser
         let s = transports.sink(k, cfg, &names)?;
         sinks.push((s, cfg.transport.decisions.contains(&k), cfg.stages.population && cfg.transport.reports.contains(&k)));
     }
+    let config_text = toml::to_string(cfg).unwrap_or_else(|e| format!("# the configuration could not be written as TOML: {e}\n{cfg:?}"));
+    let mut rec = RecordTap::new(cfg, config_text);
+    #[cfg(feature = "dashboard")]
+    let mut dash = DashTap::start(cfg, opts.dashboard_addr.as_ref())?;
+    #[cfg(not(feature = "dashboard"))]
+    if cfg.dashboard.http.is_some() {
+        return Err(ServeError::NotBuilt("dashboard"));
+    }
     let started = Instant::now();
     let interval = Duration::from_millis(cfg.population.report_interval_ms.max(1));
     let idle = (cfg.transport.idle_timeout_ms > 0).then(|| Duration::from_millis(cfg.transport.idle_timeout_ms));
@@ -189,6 +240,8 @@ pub fn serve(cfg: &SorterConfig, opts: ServeOptions) -> Result<ServeSummary, Ser
                     if opts.verbose {
                         eprintln!("measurement {}: pixel {} µm, flow {} µL/s, channel {} µm, viscosity {:.3} mPa·s", info.measurement_id, meas.pixel_size_um, meas.flow_rate_ul_s, meas.channel_width_um, meas.viscosity_mpa_s);
                     }
+                    let meas = *meas;
+                    rec.on_measurement(&info, &meas);
                 }
                 Err(e) => eprintln!("guvsort serve: {e} — its events will be rejected as UNKNOWN_MEASUREMENT"),
             },
@@ -200,6 +253,12 @@ pub fn serve(cfg: &SorterConfig, opts: ServeOptions) -> Result<ServeSummary, Ser
                     if *dec && s.send_decision(&d).is_err() {
                         decisions_unsent += 1;
                     }
+                }
+                // Published: now the non-blocking taps (recorder, dashboard).
+                rec.record(ev, &d, sorter.last_features());
+                #[cfg(feature = "dashboard")]
+                if let Some(t) = dash.as_mut() {
+                    t.on_decision(&d);
                 }
                 if let Err(e) = sorter.learn(learn) {
                     eprintln!("guvsort serve: warm-up fit failed ({e}); warming up again");
@@ -235,6 +294,10 @@ pub fn serve(cfg: &SorterConfig, opts: ServeOptions) -> Result<ServeSummary, Ser
             if opts.verbose {
                 eprintln!("{}", report_line(&rep));
             }
+            #[cfg(feature = "dashboard")]
+            if let Some(t) = dash.as_mut() {
+                t.on_report(&rep, &sorter, rec.dropped());
+            }
         }
         let done = opts.max_events.is_some_and(|m| sorter.counters().events_in >= m);
         if done || stop_requested() || idle.is_some_and(|t| last_event.elapsed() >= t) {
@@ -247,7 +310,201 @@ pub fn serve(cfg: &SorterConfig, opts: ServeOptions) -> Result<ServeSummary, Ser
             reports_sent += 1;
         }
     }
-    Ok(ServeSummary { counters: sorter.counters().clone(), final_report, decisions_unsent, reports_sent, model: sorter.model(), elapsed: started.elapsed() })
+    #[cfg(feature = "dashboard")]
+    if let Some(mut t) = dash.take() {
+        t.on_report(&final_report, &sorter, rec.dropped());
+        t.stop();
+    }
+    let record_dropped = rec.dropped();
+    let recovered = rec.recovered.take();
+    let record = rec.finish(&final_report)?;
+    Ok(ServeSummary { counters: sorter.counters().clone(), final_report, decisions_unsent, reports_sent, model: sorter.model(), elapsed: started.elapsed(), record_dropped, record, recovered })
+}
+
+/// The recorder as the serve loop feeds it: created on the first accepted measurement.
+struct RecordTap {
+    path: Option<std::path::PathBuf>,
+    cfg: crate::service::config::RecordSection,
+    instrument: String,
+    config_text: String,
+    recorder: Option<(Recorder, RecordSender)>,
+    /// Acquisition timestamp of the first recorded event (the file's `time` origin).
+    t0_ns: Option<u64>,
+    recovered: Option<crate::record::RecordSummary>,
+    /// The recorder could not be started: said once on stderr, then not retried.
+    failed: bool,
+}
+
+impl RecordTap {
+    fn new(cfg: &SorterConfig, config_text: String) -> RecordTap {
+        RecordTap { path: cfg.record.path.clone(), cfg: cfg.record.clone(), instrument: cfg.instrument.clone(), config_text, recorder: None, t0_ns: None, recovered: None, failed: false }
+    }
+
+    fn on_measurement(&mut self, info: &MeasurementInfo, meas: &Measurement) {
+        let Some(path) = self.path.clone() else { return };
+        if self.recorder.is_some() || self.failed {
+            return;
+        }
+        match self.start(&path, info, meas) {
+            Ok(r) => {
+                let tx = r.sender();
+                self.recorder = Some((r, tx));
+            }
+            Err(e) => {
+                self.failed = true;
+                eprintln!("guvsort serve: cannot record to {}: {e} — serving without recording", path.display());
+            }
+        }
+    }
+
+    fn start(&mut self, path: &Path, info: &MeasurementInfo, meas: &Measurement) -> Result<Recorder, RecordError> {
+        if !record::segments(path)?.is_empty() {
+            let r = record::recover(path)?;
+            let aside = aside_name(path);
+            std::fs::rename(path, &aside).map_err(|source| RecordError::Os { path: aside.clone(), source })?;
+            eprintln!("guvsort serve: recovered {} events in {} segments of an earlier recording that did not finish into {} (this run records to {})", r.events, r.segments, aside.display(), path.display());
+            self.recovered = Some(crate::record::RecordSummary { path: aside, ..r });
+        }
+        let mut meta = WriteMeta::channel(&self.instrument, meas.pixel_size_um, meas.channel_width_um, meas.flow_rate_ul_s, medium_name(info), meas.temperature_c.unwrap_or(f64::NAN));
+        if info.roi_width > 0 && info.roi_height > 0 {
+            meta.roi_size_x = u32::from(info.roi_width);
+            meta.roi_size_y = u32::from(info.roi_height);
+        }
+        let (date, time) = utc_now();
+        meta.date = date;
+        meta.time = time;
+        meta.run_index = i64::from(info.measurement_id);
+        meta.user.push(("guvsort viscosity mPa s".into(), format!("{}", meas.viscosity_mpa_s)));
+        meta.user.push(("guvsort measurement id".into(), info.measurement_id.to_string()));
+        let mut rc = RecorderConfig::new(path, meta, self.config_text.clone());
+        rc.flush_every_events = self.cfg.flush_every_events.max(1);
+        rc.flush_every = Duration::from_millis(self.cfg.flush_every_ms.max(1));
+        Recorder::start(rc)
+    }
+
+    /// Offers one decided event; never blocks (a refusal is counted by the recorder).
+    #[inline]
+    fn record(&mut self, ev: &ContourEvent, d: &SortDecision, f: Option<&Features>) {
+        let Some((_, tx)) = &self.recorder else { return };
+        let t0 = *self.t0_ns.get_or_insert(ev.timestamp_ns);
+        let features = EventFeatures { shape: f.copied().unwrap_or_default(), frame: ev.frame, time_s: ev.timestamp_ns.saturating_sub(t0) as f64 * 1e-9 };
+        let _ = tx.try_record_u16(&EventRecord { features, decision: *d }, ev.points());
+    }
+
+    fn dropped(&self) -> u64 {
+        self.recorder.as_ref().map_or(0, |(_, tx)| tx.stats().dropped)
+    }
+
+    fn finish(mut self, report: &PopulationReport) -> Result<Option<crate::record::RecordSummary>, ServeError> {
+        let Some((r, tx)) = self.recorder.take() else { return Ok(None) };
+        drop(tx);
+        Ok(Some(r.finish(Some(report))?))
+    }
+}
+
+/// `<stem>.recovered-<n>.rtdc`, the first that does not exist.
+fn aside_name(path: &Path) -> std::path::PathBuf {
+    let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    (1..).map(|n| dir.join(format!("{stem}.recovered-{n}.rtdc"))).find(|p| !p.exists()).expect("a free name")
+}
+
+fn medium_name(info: &MeasurementInfo) -> &'static str {
+    use guvsort_proto::MediumCode;
+    match info.medium() {
+        Some(MediumCode::CellCarrier) => "CellCarrier",
+        Some(MediumCode::CellCarrierB) => "CellCarrierB",
+        Some(MediumCode::Mc083) => "0.83%",
+        Some(MediumCode::Water) => "water",
+        _ => "other",
+    }
+}
+
+/// Today's date and time, UTC, as `YYYY-MM-DD` and `HH:MM:SS`.
+fn utc_now() -> (String, String) {
+    let secs = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_secs()) as i64;
+    let (days, rem) = (secs.div_euclid(86_400), secs.rem_euclid(86_400));
+    // Civil from days (H. Hinnant's algorithm).
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 };
+    let y = yoe + era * 400 + i64::from(m <= 2);
+    (format!("{y:04}-{m:02}-{d:02}"), format!("{:02}:{:02}:{:02}", rem / 3600, rem % 3600 / 60, rem % 60))
+}
+
+/// The in-process dashboard: its server, feed and the decision batcher.
+#[cfg(feature = "dashboard")]
+struct DashTap {
+    server: Option<crate::dashboard::DashboardServer>,
+    tx: crate::dashboard::DashboardSender,
+    batcher: crate::dashboard::EventBatcher,
+    instrument: String,
+    /// Decision latency since the previous report, µs (recording does not allocate).
+    latency_us: hdrhistogram::Histogram<u64>,
+}
+
+#[cfg(feature = "dashboard")]
+impl DashTap {
+    fn start(cfg: &SorterConfig, tell: Option<&crossbeam_channel::Sender<std::net::SocketAddr>>) -> Result<Option<DashTap>, ServeError> {
+        use crate::dashboard::{dashboard_channel, DashboardConfig, DashboardServer, EventBatcher};
+        let Some(http) = &cfg.dashboard.http else { return Ok(None) };
+        let addr: std::net::SocketAddr = http.parse().map_err(|e| ServeError::Dashboard(format!("dashboard.http = {http:?}: {e}")))?;
+        let (tx, feed) = dashboard_channel(256);
+        let dc = DashboardConfig { addr, title: format!("guvsort {}", cfg.instrument), ..DashboardConfig::default() };
+        let server = DashboardServer::start(dc, feed).map_err(|e| ServeError::Dashboard(e.to_string()))?;
+        let at = server.local_addr();
+        eprintln!("guvsort serve: dashboard on http://{at}/");
+        if let Some(t) = tell {
+            let _ = t.send(at);
+        }
+        Ok(Some(DashTap {
+            server: Some(server),
+            tx,
+            batcher: EventBatcher::new(cfg.instrument.clone(), cfg.dashboard.events_every, 32),
+            instrument: cfg.instrument.clone(),
+            latency_us: hdrhistogram::Histogram::new_with_bounds(1, 60_000_000, 3).expect("valid histogram bounds"),
+        }))
+    }
+
+    #[inline]
+    fn on_decision(&mut self, d: &SortDecision) {
+        if d.recv_ns != 0 && d.send_ns >= d.recv_ns {
+            let _ = self.latency_us.record(((d.send_ns - d.recv_ns) / 1000).max(1));
+        }
+        if let Some(u) = self.batcher.push(d) {
+            let _ = self.tx.try_send(u);
+        }
+    }
+
+    fn on_report(&mut self, rep: &PopulationReport, sorter: &Sorter, record_dropped: u64) {
+        use crate::dashboard::{ClassFit, DashboardReport, DashboardUpdate};
+        if let Some(u) = self.batcher.flush() {
+            let _ = self.tx.try_send(u);
+        }
+        let fits: Vec<ClassFit> = sorter.class_lines().into_iter().map(|l| ClassFit { slope_per_um2: l.map(|l| l.0), intercept: l.map(|l| l.1) }).collect();
+        let h = &self.latency_us;
+        let lat = if h.is_empty() { (None, None) } else { (Some(h.value_at_quantile(0.5) as f64), Some(h.value_at_quantile(0.999) as f64)) };
+        self.latency_us.reset();
+        let l = sorter.current_measurement().map_or(f64::NAN, |m| m.channel_width_um);
+        let target = sorter.config().policy.target_class(rep.n_classes as usize).and_then(|c| u8::try_from(c).ok());
+        let report = DashboardReport::from_report(rep, l, &fits, lat, record_dropped, target);
+        let _ = self.tx.try_send(DashboardUpdate::Report { instrument: self.instrument.clone(), report });
+    }
+
+    fn stop(mut self) {
+        if let Some(s) = self.server.take() {
+            // Let the last updates reach the page before it goes.
+            std::thread::sleep(Duration::from_millis(300));
+            if let Err(e) = s.stop() {
+                eprintln!("guvsort serve: {e}");
+            }
+        }
+    }
 }
 
 /// Transport loss counters already accounted to the sorter.
