@@ -687,7 +687,7 @@ impl Drop for Recorder {
     }
 }
 
-fn meta_from_attrs(path: &Path, attrs: &std::collections::BTreeMap<String, AttrValue>) -> Result<WriteMeta, RecordError> {
+pub(crate) fn meta_from_attrs(path: &Path, attrs: &std::collections::BTreeMap<String, AttrValue>) -> Result<WriteMeta, RecordError> {
     let s = |k: &str| match attrs.get(k) {
         Some(AttrValue::Str(v)) => Ok(v.clone()),
         _ => Err(RecordError::Invalid { path: path.into(), why: format!("attribute {k} missing or not text") }),
@@ -720,8 +720,9 @@ fn meta_from_attrs(path: &Path, attrs: &std::collections::BTreeMap<String, AttrV
     Ok(m)
 }
 
-/// Reads a string log as the writer stores it (fixed-width, null-padded).
-fn read_log(path: &Path, name: &str) -> Option<Vec<String>> {
+/// Reads the log `logs/<name>` of an `.rtdc` file as the writer stores it (fixed-width,
+/// null-padded); `None` if the file or the log cannot be read.
+pub fn read_log(path: &Path, name: &str) -> Option<Vec<String>> {
     let f = rust_hdf5::H5File::open(path).ok()?;
     let ds = f.dataset(&format!("logs/{name}")).ok()?;
     let lines = ds.read_strings_lossy().ok()?;

@@ -38,6 +38,12 @@ pub struct AnalyzeArgs {
     /// Write an SVG figure: ln K histogram with components, D vs A with fit lines.
     #[arg(long, value_name = "OUT.svg")]
     pub plot: Option<PathBuf>,
+    /// Write the analysed events (contours, Shape-In features) with their per-event
+    /// results as dclab user-defined features (`userdef0..9`, see
+    /// `guvsort::cli::analyze::EXPORT_USERDEF`) and the analysis JSON as the log
+    /// `guvsort-analysis`, to this .rtdc file. Needs an .rtdc input.
+    #[arg(long, value_name = "OUT.rtdc")]
+    pub export: Option<PathBuf>,
     #[command(flatten)]
     pub meta: MetaArgs,
     #[command(flatten)]
@@ -172,6 +178,12 @@ pub fn run(args: &AnalyzeArgs) -> CliResult {
     if let Some(p) = &args.events {
         write_events(p, &a).map_err(|e| anyhow::anyhow!("writing {}: {e}", p.display()))?;
     }
+    if let Some(p) = &args.export {
+        if is_table(&args.file) {
+            return Err(CliError::bad_input(anyhow::anyhow!("--export needs an .rtdc input (with contours or masks); {} is a table", args.file.display())));
+        }
+        export(&args.file, p, &a, &meas, overrides.pixel_size_um).map_err(|e| anyhow::anyhow!("writing {}: {e:#}", p.display()))?;
+    }
     if let Some(p) = &args.plot {
         let title = format!("{} — {} events used", args.file.file_name().map_or_else(|| args.file.display().to_string(), |n| n.to_string_lossy().into_owned()), a.events.used);
         std::fs::write(p, crate::plot::render(&a, &title)).map_err(|e| anyhow::anyhow!("writing {}: {e}", p.display()))?;
@@ -184,6 +196,103 @@ pub fn run(args: &AnalyzeArgs) -> CliResult {
     } else {
         print_table(&mut out, &args.file, &a)?;
     }
+    Ok(())
+}
+
+/// Meaning of `userdef0..9` in an `analyze --export` file. `userdef0..8` are laid out
+/// as the live recorder's ([`crate::record::USERDEF`], same indices
+/// [`crate::record::userdef`]) so one reader serves both; what a batch analysis has no
+/// value for gets a "not applicable" code:
+///
+/// | feature | content |
+/// |---|---|
+/// | `userdef0` | ln K, direct law (N/m); NaN when none (rejected, degenerate) — a lower bound when censored (see `userdef9`) |
+/// | `userdef1` | K = exp(`userdef0`), N/m |
+/// | `userdef2` | class (index into the JSON's `populations`, sorted by mean ln K); −1 none |
+/// | `userdef3` | posterior probability of that class; NaN none |
+/// | `userdef4` | verdict: 2 reject (the event failed a filter), 255 = not applicable (nothing is sorted in a batch analysis) |
+/// | `userdef5` | reason: the `guvsort_proto::ReasonCode` of the filter that rejected it (REJECT_CONTOUR, REJECT_POROSITY, REJECT_AREA, REJECT_DEFORM), 65535 = not applicable (accepted) |
+/// | `userdef6` | D after pixelation correction; NaN when absent |
+/// | `userdef7` | event index (0-based, row of the input) |
+/// | `userdef8` | decision latency: always NaN (no live decision) |
+/// | `userdef9` | law flags (bits): 1 outside the law's range, 2 stiff-censored (K is a lower bound) |
+pub const EXPORT_USERDEF: [&str; 10] = [
+    crate::record::USERDEF[0],
+    crate::record::USERDEF[1],
+    "class (index into the analysis JSON's populations); -1 = none",
+    crate::record::USERDEF[3],
+    "verdict code: 2 reject (filtered out), 255 = not applicable (batch analysis sorts nothing)",
+    "reason code (guvsort_proto::ReasonCode) of the rejecting filter; 65535 = not applicable (accepted)",
+    crate::record::USERDEF[6],
+    "event index (0-based, row of the input file)",
+    "decision latency: NaN (not applicable to a batch analysis)",
+    "law flags (bits): 1 outside the law's range, 2 stiff-censored (K is a lower bound)",
+];
+
+/// `userdef4` of an accepted event in an export: no verdict applies.
+pub const VERDICT_NOT_APPLICABLE: f64 = 255.0;
+/// `userdef5` of an accepted event in an export: no reason applies.
+pub const REASON_NOT_APPLICABLE: f64 = 65535.0;
+
+/// The `userdef0..9` values of one analysed event ([`EXPORT_USERDEF`]).
+pub fn export_extras(r: &analysis::EventResult) -> [f64; 10] {
+    use guvsort_proto::ReasonCode;
+    let nan = f64::NAN;
+    let ln_k = r.ln_k.unwrap_or(nan);
+    let (verdict, reason) = match r.reject {
+        None => (VERDICT_NOT_APPLICABLE, REASON_NOT_APPLICABLE),
+        Some(x) => {
+            let code = match x {
+                analysis::RejectReason::Porosity => ReasonCode::REJECT_POROSITY,
+                analysis::RejectReason::Area => ReasonCode::REJECT_AREA,
+                analysis::RejectReason::Deform => ReasonCode::REJECT_DEFORM,
+                analysis::RejectReason::Contour | analysis::RejectReason::NotFinite => ReasonCode::REJECT_CONTOUR,
+            };
+            (f64::from(guvsort_proto::Verdict::Reject.code()), f64::from(code.code()))
+        }
+    };
+    [ln_k, ln_k.exp(), r.class.map_or(-1.0, |c| c as f64), r.posterior.unwrap_or(nan), verdict, reason, r.deform_corrected.unwrap_or(nan), r.index as f64, nan, f64::from(r.flags.0)]
+}
+
+/// Writes `--export`: every event of `input` (contour, Shape-In features computed at
+/// the analysis' pixel size) with [`export_extras`], the input's metadata, and the
+/// analysis JSON as `logs/guvsort-analysis`.
+fn export(input: &Path, out: &Path, a: &Analysis, meas: &Measurement, pixel_size_um: Option<f64>) -> anyhow::Result<()> {
+    use crate::io::rtdc_write::{EventFeatures, Log, RtdcWriter, WriteMeta};
+    let mut f = RtdcFile::open(input)?;
+    let src_meta = f.meta().clone();
+    let mut meta = crate::record::meta_from_attrs(input, f.attrs()).unwrap_or_else(|_| {
+        let sample = src_meta.sample.clone().unwrap_or_else(|| input.file_stem().map_or_else(|| "guvsort".into(), |s| s.to_string_lossy().into_owned()));
+        WriteMeta::channel(&sample, meas.pixel_size_um, meas.channel_width_um, meas.flow_rate_ul_s, src_meta.medium.as_deref().unwrap_or("other"), meas.temperature_c.unwrap_or(f64::NAN))
+    });
+    // What the analysis used wins over what the file says.
+    meta.pixel_size_um = meas.pixel_size_um;
+    meta.channel_width_um = meas.channel_width_um;
+    meta.masks = false;
+    meta.userdef = EXPORT_USERDEF.iter().map(|s| s.to_string()).collect();
+    meta.user.retain(|(k, _)| !k.starts_with("guvsort analysis"));
+    meta.user.push(("guvsort analysis source".into(), input.display().to_string()));
+    meta.user.push(("guvsort analysis viscosity mPa s".into(), meas.viscosity_mpa_s.to_string()));
+    let json = serde_json::to_string_pretty(a)?;
+    meta.logs = vec![Log { name: "guvsort-analysis".into(), lines: json.lines().map(str::to_string).collect() }];
+    meta.software_version = format!("guvsort {} (analyze --export)", env!("CARGO_PKG_VERSION"));
+    let px = pixel_size_um.unwrap_or(meas.pixel_size_um);
+    let mut w = RtdcWriter::create(out, &meta)?;
+    let frames = f.feature("frame")?;
+    let times = f.feature("time")?;
+    let mut fx = FeatureExtractor::new();
+    let mut contour: Vec<Point> = Vec::new();
+    let nan = f64::NAN;
+    let no_shape = crate::features::Features { area_msd: nan, area_cvx: nan, area_um: nan, perimeter_cvx: nan, deform: nan, area_ratio: nan, pos_x: nan, pos_y: nan, size_x: nan, size_y: nan };
+    for r in &a.per_event {
+        let i = r.index;
+        f.contour(i, &mut contour)?;
+        let shape = fx.compute(&contour, px).unwrap_or(no_shape);
+        let frame = frames.as_ref().and_then(|v| v.get(i)).copied().filter(|x| x.is_finite() && *x >= 0.0).map_or(i as u64, |x| x as u64);
+        let time_s = times.as_ref().and_then(|v| v.get(i)).copied().unwrap_or(nan);
+        w.push_event(&contour, &EventFeatures { shape, frame, time_s }, &export_extras(r))?;
+    }
+    w.finish()?;
     Ok(())
 }
 

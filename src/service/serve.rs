@@ -18,10 +18,11 @@
 //! and time since the first recorded event, and the decision) is offered to a
 //! [`crate::record::Recorder`] with `try_record_u16`, which never blocks: what it
 //! refuses is counted and returned as [`ServeSummary::record_dropped`] (the serve JSON's
-//! `record_dropped`). Events rejected before their features exist are recorded with
-//! zero features (their userdef verdict/reason say why). The recorder is created on the
+//! `record_dropped`). Every decided event is recorded (rejects too: their userdef
+//! verdict/reason say why). The recorder is created on the
 //! first accepted measurement (its pixel size, flow rate, channel width, medium and
 //! temperature are the file's metadata; events decided before it are not recorded);
+//! rejected events whose features were never computed get NaN features;
 //! the effective configuration (`toml::to_string`) is its `guvsort-config` log. If
 //! segments of an earlier run that crashed are found for the path at that moment, they
 //! are first merged into the final file by [`crate::record::recover`] (said on stderr),
@@ -387,7 +388,7 @@ impl RecordTap {
     fn record(&mut self, ev: &ContourEvent, d: &SortDecision, f: Option<&Features>) {
         let Some((_, tx)) = &self.recorder else { return };
         let t0 = *self.t0_ns.get_or_insert(ev.timestamp_ns);
-        let features = EventFeatures { shape: f.copied().unwrap_or_default(), frame: ev.frame, time_s: ev.timestamp_ns.saturating_sub(t0) as f64 * 1e-9 };
+        let features = EventFeatures { shape: f.copied().unwrap_or(NO_FEATURES), frame: ev.frame, time_s: ev.timestamp_ns.saturating_sub(t0) as f64 * 1e-9 };
         let _ = tx.try_record_u16(&EventRecord { features, decision: *d }, ev.points());
     }
 
@@ -401,6 +402,10 @@ impl RecordTap {
         Ok(Some(r.finish(Some(report))?))
     }
 }
+
+/// The features recorded for an event rejected before they were computed: NaN, as the
+/// writer stores a degenerate contour's (dclab's check expects that).
+const NO_FEATURES: Features = Features { area_msd: f64::NAN, area_cvx: f64::NAN, area_um: f64::NAN, perimeter_cvx: f64::NAN, deform: f64::NAN, area_ratio: f64::NAN, pos_x: f64::NAN, pos_y: f64::NAN, size_x: f64::NAN, size_y: f64::NAN };
 
 /// `<stem>.recovered-<n>.rtdc`, the first that does not exist.
 fn aside_name(path: &Path) -> std::path::PathBuf {
