@@ -327,11 +327,26 @@ pub struct MonitorArgs {
     /// Print each report as one JSON line instead of a table.
     #[arg(long)]
     pub json: bool,
+    /// Serve the live dashboard page at this address instead of printing (loopback by
+    /// default: the page has no authentication). Subscribes over zenoh to every
+    /// instrument of the prefix: `<prefix>/*/population`, `<prefix>/*/decisions`
+    /// (down-sampled, see --events-every) and `<prefix>/*/measurements`.
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = "127.0.0.1:8080")]
+    pub http: Option<String>,
+    /// With --http: keep every n-th decision for the page's scatter and histogram.
+    #[arg(long, default_value_t = 10)]
+    pub events_every: u64,
     #[command(flatten)]
     pub client: ClientArgs,
 }
 
 pub fn run_monitor(a: &MonitorArgs) -> CliResult {
+    if let Some(addr) = &a.http {
+        #[cfg(all(feature = "zenoh", feature = "dashboard"))]
+        return monitor_http::run(a, addr);
+        #[cfg(not(all(feature = "zenoh", feature = "dashboard")))]
+        return Err(CliError::bad_input(anyhow::anyhow!("--http {addr}: this binary is built without the zenoh or dashboard feature")));
+    }
     let c = a.client.open(a.from)?;
     let mut r = c.reports()?;
     serve::install_signal_handlers();
@@ -361,4 +376,170 @@ pub fn run_monitor(a: &MonitorArgs) -> CliResult {
         }
     }
     Ok(())
+}
+
+/// `guvsort monitor --http`: the dashboard fed from zenoh, for every instrument.
+///
+/// Fit lines: the wire report has no collective fit line, only each class's running
+/// collective K (`k_running`). The slope is derived from it by the collective law,
+/// `s = CollectiveLaw::slope_for(k_running, L, ln_scale)` (L and `ln_scale` — viscosity,
+/// flow rate, channel width — from the instrument's `MeasurementInfo` on
+/// `<prefix>/<instrument>/measurements`), and the line is placed through the mean
+/// (A, D) of that class's recent decisions that the monitor has seen (the last
+/// [`monitor_http::RECENT`] kept ones): `intercept = mean D − s · mean A`. Without a
+/// measurement seen (e.g. the acquisition feeds the sorter over iceoryx2) there are no
+/// fit lines and L is taken as 20 µm for the validity box. `record_dropped` and the
+/// sorted class are not on the wire: shown as 0 and none. Latency p50/p99.9 is that of
+/// the decisions received since the previous report (`send_ns − recv_ns`).
+#[cfg(all(feature = "zenoh", feature = "dashboard"))]
+pub mod monitor_http {
+    use super::*;
+    use crate::dashboard::{dashboard_channel, ClassFit, DashboardConfig, DashboardEvent, DashboardReport, DashboardServer, DashboardUpdate, EventBatcher};
+    use crate::measurement::{Measurement, Overrides};
+    use crate::physics::CollectiveLaw;
+    use crate::transport::zenoh::{KeyedSubscription, Session, SessionConfig};
+    use guvsort_proto::{MeasurementInfo, PopulationReport, SortDecision};
+    use std::collections::{BTreeMap, VecDeque};
+
+    /// Recent kept decisions per instrument used for the fit lines' mean (A, D).
+    pub const RECENT: usize = 2000;
+
+    struct Instrument {
+        batcher: EventBatcher,
+        recent: VecDeque<DashboardEvent>,
+        seen: u64,
+        every: u64,
+        /// (channel width L, ln_scale) of the last measurement.
+        meas: Option<(f64, f64)>,
+        latency_us: hdrhistogram::Histogram<u64>,
+    }
+
+    impl Instrument {
+        fn new(id: &str, every: u64) -> Self {
+            Instrument { batcher: EventBatcher::new(id, every, 32), recent: VecDeque::with_capacity(RECENT), seen: 0, every: every.max(1), meas: None, latency_us: hdrhistogram::Histogram::new_with_bounds(1, 60_000_000, 3).expect("valid bounds") }
+        }
+    }
+
+    /// The fit line of each class of `rep`: slope from `k_running` by the collective
+    /// law, through the mean (A, D) of the class's `recent` events.
+    pub fn derived_fits(rep: &PopulationReport, recent: &VecDeque<DashboardEvent>, law: &CollectiveLaw, channel_width_um: f64, ln_scale: f64) -> Vec<ClassFit> {
+        use guvsort_proto::class_flags as f;
+        rep.classes()
+            .iter()
+            .enumerate()
+            .map(|(i, c)| {
+                if c.flags & f::NO_K_RUNNING != 0 || !(c.k_running.is_finite() && c.k_running > 0.0) {
+                    return ClassFit::default();
+                }
+                let (mut n, mut sa, mut sd) = (0.0, 0.0, 0.0);
+                for e in recent.iter().filter(|e| e.class as i64 == i as i64) {
+                    n += 1.0;
+                    sa += f64::from(e.area_um);
+                    sd += f64::from(e.deform_corrected);
+                }
+                if n < 1.0 {
+                    return ClassFit::default();
+                }
+                let s = law.slope_for(c.k_running, channel_width_um, ln_scale);
+                ClassFit { slope_per_um2: Some(s), intercept: Some(sd / n - s * sa / n) }
+            })
+            .collect()
+    }
+
+    fn instrument_of<'k>(key: &'k str, prefix: &str) -> &'k str {
+        key.strip_prefix(prefix).and_then(|k| k.strip_prefix('/')).and_then(|k| k.split('/').next()).unwrap_or(key)
+    }
+
+    pub fn run(a: &MonitorArgs, addr: &str) -> CliResult {
+        let addr: std::net::SocketAddr = addr.parse().map_err(|e| CliError::bad_input(anyhow::anyhow!("--http {addr:?}: {e} (give ip:port, e.g. 127.0.0.1:8080)")))?;
+        let prefix = a.client.service_prefix.trim_end_matches('/').to_string();
+        let names = ServiceNames::new(&prefix, &a.client.instrument).map_err(CliError::bad_input)?;
+        let session = Session::open(&names, &SessionConfig { listen: a.client.listen.clone(), connect: a.client.connect.clone() })?;
+        let mut reports = KeyedSubscription::<PopulationReport>::new(&session, &format!("{prefix}/*/population"), 64)?;
+        let mut decisions = KeyedSubscription::<SortDecision>::new(&session, &format!("{prefix}/*/decisions"), 65_536)?;
+        let mut measurements = KeyedSubscription::<MeasurementInfo>::new(&session, &format!("{prefix}/*/measurements"), 64)?;
+        let (tx, feed) = dashboard_channel(1024);
+        let server = DashboardServer::start(DashboardConfig { addr, title: format!("guvsort monitor · {prefix}"), ..DashboardConfig::default() }, feed)?;
+        eprintln!("guvsort monitor: dashboard on http://{}/ (zenoh {prefix}/*/population, decisions, measurements)", server.local_addr());
+        serve::install_signal_handlers();
+        let law = CollectiveLaw::default();
+        let mut inst: BTreeMap<String, Instrument> = BTreeMap::new();
+        let mut seen_reports = 0u64;
+        let every = a.events_every;
+        while !serve::signalled() && a.count.is_none_or(|n| seen_reports < n) {
+            measurements.wait(Duration::from_millis(1), |key, m| {
+                let id = instrument_of(key, &prefix).to_string();
+                let meas = Measurement::resolve(&crate::service::raw_meta(m), &Overrides::default());
+                match meas {
+                    Ok(meas) => inst.entry(id.clone()).or_insert_with(|| Instrument::new(&id, every)).meas = Some((meas.channel_width_um, meas.ln_scale())),
+                    Err(e) => eprintln!("guvsort monitor: {id}: measurement {}: {e}", m.measurement_id),
+                }
+            })?;
+            decisions.wait(Duration::from_millis(20), |key, d| {
+                let id = instrument_of(key, &prefix).to_string();
+                let s = inst.entry(id.clone()).or_insert_with(|| Instrument::new(&id, every));
+                if d.recv_ns != 0 && d.send_ns >= d.recv_ns {
+                    let _ = s.latency_us.record(((d.send_ns - d.recv_ns) / 1000).max(1));
+                }
+                if let Some(e) = DashboardEvent::from_decision(d) {
+                    s.seen += 1;
+                    if (s.seen - 1) % s.every == 0 {
+                        if s.recent.len() == RECENT {
+                            s.recent.pop_front();
+                        }
+                        s.recent.push_back(e);
+                    }
+                }
+                if let Some(u) = s.batcher.push(d) {
+                    tx.try_send(u);
+                }
+            })?;
+            reports.wait(Duration::from_millis(20), |key, rep| {
+                seen_reports += 1;
+                let id = instrument_of(key, &prefix).to_string();
+                let s = inst.entry(id.clone()).or_insert_with(|| Instrument::new(&id, every));
+                if let Some(u) = s.batcher.flush() {
+                    tx.try_send(u);
+                }
+                let (l, fits) = match s.meas {
+                    Some((l, ln_scale)) => (l, derived_fits(rep, &s.recent, &law, l, ln_scale)),
+                    None => (20.0, Vec::new()),
+                };
+                let h = &s.latency_us;
+                let lat = if h.is_empty() { (None, None) } else { (Some(h.value_at_quantile(0.5) as f64), Some(h.value_at_quantile(0.999) as f64)) };
+                s.latency_us.reset();
+                let report = DashboardReport::from_report(rep, l, &fits, lat, 0, None);
+                tx.try_send(DashboardUpdate::Report { instrument: id, report });
+            })?;
+        }
+        server.stop()?;
+        Ok(())
+    }
+
+    #[cfg(test)]
+    mod tests {
+        use super::*;
+        use guvsort_proto::{class_flags, ClassStats};
+
+        #[test]
+        fn derived_fit_line_has_the_law_slope_through_the_class_mean() {
+            let law = CollectiveLaw::default();
+            let (l, ln_scale) = (20.0, crate::physics::laws::ln_scale(4.7, 0.08, 20.0));
+            let mut rep = PopulationReport::new(1, 0, 0);
+            rep.n_classes = 2;
+            rep.classes[0] = ClassStats { flags: class_flags::VALID | class_flags::NO_K_RUNNING, ..ClassStats::default() };
+            rep.classes[1] = ClassStats { flags: class_flags::VALID, k_running: 0.2, n: 3, ..ClassStats::default() };
+            let ev = |a: f32, d: f32, class: i8| DashboardEvent { event_index: 0, area_um: a, deform_corrected: d, ln_k: None, class, verdict: 0, reason: 0 };
+            let recent: VecDeque<_> = [ev(100.0, 0.01, 1), ev(140.0, 0.03, 1), ev(50.0, 0.5, 0)].into_iter().collect();
+            let f = derived_fits(&rep, &recent, &law, l, ln_scale);
+            assert_eq!(f[0], ClassFit::default(), "no running K: no line");
+            let s = f[1].slope_per_um2.unwrap();
+            // The slope gives back the class's K through the law, and the line passes
+            // through the class mean (120, 0.02).
+            let k = law.ln_k(s, l, ln_scale).unwrap().exp();
+            assert!((k - 0.2).abs() < 1e-9, "{k}");
+            assert!((s * 120.0 + f[1].intercept.unwrap() - 0.02).abs() < 1e-7);
+            assert_eq!(instrument_of("guvsort/rtdc-2/population", "guvsort"), "rtdc-2");
+        }
+    }
 }

@@ -59,6 +59,28 @@ pub fn monotonic_ns() -> u64 {
     ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
 }
 
+/// The metadata a [`MeasurementInfo`] carries, as [`Measurement::resolve`] takes it
+/// (NaN temperature or viscosity: not given).
+pub fn raw_meta(info: &MeasurementInfo) -> RawMeta {
+    let finite = |v: f64| v.is_finite().then_some(v);
+    let medium = match info.medium() {
+        Some(MediumCode::CellCarrier) => Some("CellCarrier"),
+        Some(MediumCode::CellCarrierB) => Some("CellCarrierB"),
+        Some(MediumCode::Mc083) => Some("0.83%"),
+        Some(MediumCode::Water) => Some("water"),
+        _ => None,
+    };
+    RawMeta {
+        pixel_size_um: Some(info.pixel_size_um),
+        flow_rate_ul_s: Some(info.flow_rate_ul_s),
+        channel_width_um: Some(info.channel_width_um),
+        medium: medium.map(str::to_string),
+        temperature_c: finite(info.temperature_c),
+        viscosity_mpa_s: finite(info.viscosity_mpa_s),
+        ..RawMeta::default()
+    }
+}
+
 /// Decision and drop counters. `events_in == decided() + dropped()` is the invariant
 /// the service keeps.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -283,23 +305,7 @@ impl Sorter {
         if info.version != PROTO_VERSION {
             return Err(ServiceError::Version { id: info.measurement_id, got: info.version });
         }
-        let finite = |v: f64| v.is_finite().then_some(v);
-        let medium = match info.medium() {
-            Some(MediumCode::CellCarrier) => Some("CellCarrier"),
-            Some(MediumCode::CellCarrierB) => Some("CellCarrierB"),
-            Some(MediumCode::Mc083) => Some("0.83%"),
-            Some(MediumCode::Water) => Some("water"),
-            _ => None,
-        };
-        let raw = RawMeta {
-            pixel_size_um: Some(info.pixel_size_um),
-            flow_rate_ul_s: Some(info.flow_rate_ul_s),
-            channel_width_um: Some(info.channel_width_um),
-            medium: medium.map(str::to_string),
-            temperature_c: finite(info.temperature_c),
-            viscosity_mpa_s: finite(info.viscosity_mpa_s),
-            ..RawMeta::default()
-        };
+        let raw = raw_meta(info);
         let meas = Measurement::resolve(&raw, overrides).map_err(|source| ServiceError::Measurement { id: info.measurement_id, source })?;
         let ln_scale = meas.ln_scale();
         let id = info.measurement_id;

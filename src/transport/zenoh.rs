@@ -673,6 +673,86 @@ impl<T: Wire> Subscription<T> {
     }
 }
 
+/// A subscription to an explicit key expression, which may hold wildcards (e.g.
+/// `guvsort/*/population` for every instrument of a prefix), that hands each message
+/// to the caller with the key it was published on (so the instrument can be told
+/// apart). For monitors and the dashboard, not for the sort path: each message's key
+/// is copied into a `String`.
+pub struct KeyedSubscription<T: Wire> {
+    key: String,
+    rx: Receiver<(String, ZBytes)>,
+    queue_full: Arc<AtomicU64>,
+    malformed: u64,
+    _sub: Subscriber<()>,
+    _session: Session,
+    _t: core::marker::PhantomData<T>,
+}
+
+impl<T: Wire> KeyedSubscription<T> {
+    /// Subscribes to `key_expr` (zenoh syntax: `*` one chunk, `**` any), buffering up
+    /// to `capacity` messages.
+    ///
+    /// # Errors
+    ///
+    /// [`TransportError::Setup`] if zenoh refuses the key expression or the subscriber.
+    pub fn new(session: &Session, key_expr: &str, capacity: usize) -> Result<Self, TransportError> {
+        let (tx, rx) = crossbeam_channel::bounded(capacity.max(1));
+        let queue_full = Arc::new(AtomicU64::new(0));
+        let full = Arc::clone(&queue_full);
+        let sub = {
+            let _rt = session.runtime.enter();
+            session
+                .session
+                .declare_subscriber(key_expr.to_owned())
+                .callback(move |sample| match tx.try_send((sample.key_expr().as_str().to_owned(), sample.payload().clone())) {
+                    Ok(()) | Err(TrySendError::Disconnected(_)) => {}
+                    Err(TrySendError::Full(_)) => {
+                        full.fetch_add(1, Ordering::Relaxed);
+                    }
+                })
+                .wait()
+                .map_err(|e| TransportError::Setup { what: format!("zenoh subscriber on {key_expr:?}"), detail: e.to_string() })?
+        };
+        Ok(KeyedSubscription { key: key_expr.to_owned(), rx, queue_full, malformed: 0, _sub: sub, _session: session.clone(), _t: core::marker::PhantomData })
+    }
+
+    /// Waits up to `timeout` for a message, then hands it and all others queued to `f`
+    /// with their keys; returns how many valid ones.
+    ///
+    /// # Errors
+    ///
+    /// [`TransportError::Receive`] if the subscriber is gone.
+    pub fn wait(&mut self, timeout: Duration, mut f: impl FnMut(&str, &T)) -> Result<usize, TransportError> {
+        let gone = |key: &str| TransportError::Receive { service: key.to_owned(), detail: "subscriber is gone".into() };
+        let mut n = 0;
+        let mut next = match self.rx.recv_timeout(timeout) {
+            Ok(m) => Some(m),
+            Err(RecvTimeoutError::Timeout) => return Ok(0),
+            Err(RecvTimeoutError::Disconnected) => return Err(gone(&self.key)),
+        };
+        while let Some((key, b)) = next {
+            match T::from_bytes(&b.to_bytes()) {
+                Ok(v) => {
+                    f(&key, &v);
+                    n += 1;
+                }
+                Err(_) => self.malformed += 1,
+            }
+            next = match self.rx.try_recv() {
+                Ok(m) => Some(m),
+                Err(TryRecvError::Empty) => None,
+                Err(TryRecvError::Disconnected) => return Err(gone(&self.key)),
+            };
+        }
+        Ok(n)
+    }
+
+    /// Messages dropped because the buffer was full, and invalid payloads.
+    pub fn losses(&self) -> (u64, u64) {
+        (self.queue_full.load(Ordering::Relaxed), self.malformed)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
