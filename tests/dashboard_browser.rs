@@ -316,7 +316,7 @@ fn base64_decode(s: &str) -> Vec<u8> {
 
 /// Loads `url`, waits (bounded) until the page is live and has taken `min_deltas`
 /// deltas after its snapshot, and returns its DOM and a full-page PNG.
-fn load_in_chromium(url: &str, min_deltas: u64) -> (String, Vec<u8>) {
+fn load_in_chromium(url: &str, min_deltas: u64, min_panels: u64) -> (String, Vec<u8>) {
     let mut cdp = Cdp::launch();
     let target = cdp.call(None, "Target.createTarget", serde_json::json!({"url": url}));
     let target_id = target["targetId"].as_str().unwrap().to_string();
@@ -326,7 +326,7 @@ fn load_in_chromium(url: &str, min_deltas: u64) -> (String, Vec<u8>) {
     loop {
         let v = cdp.eval(&session, "JSON.stringify({s: document.body ? document.body.dataset.status : null, d: document.body ? +document.body.dataset.deltas : 0, p: document.querySelectorAll('section.panel').length})");
         let v: serde_json::Value = serde_json::from_str(v.as_str().unwrap_or("{}")).unwrap();
-        if v["s"] == "live" && v["d"].as_u64().unwrap_or(0) >= min_deltas && v["p"].as_u64().unwrap_or(0) >= 2 {
+        if v["s"] == "live" && v["d"].as_u64().unwrap_or(0) >= min_deltas && v["p"].as_u64().unwrap_or(0) >= min_panels {
             break;
         }
         assert!(t0.elapsed() < Duration::from_secs(60), "page not live with {min_deltas} deltas after 60 s: {v}");
@@ -404,7 +404,7 @@ fn dashboard_in_headless_chromium() {
         std::thread::sleep(Duration::from_millis(100));
     }
 
-    let (dom, png) = load_in_chromium(&url, 4);
+    let (dom, png) = load_in_chromium(&url, 4, 2);
     let shot = artifacts_dir().join("dashboard.png");
     std::fs::write(&shot, &png).unwrap();
     stop.store(true, Ordering::Relaxed);
@@ -434,6 +434,96 @@ fn dashboard_in_headless_chromium() {
         assert!(p.contains("law validity"), "{id}: the validity box");
     }
     assert!(panel(&dom, "rtdc-A mixed").contains("data-reason=\"NOT_TARGET\""));
+    assert!(png.starts_with(b"\x89PNG") && png.len() > 20_000, "screenshot {} looks empty", shot.display());
+    println!("screenshot: {}", shot.display());
+}
+
+/// The page served by `guvsort serve` itself (`[dashboard] http`), fed in-process by
+/// the real sorter while `client::replay` streams a simulated mixed scene into it over
+/// iceoryx2: the page shows the sorter's three classes with their fit lines and
+/// mixture components, and its counters advance while it is open.
+#[cfg(feature = "iceoryx2")]
+#[test]
+fn serve_dashboard_in_headless_chromium() {
+    use guvsort::client::{self, Client, ClientTransport, Rate, ReplayOptions};
+    use guvsort::mixture::Components;
+    use guvsort::service::config::{SorterConfig, TransportKind, WaitMode};
+    use guvsort::service::serve::{self, ServeOptions};
+    if !Path::new(CHROMIUM).exists() {
+        assert!(std::env::var_os("CI").is_none(), "{CHROMIUM} is missing and CI is set: install chromium");
+        println!("SKIPPED: {CHROMIUM} not installed");
+        return;
+    }
+    let prefix = format!("guvsort-test/{}-serve_dashboard_in_headless_chromium", std::process::id());
+    let instrument = "dash1";
+    let mut cfg = SorterConfig { instrument: instrument.into(), ..SorterConfig::default() };
+    cfg.transport.service_prefix = prefix.clone();
+    cfg.transport.input = TransportKind::Iceoryx2;
+    cfg.transport.wait = WaitMode::Busy;
+    cfg.transport.decisions = vec![TransportKind::Iceoryx2];
+    cfg.mixture.components = Components::Fixed(3);
+    cfg.warmup.events = 300;
+    cfg.warmup.background = false;
+    cfg.policy.deadline_us = 0;
+    cfg.population.report_interval_ms = 250;
+    cfg.dashboard.http = Some("127.0.0.1:0".into());
+    cfg.dashboard.events_every = 2;
+    let stop = Arc::new(AtomicBool::new(false));
+    let (addr_tx, addr_rx) = crossbeam_channel::bounded(1);
+    let server = {
+        let (cfg, stop) = (cfg.clone(), stop.clone());
+        std::thread::spawn(move || serve::serve(&cfg, ServeOptions { stop: Some(stop), dashboard_addr: Some(addr_tx), ..ServeOptions::default() }))
+    };
+    let addr: std::net::SocketAddr = addr_rx.recv_timeout(Duration::from_secs(60)).expect("the dashboard listens");
+    assert!(addr.ip().is_loopback());
+    let url = format!("http://{addr}/");
+    // The acquisition side: a bounded replay (600 events × 12 at 400 events/s).
+    let replayer = {
+        let prefix = prefix.clone();
+        std::thread::spawn(move || {
+            let sim = simulate(Scene::Mixed, 600, 2);
+            let contours: Vec<_> = sim.events.iter().map(|e| e.contour.clone()).collect();
+            let c = Client::open(ClientTransport::Iceoryx2, guvsort::transport::ServiceNames::new(&prefix, instrument).unwrap()).unwrap();
+            let mut feeder = c.feeder(true).unwrap();
+            let mut decisions = c.decisions().unwrap();
+            feeder.wait_for_sorter(Duration::from_secs(60)).unwrap();
+            let info = client::measurement_info(1, &sim.meta, instrument);
+            client::replay(&contours, &info, &mut feeder, &mut decisions, &ReplayOptions { rate: Rate::Hz(400.0), loops: 12, measurement_id: 1, drain_timeout: Duration::from_secs(2) }).unwrap()
+        })
+    };
+    // Bounded wait until the sorter has its 3-class model and fit lines on the page's
+    // state, so the page's first snapshot already has classes.
+    let snap_url = format!("{url}api/snapshot");
+    let t0 = Instant::now();
+    loop {
+        let body = http_get(&snap_url);
+        if body.matches("\"fit_slope_per_um2\":").count() - body.matches("\"fit_slope_per_um2\":null").count() >= 3 && body.contains("\"history\":[{") {
+            break;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(90), "no 3-class reports with fits reached the dashboard: {body:.400}");
+        assert!(!replayer.is_finished(), "the replay ended before the dashboard had classes");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let (dom, png) = load_in_chromium(&url, 4, 1);
+    let shot = artifacts_dir().join("serve-dashboard.png");
+    std::fs::write(&shot, &png).unwrap();
+    std::fs::write(artifacts_dir().join("serve-dashboard-dom.html"), &dom).unwrap();
+    let replay = replayer.join().unwrap();
+    stop.store(true, Ordering::Relaxed);
+    let summary = server.join().unwrap().unwrap();
+
+    assert_eq!(attr(&dom, "<body", "data-status").as_deref(), Some("live"));
+    let p = panel(&dom, instrument);
+    let m = &format!("data-instrument=\"{instrument}\"");
+    assert_eq!(num(attr(p, m, "data-classes"), "data-classes"), 3, "the sorter's three classes");
+    let first = num(attr(p, m, "data-first-events-in"), "first events in");
+    let now = num(attr(p, m, "data-events-in"), "events in");
+    assert!(now > first, "counters advanced while the page was open ({first} -> {now})");
+    assert!(now <= summary.counters.events_in && now <= replay.sent, "the page counts what the sorter got ({now} of {})", summary.counters.events_in);
+    assert_eq!(p.matches("class=\"fit\"").count(), 3, "a fit line per class");
+    assert_eq!(p.matches("class=\"component\"").count(), 3, "a mixture component per class");
+    assert!(p.matches("<circle").count() > 50, "scatter points drawn");
+    assert!(p.contains("data-reason=\"SORT\""), "decision rates by reason");
     assert!(png.starts_with(b"\x89PNG") && png.len() > 20_000, "screenshot {} looks empty", shot.display());
     println!("screenshot: {}", shot.display());
 }
