@@ -45,6 +45,10 @@
 //! report [`RecordSender::stats`]`().dropped` as `record_dropped`); at shutdown
 //! `recorder.finish(Some(&last_report))`. At startup, if [`segments`] of the target
 //! path is non-empty, an earlier run crashed: call [`recover`] (or pick a new path).
+//! `guvsort serve --record OUT.rtdc` (or `[record] path` in the scene config) does
+//! exactly this, see [`crate::service::serve`]; `guvsort analyze --export OUT.rtdc`
+//! writes a batch analysis in the same userdef layout
+//! ([`crate::cli::analyze::EXPORT_USERDEF`], which adds `userdef9`, law flags).
 //!
 //! # Layout of the recorded files
 //! As [`crate::io::rtdc_write`]: contours `events/contour/<i>`, Shape-In features

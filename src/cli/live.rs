@@ -1,4 +1,7 @@
 //! `guvsort serve`, `replay`, `gate`, `monitor`: the live sort path and its ends.
+//! `serve` records (`--record`, `[record]`) and serves the dashboard (`[dashboard]`) as
+//! [`crate::service::serve`] describes; `monitor --http` is the dashboard fed over
+//! zenoh ([`monitor_http`]).
 
 use super::{exit, CliError, CliResult};
 use crate::client::{self, Client, ClientTransport, GateOptions, Rate, ReplayOptions};
@@ -48,8 +51,11 @@ impl ClientArgs {
 #[command(after_help = "\
 The scene config (TOML) is documented in guvsort::service::config and in deploy/scenes/.
 SIGINT/SIGTERM: the events already received are decided, the final report is emitted,
-exit 0. Example:
-  guvsort serve --config deploy/scenes/sort-stiff.toml
+exit 0 (a recording is finished first: merged into OUT.rtdc with the final report).
+--record OUT.rtdc / [record]: every decided event with its result, crash-safe segments;
+leftover segments of a run that did not finish are recovered first (OUT.recovered-N.rtdc).
+[dashboard] http = \"127.0.0.1:8080\": the live page served by this process. Example:
+  guvsort serve --config deploy/scenes/sort-stiff.toml --record run1.rtdc
   guvsort replay mixed.rtdc --to iceoryx2 --rate 4000")]
 pub struct ServeArgs {
     /// Scene config (TOML). Without it: defaults (iceoryx2 in, busy-poll, 2 components).
@@ -315,8 +321,12 @@ pub fn print_gate(st: &client::GateStats, json: bool) -> anyhow::Result<()> {
 #[command(after_help = "\
 Shows each population report as a table: per class weight, n, mean and sd of ln K, the
 running collective K with its 95 % CI and the direct-law median, and the counters.
-Example (the sorter listens on tcp/127.0.0.1:7447, see deploy/scenes/monitor-zenoh.toml):
-  guvsort monitor --connect tcp/127.0.0.1:7447")]
+With --http the reports (and the decisions and measurements) of every instrument of the
+prefix feed the live web page instead (fit lines derived from K running, see
+guvsort::cli::live::monitor_http). Example (the sorter listens on tcp/127.0.0.1:7447,
+see deploy/scenes/monitor-zenoh.toml):
+  guvsort monitor --connect tcp/127.0.0.1:7447
+  guvsort monitor --connect tcp/127.0.0.1:7447 --http 127.0.0.1:8080")]
 pub struct MonitorArgs {
     /// Transport to read reports from.
     #[arg(long, value_enum, default_value = "zenoh")]

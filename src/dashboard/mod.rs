@@ -18,6 +18,19 @@
 //! that lags behind the 64-delta broadcast buffer is sent a fresh snapshot).
 //! `GET /api/snapshot` gives the state as JSON.
 //!
+//! # Where it runs
+//! - In the sorter: `[dashboard] http = "127.0.0.1:8080"` (and `events_every`) in the
+//!   scene config of `guvsort serve` serves the page from the serve process, fed
+//!   in-process after each decision is published (see [`crate::service::serve`]); fit
+//!   lines are the sorter's own running collective fits.
+//! - Apart from it: `guvsort monitor --http [ADDR] --connect tcp/…` subscribes over
+//!   zenoh to `<prefix>/*/population`, `<prefix>/*/decisions` and
+//!   `<prefix>/*/measurements` (every instrument of the prefix, told apart by the key;
+//!   [`crate::transport::zenoh::KeyedSubscription`]). The wire report has no fit line:
+//!   the monitor derives the slope from each class's `k_running` by the collective law
+//!   and draws it through the class's mean (A, D) of the recent decisions it has seen
+//!   (see [`crate::cli::live::monitor_http`]).
+//!
 //! # What the page shows, per instrument
 //! D (corrected) vs A of the recent events coloured by class, with each class's running
 //! collective fit line and the direct law's validity box (Â in [0.12, 0.56], i.e.

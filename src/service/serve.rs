@@ -13,22 +13,25 @@
 //! and [`ServeOptions::max_events`] ends it after so many events.
 //!
 //! # Recording (`[record]`, `serve --record OUT.rtdc`)
-//! After a decision has been sent on every sink, the event (its contour, the shape
-//! features [`Sorter::decide`] computed — [`Sorter::last_features`] — its camera frame
-//! and time since the first recorded event, and the decision) is offered to a
-//! [`crate::record::Recorder`] with `try_record_u16`, which never blocks: what it
-//! refuses is counted and returned as [`ServeSummary::record_dropped`] (the serve JSON's
-//! `record_dropped`). Every decided event is recorded (rejects too: their userdef
-//! verdict/reason say why). The recorder is created on the
-//! first accepted measurement (its pixel size, flow rate, channel width, medium and
-//! temperature are the file's metadata; events decided before it are not recorded);
-//! rejected events whose features were never computed get NaN features;
-//! the effective configuration (`toml::to_string`) is its `guvsort-config` log. If
-//! segments of an earlier run that crashed are found for the path at that moment, they
-//! are first merged into the final file by [`crate::record::recover`] (said on stderr),
-//! and the new recording then replaces it only if it was recovered under the same
-//! name — so the recovered file is moved aside to `<stem>.recovered-<n>.rtdc`. At
-//! shutdown the recorder is finished with the final report.
+//! After a decision has been sent on every sink, the event — its contour, the shape
+//! features [`Sorter::decide`] computed ([`Sorter::last_features`]; NaN for an event
+//! rejected before they existed), its camera frame, its time since the first recorded
+//! event, and the decision — is offered to a [`crate::record::Recorder`] with
+//! `try_record_u16`, which never blocks: what it refuses is counted and returned as
+//! [`ServeSummary::record_dropped`] (the serve JSON's `record_dropped`). Rejected
+//! events are recorded too (their userdef verdict/reason say why).
+//!
+//! The recorder is created on the first accepted measurement: its pixel size, flow
+//! rate, channel width, medium and temperature are the file's metadata, the effective
+//! configuration (`toml::to_string`) is its `guvsort-config` log. Events decided before
+//! any measurement was accepted (all `UNKNOWN_MEASUREMENT`) are not recorded. If
+//! segments of an earlier run that did not finish are found for the path then, they are
+//! first merged by [`crate::record::recover`] and the merged file is moved aside to
+//! `<stem>.recovered-<n>.rtdc` (said on stderr; [`ServeSummary::recovered`]), so that
+//! this run's recording does not overwrite it. A recorder that cannot start is said on
+//! stderr and the service runs on without recording. At shutdown the recorder is
+//! finished with the final report (a failing merge is the run's error; the segments
+//! stay for `recover`).
 //!
 //! # Dashboard (`[dashboard]`, feature `dashboard`)
 //! With `dashboard.http` set, the process serves the live page itself
