@@ -493,7 +493,7 @@ pub mod monitor_http {
                 }
                 if let Some(e) = DashboardEvent::from_decision(d) {
                     s.seen += 1;
-                    if (s.seen - 1) % s.every == 0 {
+                    if (s.seen - 1).is_multiple_of(s.every) {
                         if s.recent.len() == RECENT {
                             s.recent.pop_front();
                         }
