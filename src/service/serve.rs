@@ -25,8 +25,8 @@
 //! rate, channel width, medium and temperature are the file's metadata, the effective
 //! configuration (`toml::to_string`) is its `guvsort-config` log. Events decided before
 //! any measurement was accepted (all `UNKNOWN_MEASUREMENT`) are not recorded. If
-//! segments of an earlier run that did not finish are found for the path then, they are
-//! first merged by [`crate::record::recover`] and the merged file is moved aside to
+//! segments of an earlier run that did not finish are found for the path at start (a
+//! failing recovery is the run's error), they are first merged by [`crate::record::recover`] and the merged file is moved aside to
 //! `<stem>.recovered-<n>.rtdc` (said on stderr; [`ServeSummary::recovered`]), so that
 //! this run's recording does not overwrite it. A recorder that cannot start is said on
 //! stderr and the service runs on without recording. At shutdown the recorder is
@@ -221,6 +221,7 @@ pub fn serve(cfg: &SorterConfig, opts: ServeOptions) -> Result<ServeSummary, Ser
     }
     let config_text = toml::to_string(cfg).unwrap_or_else(|e| format!("# the configuration could not be written as TOML: {e}\n{cfg:?}"));
     let mut rec = RecordTap::new(cfg, config_text);
+    rec.recover_leftovers()?;
     #[cfg(feature = "dashboard")]
     let mut dash = DashTap::start(cfg, opts.dashboard_addr.as_ref())?;
     #[cfg(not(feature = "dashboard"))]
@@ -344,6 +345,21 @@ impl RecordTap {
         RecordTap { path: cfg.record.path.clone(), cfg: cfg.record.clone(), instrument: cfg.instrument.clone(), config_text, recorder: None, t0_ns: None, recovered: None, failed: false }
     }
 
+    /// At start: segments of an earlier recording at the path that did not finish are
+    /// merged by `recover` and the result moved aside, before this run records there.
+    fn recover_leftovers(&mut self) -> Result<(), RecordError> {
+        let Some(path) = self.path.clone() else { return Ok(()) };
+        if record::segments(&path)?.is_empty() {
+            return Ok(());
+        }
+        let r = record::recover(&path)?;
+        let aside = aside_name(&path);
+        std::fs::rename(&path, &aside).map_err(|source| RecordError::Os { path: aside.clone(), source })?;
+        eprintln!("guvsort serve: recovered {} events in {} segments of an earlier recording that did not finish into {} (this run records to {})", r.events, r.segments, aside.display(), path.display());
+        self.recovered = Some(crate::record::RecordSummary { path: aside, ..r });
+        Ok(())
+    }
+
     fn on_measurement(&mut self, info: &MeasurementInfo, meas: &Measurement) {
         let Some(path) = self.path.clone() else { return };
         if self.recorder.is_some() || self.failed {
@@ -362,13 +378,6 @@ impl RecordTap {
     }
 
     fn start(&mut self, path: &Path, info: &MeasurementInfo, meas: &Measurement) -> Result<Recorder, RecordError> {
-        if !record::segments(path)?.is_empty() {
-            let r = record::recover(path)?;
-            let aside = aside_name(path);
-            std::fs::rename(path, &aside).map_err(|source| RecordError::Os { path: aside.clone(), source })?;
-            eprintln!("guvsort serve: recovered {} events in {} segments of an earlier recording that did not finish into {} (this run records to {})", r.events, r.segments, aside.display(), path.display());
-            self.recovered = Some(crate::record::RecordSummary { path: aside, ..r });
-        }
         let mut meta = WriteMeta::channel(&self.instrument, meas.pixel_size_um, meas.channel_width_um, meas.flow_rate_ul_s, medium_name(info), meas.temperature_c.unwrap_or(f64::NAN));
         if info.roi_width > 0 && info.roi_height > 0 {
             meta.roi_size_x = u32::from(info.roi_width);
