@@ -45,6 +45,10 @@
 //! report [`RecordSender::stats`]`().dropped` as `record_dropped`); at shutdown
 //! `recorder.finish(Some(&last_report))`. At startup, if [`segments`] of the target
 //! path is non-empty, an earlier run crashed: call [`recover`] (or pick a new path).
+//! `guvsort serve --record OUT.rtdc` (or `[record] path` in the scene config) does
+//! exactly this, see [`crate::service::serve`]; `guvsort analyze --export OUT.rtdc`
+//! writes a batch analysis in the same userdef layout
+//! ([`crate::cli::analyze::EXPORT_USERDEF`], which adds `userdef9`, law flags).
 //!
 //! # Layout of the recorded files
 //! As [`crate::io::rtdc_write`]: contours `events/contour/<i>`, Shape-In features
@@ -687,7 +691,7 @@ impl Drop for Recorder {
     }
 }
 
-fn meta_from_attrs(path: &Path, attrs: &std::collections::BTreeMap<String, AttrValue>) -> Result<WriteMeta, RecordError> {
+pub(crate) fn meta_from_attrs(path: &Path, attrs: &std::collections::BTreeMap<String, AttrValue>) -> Result<WriteMeta, RecordError> {
     let s = |k: &str| match attrs.get(k) {
         Some(AttrValue::Str(v)) => Ok(v.clone()),
         _ => Err(RecordError::Invalid { path: path.into(), why: format!("attribute {k} missing or not text") }),
@@ -720,8 +724,9 @@ fn meta_from_attrs(path: &Path, attrs: &std::collections::BTreeMap<String, AttrV
     Ok(m)
 }
 
-/// Reads a string log as the writer stores it (fixed-width, null-padded).
-fn read_log(path: &Path, name: &str) -> Option<Vec<String>> {
+/// Reads the log `logs/<name>` of an `.rtdc` file as the writer stores it (fixed-width,
+/// null-padded); `None` if the file or the log cannot be read.
+pub fn read_log(path: &Path, name: &str) -> Option<Vec<String>> {
     let f = rust_hdf5::H5File::open(path).ok()?;
     let ds = f.dataset(&format!("logs/{name}")).ok()?;
     let lines = ds.read_strings_lossy().ok()?;

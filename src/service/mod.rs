@@ -42,7 +42,7 @@ pub mod serve;
 pub use config::SorterConfig;
 
 use crate::analysis::Measured;
-use crate::features::FeatureExtractor;
+use crate::features::{FeatureExtractor, Features};
 use crate::geometry::Point;
 use crate::measurement::{Measurement, Overrides, RawMeta};
 use crate::mixture::{self, FitOptions, Gmm, OnlineGmm, MAX_COMPONENTS};
@@ -57,6 +57,28 @@ pub fn monotonic_ns() -> u64 {
     // SAFETY: clock_gettime writes into the timespec we own; CLOCK_MONOTONIC always exists on Linux.
     unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
     ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
+/// The metadata a [`MeasurementInfo`] carries, as [`Measurement::resolve`] takes it
+/// (NaN temperature or viscosity: not given).
+pub fn raw_meta(info: &MeasurementInfo) -> RawMeta {
+    let finite = |v: f64| v.is_finite().then_some(v);
+    let medium = match info.medium() {
+        Some(MediumCode::CellCarrier) => Some("CellCarrier"),
+        Some(MediumCode::CellCarrierB) => Some("CellCarrierB"),
+        Some(MediumCode::Mc083) => Some("0.83%"),
+        Some(MediumCode::Water) => Some("water"),
+        _ => None,
+    };
+    RawMeta {
+        pixel_size_um: Some(info.pixel_size_um),
+        flow_rate_ul_s: Some(info.flow_rate_ul_s),
+        channel_width_um: Some(info.channel_width_um),
+        medium: medium.map(str::to_string),
+        temperature_c: finite(info.temperature_c),
+        viscosity_mpa_s: finite(info.viscosity_mpa_s),
+        ..RawMeta::default()
+    }
 }
 
 /// Decision and drop counters. `events_in == decided() + dropped()` is the invariant
@@ -174,6 +196,8 @@ pub struct Sorter {
     counters: Counters,
     reports: u64,
     current_measurement: u32,
+    /// Shape features of the last event [`Sorter::decide`] computed them for.
+    last_features: Option<Features>,
 }
 
 impl Sorter {
@@ -203,6 +227,7 @@ impl Sorter {
             counters: Counters::default(),
             reports: 0,
             current_measurement: 0,
+            last_features: None,
             model,
             cfg,
         };
@@ -239,6 +264,33 @@ impl Sorter {
         }
     }
 
+    /// The shape features (uncorrected, Shape-In convention) of the event the last
+    /// [`Sorter::decide`] call was given; `None` when that event was rejected before its
+    /// features were computed (unknown measurement, version, too many points, duplicate
+    /// index, degenerate contour). A copy kept in the sorter: no allocation. For the
+    /// recorder, which stores them with the decision.
+    pub fn last_features(&self) -> Option<&Features> {
+        self.last_features.as_ref()
+    }
+
+    /// The resolved metadata of the measurement the last report is about (the one last
+    /// announced), if it was accepted.
+    pub fn current_measurement(&self) -> Option<&Measurement> {
+        self.measurements.iter().find(|m| m.id == self.current_measurement).map(|m| &m.meas)
+    }
+
+    /// `ln_scale` (viscosity, flow rate, channel width) of [`Sorter::current_measurement`].
+    pub fn current_ln_scale(&self) -> Option<f64> {
+        self.measurements.iter().find(|m| m.id == self.current_measurement).map(|m| m.ln_scale)
+    }
+
+    /// Each class's running collective fit D = slope·A + intercept (A in µm²), in class
+    /// order as in [`Sorter::report`]; `None` while a class has no fit. Not on the wire
+    /// (the report layout stays as it is); the in-process dashboard draws these lines.
+    pub fn class_lines(&self) -> Vec<Option<(f64, f64)>> {
+        self.classes.iter().take(MAX_CLASSES).map(|c| c.line.fit().map(|f| (f.slope, f.intercept))).collect()
+    }
+
     /// Whether the warm-up is over (or not needed).
     pub fn warmed_up(&self) -> bool {
         !matches!(self.model, Model::Warmup(_) | Model::Fitting { .. })
@@ -253,23 +305,7 @@ impl Sorter {
         if info.version != PROTO_VERSION {
             return Err(ServiceError::Version { id: info.measurement_id, got: info.version });
         }
-        let finite = |v: f64| v.is_finite().then_some(v);
-        let medium = match info.medium() {
-            Some(MediumCode::CellCarrier) => Some("CellCarrier"),
-            Some(MediumCode::CellCarrierB) => Some("CellCarrierB"),
-            Some(MediumCode::Mc083) => Some("0.83%"),
-            Some(MediumCode::Water) => Some("water"),
-            _ => None,
-        };
-        let raw = RawMeta {
-            pixel_size_um: Some(info.pixel_size_um),
-            flow_rate_ul_s: Some(info.flow_rate_ul_s),
-            channel_width_um: Some(info.channel_width_um),
-            medium: medium.map(str::to_string),
-            temperature_c: finite(info.temperature_c),
-            viscosity_mpa_s: finite(info.viscosity_mpa_s),
-            ..RawMeta::default()
-        };
+        let raw = raw_meta(info);
         let meas = Measurement::resolve(&raw, overrides).map_err(|source| ServiceError::Measurement { id: info.measurement_id, source })?;
         let ln_scale = meas.ln_scale();
         let id = info.measurement_id;
@@ -306,6 +342,7 @@ impl Sorter {
     /// [`Sorter::learn`] after the decision has been published.
     pub fn decide(&mut self, ev: &ContourEvent, recv_ns: u64) -> (SortDecision, Learn) {
         self.counters.events_in += 1;
+        self.last_features = None;
         let mut d = SortDecision::new(ev, Verdict::Reject, ReasonCode::REJECT_CONTOUR);
         d.recv_ns = recv_ns;
         if ev.version != PROTO_VERSION {
@@ -331,6 +368,7 @@ impl Sorter {
             Ok(f) => f,
             Err(_) => return (self.finish(d, Verdict::Reject, ReasonCode::REJECT_CONTOUR, recv_ns), NOTHING),
         };
+        self.last_features = Some(f);
         let m = Measured::from(&f);
         let dc = if self.cfg.stages.pixelation_correction { f.deform - pixelation_offset(f.area_um, meas.pixel_size_um) } else { f.deform };
         let k = self.cfg.laws.direct.ln_k(dc, f.area_um, meas.channel_width_um, ln_scale);
