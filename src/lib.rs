@@ -5,6 +5,8 @@
 //! decision. See `ARCHITECTURE.md` for the map and `SCIENCE` notes in each module.
 
 pub mod analysis;
+#[cfg(any(feature = "iceoryx2", feature = "zenoh"))]
+pub mod bench;
 pub mod cli;
 #[cfg(any(feature = "iceoryx2", feature = "zenoh"))]
 pub mod client;

@@ -1,0 +1,1219 @@
+//! `guvsort bench`: measures what the sorter promises — per-event compute, end-to-end
+//! latency against the bare transport, zero-loss throughput, and how fast the running
+//! K converges to the batch result — and writes a report with the machine it ran on.
+//!
+//! Why a module and not only criterion: the latency targets are about tails (p99.9,
+//! max) of the whole sort path through real transports, and the convergence target is
+//! about the online statistics over a measurement; neither is a criterion mean. The
+//! per-stage microbenchmarks are in `benches/pipeline.rs`.
+//!
+//! # What is measured, and how
+//! - **Per-event compute**: [`Sorter::decide`] and [`Sorter::learn`] on simulated
+//!   contours, each call timed with `Instant` into an HDR histogram (ns), after the
+//!   warm-up (a prior model from a batch fit of another seed of the same scene).
+//! - **End to end**: replay → serve → decision back, three threads in this process like
+//!   `guvsort demo`, over iceoryx2 busy-poll, iceoryx2 event-driven and zenoh (loopback
+//!   TCP, a free port per run, a unique service prefix per run). In the same run the
+//!   same replay against a **bare echo** (same transport ports and wait mode, answers
+//!   each event with a `SortDecision` without computing), so the service/bare ratio
+//!   is of two numbers taken minutes apart on the same load.
+//! - **Throughput**: `Rate::Max` (flow control with a window of events in flight) and a
+//!   paced rate sweep; a rate counts as sustained when every event got its decision and
+//!   the achieved rate is within 3 % of the asked one.
+//! - **Error against run time**: the [`Sorter`] driven directly (no transport, warm-up
+//!   fit in line, so it is deterministic), with a grid of online settings and a
+//!   periodic full batch refit as the alternative; running K per class against ground
+//!   truth and against [`crate::analysis::analyze`] on the same events.
+//! - **Profile**: when `valgrind` is on the PATH (and not `quick`), the compute loop runs
+//!   once more under callgrind in a child process, and the top functions go in the
+//!   report.
+//!
+//! Every number in the report is measured by this run; nothing is copied in.
+
+use crate::analysis::{self, Analysis, AnalysisConfig, Role};
+use crate::client::{self, fill_event, measurement_info, Client, ClientTransport, Rate, ReplayOptions};
+use crate::features::FeatureExtractor;
+use crate::geometry::Point;
+use crate::measurement::{Measurement, Overrides, RawMeta};
+use crate::mixture::{Components, Gmm, MAX_COMPONENTS};
+use crate::service::config::{SorterConfig, TransportKind, WaitMode};
+use crate::service::serve::{self, ServeOptions};
+use crate::service::{monotonic_ns, Sorter};
+use crate::simulate::{self, Scene, SimMeasurement};
+use crate::transport::{DecisionSink, EventSource, Incoming, ServiceNames, TransportError};
+use anyhow::{anyhow, Context, Result};
+use guvsort_proto::{class_flags, ContourEvent, ReasonCode, SortDecision, Verdict};
+use hdrhistogram::Histogram;
+use serde::Serialize;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+/// Environment variable that turns a run into the callgrind child (compute loop only).
+pub const PROFILE_CHILD_ENV: &str = "GUVSORT_BENCH_PROFILE_CHILD";
+
+/// What to run.
+#[derive(Debug, Clone)]
+pub struct BenchOptions {
+    /// Directory of `report.md`, `report.json` and the SVG plots (created).
+    pub out: PathBuf,
+    /// A smoke run: fewer events, one paced rate, a small settings grid, no profile.
+    pub quick: bool,
+    /// Also run `scripts/peers/run_peers.sh` (dclab, dcnum, scikit-learn side by side).
+    pub peers: bool,
+    /// The command line, for the report.
+    pub command: String,
+}
+
+/// Percentiles of a histogram (unit as the histogram's).
+#[derive(Debug, Clone, Copy, Serialize, Default)]
+pub struct Pcts {
+    pub n: u64,
+    pub p50: u64,
+    pub p90: u64,
+    pub p99: u64,
+    pub p999: u64,
+    pub max: u64,
+    pub mean: f64,
+}
+
+impl Pcts {
+    fn of(h: &Histogram<u64>) -> Pcts {
+        if h.is_empty() {
+            return Pcts::default();
+        }
+        Pcts { n: h.len(), p50: h.value_at_quantile(0.5), p90: h.value_at_quantile(0.9), p99: h.value_at_quantile(0.99), p999: h.value_at_quantile(0.999), max: h.max(), mean: h.mean() }
+    }
+}
+
+fn hist_ns() -> Histogram<u64> {
+    Histogram::new_with_bounds(1, 60_000_000_000, 3).expect("valid histogram bounds")
+}
+
+/// Machine and run identification.
+#[derive(Debug, Clone, Serialize)]
+pub struct MachineInfo {
+    pub nproc: usize,
+    pub cpu_model: String,
+    pub load_start: String,
+    pub load_end: String,
+    pub date_utc: String,
+    pub git_rev: String,
+    pub build: &'static str,
+    pub command: String,
+}
+
+/// Per-event compute.
+#[derive(Debug, Clone, Serialize)]
+pub struct ComputeResult {
+    pub scene: &'static str,
+    pub events: u64,
+    pub max_points: usize,
+    pub mean_points: f64,
+    pub decide_ns: Pcts,
+    pub learn_ns: Pcts,
+    pub decide_learn_ns: Pcts,
+    /// Two back-to-back `Instant::now()` calls, ns (the timer's own cost, included above).
+    pub timer_overhead_ns: u64,
+    /// decide on synthetic ellipse contours of n points (rejected by the area gate
+    /// after features and law, so this is the contour-length cost).
+    pub by_length: Vec<(usize, Pcts)>,
+}
+
+/// Which transport and wait mode.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub enum Tp {
+    IoxBusy,
+    IoxEvent,
+    Zenoh,
+}
+
+impl Tp {
+    pub const ALL: [Tp; 3] = [Tp::IoxBusy, Tp::IoxEvent, Tp::Zenoh];
+    pub fn name(self) -> &'static str {
+        match self {
+            Tp::IoxBusy => "iceoryx2 busy-poll",
+            Tp::IoxEvent => "iceoryx2 event",
+            Tp::Zenoh => "zenoh tcp loopback",
+        }
+    }
+}
+
+/// The far end of a replay.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub enum Side {
+    /// `serve` with a warmed-up sorter.
+    Service,
+    /// An echo that answers every event without computing.
+    Bare,
+}
+
+/// One replay run.
+#[derive(Debug, Clone, Serialize)]
+pub struct RunResult {
+    pub transport: Tp,
+    pub side: Side,
+    pub rate: String,
+    pub asked_hz: Option<f64>,
+    pub sent: u64,
+    pub decisions: u64,
+    pub missing: u64,
+    pub achieved_hz: f64,
+    pub latency_us: Pcts,
+}
+
+/// A paced-rate sweep point.
+#[derive(Debug, Clone, Serialize)]
+pub struct SweepPoint {
+    pub transport: Tp,
+    pub asked_hz: f64,
+    pub run: RunResult,
+    pub sustained: bool,
+}
+
+/// Convergence of one setting on one scene.
+#[derive(Debug, Clone, Serialize)]
+pub struct ErrorCurve {
+    pub scene: &'static str,
+    pub setting: String,
+    pub online: bool,
+    pub warmup: usize,
+    pub alpha: f64,
+    pub lambda: f64,
+    pub refit_every: usize,
+    pub points: Vec<ErrPoint>,
+    /// Compute per event, ns: decide + learn for the online settings; for a refit, the
+    /// default online decide + learn plus the refits' time spread over the events.
+    pub ns_per_event: f64,
+}
+
+/// One checkpoint of an [`ErrorCurve`].
+#[derive(Debug, Clone, Serialize)]
+pub struct ErrPoint {
+    pub events: usize,
+    /// Cumulative compute time of the method up to here, ms.
+    pub compute_ms: f64,
+    /// max over vesicle classes of |K_running / K_batch − 1| (batch on the same events).
+    pub err_batch: Option<f64>,
+    /// max over vesicle classes of |K_running / K_truth − 1|.
+    pub err_truth: Option<f64>,
+    /// Of the events classified so far (after warm-up), share in the batch's class.
+    pub agreement: Option<f64>,
+    pub k_running: Vec<Option<f64>>,
+    pub k_batch: Vec<Option<f64>>,
+    pub k_truth: Vec<Option<f64>>,
+}
+
+/// Everything a run measured.
+#[derive(Debug, Clone, Serialize)]
+pub struct BenchSummary {
+    pub machine: MachineInfo,
+    pub quick: bool,
+    pub compute: ComputeResult,
+    pub e2e: Vec<RunResult>,
+    pub throughput: Vec<RunResult>,
+    pub sweep: Vec<SweepPoint>,
+    pub error: Vec<ErrorCurve>,
+    pub targets: Vec<Target>,
+    pub profile: Option<String>,
+    pub peers: Option<String>,
+    pub files: Vec<String>,
+}
+
+/// A target and whether this run met it.
+#[derive(Debug, Clone, Serialize)]
+pub struct Target {
+    pub name: String,
+    pub goal: String,
+    pub measured: String,
+    pub met: bool,
+    pub note: String,
+}
+
+/// The mixture components used for a scene (outliers + one per vesicle kind).
+pub fn components_for(scene: Scene) -> Components {
+    match scene {
+        Scene::Mixed => Components::Fixed(3),
+        _ => Components::Fixed(2),
+    }
+}
+
+/// A prior model (the batch fit of `sim`) for a sorter with `cfg`'s components, so that
+/// latency and compute are measured after the warm-up.
+///
+/// # Errors
+/// The batch analysis failed or gave no model.
+pub fn prior_model(sim: &SimMeasurement, cfg: &SorterConfig) -> Result<Gmm> {
+    let meas = Measurement::resolve(&sim.meta, &Overrides::default()).map_err(|e| anyhow!("{e}"))?;
+    let contours: Vec<Vec<Point>> = sim.events.iter().map(|e| e.contour.clone()).collect();
+    let acfg = AnalysisConfig { components: cfg.mixture.components, ..AnalysisConfig::default() };
+    let a = analysis::analyze(&client::features_of(&contours, meas.pixel_size_um), &meas, &acfg).map_err(|e| anyhow!("{e}"))?;
+    a.model.ok_or_else(|| anyhow!("the batch analysis gave no mixture model"))
+}
+
+// ---------------------------------------------------------------------------------------
+// Machine info
+// ---------------------------------------------------------------------------------------
+
+fn sh(cmd: &str, args: &[&str]) -> Option<String> {
+    let o = std::process::Command::new(cmd).args(args).output().ok()?;
+    o.status.success().then(|| String::from_utf8_lossy(&o.stdout).trim().to_string())
+}
+
+fn loadavg() -> String {
+    std::fs::read_to_string("/proc/loadavg").map(|s| s.split_whitespace().take(3).collect::<Vec<_>>().join(" ")).unwrap_or_else(|_| "unknown".into())
+}
+
+fn machine(command: &str) -> MachineInfo {
+    let cpu_model = std::fs::read_to_string("/proc/cpuinfo").ok().and_then(|s| s.lines().find(|l| l.starts_with("model name")).and_then(|l| l.split(':').nth(1)).map(|s| s.trim().to_string())).unwrap_or_else(|| "unknown".into());
+    MachineInfo {
+        nproc: std::thread::available_parallelism().map_or(1, |n| n.get()),
+        cpu_model,
+        load_start: loadavg(),
+        load_end: String::new(),
+        date_utc: sh("date", &["-u", "+%Y-%m-%d %H:%M:%S UTC"]).unwrap_or_else(|| "unknown".into()),
+        git_rev: sh("git", &["rev-parse", "--short", "HEAD"]).map(|r| if sh("git", &["status", "--porcelain", "--untracked-files=no"]).is_some_and(|s| !s.is_empty()) { format!("{r} (+ uncommitted changes)") } else { r }).unwrap_or_else(|| "unknown".into()),
+        build: if cfg!(debug_assertions) { "debug" } else { "release" },
+        command: command.to_string(),
+    }
+}
+
+// ---------------------------------------------------------------------------------------
+// Per-event compute
+// ---------------------------------------------------------------------------------------
+
+fn events_of(contours: &[Vec<Point>], measurement_id: u32) -> Vec<Box<ContourEvent>> {
+    contours
+        .iter()
+        .map(|c| {
+            let mut ev = Box::new(ContourEvent::new(measurement_id, 0, 0, 0));
+            fill_event(&mut ev, c);
+            ev
+        })
+        .collect()
+}
+
+/// An ellipse-like closed contour of exactly `n` integer points (aspect 1.2).
+pub fn ellipse_contour(n: usize) -> Vec<Point> {
+    let a = n as f64 / (2.0 * std::f64::consts::PI) * 1.1;
+    let b = a / 1.2;
+    let c = a + 2.0;
+    (0..n)
+        .map(|i| {
+            let t = 2.0 * std::f64::consts::PI * i as f64 / n as f64;
+            Point::new((c + a * t.cos()).round() as i32, (c + b * t.sin()).round() as i32)
+        })
+        .collect()
+}
+
+fn warmed_sorter(scene: Scene, seed: u64) -> Result<(Sorter, SimMeasurement)> {
+    let mut cfg = SorterConfig { instrument: "bench".into(), ..SorterConfig::default() };
+    cfg.mixture.components = components_for(scene);
+    cfg.policy.deadline_us = 0;
+    let prior = prior_model(&simulate::simulate(scene, 2000, seed + 1000), &cfg)?;
+    let sim = simulate::simulate(scene, 2000, seed);
+    let mut s = Sorter::new(cfg, Some(prior))?;
+    s.on_measurement(&measurement_info(1, &sim.meta, "bench"), &Overrides::default())?;
+    Ok((s, sim))
+}
+
+/// The compute loop: `n` decide + learn calls on the mixed scene's contours (≤ 1024 points).
+fn measure_compute(n: u64, per_length: u64) -> Result<ComputeResult> {
+    let (mut s, sim) = warmed_sorter(Scene::Mixed, 21)?;
+    let contours: Vec<Vec<Point>> = sim.events.iter().map(|e| e.contour.clone()).filter(|c| c.len() <= 1024).collect();
+    let mut events = events_of(&contours, 1);
+    let (mut hd, mut hl, mut ht) = (hist_ns(), hist_ns(), hist_ns());
+    let mut overhead = hist_ns();
+    for _ in 0..10_000 {
+        let a = Instant::now();
+        let b = Instant::now();
+        let _ = overhead.record((b - a).as_nanos() as u64 + 1);
+    }
+    let mut idx = 0u64;
+    for i in 0..n as usize {
+        let ev = &mut events[i % contours.len()];
+        idx += 1;
+        ev.event_index = idx;
+        let t0 = Instant::now();
+        let (d, l) = s.decide(ev, 0);
+        let t1 = Instant::now();
+        s.learn(l)?;
+        let t2 = Instant::now();
+        std::hint::black_box(d);
+        let _ = hd.record(((t1 - t0).as_nanos() as u64).max(1));
+        let _ = hl.record(((t2 - t1).as_nanos() as u64).max(1));
+        let _ = ht.record(((t2 - t0).as_nanos() as u64).max(1));
+    }
+    let mut by_length = Vec::new();
+    for len in [64usize, 256, 1024] {
+        let mut ev = events_of(&[ellipse_contour(len)], 1).remove(0);
+        let mut h = hist_ns();
+        for _ in 0..per_length {
+            idx += 1;
+            ev.event_index = idx;
+            let t0 = Instant::now();
+            let (d, l) = s.decide(&ev, 0);
+            let t1 = Instant::now();
+            s.learn(l)?;
+            std::hint::black_box(d);
+            let _ = h.record(((t1 - t0).as_nanos() as u64).max(1));
+        }
+        by_length.push((len, Pcts::of(&h)));
+    }
+    Ok(ComputeResult {
+        scene: "mixed",
+        events: n,
+        max_points: contours.iter().map(Vec::len).max().unwrap_or(0),
+        mean_points: contours.iter().map(Vec::len).sum::<usize>() as f64 / contours.len().max(1) as f64,
+        decide_ns: Pcts::of(&hd),
+        learn_ns: Pcts::of(&hl),
+        decide_learn_ns: Pcts::of(&ht),
+        timer_overhead_ns: overhead.value_at_quantile(0.5),
+        by_length,
+    })
+}
+
+// ---------------------------------------------------------------------------------------
+// End to end
+// ---------------------------------------------------------------------------------------
+
+static RUN: AtomicU64 = AtomicU64::new(0);
+
+fn free_port() -> Result<u16> {
+    Ok(std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port())
+}
+
+/// The bare echo: the service's ports and wait, a decision per event without computing.
+fn echo(tp: Tp, names: &ServiceNames, endpoint: &str, stop: &AtomicBool, ready: crossbeam_channel::Sender<()>) -> Result<u64, TransportError> {
+    #[cfg(feature = "zenoh")]
+    let mut _session = None;
+    let (mut src, mut sink): (Box<dyn EventSource>, Box<dyn DecisionSink>) = match tp {
+        #[cfg(feature = "iceoryx2")]
+        Tp::IoxBusy | Tp::IoxEvent => {
+            use crate::transport::iceoryx2 as iox;
+            let mode = if tp == Tp::IoxBusy { iox::WaitMode::BusyPoll } else { iox::WaitMode::EventDriven };
+            (Box::new(iox::Source::new(names, mode)?), Box::new(iox::Sink::new(names)?))
+        }
+        #[cfg(feature = "zenoh")]
+        Tp::Zenoh => {
+            use crate::transport::zenoh as zen;
+            let s = zen::Session::open(names, &zen::SessionConfig { listen: vec![endpoint.to_string()], connect: vec![] })?;
+            let src = zen::Source::new(&s, zen::SourceOptions::default())?;
+            let sink = zen::Sink::new(&s, zen::SinkOptions::default())?;
+            _session = Some(s);
+            (Box::new(src), Box::new(sink))
+        }
+        #[allow(unreachable_patterns)]
+        _ => return Err(TransportError::Config(format!("transport {} is not built in", tp.name()))),
+    };
+    let _ = (endpoint, ready.send(()));
+    let mut n = 0u64;
+    while !stop.load(Ordering::Relaxed) {
+        let r = src.wait(Duration::from_millis(20), &mut |m| {
+            if let Incoming::Event(ev) = m {
+                let recv = monotonic_ns();
+                let mut d = SortDecision::new(ev, Verdict::NoSort, ReasonCode::WARMUP);
+                d.recv_ns = recv;
+                d.send_ns = monotonic_ns();
+                let _ = sink.send_decision(&d);
+                n += 1;
+            }
+        });
+        match r {
+            Ok(_) | Err(TransportError::Interrupted) => {}
+            Err(e) => return Err(e),
+        }
+    }
+    Ok(n)
+}
+
+fn rate_label(r: Rate) -> String {
+    match r {
+        Rate::Hz(h) => format!("{h:.0}/s"),
+        Rate::Max { window } => format!("max (window {window})"),
+    }
+}
+
+/// One replay of `n` events against the service or the bare echo.
+fn e2e_run(tp: Tp, side: Side, rate: Rate, n: usize, contours: &[Vec<Point>], meta: &RawMeta, prior: &Gmm, components: Components) -> Result<RunResult> {
+    let run = RUN.fetch_add(1, Ordering::Relaxed);
+    let prefix = format!("guvsort-bench/p{}-r{run}", std::process::id());
+    let names = ServiceNames::new(&prefix, "bench")?;
+    let endpoint = if tp == Tp::Zenoh { format!("tcp/127.0.0.1:{}", free_port()?) } else { String::new() };
+    let stop = Arc::new(AtomicBool::new(false));
+    let (ready_tx, ready_rx) = crossbeam_channel::bounded::<()>(1);
+    let server: std::thread::JoinHandle<Result<u64>> = match side {
+        Side::Service => {
+            let mut cfg = SorterConfig { instrument: "bench".into(), ..SorterConfig::default() };
+            cfg.transport.service_prefix = prefix.clone();
+            cfg.transport.reports = vec![];
+            cfg.policy.deadline_us = 0;
+            cfg.mixture.components = components;
+            match tp {
+                Tp::IoxBusy | Tp::IoxEvent => {
+                    cfg.transport.input = TransportKind::Iceoryx2;
+                    cfg.transport.decisions = vec![TransportKind::Iceoryx2];
+                    cfg.transport.wait = if tp == Tp::IoxBusy { WaitMode::Busy } else { WaitMode::Event };
+                }
+                Tp::Zenoh => {
+                    cfg.transport.input = TransportKind::Zenoh;
+                    cfg.transport.decisions = vec![TransportKind::Zenoh];
+                    cfg.zenoh.listen = vec![endpoint.clone()];
+                }
+            }
+            let stop = Arc::clone(&stop);
+            let prior = prior.clone();
+            std::thread::Builder::new().name("bench-serve".into()).spawn(move || {
+                let _ = ready_tx.send(());
+                let s = serve::serve(&cfg, ServeOptions { stop: Some(stop), prior: Some(prior), ..ServeOptions::default() }).map_err(|e| anyhow!("serve: {e}"))?;
+                Ok(s.counters.events_in)
+            })?
+        }
+        Side::Bare => {
+            let stop = Arc::clone(&stop);
+            let (names, ep) = (names.clone(), endpoint.clone());
+            std::thread::Builder::new().name("bench-echo".into()).spawn(move || echo(tp, &names, &ep, &stop, ready_tx).map_err(|e| anyhow!("echo: {e}")))?
+        }
+    };
+    let _ = ready_rx.recv_timeout(Duration::from_secs(20));
+    let result = (|| -> Result<client::ReplayStats> {
+        let ct = if tp == Tp::Zenoh { ClientTransport::Zenoh { listen: vec![], connect: vec![endpoint.clone()] } } else { ClientTransport::Iceoryx2 };
+        let c = Client::open(ct, names.clone())?;
+        let mut feeder = c.feeder(true)?;
+        let mut decisions = c.decisions()?;
+        feeder.wait_for_sorter(Duration::from_secs(20))?;
+        // The sorter's decision publisher is created right after its event subscriber
+        // (and zenoh's subscription has to propagate): give both a moment.
+        std::thread::sleep(Duration::from_millis(if tp == Tp::Zenoh { 500 } else { 200 }));
+        let info = measurement_info(1, meta, "bench");
+        let (slice, loops) = if n <= contours.len() { (&contours[..n], 1) } else { (contours, n.div_ceil(contours.len())) };
+        Ok(client::replay(slice, &info, &mut feeder, &mut decisions, &ReplayOptions { rate, loops, measurement_id: 1, drain_timeout: Duration::from_secs(2) })?)
+    })();
+    stop.store(true, Ordering::Relaxed);
+    let joined = server.join().map_err(|_| anyhow!("the {side:?} thread panicked"))?;
+    let st = result?;
+    joined?;
+    Ok(RunResult {
+        transport: tp,
+        side,
+        rate: rate_label(rate),
+        asked_hz: if let Rate::Hz(h) = rate { Some(h) } else { None },
+        sent: st.sent,
+        decisions: st.decisions,
+        missing: st.missing,
+        achieved_hz: st.rate(),
+        latency_us: Pcts::of(&st.latency_us),
+    })
+}
+
+// ---------------------------------------------------------------------------------------
+// Error against run time
+// ---------------------------------------------------------------------------------------
+
+struct BatchAt {
+    n: usize,
+    a: Option<Analysis>,
+    ms: f64,
+}
+
+fn k_of(a: &Analysis) -> Vec<Option<f64>> {
+    a.populations.iter().map(|p| p.k_collective).collect()
+}
+
+fn truth_for(sim: &SimMeasurement, n_total: usize, n: usize, classes: usize) -> Vec<Option<f64>> {
+    let p = &sim.params;
+    let soft = match p.k_after_step {
+        Some(k) if n > n_total / 2 => k,
+        _ => p.k_soft,
+    };
+    match classes {
+        3 => vec![None, Some(soft), Some(p.k_stiff)],
+        _ => vec![None, Some(if p.stiff_share >= 1.0 { p.k_stiff } else { soft })],
+    }
+}
+
+fn max_rel_err(run: &[Option<f64>], reference: &[Option<f64>], vesicle: &[bool]) -> Option<f64> {
+    let mut worst: Option<f64> = None;
+    for (i, v) in vesicle.iter().enumerate() {
+        if !v {
+            continue;
+        }
+        let (Some(Some(k)), Some(Some(r))) = (run.get(i), reference.get(i)) else { return None };
+        let e = (k / r - 1.0).abs();
+        worst = Some(worst.map_or(e, |w: f64| w.max(e)));
+    }
+    worst
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Setting {
+    warmup: usize,
+    alpha: f64,
+    lambda: f64,
+}
+
+impl Setting {
+    fn label(&self) -> String {
+        format!("online w{} α{} λ{}", self.warmup, self.alpha, self.lambda)
+    }
+}
+
+const DEFAULT_SETTING: Setting = Setting { warmup: 500, alpha: 0.6, lambda: 0.002 };
+
+fn online_curve(scene: Scene, sim: &SimMeasurement, batches: &[BatchAt], step: usize, s: Setting) -> Result<ErrorCurve> {
+    let n_total = sim.events.len();
+    let mut cfg = SorterConfig { instrument: "bench".into(), ..SorterConfig::default() };
+    cfg.mixture.components = components_for(scene);
+    cfg.policy.deadline_us = 0;
+    cfg.warmup.background = false;
+    cfg.warmup.events = s.warmup;
+    cfg.mixture.online.alpha = s.alpha;
+    cfg.mixture.online.lambda = s.lambda;
+    let mut sorter = Sorter::new(cfg, None)?;
+    sorter.on_measurement(&measurement_info(1, &sim.meta, "bench"), &Overrides::default())?;
+    let mut ev = Box::new(ContourEvent::new(1, 0, 0, 0));
+    let mut live_class: Vec<Option<usize>> = vec![None; n_total];
+    let mut compute = Duration::ZERO;
+    let mut points = Vec::new();
+    let mut b = 0usize;
+    for (i, e) in sim.events.iter().enumerate() {
+        fill_event(&mut ev, &e.contour);
+        ev.event_index = i as u64;
+        let t = Instant::now();
+        let (d, l) = sorter.decide(&ev, 0);
+        sorter.learn(l)?;
+        compute += t.elapsed();
+        if d.class >= 0 && d.reason != ReasonCode::WARMUP.code() {
+            live_class[i] = Some(d.class as usize);
+        }
+        let n = i + 1;
+        if n % step == 0 || n == n_total {
+            while b < batches.len() && batches[b].n < n {
+                b += 1;
+            }
+            let batch = batches.get(b).filter(|x| x.n == n).and_then(|x| x.a.as_ref());
+            let rep = sorter.report();
+            let k_running: Vec<Option<f64>> = rep.classes().iter().map(|c| (c.flags & class_flags::NO_K_RUNNING == 0).then_some(c.k_running)).collect();
+            let k_batch = batch.map(k_of).unwrap_or_default();
+            let vesicle: Vec<bool> = batch.map(|a| a.populations.iter().map(|p| p.role == Role::Vesicle).collect()).unwrap_or_default();
+            let k_truth = truth_for(sim, n_total, n, components_count(scene));
+            let same_shape = k_running.len() == k_batch.len();
+            let err_batch = if same_shape && batch.is_some() { max_rel_err(&k_running, &k_batch, &vesicle) } else { None };
+            let err_truth = if k_running.len() == k_truth.len() { max_rel_err(&k_running, &k_truth, &k_truth.iter().map(Option::is_some).collect::<Vec<_>>()) } else { None };
+            let agreement = batch.and_then(|a| {
+                let (mut agree, mut total) = (0u64, 0u64);
+                for (j, lc) in live_class.iter().enumerate().take(n) {
+                    if let (Some(lc), Some(bc)) = (lc, a.per_event[j].class) {
+                        total += 1;
+                        agree += u64::from(*lc == bc);
+                    }
+                }
+                (total > 0).then(|| agree as f64 / total as f64)
+            });
+            points.push(ErrPoint { events: n, compute_ms: compute.as_secs_f64() * 1e3, err_batch, err_truth, agreement, k_running, k_batch, k_truth });
+        }
+    }
+    Ok(ErrorCurve { scene: scene.name(), setting: s.label(), online: true, warmup: s.warmup, alpha: s.alpha, lambda: s.lambda, refit_every: 0, points, ns_per_event: compute.as_nanos() as f64 / n_total as f64 })
+}
+
+fn components_count(scene: Scene) -> usize {
+    match components_for(scene) {
+        Components::Fixed(k) => k,
+        _ => 2,
+    }
+}
+
+/// The alternative: a full batch refit every `every` events; between refits the last
+/// refit's numbers stand (and its model classifies the new events).
+fn refit_curve(scene: Scene, sim: &SimMeasurement, batches: &[BatchAt], every: usize, online_ns: f64) -> ErrorCurve {
+    let n_total = sim.events.len();
+    let find = |n: usize| batches.iter().find(|b| b.n == n);
+    let mut points = Vec::new();
+    let mut refit_ms = 0.0;
+    let mut last_refit: Option<&BatchAt> = None;
+    for b in batches {
+        let n = b.n;
+        if n % every == 0 {
+            if let Some(r) = find(n) {
+                refit_ms += r.ms;
+                last_refit = Some(r);
+            }
+        }
+        let k_truth = truth_for(sim, n_total, n, components_count(scene));
+        let (Some(now), Some(r)) = (b.a.as_ref(), last_refit.and_then(|r| r.a.as_ref().map(|a| (r.n, a)))) else {
+            points.push(ErrPoint { events: n, compute_ms: refit_ms + online_ns * n as f64 * 1e-6, err_batch: None, err_truth: None, agreement: None, k_running: vec![], k_batch: b.a.as_ref().map(k_of).unwrap_or_default(), k_truth });
+            continue;
+        };
+        let (m, ra) = r;
+        let k_run = k_of(ra);
+        let k_batch = k_of(now);
+        let vesicle: Vec<bool> = now.populations.iter().map(|p| p.role == Role::Vesicle).collect();
+        let err_batch = if k_run.len() == k_batch.len() { max_rel_err(&k_run, &k_batch, &vesicle) } else { None };
+        let err_truth = if k_run.len() == k_truth.len() { max_rel_err(&k_run, &k_truth, &k_truth.iter().map(Option::is_some).collect::<Vec<_>>()) } else { None };
+        let mut post = [0.0; MAX_COMPONENTS];
+        let (mut agree, mut total) = (0u64, 0u64);
+        for j in 0..n {
+            let Some(bc) = now.per_event[j].class else { continue };
+            let rc = if j < m { ra.per_event[j].class } else { now.per_event[j].ln_k.filter(|_| !now.per_event[j].flags.contains(crate::physics::LawFlags::STIFF_CENSORED)).and_then(|x| ra.model.as_ref().map(|g| g.posteriors(x, &mut post))) };
+            if let Some(rc) = rc {
+                total += 1;
+                agree += u64::from(rc == bc);
+            }
+        }
+        let agreement = (total > 0).then(|| agree as f64 / total as f64);
+        points.push(ErrPoint { events: n, compute_ms: refit_ms + online_ns * n as f64 * 1e-6, err_batch, err_truth, agreement, k_running: k_run, k_batch, k_truth });
+    }
+    let total_refit_ms: f64 = batches.iter().filter(|b| b.n % every == 0).map(|b| b.ms).sum();
+    ErrorCurve { scene: scene.name(), setting: format!("batch refit every {every}"), online: false, warmup: every, alpha: f64::NAN, lambda: f64::NAN, refit_every: every, points, ns_per_event: online_ns + total_refit_ms * 1e6 / n_total as f64 }
+}
+
+fn error_runs(quick: bool, log: &mut dyn FnMut(&str)) -> Result<Vec<ErrorCurve>> {
+    let (n, step) = if quick { (1200, 200) } else { (4000, 250) };
+    let settings: Vec<Setting> = if quick {
+        vec![Setting { warmup: 200, alpha: 0.6, lambda: 0.002 }, DEFAULT_SETTING]
+    } else {
+        let mut v = Vec::new();
+        for w in [200, 500, 1000] {
+            for a in [0.6, 1.0] {
+                for l in [0.0, 0.002, 0.01] {
+                    v.push(Setting { warmup: w, alpha: a, lambda: l });
+                }
+            }
+        }
+        v
+    };
+    let refits: &[usize] = if quick { &[400] } else { &[500, 1000] };
+    let mut out = Vec::new();
+    for scene in [Scene::Dopc, Scene::Mixed, Scene::Drift] {
+        log(&format!("error vs run time: scene {scene}, {n} events"));
+        let sim = simulate::simulate(scene, n, 11);
+        let meas = Measurement::resolve(&sim.meta, &Overrides::default()).map_err(|e| anyhow!("{e}"))?;
+        let contours: Vec<Vec<Point>> = sim.events.iter().map(|e| e.contour.clone()).collect();
+        let acfg = AnalysisConfig { components: components_for(scene), ..AnalysisConfig::default() };
+        let mut batches = Vec::new();
+        let mut fx = FeatureExtractor::new();
+        let mut cps: Vec<usize> = (1..=n / step).map(|k| k * step).collect();
+        if cps.last() != Some(&n) {
+            cps.push(n);
+        }
+        for &m in &cps {
+            // A refit redoes features too: what a periodic refit of the recorded
+            // contours costs.
+            let t = Instant::now();
+            let feats: Vec<_> = contours[..m].iter().map(|c| fx.compute(c, meas.pixel_size_um).map(|f| analysis::Measured::from(&f))).collect();
+            let a = analysis::analyze(&feats, &meas, &acfg).ok();
+            batches.push(BatchAt { n: m, a, ms: t.elapsed().as_secs_f64() * 1e3 });
+        }
+        let mut default_ns = None;
+        for s in &settings {
+            let c = online_curve(scene, &sim, &batches, step, *s)?;
+            if s.warmup == DEFAULT_SETTING.warmup && s.alpha == DEFAULT_SETTING.alpha && s.lambda == DEFAULT_SETTING.lambda {
+                default_ns = Some(c.ns_per_event);
+            }
+            out.push(c);
+        }
+        let online_ns = default_ns.unwrap_or_else(|| out.last().map_or(0.0, |c| c.ns_per_event));
+        for &r in refits {
+            out.push(refit_curve(scene, &sim, &batches, r, online_ns));
+        }
+    }
+    Ok(out)
+}
+
+// ---------------------------------------------------------------------------------------
+// Profile
+// ---------------------------------------------------------------------------------------
+
+/// The callgrind child's work: the compute loop only.
+fn profile_child() -> Result<()> {
+    let r = measure_compute(30_000, 0)?;
+    eprintln!("profile child: {} events, decide p50 {} ns", r.events, r.decide_ns.p50);
+    Ok(())
+}
+
+fn profile(out: &Path) -> Option<String> {
+    sh("valgrind", &["--version"])?;
+    let exe = std::env::current_exe().ok()?;
+    let file = out.join("callgrind.out");
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let st = std::process::Command::new("valgrind")
+        .arg("--tool=callgrind")
+        .arg(format!("--callgrind-out-file={}", file.display()))
+        .arg(&exe)
+        .args(&args)
+        .env(PROFILE_CHILD_ENV, "1")
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .status()
+        .ok()?;
+    if !st.success() {
+        return None;
+    }
+    let text = sh("callgrind_annotate", &["--inclusive=no", &file.display().to_string()])?;
+    let _ = std::fs::remove_file(&file);
+    // Keep the totals line and the top 20 functions.
+    let mut lines = Vec::new();
+    let mut in_table = false;
+    for l in text.lines() {
+        if l.contains("PROGRAM TOTALS") {
+            lines.push(l.trim().to_string());
+        }
+        if l.contains("file:function") {
+            in_table = true;
+            continue;
+        }
+        if in_table && l.trim().starts_with(|c: char| c.is_ascii_digit()) {
+            let mut t = l.trim().to_string();
+            if t.len() > 180 {
+                t.truncate(180);
+                t.push('…');
+            }
+            lines.push(t);
+            if lines.len() >= 21 {
+                break;
+            }
+        }
+    }
+    Some(lines.join("\n"))
+}
+
+// ---------------------------------------------------------------------------------------
+// Peers
+// ---------------------------------------------------------------------------------------
+
+fn peers(out: &Path, log: &mut dyn FnMut(&str)) -> Option<String> {
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/peers/run_peers.sh");
+    let exe = std::env::current_exe().ok()?;
+    // The guvsort binary next to this executable (examples live one directory down).
+    let bin = [exe.parent().map(|p| p.join("guvsort")), exe.parent().and_then(Path::parent).map(|p| p.join("guvsort"))].into_iter().flatten().find(|p| p.is_file())?;
+    let md = out.join("peers.md");
+    log(&format!("peers: {} {} {}", script.display(), bin.display(), md.display()));
+    let st = std::process::Command::new("bash").arg(&script).arg(&bin).arg(&md).status().ok()?;
+    if !st.success() {
+        return Some(format!("`scripts/peers/run_peers.sh` failed (exit {:?}); see its output.", st.code()));
+    }
+    std::fs::read_to_string(&md).ok()
+}
+
+// ---------------------------------------------------------------------------------------
+// Plots (plain SVG)
+// ---------------------------------------------------------------------------------------
+
+const COLORS: [&str; 10] = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#e377c2", "#17becf", "#7f7f7f", "#bcbd22"];
+
+/// A plotted series.
+pub struct Series {
+    pub name: String,
+    pub pts: Vec<(f64, f64)>,
+    pub dashed: bool,
+    pub markers: bool,
+}
+
+fn ticks(lo: f64, hi: f64, log: bool) -> Vec<f64> {
+    if log {
+        let (a, b) = (lo.log10().floor() as i32, hi.log10().ceil() as i32);
+        return (a..=b).map(|e| 10f64.powi(e)).filter(|v| *v >= lo * 0.999 && *v <= hi * 1.001).collect();
+    }
+    let span = (hi - lo).max(1e-12);
+    let raw = span / 5.0;
+    let mag = 10f64.powf(raw.log10().floor());
+    let step = [1.0, 2.0, 5.0, 10.0].iter().map(|m| m * mag).find(|s| span / s <= 6.0).unwrap_or(10.0 * mag);
+    let mut v = (lo / step).ceil() * step;
+    let mut out = Vec::new();
+    while v <= hi + 1e-9 * span {
+        out.push(v);
+        v += step;
+    }
+    out
+}
+
+fn fmt_num(v: f64) -> String {
+    let a = v.abs();
+    if a == 0.0 {
+        "0".into()
+    } else if a >= 1e5 || a < 1e-3 {
+        format!("{v:.0e}")
+    } else if a >= 100.0 {
+        format!("{v:.0}")
+    } else if a >= 1.0 {
+        format!("{:.1}", v).trim_end_matches(".0").to_string()
+    } else {
+        format!("{v:.3}").trim_end_matches('0').to_string()
+    }
+}
+
+fn esc(s: &str) -> String {
+    s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;")
+}
+
+/// A line plot with a legend on the right; log axes take positive values only.
+pub fn line_plot(title: &str, xlabel: &str, ylabel: &str, series: &[Series], logx: bool, logy: bool, hline: Option<(f64, &str)>) -> String {
+    let (w, h) = (820.0, 440.0);
+    let (l, r, t, b) = (70.0, 560.0, 34.0, 390.0);
+    let ok = |v: f64, log: bool| v.is_finite() && (!log || v > 0.0);
+    let all: Vec<(f64, f64)> = series.iter().flat_map(|s| s.pts.iter().copied()).filter(|&(x, y)| ok(x, logx) && ok(y, logy)).chain(hline.map(|(y, _)| (f64::NAN, y)).filter(|&(_, y)| ok(y, logy))).collect();
+    let mut s = String::new();
+    let _ = write!(s, r#"<svg xmlns="http://www.w3.org/2000/svg" width="{w}" height="{h}" viewBox="0 0 {w} {h}" font-family="sans-serif"><rect width="{w}" height="{h}" fill="white"/>"#);
+    let _ = write!(s, r#"<text x="{:.1}" y="20" text-anchor="middle" font-size="14">{}</text>"#, (l + r) / 2.0, esc(title));
+    if all.is_empty() {
+        let _ = write!(s, r#"<text x="{:.1}" y="{:.1}" text-anchor="middle" font-size="12">no data</text></svg>"#, (l + r) / 2.0, (t + b) / 2.0);
+        return s;
+    }
+    let range = |vals: Vec<f64>, log: bool| {
+        let (mut lo, mut hi) = vals.iter().filter(|v| v.is_finite()).fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)));
+        if !lo.is_finite() {
+            lo = if log { 1.0 } else { 0.0 };
+            hi = lo + 1.0;
+        }
+        if log {
+            (10f64.powf(lo.log10().floor()), 10f64.powf(hi.log10().ceil().max(lo.log10().floor() + 1.0)))
+        } else {
+            let pad = ((hi - lo) * 0.05).max(1e-9);
+            (if lo >= 0.0 { 0.0f64.max(lo - pad) } else { lo - pad }, hi + pad)
+        }
+    };
+    let xr = range(all.iter().map(|p| p.0).collect(), logx);
+    let yr = range(all.iter().map(|p| p.1).collect(), logy);
+    let tx = |v: f64| if logx { v.log10() } else { v };
+    let ty = |v: f64| if logy { v.log10() } else { v };
+    let px = |x: f64| l + (tx(x) - tx(xr.0)) / (tx(xr.1) - tx(xr.0)) * (r - l);
+    let py = |y: f64| b - (ty(y) - ty(yr.0)) / (ty(yr.1) - ty(yr.0)) * (b - t);
+    let _ = write!(s, r##"<rect x="{l}" y="{t}" width="{}" height="{}" fill="none" stroke="#333"/>"##, r - l, b - t);
+    for v in ticks(xr.0, xr.1, logx) {
+        let x = px(v);
+        let _ = write!(s, r##"<line x1="{x:.1}" y1="{b}" x2="{x:.1}" y2="{t}" stroke="#eee"/><text x="{x:.1}" y="{:.1}" text-anchor="middle" font-size="10">{}</text>"##, b + 14.0, fmt_num(v));
+    }
+    for v in ticks(yr.0, yr.1, logy) {
+        let y = py(v);
+        let _ = write!(s, r##"<line x1="{l}" y1="{y:.1}" x2="{r}" y2="{y:.1}" stroke="#eee"/><text x="{:.1}" y="{:.1}" text-anchor="end" font-size="10">{}</text>"##, l - 4.0, y + 3.0, fmt_num(v));
+    }
+    let _ = write!(s, r#"<text x="{:.1}" y="{:.1}" text-anchor="middle" font-size="12">{}</text>"#, (l + r) / 2.0, b + 34.0, esc(xlabel));
+    let _ = write!(s, r#"<text x="16" y="{:.1}" text-anchor="middle" font-size="12" transform="rotate(-90 16 {:.1})">{}</text>"#, (t + b) / 2.0, (t + b) / 2.0, esc(ylabel));
+    if let Some((y, label)) = hline.filter(|&(y, _)| ok(y, logy) && y >= yr.0 && y <= yr.1) {
+        let yy = py(y);
+        let _ = write!(s, r##"<line x1="{l}" y1="{yy:.1}" x2="{r}" y2="{yy:.1}" stroke="#000" stroke-dasharray="2,3"/><text x="{:.1}" y="{:.1}" text-anchor="end" font-size="10">{}</text>"##, r - 4.0, yy - 4.0, esc(label));
+    }
+    for (i, se) in series.iter().enumerate() {
+        let c = COLORS[i % COLORS.len()];
+        let pts: Vec<(f64, f64)> = se.pts.iter().copied().filter(|&(x, y)| ok(x, logx) && ok(y, logy)).collect();
+        if !se.markers && pts.len() > 1 {
+            let d: Vec<String> = pts.iter().map(|&(x, y)| format!("{:.1},{:.1}", px(x), py(y))).collect();
+            let dash = if se.dashed { r#" stroke-dasharray="6,4""# } else { "" };
+            let _ = write!(s, r#"<polyline points="{}" fill="none" stroke="{c}" stroke-width="1.6"{dash}/>"#, d.join(" "));
+        }
+        for &(x, y) in &pts {
+            let _ = write!(s, r#"<circle cx="{:.1}" cy="{:.1}" r="{}" fill="{c}"/>"#, px(x), py(y), if se.markers { 3.5 } else { 2.0 });
+        }
+        let ly = t + 8.0 + i as f64 * 16.0;
+        let _ = write!(s, r#"<line x1="{:.1}" y1="{ly:.1}" x2="{:.1}" y2="{ly:.1}" stroke="{c}" stroke-width="2"{}/><text x="{:.1}" y="{:.1}" font-size="11">{}</text>"#, r + 12.0, r + 34.0, if se.dashed { r#" stroke-dasharray="6,4""# } else { "" }, r + 40.0, ly + 4.0, esc(&se.name));
+    }
+    s.push_str("</svg>");
+    s
+}
+
+// ---------------------------------------------------------------------------------------
+// The run
+// ---------------------------------------------------------------------------------------
+
+/// Runs the benchmark and writes `report.md`, `report.json` and the plots into
+/// `opts.out`.
+///
+/// # Errors
+/// A transport that cannot be set up, a failed analysis, or an unwritable directory.
+pub fn run(opts: &BenchOptions) -> Result<BenchSummary> {
+    if std::env::var_os(PROFILE_CHILD_ENV).is_some() {
+        profile_child()?;
+        std::process::exit(0);
+    }
+    std::fs::create_dir_all(&opts.out).with_context(|| format!("creating {}", opts.out.display()))?;
+    let mut log = |m: &str| eprintln!("guvsort bench: {m}");
+    let mut machine = machine(&opts.command);
+    let q = opts.quick;
+
+    log("per-event compute");
+    let compute = measure_compute(if q { 20_000 } else { 200_000 }, if q { 2_000 } else { 20_000 })?;
+
+    // The replayed measurement: a mixed scene, a prior from another seed.
+    let scene = Scene::Mixed;
+    let sim = simulate::simulate(scene, if q { 2000 } else { 4000 }, 5);
+    let contours: Vec<Vec<Point>> = sim.events.iter().map(|e| e.contour.clone()).collect();
+    let mut cfg = SorterConfig::default();
+    cfg.mixture.components = components_for(scene);
+    let prior = prior_model(&simulate::simulate(scene, 2000, 6), &cfg)?;
+
+    let rates: Vec<(Rate, usize)> = if q { vec![(Rate::Hz(4000.0), 2000)] } else { vec![(Rate::Hz(4000.0), 20_000), (Rate::Hz(40_000.0), 100_000), (Rate::Max { window: 32 }, 100_000)] };
+    let mut e2e = Vec::new();
+    for &(rate, n) in &rates {
+        for tp in Tp::ALL {
+            for side in [Side::Bare, Side::Service] {
+                log(&format!("end to end: {} {side:?} at {}, {n} events", tp.name(), rate_label(rate)));
+                e2e.push(e2e_run(tp, side, rate, n, &contours, &sim.meta, &prior, cfg.mixture.components)?);
+            }
+        }
+    }
+
+    let mut throughput = Vec::new();
+    let windows: &[usize] = if q { &[32] } else { &[1, 8, 32, 100] };
+    for tp in Tp::ALL {
+        for &w in windows {
+            let n = if q { 2000 } else { 100_000 };
+            log(&format!("throughput: {} window {w}", tp.name()));
+            throughput.push(e2e_run(tp, Side::Service, Rate::Max { window: w }, n, &contours, &sim.meta, &prior, cfg.mixture.components)?);
+        }
+    }
+
+    let mut sweep = Vec::new();
+    if !q {
+        for tp in Tp::ALL {
+            let mut fails = 0;
+            for hz in [4_000.0, 10_000.0, 20_000.0, 40_000.0, 70_000.0, 100_000.0, 150_000.0, 200_000.0] {
+                let n = ((hz * 1.0) as usize).clamp(8_000, 100_000);
+                log(&format!("rate sweep: {} at {hz:.0}/s", tp.name()));
+                let run = e2e_run(tp, Side::Service, Rate::Hz(hz), n, &contours, &sim.meta, &prior, cfg.mixture.components)?;
+                let sustained = run.missing == 0 && run.achieved_hz >= 0.97 * hz;
+                fails = if sustained { 0 } else { fails + 1 };
+                sweep.push(SweepPoint { transport: tp, asked_hz: hz, run, sustained });
+                if fails >= 2 {
+                    break;
+                }
+            }
+        }
+    }
+
+    let error = error_runs(q, &mut log)?;
+
+    let profile = if q {
+        None
+    } else {
+        log("profile: callgrind on the compute loop");
+        profile(&opts.out)
+    };
+    let peers = if opts.peers { peers(&opts.out, &mut log) } else { None };
+    machine.load_end = loadavg();
+
+    let mut summary = BenchSummary { machine, quick: q, compute, e2e, throughput, sweep, error, targets: vec![], profile, peers, files: vec![] };
+    summary.targets = targets(&summary);
+    summary.files = write_plots(&summary, &opts.out)?;
+    std::fs::write(opts.out.join("report.md"), report_md(&summary))?;
+    std::fs::write(opts.out.join("report.json"), serde_json::to_string_pretty(&summary)?)?;
+    Ok(summary)
+}
+
+fn find_e2e(s: &BenchSummary, tp: Tp, side: Side, rate: &str) -> Option<RunResult> {
+    s.e2e.iter().find(|r| r.transport == tp && r.side == side && r.rate == rate).cloned()
+}
+
+/// Highest zero-loss rate per transport: the best of the `max` runs and of the
+/// sustained sweep points.
+pub fn max_zero_loss(s: &BenchSummary, tp: Tp) -> Option<f64> {
+    let a = s.throughput.iter().filter(|r| r.transport == tp && r.missing == 0 && r.sent > 0).map(|r| r.achieved_hz);
+    let b = s.sweep.iter().filter(|p| p.transport == tp && p.sustained).map(|p| p.run.achieved_hz);
+    a.chain(b).fold(None, |m: Option<f64>, v| Some(m.map_or(v, |m| m.max(v))))
+}
+
+fn err_at(c: &ErrorCurve, n: usize) -> Option<f64> {
+    c.points.iter().find(|p| p.events == n).and_then(|p| p.err_batch)
+}
+
+fn targets(s: &BenchSummary) -> Vec<Target> {
+    let mut t = Vec::new();
+    let p = s.compute.decide_learn_ns.p999;
+    t.push(Target { name: "per-event compute".into(), goal: "decide + learn p99.9 < 5 µs (contours ≤ 1024 points)".into(), measured: format!("p99.9 {:.2} µs (decide alone {:.2} µs)", p as f64 / 1e3, s.compute.decide_ns.p999 as f64 / 1e3), met: p < 5_000, note: String::new() });
+    let rate = s.e2e.iter().find(|r| r.transport == Tp::IoxBusy).map(|r| r.rate.clone()).unwrap_or_default();
+    let rate = if s.e2e.iter().any(|r| r.rate == "40000/s") { "40000/s".to_string() } else { rate };
+    if let (Some(sv), Some(bare)) = (find_e2e(s, Tp::IoxBusy, Side::Service, &rate), find_e2e(s, Tp::IoxBusy, Side::Bare, &rate)) {
+        let ratio = sv.latency_us.p999 as f64 / bare.latency_us.p999.max(1) as f64;
+        t.push(Target { name: "iceoryx2 busy-poll tail".into(), goal: format!("service p99.9 ≤ 2 × bare p99.9 (at {rate})"), measured: format!("service {} µs, bare {} µs: {ratio:.2} ×", sv.latency_us.p999, bare.latency_us.p999), met: ratio <= 2.0, note: String::new() });
+    }
+    let best = max_zero_loss(s, Tp::IoxBusy).unwrap_or(0.0);
+    t.push(Target { name: "throughput over iceoryx2".into(), goal: "≥ 100 000 events/s with zero loss".into(), measured: format!("{best:.0} events/s (busy-poll)"), met: best >= 100_000.0, note: String::new() });
+    for scene in ["dopc", "mixed", "drift"] {
+        if let Some(c) = s.error.iter().find(|c| c.scene == scene && c.online && c.warmup == DEFAULT_SETTING.warmup && c.alpha == DEFAULT_SETTING.alpha && c.lambda == DEFAULT_SETTING.lambda) {
+            let e = err_at(c, 2000);
+            let best = s.error.iter().filter(|c| c.scene == scene && c.online).filter_map(|c| err_at(c, 2000).map(|e| (e, c.setting.clone()))).min_by(|a, b| a.0.total_cmp(&b.0));
+            t.push(Target {
+                name: format!("running K after 2000 events, {scene}"),
+                goal: "each vesicle class within 5 % of the batch K (default online settings)".into(),
+                measured: e.map_or("not available (fewer than 2000 events or no running K)".into(), |e| format!("{:.1} %", 100.0 * e)),
+                met: e.is_some_and(|e| e <= 0.05),
+                note: best.map_or(String::new(), |(e, n)| format!("best setting: {n}, {:.1} %", 100.0 * e)),
+            });
+        }
+    }
+    t
+}
+
+fn write_plots(s: &BenchSummary, out: &Path) -> Result<Vec<String>> {
+    let mut files = Vec::new();
+    let mut save = |name: &str, svg: String| -> Result<()> {
+        std::fs::write(out.join(name), svg)?;
+        files.push(name.to_string());
+        Ok(())
+    };
+    // Latency percentiles, service vs bare, per transport and rate.
+    let qs = [("p50", 0.5), ("p90", 0.9), ("p99", 0.99), ("p99.9", 0.999)];
+    let rates: Vec<String> = s.e2e.iter().map(|r| r.rate.clone()).fold(Vec::new(), |mut v, r| {
+        if !v.contains(&r) {
+            v.push(r);
+        }
+        v
+    });
+    for rate in &rates {
+        let mut series = Vec::new();
+        for tp in Tp::ALL {
+            for side in [Side::Service, Side::Bare] {
+                if let Some(r) = find_e2e(s, tp, side, rate) {
+                    let p = r.latency_us;
+                    let ys = [p.p50, p.p90, p.p99, p.p999];
+                    series.push(Series { name: format!("{} {}", tp.name(), if side == Side::Bare { "bare" } else { "service" }), pts: qs.iter().zip(ys).map(|((_, q), y)| (1.0 / (1.0 - q), y as f64)).collect(), dashed: side == Side::Bare, markers: false });
+                }
+            }
+        }
+        let slug = rate.replace("/s", "hz").replace(|c: char| !c.is_ascii_alphanumeric(), "");
+        save(&format!("latency_{slug}.svg"), line_plot(&format!("send → decision latency at {rate}"), "1 / (1 − quantile): 2 = p50, 10 = p90, 100 = p99, 1000 = p99.9", "latency (µs)", &series, true, true, None))?;
+    }
+    // Latency vs achieved rate (sweep).
+    let mut series = Vec::new();
+    for tp in Tp::ALL {
+        let pts: Vec<&SweepPoint> = s.sweep.iter().filter(|p| p.transport == tp).collect();
+        if pts.is_empty() {
+            continue;
+        }
+        series.push(Series { name: format!("{} p50", tp.name()), pts: pts.iter().map(|p| (p.run.achieved_hz, p.run.latency_us.p50 as f64)).collect(), dashed: false, markers: false });
+        series.push(Series { name: format!("{} p99.9", tp.name()), pts: pts.iter().map(|p| (p.run.achieved_hz, p.run.latency_us.p999 as f64)).collect(), dashed: true, markers: false });
+    }
+    save("latency_vs_rate.svg", line_plot("latency vs achieved rate (paced sweep, service)", "achieved events/s", "latency (µs)", &series, true, true, None))?;
+    // Error vs events / time, per scene.
+    let plotted = |c: &ErrorCurve| !c.online || (c.warmup == 500 && c.alpha == 0.6) || (c.alpha == 0.6 && c.lambda == 0.002) || (c.warmup == 500 && c.alpha == 1.0 && c.lambda == 0.0) || s.quick;
+    for scene in ["dopc", "mixed", "drift"] {
+        let cs: Vec<&ErrorCurve> = s.error.iter().filter(|c| c.scene == scene && plotted(c)).collect();
+        let ser = |x: &dyn Fn(&ErrPoint) -> f64| cs.iter().map(|c| Series { name: c.setting.clone(), pts: c.points.iter().filter_map(|p| p.err_batch.map(|e| (x(p), 100.0 * e))).collect(), dashed: !c.online, markers: false }).collect::<Vec<_>>();
+        save(&format!("error_vs_events_{scene}.svg"), line_plot(&format!("{scene}: running K vs batch K on the same events"), "events processed", "max |K_run / K_batch − 1| over vesicle classes (%)", &ser(&|p| p.events as f64), false, true, Some((5.0, "5 % target"))))?;
+        save(&format!("error_vs_time_{scene}.svg"), line_plot(&format!("{scene}: error vs compute time"), "cumulative compute (ms)", "max |K_run / K_batch − 1| (%)", &ser(&|p| p.compute_ms), true, true, Some((5.0, "5 % target"))))?;
+    }
+    // Compute per event vs error reached at 2000 events.
+    let mut series = Vec::new();
+    for scene in ["dopc", "mixed", "drift"] {
+        for online in [true, false] {
+            let pts: Vec<(f64, f64)> = s.error.iter().filter(|c| c.scene == scene && c.online == online).filter_map(|c| err_at(c, 2000).or_else(|| c.points.last().and_then(|p| p.err_batch)).map(|e| (c.ns_per_event, 100.0 * e))).collect();
+            series.push(Series { name: format!("{scene} {}", if online { "online" } else { "batch refit" }), pts, dashed: false, markers: true });
+        }
+    }
+    save("compute_vs_error.svg", line_plot("compute per event vs error after 2000 events", "compute per event (ns)", "max |K_run / K_batch − 1| (%)", &series, true, true, Some((5.0, "5 % target"))))?;
+    Ok(files)
+}
+
+fn pct_row(p: &Pcts, unit_div: f64) -> String {
+    let f = |v: u64| fmt_num(v as f64 / unit_div);
+    format!("{} | {} | {} | {} | {} | {}", f(p.p50), f(p.p90), f(p.p99), f(p.p999), f(p.max), p.n)
+}
+
+fn opt_pct(v: Option<f64>) -> String {
+    v.map_or("–".into(), |e| format!("{:.1}", 100.0 * e))
+}
+
+fn report_md(s: &BenchSummary) -> String {
+    let m = &s.machine;
+    let mut r = String::new();
+    let _ = writeln!(r, "# guvsort bench{}\n", if s.quick { " (quick smoke run)" } else { "" });
+    let _ = writeln!(r, "Absolute numbers are those of the machine below — a **2-core VM shared with other engineers' builds and benchmarks** when run for the repository; compare the ratios measured in the same run (service vs bare transport), not absolute values across runs. Every number here was measured by the run that wrote this file (`src/bench.rs`).\n");
+    let _ = writeln!(r, "## Machine and run\n\n| | |\n|---|---|");
+    let _ = writeln!(r, "| date | {} |\n| git rev | {} |\n| command | `{}` |\n| build | {} |\n| nproc | {} |\n| CPU | {} |\n| load (1, 5, 15 min) at start | {} |\n| load at end | {} |\n", m.date_utc, m.git_rev, m.command, m.build, m.nproc, m.cpu_model, m.load_start, m.load_end);
+
+    let _ = writeln!(r, "## Targets\n\n| target | goal | measured | met | note |\n|---|---|---|---|---|");
+    for t in &s.targets {
+        let _ = writeln!(r, "| {} | {} | {} | {} | {} |", t.name, t.goal, t.measured, if t.met { "**yes**" } else { "**no**" }, t.note);
+    }
+
+    let c = &s.compute;
+    let _ = writeln!(r, "\n## Per-event compute (no transport)\n\n`Sorter::decide` and `Sorter::learn` on the `{}` scene's contours (≤ 1024 points; mean {:.0}, max {}), after warm-up (prior from a batch fit), {} calls, each timed with `Instant` (timer overhead ≈ {} ns, included).\n", c.scene, c.mean_points, c.max_points, c.events, c.timer_overhead_ns);
+    let _ = writeln!(r, "| stage | p50 µs | p90 µs | p99 µs | p99.9 µs | max µs | n |\n|---|---|---|---|---|---|---|");
+    let _ = writeln!(r, "| decide | {} |\n| learn | {} |\n| decide + learn | {} |", pct_row(&c.decide_ns, 1e3), pct_row(&c.learn_ns, 1e3), pct_row(&c.decide_learn_ns, 1e3));
+    for (len, p) in &c.by_length {
+        let _ = writeln!(r, "| decide, ellipse of {len} points | {} |", pct_row(p, 1e3));
+    }
+    let _ = writeln!(r, "\nThe ellipse rows are rejected by the area gate after features and direct law (they are far larger than a vesicle), so they show the contour-length cost; the max column is a single worst call and on a shared VM usually a preemption.\n");
+
+    let _ = writeln!(r, "## End-to-end latency: replay → serve → decision back\n\nThree threads in this process (replay, serve or bare echo; the client polls for decisions between sends), the `mixed` scene's contours (`ContourEvent` payload), a sorter started from a prior model (no warm-up in the measurement). **bare** = the same transport ports and wait mode answering each event with a `SortDecision` without computing. Latency is send → decision receipt at the replayer, µs, HDR histogram with 1 µs resolution.\n");
+    let _ = writeln!(r, "| transport | side | rate | sent | decisions | missing | achieved/s | p50 | p90 | p99 | p99.9 | max | service/bare p50 | service/bare p99.9 |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
+    for e in &s.e2e {
+        let bare = find_e2e(s, e.transport, Side::Bare, &e.rate);
+        let ratio = |f: fn(&Pcts) -> u64| match (e.side, &bare) {
+            (Side::Service, Some(b)) => format!("{:.2}", f(&e.latency_us) as f64 / f(&b.latency_us).max(1) as f64),
+            _ => String::new(),
+        };
+        let p = &e.latency_us;
+        let _ = writeln!(r, "| {} | {:?} | {} | {} | {} | {} | {:.0} | {} | {} | {} | {} | {} | {} | {} |", e.transport.name(), e.side, e.rate, e.sent, e.decisions, e.missing, e.achieved_hz, p.p50, p.p90, p.p99, p.p999, p.max, ratio(|p| p.p50), ratio(|p| p.p999));
+    }
+    for f in s.files.iter().filter(|f| f.starts_with("latency_") && *f != "latency_vs_rate.svg") {
+        let _ = writeln!(r, "\n![{f}]({f})");
+    }
+
+    let _ = writeln!(r, "\n## Throughput\n\n`Rate::Max`: as fast as the sorter answers with at most *window* events in flight (flow control; zero loss unless a queue overflows). Paced sweep: events sent at a fixed rate for about a second; a rate is **sustained** when every event got its decision and the achieved rate is within 3 % of it (the sweep stops after two failures).\n");
+    let _ = writeln!(r, "| transport | window | events | missing | events/s | p50 µs | p99.9 µs |\n|---|---|---|---|---|---|---|");
+    for e in &s.throughput {
+        let _ = writeln!(r, "| {} | {} | {} | {} | {:.0} | {} | {} |", e.transport.name(), e.rate, e.sent, e.missing, e.achieved_hz, e.latency_us.p50, e.latency_us.p999);
+    }
+    if !s.sweep.is_empty() {
+        let _ = writeln!(r, "\n| transport | asked/s | achieved/s | missing | sustained | p50 µs | p99 µs | p99.9 µs | max µs |\n|---|---|---|---|---|---|---|---|---|");
+        for p in &s.sweep {
+            let l = &p.run.latency_us;
+            let _ = writeln!(r, "| {} | {:.0} | {:.0} | {} | {} | {} | {} | {} | {} |", p.transport.name(), p.asked_hz, p.run.achieved_hz, p.run.missing, if p.sustained { "yes" } else { "no" }, l.p50, l.p99, l.p999, l.max);
+        }
+        let _ = writeln!(r, "\n![latency vs rate](latency_vs_rate.svg)");
+    }
+    let _ = writeln!(r, "\n**Highest zero-loss rate** (best of the `max` runs and sustained sweep points):\n");
+    for tp in Tp::ALL {
+        let _ = writeln!(r, "- {}: {}", tp.name(), max_zero_loss(s, tp).map_or("none".into(), |v| format!("{v:.0} events/s")));
+    }
+
+    let _ = writeln!(r, "\n## Error against run time\n\nThe `Sorter` driven directly (no transport; warm-up fit in line, so runs are deterministic) on `dopc`, `mixed` and `drift` scenes (seed 11). At each checkpoint the running K per class (`Sorter::report()`, collective law on the running per-class line fit) is compared with the batch `analyze` of the **same events so far** (error = max over vesicle classes of |K_run/K_batch − 1|) and with the scene's ground truth (for `drift` the K in force at that event: it steps from 0.18 to 0.30 N/m at half the events). Agreement = share of events classified online after warm-up that the batch puts in the same class. The alternative \"batch refit every N\" runs the full batch method every N events (features included) and keeps its numbers until the next refit; its compute per event is the online decide + learn plus the refits' time spread over all events. Compute per event of the online settings is decide + learn including the in-line warm-up fit.\n");
+    let _ = writeln!(r, "| scene | setting | compute ns/event | err vs batch @500 % | @1000 | @2000 | @end | err vs truth @2000 % | @end | agreement @2000 | @end |\n|---|---|---|---|---|---|---|---|---|---|---|");
+    for c in &s.error {
+        let at = |n: usize| c.points.iter().find(|p| p.events == n);
+        let end = c.points.last();
+        let _ = writeln!(
+            r,
+            "| {} | {} | {:.0} | {} | {} | {} | {} | {} | {} | {} | {} |",
+            c.scene,
+            c.setting,
+            c.ns_per_event,
+            opt_pct(at(500).and_then(|p| p.err_batch)),
+            opt_pct(at(1000).and_then(|p| p.err_batch)),
+            opt_pct(at(2000).and_then(|p| p.err_batch)),
+            opt_pct(end.and_then(|p| p.err_batch)),
+            opt_pct(at(2000).and_then(|p| p.err_truth)),
+            opt_pct(end.and_then(|p| p.err_truth)),
+            opt_pct(at(2000).and_then(|p| p.agreement)),
+            opt_pct(end.and_then(|p| p.agreement)),
+        );
+    }
+    let _ = writeln!(r, "\nK per class at the last checkpoint (default online setting; N/m; class 0 is the outlier class):\n\n| scene | events | class | running | batch | truth |\n|---|---|---|---|---|---|");
+    for c in s.error.iter().filter(|c| c.online && c.warmup == DEFAULT_SETTING.warmup && c.alpha == DEFAULT_SETTING.alpha && c.lambda == DEFAULT_SETTING.lambda) {
+        if let Some(p) = c.points.last() {
+            for i in 0..p.k_running.len().max(p.k_batch.len()) {
+                let f = |v: Option<&Option<f64>>| v.copied().flatten().map_or("–".into(), |k| format!("{k:.3}"));
+                let _ = writeln!(r, "| {} | {} | {i} | {} | {} | {} |", c.scene, p.events, f(p.k_running.get(i)), f(p.k_batch.get(i)), f(p.k_truth.get(i)));
+            }
+        }
+    }
+    for f in s.files.iter().filter(|f| f.starts_with("error_vs_") || *f == "compute_vs_error.svg") {
+        let _ = writeln!(r, "\n![{f}]({f})");
+    }
+
+    let _ = writeln!(r, "\n## Profile\n");
+    match &s.profile {
+        Some(p) => {
+            let _ = writeln!(r, "`valgrind --tool=callgrind` on the compute loop alone (30 000 decide + learn calls on the `mixed` scene, plus the simulation and prior fit that set it up), `callgrind_annotate --inclusive=no`: instructions per function, top 20.\n\n```\n{p}\n```");
+        }
+        None => {
+            let _ = writeln!(r, "Not run ({}).", if s.quick { "quick run" } else { "valgrind not found or failed" });
+        }
+    }
+    if let Some(p) = &s.peers {
+        let _ = writeln!(r, "\n{p}");
+    }
+    r
+}
