@@ -1,0 +1,169 @@
+"""guvsort vs its peers on one simulated measurement, side by side in one run.
+
+Features: dclab (ancillary features computed from the stored contours of a copy of the
+file that holds no scalar features) and dcnum (moments-based features from the masks)
+against `guvsort analyze --events` (features from the contours). Mixture: scikit-learn
+GaussianMixture on the same ln K values that guvsort's batch fit uses, against guvsort's
+populations. Writes a markdown section with events/s and the agreement of the numbers.
+
+usage: peers.py GUVSORT_BIN OUT.md WORKDIR EVENTS
+"""
+import json
+import os
+import platform
+import subprocess
+import sys
+import time
+
+import h5py
+import hdf5plugin  # noqa: F401 - registers the Zstd filter (32015) guvsort writes
+import numpy as np
+
+gv, out_md, work, n_events = sys.argv[1], sys.argv[2], sys.argv[3], int(sys.argv[4])
+COMPONENTS = 3
+lines = []
+notes = []
+
+
+def run(args):
+    t = time.perf_counter()
+    p = subprocess.run(args, capture_output=True, text=True)
+    dt = time.perf_counter() - t
+    if p.returncode != 0:
+        raise RuntimeError(f"{' '.join(args)} failed: {p.stderr}")
+    return p.stdout, dt
+
+
+sim = os.path.join(work, "sim.rtdc")
+run([gv, "simulate", "--scene", "mixed", "--events", str(n_events), "--seed", "3", "--out", sim, "--masks"])
+
+# --- guvsort: features (+ law + mixture) from contours, then mixture alone from a table
+ev_tsv = os.path.join(work, "events.tsv")
+out, t_gv = run([gv, "analyze", sim, "--components", str(COMPONENTS), "--json", "--events", ev_tsv])
+a = json.loads(out)
+cols = open(ev_tsv).readline().rstrip("\n").split("\t")
+rows = [l.rstrip("\n").split("\t") for l in open(ev_tsv).readlines()[1:]]
+col = {c: i for i, c in enumerate(cols)}
+
+
+def num(r, c):
+    v = r[col[c]]
+    return float(v) if v != "" else np.nan
+
+
+gv_area = np.array([num(r, "area_um") for r in rows])
+gv_deform = np.array([num(r, "deform") for r in rows])
+m = a["measurement"]
+table = os.path.join(work, "features.tsv")
+with open(table, "w") as f:
+    f.write("area_um\tdeform\tarea_ratio\n")
+    for r in rows:
+        if r[col["area_um"]] != "":
+            f.write(f"{r[col['area_um']]}\t{r[col['deform']]}\t{r[col['area_ratio']] or 'nan'}\n")
+_, t_gv_table = run([gv, "analyze", table, "--components", str(COMPONENTS), "--json", "--pixel-size", str(m["pixel_size_um"]),
+                     "--flow-rate", str(m["flow_rate_ul_s"]), "--channel-width", str(m["channel_width_um"]), "--viscosity", str(m["viscosity_mpa_s"])])
+_, t_gv_start = run([gv, "--version"])
+
+# The ln K values guvsort's batch mixture is fitted on: used, uncensored events.
+used = [r for r in rows if r[col["reject"]] == "-" and r[col["k_direct"]] != "" and "stiff_censored" not in r[col["flags"]]]
+x = np.log(np.array([float(r[col["k_direct"]]) for r in used]))
+
+lines.append("## Peers: dclab, dcnum, scikit-learn\n")
+lines.append(f"Measured by `scripts/peers/run_peers.sh` (`peers.py`) in one run on this machine: a `guvsort simulate --scene mixed --events {n_events} --seed 3 --masks` file; Python {platform.python_version()}. "
+             "Times are wall clock of whole commands or calls, so the guvsort rows include process start-up and file reading "
+             f"(`guvsort --version` takes {1e3 * t_gv_start:.0f} ms here).\n")
+lines.append("| step | tool | events | time (s) | events/s | agreement with guvsort |")
+lines.append("|---|---|---|---|---|---|")
+lines.append(f"| contours → features → K → mixture → collective K | guvsort `analyze FILE.rtdc --events` | {len(rows)} | {t_gv:.3f} | {len(rows) / t_gv:.0f} | – |")
+lines.append(f"| features table → K → mixture → collective K | guvsort `analyze TABLE.tsv` | {np.isfinite(gv_area).sum()} | {t_gv_table:.3f} | {np.isfinite(gv_area).sum() / t_gv_table:.0f} | – |")
+
+# --- dclab: ancillary features from the contours of a copy without scalar features
+try:
+    import dclab
+
+    bare = os.path.join(work, "contours_only.rtdc")
+    # Data read and written afresh (h5py's group copy of the Zstd-filtered datasets
+    # crashed h5py 3.16 on close).
+    with h5py.File(sim, "r") as src, h5py.File(bare, "w") as dst:
+        for k, v in src.attrs.items():
+            dst.attrs[k] = v
+        g = dst.create_group("events")
+        cg = g.create_group("contour")
+        for k in src["events/contour"]:
+            cg.create_dataset(k, data=np.asarray(src["events/contour"][k][:]))
+        for feat in ("frame", "index", "time"):
+            if feat in src["events"]:
+                g.create_dataset(feat, data=np.asarray(src["events"][feat][:]))
+    ds = dclab.new_dataset(bare)
+    missing = [f for f in ("area_um", "deform") if f not in ds.features]
+    # dclab derives area_um from a stored area_cvx and deform from a stored circ; from
+    # contours alone it computes the inertia ratios, so that is what is timed here.
+    t = time.perf_counter()
+    ir = np.asarray(ds["inert_ratio_cvx"])
+    t_dc = time.perf_counter() - t
+    lines.append(f"| contours → inert_ratio_cvx (dclab's contour-based ancillary feature) | dclab {dclab.__version__} | {len(ir)} | {t_dc:.3f} | {len(ir) / t_dc:.0f} | not comparable (a different feature) |")
+    notes.append(f"dclab {dclab.__version__} cannot compute {', '.join(missing)} from contours: its ancillary area_um needs a stored area_cvx and deform a stored circ; only dcnum computes them from the image data.")
+    ds_full = dclab.new_dataset(sim)
+    t = time.perf_counter()
+    st_area, st_deform = np.asarray(ds_full["area_um"]), np.asarray(ds_full["deform"])
+    t_rd = time.perf_counter() - t
+    ds.close()
+    ds_full.close()
+    ok = np.isfinite(gv_area) & np.isfinite(st_area)
+    lines.append(f"| read stored area_um, deform (written by `guvsort simulate`) | dclab {dclab.__version__} | {len(st_area)} | {t_rd:.3f} | {len(st_area) / max(t_rd, 1e-9):.0f} | max abs ΔD {np.max(np.abs(st_deform[ok] - gv_deform[ok])):.2e}, max rel ΔA {np.max(np.abs(st_area[ok] / gv_area[ok] - 1)):.2e} (file vs `analyze`) |")
+except Exception as e:  # noqa: BLE001 - a peer that fails is reported, not fatal
+    notes.append(f"dclab: {type(e).__name__}: {e}")
+
+# --- dcnum: moments-based features from the masks
+try:
+    import dcnum
+    from dcnum.feat.feat_contour import moments_based_features
+
+    with h5py.File(sim, "r") as h:
+        masks = np.asarray(h["events/mask"][:]) > 0
+        px = float(h.attrs["imaging:pixel size"])
+    t = time.perf_counter()
+    f = moments_based_features(masks, pixel_size=px)
+    t_dn = time.perf_counter() - t
+    dn_area, dn_deform = np.asarray(f["area_um"]), np.asarray(f["deform"])
+    ok = np.isfinite(gv_area) & np.isfinite(dn_area) & (dn_area > 0)
+    dd = np.nanmax(np.abs(dn_deform[ok] - gv_deform[ok]))
+    da = np.nanmax(np.abs(dn_area[ok] / gv_area[ok] - 1))
+    med_d = np.nanmedian(np.abs(dn_deform[ok] - gv_deform[ok]))
+    lines.append(f"| masks → area_um, deform (moments) | dcnum {dcnum.__version__} | {len(dn_area)} | {t_dn:.3f} | {len(dn_area) / t_dn:.0f} | max abs ΔD {dd:.2e} (median {med_d:.2e}), max rel ΔA {da:.2e} over {ok.sum()} events |")
+except Exception as e:  # noqa: BLE001
+    notes.append(f"dcnum: {type(e).__name__}: {e}")
+
+# --- scikit-learn: the mixture on the same ln K
+try:
+    import sklearn
+    from sklearn.mixture import GaussianMixture
+
+    t = time.perf_counter()
+    gm = GaussianMixture(n_components=COMPONENTS, n_init=10, tol=1e-6, max_iter=500, random_state=0).fit(x.reshape(-1, 1))
+    t_sk = time.perf_counter() - t
+    order = np.argsort(gm.means_.ravel())
+    sk_means = gm.means_.ravel()[order]
+    sk_w = gm.weights_[order]
+    sk_sd = np.sqrt(gm.covariances_.ravel()[order])
+    pops = a["populations"]
+    g_means = np.array([p["lnk_mean"] for p in pops])
+    g_w = np.array([p["weight"] for p in pops])
+    g_sd = np.array([p["lnk_sd"] for p in pops])
+    lines.append(f"| mixture of {COMPONENTS} Gaussians on ln K (EM, 10 starts) | scikit-learn {sklearn.__version__} | {len(x)} | {t_sk:.3f} | {len(x) / t_sk:.0f} | max abs Δmean {np.max(np.abs(sk_means - g_means)):.2e}, Δweight {np.max(np.abs(sk_w - g_w)):.2e}, Δsd {np.max(np.abs(sk_sd - g_sd)):.2e} |")
+    lines.append("")
+    lines.append("| component | guvsort weight | sklearn weight | guvsort mean ln K | sklearn mean ln K | guvsort sd | sklearn sd |")
+    lines.append("|---|---|---|---|---|---|---|")
+    for i in range(COMPONENTS):
+        lines.append(f"| {i} | {g_w[i]:.4f} | {sk_w[i]:.4f} | {g_means[i]:.4f} | {sk_means[i]:.4f} | {g_sd[i]:.4f} | {sk_sd[i]:.4f} |")
+    notes.append("guvsort's mixture weights are over the uncensored events it fits (censored stiff events are given to the stiffest class afterwards), as are scikit-learn's here.")
+except Exception as e:  # noqa: BLE001
+    notes.append(f"scikit-learn: {type(e).__name__}: {e}")
+
+if notes:
+    lines.append("")
+    for n in notes:
+        lines.append(f"- {n}")
+with open(out_md, "w") as f:
+    f.write("\n".join(lines) + "\n")
+print("\n".join(lines))
