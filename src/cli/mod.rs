@@ -7,6 +7,8 @@
 
 pub mod analyze;
 #[cfg(any(feature = "iceoryx2", feature = "zenoh"))]
+pub mod bench;
+#[cfg(any(feature = "iceoryx2", feature = "zenoh"))]
 pub mod demo;
 #[cfg(any(feature = "iceoryx2", feature = "zenoh"))]
 pub mod live;
@@ -98,6 +100,11 @@ pub enum Command {
     /// each field's offset, type and unit (`--layout [--json]`), for clients in other
     /// languages.
     Proto(proto::ProtoArgs),
+    /// Benchmarks: per-event compute, end-to-end latency against the bare transport,
+    /// zero-loss throughput, error of the running K against run time; writes a report
+    /// with plots (`--quick` for a smoke run).
+    #[cfg(any(feature = "iceoryx2", feature = "zenoh"))]
+    Bench(bench::BenchArgs),
 }
 
 /// Measurement metadata given on the command line; each wins over the file's value.
@@ -165,6 +172,8 @@ where
         #[cfg(any(feature = "iceoryx2", feature = "zenoh"))]
         Command::Demo(a) => demo::run(&a),
         Command::Proto(a) => proto::run(&a).map_err(CliError::from),
+        #[cfg(any(feature = "iceoryx2", feature = "zenoh"))]
+        Command::Bench(a) => bench::run(&a).map_err(CliError::from),
     };
     match r {
         Ok(()) => exit::OK,
