@@ -7,7 +7,7 @@ set -u
 cd "$(dirname "$0")/.."
 T=${SECONDS_PER_TARGET:-600}
 targets=("$@")
-[ ${#targets[@]} -eq 0 ] && targets=(rtdc_open proto_decode tsv_read trace_mask features_contour)
+[ ${#targets[@]} -eq 0 ] && targets=(rtdc_open proto_decode tsv_read trace_mask features_contour config_parse)
 export RUSTC_BOOTSTRAP=1
 mkdir -p fuzz/logs
 for t in "${targets[@]}"; do
@@ -19,6 +19,7 @@ for t in "${targets[@]}"; do
       cargo run -q --example fuzz_seeds_rtdc -- "fuzz/corpus/$t" >/dev/null
       extra=(-timeout=30) ;;
     proto_decode) extra=(-max_len=16500) ;;
+    config_parse) cp -f deploy/scenes/*.toml "fuzz/corpus/$t/" ;;
   esac
   nice -n 19 cargo fuzz build "$t" >"fuzz/logs/$t.build.log" 2>&1
   echo "$(date -u +%FT%TZ) start $t" >>fuzz/logs/runs.txt
