@@ -103,14 +103,11 @@ impl FeatureExtractor {
             return Err(ContourError::BadPixelSize(px));
         }
         geometry::convex_hull(contour, &mut self.scratch, &mut self.hull);
-        // `scratch` now holds the sorted distinct points.
-        let distinct = self.scratch.len();
-        if distinct < 3 {
-            return Err(ContourError::TooFewPoints(distinct));
-        }
         let area_cvx = geometry::shoelace_area(&self.hull);
         if self.hull.len() < 3 || area_cvx <= 0.0 {
-            return Err(ContourError::Collinear);
+            // The rare degenerate case: count distinct points to say which it is.
+            let distinct = geometry::distinct_count(contour, &mut self.scratch);
+            return Err(if distinct < 3 { ContourError::TooFewPoints(distinct) } else { ContourError::Collinear });
         }
         let area_msd = geometry::shoelace_area(contour);
         if area_msd <= 0.0 {
@@ -119,8 +116,9 @@ impl FeatureExtractor {
         let perimeter_cvx = geometry::perimeter(&self.hull);
         let deform = 1.0 - 2.0 * (PI * area_cvx).sqrt() / perimeter_cvx;
         let (cx, cy) = geometry::centroid(&self.hull).ok_or(ContourError::Collinear)?;
+        // The bounding box of the points is that of their hull.
         let (mut xmin, mut xmax, mut ymin, mut ymax) = (i32::MAX, i32::MIN, i32::MAX, i32::MIN);
-        for p in self.scratch.iter() {
+        for p in self.hull.iter() {
             xmin = xmin.min(p.x);
             xmax = xmax.max(p.x);
             ymin = ymin.min(p.y);

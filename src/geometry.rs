@@ -95,14 +95,104 @@ fn cross(o: Point, a: Point, b: Point) -> i128 {
     ax * by - ay * bx
 }
 
-/// Convex hull of `points` (Andrew's monotone chain), written counter-clockwise into
-/// `hull` without repeated or collinear vertices.
+/// [`cross`] in `i64`, exact when every coordinate is within ±2³⁰ (differences < 2³¹,
+/// products < 2⁶², their difference < 2⁶³): the case of every camera contour.
+#[inline]
+fn cross_small(o: Point, a: Point, b: Point) -> i64 {
+    let (ax, ay) = ((a.x - o.x) as i64, (a.y - o.y) as i64);
+    let (bx, by) = ((b.x - o.x) as i64, (b.y - o.y) as i64);
+    ax * by - ay * bx
+}
+
+/// Coordinates within this magnitude take the `i64` turn test.
+const SMALL_COORD: i32 = 1 << 30;
+
+/// Convex hull of `points`, written counter-clockwise into `hull` without repeated or
+/// collinear vertices, starting at the lowest point of the leftmost column (the
+/// smallest point in `(x, y)` order).
 ///
-/// `scratch` receives a sorted, de-duplicated copy of the points; both buffers are
-/// cleared first and only grow when a contour is longer than any before, so a caller
-/// that keeps them does not allocate per event. Fewer than three distinct or all
-/// collinear points give a hull of fewer than three vertices (zero area).
+/// A contour spans few pixel columns for its length, so the hull is found from the
+/// lowest and highest point of each column in O(n + width): every other point is a
+/// convex combination of those two and never a hull vertex, and the columns come
+/// sorted by x for free, so Andrew's monotone chain runs on them without a sort (3–5×
+/// faster than sorting for 64–4096 points, `benches/pipeline.rs`). A point set spread
+/// over more than `2n + 16` columns (no traced contour is) and one whose hull has
+/// fewer than three vertices take [`convex_hull_sorted`], which gives the same hull
+/// by sorting (a property test checks that they agree).
+///
+/// `scratch` holds the columns (or the sorted points); both buffers are cleared first
+/// and only grow when a contour is longer than any before, so a caller that keeps them
+/// does not allocate per event.
 pub fn convex_hull(points: &[Point], scratch: &mut Vec<Point>, hull: &mut Vec<Point>) {
+    hull.clear();
+    let (mut xmin, mut xmax, mut lo, mut hi) = (i32::MAX, i32::MIN, i32::MAX, i32::MIN);
+    for p in points {
+        xmin = xmin.min(p.x);
+        xmax = xmax.max(p.x);
+        lo = lo.min(p.x.min(p.y));
+        hi = hi.max(p.x.max(p.y));
+    }
+    let span = xmax as i64 - xmin as i64 + 1;
+    if points.len() < 3 || span > 2 * points.len() as i64 + 16 {
+        return convex_hull_sorted(points, scratch, hull);
+    }
+    // Column c holds (lowest y, highest y) of x = xmin + c; empty columns keep
+    // (i32::MAX, i32::MIN).
+    scratch.clear();
+    scratch.resize(span as usize, Point::new(i32::MAX, i32::MIN));
+    for p in points {
+        let c = &mut scratch[(p.x as i64 - xmin as i64) as usize];
+        c.x = c.x.min(p.y);
+        c.y = c.y.max(p.y);
+    }
+    if lo > -SMALL_COORD && hi < SMALL_COORD {
+        column_chain(scratch, xmin, hull, |o, a, b| cross_small(o, a, b) <= 0);
+    } else {
+        column_chain(scratch, xmin, hull, |o, a, b| cross(o, a, b) <= 0);
+    }
+    if hull.len() < 3 {
+        convex_hull_sorted(points, scratch, hull);
+    }
+}
+
+/// Andrew's monotone chain over per-column extremes (see [`convex_hull`]); `turns_cw`
+/// is the pop test (clockwise or collinear).
+#[inline]
+fn column_chain(cols: &[Point], xmin: i32, hull: &mut Vec<Point>, turns_cw: impl Fn(Point, Point, Point) -> bool) {
+    let at = |c: usize, y: i32| Point::new((xmin as i64 + c as i64) as i32, y);
+    let push = |hull: &mut Vec<Point>, floor: usize, p: Point| {
+        while hull.len() >= floor && turns_cw(hull[hull.len() - 2], hull[hull.len() - 1], p) {
+            hull.pop();
+        }
+        hull.push(p);
+    };
+    let last = cols.len() - 1;
+    // Lower hull: the lowest point of each column, left to right, then the top of the
+    // last column (the sorted order's last point).
+    for (c, col) in cols.iter().enumerate() {
+        if col.x != i32::MAX {
+            push(hull, 2, at(c, col.x));
+        }
+    }
+    if cols[last].y != cols[last].x {
+        push(hull, 2, at(last, cols[last].y));
+    }
+    // Upper hull: the highest point of each column, right to left (the last column's
+    // top is already there), back to the first point.
+    let floor = hull.len() + 1;
+    for c in (0..last).rev() {
+        let col = cols[c];
+        if col.x != i32::MAX && (c > 0 || col.y != col.x) {
+            push(hull, floor, at(c, col.y));
+        }
+    }
+    push(hull, floor, at(0, cols[0].x));
+    hull.pop(); // the first point is repeated at the end
+}
+
+/// Convex hull by Andrew's monotone chain on a sorted, de-duplicated copy of the points
+/// (in `scratch`): the same hull as [`convex_hull`] in O(n log n) for any point set.
+pub fn convex_hull_sorted(points: &[Point], scratch: &mut Vec<Point>, hull: &mut Vec<Point>) {
     scratch.clear();
     scratch.extend_from_slice(points);
     scratch.sort_unstable();
@@ -199,6 +289,21 @@ mod tests {
                     }
                 }
             }
+        }
+
+        /// The column hull is the sorted hull, vertex for vertex, for dense contours,
+        /// sparse point sets (the sorted fallback) and huge coordinates (the i128 test).
+        #[test]
+        fn column_hull_equals_sorted_hull(
+            v in prop::collection::vec((-30i32..30, -30i32..30), 0..80),
+            scale in prop::sample::select(vec![1i32, 7, 1 << 24, i32::MAX / 40]),
+            dx in prop::sample::select(vec![0i32, 1000, -(1 << 30), (1 << 30) + 5]),
+        ) {
+            let p: Vec<Point> = v.iter().map(|&(x, y)| Point::new(x.saturating_mul(if scale > 7 { 1 } else { scale }).saturating_add(dx), y.saturating_mul(scale))).collect();
+            let (mut s, mut a, mut b) = (Vec::new(), Vec::new(), Vec::new());
+            convex_hull(&p, &mut s, &mut a);
+            convex_hull_sorted(&p, &mut s, &mut b);
+            prop_assert_eq!(a, b);
         }
 
         /// Translation and 90° rotation leave area, perimeter and hull area unchanged.
