@@ -1044,7 +1044,16 @@ fn targets(s: &BenchSummary) -> Vec<Target> {
                 goal: "each vesicle class within 5 % of the batch K (default online settings)".into(),
                 measured: e.map_or("not available (fewer than 2000 events or no running K)".into(), |e| format!("{:.1} %", 100.0 * e)),
                 met: e.is_some_and(|e| e <= 0.05),
-                note: best.map_or(String::new(), |(e, n)| format!("best setting: {n}, {:.1} %", 100.0 * e)),
+                note: {
+                    let mut note = best.map_or(String::new(), |(e, n)| format!("best setting: {n}, {:.1} %", 100.0 * e));
+                    let agreement = c.points.iter().find(|p| p.events == 2000).and_then(|p| p.agreement);
+                    if let (Some(e), Some(a)) = (e, agreement) {
+                        if e > 0.05 && a < 0.9 {
+                            let _ = write!(note, "; why: only {:.1} % of the events are in the batch's class, so the online classes are another decomposition of the mixture: the warm-up fit of the first {} events found a different likelihood optimum than the batch fit of 2000, and the online updates keep their labels rather than jump to it. A prior from a calibration run (`serve --prior`) or a larger warm-up avoids it", 100.0 * a, c.warmup);
+                        }
+                    }
+                    note
+                },
             });
         }
     }
