@@ -178,10 +178,24 @@ where
     match r {
         Ok(()) => exit::OK,
         Err(e) => {
-            eprintln!("guvsort: error: {:#}", e.error);
+            eprintln!("guvsort: error: {}", error_chain(&e.error));
             e.code
         }
     }
+}
+
+/// An error and its causes joined by ": ", leaving out a cause whose text the message
+/// already holds (library errors often print their source themselves).
+pub fn error_chain(e: &anyhow::Error) -> String {
+    let mut out = e.to_string();
+    for cause in e.chain().skip(1) {
+        let c = cause.to_string();
+        if !out.contains(&c) {
+            out.push_str(": ");
+            out.push_str(&c);
+        }
+    }
+    out
 }
 
 /// A progress line on stderr for long work, shown only when stderr is a terminal.
@@ -205,5 +219,22 @@ impl Progress {
                 eprintln!();
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::error_chain;
+
+    #[test]
+    fn error_chain_names_each_cause_once() {
+        // IoError::Os prints its OS error itself and also gives it as its source.
+        let e = crate::io::RtdcFile::open(std::path::Path::new("/nonexistent/m.rtdc")).err().expect("missing file");
+        let s = error_chain(&anyhow::Error::from(e));
+        assert_eq!(s.matches("No such file or directory").count(), 1, "{s}");
+        assert!(s.starts_with("/nonexistent/m.rtdc: "), "{s}");
+        // A context line above a cause keeps both.
+        let e = anyhow::anyhow!("disk full").context("writing /tmp/out.rtdc");
+        assert_eq!(error_chain(&e), "writing /tmp/out.rtdc: disk full");
     }
 }
