@@ -1004,8 +1004,8 @@ pub struct ClassSummary {
     pub lnk_mean: f64,
     /// SD of ln K.
     pub lnk_sd: f64,
-    /// Running K, N/m.
-    pub k_running: f64,
+    /// Running K, N/m; `None` = not yet available ([`class_flags::NO_K_RUNNING`]).
+    pub k_running: Option<f64>,
     /// Lower confidence limit, N/m; `None` = unbounded.
     pub k_ci_lo: Option<f64>,
     /// Upper confidence limit, N/m; `None` = unbounded.
@@ -1079,7 +1079,7 @@ impl From<&PopulationReport> for PopulationSummary {
                     weight: c.weight,
                     lnk_mean: c.lnk_mean,
                     lnk_sd: c.lnk_sd,
-                    k_running: c.k_running,
+                    k_running: opt(c.k_running, c.flags, class_flags::NO_K_RUNNING),
                     k_ci_lo: opt(c.k_ci_lo, c.flags, class_flags::CI_LO_UNBOUNDED),
                     k_ci_hi: opt(c.k_ci_hi, c.flags, class_flags::CI_HI_UNBOUNDED),
                     k_direct_median: opt(c.k_direct_median, c.flags, class_flags::NO_DIRECT_MEDIAN),

@@ -249,7 +249,7 @@ fn summary_maps_flags_to_options_and_names() {
         k_direct_median: 0.13,
     };
     r.classes[1] = ClassStats {
-        flags: class_flags::VALID | class_flags::NO_DIRECT_MEDIAN,
+        flags: class_flags::VALID | class_flags::NO_DIRECT_MEDIAN | class_flags::NO_K_RUNNING,
         ..Default::default()
     };
     let s = PopulationSummary::from(&r);
@@ -266,6 +266,8 @@ fn summary_maps_flags_to_options_and_names() {
     assert_eq!(s.classes[0].k_ci_lo, Some(0.1));
     assert_eq!(s.classes[0].k_ci_hi, None);
     assert_eq!(s.classes[1].k_direct_median, None);
+    assert_eq!(s.classes[0].k_running, Some(0.135));
+    assert_eq!(s.classes[1].k_running, None, "NO_K_RUNNING is None, not 0.0 N/m");
 }
 
 #[test]

@@ -88,8 +88,9 @@ pub struct ClassView {
     /// Mixture component: mean and sd of ln K.
     pub lnk_mean: f64,
     pub lnk_sd: f64,
-    /// Running (collective-law) K, N/m, and its 95 % CI (`None` = unbounded).
-    pub k_running: f64,
+    /// Running (collective-law) K, N/m (`None` = not yet available), and its 95 % CI
+    /// (`None` = unbounded).
+    pub k_running: Option<f64>,
     pub k_ci_lo: Option<f64>,
     pub k_ci_hi: Option<f64>,
     /// Median of the per-event direct K, N/m.
@@ -163,7 +164,7 @@ impl DashboardReport {
                     weight: c.weight,
                     lnk_mean: c.lnk_mean,
                     lnk_sd: c.lnk_sd,
-                    k_running: c.k_running,
+                    k_running: opt(c.k_running, class_flags::NO_K_RUNNING),
                     k_ci_lo: opt(c.k_ci_lo, class_flags::CI_LO_UNBOUNDED),
                     k_ci_hi: opt(c.k_ci_hi, class_flags::CI_HI_UNBOUNDED),
                     k_direct_median: opt(c.k_direct_median, class_flags::NO_DIRECT_MEDIAN),
@@ -220,7 +221,8 @@ impl DashboardUpdate {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct ClassPoint {
     pub class: u8,
-    pub k: f64,
+    /// Running K, `None` while the class has none yet.
+    pub k: Option<f64>,
     pub lo: Option<f64>,
     pub hi: Option<f64>,
     pub weight: f64,

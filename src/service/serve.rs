@@ -536,7 +536,8 @@ struct LossSeen {
 pub fn report_line(r: &PopulationReport) -> String {
     let mut s = format!("report {}: {} events", r.report_index, r.events_in);
     for (i, c) in r.classes().iter().enumerate() {
-        s.push_str(&format!("; class {i}: n {} w {:.2} K {:.3} N/m", c.n, c.weight, c.k_running));
+        let k = if c.flags & guvsort_proto::class_flags::NO_K_RUNNING == 0 { format!("{:.3} N/m", c.k_running) } else { "– (none yet)".into() };
+        s.push_str(&format!("; class {i}: n {} w {:.2} K {k}", c.n, c.weight));
     }
     s
 }
