@@ -1025,8 +1025,21 @@ fn targets(s: &BenchSummary) -> Vec<Target> {
     let sched = |what: &str| if overloaded { format!("load {load:.1} on {nproc} cores at the start: {what} time-sliced with other processes, so tails are scheduler quanta (ms), not this code") } else { String::new() };
     let c = &s.compute.decide_learn_ns;
     let p = c.p999;
-    let note = if p >= 5_000 && c.p99 < 5_000 { format!("p99 {:.2} µs meets it; the 0.1 % above is descheduling: {}", c.p99 as f64 / 1e3, sched("the timing thread is")) } else { String::new() };
-    t.push(Target { name: "per-event compute".into(), goal: "decide + learn p99.9 < 5 µs (contours ≤ 1024 points)".into(), measured: format!("p99.9 {:.2} µs (decide alone {:.2} µs)", p as f64 / 1e3, s.compute.decide_ns.p999 as f64 / 1e3), met: p < 5_000, note });
+    let mut note = if p >= 5_000 && c.p99 < 5_000 { format!("p99 {:.2} µs meets it; the 0.1 % above is descheduling: {}", c.p99 as f64 / 1e3, sched("the timing thread is")) } else { String::new() };
+    // The goal covers contours up to 1024 points: the longest synthetic contour
+    // measured (decide alone, so a lower bound of decide + learn) counts too.
+    let longest = s.compute.by_length.iter().filter(|(n, _)| *n <= 1024).max_by_key(|(n, _)| *n);
+    let mut measured = format!("scene contours (≤ {} points): p99.9 {:.2} µs (decide alone {:.2} µs)", s.compute.max_points, p as f64 / 1e3, s.compute.decide_ns.p999 as f64 / 1e3);
+    let mut met = p < 5_000;
+    if let Some((n, q)) = longest {
+        let _ = write!(measured, "; {n}-point contour: decide p50 {:.2} µs, p99.9 {:.2} µs", q.p50 as f64 / 1e3, q.p999 as f64 / 1e3);
+        if q.p999 >= 5_000 {
+            met = false;
+            let sep = if note.is_empty() { "" } else { "; " };
+            let _ = write!(note, "{sep}missed for the {n}-point contour by {:.1}× at p99.9 ({:.1}× at p50): features are linear in the point count, {:.1} ns per point at p50 here (the convex hull from per-column extremes, no sort); vesicle contours at RT-DC resolution have 60–200 points", q.p999 as f64 / 5_000.0, q.p50 as f64 / 5_000.0, q.p50 as f64 / *n as f64);
+        }
+    }
+    t.push(Target { name: "per-event compute".into(), goal: "decide + learn p99.9 < 5 µs (contours ≤ 1024 points)".into(), measured, met, note });
     let rate = s.e2e.iter().find(|r| r.transport == Tp::IoxBusy).map(|r| r.rate.clone()).unwrap_or_default();
     let rate = if s.e2e.iter().any(|r| r.rate == "40000/s") { "40000/s".to_string() } else { rate };
     if let (Some(sv), Some(bare)) = (find_e2e(s, Tp::IoxBusy, Side::Service, &rate), find_e2e(s, Tp::IoxBusy, Side::Bare, &rate)) {
