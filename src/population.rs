@@ -233,6 +233,70 @@ impl RunningLineFit {
     }
 }
 
+/// The persisted form of a [`RunningLineFit`] (the sorter's state file,
+/// [`crate::service::state`]): its accumulators by name. [`RunningLineFit::from_state`]
+/// continues exactly where [`RunningLineFit::state`] left off.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RunningLineState {
+    /// Forgetting factor φ ∈ (0, 1].
+    pub phi: f64,
+    /// Effective weight W ≥ 0.
+    pub weight_sum: f64,
+    /// Weighted means Ā (µm²) and D̄.
+    pub mean_a: f64,
+    pub mean_d: f64,
+    /// Centred co-moments S_AA ≥ 0, S_AD, S_DD ≥ 0.
+    pub s_aa: f64,
+    pub s_ad: f64,
+    pub s_dd: f64,
+    /// Points accepted.
+    pub n: u64,
+    /// First A seen, and whether every A since equals it.
+    pub first_a: f64,
+    pub all_a_equal: bool,
+    /// Points rejected (non-finite).
+    pub rejected: u64,
+}
+
+impl RunningLineFit {
+    /// The accumulators, to persist.
+    pub fn state(&self) -> RunningLineState {
+        RunningLineState { phi: self.phi, weight_sum: self.w, mean_a: self.ma, mean_d: self.md, s_aa: self.saa, s_ad: self.sad, s_dd: self.sdd, n: self.n as u64, first_a: self.a0, all_a_equal: self.all_equal, rejected: self.rejected }
+    }
+
+    /// The fit [`RunningLineFit::state`] described.
+    ///
+    /// # Errors
+    /// φ not in (0, 1], an accumulator not finite, W, S_AA or S_DD negative, or n too
+    /// large for this platform: the error names it.
+    pub fn from_state(s: &RunningLineState) -> Result<Self, PopulationError> {
+        let mut f = RunningLineFit::new(s.phi)?;
+        for (name, v) in [("weight_sum", s.weight_sum), ("s_aa", s.s_aa), ("s_dd", s.s_dd)] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(invalid(name, v, "must be finite and ≥ 0"));
+            }
+        }
+        for (name, v) in [("mean_a", s.mean_a), ("mean_d", s.mean_d), ("s_ad", s.s_ad), ("first_a", s.first_a)] {
+            if !v.is_finite() {
+                return Err(invalid(name, v, "must be finite"));
+            }
+        }
+        let n = usize::try_from(s.n).map_err(|_| invalid("n", s.n as f64, "too large"))?;
+        f.w = s.weight_sum;
+        f.ma = s.mean_a;
+        f.md = s.mean_d;
+        f.saa = s.s_aa;
+        f.sad = s.s_ad;
+        f.sdd = s.s_dd;
+        f.n = n;
+        f.a0 = s.first_a;
+        f.all_equal = s.all_a_equal;
+        f.rejected = s.rejected;
+        Ok(f)
+    }
+}
+
 /// The collective-law K of a population with its confidence interval.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct CollectiveK {
@@ -604,6 +668,70 @@ impl HistogramMedian {
             before += c;
         }
         Some(HistQuantile { value: self.lo + self.width * self.counts.len() as f64, clipped: true })
+    }
+}
+
+/// The persisted form of a [`HistogramMedian`]: its range and its non-empty bins.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HistogramState {
+    /// Lower bound of bin 0 and the bin width (x units).
+    pub lo: f64,
+    pub width: f64,
+    /// Number of bins.
+    pub bins: u64,
+    /// Values below `lo`, at or above the last bin, all accepted, non-finite rejected.
+    pub under: u64,
+    pub over: u64,
+    pub n: u64,
+    pub rejected: u64,
+    /// `[bin, count]` of every non-empty bin, bins increasing.
+    pub counts: Vec<(u64, u64)>,
+}
+
+impl HistogramMedian {
+    /// The range and the non-empty bins, to persist.
+    pub fn state(&self) -> HistogramState {
+        let counts = self.counts.iter().enumerate().filter(|(_, c)| **c > 0).map(|(b, c)| (b as u64, *c)).collect();
+        HistogramState { lo: self.lo, width: self.width, bins: self.counts.len() as u64, under: self.under, over: self.over, n: self.n, rejected: self.rejected, counts }
+    }
+
+    /// Loads `s` into this histogram, which must have the same range (`lo`, `width`,
+    /// `bins` exactly, as written by [`HistogramMedian::state`]).
+    ///
+    /// # Errors
+    /// A different range, a bin out of range or repeated, or `n` not the sum of the
+    /// counts: the error names the item.
+    pub fn load_state(&mut self, s: &HistogramState) -> Result<(), PopulationError> {
+        if s.lo != self.lo || !s.lo.is_finite() {
+            return Err(invalid("lo", s.lo, "must equal this histogram's lower bound"));
+        }
+        if s.width != self.width || !s.width.is_finite() {
+            return Err(invalid("width", s.width, "must equal this histogram's bin width"));
+        }
+        if s.bins != self.counts.len() as u64 {
+            return Err(invalid("bins", s.bins as f64, "must equal this histogram's bin count"));
+        }
+        let mut counts = vec![0u64; self.counts.len()];
+        let mut total = s.under.checked_add(s.over);
+        let mut prev: Option<u64> = None;
+        for &(b, c) in &s.counts {
+            if b >= s.bins || prev.is_some_and(|p| b <= p) {
+                return Err(invalid("counts", b as f64, "bin out of range or not increasing"));
+            }
+            prev = Some(b);
+            counts[b as usize] = c;
+            total = total.and_then(|t| t.checked_add(c));
+        }
+        if total != Some(s.n) {
+            return Err(invalid("n", s.n as f64, "must equal under + over + the sum of the counts"));
+        }
+        self.counts = counts;
+        self.under = s.under;
+        self.over = s.over;
+        self.n = s.n;
+        self.rejected = s.rejected;
+        Ok(())
     }
 }
 

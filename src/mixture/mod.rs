@@ -22,7 +22,7 @@ pub mod batch;
 pub mod online;
 
 pub use batch::{fit, Components, FitOptions, FitResult};
-pub use online::{OnlineGmm, OnlineParams};
+pub use online::{ComponentState, OnlineGmm, OnlineParams, OnlineState};
 
 /// Largest number of components of any mixture here: evaluation, batch EM and the
 /// online model use fixed arrays of this size (no allocation per event).

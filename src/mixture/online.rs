@@ -355,6 +355,101 @@ impl OnlineGmm {
     }
 }
 
+/// One component of an [`OnlineState`], by label.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ComponentState {
+    /// The component's label (its index, stable for the whole run).
+    pub label: usize,
+    /// Effective weight, mean and sd of ln K (derived from the rest: written for the
+    /// reader; a restore recomputes them and checks they agree).
+    pub weight: f64,
+    pub mean: f64,
+    pub sd: f64,
+    /// The warm-up (prior) model: w⁰ⱼ, μ⁰ⱼ, σ⁰ⱼ.
+    pub prior_weight: f64,
+    pub prior_mean: f64,
+    pub prior_sd: f64,
+    /// The statistics: s₀ⱼ, mⱼ, vⱼ.
+    pub s0: f64,
+    pub m: f64,
+    pub v: f64,
+    /// Consecutive updates with s₀ⱼ below `starve_weight`, and re-seeds so far.
+    pub starved_for: u64,
+    pub reseeds: u64,
+}
+
+/// Everything an [`OnlineGmm`] needs to continue exactly ([`OnlineGmm::state`],
+/// [`OnlineGmm::from_state`]); the sorter's state file holds it as `mixture`.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OnlineState {
+    /// The update parameters the statistics were learned with.
+    pub params: OnlineParams,
+    /// Updates so far (n in the step ρₙ) and non-finite x skipped.
+    pub n_updates: u64,
+    pub skipped: u64,
+    /// In label order.
+    pub components: Vec<ComponentState>,
+}
+
+impl OnlineGmm {
+    /// The model's full state, to persist.
+    pub fn state(&self) -> OnlineState {
+        let components = (0..self.k)
+            .map(|j| ComponentState {
+                label: j,
+                weight: self.w[j],
+                mean: self.mu[j],
+                sd: self.sd[j],
+                prior_weight: self.w0[j],
+                prior_mean: self.mu0[j],
+                prior_sd: self.sd0[j],
+                s0: self.s0[j],
+                m: self.m[j],
+                v: self.v[j],
+                starved_for: self.starved_for[j],
+                reseeds: self.reseeds[j],
+            })
+            .collect();
+        OnlineState { params: self.p, n_updates: self.n, skipped: self.skipped, components }
+    }
+
+    /// The model [`OnlineGmm::state`] described: the effective parameters are
+    /// recomputed from the statistics and the prior, so every later posterior and
+    /// update equals the original's bit for bit. Field-level checks (finite, ranges,
+    /// labels) are the caller's ([`crate::service::state`] names the field); this
+    /// checks the parameters and the component count.
+    ///
+    /// # Errors
+    /// [`MixtureError::InvalidOption`] for the parameters, [`MixtureError::TooManyComponents`]
+    /// or [`MixtureError::InvalidModel`] for no component.
+    pub fn from_state(s: &OnlineState) -> Result<OnlineGmm, MixtureError> {
+        s.params.validate()?;
+        let k = s.components.len();
+        if k > MAX_COMPONENTS {
+            return Err(MixtureError::TooManyComponents(k));
+        }
+        if k == 0 {
+            return Err(MixtureError::InvalidModel("a mixture state without components"));
+        }
+        let z = [0.0; MAX_COMPONENTS];
+        let mut g = OnlineGmm { k, p: s.params, w0: z, mu0: z, sd0: z, s0: z, m: z, v: z, w: z, mu: z, sd: z, starved_for: [0; MAX_COMPONENTS], reseeds: [0; MAX_COMPONENTS], n: s.n_updates, skipped: s.skipped };
+        for (j, c) in s.components.iter().enumerate() {
+            g.w0[j] = c.prior_weight;
+            g.mu0[j] = c.prior_mean;
+            g.sd0[j] = c.prior_sd;
+            g.s0[j] = c.s0;
+            g.m[j] = c.m;
+            g.v[j] = c.v;
+            g.starved_for[j] = c.starved_for;
+            g.reseeds[j] = c.reseeds;
+        }
+        g.refresh();
+        Ok(g)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -50,6 +50,10 @@
 //! flush_every_events = 5000            # close a segment (survives a kill) after N events
 //! flush_every_ms = 2000                # … or after this long with events pending
 //!
+//! [state]                              # off unless path is set (or serve --state)
+//! path = "rtdc1.state.json"            # resume from it at start; persist to it
+//! interval_s = 5.0                     # persist every so often, and at shutdown
+//!
 //! [dashboard]                          # off unless http is set
 //! http = "127.0.0.1:8080"              # live page served by this process (no zenoh)
 //! events_every = 10                    # every n-th decision goes to the scatter/histogram
@@ -201,6 +205,25 @@ impl Default for RecordSection {
     }
 }
 
+/// `[state]`: persist the sorter's learned state ([`crate::service::state`]) and resume
+/// from it after a restart. Off unless `path` is set (or `serve --state PATH`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct StateSection {
+    /// The JSON state file: read at start if it exists (then no warm-up), written every
+    /// `interval_s` (atomically: a temp file in the same directory, fsync, rename) and
+    /// at shutdown.
+    pub path: Option<std::path::PathBuf>,
+    /// Seconds between two persists while serving (> 0).
+    pub interval_s: f64,
+}
+
+impl Default for StateSection {
+    fn default() -> Self {
+        StateSection { path: None, interval_s: 5.0 }
+    }
+}
+
 /// `[dashboard]`: serve the live page from the serve process itself, fed in-process
 /// (no zenoh). Off unless `http` is set.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -234,6 +257,7 @@ pub struct SorterConfig {
     pub laws: LawsSection,
     pub measurement: Overrides,
     pub record: RecordSection,
+    pub state: StateSection,
     pub dashboard: DashboardSection,
 }
 
@@ -251,6 +275,7 @@ impl Default for SorterConfig {
             laws: LawsSection::default(),
             measurement: Overrides::default(),
             record: RecordSection::default(),
+            state: StateSection::default(),
             dashboard: DashboardSection::default(),
         }
     }
@@ -301,6 +326,13 @@ impl SorterConfig {
         if self.record.path.as_ref().is_some_and(|p| p.file_stem().is_none()) {
             return Err(format!("record.path = {:?} needs a file name", self.record.path));
         }
+        let iv = self.state.interval_s;
+        if !(iv.is_finite() && iv > 0.0) {
+            return Err(format!("state.interval_s = {iv} must be finite and > 0 (seconds between two persists)"));
+        }
+        if self.state.path.as_ref().is_some_and(|p| p.file_name().is_none()) {
+            return Err(format!("state.path = {:?} needs a file name", self.state.path));
+        }
         if let Some(a) = &self.dashboard.http {
             a.parse::<std::net::SocketAddr>().map_err(|e| format!("dashboard.http = {a:?}: {e} (give ip:port, e.g. \"127.0.0.1:8080\")"))?;
         }
@@ -327,5 +359,10 @@ mod tests {
         assert_eq!(toml::from_str::<SorterConfig>(&toml::to_string(&SorterConfig::default()).unwrap()).unwrap(), SorterConfig::default());
         assert!(SorterConfig::from_toml("[dashboard]\nhttp = \"localhost\"\n", "t").unwrap_err().contains("dashboard.http"));
         assert!(SorterConfig::from_toml("[record]\nflush_every = 3\n", "t").unwrap_err().contains("flush_every"));
+        let c = SorterConfig::from_toml("[state]\npath = \"s/rtdc1.state.json\"\ninterval_s = 0.5\n", "t").unwrap();
+        assert_eq!((c.state.path.as_deref(), c.state.interval_s), (Some(Path::new("s/rtdc1.state.json")), 0.5));
+        assert_eq!(SorterConfig::from_toml(&toml::to_string(&c).unwrap(), "round trip").unwrap(), c);
+        assert_eq!(SorterConfig::default().state.interval_s, 5.0);
+        assert!(SorterConfig::from_toml("[state]\ninterval_s = 0\n", "t").unwrap_err().contains("state.interval_s"));
     }
 }

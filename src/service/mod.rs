@@ -27,8 +27,14 @@
 //! kept in a buffer allocated at start. When it is full, a batch EM fit
 //! ([`crate::mixture::fit`]) gives the starting model of the online mixture (this one
 //! step allocates and takes a few milliseconds; events arriving meanwhile queue in the
-//! transport). A prior model (the `analyze --json` of a calibration run, or a persisted
-//! state) skips the warm-up.
+//! transport). A prior model (the `analyze --json` of a calibration run) skips the
+//! warm-up, and so does a persisted state.
+//!
+//! # Persisted state
+//! [`Sorter::snapshot`] and [`Sorter::restore`] ([`state`]) carry the learned state —
+//! online mixture, per-class running fits and histograms, warm-up buffer, cumulative
+//! counters — across a restart (`serve --state PATH`); the format is documented field
+//! by field in [`state`].
 //!
 //! # Clocks
 //! `recv_ns`/`send_ns` and the deadline use `CLOCK_MONOTONIC` ([`monotonic_ns`]), which
@@ -38,6 +44,7 @@
 pub mod config;
 #[cfg(any(feature = "iceoryx2", feature = "zenoh"))]
 pub mod serve;
+pub mod state;
 
 pub use config::SorterConfig;
 
