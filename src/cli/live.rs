@@ -54,8 +54,12 @@ SIGINT/SIGTERM: the events already received are decided, the final report is emi
 exit 0 (a recording is finished first: merged into OUT.rtdc with the final report).
 --record OUT.rtdc / [record]: every decided event with its result, crash-safe segments;
 leftover segments of a run that did not finish are recovered first (OUT.recovered-N.rtdc).
+--state S.json / [state]: resume from S.json if it exists (no new warm-up; a corrupt or
+mismatching file is exit 3, never a silent fresh start), persist to it every
+[state] interval_s (default 5 s) and at shutdown, atomically. Format, field by field:
+guvsort::service::state and deploy/README.md.
 [dashboard] http = \"127.0.0.1:8080\": the live page served by this process. Example:
-  guvsort serve --config deploy/scenes/sort-stiff.toml --record run1.rtdc
+  guvsort serve --config deploy/scenes/sort-stiff.toml --record run1.rtdc --state rtdc1.state.json
   guvsort replay mixed.rtdc --to iceoryx2 --rate 4000")]
 pub struct ServeArgs {
     /// Scene config (TOML). Without it: defaults (iceoryx2 in, busy-poll, 2 components).
@@ -78,6 +82,10 @@ pub struct ServeArgs {
     /// crash-safe in segments (`[record] path` in the scene config; this wins).
     #[arg(long, value_name = "OUT.rtdc")]
     pub record: Option<PathBuf>,
+    /// Persist the learned state (mixture, per-class running fits, counters) to this
+    /// JSON file, and resume from it at start if it exists (`[state] path`; this wins).
+    #[arg(long, value_name = "STATE.json")]
+    pub state: Option<PathBuf>,
 }
 
 /// Reads a prior model from an `analyze --json` file.
@@ -109,12 +117,19 @@ pub fn run_serve(a: &ServeArgs) -> CliResult {
         cfg.record.path = Some(p.clone());
         cfg.validate().map_err(|e| CliError::bad_input(anyhow::anyhow!("--record: {e}")))?;
     }
+    if let Some(p) = &a.state {
+        cfg.state.path = Some(p.clone());
+        cfg.validate().map_err(|e| CliError::bad_input(anyhow::anyhow!("--state: {e}")))?;
+    }
     let prior = a.prior.as_deref().map(load_prior).transpose().map_err(|e| CliError::bad_input(anyhow::anyhow!(e)))?;
     serve::install_signal_handlers();
     if a.verbose {
         eprintln!("guvsort serve: instrument {}, input {:?} ({:?}), decisions {:?}, reports {:?}", cfg.instrument, cfg.transport.input, cfg.transport.wait, cfg.transport.decisions, cfg.transport.reports);
     }
-    let s = serve::serve(&cfg, ServeOptions { max_events: a.max_events, stop: None, prior, verbose: a.verbose, dashboard_addr: None }).map_err(|e| CliError::from(anyhow::anyhow!(e)))?;
+    let s = serve::serve(&cfg, ServeOptions { max_events: a.max_events, stop: None, prior, verbose: a.verbose, dashboard_addr: None }).map_err(|e| match e {
+        serve::ServeError::Resume(_) => CliError::bad_input(anyhow::anyhow!(e)),
+        e => CliError::from(anyhow::anyhow!(e)),
+    })?;
     let c = &s.counters;
     let reasons = client::reason_counts(&c.decisions);
     let drops: Vec<(&str, u64)> = guvsort_proto::DropReason::ALL.iter().filter(|r| c.drops[r.code() as usize] > 0).map(|r| (r.name(), c.drops[r.code() as usize])).collect();
@@ -130,6 +145,8 @@ pub fn run_serve(a: &ServeArgs) -> CliResult {
             "record_dropped": s.record_dropped,
             "record": s.record.as_ref().map(|r| serde_json::json!({ "path": r.path, "events": r.events, "segments": r.segments })),
             "recovered": s.recovered.as_ref().map(|r| serde_json::json!({ "path": r.path, "events": r.events, "segments": r.segments })),
+            "resumed": s.resumed.as_ref().map(|r| serde_json::json!({ "path": r.path, "events_learned": r.events_learned, "events_in": r.events_in, "warmed_up": r.warmed_up })),
+            "state_writes": s.state_writes,
             "elapsed_s": s.elapsed.as_secs_f64(),
             "classes": report_json(&s.final_report),
         });
@@ -141,6 +158,9 @@ pub fn run_serve(a: &ServeArgs) -> CliResult {
             println!("  drops by reason: {}", drops.iter().map(|(k, v)| format!("{k} {v}")).collect::<Vec<_>>().join(", "));
         }
         println!("  {}", serve::report_line(&s.final_report));
+        if let Some(r) = &s.resumed {
+            println!("  resumed from {} ({} events learned, {} events in before this run); {} state writes", r.path.display(), r.events_learned, r.events_in, s.state_writes);
+        }
         if let Some(r) = &s.record {
             println!("  recorded {} events to {} (record_dropped {})", r.events, r.path.display(), s.record_dropped);
         }

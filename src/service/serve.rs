@@ -33,6 +33,18 @@
 //! finished with the final report (a failing merge is the run's error; the segments
 //! stay for `recover`).
 //!
+//! # Persisted state (`[state]`, `serve --state PATH`)
+//! At start, if the state file exists, it is read and [`Sorter::restore`]d (said on
+//! stderr: "resumed from PATH: N events learned, …"; no warm-up then, and a prior is
+//! ignored); a file that cannot be read, parsed or used is the run's error
+//! ([`ServeError::Resume`], exit code 3), never a silent fresh start. While serving,
+//! every `state.interval_s` (and only if events came since the last one) the loop
+//! takes a [`Sorter::snapshot`] between batches and hands it to a writer thread
+//! (`try_send` on a one-slot channel: a slow disk skips a persist, it never holds up
+//! the sort path), which writes it atomically ([`crate::service::state::write`]). At
+//! shutdown the final state is written and waited for; a failing final write is the
+//! run's error ([`ServeError::Persist`]). The format: [`crate::service::state`].
+//!
 //! # Dashboard (`[dashboard]`, feature `dashboard`)
 //! With `dashboard.http` set, the process serves the live page itself
 //! ([`crate::dashboard::DashboardServer`]) and feeds it in-process: every
@@ -43,6 +55,7 @@
 //! never blocks; what it refuses is counted by the dashboard.
 
 use super::config::{SorterConfig, TransportKind, WaitMode};
+use super::state::{self as persist, SorterState, StateError};
 use super::{Counters, ServiceError, Sorter};
 use crate::mixture::Gmm;
 use crate::transport::{DecisionSink, EventSource, Incoming, ServiceNames, TransportError};
@@ -79,7 +92,8 @@ pub fn signalled() -> bool {
 /// Options of one [`serve`] run beyond the scene config.
 #[derive(Debug, Clone, Default)]
 pub struct ServeOptions {
-    /// Stop after this many events (decided or dropped).
+    /// Stop after this many events (decided or dropped) of this run (not counting the
+    /// events of a resumed state).
     pub max_events: Option<u64>,
     /// Set to stop the loop from another thread.
     pub stop: Option<Arc<AtomicBool>>,
@@ -107,6 +121,22 @@ pub struct ServeSummary {
     pub record: Option<crate::record::RecordSummary>,
     /// A recording found from an earlier crashed run and merged at start.
     pub recovered: Option<crate::record::RecordSummary>,
+    /// The persisted state this run resumed from (`[state] path`).
+    pub resumed: Option<Resumed>,
+    /// State files written (periodic and final).
+    pub state_writes: u64,
+}
+
+/// What a run resumed from.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Resumed {
+    pub path: std::path::PathBuf,
+    /// Events learned into the state ([`SorterState::events_learned`]).
+    pub events_learned: u64,
+    /// The cumulative `events_in` of the state (the counters continue from it).
+    pub events_in: u64,
+    /// Whether the state was past its warm-up.
+    pub warmed_up: bool,
 }
 
 /// Why serving stopped with an error.
@@ -123,6 +153,12 @@ pub enum ServeError {
     Record(#[from] crate::record::RecordError),
     #[error("{0}")]
     Dashboard(String),
+    /// The state file at start cannot be read, parsed or used (bad input).
+    #[error("cannot resume: {0} (move the file away to start afresh)")]
+    Resume(StateError),
+    /// The final state could not be written.
+    #[error("persist: {0}")]
+    Persist(StateError),
 }
 
 /// Transports opened once per run: one zenoh session serves every zenoh port.
@@ -205,6 +241,12 @@ impl Transports {
 pub fn serve(cfg: &SorterConfig, opts: ServeOptions) -> Result<ServeSummary, ServeError> {
     let names = ServiceNames::new(&cfg.transport.service_prefix, &cfg.instrument)?;
     let mut sorter = Sorter::new(cfg.clone(), opts.prior.clone())?;
+    let resumed = match &cfg.state.path {
+        Some(p) => resume(p, &mut sorter, opts.prior.is_some()).map_err(ServeError::Resume)?,
+        None => None,
+    };
+    let mut state = cfg.state.path.as_ref().map(|p| StateTap::start(p, cfg.state.interval_s));
+    let events_at_start = sorter.counters().events_in;
     let transports = Transports::open(cfg, &names)?;
     let mut source = transports.source(cfg, &names)?;
     // One sink per transport; each carries decisions, reports, or both.
@@ -304,7 +346,10 @@ pub fn serve(cfg: &SorterConfig, opts: ServeOptions) -> Result<ServeSummary, Ser
                 t.on_report(&rep, &sorter, rec.dropped());
             }
         }
-        let done = opts.max_events.is_some_and(|m| sorter.counters().events_in >= m);
+        if let Some(t) = state.as_mut() {
+            t.tick(&sorter);
+        }
+        let done = opts.max_events.is_some_and(|m| sorter.counters().events_in - events_at_start >= m);
         if done || stop_requested() || idle.is_some_and(|t| last_event.elapsed() >= t) {
             break;
         }
@@ -320,10 +365,93 @@ pub fn serve(cfg: &SorterConfig, opts: ServeOptions) -> Result<ServeSummary, Ser
         t.on_report(&final_report, &sorter, rec.dropped());
         t.stop();
     }
+    let state_writes = match state.take() {
+        Some(t) => t.finish(&sorter).map_err(ServeError::Persist)?,
+        None => 0,
+    };
     let record_dropped = rec.dropped();
     let recovered = rec.recovered.take();
     let record = rec.finish(&final_report)?;
-    Ok(ServeSummary { counters: sorter.counters().clone(), final_report, decisions_unsent, reports_sent, model: sorter.model(), elapsed: started.elapsed(), record_dropped, record, recovered })
+    Ok(ServeSummary { counters: sorter.counters().clone(), final_report, decisions_unsent, reports_sent, model: sorter.model(), elapsed: started.elapsed(), record_dropped, record, recovered, resumed, state_writes })
+}
+
+/// Restores the sorter from the state file at `path` if there is one.
+fn resume(path: &Path, sorter: &mut Sorter, have_prior: bool) -> Result<Option<Resumed>, StateError> {
+    match std::fs::metadata(path) {
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            eprintln!("guvsort serve: no state at {} yet: starting afresh (it is written every so often and at shutdown)", path.display());
+            return Ok(None);
+        }
+        Err(source) => return Err(StateError::Io { path: path.to_path_buf(), source }),
+        Ok(_) => {}
+    }
+    let st = persist::read(path)?;
+    let line = st.summary();
+    let (events_learned, events_in) = (st.events_learned(), st.counters.events_in);
+    sorter.restore(st).map_err(|source| StateError::Invalid { path: path.to_path_buf(), source })?;
+    eprintln!("guvsort serve: resumed from {}: {line}", path.display());
+    if have_prior {
+        eprintln!("guvsort serve: the prior model is ignored: the state's model continues");
+    }
+    Ok(Some(Resumed { path: path.to_path_buf(), events_learned, events_in, warmed_up: sorter.warmed_up() }))
+}
+
+/// The periodic persist: snapshots in the serve loop, written by a thread of its own.
+struct StateTap {
+    path: std::path::PathBuf,
+    interval: Duration,
+    last: Instant,
+    /// `events_in` of the last snapshot handed over (nothing new: no write).
+    last_events_in: Option<u64>,
+    tx: crossbeam_channel::Sender<SorterState>,
+    writer: std::thread::JoinHandle<(u64, Result<(), StateError>)>,
+}
+
+impl StateTap {
+    fn start(path: &Path, interval_s: f64) -> StateTap {
+        let (tx, rx) = crossbeam_channel::bounded::<SorterState>(1);
+        let (path, at) = (path.to_path_buf(), path.to_path_buf());
+        let writer = std::thread::Builder::new()
+            .name("guvsort-state".into())
+            .spawn(move || {
+                let (mut writes, mut last) = (0u64, Ok(()));
+                for st in rx {
+                    last = persist::write(&path, &st);
+                    match &last {
+                        Ok(()) => writes += 1,
+                        Err(e) => eprintln!("guvsort serve: {e} — the previous state file stays"),
+                    }
+                }
+                (writes, last)
+            })
+            .expect("spawn the state writer thread");
+        StateTap { path: at, interval: Duration::from_secs_f64(interval_s), last: Instant::now(), last_events_in: None, tx, writer }
+    }
+
+    /// Between batches: a snapshot for the writer when the interval is over, events
+    /// came since the last one and the writer is free (never blocks).
+    fn tick(&mut self, sorter: &Sorter) {
+        if self.last.elapsed() < self.interval || self.tx.is_full() {
+            return;
+        }
+        self.last = Instant::now();
+        let n = sorter.counters().events_in;
+        if self.last_events_in == Some(n) {
+            return;
+        }
+        if self.tx.try_send(sorter.snapshot()).is_ok() {
+            self.last_events_in = Some(n);
+        }
+    }
+
+    /// At shutdown: the final state, written and waited for. Returns the writes.
+    fn finish(self, sorter: &Sorter) -> Result<u64, StateError> {
+        let _ = self.tx.send(sorter.snapshot());
+        drop(self.tx);
+        let path = self.path;
+        let (writes, last) = self.writer.join().unwrap_or_else(|_| (0, Err(StateError::Io { path, source: std::io::Error::other("the state writer thread panicked") })));
+        last.map(|()| writes)
+    }
 }
 
 /// The recorder as the serve loop feeds it: created on the first accepted measurement.
