@@ -310,7 +310,12 @@ impl SorterState {
 
     /// One line for the log: events learned, status, per class n, weight and ln K mean.
     pub fn summary(&self) -> String {
-        let mut s = format!("{} events learned, status {:?}", self.events_learned(), self.status);
+        let status = match self.status {
+            Status::Warmup => "warmup",
+            Status::Online => "online",
+            Status::NoMixture => "no_mixture",
+        };
+        let mut s = format!("{} events learned, status {status}", self.events_learned());
         if let Some(m) = &self.mixture {
             s.push_str(&format!(" ({} online updates)", m.n_updates));
         }
