@@ -377,6 +377,10 @@ pub fn serve(cfg: &SorterConfig, opts: ServeOptions) -> Result<ServeSummary, Ser
 
 /// Restores the sorter from the state file at `path` if there is one.
 fn resume(path: &Path, sorter: &mut Sorter, have_prior: bool) -> Result<Option<Resumed>, StateError> {
+    let stale = persist::remove_stale_temps(path);
+    if stale > 0 {
+        eprintln!("guvsort serve: removed {stale} temp file(s) of a state write that was interrupted (the state file is whole: writes are atomic)");
+    }
     match std::fs::metadata(path) {
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
             eprintln!("guvsort serve: no state at {} yet: starting afresh (it is written every so often and at shutdown)", path.display());

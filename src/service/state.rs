@@ -419,6 +419,16 @@ pub fn write(path: &Path, state: &SorterState) -> Result<(), StateError> {
     result
 }
 
+/// Removes temp files `.<name>.tmp-<pid>` that a [`write`] killed mid-way left next to
+/// `path` (the state file itself is untouched); returns how many. Called at start.
+pub fn remove_stale_temps(path: &Path) -> usize {
+    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    let Some(name) = path.file_name().map(|n| n.to_string_lossy().into_owned()) else { return 0 };
+    let prefix = format!(".{name}.tmp-");
+    let Ok(entries) = std::fs::read_dir(dir) else { return 0 };
+    entries.filter_map(Result::ok).filter(|e| e.file_name().to_string_lossy().strip_prefix(&prefix).is_some_and(|pid| !pid.is_empty() && pid.bytes().all(|b| b.is_ascii_digit()))).filter(|e| std::fs::remove_file(e.path()).is_ok()).count()
+}
+
 impl Sorter {
     /// The learned state, to persist ([`write`]). Allocates (a few kB): call it between
     /// events, not on the per-event path.
@@ -717,5 +727,14 @@ mod tests {
         assert_eq!(&read(&p).unwrap(), st);
         let names: Vec<_> = std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name()).collect();
         assert_eq!(names.len(), 1, "no temp file left: {names:?}");
+        // What a write killed before its rename leaves: removed at start, the rest kept.
+        for n in [".rtdc1.state.json.tmp-123", ".rtdc1.state.json.tmp-9", ".rtdc1.state.json.tmp-x", "other.json"] {
+            std::fs::write(dir.path().join(n), "{").unwrap();
+        }
+        assert_eq!(remove_stale_temps(&p), 2);
+        let mut left: Vec<_> = std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name().into_string().unwrap()).collect();
+        left.sort();
+        assert_eq!(left, [".rtdc1.state.json.tmp-x", "other.json", "rtdc1.state.json"]);
+        assert_eq!(&read(&p).unwrap(), st);
     }
 }
