@@ -320,6 +320,29 @@ fn warmed_sorter(scene: Scene, seed: u64) -> Result<(Sorter, SimMeasurement)> {
 }
 
 /// The compute loop: `n` decide + learn calls on the mixed scene's contours (≤ 1024 points).
+/// The timed decide + learn loop; its own function so that the callgrind profile
+/// collects inside it only (`--toggle-collect`), not in the set-up.
+#[inline(never)]
+fn compute_loop(s: &mut Sorter, events: &mut [Box<ContourEvent>], n: u64, idx: &mut u64, h: [&mut Histogram<u64>; 3]) -> Result<()> {
+    let [hd, hl, ht] = h;
+    for i in 0..n as usize {
+        let k = i % events.len();
+        let ev = &mut events[k];
+        *idx += 1;
+        ev.event_index = *idx;
+        let t0 = Instant::now();
+        let (d, l) = s.decide(ev, 0);
+        let t1 = Instant::now();
+        s.learn(l)?;
+        let t2 = Instant::now();
+        std::hint::black_box(d);
+        let _ = hd.record(((t1 - t0).as_nanos() as u64).max(1));
+        let _ = hl.record(((t2 - t1).as_nanos() as u64).max(1));
+        let _ = ht.record(((t2 - t0).as_nanos() as u64).max(1));
+    }
+    Ok(())
+}
+
 fn measure_compute(n: u64, per_length: u64) -> Result<ComputeResult> {
     let (mut s, sim) = warmed_sorter(Scene::Mixed, 21)?;
     let contours: Vec<Vec<Point>> = sim.events.iter().map(|e| e.contour.clone()).filter(|c| c.len() <= 1024).collect();
@@ -332,20 +355,7 @@ fn measure_compute(n: u64, per_length: u64) -> Result<ComputeResult> {
         let _ = overhead.record((b - a).as_nanos() as u64 + 1);
     }
     let mut idx = 0u64;
-    for i in 0..n as usize {
-        let ev = &mut events[i % contours.len()];
-        idx += 1;
-        ev.event_index = idx;
-        let t0 = Instant::now();
-        let (d, l) = s.decide(ev, 0);
-        let t1 = Instant::now();
-        s.learn(l)?;
-        let t2 = Instant::now();
-        std::hint::black_box(d);
-        let _ = hd.record(((t1 - t0).as_nanos() as u64).max(1));
-        let _ = hl.record(((t2 - t1).as_nanos() as u64).max(1));
-        let _ = ht.record(((t2 - t0).as_nanos() as u64).max(1));
-    }
+    compute_loop(&mut s, &mut events, n, &mut idx, [&mut hd, &mut hl, &mut ht])?;
     let mut by_length = Vec::new();
     for len in [64usize, 256, 1024] {
         let mut ev = events_of(&[ellipse_contour(len)], 1).remove(0);
@@ -740,6 +750,8 @@ fn profile(out: &Path) -> Option<String> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let st = std::process::Command::new("valgrind")
         .arg("--tool=callgrind")
+        .arg("--collect-atstart=no")
+        .arg("--toggle-collect=*compute_loop*")
         .arg(format!("--callgrind-out-file={}", file.display()))
         .arg(&exe)
         .args(&args)
@@ -1234,7 +1246,7 @@ fn report_md(s: &BenchSummary) -> String {
     let _ = writeln!(r, "\n## Profile\n");
     match &s.profile {
         Some(p) => {
-            let _ = writeln!(r, "`valgrind --tool=callgrind` on the compute loop alone (30 000 decide + learn calls on the `mixed` scene, plus the simulation and prior fit that set it up), `callgrind_annotate --inclusive=no`: instructions per function, top 20.\n\n```\n{p}\n```");
+            let _ = writeln!(r, "`valgrind --tool=callgrind --collect-atstart=no --toggle-collect=*compute_loop*` on the compute loop alone: 30 000 decide + learn calls on the `mixed` scene (the simulation and prior fit that set it up are not collected), `callgrind_annotate --inclusive=no`: instructions per function, top 20.\n\n```\n{p}\n```");
         }
         None => {
             let _ = writeln!(r, "Not run ({}).", if s.quick { "quick run" } else { "valgrind not found or failed" });
