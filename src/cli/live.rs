@@ -126,6 +126,10 @@ pub fn run_serve(a: &ServeArgs) -> CliResult {
             "decisions_by_reason": reasons.iter().map(|(k, v)| (k.to_string(), *v)).collect::<std::collections::BTreeMap<_, _>>(),
             "drops_by_reason": drops.iter().map(|(k, v)| (k.to_string(), *v)).collect::<std::collections::BTreeMap<_, _>>(),
             "decisions_unsent": s.decisions_unsent,
+            "decisions_discarded": s.decisions_discarded,
+            "decisions_discarded_by_reason": { guvsort_proto::DropReason::RECEIVER_FULL.name(): s.decisions_discarded },
+            "dead_nodes_cleaned": s.dead_nodes_cleaned,
+            "publishers_lost": s.publishers_lost,
             "reports_sent": s.reports_sent,
             "record_dropped": s.record_dropped,
             "record": s.record.as_ref().map(|r| serde_json::json!({ "path": r.path, "events": r.events, "segments": r.segments })),
@@ -139,6 +143,9 @@ pub fn run_serve(a: &ServeArgs) -> CliResult {
         println!("  decisions by reason: {}", reasons.iter().map(|(k, v)| format!("{k} {v}")).collect::<Vec<_>>().join(", "));
         if !drops.is_empty() {
             println!("  drops by reason: {}", drops.iter().map(|(k, v)| format!("{k} {v}")).collect::<Vec<_>>().join(", "));
+        }
+        if s.decisions_discarded > 0 {
+            println!("  decision copies discarded for slow receivers: {} {}", guvsort_proto::DropReason::RECEIVER_FULL.name(), s.decisions_discarded);
         }
         println!("  {}", serve::report_line(&s.final_report));
         if let Some(r) = &s.record {

@@ -107,7 +107,21 @@ pub struct ServeSummary {
     pub record: Option<crate::record::RecordSummary>,
     /// A recording found from an earlier crashed run and merged at start.
     pub recovered: Option<crate::record::RecordSummary>,
+    /// Decision copies a sink discarded for a slow or stopped receiver (iceoryx2
+    /// back-pressure, drop reason `RECEIVER_FULL`), summed over the sinks. The decisions
+    /// themselves were made, counted and sent to every other receiver: these are not
+    /// event drops and are not in `events_in == decisions + drops`.
+    pub decisions_discarded: u64,
+    /// Dead transport peers (e.g. a SIGKILLed replayer or gate) whose resources the
+    /// periodic [`EventSource::maintain`] removed.
+    pub dead_nodes_cleaned: u64,
+    /// Times the number of connected event publishers fell (a replayer exited or died);
+    /// the sorter keeps its model and counters and decides the next publisher's events.
+    pub publishers_lost: u64,
 }
+
+/// How often the loop calls [`EventSource::maintain`] (off the hot path).
+const MAINTAIN_EVERY: Duration = Duration::from_millis(500);
 
 /// Why serving stopped with an error.
 #[derive(Debug, thiserror::Error)]
@@ -236,6 +250,8 @@ pub fn serve(cfg: &SorterConfig, opts: ServeOptions) -> Result<ServeSummary, Ser
     let mut seen = LossSeen::default();
     let mut decisions_unsent = 0u64;
     let mut reports_sent = 0u64;
+    let mut last_maintain = Instant::now();
+    let (mut dead_nodes_cleaned, mut publishers_lost, mut publishers) = (0u64, 0u64, None::<usize>);
     let stop_requested = || signalled() || opts.stop.as_ref().is_some_and(|s| s.load(Ordering::Relaxed));
     loop {
         let mut got_event = false;
@@ -288,6 +304,24 @@ pub fn serve(cfg: &SorterConfig, opts: ServeOptions) -> Result<ServeSummary, Ser
         if got_event {
             last_event = Instant::now();
         }
+        if last_maintain.elapsed() >= MAINTAIN_EVERY {
+            last_maintain = Instant::now();
+            let m = source.maintain();
+            if m.dead_nodes_cleaned > 0 {
+                dead_nodes_cleaned += m.dead_nodes_cleaned;
+                eprintln!("guvsort serve: removed the stale resources of {} dead transport peer(s) (a process that died without cleaning up)", m.dead_nodes_cleaned);
+            }
+            // The first count is compared with 0: a publisher already there is news too.
+            if let (before, Some(now)) = (publishers.unwrap_or(0), m.publishers) {
+                if now < before {
+                    publishers_lost += 1;
+                    eprintln!("guvsort serve: event publishers {before} -> {now} (a replayer or acquisition went away); keeping the model and counters, {} events in so far", sorter.counters().events_in);
+                } else if now > before {
+                    eprintln!("guvsort serve: event publishers {before} -> {now}");
+                }
+            }
+            publishers = m.publishers.or(publishers);
+        }
         if cfg.stages.population && last_report.elapsed() >= interval {
             last_report = Instant::now();
             let rep = sorter.report();
@@ -320,10 +354,11 @@ pub fn serve(cfg: &SorterConfig, opts: ServeOptions) -> Result<ServeSummary, Ser
         t.on_report(&final_report, &sorter, rec.dropped());
         t.stop();
     }
+    let decisions_discarded = sinks.iter().map(|(s, _, _)| s.stats().decisions_discarded).sum();
     let record_dropped = rec.dropped();
     let recovered = rec.recovered.take();
     let record = rec.finish(&final_report)?;
-    Ok(ServeSummary { counters: sorter.counters().clone(), final_report, decisions_unsent, reports_sent, model: sorter.model(), elapsed: started.elapsed(), record_dropped, record, recovered })
+    Ok(ServeSummary { counters: sorter.counters().clone(), final_report, decisions_unsent, reports_sent, model: sorter.model(), elapsed: started.elapsed(), record_dropped, record, recovered, decisions_discarded, dead_nodes_cleaned, publishers_lost })
 }
 
 /// The recorder as the serve loop feeds it: created on the first accepted measurement.

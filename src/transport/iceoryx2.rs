@@ -41,8 +41,9 @@
 //! that a sorter joining mid-run receives the current measurement with the next event.
 //!
 //! **Crashed peers.** Creating any port here first removes resources of dead nodes
-//! (`Node::try_cleanup_dead_nodes`). A publisher that exits is not an error: the source
-//! goes silent.
+//! (`Node::try_cleanup_dead_nodes`), and so does [`EventSource::maintain`], which the
+//! serve loop calls about twice a second. A publisher that exits is not an error: the
+//! source goes silent; a restarted one is picked up with the next receive.
 //!
 //! **Process-wide effects.** The iceoryx2 log level is set to `Error` once (unless
 //! `IOX2_LOG_LEVEL` says otherwise), which hides the "No config file was loaded" warning
@@ -73,8 +74,8 @@ use ::iceoryx2::waitset::WaitSetRunResult;
 use guvsort_proto::{ContourEvent, MeasurementInfo, PopulationReport, SortDecision, Wire};
 
 use super::{
-    count_gap, DecisionSink, EventSource, Incoming, ServiceNames, SinkStats, SourceStats,
-    TransportError,
+    count_gap, DecisionSink, EventSource, Incoming, Maintenance, ServiceNames, SinkStats,
+    SourceStats, TransportError,
 };
 
 type Ipc = ipc::Service;
@@ -495,6 +496,21 @@ impl EventSource for Source {
 
     fn stats(&self) -> SourceStats {
         self.stats
+    }
+
+    fn maintain(&mut self) -> Maintenance {
+        // Dead nodes anywhere on the host (a SIGKILLed replayer, a killed gate whose
+        // subscriber would otherwise stay connected with a full buffer); their ports
+        // leave every service's dynamic config.
+        let c = self._node.try_cleanup_dead_nodes();
+        Maintenance {
+            dead_nodes_cleaned: c.cleanups,
+            publishers: Some(
+                self._events_service
+                    .dynamic_config()
+                    .number_of_publishers(),
+            ),
+        }
     }
 }
 

@@ -44,7 +44,9 @@
 //! arrived before its timeout — a silent feed is detected by the caller, not hidden.
 //! A publisher that goes away is not an error on either transport: the source simply
 //! stays silent. Stale iceoryx2 resources of crashed processes are removed when a node
-//! is created.
+//! is created, and by the sorter's periodic [`EventSource::maintain`] (so that a
+//! SIGKILLed replayer or gate stops counting as connected within a second, and a
+//! killed gate's full buffer stops costing discarded decisions).
 //!
 //! **Malformed input.** The transports check only what they must to build a value (the
 //! byte length on zenoh); version and `n_points` are left to the sorter, which answers
@@ -142,6 +144,23 @@ pub trait EventSource {
 
     /// The counters so far.
     fn stats(&self) -> SourceStats;
+
+    /// Housekeeping off the hot path (the serve loop calls it about twice a second,
+    /// between batches of events): removes what crashed peers left behind and says how
+    /// many event publishers are connected. May allocate. The default does nothing.
+    fn maintain(&mut self) -> Maintenance {
+        Maintenance::default()
+    }
+}
+
+/// What one [`EventSource::maintain`] call found.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Maintenance {
+    /// Dead peers (iceoryx2 nodes of processes that died without cleaning up, e.g. a
+    /// SIGKILLed replayer or gate) whose resources this call removed.
+    pub dead_nodes_cleaned: u64,
+    /// Event publishers connected after the cleanup (`None`: the transport cannot tell).
+    pub publishers: Option<usize>,
 }
 
 /// Where the sorter's decisions and reports go.
