@@ -465,7 +465,14 @@ pub fn gate(decisions: &mut DecisionStream, opts: &GateOptions, stop: &dyn Fn() 
         if got > 0 {
             last = Instant::now();
         }
-        if opts.count.is_some_and(|c| st.decisions >= c) || stop() || (st.decisions > 0 && opts.idle_timeout.is_some_and(|t| last.elapsed() >= t)) {
+        let idle = st.decisions > 0 && opts.idle_timeout.is_some_and(|t| last.elapsed() >= t);
+        // A gate that was stalled (stopped, descheduled) past its idle timeout looks
+        // once more before it quits: what is queued by now is decided and must count.
+        if idle && decisions.poll(|d| on(d, &mut st))? > 0 {
+            last = Instant::now();
+            continue;
+        }
+        if opts.count.is_some_and(|c| st.decisions >= c) || stop() || idle {
             break;
         }
     }

@@ -369,7 +369,10 @@ fn stopped_and_killed_gates_never_hold_up_decisions_and_discards_are_counted() {
     assert_eq!((st.duplicates, st.unexpected), (0, 0));
     assert_eq!(seen.decisions.len() as u64, st.decisions, "the tap saw another number of decisions than the replayer");
     assert!(got_stopped < st.decisions, "the stopped gate received all {got_stopped} decisions: it was not stopped");
+    // Every decision the stopped gate did not get was discarded for it and counted (the
+    // killed gate's discards, before serve removed its dead node, come on top).
     assert!(discarded >= st.decisions - got_stopped, "serve counted {discarded} discarded decision copies, the stopped gate alone missed {}: {s}", st.decisions - got_stopped);
+    println!("gate faults: discards for the killed gate: {}", discarded - (st.decisions - got_stopped));
     assert_eq!(u(&s, "/decisions_discarded_by_reason/RECEIVER_FULL"), discarded);
 }
 
