@@ -216,6 +216,8 @@ pub struct BenchSummary {
     pub throughput: Vec<RunResult>,
     pub sweep: Vec<SweepPoint>,
     pub error: Vec<ErrorCurve>,
+    /// The load section (100× the instrument rate).
+    pub load: Option<LoadResult>,
     pub targets: Vec<Target>,
     pub profile: Option<String>,
     pub peers: Option<String>,
@@ -506,6 +508,224 @@ fn e2e_run(tp: Tp, side: Side, rate: Rate, n: usize, contours: &[Vec<Point>], me
         achieved_hz: st.rate(),
         latency_us: Pcts::of(&st.latency_us),
     })
+}
+
+// ---------------------------------------------------------------------------------------
+// Load: 100× the instrument rate
+// ---------------------------------------------------------------------------------------
+
+/// Environment variable: `GUVSORT_BENCH_ONLY=load` runs only the load section (its
+/// report is `load.md` / `load.json` in the output directory), for checking it alone.
+pub const ONLY_ENV: &str = "GUVSORT_BENCH_ONLY";
+
+/// The instrument's event rate the load section multiplies (RT-DC: ≈ 4000 events/s).
+pub const INSTRUMENT_HZ: f64 = 4000.0;
+
+/// One RSS sample of this process during the load run.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct RssSample {
+    pub t_s: f64,
+    pub rss_kib: u64,
+}
+
+/// The load section: events offered at 100× the instrument rate over iceoryx2 (busy
+/// poll) into `serve` in a thread of this process, decisions back to the generator.
+#[derive(Debug, Clone, Serialize)]
+pub struct LoadResult {
+    pub asked_hz: f64,
+    pub duration_s: f64,
+    /// Events the generator published (its own pacing may fall short of `asked_hz`).
+    pub sent: u64,
+    pub offered_hz: f64,
+    /// What serve took: decided + dropped (drops are counted, by reason).
+    pub events_in: u64,
+    pub decisions: u64,
+    pub drops: u64,
+    pub drops_by_reason: Vec<(String, u64)>,
+    pub decisions_by_reason: Vec<(String, u64)>,
+    /// Decision copies serve discarded for the generator's full decision buffer
+    /// (`RECEIVER_FULL`; the decisions were made and counted).
+    pub decisions_discarded: u64,
+    /// Decisions the generator received.
+    pub decisions_received: u64,
+    /// Sent events serve never took: neither decided nor counted as a drop (must be 0).
+    pub unaccounted: i64,
+    /// Acquisition timestamp → decision receipt at the generator, µs.
+    pub latency_us: Pcts,
+    /// VmRSS at the start and end of the run, the largest sample, and VmHWM at the end
+    /// (peak reset at the start through /proc/self/clear_refs when the kernel allows).
+    pub rss_start_kib: u64,
+    pub rss_end_kib: u64,
+    pub rss_max_kib: u64,
+    pub vm_hwm_kib: u64,
+    pub hwm_reset: bool,
+    /// VmRSS about every second.
+    pub rss: Vec<RssSample>,
+}
+
+/// A `/proc/self/status` field in kB.
+fn status_kib(field: &str) -> u64 {
+    std::fs::read_to_string("/proc/self/status").ok().and_then(|t| t.lines().find(|l| l.starts_with(field)).and_then(|l| l.split_whitespace().nth(1)).and_then(|v| v.parse().ok())).unwrap_or(0)
+}
+
+#[cfg(feature = "iceoryx2")]
+fn load_run(seconds: f64, contours: &[Vec<Point>], prior: &Gmm, components: Components) -> Result<LoadResult> {
+    use crate::transport::iceoryx2::{DecisionSubscriber, EventPublisher};
+    let asked_hz = 100.0 * INSTRUMENT_HZ;
+    let run = RUN.fetch_add(1, Ordering::Relaxed);
+    let prefix = format!("guvsort-bench/p{}-load{run}", std::process::id());
+    let names = ServiceNames::new(&prefix, "bench")?;
+    // Peak RSS from here on ("5" resets VmHWM; not allowed everywhere).
+    let hwm_reset = std::fs::write("/proc/self/clear_refs", "5").is_ok();
+    let rss_start_kib = status_kib("VmRSS:");
+    let started = Instant::now();
+    let done = Arc::new(AtomicBool::new(false));
+    let sampler = {
+        let done = Arc::clone(&done);
+        std::thread::Builder::new().name("bench-rss".into()).spawn(move || {
+            let mut v = Vec::new();
+            let mut last = None::<Instant>;
+            let mut max = 0;
+            while !done.load(Ordering::Relaxed) {
+                let r = status_kib("VmRSS:");
+                max = max.max(r);
+                if last.is_none_or(|t| t.elapsed() >= Duration::from_secs(1)) {
+                    last = Some(Instant::now());
+                    v.push(RssSample { t_s: started.elapsed().as_secs_f64(), rss_kib: r });
+                }
+                std::thread::sleep(Duration::from_millis(100));
+            }
+            (v, max)
+        })?
+    };
+    let stop = Arc::new(AtomicBool::new(false));
+    let mut cfg = SorterConfig { instrument: "bench".into(), ..SorterConfig::default() };
+    cfg.transport.service_prefix = prefix.clone();
+    cfg.transport.reports = vec![];
+    cfg.transport.input = TransportKind::Iceoryx2;
+    cfg.transport.decisions = vec![TransportKind::Iceoryx2];
+    cfg.transport.wait = WaitMode::Busy;
+    cfg.mixture.components = components;
+    let server = {
+        let (stop, prior) = (Arc::clone(&stop), prior.clone());
+        std::thread::Builder::new().name("bench-load-serve".into()).spawn(move || serve::serve(&cfg, ServeOptions { stop: Some(stop), prior: Some(prior), ..ServeOptions::default() }).map_err(|e| anyhow!("serve: {e}")))?
+    };
+    let gen = (|| -> Result<(u64, u64, Histogram<u64>, f64)> {
+        let mut publ = EventPublisher::new(&names)?;
+        let mut sub = DecisionSubscriber::new(&names)?;
+        publ.wait_for_subscribers(1, Duration::from_secs(20))?;
+        std::thread::sleep(Duration::from_millis(200));
+        let mut events = events_of(contours, 1);
+        publ.publish_measurement(&measurement_info(1, &RawMeta { pixel_size_um: Some(0.34), flow_rate_ul_s: Some(0.04), channel_width_um: Some(20.0), medium: Some("CellCarrier".into()), temperature_c: Some(23.0), ..RawMeta::default() }, "bench"))?;
+        let mut h = Histogram::<u64>::new_with_bounds(1, 60_000_000, 3).expect("valid histogram bounds");
+        let received = std::cell::Cell::new(0u64);
+        let mut on = |d: &SortDecision| {
+            received.set(received.get() + 1);
+            let _ = h.record((monotonic_ns().saturating_sub(d.acq_timestamp_ns) / 1000).max(1));
+        };
+        let total = (asked_hz * seconds) as u64;
+        let mut publish = |i: u64| {
+            let ev = &mut events[(i as usize) % contours.len()];
+            ev.event_index = i;
+            ev.frame = i + 1;
+            ev.timestamp_ns = monotonic_ns();
+            publ.publish_event(ev)
+        };
+        // Event 0 alone, until its decision is back: serve counts losses as gaps after
+        // the first event it sees, so the run starts once it has seen one.
+        publish(0)?;
+        let first = Instant::now() + Duration::from_secs(10);
+        while received.get() == 0 && Instant::now() < first {
+            sub.wait(Duration::from_millis(10), &mut on)?;
+        }
+        let t0 = Instant::now();
+        let mut sent = 1u64;
+        while sent < total {
+            // Send everything that is due (catching up if the publisher fell behind),
+            // looking for decisions every 32 sends.
+            let due = (1 + (t0.elapsed().as_secs_f64() * asked_hz) as u64).min(total);
+            while sent < due {
+                publish(sent)?;
+                sent += 1;
+                if sent % 32 == 0 {
+                    sub.poll(&mut on)?;
+                }
+            }
+            sub.poll(&mut on)?;
+        }
+        let offered = t0.elapsed().as_secs_f64();
+        let deadline = Instant::now() + Duration::from_secs(2);
+        while received.get() < sent && Instant::now() < deadline {
+            sub.wait(Duration::from_millis(10), &mut on)?;
+        }
+        Ok((sent, received.get(), h, offered))
+    })();
+    stop.store(true, Ordering::Relaxed);
+    let summary = server.join().map_err(|_| anyhow!("the load serve thread panicked"))?;
+    done.store(true, Ordering::Relaxed);
+    let (rss, rss_max_kib) = sampler.join().map_err(|_| anyhow!("the RSS sampler panicked"))?;
+    let (sent, received, h, offered_s) = gen?;
+    let summary = summary?;
+    let c = &summary.counters;
+    let named = |counts: &[u64], names: &[(&'static str, usize)]| names.iter().filter(|(_, i)| counts[*i] > 0).map(|(n, i)| (n.to_string(), counts[*i])).collect::<Vec<_>>();
+    let drop_names: Vec<_> = guvsort_proto::DropReason::ALL.iter().map(|r| (r.name(), r.code() as usize)).collect();
+    let reason_names: Vec<_> = ReasonCode::ALL.iter().map(|r| (r.name(), r.code() as usize)).collect();
+    Ok(LoadResult {
+        asked_hz,
+        duration_s: seconds,
+        sent,
+        offered_hz: sent as f64 / offered_s.max(1e-9),
+        events_in: c.events_in,
+        decisions: c.decided(),
+        drops: c.dropped(),
+        drops_by_reason: named(&c.drops, &drop_names),
+        decisions_by_reason: named(&c.decisions, &reason_names),
+        decisions_discarded: summary.decisions_discarded,
+        decisions_received: received,
+        unaccounted: sent as i64 - c.events_in as i64,
+        latency_us: Pcts::of(&h),
+        rss_start_kib,
+        rss_end_kib: status_kib("VmRSS:"),
+        rss_max_kib,
+        vm_hwm_kib: status_kib("VmHWM:"),
+        hwm_reset,
+        rss,
+    })
+}
+
+#[cfg(not(feature = "iceoryx2"))]
+fn load_run(_: f64, _: &[Vec<Point>], _: &Gmm, _: Components) -> Result<LoadResult> {
+    Err(anyhow!("the load section needs the iceoryx2 feature"))
+}
+
+/// The load section's inputs (the `mixed` scene, a prior from another seed) and run.
+fn load_section(quick: bool) -> Result<LoadResult> {
+    let scene = Scene::Mixed;
+    let sim = simulate::simulate(scene, 2000, 5);
+    let contours: Vec<Vec<Point>> = sim.events.iter().map(|e| e.contour.clone()).collect();
+    let mut cfg = SorterConfig::default();
+    cfg.mixture.components = components_for(scene);
+    let prior = prior_model(&simulate::simulate(scene, 2000, 6), &cfg)?;
+    load_run(if quick { 2.0 } else { 60.0 }, &contours, &prior, cfg.mixture.components)
+}
+
+fn load_md(l: &LoadResult) -> String {
+    let mut r = String::new();
+    let list = |v: &[(String, u64)]| if v.is_empty() { "none".to_string() } else { v.iter().map(|(k, n)| format!("{k} {n}")).collect::<Vec<_>>().join(", ") };
+    let _ = writeln!(r, "## Load: 100× the instrument rate\n\n{:.0} events/s asked (100 × {:.0}/s) for {:.0} s over iceoryx2 busy-poll into `serve` (a thread of this process, prior model, default 1 ms deadline); the generator publishes every event that is due (catching up when it falls behind, so its achieved rate is what was offered) and polls for decisions every 32 sends; event 0 goes first, alone, until its decision is back (serve counts a loss as a gap after the first event it has seen). Every event serve took is decided or counted under a drop reason; `unaccounted` is sent − taken. Latency is acquisition timestamp → decision receipt at the generator. RSS is this process's (`/proc/self/status`), sampled every 100 ms.\n", l.asked_hz, INSTRUMENT_HZ, l.duration_s);
+    let _ = writeln!(r, "| | |\n|---|---|");
+    let _ = writeln!(r, "| events sent | {} ({:.0} events/s offered) |", l.sent, l.offered_hz);
+    let _ = writeln!(r, "| events taken by serve | {} |", l.events_in);
+    let _ = writeln!(r, "| decisions | {} ({}) |", l.decisions, list(&l.decisions_by_reason));
+    let _ = writeln!(r, "| drops | {} ({}) |", l.drops, list(&l.drops_by_reason));
+    let _ = writeln!(r, "| unaccounted (sent − taken) | {} |", l.unaccounted);
+    let _ = writeln!(r, "| decisions received by the generator | {} (copies discarded for its full buffer, RECEIVER_FULL: {}) |", l.decisions_received, l.decisions_discarded);
+    let _ = writeln!(r, "| latency µs p50 / p99 / p99.9 / max | {} / {} / {} / {} |", l.latency_us.p50, l.latency_us.p99, l.latency_us.p999, l.latency_us.max);
+    let _ = writeln!(r, "| peak RSS (VmHWM{}) | {:.1} MiB |", if l.hwm_reset { ", reset at the start" } else { ", process lifetime: could not be reset" }, l.vm_hwm_kib as f64 / 1024.0);
+    let _ = writeln!(r, "| RSS start / max sampled / end | {:.1} / {:.1} / {:.1} MiB |", l.rss_start_kib as f64 / 1024.0, l.rss_max_kib as f64 / 1024.0, l.rss_end_kib as f64 / 1024.0);
+    let series: Vec<String> = l.rss.iter().map(|s| format!("{:.0} s {:.1}", s.t_s, s.rss_kib as f64 / 1024.0)).collect();
+    let _ = writeln!(r, "\nRSS over time (MiB): {}\n", series.join(", "));
+    r
 }
 
 // ---------------------------------------------------------------------------------------
@@ -929,6 +1149,14 @@ pub fn run(opts: &BenchOptions) -> Result<BenchSummary> {
     }
     std::fs::create_dir_all(&opts.out).with_context(|| format!("creating {}", opts.out.display()))?;
     let mut log = |m: &str| eprintln!("guvsort bench: {m}");
+    if std::env::var(ONLY_ENV).is_ok_and(|v| v == "load") {
+        log(&format!("{ONLY_ENV}=load: only the load section, {} s", if opts.quick { 2 } else { 60 }));
+        let l = load_section(opts.quick)?;
+        std::fs::write(opts.out.join("load.md"), load_md(&l))?;
+        std::fs::write(opts.out.join("load.json"), serde_json::to_string_pretty(&l)?)?;
+        eprint!("{}", load_md(&l));
+        std::process::exit(0);
+    }
     let mut machine = machine(&opts.command);
     let q = opts.quick;
 
@@ -984,6 +1212,9 @@ pub fn run(opts: &BenchOptions) -> Result<BenchSummary> {
 
     let error = error_runs(q, &mut log)?;
 
+    log(&format!("load: {:.0} events/s for {} s", 100.0 * INSTRUMENT_HZ, if q { 2 } else { 60 }));
+    let load = Some(load_section(q)?);
+
     let profile = if q {
         None
     } else {
@@ -993,7 +1224,7 @@ pub fn run(opts: &BenchOptions) -> Result<BenchSummary> {
     let peers = if opts.peers { peers(&opts.out, &mut log) } else { None };
     machine.load_end = loadavg();
 
-    let mut summary = BenchSummary { machine, quick: q, compute, e2e, throughput, sweep, error, targets: vec![], profile, peers, files: vec![] };
+    let mut summary = BenchSummary { machine, quick: q, compute, e2e, throughput, sweep, error, load, targets: vec![], profile, peers, files: vec![] };
     summary.targets = targets(&summary);
     summary.files = write_plots(&summary, &opts.out)?;
     std::fs::write(opts.out.join("report.md"), report_md(&summary))?;
@@ -1035,6 +1266,15 @@ fn targets(s: &BenchSummary) -> Vec<Target> {
     }
     let best = max_zero_loss(s, Tp::IoxBusy).unwrap_or(0.0);
     t.push(Target { name: "throughput over iceoryx2".into(), goal: "≥ 100 000 events/s with zero loss".into(), measured: format!("{best:.0} events/s (busy-poll)"), met: best >= 100_000.0, note: sched("two spinning threads need both cores and are") });
+    if let Some(l) = &s.load {
+        t.push(Target {
+            name: "load at 100× the instrument rate".into(),
+            goal: format!("{:.0} events/s offered for ≥ 60 s: zero loss or every loss counted under a reason; RSS bounded", l.asked_hz),
+            measured: format!("{} sent ({:.0}/s offered), {} decisions, {} drops, {} unaccounted; peak RSS {:.1} MiB", l.sent, l.offered_hz, l.decisions, l.drops, l.unaccounted, l.vm_hwm_kib as f64 / 1024.0),
+            met: l.unaccounted == 0 && l.events_in == l.decisions + l.drops && l.duration_s >= 60.0,
+            note: if l.duration_s < 60.0 { format!("quick run: {:.0} s only", l.duration_s) } else { sched("the generator and the sorter spin and are") },
+        });
+    }
     for scene in ["dopc", "mixed", "drift"] {
         if let Some(c) = s.error.iter().find(|c| c.scene == scene && c.online && c.warmup == DEFAULT_SETTING.warmup && c.alpha == DEFAULT_SETTING.alpha && c.lambda == DEFAULT_SETTING.lambda) {
             let e = err_at(c, 2000);
@@ -1209,6 +1449,9 @@ fn report_md(s: &BenchSummary) -> String {
         let _ = writeln!(r, "\n![{f}]({f})");
     }
 
+    if let Some(l) = &s.load {
+        let _ = writeln!(r, "\n{}", load_md(l));
+    }
     let _ = writeln!(r, "\n## Profile\n");
     match &s.profile {
         Some(p) => {
