@@ -434,7 +434,10 @@ fn zenoh_peer_for_reports_killed_and_restarted_sorting_goes_on_and_reports_resum
     assert_eq!(events_in, n, "serve: {s}");
     assert_eq!(st.missing, drops, "replayer missing {} vs serve drops {drops}", st.missing);
     assert_eq!(drops, 0, "events lost during the zenoh outage: {s}");
-    assert_eq!(seen.decisions.len() as u64, n);
+    // (The tap only measures progress: on a loaded machine its own decision buffer may
+    // overflow, which serve counts as discarded copies; the replayer's count is the one.)
+    println!("zenoh outage: tap saw {} decisions, serve discarded {} copies", seen.decisions.len(), u(&s, "/decisions_discarded"));
+    assert!(seen.decisions.len() as u64 + u(&s, "/decisions_discarded") >= n, "tap decisions + discarded copies < {n}: {s}");
     for r in &got {
         assert_eq!(u(r, "/events_in"), u(r, "/decisions") + u(r, "/drops"), "report: events_in != decisions + drops: {r}");
     }

@@ -8,7 +8,23 @@
 //!
 //! # Shutdown
 //! SIGINT or SIGTERM (or [`ServeOptions::stop`]) ends the loop after the events already
-//! received are decided; then the final report is published and returned. With
+//! received are decided; events that arrived in the transport's queue but were not yet
+//! taken are then counted as `SHUTDOWN` drops (and gaps found meanwhile as
+//! `SEQUENCE_GAP`); then the final report is published and returned.
+//!
+//! # Faults of the peers
+//! About twice a second, between batches, the loop calls [`EventSource::maintain`]:
+//! over iceoryx2 it removes the resources of dead nodes (a SIGKILLed replayer or gate —
+//! a killed gate's subscriber would otherwise stay connected with a full buffer, and
+//! every decision would be a discarded copy for it) and says on stderr when the number
+//! of event publishers changes. A publisher that goes away changes nothing else: the
+//! model, the counters and the known measurements stay, and the next publisher's events
+//! are decided with them (a restarted acquisition should use a new measurement id, or
+//! continue the indices: an index at or below the last one decided for its measurement
+//! is `DUPLICATE_INDEX`). A slow or stopped gate costs only its own copies
+//! ([`ServeSummary::decisions_discarded`], `RECEIVER_FULL`); a zenoh peer that goes away
+//! costs only the reports (and zenoh decisions) sent meanwhile — zenoh reconnects to
+//! `connect` endpoints by itself. `tests/live_faults.rs` exercises all three. With
 //! `transport.idle_timeout_ms > 0` the loop also ends after that long without events,
 //! and [`ServeOptions::max_events`] ends it after so many events.
 //!
@@ -294,13 +310,7 @@ pub fn serve(cfg: &SorterConfig, opts: ServeOptions) -> Result<ServeSummary, Ser
             eprintln!("guvsort serve: warm-up fit failed ({e}); warming up again");
         }
         // What the transport lost counts as received and dropped.
-        let st = source.stats();
-        for (now, before, reason) in [(st.sequence_gaps, &mut seen.gaps, DropReason::SEQUENCE_GAP), (st.queue_full, &mut seen.queue_full, DropReason::QUEUE_FULL), (st.malformed, &mut seen.malformed, DropReason::MALFORMED)] {
-            if now > *before {
-                sorter.count_drop(reason, now - *before);
-                *before = now;
-            }
-        }
+        seen.account(&source.stats(), &mut sorter);
         if got_event {
             last_event = Instant::now();
         }
@@ -343,6 +353,17 @@ pub fn serve(cfg: &SorterConfig, opts: ServeOptions) -> Result<ServeSummary, Ser
             break;
         }
     }
+    // Events that had arrived but were not taken when the loop ended are counted
+    // (SHUTDOWN), not left in the transport's queue unaccounted for.
+    let mut pending = 0u64;
+    if let Err(e) = source.poll(&mut |m| pending += u64::from(matches!(m, Incoming::Event(_)))) {
+        eprintln!("guvsort serve: at shutdown: {e}");
+    }
+    if pending > 0 {
+        sorter.count_drop(DropReason::SHUTDOWN, pending);
+        eprintln!("guvsort serve: {pending} events arrived after the stop and are counted as SHUTDOWN drops");
+    }
+    seen.account(&source.stats(), &mut sorter);
     let final_report = sorter.report();
     for (s, _, rep_on) in sinks.iter_mut() {
         if *rep_on && s.send_report(&final_report).is_ok() {
@@ -565,6 +586,18 @@ struct LossSeen {
     gaps: u64,
     queue_full: u64,
     malformed: u64,
+}
+
+impl LossSeen {
+    /// Counts what the transport lost since the last call as received and dropped.
+    fn account(&mut self, st: &crate::transport::SourceStats, sorter: &mut Sorter) {
+        for (now, before, reason) in [(st.sequence_gaps, &mut self.gaps, DropReason::SEQUENCE_GAP), (st.queue_full, &mut self.queue_full, DropReason::QUEUE_FULL), (st.malformed, &mut self.malformed, DropReason::MALFORMED)] {
+            if now > *before {
+                sorter.count_drop(reason, now - *before);
+                *before = now;
+            }
+        }
+    }
 }
 
 /// One line summarising a report, for logs.
