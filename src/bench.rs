@@ -533,6 +533,7 @@ pub struct RssSample {
 #[derive(Debug, Clone, Serialize)]
 pub struct LoadResult {
     pub asked_hz: f64,
+    /// Wall time the generator offered events.
     pub duration_s: f64,
     /// Events the generator published (its own pacing may fall short of `asked_hz`).
     pub sent: u64,
@@ -623,7 +624,6 @@ fn load_run(seconds: f64, contours: &[Vec<Point>], prior: &Gmm, components: Comp
             received.set(received.get() + 1);
             let _ = h.record((monotonic_ns().saturating_sub(d.acq_timestamp_ns) / 1000).max(1));
         };
-        let total = (asked_hz * seconds) as u64;
         let mut publish = |i: u64| {
             let ev = &mut events[(i as usize) % contours.len()];
             ev.event_index = i;
@@ -640,16 +640,15 @@ fn load_run(seconds: f64, contours: &[Vec<Point>], prior: &Gmm, components: Comp
         }
         let t0 = Instant::now();
         let mut sent = 1u64;
-        while sent < total {
-            // Send everything that is due (catching up if the publisher fell behind),
-            // looking for decisions every 32 sends.
-            let due = (1 + (t0.elapsed().as_secs_f64() * asked_hz) as u64).min(total);
-            while sent < due {
+        while t0.elapsed().as_secs_f64() < seconds {
+            // Send what is due, at most 32 at a time, then look for decisions; for
+            // `seconds` of wall time. A generator that cannot keep the asked rate sends
+            // back to back (what it offered is `sent / duration`), without a backlog.
+            let due = 1 + (t0.elapsed().as_secs_f64() * asked_hz) as u64;
+            let burst = sent + 32;
+            while sent < due.min(burst) {
                 publish(sent)?;
                 sent += 1;
-                if sent % 32 == 0 {
-                    sub.poll(&mut on)?;
-                }
             }
             sub.poll(&mut on)?;
         }
@@ -672,7 +671,7 @@ fn load_run(seconds: f64, contours: &[Vec<Point>], prior: &Gmm, components: Comp
     let reason_names: Vec<_> = ReasonCode::ALL.iter().map(|r| (r.name(), r.code() as usize)).collect();
     Ok(LoadResult {
         asked_hz,
-        duration_s: seconds,
+        duration_s: offered_s,
         sent,
         offered_hz: sent as f64 / offered_s.max(1e-9),
         events_in: c.events_in,
@@ -712,7 +711,7 @@ fn load_section(quick: bool) -> Result<LoadResult> {
 fn load_md(l: &LoadResult) -> String {
     let mut r = String::new();
     let list = |v: &[(String, u64)]| if v.is_empty() { "none".to_string() } else { v.iter().map(|(k, n)| format!("{k} {n}")).collect::<Vec<_>>().join(", ") };
-    let _ = writeln!(r, "## Load: 100× the instrument rate\n\n{:.0} events/s asked (100 × {:.0}/s) for {:.0} s over iceoryx2 busy-poll into `serve` (a thread of this process, prior model, default 1 ms deadline); the generator publishes every event that is due (catching up when it falls behind, so its achieved rate is what was offered) and polls for decisions every 32 sends; event 0 goes first, alone, until its decision is back (serve counts a loss as a gap after the first event it has seen). Every event serve took is decided or counted under a drop reason; `unaccounted` is sent − taken. Latency is acquisition timestamp → decision receipt at the generator. RSS is this process's (`/proc/self/status`), sampled every 100 ms.\n", l.asked_hz, INSTRUMENT_HZ, l.duration_s);
+    let _ = writeln!(r, "## Load: 100× the instrument rate\n\n{:.0} events/s asked (100 × {:.0}/s) for {:.0} s over iceoryx2 busy-poll into `serve` (a thread of this process, prior model, default 1 ms deadline); the generator publishes the events that are due, at most 32 at a time, and polls for decisions in between (when it cannot keep the asked rate it sends back to back: the offered rate below is what it achieved); event 0 goes first, alone, until its decision is back (serve counts a loss as a gap after the first event it has seen). Every event serve took is decided or counted under a drop reason; `unaccounted` is sent − taken. Latency is acquisition timestamp → decision receipt at the generator. RSS is this process's (`/proc/self/status`), sampled every 100 ms (below: about every second, or every 5 s for long runs; all in `report.json`).\n", l.asked_hz, INSTRUMENT_HZ, l.duration_s);
     let _ = writeln!(r, "| | |\n|---|---|");
     let _ = writeln!(r, "| events sent | {} ({:.0} events/s offered) |", l.sent, l.offered_hz);
     let _ = writeln!(r, "| events taken by serve | {} |", l.events_in);
@@ -723,7 +722,7 @@ fn load_md(l: &LoadResult) -> String {
     let _ = writeln!(r, "| latency µs p50 / p99 / p99.9 / max | {} / {} / {} / {} |", l.latency_us.p50, l.latency_us.p99, l.latency_us.p999, l.latency_us.max);
     let _ = writeln!(r, "| peak RSS (VmHWM{}) | {:.1} MiB |", if l.hwm_reset { ", reset at the start" } else { ", process lifetime: could not be reset" }, l.vm_hwm_kib as f64 / 1024.0);
     let _ = writeln!(r, "| RSS start / max sampled / end | {:.1} / {:.1} / {:.1} MiB |", l.rss_start_kib as f64 / 1024.0, l.rss_max_kib as f64 / 1024.0, l.rss_end_kib as f64 / 1024.0);
-    let series: Vec<String> = l.rss.iter().map(|s| format!("{:.0} s {:.1}", s.t_s, s.rss_kib as f64 / 1024.0)).collect();
+    let series: Vec<String> = l.rss.iter().step_by(if l.rss.len() > 20 { 5 } else { 1 }).map(|s| format!("{:.0} s {:.1}", s.t_s, s.rss_kib as f64 / 1024.0)).collect();
     let _ = writeln!(r, "\nRSS over time (MiB): {}\n", series.join(", "));
     r
 }
