@@ -84,13 +84,14 @@ impl Proc {
         assert_eq!(r, 0, "{}: kill({sig}) failed", self.name);
     }
 
-    fn stderr_has(&self, needle: &str) -> bool {
-        self.err.lock().unwrap().iter().any(|l| l.contains(needle))
+    fn stderr_count(&self, needle: &str) -> usize {
+        self.err.lock().unwrap().iter().filter(|l| l.contains(needle)).count()
     }
 
-    fn wait_stderr(&self, needle: &str) {
+    /// Waits until `needle` is on more than `before` lines of stderr.
+    fn wait_stderr(&self, needle: &str, before: usize) {
         let deadline = Instant::now() + TIMEOUT;
-        while !self.stderr_has(needle) {
+        while self.stderr_count(needle) <= before {
             if Instant::now() >= deadline {
                 let said = self.err.lock().unwrap().join("\n");
                 panic!("timed out after {TIMEOUT:?} waiting for {needle:?} on the stderr of {}, which says:\n{said}", self.name);
@@ -166,8 +167,7 @@ fn scene(dir: &Path, prefix: &str, reports: &str, extra: &str) -> PathBuf {
     p
 }
 
-fn serve(dir: &Path, cfg: &Path) -> Proc {
-    let _ = dir;
+fn serve(cfg: &Path) -> Proc {
     Proc::spawn("serve", &["serve", "--config", cfg.to_str().unwrap(), "--json"])
 }
 
@@ -254,7 +254,7 @@ fn replayer_killed_and_restarted_keeps_the_model_and_every_event_is_decided_once
     let names = names(&prefix);
     let file = simulated(dir.path(), 2000);
     let cfg = scene(dir.path(), &prefix, "", "");
-    let serve = serve(dir.path(), &cfg);
+    let serve = serve(&cfg);
     let stop = Arc::new(AtomicBool::new(false));
     let (tap, progress) = tap(&names, Arc::clone(&stop));
     wait_for_event_subscribers(&names, 2);
@@ -265,13 +265,15 @@ fn replayer_killed_and_restarted_keeps_the_model_and_every_event_is_decided_once
     // Paced at 2000/s (40000 events would take 20 s): killed mid-stream, past the
     // warm-up, once serve has seen it as a publisher.
     let a1 = replay_args("1", "20", "2000");
+    let (up, down) = ("event publishers 0 -> 1", "event publishers 1 -> 0");
+    let (up0, down0) = (serve.stderr_count(up), serve.stderr_count(down));
     let r1 = Proc::spawn("replay 1", &a1.iter().map(String::as_str).collect::<Vec<_>>());
-    serve.wait_stderr("event publishers 0 -> 1");
+    serve.wait_stderr(up, up0);
     wait_for("1500 decisions of the first replayer", || progress.load(Ordering::Relaxed) >= 1500);
     r1.signal(libc::SIGKILL);
     let (status, _, _) = r1.finish();
     assert!(!status.success(), "replay 1 should have been killed");
-    serve.wait_stderr("event publishers 1 -> 0");
+    serve.wait_stderr(down, down0);
 
     // The second replayer: a fresh measurement id (its indices start at 0 again, which
     // under id 1 would be DUPLICATE_INDEX).
@@ -318,7 +320,7 @@ fn stopped_and_killed_gates_never_hold_up_decisions_and_discards_are_counted() {
     let prefix = prefix("gate-faults");
     let names = names(&prefix);
     let cfg = scene(dir.path(), &prefix, "", "");
-    let serve = serve(dir.path(), &cfg);
+    let serve = serve(&cfg);
     let gate_args = ["gate", "--from", "iceoryx2", "--quiet", "--json", "--idle-timeout", "3", "--idle-sleep-us", "200", "--instrument", INSTRUMENT, "--service-prefix", &prefix];
     let stopped = Proc::spawn("gate (stopped)", &gate_args);
     let killed = Proc::spawn("gate (killed)", &gate_args);
@@ -387,7 +389,7 @@ fn zenoh_peer_for_reports_killed_and_restarted_sorting_goes_on_and_reports_resum
     let cfg = scene(dir.path(), &prefix, "\"zenoh\"", &format!("[zenoh]\nconnect = [\"{ep}\"]\n"));
     let monitor_args = ["monitor", "--from", "zenoh", "--json", "--listen", &ep, "--instrument", INSTRUMENT, "--service-prefix", &prefix];
     let m1 = Proc::spawn("monitor 1", &monitor_args);
-    let serve = serve(dir.path(), &cfg);
+    let serve = serve(&cfg);
     wait_for_event_subscribers(&names, 1);
     let reports = |p: &Proc| -> Vec<serde_json::Value> { p.stdout_lines().iter().filter_map(|l| serde_json::from_str(l).ok()).collect() };
 
