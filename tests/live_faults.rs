@@ -6,7 +6,9 @@
 //!    publisher count fall), keeps its model and counters, and decides the new
 //!    replayer's events with the model learned before the kill (no second warm-up);
 //!    every event the killed replayer got out (seen by an independent tap subscriber)
-//!    is decided exactly once;
+//!    is decided exactly once; a third replayer under the killed one's measurement id,
+//!    with indices from 0 again, gets DUPLICATE_INDEX exactly for the indices already
+//!    decided and normal decisions after them;
 //! 2. one gate stops reading (SIGSTOP) and another is SIGKILLed mid-run: the replayer
 //!    still gets every decision, and serve counts the copies it could not give the
 //!    stopped gate (`decisions_discarded`, RECEIVER_FULL) — exactly what that gate did
@@ -281,6 +283,12 @@ fn replayer_killed_and_restarted_keeps_the_model_and_every_event_is_decided_once
     let r2 = Proc::spawn("replay 2", &a2.iter().map(String::as_str).collect::<Vec<_>>()).json();
     assert_eq!((u(&r2, "/sent"), u(&r2, "/decisions"), u(&r2, "/missing"), u(&r2, "/duplicates"), u(&r2, "/unexpected")), (2000, 2000, 0, 0, 0), "replay 2: {r2}");
     assert_eq!(u(&r2, "/by_reason/WARMUP"), 0, "the restarted replayer's events must be decided with the model learned before the kill: {r2}");
+    // A third replayer under the killed one's measurement id, indices from 0 again:
+    // those at or below the last decided index are DUPLICATE_INDEX (decided, rejected),
+    // the rest are decided as usual.
+    let a3 = replay_args("1", "1", "2000");
+    let r3 = Proc::spawn("replay 3", &a3.iter().map(String::as_str).collect::<Vec<_>>()).json();
+    assert_eq!((u(&r3, "/sent"), u(&r3, "/decisions"), u(&r3, "/missing"), u(&r3, "/duplicates")), (2000, 2000, 0, 0), "replay 3: {r3}");
     // Let the tap take the last decisions before it stops.
     std::thread::sleep(Duration::from_millis(300));
     serve.signal(libc::SIGTERM);
@@ -290,23 +298,36 @@ fn replayer_killed_and_restarted_keeps_the_model_and_every_event_is_decided_once
     clean_nodes(&names);
 
     let m1 = seen.events.get(&1).cloned().unwrap_or_default();
-    let k = m1.len() as u64;
+    // The killed replayer's events, then the third replayer's from index 0.
+    let k = m1.windows(2).position(|w| w[1] <= w[0]).map_or(m1.len(), |p| p + 1) as u64;
     assert_eq!(seen.tap_gaps, 0, "the tap itself lost events; the test cannot count what the replayer got out");
-    assert_eq!(m1, (0..k).collect::<Vec<_>>(), "the killed replayer's events as the tap saw them: not 0..{k} in order");
+    assert_eq!(m1, (0..k).chain(0..2000).collect::<Vec<_>>(), "measurement 1 as the tap saw it: not 0..{k} (killed replayer) then 0..2000 (third replayer)");
     assert!(k >= 1500, "only {k} events from the killed replayer");
     let (events_in, drops) = check_serve(&s);
-    println!("replay kill: killed replayer got {k} events out, restarted replayer 2000; serve events_in {events_in}, drops {drops}, publishers_lost {}, dead_nodes_cleaned {}", u(&s, "/publishers_lost"), u(&s, "/dead_nodes_cleaned"));
-    assert_eq!(events_in, k + 2000, "serve took {events_in} events, the replayers got {k} + 2000 out: {s}");
+    println!("replay kill: killed replayer got {k} events out, restarted replayers 2000 (new id) + 2000 (same id, {} DUPLICATE_INDEX); serve events_in {events_in}, drops {drops}, publishers_lost {}, dead_nodes_cleaned {}", u(&s, "/decisions_by_reason/DUPLICATE_INDEX"), u(&s, "/publishers_lost"), u(&s, "/dead_nodes_cleaned"));
+    assert_eq!(events_in, k + 4000, "serve took {events_in} events, the replayers got {k} + 2000 + 2000 out: {s}");
     assert_eq!(drops, 0, "flow-controlled replays lose nothing: {s}");
-    for i in 0..k {
-        let d = seen.decisions.get(&(1, i)).map_or(0, Vec::len);
-        assert_eq!(d, 1, "event {i} of the killed replayer got {d} decisions");
+    let dup = ReasonCode::DUPLICATE_INDEX.code();
+    for i in 0..k.max(2000) {
+        let d = seen.decisions.get(&(1, i)).cloned().unwrap_or_default();
+        // Index i: once from the killed replayer (i < k), once from the third (i < 2000).
+        let expect = usize::from(i < k) + usize::from(i < 2000);
+        assert_eq!(d.len(), expect, "measurement 1 event {i}: {} decisions, expected {expect}", d.len());
+        if i < k {
+            assert_ne!(d[0], dup, "event {i} of the killed replayer rejected as a duplicate");
+        }
+        if i < 2000 {
+            let third = *d.last().unwrap();
+            assert_eq!(third == dup, i < k, "third replayer's event {i}: reason {third}, last index decided before was {}", k - 1);
+            assert_ne!(third, ReasonCode::WARMUP.code());
+        }
     }
+    assert_eq!(u(&s, "/decisions_by_reason/DUPLICATE_INDEX"), k.min(2000), "{s}");
     for i in 0..2000 {
         let d = seen.decisions.get(&(2, i)).map_or(0, Vec::len);
         assert_eq!(d, 1, "event {i} of the restarted replayer got {d} decisions");
     }
-    assert_eq!(seen.decisions.len() as u64, k + 2000, "decisions for events nobody sent");
+    assert_eq!(seen.decisions.len() as u64, k.max(2000) + 2000, "decisions for events nobody sent");
     assert_eq!(u(&s, "/decisions_by_reason/WARMUP"), WARMUP, "exactly one warm-up: {s}");
     let m2_warmup = (0..2000).filter(|&i| seen.decisions[&(2, i)][0] == ReasonCode::WARMUP.code()).count();
     assert_eq!(m2_warmup, 0);
