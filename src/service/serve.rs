@@ -8,7 +8,23 @@
 //!
 //! # Shutdown
 //! SIGINT or SIGTERM (or [`ServeOptions::stop`]) ends the loop after the events already
-//! received are decided; then the final report is published and returned. With
+//! received are decided; events that arrived in the transport's queue but were not yet
+//! taken are then counted as `SHUTDOWN` drops (and gaps found meanwhile as
+//! `SEQUENCE_GAP`); then the final report is published and returned.
+//!
+//! # Faults of the peers
+//! About twice a second, between batches, the loop calls [`EventSource::maintain`]:
+//! over iceoryx2 it removes the resources of dead nodes (a SIGKILLed replayer or gate —
+//! a killed gate's subscriber would otherwise stay connected with a full buffer, and
+//! every decision would be a discarded copy for it) and says on stderr when the number
+//! of event publishers changes. A publisher that goes away changes nothing else: the
+//! model, the counters and the known measurements stay, and the next publisher's events
+//! are decided with them (a restarted acquisition should use a new measurement id, or
+//! continue the indices: an index at or below the last one decided for its measurement
+//! is `DUPLICATE_INDEX`). A slow or stopped gate costs only its own copies
+//! ([`ServeSummary::decisions_discarded`], `RECEIVER_FULL`); a zenoh peer that goes away
+//! costs only the reports (and zenoh decisions) sent meanwhile — zenoh reconnects to
+//! `connect` endpoints by itself. `tests/live_faults.rs` exercises all three. With
 //! `transport.idle_timeout_ms > 0` the loop also ends after that long without events,
 //! and [`ServeOptions::max_events`] ends it after so many events.
 //!
@@ -125,6 +141,17 @@ pub struct ServeSummary {
     pub resumed: Option<Resumed>,
     /// State files written (periodic and final).
     pub state_writes: u64,
+    /// Decision copies a sink discarded for a slow or stopped receiver (iceoryx2
+    /// back-pressure, drop reason `RECEIVER_FULL`), summed over the sinks. The decisions
+    /// themselves were made, counted and sent to every other receiver: these are not
+    /// event drops and are not in `events_in == decisions + drops`.
+    pub decisions_discarded: u64,
+    /// Dead transport peers (e.g. a SIGKILLed replayer or gate) whose resources the
+    /// periodic [`EventSource::maintain`] removed.
+    pub dead_nodes_cleaned: u64,
+    /// Times the number of connected event publishers fell (a replayer exited or died);
+    /// the sorter keeps its model and counters and decides the next publisher's events.
+    pub publishers_lost: u64,
 }
 
 /// What a run resumed from.
@@ -138,6 +165,9 @@ pub struct Resumed {
     /// Whether the state was past its warm-up.
     pub warmed_up: bool,
 }
+
+/// How often the loop calls [`EventSource::maintain`] (off the hot path).
+const MAINTAIN_EVERY: Duration = Duration::from_millis(500);
 
 /// Why serving stopped with an error.
 #[derive(Debug, thiserror::Error)]
@@ -278,6 +308,8 @@ pub fn serve(cfg: &SorterConfig, opts: ServeOptions) -> Result<ServeSummary, Ser
     let mut seen = LossSeen::default();
     let mut decisions_unsent = 0u64;
     let mut reports_sent = 0u64;
+    let mut last_maintain = Instant::now();
+    let (mut dead_nodes_cleaned, mut publishers_lost, mut publishers) = (0u64, 0u64, None::<usize>);
     let stop_requested = || signalled() || opts.stop.as_ref().is_some_and(|s| s.load(Ordering::Relaxed));
     loop {
         let mut got_event = false;
@@ -320,15 +352,27 @@ pub fn serve(cfg: &SorterConfig, opts: ServeOptions) -> Result<ServeSummary, Ser
             eprintln!("guvsort serve: warm-up fit failed ({e}); warming up again");
         }
         // What the transport lost counts as received and dropped.
-        let st = source.stats();
-        for (now, before, reason) in [(st.sequence_gaps, &mut seen.gaps, DropReason::SEQUENCE_GAP), (st.queue_full, &mut seen.queue_full, DropReason::QUEUE_FULL), (st.malformed, &mut seen.malformed, DropReason::MALFORMED)] {
-            if now > *before {
-                sorter.count_drop(reason, now - *before);
-                *before = now;
-            }
-        }
+        seen.account(&source.stats(), &mut sorter);
         if got_event {
             last_event = Instant::now();
+        }
+        if last_maintain.elapsed() >= MAINTAIN_EVERY {
+            last_maintain = Instant::now();
+            let m = source.maintain();
+            if m.dead_nodes_cleaned > 0 {
+                dead_nodes_cleaned += m.dead_nodes_cleaned;
+                eprintln!("guvsort serve: removed the stale resources of {} dead transport peer(s) (a process that died without cleaning up)", m.dead_nodes_cleaned);
+            }
+            // The first count is compared with 0: a publisher already there is news too.
+            if let (before, Some(now)) = (publishers.unwrap_or(0), m.publishers) {
+                if now < before {
+                    publishers_lost += 1;
+                    eprintln!("guvsort serve: event publishers {before} -> {now} (a replayer or acquisition went away); keeping the model and counters, {} events in so far", sorter.counters().events_in);
+                } else if now > before {
+                    eprintln!("guvsort serve: event publishers {before} -> {now}");
+                }
+            }
+            publishers = m.publishers.or(publishers);
         }
         if cfg.stages.population && last_report.elapsed() >= interval {
             last_report = Instant::now();
@@ -354,6 +398,17 @@ pub fn serve(cfg: &SorterConfig, opts: ServeOptions) -> Result<ServeSummary, Ser
             break;
         }
     }
+    // Events that had arrived but were not taken when the loop ended are counted
+    // (SHUTDOWN), not left in the transport's queue unaccounted for.
+    let mut pending = 0u64;
+    if let Err(e) = source.poll(&mut |m| pending += u64::from(matches!(m, Incoming::Event(_)))) {
+        eprintln!("guvsort serve: at shutdown: {e}");
+    }
+    if pending > 0 {
+        sorter.count_drop(DropReason::SHUTDOWN, pending);
+        eprintln!("guvsort serve: {pending} events arrived after the stop and are counted as SHUTDOWN drops");
+    }
+    seen.account(&source.stats(), &mut sorter);
     let final_report = sorter.report();
     for (s, _, rep_on) in sinks.iter_mut() {
         if *rep_on && s.send_report(&final_report).is_ok() {
@@ -369,10 +424,11 @@ pub fn serve(cfg: &SorterConfig, opts: ServeOptions) -> Result<ServeSummary, Ser
         Some(t) => t.finish(&sorter).map_err(ServeError::Persist)?,
         None => 0,
     };
+    let decisions_discarded = sinks.iter().map(|(s, _, _)| s.stats().decisions_discarded).sum();
     let record_dropped = rec.dropped();
     let recovered = rec.recovered.take();
     let record = rec.finish(&final_report)?;
-    Ok(ServeSummary { counters: sorter.counters().clone(), final_report, decisions_unsent, reports_sent, model: sorter.model(), elapsed: started.elapsed(), record_dropped, record, recovered, resumed, state_writes })
+    Ok(ServeSummary { counters: sorter.counters().clone(), final_report, decisions_unsent, reports_sent, model: sorter.model(), elapsed: started.elapsed(), record_dropped, record, recovered, resumed, state_writes, decisions_discarded, dead_nodes_cleaned, publishers_lost })
 }
 
 /// Restores the sorter from the state file at `path` if there is one.
@@ -662,6 +718,18 @@ struct LossSeen {
     gaps: u64,
     queue_full: u64,
     malformed: u64,
+}
+
+impl LossSeen {
+    /// Counts what the transport lost since the last call as received and dropped.
+    fn account(&mut self, st: &crate::transport::SourceStats, sorter: &mut Sorter) {
+        for (now, before, reason) in [(st.sequence_gaps, &mut self.gaps, DropReason::SEQUENCE_GAP), (st.queue_full, &mut self.queue_full, DropReason::QUEUE_FULL), (st.malformed, &mut self.malformed, DropReason::MALFORMED)] {
+            if now > *before {
+                sorter.count_drop(reason, now - *before);
+                *before = now;
+            }
+        }
+    }
 }
 
 /// One line summarising a report, for logs.
