@@ -239,7 +239,8 @@ code_enum! {
         REJECT_AREA = 5,
         /// Deformation out of range.
         REJECT_DEFORM = 6,
-        /// Contour unusable (too few points, not closed, touches the ROI border).
+        /// Contour unusable (too few points, collinear, zero area, or a point outside the
+        /// ROI declared in `MeasurementInfo`).
         REJECT_CONTOUR = 7,
         /// Outside the validity range of the K law.
         OUTSIDE_LAW_RANGE = 8,

@@ -190,6 +190,9 @@ struct KnownMeasurement {
     ln_scale: f64,
     /// Highest event index decided so far.
     last_index: Option<u64>,
+    /// ROI width and height the acquisition declared (0 = not declared): points
+    /// outside it are a broken contour.
+    roi: (u16, u16),
 }
 
 /// The per-event pipeline and its state.
@@ -321,10 +324,11 @@ impl Sorter {
             Some(i) => {
                 self.measurements[i].meas = meas;
                 self.measurements[i].ln_scale = ln_scale;
+                self.measurements[i].roi = (info.roi_width, info.roi_height);
                 i
             }
             None => {
-                self.measurements.push(KnownMeasurement { id, meas, ln_scale, last_index: None });
+                self.measurements.push(KnownMeasurement { id, meas, ln_scale, last_index: None, roi: (info.roi_width, info.roi_height) });
                 self.measurements.len() - 1
             }
         };
@@ -368,7 +372,11 @@ impl Sorter {
             }
             km.last_index = Some(ev.event_index);
         }
-        let (meas, ln_scale) = (self.measurements[mi].meas, self.measurements[mi].ln_scale);
+        let (meas, ln_scale, (roi_w, roi_h)) = (self.measurements[mi].meas, self.measurements[mi].ln_scale, self.measurements[mi].roi);
+        if roi_w > 0 && roi_h > 0 && ev.points().iter().any(|p| p.x >= roi_w || p.y >= roi_h) {
+            // Outside the declared ROI: not a contour the camera could have traced.
+            return (self.finish(d, Verdict::Reject, ReasonCode::REJECT_CONTOUR, recv_ns), NOTHING);
+        }
         self.contour.clear();
         self.contour.extend(ev.points().iter().map(|p| Point::new(p.x as i32, p.y as i32)));
         let f = match self.fx.compute(&self.contour, meas.pixel_size_um) {
@@ -600,5 +608,127 @@ impl Sorter {
             r.classes[i] = s;
         }
         r
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    //! Hostile events on the live path: each is rejected with its reason code and
+    //! counted, the sorter keeps going, and nothing in a decision is NaN.
+    use super::*;
+    use guvsort_proto::{MediumCode, Verdict};
+
+    /// A CellCarrierB measurement at 23.7 °C with a 250 × 80 px ROI.
+    fn info(id: u32) -> MeasurementInfo {
+        let mut m = MeasurementInfo::new(id, 0.34, 0.08, 20.0);
+        m.medium = MediumCode::CellCarrierB.code();
+        m.temperature_c = 23.7;
+        m.roi_width = 250;
+        m.roi_height = 80;
+        m
+    }
+
+    /// A rasterised circle of radius `r` px centred at (cx, cy), in order.
+    fn circle(cx: f64, cy: f64, r: f64) -> Vec<(u16, u16)> {
+        let mut v: Vec<(u16, u16)> = Vec::new();
+        for i in 0..360 {
+            let t = (i as f64).to_radians();
+            let p = ((cx + r * t.cos()).round() as u16, (cy + r * t.sin()).round() as u16);
+            if v.last() != Some(&p) && v.first() != Some(&p) {
+                v.push(p);
+            }
+        }
+        v
+    }
+
+    fn event(mid: u32, idx: u64, pts: &[(u16, u16)]) -> Box<ContourEvent> {
+        let mut ev = Box::new(ContourEvent::new(mid, idx, 0, idx));
+        ev.set_points(pts).expect("fits");
+        ev
+    }
+
+    fn assert_finite(d: &SortDecision) {
+        for v in [d.posterior as f64, d.deform_corrected as f64, d.ln_k, d.area_um as f64] {
+            assert!(v.is_finite(), "non-finite number in {d:?}");
+        }
+    }
+
+    #[test]
+    fn hostile_events_are_rejected_with_their_reason_and_counted() {
+        let mut s = Sorter::new(SorterConfig::default(), None).unwrap();
+        s.on_measurement(&info(1), &Overrides::default()).unwrap();
+        let good = circle(120.0, 40.0, 20.0);
+        let mut expect: Vec<(&str, ReasonCode)> = Vec::new();
+        let mut run = |s: &mut Sorter, what: &'static str, ev: &ContourEvent, want: Option<ReasonCode>| {
+            let (d, l) = s.decide(ev, 0);
+            assert_finite(&d);
+            if let Some(r) = want {
+                assert_eq!(d.reason, r.code(), "{what}: {d:?}");
+                assert_eq!(d.verdict, Verdict::Reject.code(), "{what}");
+                expect.push((what, r));
+            } else {
+                assert_ne!(d.verdict, Verdict::Reject.code(), "{what}: {d:?}");
+            }
+            s.learn(l).unwrap();
+        };
+        run(&mut s, "a good vesicle", &event(1, 0, &good), None);
+        let mut wrong_version = event(1, 1, &good);
+        wrong_version.version = PROTO_VERSION + 1;
+        run(&mut s, "wrong proto version", &wrong_version, Some(ReasonCode::REJECT_VERSION));
+        run(&mut s, "unknown measurement id", &event(7, 2, &good), Some(ReasonCode::UNKNOWN_MEASUREMENT));
+        let mut too_many = event(1, 3, &good);
+        too_many.n_points = MAX_POINTS as u32 + 1;
+        run(&mut s, "point count beyond capacity", &too_many, Some(ReasonCode::REJECT_TOO_MANY_POINTS));
+        let mut outside = good.clone();
+        outside[5] = (300, 40);
+        run(&mut s, "x outside the 250 px ROI", &event(1, 4, &outside), Some(ReasonCode::REJECT_CONTOUR));
+        let mut below = good.clone();
+        below[9] = (120, 80);
+        run(&mut s, "y = ROI height", &event(1, 5, &below), Some(ReasonCode::REJECT_CONTOUR));
+        run(&mut s, "collinear points", &event(1, 6, &[(10, 10), (11, 11), (12, 12), (13, 13)]), Some(ReasonCode::REJECT_CONTOUR));
+        run(&mut s, "no points", &event(1, 7, &[]), Some(ReasonCode::REJECT_CONTOUR));
+        run(&mut s, "the next good vesicle", &event(1, 8, &circle(100.0, 40.0, 21.0)), None);
+        run(&mut s, "a duplicated index", &event(1, 8, &good), Some(ReasonCode::DUPLICATE_INDEX));
+        run(&mut s, "an index out of order", &event(1, 3, &good), Some(ReasonCode::DUPLICATE_INDEX));
+        run(&mut s, "the sorter keeps going", &event(1, 9, &good), None);
+
+        let c = s.counters();
+        assert_eq!(c.events_in, 12);
+        assert_eq!(c.decided() + c.dropped(), c.events_in, "events in = decisions + drops");
+        for r in [ReasonCode::REJECT_VERSION, ReasonCode::UNKNOWN_MEASUREMENT, ReasonCode::REJECT_TOO_MANY_POINTS, ReasonCode::REJECT_CONTOUR, ReasonCode::DUPLICATE_INDEX] {
+            let n = expect.iter().filter(|(_, e)| *e == r).count() as u64;
+            assert_eq!(c.decisions[r.code() as usize], n, "count of {r:?}");
+        }
+        // The report carries the same counts and no NaN.
+        let rep = s.report();
+        assert_eq!(rep.events_in, 12);
+        assert_eq!(rep.decisions[ReasonCode::DUPLICATE_INDEX.code() as usize], 2);
+    }
+
+    #[test]
+    fn broken_metadata_is_refused_naming_the_field_and_its_events_stay_unknown() {
+        let mut s = Sorter::new(SorterConfig::default(), None).unwrap();
+        let cases: [(&str, fn(&mut MeasurementInfo)); 6] = [
+            ("pixel", |m| m.pixel_size_um = f64::NAN),
+            ("pixel", |m| m.pixel_size_um = 0.0),
+            ("pixel", |m| m.pixel_size_um = -0.34),
+            ("flow", |m| m.flow_rate_ul_s = -0.08),
+            ("channel", |m| m.channel_width_um = 0.0),
+            ("flow", |m| m.flow_rate_ul_s = f64::INFINITY),
+        ];
+        for (i, (field, broken)) in cases.iter().enumerate() {
+            let id = 10 + i as u32;
+            let mut m = info(id);
+            broken(&mut m);
+            let e = s.on_measurement(&m, &Overrides::default()).expect_err("refused");
+            assert!(e.to_string().to_lowercase().contains(field), "case {i}: {e}");
+            let (d, _) = s.decide(&event(id, 0, &circle(120.0, 40.0, 20.0)), 0);
+            assert_eq!(d.reason, ReasonCode::UNKNOWN_MEASUREMENT.code(), "case {i}");
+            assert_finite(&d);
+        }
+        let mut v = info(20);
+        v.version = PROTO_VERSION + 1;
+        assert!(matches!(s.on_measurement(&v, &Overrides::default()), Err(ServiceError::Version { .. })));
+        assert_eq!(s.counters().decided(), cases.len() as u64);
     }
 }
