@@ -196,6 +196,21 @@ fn u(v: &serde_json::Value, path: &str) -> u64 {
 }
 
 /// serve's JSON summary: `events_in == decisions + drops`; returns (events_in, drops).
+/// The two replays of a test (flow-controlled first pass, then paced) together.
+struct Tot {
+    sent: u64,
+    decisions: u64,
+    missing: u64,
+    duplicates: u64,
+    unexpected: u64,
+}
+
+impl Tot {
+    fn of((a, b): (client::ReplayStats, client::ReplayStats)) -> Tot {
+        Tot { sent: a.sent + b.sent, decisions: a.decisions + b.decisions, missing: a.missing + b.missing, duplicates: a.duplicates + b.duplicates, unexpected: a.unexpected + b.unexpected }
+    }
+}
+
 fn check_serve(s: &serde_json::Value) -> (u64, u64) {
     let (events, decisions, drops) = (u(s, "/events_in"), u(s, "/decisions"), u(s, "/drops"));
     assert_eq!(events, decisions + drops, "serve summary: events_in {events} != decisions {decisions} + drops {drops}: {s}");
@@ -264,14 +279,17 @@ fn replayer_killed_and_restarted_keeps_the_model_and_every_event_is_decided_once
     let replay_args = |mid: &str, loops: &str, rate: &str| -> Vec<String> {
         ["replay", file.to_str().unwrap(), "--to", "iceoryx2", "--rate", rate, "--window", "32", "--loop", loops, "--measurement-id", mid, "--instrument", INSTRUMENT, "--service-prefix", &prefix, "--timeout", "30", "--json"].iter().map(|s| s.to_string()).collect()
     };
-    // Paced at 2000/s (40000 events would take 20 s): killed mid-stream, past the
-    // warm-up, once serve has seen it as a publisher.
-    let a1 = replay_args("1", "20", "2000");
+    // Paced slowly, at 250/s: serve's in-line warm-up fit (slow in a debug build) must
+    // not overflow serve's 128-event buffer (at 2000/s ~240 events were lost there,
+    // counted as SEQUENCE_GAP), and the tap must keep up (a flow-controlled replayer
+    // outran it). Killed mid-stream, past the warm-up, once serve has seen it as a
+    // publisher.
+    let a1 = replay_args("1", "20", "250");
     let (up, down) = ("event publishers 0 -> 1", "event publishers 1 -> 0");
     let (up0, down0) = (serve.stderr_count(up), serve.stderr_count(down));
     let r1 = Proc::spawn("replay 1", &a1.iter().map(String::as_str).collect::<Vec<_>>());
     serve.wait_stderr(up, up0);
-    wait_for("1500 decisions of the first replayer", || progress.load(Ordering::Relaxed) >= 1500);
+    wait_for("800 decisions of the first replayer", || progress.load(Ordering::Relaxed) >= 800);
     r1.signal(libc::SIGKILL);
     let (status, _, _) = r1.finish();
     assert!(!status.success(), "replay 1 should have been killed");
@@ -302,7 +320,7 @@ fn replayer_killed_and_restarted_keeps_the_model_and_every_event_is_decided_once
     let k = m1.windows(2).position(|w| w[1] <= w[0]).map_or(m1.len(), |p| p + 1) as u64;
     assert_eq!(seen.tap_gaps, 0, "the tap itself lost events; the test cannot count what the replayer got out");
     assert_eq!(m1, (0..k).chain(0..2000).collect::<Vec<_>>(), "measurement 1 as the tap saw it: not 0..{k} (killed replayer) then 0..2000 (third replayer)");
-    assert!(k >= 1500, "only {k} events from the killed replayer");
+    assert!(k >= 800, "only {k} events from the killed replayer");
     let (events_in, drops) = check_serve(&s);
     println!("replay kill: killed replayer got {k} events out, restarted replayers 2000 (new id) + 2000 (same id, {} DUPLICATE_INDEX); serve events_in {events_in}, drops {drops}, publishers_lost {}, dead_nodes_cleaned {}", u(&s, "/decisions_by_reason/DUPLICATE_INDEX"), u(&s, "/publishers_lost"), u(&s, "/dead_nodes_cleaned"));
     assert_eq!(events_in, k + 4000, "serve took {events_in} events, the replayers got {k} + 2000 + 2000 out: {s}");
@@ -364,12 +382,18 @@ fn stopped_and_killed_gates_never_hold_up_decisions_and_discards_are_counted() {
         feeder.wait_for_sorter(TIMEOUT).unwrap();
         let info = client::measurement_info(1, &sim.meta, INSTRUMENT);
         // Paced (2000/s, 4 s): the faults happen while decisions keep being asked for.
-        client::replay(&contours, &info, &mut feeder, &mut decisions, &ReplayOptions { rate: Rate::Hz(2000.0), loops: LOOPS, measurement_id: 1, drain_timeout: TIMEOUT }).unwrap()
+        // The first pass flow-controlled (the in-line warm-up fit, slow in a debug build,
+        // holds it back instead of overflowing serve's buffer), then paced at 2000/s
+        // under a second measurement id (indices start at 0 again).
+        let warm = client::replay(&contours, &info, &mut feeder, &mut decisions, &ReplayOptions { rate: Rate::Max { window: 32 }, loops: 1, measurement_id: 1, drain_timeout: TIMEOUT }).unwrap();
+        let info2 = client::measurement_info(2, &sim.meta, INSTRUMENT);
+        let paced = client::replay(&contours, &info2, &mut feeder, &mut decisions, &ReplayOptions { rate: Rate::Hz(2000.0), loops: LOOPS - 1, measurement_id: 2, drain_timeout: TIMEOUT }).unwrap();
+        (warm, paced)
     });
     wait_for("1000 decisions", || progress.load(Ordering::Relaxed) >= 1000);
     stopped.signal(libc::SIGSTOP);
     killed.signal(libc::SIGKILL);
-    let st = replay.join().unwrap();
+    let st = Tot::of(replay.join().unwrap());
     stopped.signal(libc::SIGCONT);
     let g = stopped.json();
     let (kstatus, _, _) = killed.finish();
@@ -427,7 +451,11 @@ fn zenoh_peer_for_reports_killed_and_restarted_sorting_goes_on_and_reports_resum
         let mut decisions = c.decisions().unwrap();
         feeder.wait_for_sorter(TIMEOUT).unwrap();
         let info = client::measurement_info(1, &sim.meta, INSTRUMENT);
-        client::replay(&contours, &info, &mut feeder, &mut decisions, &ReplayOptions { rate: Rate::Hz(2000.0), loops: LOOPS, measurement_id: 1, drain_timeout: TIMEOUT }).unwrap()
+        // As in the gate test: a flow-controlled first pass, then paced.
+        let warm = client::replay(&contours, &info, &mut feeder, &mut decisions, &ReplayOptions { rate: Rate::Max { window: 32 }, loops: 1, measurement_id: 1, drain_timeout: TIMEOUT }).unwrap();
+        let info2 = client::measurement_info(2, &sim.meta, INSTRUMENT);
+        let paced = client::replay(&contours, &info2, &mut feeder, &mut decisions, &ReplayOptions { rate: Rate::Hz(2000.0), loops: LOOPS - 1, measurement_id: 2, drain_timeout: TIMEOUT }).unwrap();
+        (warm, paced)
     });
     wait_for("monitor 1 to get 2 reports with events", || reports(&m1).iter().filter(|r| u(r, "/events_in") > 0).count() >= 2);
     m1.signal(libc::SIGKILL);
@@ -439,7 +467,7 @@ fn zenoh_peer_for_reports_killed_and_restarted_sorting_goes_on_and_reports_resum
     let at_restart = tap_progress.load(Ordering::Relaxed);
     let m2 = Proc::spawn("monitor 2", &monitor_args);
     wait_for("monitor 2 to get a report after the outage", || reports(&m2).iter().any(|r| u(r, "/events_in") >= at_restart));
-    let st = replay.join().unwrap();
+    let st = Tot::of(replay.join().unwrap());
     serve.signal(libc::SIGTERM);
     let s = serve.json();
     let (events_in, drops) = check_serve(&s);
