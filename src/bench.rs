@@ -42,7 +42,7 @@ use crate::service::{monotonic_ns, Sorter};
 use crate::simulate::{self, Scene, SimMeasurement};
 use crate::transport::{DecisionSink, EventSource, Incoming, ServiceNames, TransportError};
 use anyhow::{anyhow, Context, Result};
-use guvsort_proto::{class_flags, ContourEvent, ReasonCode, SortDecision, Verdict};
+use guvsort_proto::{ContourEvent, ReasonCode, SortDecision, Verdict};
 use hdrhistogram::Histogram;
 use serde::Serialize;
 use std::fmt::Write as _;
@@ -824,7 +824,7 @@ fn online_curve(scene: Scene, sim: &SimMeasurement, batches: &[BatchAt], step: u
             }
             let batch = batches.get(b).filter(|x| x.n == n).and_then(|x| x.a.as_ref());
             let rep = sorter.report();
-            let k_running: Vec<Option<f64>> = rep.classes().iter().map(|c| (c.flags & class_flags::NO_K_RUNNING == 0).then_some(c.k_running)).collect();
+            let k_running: Vec<Option<f64>> = rep.classes().iter().map(|c| c.running_k()).collect();
             let k_batch = batch.map(k_of).unwrap_or_default();
             let vesicle: Vec<bool> = batch.map(|a| a.populations.iter().map(|p| p.role == Role::Vesicle).collect()).unwrap_or_default();
             let k_truth = truth_for(sim, n_total, n, components_count(scene));

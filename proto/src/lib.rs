@@ -505,6 +505,31 @@ pub struct ClassStats {
     pub k_direct_median: f64,
 }
 
+impl ClassStats {
+    /// The number unless `flag` says it is absent (then the field holds 0.0).
+    fn unless(&self, flag: u32, v: f64) -> Option<f64> {
+        (self.flags & flag == 0).then_some(v)
+    }
+    /// Running K, N/m; `None` with [`class_flags::NO_K_RUNNING`].
+    pub fn running_k(&self) -> Option<f64> {
+        self.unless(class_flags::NO_K_RUNNING, self.k_running)
+    }
+    /// Lower confidence limit of K, N/m; `None` (unbounded) with
+    /// [`class_flags::CI_LO_UNBOUNDED`].
+    pub fn ci_lo(&self) -> Option<f64> {
+        self.unless(class_flags::CI_LO_UNBOUNDED, self.k_ci_lo)
+    }
+    /// Upper confidence limit of K, N/m; `None` (unbounded) with
+    /// [`class_flags::CI_HI_UNBOUNDED`].
+    pub fn ci_hi(&self) -> Option<f64> {
+        self.unless(class_flags::CI_HI_UNBOUNDED, self.k_ci_hi)
+    }
+    /// Median direct K, N/m; `None` with [`class_flags::NO_DIRECT_MEDIAN`].
+    pub fn direct_median(&self) -> Option<f64> {
+        self.unless(class_flags::NO_DIRECT_MEDIAN, self.k_direct_median)
+    }
+}
+
 /// Running state of the populations and the sorter's counters.
 #[derive(Debug, Clone, Copy, PartialEq)]
 #[cfg_attr(
@@ -1048,7 +1073,6 @@ impl From<&PopulationReport> for PopulationSummary {
             DropReason::from_repr(i as u8)
                 .map_or_else(|| format!("CODE_{i}"), |c| c.name().to_owned())
         };
-        let opt = |v: f64, flags: u32, bit: u32| (flags & bit == 0).then_some(v);
         PopulationSummary {
             version: r.version,
             measurement_id: r.measurement_id,
@@ -1080,10 +1104,10 @@ impl From<&PopulationReport> for PopulationSummary {
                     weight: c.weight,
                     lnk_mean: c.lnk_mean,
                     lnk_sd: c.lnk_sd,
-                    k_running: opt(c.k_running, c.flags, class_flags::NO_K_RUNNING),
-                    k_ci_lo: opt(c.k_ci_lo, c.flags, class_flags::CI_LO_UNBOUNDED),
-                    k_ci_hi: opt(c.k_ci_hi, c.flags, class_flags::CI_HI_UNBOUNDED),
-                    k_direct_median: opt(c.k_direct_median, c.flags, class_flags::NO_DIRECT_MEDIAN),
+                    k_running: c.running_k(),
+                    k_ci_lo: c.ci_lo(),
+                    k_ci_hi: c.ci_hi(),
+                    k_direct_median: c.direct_median(),
                 })
                 .collect(),
         }

@@ -171,20 +171,18 @@ pub fn demo(a: &DemoArgs) -> Result<DemoResult, CliError> {
         }
     }
     let rep = &summary.final_report;
-    use guvsort_proto::class_flags as f;
     let truth = [None, Some(sim.params.k_soft), Some(sim.params.k_stiff)];
     let classes = rep
         .classes()
         .iter()
         .enumerate()
         .map(|(i, c)| {
-            let opt = |flag: u32, v: f64| (c.flags & flag == 0).then_some(v);
             DemoClass {
                 class: i,
                 role: batch.populations.get(i).map_or("vesicle".into(), |p| format!("{:?}", p.role).to_lowercase()),
                 n_live: c.n,
-                k_running: opt(f::NO_K_RUNNING, c.k_running),
-                k_running_ci: [opt(f::CI_LO_UNBOUNDED | f::NO_K_RUNNING, c.k_ci_lo), opt(f::CI_HI_UNBOUNDED | f::NO_K_RUNNING, c.k_ci_hi)],
+                k_running: c.running_k(),
+                k_running_ci: [c.running_k().and(c.ci_lo()), c.running_k().and(c.ci_hi())],
                 k_batch: batch.populations.get(i).and_then(|p| p.k_collective),
                 k_truth: truth.get(i).copied().flatten(),
             }

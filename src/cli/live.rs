@@ -177,17 +177,15 @@ pub fn run_serve(a: &ServeArgs) -> CliResult {
 
 /// The classes of a report as JSON (NaN-free: unbounded ends are null).
 pub fn report_json(r: &guvsort_proto::PopulationReport) -> serde_json::Value {
-    use guvsort_proto::class_flags as f;
     let classes: Vec<serde_json::Value> = r
         .classes()
         .iter()
         .map(|c| {
-            let opt = |flag: u32, v: f64| if c.flags & flag != 0 { serde_json::Value::Null } else { serde_json::json!(v) };
             serde_json::json!({
                 "n": c.n, "weight": c.weight, "lnk_mean": c.lnk_mean, "lnk_sd": c.lnk_sd,
-                "k_running": opt(f::NO_K_RUNNING, c.k_running),
-                "k_ci": [opt(f::CI_LO_UNBOUNDED, c.k_ci_lo), opt(f::CI_HI_UNBOUNDED, c.k_ci_hi)],
-                "k_direct_median": opt(f::NO_DIRECT_MEDIAN, c.k_direct_median),
+                "k_running": c.running_k(),
+                "k_ci": [c.ci_lo(), c.ci_hi()],
+                "k_direct_median": c.direct_median(),
             })
         })
         .collect();
@@ -404,9 +402,8 @@ pub fn run_monitor(a: &MonitorArgs) -> CliResult {
                 println!("report {} (measurement {}): {} events in, {} decisions, {} drops{}", rep.report_index, rep.measurement_id, rep.events_in, decided, rep.drops.iter().sum::<u64>(), rate.map_or(String::new(), |r| format!(", {r:.0} decisions/s")));
                 println!("  class  weight      n  ln K mean  ln K sd   K running [95 % CI] (N/m)   K direct median");
                 for (i, c) in rep.classes().iter().enumerate() {
-                    use guvsort_proto::class_flags as f;
-                    let v = |flag: u32, x: f64| if c.flags & flag != 0 { "-".to_string() } else { format!("{x:.3}") };
-                    println!("  {i:>5} {:>7.3} {:>6} {:>10.3} {:>8.3}   {:>7} [{}, {}]   {:>10}", c.weight, c.n, c.lnk_mean, c.lnk_sd, v(f::NO_K_RUNNING, c.k_running), v(f::CI_LO_UNBOUNDED, c.k_ci_lo), v(f::CI_HI_UNBOUNDED, c.k_ci_hi), v(f::NO_DIRECT_MEDIAN, c.k_direct_median));
+                    let v = |x: Option<f64>| x.map_or("-".to_string(), |x| format!("{x:.3}"));
+                    println!("  {i:>5} {:>7.3} {:>6} {:>10.3} {:>8.3}   {:>7} [{}, {}]   {:>10}", c.weight, c.n, c.lnk_mean, c.lnk_sd, v(c.running_k()), v(c.ci_lo()), v(c.ci_hi()), v(c.direct_median()));
                 }
                 println!("  decisions: {}", client::reason_counts(&rep.decisions).iter().map(|(k, v)| format!("{k} {v}")).collect::<Vec<_>>().join(", "));
             }

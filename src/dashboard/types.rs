@@ -156,7 +156,7 @@ impl DashboardReport {
             .enumerate()
             .filter(|(_, c)| c.flags & class_flags::VALID != 0)
             .map(|(i, c)| {
-                let opt = |v: f64, bit: u32| (c.flags & bit == 0 && v.is_finite()).then_some(v);
+                let finite = |v: Option<f64>| v.filter(|v| v.is_finite());
                 let fit = fits.get(i).copied().unwrap_or_default();
                 ClassView {
                     class: i as u8,
@@ -164,10 +164,10 @@ impl DashboardReport {
                     weight: c.weight,
                     lnk_mean: c.lnk_mean,
                     lnk_sd: c.lnk_sd,
-                    k_running: opt(c.k_running, class_flags::NO_K_RUNNING),
-                    k_ci_lo: opt(c.k_ci_lo, class_flags::CI_LO_UNBOUNDED),
-                    k_ci_hi: opt(c.k_ci_hi, class_flags::CI_HI_UNBOUNDED),
-                    k_direct_median: opt(c.k_direct_median, class_flags::NO_DIRECT_MEDIAN),
+                    k_running: finite(c.running_k()),
+                    k_ci_lo: finite(c.ci_lo()),
+                    k_ci_hi: finite(c.ci_hi()),
+                    k_direct_median: finite(c.direct_median()),
                     fit_slope_per_um2: fit.slope_per_um2,
                     fit_intercept: fit.intercept,
                 }

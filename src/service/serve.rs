@@ -736,7 +736,7 @@ impl LossSeen {
 pub fn report_line(r: &PopulationReport) -> String {
     let mut s = format!("report {}: {} events", r.report_index, r.events_in);
     for (i, c) in r.classes().iter().enumerate() {
-        let k = if c.flags & guvsort_proto::class_flags::NO_K_RUNNING == 0 { format!("{:.3} N/m", c.k_running) } else { "– (none yet)".into() };
+        let k = c.running_k().map_or_else(|| "– (none yet)".into(), |k| format!("{k:.3} N/m"));
         s.push_str(&format!("; class {i}: n {} w {:.2} K {k}", c.n, c.weight));
     }
     s
