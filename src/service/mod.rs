@@ -373,12 +373,18 @@ impl Sorter {
             km.last_index = Some(ev.event_index);
         }
         let (meas, ln_scale, (roi_w, roi_h)) = (self.measurements[mi].meas, self.measurements[mi].ln_scale, self.measurements[mi].roi);
-        if roi_w > 0 && roi_h > 0 && ev.points().iter().any(|p| p.x >= roi_w || p.y >= roi_h) {
+        // One pass: copy the points and find their largest coordinates for the ROI check.
+        let (mut x_max, mut y_max) = (0u16, 0u16);
+        self.contour.clear();
+        self.contour.extend(ev.points().iter().map(|p| {
+            x_max = x_max.max(p.x);
+            y_max = y_max.max(p.y);
+            Point::new(p.x as i32, p.y as i32)
+        }));
+        if roi_w > 0 && roi_h > 0 && (x_max >= roi_w || y_max >= roi_h) {
             // Outside the declared ROI: not a contour the camera could have traced.
             return (self.finish(d, Verdict::Reject, ReasonCode::REJECT_CONTOUR, recv_ns), NOTHING);
         }
-        self.contour.clear();
-        self.contour.extend(ev.points().iter().map(|p| Point::new(p.x as i32, p.y as i32)));
         let f = match self.fx.compute(&self.contour, meas.pixel_size_um) {
             Ok(f) => f,
             Err(_) => return (self.finish(d, Verdict::Reject, ReasonCode::REJECT_CONTOUR, recv_ns), NOTHING),
