@@ -1,29 +1,17 @@
 //! A rasterised circle's deformation is the pixelation offset Δ(A) of Herold 2017
 //! (SCIENCE §3), within the scatter of sub-pixel placement: the circle is a disk mask
-//! at a random sub-pixel centre, traced as Shape-In does and measured as a contour.
+//! (the simulator's rasteriser, pixel centres inside) at a sub-pixel centre, traced as
+//! Shape-In does and measured as a contour.
 
 use guvsort::features::FeatureExtractor;
 use guvsort::physics::pixelation_offset;
+use guvsort::simulate::ellipse_mask;
 use guvsort::trace::Tracer;
-
-/// A filled disk of radius `r` px centred at (`cx`, `cy`) in a `w` × `h` frame.
-fn disk(w: usize, h: usize, cx: f64, cy: f64, r: f64) -> Vec<u8> {
-    let mut m = vec![0u8; w * h];
-    for y in 0..h {
-        for x in 0..w {
-            let (dx, dy) = (x as f64 - cx, y as f64 - cy);
-            if dx * dx + dy * dy <= r * r {
-                m[y * w + x] = 255;
-            }
-        }
-    }
-    m
-}
 
 #[test]
 fn rasterised_circle_deformation_is_the_pixelation_offset() {
-    let (w, h, px) = (250usize, 80usize, 0.34);
-    let mut tracer = Tracer::with_frame(w, h);
+    let px = 0.34;
+    let mut tracer = Tracer::default();
     let mut fx = FeatureExtractor::new();
     let mut contour = Vec::new();
     // A deterministic low-discrepancy set of sub-pixel centres.
@@ -32,8 +20,8 @@ fn rasterised_circle_deformation_is_the_pixelation_offset() {
         let mut ds = Vec::new();
         let mut area = 0.0;
         for &(ox, oy) in &offsets {
-            let mask = disk(w, h, 120.0 + ox, 40.0 + oy, r);
-            tracer.trace(&mask, w, h, &mut contour).expect("one blob");
+            let mask = ellipse_mask(120.0 + ox, 40.0 + oy, r, r);
+            tracer.trace(&mask.data, mask.width, mask.height, &mut contour).expect("one blob");
             let f = fx.compute(&contour, px).expect("features");
             ds.push(f.deform);
             area += f.area_um / offsets.len() as f64;
