@@ -9,6 +9,7 @@
 
 pub mod laws;
 pub mod pixelation;
+pub mod resolution;
 pub mod viscosity;
 
 pub use laws::{CollectiveLaw, DirectK, DirectLaw, LawFlags};
