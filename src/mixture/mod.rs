@@ -19,9 +19,13 @@
 //! `ln p(x) = logsumexp_j (ln wⱼ + ln N(x; μⱼ, σⱼ))`.
 
 pub mod batch;
+pub mod deconv;
+pub mod model;
 pub mod online;
 
 pub use batch::{fit, Components, FitOptions, FitResult};
+pub use deconv::{DeconvOptions, DeformObs};
+pub use model::{FitEvent, MixtureKind, ModelFit};
 pub use online::{ComponentState, OnlineGmm, OnlineParams, OnlineState};
 
 /// Largest number of components of any mixture here: evaluation, batch EM and the

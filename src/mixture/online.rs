@@ -62,6 +62,7 @@
 //! memory, up to 0.05 in means and weights. Tenfold jump in K: followed within 0.1 in
 //! ln K after 750 events.
 
+use super::deconv::DeformObs;
 use super::{log_terms, normalise_log, Gmm, MixtureError, MAX_COMPONENTS};
 
 /// Bound on |x| used in the statistics (see [`OnlineGmm::update`]).
@@ -293,6 +294,16 @@ impl OnlineGmm {
             return cls;
         }
         let x = x.clamp(-X_UPDATE_MAX, X_UPDATE_MAX);
+        self.step(&r, &[x; MAX_COMPONENTS], &[0.0; MAX_COMPONENTS]);
+        cls
+    }
+
+    /// One stochastic-approximation step with responsibilities `r` and, per component,
+    /// the event's (posterior) mean `eu` and variance `vu` of x. A plain observation x
+    /// has eu = x, vu = 0; a deconvolved one its posterior moments of the true ln K.
+    /// Raw-statistics recursion s ← (1 − ρ)·s + ρ·r·(1, E[u], E[u²]), in the
+    /// cancellation-free form of the module docs plus the `η·vu` term.
+    fn step(&mut self, r: &[f64; MAX_COMPONENTS], eu: &[f64; MAX_COMPONENTS], vu: &[f64; MAX_COMPONENTS]) {
         let rho = self.next_step();
         self.n += 1;
         for j in 0..self.k {
@@ -300,13 +311,38 @@ impl OnlineGmm {
             self.s0[j] = s;
             if s > 0.0 {
                 let eta = (rho * r[j] / s).min(1.0);
-                let d = x - self.m[j];
+                let d = eu[j].clamp(-X_UPDATE_MAX, X_UPDATE_MAX) - self.m[j];
                 self.m[j] += eta * d;
-                self.v[j] = (1.0 - eta) * self.v[j] + eta * (1.0 - eta) * d * d;
+                self.v[j] = (1.0 - eta) * self.v[j] + eta * (1.0 - eta) * d * d + eta * vu[j];
             }
         }
         self.check_starvation();
         self.refresh();
+    }
+
+    /// Posteriors of a deconvolved observation (the event's corrected D with its
+    /// error; [`super::deconv`]) under the current parameters, which then describe the
+    /// **true** ln K of each component. Writes the responsibilities into `q` and the
+    /// posterior moments of the event's true ln K per component into `eu`, `vu`;
+    /// returns the most probable label and its posterior. No allocation.
+    pub fn posterior_deconv(&self, obs: &DeformObs, q: &mut [f64; MAX_COMPONENTS], eu: &mut [f64; MAX_COMPONENTS], vu: &mut [f64; MAX_COMPONENTS]) -> (usize, f64) {
+        let k = self.k;
+        q[k..].iter_mut().for_each(|v| *v = 0.0);
+        let (arg, _) = super::deconv::posteriors(obs, &self.w[..k], &self.mu[..k], &self.sd[..k], &mut q[..k], &mut eu[..k], &mut vu[..k]);
+        (arg, q[arg])
+    }
+
+    /// Updates the model with a deconvolved observation (the E-step of the
+    /// deconvolved EM, one event at a time); returns its classification before the
+    /// update.
+    pub fn update_deconv(&mut self, obs: &DeformObs) -> (usize, f64) {
+        let (mut q, mut eu, mut vu) = ([0.0; MAX_COMPONENTS], [0.0; MAX_COMPONENTS], [0.0; MAX_COMPONENTS]);
+        let cls = self.posterior_deconv(obs, &mut q, &mut eu, &mut vu);
+        if q[..self.k].iter().chain(&eu[..self.k]).chain(&vu[..self.k]).all(|v| v.is_finite()) {
+            self.step(&q, &eu, &vu);
+        } else {
+            self.skipped += 1;
+        }
         cls
     }
 
