@@ -24,7 +24,8 @@
 
 use crate::features::{ContourError, Features};
 use crate::measurement::Measurement;
-use crate::mixture::{self, Components, FitOptions, Gmm};
+use crate::mixture::model::{self as mixture_model, FitEvent, MixtureKind};
+use crate::mixture::{self, Components, DeconvOptions, DeformObs, FitOptions, Gmm, MAX_COMPONENTS};
 use crate::physics::laws::{CollectiveLaw, DirectLaw, LawFlags};
 use crate::physics::pixelation::pixelation_offset;
 use crate::population::{self, CollectiveK};
@@ -128,6 +129,13 @@ pub struct AnalysisConfig {
     pub seed: u64,
     /// Confidence level of the collective K interval.
     pub confidence: f64,
+    /// The population model: the mixture on the true ln K that deconvolves each
+    /// event's measurement error (default), or the paper's plain mixture on the
+    /// measured ln K ([`crate::mixture::model`]).
+    pub mixture: MixtureKind,
+    /// Scatter of a vesicle's own D (shape, focus) added to the pixel grid's in the
+    /// per-event measurement error ([`crate::physics::resolution`]).
+    pub shape_sd: f64,
 }
 
 impl Default for AnalysisConfig {
@@ -140,6 +148,8 @@ impl Default for AnalysisConfig {
             components: Components::Fixed(2),
             seed: 0,
             confidence: 0.95,
+            mixture: MixtureKind::Deconvolved,
+            shape_sd: crate::physics::resolution::DEFAULT_SHAPE_SD,
         }
     }
 }
@@ -180,8 +190,13 @@ pub struct Population {
     pub n: usize,
     /// Of those, censored (stiff) events.
     pub n_censored: usize,
+    /// Mean and sd of the class's ln K (ln N/m) in the model: for the deconvolved
+    /// model those of the vesicles' true ln K, for the plain one of the measured ln K.
     pub lnk_mean: f64,
     pub lnk_sd: f64,
+    /// sd of the measured (direct-law) ln K of the class's uncensored events: the
+    /// population's spread plus the camera's; `null` with fewer than two.
+    pub lnk_sd_measured: Option<f64>,
     /// Median of the direct-law K of the class's events (censored at their bound), N/m.
     pub k_direct_median: Option<f64>,
     /// Mean of the direct-law K of the class's uncensored events, N/m.
@@ -212,6 +227,8 @@ pub struct EventCounts {
 /// The mixture fit behind the classes.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct MixtureSummary {
+    /// `deconvolved` or `plain`.
+    pub model: &'static str,
     pub components: usize,
     pub log_likelihood: f64,
     pub bic: f64,
@@ -340,33 +357,44 @@ pub fn analyze(events: &[Result<Measured, ContourError>], meas: &Measurement, cf
     }
     let censored: Vec<bool> = rows.iter().map(|r| r.flags.contains(LawFlags::STIFF_CENSORED)).collect();
     let is_censored = |i: usize| censored[i];
-    let x: Vec<f64> = used.iter().copied().filter(|&i| !is_censored(i)).map(|i| rows[i].ln_k.unwrap_or_default()).collect();
-    if x.is_empty() {
+    // Every used event as the models see it: ln K, censoring, and the measured D with
+    // its error (SCIENCE §3 scatter, physics::resolution).
+    let fit_events: Vec<FitEvent> = used
+        .iter()
+        .map(|&i| {
+            let (a, dc) = (rows[i].measured.map_or(0.0, |m| m.area_um), rows[i].deform_corrected.unwrap_or_default());
+            let sd_d = crate::physics::resolution::deform_sd(a, meas.pixel_size_um, cfg.shape_sd);
+            // Used events have a finite D and an area inside the filter range (> 0);
+            // the fallback keeps a pathological filter range (area 0 allowed) finite.
+            let obs = DeformObs::new(&cfg.direct_law, dc, a, meas.channel_width_um, ln_scale, sd_d).unwrap_or(DeformObs { d: dc, b: 1.0, c: 0.0, sd_d: 1.0 });
+            FitEvent { ln_k: rows[i].ln_k.unwrap_or_default(), censored: is_censored(i), obs }
+        })
+        .collect();
+    let n_uncensored = fit_events.iter().filter(|e| !e.censored).count();
+    let can_fit = match cfg.mixture {
+        MixtureKind::Plain => n_uncensored > 0,
+        MixtureKind::Deconvolved => !fit_events.is_empty(),
+    };
+    if n_uncensored == 0 && !can_fit {
         warnings.push("every used event is censored (too stiff to resolve): no mixture, one class".into());
     }
-    let (model, mixture_summary) = if x.is_empty() {
+    let (model, mixture_summary) = if !can_fit {
         (None, None)
     } else {
-        let fit = mixture::fit(&x, &FitOptions { components: cfg.components, seed: cfg.seed, ..FitOptions::default() })?;
-        let s = MixtureSummary { components: fit.model.n_components(), log_likelihood: fit.log_likelihood, bic: fit.bic, converged: fit.converged, n_fit: x.len() };
+        let fit = mixture_model::fit_events(cfg.mixture, &fit_events, &FitOptions { components: cfg.components, seed: cfg.seed, ..FitOptions::default() }, &DeconvOptions::default())?;
+        let s = MixtureSummary { model: cfg.mixture.name(), components: fit.model.n_components(), log_likelihood: fit.log_likelihood, bic: fit.bic, converged: fit.converged, n_fit: fit.n_fit };
         if !fit.converged {
             warnings.push("mixture EM did not converge within max_iter".into());
         }
         (Some(fit.model), Some(s))
     };
     let k = model.as_ref().map_or(1, Gmm::n_components);
-    let mut post = vec![0.0; k];
-    for &i in &used {
+    let mut post = [0.0; MAX_COMPONENTS];
+    for (fe, &i) in fit_events.iter().zip(&used) {
         let (class, p) = match &model {
             None => (0, 1.0),
-            Some(g) if is_censored(i) => {
-                // The stiffest class takes a censored event (SCIENCE §6); its posterior
-                // is the censored-likelihood one.
-                g.censored_posteriors(rows[i].ln_k.unwrap_or_default(), &mut post);
-                (k - 1, post[k - 1])
-            }
             Some(g) => {
-                let c = g.posteriors(rows[i].ln_k.unwrap_or_default(), &mut post);
+                let c = mixture_model::classify(cfg.mixture, g, fe, &mut post);
                 (c, post[c])
             }
         };
@@ -384,6 +412,10 @@ pub fn analyze(events: &[Result<Measured, ContourError>], meas: &Measurement, cf
         let k_direct_median = median_sorted(&lnk).map(f64::exp);
         let unc: Vec<f64> = members.iter().filter(|&&i| !is_censored(i)).map(|&i| rows[i].ln_k.unwrap_or_default().exp()).collect();
         let k_direct_mean = (!unc.is_empty()).then(|| unc.iter().sum::<f64>() / unc.len() as f64);
+        let lnk_sd_measured = (unc.len() >= 2).then(|| {
+            let m = unc.iter().map(|k| k.ln()).sum::<f64>() / unc.len() as f64;
+            (unc.iter().map(|k| (k.ln() - m).powi(2)).sum::<f64>() / unc.len() as f64).sqrt()
+        });
         let mut flags = Vec::new();
         if n_censored * 2 >= members.len().max(1) && n_censored > 0 {
             flags.push("k_direct_median_is_lower_bound".to_string());
@@ -406,6 +438,7 @@ pub fn analyze(events: &[Result<Measured, ContourError>], meas: &Measurement, cf
             n_censored,
             lnk_mean,
             lnk_sd,
+            lnk_sd_measured,
             k_direct_median,
             k_direct_mean,
             k_collective: ck.as_ref().and_then(|c| c.k),

@@ -179,6 +179,11 @@ impl RunningLineFit {
         Ok(RunningLineFit { phi, w: 0.0, ma: 0.0, md: 0.0, saa: 0.0, sad: 0.0, sdd: 0.0, n: 0, a0: 0.0, all_equal: true, rejected: 0 })
     }
 
+    /// Forgets every point (keeps φ): as new.
+    pub fn reset(&mut self) {
+        *self = RunningLineFit { phi: self.phi, w: 0.0, ma: 0.0, md: 0.0, saa: 0.0, sad: 0.0, sdd: 0.0, n: 0, a0: 0.0, all_equal: true, rejected: 0 };
+    }
+
     /// Adds a point. Returns `false` (and counts it in [`RunningLineFit::rejected`]) for
     /// a non-finite a or d or a weight that is not finite and > 0.
     pub fn update(&mut self, a: f64, d: f64, w: f64) -> bool {
@@ -619,6 +624,13 @@ impl HistogramMedian {
     pub fn bin_width(&self) -> f64 {
         self.width
     }
+
+    /// Forgets every value, in place (no allocation).
+    pub fn reset(&mut self) {
+        self.counts.iter_mut().for_each(|c| *c = 0);
+        (self.under, self.over, self.n, self.rejected) = (0, 0, 0, 0);
+    }
+
     pub fn count(&self) -> u64 {
         self.n
     }
