@@ -24,5 +24,7 @@ pub mod record;
 pub mod rng;
 pub mod service;
 pub mod simulate;
+#[cfg(any(feature = "iceoryx2", feature = "zenoh"))]
+pub mod study;
 pub mod trace;
 pub mod transport;

@@ -528,7 +528,11 @@ impl Gen {
 
 /// Builds `n` events of `scene` from `seed` (see the module docs).
 pub fn simulate(scene: Scene, n: usize, seed: u64) -> SimMeasurement {
-    let p = scene.params();
+    simulate_with(scene, scene.params(), n, seed)
+}
+
+/// As [`simulate`] with the scene's parameters changed (e.g. another outlier share).
+pub fn simulate_with(scene: Scene, p: SceneParams, n: usize, seed: u64) -> SimMeasurement {
     let eta = p.viscosity_mpa_s();
     let mut g = Gen {
         p,

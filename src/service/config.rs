@@ -30,7 +30,16 @@
 //! [mixture]
 //! components = { fixed = 3 }           # or { auto = { max = 4 } }
 //! seed = 0
+//! model = "deconvolved"                # or "plain" (the paper's mixture on measured ln K)
+//! shape_sd = 3e-4                      # vesicle's own D scatter, added to the pixel grid's
 //! [mixture.online]                     # see mixture::online for the update rule
+//!
+//! [refit]                              # background refit, see service::refit
+//! enabled = true
+//! background = true                    # false: in line (reproducible; the hot path waits)
+//! reservoir = 5000                     # recent events kept for the refit
+//! every = 5000                         # largest gap between refits (accepted events)
+//! min_gain_nats = 10.0                 # adopt only a refit this much better
 //!
 //! [population]
 //! forgetting = 1.0                     # 1 = none; 0.999 ≈ memory of 1000 events
@@ -60,7 +69,8 @@
 //! ```
 
 use crate::measurement::Overrides;
-use crate::mixture::{Components, OnlineParams};
+use crate::mixture::{Components, MixtureKind, OnlineParams};
+use crate::service::refit::RefitSection;
 use crate::physics::{CollectiveLaw, DirectLaw};
 use crate::policy::PolicyConfig;
 use serde::{Deserialize, Serialize};
@@ -156,12 +166,19 @@ impl Default for WarmupSection {
 pub struct MixtureSection {
     pub components: Components,
     pub seed: u64,
+    /// `"deconvolved"` (default: components of the true ln K, each event's
+    /// measurement error deconvolved) or `"plain"` (the paper's mixture on the measured
+    /// ln K); see [`crate::mixture::model`].
+    pub model: MixtureKind,
+    /// Scatter of a vesicle's own D added to the pixel grid's in the per-event error
+    /// ([`crate::physics::resolution`]), ≥ 0.
+    pub shape_sd: f64,
     pub online: OnlineParams,
 }
 
 impl Default for MixtureSection {
     fn default() -> Self {
-        MixtureSection { components: Components::Fixed(2), seed: 0, online: OnlineParams::default() }
+        MixtureSection { components: Components::Fixed(2), seed: 0, model: MixtureKind::Deconvolved, shape_sd: crate::physics::resolution::DEFAULT_SHAPE_SD, online: OnlineParams::default() }
     }
 }
 
@@ -252,6 +269,7 @@ pub struct SorterConfig {
     pub stages: Stages,
     pub warmup: WarmupSection,
     pub mixture: MixtureSection,
+    pub refit: RefitSection,
     pub population: PopulationSection,
     pub policy: PolicyConfig,
     pub laws: LawsSection,
@@ -270,6 +288,7 @@ impl Default for SorterConfig {
             stages: Stages::default(),
             warmup: WarmupSection::default(),
             mixture: MixtureSection::default(),
+            refit: RefitSection::default(),
             population: PopulationSection::default(),
             policy: PolicyConfig::default(),
             laws: LawsSection::default(),
@@ -309,6 +328,11 @@ impl SorterConfig {
         self.policy.validate().map_err(|e| e.to_string())?;
         if self.stages.mixture && self.warmup.events < 2 {
             return Err(format!("warmup.events = {} must be ≥ 2 when the mixture stage is on", self.warmup.events));
+        }
+        self.refit.validate()?;
+        let sd = self.mixture.shape_sd;
+        if !(sd.is_finite() && sd >= 0.0) {
+            return Err(format!("mixture.shape_sd = {sd} must be finite and ≥ 0"));
         }
         let f = self.population.forgetting;
         if !(f > 0.0 && f <= 1.0) {

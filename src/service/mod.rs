@@ -42,6 +42,7 @@
 //! host can compare it with its own reading.
 
 pub mod config;
+pub mod refit;
 #[cfg(any(feature = "iceoryx2", feature = "zenoh"))]
 pub mod serve;
 pub mod state;
@@ -52,7 +53,9 @@ use crate::analysis::Measured;
 use crate::features::{FeatureExtractor, Features};
 use crate::geometry::Point;
 use crate::measurement::{Measurement, Overrides, RawMeta};
-use crate::mixture::{self, FitOptions, Gmm, OnlineGmm, MAX_COMPONENTS};
+use crate::mixture::model::{fit_events, FitEvent, MixtureKind};
+use crate::mixture::{self, DeconvOptions, DeformObs, Gmm, OnlineGmm, MAX_COMPONENTS};
+use refit::{FitSpec, ModelArrays, ModelChangeInfo, ResEvent, Reservoir};
 use crate::physics::{pixelation_offset, LawFlags};
 use crate::policy::Classification;
 use crate::population::{self, HistogramMedian, RunningLineFit};
@@ -121,6 +124,8 @@ pub struct Learn {
     censored: bool,
     class: usize,
     posterior: f64,
+    /// The measured D with its error (the deconvolved model's observation).
+    obs: DeformObs,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -135,7 +140,7 @@ enum LearnKind {
     NoMixture,
 }
 
-const NOTHING: Learn = Learn { kind: LearnKind::Nothing, ln_k: 0.0, area_um: 0.0, deform_corrected: 0.0, censored: false, class: 0, posterior: 0.0 };
+const NOTHING: Learn = Learn { kind: LearnKind::Nothing, ln_k: 0.0, area_um: 0.0, deform_corrected: 0.0, censored: false, class: 0, posterior: 0.0, obs: DeformObs { d: 0.0, b: 1.0, c: 0.0, sd_d: 1.0 } };
 
 /// Per-class running statistics.
 #[derive(Debug, Clone)]
@@ -154,8 +159,58 @@ impl WarmupBuf {
     fn new(n: usize) -> Self {
         WarmupBuf { ev: Vec::with_capacity(n) }
     }
-    fn uncensored_ln_k(&self) -> Vec<f64> {
-        self.ev.iter().filter(|l| !l.censored).map(|l| l.ln_k).collect()
+    fn fit_events(&self) -> Vec<FitEvent> {
+        self.ev.iter().map(Learn::fit_event).collect()
+    }
+}
+
+impl Learn {
+    fn fit_event(&self) -> FitEvent {
+        FitEvent { ln_k: self.ln_k, censored: self.censored, obs: self.obs }
+    }
+    fn res_event(&self) -> ResEvent {
+        ResEvent { fit: self.fit_event(), area_um: self.area_um, deform_corrected: self.deform_corrected }
+    }
+}
+
+/// The online model's classification of one event (no allocation): plain — the
+/// measured ln K, censored events to the stiffest class; deconvolved — the measured D
+/// with its error.
+fn classify_online(g: &OnlineGmm, kind: MixtureKind, ln_k: f64, censored: bool, obs: &DeformObs) -> (usize, f64) {
+    let mut post = [0.0; MAX_COMPONENTS];
+    match kind {
+        MixtureKind::Plain if censored => {
+            let n = g.n_components();
+            g.censored_posterior(ln_k, &mut post);
+            (n - 1, post[n - 1])
+        }
+        MixtureKind::Plain => g.posterior(ln_k, &mut post),
+        MixtureKind::Deconvolved => {
+            let (mut eu, mut vu) = ([0.0; MAX_COMPONENTS], [0.0; MAX_COMPONENTS]);
+            g.posterior_deconv(obs, &mut post, &mut eu, &mut vu)
+        }
+    }
+}
+
+/// The online update with one event (plain: censored events do not update).
+fn update_online(g: &mut OnlineGmm, kind: MixtureKind, l: &Learn) {
+    match kind {
+        MixtureKind::Plain if l.censored => {}
+        MixtureKind::Plain => {
+            g.update(l.ln_k);
+        }
+        MixtureKind::Deconvolved => {
+            g.update_deconv(&l.obs);
+        }
+    }
+}
+
+/// Adds one event to a class's running statistics.
+fn add_point(classes: &mut [ClassPop], class: usize, area_um: f64, deform_corrected: f64, ln_k: f64, w: f64) {
+    if let Some(c) = classes.get_mut(class) {
+        c.n += 1;
+        c.line.update(area_um, deform_corrected, w);
+        c.median.update(ln_k);
     }
 }
 
@@ -208,6 +263,25 @@ pub struct Sorter {
     current_measurement: u32,
     /// Shape features of the last event [`Sorter::decide`] computed them for.
     last_features: Option<Features>,
+    refit: RefitState,
+}
+
+/// The background refit's state ([`refit`]).
+struct RefitState {
+    reservoir: Reservoir,
+    /// The snapshot buffer, here when no refit is running.
+    spare: Option<Vec<ResEvent>>,
+    worker: Option<refit::Worker>,
+    /// Events that reached the mixture (warm-up and online).
+    accepted: u64,
+    /// The accepted count at which the next refit is due (0: none scheduled).
+    next_at: u64,
+    /// Refits run, changes adopted, the last change.
+    runs: u64,
+    changes: u64,
+    last_change: Option<ModelChangeInfo>,
+    /// Gain of the last refit that ran (nats), adopted or not.
+    last_gain: Option<f64>,
 }
 
 impl Sorter {
@@ -229,7 +303,26 @@ impl Sorter {
             Model::Online(g) => g.n_components(),
             _ => 1,
         };
+        let spec = FitSpec { kind: cfg.mixture.model, components: cfg.mixture.components, seed: cfg.mixture.seed, min_gain_nats: cfg.refit.min_gain_nats };
+        let worker = if cfg.refit.enabled && cfg.refit.background && cfg.stages.mixture {
+            Some(refit::Worker::start(spec).map_err(|e| ServiceError::Config(format!("refit: cannot start its thread: {e}")))?)
+        } else {
+            None
+        };
+        let next_at = if matches!(model, Model::Online(_)) { cfg.warmup.events as u64 } else { 0 };
+        let refit = RefitState {
+            reservoir: Reservoir::new(cfg.refit.reservoir),
+            spare: Some(Vec::with_capacity(cfg.refit.reservoir)),
+            worker,
+            accepted: 0,
+            next_at,
+            runs: 0,
+            changes: 0,
+            last_change: None,
+            last_gain: None,
+        };
         let mut s = Sorter {
+            refit,
             fx: FeatureExtractor::with_capacity(MAX_POINTS),
             contour: Vec::with_capacity(MAX_POINTS),
             measurements: Vec::with_capacity(16),
@@ -401,7 +494,11 @@ impl Sorter {
             return (self.finish(d, Verdict::Reject, reason, recv_ns), NOTHING);
         }
         let censored = k.flags.contains(LawFlags::STIFF_CENSORED);
-        let mut learn = Learn { kind: LearnKind::NoMixture, ln_k: k.ln_k, area_um: f.area_um, deform_corrected: dc, censored, class: 0, posterior: 1.0 };
+        let sd_d = crate::physics::resolution::deform_sd(f.area_um, meas.pixel_size_um, self.cfg.mixture.shape_sd);
+        // Features are finite with area > 0, so the observation always exists; the
+        // fallback only keeps this total.
+        let obs = DeformObs::new(&self.cfg.laws.direct, dc, f.area_um, meas.channel_width_um, ln_scale, sd_d).unwrap_or(NOTHING.obs);
+        let mut learn = Learn { kind: LearnKind::NoMixture, ln_k: k.ln_k, area_um: f.area_um, deform_corrected: dc, censored, class: 0, posterior: 1.0, obs };
         let classification = match &self.model {
             Model::Warmup(_) | Model::Fitting { .. } => {
                 learn.kind = LearnKind::Warmup;
@@ -409,15 +506,8 @@ impl Sorter {
             }
             Model::Disabled => Classification::None,
             Model::Online(g) => {
-                let mut post = [0.0; MAX_COMPONENTS];
                 let n = g.n_components();
-                let (class, p) = if censored {
-                    // Censored: x ≥ ln K at the floor; the stiffest class takes it.
-                    g.censored_posterior(k.ln_k, &mut post);
-                    (n - 1, post[n - 1])
-                } else {
-                    g.posterior(k.ln_k, &mut post)
-                };
+                let (class, p) = classify_online(g, self.cfg.mixture.model, k.ln_k, censored, &obs);
                 learn.kind = LearnKind::Online;
                 learn.class = class;
                 learn.posterior = p;
@@ -445,15 +535,18 @@ impl Sorter {
             }
             LearnKind::Online => {
                 if let Model::Online(g) = &mut self.model {
-                    if !l.censored {
-                        g.update(l.ln_k);
-                    }
+                    update_online(g, self.cfg.mixture.model, &l);
                 }
                 let w = if self.cfg.population.posterior_weighting { l.posterior } else { 1.0 };
                 self.add_to_class(l.class, &l, w);
-                Ok(())
+                self.refit.accepted += 1;
+                self.refit.reservoir.push(l.res_event());
+                self.poll_refit()?;
+                self.maybe_refit()
             }
             LearnKind::Warmup => {
+                self.refit.accepted += 1;
+                self.refit.reservoir.push(l.res_event());
                 let full = match &mut self.model {
                     Model::Warmup(buf) => {
                         buf.ev.push(l);
@@ -483,11 +576,155 @@ impl Sorter {
     }
 
     fn add_to_class(&mut self, class: usize, l: &Learn, w: f64) {
-        if let Some(c) = self.classes.get_mut(class) {
-            c.n += 1;
-            c.line.update(l.area_um, l.deform_corrected, w);
-            c.median.update(l.ln_k);
+        add_point(&mut self.classes, class, l.area_um, l.deform_corrected, l.ln_k, w);
+    }
+
+    /// The fit options of the warm-up and of the refit: those of `analyze`.
+    fn fit_spec(&self) -> FitSpec {
+        FitSpec { kind: self.cfg.mixture.model, components: self.cfg.mixture.components, seed: self.cfg.mixture.seed, min_gain_nats: self.cfg.refit.min_gain_nats }
+    }
+
+    /// Starts a refit when one is due and none is running (see [`refit`]). No
+    /// allocation in background mode: the snapshot buffer travels to the worker and
+    /// back.
+    fn maybe_refit(&mut self) -> Result<(), ServiceError> {
+        let r = &mut self.refit;
+        if !self.cfg.refit.enabled || r.next_at == 0 || r.accepted < r.next_at || r.spare.is_none() {
+            return Ok(());
         }
+        let Model::Online(g) = &self.model else {
+            return Ok(());
+        };
+        let mut current = ModelArrays { k: g.n_components(), w: [0.0; MAX_COMPONENTS], mu: [0.0; MAX_COMPONENTS], sd: [0.0; MAX_COMPONENTS] };
+        for j in 0..current.k {
+            if let Some((w, m, s)) = g.component(j) {
+                (current.w[j], current.mu[j], current.sd[j]) = (w, m, s);
+            }
+        }
+        let mut events = r.spare.take().expect("checked above");
+        r.reservoir.copy_into(&mut events);
+        r.next_at = refit::next_refit(r.next_at.max(r.accepted), self.cfg.warmup.events as u64, self.cfg.refit.every);
+        let job = refit::Job { events, current, at_accepted: r.accepted };
+        match &r.worker {
+            Some(w) => match w.tx.try_send(job) {
+                Ok(()) => Ok(()),
+                // The worker is gone (it panicked): no more refits, say so once.
+                Err(e) => {
+                    r.spare = Some(e.into_inner().events);
+                    r.next_at = 0;
+                    Err(ServiceError::Config("refit: the worker thread ended; refits are off for this run".into()))
+                }
+            },
+            None => {
+                let spec = self.fit_spec();
+                let out = refit::run_job(job, &spec);
+                self.take_outcome(out)
+            }
+        }
+    }
+
+    /// Takes a finished background refit, if any (called by `learn` and by the serve
+    /// loop between batches).
+    ///
+    /// # Errors
+    /// Only the adoption's (an invalid model from the refit).
+    pub fn poll_refit(&mut self) -> Result<(), ServiceError> {
+        let Some(w) = &self.refit.worker else {
+            return Ok(());
+        };
+        match w.rx.try_recv() {
+            Ok(out) => self.take_outcome(out),
+            Err(_) => Ok(()),
+        }
+    }
+
+    fn take_outcome(&mut self, out: refit::Outcome) -> Result<(), ServiceError> {
+        self.refit.spare = Some(out.events);
+        self.refit.runs += 1;
+        match out.result {
+            Ok(ev) => {
+                self.refit.last_gain = Some(ev.gain_nats);
+                if ev.propose {
+                    self.adopt(&ev, out.at_accepted)?;
+                }
+                Ok(())
+            }
+            // A refit that could not fit (e.g. too few distinct events) changes nothing.
+            Err(_) => Ok(()),
+        }
+    }
+
+    /// Adopts a refit's model between two events (see [`refit`], "Adoption").
+    fn adopt(&mut self, ev: &refit::Evaluation, at_accepted: u64) -> Result<(), ServiceError> {
+        let kind = self.cfg.mixture.model;
+        let Model::Online(g) = &mut self.model else {
+            return Ok(());
+        };
+        let new = OnlineGmm::from_model(&ev.full, self.cfg.mixture.online)?;
+        let mut info = ModelChangeInfo {
+            at_event: self.counters.events_in,
+            at_accepted,
+            snapshot_events: ev.n.min(u32::MAX as usize) as u32,
+            ll_gain_nats: ev.gain_nats,
+            old_n: g.n_components() as u8,
+            new_n: new.n_components() as u8,
+            old_mean: [0.0; MAX_COMPONENTS],
+            old_weight: [0.0; MAX_COMPONENTS],
+            new_mean: [0.0; MAX_COMPONENTS],
+            new_weight: [0.0; MAX_COMPONENTS],
+        };
+        for j in 0..g.n_components() {
+            if let Some((w, m, _)) = g.component(j) {
+                (info.old_weight[j], info.old_mean[j]) = (w, m);
+            }
+        }
+        for j in 0..new.n_components() {
+            if let Some((w, m, _)) = new.component(j) {
+                (info.new_weight[j], info.new_mean[j]) = (w, m);
+            }
+        }
+        **g = new;
+        let n = g.n_components();
+        if n == self.classes.len() {
+            for c in &mut self.classes {
+                c.n = 0;
+                c.line.reset();
+                c.median.reset();
+            }
+        } else {
+            self.reset_classes(n);
+        }
+        let Model::Online(g) = &self.model else {
+            return Ok(());
+        };
+        let weighting = self.cfg.population.posterior_weighting;
+        for e in self.refit.reservoir.iter() {
+            let (class, p) = classify_online(g, kind, e.fit.ln_k, e.fit.censored, &e.fit.obs);
+            add_point(&mut self.classes, class, e.area_um, e.deform_corrected, e.fit.ln_k, if weighting { p } else { 1.0 });
+        }
+        self.refit.changes += 1;
+        self.refit.last_change = Some(info);
+        Ok(())
+    }
+
+    /// Model changes adopted so far (background refits that replaced the model).
+    pub fn model_changes(&self) -> u64 {
+        self.refit.changes
+    }
+
+    /// The last adopted model change.
+    pub fn last_model_change(&self) -> Option<&ModelChangeInfo> {
+        self.refit.last_change.as_ref()
+    }
+
+    /// Refits run so far, and the gain (nats) of the last one, adopted or not.
+    pub fn refits(&self) -> (u64, Option<f64>) {
+        (self.refit.runs, self.refit.last_gain)
+    }
+
+    /// Whether a background refit is running now.
+    pub fn refit_running(&self) -> bool {
+        self.refit.spare.is_none()
     }
 
     /// Fits the warm-up model: on a thread of its own (`warmup.background`, the
@@ -496,14 +733,12 @@ impl Sorter {
         let Model::Warmup(buf) = std::mem::replace(&mut self.model, Model::Disabled) else {
             return;
         };
-        let x = buf.uncensored_ln_k();
-        // Fewer starts and a looser tolerance than the batch defaults: the online
-        // updates refine the model from here, and the fit must end within a few
-        // hundred events' time.
-        let opts = FitOptions { components: self.cfg.mixture.components, seed: self.cfg.mixture.seed, n_init: 4, max_iter: 500, tol: 1e-7, ..FitOptions::default() };
+        let events = buf.fit_events();
+        // The same fit as `analyze` and the refit.
+        let spec = self.fit_spec();
         let (tx, rx) = crossbeam_channel::bounded(1);
         let fit = move || {
-            let _ = tx.send(mixture::fit(&x, &opts).map(|f| f.model));
+            let _ = tx.send(fit_events(spec.kind, &events, &spec.options(), &DeconvOptions::default()).map(|f| f.model));
         };
         if self.cfg.warmup.background {
             std::thread::Builder::new().name("guvsort-warmup-fit".into()).spawn(fit).expect("spawn the warm-up fit thread");
@@ -554,21 +789,17 @@ impl Sorter {
         self.reset_classes(n);
         // Seed the populations with the warm-up events, hard-assigned by the fitted
         // model; the events decided while it was fitted also update the model.
-        let mut post = [0.0; MAX_COMPONENTS];
+        let kind = self.cfg.mixture.model;
         for (i, l) in fitted.ev.iter().chain(during.ev.iter()).enumerate() {
-            let (class, p) = if l.censored {
-                g.censored_posterior(l.ln_k, &mut post);
-                (n - 1, post[n - 1])
-            } else {
-                g.posterior(l.ln_k, &mut post)
-            };
-            if i >= fitted.ev.len() && !l.censored {
-                g.update(l.ln_k);
+            let (class, p) = classify_online(&g, kind, l.ln_k, l.censored, &l.obs);
+            if i >= fitted.ev.len() {
+                update_online(&mut g, kind, l);
             }
             let w = if self.cfg.population.posterior_weighting { p } else { 1.0 };
             self.add_to_class(class, l, w);
         }
         self.model = Model::Online(Box::new(g));
+        self.refit.next_at = self.refit.accepted + self.cfg.warmup.events as u64;
         Ok(())
     }
 

@@ -308,6 +308,7 @@ pub fn serve(cfg: &SorterConfig, opts: ServeOptions) -> Result<ServeSummary, Ser
     let mut seen = LossSeen::default();
     let mut decisions_unsent = 0u64;
     let mut reports_sent = 0u64;
+    let mut changes_logged = sorter.model_changes();
     let mut last_maintain = Instant::now();
     let (mut dead_nodes_cleaned, mut publishers_lost, mut publishers) = (0u64, 0u64, None::<usize>);
     let stop_requested = || signalled() || opts.stop.as_ref().is_some_and(|s| s.load(Ordering::Relaxed));
@@ -340,7 +341,7 @@ pub fn serve(cfg: &SorterConfig, opts: ServeOptions) -> Result<ServeSummary, Ser
                     t.on_decision(&d);
                 }
                 if let Err(e) = sorter.learn(learn) {
-                    eprintln!("guvsort serve: warm-up fit failed ({e}); warming up again");
+                    eprintln!("guvsort serve: learning failed: {e}");
                 }
             }
         });
@@ -350,6 +351,15 @@ pub fn serve(cfg: &SorterConfig, opts: ServeOptions) -> Result<ServeSummary, Ser
         }
         if let Err(e) = sorter.poll_background() {
             eprintln!("guvsort serve: warm-up fit failed ({e}); warming up again");
+        }
+        if let Err(e) = sorter.poll_refit() {
+            eprintln!("guvsort serve: refit: {e}");
+        }
+        if sorter.model_changes() != changes_logged {
+            changes_logged = sorter.model_changes();
+            if let Some(c) = sorter.last_model_change() {
+                eprintln!("guvsort serve: {}", c.describe());
+            }
         }
         // What the transport lost counts as received and dropped.
         seen.account(&source.stats(), &mut sorter);

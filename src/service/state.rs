@@ -11,17 +11,18 @@
 //! `serde_json` is built with `float_roundtrip`), test
 //! `snapshot_json_restore_gives_identical_decisions`.
 //!
-//! # Format (`"format": "guvsort-sorter-state"`, `"version": 1`)
+//! # Format (`"format": "guvsort-sorter-state"`, `"version": 2`)
 //! One JSON object; every number finite (JSON has no NaN: a `null`, `NaN` or a number
 //! out of range where a number belongs is refused with the file and the field path).
 //!
 //! | field | meaning |
 //! |---|---|
-//! | `format`, `version` | `"guvsort-sorter-state"`, `1`; anything else is refused |
+//! | `format`, `version` | `"guvsort-sorter-state"`, `2`; anything else is refused (a version-1 file, from before the refit, is refused too: delete it to warm up afresh) |
 //! | `instrument` | the scene's `instrument`; must equal the config's |
 //! | `status` | `"warmup"` (still collecting warm-up events), `"online"` (the online mixture decides), `"no_mixture"` (`stages.mixture = false`) |
 //! | `mixture` | `null` unless `online`: the [`OnlineState`] — `params` (the `[mixture.online]` the statistics were learned with; must equal the config's), `n_updates`, `skipped`, and per label `components[j]`: `label` (= j), `weight`, `mean`, `sd` (effective ln K parameters, derived: a restore recomputes and checks them), `prior_weight`, `prior_mean`, `prior_sd` (the warm-up model), `s0`, `m`, `v` (the statistics of [`crate::mixture::online`]), `starved_for`, `reseeds` |
-//! | `warmup_events` | while `warmup`: the accepted events buffered for the warm-up fit, each `ln_k`, `area_um`, `deform_corrected`, `censored`; empty otherwise |
+//! | `warmup_events` | while `warmup`: the accepted events buffered for the warm-up fit, each `ln_k`, `area_um`, `deform_corrected`, `censored`, `obs` (the deconvolved model's observation: `d`, `b`, `c`, `sd_d`, [`crate::mixture::DeformObs`]); empty otherwise |
+//! | `refit` | the background refit ([`super::refit`]): `accepted` (events that reached the mixture), `next_at` (accepted count of the next refit, 0 none), `runs`, `changes` (model changes adopted: a restored sorter keeps the count), `last_change` (`null` or the [`super::refit::ModelChangeInfo`]: `at_event`, `at_accepted`, `snapshot_events`, `ll_gain_nats`, `old_n`, `new_n`, `old_mean`, `old_weight`, `new_mean`, `new_weight`), `last_gain` (nats of the last refit, or `null`), `reservoir` (its events oldest first, as `warmup_events`) |
 //! | `classes[j]` | per class (label j): `label`, `n` (events learned into it), `line` (the running D(A) fit that gives the collective K: `phi`, `weight_sum`, `mean_a`, `mean_d`, `s_aa`, `s_ad`, `s_dd`, `n`, `first_a`, `all_a_equal`, `rejected`; `phi` must equal `population.forgetting`), `ln_k_histogram` (the running direct-law median: `lo`, `width`, `bins`, `under`, `over`, `n`, `rejected`, `counts` = `[bin, count]` of the non-empty bins) |
 //! | `counters` | cumulative `events_in`, `decisions` and `drops` by reason name (`"SORT"`, `"QUEUE_FULL"`, …; zero counts omitted), `verdicts` by name (`"Sort"`, `"NoSort"`, `"Reject"`); `events_in` = Σ decisions + Σ drops |
 //! | `reports` | population reports emitted so far (the next report's `report_index`) |
@@ -45,7 +46,9 @@
 //! - A warm-up fit that was running: the buffered events are kept and the fit is
 //!   redone at restore (events that came during it are learned online after it).
 
+use super::refit::{ModelChangeInfo, ResEvent, Reservoir};
 use super::{ClassPop, Counters, Learn, LearnKind, Model, Sorter, WarmupBuf, NOTHING};
+use crate::mixture::DeformObs;
 use crate::mixture::{Components, OnlineGmm, OnlineParams, OnlineState, MAX_COMPONENTS};
 use crate::population::{HistogramMedian, HistogramState, RunningLineFit, RunningLineState};
 use guvsort_proto::{DropReason, ReasonCode, Verdict};
@@ -57,7 +60,7 @@ use std::path::{Path, PathBuf};
 /// `format` of a state file.
 pub const STATE_FORMAT: &str = "guvsort-sorter-state";
 /// `version` of the state-file format this build reads and writes.
-pub const STATE_VERSION: u32 = 1;
+pub const STATE_VERSION: u32 = 2;
 
 /// Where the sorter stands.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -76,6 +79,46 @@ pub struct WarmupEvent {
     pub area_um: f64,
     pub deform_corrected: f64,
     pub censored: bool,
+    pub obs: DeformObs,
+}
+
+impl WarmupEvent {
+    fn of(l: &Learn) -> WarmupEvent {
+        WarmupEvent { ln_k: l.ln_k, area_um: l.area_um, deform_corrected: l.deform_corrected, censored: l.censored, obs: l.obs }
+    }
+    fn of_res(e: &ResEvent) -> WarmupEvent {
+        WarmupEvent { ln_k: e.fit.ln_k, area_um: e.area_um, deform_corrected: e.deform_corrected, censored: e.fit.censored, obs: e.fit.obs }
+    }
+    fn learn(&self) -> Learn {
+        Learn { kind: LearnKind::Warmup, ln_k: self.ln_k, area_um: self.area_um, deform_corrected: self.deform_corrected, censored: self.censored, obs: self.obs, ..NOTHING }
+    }
+    fn check(&self, at: &str) -> Result<(), StateInvalid> {
+        finite(|| format!("{at}.ln_k"), self.ln_k)?;
+        finite(|| format!("{at}.area_um"), self.area_um)?;
+        finite(|| format!("{at}.deform_corrected"), self.deform_corrected)?;
+        finite(|| format!("{at}.obs.d"), self.obs.d)?;
+        finite(|| format!("{at}.obs.c"), self.obs.c)?;
+        if !(self.obs.b.is_finite() && self.obs.b > 0.0) {
+            return Err(bad(format!("{at}.obs.b"), format!("{} must be finite and > 0", self.obs.b)));
+        }
+        if !(self.obs.sd_d.is_finite() && self.obs.sd_d > 0.0) {
+            return Err(bad(format!("{at}.obs.sd_d"), format!("{} must be finite and > 0", self.obs.sd_d)));
+        }
+        Ok(())
+    }
+}
+
+/// The background refit's persisted state (module docs, `refit`).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RefitPersist {
+    pub accepted: u64,
+    pub next_at: u64,
+    pub runs: u64,
+    pub changes: u64,
+    pub last_change: Option<ModelChangeInfo>,
+    pub last_gain: Option<f64>,
+    pub reservoir: Vec<WarmupEvent>,
 }
 
 /// One class's running statistics.
@@ -108,6 +151,7 @@ pub struct SorterState {
     pub status: Status,
     pub mixture: Option<OnlineState>,
     pub warmup_events: Vec<WarmupEvent>,
+    pub refit: RefitPersist,
     pub classes: Vec<ClassState>,
     pub counters: CounterState,
     pub reports: u64,
@@ -287,9 +331,24 @@ impl SorterState {
             return Err(bad("warmup_events", format!("{} events, but status is {:?}", self.warmup_events.len(), self.status)));
         }
         for (i, e) in self.warmup_events.iter().enumerate() {
-            finite(|| format!("warmup_events[{i}].ln_k"), e.ln_k)?;
-            finite(|| format!("warmup_events[{i}].area_um"), e.area_um)?;
-            finite(|| format!("warmup_events[{i}].deform_corrected"), e.deform_corrected)?;
+            e.check(&format!("warmup_events[{i}]"))?;
+        }
+        for (i, e) in self.refit.reservoir.iter().enumerate() {
+            e.check(&format!("refit.reservoir[{i}]"))?;
+        }
+        if let Some(g) = self.refit.last_gain {
+            finite(|| "refit.last_gain".to_string(), g)?;
+        }
+        if let Some(c) = &self.refit.last_change {
+            finite(|| "refit.last_change.ll_gain_nats".to_string(), c.ll_gain_nats)?;
+            for (name, v) in [("old_mean", &c.old_mean), ("old_weight", &c.old_weight), ("new_mean", &c.new_mean), ("new_weight", &c.new_weight)] {
+                for (j, x) in v.iter().enumerate() {
+                    finite(|| format!("refit.last_change.{name}[{j}]"), *x)?;
+                }
+            }
+        }
+        if self.refit.changes > self.refit.runs {
+            return Err(bad("refit.changes", format!("{} changes but {} refits run", self.refit.changes, self.refit.runs)));
         }
         let k = match &self.mixture {
             Some(m) => online_model(m)?.n_components(),
@@ -433,7 +492,9 @@ impl Sorter {
     /// The learned state, to persist ([`write`]). Allocates (a few kB): call it between
     /// events, not on the per-event path.
     pub fn snapshot(&self) -> SorterState {
-        let warm = |ev: &mut dyn Iterator<Item = &Learn>| ev.map(|l| WarmupEvent { ln_k: l.ln_k, area_um: l.area_um, deform_corrected: l.deform_corrected, censored: l.censored }).collect::<Vec<_>>();
+        let warm = |ev: &mut dyn Iterator<Item = &Learn>| ev.map(WarmupEvent::of).collect::<Vec<_>>();
+        let r = &self.refit;
+        let refit = RefitPersist { accepted: r.accepted, next_at: r.next_at, runs: r.runs, changes: r.changes, last_change: r.last_change, last_gain: r.last_gain, reservoir: r.reservoir.iter().map(WarmupEvent::of_res).collect() };
         let (status, mixture, warmup_events) = match &self.model {
             Model::Warmup(b) => (Status::Warmup, None, warm(&mut b.ev.iter())),
             Model::Fitting { fitted, during, .. } => (Status::Warmup, None, warm(&mut fitted.ev.iter().chain(during.ev.iter()))),
@@ -441,7 +502,7 @@ impl Sorter {
             Model::Disabled => (Status::NoMixture, None, Vec::new()),
         };
         let classes = self.classes.iter().enumerate().map(|(j, c)| ClassState { label: j, n: c.n, line: c.line.state(), ln_k_histogram: c.median.state() }).collect();
-        SorterState { format: STATE_FORMAT.into(), version: STATE_VERSION, instrument: self.cfg.instrument.clone(), status, mixture, warmup_events, classes, counters: CounterState::of(&self.counters), reports: self.reports }
+        SorterState { format: STATE_FORMAT.into(), version: STATE_VERSION, instrument: self.cfg.instrument.clone(), status, mixture, warmup_events, refit, classes, counters: CounterState::of(&self.counters), reports: self.reports }
     }
 
     /// Continues from a persisted state: the mixture, the classes' running fits and
@@ -489,15 +550,20 @@ impl Sorter {
             }
             Status::Warmup => {
                 let n = cfg.warmup.events;
-                let learn = |e: &WarmupEvent| Learn { kind: LearnKind::Warmup, ln_k: e.ln_k, area_um: e.area_um, deform_corrected: e.deform_corrected, censored: e.censored, ..NOTHING };
                 let mut buf = WarmupBuf::new(n);
-                buf.ev.extend(st.warmup_events.iter().take(n).map(learn));
+                buf.ev.extend(st.warmup_events.iter().take(n).map(WarmupEvent::learn));
                 Model::Warmup(buf)
             }
         };
         self.model = model;
         self.classes = classes;
         self.counters = counters;
+        let r = &mut self.refit;
+        (r.accepted, r.next_at, r.runs, r.changes, r.last_change, r.last_gain) = (st.refit.accepted, st.refit.next_at, st.refit.runs, st.refit.changes, st.refit.last_change, st.refit.last_gain);
+        r.reservoir = Reservoir::new(self.cfg.refit.reservoir);
+        for e in &st.refit.reservoir {
+            r.reservoir.push(e.learn().res_event());
+        }
         self.reports = st.reports;
         self.last_features = None;
         if let Model::Warmup(b) = &self.model {
@@ -507,7 +573,7 @@ impl Sorter {
                 self.start_fit();
                 if let Model::Fitting { during, .. } = &mut self.model {
                     let rest = st.warmup_events.iter().skip(self.cfg.warmup.events).take(during.ev.capacity());
-                    during.ev.extend(rest.map(|e| Learn { kind: LearnKind::Warmup, ln_k: e.ln_k, area_um: e.area_um, deform_corrected: e.deform_corrected, censored: e.censored, ..NOTHING }));
+                    during.ev.extend(rest.map(WarmupEvent::learn));
                 }
             }
         }

@@ -1,0 +1,337 @@
+//! The live mixture's background refit: a bounded reservoir of recent events, the
+//! batch fit of `analyze` run on a snapshot of it off the hot path, and a proposal to
+//! change the model only when the batch fit is clearly better than the local optimum
+//! of the current model on the same events.
+//!
+//! # Why
+//! On a mix of two vesicle kinds plus a few percent of outliers the three-component
+//! likelihood is nearly flat between decompositions: the warm-up fit of the first
+//! 500 events can put two components into one population and leave the outliers
+//! unmodelled, and the online updates never leave that state (issue 10: running K off
+//! by −78 % on one seed in eight). The outliers become identifiable only with more
+//! events (≈ 1500 on that scene), so the sorter keeps checking as evidence grows.
+//!
+//! # Schedule
+//! Counted in accepted events (those that reach the mixture). The first refit comes
+//! `w` = `warmup.events` accepted events after the model was made (at 2·w after a
+//! warm-up, at w after a prior or a restored state), then each gap grows by a quarter
+//! and by at least w/2 (w = 500: 1000, 1250, 1562, 1953, 2441, …) up to `refit.every`
+//! (default 5000), which it keeps. A refit that is due while the previous one still
+//! runs waits for it.
+//!
+//! # The criterion
+//! On the snapshot (the reservoir's events, oldest first), the worker computes
+//! 1. the full multi-start fit, as `analyze` does ([`fit_events`]), and
+//! 2. the local optimum reached by EM from the current model ([`refine_events`]),
+//!
+//! and the gain `G = ½·(BIC_local − BIC_full)` in nats (with equal component counts
+//! `G = n·(ℓ_full − ℓ_local)`, the log-likelihood ratio of the two optima). The refit
+//! is proposed when `G > refit.min_gain_nats` (default 10: a likelihood ratio of
+//! e¹⁰ ≈ 22 000). Comparing with the *local optimum* rather than with the online
+//! model itself is what keeps a well-decomposed stream from flapping: the online
+//! model carries the noise of its ≈ 500-event memory, worth tens of nats on a
+//! 5000-event snapshot, but its local optimum is the full fit's optimum whenever the
+//! decomposition is the same, and then G ≈ 0.
+//!
+//! # Adoption (in [`super::Sorter::learn`], between two events)
+//! The new model's components are labelled by increasing mean — the rule of the
+//! warm-up — so class 0 stays the outlier class and the last class the stiffest
+//! (`policy.target = "stiff"` keeps its meaning). The online mixture restarts from the
+//! new model; every class's running D(A) fit and direct-K median are rebuilt from the
+//! reservoir's events classified by the new model. Events older than the reservoir
+//! (`refit.reservoir`, default 5000) no longer count in the per-class statistics after
+//! a change: they were classified by the model now known to be wrong. Each change is
+//! counted and described ([`ModelChangeInfo`]) in the report, the log, `serve --json`,
+//! the state file and the dashboard. Adoption does not allocate (with a fixed component
+//! count; a change of count under `components = { auto = … }` builds the new classes'
+//! histograms once).
+
+use crate::mixture::model::{fit_events, refine_events, FitEvent, MixtureKind};
+use crate::mixture::{Components, DeconvOptions, FitOptions, Gmm, MixtureError, MAX_COMPONENTS};
+use serde::{Deserialize, Serialize};
+
+/// `[refit]` of the scene config.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RefitSection {
+    /// Run the background refit at all.
+    pub enabled: bool,
+    /// Run it on a thread of its own (default). `false`: in line, inside `learn`, so
+    /// that every run of the same input gives the same decisions (tests); the hot path
+    /// then waits for the fit and allocates during it.
+    pub background: bool,
+    /// Events kept for the refit (the most recent accepted ones), ≥ 100.
+    pub reservoir: usize,
+    /// Largest gap between two refits, in accepted events, ≥ 1.
+    pub every: u64,
+    /// Gain (nats, see the module docs) above which a refit is adopted, ≥ 0.
+    pub min_gain_nats: f64,
+}
+
+impl Default for RefitSection {
+    fn default() -> Self {
+        RefitSection { enabled: true, background: true, reservoir: 5000, every: 5000, min_gain_nats: 10.0 }
+    }
+}
+
+impl RefitSection {
+    /// # Errors
+    /// The first key out of range, named as in the config file.
+    pub fn validate(&self) -> Result<(), String> {
+        if self.reservoir < 100 {
+            return Err(format!("refit.reservoir = {} must be at least 100", self.reservoir));
+        }
+        if self.every < 1 {
+            return Err("refit.every must be at least 1".into());
+        }
+        if !(self.min_gain_nats.is_finite() && self.min_gain_nats >= 0.0) {
+            return Err(format!("refit.min_gain_nats = {} must be finite and ≥ 0", self.min_gain_nats));
+        }
+        Ok(())
+    }
+}
+
+/// The next refit point after one at `prev` accepted events: a quarter more, at least
+/// `w/2` more, at most `every` more.
+pub fn next_refit(prev: u64, warmup: u64, every: u64) -> u64 {
+    let grow = (prev / 4).max(warmup / 2).max(1);
+    prev + grow.min(every)
+}
+
+/// One accepted event as the reservoir keeps it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ResEvent {
+    pub fit: FitEvent,
+    /// Area (µm²) and corrected D, for the per-class D(A) fits.
+    pub area_um: f64,
+    pub deform_corrected: f64,
+}
+
+/// A ring buffer of the most recent accepted events; fixed capacity, allocated once.
+#[derive(Debug, Clone)]
+pub struct Reservoir {
+    buf: Vec<ResEvent>,
+    cap: usize,
+    next: usize,
+}
+
+impl Reservoir {
+    pub fn new(cap: usize) -> Reservoir {
+        Reservoir { buf: Vec::with_capacity(cap), cap: cap.max(1), next: 0 }
+    }
+    pub fn capacity(&self) -> usize {
+        self.cap
+    }
+    pub fn len(&self) -> usize {
+        self.buf.len()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.buf.is_empty()
+    }
+    /// Adds an event, replacing the oldest when full. No allocation.
+    pub fn push(&mut self, e: ResEvent) {
+        if self.buf.len() < self.cap {
+            self.buf.push(e);
+        } else {
+            self.buf[self.next] = e;
+        }
+        self.next = (self.next + 1) % self.cap;
+    }
+    /// The events, oldest first.
+    pub fn iter(&self) -> impl Iterator<Item = &ResEvent> {
+        let (a, b) = if self.buf.len() < self.cap { (&self.buf[..], &self.buf[..0]) } else { (&self.buf[self.next..], &self.buf[..self.next]) };
+        a.iter().chain(b.iter())
+    }
+    /// Copies the events, oldest first, into `out` (cleared first; no allocation when
+    /// `out` has the reservoir's capacity).
+    pub fn copy_into(&self, out: &mut Vec<ResEvent>) {
+        out.clear();
+        out.extend(self.iter().copied());
+    }
+}
+
+/// A model as fixed arrays (sent to the worker without allocating).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ModelArrays {
+    pub k: usize,
+    pub w: [f64; MAX_COMPONENTS],
+    pub mu: [f64; MAX_COMPONENTS],
+    pub sd: [f64; MAX_COMPONENTS],
+}
+
+impl ModelArrays {
+    pub fn to_gmm(&self) -> Result<Gmm, MixtureError> {
+        Gmm::new_labelled(self.w[..self.k].to_vec(), self.mu[..self.k].to_vec(), self.sd[..self.k].to_vec())
+    }
+}
+
+/// What the worker needs besides the events.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FitSpec {
+    pub kind: MixtureKind,
+    pub components: Components,
+    pub seed: u64,
+    pub min_gain_nats: f64,
+}
+
+impl FitSpec {
+    /// The options of the full fit: those of `analyze`.
+    pub fn options(&self) -> FitOptions {
+        FitOptions { components: self.components, seed: self.seed, ..FitOptions::default() }
+    }
+}
+
+/// The outcome of one refit.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Evaluation {
+    /// Events of the snapshot.
+    pub n: usize,
+    /// The full fit (sorted by mean) and its BIC.
+    pub full: Gmm,
+    pub bic_full: f64,
+    /// The current model's local optimum (label order) and its BIC.
+    pub local: Gmm,
+    pub bic_local: f64,
+    /// ½·(BIC_local − BIC_full), nats.
+    pub gain_nats: f64,
+    /// Whether the full fit should replace the current model.
+    pub propose: bool,
+}
+
+/// Runs the criterion of the module docs on `events` against `current`.
+///
+/// # Errors
+/// The fits' errors (no events, …).
+pub fn evaluate(events: &[ResEvent], current: &Gmm, spec: &FitSpec) -> Result<Evaluation, MixtureError> {
+    let fe: Vec<FitEvent> = events.iter().map(|e| e.fit).collect();
+    let opts = spec.options();
+    let dopts = DeconvOptions::default();
+    let full = fit_events(spec.kind, &fe, &opts, &dopts)?;
+    let local = refine_events(spec.kind, &fe, current, &opts, &dopts)?;
+    let gain_nats = 0.5 * (local.bic - full.bic);
+    Ok(Evaluation { n: events.len(), propose: gain_nats > spec.min_gain_nats, gain_nats, bic_full: full.bic, bic_local: local.bic, full: full.model, local: local.model })
+}
+
+/// A job for the worker: the snapshot (a buffer that travels back and forth, so that
+/// the hot thread never allocates one) and the current model.
+pub struct Job {
+    pub events: Vec<ResEvent>,
+    pub current: ModelArrays,
+    /// The sorter's accepted-event count when the snapshot was taken.
+    pub at_accepted: u64,
+}
+
+/// The worker's answer; `events` is the job's buffer, returned for reuse.
+pub struct Outcome {
+    pub events: Vec<ResEvent>,
+    pub result: Result<Evaluation, MixtureError>,
+    pub at_accepted: u64,
+}
+
+/// Runs a job (on the worker thread, or in line).
+pub fn run_job(job: Job, spec: &FitSpec) -> Outcome {
+    let result = job.current.to_gmm().and_then(|g| evaluate(&job.events, &g, spec));
+    Outcome { events: job.events, result, at_accepted: job.at_accepted }
+}
+
+/// The worker thread: takes jobs, answers outcomes, ends when the sorter (the sending
+/// side) is dropped.
+pub struct Worker {
+    pub tx: crossbeam_channel::Sender<Job>,
+    pub rx: crossbeam_channel::Receiver<Outcome>,
+}
+
+impl Worker {
+    /// Starts the thread.
+    ///
+    /// # Errors
+    /// The OS refused a thread.
+    pub fn start(spec: FitSpec) -> std::io::Result<Worker> {
+        let (tx, jobs) = crossbeam_channel::bounded::<Job>(1);
+        let (done, rx) = crossbeam_channel::bounded::<Outcome>(1);
+        std::thread::Builder::new().name("guvsort-refit".into()).spawn(move || {
+            for job in jobs.iter() {
+                if done.send(run_job(job, &spec)).is_err() {
+                    break;
+                }
+            }
+        })?;
+        Ok(Worker { tx, rx })
+    }
+}
+
+/// One announced model change.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ModelChangeInfo {
+    /// The sorter's events_in when the change was adopted.
+    pub at_event: u64,
+    /// Accepted events when the snapshot was taken, and the snapshot's size.
+    pub at_accepted: u64,
+    pub snapshot_events: u32,
+    /// Gain of the new model over the local optimum of the old one, nats.
+    pub ll_gain_nats: f64,
+    pub old_n: u8,
+    pub new_n: u8,
+    /// ln K means and weights by label, entries beyond the count 0.
+    pub old_mean: [f64; MAX_COMPONENTS],
+    pub old_weight: [f64; MAX_COMPONENTS],
+    pub new_mean: [f64; MAX_COMPONENTS],
+    pub new_weight: [f64; MAX_COMPONENTS],
+}
+
+impl ModelChangeInfo {
+    /// One line for the log.
+    pub fn describe(&self) -> String {
+        let fmt = |n: u8, m: &[f64], w: &[f64]| (0..n as usize).map(|j| format!("{:.2}@{:.0}%", m[j], 100.0 * w[j])).collect::<Vec<_>>().join(" ");
+        format!(
+            "model change at event {} (snapshot of {} events): gain {:.1} nats; ln K means@weights {} → {}",
+            self.at_event,
+            self.snapshot_events,
+            self.ll_gain_nats,
+            fmt(self.old_n, &self.old_mean, &self.old_weight),
+            fmt(self.new_n, &self.new_mean, &self.new_weight)
+        )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mixture::deconv::DeformObs;
+
+    fn ev(i: usize) -> ResEvent {
+        ResEvent { fit: FitEvent { ln_k: i as f64, censored: false, obs: DeformObs { d: 0.01, b: 1.0, c: 0.0, sd_d: 1e-3 } }, area_um: 100.0, deform_corrected: 0.01 }
+    }
+
+    #[test]
+    fn reservoir_keeps_the_newest_in_order() {
+        let mut r = Reservoir::new(4);
+        for i in 0..3 {
+            r.push(ev(i));
+        }
+        assert_eq!(r.iter().map(|e| e.fit.ln_k).collect::<Vec<_>>(), vec![0.0, 1.0, 2.0]);
+        for i in 3..10 {
+            r.push(ev(i));
+        }
+        assert_eq!(r.len(), 4);
+        assert_eq!(r.iter().map(|e| e.fit.ln_k).collect::<Vec<_>>(), vec![6.0, 7.0, 8.0, 9.0]);
+        let mut out = Vec::with_capacity(4);
+        r.copy_into(&mut out);
+        assert_eq!(out.len(), 4);
+        assert_eq!(out[0].fit.ln_k, 6.0);
+    }
+
+    #[test]
+    fn schedule() {
+        let mut p = 1000;
+        let mut v = vec![p];
+        for _ in 0..5 {
+            p = next_refit(p, 500, 5000);
+            v.push(p);
+        }
+        assert_eq!(v, vec![1000, 1250, 1562, 1952, 2440, 3050]);
+        assert_eq!(next_refit(40_000, 500, 5000), 45_000);
+        assert_eq!(next_refit(0, 500, 5000), 250);
+    }
+}
