@@ -21,7 +21,7 @@
 pub mod batch;
 pub mod online;
 
-pub use batch::{fit, Components, FitOptions, FitResult};
+pub use batch::{fit, fit_xd, refine, Components, FitOptions, FitResult};
 pub use online::{ComponentState, OnlineGmm, OnlineParams, OnlineState};
 
 /// Largest number of components of any mixture here: evaluation, batch EM and the
@@ -48,6 +48,12 @@ pub enum MixtureError {
     InvalidOption { name: &'static str, value: f64, why: &'static str },
     #[error("invalid mixture model: {0}")]
     InvalidModel(&'static str),
+    /// [`fit_xd`]/[`refine`]: the values and their error variances differ in length.
+    #[error("{x} values but {err_var} error variances")]
+    LengthMismatch { x: usize, err_var: usize },
+    /// [`fit_xd`]/[`refine`]: an error variance that is not finite and ≥ 0.
+    #[error("error variance at index {index} is not finite and >= 0 ({value})")]
+    InvalidErrorVariance { index: usize, value: f64 },
 }
 
 /// A 1-D Gaussian mixture: weights wⱼ (sum 1, each > 0), means μⱼ and standard
@@ -199,6 +205,72 @@ impl Gmm {
             Some(ll) => bic_from(ll, x.len(), self.n_components()),
             None => f64::INFINITY,
         }
+    }
+}
+
+/// An error variance as the deconvolved evaluations use it: NaN and negative values
+/// count as 0 (no error), +∞ as `f64::MAX`.
+fn sane_err_var(e: f64) -> f64 {
+    if e > 0.0 {
+        e.min(f64::MAX)
+    } else {
+        0.0
+    }
+}
+
+/// Deconvolved evaluation ("extreme deconvolution", [`batch::fit_xd`]): an event
+/// measured at x with a known measurement-error variance e (x units², e.g.
+/// (ln(N/m))²) has the density `Σⱼ wⱼ N(x; μⱼ, σⱼ² + e)` under the mixture of true
+/// values. All allocation-free; for e = 0 each equals its plain counterpart exactly.
+/// e should be finite and ≥ 0; NaN or negative e counts as 0, +∞ as `f64::MAX`.
+impl Gmm {
+    /// `ln wⱼ + ln N(x; μⱼ, σⱼ² + e)` into `out[..k]`, returns the maximum; the far-tail
+    /// clamp of [`Gmm::log_pdf`] with the widened sds √(σⱼ² + e) (by `hypot`, no
+    /// overflow).
+    fn log_terms_xd(&self, x: f64, e: f64, out: &mut [f64]) -> f64 {
+        let e = sane_err_var(e);
+        if e == 0.0 {
+            return self.log_terms(x, out);
+        }
+        let k = self.n_components();
+        let mut sd = [0.0; MAX_COMPONENTS];
+        let se = e.sqrt();
+        for (s, own) in sd[..k].iter_mut().zip(&self.sds) {
+            *s = own.hypot(se);
+        }
+        log_terms(&self.weights, &self.means, &sd[..k], x, out)
+    }
+
+    /// ln p(x | e) = ln Σⱼ wⱼ N(x; μⱼ, σⱼ² + e): the log-density of a measured value x
+    /// with error variance e. Finite for every finite x (as [`Gmm::log_pdf`]).
+    pub fn log_pdf_xd(&self, x: f64, e: f64) -> f64 {
+        let mut t = [0.0; MAX_COMPONENTS];
+        let k = self.n_components();
+        let m = self.log_terms_xd(x, e, &mut t[..k]);
+        m + t[..k].iter().map(|v| (v - m).exp()).sum::<f64>().ln()
+    }
+
+    /// Posteriors P(j | x, e) ∝ wⱼ N(x; μⱼ, σⱼ² + e) into `out[..k]`; returns the most
+    /// probable component (lowest index on ties). Sum to 1 within rounding.
+    ///
+    /// # Panics
+    /// When `out.len() < self.n_components()`.
+    pub fn posteriors_xd(&self, x: f64, e: f64, out: &mut [f64]) -> usize {
+        let k = self.n_components();
+        assert!(out.len() >= k, "posteriors_xd: buffer of {} for {} components", out.len(), k);
+        let out = &mut out[..k];
+        let m = self.log_terms_xd(x, e, out);
+        normalise_log(out, m)
+    }
+
+    /// Mean log-likelihood per event of measured values `x` with error variances `e`,
+    /// `(1/n)·Σᵢ ln p(xᵢ | eᵢ)` (nats); `None` for empty slices or slices of different
+    /// lengths.
+    pub fn mean_log_likelihood_xd(&self, x: &[f64], e: &[f64]) -> Option<f64> {
+        if x.is_empty() || x.len() != e.len() {
+            return None;
+        }
+        Some(x.iter().zip(e).map(|(&v, &ev)| self.log_pdf_xd(v, ev)).sum::<f64>() / x.len() as f64)
     }
 }
 
@@ -392,5 +464,51 @@ mod tests {
         let s: f64 = x.iter().map(|&v| g.log_pdf(v)).sum();
         assert!((g.bic(&x) - (-2.0 * s + 5.0 * 3f64.ln())).abs() < 1e-12);
         assert_eq!(g.bic(&[]), f64::INFINITY);
+    }
+
+    /// With e = 0 the deconvolved evaluations are the plain ones, bit for bit; with
+    /// e > 0 they are the mixture with widened variances σⱼ² + e, by hand.
+    #[test]
+    fn xd_evaluations_closed_form() {
+        let g = two();
+        let mut a = [0.0; 2];
+        let mut b = [0.0; 2];
+        for x in [-3.0, 0.0, 0.7, 4.0, 1e300, -1e300] {
+            assert_eq!(g.log_pdf_xd(x, 0.0), g.log_pdf(x));
+            assert_eq!(g.posteriors_xd(x, 0.0, &mut a), g.posteriors(x, &mut b));
+            assert_eq!(a, b);
+        }
+        let xs = [0.1, -0.5, 2.0];
+        assert_eq!(g.mean_log_likelihood_xd(&xs, &[0.0; 3]), g.mean_log_likelihood(&xs));
+        assert_eq!(g.mean_log_likelihood_xd(&xs, &[0.0; 2]), None);
+        assert_eq!(g.mean_log_likelihood_xd(&[], &[]), None);
+        let n = |x: f64, m: f64, v: f64| (-(x - m) * (x - m) / (2.0 * v)).exp() / (2.0 * std::f64::consts::PI * v).sqrt();
+        for (x, e) in [(-3.0, 0.3), (0.0, 1.0), (0.7, 0.01), (4.0, 7.5)] {
+            let p0 = 0.7 * n(x, -1.0, 4.0 + e);
+            let p1 = 0.3 * n(x, 1.0, 0.25 + e);
+            assert!((g.log_pdf_xd(x, e) - (p0 + p1).ln()).abs() < 1e-12, "x = {x}, e = {e}");
+            let arg = g.posteriors_xd(x, e, &mut a);
+            assert!((a[0] - p0 / (p0 + p1)).abs() < 1e-12 && (a[1] - p1 / (p0 + p1)).abs() < 1e-12);
+            assert_eq!(arg, usize::from(p1 > p0));
+        }
+        let m = g.mean_log_likelihood_xd(&[-3.0, 0.0], &[0.3, 1.0]).unwrap();
+        assert!((m - 0.5 * (g.log_pdf_xd(-3.0, 0.3) + g.log_pdf_xd(0.0, 1.0))).abs() < 1e-15);
+    }
+
+    /// Hostile error variances: NaN and negative count as 0, ∞ and f64::MAX stay finite.
+    #[test]
+    fn xd_evaluations_hostile() {
+        let g = Gmm::new(vec![0.5, 0.5], vec![0.0, 1e200], vec![1e-200, 1e200]).unwrap();
+        let mut post = [0.0; 2];
+        for e in [f64::NAN, -1.0, 0.0, 1e-300, 1.0, 1e300, f64::MAX, f64::INFINITY] {
+            for x in [0.0, 1e300, -1e300, 5.0] {
+                let l = g.log_pdf_xd(x, e);
+                assert!(l.is_finite(), "x {x} e {e}: {l}");
+                g.posteriors_xd(x, e, &mut post);
+                assert!(post.iter().all(|p| p.is_finite()) && (post.iter().sum::<f64>() - 1.0).abs() < 1e-12, "x {x} e {e}: {post:?}");
+            }
+        }
+        assert_eq!(g.log_pdf_xd(3.0, f64::NAN), g.log_pdf(3.0));
+        assert_eq!(g.log_pdf_xd(3.0, -2.0), g.log_pdf(3.0));
     }
 }
