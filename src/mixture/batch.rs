@@ -200,10 +200,13 @@ struct Tuning {
     n_polish: usize,
     /// ... and only those within this much (nats per event) of the best binned one.
     polish_margin: f64,
+    /// The binned phase stops at max(`tol`, this): the polish on the exact data goes
+    /// on to `tol` from there.
+    binned_tol: f64,
 }
 
 impl Tuning {
-    const DEFAULT: Tuning = Tuning { bin_width: 1.0 / 256.0, min_compression: 4.0, n_polish: 2, polish_margin: 1e-3 };
+    const DEFAULT: Tuning = Tuning { bin_width: 1.0 / 128.0, min_compression: 4.0, n_polish: 2, polish_margin: 1e-3, binned_tol: 1e-8 };
 }
 
 fn fit_with(x: &[f64], err_var: Option<&[f64]>, opts: &FitOptions, tuning: &Tuning) -> Result<FitResult, MixtureError> {
@@ -244,6 +247,8 @@ struct Standardised {
     /// var_floor in y units.
     floor: f64,
     n_distinct: usize,
+    /// prefix[i] = Σ_{t<i} y[t] (for the 1-D k-means).
+    prefix: Vec<f64>,
 }
 
 impl Standardised {
@@ -294,10 +299,16 @@ impl Standardised {
         };
         let scale = if sd > 0.0 && sd.is_finite() { sd } else { 1.0 };
         let n_distinct = 1 + s.windows(2).filter(|w| w[1] != w[0]).count();
-        let y = s.iter().map(|v| (v - centre) / scale).collect();
+        let y: Vec<f64> = s.iter().map(|v| (v - centre) / scale).collect();
+        let prefix = std::iter::once(0.0)
+            .chain(y.iter().scan(0.0, |acc, v| {
+                *acc += v;
+                Some(*acc)
+            }))
+            .collect();
         let floor = (var_floor / (scale * scale)).clamp(f64::MIN_POSITIVE, 1e200);
         let e = e_raw.map(|e| e.iter().map(|v| (v / scale / scale).min(1e300)).collect());
-        Standardised { y, e, centre, scale, floor, n_distinct }
+        Standardised { y, e, centre, scale, floor, n_distinct, prefix }
     }
 
     /// Largest |mean| (y units) an extrapolated or given start may have: beyond the
@@ -334,11 +345,12 @@ impl Standardised {
         let exact = Groups::exact(self);
         let binned = Some(Groups::binned(self, tuning.bin_width)).filter(|b| b.len() as f64 * tuning.min_compression <= exact.len() as f64);
         let first = binned.as_ref().unwrap_or(&exact);
+        let first_opts = if binned.is_some() { FitOptions { tol: opts.tol.max(tuning.binned_tol), ..*opts } } else { *opts };
         let mut rng = Rng::new(opts.seed);
         let mut runs = Vec::with_capacity(opts.n_init);
         for trial in 0..opts.n_init {
             let init = if trial == 0 { self.init_quantile(k) } else { self.init_kmeanspp(k, &mut rng) };
-            runs.push(first.em(init, k, self.floor, opts, binned.is_none()));
+            runs.push(first.em(init, k, self.floor, &first_opts, binned.is_none()));
         }
         let mut best: Option<Run> = None;
         if binned.is_none() {
@@ -439,35 +451,46 @@ impl Standardised {
                 d2[i] = d2[i].min((y - c[j]).powi(2));
             }
         }
-        let mut label = vec![0usize; n];
-        for _round in 0..100 {
-            let mut changed = false;
-            for (i, &y) in self.y.iter().enumerate() {
-                let mut bj = 0;
-                for j in 1..k {
-                    if (y - c[j]).abs() < (y - c[bj]).abs() {
-                        bj = j;
-                    }
+        // Lloyd's k-means in 1-D on sorted data: each centre's cell is an interval of
+        // the sorted values (ties to the lower index, as a nearest-centre scan that
+        // keeps the first minimum), found by binary search; block sums come from the
+        // prefix sums. O(k·log n) per round instead of O(n·k).
+        let mut lo = [0usize; MAX_COMPONENTS];
+        let mut hi = [0usize; MAX_COMPONENTS];
+        hi[0] = n; // before the first round every event is in component 0
+        for round in 0..100 {
+            let mut order = [0usize; MAX_COMPONENTS];
+            order.iter_mut().enumerate().for_each(|(i, o)| *o = i);
+            order[..k].sort_by(|&a, &b| c[a].total_cmp(&c[b]).then(a.cmp(&b)));
+            let (mut nlo, mut nhi) = ([0usize; MAX_COMPONENTS], [0usize; MAX_COMPONENTS]);
+            let mut start = 0;
+            let mut cur = order[0];
+            for &j in &order[1..k] {
+                if c[j] == c[cur] {
+                    continue; // a duplicate centre: the lower index keeps every point
                 }
-                if label[i] != bj {
-                    label[i] = bj;
-                    changed = true;
-                }
+                let (a, b) = (c[cur], c[j]);
+                let to_b = |y: f64| (y - b).abs() < (y - a).abs() || ((y - b).abs() == (y - a).abs() && j < cur);
+                let end = start + self.y[start..].partition_point(|&y| !to_b(y));
+                (nlo[cur], nhi[cur]) = (start, end);
+                start = end;
+                cur = j;
             }
-            let mut sum = [0.0; MAX_COMPONENTS];
-            let mut cnt = [0usize; MAX_COMPONENTS];
-            for (i, &y) in self.y.iter().enumerate() {
-                sum[label[i]] += y;
-                cnt[label[i]] += 1;
-            }
+            (nlo[cur], nhi[cur]) = (start, n);
+            let changed = nlo != lo || nhi != hi;
+            (lo, hi) = (nlo, nhi);
             for j in 0..k {
-                if cnt[j] > 0 {
-                    c[j] = sum[j] / cnt[j] as f64;
+                if hi[j] > lo[j] {
+                    c[j] = (self.prefix[hi[j]] - self.prefix[lo[j]]) / (hi[j] - lo[j]) as f64;
                 }
             }
-            if !changed && _round > 0 {
+            if !changed && round > 0 {
                 break;
             }
+        }
+        let mut label = vec![0usize; n];
+        for j in 0..k {
+            label[lo[j]..hi[j]].iter_mut().for_each(|l| *l = j);
         }
         self.from_partition(k, |i| label[i], &c)
     }
@@ -743,9 +766,9 @@ fn from_theta(t: &[f64; 3 * MAX_COMPONENTS], k: usize, floor: f64, bound: f64) -
         return None;
     }
     let mut tw = 0.0;
-    for j in 0..k {
-        p.w[j] = (t[j] - top).exp();
-        tw += p.w[j];
+    for (w, tj) in p.w[..k].iter_mut().zip(&t[..k]) {
+        *w = (tj - top).exp();
+        tw += *w;
     }
     for j in 0..k {
         p.w[j] /= tw;
@@ -1116,7 +1139,7 @@ mod fast_tests {
     }
 
     /// Forces the binned multi-start phase on small data.
-    const BINNED: Tuning = Tuning { bin_width: 1.0 / 64.0, min_compression: 1.0, n_polish: 2, polish_margin: 1e-3 };
+    const BINNED: Tuning = Tuning { bin_width: 1.0 / 64.0, min_compression: 1.0, n_polish: 2, polish_margin: 1e-3, binned_tol: 1e-8 };
 
     fn three(n_init: usize) -> FitOptions {
         FitOptions { components: Components::Fixed(3), n_init, max_iter: 100_000, ..FitOptions::default() }
