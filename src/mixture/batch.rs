@@ -20,13 +20,64 @@
 //!    data into k equal-count blocks; the others place k-means++ centres (first centre
 //!    uniform, then each with probability ∝ squared distance to the nearest chosen one,
 //!    drawn with [`crate::rng::Rng`]) and refine them with Lloyd's k-means (≤ 100
-//!    rounds). Initial weights, means and variances come from the hard partition.
+//!    rounds; in 1-D each cell is an interval of the sorted data, found by binary
+//!    search, with block sums from prefix sums). Initial weights, means and variances
+//!    come from the hard partition.
 //! 4. EM with a log-space E-step (log-sum-exp) and the M-step
 //!    `Nⱼ = Σᵢ rᵢⱼ + 10·ε`, `wⱼ = Nⱼ/ΣN`, `μⱼ = Σᵢ rᵢⱼ·yᵢ/Nⱼ`,
-//!    `σⱼ² = max(Σᵢ rᵢⱼ·(yᵢ − μⱼ)²/Nⱼ, var_floor/s_x²)`. Stops when the mean
-//!    log-likelihood per event changes by at most `tol` between iterations, or after
-//!    `max_iter` M-steps. The returned log-likelihood is that of the returned model.
-//! 5. The trial with the highest log-likelihood wins (earliest on ties).
+//!    `σⱼ² = max(Σᵢ rᵢⱼ·(yᵢ − μⱼ)²/Nⱼ, var_floor/s_x²)` (one sweep: shifted sums about
+//!    the old means), **accelerated by SQUAREM** (Varadhan & Roland 2008, Scand. J.
+//!    Stat. 35:335, scheme S3): from θ₀ two EM maps give θ₁ = F(θ₀), θ₂ = F(θ₁);
+//!    with r = θ₁ − θ₀, v = θ₂ − 2θ₁ + θ₀ and α = clamp(‖r‖/‖v‖, 1, α_max) the point
+//!    θ₀ + 2αr + α²v is taken (coordinates ln wⱼ, μⱼ, ln σⱼ²; weights renormalised,
+//!    variances floored) when its log-likelihood is not below that of θ₁ (minus 1e-12,
+//!    so that rounding cannot flip the choice), else the plain step θ₂ (monotonicity
+//!    safeguard); α_max starts at 1 and is ×4 after a full step, ÷4 after a rejected
+//!    one. Stops when one plain EM step θ₀ → θ₁ changes the mean log-likelihood per
+//!    event by at most `tol`, or after `max_iter` passes (one E-step and its M-step
+//!    each; [`FitResult::n_iter`] counts them). On the exact data the run then goes on
+//!    until that step also moves no coordinate by more than 1e-10 (at most doubling
+//!    the passes): along a flat ridge a stop at `tol` alone leaves the parameters
+//!    wherever the accelerated iterates were (1e-5 apart for rounding-level changes of
+//!    the input), which broke affine equivariance. [`FitResult::converged`] means
+//!    "`tol` met". The returned log-likelihood is that of the returned model.
+//! 5. **Binned multi-start, exact polish.** EM acts on groups of events (count c,
+//!    mean, within-group sum of squares, mean error variance): the exact groups merge
+//!    only identical values, so EM on them is EM on the events. When the data are
+//!    large (groups of consecutive sorted values spanning s_x/128 are at most a
+//!    quarter of the exact groups: a few hundred to two thousand bins for ln K), the
+//!    `n_init` starts run on those bins, whose M-step uses the exact within-bin
+//!    moments (only the responsibilities are constant within a bin), to
+//!    max(`tol`, 1e-8); the best two distinct bin optima (within 1e-3 nats of the best)
+//!    are then run on the exact data to `tol`. Otherwise every start runs on the
+//!    exact data. The trial with the highest exact log-likelihood wins (earliest on
+//!    ties).
+//!
+//! Same optimum as plain EM: the original implementation (plain EM from every start)
+//! is kept as the tests' reference (`fit_reference`, `#[cfg(test)]`). On the flat
+//! 3-component ridge 0.04·N(−2.9, 0.55) + 0.48·N(−1.5, 0.3) + 0.48·N(1.0, 0.6),
+//! 20 000 values, 10 starts, seeds 1-3: mean log-likelihood higher than the
+//! reference's converged one by 2.5e-10, 1.5e-10, 4.9e-10 (the accelerated EM stops
+//! nearer the optimum). Release build, this 2-core machine **shared with other builds
+//! (load average 5-6)**, `examples/em_timing.rs`, options of `analyze`
+//! (`Fixed(3)`, defaults), best of 5:
+//!
+//! | data | before (plain EM) | after |
+//! |---|---|---|
+//! | ridge, n = 5 000 | 4 690 ms | 74 ms |
+//! | ridge, n = 20 000 | 22 600 ms | 95 ms |
+//! | ln K of a 20 000-event `mixed` scene (17 728 values) | 20 400 ms | 136 ms |
+//! | same with errors ([`fit_xd`], eᵢ ~ U[0, 0.1]), ridge n = 20 000 | — | 301 ms |
+//!
+//! (The "before" rows were measured at f0e4637, the 20 000-value ones while a release
+//! build of this change used one core.) `guvsort analyze` of that 20 000-event file,
+//! `--components 3 --json`: 10.5 s before, 2.3 s after (same load; identical class
+//! counts, log-likelihood 5.9e-10 higher); the rest of its time is not the mixture.
+//! Where the time
+//! went before: starts that end in an inferior decomposition (4 of 10 here) crept for
+//! 300-800 EM iterations, each a pass over all events. Now those passes run on bins
+//! (1-2 % of the cost of a pass over 20 000 events) and SQUAREM cuts the count
+//! (e.g. 74 → 4 polish passes for the winning start).
 //!
 //! Differences from scikit-learn: `var_floor` is a floor (σ² = max(σ², floor)), where
 //! sklearn's `reg_covar` is *added* to every variance; with the default 1e-6 and ln K
@@ -36,9 +87,21 @@
 //! iterations) leaves the outlier weight 1.9 % and its mean 0.015 away from the optimum;
 //! at 1e-10 (522 iterations) they agree with sklearn to 0.005 % and 4e-5. The default
 //! is therefore `tol` = 1e-10 with `max_iter` = 2000. The paper's 3-component mix needs
-//! about 6000 iterations at 1e-10 (sklearn: 6049): raise `max_iter` for it and check
-//! [`FitResult::converged`].
-
+//! about 6000 plain EM iterations at 1e-10 (sklearn: 6049); with SQUAREM the fixture
+//! `gmm_3` converges within the default `max_iter` (1210 passes for the winning start,
+//! binned and exact together). Check [`FitResult::converged`].
+//!
+//! # Deconvolved mixture ([`fit_xd`], [`refine`])
+//! "Extreme deconvolution" (Bovy, Hogg & Roweis 2011, Ann. Appl. Stat. 5:657) in 1-D:
+//! event i with known error variance eᵢ contributes N(xᵢ; μⱼ, σⱼ² + eᵢ). E-step
+//! qᵢⱼ ∝ wⱼ N(xᵢ; μⱼ, Tᵢⱼ), Tᵢⱼ = σⱼ² + eᵢ; M-step with bᵢⱼ = μⱼ + σⱼ²(xᵢ − μⱼ)/Tᵢⱼ,
+//! Bᵢⱼ = σⱼ² − σⱼ⁴/Tᵢⱼ: wⱼ = Σᵢqᵢⱼ/n, μⱼ = Σqᵢⱼbᵢⱼ/Σqᵢⱼ,
+//! σⱼ² = max(Σqᵢⱼ[(μⱼ − bᵢⱼ)² + Bᵢⱼ]/Σqᵢⱼ, floor). With every eᵢ = 0 it is plain EM,
+//! and the code computes exactly the same numbers (σ²/σ² = 1, σ²·0 = 0). The errors
+//! are standardised with the data (eᵢ/s_x²); the bins of the multi-start carry the
+//! mean error variance of their events (an approximation the exact polish removes);
+//! events are sorted by (x, e).
+//!
 use super::{bic_from, Gmm, MixtureError, HALF_LN_2PI, MAX_COMPONENTS};
 use crate::rng::Rng;
 
@@ -949,11 +1012,16 @@ mod tests {
 
     #[test]
     fn mixture_matches_sklearn_three_components() {
-        // The 3-component likelihood is flat along a ridge (sklearn: 6049 iterations at
-        // tol 1e-10; here about 5950), so max_iter is raised. Three initialisations keep
-        // the debug-build test short; all ten reach the same optimum (ll within 1e-11).
-        let r = check_against_sklearn("gmm_3.json", FitOptions { max_iter: 20_000, n_init: 3, ..FitOptions::default() });
-        assert!(r.converged);
+        // The 3-component likelihood is flat along a ridge: sklearn needs 6049
+        // iterations at tol 1e-10, plain EM about 5950. SQUAREM converges within the
+        // default max_iter of 2000 passes, with the default 10 initialisations.
+        let r = check_against_sklearn("gmm_3.json", FitOptions::default());
+        assert!(r.converged && r.n_iter < 2000, "{} passes", r.n_iter);
+        // And at the reference's optimum (plain EM to convergence, 3 starts).
+        let f = load("gmm_3.json");
+        let reference = fit_reference(&f.x, &FitOptions { components: Components::Fixed(3), max_iter: 20_000, n_init: 3, ..FitOptions::default() });
+        assert!(reference.converged);
+        assert!((r.log_likelihood - reference.log_likelihood).abs() < 1e-6, "{} vs {}", r.log_likelihood, reference.log_likelihood);
     }
 
     #[test]

@@ -7,7 +7,12 @@
 //! event is hard-assigned to its most probable component, and the component with the
 //! lowest mean is the outlier class. [`batch`] fits the mixture offline (EM, several
 //! initialisations, BIC for the number of components); [`online`] keeps it up to date
-//! in the live service without allocating per event.
+//! in the live service without allocating per event. [`fit_xd`] fits the
+//! **deconvolved** mixture when each event's measurement-error variance of x is known
+//! (each event contributes N(xᵢ; μⱼ, σⱼ² + eᵢ), so σⱼ is the population's own spread,
+//! not the camera's), and [`refine`] runs EM from a given model to its local optimum;
+//! [`Gmm::log_pdf_xd`], [`Gmm::posteriors_xd`] and [`Gmm::mean_log_likelihood_xd`]
+//! evaluate a model on such events.
 //!
 //! A [`Gmm`] built by [`Gmm::new`] or by a batch fit has its components **sorted by
 //! mean** (index 0 = lowest mean = outlier class). A snapshot of an online model
