@@ -1456,6 +1456,50 @@ mod fast_tests {
             prop_assert_eq!(a.n_iter, b.n_iter);
         }
 
+        /// Deconvolved fit: shuffling the (x, e) pairs changes nothing (bit for bit), and
+        /// x → a·x + b with e → a²·e maps the fit (means, sds, ll shift −ln a).
+        #[test]
+        fn xd_order_invariance_and_affine(seed in 0u64..1000, n in 50usize..300, a in 0.01f64..100.0, b in -1e3f64..1e3) {
+            let x = sample(seed, n);
+            let mut r = Rng::new(seed ^ 0x55);
+            let e: Vec<f64> = (0..n).map(|_| r.range(0.0, 0.3)).collect();
+            let o = FitOptions { n_init: 3, var_floor: 1e-12, ..FitOptions::default() };
+            let f = fit_xd(&x, &e, &o).unwrap();
+            let mut idx: Vec<usize> = (0..n).collect();
+            for i in (1..n).rev() {
+                idx.swap(i, r.below(i as u64 + 1) as usize);
+            }
+            let (xs, es): (Vec<f64>, Vec<f64>) = idx.iter().map(|&i| (x[i], e[i])).unzip();
+            let g = fit_xd(&xs, &es, &o).unwrap();
+            prop_assert_eq!(&f.model, &g.model);
+            prop_assert_eq!(f.log_likelihood, g.log_likelihood);
+            let y: Vec<f64> = x.iter().map(|v| a * v + b).collect();
+            let ey: Vec<f64> = e.iter().map(|v| a * a * v).collect();
+            let h = fit_xd(&y, &ey, &FitOptions { var_floor: 1e-12 * a * a, ..o }).unwrap();
+            // Where the errors explain a component's whole spread its ML variance is 0,
+            // which EM approaches sublinearly (σ² → σ²(1 − c·σ²) per step): such a fit
+            // ends unconverged at max_iter, wherever the iterates were, and is no test of
+            // equivariance (measured: about 1 case in 3 at n = 20 with these errors). On
+            // the way there `tol` is met while σ still shrinks and the finishing passes
+            // run out at max_iter (seen: σ = 0.073 after 2000 passes, 8e-6 apart between
+            // the two fits); those are skipped too: only fits that reached the fixed
+            // point are compared.
+            let settled = |r: &FitResult, unit: f64| r.converged && r.n_iter < o.max_iter && r.model.sds().iter().all(|s| *s > 0.05 * unit);
+            prop_assume!(settled(&f, 1.0) && settled(&h, a));
+            prop_assert_eq!(f.model.n_components(), h.model.n_components());
+            // Parameters to 1e-4: with errors the small-n likelihood is flatter than the
+            // plain one's and the finishing passes can stop at their cap before the fixed
+            // point (measured: seed 915, n 137, both converged after 411/418 passes,
+            // weights and means 8e-6 apart, log-likelihoods equal to 1e-12).
+            for j in 0..f.model.n_components() {
+                let tol = 1e-4 * (1.0 + b.abs() / a);
+                prop_assert!(((h.model.means()[j] - b) / a - f.model.means()[j]).abs() < tol);
+                prop_assert!((h.model.sds()[j] / a / f.model.sds()[j] - 1.0).abs() < 1e-4);
+                prop_assert!((h.model.weights()[j] - f.model.weights()[j]).abs() < 1e-4);
+            }
+            prop_assert!((h.log_likelihood - (f.log_likelihood - a.ln())).abs() < 1e-9);
+        }
+
         /// Hostile finite inputs (huge and zero errors, duplicates, huge values): finite fit.
         #[test]
         fn xd_no_nan(
