@@ -73,6 +73,10 @@
 //! build of this change used one core.) `guvsort analyze` of that 20 000-event file,
 //! `--components 3 --json`: 10.5 s before, 2.3 s after (same load; identical class
 //! counts, log-likelihood 5.9e-10 higher); the rest of its time is not the mixture.
+//! scikit-learn 1.9.1 `GaussianMixture(3, tol=1e-10, max_iter=2000, n_init=10)` on the
+//! same 5 000 ridge values (`scripts/bench_sklearn_em.py`, same load): 132 s, mean
+//! log-likelihood −1.3652554415 (this fit: −1.3652554411); at its default tol 1e-3:
+//! 0.79 s and −1.3653291808, another decomposition (outlier weight 0.043, mean −2.89).
 //! Where the time
 //! went before: starts that end in an inferior decomposition (4 of 10 here) crept for
 //! 300-800 EM iterations, each a pass over all events. Now those passes run on bins
