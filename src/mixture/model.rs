@@ -131,8 +131,8 @@ pub fn refine_events(kind: MixtureKind, events: &[FitEvent], start: &Gmm, opts: 
     match kind {
         MixtureKind::Plain => {
             let x = uncensored(events);
-            let (model, ll, converged) = plain_refine(&x, start, opts)?;
-            Ok(ModelFit { kind, bic: super::bic_from(ll, x.len(), model.n_components()), model, log_likelihood: ll, converged, n_fit: x.len(), bic_by_k: Vec::new() })
+            let r = super::batch::refine(&x, None, start, opts)?;
+            Ok(ModelFit { kind, model: r.model, log_likelihood: r.log_likelihood, bic: r.bic, converged: r.converged, n_fit: x.len(), bic_by_k: Vec::new() })
         }
         MixtureKind::Deconvolved => {
             let o = obs(events);
@@ -160,38 +160,3 @@ pub fn classify(kind: MixtureKind, model: &Gmm, ev: &FitEvent, post: &mut [f64; 
     }
 }
 
-/// Plain EM from `start` on x (label order kept). TEMPORARY until batch::refine lands.
-fn plain_refine(x: &[f64], start: &Gmm, opts: &FitOptions) -> Result<(Gmm, f64, bool), MixtureError> {
-    if x.is_empty() {
-        return Err(MixtureError::Empty);
-    }
-    let k = start.n_components();
-    let (mut w, mut m, mut s) = (start.weights().to_vec(), start.means().to_vec(), start.sds().to_vec());
-    let mut prev = f64::NEG_INFINITY;
-    let mut post = [0.0; MAX_COMPONENTS];
-    for it in 0..opts.max_iter.max(1) {
-        let g = Gmm::new_labelled(w.clone(), m.clone(), s.clone())?;
-        let (mut n, mut s1, mut s2, mut ll) = ([1e-300; MAX_COMPONENTS], [0.0; MAX_COMPONENTS], [0.0; MAX_COMPONENTS], 0.0);
-        for &v in x {
-            ll += g.log_pdf(v);
-            g.posteriors(v, &mut post[..k]);
-            for j in 0..k {
-                n[j] += post[j];
-                s1[j] += post[j] * v;
-                s2[j] += post[j] * v * v;
-            }
-        }
-        let ll = ll / x.len() as f64;
-        if (ll - prev).abs() <= opts.tol || it + 1 == opts.max_iter {
-            return Ok((g, ll, (ll - prev).abs() <= opts.tol));
-        }
-        prev = ll;
-        let tot: f64 = n[..k].iter().sum();
-        for j in 0..k {
-            m[j] = s1[j] / n[j];
-            s[j] = (s2[j] / n[j] - m[j] * m[j]).max(opts.var_floor).sqrt();
-            w[j] = (n[j] / tot).max(1e-300);
-        }
-    }
-    unreachable!("the loop returns on its last iteration")
-}
