@@ -54,6 +54,8 @@ fn enum_constant(enum_name: &str, variant: &str) -> String {
         "DropReason" => "GUVSORT_DROP_",
         "Verdict" => "GUVSORT_VERDICT_",
         "MediumCode" => "GUVSORT_MEDIUM_",
+        "MeasurementState" => "GUVSORT_MEASUREMENT_",
+        "MeasurementField" => "GUVSORT_FIELD_",
         other => panic!("enum {other} has no header mapping; add one to the header and here"),
     };
     let v = if variant.chars().any(|c| c.is_ascii_lowercase()) {
@@ -76,6 +78,18 @@ fn element(ty: &str) -> (&str, usize) {
     }
 }
 
+/// The header's macro prefix of a flag set of the layout JSON.
+fn flag_prefix(group: &str) -> &'static str {
+    match group {
+        "decision_flags" => "GUVSORT_DECISION_",
+        "class_flags" => "GUVSORT_CLASS_",
+        "contour_event_flags" => "GUVSORT_EVENT_FLAG_",
+        "measurement_fields" => "GUVSORT_MFIELD_",
+        "status_flags" => "GUVSORT_STATUS_",
+        other => panic!("flag set {other} has no header mapping; add one to the header and here"),
+    }
+}
+
 fn c_program() -> String {
     let mut p = String::new();
     p.push_str(
@@ -86,6 +100,7 @@ fn c_program() -> String {
     uint32_t: "u32", int32_t: "i32", uint64_t: "u64", int64_t: "i64", \
     float: "f32", double: "f64", \
     guvsort_PointU16: "PointU16", guvsort_ClassStats: "ClassStats", \
+    guvsort_ModelChange: "ModelChange", \
     default: "?")
 int main(void) {
 "#,
@@ -135,11 +150,9 @@ int main(void) {
             );
         }
     }
-    for (group, prefix) in [
-        ("decision_flags", "GUVSORT_DECISION_"),
-        ("class_flags", "GUVSORT_CLASS_"),
-    ] {
-        for (bit, _) in j["flags"][group].as_object().unwrap() {
+    for (group, bits) in j["flags"].as_object().unwrap() {
+        let prefix = flag_prefix(group);
+        for (bit, _) in bits.as_object().unwrap() {
             let _ = writeln!(
                 p,
                 "  printf(\"B {group} {bit} %lld\\n\", (long long)({prefix}{bit}));"
@@ -151,22 +164,22 @@ int main(void) {
         p,
         "  printf(\"S default_prefix %s\\n\", GUVSORT_DEFAULT_PREFIX);"
     );
-    for kind in ["events", "measurements", "decisions", "population"] {
+    for kind in ["events", "measurements", "decisions", "population", "measurement_status"] {
         let m = format!("GUVSORT_SERVICE_{}_FMT", kind.to_ascii_uppercase());
         let _ = writeln!(
             p,
             "  printf(\"S {kind} \"); printf({m}, \"lab/guvsort\", \"inst-1\"); printf(\"\\n\");"
         );
     }
-    if let Some(q) = j["iceoryx2_qos"].as_object() {
-        for (svc, settings) in q {
+    for part in ["iceoryx2_qos", "iceoryx2_event"] {
+        for (svc, settings) in j[part].as_object().unwrap() {
             for (k, _) in settings.as_object().unwrap() {
                 let m = format!(
                     "GUVSORT_IOX_{}_{}",
                     svc.to_ascii_uppercase(),
                     k.to_ascii_uppercase()
                 );
-                let _ = writeln!(p, "  printf(\"Q {svc} {k} %lld\\n\", (long long)({m}));");
+                let _ = writeln!(p, "  printf(\"Q {part} {svc} {k} %lld\\n\", (long long)({m}));");
             }
         }
     }
@@ -285,6 +298,7 @@ fn c_compiler_sees_the_rust_layout() {
                         "measurements" => n.measurements,
                         "decisions" => n.decisions,
                         "population" => n.population,
+                        "measurement_status" => n.measurement_status,
                         other => panic!("service {other}"),
                     }
                 };
@@ -292,14 +306,14 @@ fn c_compiler_sees_the_rust_layout() {
                 checked_services += 1;
             }
             "Q" => {
-                let v = &j["iceoryx2_qos"][w[1]][w[2]];
+                let v = &j[w[1]][w[2]][w[3]];
                 let want = v.as_i64().or_else(|| v.as_bool().map(i64::from)).unwrap();
                 assert_eq!(
-                    w[3].parse::<i64>().unwrap(),
+                    w[4].parse::<i64>().unwrap(),
                     want,
                     "iceoryx2 {} {}",
-                    w[1],
-                    w[2]
+                    w[2],
+                    w[3]
                 );
                 checked_qos += 1;
             }
@@ -316,9 +330,39 @@ fn c_compiler_sees_the_rust_layout() {
         checked_consts > 30,
         "only {checked_consts} constants compared"
     );
-    assert_eq!(checked_services, 5, "service names compared");
-    if cfg!(feature = "iceoryx2") {
-        assert_eq!(checked_qos, 16, "iceoryx2 settings compared");
+    assert_eq!(checked_services, 6, "service names compared");
+    let settings: usize = ["iceoryx2_qos", "iceoryx2_event"].iter().flat_map(|p| j[p].as_object().unwrap().values()).map(|v| v.as_object().unwrap().len()).sum();
+    assert_eq!(checked_qos, settings, "iceoryx2 settings compared");
+    assert!(checked_qos >= 35, "every setting of 5 publish-subscribe and 1 event service");
+}
+
+/// The other way round: every flag bit the header defines is one of proto's, with the
+/// same value (a bit only C knows would be as wrong as a missing one).
+#[test]
+fn header_flag_lists_equal_proto() {
+    let header = std::fs::read_to_string(header_dir().join("guvsort_proto.h")).unwrap();
+    let j = layout_json();
+    for (group, bits) in j["flags"].as_object().unwrap() {
+        let prefix = flag_prefix(group);
+        let mut in_header: Vec<(String, u64)> = header
+            .lines()
+            .filter_map(|l| l.strip_prefix("#define "))
+            .filter_map(|l| l.strip_prefix(prefix))
+            .filter_map(|l| {
+                let (name, val) = l.split_once(' ')?;
+                let shift = val.trim().strip_prefix("(1u << ")?.strip_suffix(')')?;
+                Some((name.to_owned(), 1u64 << shift.parse::<u32>().ok()?))
+            })
+            .collect();
+        in_header.sort();
+        let mut want: Vec<(String, u64)> = bits.as_object().unwrap().iter().map(|(k, v)| (k.clone(), v.as_u64().unwrap())).collect();
+        want.sort();
+        assert_eq!(in_header, want, "{group}: header {prefix}* vs guvsort_proto");
+    }
+    // And every enum constant of the header is one of proto's.
+    for (name, prefix) in [("MeasurementState", "GUVSORT_MEASUREMENT_"), ("MeasurementField", "GUVSORT_FIELD_"), ("ReasonCode", "GUVSORT_REASON_"), ("DropReason", "GUVSORT_DROP_")] {
+        let n = header.lines().filter(|l| l.trim_start().starts_with(prefix) && l.contains(" = ")).count();
+        assert_eq!(n, j["enums"][name].as_object().unwrap().len(), "{name}: enum constants in the header");
     }
 }
 
@@ -331,8 +375,9 @@ fn header_enum_counts_match() {
     let exe = dir.path().join("counts");
     std::fs::write(
         &src,
-        "#include <stdio.h>\n#include \"guvsort_proto.h\"\nint main(void){printf(\"%d %d %d %d\\n\", \
-         GUVSORT_REASON_COUNT, GUVSORT_DROP_REASON_COUNT, GUVSORT_VERDICT_COUNT, GUVSORT_MEDIUM_COUNT);return 0;}\n",
+        "#include <stdio.h>\n#include \"guvsort_proto.h\"\nint main(void){printf(\"%d %d %d %d %d %d\\n\", \
+         GUVSORT_REASON_COUNT, GUVSORT_DROP_REASON_COUNT, GUVSORT_VERDICT_COUNT, GUVSORT_MEDIUM_COUNT, \
+         GUVSORT_MEASUREMENT_STATE_COUNT, GUVSORT_MEASUREMENT_FIELD_COUNT);return 0;}\n",
     )
     .unwrap();
     let cc = std::env::var("CC").unwrap_or_else(|_| "cc".to_owned());
@@ -346,14 +391,16 @@ fn header_enum_counts_match() {
     );
     let out = run_ok(&mut Command::new(&exe));
     let got: Vec<usize> = out.split_whitespace().map(|s| s.parse().unwrap()).collect();
-    use guvsort_proto::{DropReason, MediumCode, ReasonCode, Verdict};
+    use guvsort_proto::{DropReason, MeasurementField, MeasurementState, MediumCode, ReasonCode, Verdict};
     assert_eq!(
         got,
         vec![
             ReasonCode::COUNT,
             DropReason::COUNT,
             Verdict::COUNT,
-            MediumCode::COUNT
+            MediumCode::COUNT,
+            MeasurementState::COUNT,
+            MeasurementField::COUNT
         ]
     );
 }
@@ -409,5 +456,5 @@ int main() {
             .arg(&exe),
     );
     let out = run_ok(&mut Command::new(&exe));
-    assert_eq!(out.trim(), "72 guvsort.SortDecision.v1");
+    assert_eq!(out.trim(), "72 guvsort.SortDecision.v2");
 }

@@ -315,9 +315,16 @@ fn reports() -> Vec<PopulationReport> {
             r.drops[DropReason::SEQUENCE_GAP.code() as usize] = k;
             r.n_classes = 2;
             for (c, st) in r.classes.iter_mut().take(2).enumerate() {
+                // Class 1 of the second report has no running K yet: Python must say
+                // null, as Rust does, not 0.0 N/m.
                 st.flags = class_flags::VALID
                     | if c == 1 {
                         class_flags::CI_HI_UNBOUNDED
+                    } else {
+                        0
+                    }
+                    | if c == 1 && k == 1 {
+                        class_flags::NO_K_RUNNING
                     } else {
                         0
                     };
@@ -325,7 +332,7 @@ fn reports() -> Vec<PopulationReport> {
                 st.weight = 0.5;
                 st.lnk_mean = -3.0 + c as f64;
                 st.lnk_sd = 0.25;
-                st.k_running = 0.05 * (c + 1) as f64;
+                st.k_running = if c == 1 && k == 1 { 0.0 } else { 0.05 * (c + 1) as f64 };
                 st.k_ci_lo = 0.04;
                 st.k_ci_hi = if c == 1 { 0.0 } else { 0.06 };
                 st.k_direct_median = 0.05;
@@ -499,7 +506,7 @@ mod iceoryx2 {
             err,
             TransportError::IncompatibleTypes {
                 service: names.events.clone(),
-                type_name: "guvsort.ContourEvent.v1"
+                type_name: "guvsort.ContourEvent.v2"
             }
         );
         assert_eq!(peer.finish(), 0);
@@ -531,7 +538,7 @@ mod iceoryx2 {
             assert_eq!(
                 e.validate(),
                 Err(WireError::Version {
-                    type_name: "guvsort.ContourEvent.v1",
+                    type_name: "guvsort.ContourEvent.v2",
                     got: 0
                 })
             );
@@ -565,7 +572,7 @@ mod iceoryx2 {
         assert!(
             lines
                 .iter()
-                .any(|l| l.starts_with("REFUSED guvsort.SortDecision.v1: protocol version 0")),
+                .any(|l| l.starts_with("REFUSED guvsort.SortDecision.v2: protocol version 0")),
             "{lines:?}"
         );
         assert_eq!(
@@ -742,7 +749,7 @@ mod zenoh {
             assert_eq!(
                 e.validate(),
                 Err(WireError::Version {
-                    type_name: "guvsort.ContourEvent.v1",
+                    type_name: "guvsort.ContourEvent.v2",
                     got: 0
                 })
             );
@@ -787,7 +794,7 @@ mod zenoh {
         assert!(
             lines
                 .iter()
-                .any(|l| l.starts_with("REFUSED guvsort.SortDecision.v1: protocol version 0")),
+                .any(|l| l.starts_with("REFUSED guvsort.SortDecision.v2: protocol version 0")),
             "{lines:?}"
         );
         assert_eq!(

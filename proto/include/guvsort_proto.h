@@ -33,20 +33,25 @@ extern "C" {
 
 /* ---- Constants ------------------------------------------------------------------ */
 
-#define GUVSORT_PROTO_VERSION 1
+#define GUVSORT_PROTO_VERSION 2
 #define GUVSORT_MAX_POINTS 4096
 #define GUVSORT_MAX_CLASSES 8
 #define GUVSORT_MAX_REASONS 32
 #define GUVSORT_MAX_DROP_REASONS 8
 #define GUVSORT_INSTRUMENT_ID_LEN 32
+#define GUVSORT_STATUS_MESSAGE_LEN 184
+/* Bytes before ContourEvent.points: a trimmed zenoh event payload is this + 4 * n_points. */
+#define GUVSORT_CONTOUR_HEADER_LEN 40
 
 /* iceoryx2 type names (exact strings; the version suffix is part of the protocol). */
-#define GUVSORT_TYPE_NAME_POINT_U16 "guvsort.PointU16.v1"
-#define GUVSORT_TYPE_NAME_MEASUREMENT_INFO "guvsort.MeasurementInfo.v1"
-#define GUVSORT_TYPE_NAME_CONTOUR_EVENT "guvsort.ContourEvent.v1"
-#define GUVSORT_TYPE_NAME_SORT_DECISION "guvsort.SortDecision.v1"
-#define GUVSORT_TYPE_NAME_CLASS_STATS "guvsort.ClassStats.v1"
-#define GUVSORT_TYPE_NAME_POPULATION_REPORT "guvsort.PopulationReport.v1"
+#define GUVSORT_TYPE_NAME_POINT_U16 "guvsort.PointU16.v2"
+#define GUVSORT_TYPE_NAME_MEASUREMENT_INFO "guvsort.MeasurementInfo.v2"
+#define GUVSORT_TYPE_NAME_CONTOUR_EVENT "guvsort.ContourEvent.v2"
+#define GUVSORT_TYPE_NAME_SORT_DECISION "guvsort.SortDecision.v2"
+#define GUVSORT_TYPE_NAME_CLASS_STATS "guvsort.ClassStats.v2"
+#define GUVSORT_TYPE_NAME_MODEL_CHANGE "guvsort.ModelChange.v2"
+#define GUVSORT_TYPE_NAME_POPULATION_REPORT "guvsort.PopulationReport.v2"
+#define GUVSORT_TYPE_NAME_MEASUREMENT_STATUS "guvsort.MeasurementStatus.v2"
 
 /* Service names (iceoryx2) / key expressions (zenoh): printf patterns taking
  * (prefix, instrument). Prefix and instrument: ASCII letters, digits, '-', '_', '.'
@@ -56,27 +61,52 @@ extern "C" {
 #define GUVSORT_SERVICE_MEASUREMENTS_FMT "%s/%s/measurements"
 #define GUVSORT_SERVICE_DECISIONS_FMT "%s/%s/decisions"
 #define GUVSORT_SERVICE_POPULATION_FMT "%s/%s/population"
+#define GUVSORT_SERVICE_MEASUREMENT_STATUS_FMT "%s/%s/measurement_status"
 
-/* iceoryx2 publish-subscribe settings per service (src/transport/iceoryx2.rs). A port
- * that opens a service with other settings than its creator is refused
- * (IncompatibleQos): request exactly these (history_size, subscriber_max_buffer_size,
- * enable_safe_overflow, max_subscribers; subscriber buffer_size = BUFFER). */
+/* iceoryx2 publish-subscribe settings per service (guvsort_proto::SERVICES; printed by
+ * `guvsort proto --layout`). A port that opens a service with other settings than its
+ * creator is refused (IncompatibleQos): request exactly these (history_size,
+ * subscriber_max_buffer_size, enable_safe_overflow, max_subscribers, max_publishers,
+ * max_nodes; subscriber buffer_size = BUFFER). */
 #define GUVSORT_IOX_EVENTS_HISTORY 0
 #define GUVSORT_IOX_EVENTS_BUFFER 128
 #define GUVSORT_IOX_EVENTS_SAFE_OVERFLOW 1
 #define GUVSORT_IOX_EVENTS_MAX_SUBSCRIBERS 4
+#define GUVSORT_IOX_EVENTS_MAX_PUBLISHERS 4
+#define GUVSORT_IOX_EVENTS_MAX_NODES 20
 #define GUVSORT_IOX_MEASUREMENTS_HISTORY 1
 #define GUVSORT_IOX_MEASUREMENTS_BUFFER 4
 #define GUVSORT_IOX_MEASUREMENTS_SAFE_OVERFLOW 1
 #define GUVSORT_IOX_MEASUREMENTS_MAX_SUBSCRIBERS 8
+#define GUVSORT_IOX_MEASUREMENTS_MAX_PUBLISHERS 4
+#define GUVSORT_IOX_MEASUREMENTS_MAX_NODES 20
+#define GUVSORT_IOX_MEASUREMENT_STATUS_HISTORY 4
+#define GUVSORT_IOX_MEASUREMENT_STATUS_BUFFER 8
+#define GUVSORT_IOX_MEASUREMENT_STATUS_SAFE_OVERFLOW 1
+#define GUVSORT_IOX_MEASUREMENT_STATUS_MAX_SUBSCRIBERS 8
+#define GUVSORT_IOX_MEASUREMENT_STATUS_MAX_PUBLISHERS 2
+#define GUVSORT_IOX_MEASUREMENT_STATUS_MAX_NODES 20
 #define GUVSORT_IOX_DECISIONS_HISTORY 0
 #define GUVSORT_IOX_DECISIONS_BUFFER 1024
 #define GUVSORT_IOX_DECISIONS_SAFE_OVERFLOW 0
 #define GUVSORT_IOX_DECISIONS_MAX_SUBSCRIBERS 8
+#define GUVSORT_IOX_DECISIONS_MAX_PUBLISHERS 2
+#define GUVSORT_IOX_DECISIONS_MAX_NODES 20
 #define GUVSORT_IOX_POPULATION_HISTORY 1
 #define GUVSORT_IOX_POPULATION_BUFFER 8
 #define GUVSORT_IOX_POPULATION_SAFE_OVERFLOW 1
 #define GUVSORT_IOX_POPULATION_MAX_SUBSCRIBERS 8
+#define GUVSORT_IOX_POPULATION_MAX_PUBLISHERS 2
+#define GUVSORT_IOX_POPULATION_MAX_NODES 20
+
+/* The iceoryx2 *event* service named like the events service (GUVSORT_SERVICE_EVENTS_FMT):
+ * an acquisition opens it with these settings and notifies after every event or
+ * measurement it sends; a sorter with wait = "event" sleeps until notified. */
+#define GUVSORT_IOX_EVENTS_NOTIFY_MAX_NOTIFIERS 16
+#define GUVSORT_IOX_EVENTS_NOTIFY_MAX_LISTENERS 16
+#define GUVSORT_IOX_EVENTS_NOTIFY_MAX_NODES 36
+#define GUVSORT_IOX_EVENTS_NOTIFY_EVENT_ID_MAX_VALUE 255
+#define GUVSORT_IOX_EVENTS_NOTIFY_NOTIFY_EVENT_ID 0
 
 /* ---- Codes ---------------------------------------------------------------------- */
 
@@ -129,17 +159,56 @@ enum guvsort_medium_code {
 };
 #define GUVSORT_MEDIUM_COUNT 5
 
-/* SortDecision.flags: a number is meaningful only if its bit is set (else 0.0). */
+/* MeasurementStatus.state (uint8_t). */
+enum guvsort_measurement_state {
+    GUVSORT_MEASUREMENT_ACCEPTED = 0,
+    GUVSORT_MEASUREMENT_REJECTED = 1
+};
+#define GUVSORT_MEASUREMENT_STATE_COUNT 2
+
+/* MeasurementStatus.field (uint8_t): the MeasurementInfo field a rejection is about. */
+enum guvsort_measurement_field {
+    GUVSORT_FIELD_NONE = 0,
+    GUVSORT_FIELD_VERSION = 1,
+    GUVSORT_FIELD_PIXEL_SIZE_UM = 2,
+    GUVSORT_FIELD_FLOW_RATE_UL_S = 3,
+    GUVSORT_FIELD_CHANNEL_WIDTH_UM = 4,
+    GUVSORT_FIELD_MEDIUM = 5,
+    GUVSORT_FIELD_TEMPERATURE_C = 6,
+    GUVSORT_FIELD_VISCOSITY_MPA_S = 7
+};
+#define GUVSORT_MEASUREMENT_FIELD_COUNT 8
+
+/* SortDecision.flags: a number is meaningful only if its bit is set (else 0.0); bits 8+
+ * are what the K law said. */
 #define GUVSORT_DECISION_HAS_LN_K (1u << 0)
 #define GUVSORT_DECISION_HAS_DEFORM (1u << 1)
 #define GUVSORT_DECISION_HAS_AREA (1u << 2)
 #define GUVSORT_DECISION_HAS_POSTERIOR (1u << 3)
+#define GUVSORT_DECISION_LAW_OUTSIDE_RANGE (1u << 8)
+#define GUVSORT_DECISION_LAW_STIFF_CENSORED (1u << 9)
 
 /* ClassStats.flags. */
 #define GUVSORT_CLASS_VALID (1u << 0)
 #define GUVSORT_CLASS_CI_LO_UNBOUNDED (1u << 1)
 #define GUVSORT_CLASS_CI_HI_UNBOUNDED (1u << 2)
 #define GUVSORT_CLASS_NO_DIRECT_MEDIAN (1u << 3)
+#define GUVSORT_CLASS_NO_K_RUNNING (1u << 4)
+
+/* ContourEvent.flags: no bits are defined; send 0. */
+
+/* MeasurementStatus.overridden / .defaulted, PopulationReport.measurement_*: fields. */
+#define GUVSORT_MFIELD_PIXEL_SIZE_UM (1u << 0)
+#define GUVSORT_MFIELD_FLOW_RATE_UL_S (1u << 1)
+#define GUVSORT_MFIELD_CHANNEL_WIDTH_UM (1u << 2)
+#define GUVSORT_MFIELD_MEDIUM (1u << 3)
+#define GUVSORT_MFIELD_TEMPERATURE_C (1u << 4)
+#define GUVSORT_MFIELD_VISCOSITY_MPA_S (1u << 5)
+
+/* MeasurementStatus.flags. */
+#define GUVSORT_STATUS_HAS_TEMPERATURE (1u << 0)
+#define GUVSORT_STATUS_VISCOSITY_FROM_MEDIUM (1u << 1)
+#define GUVSORT_STATUS_VISCOSITY_EXTRAPOLATED (1u << 2)
 
 /* ---- Types ---------------------------------------------------------------------- */
 
@@ -213,6 +282,20 @@ typedef struct guvsort_ClassStats {
     double k_direct_median;    /* N/m */
 } guvsort_ClassStats;
 
+/* An adopted mixture-model change (PopulationReport.last_change). */
+typedef struct guvsort_ModelChange {
+    uint64_t at_event;         /* events_in when adopted; 0 = no change yet */
+    uint32_t snapshot_events;  /* events of the refit's snapshot */
+    uint8_t old_n;             /* components of the old model */
+    uint8_t new_n;             /* components of the new model */
+    uint8_t _pad[2];
+    double ll_gain_nats;       /* log-likelihood gain on the snapshot, total nats */
+    double old_mean[GUVSORT_MAX_CLASSES];   /* ln(N/m), by class label */
+    double old_weight[GUVSORT_MAX_CLASSES];
+    double new_mean[GUVSORT_MAX_CLASSES];   /* ln(N/m), by class label */
+    double new_weight[GUVSORT_MAX_CLASSES];
+} guvsort_ModelChange;
+
 /* Running population state and counters; sorter -> monitor. */
 typedef struct guvsort_PopulationReport {
     uint16_t version;          /* GUVSORT_PROTO_VERSION */
@@ -225,7 +308,30 @@ typedef struct guvsort_PopulationReport {
     uint64_t decisions[GUVSORT_MAX_REASONS];  /* per reason code */
     uint64_t drops[GUVSORT_MAX_DROP_REASONS]; /* per drop reason */
     guvsort_ClassStats classes[GUVSORT_MAX_CLASSES];
+    uint64_t model_changes;    /* mixture-model changes adopted so far */
+    guvsort_ModelChange last_change;
+    uint32_t measurement_overridden; /* GUVSORT_MFIELD_*: replaced by measurement.overrides */
+    uint32_t measurement_defaulted;  /* GUVSORT_MFIELD_*: filled in by measurement.defaults */
 } guvsort_PopulationReport;
+
+/* The sorter's answer to each MeasurementInfo; sorter -> acquisition. */
+typedef struct guvsort_MeasurementStatus {
+    uint16_t version;          /* GUVSORT_PROTO_VERSION */
+    uint8_t state;             /* enum guvsort_measurement_state */
+    uint8_t field;             /* enum guvsort_measurement_field */
+    uint32_t measurement_id;
+    uint64_t time_ns;          /* sorter CLOCK_MONOTONIC */
+    uint32_t overridden;       /* GUVSORT_MFIELD_* */
+    uint32_t defaulted;        /* GUVSORT_MFIELD_* */
+    double pixel_size_um;      /* effective values; 0.0 when rejected */
+    double flow_rate_ul_s;
+    double channel_width_um;
+    double temperature_c;      /* GUVSORT_STATUS_HAS_TEMPERATURE, else 0.0 */
+    double viscosity_mpa_s;
+    uint32_t flags;            /* GUVSORT_STATUS_* */
+    uint32_t _pad0;
+    uint8_t message[GUVSORT_STATUS_MESSAGE_LEN]; /* UTF-8, NUL-padded */
+} guvsort_MeasurementStatus;
 
 /* ---- Layout pins (same numbers as guvsort_proto::layouts()) ------------------------ */
 
@@ -276,7 +382,19 @@ GUVSORT_CHECK_SIZE(guvsort_ClassStats, 72, 8);
 GUVSORT_CHECK_OFF(guvsort_ClassStats, n, 8);
 GUVSORT_CHECK_OFF(guvsort_ClassStats, k_direct_median, 64);
 
-GUVSORT_CHECK_SIZE(guvsort_PopulationReport, 928, 8);
+GUVSORT_CHECK_SIZE(guvsort_ModelChange, 280, 8);
+GUVSORT_CHECK_OFF(guvsort_ModelChange, ll_gain_nats, 16);
+GUVSORT_CHECK_OFF(guvsort_ModelChange, new_weight, 216);
+
+GUVSORT_CHECK_SIZE(guvsort_MeasurementStatus, 256, 8);
+GUVSORT_CHECK_OFF(guvsort_MeasurementStatus, time_ns, 8);
+GUVSORT_CHECK_OFF(guvsort_MeasurementStatus, viscosity_mpa_s, 56);
+GUVSORT_CHECK_OFF(guvsort_MeasurementStatus, message, 72);
+
+GUVSORT_CHECK_SIZE(guvsort_PopulationReport, 1224, 8);
+GUVSORT_CHECK_OFF(guvsort_PopulationReport, model_changes, 928);
+GUVSORT_CHECK_OFF(guvsort_PopulationReport, last_change, 936);
+GUVSORT_CHECK_OFF(guvsort_PopulationReport, measurement_defaulted, 1220);
 GUVSORT_CHECK_OFF(guvsort_PopulationReport, n_classes, 2);
 GUVSORT_CHECK_OFF(guvsort_PopulationReport, measurement_id, 4);
 GUVSORT_CHECK_OFF(guvsort_PopulationReport, events_in, 24);

@@ -5,13 +5,13 @@
 //!
 //! | type | direction | when | iceoryx2 type name | size |
 //! |---|---|---|---|---|
-//! | [`MeasurementInfo`] | acquisition → sorter | once per measurement and on change | `guvsort.MeasurementInfo.v1` | 88 |
-//! | [`ContourEvent`] | acquisition → sorter | per vesicle | `guvsort.ContourEvent.v1` | 16 424 |
-//! | [`SortDecision`] | sorter → gate, recorder | exactly one per event | `guvsort.SortDecision.v1` | 72 |
-//! | [`PopulationReport`] | sorter → monitor | every few hundred ms | `guvsort.PopulationReport.v1` | 928 |
+//! | [`MeasurementInfo`] | acquisition → sorter | once per measurement and on change | `guvsort.MeasurementInfo.v2` | 88 |
+//! | [`ContourEvent`] | acquisition → sorter | per vesicle | `guvsort.ContourEvent.v2` | 16 424 |
+//! | [`SortDecision`] | sorter → gate, recorder | exactly one per event | `guvsort.SortDecision.v2` | 72 |
+//! | [`PopulationReport`] | sorter → monitor | every few hundred ms | `guvsort.PopulationReport.v2` | 928 |
 //!
-//! Nested element types: [`PointU16`] (`guvsort.PointU16.v1`, 4 bytes) and [`ClassStats`]
-//! (`guvsort.ClassStats.v1`, 72 bytes).
+//! Nested element types: [`PointU16`] (`guvsort.PointU16.v2`, 4 bytes) and [`ClassStats`]
+//! (`guvsort.ClassStats.v2`, 72 bytes).
 //!
 //! All are `#[repr(C)]`, `Copy`, fixed size, little-endian on every platform we run on
 //! (x86-64, aarch64), with every padding byte an explicit, named `_pad*` field (always
@@ -55,102 +55,26 @@
 //! in a user header), which would shrink a typical 200-point event to ~0.8 KiB; the fixed
 //! form is what guvsort speaks today because it is one type for both transports and for
 //! Python's ctypes. A slice service would get its own type name
-//! (`guvsort.PointU16.v1` elements, header `guvsort.ContourHeader.v1`).
+//! (`guvsort.PointU16.v2` elements, header `guvsort.ContourHeader.v2`).
 //!
-//! # Clocks
+//! # Contracts, fields, bits and services: one definition
 //!
-//! `ContourEvent::timestamp_ns` is the acquisition's clock (whatever the camera driver
-//! provides), echoed unchanged as `SortDecision::acq_timestamp_ns`. `recv_ns` and
-//! `send_ns` in [`SortDecision`] and `time_ns` in [`PopulationReport`] are the
-//! sorter's `CLOCK_MONOTONIC` in nanoseconds: differences are latencies, absolute values
-//! mean nothing across hosts or reboots.
+//! Everything a peer must know beyond the byte layout is defined once, here, as data,
+//! and `guvsort proto --layout [--json]` prints it (the Markdown form is the `## Layout`
+//! section of `proto/README.md`, kept equal by a test):
 //!
-//! # Layout tables
+//! * every field's unit and meaning, the enum or flag set it holds, and what an array
+//!   index means ([`layouts()`]);
+//! * every enum value with its meaning (`ALL` / [`ReasonCode::meaning`] …) and every flag
+//!   bit with its meaning ([`DECISION_FLAGS`], [`CLASS_FLAGS`], [`CONTOUR_EVENT_FLAGS`],
+//!   [`MEASUREMENT_FIELDS`]);
+//! * the contour, clock, index and measurement contracts ([`CONTRACTS`]);
+//! * every iceoryx2 service a client opens or notifies, with every setting it must
+//!   request, and every zenoh key expression with reliability, congestion control and
+//!   priority ([`SERVICES`]).
 //!
-//! Offsets in bytes. `f64`/`f32` are IEEE 754, all little-endian.
-//!
-//! ## `MeasurementInfo` (88 bytes, align 8)
-//!
-//! | offset | field | type | unit | meaning |
-//! |---|---|---|---|---|
-//! | 0 | version | u16 | – | [`PROTO_VERSION`] |
-//! | 2 | medium | u8 | – | [`MediumCode`]: 0 unknown, 1 CellCarrier 0.49 %, 2 CellCarrierB 0.59 %, 3 MC 0.83 %, 4 water |
-//! | 3 | _pad0 | u8 | – | zero |
-//! | 4 | measurement_id | u32 | – | identifies the measurement; events refer to it |
-//! | 8 | pixel_size_um | f64 | µm/px | |
-//! | 16 | flow_rate_ul_s | f64 | µL/s | total flow rate |
-//! | 24 | channel_width_um | f64 | µm | |
-//! | 32 | temperature_c | f64 | °C | NaN = unknown |
-//! | 40 | viscosity_mpa_s | f64 | mPa·s | NaN = compute from medium |
-//! | 48 | roi_width | u16 | px | |
-//! | 50 | roi_height | u16 | px | |
-//! | 52 | _pad1 | u32 | – | zero |
-//! | 56 | instrument_id | [u8; 32] | – | ASCII, NUL-padded |
-//!
-//! ## `ContourEvent` (16 424 bytes, align 8)
-//!
-//! | offset | field | type | unit | meaning |
-//! |---|---|---|---|---|
-//! | 0 | version | u16 | – | [`PROTO_VERSION`] |
-//! | 2 | flags | u16 | – | reserved, zero |
-//! | 4 | measurement_id | u32 | – | the [`MeasurementInfo`] this event belongs to |
-//! | 8 | event_index | u64 | – | contiguous per measurement, from 0 |
-//! | 16 | timestamp_ns | u64 | ns | acquisition clock |
-//! | 24 | frame | u64 | – | camera frame number |
-//! | 32 | n_points | u32 | – | used entries of `points`, ≤ [`MAX_POINTS`] |
-//! | 36 | _pad0 | u32 | – | zero |
-//! | 40 | points | [PointU16; 4096] | px | contour, `x` then `y` (u16 each) per point |
-//!
-//! ## `SortDecision` (72 bytes, align 8)
-//!
-//! | offset | field | type | unit | meaning |
-//! |---|---|---|---|---|
-//! | 0 | version | u16 | – | [`PROTO_VERSION`] |
-//! | 2 | verdict | u8 | – | [`Verdict`]: 0 no-sort, 1 sort, 2 reject |
-//! | 3 | class | i8 | – | population class, −1 none |
-//! | 4 | measurement_id | u32 | – | echoed |
-//! | 8 | event_index | u64 | – | echoed |
-//! | 16 | reason | u16 | – | [`ReasonCode`] |
-//! | 18 | _pad0 | u16 | – | zero |
-//! | 20 | flags | u32 | – | [`decision_flags`]: which of the numbers below are present |
-//! | 24 | posterior | f32 | – | posterior probability of `class`, 0..1 |
-//! | 28 | deform_corrected | f32 | – | deformation after pixelation correction |
-//! | 32 | ln_k | f64 | ln(N/m) | ln of K from the direct law |
-//! | 40 | area_um | f32 | µm² | convex-hull area |
-//! | 44 | _pad1 | u32 | – | zero |
-//! | 48 | recv_ns | u64 | ns | sorter CLOCK_MONOTONIC at receipt |
-//! | 56 | send_ns | u64 | ns | sorter CLOCK_MONOTONIC just before send |
-//! | 64 | acq_timestamp_ns | u64 | ns | `ContourEvent::timestamp_ns`, echoed |
-//!
-//! ## `ClassStats` (72 bytes, align 8)
-//!
-//! | offset | field | type | unit | meaning |
-//! |---|---|---|---|---|
-//! | 0 | flags | u32 | – | [`class_flags`] |
-//! | 4 | _pad0 | u32 | – | zero |
-//! | 8 | n | u64 | – | events assigned to the class |
-//! | 16 | weight | f64 | – | mixture weight |
-//! | 24 | lnk_mean | f64 | ln(N/m) | mean of ln K |
-//! | 32 | lnk_sd | f64 | ln(N/m) | standard deviation of ln K |
-//! | 40 | k_running | f64 | N/m | running estimate of K |
-//! | 48 | k_ci_lo | f64 | N/m | lower confidence limit (0.0 + flag when unbounded) |
-//! | 56 | k_ci_hi | f64 | N/m | upper confidence limit (0.0 + flag when unbounded) |
-//! | 64 | k_direct_median | f64 | N/m | median of per-event direct K |
-//!
-//! ## `PopulationReport` (928 bytes, align 8)
-//!
-//! | offset | field | type | unit | meaning |
-//! |---|---|---|---|---|
-//! | 0 | version | u16 | – | [`PROTO_VERSION`] |
-//! | 2 | n_classes | u8 | – | valid entries of `classes`, ≤ [`MAX_CLASSES`] |
-//! | 3 | _pad0 | u8 | – | zero |
-//! | 4 | measurement_id | u32 | – | |
-//! | 8 | report_index | u64 | – | counts reports from 0 |
-//! | 16 | time_ns | u64 | ns | sorter CLOCK_MONOTONIC |
-//! | 24 | events_in | u64 | – | events received |
-//! | 32 | decisions | [u64; 32] | – | decisions per [`ReasonCode`], indexed by code |
-//! | 288 | drops | [u64; 8] | – | drops per [`DropReason`], indexed by code |
-//! | 352 | classes | [ClassStats; 8] | – | per class |
+//! The C header (`proto/include/guvsort_proto.h`) and the Python mirror
+//! (`clients/python`) are compared with this definition by tests, both ways.
 #![forbid(unsafe_op_in_unsafe_fn)]
 
 use core::mem::{align_of, offset_of, size_of};
@@ -160,7 +84,7 @@ use serde::{Deserialize, Serialize};
 use iceoryx2::prelude::ZeroCopySend;
 
 /// Version of the wire layout; the first field of every message.
-pub const PROTO_VERSION: u16 = 1;
+pub const PROTO_VERSION: u16 = 2;
 /// Capacity of [`ContourEvent::points`].
 pub const MAX_POINTS: usize = 4096;
 /// Capacity of [`PopulationReport::classes`].
@@ -179,12 +103,12 @@ pub const INSTRUMENT_ID_LEN: usize = 32;
 macro_rules! code_enum {
     (
         $(#[$meta:meta])*
-        $name:ident : $repr:ty { $( $(#[$vmeta:meta])* $var:ident = $val:expr ),+ $(,)? }
+        $name:ident : $repr:ty { $( $(#[doc = $vdoc:literal])* $var:ident = $val:expr ),+ $(,)? }
     ) => {
         $(#[$meta])*
         #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
         #[repr($repr)]
-        pub enum $name { $( $(#[$vmeta])* $var = $val ),+ }
+        pub enum $name { $( $(#[doc = $vdoc])* $var = $val ),+ }
 
         impl $name {
             /// Every code, in numeric order.
@@ -203,6 +127,11 @@ macro_rules! code_enum {
             /// The stable upper-case name, e.g. `"SORT"`.
             pub const fn name(self) -> &'static str {
                 match self { $( $name::$var => stringify!($var), )+ }
+            }
+
+            /// What the code means (its doc comment): for the layout JSON and the mirrors.
+            pub fn meaning(self) -> &'static str {
+                match self { $( $name::$var => concat!($($vdoc),*).trim(), )+ }
             }
 
             /// The code with this [`name`](Self::name); `None` if there is none.
@@ -225,36 +154,39 @@ code_enum! {
     /// [`PopulationReport::decisions`].
     #[allow(non_camel_case_types)]
     ReasonCode: u16 {
-        /// Target population, confident: sorted.
+        /// Target population, confident: sorted (verdict 1).
         SORT = 0,
-        /// Confidently assigned to a non-target population.
+        /// Confidently assigned to a non-target population (verdict 0).
         NOT_TARGET = 1,
-        /// Posterior below the threshold.
+        /// Posterior of the best class below policy.min_posterior (verdict 0).
         LOW_CONFIDENCE = 2,
-        /// Mixture not yet warmed up; no decision possible.
+        /// Mixture not yet warmed up; no class yet (verdict 0, class -1).
         WARMUP = 3,
-        /// Porosity (area ratio) out of range: not a clean vesicle.
+        /// Porosity (area ratio) out of the gate: not a clean vesicle (verdict 2).
         REJECT_POROSITY = 4,
-        /// Area out of range.
+        /// Area out of the gate (verdict 2).
         REJECT_AREA = 5,
-        /// Deformation out of range.
+        /// Deformation out of the gate (verdict 2).
         REJECT_DEFORM = 6,
-        /// Contour unusable (too few points, collinear, zero area, or a point outside the
-        /// ROI declared in `MeasurementInfo`).
+        /// Contour unusable: fewer than 3 points, collinear, zero area, or a point outside
+        /// the ROI declared in MeasurementInfo (verdict 2).
         REJECT_CONTOUR = 7,
-        /// Outside the validity range of the K law.
+        /// Outside the validity range of the K law (verdict per policy.outside_law_range).
         OUTSIDE_LAW_RANGE = 8,
-        /// Too stiff to resolve: K is only a lower bound.
+        /// Too stiff to resolve: K is only a lower bound (verdict per policy.censored).
         STIFF_CENSORED = 9,
-        /// Event refers to a measurement the sorter has no [`MeasurementInfo`] for.
+        /// The event's measurement_id has no accepted MeasurementInfo (never announced, or
+        /// rejected: see MeasurementStatus) (verdict 2).
         UNKNOWN_MEASUREMENT = 10,
-        /// Decision would be late for the gate.
+        /// The event was older than policy.deadline_us when decided: the fail-safe verdict
+        /// (policy.fail_safe) instead of the class's.
         DEADLINE = 11,
-        /// `n_points` > [`MAX_POINTS`].
+        /// n_points > MAX_POINTS (verdict 2).
         REJECT_TOO_MANY_POINTS = 12,
-        /// Payload version is not [`PROTO_VERSION`].
+        /// The payload's version is not PROTO_VERSION (verdict 2).
         REJECT_VERSION = 13,
-        /// An event with this index was already decided.
+        /// An event with this or a higher event_index of the same measurement was already
+        /// decided (verdict 2).
         DUPLICATE_INDEX = 14,
     }
 }
@@ -271,17 +203,19 @@ code_enum! {
     /// into [`PopulationReport::drops`]; stable numbering, each code < [`MAX_DROP_REASONS`].
     #[allow(non_camel_case_types)]
     DropReason: u8 {
-        /// A bounded queue between transport and hot loop was full.
+        /// A bounded queue between transport and hot loop was full (zenoh input).
         QUEUE_FULL = 0,
         /// The transport failed to deliver or receive.
         TRANSPORT_ERROR = 1,
-        /// Discarded during shutdown.
+        /// Arrived but not taken when serve stopped.
         SHUTDOWN = 2,
-        /// A gap in `event_index`: events lost before they reached the sorter.
+        /// A gap in event_index within one measurement: events lost before they reached
+        /// the sorter (or never sent: indices must go up by exactly 1).
         SEQUENCE_GAP = 3,
-        /// Bytes of the wrong length or version.
+        /// A payload of the wrong length (zenoh).
         MALFORMED = 4,
-        /// A slow receiver's buffer was full; its copy was discarded.
+        /// A slow receiver's buffer was full; its copy of a decision was discarded (not an
+        /// event drop: counted apart, not in events_in = decisions + drops).
         RECEIVER_FULL = 5,
     }
 }
@@ -293,55 +227,187 @@ code_enum! {
         NoSort = 0,
         /// Deflect the vesicle.
         Sort = 1,
-        /// Not a valid vesicle event.
+        /// Not a valid vesicle event (bad contour, gate, unknown measurement, version).
         Reject = 2,
     }
 }
 
 code_enum! {
-    /// [`MeasurementInfo::medium`].
+    /// [`MeasurementInfo::medium`]. The dclab `setup:medium` string of each is in
+    /// [`MediumCode::dclab_name`].
     MediumCode: u8 {
-        /// Not known; the viscosity must then be given.
+        /// Not known; the viscosity must then be given (viscosity_mpa_s).
         Unknown = 0,
-        /// CellCarrier, 0.49 % methyl cellulose.
+        /// CellCarrier, 0.49 % methyl cellulose in PBS (dclab "CellCarrier").
         CellCarrier = 1,
-        /// CellCarrierB, 0.59 % methyl cellulose.
+        /// CellCarrierB, 0.59 % methyl cellulose in PBS (dclab "CellCarrierB").
         CellCarrierB = 2,
-        /// 0.83 % methyl cellulose.
+        /// 0.83 % methyl cellulose in PBS (dclab "0.83%").
         Mc083 = 3,
-        /// Water.
+        /// Water (dclab "water").
         Water = 4,
+    }
+}
+
+impl MediumCode {
+    /// The `setup:medium` string dclab and Shape-In use for the medium (`None` for
+    /// [`MediumCode::Unknown`]).
+    pub const fn dclab_name(self) -> Option<&'static str> {
+        match self {
+            MediumCode::Unknown => None,
+            MediumCode::CellCarrier => Some("CellCarrier"),
+            MediumCode::CellCarrierB => Some("CellCarrierB"),
+            MediumCode::Mc083 => Some("0.83%"),
+            MediumCode::Water => Some("water"),
+        }
     }
 }
 
 const _: () = assert!(ReasonCode::COUNT <= MAX_REASONS);
 const _: () = assert!(DropReason::COUNT <= MAX_DROP_REASONS);
 
-/// Bits of [`SortDecision::flags`]: a number is meaningful only if its bit is set;
-/// otherwise it is `0.0` on the wire.
-pub mod decision_flags {
-    /// `ln_k` holds a value.
-    pub const HAS_LN_K: u32 = 1 << 0;
-    /// `deform_corrected` holds a value.
-    pub const HAS_DEFORM: u32 = 1 << 1;
-    /// `area_um` holds a value.
-    pub const HAS_AREA: u32 = 1 << 2;
-    /// `posterior` holds a value.
-    pub const HAS_POSTERIOR: u32 = 1 << 3;
+/// One bit of a flags field, with its meaning (an entry of [`DECISION_FLAGS`],
+/// [`CLASS_FLAGS`], [`CONTOUR_EVENT_FLAGS`], [`MEASUREMENT_FIELDS`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct FlagBit {
+    /// The constant's name, e.g. `"HAS_LN_K"`.
+    pub name: &'static str,
+    /// The bit's value (a power of two).
+    pub value: u64,
+    doc: &'static str,
 }
 
-/// Bits of [`ClassStats::flags`].
-pub mod class_flags {
-    /// The class entry is filled in.
-    pub const VALID: u32 = 1 << 0;
-    /// `k_ci_lo` is unbounded (written as 0.0).
-    pub const CI_LO_UNBOUNDED: u32 = 1 << 1;
-    /// `k_ci_hi` is unbounded (written as 0.0).
-    pub const CI_HI_UNBOUNDED: u32 = 1 << 2;
-    /// No direct-law median yet (written as 0.0).
-    pub const NO_DIRECT_MEDIAN: u32 = 1 << 3;
-    /// No running K yet (too few events, or a non-positive D(A) slope; written as 0.0).
-    pub const NO_K_RUNNING: u32 = 1 << 4;
+impl FlagBit {
+    /// What the bit means when set.
+    pub fn meaning(&self) -> &'static str {
+        self.doc.trim()
+    }
+}
+
+macro_rules! flag_set {
+    (
+        $(#[$meta:meta])*
+        $module:ident, $table:ident : $ty:ty { $( $(#[doc = $fdoc:literal])* $name:ident = $val:expr ),* $(,)? }
+    ) => {
+        $(#[$meta])*
+        pub mod $module {
+            $( $(#[doc = $fdoc])* pub const $name: $ty = $val; )*
+        }
+
+        #[doc = concat!("Every bit of [`", stringify!($module), "`], with its meaning, in bit order.")]
+        pub const $table: &[FlagBit] = &[ $( FlagBit { name: stringify!($name), value: $module::$name as u64, doc: concat!($($fdoc),*) } ),* ];
+    };
+}
+
+flag_set! {
+    /// Bits of [`SortDecision::flags`]: a number is meaningful only if its bit is set;
+    /// otherwise it is `0.0` on the wire. Bits 8 and up carry what the K law said.
+    decision_flags, DECISION_FLAGS: u32 {
+        /// ln_k holds a value.
+        HAS_LN_K = 1 << 0,
+        /// deform_corrected holds a value.
+        HAS_DEFORM = 1 << 1,
+        /// area_um holds a value.
+        HAS_AREA = 1 << 2,
+        /// posterior (and class) hold a value.
+        HAS_POSTERIOR = 1 << 3,
+        /// D or the reduced area lie outside the direct law's validity range; ln_k is an
+        /// extrapolation.
+        LAW_OUTSIDE_RANGE = 1 << 8,
+        /// D below the resolution floor: ln_k is a lower bound (the vesicle is stiffer).
+        LAW_STIFF_CENSORED = 1 << 9,
+    }
+}
+
+flag_set! {
+    /// Bits of [`ClassStats::flags`]. A number whose "absent" bit is set is written as 0.0.
+    class_flags, CLASS_FLAGS: u32 {
+        /// The class entry is filled in.
+        VALID = 1 << 0,
+        /// k_ci_lo is unbounded (written as 0.0).
+        CI_LO_UNBOUNDED = 1 << 1,
+        /// k_ci_hi is unbounded (written as 0.0).
+        CI_HI_UNBOUNDED = 1 << 2,
+        /// No direct-law median yet (k_direct_median written as 0.0).
+        NO_DIRECT_MEDIAN = 1 << 3,
+        /// No running K yet: too few events, or a non-positive D(A) slope (k_running
+        /// written as 0.0; both CI bits are set too).
+        NO_K_RUNNING = 1 << 4,
+    }
+}
+
+code_enum! {
+    /// [`MeasurementStatus::state`].
+    #[allow(non_camel_case_types)]
+    MeasurementState: u8 {
+        /// The measurement was taken: its events are decided with the effective values in
+        /// the status.
+        ACCEPTED = 0,
+        /// The measurement was refused (field and message say why): its events get
+        /// UNKNOWN_MEASUREMENT until an acceptable MeasurementInfo with its id arrives.
+        REJECTED = 1,
+    }
+}
+
+code_enum! {
+    /// [`MeasurementStatus::field`]: the MeasurementInfo field a rejection is about.
+    #[allow(non_camel_case_types)]
+    MeasurementField: u8 {
+        /// No field (accepted).
+        NONE = 0,
+        /// version is not PROTO_VERSION.
+        VERSION = 1,
+        /// pixel_size_um missing or invalid.
+        PIXEL_SIZE_UM = 2,
+        /// flow_rate_ul_s missing or invalid.
+        FLOW_RATE_UL_S = 3,
+        /// channel_width_um missing or invalid.
+        CHANNEL_WIDTH_UM = 4,
+        /// medium unknown while the viscosity must be computed.
+        MEDIUM = 5,
+        /// temperature_c missing (NaN) while the viscosity must be computed, or invalid.
+        TEMPERATURE_C = 6,
+        /// viscosity_mpa_s invalid, or the viscosity model failed.
+        VISCOSITY_MPA_S = 7,
+    }
+}
+
+flag_set! {
+    /// Bits naming MeasurementInfo fields in [`MeasurementStatus::overridden`] /
+    /// [`MeasurementStatus::defaulted`] and the PopulationReport's copies of them.
+    measurement_fields, MEASUREMENT_FIELDS: u32 {
+        /// pixel_size_um.
+        PIXEL_SIZE_UM = 1 << 0,
+        /// flow_rate_ul_s.
+        FLOW_RATE_UL_S = 1 << 1,
+        /// channel_width_um.
+        CHANNEL_WIDTH_UM = 1 << 2,
+        /// medium.
+        MEDIUM = 1 << 3,
+        /// temperature_c.
+        TEMPERATURE_C = 1 << 4,
+        /// viscosity_mpa_s.
+        VISCOSITY_MPA_S = 1 << 5,
+    }
+}
+
+flag_set! {
+    /// Bits of [`MeasurementStatus::flags`].
+    status_flags, STATUS_FLAGS: u32 {
+        /// temperature_c holds a value (else 0.0: unknown and not needed).
+        HAS_TEMPERATURE = 1 << 0,
+        /// The viscosity was computed from medium and temperature (else it was given).
+        VISCOSITY_FROM_MEDIUM = 1 << 1,
+        /// The temperature lies outside the viscosity model's calibrated range: the
+        /// viscosity is an extrapolation.
+        VISCOSITY_EXTRAPOLATED = 1 << 2,
+    }
+}
+
+flag_set! {
+    /// Bits of [`ContourEvent::flags`]: none are defined in this version. Send 0; the
+    /// sorter ignores the field.
+    contour_event_flags, CONTOUR_EVENT_FLAGS: u16 {}
 }
 
 // ---------------------------------------------------------------------------------------
@@ -353,7 +419,7 @@ pub mod class_flags {
 #[cfg_attr(
     feature = "iceoryx2",
     derive(ZeroCopySend),
-    type_name("guvsort.PointU16.v1")
+    type_name("guvsort.PointU16.v2")
 )]
 #[repr(C)]
 pub struct PointU16 {
@@ -369,7 +435,7 @@ pub struct PointU16 {
 #[cfg_attr(
     feature = "iceoryx2",
     derive(ZeroCopySend),
-    type_name("guvsort.MeasurementInfo.v1")
+    type_name("guvsort.MeasurementInfo.v2")
 )]
 #[repr(C)]
 pub struct MeasurementInfo {
@@ -406,7 +472,7 @@ pub struct MeasurementInfo {
 #[cfg_attr(
     feature = "iceoryx2",
     derive(ZeroCopySend),
-    type_name("guvsort.ContourEvent.v1")
+    type_name("guvsort.ContourEvent.v2")
 )]
 #[repr(C)]
 pub struct ContourEvent {
@@ -436,7 +502,7 @@ pub struct ContourEvent {
 #[cfg_attr(
     feature = "iceoryx2",
     derive(ZeroCopySend),
-    type_name("guvsort.SortDecision.v1")
+    type_name("guvsort.SortDecision.v2")
 )]
 #[repr(C)]
 pub struct SortDecision {
@@ -479,7 +545,7 @@ pub struct SortDecision {
 #[cfg_attr(
     feature = "iceoryx2",
     derive(ZeroCopySend),
-    type_name("guvsort.ClassStats.v1")
+    type_name("guvsort.ClassStats.v2")
 )]
 #[repr(C)]
 pub struct ClassStats {
@@ -530,12 +596,92 @@ impl ClassStats {
     }
 }
 
+/// Length of [`MeasurementStatus::message`].
+pub const STATUS_MESSAGE_LEN: usize = 184;
+
+/// The sorter's answer to a [`MeasurementInfo`]: accepted (with the values it will use)
+/// or rejected (with the field and why). One per MeasurementInfo received.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(
+    feature = "iceoryx2",
+    derive(ZeroCopySend),
+    type_name("guvsort.MeasurementStatus.v2")
+)]
+#[repr(C)]
+pub struct MeasurementStatus {
+    /// [`PROTO_VERSION`].
+    pub version: u16,
+    /// [`MeasurementState`] as `u8`.
+    pub state: u8,
+    /// [`MeasurementField`] as `u8`: the field a rejection is about.
+    pub field: u8,
+    /// The measurement answered.
+    pub measurement_id: u32,
+    /// Sorter CLOCK_MONOTONIC, ns.
+    pub time_ns: u64,
+    /// [`measurement_fields`] bits: values the scene config's `measurement.overrides`
+    /// replaced (whatever the acquisition sent).
+    pub overridden: u32,
+    /// [`measurement_fields`] bits: values the acquisition left unknown (NaN, medium 0)
+    /// that `measurement.defaults` filled in.
+    pub defaulted: u32,
+    /// Effective pixel size, µm/px (0.0 when rejected).
+    pub pixel_size_um: f64,
+    /// Effective flow rate, µL/s (0.0 when rejected).
+    pub flow_rate_ul_s: f64,
+    /// Effective channel width, µm (0.0 when rejected).
+    pub channel_width_um: f64,
+    /// Effective temperature, °C (0.0 unless [`status_flags::HAS_TEMPERATURE`]).
+    pub temperature_c: f64,
+    /// Effective viscosity, mPa·s (0.0 when rejected).
+    pub viscosity_mpa_s: f64,
+    /// [`status_flags`].
+    pub flags: u32,
+    /// Zero.
+    pub _pad0: u32,
+    /// UTF-8, NUL-padded: why it was rejected (naming the field and the config key), or
+    /// what was overridden or defaulted.
+    pub message: [u8; STATUS_MESSAGE_LEN],
+}
+
+/// The sorter's announced mixture-model changes (a background refit that was adopted).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[cfg_attr(
+    feature = "iceoryx2",
+    derive(ZeroCopySend),
+    type_name("guvsort.ModelChange.v2")
+)]
+#[repr(C)]
+pub struct ModelChange {
+    /// events_in (sorter's count) when the change was adopted; 0 = no change yet.
+    pub at_event: u64,
+    /// Events of the refit's snapshot (reservoir) the comparison was made on.
+    pub snapshot_events: u32,
+    /// Components of the old model (≤ [`MAX_CLASSES`]).
+    pub old_n: u8,
+    /// Components of the new model (≤ [`MAX_CLASSES`]).
+    pub new_n: u8,
+    /// Zero.
+    pub _pad: [u8; 2],
+    /// Log-likelihood gain of the new model over the local optimum of the old one on the
+    /// snapshot, total nats.
+    pub ll_gain_nats: f64,
+    /// ln K (ln N/m) means of the old model, by class label; entries ≥ `old_n` are 0.
+    pub old_mean: [f64; MAX_CLASSES],
+    /// Weights of the old model, by class label; entries ≥ `old_n` are 0.
+    pub old_weight: [f64; MAX_CLASSES],
+    /// ln K (ln N/m) means of the new model, by class label; entries ≥ `new_n` are 0.
+    pub new_mean: [f64; MAX_CLASSES],
+    /// Weights of the new model, by class label; entries ≥ `new_n` are 0.
+    pub new_weight: [f64; MAX_CLASSES],
+}
+
 /// Running state of the populations and the sorter's counters.
 #[derive(Debug, Clone, Copy, PartialEq)]
 #[cfg_attr(
     feature = "iceoryx2",
     derive(ZeroCopySend),
-    type_name("guvsort.PopulationReport.v1")
+    type_name("guvsort.PopulationReport.v2")
 )]
 #[repr(C)]
 pub struct PopulationReport {
@@ -559,6 +705,16 @@ pub struct PopulationReport {
     pub drops: [u64; MAX_DROP_REASONS],
     /// Per class; entries ≥ `n_classes` are zero.
     pub classes: [ClassStats; MAX_CLASSES],
+    /// Mixture-model changes adopted so far.
+    pub model_changes: u64,
+    /// The last adopted change (all zero while `model_changes` is 0).
+    pub last_change: ModelChange,
+    /// [`measurement_fields`] bits of the reported measurement that `measurement.overrides`
+    /// replaced.
+    pub measurement_overridden: u32,
+    /// [`measurement_fields`] bits of the reported measurement that `measurement.defaults`
+    /// filled in.
+    pub measurement_defaulted: u32,
 }
 
 // Sizes and alignments are part of the protocol (Python mirrors them).
@@ -567,7 +723,12 @@ const _: () = assert!(size_of::<MeasurementInfo>() == 88 && align_of::<Measureme
 const _: () = assert!(size_of::<ContourEvent>() == 16_424 && align_of::<ContourEvent>() == 8);
 const _: () = assert!(size_of::<SortDecision>() == 72 && align_of::<SortDecision>() == 8);
 const _: () = assert!(size_of::<ClassStats>() == 72 && align_of::<ClassStats>() == 8);
-const _: () = assert!(size_of::<PopulationReport>() == 928 && align_of::<PopulationReport>() == 8);
+const _: () = assert!(size_of::<ModelChange>() == 280 && align_of::<ModelChange>() == 8);
+const _: () = assert!(size_of::<PopulationReport>() == 1224 && align_of::<PopulationReport>() == 8);
+const _: () = assert!(size_of::<MeasurementStatus>() == 256 && align_of::<MeasurementStatus>() == 8);
+const _: () = assert!(offset_of!(MeasurementStatus, message) == 72);
+const _: () = assert!(offset_of!(PopulationReport, model_changes) == 928);
+const _: () = assert!(offset_of!(PopulationReport, last_change) == 936);
 const _: () = assert!(offset_of!(ContourEvent, points) == 40);
 const _: () = assert!(offset_of!(PopulationReport, classes) == 352);
 
@@ -624,6 +785,13 @@ pub enum WireError {
         /// The `n_classes` found.
         got: u8,
     },
+    /// A trimmed ContourEvent payload's length is not 40 + 4·`n_points`.
+    TrimmedLength {
+        /// The `n_points` in the payload's header.
+        n_points: u32,
+        /// Bytes received.
+        got: usize,
+    },
 }
 
 impl core::fmt::Display for WireError {
@@ -647,6 +815,13 @@ impl core::fmt::Display for WireError {
             }
             WireError::TooManyClasses { got } => {
                 write!(f, "PopulationReport: n_classes {got} exceeds {MAX_CLASSES}")
+            }
+            WireError::TrimmedLength { n_points, got } => {
+                write!(
+                    f,
+                    "ContourEvent: a trimmed payload with n_points {n_points} must have {} bytes (40 + 4 per point, at most {MAX_POINTS} points), got {got}",
+                    CONTOUR_HEADER_LEN as u64 + 4 * u64::from(*n_points)
+                )
             }
         }
     }
@@ -758,16 +933,24 @@ impl sealed::Sealed for MeasurementInfo {}
 impl sealed::Sealed for ContourEvent {}
 impl sealed::Sealed for SortDecision {}
 impl sealed::Sealed for PopulationReport {}
+impl sealed::Sealed for MeasurementStatus {}
+
+impl Wire for MeasurementStatus {
+    const TYPE_NAME: &'static str = "guvsort.MeasurementStatus.v2";
+    fn version(&self) -> u16 {
+        self.version
+    }
+}
 
 impl Wire for MeasurementInfo {
-    const TYPE_NAME: &'static str = "guvsort.MeasurementInfo.v1";
+    const TYPE_NAME: &'static str = "guvsort.MeasurementInfo.v2";
     fn version(&self) -> u16 {
         self.version
     }
 }
 
 impl Wire for ContourEvent {
-    const TYPE_NAME: &'static str = "guvsort.ContourEvent.v1";
+    const TYPE_NAME: &'static str = "guvsort.ContourEvent.v2";
     fn version(&self) -> u16 {
         self.version
     }
@@ -786,14 +969,14 @@ impl Wire for ContourEvent {
 }
 
 impl Wire for SortDecision {
-    const TYPE_NAME: &'static str = "guvsort.SortDecision.v1";
+    const TYPE_NAME: &'static str = "guvsort.SortDecision.v2";
     fn version(&self) -> u16 {
         self.version
     }
 }
 
 impl Wire for PopulationReport {
-    const TYPE_NAME: &'static str = "guvsort.PopulationReport.v1";
+    const TYPE_NAME: &'static str = "guvsort.PopulationReport.v2";
     fn version(&self) -> u16 {
         self.version
     }
@@ -994,6 +1177,10 @@ impl PopulationReport {
             decisions: [0; MAX_REASONS],
             drops: [0; MAX_DROP_REASONS],
             classes: [ClassStats::default(); MAX_CLASSES],
+            model_changes: 0,
+            last_change: ModelChange::default(),
+            measurement_overridden: 0,
+            measurement_defaulted: 0,
         }
     }
 
@@ -1010,6 +1197,112 @@ impl PopulationReport {
     /// Drops counted for a reason.
     pub fn drops_for(&self, r: DropReason) -> u64 {
         self.drops[r.code() as usize]
+    }
+}
+
+impl MeasurementStatus {
+    /// A status for `measurement_id`: every number 0.0, no bits, empty message.
+    pub fn new(measurement_id: u32, state: MeasurementState, field: MeasurementField) -> Self {
+        MeasurementStatus {
+            version: PROTO_VERSION,
+            state: state.code(),
+            field: field.code(),
+            measurement_id,
+            time_ns: 0,
+            overridden: 0,
+            defaulted: 0,
+            pixel_size_um: 0.0,
+            flow_rate_ul_s: 0.0,
+            channel_width_um: 0.0,
+            temperature_c: 0.0,
+            viscosity_mpa_s: 0.0,
+            flags: 0,
+            _pad0: 0,
+            message: [0; STATUS_MESSAGE_LEN],
+        }
+    }
+
+    /// The state; `None` for an unknown code.
+    pub fn state(&self) -> Option<MeasurementState> {
+        MeasurementState::from_repr(self.state)
+    }
+
+    /// The field; `None` for an unknown code.
+    pub fn field(&self) -> Option<MeasurementField> {
+        MeasurementField::from_repr(self.field)
+    }
+
+    /// Writes `text` into `message`, NUL-padded; a longer text is cut at a character
+    /// boundary to fit (the message is a human-readable explanation, the codes carry the
+    /// meaning).
+    pub fn set_message(&mut self, text: &str) {
+        let mut end = text.len().min(STATUS_MESSAGE_LEN);
+        while !text.is_char_boundary(end) {
+            end -= 1;
+        }
+        self.message = [0; STATUS_MESSAGE_LEN];
+        self.message[..end].copy_from_slice(&text.as_bytes()[..end]);
+    }
+
+    /// The message up to the first NUL (invalid UTF-8 replaced).
+    pub fn message(&self) -> String {
+        let end = self.message.iter().position(|&b| b == 0).unwrap_or(STATUS_MESSAGE_LEN);
+        String::from_utf8_lossy(&self.message[..end]).into_owned()
+    }
+}
+
+/// Bytes of a [`ContourEvent`] before its `points`: a trimmed payload is this header
+/// plus 4 bytes per used point.
+pub const CONTOUR_HEADER_LEN: usize = 40;
+const _: () = assert!(offset_of!(ContourEvent, points) == CONTOUR_HEADER_LEN);
+
+impl ContourEvent {
+    /// The header and the `n_points` used points only (40 + 4·n bytes, at most the whole
+    /// struct): what zenoh carries. No copy.
+    pub fn trimmed_bytes(&self) -> &[u8] {
+        let n = (self.n_points as usize).min(MAX_POINTS);
+        &self.as_bytes()[..CONTOUR_HEADER_LEN + 4 * n]
+    }
+
+    /// Overwrites the header and the used points with a payload that is either the whole
+    /// struct or trimmed ([`trimmed_bytes`](Self::trimmed_bytes)): 40 + 4·n bytes with
+    /// n = the `n_points` in its header. Slots beyond the new `n_points` that the
+    /// previous contour used are zeroed, so a buffer that starts zeroed decodes a trimmed
+    /// payload to the same value as the whole struct its sender zeroed (receivers read
+    /// only `n_points` anyway). Checks only lengths; call [`Wire::validate`] for the
+    /// version.
+    ///
+    /// # Errors
+    ///
+    /// [`WireError::Length`] for a payload shorter than the header or longer than the
+    /// struct, [`WireError::TrimmedLength`] when a trimmed payload's length does not
+    /// match its `n_points`; `self` is then unchanged.
+    pub fn copy_from_payload(&mut self, bytes: &[u8]) -> Result<(), WireError> {
+        if bytes.len() == size_of::<Self>() {
+            return self.copy_from_bytes(bytes);
+        }
+        if bytes.len() < CONTOUR_HEADER_LEN || bytes.len() > size_of::<Self>() {
+            return Err(WireError::Length {
+                type_name: Self::TYPE_NAME,
+                expected: size_of::<Self>(),
+                got: bytes.len(),
+            });
+        }
+        let n_points = u32::from_le_bytes(bytes[32..36].try_into().expect("4 bytes"));
+        if (n_points as usize) > MAX_POINTS || bytes.len() != CONTOUR_HEADER_LEN + 4 * n_points as usize {
+            return Err(WireError::TrimmedLength { n_points, got: bytes.len() });
+        }
+        let before = (self.n_points as usize).min(MAX_POINTS);
+        // SAFETY: `bytes.len()` ≤ size_of::<Self>() was checked; every bit pattern of the
+        // prefix is valid (integers only); source and destination cannot overlap.
+        unsafe {
+            core::ptr::copy_nonoverlapping(bytes.as_ptr(), (self as *mut Self).cast::<u8>(), bytes.len());
+        }
+        let now = n_points as usize;
+        if before > now {
+            self.points[now..before].fill(PointU16::default());
+        }
+        Ok(())
     }
 }
 
@@ -1131,6 +1424,13 @@ pub struct FieldLayout {
     pub ty: &'static str,
     /// Unit, `"-"` if none.
     pub unit: &'static str,
+    /// What the field means.
+    pub meaning: &'static str,
+    /// The enum (`"ReasonCode"`) or flag set (`"decision_flags"`) whose values the field
+    /// holds (for an array: each element), if any.
+    pub codes: Option<&'static str>,
+    /// For an array: what an index means (e.g. `"ReasonCode value"`).
+    pub index: Option<&'static str>,
 }
 
 /// Layout of one wire type.
@@ -1144,6 +1444,8 @@ pub struct TypeLayout {
     pub size: usize,
     /// `align_of`.
     pub align: usize,
+    /// What the type is for: direction and when it is sent.
+    pub meaning: &'static str,
     /// Fields in offset order.
     pub fields: Vec<FieldLayout>,
 }
@@ -1152,124 +1454,351 @@ fn field_size<T, F>(_: fn(&T) -> &F) -> usize {
     size_of::<F>()
 }
 
+const fn opt(s: &'static str) -> Option<&'static str> {
+    if s.is_empty() {
+        None
+    } else {
+        Some(s)
+    }
+}
+
 macro_rules! layout {
-    ($t:ty, $tn:expr, [ $( ($f:ident, $ty:expr, $unit:expr) ),+ $(,)? ]) => {
+    ($t:ty, $tn:expr, $meaning:expr, [ $( ($f:ident, $ty:expr, $unit:expr, $codes:expr, $index:expr, $m:expr) ),+ $(,)? ]) => {
         TypeLayout {
             name: stringify!($t),
             type_name: $tn,
             size: size_of::<$t>(),
             align: align_of::<$t>(),
+            meaning: $meaning,
             fields: vec![ $( FieldLayout {
                 name: stringify!($f),
                 offset: offset_of!($t, $f),
                 size: field_size::<$t, _>(|v| &v.$f),
                 ty: $ty,
                 unit: $unit,
+                meaning: $m,
+                codes: opt($codes),
+                index: opt($index),
             } ),+ ],
         }
     };
 }
 
-/// Layouts of all wire types (including the nested [`PointU16`] and [`ClassStats`]),
-/// computed from the type definitions, for `guvsort proto --layout --json` and for
-/// writing a matching Python ctypes Structure.
+const VERSION_MEANING: &str = "PROTO_VERSION; a receiver refuses any other value";
+const PAD: &str = "padding: write 0, ignore on receipt";
+
+/// Layouts of all wire types (including the nested [`PointU16`], [`ClassStats`] and
+/// [`ModelChange`]), computed from the type definitions, with every field's unit and
+/// meaning, for `guvsort proto --layout [--json]` and for writing a matching mirror.
 pub fn layouts() -> Vec<TypeLayout> {
     vec![
         layout!(
             PointU16,
-            "guvsort.PointU16.v1",
-            [(x, "u16", "px"), (y, "u16", "px")]
+            "guvsort.PointU16.v2",
+            "one contour point (element of ContourEvent.points)",
+            [
+                (x, "u16", "px", "", "", "column in the ROI, 0 = left edge; < MeasurementInfo.roi_width when declared"),
+                (y, "u16", "px", "", "", "row in the ROI, 0 = top edge; < MeasurementInfo.roi_height when declared"),
+            ]
         ),
         layout!(
             MeasurementInfo,
             MeasurementInfo::TYPE_NAME,
+            "acquisition -> sorter: the measurement's metadata, before its first event and again on any change (see the measurement contract)",
             [
-                (version, "u16", "-"),
-                (medium, "u8", "-"),
-                (_pad0, "u8", "-"),
-                (measurement_id, "u32", "-"),
-                (pixel_size_um, "f64", "um/px"),
-                (flow_rate_ul_s, "f64", "uL/s"),
-                (channel_width_um, "f64", "um"),
-                (temperature_c, "f64", "degC"),
-                (viscosity_mpa_s, "f64", "mPa*s"),
-                (roi_width, "u16", "px"),
-                (roi_height, "u16", "px"),
-                (_pad1, "u32", "-"),
-                (instrument_id, "[u8; 32]", "-"),
+                (version, "u16", "-", "", "", VERSION_MEANING),
+                (medium, "u8", "-", "MediumCode", "", "the medium, for the viscosity model; 0 = unknown (then viscosity_mpa_s must be given)"),
+                (_pad0, "u8", "-", "", "", PAD),
+                (measurement_id, "u32", "-", "", "", "identifies the measurement; events refer to it; any value, a new one per measurement"),
+                (pixel_size_um, "f64", "um/px", "", "", "pixel size; required, > 0"),
+                (flow_rate_ul_s, "f64", "uL/s", "", "", "total flow rate (sample + sheath); required, > 0"),
+                (channel_width_um, "f64", "um", "", "", "channel width; required, > 0"),
+                (temperature_c, "f64", "degC", "", "", "temperature; NaN = unknown (needed to compute the viscosity from the medium)"),
+                (viscosity_mpa_s, "f64", "mPa*s", "", "", "viscosity; NaN = compute it from medium and temperature"),
+                (roi_width, "u16", "px", "", "", "ROI width; 0 = not declared; when declared, a point with x >= roi_width rejects its event (REJECT_CONTOUR)"),
+                (roi_height, "u16", "px", "", "", "ROI height; 0 = not declared; when declared, a point with y >= roi_height rejects its event (REJECT_CONTOUR)"),
+                (_pad1, "u32", "-", "", "", PAD),
+                (instrument_id, "[u8; 32]", "-", "", "byte of an ASCII string", "instrument name, ASCII, NUL-padded; informational (the service names select the instrument; the sorter does not check it)"),
             ]
         ),
         layout!(
             ContourEvent,
             ContourEvent::TYPE_NAME,
+            "acquisition -> sorter: one traced vesicle contour; exactly one SortDecision comes back (or a counted drop)",
             [
-                (version, "u16", "-"),
-                (flags, "u16", "-"),
-                (measurement_id, "u32", "-"),
-                (event_index, "u64", "-"),
-                (timestamp_ns, "u64", "ns"),
-                (frame, "u64", "-"),
-                (n_points, "u32", "-"),
-                (_pad0, "u32", "-"),
-                (points, "[PointU16; 4096]", "px"),
+                (version, "u16", "-", "", "", VERSION_MEANING),
+                (flags, "u16", "-", "contour_event_flags", "", "no bits defined: send 0"),
+                (measurement_id, "u32", "-", "", "", "the MeasurementInfo this event belongs to"),
+                (event_index, "u64", "-", "", "", "per measurement, any start, up by exactly 1 per event (see the index contract)"),
+                (timestamp_ns, "u64", "ns", "", "", "acquisition time of the frame, CLOCK_MONOTONIC of the sorter's host (see the clock contract); the deadline counts from it"),
+                (frame, "u64", "-", "", "", "camera frame number; free (not checked, recorded)"),
+                (n_points, "u32", "-", "", "", "used entries of points, <= MAX_POINTS"),
+                (_pad0, "u32", "-", "", "", PAD),
+                (points, "[PointU16; 4096]", "px", "", "point number along the contour; only the first n_points are read", "the contour (see the contour contract); on zenoh the payload may end after the n_points used"),
             ]
         ),
         layout!(
             SortDecision,
             SortDecision::TYPE_NAME,
+            "sorter -> gate: exactly one per event",
             [
-                (version, "u16", "-"),
-                (verdict, "u8", "-"),
-                (class, "i8", "-"),
-                (measurement_id, "u32", "-"),
-                (event_index, "u64", "-"),
-                (reason, "u16", "-"),
-                (_pad0, "u16", "-"),
-                (flags, "u32", "-"),
-                (posterior, "f32", "-"),
-                (deform_corrected, "f32", "-"),
-                (ln_k, "f64", "ln(N/m)"),
-                (area_um, "f32", "um^2"),
-                (_pad1, "u32", "-"),
-                (recv_ns, "u64", "ns"),
-                (send_ns, "u64", "ns"),
-                (acq_timestamp_ns, "u64", "ns"),
+                (version, "u16", "-", "", "", VERSION_MEANING),
+                (verdict, "u8", "-", "Verdict", "", "what the gate does"),
+                (class, "i8", "-", "", "", "population class label (index into PopulationReport.classes), -1 = none (warm-up, rejects, no mixture stage)"),
+                (measurement_id, "u32", "-", "", "", "echoed from the event"),
+                (event_index, "u64", "-", "", "", "echoed from the event"),
+                (reason, "u16", "-", "ReasonCode", "", "why this verdict"),
+                (_pad0, "u16", "-", "", "", PAD),
+                (flags, "u32", "-", "decision_flags", "", "which of the numbers below are present"),
+                (posterior, "f32", "-", "", "", "posterior probability of class, 0..1 (HAS_POSTERIOR)"),
+                (deform_corrected, "f32", "-", "", "", "deformation after pixelation correction (HAS_DEFORM)"),
+                (ln_k, "f64", "ln(N/m)", "", "", "ln of K from the direct law (HAS_LN_K)"),
+                (area_um, "f32", "um^2", "", "", "convex-hull area (HAS_AREA)"),
+                (_pad1, "u32", "-", "", "", PAD),
+                (recv_ns, "u64", "ns", "", "", "sorter's CLOCK_MONOTONIC when the event was taken from the transport"),
+                (send_ns, "u64", "ns", "", "", "sorter's CLOCK_MONOTONIC just before the decision was sent"),
+                (acq_timestamp_ns, "u64", "ns", "", "", "ContourEvent.timestamp_ns, echoed"),
             ]
         ),
         layout!(
             ClassStats,
-            "guvsort.ClassStats.v1",
+            "guvsort.ClassStats.v2",
+            "one population class (element of PopulationReport.classes)",
             [
-                (flags, "u32", "-"),
-                (_pad0, "u32", "-"),
-                (n, "u64", "-"),
-                (weight, "f64", "-"),
-                (lnk_mean, "f64", "ln(N/m)"),
-                (lnk_sd, "f64", "ln(N/m)"),
-                (k_running, "f64", "N/m"),
-                (k_ci_lo, "f64", "N/m"),
-                (k_ci_hi, "f64", "N/m"),
-                (k_direct_median, "f64", "N/m"),
+                (flags, "u32", "-", "class_flags", "", "validity and absent numbers"),
+                (_pad0, "u32", "-", "", "", PAD),
+                (n, "u64", "-", "", "", "events assigned to the class"),
+                (weight, "f64", "-", "", "", "mixture weight, 0..1 (1 without a mixture)"),
+                (lnk_mean, "f64", "ln(N/m)", "", "", "mean of ln K (mixture component)"),
+                (lnk_sd, "f64", "ln(N/m)", "", "", "standard deviation of ln K (mixture component)"),
+                (k_running, "f64", "N/m", "", "", "running collective-law K (NO_K_RUNNING: absent)"),
+                (k_ci_lo, "f64", "N/m", "", "", "lower 95 % confidence limit of K (CI_LO_UNBOUNDED: absent)"),
+                (k_ci_hi, "f64", "N/m", "", "", "upper 95 % confidence limit of K (CI_HI_UNBOUNDED: absent)"),
+                (k_direct_median, "f64", "N/m", "", "", "median of per-event direct-law K (NO_DIRECT_MEDIAN: absent)"),
+            ]
+        ),
+        layout!(
+            ModelChange,
+            "guvsort.ModelChange.v2",
+            "an adopted mixture-model change (PopulationReport.last_change)",
+            [
+                (at_event, "u64", "-", "", "", "events_in (sorter's count) when the change was adopted; 0 = no change yet"),
+                (snapshot_events, "u32", "-", "", "", "events of the refit's snapshot (reservoir) the comparison was made on"),
+                (old_n, "u8", "-", "", "", "components of the old model (<= MAX_CLASSES)"),
+                (new_n, "u8", "-", "", "", "components of the new model (<= MAX_CLASSES)"),
+                (_pad, "[u8; 2]", "-", "", "byte", PAD),
+                (ll_gain_nats, "f64", "nat", "", "", "log-likelihood gain of the new model over the local optimum of the old one on the snapshot, total"),
+                (old_mean, "[f64; 8]", "ln(N/m)", "", "class label; entries >= old_n are 0", "ln K means of the old model"),
+                (old_weight, "[f64; 8]", "-", "", "class label; entries >= old_n are 0", "weights of the old model"),
+                (new_mean, "[f64; 8]", "ln(N/m)", "", "class label; entries >= new_n are 0", "ln K means of the new model"),
+                (new_weight, "[f64; 8]", "-", "", "class label; entries >= new_n are 0", "weights of the new model"),
             ]
         ),
         layout!(
             PopulationReport,
             PopulationReport::TYPE_NAME,
+            "sorter -> monitor: running populations and counters, every population.report_interval_ms and at shutdown",
             [
-                (version, "u16", "-"),
-                (n_classes, "u8", "-"),
-                (_pad0, "u8", "-"),
-                (measurement_id, "u32", "-"),
-                (report_index, "u64", "-"),
-                (time_ns, "u64", "ns"),
-                (events_in, "u64", "-"),
-                (decisions, "[u64; 32]", "-"),
-                (drops, "[u64; 8]", "-"),
-                (classes, "[ClassStats; 8]", "-"),
+                (version, "u16", "-", "", "", VERSION_MEANING),
+                (n_classes, "u8", "-", "", "", "valid entries of classes, <= MAX_CLASSES"),
+                (_pad0, "u8", "-", "", "", PAD),
+                (measurement_id, "u32", "-", "", "", "the measurement last announced and accepted"),
+                (report_index, "u64", "-", "", "", "counts reports from 0 (continues across a resumed state)"),
+                (time_ns, "u64", "ns", "", "", "sorter's CLOCK_MONOTONIC"),
+                (events_in, "u64", "-", "", "", "events received (decided + dropped)"),
+                (decisions, "[u64; 32]", "-", "", "ReasonCode value", "decisions per reason; events_in = sum(decisions) + sum(drops)"),
+                (drops, "[u64; 8]", "-", "", "DropReason value", "events lost per drop reason (RECEIVER_FULL counts decision copies, not events)"),
+                (classes, "[ClassStats; 8]", "-", "", "class label (SortDecision.class); entries >= n_classes are zero", "per class"),
+                (model_changes, "u64", "-", "", "", "mixture-model changes adopted so far"),
+                (last_change, "ModelChange", "-", "", "", "the last adopted change (zero while model_changes is 0)"),
+                (measurement_overridden, "u32", "-", "measurement_fields", "", "fields of the reported measurement that measurement.overrides replaced"),
+                (measurement_defaulted, "u32", "-", "measurement_fields", "", "fields of the reported measurement that measurement.defaults filled in"),
+            ]
+        ),
+        layout!(
+            MeasurementStatus,
+            MeasurementStatus::TYPE_NAME,
+            "sorter -> acquisition: the answer to each MeasurementInfo received",
+            [
+                (version, "u16", "-", "", "", VERSION_MEANING),
+                (state, "u8", "-", "MeasurementState", "", "accepted or rejected"),
+                (field, "u8", "-", "MeasurementField", "", "the MeasurementInfo field a rejection is about (NONE when accepted)"),
+                (measurement_id, "u32", "-", "", "", "the MeasurementInfo answered"),
+                (time_ns, "u64", "ns", "", "", "sorter's CLOCK_MONOTONIC"),
+                (overridden, "u32", "-", "measurement_fields", "", "values the scene config's measurement.overrides replaced, whatever the acquisition sent"),
+                (defaulted, "u32", "-", "measurement_fields", "", "values the acquisition left unknown that measurement.defaults filled in"),
+                (pixel_size_um, "f64", "um/px", "", "", "effective pixel size (0.0 when rejected)"),
+                (flow_rate_ul_s, "f64", "uL/s", "", "", "effective flow rate (0.0 when rejected)"),
+                (channel_width_um, "f64", "um", "", "", "effective channel width (0.0 when rejected)"),
+                (temperature_c, "f64", "degC", "", "", "effective temperature (HAS_TEMPERATURE; else 0.0)"),
+                (viscosity_mpa_s, "f64", "mPa*s", "", "", "effective viscosity (0.0 when rejected)"),
+                (flags, "u32", "-", "status_flags", "", "how the values were obtained"),
+                (_pad0, "u32", "-", "", "", PAD),
+                (message, "[u8; 184]", "-", "", "byte of a UTF-8 string", "NUL-padded text: why it was rejected (naming the field and the scene-config key), or what was overridden or defaulted"),
             ]
         ),
     ]
 }
+
+/// The contracts a peer must keep beyond the byte layout, as `(topic, text)`; printed by
+/// `guvsort proto --layout` and in its JSON (`contracts`).
+pub const CONTRACTS: &[(&str, &str)] = &[
+    ("byte_order", "Little-endian, IEEE 754 floats. Every _pad field is written as 0. Fields are at the offsets of the layout; there is no implicit padding."),
+    ("version", "Every message starts with version: u16 = PROTO_VERSION, and every iceoryx2 type name ends in .v<PROTO_VERSION>. A receiver refuses other versions (the sorter answers an event of another version with REJECT_VERSION, a MeasurementInfo of another version with a rejected MeasurementStatus); iceoryx2 refuses a port whose type name differs."),
+    ("enums_and_flags", "Enums travel as plain integers of the field's width; a receiver treats unknown values as unknown, not as errors. Flag bits not listed are 0 and reserved."),
+    ("absent_numbers", "SortDecision and PopulationReport never carry NaN: a number that was not computed is 0.0 and its flag bit says it is absent. NaN appears only in MeasurementInfo (temperature_c, viscosity_mpa_s), where it means unknown."),
+    ("contour", "points[0..n_points] is the traced outline, in tracing order (either direction), pixel coordinates x = column, y = row of the ROI. The outline is closed implicitly: do not repeat the first point at the end (a repeated point costs nothing but is not needed). At least 3 non-collinear points, else REJECT_CONTOUR. u16 coordinates, never negative."),
+    ("clock", "ContourEvent.timestamp_ns is CLOCK_MONOTONIC in ns of the host the sorter runs on (Linux: clock_gettime(CLOCK_MONOTONIC), Python: time.monotonic_ns()), taken when the frame was captured. The sorter's deadline (policy.deadline_us) counts from it; for a feed whose clock is not comparable (another host over zenoh) set transport.acquisition_clock = \"foreign\" and the deadline counts from receipt; an event stamped 0 (not stamped) also counts from receipt. SortDecision.recv_ns/send_ns and PopulationReport.time_ns are the sorter's CLOCK_MONOTONIC; acq_timestamp_ns echoes timestamp_ns."),
+    ("event_index", "Per measurement, event_index starts anywhere and goes up by exactly 1 per event sent; a gap counts the missing indices as SEQUENCE_GAP drops, an index at or below one already decided gets DUPLICATE_INDEX. Camera frame numbers (and Shape-In's index_online, which has gaps) belong in frame, which is free."),
+    ("measurement", "Publish the MeasurementInfo before the measurement's first event, and again whenever something changes (same measurement_id: it replaces the old one). iceoryx2 keeps the last one for a sorter that starts later; zenoh keeps nothing: publish it again when a sorter appears (matching status) or periodically. The sorter answers every MeasurementInfo with a MeasurementStatus (accepted, or rejected naming the field); events of a rejected or unannounced measurement get UNKNOWN_MEASUREMENT. NaN temperature with NaN viscosity and a known medium: the viscosity cannot be computed and the measurement is rejected unless the scene config gives measurement.defaults.temperature_c or measurement.defaults.viscosity_mpa_s."),
+    ("decisions", "Every ContourEvent gets exactly one SortDecision, or is counted under a DropReason in the PopulationReport: events_in = sum(decisions) + sum(drops except RECEIVER_FULL)."),
+];
+
+/// How a client opens one iceoryx2 service.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(tag = "pattern", rename_all = "snake_case")]
+pub enum Iceoryx2Service {
+    /// A publish-subscribe service: every setting a port must request. A port that asks
+    /// for other settings than the service was created with is refused; the first
+    /// process creates the service with these.
+    PublishSubscribe {
+        /// Samples kept for late subscribers (`history_size`).
+        history: usize,
+        /// Samples a subscriber holds before overflow (`subscriber_max_buffer_size`, and a
+        /// subscriber's `buffer_size`).
+        buffer: usize,
+        /// `enable_safe_overflow`: a full subscriber loses its oldest sample; `false`: the
+        /// publisher discards the new sample for that subscriber (and counts it).
+        safe_overflow: bool,
+        /// `max_subscribers`.
+        max_subscribers: usize,
+        /// `max_publishers`.
+        max_publishers: usize,
+        /// `max_nodes`.
+        max_nodes: usize,
+    },
+    /// An event (notification) service: every setting a port must request.
+    Event {
+        /// `max_notifiers`.
+        max_notifiers: usize,
+        /// `max_listeners`.
+        max_listeners: usize,
+        /// `max_nodes`.
+        max_nodes: usize,
+        /// `event_id_max_value`.
+        event_id_max_value: usize,
+        /// The event id to notify with (any id ≤ `event_id_max_value` wakes the sorter;
+        /// guvsort's own publishers use this one).
+        notify_event_id: usize,
+    },
+}
+
+/// How a zenoh key expression is published.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub struct ZenohKey {
+    /// `"reliable"` (zenoh's default; the per-publisher setting is unstable API).
+    pub reliability: &'static str,
+    /// Congestion control of the publisher: `"block"` or `"drop"`.
+    pub congestion_control: &'static str,
+    /// Priority of the publisher (zenoh `Priority` name).
+    pub priority: &'static str,
+    /// Express (no batching).
+    pub express: bool,
+    /// What else a publisher or subscriber must know.
+    pub note: &'static str,
+}
+
+/// One service (iceoryx2) / key expression (zenoh) of an instrument.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub struct ServiceSpec {
+    /// Short name: `events`, `events_notify`, `measurements`, …
+    pub kind: &'static str,
+    /// The name pattern, `{prefix}/{instrument}/…` (default prefix `guvsort`).
+    pub name: &'static str,
+    /// Payload type name (`None` for the event service).
+    pub payload: Option<&'static str>,
+    /// Who publishes (notifies) and who subscribes (listens).
+    pub direction: &'static str,
+    /// What a client must do with it.
+    pub client: &'static str,
+    /// iceoryx2 settings.
+    pub iceoryx2: Iceoryx2Service,
+    /// zenoh settings (`None`: iceoryx2 only).
+    pub zenoh: Option<ZenohKey>,
+}
+
+const fn pubsub(history: usize, buffer: usize, safe_overflow: bool, max_subscribers: usize, max_publishers: usize, max_nodes: usize) -> Iceoryx2Service {
+    Iceoryx2Service::PublishSubscribe { history, buffer, safe_overflow, max_subscribers, max_publishers, max_nodes }
+}
+
+const fn zkey(congestion_control: &'static str, priority: &'static str, express: bool, note: &'static str) -> Option<ZenohKey> {
+    Some(ZenohKey { reliability: "reliable", congestion_control, priority, express, note })
+}
+
+/// `…/events` (publish-subscribe): [`ContourEvent`].
+pub const EVENTS_SERVICE: ServiceSpec = ServiceSpec {
+    kind: "events",
+    name: "{prefix}/{instrument}/events",
+    payload: Some(ContourEvent::TYPE_NAME),
+    direction: "acquisition publishes, sorter subscribes",
+    client: "publish one ContourEvent per vesicle; with iceoryx2 notify events_notify after each send (an event-driven sorter sleeps until notified)",
+    iceoryx2: pubsub(0, 128, true, 4, 4, 20),
+    zenoh: zkey("block", "data", false, "a replay blocks; live acquisition may use drop; the payload is the whole struct or only its first 40 + 4 * n_points bytes"),
+};
+/// `…/events` (event service): the wake-up of an event-driven sorter.
+pub const EVENTS_NOTIFY_SERVICE: ServiceSpec = ServiceSpec {
+    kind: "events_notify",
+    name: "{prefix}/{instrument}/events",
+    payload: None,
+    direction: "acquisition notifies, sorter listens",
+    client: "iceoryx2 only: open the event service of the same name as the events service and notify after every event or measurement sent; a sorter with transport.wait = \"event\" sleeps until notified (without notifications it sees events only after its next timeout, ~20 ms)",
+    iceoryx2: Iceoryx2Service::Event { max_notifiers: 16, max_listeners: 16, max_nodes: 36, event_id_max_value: 255, notify_event_id: 0 },
+    zenoh: None,
+};
+/// `…/measurements`: [`MeasurementInfo`].
+pub const MEASUREMENTS_SERVICE: ServiceSpec = ServiceSpec {
+    kind: "measurements",
+    name: "{prefix}/{instrument}/measurements",
+    payload: Some(MeasurementInfo::TYPE_NAME),
+    direction: "acquisition publishes, sorter subscribes",
+    client: "publish before the first event of a measurement and on every change (see the measurement contract)",
+    iceoryx2: pubsub(1, 4, true, 8, 4, 20),
+    zenoh: zkey("block", "data_high", false, "zenoh keeps nothing for late joiners: publish again when a sorter appears"),
+};
+/// `…/measurement_status`: [`MeasurementStatus`].
+pub const STATUS_SERVICE: ServiceSpec = ServiceSpec {
+    kind: "measurement_status",
+    name: "{prefix}/{instrument}/measurement_status",
+    payload: Some(MeasurementStatus::TYPE_NAME),
+    direction: "sorter publishes, acquisition subscribes",
+    client: "subscribe before publishing the MeasurementInfo; one MeasurementStatus answers each MeasurementInfo received",
+    iceoryx2: pubsub(4, 8, true, 8, 2, 20),
+    zenoh: zkey("block", "data_high", false, "sent once per MeasurementInfo received"),
+};
+/// `…/decisions`: [`SortDecision`].
+pub const DECISIONS_SERVICE: ServiceSpec = ServiceSpec {
+    kind: "decisions",
+    name: "{prefix}/{instrument}/decisions",
+    payload: Some(SortDecision::TYPE_NAME),
+    direction: "sorter publishes, gate subscribes",
+    client: "subscribe before the events start; a slow gate loses its own copies (iceoryx2: counted as RECEIVER_FULL), never blocks the sorter",
+    iceoryx2: pubsub(0, 1024, false, 8, 2, 20),
+    zenoh: zkey("drop", "real_time", false, "drop by default (zenoh.block_when_congested = true: block, for replays); batched, so a stalled link holds up to 16 batches of decisions before anything is dropped"),
+};
+/// `…/population`: [`PopulationReport`].
+pub const POPULATION_SERVICE: ServiceSpec = ServiceSpec {
+    kind: "population",
+    name: "{prefix}/{instrument}/population",
+    payload: Some(PopulationReport::TYPE_NAME),
+    direction: "sorter publishes, monitor subscribes",
+    client: "subscribe any time; iceoryx2 keeps the last report for late subscribers",
+    iceoryx2: pubsub(1, 8, true, 8, 2, 20),
+    zenoh: zkey("drop", "data", false, "the next report replaces a lost one"),
+};
+
+/// Every service (iceoryx2) and key expression (zenoh) of an instrument, with the
+/// settings a client must use.
+pub const SERVICES: &[ServiceSpec] = &[EVENTS_SERVICE, EVENTS_NOTIFY_SERVICE, MEASUREMENTS_SERVICE, STATUS_SERVICE, DECISIONS_SERVICE, POPULATION_SERVICE];
 
 #[cfg(test)]
 mod tests;

@@ -66,14 +66,17 @@ fn wrong_length_is_refused() {
 #[test]
 fn wrong_version_is_refused() {
     let mut d = SortDecision::new(&sample_event(), Verdict::NoSort, ReasonCode::NOT_TARGET);
-    d.version = 2;
-    assert_eq!(
-        SortDecision::from_bytes(d.as_bytes()),
-        Err(WireError::Version {
-            type_name: SortDecision::TYPE_NAME,
-            got: 2
-        })
-    );
+    // A peer of the previous protocol (version 1) is refused, as is a newer one.
+    for old_or_new in [1, PROTO_VERSION + 1] {
+        d.version = old_or_new;
+        assert_eq!(
+            SortDecision::from_bytes(d.as_bytes()),
+            Err(WireError::Version {
+                type_name: SortDecision::TYPE_NAME,
+                got: old_or_new
+            })
+        );
+    }
     let mut m = MeasurementInfo::new(1, 0.34, 0.04, 20.0);
     m.version = 0;
     assert!(matches!(
@@ -164,45 +167,94 @@ fn no_implicit_padding() {
     }
 }
 
-/// The tables in the crate docs must say what the definitions say.
+/// A stranger reads meanings, not Rust: every field, enum value and flag bit has one,
+/// every field holding codes names a set that exists, every array says what its index is.
 #[test]
-fn doc_tables_match_layouts() {
-    let src = include_str!("lib.rs");
-    type Row = (usize, String, String);
-    let mut tables: Vec<(String, Vec<Row>)> = Vec::new();
-    for line in src.lines() {
-        let Some(l) = line.strip_prefix("//!") else {
-            continue;
-        };
-        let l = l.trim();
-        if let Some(h) = l.strip_prefix("## `") {
-            let name = h.split('`').next().unwrap().to_owned();
-            tables.push((name, Vec::new()));
-        } else if l.starts_with('|') {
-            let cells: Vec<&str> = l.trim_matches('|').split('|').map(str::trim).collect();
-            if let (Some((_, rows)), Ok(off)) = (tables.last_mut(), cells[0].parse::<usize>()) {
-                rows.push((off, cells[1].to_owned(), cells[2].to_owned()));
+fn every_field_code_and_bit_has_a_meaning() {
+    let sets = ["decision_flags", "class_flags", "contour_event_flags", "measurement_fields", "status_flags"];
+    let enums = ["ReasonCode", "DropReason", "Verdict", "MediumCode", "MeasurementState", "MeasurementField"];
+    for t in layouts() {
+        assert!(!t.meaning.is_empty(), "{}", t.name);
+        for f in &t.fields {
+            assert!(f.meaning.len() > 3, "{}.{} has no meaning", t.name, f.name);
+            if let Some(c) = f.codes {
+                assert!(sets.contains(&c) || enums.contains(&c), "{}.{}: codes {c:?} is no set", t.name, f.name);
             }
+            assert_eq!(f.ty.starts_with('['), f.index.is_some(), "{}.{}: an array says what its index means, a scalar has none", t.name, f.name);
         }
     }
-    let ls = layouts();
-    assert_eq!(
-        tables.len(),
-        ls.len() - 1,
-        "one doc table per type except PointU16"
-    );
-    for (name, rows) in tables {
-        let l = ls
-            .iter()
-            .find(|l| l.name == name)
-            .unwrap_or_else(|| panic!("no layout {name}"));
-        let got: Vec<Row> = l
-            .fields
-            .iter()
-            .map(|f| (f.offset, f.name.to_owned(), f.ty.to_owned()))
-            .collect();
-        assert_eq!(rows, got, "doc table of {name}");
+    for r in ReasonCode::ALL {
+        assert!(r.meaning().len() > 5, "{r}");
     }
+    for m in MediumCode::ALL {
+        assert!(!m.meaning().is_empty());
+        assert_eq!(m.dclab_name().is_none(), *m == MediumCode::Unknown);
+    }
+    for b in DECISION_FLAGS.iter().chain(CLASS_FLAGS).chain(MEASUREMENT_FIELDS).chain(STATUS_FLAGS) {
+        assert!(b.value.is_power_of_two(), "{}", b.name);
+        assert!(b.meaning().len() > 3, "{}", b.name);
+    }
+    assert_eq!(ReasonCode::DEADLINE.meaning().split_whitespace().next(), Some("The"));
+    assert!(CONTRACTS.iter().any(|(k, _)| *k == "clock"));
+}
+
+/// The tables are the modules: a constant without a table row (or the reverse) would be
+/// a bit the JSON and the mirrors do not know.
+#[test]
+fn flag_tables_are_the_module_constants() {
+    let names = |t: &[FlagBit]| t.iter().map(|b| (b.name, b.value)).collect::<Vec<_>>();
+    assert_eq!(
+        names(CLASS_FLAGS),
+        vec![
+            ("VALID", u64::from(class_flags::VALID)),
+            ("CI_LO_UNBOUNDED", u64::from(class_flags::CI_LO_UNBOUNDED)),
+            ("CI_HI_UNBOUNDED", u64::from(class_flags::CI_HI_UNBOUNDED)),
+            ("NO_DIRECT_MEDIAN", u64::from(class_flags::NO_DIRECT_MEDIAN)),
+            ("NO_K_RUNNING", 16),
+        ]
+    );
+    assert_eq!(DECISION_FLAGS.len(), 6);
+    assert_eq!(decision_flags::LAW_STIFF_CENSORED, 1 << 9);
+    assert!(CONTOUR_EVENT_FLAGS.is_empty());
+}
+
+#[test]
+fn trimmed_event_payload_round_trips_and_wrong_lengths_are_refused() {
+    let e = sample_event();
+    let t = e.trimmed_bytes();
+    assert_eq!(t.len(), 40 + 4 * 300);
+    let mut back = ContourEvent::new(0, 0, 0, 0);
+    back.copy_from_payload(t).unwrap();
+    assert_eq!(back, e, "trimmed bytes carry the whole event (the rest of the slots were zero)");
+    let mut full = ContourEvent::new(0, 0, 0, 0);
+    full.copy_from_payload(e.as_bytes()).unwrap();
+    assert_eq!(full, e);
+    let before = back;
+    assert_eq!(back.copy_from_payload(&t[..t.len() - 4]), Err(WireError::TrimmedLength { n_points: 300, got: 40 + 4 * 299 }));
+    assert!(matches!(back.copy_from_payload(&t[..39]), Err(WireError::Length { got: 39, .. })));
+    let mut long = e.as_bytes().to_vec();
+    long.push(0);
+    assert!(matches!(back.copy_from_payload(&long), Err(WireError::Length { .. })));
+    assert_eq!(back, before, "a refused payload changes nothing");
+    let empty = ContourEvent::new(1, 2, 3, 4);
+    assert_eq!(empty.trimmed_bytes().len(), 40);
+    // A shorter contour after a longer one: the old points do not linger.
+    back.copy_from_payload(empty.trimmed_bytes()).unwrap();
+    assert_eq!(back, empty);
+}
+
+#[test]
+fn status_message_is_nul_padded_and_cut_at_a_character() {
+    let mut st = MeasurementStatus::new(3, MeasurementState::REJECTED, MeasurementField::TEMPERATURE_C);
+    st.set_message("temperature_c is NaN");
+    assert_eq!(st.message(), "temperature_c is NaN");
+    assert_eq!(st.message[20], 0);
+    let long = "é".repeat(200);
+    st.set_message(&long);
+    assert_eq!(st.message().len(), STATUS_MESSAGE_LEN / 2 * 2);
+    assert!(st.message().chars().all(|c| c == 'é'));
+    let back = MeasurementStatus::from_bytes(st.as_bytes()).unwrap();
+    assert_eq!((back.state(), back.field()), (Some(MeasurementState::REJECTED), Some(MeasurementField::TEMPERATURE_C)));
 }
 
 #[test]
@@ -211,12 +263,12 @@ fn layouts_report_sizes_and_type_names() {
     let ev = ls.iter().find(|l| l.name == "ContourEvent").unwrap();
     assert_eq!(
         (ev.size, ev.align, ev.type_name),
-        (16_424, 8, "guvsort.ContourEvent.v1")
+        (16_424, 8, "guvsort.ContourEvent.v2")
     );
     let pts = ev.fields.iter().find(|f| f.name == "points").unwrap();
     assert_eq!((pts.offset, pts.size), (40, 4 * MAX_POINTS));
     let json = serde_json_like(&ls);
-    assert!(json.contains("guvsort.PopulationReport.v1"));
+    assert!(json.contains("guvsort.PopulationReport.v2"));
 }
 
 // serde is a dependency, serde_json is not: check Serialize through Debug of a tiny
@@ -322,11 +374,19 @@ fn iceoryx2_type_names_match_wire_names() {
         );
         assert_eq!(
             <PointU16 as ZeroCopySend>::type_name(),
-            "guvsort.PointU16.v1"
+            "guvsort.PointU16.v2"
         );
         assert_eq!(
             <ClassStats as ZeroCopySend>::type_name(),
-            "guvsort.ClassStats.v1"
+            "guvsort.ClassStats.v2"
+        );
+        assert_eq!(
+            <MeasurementStatus as ZeroCopySend>::type_name(),
+            MeasurementStatus::TYPE_NAME
+        );
+        assert_eq!(
+            <ModelChange as ZeroCopySend>::type_name(),
+            "guvsort.ModelChange.v2"
         );
     }
 }

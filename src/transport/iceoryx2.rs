@@ -7,11 +7,11 @@
 //!
 //! | service | payload type name | history | subscriber buffer | overflow | why |
 //! |---|---|---|---|---|---|
-//! | `…/events` | `guvsort.ContourEvent.v1` | 0 | 128 | safe overflow (oldest lost) | a stale event is worthless (the vesicle has passed the gate) and the camera must never wait; losses show as `event_index` gaps |
+//! | `…/events` | `guvsort.ContourEvent.v2` | 0 | 128 | safe overflow (oldest lost) | a stale event is worthless (the vesicle has passed the gate) and the camera must never wait; losses show as `event_index` gaps |
 //! | `…/events` (event service) | – | – | – | – | wake-up for [`WaitMode::EventDriven`]; publishers notify after each send |
-//! | `…/measurements` | `guvsort.MeasurementInfo.v1` | 1 | 4 | safe overflow | a sorter that starts mid-measurement must still get the current info |
-//! | `…/decisions` | `guvsort.SortDecision.v1` | 0 | 1024 | **no** overflow, publisher discards for a full receiver and counts it | a slow gate must never block the sorter; the sorter knows how many it lost ([`SinkStats::decisions_discarded`]) |
-//! | `…/population` | `guvsort.PopulationReport.v1` | 1 | 8 | safe overflow | a monitor wants the latest report, also when it starts late |
+//! | `…/measurements` | `guvsort.MeasurementInfo.v2` | 1 | 4 | safe overflow | a sorter that starts mid-measurement must still get the current info |
+//! | `…/decisions` | `guvsort.SortDecision.v2` | 0 | 1024 | **no** overflow, publisher discards for a full receiver and counts it | a slow gate must never block the sorter; the sorter knows how many it lost ([`SinkStats::decisions_discarded`]) |
+//! | `…/population` | `guvsort.PopulationReport.v2` | 1 | 8 | safe overflow | a monitor wants the latest report, also when it starts late |
 //!
 //! A client in another language must open the services with the same settings (Python:
 //! `history_size`, `subscriber_max_buffer_size`, `enable_safe_overflow`) and the same
@@ -71,7 +71,7 @@ use ::iceoryx2::service::builder::publish_subscribe::{
 };
 use ::iceoryx2::service::port_factory::{event as event_factory, publish_subscribe};
 use ::iceoryx2::waitset::WaitSetRunResult;
-use guvsort_proto::{ContourEvent, MeasurementInfo, PopulationReport, SortDecision, Wire};
+use guvsort_proto::{ContourEvent, Iceoryx2Service, MeasurementInfo, MeasurementStatus, PopulationReport, SortDecision, Wire};
 
 use super::{
     count_gap, DecisionSink, EventSource, Incoming, Maintenance, ServiceNames, SinkStats,
@@ -80,7 +80,8 @@ use super::{
 
 type Ipc = ipc::Service;
 
-/// Publish-subscribe settings of one service.
+/// Publish-subscribe settings of one service: the numbers of its
+/// [`guvsort_proto::ServiceSpec`] (one definition, printed by `guvsort proto --layout`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Qos {
     /// Samples kept for late subscribers.
@@ -92,36 +93,37 @@ pub struct Qos {
     pub safe_overflow: bool,
     /// Subscribers the service admits.
     pub max_subscribers: usize,
+    /// Publishers the service admits.
+    pub max_publishers: usize,
+    /// Nodes (processes) that may open the service at once.
+    pub max_nodes: usize,
 }
 
+const fn qos_of(spec: &guvsort_proto::ServiceSpec) -> Qos {
+    match spec.iceoryx2 {
+        Iceoryx2Service::PublishSubscribe { history, buffer, safe_overflow, max_subscribers, max_publishers, max_nodes } => {
+            Qos { history, buffer, safe_overflow, max_subscribers, max_publishers, max_nodes }
+        }
+        Iceoryx2Service::Event { .. } => panic!("not a publish-subscribe service"),
+    }
+}
+
+/// The event id publishers notify `…/events` (event service) with.
+pub const NOTIFY_EVENT_ID: usize = match guvsort_proto::EVENTS_NOTIFY_SERVICE.iceoryx2 {
+    Iceoryx2Service::Event { notify_event_id, .. } => notify_event_id,
+    Iceoryx2Service::PublishSubscribe { .. } => panic!("the events_notify service is an event service"),
+};
+
 /// `…/events`: see the module table.
-pub const EVENTS_QOS: Qos = Qos {
-    history: 0,
-    buffer: 128,
-    safe_overflow: true,
-    max_subscribers: 4,
-};
+pub const EVENTS_QOS: Qos = qos_of(&guvsort_proto::EVENTS_SERVICE);
 /// `…/measurements`.
-pub const MEASUREMENTS_QOS: Qos = Qos {
-    history: 1,
-    buffer: 4,
-    safe_overflow: true,
-    max_subscribers: 8,
-};
+pub const MEASUREMENTS_QOS: Qos = qos_of(&guvsort_proto::MEASUREMENTS_SERVICE);
+/// `…/measurement_status`.
+pub const STATUS_QOS: Qos = qos_of(&guvsort_proto::STATUS_SERVICE);
 /// `…/decisions`.
-pub const DECISIONS_QOS: Qos = Qos {
-    history: 0,
-    buffer: 1024,
-    safe_overflow: false,
-    max_subscribers: 8,
-};
+pub const DECISIONS_QOS: Qos = qos_of(&guvsort_proto::DECISIONS_SERVICE);
 /// `…/population`.
-pub const POPULATION_QOS: Qos = Qos {
-    history: 1,
-    buffer: 8,
-    safe_overflow: true,
-    max_subscribers: 8,
-};
+pub const POPULATION_QOS: Qos = qos_of(&guvsort_proto::POPULATION_SERVICE);
 
 /// How [`Source::wait`] waits.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -177,6 +179,8 @@ fn open_pubsub<T: Debug + ZeroCopySend + Wire>(
         .subscriber_max_buffer_size(qos.buffer)
         .enable_safe_overflow(qos.safe_overflow)
         .max_subscribers(qos.max_subscribers)
+        .max_publishers(qos.max_publishers)
+        .max_nodes(qos.max_nodes)
         .open_or_create()
         .map_err(|e| open_error(e, name, T::TYPE_NAME))
 }
@@ -219,8 +223,15 @@ fn open_event(
     node: &Node<Ipc>,
     name: &str,
 ) -> Result<event_factory::PortFactory<Ipc>, TransportError> {
+    let Iceoryx2Service::Event { max_notifiers, max_listeners, max_nodes, event_id_max_value, .. } = guvsort_proto::EVENTS_NOTIFY_SERVICE.iceoryx2 else {
+        unreachable!("the events_notify service is an event service")
+    };
     node.service_builder(&service_name(name)?)
         .event()
+        .max_notifiers(max_notifiers)
+        .max_listeners(max_listeners)
+        .max_nodes(max_nodes)
+        .event_id_max_value(event_id_max_value)
         .open_or_create()
         .map_err(|e: EventOpenOrCreateError| TransportError::Setup {
             what: format!("iceoryx2 event service {name:?}"),
@@ -519,6 +530,8 @@ pub struct Sink {
     names: ServiceNames,
     decisions: Publisher<Ipc, SortDecision, ()>,
     population: Publisher<Ipc, PopulationReport, ()>,
+    status: Publisher<Ipc, MeasurementStatus, ()>,
+    _status_service: publish_subscribe::PortFactory<Ipc, MeasurementStatus, ()>,
     discarded: Arc<AtomicU64>,
     stats: SinkStats,
     decisions_service: publish_subscribe::PortFactory<Ipc, SortDecision, ()>,
@@ -553,10 +566,17 @@ impl Sink {
             .publisher_builder()
             .create()
             .map_err(|e| port_error("publisher", &names.population, e))?;
+        let status_service = open_pubsub::<MeasurementStatus>(&node, &names.measurement_status, STATUS_QOS)?;
+        let status = status_service
+            .publisher_builder()
+            .create()
+            .map_err(|e| port_error("publisher", &names.measurement_status, e))?;
         Ok(Sink {
             names: names.clone(),
             decisions,
             population,
+            status,
+            _status_service: status_service,
             discarded,
             stats: SinkStats::default(),
             decisions_service,
@@ -597,6 +617,18 @@ impl DecisionSink for Sink {
             .send()
             .map_err(|e| send_error(&self.names.population, e))?;
         self.stats.reports_sent += 1;
+        Ok(())
+    }
+
+    fn send_status(&mut self, st: &MeasurementStatus) -> Result<(), TransportError> {
+        let sample = self
+            .status
+            .loan_uninit()
+            .map_err(|e| send_error(&self.names.measurement_status, e))?;
+        sample
+            .write_payload(*st)
+            .send()
+            .map_err(|e| send_error(&self.names.measurement_status, e))?;
         Ok(())
     }
 
@@ -647,6 +679,7 @@ impl EventPublisher {
             .map_err(|e| port_error("publisher", &names.measurements, e))?;
         let notifier = wakeup_service
             .notifier_builder()
+            .default_event_id(EventId::new(NOTIFY_EVENT_ID))
             .create()
             .map_err(|e| port_error("notifier", &names.events, e))?;
         Ok(EventPublisher {
@@ -754,6 +787,20 @@ pub struct Subscription<T: Debug + ZeroCopySend + Wire> {
 pub type DecisionSubscriber = Subscription<SortDecision>;
 /// A monitor's view of the population reports.
 pub type ReportSubscriber = Subscription<PopulationReport>;
+/// An acquisition's view of the sorter's answers to its measurements.
+pub type StatusSubscriber = Subscription<MeasurementStatus>;
+
+impl Subscription<MeasurementStatus> {
+    /// Subscribes to `…/measurement_status`; the last few statuses (history) arrive
+    /// first.
+    ///
+    /// # Errors
+    ///
+    /// As [`Source::new`].
+    pub fn new(names: &ServiceNames) -> Result<Self, TransportError> {
+        Self::open(&names.measurement_status, STATUS_QOS, "guvsort-status-subscriber")
+    }
+}
 
 impl Subscription<SortDecision> {
     /// Subscribes to `…/decisions`. Decisions sent before this call are not delivered.
@@ -1117,10 +1164,10 @@ mod tests {
             err,
             TransportError::IncompatibleTypes {
                 service: names.events.clone(),
-                type_name: "guvsort.ContourEvent.v1"
+                type_name: "guvsort.ContourEvent.v2"
             }
         );
-        assert!(err.to_string().contains("guvsort.ContourEvent.v1"));
+        assert!(err.to_string().contains("guvsort.ContourEvent.v2"));
         let err = EventPublisher::new(&names).err().expect("must be refused");
         assert!(matches!(err, TransportError::IncompatibleTypes { .. }));
     }

@@ -57,7 +57,7 @@
 use core::fmt;
 use core::time::Duration;
 
-use guvsort_proto::{ContourEvent, MeasurementInfo, PopulationReport, SortDecision};
+use guvsort_proto::{ContourEvent, MeasurementInfo, MeasurementStatus, PopulationReport, SortDecision};
 
 #[cfg(feature = "iceoryx2")]
 pub mod iceoryx2;
@@ -180,11 +180,19 @@ pub trait DecisionSink {
     /// As [`send_decision`](Self::send_decision).
     fn send_report(&mut self, r: &PopulationReport) -> Result<(), TransportError>;
 
+    /// Publishes the answer to a measurement info. Never blocks on a slow receiver.
+    ///
+    /// # Errors
+    ///
+    /// As [`send_decision`](Self::send_decision).
+    fn send_status(&mut self, s: &MeasurementStatus) -> Result<(), TransportError>;
+
     /// The counters so far.
     fn stats(&self) -> SinkStats;
 }
 
-/// The four service names (iceoryx2) or key expressions (zenoh) of one instrument.
+/// The service names (iceoryx2) or key expressions (zenoh) of one instrument (their
+/// settings: [`guvsort_proto::SERVICES`]).
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct ServiceNames {
     /// `<prefix>/<instrument>/events` — [`ContourEvent`].
@@ -195,6 +203,8 @@ pub struct ServiceNames {
     pub decisions: String,
     /// `<prefix>/<instrument>/population` — [`PopulationReport`].
     pub population: String,
+    /// `<prefix>/<instrument>/measurement_status` — [`MeasurementStatus`].
+    pub measurement_status: String,
 }
 
 /// The default prefix.
@@ -232,6 +242,7 @@ impl ServiceNames {
             measurements: format!("{base}/measurements"),
             decisions: format!("{base}/decisions"),
             population: format!("{base}/population"),
+            measurement_status: format!("{base}/measurement_status"),
         })
     }
 }
@@ -344,6 +355,12 @@ mod tests {
         assert_eq!(n.measurements, "guvsort/acc-7/measurements");
         assert_eq!(n.decisions, "guvsort/acc-7/decisions");
         assert_eq!(n.population, "guvsort/acc-7/population");
+        assert_eq!(n.measurement_status, "guvsort/acc-7/measurement_status");
+        // The patterns the layout JSON publishes name the same services.
+        for spec in guvsort_proto::SERVICES {
+            let name = spec.name.replace("{prefix}", "guvsort").replace("{instrument}", "acc-7");
+            assert!([&n.events, &n.measurements, &n.decisions, &n.population, &n.measurement_status].contains(&&name), "{}", spec.kind);
+        }
         assert!(ServiceNames::new("lab/guvsort", "x").is_ok());
     }
 

@@ -55,7 +55,7 @@ use ::zenoh::pubsub::{Publisher, Subscriber};
 use ::zenoh::qos::{CongestionControl, Priority};
 use ::zenoh::{Config, Wait};
 use crossbeam_channel::{Receiver, RecvTimeoutError, TryRecvError, TrySendError};
-use guvsort_proto::{ContourEvent, MeasurementInfo, PopulationReport, SortDecision, Wire};
+use guvsort_proto::{ContourEvent, MeasurementInfo, MeasurementStatus, PopulationReport, SortDecision, Wire};
 
 use super::{
     DecisionSink, EventSource, Incoming, ServiceNames, SinkStats, SourceStats, TransportError,
@@ -319,7 +319,8 @@ impl Source {
                 f(Incoming::Measurement(m));
             }
             Msg::Event(b) => {
-                if self.scratch.copy_from_bytes(&b.to_bytes()).is_err() {
+                // The whole struct, or its header and used points only (trimmed).
+                if self.scratch.copy_from_payload(&b.to_bytes()).is_err() {
                     self.stats.malformed += 1;
                     return false;
                 }
@@ -400,6 +401,7 @@ pub struct Sink {
     names: ServiceNames,
     decisions: Publisher<'static>,
     population: Publisher<'static>,
+    status: Publisher<'static>,
     stats: SinkStats,
     _session: Session,
 }
@@ -417,7 +419,13 @@ impl Sink {
         } else {
             CongestionControl::Drop
         };
-        let decisions = session.publisher(&names.decisions, cc, Priority::RealTime, true)?;
+        // Not express: a stalled link then holds up to 16 *batches* of decisions (about
+        // 900 each) before CongestionControl::Drop drops any, instead of 16 decisions
+        // (one express message per batch). An idle link sends a message at once either
+        // way. See guvsort_proto::DECISIONS_SERVICE.
+        let express = guvsort_proto::DECISIONS_SERVICE.zenoh.is_some_and(|z| z.express);
+        let decisions = session.publisher(&names.decisions, cc, Priority::RealTime, express)?;
+        let status = session.publisher(&names.measurement_status, CongestionControl::Block, Priority::DataHigh, false)?;
         let population = session.publisher(
             &names.population,
             CongestionControl::Drop,
@@ -428,6 +436,7 @@ impl Sink {
             names,
             decisions,
             population,
+            status,
             stats: SinkStats::default(),
             _session: session.clone(),
         })
@@ -469,6 +478,13 @@ impl DecisionSink for Sink {
             .map_err(|e| send_error(&self.names.population, e))?;
         self.stats.reports_sent += 1;
         Ok(())
+    }
+
+    fn send_status(&mut self, st: &MeasurementStatus) -> Result<(), TransportError> {
+        self.status
+            .put(st.as_bytes())
+            .wait()
+            .map_err(|e| send_error(&self.names.measurement_status, e))
     }
 
     fn stats(&self) -> SinkStats {
@@ -543,14 +559,28 @@ impl EventPublisher {
             .map_err(|e| send_error(&self.names.measurements, e))
     }
 
-    /// Puts one event (its 16 424 bytes).
+    /// Puts one event as the whole 16 424-byte struct (what protocol version 1 peers
+    /// sent; the sorter accepts both, the bench compares them).
+    ///
+    /// # Errors
+    ///
+    /// [`TransportError::Send`] if zenoh refuses the put (closed session).
+    pub fn publish_event_full(&mut self, e: &ContourEvent) -> Result<(), TransportError> {
+        self.events
+            .put(e.as_bytes())
+            .wait()
+            .map_err(|err| send_error(&self.names.events, err))
+    }
+
+    /// Puts one event, trimmed to its header and used points (40 + 4·`n_points` bytes,
+    /// [`ContourEvent::trimmed_bytes`]).
     ///
     /// # Errors
     ///
     /// [`TransportError::Send`] if zenoh refuses the put (closed session).
     pub fn publish_event(&mut self, e: &ContourEvent) -> Result<(), TransportError> {
         self.events
-            .put(e.as_bytes())
+            .put(e.trimmed_bytes())
             .wait()
             .map_err(|err| send_error(&self.names.events, err))
     }
@@ -572,6 +602,19 @@ pub struct Subscription<T: Wire> {
 pub type DecisionSubscriber = Subscription<SortDecision>;
 /// A monitor's view of the population reports.
 pub type ReportSubscriber = Subscription<PopulationReport>;
+/// An acquisition's view of the sorter's answers to its measurements.
+pub type StatusSubscriber = Subscription<MeasurementStatus>;
+
+impl Subscription<MeasurementStatus> {
+    /// Subscribes to `…/measurement_status`, buffering up to `capacity` statuses.
+    ///
+    /// # Errors
+    ///
+    /// [`TransportError::Setup`] if zenoh refuses the subscriber.
+    pub fn new(session: &Session, capacity: usize) -> Result<Self, TransportError> {
+        Self::open(session, &session.names.measurement_status.clone(), capacity)
+    }
+}
 
 impl Subscription<SortDecision> {
     /// Subscribes to `…/decisions`, buffering up to `capacity` decisions.

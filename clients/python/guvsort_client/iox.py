@@ -43,7 +43,7 @@ from typing import Callable, List, Optional, Type, TypeVar
 import iceoryx2 as iox
 
 from . import wire
-from .qos import DECISIONS_QOS, EVENTS_QOS, MEASUREMENTS_QOS, POPULATION_QOS, Qos
+from .qos import DECISIONS_QOS, EVENTS_NOTIFY_QOS, EVENTS_QOS, MEASUREMENTS_QOS, POPULATION_QOS, STATUS_QOS, Qos
 
 _LOG_LEVEL_SET = False
 
@@ -92,6 +92,8 @@ def _open_pubsub(node: "iox.Node", name: str, cls: Type[ctypes.Structure], qos: 
             .subscriber_max_buffer_size(qos.buffer)
             .enable_safe_overflow(qos.safe_overflow)
             .max_subscribers(qos.max_subscribers)
+            .max_publishers(qos.max_publishers)
+            .max_nodes(qos.max_nodes)
             .open_or_create()
         )
     except iox.PublishSubscribeOpenOrCreateError as e:
@@ -136,12 +138,23 @@ class EventPublisher:
             self._node, self.names.measurements, measurement_type, MEASUREMENTS_QOS
         )
         try:
+            q = EVENTS_NOTIFY_QOS
             self._wakeup_service = (
-                self._node.service_builder(iox.ServiceName.new(self.names.events)).event().open_or_create()
+                self._node.service_builder(iox.ServiceName.new(self.names.events))
+                .event()
+                .max_notifiers(q.max_notifiers)
+                .max_listeners(q.max_listeners)
+                .max_nodes(q.max_nodes)
+                .event_id_max_value(q.event_id_max_value)
+                .open_or_create()
             )
             self._events = self._events_service.publisher_builder().create()
             self._measurements = self._measurements_service.publisher_builder().create()
-            self._notifier = self._wakeup_service.notifier_builder().create()
+            self._notifier = (
+                self._wakeup_service.notifier_builder()
+                .default_event_id(iox.EventId.new(q.notify_event_id))
+                .create()
+            )
         except Exception as e:
             raise TransportError(f"cannot create iceoryx2 ports on {self.names.events!r}: {e!r}") from e
 
@@ -261,8 +274,18 @@ class ReportSubscriber(Subscription):
         super().__init__(self.names.population, wire.PopulationReport, POPULATION_QOS, node_name)
 
 
+class StatusSubscriber(Subscription):
+    """The acquisition's view of ``…/measurement_status``: one MeasurementStatus per
+    MeasurementInfo the sorter received (the last few are kept for late subscribers).
+    Subscribe before publishing the measurement."""
+
+    def __init__(self, instrument: str, prefix: str = wire.DEFAULT_PREFIX, node_name: str = "guvsort-py-status"):
+        self.names = wire.ServiceNames(instrument, prefix)
+        super().__init__(self.names.measurement_status, wire.MeasurementStatus, STATUS_QOS, node_name)
+
+
 __all__ = [
     "TransportError", "IncompatibleTypes", "IncompatibleQos", "Qos", "EVENTS_QOS",
-    "MEASUREMENTS_QOS", "DECISIONS_QOS", "POPULATION_QOS", "EventPublisher",
-    "Subscription", "DecisionSubscriber", "ReportSubscriber",
+    "MEASUREMENTS_QOS", "STATUS_QOS", "DECISIONS_QOS", "POPULATION_QOS", "EVENTS_NOTIFY_QOS",
+    "EventPublisher", "Subscription", "DecisionSubscriber", "ReportSubscriber", "StatusSubscriber",
 ]

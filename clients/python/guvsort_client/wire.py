@@ -8,7 +8,7 @@ What keeps these mirrors honest:
 
 * iceoryx2 matches a payload only by **type name, size and alignment**, never by
   fields. Every Structure has a ``type_name()`` classmethod returning the exact,
-  versioned Rust type name (``guvsort.ContourEvent.v1``), and every message starts with a
+  versioned Rust type name (``guvsort.ContourEvent.v2``), and every message starts with a
   ``version`` field. ``tests/test_layout.py`` checks every size, alignment, offset and
   element type against ``guvsort proto --layout --json``.
 * Receiving always goes through :func:`decode` (or :func:`validate` for an object that
@@ -43,7 +43,7 @@ from typing import Any, Dict, Optional, Sequence, Type, TypeVar
 if sys.byteorder != "little":  # pragma: no cover - no such host in use
     raise ImportError("guvsort wire types are little-endian; this host is big-endian")
 
-PROTO_VERSION = 1
+PROTO_VERSION = 2
 """Version of the wire layout; the first field of every message."""
 MAX_POINTS = 4096
 """Capacity of ``ContourEvent.points``."""
@@ -55,6 +55,10 @@ MAX_DROP_REASONS = 8
 """Slots of ``PopulationReport.drops`` (indexed by :class:`DropReason`)."""
 INSTRUMENT_ID_LEN = 32
 """Length of ``MeasurementInfo.instrument_id`` (ASCII, NUL-padded)."""
+STATUS_MESSAGE_LEN = 184
+"""Length of ``MeasurementStatus.message`` (UTF-8, NUL-padded)."""
+CONTOUR_HEADER_LEN = 40
+"""Bytes of a ContourEvent before ``points``: a trimmed zenoh payload is this plus 4 per point."""
 DEFAULT_PREFIX = "guvsort"
 """Default service-name prefix."""
 
@@ -113,6 +117,26 @@ class MediumCode(enum.IntEnum):
     Water = 4
 
 
+class MeasurementState(enum.IntEnum):
+    """``MeasurementStatus.state`` (u8)."""
+
+    ACCEPTED = 0
+    REJECTED = 1
+
+
+class MeasurementField(enum.IntEnum):
+    """``MeasurementStatus.field`` (u8): the MeasurementInfo field a rejection is about."""
+
+    NONE = 0
+    VERSION = 1
+    PIXEL_SIZE_UM = 2
+    FLOW_RATE_UL_S = 3
+    CHANNEL_WIDTH_UM = 4
+    MEDIUM = 5
+    TEMPERATURE_C = 6
+    VISCOSITY_MPA_S = 7
+
+
 class DecisionFlags(enum.IntFlag):
     """``SortDecision.flags``: a number is meaningful only if its bit is set."""
 
@@ -120,6 +144,8 @@ class DecisionFlags(enum.IntFlag):
     HAS_DEFORM = 1 << 1
     HAS_AREA = 1 << 2
     HAS_POSTERIOR = 1 << 3
+    LAW_OUTSIDE_RANGE = 1 << 8
+    LAW_STIFF_CENSORED = 1 << 9
 
 
 class ClassFlags(enum.IntFlag):
@@ -129,6 +155,30 @@ class ClassFlags(enum.IntFlag):
     CI_LO_UNBOUNDED = 1 << 1
     CI_HI_UNBOUNDED = 1 << 2
     NO_DIRECT_MEDIAN = 1 << 3
+    NO_K_RUNNING = 1 << 4
+
+
+class ContourEventFlags(enum.IntFlag):
+    """``ContourEvent.flags``: no bits are defined; send 0."""
+
+
+class MeasurementFields(enum.IntFlag):
+    """``MeasurementStatus.overridden``/``defaulted`` and the report's copies."""
+
+    PIXEL_SIZE_UM = 1 << 0
+    FLOW_RATE_UL_S = 1 << 1
+    CHANNEL_WIDTH_UM = 1 << 2
+    MEDIUM = 1 << 3
+    TEMPERATURE_C = 1 << 4
+    VISCOSITY_MPA_S = 1 << 5
+
+
+class StatusFlags(enum.IntFlag):
+    """``MeasurementStatus.flags``."""
+
+    HAS_TEMPERATURE = 1 << 0
+    VISCOSITY_FROM_MEDIUM = 1 << 1
+    VISCOSITY_EXTRAPOLATED = 1 << 2
 
 
 ENUMS: Dict[str, Type[enum.IntEnum]] = {
@@ -136,10 +186,15 @@ ENUMS: Dict[str, Type[enum.IntEnum]] = {
     "DropReason": DropReason,
     "Verdict": Verdict,
     "MediumCode": MediumCode,
+    "MeasurementState": MeasurementState,
+    "MeasurementField": MeasurementField,
 }
 FLAGS: Dict[str, Type[enum.IntFlag]] = {
     "decision_flags": DecisionFlags,
     "class_flags": ClassFlags,
+    "contour_event_flags": ContourEventFlags,
+    "measurement_fields": MeasurementFields,
+    "status_flags": StatusFlags,
 }
 
 
@@ -162,7 +217,7 @@ class PointU16(ctypes.Structure):
 
     @classmethod
     def type_name(cls) -> str:
-        return "guvsort.PointU16.v1"
+        return "guvsort.PointU16.v2"
 
 
 class MeasurementInfo(ctypes.Structure):
@@ -186,7 +241,7 @@ class MeasurementInfo(ctypes.Structure):
 
     @classmethod
     def type_name(cls) -> str:
-        return "guvsort.MeasurementInfo.v1"
+        return "guvsort.MeasurementInfo.v2"
 
 
 class ContourEvent(ctypes.Structure):
@@ -206,7 +261,7 @@ class ContourEvent(ctypes.Structure):
 
     @classmethod
     def type_name(cls) -> str:
-        return "guvsort.ContourEvent.v1"
+        return "guvsort.ContourEvent.v2"
 
 
 class SortDecision(ctypes.Structure):
@@ -233,7 +288,7 @@ class SortDecision(ctypes.Structure):
 
     @classmethod
     def type_name(cls) -> str:
-        return "guvsort.SortDecision.v1"
+        return "guvsort.SortDecision.v2"
 
 
 class ClassStats(ctypes.Structure):
@@ -254,7 +309,28 @@ class ClassStats(ctypes.Structure):
 
     @classmethod
     def type_name(cls) -> str:
-        return "guvsort.ClassStats.v1"
+        return "guvsort.ClassStats.v2"
+
+
+class ModelChange(ctypes.Structure):
+    """An adopted mixture-model change (``PopulationReport.last_change``)."""
+
+    _fields_ = [
+        ("at_event", c_uint64),
+        ("snapshot_events", c_uint32),
+        ("old_n", c_uint8),
+        ("new_n", c_uint8),
+        ("_pad", c_uint8 * 2),
+        ("ll_gain_nats", c_double),
+        ("old_mean", c_double * MAX_CLASSES),
+        ("old_weight", c_double * MAX_CLASSES),
+        ("new_mean", c_double * MAX_CLASSES),
+        ("new_weight", c_double * MAX_CLASSES),
+    ]
+
+    @classmethod
+    def type_name(cls) -> str:
+        return "guvsort.ModelChange.v2"
 
 
 class PopulationReport(ctypes.Structure):
@@ -271,16 +347,46 @@ class PopulationReport(ctypes.Structure):
         ("decisions", c_uint64 * MAX_REASONS),
         ("drops", c_uint64 * MAX_DROP_REASONS),
         ("classes", ClassStats * MAX_CLASSES),
+        ("model_changes", c_uint64),
+        ("last_change", ModelChange),
+        ("measurement_overridden", c_uint32),
+        ("measurement_defaulted", c_uint32),
     ]
 
     @classmethod
     def type_name(cls) -> str:
-        return "guvsort.PopulationReport.v1"
+        return "guvsort.PopulationReport.v2"
 
 
-WIRE_TYPES = (PointU16, MeasurementInfo, ContourEvent, SortDecision, ClassStats, PopulationReport)
+class MeasurementStatus(ctypes.Structure):
+    """The sorter's answer to each MeasurementInfo; sorter -> acquisition."""
+
+    _fields_ = [
+        ("version", c_uint16),
+        ("state", c_uint8),
+        ("field", c_uint8),
+        ("measurement_id", c_uint32),
+        ("time_ns", c_uint64),
+        ("overridden", c_uint32),
+        ("defaulted", c_uint32),
+        ("pixel_size_um", c_double),
+        ("flow_rate_ul_s", c_double),
+        ("channel_width_um", c_double),
+        ("temperature_c", c_double),
+        ("viscosity_mpa_s", c_double),
+        ("flags", c_uint32),
+        ("_pad0", c_uint32),
+        ("message", c_uint8 * STATUS_MESSAGE_LEN),
+    ]
+
+    @classmethod
+    def type_name(cls) -> str:
+        return "guvsort.MeasurementStatus.v2"
+
+
+WIRE_TYPES = (PointU16, MeasurementInfo, ContourEvent, SortDecision, ClassStats, ModelChange, PopulationReport, MeasurementStatus)
 """Every mirrored type, in the order of ``guvsort_proto::layouts()``."""
-MESSAGE_TYPES = (MeasurementInfo, ContourEvent, SortDecision, PopulationReport)
+MESSAGE_TYPES = (MeasurementInfo, ContourEvent, SortDecision, PopulationReport, MeasurementStatus)
 """The top-level messages (those with a ``version`` field)."""
 
 
@@ -496,6 +602,43 @@ def decision_to_dict(d: SortDecision) -> Dict[str, Any]:
     }
 
 
+def status_message(st: MeasurementStatus) -> str:
+    """The status's message up to the first NUL."""
+    raw = bytes(st.message)
+    return raw.split(b"\0", 1)[0].decode("utf-8", "replace")
+
+
+def status_to_dict(st: MeasurementStatus) -> Dict[str, Any]:
+    """A measurement status with names for codes and ``None`` for absent numbers."""
+    accepted = st.state == MeasurementState.ACCEPTED
+    num = lambda v: v if accepted else None  # noqa: E731 - a one-line mapping
+    return {
+        "measurement_id": st.measurement_id,
+        "state": _code_name(MeasurementState, st.state),
+        "field": _code_name(MeasurementField, st.field),
+        "message": status_message(st),
+        "overridden": [m.name for m in MeasurementFields if st.overridden & m],
+        "defaulted": [m.name for m in MeasurementFields if st.defaulted & m],
+        "pixel_size_um": num(st.pixel_size_um),
+        "flow_rate_ul_s": num(st.flow_rate_ul_s),
+        "channel_width_um": num(st.channel_width_um),
+        "temperature_c": st.temperature_c if st.flags & StatusFlags.HAS_TEMPERATURE else None,
+        "viscosity_mpa_s": num(st.viscosity_mpa_s),
+    }
+
+
+def decode_measurement_status(data: Any) -> MeasurementStatus:
+    """Decodes and validates a MeasurementStatus."""
+    return decode(MeasurementStatus, data)
+
+
+def trimmed_event_bytes(e: ContourEvent) -> bytes:
+    """The event's header and its ``n_points`` used points (40 + 4 * n bytes): what the
+    zenoh payload of an event may be."""
+    n = min(e.n_points, MAX_POINTS)
+    return ctypes.string_at(ctypes.addressof(e), CONTOUR_HEADER_LEN + 4 * n)
+
+
 def report_to_dict(r: PopulationReport) -> Dict[str, Any]:
     """A report with reasons by name, zero counters omitted, absent numbers ``None``
     (the same shape as the Rust ``PopulationSummary``)."""
@@ -511,7 +654,7 @@ def report_to_dict(r: PopulationReport) -> Dict[str, Any]:
                 "weight": c.weight,
                 "lnk_mean": c.lnk_mean,
                 "lnk_sd": c.lnk_sd,
-                "k_running": c.k_running,
+                "k_running": None if c.flags & ClassFlags.NO_K_RUNNING else c.k_running,
                 "k_ci_lo": None if c.flags & ClassFlags.CI_LO_UNBOUNDED else c.k_ci_lo,
                 "k_ci_hi": None if c.flags & ClassFlags.CI_HI_UNBOUNDED else c.k_ci_hi,
                 "k_direct_median": None if c.flags & ClassFlags.NO_DIRECT_MEDIAN else c.k_direct_median,
@@ -557,6 +700,7 @@ class ServiceNames:
         self.measurements = f"{base}/measurements"
         self.decisions = f"{base}/decisions"
         self.population = f"{base}/population"
+        self.measurement_status = f"{base}/measurement_status"
 
     def __repr__(self) -> str:
         return f"ServiceNames(events={self.events!r}, ...)"
@@ -564,9 +708,13 @@ class ServiceNames:
 
 __all__ = [
     "PROTO_VERSION", "MAX_POINTS", "MAX_CLASSES", "MAX_REASONS", "MAX_DROP_REASONS",
-    "INSTRUMENT_ID_LEN", "DEFAULT_PREFIX", "ReasonCode", "DropReason", "Verdict",
-    "MediumCode", "DecisionFlags", "ClassFlags", "PointU16", "MeasurementInfo",
-    "ContourEvent", "SortDecision", "ClassStats", "PopulationReport", "WIRE_TYPES",
+    "INSTRUMENT_ID_LEN", "STATUS_MESSAGE_LEN", "CONTOUR_HEADER_LEN", "DEFAULT_PREFIX",
+    "ReasonCode", "DropReason", "Verdict", "MediumCode", "MeasurementState",
+    "MeasurementField", "DecisionFlags", "ClassFlags", "ContourEventFlags",
+    "MeasurementFields", "StatusFlags", "PointU16", "MeasurementInfo", "ContourEvent",
+    "SortDecision", "ClassStats", "ModelChange", "PopulationReport", "MeasurementStatus",
+    "WIRE_TYPES", "status_message", "status_to_dict", "decode_measurement_status",
+    "trimmed_event_bytes",
     "MESSAGE_TYPES", "WireError", "WireLengthError", "WireVersionError", "TooManyPoints",
     "validate", "decode", "decode_sort_decision", "decode_population_report",
     "decode_contour_event", "decode_measurement_info", "copy_from_address",

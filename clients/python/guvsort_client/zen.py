@@ -135,8 +135,11 @@ class EventPublisher:
             raise TransportError(f"put on {self.names.measurements!r} failed: {e}") from e
 
     def publish_event(self, e: ctypes.Structure) -> None:
+        """Puts one event, trimmed to its header and used points (40 + 4 * n_points
+        bytes) when it is a :class:`wire.ContourEvent` (the sorter accepts both forms)."""
+        payload = wire.trimmed_event_bytes(e) if isinstance(e, wire.ContourEvent) else bytes(e)
         try:
-            self._events.put(bytes(e))
+            self._events.put(payload)
         except Exception as err:
             raise TransportError(f"put on {self.names.events!r} failed: {err}") from err
 
@@ -217,4 +220,12 @@ class ReportSubscriber(Subscription):
         super().__init__(session, session.names.population, wire.PopulationReport, capacity)
 
 
-__all__ = ["TransportError", "config", "Session", "EventPublisher", "Subscription", "DecisionSubscriber", "ReportSubscriber"]
+class StatusSubscriber(Subscription):
+    """The acquisition's view of ``…/measurement_status``: one MeasurementStatus per
+    MeasurementInfo the sorter received. Subscribe before publishing the measurement."""
+
+    def __init__(self, session: Session, capacity: int = 64):
+        super().__init__(session, session.names.measurement_status, wire.MeasurementStatus, capacity)
+
+
+__all__ = ["TransportError", "config", "Session", "EventPublisher", "Subscription", "DecisionSubscriber", "ReportSubscriber", "StatusSubscriber"]

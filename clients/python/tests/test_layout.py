@@ -136,7 +136,7 @@ def test_service_names_follow_the_rust_patterns():
     svc = LAYOUT["services"]
     assert wire.DEFAULT_PREFIX == svc["default_prefix"]
     n = wire.ServiceNames("inst-1", prefix="lab/guvsort")
-    for kind in ("events", "measurements", "decisions", "population"):
+    for kind in ("events", "measurements", "decisions", "population", "measurement_status"):
         want = svc[kind].format(prefix="lab/guvsort", instrument="inst-1")
         assert getattr(n, kind) == want, kind
 
@@ -150,5 +150,33 @@ def test_iceoryx2_settings_equal_the_rust_side():
     assert set(ref) == set(qos.BY_SERVICE)
     for kind, q in qos.BY_SERVICE.items():
         got = {"history": q.history, "buffer": q.buffer, "safe_overflow": q.safe_overflow,
-               "max_subscribers": q.max_subscribers}
+               "max_subscribers": q.max_subscribers, "max_publishers": q.max_publishers,
+               "max_nodes": q.max_nodes}
         assert got == ref[kind], kind
+    # The wake-up (event) service an acquisition notifies, and the event id.
+    ev = LAYOUT["iceoryx2_event"]
+    assert set(ev) == set(qos.EVENT_SERVICES)
+    for kind, q in qos.EVENT_SERVICES.items():
+        got = {"max_notifiers": q.max_notifiers, "max_listeners": q.max_listeners,
+               "max_nodes": q.max_nodes, "event_id_max_value": q.event_id_max_value,
+               "notify_event_id": q.notify_event_id}
+        assert got == ev[kind], kind
+
+
+def test_every_field_has_a_meaning_and_every_code_one_too():
+    # What a client writer reads instead of the Rust source.
+    for t in LAYOUT["types"]:
+        for f in t["fields"]:
+            assert f["meaning"], f"{t['name']}.{f['name']}"
+    for kind in ("enums", "flags"):
+        for name, values in LAYOUT[kind].items():
+            assert set(LAYOUT["meanings"][kind][name]) == set(values), name
+
+
+def test_report_to_dict_says_none_where_rust_says_null():
+    # NO_K_RUNNING: k_running is absent (0.0 on the wire), not 0.0 N/m.
+    r = wire.PopulationReport()
+    r.version = wire.PROTO_VERSION
+    r.n_classes = 1
+    r.classes[0].flags = wire.ClassFlags.VALID | wire.ClassFlags.NO_K_RUNNING
+    assert wire.report_to_dict(r)["classes"][0]["k_running"] is None

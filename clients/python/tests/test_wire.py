@@ -74,8 +74,8 @@ def test_decision_decode_and_refusals():
     d.version = 0
     with pytest.raises(wire.WireVersionError, match="protocol version 0"):
         wire.decode_sort_decision(bytes(d))
-    d.version = 2
-    with pytest.raises(wire.WireVersionError, match="protocol version 2"):
+    d.version = 1  # the previous protocol: refused
+    with pytest.raises(wire.WireVersionError, match="protocol version 1"):
         wire.decode_sort_decision(bytes(d))
 
 
@@ -103,7 +103,7 @@ def test_report_decode_and_summary():
 def test_measurement_info():
     m = wire.measurement_info(3, 0.34, 0.04, 20.0, medium=wire.MediumCode.CellCarrierB, instrument_id="acc-7")
     b = bytes(m)
-    assert struct.unpack_from("<HBBI", b, 0) == (1, 2, 0, 3)
+    assert struct.unpack_from("<HBBI", b, 0) == (wire.PROTO_VERSION, 2, 0, 3)
     assert math.isnan(struct.unpack_from("<d", b, 32)[0])
     assert wire.instrument_id_of(wire.decode_measurement_info(b)) == "acc-7"
     with pytest.raises(ValueError):
