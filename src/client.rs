@@ -20,7 +20,7 @@ use crate::geometry::Point;
 use crate::measurement::RawMeta;
 use crate::service::monotonic_ns;
 use crate::transport::{ServiceNames, TransportError};
-use guvsort_proto::{ContourEvent, MeasurementInfo, MediumCode, PopulationReport, ReasonCode, SortDecision, Verdict, MAX_POINTS};
+use guvsort_proto::{ContourEvent, MeasurementInfo, MeasurementStatus, MediumCode, PopulationReport, ReasonCode, SortDecision, Verdict, MAX_POINTS};
 use hdrhistogram::Histogram;
 use std::time::{Duration, Instant};
 
@@ -54,6 +54,62 @@ pub enum ReportStream {
     Iceoryx2(crate::transport::iceoryx2::ReportSubscriber),
     #[cfg(feature = "zenoh")]
     Zenoh(crate::transport::zenoh::ReportSubscriber),
+}
+
+/// Receives the sorter's [`MeasurementStatus`] answers.
+pub enum StatusStream {
+    #[cfg(feature = "iceoryx2")]
+    Iceoryx2(crate::transport::iceoryx2::StatusSubscriber),
+    #[cfg(feature = "zenoh")]
+    Zenoh(crate::transport::zenoh::StatusSubscriber),
+}
+
+impl StatusStream {
+    /// Waits up to `timeout` for statuses, then hands them to `f`.
+    ///
+    /// # Errors
+    /// The transport failed.
+    pub fn wait(&mut self, timeout: Duration, f: impl FnMut(&MeasurementStatus)) -> Result<usize, TransportError> {
+        match self {
+            #[cfg(feature = "iceoryx2")]
+            StatusStream::Iceoryx2(s) => s.wait(timeout, f),
+            #[cfg(feature = "zenoh")]
+            StatusStream::Zenoh(s) => s.wait(timeout, f),
+        }
+    }
+
+    /// Waits up to `timeout` for the status of `measurement_id` (the last one if several
+    /// came); `None` if none came.
+    ///
+    /// # Errors
+    /// The transport failed.
+    pub fn status_of(&mut self, measurement_id: u32, timeout: Duration) -> Result<Option<MeasurementStatus>, TransportError> {
+        let deadline = Instant::now() + timeout;
+        let mut found = None;
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            self.wait(left.min(Duration::from_millis(20)), |st| {
+                if st.measurement_id == measurement_id {
+                    found = Some(*st);
+                }
+            })?;
+            if found.is_some() || left.is_zero() {
+                return Ok(found);
+            }
+        }
+    }
+}
+
+/// One line saying what the sorter answered to a measurement, e.g.
+/// `measurement 1: ACCEPTED — accepted: viscosity 4.7130 mPa*s`.
+pub fn status_line(st: &MeasurementStatus) -> String {
+    let state = st.state().map_or_else(|| format!("state {}", st.state), |s| s.name().to_owned());
+    let field = match st.field() {
+        Some(guvsort_proto::MeasurementField::NONE) => String::new(),
+        Some(f) => format!(" (field {f})"),
+        None => format!(" (field code {})", st.field),
+    };
+    format!("measurement {}: {state}{field} — {}", st.measurement_id, st.message())
 }
 
 impl ReportStream {
@@ -145,6 +201,22 @@ impl Client {
 }
 
 impl Client {
+    /// A subscriber of the sorter's measurement statuses. Open it before the measurement
+    /// is published.
+    ///
+    /// # Errors
+    /// The transport refuses the subscriber.
+    pub fn statuses(&self) -> Result<StatusStream, TransportError> {
+        match &self.transport {
+            #[cfg(feature = "iceoryx2")]
+            ClientTransport::Iceoryx2 => Ok(StatusStream::Iceoryx2(crate::transport::iceoryx2::StatusSubscriber::new(&self.names)?)),
+            #[cfg(feature = "zenoh")]
+            ClientTransport::Zenoh { .. } => Ok(StatusStream::Zenoh(crate::transport::zenoh::StatusSubscriber::new(self.session.as_ref().expect("zenoh session"), 64)?)),
+            #[allow(unreachable_patterns)]
+            _ => Err(not_built("transport")),
+        }
+    }
+
     /// A subscriber of population reports.
     ///
     /// # Errors

@@ -86,6 +86,10 @@ pub struct ServeArgs {
     /// JSON file, and resume from it at start if it exists (`[state] path`; this wins).
     #[arg(long, value_name = "STATE.json")]
     pub state: Option<PathBuf>,
+    /// Print a complete scene config (every key at its default, with its type and
+    /// meaning as a comment) and exit.
+    #[arg(long)]
+    pub print_config: bool,
 }
 
 /// Reads a prior model from an `analyze --json` file.
@@ -109,6 +113,10 @@ pub fn load_prior(path: &Path) -> Result<Gmm, String> {
 }
 
 pub fn run_serve(a: &ServeArgs) -> CliResult {
+    if a.print_config {
+        print!("{}", crate::service::config::reference_toml());
+        return Ok(());
+    }
     let mut cfg = match &a.config {
         Some(p) => SorterConfig::load(p).map_err(|e| CliError::bad_input(anyhow::anyhow!(e)))?,
         None => SorterConfig::default(),
@@ -243,11 +251,20 @@ pub fn run_replay(a: &ReplayArgs) -> CliResult {
     let c = a.client.open(a.to)?;
     let mut feeder = c.feeder(true)?;
     let mut decisions = c.decisions()?;
+    let mut statuses = c.statuses()?;
     let timeout = Duration::from_secs_f64(a.timeout.max(0.1));
     feeder.wait_for_sorter(timeout).map_err(|e| anyhow::anyhow!("no sorter subscribed to the events ({e}); is `guvsort serve` running with the same --instrument/--service-prefix?"))?;
     let info = client::measurement_info(a.measurement_id, &meta, &a.client.instrument);
     let st = client::replay(&contours, &info, &mut feeder, &mut decisions, &ReplayOptions { rate, loops: a.loops, measurement_id: a.measurement_id, drain_timeout: timeout })?;
-    print_replay(&st, a.json)?;
+    // The sorter answered the measurement before its first event; it is queued by now.
+    let status = statuses.status_of(a.measurement_id, Duration::from_secs(1))?;
+    if !a.json {
+        match &status {
+            Some(s) => println!("{}", client::status_line(s)),
+            None => println!("measurement {}: no measurement status came (a sorter older than protocol version 2?)", a.measurement_id),
+        }
+    }
+    print_replay(&st, status.as_ref(), a.json)?;
     if st.missing > 0 || st.duplicates > 0 {
         return Err(CliError::from(anyhow::anyhow!("{} events got no decision, {} got more than one", st.missing, st.duplicates)));
     }
@@ -262,10 +279,14 @@ pub fn percentiles(h: &hdrhistogram::Histogram<u64>) -> serde_json::Value {
     serde_json::json!({ "p50": h.value_at_quantile(0.5), "p90": h.value_at_quantile(0.9), "p99": h.value_at_quantile(0.99), "p999": h.value_at_quantile(0.999), "max": h.max(), "n": h.len() })
 }
 
-fn print_replay(st: &client::ReplayStats, json: bool) -> anyhow::Result<()> {
+fn print_replay(st: &client::ReplayStats, status: Option<&guvsort_proto::MeasurementStatus>, json: bool) -> anyhow::Result<()> {
     let reasons = client::reason_counts(&st.by_reason);
     if json {
         let v = serde_json::json!({
+            "measurement_status": status.map(|s| serde_json::json!({
+                "state": s.state().map(|x| x.name()), "field": s.field().map(|x| x.name()), "message": s.message(),
+                "overridden": crate::service::field_names(s.overridden), "defaulted": crate::service::field_names(s.defaulted),
+            })),
             "sent": st.sent, "decisions": st.decisions, "missing": st.missing, "duplicates": st.duplicates, "unexpected": st.unexpected,
             "rate_hz": st.rate(), "elapsed_s": st.elapsed.as_secs_f64(),
             "by_reason": reasons.iter().map(|(k, v)| (k.to_string(), *v)).collect::<std::collections::BTreeMap<_, _>>(),

@@ -1,7 +1,9 @@
 //! The scene configuration of the live service (`guvsort serve --config SCENE.toml`).
 //!
 //! Every section and key is optional and has a default; an unknown key or a bad value
-//! is an error that names it. A complete, commented example is `deploy/scenes/sort-stiff.toml`.
+//! is an error that names it. Every key with its type, default and meaning:
+//! `guvsort serve --print-config` ([`reference_toml`], from [`CONFIG_KEYS`]; a test keeps
+//! the list equal to the structs). A scene for a real setup: `deploy/scenes/sort-stiff.toml`.
 //!
 //! ```toml
 //! instrument = "rtdc1"                 # names services and key expressions
@@ -13,6 +15,7 @@
 //! wait = "busy"                        # iceoryx2 wait mode: "busy" | "event"
 //! service_prefix = "guvsort"           # iceoryx2 services "<prefix>/<instrument>/events" …
 //! idle_timeout_ms = 0                  # exit after this long without events (0 = never)
+//! acquisition_clock = "monotonic"      # timestamp_ns clock: "monotonic" (this host) | "foreign"
 //!
 //! [zenoh]
 //! listen = []                          # e.g. ["tcp/127.0.0.1:7447"]
@@ -42,7 +45,9 @@
 //! min_posterior = 0.95
 //! deadline_us = 1000
 //!
-//! [measurement]                        # overrides of what the acquisition sends
+//! [measurement.defaults]               # only where the acquisition sends NaN / medium 0
+//! # temperature_c = 23.0
+//! [measurement.overrides]              # replace what the acquisition sends (logged, announced)
 //! # viscosity_mpa_s = 4.7
 //!
 //! [record]                             # off unless path is set (or serve --record)
@@ -84,6 +89,20 @@ pub enum WaitMode {
     Event,
 }
 
+/// Which clock `ContourEvent::timestamp_ns` is on, i.e. where the deadline counts from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum AcquisitionClock {
+    /// `CLOCK_MONOTONIC` of this host (an acquisition on the same PC): the deadline
+    /// counts from `timestamp_ns`, so transport and queueing time count too. An event
+    /// stamped 0 (not stamped) counts from its receipt.
+    Monotonic,
+    /// Not comparable with this host's clock (a remote zenoh feed): the deadline counts
+    /// from the event's receipt.
+    Foreign,
+}
+
+/// `[transport]`: what carries what.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TransportSection {
@@ -93,6 +112,8 @@ pub struct TransportSection {
     pub wait: WaitMode,
     pub service_prefix: String,
     pub idle_timeout_ms: u64,
+    /// The clock of the events' `timestamp_ns` (the deadline counts from it).
+    pub acquisition_clock: AcquisitionClock,
 }
 
 impl Default for TransportSection {
@@ -104,6 +125,7 @@ impl Default for TransportSection {
             wait: WaitMode::Busy,
             service_prefix: "guvsort".into(),
             idle_timeout_ms: 0,
+            acquisition_clock: AcquisitionClock::Monotonic,
         }
     }
 }
@@ -186,6 +208,19 @@ pub struct LawsSection {
     pub collective: CollectiveLaw,
 }
 
+/// `[measurement]`: how the sorter completes and corrects what the acquisition announces
+/// in its `MeasurementInfo`.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MeasurementSection {
+    /// Used only where the acquisition sends NaN (or medium 0 = unknown); a viscosity
+    /// default only where the viscosity cannot be computed from medium and temperature.
+    pub defaults: Overrides,
+    /// Replace what the acquisition announces, whatever it is: logged at start, and
+    /// announced in every `MeasurementStatus` and `PopulationReport`.
+    pub overrides: Overrides,
+}
+
 /// `[record]`: record every decided event with its result to an `.rtdc` file
 /// ([`crate::record`]). Off unless `path` is set (or `serve --record OUT.rtdc`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -255,7 +290,7 @@ pub struct SorterConfig {
     pub population: PopulationSection,
     pub policy: PolicyConfig,
     pub laws: LawsSection,
-    pub measurement: Overrides,
+    pub measurement: MeasurementSection,
     pub record: RecordSection,
     pub state: StateSection,
     pub dashboard: DashboardSection,
@@ -273,7 +308,7 @@ impl Default for SorterConfig {
             population: PopulationSection::default(),
             policy: PolicyConfig::default(),
             laws: LawsSection::default(),
-            measurement: Overrides::default(),
+            measurement: MeasurementSection::default(),
             record: RecordSection::default(),
             state: StateSection::default(),
             dashboard: DashboardSection::default(),
@@ -336,6 +371,21 @@ impl SorterConfig {
         if let Some(a) = &self.dashboard.http {
             a.parse::<std::net::SocketAddr>().map_err(|e| format!("dashboard.http = {a:?}: {e} (give ip:port, e.g. \"127.0.0.1:8080\")"))?;
         }
+        for (part, o) in [("defaults", &self.measurement.defaults), ("overrides", &self.measurement.overrides)] {
+            if let Some(m) = &o.medium {
+                if m.parse::<crate::physics::Medium>().is_err() {
+                    return Err(format!("measurement.{part}.medium = {m:?}: known media are CellCarrier, CellCarrierB, 0.83%, water"));
+                }
+            }
+            for (key, v) in [("pixel_size_um", o.pixel_size_um), ("flow_rate_ul_s", o.flow_rate_ul_s), ("channel_width_um", o.channel_width_um), ("viscosity_mpa_s", o.viscosity_mpa_s)] {
+                if v.is_some_and(|v| !(v.is_finite() && v > 0.0)) {
+                    return Err(format!("measurement.{part}.{key} = {} must be a positive finite number", v.unwrap_or_default()));
+                }
+            }
+            if o.temperature_c.is_some_and(|t| !t.is_finite()) {
+                return Err(format!("measurement.{part}.temperature_c must be finite"));
+            }
+        }
         if self.instrument.is_empty() || !self.instrument.chars().all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c)) {
             return Err(format!("instrument = {:?} must be non-empty ASCII letters, digits, '-', '_' or '.'", self.instrument));
         }
@@ -343,9 +393,209 @@ impl SorterConfig {
     }
 }
 
+/// One documented key of the scene config: its dotted path, TOML type, and meaning.
+/// [`CONFIG_KEYS`] lists every key; `guvsort serve --print-config` prints them as a
+/// complete commented config ([`reference_toml`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct KeyDoc {
+    /// Dotted path, e.g. `"policy.deadline_us"`.
+    pub key: &'static str,
+    /// TOML type and allowed values.
+    pub ty: &'static str,
+    /// What it does.
+    pub meaning: &'static str,
+    /// For a key without a default value (optional): an example value, printed commented.
+    pub example: &'static str,
+}
+
+const fn k(key: &'static str, ty: &'static str, meaning: &'static str) -> KeyDoc {
+    KeyDoc { key, ty, meaning, example: "" }
+}
+
+const fn opt(key: &'static str, ty: &'static str, meaning: &'static str, example: &'static str) -> KeyDoc {
+    KeyDoc { key, ty, meaning, example }
+}
+
+/// Every key of the scene config (a test keeps this list equal to [`SorterConfig`]).
+pub const CONFIG_KEYS: &[KeyDoc] = &[
+    k("instrument", "string (ASCII letters, digits, - _ .)", "instrument id: names the services and key expressions <prefix>/<instrument>/…"),
+    k("transport.input", "\"iceoryx2\" | \"zenoh\"", "where events and measurement infos come in (the measurement status goes back on it too)"),
+    k("transport.decisions", "array of \"iceoryx2\" | \"zenoh\"", "where decisions go out (any of them, or both)"),
+    k("transport.reports", "array of \"iceoryx2\" | \"zenoh\"", "where population reports go out (empty: none)"),
+    k("transport.wait", "\"busy\" | \"event\"", "iceoryx2 input: busy = spin on the subscriber (lowest latency, one core at 100 %); event = sleep until the acquisition notifies the events event service (see proto/README.md)"),
+    k("transport.service_prefix", "string", "prefix of the service names / key expressions"),
+    k("transport.idle_timeout_ms", "integer, ms", "exit after this long without events (0 = never)"),
+    k("transport.acquisition_clock", "\"monotonic\" | \"foreign\"", "clock of ContourEvent.timestamp_ns: monotonic = this host's CLOCK_MONOTONIC, the deadline counts from it (an event stamped 0 counts from receipt); foreign = not comparable (a remote zenoh feed), the deadline counts from receipt"),
+    k("zenoh.listen", "array of endpoints", "zenoh endpoints to listen on, e.g. [\"tcp/127.0.0.1:7447\"]"),
+    k("zenoh.connect", "array of endpoints", "zenoh endpoints to connect to (retried until they answer)"),
+    k("zenoh.block_when_congested", "bool", "zenoh decisions wait for a congested link instead of being dropped (offline replays and tests; never on the live sort path)"),
+    k("stages.pixelation_correction", "bool", "correct D for pixelation (off when the feed is pre-corrected)"),
+    k("stages.mixture", "bool", "online mixture on ln K (off: a fixed K gate, policy.target = { k_min, k_max })"),
+    k("stages.population", "bool", "running per-class K and population reports"),
+    k("warmup.events", "integer ≥ 2", "batch EM on the first N accepted events; they get WARMUP"),
+    k("warmup.background", "bool", "fit the warm-up model on its own thread (false: in line, reproducible decisions)"),
+    k("mixture.components", "{ fixed = k } | { auto = { max = k } }", "number of mixture components (auto: lowest BIC up to max)"),
+    k("mixture.seed", "integer", "seed of the warm-up fit's starts"),
+    k("mixture.online.alpha", "float in (0.5, 1]", "step exponent of the online update"),
+    k("mixture.online.lambda", "float in [0, 1)", "step floor: memory of about 1/lambda events once warmed up"),
+    k("mixture.online.warmup_events", "float ≥ 1", "evidence of the warm-up model in events"),
+    k("mixture.online.var_floor", "float > 0, (ln(N/m))²", "variance floor of a component"),
+    k("mixture.online.prior_strength", "float > 0", "prior pseudo-count towards the warm-up model"),
+    k("mixture.online.starve_weight", "float in (0, 1)", "a component whose weight stays below this is starving"),
+    k("mixture.online.starve_patience", "integer ≥ 1", "updates a component may starve before it is re-seeded"),
+    k("mixture.online.reseed_weight", "float in (starve_weight, 1)", "weight given to a re-seeded component"),
+    k("population.forgetting", "float in (0, 1]", "forgetting factor of the running D(A) fits (1 = none; 0.999 ≈ memory of 1000 events)"),
+    k("population.posterior_weighting", "bool", "weight the running fit by each event's posterior"),
+    k("population.report_interval_ms", "integer, ms", "time between population reports"),
+    k("policy.target", "\"stiff\" | \"soft\" | class index | { k_min = N/m, k_max = N/m }", "what to sort: a named class, a class label, or a direct-K range"),
+    k("policy.min_posterior", "float in [0, 1]", "minimum posterior of the target class to sort (else LOW_CONFIDENCE)"),
+    k("policy.deadline_us", "integer, µs", "an event older than this when decided gets the fail-safe verdict and DEADLINE (0 = no deadline); its age counts from timestamp_ns (see transport.acquisition_clock)"),
+    k("policy.fail_safe", "\"no_sort\" | \"sort\"", "verdict of a late event"),
+    k("policy.censored", "\"decide\" | \"no_sort\"", "too stiff to resolve (STIFF_CENSORED): decide as usual (stiffest class) or never sort"),
+    k("policy.outside_law_range", "\"decide\" | \"no_sort\"", "outside the K law's validity: decide as usual or never sort"),
+    k("policy.gates.max_area_ratio", "float", "maximum porosity (convex / contour area) of a clean vesicle (else REJECT_POROSITY)"),
+    k("policy.gates.area_um", "[min, max], µm²", "area range (else REJECT_AREA)"),
+    k("policy.gates.max_deform", "float", "maximum corrected deformation (else REJECT_DEFORM)"),
+    k("laws.direct.gamma", "float", "direct law coefficient γ (Kloppe et al.)"),
+    k("laws.direct.beta", "float", "direct law exponent β"),
+    k("laws.direct.d_floor", "float > 0", "resolution floor of the corrected D: below it K is a lower bound (STIFF_CENSORED)"),
+    k("laws.collective.a", "float", "collective law coefficient a"),
+    k("laws.collective.b", "float", "collective law exponent b"),
+    opt("measurement.defaults.pixel_size_um", "float > 0, µm/px", "used only where the acquisition announces NaN", "0.34"),
+    opt("measurement.defaults.flow_rate_ul_s", "float > 0, µL/s", "used only where the acquisition announces NaN", "0.08"),
+    opt("measurement.defaults.channel_width_um", "float > 0, µm", "used only where the acquisition announces NaN", "20.0"),
+    opt("measurement.defaults.medium", "\"CellCarrier\" | \"CellCarrierB\" | \"0.83%\" | \"water\"", "used only where the acquisition announces medium 0 (unknown)", "\"CellCarrierB\""),
+    opt("measurement.defaults.temperature_c", "float, °C", "used only where the acquisition announces NaN (needed to compute the viscosity from the medium)", "23.0"),
+    opt("measurement.defaults.viscosity_mpa_s", "float > 0, mPa·s", "used only where the viscosity cannot be computed (medium or temperature unknown)", "4.7"),
+    opt("measurement.overrides.pixel_size_um", "float > 0, µm/px", "replaces what the acquisition announces (logged at start, announced in the status and reports)", "0.34"),
+    opt("measurement.overrides.flow_rate_ul_s", "float > 0, µL/s", "replaces what the acquisition announces", "0.08"),
+    opt("measurement.overrides.channel_width_um", "float > 0, µm", "replaces what the acquisition announces", "20.0"),
+    opt("measurement.overrides.medium", "\"CellCarrier\" | \"CellCarrierB\" | \"0.83%\" | \"water\"", "replaces the announced medium; the viscosity is then computed (unless overrides.viscosity_mpa_s)", "\"CellCarrierB\""),
+    opt("measurement.overrides.temperature_c", "float, °C", "replaces the announced temperature", "23.0"),
+    opt("measurement.overrides.viscosity_mpa_s", "float > 0, mPa·s", "replaces the announced (or computed) viscosity", "4.7"),
+    opt("record.path", "path", "record every decided event with its result to this .rtdc file, crash-safe in segments (off unless set, or serve --record)", "\"run1.rtdc\""),
+    k("record.flush_every_events", "integer ≥ 1", "close (make crash-safe) a segment after this many events"),
+    k("record.flush_every_ms", "integer, ms", "… or after this long with events pending"),
+    opt("state.path", "path", "persist the learned state to this JSON file and resume from it at start (off unless set, or serve --state)", "\"rtdc1.state.json\""),
+    k("state.interval_s", "float > 0, s", "persist every so often (when events came), and at shutdown"),
+    opt("dashboard.http", "\"ip:port\"", "serve the live page from this process (no authentication: keep it on loopback)", "\"127.0.0.1:8080\""),
+    k("dashboard.events_every", "integer ≥ 1", "every n-th decision goes to the page's scatter and histogram"),
+];
+
+/// Every key of `cfg` as `(dotted path, value)`, stopping at the documented keys (a
+/// documented key whose value is a table or array is one value); `Err` names a key
+/// that [`CONFIG_KEYS`] does not document.
+fn config_values(cfg: &SorterConfig) -> Result<Vec<(String, serde_json::Value)>, String> {
+    documented_values(&serde_json::to_value(cfg).map_err(|e| e.to_string())?)
+}
+
+/// As [`config_values`], for a config already turned into JSON.
+fn documented_values(v: &serde_json::Value) -> Result<Vec<(String, serde_json::Value)>, String> {
+    fn walk(path: &str, v: &serde_json::Value, out: &mut Vec<(String, serde_json::Value)>) -> Result<(), String> {
+        if CONFIG_KEYS.iter().any(|d| d.key == path) {
+            out.push((path.to_owned(), v.clone()));
+            return Ok(());
+        }
+        match v {
+            serde_json::Value::Object(m) if !m.is_empty() => {
+                for (k, x) in m {
+                    let p = if path.is_empty() { k.clone() } else { format!("{path}.{k}") };
+                    walk(&p, x, out)?;
+                }
+                Ok(())
+            }
+            _ => Err(format!("scene-config key {path} is not documented in service::config::CONFIG_KEYS")),
+        }
+    }
+    let mut out = Vec::new();
+    walk("", v, &mut out)?;
+    Ok(out)
+}
+
+/// A complete scene config with every key at its default value, each with its type and
+/// meaning as a comment (keys without a default are commented out with an example):
+/// what `guvsort serve --print-config` prints. It parses back to
+/// `SorterConfig::default()`.
+///
+/// # Panics
+/// If a key of [`SorterConfig`] is not documented in [`CONFIG_KEYS`] (a test catches
+/// that before a release).
+pub fn reference_toml() -> String {
+    let values = config_values(&SorterConfig::default()).expect("every config key is documented");
+    let mut s = String::from("# guvsort scene configuration: every key with its default value (guvsort serve --print-config).\n# Every key is optional; an unknown key or a bad value is an error that names it.\n");
+    let mut section = String::new();
+    for d in CONFIG_KEYS {
+        let (sec, name) = d.key.rsplit_once('.').unwrap_or(("", d.key));
+        if sec != section {
+            section = sec.to_owned();
+            s.push_str(&format!("\n[{sec}]\n"));
+        }
+        let v = values.iter().find(|(k, _)| k == d.key).map(|(_, v)| v).expect("documented keys exist");
+        s.push_str(&format!("# {} ({})\n", d.meaning, d.ty));
+        match toml_value(v) {
+            Some(t) => s.push_str(&format!("{name} = {t}\n")),
+            None => s.push_str(&format!("# {name} = {}\n", d.example)),
+        }
+    }
+    s
+}
+
+/// A JSON value as an inline TOML value; `None` for null (an unset optional key).
+fn toml_value(v: &serde_json::Value) -> Option<String> {
+    use serde_json::Value as J;
+    Some(match v {
+        J::Null => return None,
+        J::Bool(b) => b.to_string(),
+        J::Number(n) if n.is_f64() => {
+            let x = n.as_f64().unwrap_or_default();
+            if x.fract() == 0.0 && x.abs() < 1e15 { format!("{x:.1}") } else { format!("{x:?}") }
+        }
+        J::Number(n) => n.to_string(),
+        J::String(t) => format!("{t:?}"),
+        J::Array(a) => format!("[{}]", a.iter().filter_map(toml_value).collect::<Vec<_>>().join(", ")),
+        J::Object(m) => format!("{{ {} }}", m.iter().filter_map(|(k, x)| toml_value(x).map(|t| format!("{k} = {t}"))).collect::<Vec<_>>().join(", ")),
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A key added to the config structs without a line in CONFIG_KEYS fails here, and
+    /// so does a documented key the structs no longer have.
+    #[test]
+    fn every_config_key_is_documented_and_every_documented_key_exists() {
+        let got = config_values(&SorterConfig::default()).unwrap_or_else(|e| panic!("{e}"));
+        let mut have: Vec<&str> = got.iter().map(|(k, _)| k.as_str()).collect();
+        let mut doc: Vec<&str> = CONFIG_KEYS.iter().map(|d| d.key).collect();
+        have.sort_unstable();
+        doc.sort_unstable();
+        assert_eq!(have, doc, "CONFIG_KEYS vs the config structs");
+        for d in CONFIG_KEYS {
+            assert!(d.meaning.len() > 10 && !d.ty.is_empty(), "{}", d.key);
+        }
+        // The walker itself notices an undocumented key.
+        let mut v = serde_json::to_value(SorterConfig::default()).unwrap();
+        v["warmup"]["new_key"] = serde_json::json!(1);
+        assert!(documented_values(&v).unwrap_err().contains("warmup.new_key"));
+    }
+
+    /// `serve --print-config` is a config: it parses, with every default, and names
+    /// every key.
+    #[test]
+    fn the_reference_config_parses_back_to_the_defaults() {
+        let text = reference_toml();
+        assert_eq!(SorterConfig::from_toml(&text, "--print-config").unwrap(), SorterConfig::default());
+        for d in CONFIG_KEYS {
+            let name = d.key.rsplit('.').next().unwrap();
+            assert!(text.contains(&format!("\n{name} = ")) || text.contains(&format!("\n# {name} = ")), "{} missing", d.key);
+        }
+        // The commented examples are valid values too.
+        let uncommented: String = text.lines().map(|l| l.strip_prefix("# ").filter(|r| r.contains(" = ") && !r.contains('(')).unwrap_or(l)).collect::<Vec<_>>().join("\n");
+        let c = SorterConfig::from_toml(&uncommented, "examples").unwrap();
+        assert_eq!(c.measurement.defaults.medium.as_deref(), Some("CellCarrierB"));
+        assert_eq!(c.dashboard.http.as_deref(), Some("127.0.0.1:8080"));
+    }
 
     #[test]
     fn record_and_dashboard_sections_parse_and_round_trip() {

@@ -51,12 +51,16 @@ pub use config::SorterConfig;
 use crate::analysis::Measured;
 use crate::features::{FeatureExtractor, Features};
 use crate::geometry::Point;
-use crate::measurement::{Measurement, Overrides, RawMeta};
+use crate::measurement::{Measurement, MetaError, Overrides, RawMeta};
+use config::{AcquisitionClock, MeasurementSection};
 use crate::mixture::{self, FitOptions, Gmm, OnlineGmm, MAX_COMPONENTS};
 use crate::physics::{pixelation_offset, LawFlags};
 use crate::policy::Classification;
 use crate::population::{self, HistogramMedian, RunningLineFit};
-use guvsort_proto::{class_flags, decision_flags, ClassStats, ContourEvent, DropReason, MeasurementInfo, MediumCode, PopulationReport, ReasonCode, SortDecision, Verdict, MAX_CLASSES, MAX_POINTS, PROTO_VERSION};
+use guvsort_proto::{class_flags, decision_flags, measurement_fields, status_flags, ClassStats, ContourEvent, DropReason, MeasurementField, MeasurementInfo, MeasurementState, MeasurementStatus, MediumCode, PopulationReport, ReasonCode, SortDecision, Verdict, MAX_CLASSES, MAX_POINTS, PROTO_VERSION};
+
+// The K law's flags travel in SortDecision.flags from bit 8 (`decide` shifts them).
+const _: () = assert!(LawFlags::OUTSIDE_LAW_RANGE.0 << 8 == decision_flags::LAW_OUTSIDE_RANGE && LawFlags::STIFF_CENSORED.0 << 8 == decision_flags::LAW_STIFF_CENSORED);
 
 /// Nanoseconds of `CLOCK_MONOTONIC`.
 pub fn monotonic_ns() -> u64 {
@@ -66,25 +70,168 @@ pub fn monotonic_ns() -> u64 {
     ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
 }
 
-/// The metadata a [`MeasurementInfo`] carries, as [`Measurement::resolve`] takes it
-/// (NaN temperature or viscosity: not given).
+/// The metadata a [`MeasurementInfo`] carries, as [`Measurement::resolve`] takes it: a
+/// NaN number (unknown) and medium 0 (or a code this version does not know) are `None`.
 pub fn raw_meta(info: &MeasurementInfo) -> RawMeta {
-    let finite = |v: f64| v.is_finite().then_some(v);
-    let medium = match info.medium() {
-        Some(MediumCode::CellCarrier) => Some("CellCarrier"),
-        Some(MediumCode::CellCarrierB) => Some("CellCarrierB"),
-        Some(MediumCode::Mc083) => Some("0.83%"),
-        Some(MediumCode::Water) => Some("water"),
-        _ => None,
-    };
+    let known = |v: f64| (!v.is_nan()).then_some(v);
     RawMeta {
-        pixel_size_um: Some(info.pixel_size_um),
-        flow_rate_ul_s: Some(info.flow_rate_ul_s),
-        channel_width_um: Some(info.channel_width_um),
-        medium: medium.map(str::to_string),
-        temperature_c: finite(info.temperature_c),
-        viscosity_mpa_s: finite(info.viscosity_mpa_s),
+        pixel_size_um: known(info.pixel_size_um),
+        flow_rate_ul_s: known(info.flow_rate_ul_s),
+        channel_width_um: known(info.channel_width_um),
+        medium: info.medium().and_then(MediumCode::dclab_name).map(str::to_string),
+        temperature_c: known(info.temperature_c),
+        viscosity_mpa_s: known(info.viscosity_mpa_s),
         ..RawMeta::default()
+    }
+}
+
+/// The [`measurement_fields`] bits of the items `o` sets.
+fn set_fields(o: &Overrides) -> u32 {
+    use measurement_fields as f;
+    [(o.pixel_size_um.is_some(), f::PIXEL_SIZE_UM), (o.flow_rate_ul_s.is_some(), f::FLOW_RATE_UL_S), (o.channel_width_um.is_some(), f::CHANNEL_WIDTH_UM), (o.medium.is_some(), f::MEDIUM), (o.temperature_c.is_some(), f::TEMPERATURE_C), (o.viscosity_mpa_s.is_some(), f::VISCOSITY_MPA_S)]
+        .into_iter()
+        .filter(|(set, _)| *set)
+        .fold(0, |a, (_, b)| a | b)
+}
+
+/// The names of the [`measurement_fields`] bits set in `bits`, e.g. `"temperature_c"`.
+pub fn field_names(bits: u32) -> Vec<&'static str> {
+    guvsort_proto::MEASUREMENT_FIELDS.iter().filter(|b| u64::from(bits) & b.value != 0).map(|b| field_key(b.name)).collect()
+}
+
+fn field_key(upper: &'static str) -> &'static str {
+    match upper {
+        "PIXEL_SIZE_UM" => "pixel_size_um",
+        "FLOW_RATE_UL_S" => "flow_rate_ul_s",
+        "CHANNEL_WIDTH_UM" => "channel_width_um",
+        "MEDIUM" => "medium",
+        "TEMPERATURE_C" => "temperature_c",
+        _ => "viscosity_mpa_s",
+    }
+}
+
+/// A measurement the sorter refused: the field and a message naming the
+/// `MeasurementInfo` field and the scene-config key that would fix it.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Rejection {
+    /// The field.
+    pub field: MeasurementField,
+    /// Why, ≤ [`guvsort_proto::STATUS_MESSAGE_LEN`] bytes.
+    pub message: String,
+}
+
+/// Where a measurement's values came from: [`measurement_fields`] bits.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Provenance {
+    /// Replaced by `measurement.overrides`.
+    pub overridden: u32,
+    /// Filled in by `measurement.defaults` (the acquisition sent NaN / medium 0).
+    pub defaulted: u32,
+}
+
+/// Resolves what `info` announces with the scene's `[measurement]` rules: defaults fill
+/// in what is unknown (NaN, medium 0), overrides replace. A viscosity default is used
+/// only where the viscosity cannot be computed (medium or temperature unknown).
+///
+/// # Errors
+/// A [`Rejection`] naming the field and the config key.
+pub fn resolve_measurement(info: &MeasurementInfo, rules: &MeasurementSection) -> Result<(Measurement, Provenance), Rejection> {
+    use measurement_fields as f;
+    if info.version != PROTO_VERSION {
+        return Err(Rejection { field: MeasurementField::VERSION, message: format!("MeasurementInfo version {} but this sorter speaks version {PROTO_VERSION}: update the client to the layout of `guvsort proto --layout`", info.version) });
+    }
+    let d = &rules.defaults;
+    let mut raw = raw_meta(info);
+    let mut defaulted = 0;
+    let fill = |slot: &mut Option<f64>, default: Option<f64>, bit: u32| -> u32 {
+        if slot.is_none() && default.is_some() {
+            *slot = default;
+            bit
+        } else {
+            0
+        }
+    };
+    defaulted |= fill(&mut raw.pixel_size_um, d.pixel_size_um, f::PIXEL_SIZE_UM);
+    defaulted |= fill(&mut raw.flow_rate_ul_s, d.flow_rate_ul_s, f::FLOW_RATE_UL_S);
+    defaulted |= fill(&mut raw.channel_width_um, d.channel_width_um, f::CHANNEL_WIDTH_UM);
+    defaulted |= fill(&mut raw.temperature_c, d.temperature_c, f::TEMPERATURE_C);
+    if raw.medium.is_none() && d.medium.is_some() {
+        raw.medium.clone_from(&d.medium);
+        defaulted |= f::MEDIUM;
+    }
+    if raw.medium.is_none() || raw.temperature_c.is_none() {
+        defaulted |= fill(&mut raw.viscosity_mpa_s, d.viscosity_mpa_s, f::VISCOSITY_MPA_S);
+    }
+    let overridden = set_fields(&rules.overrides);
+    // An overridden item is not "defaulted", whatever the acquisition sent.
+    let defaulted = defaulted & !overridden;
+    let meas = Measurement::resolve(&raw, &rules.overrides).map_err(|e| rejection(&e, &raw, overridden))?;
+    Ok((meas, Provenance { overridden, defaulted }))
+}
+
+fn rejection(e: &MetaError, raw: &RawMeta, overridden: u32) -> Rejection {
+    use measurement_fields as f;
+    let (attribute, value, why) = match e {
+        MetaError::Missing { attribute, .. } => (*attribute, None, ""),
+        MetaError::Invalid { attribute, value, why, .. } => (*attribute, Some(value.as_str()), *why),
+    };
+    let (field, key, bit) = match attribute {
+        "imaging:pixel size" => (MeasurementField::PIXEL_SIZE_UM, "pixel_size_um", f::PIXEL_SIZE_UM),
+        "setup:flow rate" => (MeasurementField::FLOW_RATE_UL_S, "flow_rate_ul_s", f::FLOW_RATE_UL_S),
+        "setup:channel width" => (MeasurementField::CHANNEL_WIDTH_UM, "channel_width_um", f::CHANNEL_WIDTH_UM),
+        "setup:medium" => (MeasurementField::MEDIUM, "medium", f::MEDIUM),
+        "setup:temperature" => (MeasurementField::TEMPERATURE_C, "temperature_c", f::TEMPERATURE_C),
+        _ => (MeasurementField::VISCOSITY_MPA_S, "viscosity_mpa_s", f::VISCOSITY_MPA_S),
+    };
+    let source = if overridden & bit != 0 { format!("measurement.overrides.{key}") } else { format!("MeasurementInfo.{key}") };
+    let message = match value {
+        None if field == MeasurementField::TEMPERATURE_C => format!("temperature_c is NaN and the viscosity must be computed from medium {}: announce temperature_c or viscosity_mpa_s, or set measurement.defaults.temperature_c", raw.medium.as_deref().unwrap_or("?")),
+        None if field == MeasurementField::MEDIUM => "medium is 0 (unknown) and viscosity_mpa_s is NaN: announce one, or set measurement.defaults.medium (with temperature_c) or measurement.defaults.viscosity_mpa_s".to_owned(),
+        None => format!("{key} is NaN (unknown): announce it, or set measurement.defaults.{key}"),
+        Some(v) => format!("{source} = {v} is not valid ({why}); fix it or set measurement.overrides.{key}"),
+    };
+    Rejection { field, message }
+}
+
+/// The [`MeasurementStatus`] for a measurement `info` announced: accepted with its
+/// effective values, or rejected with the field and why.
+pub fn measurement_status(info: &MeasurementInfo, result: &Result<(Measurement, Provenance), Rejection>) -> MeasurementStatus {
+    match result {
+        Ok((m, p)) => {
+            let mut st = MeasurementStatus::new(info.measurement_id, MeasurementState::ACCEPTED, MeasurementField::NONE);
+            st.pixel_size_um = m.pixel_size_um;
+            st.flow_rate_ul_s = m.flow_rate_ul_s;
+            st.channel_width_um = m.channel_width_um;
+            st.viscosity_mpa_s = m.viscosity_mpa_s;
+            if let Some(t) = m.temperature_c {
+                st.temperature_c = t;
+                st.flags |= status_flags::HAS_TEMPERATURE;
+            }
+            if let crate::measurement::ViscositySource::Model { extrapolated, .. } = m.viscosity_source {
+                st.flags |= status_flags::VISCOSITY_FROM_MEDIUM;
+                if extrapolated {
+                    st.flags |= status_flags::VISCOSITY_EXTRAPOLATED;
+                }
+            }
+            st.overridden = p.overridden;
+            st.defaulted = p.defaulted;
+            let mut text = format!("accepted: viscosity {:.4} mPa*s", m.viscosity_mpa_s);
+            if p.overridden != 0 {
+                text.push_str(&format!("; measurement.overrides: {}", field_names(p.overridden).join(", ")));
+            }
+            if p.defaulted != 0 {
+                text.push_str(&format!("; measurement.defaults: {}", field_names(p.defaulted).join(", ")));
+            }
+            st.set_message(&text);
+            st.time_ns = monotonic_ns();
+            st
+        }
+        Err(r) => {
+            let mut st = MeasurementStatus::new(info.measurement_id, MeasurementState::REJECTED, r.field);
+            st.set_message(&r.message);
+            st.time_ns = monotonic_ns();
+            st
+        }
     }
 }
 
@@ -172,8 +319,8 @@ enum Model {
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum ServiceError {
-    #[error("measurement {id}: {source}")]
-    Measurement { id: u32, source: crate::measurement::MetaError },
+    #[error("measurement {id}: {message}")]
+    Measurement { id: u32, field: MeasurementField, message: String },
     #[error("measurement {id}: version {got}, this sorter speaks version {PROTO_VERSION}")]
     Version { id: u32, got: u16 },
     #[error("prior model: {0}")]
@@ -193,6 +340,8 @@ struct KnownMeasurement {
     /// ROI width and height the acquisition declared (0 = not declared): points
     /// outside it are a broken contour.
     roi: (u16, u16),
+    /// Which values `[measurement]` overrode or filled in (announced in the reports).
+    provenance: Provenance,
 }
 
 /// The per-event pipeline and its state.
@@ -306,37 +455,66 @@ impl Sorter {
         !matches!(self.model, Model::Warmup(_) | Model::Fitting { .. })
     }
 
-    /// Takes (or updates) a measurement's metadata. Events of a measurement the sorter
-    /// has not been told about are rejected with `UNKNOWN_MEASUREMENT`.
+    /// Takes (or updates) a measurement's metadata, with `overrides` replacing what it
+    /// announces and no defaults. Events of a measurement the sorter has not been told
+    /// about (or refused) are rejected with `UNKNOWN_MEASUREMENT`. The serve loop uses
+    /// [`Sorter::announce`], which applies the scene's `[measurement]` rules and answers
+    /// with a status.
     ///
     /// # Errors
     /// A version mismatch or invalid metadata (the measurement stays unknown).
     pub fn on_measurement(&mut self, info: &MeasurementInfo, overrides: &Overrides) -> Result<&Measurement, ServiceError> {
-        if info.version != PROTO_VERSION {
-            return Err(ServiceError::Version { id: info.measurement_id, got: info.version });
+        let rules = MeasurementSection { defaults: Overrides::default(), overrides: overrides.clone() };
+        match resolve_measurement(info, &rules) {
+            Ok((meas, p)) => Ok(self.take_measurement(info, meas, p)),
+            Err(r) if r.field == MeasurementField::VERSION => Err(ServiceError::Version { id: info.measurement_id, got: info.version }),
+            Err(r) => Err(ServiceError::Measurement { id: info.measurement_id, field: r.field, message: r.message }),
         }
-        let raw = raw_meta(info);
-        let meas = Measurement::resolve(&raw, overrides).map_err(|source| ServiceError::Measurement { id: info.measurement_id, source })?;
+    }
+
+    /// Takes (or updates) a measurement with the scene's `[measurement]` defaults and
+    /// overrides, and returns the [`MeasurementStatus`] to publish. A rejected
+    /// measurement stays (or becomes) unknown: its events get `UNKNOWN_MEASUREMENT`.
+    pub fn announce(&mut self, info: &MeasurementInfo) -> (MeasurementStatus, Option<Measurement>) {
+        let result = resolve_measurement(info, &self.cfg.measurement);
+        let status = measurement_status(info, &result);
+        match result {
+            Ok((meas, p)) => (status, Some(*self.take_measurement(info, meas, p))),
+            Err(_) => {
+                // A refused update must not leave the old values in use silently.
+                self.measurements.retain(|m| m.id != info.measurement_id);
+                (status, None)
+            }
+        }
+    }
+
+    fn take_measurement(&mut self, info: &MeasurementInfo, meas: Measurement, provenance: Provenance) -> &Measurement {
         let ln_scale = meas.ln_scale();
         let id = info.measurement_id;
         self.current_measurement = id;
+        let roi = (info.roi_width, info.roi_height);
         let pos = match self.measurements.iter().position(|m| m.id == id) {
             Some(i) => {
-                self.measurements[i].meas = meas;
-                self.measurements[i].ln_scale = ln_scale;
-                self.measurements[i].roi = (info.roi_width, info.roi_height);
+                let m = &mut self.measurements[i];
+                (m.meas, m.ln_scale, m.roi, m.provenance) = (meas, ln_scale, roi, provenance);
                 i
             }
             None => {
-                self.measurements.push(KnownMeasurement { id, meas, ln_scale, last_index: None, roi: (info.roi_width, info.roi_height) });
+                self.measurements.push(KnownMeasurement { id, meas, ln_scale, last_index: None, roi, provenance });
                 self.measurements.len() - 1
             }
         };
-        Ok(&self.measurements[pos].meas)
+        &self.measurements[pos].meas
     }
 
     fn finish(&mut self, mut d: SortDecision, verdict: Verdict, reason: ReasonCode, recv_ns: u64) -> SortDecision {
-        let (verdict, reason) = if self.cfg.policy.deadline_us > 0 && verdict != Verdict::Reject && monotonic_ns().saturating_sub(recv_ns) > self.cfg.policy.deadline_us * 1000 {
+        // The vesicle's age is what matters to the gate: count from its acquisition
+        // timestamp when that is this host's CLOCK_MONOTONIC (and set), else from receipt.
+        let since = match self.cfg.transport.acquisition_clock {
+            AcquisitionClock::Monotonic if d.acq_timestamp_ns != 0 => d.acq_timestamp_ns,
+            _ => recv_ns,
+        };
+        let (verdict, reason) = if self.cfg.policy.deadline_us > 0 && verdict != Verdict::Reject && monotonic_ns().saturating_sub(since) > self.cfg.policy.deadline_us * 1000 {
             (self.cfg.policy.fail_safe.verdict(), ReasonCode::DEADLINE)
         } else {
             (verdict, reason)
@@ -581,6 +759,10 @@ impl Sorter {
         r.drops = self.counters.drops;
         let model = self.model();
         let km = self.measurements.iter().find(|m| m.id == self.current_measurement);
+        if let Some(km) = km {
+            r.measurement_overridden = km.provenance.overridden;
+            r.measurement_defaulted = km.provenance.defaulted;
+        }
         let n = self.classes.len().min(MAX_CLASSES);
         r.n_classes = n as u8;
         for (i, c) in self.classes.iter().take(n).enumerate() {
@@ -709,6 +891,89 @@ mod tests {
         let rep = s.report();
         assert_eq!(rep.events_in, 12);
         assert_eq!(rep.decisions[ReasonCode::DUPLICATE_INDEX.code() as usize], 2);
+    }
+
+    /// The deadline counts from the acquisition timestamp (CLOCK_MONOTONIC, same host):
+    /// an event stamped 5 ms ago is late for a 1 ms deadline however fast the sorter is;
+    /// a fresh one is not. With `acquisition_clock = "foreign"` only receipt counts.
+    #[test]
+    fn events_stamped_in_the_past_miss_the_deadline_fresh_ones_do_not() {
+        let mut cfg = SorterConfig::default();
+        cfg.stages.mixture = false;
+        cfg.policy.target = crate::policy::Target::KRange { k_min: 1e-3, k_max: 1e3 };
+        cfg.policy.deadline_us = 1000;
+        let good = circle(120.0, 40.0, 20.0);
+        let decide_stamped = |cfg: &SorterConfig, age_ns: u64| {
+            let mut s = Sorter::new(cfg.clone(), None).unwrap();
+            s.on_measurement(&info(1), &Overrides::default()).unwrap();
+            let mut ev = event(1, 0, &good);
+            let now = monotonic_ns();
+            ev.timestamp_ns = now - age_ns;
+            let (d, _) = s.decide(&ev, now);
+            (ReasonCode::from_u16(d.reason).unwrap(), Verdict::from_repr(d.verdict).unwrap())
+        };
+        let (late, verdict) = decide_stamped(&cfg, 5_000_000);
+        assert_eq!((late, verdict), (ReasonCode::DEADLINE, Verdict::NoSort), "5 ms old at receipt, 1 ms deadline");
+        // Fresh: stamped now (a vesicle decided within the deadline is not late).
+        let (fresh, _) = decide_stamped(&cfg, 0);
+        assert_ne!(fresh, ReasonCode::DEADLINE);
+        // A foreign clock: the stamp says nothing, receipt counts.
+        cfg.transport.acquisition_clock = AcquisitionClock::Foreign;
+        let (foreign, _) = decide_stamped(&cfg, 5_000_000);
+        assert_ne!(foreign, ReasonCode::DEADLINE);
+        // Not stamped (0): receipt counts, not the host's uptime.
+        cfg.transport.acquisition_clock = AcquisitionClock::Monotonic;
+        let mut s = Sorter::new(cfg.clone(), None).unwrap();
+        s.on_measurement(&info(1), &Overrides::default()).unwrap();
+        let (d, _) = s.decide(&event(1, 0, &good), monotonic_ns());
+        assert_ne!(d.reason, ReasonCode::DEADLINE.code());
+    }
+
+    /// `[measurement]`: defaults fill only what the acquisition leaves unknown, overrides
+    /// replace and are announced; a refusal names the field and the config key.
+    #[test]
+    fn measurement_defaults_fill_unknowns_overrides_replace_and_both_are_announced() {
+        use guvsort_proto::{measurement_fields as mf, MeasurementField, MeasurementState};
+        let mut no_temp = info(3);
+        no_temp.temperature_c = f64::NAN;
+        // No rules: refused, naming temperature_c and the key that would fix it.
+        let mut s = Sorter::new(SorterConfig::default(), None).unwrap();
+        let (st, m) = s.announce(&no_temp);
+        assert!(m.is_none());
+        assert_eq!((st.state(), st.field()), (Some(MeasurementState::REJECTED), Some(MeasurementField::TEMPERATURE_C)));
+        assert!(st.message().contains("measurement.defaults.temperature_c"), "{}", st.message());
+        assert!(!st.message().contains("--temperature"), "serve has no such flag: {}", st.message());
+        let (d, _) = s.decide(&event(3, 0, &circle(120.0, 40.0, 20.0)), 0);
+        assert_eq!(d.reason, ReasonCode::UNKNOWN_MEASUREMENT.code());
+
+        // A default temperature fills the NaN, and says so.
+        let mut cfg = SorterConfig::default();
+        cfg.measurement.defaults.temperature_c = Some(22.0);
+        let mut s = Sorter::new(cfg.clone(), None).unwrap();
+        let (st, m) = s.announce(&no_temp);
+        let m = m.expect("accepted with the default");
+        assert_eq!((st.state(), st.defaulted, st.overridden), (Some(MeasurementState::ACCEPTED), mf::TEMPERATURE_C, 0));
+        assert_eq!(m.temperature_c, Some(22.0));
+        // … but not an announced temperature: 23.7 °C stays 23.7 °C (η 4.713 mPa·s at 0.08 µL/s).
+        let (st, m) = s.announce(&info(4));
+        assert_eq!((st.defaulted, m.unwrap().temperature_c), (0, Some(23.7)));
+        assert!((st.viscosity_mpa_s - 4.713).abs() < 5e-4, "{}", st.viscosity_mpa_s);
+
+        // An override replaces the announced value and is announced in status and report.
+        cfg.measurement.overrides.temperature_c = Some(22.0);
+        let mut s = Sorter::new(cfg, None).unwrap();
+        let (st, m) = s.announce(&info(5));
+        assert_eq!((st.overridden, st.defaulted), (mf::TEMPERATURE_C, 0));
+        assert_eq!(m.unwrap().temperature_c, Some(22.0));
+        assert!(st.message().contains("measurement.overrides: temperature_c"), "{}", st.message());
+        assert!((st.viscosity_mpa_s - 4.713).abs() > 0.05, "the override changed η: {}", st.viscosity_mpa_s);
+        assert_eq!(s.report().measurement_overridden, mf::TEMPERATURE_C);
+
+        // A wrong version is a rejected status too, not silence.
+        let mut v = info(6);
+        v.version = 1;
+        let (st, _) = s.announce(&v);
+        assert_eq!(st.field(), Some(MeasurementField::VERSION));
     }
 
     #[test]

@@ -280,8 +280,9 @@ pub fn serve(cfg: &SorterConfig, opts: ServeOptions) -> Result<ServeSummary, Ser
     let transports = Transports::open(cfg, &names)?;
     let mut source = transports.source(cfg, &names)?;
     // One sink per transport; each carries decisions, reports, or both.
+    // The input's transport carries the measurement status back to the acquisition.
     let mut kinds: Vec<TransportKind> = cfg.transport.decisions.clone();
-    for k in &cfg.transport.reports {
+    for k in cfg.transport.reports.iter().chain([&cfg.transport.input]) {
         if !kinds.contains(k) {
             kinds.push(*k);
         }
@@ -300,6 +301,7 @@ pub fn serve(cfg: &SorterConfig, opts: ServeOptions) -> Result<ServeSummary, Ser
     if cfg.dashboard.http.is_some() {
         return Err(ServeError::NotBuilt("dashboard"));
     }
+    announce_rules(cfg);
     let started = Instant::now();
     let interval = Duration::from_millis(cfg.population.report_interval_ms.max(1));
     let idle = (cfg.transport.idle_timeout_ms > 0).then(|| Duration::from_millis(cfg.transport.idle_timeout_ms));
@@ -314,16 +316,23 @@ pub fn serve(cfg: &SorterConfig, opts: ServeOptions) -> Result<ServeSummary, Ser
     loop {
         let mut got_event = false;
         let r = source.wait(Duration::from_millis(20), &mut |m| match m {
-            Incoming::Measurement(info) => match sorter.on_measurement(&info, &cfg.measurement) {
-                Ok(meas) => {
-                    if opts.verbose {
-                        eprintln!("measurement {}: pixel {} µm, flow {} µL/s, channel {} µm, viscosity {:.3} mPa·s", info.measurement_id, meas.pixel_size_um, meas.flow_rate_ul_s, meas.channel_width_um, meas.viscosity_mpa_s);
+            Incoming::Measurement(info) => {
+                let (status, meas) = sorter.announce(&info);
+                for (s, _, _) in sinks.iter_mut() {
+                    if let Err(e) = s.send_status(&status) {
+                        eprintln!("guvsort serve: measurement status: {e}");
                     }
-                    let meas = *meas;
-                    rec.on_measurement(&info, &meas);
                 }
-                Err(e) => eprintln!("guvsort serve: {e} — its events will be rejected as UNKNOWN_MEASUREMENT"),
-            },
+                match meas {
+                    Some(meas) => {
+                        if opts.verbose {
+                            eprintln!("measurement {}: pixel {} µm, flow {} µL/s, channel {} µm, viscosity {:.3} mPa·s ({})", info.measurement_id, meas.pixel_size_um, meas.flow_rate_ul_s, meas.channel_width_um, meas.viscosity_mpa_s, status.message());
+                        }
+                        rec.on_measurement(&info, &meas);
+                    }
+                    None => eprintln!("guvsort serve: measurement {} rejected: {} — its events will be rejected as UNKNOWN_MEASUREMENT", info.measurement_id, status.message()),
+                }
+            }
             Incoming::Event(ev) => {
                 got_event = true;
                 let recv = super::monotonic_ns();
@@ -429,6 +438,19 @@ pub fn serve(cfg: &SorterConfig, opts: ServeOptions) -> Result<ServeSummary, Ser
     let recovered = rec.recovered.take();
     let record = rec.finish(&final_report)?;
     Ok(ServeSummary { counters: sorter.counters().clone(), final_report, decisions_unsent, reports_sent, model: sorter.model(), elapsed: started.elapsed(), record_dropped, record, recovered, resumed, state_writes, decisions_discarded, dead_nodes_cleaned, publishers_lost })
+}
+
+/// Says on stderr, once at start, which measurement values the scene config overrides
+/// (they replace whatever the acquisition announces) and which it fills in.
+fn announce_rules(cfg: &SorterConfig) {
+    let line = |o: &crate::measurement::Overrides| toml::to_string(o).unwrap_or_default().trim().replace('\n', ", ");
+    let (d, o) = (&cfg.measurement.defaults, &cfg.measurement.overrides);
+    if *o != crate::measurement::Overrides::default() {
+        eprintln!("guvsort serve: measurement.overrides replace what the acquisition announces: {}", line(o));
+    }
+    if *d != crate::measurement::Overrides::default() {
+        eprintln!("guvsort serve: measurement.defaults fill in what the acquisition leaves unknown: {}", line(d));
+    }
 }
 
 /// Restores the sorter from the state file at `path` if there is one.
