@@ -288,6 +288,7 @@ fn print_replay(st: &client::ReplayStats, status: Option<&guvsort_proto::Measure
                 "overridden": crate::service::field_names(s.overridden), "defaulted": crate::service::field_names(s.defaulted),
             })),
             "sent": st.sent, "decisions": st.decisions, "missing": st.missing, "duplicates": st.duplicates, "unexpected": st.unexpected,
+            "first_missing": st.per_event.iter().enumerate().filter(|(_, d)| d.is_none()).map(|(i, _)| i).take(20).collect::<Vec<_>>(),
             "rate_hz": st.rate(), "elapsed_s": st.elapsed.as_secs_f64(),
             "by_reason": reasons.iter().map(|(k, v)| (k.to_string(), *v)).collect::<std::collections::BTreeMap<_, _>>(),
             "latency_us": percentiles(&st.latency_us),

@@ -278,7 +278,6 @@ pub fn serve(cfg: &SorterConfig, opts: ServeOptions) -> Result<ServeSummary, Ser
     let mut state = cfg.state.path.as_ref().map(|p| StateTap::start(p, cfg.state.interval_s));
     let events_at_start = sorter.counters().events_in;
     let transports = Transports::open(cfg, &names)?;
-    let mut source = transports.source(cfg, &names)?;
     // One sink per transport; each carries decisions, reports, or both.
     // The input's transport carries the measurement status back to the acquisition.
     let mut kinds: Vec<TransportKind> = cfg.transport.decisions.clone();
@@ -301,6 +300,11 @@ pub fn serve(cfg: &SorterConfig, opts: ServeOptions) -> Result<ServeSummary, Ser
     if cfg.dashboard.http.is_some() {
         return Err(ServeError::NotBuilt("dashboard"));
     }
+    // The input last, when everything else is ready: a publisher starts sending when it
+    // sees this subscriber, and events that arrive before the loop runs wait in the
+    // transport's bounded queue (zenoh: 1024) — a slow start (a debug build on a loaded
+    // machine took long enough to fill it) lost a replay's events as QUEUE_FULL.
+    let mut source = transports.source(cfg, &names)?;
     announce_rules(cfg);
     let started = Instant::now();
     let interval = Duration::from_millis(cfg.population.report_interval_ms.max(1));

@@ -2,8 +2,11 @@
 //! client that cannot use shared memory.
 //!
 //! Each message is one zenoh sample whose payload is the raw bytes of the repr(C) type
-//! (`Wire::as_bytes`); key expressions are the [`ServiceNames`]
-//! `<prefix>/<instrument>/{events,measurements,decisions,population}`. Sessions run in
+//! (`Wire::as_bytes`) — an event may be trimmed to its header and used points
+//! (`ContourEvent::trimmed_bytes`, 40 + 4·n bytes; [`EventPublisher`] sends that, the
+//! [`Source`] takes both forms); key expressions are the [`ServiceNames`]
+//! `<prefix>/<instrument>/{events,measurements,measurement_status,decisions,population}`,
+//! with the settings of `guvsort_proto::SERVICES`. Sessions run in
 //! peer mode on explicit endpoints only: multicast and gossip scouting are off (no UDP
 //! socket is opened), the sorter usually listens (`tcp/127.0.0.1:PORT`) and clients
 //! connect, retrying every 100 ms rising to 1 s until the listener is there.
@@ -14,7 +17,8 @@
 //! |---|---|---|
 //! | `…/events` | `CongestionControl::Block` (replay) | a replay must be complete; acquisition software may choose `Drop` |
 //! | `…/measurements` | `Block`, priority `DataHigh` | rare and must arrive before the events that need it |
-//! | `…/decisions` | `CongestionControl::Drop` (default, [`SinkOptions`]), priority `RealTime`, express, real-time TX queue 16 batches | a congested link must never block the sorter; express skips batching |
+//! | `…/decisions` | `CongestionControl::Drop` (default, [`SinkOptions`]), priority `RealTime`, **not** express, real-time TX queue 16 batches | a congested link must never block the sorter; batched, a stalled link holds 16 batches of ~900 decisions before one is dropped (express held 16 decisions and lost some silently under load) |
+//! | `…/measurement_status` | `Block`, priority `DataHigh` | one per measurement info; the acquisition waits for it |
 //! | `…/population` | `Drop`, priority `Data` | the next report replaces a lost one |
 //!
 //! zenoh's async machinery runs on a tokio multi-thread runtime owned by [`Session`]
@@ -37,7 +41,8 @@
 //! a slow sorter. Decision and report puts never block; what zenoh drops under congestion
 //! is not visible to the sender.
 //!
-//! **Malformed payloads.** A payload whose length is not the type's size is counted
+//! **Malformed payloads.** A payload whose length is neither the type's size nor (for an
+//! event) 40 + 4·`n_points` of its header is counted
 //! ([`SourceStats::malformed`]) and skipped; version checks are left to the caller, as on
 //! iceoryx2.
 //!
@@ -836,6 +841,41 @@ mod tests {
         )
         .unwrap();
         (server, client)
+    }
+
+    /// Why `replay --to zenoh` once lost 18 decisions that serve counted as sent: the
+    /// decisions publisher used `CongestionControl::Drop` with express messages, one per
+    /// batch, and at most 16 batches queue per priority, so a TX thread stalled for 16
+    /// decisions' time (4 ms at 4000 events/s on a loaded machine) dropped the next ones
+    /// without a trace (measured with this burst: express kept 10 184 and 19 841 of
+    /// 20 000; batched 20 000 and 20 000). The production Sink (Drop, not express) must
+    /// deliver a burst completely, three times over.
+    #[test]
+    fn a_burst_of_decisions_through_the_dropping_sink_loses_none() {
+        for round in 0..3 {
+            let (server, client) = pair("zburst");
+            let mut sub = DecisionSubscriber::new(&client, 1 << 16).unwrap();
+            let mut sink = Sink::new(&server, SinkOptions::default()).unwrap();
+            sink.wait_for_decision_subscribers(TIMEOUT).unwrap();
+            let ev = event(1, 0);
+            let n = 20_000u64;
+            for i in 0..n {
+                let mut d = SortDecision::new(&ev, Verdict::NoSort, ReasonCode::WARMUP);
+                d.event_index = i;
+                sink.send_decision(&d).unwrap();
+            }
+            let (mut got, mut last) = (0u64, None);
+            let deadline = Instant::now() + TIMEOUT;
+            while got < n && Instant::now() < deadline {
+                got += sub
+                    .wait(Duration::from_millis(50), |d| {
+                        assert!(last.is_none_or(|l| d.event_index == l + 1), "in order, no gap");
+                        last = Some(d.event_index);
+                    })
+                    .unwrap() as u64;
+            }
+            assert_eq!(got, n, "round {round}: decisions received of a burst through a Drop sink");
+        }
     }
 
     #[test]
