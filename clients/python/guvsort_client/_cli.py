@@ -54,6 +54,12 @@ class Ports:
             return self._mod.ReportSubscriber(self.session)
         return self._mod.ReportSubscriber(self.instrument, self.prefix)
 
+    def statuses(self):
+        """The sorter's answers to our MeasurementInfo (subscribe before publishing it)."""
+        if self.transport == "zenoh":
+            return self._mod.StatusSubscriber(self.session)
+        return self._mod.StatusSubscriber(self.instrument, self.prefix)
+
     def events(self):
         if self.transport == "zenoh":
             return self._mod.EventPublisher(self.session)

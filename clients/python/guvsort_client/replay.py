@@ -126,6 +126,7 @@ def replay(args: argparse.Namespace) -> Dict[str, Any]:
     try:
         decisions_sub = ports.decisions()
         reports_sub = ports.reports()
+        status_sub = ports.statuses()
         pub = ports.events()
         ports.wait_for_sorter(pub, args.wait_sorter)
         if ports.transport == "zenoh":
@@ -153,6 +154,14 @@ def replay(args: argparse.Namespace) -> Dict[str, Any]:
                     rtt_ns.append(now - d.acq_timestamp_ns)
 
         pub.publish_measurement(m)
+        # The sorter answers the measurement: accepted (with the values it uses) or
+        # rejected (field and why; its events will come back UNKNOWN_MEASUREMENT).
+        status = None
+        status_deadline = time.monotonic() + min(args.timeout, 5.0)
+        while status is None and time.monotonic() < status_deadline:
+            for st in status_sub.wait(0.05):
+                if st.measurement_id == m.measurement_id:
+                    status = st
         event = wire.ContourEvent()
         period = 1.0 / args.rate if args.rate > 0 else 0.0
         start = time.monotonic()
@@ -219,6 +228,7 @@ def replay(args: argparse.Namespace) -> Dict[str, Any]:
         "sorted_event_indices": sorted(i for i, d in decided.items() if d.verdict == wire.Verdict.Sort),
         "round_trip_us": {"p50": pct(0.5), "p99": pct(0.99), "max": pct(1.0)},
         "last_report": wire.report_to_dict(reports[-1]) if reports else None,
+        "measurement_status": wire.status_to_dict(status) if status is not None else None,
     }
     if args.per_event:
         summary["per_event"] = [
@@ -229,6 +239,12 @@ def replay(args: argparse.Namespace) -> Dict[str, Any]:
 
 
 def print_summary(s: Dict[str, Any]) -> None:
+    st = s.get("measurement_status")
+    if st is None:
+        print("measurement: no measurement status came from the sorter")
+    else:
+        field = "" if st["field"] == "NONE" else f" (field {st['field']})"
+        print(f"measurement {st['measurement_id']}: {st['state']}{field} - {st['message']}")
     print(f"replayed {s['events_sent']} of {s['events_in_file']} events from {s['file']} over {s['transport']}")
     for r in s["events_not_sent"]:
         print(f"  not sent: {r}")
