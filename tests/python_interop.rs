@@ -844,11 +844,18 @@ fn serve_stand_in(
             es.len()
         );
         let before = es.len();
+        let ms_before = ms.len();
         src.wait(Duration::from_millis(200), &mut |m| match m {
             Incoming::Measurement(m) => ms.push(m),
             Incoming::Event(e) => es.push(*e),
         })
         .unwrap();
+        // As serve does: every MeasurementInfo gets its MeasurementStatus.
+        for m in &ms[ms_before..] {
+            let rules = guvsort::service::config::MeasurementSection::default();
+            let st = guvsort::service::measurement_status(m, &guvsort::service::resolve_measurement(m, &rules));
+            sink.send_status(&st).unwrap();
+        }
         for e in &es[before..] {
             sink.send_decision(&answer(e)).unwrap();
         }
