@@ -12,10 +12,13 @@
 //! | `…/measurements` | `guvsort.MeasurementInfo.v2` | 1 | 4 | safe overflow | a sorter that starts mid-measurement must still get the current info |
 //! | `…/decisions` | `guvsort.SortDecision.v2` | 0 | 1024 | **no** overflow, publisher discards for a full receiver and counts it | a slow gate must never block the sorter; the sorter knows how many it lost ([`SinkStats::decisions_discarded`]) |
 //! | `…/population` | `guvsort.PopulationReport.v2` | 1 | 8 | safe overflow | a monitor wants the latest report, also when it starts late |
+//! | `…/measurement_status` | `guvsort.MeasurementStatus.v2` | 4 | 8 | safe overflow | the acquisition learns whether its measurement was taken, also when it subscribes a moment late |
 //!
-//! A client in another language must open the services with the same settings (Python:
-//! `history_size`, `subscriber_max_buffer_size`, `enable_safe_overflow`) and the same
-//! type names, sizes and alignment (see `guvsort_proto::layouts`).
+//! The numbers (and `max_subscribers`, `max_publishers`, `max_nodes`, and the event
+//! service's `max_notifiers`, `max_listeners`, `max_nodes`, `event_id_max_value` and the
+//! event id to notify) are defined once in `guvsort_proto::SERVICES` and printed by
+//! `guvsort proto --layout`. A client in another language must open the services with
+//! exactly these settings and the same type names, sizes and alignment.
 //!
 //! # Behaviour you will run into
 //!
@@ -1025,14 +1028,14 @@ mod tests {
         let mut publ = EventPublisher::new(&names).unwrap();
         publ.wait_for_subscribers(1, TIMEOUT).unwrap();
         let mut e = event(1, 0);
-        e.version = 2;
+        e.version = guvsort_proto::PROTO_VERSION + 1;
         publ.publish_event(&e).unwrap();
         let (_, es) = collect(&mut src, 1);
         assert_eq!(
             es[0].validate(),
             Err(guvsort_proto::WireError::Version {
                 type_name: ContourEvent::TYPE_NAME,
-                got: 2
+                got: guvsort_proto::PROTO_VERSION + 1
             })
         );
     }
@@ -1139,22 +1142,24 @@ mod tests {
 
     /// The same layout under another version's type name.
     #[derive(Debug, Clone, Copy, ZeroCopySend)]
-    #[type_name("guvsort.ContourEvent.v2")]
+    #[type_name("guvsort.ContourEvent.v3")]
     #[repr(C)]
-    struct ContourEventV2 {
+    struct ContourEventOther {
         raw: [u64; 16_424 / 8],
     }
 
     #[test]
     fn other_type_version_is_refused_with_incompatible_types() {
         let names = names("typever");
-        let node = node("guvsort-test-v2").unwrap();
+        let node = node("guvsort-test-other-version").unwrap();
         let _v2 = node
             .service_builder(&service_name(&names.events).unwrap())
-            .publish_subscribe::<ContourEventV2>()
+            .publish_subscribe::<ContourEventOther>()
             .history_size(EVENTS_QOS.history)
             .subscriber_max_buffer_size(EVENTS_QOS.buffer)
             .max_subscribers(EVENTS_QOS.max_subscribers)
+            .max_publishers(EVENTS_QOS.max_publishers)
+            .max_nodes(EVENTS_QOS.max_nodes)
             .create()
             .unwrap();
         let err = Source::new(&names, WaitMode::BusyPoll)

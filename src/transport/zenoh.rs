@@ -506,6 +506,7 @@ pub struct EventPublisher {
     names: ServiceNames,
     events: Publisher<'static>,
     measurements: Publisher<'static>,
+    full_payload: bool,
     _session: Session,
 }
 
@@ -534,6 +535,7 @@ impl EventPublisher {
             names,
             events,
             measurements,
+            full_payload: false,
             _session: session.clone(),
         })
     }
@@ -564,17 +566,11 @@ impl EventPublisher {
             .map_err(|e| send_error(&self.names.measurements, e))
     }
 
-    /// Puts one event as the whole 16 424-byte struct (what protocol version 1 peers
-    /// sent; the sorter accepts both, the bench compares them).
-    ///
-    /// # Errors
-    ///
-    /// [`TransportError::Send`] if zenoh refuses the put (closed session).
-    pub fn publish_event_full(&mut self, e: &ContourEvent) -> Result<(), TransportError> {
-        self.events
-            .put(e.as_bytes())
-            .wait()
-            .map_err(|err| send_error(&self.names.events, err))
+    /// `true`: [`publish_event`](Self::publish_event) sends the whole 16 424-byte struct
+    /// (as protocol version 1 peers did; the sorter takes both) instead of the trimmed
+    /// payload — for the bench's comparison.
+    pub fn set_full_payload(&mut self, full: bool) {
+        self.full_payload = full;
     }
 
     /// Puts one event, trimmed to its header and used points (40 + 4·`n_points` bytes,
@@ -584,8 +580,9 @@ impl EventPublisher {
     ///
     /// [`TransportError::Send`] if zenoh refuses the put (closed session).
     pub fn publish_event(&mut self, e: &ContourEvent) -> Result<(), TransportError> {
+        let payload = if self.full_payload { e.as_bytes() } else { e.trimmed_bytes() };
         self.events
-            .put(e.trimmed_bytes())
+            .put(payload)
             .wait()
             .map_err(|err| send_error(&self.names.events, err))
     }
@@ -1067,7 +1064,7 @@ mod tests {
         let mut publ = EventPublisher::new(&client, true).unwrap();
         publ.wait_for_subscribers(TIMEOUT).unwrap();
         let mut e = event(1, 0);
-        e.version = 2;
+        e.version = guvsort_proto::PROTO_VERSION + 1;
         publ.publish_event(&e).unwrap();
         let mut got = Vec::new();
         let deadline = Instant::now() + TIMEOUT;
@@ -1083,7 +1080,7 @@ mod tests {
             got,
             vec![Err(guvsort_proto::WireError::Version {
                 type_name: ContourEvent::TYPE_NAME,
-                got: 2
+                got: guvsort_proto::PROTO_VERSION + 1
             })]
         );
         assert_eq!(src.stats().malformed, 0);
