@@ -22,10 +22,12 @@ fn zenoh_replays_into_a_dropping_sorter_miss_no_decision() {
     let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
     let ep = format!("tcp/127.0.0.1:{port}");
     let prefix = format!("guvsort-test/{}-zreplay", std::process::id());
-    // No deadline (a debug sorter on a loaded machine must not turn decisions into
-    // DEADLINE, which would still be decisions, but keeps the run about transport only).
+    // No deadline and no mixture (a fixed K gate): the run is about the transport. With
+    // a warm-up, a debug sorter on a loaded machine blocked in the EM fit long enough for
+    // a paced replay to overflow its zenoh input queue (counted QUEUE_FULL drops, not
+    // the silent loss this test is about).
     let cfg = format!(
-        "instrument = \"zrep\"\n[transport]\ninput = \"zenoh\"\ndecisions = [\"zenoh\"]\nreports = []\nservice_prefix = \"{prefix}\"\nidle_timeout_ms = 60000\n[zenoh]\nlisten = [\"{ep}\"]\n[warmup]\nevents = 300\nbackground = true\n[mixture]\ncomponents = {{ fixed = 3 }}\n[policy]\ndeadline_us = 0\n"
+        "instrument = \"zrep\"\n[transport]\ninput = \"zenoh\"\ndecisions = [\"zenoh\"]\nreports = []\nservice_prefix = \"{prefix}\"\nidle_timeout_ms = 60000\n[zenoh]\nlisten = [\"{ep}\"]\n[stages]\nmixture = false\n[policy]\ntarget = {{ k_min = 1.0, k_max = 5.0 }}\ndeadline_us = 0\n"
     );
     let cfg_path = dir.path().join("scene.toml");
     std::fs::write(&cfg_path, cfg).unwrap();
