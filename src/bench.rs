@@ -128,6 +128,9 @@ pub enum Tp {
     IoxBusy,
     IoxEvent,
     Zenoh,
+    /// zenoh with the whole 16 KiB event struct as payload instead of the trimmed one
+    /// (only in the payload comparison).
+    ZenohFull,
 }
 
 impl Tp {
@@ -137,7 +140,11 @@ impl Tp {
             Tp::IoxBusy => "iceoryx2 busy-poll",
             Tp::IoxEvent => "iceoryx2 event",
             Tp::Zenoh => "zenoh tcp loopback",
+            Tp::ZenohFull => "zenoh tcp loopback, full 16 KiB payload",
         }
+    }
+    fn is_zenoh(self) -> bool {
+        matches!(self, Tp::Zenoh | Tp::ZenohFull)
     }
 }
 
@@ -214,6 +221,11 @@ pub struct BenchSummary {
     pub compute: ComputeResult,
     pub e2e: Vec<RunResult>,
     pub throughput: Vec<RunResult>,
+    /// Service / bare latency ratios per transport and rate from interleaved pairs.
+    pub latency_pairs: Vec<PairRatios>,
+    /// zenoh with trimmed (40 + 4·n bytes) vs full (16 424 bytes) event payloads, the
+    /// service side, alternating: at 4000 events/s and at `max` (window 32).
+    pub zenoh_payload: Vec<RunResult>,
     pub sweep: Vec<SweepPoint>,
     pub error: Vec<ErrorCurve>,
     /// The load section (100× the instrument rate).
@@ -409,7 +421,7 @@ fn echo(tp: Tp, names: &ServiceNames, endpoint: &str, stop: &AtomicBool, ready: 
             (Box::new(iox::Source::new(names, mode)?), Box::new(iox::Sink::new(names)?))
         }
         #[cfg(feature = "zenoh")]
-        Tp::Zenoh => {
+        Tp::Zenoh | Tp::ZenohFull => {
             use crate::transport::zenoh as zen;
             let s = zen::Session::open(names, &zen::SessionConfig { listen: vec![endpoint.to_string()], connect: vec![] })?;
             let src = zen::Source::new(&s, zen::SourceOptions::default())?;
@@ -450,10 +462,78 @@ fn rate_label(r: Rate) -> String {
 
 /// One replay of `n` events against the service or the bare echo.
 fn e2e_run(tp: Tp, side: Side, rate: Rate, n: usize, contours: &[Vec<Point>], meta: &RawMeta, prior: &Gmm, components: Components) -> Result<RunResult> {
+    e2e_run_hist(tp, side, rate, n, contours, meta, prior, components).map(|(r, _)| r)
+}
+
+/// Service / bare latency ratios of one transport and rate from interleaved blocks:
+/// bare, service, bare, service, … ([`PAIRS`] pairs), one ratio per pair and percentile.
+#[derive(Debug, Clone, Serialize)]
+pub struct PairRatios {
+    pub transport: Tp,
+    pub rate: String,
+    pub pairs: usize,
+    /// Events per block.
+    pub block_events: usize,
+    /// `(median, min, max)` over the pairs of service/bare at p50, p90, p99, p99.9.
+    pub p50: (f64, f64, f64),
+    pub p90: (f64, f64, f64),
+    pub p99: (f64, f64, f64),
+    pub p999: (f64, f64, f64),
+}
+
+/// Bare/service pairs per transport and rate row.
+pub const PAIRS: usize = 5;
+
+fn ratio_stats(mut v: Vec<f64>) -> (f64, f64, f64) {
+    v.sort_by(f64::total_cmp);
+    let med = if v.is_empty() { 0.0 } else if v.len() % 2 == 1 { v[v.len() / 2] } else { 0.5 * (v[v.len() / 2 - 1] + v[v.len() / 2]) };
+    (med, v.first().copied().unwrap_or(0.0), v.last().copied().unwrap_or(0.0))
+}
+
+/// The end-to-end rows of one transport and rate: [`PAIRS`] alternating bare and
+/// service blocks of `n / PAIRS` events each (so that a drift of the machine's state
+/// hits both sides alike), merged per side into one row each, and the ratios per pair.
+#[allow(clippy::too_many_arguments)]
+fn e2e_pairs(tp: Tp, rate: Rate, n: usize, contours: &[Vec<Point>], meta: &RawMeta, prior: &Gmm, components: Components) -> Result<(RunResult, RunResult, PairRatios)> {
+    let block = (n / PAIRS).max(1);
+    let mut merged: [Option<(RunResult, Histogram<u64>, f64)>; 2] = [None, None];
+    let mut ratios: [Vec<f64>; 4] = Default::default();
+    for _ in 0..PAIRS {
+        let (b, bh) = e2e_run_hist(tp, Side::Bare, rate, block, contours, meta, prior, components)?;
+        let (sv, sh) = e2e_run_hist(tp, Side::Service, rate, block, contours, meta, prior, components)?;
+        for (k, f) in [|p: &Pcts| p.p50, |p: &Pcts| p.p90, |p: &Pcts| p.p99, |p: &Pcts| p.p999].into_iter().enumerate() {
+            ratios[k].push(f(&sv.latency_us) as f64 / f(&b.latency_us).max(1) as f64);
+        }
+        for (slot, (r, h)) in merged.iter_mut().zip([(b, bh), (sv, sh)]) {
+            match slot {
+                None => *slot = Some((r.clone(), h, r.achieved_hz)),
+                Some((acc, ah, hz)) => {
+                    acc.sent += r.sent;
+                    acc.decisions += r.decisions;
+                    acc.missing += r.missing;
+                    *hz += r.achieved_hz;
+                    let _ = ah.add(&h);
+                }
+            }
+        }
+    }
+    let [b, sv] = merged.map(|m| {
+        let (mut r, h, hz) = m.expect("PAIRS > 0 blocks ran");
+        r.latency_us = Pcts::of(&h);
+        r.achieved_hz = hz / PAIRS as f64;
+        r
+    });
+    let [p50, p90, p99, p999] = ratios.map(ratio_stats);
+    Ok((b, sv, PairRatios { transport: tp, rate: rate_label(rate), pairs: PAIRS, block_events: block, p50, p90, p99, p999 }))
+}
+
+/// As [`e2e_run`], with the latency histogram (µs).
+#[allow(clippy::too_many_arguments)]
+fn e2e_run_hist(tp: Tp, side: Side, rate: Rate, n: usize, contours: &[Vec<Point>], meta: &RawMeta, prior: &Gmm, components: Components) -> Result<(RunResult, Histogram<u64>)> {
     let run = RUN.fetch_add(1, Ordering::Relaxed);
     let prefix = format!("guvsort-bench/p{}-r{run}", std::process::id());
     let names = ServiceNames::new(&prefix, "bench")?;
-    let endpoint = if tp == Tp::Zenoh { format!("tcp/127.0.0.1:{}", free_port()?) } else { String::new() };
+    let endpoint = if tp.is_zenoh() { format!("tcp/127.0.0.1:{}", free_port()?) } else { String::new() };
     let stop = Arc::new(AtomicBool::new(false));
     let (ready_tx, ready_rx) = crossbeam_channel::bounded::<()>(1);
     let server: std::thread::JoinHandle<Result<u64>> = match side {
@@ -469,7 +549,7 @@ fn e2e_run(tp: Tp, side: Side, rate: Rate, n: usize, contours: &[Vec<Point>], me
                     cfg.transport.decisions = vec![TransportKind::Iceoryx2];
                     cfg.transport.wait = if tp == Tp::IoxBusy { WaitMode::Busy } else { WaitMode::Event };
                 }
-                Tp::Zenoh => {
+                Tp::Zenoh | Tp::ZenohFull => {
                     cfg.transport.input = TransportKind::Zenoh;
                     cfg.transport.decisions = vec![TransportKind::Zenoh];
                     cfg.zenoh.listen = vec![endpoint.clone()];
@@ -491,14 +571,18 @@ fn e2e_run(tp: Tp, side: Side, rate: Rate, n: usize, contours: &[Vec<Point>], me
     };
     let _ = ready_rx.recv_timeout(Duration::from_secs(20));
     let result = (|| -> Result<client::ReplayStats> {
-        let ct = if tp == Tp::Zenoh { ClientTransport::Zenoh { listen: vec![], connect: vec![endpoint.clone()] } } else { ClientTransport::Iceoryx2 };
+        let ct = if tp.is_zenoh() { ClientTransport::Zenoh { listen: vec![], connect: vec![endpoint.clone()] } } else { ClientTransport::Iceoryx2 };
         let c = Client::open(ct, names.clone())?;
         let mut feeder = c.feeder(true)?;
+        #[cfg(feature = "zenoh")]
+        if let client::Feeder::Zenoh(p) = &mut feeder {
+            p.set_full_payload(tp == Tp::ZenohFull);
+        }
         let mut decisions = c.decisions()?;
         feeder.wait_for_sorter(Duration::from_secs(20))?;
         // The sorter's decision publisher is created right after its event subscriber
         // (and zenoh's subscription has to propagate): give both a moment.
-        std::thread::sleep(Duration::from_millis(if tp == Tp::Zenoh { 500 } else { 200 }));
+        std::thread::sleep(Duration::from_millis(if tp.is_zenoh() { 500 } else { 200 }));
         let info = measurement_info(1, meta, "bench");
         let (slice, loops) = if n <= contours.len() { (&contours[..n], 1) } else { (contours, n.div_ceil(contours.len())) };
         Ok(client::replay(slice, &info, &mut feeder, &mut decisions, &ReplayOptions { rate, loops, measurement_id: 1, drain_timeout: Duration::from_secs(2) })?)
@@ -507,17 +591,20 @@ fn e2e_run(tp: Tp, side: Side, rate: Rate, n: usize, contours: &[Vec<Point>], me
     let joined = server.join().map_err(|_| anyhow!("the {side:?} thread panicked"))?;
     let st = result?;
     joined?;
-    Ok(RunResult {
-        transport: tp,
-        side,
-        rate: rate_label(rate),
-        asked_hz: if let Rate::Hz(h) = rate { Some(h) } else { None },
-        sent: st.sent,
-        decisions: st.decisions,
-        missing: st.missing,
-        achieved_hz: st.rate(),
-        latency_us: Pcts::of(&st.latency_us),
-    })
+    Ok((
+        RunResult {
+            transport: tp,
+            side,
+            rate: rate_label(rate),
+            asked_hz: if let Rate::Hz(h) = rate { Some(h) } else { None },
+            sent: st.sent,
+            decisions: st.decisions,
+            missing: st.missing,
+            achieved_hz: st.rate(),
+            latency_us: Pcts::of(&st.latency_us),
+        },
+        st.latency_us,
+    ))
 }
 
 // ---------------------------------------------------------------------------------------
@@ -1183,13 +1270,14 @@ pub fn run(opts: &BenchOptions) -> Result<BenchSummary> {
     let prior = prior_model(&simulate::simulate(scene, 2000, 6), &cfg)?;
 
     let rates: Vec<(Rate, usize)> = if q { vec![(Rate::Hz(4000.0), 2000)] } else { vec![(Rate::Hz(4000.0), 20_000), (Rate::Hz(40_000.0), 100_000), (Rate::Max { window: 32 }, 100_000)] };
-    let mut e2e = Vec::new();
+    let (mut e2e, mut latency_pairs) = (Vec::new(), Vec::new());
     for &(rate, n) in &rates {
         for tp in Tp::ALL {
-            for side in [Side::Bare, Side::Service] {
-                log(&format!("end to end: {} {side:?} at {}, {n} events", tp.name(), rate_label(rate)));
-                e2e.push(e2e_run(tp, side, rate, n, &contours, &sim.meta, &prior, cfg.mixture.components)?);
-            }
+            log(&format!("end to end: {} at {}, {PAIRS} alternating bare/service pairs of {} events", tp.name(), rate_label(rate), n / PAIRS));
+            let (b, sv, ratios) = e2e_pairs(tp, rate, n, &contours, &sim.meta, &prior, cfg.mixture.components)?;
+            e2e.push(b);
+            e2e.push(sv);
+            latency_pairs.push(ratios);
         }
     }
 
@@ -1200,6 +1288,17 @@ pub fn run(opts: &BenchOptions) -> Result<BenchSummary> {
             let n = if q { 2000 } else { 100_000 };
             log(&format!("throughput: {} window {w}", tp.name()));
             throughput.push(e2e_run(tp, Side::Service, Rate::Max { window: w }, n, &contours, &sim.meta, &prior, cfg.mixture.components)?);
+        }
+    }
+
+    let mut zenoh_payload = Vec::new();
+    if cfg!(feature = "zenoh") {
+        let n = if q { 2000 } else { 20_000 };
+        for rate in [Rate::Hz(4000.0), Rate::Max { window: 32 }] {
+            for tp in [Tp::Zenoh, Tp::ZenohFull, Tp::Zenoh, Tp::ZenohFull] {
+                log(&format!("zenoh payload: {} at {}, {n} events", tp.name(), rate_label(rate)));
+                zenoh_payload.push(e2e_run(tp, Side::Service, rate, n, &contours, &sim.meta, &prior, cfg.mixture.components)?);
+            }
         }
     }
 
@@ -1235,7 +1334,7 @@ pub fn run(opts: &BenchOptions) -> Result<BenchSummary> {
     let peers = if opts.peers { peers(&opts.out, &mut log) } else { None };
     machine.load_end = loadavg();
 
-    let mut summary = BenchSummary { machine, quick: q, compute, e2e, throughput, sweep, error, load, targets: vec![], profile, peers, files: vec![] };
+    let mut summary = BenchSummary { machine, quick: q, compute, e2e, throughput, latency_pairs, zenoh_payload, sweep, error, load, targets: vec![], profile, peers, files: vec![] };
     summary.targets = targets(&summary);
     summary.files = write_plots(&summary, &opts.out)?;
     std::fs::write(opts.out.join("report.md"), report_md(&summary))?;
@@ -1426,6 +1525,12 @@ fn report_md(s: &BenchSummary) -> String {
         let p = &e.latency_us;
         let _ = writeln!(r, "| {} | {:?} | {} | {} | {} | {} | {:.0} | {} | {} | {} | {} | {} | {} | {} |", e.transport.name(), e.side, e.rate, e.sent, e.decisions, e.missing, e.achieved_hz, p.p50, p.p90, p.p99, p.p999, p.max, ratio(|p| p.p50), ratio(|p| p.p999));
     }
+    let _ = writeln!(r, "\nEach transport and rate row above is {PAIRS} alternating blocks, bare then service, merged per side; the ratios in the table are of the merged rows. Per pair (one bare block and the service block right after it), the service/bare ratio at each percentile; median over the pairs, with min–max:\n");
+    let _ = writeln!(r, "| transport | rate | pairs × events | p50 | p90 | p99 | p99.9 |\n|---|---|---|---|---|---|---|");
+    for x in &s.latency_pairs {
+        let f = |(m, lo, hi): (f64, f64, f64)| format!("{m:.2} ({lo:.2}–{hi:.2})");
+        let _ = writeln!(r, "| {} | {} | {} × {} | {} | {} | {} | {} |", x.transport.name(), x.rate, x.pairs, x.block_events, f(x.p50), f(x.p90), f(x.p99), f(x.p999));
+    }
     for f in s.files.iter().filter(|f| f.starts_with("latency_") && *f != "latency_vs_rate.svg") {
         let _ = writeln!(r, "\n![{f}]({f})");
     }
@@ -1482,6 +1587,13 @@ fn report_md(s: &BenchSummary) -> String {
         let _ = writeln!(r, "\n![{f}]({f})");
     }
 
+    if !s.zenoh_payload.is_empty() {
+        let _ = writeln!(r, "\n## zenoh: trimmed vs full event payload\n\nThe service over zenoh TCP loopback, events sent as their header and used points (40 + 4·n bytes, what `replay --to zenoh` and the Python client send) or as the whole 16 424-byte struct; two runs of each, alternating. Latency: send → decision at the replayer, µs.\n\n| payload | rate asked | sent | decisions | missing | achieved /s | p50 | p90 | p99 | p99.9 | max | n |\n|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
+        for x in &s.zenoh_payload {
+            let kind = if x.transport == Tp::ZenohFull { "full 16 424 B" } else { "trimmed" };
+            let _ = writeln!(r, "| {kind} | {} | {} | {} | {} | {:.0} | {} |", x.rate, x.sent, x.decisions, x.missing, x.achieved_hz, pct_row(&x.latency_us, 1.0));
+        }
+    }
     if let Some(l) = &s.load {
         let _ = writeln!(r, "\n{}", load_md(l));
     }
