@@ -86,7 +86,8 @@ const GH_T: [f64; 10] = [
     2.5327316742327897,
     3.4361591188377374,
 ];
-/// Gauss–Hermite weights ωₖ.
+/// Gauss–Hermite weights ωₖ (the source of [`GH_LNW`]; the tests check the two agree).
+#[cfg_attr(not(test), allow(dead_code))]
 const GH_W: [f64; 10] = [
     7.640432855232641e-06,
     0.0013436457467812324,

@@ -2,8 +2,11 @@
 //! client that cannot use shared memory.
 //!
 //! Each message is one zenoh sample whose payload is the raw bytes of the repr(C) type
-//! (`Wire::as_bytes`); key expressions are the [`ServiceNames`]
-//! `<prefix>/<instrument>/{events,measurements,decisions,population}`. Sessions run in
+//! (`Wire::as_bytes`) — an event may be trimmed to its header and used points
+//! (`ContourEvent::trimmed_bytes`, 40 + 4·n bytes; [`EventPublisher`] sends that, the
+//! [`Source`] takes both forms); key expressions are the [`ServiceNames`]
+//! `<prefix>/<instrument>/{events,measurements,measurement_status,decisions,population}`,
+//! with the settings of `guvsort_proto::SERVICES`. Sessions run in
 //! peer mode on explicit endpoints only: multicast and gossip scouting are off (no UDP
 //! socket is opened), the sorter usually listens (`tcp/127.0.0.1:PORT`) and clients
 //! connect, retrying every 100 ms rising to 1 s until the listener is there.
@@ -14,7 +17,8 @@
 //! |---|---|---|
 //! | `…/events` | `CongestionControl::Block` (replay) | a replay must be complete; acquisition software may choose `Drop` |
 //! | `…/measurements` | `Block`, priority `DataHigh` | rare and must arrive before the events that need it |
-//! | `…/decisions` | `CongestionControl::Drop` (default, [`SinkOptions`]), priority `RealTime`, express, real-time TX queue 16 batches | a congested link must never block the sorter; express skips batching |
+//! | `…/decisions` | `CongestionControl::Drop` (default, [`SinkOptions`]), priority `RealTime`, **not** express, real-time TX queue 16 batches | a congested link must never block the sorter; batched, a stalled link holds 16 batches of ~900 decisions before one is dropped (express held 16 decisions and lost some silently under load) |
+//! | `…/measurement_status` | `Block`, priority `DataHigh` | one per measurement info; the acquisition waits for it |
 //! | `…/population` | `Drop`, priority `Data` | the next report replaces a lost one |
 //!
 //! zenoh's async machinery runs on a tokio multi-thread runtime owned by [`Session`]
@@ -37,7 +41,8 @@
 //! a slow sorter. Decision and report puts never block; what zenoh drops under congestion
 //! is not visible to the sender.
 //!
-//! **Malformed payloads.** A payload whose length is not the type's size is counted
+//! **Malformed payloads.** A payload whose length is neither the type's size nor (for an
+//! event) 40 + 4·`n_points` of its header is counted
 //! ([`SourceStats::malformed`]) and skipped; version checks are left to the caller, as on
 //! iceoryx2.
 //!
@@ -55,7 +60,7 @@ use ::zenoh::pubsub::{Publisher, Subscriber};
 use ::zenoh::qos::{CongestionControl, Priority};
 use ::zenoh::{Config, Wait};
 use crossbeam_channel::{Receiver, RecvTimeoutError, TryRecvError, TrySendError};
-use guvsort_proto::{ContourEvent, MeasurementInfo, PopulationReport, SortDecision, Wire};
+use guvsort_proto::{ContourEvent, MeasurementInfo, MeasurementStatus, PopulationReport, SortDecision, Wire};
 
 use super::{
     DecisionSink, EventSource, Incoming, ServiceNames, SinkStats, SourceStats, TransportError,
@@ -319,7 +324,8 @@ impl Source {
                 f(Incoming::Measurement(m));
             }
             Msg::Event(b) => {
-                if self.scratch.copy_from_bytes(&b.to_bytes()).is_err() {
+                // The whole struct, or its header and used points only (trimmed).
+                if self.scratch.copy_from_payload(&b.to_bytes()).is_err() {
                     self.stats.malformed += 1;
                     return false;
                 }
@@ -400,6 +406,7 @@ pub struct Sink {
     names: ServiceNames,
     decisions: Publisher<'static>,
     population: Publisher<'static>,
+    status: Publisher<'static>,
     stats: SinkStats,
     _session: Session,
 }
@@ -417,7 +424,13 @@ impl Sink {
         } else {
             CongestionControl::Drop
         };
-        let decisions = session.publisher(&names.decisions, cc, Priority::RealTime, true)?;
+        // Not express: a stalled link then holds up to 16 *batches* of decisions (about
+        // 900 each) before CongestionControl::Drop drops any, instead of 16 decisions
+        // (one express message per batch). An idle link sends a message at once either
+        // way. See guvsort_proto::DECISIONS_SERVICE.
+        let express = guvsort_proto::DECISIONS_SERVICE.zenoh.is_some_and(|z| z.express);
+        let decisions = session.publisher(&names.decisions, cc, Priority::RealTime, express)?;
+        let status = session.publisher(&names.measurement_status, CongestionControl::Block, Priority::DataHigh, false)?;
         let population = session.publisher(
             &names.population,
             CongestionControl::Drop,
@@ -428,6 +441,7 @@ impl Sink {
             names,
             decisions,
             population,
+            status,
             stats: SinkStats::default(),
             _session: session.clone(),
         })
@@ -471,6 +485,13 @@ impl DecisionSink for Sink {
         Ok(())
     }
 
+    fn send_status(&mut self, st: &MeasurementStatus) -> Result<(), TransportError> {
+        self.status
+            .put(st.as_bytes())
+            .wait()
+            .map_err(|e| send_error(&self.names.measurement_status, e))
+    }
+
     fn stats(&self) -> SinkStats {
         self.stats
     }
@@ -485,6 +506,7 @@ pub struct EventPublisher {
     names: ServiceNames,
     events: Publisher<'static>,
     measurements: Publisher<'static>,
+    full_payload: bool,
     _session: Session,
 }
 
@@ -513,6 +535,7 @@ impl EventPublisher {
             names,
             events,
             measurements,
+            full_payload: false,
             _session: session.clone(),
         })
     }
@@ -543,14 +566,23 @@ impl EventPublisher {
             .map_err(|e| send_error(&self.names.measurements, e))
     }
 
-    /// Puts one event (its 16 424 bytes).
+    /// `true`: [`publish_event`](Self::publish_event) sends the whole 16 424-byte struct
+    /// (as protocol version 1 peers did; the sorter takes both) instead of the trimmed
+    /// payload — for the bench's comparison.
+    pub fn set_full_payload(&mut self, full: bool) {
+        self.full_payload = full;
+    }
+
+    /// Puts one event, trimmed to its header and used points (40 + 4·`n_points` bytes,
+    /// [`ContourEvent::trimmed_bytes`]).
     ///
     /// # Errors
     ///
     /// [`TransportError::Send`] if zenoh refuses the put (closed session).
     pub fn publish_event(&mut self, e: &ContourEvent) -> Result<(), TransportError> {
+        let payload = if self.full_payload { e.as_bytes() } else { e.trimmed_bytes() };
         self.events
-            .put(e.as_bytes())
+            .put(payload)
             .wait()
             .map_err(|err| send_error(&self.names.events, err))
     }
@@ -572,6 +604,19 @@ pub struct Subscription<T: Wire> {
 pub type DecisionSubscriber = Subscription<SortDecision>;
 /// A monitor's view of the population reports.
 pub type ReportSubscriber = Subscription<PopulationReport>;
+/// An acquisition's view of the sorter's answers to its measurements.
+pub type StatusSubscriber = Subscription<MeasurementStatus>;
+
+impl Subscription<MeasurementStatus> {
+    /// Subscribes to `…/measurement_status`, buffering up to `capacity` statuses.
+    ///
+    /// # Errors
+    ///
+    /// [`TransportError::Setup`] if zenoh refuses the subscriber.
+    pub fn new(session: &Session, capacity: usize) -> Result<Self, TransportError> {
+        Self::open(session, &session.names.measurement_status.clone(), capacity)
+    }
+}
 
 impl Subscription<SortDecision> {
     /// Subscribes to `…/decisions`, buffering up to `capacity` decisions.
@@ -795,6 +840,41 @@ mod tests {
         (server, client)
     }
 
+    /// Why `replay --to zenoh` once lost 18 decisions that serve counted as sent: the
+    /// decisions publisher used `CongestionControl::Drop` with express messages, one per
+    /// batch, and at most 16 batches queue per priority, so a TX thread stalled for 16
+    /// decisions' time (4 ms at 4000 events/s on a loaded machine) dropped the next ones
+    /// without a trace (measured with this burst: express kept 10 184 and 19 841 of
+    /// 20 000; batched 20 000 and 20 000). The production Sink (Drop, not express) must
+    /// deliver a burst completely, three times over.
+    #[test]
+    fn a_burst_of_decisions_through_the_dropping_sink_loses_none() {
+        for round in 0..3 {
+            let (server, client) = pair("zburst");
+            let mut sub = DecisionSubscriber::new(&client, 1 << 16).unwrap();
+            let mut sink = Sink::new(&server, SinkOptions::default()).unwrap();
+            sink.wait_for_decision_subscribers(TIMEOUT).unwrap();
+            let ev = event(1, 0);
+            let n = 20_000u64;
+            for i in 0..n {
+                let mut d = SortDecision::new(&ev, Verdict::NoSort, ReasonCode::WARMUP);
+                d.event_index = i;
+                sink.send_decision(&d).unwrap();
+            }
+            let (mut got, mut last) = (0u64, None);
+            let deadline = Instant::now() + TIMEOUT;
+            while got < n && Instant::now() < deadline {
+                got += sub
+                    .wait(Duration::from_millis(50), |d| {
+                        assert!(last.is_none_or(|l| d.event_index == l + 1), "in order, no gap");
+                        last = Some(d.event_index);
+                    })
+                    .unwrap() as u64;
+            }
+            assert_eq!(got, n, "round {round}: decisions received of a burst through a Drop sink");
+        }
+    }
+
     #[test]
     fn events_and_decisions_round_trip() {
         let (server, client) = pair("zroundtrip");
@@ -984,7 +1064,7 @@ mod tests {
         let mut publ = EventPublisher::new(&client, true).unwrap();
         publ.wait_for_subscribers(TIMEOUT).unwrap();
         let mut e = event(1, 0);
-        e.version = 2;
+        e.version = guvsort_proto::PROTO_VERSION + 1;
         publ.publish_event(&e).unwrap();
         let mut got = Vec::new();
         let deadline = Instant::now() + TIMEOUT;
@@ -1000,7 +1080,7 @@ mod tests {
             got,
             vec![Err(guvsort_proto::WireError::Version {
                 type_name: ContourEvent::TYPE_NAME,
-                got: 2
+                got: guvsort_proto::PROTO_VERSION + 1
             })]
         );
         assert_eq!(src.stats().malformed, 0);
