@@ -104,6 +104,14 @@ pub fn config(scene: Scene, model: MixtureKind, refit: bool) -> SorterConfig {
 /// # Errors
 /// The simulation's metadata cannot be resolved, or the batch analysis fails.
 pub fn run_seed(sc: StudyScene, seed: u64, n: usize, cfg: SorterConfig) -> Result<SeedRun> {
+    run_seed_from(sc, seed, n, cfg, None)
+}
+
+/// As [`run_seed`], the sorter starting from `prior` (no warm-up) when given.
+///
+/// # Errors
+/// As [`run_seed`].
+pub fn run_seed_from(sc: StudyScene, seed: u64, n: usize, cfg: SorterConfig, prior: Option<crate::mixture::Gmm>) -> Result<SeedRun> {
     let sim = simulate::simulate_with(sc.scene, sc.params(), n, seed);
     let meas = Measurement::resolve(&sim.meta, &Overrides::default()).map_err(|e| anyhow!("{e}"))?;
     let acfg = AnalysisConfig { components: cfg.mixture.components, seed: cfg.mixture.seed, mixture: cfg.mixture.model, shape_sd: cfg.mixture.shape_sd, ..AnalysisConfig::default() };
@@ -111,7 +119,7 @@ pub fn run_seed(sc: StudyScene, seed: u64, n: usize, cfg: SorterConfig) -> Resul
     let feats: Vec<_> = sim.events.iter().map(|e| fx.compute(&e.contour, meas.pixel_size_um).map(|f| analysis::Measured::from(&f))).collect();
     let batch = analysis::analyze(&feats, &meas, &acfg).map_err(|e| anyhow!("batch analysis: {e}"))?;
     let (model, refit) = (cfg.mixture.model.name(), cfg.refit.enabled);
-    let mut sorter = Sorter::new(cfg, None)?;
+    let mut sorter = Sorter::new(cfg, prior)?;
     sorter.on_measurement(&measurement_info(1, &sim.meta, "study"), &Overrides::default())?;
     let mut ev = Box::new(ContourEvent::new(1, 0, 0, 0));
     let mut live: Vec<Option<(usize, u64)>> = vec![None; n];

@@ -1354,6 +1354,40 @@ pub struct PopulationSummary {
     pub drops: Vec<(String, u64)>,
     /// Valid classes.
     pub classes: Vec<ClassSummary>,
+    /// Mixture-model changes the sorter adopted so far.
+    #[serde(default)]
+    pub model_changes: u64,
+    /// The last one, `None` while there was none.
+    #[serde(default)]
+    pub last_change: Option<ModelChangeSummary>,
+}
+
+/// [`ModelChange`] in owned form: ln K means and weights per class of the old and the
+/// new model (only the valid entries).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ModelChangeSummary {
+    pub at_event: u64,
+    pub snapshot_events: u32,
+    pub ll_gain_nats: f64,
+    pub old_mean: Vec<f64>,
+    pub old_weight: Vec<f64>,
+    pub new_mean: Vec<f64>,
+    pub new_weight: Vec<f64>,
+}
+
+impl From<&ModelChange> for ModelChangeSummary {
+    fn from(c: &ModelChange) -> Self {
+        let (o, n) = ((c.old_n as usize).min(MAX_CLASSES), (c.new_n as usize).min(MAX_CLASSES));
+        ModelChangeSummary {
+            at_event: c.at_event,
+            snapshot_events: c.snapshot_events,
+            ll_gain_nats: c.ll_gain_nats,
+            old_mean: c.old_mean[..o].to_vec(),
+            old_weight: c.old_weight[..o].to_vec(),
+            new_mean: c.new_mean[..n].to_vec(),
+            new_weight: c.new_weight[..n].to_vec(),
+        }
+    }
 }
 
 impl From<&PopulationReport> for PopulationSummary {
@@ -1367,6 +1401,8 @@ impl From<&PopulationReport> for PopulationSummary {
                 .map_or_else(|| format!("CODE_{i}"), |c| c.name().to_owned())
         };
         PopulationSummary {
+            model_changes: r.model_changes,
+            last_change: (r.model_changes > 0).then(|| ModelChangeSummary::from(&r.last_change)),
             version: r.version,
             measurement_id: r.measurement_id,
             report_index: r.report_index,

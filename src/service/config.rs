@@ -42,7 +42,8 @@
 //! background = true                    # false: in line (reproducible; the hot path waits)
 //! reservoir = 5000                     # recent events kept for the refit
 //! every = 5000                         # largest gap between refits (accepted events)
-//! min_gain_nats = 10.0                 # adopt only a refit this much better
+//! min_gain_nats = 10.0                 # adopt a refit this much better than the local optimum
+//! max_disagreement = 0.02              # … or classifying this share of events differently
 //!
 //! [population]
 //! forgetting = 1.0                     # 1 = none; 0.999 ≈ memory of 1000 events
@@ -460,6 +461,14 @@ pub const CONFIG_KEYS: &[KeyDoc] = &[
     k("warmup.background", "bool", "fit the warm-up model on its own thread (false: in line, reproducible decisions)"),
     k("mixture.components", "{ fixed = k } | { auto = { max = k } }", "number of mixture components (auto: lowest BIC up to max)"),
     k("mixture.seed", "integer", "seed of the warm-up fit's starts"),
+    k("mixture.model", "\"deconvolved\" | \"plain\"", "deconvolved = components of the vesicles' true ln K, each event's measurement error of D deconvolved (default); plain = the paper's mixture on the measured ln K"),
+    k("mixture.shape_sd", "float ≥ 0", "scatter of a vesicle's own D (shape, focus), added to the pixel grid's in the per-event measurement error"),
+    k("refit.enabled", "bool", "refit the mixture on recent events off the hot path and adopt a clearly better decomposition (an announced model change)"),
+    k("refit.background", "bool", "refit on a thread of its own (false: in line inside learn, reproducible; the hot path waits and allocates)"),
+    k("refit.reservoir", "integer ≥ 100", "most recent accepted events kept for the refit (the per-class statistics are rebuilt from them at a change)"),
+    k("refit.every", "integer ≥ 1, events", "largest gap between two refits in accepted events (earlier ones at 2×, then ×1.25 of the warm-up)"),
+    k("refit.min_gain_nats", "float ≥ 0, nats", "adopt a refit when it beats the current model's local optimum on the same events by more than this"),
+    k("refit.max_disagreement", "float in [0, 1]", "… or when the current model classifies more than this share of the reservoir's events differently from the refit"),
     k("mixture.online.alpha", "float in (0.5, 1]", "step exponent of the online update"),
     k("mixture.online.lambda", "float in [0, 1)", "step floor: memory of about 1/lambda events once warmed up"),
     k("mixture.online.warmup_events", "float ≥ 1", "evidence of the warm-up model in events"),

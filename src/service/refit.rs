@@ -15,7 +15,7 @@
 //! Counted in accepted events (those that reach the mixture). The first refit comes
 //! `w` = `warmup.events` accepted events after the model was made (at 2·w after a
 //! warm-up, at w after a prior or a restored state), then each gap grows by a quarter
-//! and by at least w/2 (w = 500: 1000, 1250, 1562, 1953, 2441, …) up to `refit.every`
+//! and by at least w/2 (w = 500: 1000, 1250, 1562, 1952, 2440, …) up to `refit.every`
 //! (default 5000), which it keeps. A refit that is due while the previous one still
 //! runs waits for it.
 //!
@@ -27,7 +27,14 @@
 //! and the gain `G = ½·(BIC_local − BIC_full)` in nats (with equal component counts
 //! `G = n·(ℓ_full − ℓ_local)`, the log-likelihood ratio of the two optima). The refit
 //! is proposed when `G > refit.min_gain_nats` (default 10: a likelihood ratio of
-//! e¹⁰ ≈ 22 000). Comparing with the *local optimum* rather than with the online
+//! e¹⁰ ≈ 22 000), or when the current model itself classifies more than
+//! `refit.max_disagreement` (default 2 %) of the snapshot's events differently from
+//! the full fit. The second rule catches an online model that has crept towards the
+//! right optimum's basin without reaching it (its local optimum is the full fit's, so
+//! G ≈ 0, but its own classes are still the old ones: seen on a sorter started from a
+//! model with two components in one population, 10 % of events in another class).
+//! The online model of a well-decomposed stream agrees with the batch on 99.5 % or
+//! more of the events (the study below), well inside 2 %. Comparing with the *local optimum* rather than with the online
 //! model itself is what keeps a well-decomposed stream from flapping: the online
 //! model carries the noise of its ≈ 500-event memory, worth tens of nats on a
 //! 5000-event snapshot, but its local optimum is the full fit's optimum whenever the
@@ -46,7 +53,7 @@
 //! count; a change of count under `components = { auto = … }` builds the new classes'
 //! histograms once).
 
-use crate::mixture::model::{fit_events, refine_events, FitEvent, MixtureKind};
+use crate::mixture::model::{classify, fit_events, refine_events, FitEvent, MixtureKind};
 use crate::mixture::{Components, DeconvOptions, FitOptions, Gmm, MixtureError, MAX_COMPONENTS};
 use serde::{Deserialize, Serialize};
 
@@ -66,11 +73,14 @@ pub struct RefitSection {
     pub every: u64,
     /// Gain (nats, see the module docs) above which a refit is adopted, ≥ 0.
     pub min_gain_nats: f64,
+    /// Share of the snapshot's events the current model classifies differently from
+    /// the refit above which the refit is adopted, in [0, 1].
+    pub max_disagreement: f64,
 }
 
 impl Default for RefitSection {
     fn default() -> Self {
-        RefitSection { enabled: true, background: true, reservoir: 5000, every: 5000, min_gain_nats: 10.0 }
+        RefitSection { enabled: true, background: true, reservoir: 5000, every: 5000, min_gain_nats: 10.0, max_disagreement: 0.02 }
     }
 }
 
@@ -86,6 +96,9 @@ impl RefitSection {
         }
         if !(self.min_gain_nats.is_finite() && self.min_gain_nats >= 0.0) {
             return Err(format!("refit.min_gain_nats = {} must be finite and ≥ 0", self.min_gain_nats));
+        }
+        if !(0.0..=1.0).contains(&self.max_disagreement) {
+            return Err(format!("refit.max_disagreement = {} must be in [0, 1]", self.max_disagreement));
         }
         Ok(())
     }
@@ -172,6 +185,7 @@ pub struct FitSpec {
     pub components: Components,
     pub seed: u64,
     pub min_gain_nats: f64,
+    pub max_disagreement: f64,
 }
 
 impl FitSpec {
@@ -194,6 +208,9 @@ pub struct Evaluation {
     pub bic_local: f64,
     /// ½·(BIC_local − BIC_full), nats.
     pub gain_nats: f64,
+    /// Share of the snapshot's events the current model puts in another class than
+    /// the full fit.
+    pub disagreement: f64,
     /// Whether the full fit should replace the current model.
     pub propose: bool,
 }
@@ -209,7 +226,11 @@ pub fn evaluate(events: &[ResEvent], current: &Gmm, spec: &FitSpec) -> Result<Ev
     let full = fit_events(spec.kind, &fe, &opts, &dopts)?;
     let local = refine_events(spec.kind, &fe, current, &opts, &dopts)?;
     let gain_nats = 0.5 * (local.bic - full.bic);
-    Ok(Evaluation { n: events.len(), propose: gain_nats > spec.min_gain_nats, gain_nats, bic_full: full.bic, bic_local: local.bic, full: full.model, local: local.model })
+    let mut post = [0.0; MAX_COMPONENTS];
+    let differ = fe.iter().filter(|e| classify(spec.kind, current, e, &mut post) != classify(spec.kind, &full.model, e, &mut post)).count();
+    let disagreement = differ as f64 / fe.len().max(1) as f64;
+    let propose = gain_nats > spec.min_gain_nats || disagreement > spec.max_disagreement;
+    Ok(Evaluation { n: events.len(), propose, gain_nats, disagreement, bic_full: full.bic, bic_local: local.bic, full: full.model, local: local.model })
 }
 
 /// A job for the worker: the snapshot (a buffer that travels back and forth, so that
