@@ -884,6 +884,7 @@ fn online_curve(scene: Scene, sim: &SimMeasurement, batches: &[BatchAt], step: u
     cfg.mixture.components = components_for(scene);
     cfg.policy.deadline_us = 0;
     cfg.warmup.background = false;
+    cfg.refit.enabled = false;
     cfg.warmup.events = s.warmup;
     cfg.mixture.online.alpha = s.alpha;
     cfg.mixture.online.lambda = s.lambda;

@@ -464,6 +464,7 @@ fn serve_dashboard_in_headless_chromium() {
     cfg.mixture.components = Components::Fixed(3);
     cfg.warmup.events = 300;
     cfg.warmup.background = false;
+    cfg.refit.enabled = false;
     cfg.policy.deadline_us = 0;
     cfg.population.report_interval_ms = 250;
     cfg.dashboard.http = Some("127.0.0.1:0".into());

@@ -45,6 +45,7 @@ fn drift_config(phi: f64) -> SorterConfig {
     cfg.mixture.components = Components::Fixed(2);
     cfg.warmup.events = 500;
     cfg.warmup.background = false;
+    cfg.refit.enabled = false;
     cfg.policy.deadline_us = 0;
     cfg.population.forgetting = phi;
     cfg

@@ -82,6 +82,7 @@ fn monitor_http_shows_every_instrument_of_the_prefix() {
         cfg.mixture.components = Components::Fixed(3);
         cfg.warmup.events = 200;
         cfg.warmup.background = false;
+        cfg.refit.enabled = false;
         cfg.policy.deadline_us = 0;
         cfg.population.report_interval_ms = 200;
         let n = contours.len() as u64;

@@ -68,7 +68,7 @@ fn write_config(dir: &Path, name: &str, prefix: &str, via: &Via) -> PathBuf {
         Via::Iceoryx2 => String::new(),
     };
     let text = format!(
-        "instrument = \"{INSTRUMENT}\"\n\n[transport]\n{transport}\nreports = []\nservice_prefix = \"{prefix}\"\nidle_timeout_ms = 100000\n\n{zenoh}\n[warmup]\nevents = 300\nbackground = false\n\n[mixture]\ncomponents = {{ fixed = 3 }}\n\n[policy]\ndeadline_us = 0\n"
+        "instrument = \"{INSTRUMENT}\"\n\n[transport]\n{transport}\nreports = []\nservice_prefix = \"{prefix}\"\nidle_timeout_ms = 100000\n\n{zenoh}\n[warmup]\nevents = 300\nbackground = false\n\n[refit]\nenabled = false\n\n[mixture]\ncomponents = {{ fixed = 3 }}\n\n[policy]\ndeadline_us = 0\n"
     );
     let p = dir.join(format!("{name}.toml"));
     std::fs::write(&p, text).unwrap();

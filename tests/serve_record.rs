@@ -51,6 +51,7 @@ fn scene_config(prefix: &str, instrument: &str) -> SorterConfig {
     cfg.mixture.components = Components::Fixed(3);
     cfg.warmup.events = 200;
     cfg.warmup.background = false;
+    cfg.refit.enabled = false;
     cfg.policy.deadline_us = 0;
     cfg
 }

@@ -51,6 +51,11 @@ pub struct AnalyzeArgs {
     /// Seed of the mixture initialisation (results are deterministic given the seed).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Population model: `deconvolved` (components of the vesicles' true ln K, each
+    /// event's measurement error of D deconvolved; `lnk_sd` is the population's spread)
+    /// or `plain` (the paper's Gaussian mixture on the measured ln K).
+    #[arg(long, default_value = "deconvolved", value_name = "MODEL")]
+    pub mixture: crate::mixture::MixtureKind,
 }
 
 /// Event filters and law settings shared by `analyze` and the live service's config.
@@ -167,7 +172,8 @@ pub fn load(path: &Path, pixel_size_um: Option<f64>) -> Result<Loaded, CliError>
 }
 
 pub fn run(args: &AnalyzeArgs) -> CliResult {
-    let cfg = args.filters.config(args.components, args.seed)?;
+    let mut cfg = args.filters.config(args.components, args.seed)?;
+    cfg.mixture = args.mixture;
     let overrides = args.meta.overrides();
     let loaded = load(&args.file, overrides.pixel_size_um)?;
     let meas = Measurement::resolve(&loaded.meta, &overrides).map_err(|e| CliError::bad_input(anyhow::anyhow!("{}: {e}", args.file.display())))?;

@@ -594,6 +594,7 @@ mod tests {
         cfg.mixture.components = Components::Fixed(components);
         cfg.warmup.events = 200;
         cfg.warmup.background = false;
+        cfg.refit.background = false;
         cfg.policy.deadline_us = 0;
         cfg
     }

@@ -61,6 +61,7 @@ pub fn config(test: &str, via: &Via, components: usize) -> SorterConfig {
     cfg.mixture.components = Components::Fixed(components);
     cfg.warmup.events = 500;
     cfg.warmup.background = false;
+    cfg.refit.enabled = false;
     cfg.policy.deadline_us = 0;
     cfg
 }
