@@ -451,3 +451,43 @@ pub fn analyze(events: &[Result<Measured, ContourError>], meas: &Measurement, cf
     }
     Ok(Analysis { measurement: meas.into(), events: counts, populations, mixture: mixture_summary, warnings, per_event: rows, model })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::features::FeatureExtractor;
+    use crate::measurement::Overrides;
+    use crate::simulate::{simulate, Scene};
+
+    /// The deconvolved model's component sd is the population's (issue 15): on
+    /// simulated `mixed` scenes with known per-vesicle K, each vesicle class's `lnk_sd`
+    /// is within 15 % of the sd of its events' true ln K, where the plain mixture
+    /// reports the stiff class at more than twice it. (20 seeds in the seed study of
+    /// the closing note; three here to keep the debug build's test short.)
+    #[test]
+    fn deconvolved_sd_is_the_populations_spread() {
+        for seed in 0..3 {
+            let sim = simulate(Scene::Mixed, 2000, seed);
+            let meas = Measurement::resolve(&sim.meta, &Overrides::default()).unwrap();
+            let mut fx = FeatureExtractor::new();
+            let feats: Vec<_> = sim.events.iter().map(|e| fx.compute(&e.contour, meas.pixel_size_um).map(|f| Measured::from(&f))).collect();
+            let true_sd = |class: u8| {
+                let v: Vec<f64> = sim.events.iter().filter(|e| e.true_class == class).map(|e| e.true_k.ln()).collect();
+                let m = v.iter().sum::<f64>() / v.len() as f64;
+                (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / v.len() as f64).sqrt()
+            };
+            let run = |mixture| analyze(&feats, &meas, &AnalysisConfig { components: Components::Fixed(3), mixture, ..AnalysisConfig::default() }).unwrap();
+            let (dc, plain) = (run(MixtureKind::Deconvolved), run(MixtureKind::Plain));
+            for class in [1u8, 2] {
+                let t = true_sd(class);
+                let d = dc.populations[class as usize].lnk_sd;
+                assert!((d / t - 1.0).abs() < 0.15, "seed {seed} class {class}: deconvolved sd {d:.3}, true {t:.3}");
+                let measured = dc.populations[class as usize].lnk_sd_measured.unwrap();
+                assert!(measured > d, "seed {seed} class {class}: the measured spread {measured:.3} includes the camera's");
+            }
+            let p = plain.populations[2].lnk_sd;
+            assert!(p > 1.8 * true_sd(2), "seed {seed}: the plain mixture inflates the stiff sd ({p:.3})");
+            assert_eq!(dc.mixture.as_ref().unwrap().model, "deconvolved");
+        }
+    }
+}

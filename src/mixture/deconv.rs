@@ -213,7 +213,8 @@ fn banded(obs: &DeformObs, m: f64, tau: f64) -> Option<Term> {
     let v_hi = (d.max(0.0) + 8.0 * s).ln();
     let lo = v_lo.max(m - 8.0 * tau);
     let hi = v_hi.min(m + 8.0 * tau);
-    if !(lo < hi) {
+    // (NaN-safe: a NaN bound also answers None.)
+    if lo.partial_cmp(&hi) != Some(std::cmp::Ordering::Less) {
         return None;
     }
     let (it2, is2) = (1.0 / (tau * tau), 1.0 / (s * s));
@@ -225,7 +226,7 @@ fn banded(obs: &DeformObs, m: f64, tau: f64) -> Option<Term> {
     // Fine panels about as wide as the likelihood's peak in v (s/d), at least 0.15.
     let fine = (0.8 * s / d.max(s)).max(0.15);
     for (a, z, width, most) in [(lo, hi.min(v_mid), 1.0, 4), (lo.max(v_mid), hi, fine, 28)] {
-        if !(a < z) {
+        if a.partial_cmp(&z) != Some(std::cmp::Ordering::Less) {
             continue;
         }
         let np = (((z - a) / width).ceil() as usize).clamp(1, most);
@@ -321,8 +322,8 @@ fn adaptive(obs: &DeformObs, m: f64, tau: f64) -> Term {
     // e^{v_k} = e^{v̂}·e^{±base·t_k}: the nodes are symmetric, so five exponentials
     // serve all ten.
     let ev_hat = v.exp();
-    for k in 5..10 {
-        let g = (base * GH_T[k]).exp();
+    for (k, t) in GH_T.iter().enumerate().skip(5) {
+        let g = (base * t).exp();
         for (kk, e) in [(k, ev_hat * g), (9 - k, ev_hat / g)] {
             let vk = v + base * GH_T[kk];
             let zv = vk - m;
@@ -706,7 +707,7 @@ mod tests {
         }
         let x: Vec<f64> = obs.iter().map(|o| o.ln_k_measured().unwrap()).collect();
         let plain = crate::mixture::fit(&x, &crate::mixture::FitOptions { components: crate::mixture::Components::Fixed(2), n_init: 3, max_iter: 5000, ..Default::default() }).unwrap();
-        let dc = fit_from_starts(&obs, &[plain.model.clone()], &DeconvOptions::default()).unwrap();
+        let dc = fit_from_starts(&obs, std::slice::from_ref(&plain.model), &DeconvOptions::default()).unwrap();
         for j in 0..2 {
             assert!((dc.model.means()[j] - plain.model.means()[j]).abs() < 1e-4, "mean {j}: {:?} vs {:?}", dc.model, plain.model);
             assert!((dc.model.sds()[j] / plain.model.sds()[j] - 1.0).abs() < 1e-3, "sd {j}");
