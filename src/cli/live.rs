@@ -161,6 +161,8 @@ pub fn run_serve(a: &ServeArgs) -> CliResult {
             "state_writes": s.state_writes,
             "elapsed_s": s.elapsed.as_secs_f64(),
             "classes": report_json(&s.final_report),
+            "model_changes": s.final_report.model_changes,
+            "last_model_change": guvsort_proto::PopulationSummary::from(&s.final_report).last_change,
         });
         println!("{}", serde_json::to_string_pretty(&v)?);
     } else {
@@ -173,6 +175,9 @@ pub fn run_serve(a: &ServeArgs) -> CliResult {
             println!("  decision copies discarded for slow receivers: {} {}", guvsort_proto::DropReason::RECEIVER_FULL.name(), s.decisions_discarded);
         }
         println!("  {}", serve::report_line(&s.final_report));
+        if s.final_report.model_changes > 0 {
+            println!("  mixture-model changes adopted: {} (the last at event {})", s.final_report.model_changes, s.final_report.last_change.at_event);
+        }
         if let Some(r) = &s.resumed {
             println!("  resumed from {} ({} events learned, {} events in before this run); {} state writes", r.path.display(), r.events_learned, r.events_in, s.state_writes);
         }
