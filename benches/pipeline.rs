@@ -9,7 +9,9 @@ use criterion::{criterion_group, criterion_main, BatchSize, BenchmarkId, Criteri
 use guvsort::client::{fill_event, measurement_info};
 use guvsort::features::FeatureExtractor;
 use guvsort::geometry::Point;
-use guvsort::mixture::{self, Components, FitOptions, Gmm, OnlineGmm, OnlineParams, MAX_COMPONENTS};
+use guvsort::mixture::{
+    self, Components, FitOptions, Gmm, OnlineGmm, OnlineParams, MAX_COMPONENTS,
+};
 use guvsort::physics::laws::{ln_scale, DirectLaw};
 use guvsort::physics::pixelation_offset;
 use guvsort::service::{Sorter, SorterConfig};
@@ -27,7 +29,10 @@ fn ellipse(n: usize) -> Vec<Point> {
     (0..n)
         .map(|i| {
             let t = 2.0 * std::f64::consts::PI * i as f64 / n as f64;
-            Point::new((c + a * t.cos()).round() as i32, (c + b * t.sin()).round() as i32)
+            Point::new(
+                (c + a * t.cos()).round() as i32,
+                (c + b * t.sin()).round() as i32,
+            )
         })
         .collect()
 }
@@ -38,7 +43,11 @@ fn features(c: &mut Criterion) {
     for n in [64usize, 256, 1024, 4096] {
         let contour = ellipse(n);
         g.throughput(Throughput::Elements(1));
-        g.bench_with_input(BenchmarkId::new("contour_points", n), &contour, |b, contour| b.iter(|| fx.compute(black_box(contour), 0.34).expect("valid contour")));
+        g.bench_with_input(
+            BenchmarkId::new("contour_points", n),
+            &contour,
+            |b, contour| b.iter(|| fx.compute(black_box(contour), 0.34).expect("valid contour")),
+        );
     }
     g.finish();
 }
@@ -57,7 +66,13 @@ fn tracing(c: &mut Criterion) {
     }
     let mut tr = Tracer::with_frame(w, h);
     let mut out = Vec::with_capacity(4096);
-    c.bench_function("trace_mask_80x250", |b| b.iter(|| tr.trace(black_box(&mask), w, h, &mut out).expect("one blob").len));
+    c.bench_function("trace_mask_80x250", |b| {
+        b.iter(|| {
+            tr.trace(black_box(&mask), w, h, &mut out)
+                .expect("one blob")
+                .len
+        })
+    });
 }
 
 fn laws(c: &mut Criterion) {
@@ -73,10 +88,17 @@ fn laws(c: &mut Criterion) {
 }
 
 fn mixture_stages(c: &mut Criterion) {
-    let warm = Gmm::new(vec![0.05, 0.5, 0.45], vec![-2.5, -1.4, 0.3], vec![0.55, 0.58, 1.17]).expect("valid model");
+    let warm = Gmm::new(
+        vec![0.05, 0.5, 0.45],
+        vec![-2.5, -1.4, 0.3],
+        vec![0.55, 0.58, 1.17],
+    )
+    .expect("valid model");
     let online = OnlineGmm::from_model(&warm, OnlineParams::default()).expect("valid model");
     let mut post = [0.0; MAX_COMPONENTS];
-    c.bench_function("posterior_3_components", |b| b.iter(|| online.posterior(black_box(-1.2), &mut post)));
+    c.bench_function("posterior_3_components", |b| {
+        b.iter(|| online.posterior(black_box(-1.2), &mut post))
+    });
     let mut upd = online.clone();
     let mut x = -1.4f64;
     c.bench_function("online_update_3_components", |b| {
@@ -87,11 +109,21 @@ fn mixture_stages(c: &mut Criterion) {
     });
     // Batch EM on 2000 ln K values of a simulated mixed scene.
     let sim = simulate::simulate(Scene::Mixed, 2000, 7);
-    let xs: Vec<f64> = sim.events.iter().filter(|e| e.true_k.is_finite() && e.true_k > 0.0).map(|e| e.true_k.ln()).collect();
-    let opts = FitOptions { components: Components::Fixed(3), ..FitOptions::default() };
+    let xs: Vec<f64> = sim
+        .events
+        .iter()
+        .filter(|e| e.true_k.is_finite() && e.true_k > 0.0)
+        .map(|e| e.true_k.ln())
+        .collect();
+    let opts = FitOptions {
+        components: Components::Fixed(3),
+        ..FitOptions::default()
+    };
     let mut g = c.benchmark_group("batch_fit");
     g.sample_size(10);
-    g.bench_function("em_3_components_2000_events", |b| b.iter(|| mixture::fit(black_box(&xs), &opts).expect("fit")));
+    g.bench_function("em_3_components_2000_events", |b| {
+        b.iter(|| mixture::fit(black_box(&xs), &opts).expect("fit"))
+    });
     g.finish();
 }
 
@@ -106,7 +138,8 @@ fn sorter(c: &mut Criterion) {
     let prior = guvsort::bench::prior_model(&prior_sim, &cfg).expect("prior fit");
     let mut s = Sorter::new(cfg, Some(prior)).expect("sorter");
     let info = measurement_info(1, &sim.meta, "bench");
-    s.on_measurement(&info, &Default::default()).expect("measurement");
+    s.on_measurement(&info, &Default::default())
+        .expect("measurement");
     let events: Vec<Box<ContourEvent>> = sim
         .events
         .iter()

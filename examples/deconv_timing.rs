@@ -15,8 +15,18 @@ fn main() {
     let sim = simulate(Scene::Mixed, n, seed);
     let meas = Measurement::resolve(&sim.meta, &Overrides::default()).unwrap();
     let mut fx = FeatureExtractor::new();
-    let feats: Vec<_> = sim.events.iter().map(|e| fx.compute(&e.contour, meas.pixel_size_um).map(|f| analysis::Measured::from(&f))).collect();
-    let cfg = AnalysisConfig { components: Components::Fixed(3), ..AnalysisConfig::default() };
+    let feats: Vec<_> = sim
+        .events
+        .iter()
+        .map(|e| {
+            fx.compute(&e.contour, meas.pixel_size_um)
+                .map(|f| analysis::Measured::from(&f))
+        })
+        .collect();
+    let cfg = AnalysisConfig {
+        components: Components::Fixed(3),
+        ..AnalysisConfig::default()
+    };
     let ln_scale = meas.ln_scale();
     let mut fe = Vec::new();
     for m in feats.iter().flatten() {
@@ -25,34 +35,91 @@ fn main() {
             continue;
         }
         let sd = guvsort::physics::resolution::deform_sd(m.area_um, meas.pixel_size_um, 3e-4);
-        let obs = DeformObs::new(&cfg.direct_law, dc, m.area_um, meas.channel_width_um, ln_scale, sd).unwrap();
-        fe.push(FitEvent { ln_k: k.ln_k, censored: k.censored(), obs });
+        let obs = DeformObs::new(
+            &cfg.direct_law,
+            dc,
+            m.area_um,
+            meas.channel_width_um,
+            ln_scale,
+            sd,
+        )
+        .unwrap();
+        fe.push(FitEvent {
+            ln_k: k.ln_k,
+            censored: k.censored(),
+            obs,
+        });
     }
     let x: Vec<f64> = fe.iter().filter(|e| !e.censored).map(|e| e.ln_k).collect();
-    let opts = FitOptions { components: Components::Fixed(3), ..FitOptions::default() };
+    let opts = FitOptions {
+        components: Components::Fixed(3),
+        ..FitOptions::default()
+    };
     let t = Instant::now();
     let plain = guvsort::mixture::fit(&x, &opts).unwrap();
-    println!("plain fit: {:.1} ms, {} iter, ll {:.6} {:?}", t.elapsed().as_secs_f64() * 1e3, plain.n_iter, plain.log_likelihood, plain.model);
+    println!(
+        "plain fit: {:.1} ms, {} iter, ll {:.6} {:?}",
+        t.elapsed().as_secs_f64() * 1e3,
+        plain.n_iter,
+        plain.log_likelihood,
+        plain.model
+    );
     let obs: Vec<DeformObs> = fe.iter().map(|e| e.obs).collect();
     let starts = deconv::default_starts(&obs, 3, Some(&plain.model));
     for (i, s) in starts.iter().enumerate() {
         for tol in [1e-9, 1e-7, 1e-6] {
             let t = Instant::now();
-            let r = deconv::fit_from_starts(&obs, std::slice::from_ref(s), &DeconvOptions { tol, ..DeconvOptions::default() }).unwrap();
-            println!("deconv start {i} tol {tol:e}: {:.1} ms, {} steps, ll {:.8} {:?}", t.elapsed().as_secs_f64() * 1e3, r.n_iter, r.log_likelihood, r.model);
+            let r = deconv::fit_from_starts(
+                &obs,
+                std::slice::from_ref(s),
+                &DeconvOptions {
+                    tol,
+                    ..DeconvOptions::default()
+                },
+            )
+            .unwrap();
+            println!(
+                "deconv start {i} tol {tol:e}: {:.1} ms, {} steps, ll {:.8} {:?}",
+                t.elapsed().as_secs_f64() * 1e3,
+                r.n_iter,
+                r.log_likelihood,
+                r.model
+            );
         }
     }
     let t = Instant::now();
-    let f = fit_events(MixtureKind::Deconvolved, &fe, &opts, &DeconvOptions::default()).unwrap();
-    println!("fit_events deconvolved: {:.1} ms ll {:.8}", t.elapsed().as_secs_f64() * 1e3, f.log_likelihood);
+    let f = fit_events(
+        MixtureKind::Deconvolved,
+        &fe,
+        &opts,
+        &DeconvOptions::default(),
+    )
+    .unwrap();
+    println!(
+        "fit_events deconvolved: {:.1} ms ll {:.8}",
+        t.elapsed().as_secs_f64() * 1e3,
+        f.log_likelihood
+    );
     let t = Instant::now();
     let mut q = [0.0; 8];
     let (mut eu, mut vu) = ([0.0; 8], [0.0; 8]);
     let mut acc = 0.0;
     for _ in 0..20 {
         for o in &obs {
-            acc += deconv::posteriors(o, f.model.weights(), f.model.means(), f.model.sds(), &mut q[..3], &mut eu[..3], &mut vu[..3]).1;
+            acc += deconv::posteriors(
+                o,
+                f.model.weights(),
+                f.model.means(),
+                f.model.sds(),
+                &mut q[..3],
+                &mut eu[..3],
+                &mut vu[..3],
+            )
+            .1;
         }
     }
-    println!("posteriors: {:.0} ns/event ({acc:.1})", t.elapsed().as_secs_f64() * 1e9 / (20 * obs.len()) as f64);
+    println!(
+        "posteriors: {:.0} ns/event ({acc:.1})",
+        t.elapsed().as_secs_f64() * 1e9 / (20 * obs.len()) as f64
+    );
 }

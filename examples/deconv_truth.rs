@@ -15,16 +15,28 @@ fn main() {
     let n: usize = a.get(1).map_or(2000, |s| s.parse().unwrap());
     for scene in [Scene::Mixed, Scene::Dopc, Scene::SmChol] {
         let k_true = if scene == Scene::Mixed { 3 } else { 2 };
-        let (mut worst_sd, mut worst_mean, mut auto_ok, mut worst_class) = (0.0f64, 0.0f64, 0, 1.0f64);
+        let (mut worst_sd, mut worst_mean, mut auto_ok, mut worst_class) =
+            (0.0f64, 0.0f64, 0, 1.0f64);
         let mut worst_plain_sd = 0.0f64;
         for seed in 0..seeds {
             let sim = simulate(scene, n, seed);
             let meas = Measurement::resolve(&sim.meta, &Overrides::default()).unwrap();
             let mut fx = FeatureExtractor::new();
-            let feats: Vec<_> = sim.events.iter().map(|e| fx.compute(&e.contour, meas.pixel_size_um).map(|f| analysis::Measured::from(&f))).collect();
+            let feats: Vec<_> = sim
+                .events
+                .iter()
+                .map(|e| {
+                    fx.compute(&e.contour, meas.pixel_size_um)
+                        .map(|f| analysis::Measured::from(&f))
+                })
+                .collect();
             let mut line = format!("{} seed {seed:>2}:", scene.name());
             for model in [MixtureKind::Deconvolved, MixtureKind::Plain] {
-                let cfg = AnalysisConfig { components: Components::Fixed(k_true), mixture: model, ..AnalysisConfig::default() };
+                let cfg = AnalysisConfig {
+                    components: Components::Fixed(k_true),
+                    mixture: model,
+                    ..AnalysisConfig::default()
+                };
                 let r = analysis::analyze(&feats, &meas, &cfg).unwrap();
                 let (mut right, mut total) = (0usize, 0usize);
                 for (c, p) in r.populations.iter().enumerate() {
@@ -32,18 +44,36 @@ fn main() {
                         continue;
                     }
                     // The true class this population stands for: the majority of its events.
-                    let members: Vec<usize> = r.per_event.iter().filter(|e| e.class == Some(c)).map(|e| e.index).collect();
+                    let members: Vec<usize> = r
+                        .per_event
+                        .iter()
+                        .filter(|e| e.class == Some(c))
+                        .map(|e| e.index)
+                        .collect();
                     let mut counts = [0usize; 3];
                     for &i in &members {
                         counts[sim.events[i].true_class as usize] += 1;
                     }
                     let tc = (1..3).max_by_key(|&t| counts[t]).unwrap();
-                    let tl: Vec<f64> = sim.events.iter().filter(|e| e.true_class as usize == tc).map(|e| e.true_k.ln()).collect();
+                    let tl: Vec<f64> = sim
+                        .events
+                        .iter()
+                        .filter(|e| e.true_class as usize == tc)
+                        .map(|e| e.true_k.ln())
+                        .collect();
                     let m = tl.iter().sum::<f64>() / tl.len() as f64;
-                    let sd = (tl.iter().map(|v| (v - m).powi(2)).sum::<f64>() / tl.len() as f64).sqrt();
+                    let sd =
+                        (tl.iter().map(|v| (v - m).powi(2)).sum::<f64>() / tl.len() as f64).sqrt();
                     let e_sd = p.lnk_sd / sd - 1.0;
                     let e_mean = p.lnk_mean.exp() / m.exp() - 1.0;
-                    line += &format!(" {}[{c}] sd {:.3}/{sd:.3} ({:+.0}%) meas {:.3} mean {:+.1}%", model.name(), p.lnk_sd, 100.0 * e_sd, p.lnk_sd_measured.unwrap_or(f64::NAN), 100.0 * e_mean);
+                    line += &format!(
+                        " {}[{c}] sd {:.3}/{sd:.3} ({:+.0}%) meas {:.3} mean {:+.1}%",
+                        model.name(),
+                        p.lnk_sd,
+                        100.0 * e_sd,
+                        p.lnk_sd_measured.unwrap_or(f64::NAN),
+                        100.0 * e_mean
+                    );
                     if model == MixtureKind::Deconvolved {
                         worst_sd = worst_sd.max(e_sd.abs());
                         worst_mean = worst_mean.max(e_mean.abs());
@@ -55,7 +85,13 @@ fn main() {
                     if let Some(c) = e.class {
                         let tc = sim.events[e.index].true_class as usize;
                         // class index of a vesicle population = its true class for k_true components (sorted by mean)
-                        let want = if k_true == 3 { tc } else if tc == 0 { 0 } else { 1 };
+                        let want = if k_true == 3 {
+                            tc
+                        } else if tc == 0 {
+                            0
+                        } else {
+                            1
+                        };
                         total += 1;
                         right += usize::from(c == want);
                     }
@@ -65,7 +101,10 @@ fn main() {
                 }
                 line += &format!(" class {:.4};", right as f64 / total as f64);
             }
-            let cfg = AnalysisConfig { components: Components::Auto { max: 4 }, ..AnalysisConfig::default() };
+            let cfg = AnalysisConfig {
+                components: Components::Auto { max: 4 },
+                ..AnalysisConfig::default()
+            };
             let r = analysis::analyze(&feats, &meas, &cfg).unwrap();
             let k = r.populations.len();
             auto_ok += usize::from(k == k_true);

@@ -39,7 +39,12 @@ fn time(name: &str, x: &[f64], opts: &FitOptions) {
     time_with(name, x, opts, |x, o| fit(x, o).expect("fit"));
 }
 
-fn time_with(name: &str, x: &[f64], opts: &FitOptions, f: impl Fn(&[f64], &FitOptions) -> FitResult) {
+fn time_with(
+    name: &str,
+    x: &[f64],
+    opts: &FitOptions,
+    f: impl Fn(&[f64], &FitOptions) -> FitResult,
+) {
     let mut ms = Vec::new();
     let mut last = None;
     for _ in 0..5 {
@@ -66,21 +71,39 @@ fn time_with(name: &str, x: &[f64], opts: &FitOptions, f: impl Fn(&[f64], &FitOp
 }
 
 fn main() -> anyhow::Result<()> {
-    let analyze = FitOptions { components: Components::Fixed(3), ..FitOptions::default() };
-    let converged = FitOptions { max_iter: 100_000, ..analyze };
-    let mut sets: Vec<(String, Vec<f64>)> = vec![("ridge seed 1".into(), ridge(5_000, 1)), ("ridge seed 1".into(), ridge(20_000, 1))];
+    let analyze = FitOptions {
+        components: Components::Fixed(3),
+        ..FitOptions::default()
+    };
+    let converged = FitOptions {
+        max_iter: 100_000,
+        ..analyze
+    };
+    let mut sets: Vec<(String, Vec<f64>)> = vec![
+        ("ridge seed 1".into(), ridge(5_000, 1)),
+        ("ridge seed 1".into(), ridge(20_000, 1)),
+    ];
     let args: Vec<String> = std::env::args().skip(1).collect();
     if args.first().map(String::as_str) == Some("--dump") {
-        let dir = args.get(1).ok_or_else(|| anyhow::anyhow!("--dump needs a directory"))?;
+        let dir = args
+            .get(1)
+            .ok_or_else(|| anyhow::anyhow!("--dump needs a directory"))?;
         for (_, x) in &sets {
             let path = format!("{dir}/ridge_{}.txt", x.len());
-            std::fs::write(&path, x.iter().map(|v| format!("{v:?}\n")).collect::<String>())?;
+            std::fs::write(
+                &path,
+                x.iter().map(|v| format!("{v:?}\n")).collect::<String>(),
+            )?;
             println!("{path}: {} values", x.len());
         }
         return Ok(());
     }
     for path in args {
-        let x: Vec<f64> = std::fs::read_to_string(&path)?.lines().filter(|l| !l.trim().is_empty()).map(|l| l.trim().parse()).collect::<Result<_, _>>()?;
+        let x: Vec<f64> = std::fs::read_to_string(&path)?
+            .lines()
+            .filter(|l| !l.trim().is_empty())
+            .map(|l| l.trim().parse())
+            .collect::<Result<_, _>>()?;
         sets.push((path, x));
     }
     for (name, x) in &sets {
@@ -90,11 +113,21 @@ fn main() -> anyhow::Result<()> {
     for n in [5_000, 20_000] {
         let mut r = Rng::new(2);
         let e: Vec<f64> = (0..n).map(|_| r.range(0.0, 0.1)).collect();
-        let x: Vec<f64> = ridge(n, 1).iter().zip(&e).map(|(v, ei)| v + ei.sqrt() * r.normal()).collect();
-        time_with("fit_xd ridge + U[0,0.1] err", &x, &analyze, |x, o| fit_xd(x, &e, o).expect("fit_xd"));
+        let x: Vec<f64> = ridge(n, 1)
+            .iter()
+            .zip(&e)
+            .map(|(v, ei)| v + ei.sqrt() * r.normal())
+            .collect();
+        time_with("fit_xd ridge + U[0,0.1] err", &x, &analyze, |x, o| {
+            fit_xd(x, &e, o).expect("fit_xd")
+        });
         let start = fit_xd(&x, &e, &analyze).expect("fit_xd").model;
-        time_with("refine xd from its optimum", &x, &analyze, |x, o| refine(x, Some(&e), &start, o).expect("refine"));
-        time_with("fit (plain) on the same x", &x, &analyze, |x, o| fit(x, o).expect("fit"));
+        time_with("refine xd from its optimum", &x, &analyze, |x, o| {
+            refine(x, Some(&e), &start, o).expect("refine")
+        });
+        time_with("fit (plain) on the same x", &x, &analyze, |x, o| {
+            fit(x, o).expect("fit")
+        });
     }
     Ok(())
 }

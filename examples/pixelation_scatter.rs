@@ -34,7 +34,11 @@ fn main() {
             let n = e.len() as f64;
             let m = e.iter().sum::<f64>() / n;
             let sd = (e.iter().map(|v| (v - m).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
-            println!("{a}\t{:.0}\t{d}\t{}\t{m:.2e}\t{sd:.3e}", a / (px * px), e.len());
+            println!(
+                "{a}\t{:.0}\t{d}\t{}\t{m:.2e}\t{sd:.3e}",
+                a / (px * px),
+                e.len()
+            );
         }
     }
 }

@@ -10,12 +10,35 @@ fn main() -> anyhow::Result<()> {
     let a: Vec<String> = std::env::args().skip(1).collect();
     let seeds: u64 = a.first().map_or(Ok(20), |s| s.parse())?;
     let n: usize = a.get(1).map_or(Ok(2000), |s| s.parse())?;
-    let model: MixtureKind = a.get(2).map_or(Ok(MixtureKind::Deconvolved), |s| s.parse().map_err(anyhow::Error::msg))?;
+    let model: MixtureKind = a.get(2).map_or(Ok(MixtureKind::Deconvolved), |s| {
+        s.parse().map_err(anyhow::Error::msg)
+    })?;
     let refit = a.get(3).is_none_or(|s| s != "norefit");
     let scenes: Vec<StudyScene> = if a.len() > 4 {
-        a[4..].iter().map(|s| if s == "mixed10" { StudyScene { scene: Scene::Mixed, unsteady_fraction: Some(0.10) } } else { StudyScene::plain(s.parse().unwrap()) }).collect()
+        a[4..]
+            .iter()
+            .map(|s| {
+                if s == "mixed10" {
+                    StudyScene {
+                        scene: Scene::Mixed,
+                        unsteady_fraction: Some(0.10),
+                    }
+                } else {
+                    StudyScene::plain(s.parse().unwrap())
+                }
+            })
+            .collect()
     } else {
-        vec![StudyScene::plain(Scene::Mixed), StudyScene::plain(Scene::Dopc), StudyScene::plain(Scene::SmChol), StudyScene::plain(Scene::Drift), StudyScene { scene: Scene::Mixed, unsteady_fraction: Some(0.10) }]
+        vec![
+            StudyScene::plain(Scene::Mixed),
+            StudyScene::plain(Scene::Dopc),
+            StudyScene::plain(Scene::SmChol),
+            StudyScene::plain(Scene::Drift),
+            StudyScene {
+                scene: Scene::Mixed,
+                unsteady_fraction: Some(0.10),
+            },
+        ]
     };
     for sc in scenes {
         let mut runs = Vec::new();

@@ -47,7 +47,14 @@ pub struct Measured {
 
 impl From<&Features> for Measured {
     fn from(f: &Features) -> Self {
-        Measured { area_um: f.area_um, deform: f.deform, area_ratio: Some(f.area_ratio), area_msd: Some(f.area_msd), pos_x: Some(f.pos_x), size_x: Some(f.size_x) }
+        Measured {
+            area_um: f.area_um,
+            deform: f.deform,
+            area_ratio: Some(f.area_ratio),
+            area_msd: Some(f.area_msd),
+            pos_x: Some(f.pos_x),
+            size_x: Some(f.size_x),
+        }
     }
 }
 
@@ -93,14 +100,21 @@ pub struct Filters {
 
 impl Default for Filters {
     fn default() -> Self {
-        Filters { max_area_ratio: 1.03, area_um: (60.0, 225.0), max_deform: 0.1 }
+        Filters {
+            max_area_ratio: 1.03,
+            area_um: (60.0, 225.0),
+            max_deform: 0.1,
+        }
     }
 }
 
 impl Filters {
     /// The first filter an event fails, in the order porosity, area, deform.
     pub fn check(&self, m: &Measured, deform_corrected: f64) -> Option<RejectReason> {
-        if !(m.area_um.is_finite() && m.deform.is_finite() && m.area_ratio.is_none_or(f64::is_finite)) {
+        if !(m.area_um.is_finite()
+            && m.deform.is_finite()
+            && m.area_ratio.is_none_or(f64::is_finite))
+        {
             return Some(RejectReason::NotFinite);
         }
         if m.area_ratio.is_some_and(|r| r > self.max_area_ratio) {
@@ -284,9 +298,20 @@ pub enum AnalysisError {
 
 /// Per-event stage shared by the batch method and the live service: correction, direct
 /// law, filters. Returns (D_corrected, direct K, reject reason).
-pub fn per_event(m: &Measured, meas: &Measurement, ln_scale: f64, cfg: &AnalysisConfig) -> (f64, crate::physics::DirectK, Option<RejectReason>) {
-    let dc = if cfg.pixelation_correction { m.deform - pixelation_offset(m.area_um, meas.pixel_size_um) } else { m.deform };
-    let k = cfg.direct_law.ln_k(dc, m.area_um, meas.channel_width_um, ln_scale);
+pub fn per_event(
+    m: &Measured,
+    meas: &Measurement,
+    ln_scale: f64,
+    cfg: &AnalysisConfig,
+) -> (f64, crate::physics::DirectK, Option<RejectReason>) {
+    let dc = if cfg.pixelation_correction {
+        m.deform - pixelation_offset(m.area_um, meas.pixel_size_um)
+    } else {
+        m.deform
+    };
+    let k = cfg
+        .direct_law
+        .ln_k(dc, m.area_um, meas.channel_width_um, ln_scale);
     (dc, k, cfg.filters.check(m, dc))
 }
 
@@ -305,18 +330,39 @@ fn median_sorted(v: &[f64]) -> Option<f64> {
 /// # Errors
 /// [`AnalysisError::NoEvents`] when no event passes the filters;
 /// [`AnalysisError::Mixture`] when the mixture cannot be fitted.
-pub fn analyze(events: &[Result<Measured, ContourError>], meas: &Measurement, cfg: &AnalysisConfig) -> Result<Analysis, AnalysisError> {
+pub fn analyze(
+    events: &[Result<Measured, ContourError>],
+    meas: &Measurement,
+    cfg: &AnalysisConfig,
+) -> Result<Analysis, AnalysisError> {
     let ln_scale = meas.ln_scale();
-    let mut counts = EventCounts { total: events.len(), ..EventCounts::default() };
+    let mut counts = EventCounts {
+        total: events.len(),
+        ..EventCounts::default()
+    };
     let mut warnings = Vec::new();
-    if let crate::measurement::ViscositySource::Model { medium, extrapolated: true } = meas.viscosity_source {
+    if let crate::measurement::ViscositySource::Model {
+        medium,
+        extrapolated: true,
+    } = meas.viscosity_source
+    {
         let (lo, hi) = medium.valid_temperature();
         warnings.push(format!("viscosity of {medium} extrapolated: temperature {:?} °C is outside the model's {lo}–{hi} °C", meas.temperature_c));
     }
     let mut rows = Vec::with_capacity(events.len());
     for (index, ev) in events.iter().enumerate() {
         let r = match ev {
-            Err(e) => EventResult { index, measured: None, deform_corrected: None, ln_k: None, flags: LawFlags::empty(), reject: Some(RejectReason::Contour), class: None, posterior: None, contour_error: Some(e.to_string()) },
+            Err(e) => EventResult {
+                index,
+                measured: None,
+                deform_corrected: None,
+                ln_k: None,
+                flags: LawFlags::empty(),
+                reject: Some(RejectReason::Contour),
+                class: None,
+                posterior: None,
+                contour_error: Some(e.to_string()),
+            },
             Ok(m) => {
                 let (dc, k, reject) = per_event(m, meas, ln_scale, cfg);
                 let finite = reject != Some(RejectReason::NotFinite);
@@ -347,27 +393,66 @@ pub fn analyze(events: &[Result<Measured, ContourError>], meas: &Measurement, cf
         }
         rows.push(r);
     }
-    if !events.iter().any(|e| e.as_ref().is_ok_and(|m| m.area_ratio.is_some())) && !events.is_empty() {
+    if !events
+        .iter()
+        .any(|e| e.as_ref().is_ok_and(|m| m.area_ratio.is_some()))
+        && !events.is_empty()
+    {
         warnings.push("no area_ratio in the input: the porosity filter was not applied".into());
     }
-    let used: Vec<usize> = rows.iter().filter(|r| r.reject.is_none()).map(|r| r.index).collect();
+    let used: Vec<usize> = rows
+        .iter()
+        .filter(|r| r.reject.is_none())
+        .map(|r| r.index)
+        .collect();
     if used.is_empty() {
-        let rejected = counts.rejected.iter().map(|(k, v)| format!("{k} {v}")).collect::<Vec<_>>().join(", ");
-        return Err(AnalysisError::NoEvents { total: counts.total, rejected });
+        let rejected = counts
+            .rejected
+            .iter()
+            .map(|(k, v)| format!("{k} {v}"))
+            .collect::<Vec<_>>()
+            .join(", ");
+        return Err(AnalysisError::NoEvents {
+            total: counts.total,
+            rejected,
+        });
     }
-    let censored: Vec<bool> = rows.iter().map(|r| r.flags.contains(LawFlags::STIFF_CENSORED)).collect();
+    let censored: Vec<bool> = rows
+        .iter()
+        .map(|r| r.flags.contains(LawFlags::STIFF_CENSORED))
+        .collect();
     let is_censored = |i: usize| censored[i];
     // Every used event as the models see it: ln K, censoring, and the measured D with
     // its error (SCIENCE §3 scatter, physics::resolution).
     let fit_events: Vec<FitEvent> = used
         .iter()
         .map(|&i| {
-            let (a, dc) = (rows[i].measured.map_or(0.0, |m| m.area_um), rows[i].deform_corrected.unwrap_or_default());
+            let (a, dc) = (
+                rows[i].measured.map_or(0.0, |m| m.area_um),
+                rows[i].deform_corrected.unwrap_or_default(),
+            );
             let sd_d = crate::physics::resolution::deform_sd(a, meas.pixel_size_um, cfg.shape_sd);
             // Used events have a finite D and an area inside the filter range (> 0);
             // the fallback keeps a pathological filter range (area 0 allowed) finite.
-            let obs = DeformObs::new(&cfg.direct_law, dc, a, meas.channel_width_um, ln_scale, sd_d).unwrap_or(DeformObs { d: dc, b: 1.0, c: 0.0, sd_d: 1.0 });
-            FitEvent { ln_k: rows[i].ln_k.unwrap_or_default(), censored: is_censored(i), obs }
+            let obs = DeformObs::new(
+                &cfg.direct_law,
+                dc,
+                a,
+                meas.channel_width_um,
+                ln_scale,
+                sd_d,
+            )
+            .unwrap_or(DeformObs {
+                d: dc,
+                b: 1.0,
+                c: 0.0,
+                sd_d: 1.0,
+            });
+            FitEvent {
+                ln_k: rows[i].ln_k.unwrap_or_default(),
+                censored: is_censored(i),
+                obs,
+            }
         })
         .collect();
     let n_uncensored = fit_events.iter().filter(|e| !e.censored).count();
@@ -376,13 +461,31 @@ pub fn analyze(events: &[Result<Measured, ContourError>], meas: &Measurement, cf
         MixtureKind::Deconvolved => !fit_events.is_empty(),
     };
     if n_uncensored == 0 && !can_fit {
-        warnings.push("every used event is censored (too stiff to resolve): no mixture, one class".into());
+        warnings.push(
+            "every used event is censored (too stiff to resolve): no mixture, one class".into(),
+        );
     }
     let (model, mixture_summary) = if !can_fit {
         (None, None)
     } else {
-        let fit = mixture_model::fit_events(cfg.mixture, &fit_events, &FitOptions { components: cfg.components, seed: cfg.seed, ..FitOptions::default() }, &DeconvOptions::default())?;
-        let s = MixtureSummary { model: cfg.mixture.name(), components: fit.model.n_components(), log_likelihood: fit.log_likelihood, bic: fit.bic, converged: fit.converged, n_fit: fit.n_fit };
+        let fit = mixture_model::fit_events(
+            cfg.mixture,
+            &fit_events,
+            &FitOptions {
+                components: cfg.components,
+                seed: cfg.seed,
+                ..FitOptions::default()
+            },
+            &DeconvOptions::default(),
+        )?;
+        let s = MixtureSummary {
+            model: cfg.mixture.name(),
+            components: fit.model.n_components(),
+            log_likelihood: fit.log_likelihood,
+            bic: fit.bic,
+            converged: fit.converged,
+            n_fit: fit.n_fit,
+        };
         if !fit.converged {
             warnings.push("mixture EM did not converge within max_iter".into());
         }
@@ -403,14 +506,31 @@ pub fn analyze(events: &[Result<Measured, ContourError>], meas: &Measurement, cf
     }
     let mut populations = Vec::with_capacity(k);
     for c in 0..k {
-        let members: Vec<usize> = used.iter().copied().filter(|&i| rows[i].class == Some(c)).collect();
+        let members: Vec<usize> = used
+            .iter()
+            .copied()
+            .filter(|&i| rows[i].class == Some(c))
+            .collect();
         let n_censored = members.iter().filter(|&&i| is_censored(i)).count();
-        let a: Vec<f64> = members.iter().map(|&i| rows[i].measured.map_or(0.0, |m| m.area_um)).collect();
-        let d: Vec<f64> = members.iter().map(|&i| rows[i].deform_corrected.unwrap_or_default()).collect();
-        let mut lnk: Vec<f64> = members.iter().map(|&i| rows[i].ln_k.unwrap_or_default()).collect();
+        let a: Vec<f64> = members
+            .iter()
+            .map(|&i| rows[i].measured.map_or(0.0, |m| m.area_um))
+            .collect();
+        let d: Vec<f64> = members
+            .iter()
+            .map(|&i| rows[i].deform_corrected.unwrap_or_default())
+            .collect();
+        let mut lnk: Vec<f64> = members
+            .iter()
+            .map(|&i| rows[i].ln_k.unwrap_or_default())
+            .collect();
         lnk.sort_by(f64::total_cmp);
         let k_direct_median = median_sorted(&lnk).map(f64::exp);
-        let unc: Vec<f64> = members.iter().filter(|&&i| !is_censored(i)).map(|&i| rows[i].ln_k.unwrap_or_default().exp()).collect();
+        let unc: Vec<f64> = members
+            .iter()
+            .filter(|&&i| !is_censored(i))
+            .map(|&i| rows[i].ln_k.unwrap_or_default().exp())
+            .collect();
         let k_direct_mean = (!unc.is_empty()).then(|| unc.iter().sum::<f64>() / unc.len() as f64);
         let lnk_sd_measured = (unc.len() >= 2).then(|| {
             let m = unc.iter().map(|k| k.ln()).sum::<f64>() / unc.len() as f64;
@@ -421,7 +541,16 @@ pub fn analyze(events: &[Result<Measured, ContourError>], meas: &Measurement, cf
             flags.push("k_direct_median_is_lower_bound".to_string());
         }
         let fit = population::fit_line(&a, &d, None);
-        let ck: Option<CollectiveK> = fit.as_ref().and_then(|f| population::collective_k(f, &cfg.collective_law, meas.channel_width_um, ln_scale, cfg.confidence).ok());
+        let ck: Option<CollectiveK> = fit.as_ref().and_then(|f| {
+            population::collective_k(
+                f,
+                &cfg.collective_law,
+                meas.channel_width_um,
+                ln_scale,
+                cfg.confidence,
+            )
+            .ok()
+        });
         if fit.is_none() {
             flags.push("too_few_events_for_collective_fit".to_string());
         } else if ck.as_ref().is_some_and(|c| c.k.is_none()) {
@@ -432,7 +561,11 @@ pub fn analyze(events: &[Result<Measured, ContourError>], meas: &Measurement, cf
             None => (1.0, lnk.iter().sum::<f64>() / lnk.len().max(1) as f64, 0.0),
         };
         populations.push(Population {
-            role: if k >= 2 && c == 0 { Role::Outlier } else { Role::Vesicle },
+            role: if k >= 2 && c == 0 {
+                Role::Outlier
+            } else {
+                Role::Vesicle
+            },
             weight,
             n: members.len(),
             n_censored,
@@ -442,14 +575,25 @@ pub fn analyze(events: &[Result<Measured, ContourError>], meas: &Measurement, cf
             k_direct_median,
             k_direct_mean,
             k_collective: ck.as_ref().and_then(|c| c.k),
-            k_collective_ci: ck.as_ref().filter(|c| c.k.is_some() && !c.no_interval).map(|c| [c.ci_lo, c.ci_hi]),
+            k_collective_ci: ck
+                .as_ref()
+                .filter(|c| c.k.is_some() && !c.no_interval)
+                .map(|c| [c.ci_lo, c.ci_hi]),
             slope: fit.as_ref().map(|f| f.slope),
             slope_se: fit.as_ref().and_then(|f| f.slope_se),
             intercept: fit.as_ref().map(|f| f.intercept),
             flags,
         });
     }
-    Ok(Analysis { measurement: meas.into(), events: counts, populations, mixture: mixture_summary, warnings, per_event: rows, model })
+    Ok(Analysis {
+        measurement: meas.into(),
+        events: counts,
+        populations,
+        mixture: mixture_summary,
+        warnings,
+        per_event: rows,
+        model,
+    })
 }
 
 #[cfg(test)]
@@ -470,23 +614,52 @@ mod tests {
             let sim = simulate(Scene::Mixed, 2000, seed);
             let meas = Measurement::resolve(&sim.meta, &Overrides::default()).unwrap();
             let mut fx = FeatureExtractor::new();
-            let feats: Vec<_> = sim.events.iter().map(|e| fx.compute(&e.contour, meas.pixel_size_um).map(|f| Measured::from(&f))).collect();
+            let feats: Vec<_> = sim
+                .events
+                .iter()
+                .map(|e| {
+                    fx.compute(&e.contour, meas.pixel_size_um)
+                        .map(|f| Measured::from(&f))
+                })
+                .collect();
             let true_sd = |class: u8| {
-                let v: Vec<f64> = sim.events.iter().filter(|e| e.true_class == class).map(|e| e.true_k.ln()).collect();
+                let v: Vec<f64> = sim
+                    .events
+                    .iter()
+                    .filter(|e| e.true_class == class)
+                    .map(|e| e.true_k.ln())
+                    .collect();
                 let m = v.iter().sum::<f64>() / v.len() as f64;
                 (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / v.len() as f64).sqrt()
             };
-            let run = |mixture| analyze(&feats, &meas, &AnalysisConfig { components: Components::Fixed(3), mixture, ..AnalysisConfig::default() }).unwrap();
+            let run = |mixture| {
+                analyze(
+                    &feats,
+                    &meas,
+                    &AnalysisConfig {
+                        components: Components::Fixed(3),
+                        mixture,
+                        ..AnalysisConfig::default()
+                    },
+                )
+                .unwrap()
+            };
             let (dc, plain) = (run(MixtureKind::Deconvolved), run(MixtureKind::Plain));
             for class in [1u8, 2] {
                 let t = true_sd(class);
                 let d = dc.populations[class as usize].lnk_sd;
-                assert!((d / t - 1.0).abs() < 0.15, "seed {seed} class {class}: deconvolved sd {d:.3}, true {t:.3}");
+                assert!(
+                    (d / t - 1.0).abs() < 0.15,
+                    "seed {seed} class {class}: deconvolved sd {d:.3}, true {t:.3}"
+                );
                 let measured = dc.populations[class as usize].lnk_sd_measured.unwrap();
                 assert!(measured > d, "seed {seed} class {class}: the measured spread {measured:.3} includes the camera's");
             }
             let p = plain.populations[2].lnk_sd;
-            assert!(p > 1.8 * true_sd(2), "seed {seed}: the plain mixture inflates the stiff sd ({p:.3})");
+            assert!(
+                p > 1.8 * true_sd(2),
+                "seed {seed}: the plain mixture inflates the stiff sd ({p:.3})"
+            );
             assert_eq!(dc.mixture.as_ref().unwrap().model, "deconvolved");
         }
     }

@@ -31,7 +31,9 @@
 //! Every number in the report is measured by this run; nothing is copied in.
 
 use crate::analysis::{self, Analysis, AnalysisConfig, Role};
-use crate::client::{self, fill_event, measurement_info, Client, ClientTransport, Rate, ReplayOptions};
+use crate::client::{
+    self, fill_event, measurement_info, Client, ClientTransport, Rate, ReplayOptions,
+};
 use crate::features::FeatureExtractor;
 use crate::geometry::Point;
 use crate::measurement::{Measurement, Overrides, RawMeta};
@@ -84,7 +86,15 @@ impl Pcts {
         if h.is_empty() {
             return Pcts::default();
         }
-        Pcts { n: h.len(), p50: h.value_at_quantile(0.5), p90: h.value_at_quantile(0.9), p99: h.value_at_quantile(0.99), p999: h.value_at_quantile(0.999), max: h.max(), mean: h.mean() }
+        Pcts {
+            n: h.len(),
+            p50: h.value_at_quantile(0.5),
+            p90: h.value_at_quantile(0.9),
+            p99: h.value_at_quantile(0.99),
+            p999: h.value_at_quantile(0.999),
+            max: h.max(),
+            mean: h.mean(),
+        }
     }
 }
 
@@ -260,11 +270,21 @@ pub fn components_for(scene: Scene) -> Components {
 /// # Errors
 /// The batch analysis failed or gave no model.
 pub fn prior_model(sim: &SimMeasurement, cfg: &SorterConfig) -> Result<Gmm> {
-    let meas = Measurement::resolve(&sim.meta, &Overrides::default()).map_err(|e| anyhow!("{e}"))?;
+    let meas =
+        Measurement::resolve(&sim.meta, &Overrides::default()).map_err(|e| anyhow!("{e}"))?;
     let contours: Vec<Vec<Point>> = sim.events.iter().map(|e| e.contour.clone()).collect();
-    let acfg = AnalysisConfig { components: cfg.mixture.components, ..AnalysisConfig::default() };
-    let a = analysis::analyze(&client::features_of(&contours, meas.pixel_size_um), &meas, &acfg).map_err(|e| anyhow!("{e}"))?;
-    a.model.ok_or_else(|| anyhow!("the batch analysis gave no mixture model"))
+    let acfg = AnalysisConfig {
+        components: cfg.mixture.components,
+        ..AnalysisConfig::default()
+    };
+    let a = analysis::analyze(
+        &client::features_of(&contours, meas.pixel_size_um),
+        &meas,
+        &acfg,
+    )
+    .map_err(|e| anyhow!("{e}"))?;
+    a.model
+        .ok_or_else(|| anyhow!("the batch analysis gave no mixture model"))
 }
 
 // ---------------------------------------------------------------------------------------
@@ -273,23 +293,49 @@ pub fn prior_model(sim: &SimMeasurement, cfg: &SorterConfig) -> Result<Gmm> {
 
 fn sh(cmd: &str, args: &[&str]) -> Option<String> {
     let o = std::process::Command::new(cmd).args(args).output().ok()?;
-    o.status.success().then(|| String::from_utf8_lossy(&o.stdout).trim().to_string())
+    o.status
+        .success()
+        .then(|| String::from_utf8_lossy(&o.stdout).trim().to_string())
 }
 
 fn loadavg() -> String {
-    std::fs::read_to_string("/proc/loadavg").map(|s| s.split_whitespace().take(3).collect::<Vec<_>>().join(" ")).unwrap_or_else(|_| "unknown".into())
+    std::fs::read_to_string("/proc/loadavg")
+        .map(|s| s.split_whitespace().take(3).collect::<Vec<_>>().join(" "))
+        .unwrap_or_else(|_| "unknown".into())
 }
 
 fn machine(command: &str) -> MachineInfo {
-    let cpu_model = std::fs::read_to_string("/proc/cpuinfo").ok().and_then(|s| s.lines().find(|l| l.starts_with("model name")).and_then(|l| l.split(':').nth(1)).map(|s| s.trim().to_string())).unwrap_or_else(|| "unknown".into());
+    let cpu_model = std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("model name"))
+                .and_then(|l| l.split(':').nth(1))
+                .map(|s| s.trim().to_string())
+        })
+        .unwrap_or_else(|| "unknown".into());
     MachineInfo {
         nproc: std::thread::available_parallelism().map_or(1, |n| n.get()),
         cpu_model,
         load_start: loadavg(),
         load_end: String::new(),
         date_utc: sh("date", &["-u", "+%Y-%m-%d %H:%M:%S UTC"]).unwrap_or_else(|| "unknown".into()),
-        git_rev: sh("git", &["rev-parse", "--short", "HEAD"]).map(|r| if sh("git", &["status", "--porcelain", "--untracked-files=no"]).is_some_and(|s| !s.is_empty()) { format!("{r} (+ uncommitted changes)") } else { r }).unwrap_or_else(|| "unknown".into()),
-        build: if cfg!(debug_assertions) { "debug" } else { "release" },
+        git_rev: sh("git", &["rev-parse", "--short", "HEAD"])
+            .map(|r| {
+                if sh("git", &["status", "--porcelain", "--untracked-files=no"])
+                    .is_some_and(|s| !s.is_empty())
+                {
+                    format!("{r} (+ uncommitted changes)")
+                } else {
+                    r
+                }
+            })
+            .unwrap_or_else(|| "unknown".into()),
+        build: if cfg!(debug_assertions) {
+            "debug"
+        } else {
+            "release"
+        },
         command: command.to_string(),
     }
 }
@@ -317,19 +363,28 @@ pub fn ellipse_contour(n: usize) -> Vec<Point> {
     (0..n)
         .map(|i| {
             let t = 2.0 * std::f64::consts::PI * i as f64 / n as f64;
-            Point::new((c + a * t.cos()).round() as i32, (c + b * t.sin()).round() as i32)
+            Point::new(
+                (c + a * t.cos()).round() as i32,
+                (c + b * t.sin()).round() as i32,
+            )
         })
         .collect()
 }
 
 fn warmed_sorter(scene: Scene, seed: u64) -> Result<(Sorter, SimMeasurement)> {
-    let mut cfg = SorterConfig { instrument: "bench".into(), ..SorterConfig::default() };
+    let mut cfg = SorterConfig {
+        instrument: "bench".into(),
+        ..SorterConfig::default()
+    };
     cfg.mixture.components = components_for(scene);
     cfg.policy.deadline_us = 0;
     let prior = prior_model(&simulate::simulate(scene, 2000, seed + 1000), &cfg)?;
     let sim = simulate::simulate(scene, 2000, seed);
     let mut s = Sorter::new(cfg, Some(prior))?;
-    s.on_measurement(&measurement_info(1, &sim.meta, "bench"), &Overrides::default())?;
+    s.on_measurement(
+        &measurement_info(1, &sim.meta, "bench"),
+        &Overrides::default(),
+    )?;
     Ok((s, sim))
 }
 
@@ -337,7 +392,13 @@ fn warmed_sorter(scene: Scene, seed: u64) -> Result<(Sorter, SimMeasurement)> {
 /// The timed decide + learn loop; its own function so that the callgrind profile
 /// collects inside it only (`--toggle-collect`), not in the set-up.
 #[inline(never)]
-fn compute_loop(s: &mut Sorter, events: &mut [Box<ContourEvent>], n: u64, idx: &mut u64, h: [&mut Histogram<u64>; 3]) -> Result<()> {
+fn compute_loop(
+    s: &mut Sorter,
+    events: &mut [Box<ContourEvent>],
+    n: u64,
+    idx: &mut u64,
+    h: [&mut Histogram<u64>; 3],
+) -> Result<()> {
     let [hd, hl, ht] = h;
     for i in 0..n as usize {
         let k = i % events.len();
@@ -359,7 +420,12 @@ fn compute_loop(s: &mut Sorter, events: &mut [Box<ContourEvent>], n: u64, idx: &
 
 fn measure_compute(n: u64, per_length: u64) -> Result<ComputeResult> {
     let (mut s, sim) = warmed_sorter(Scene::Mixed, 21)?;
-    let contours: Vec<Vec<Point>> = sim.events.iter().map(|e| e.contour.clone()).filter(|c| c.len() <= 1024).collect();
+    let contours: Vec<Vec<Point>> = sim
+        .events
+        .iter()
+        .map(|e| e.contour.clone())
+        .filter(|c| c.len() <= 1024)
+        .collect();
     let mut events = events_of(&contours, 1);
     let (mut hd, mut hl, mut ht) = (hist_ns(), hist_ns(), hist_ns());
     let mut overhead = hist_ns();
@@ -369,7 +435,13 @@ fn measure_compute(n: u64, per_length: u64) -> Result<ComputeResult> {
         let _ = overhead.record((b - a).as_nanos() as u64 + 1);
     }
     let mut idx = 0u64;
-    compute_loop(&mut s, &mut events, n, &mut idx, [&mut hd, &mut hl, &mut ht])?;
+    compute_loop(
+        &mut s,
+        &mut events,
+        n,
+        &mut idx,
+        [&mut hd, &mut hl, &mut ht],
+    )?;
     let mut by_length = Vec::new();
     for len in [64usize, 256, 1024] {
         let mut ev = events_of(&[ellipse_contour(len)], 1).remove(0);
@@ -390,7 +462,8 @@ fn measure_compute(n: u64, per_length: u64) -> Result<ComputeResult> {
         scene: "mixed",
         events: n,
         max_points: contours.iter().map(Vec::len).max().unwrap_or(0),
-        mean_points: contours.iter().map(Vec::len).sum::<usize>() as f64 / contours.len().max(1) as f64,
+        mean_points: contours.iter().map(Vec::len).sum::<usize>() as f64
+            / contours.len().max(1) as f64,
         decide_ns: Pcts::of(&hd),
         learn_ns: Pcts::of(&hl),
         decide_learn_ns: Pcts::of(&ht),
@@ -406,31 +479,57 @@ fn measure_compute(n: u64, per_length: u64) -> Result<ComputeResult> {
 static RUN: AtomicU64 = AtomicU64::new(0);
 
 fn free_port() -> Result<u16> {
-    Ok(std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port())
+    Ok(std::net::TcpListener::bind("127.0.0.1:0")?
+        .local_addr()?
+        .port())
 }
 
 /// The bare echo: the service's ports and wait, a decision per event without computing.
-fn echo(tp: Tp, names: &ServiceNames, endpoint: &str, stop: &AtomicBool, ready: crossbeam_channel::Sender<()>) -> Result<u64, TransportError> {
+fn echo(
+    tp: Tp,
+    names: &ServiceNames,
+    endpoint: &str,
+    stop: &AtomicBool,
+    ready: crossbeam_channel::Sender<()>,
+) -> Result<u64, TransportError> {
     #[cfg(feature = "zenoh")]
     let mut _session = None;
     let (mut src, mut sink): (Box<dyn EventSource>, Box<dyn DecisionSink>) = match tp {
         #[cfg(feature = "iceoryx2")]
         Tp::IoxBusy | Tp::IoxEvent => {
             use crate::transport::iceoryx2 as iox;
-            let mode = if tp == Tp::IoxBusy { iox::WaitMode::BusyPoll } else { iox::WaitMode::EventDriven };
-            (Box::new(iox::Source::new(names, mode)?), Box::new(iox::Sink::new(names)?))
+            let mode = if tp == Tp::IoxBusy {
+                iox::WaitMode::BusyPoll
+            } else {
+                iox::WaitMode::EventDriven
+            };
+            (
+                Box::new(iox::Source::new(names, mode)?),
+                Box::new(iox::Sink::new(names)?),
+            )
         }
         #[cfg(feature = "zenoh")]
         Tp::Zenoh | Tp::ZenohFull => {
             use crate::transport::zenoh as zen;
-            let s = zen::Session::open(names, &zen::SessionConfig { listen: vec![endpoint.to_string()], connect: vec![] })?;
+            let s = zen::Session::open(
+                names,
+                &zen::SessionConfig {
+                    listen: vec![endpoint.to_string()],
+                    connect: vec![],
+                },
+            )?;
             let src = zen::Source::new(&s, zen::SourceOptions::default())?;
             let sink = zen::Sink::new(&s, zen::SinkOptions::default())?;
             _session = Some(s);
             (Box::new(src), Box::new(sink))
         }
         #[allow(unreachable_patterns)]
-        _ => return Err(TransportError::Config(format!("transport {} is not built in", tp.name()))),
+        _ => {
+            return Err(TransportError::Config(format!(
+                "transport {} is not built in",
+                tp.name()
+            )))
+        }
     };
     let _ = (endpoint, ready.send(()));
     let mut n = 0u64;
@@ -461,7 +560,16 @@ fn rate_label(r: Rate) -> String {
 }
 
 /// One replay of `n` events against the service or the bare echo.
-fn e2e_run(tp: Tp, side: Side, rate: Rate, n: usize, contours: &[Vec<Point>], meta: &RawMeta, prior: &Gmm, components: Components) -> Result<RunResult> {
+fn e2e_run(
+    tp: Tp,
+    side: Side,
+    rate: Rate,
+    n: usize,
+    contours: &[Vec<Point>],
+    meta: &RawMeta,
+    prior: &Gmm,
+    components: Components,
+) -> Result<RunResult> {
     e2e_run_hist(tp, side, rate, n, contours, meta, prior, components).map(|(r, _)| r)
 }
 
@@ -486,22 +594,66 @@ pub const PAIRS: usize = 5;
 
 fn ratio_stats(mut v: Vec<f64>) -> (f64, f64, f64) {
     v.sort_by(f64::total_cmp);
-    let med = if v.is_empty() { 0.0 } else if v.len() % 2 == 1 { v[v.len() / 2] } else { 0.5 * (v[v.len() / 2 - 1] + v[v.len() / 2]) };
-    (med, v.first().copied().unwrap_or(0.0), v.last().copied().unwrap_or(0.0))
+    let med = if v.is_empty() {
+        0.0
+    } else if v.len() % 2 == 1 {
+        v[v.len() / 2]
+    } else {
+        0.5 * (v[v.len() / 2 - 1] + v[v.len() / 2])
+    };
+    (
+        med,
+        v.first().copied().unwrap_or(0.0),
+        v.last().copied().unwrap_or(0.0),
+    )
 }
 
 /// The end-to-end rows of one transport and rate: [`PAIRS`] alternating bare and
 /// service blocks of `n / PAIRS` events each (so that a drift of the machine's state
 /// hits both sides alike), merged per side into one row each, and the ratios per pair.
 #[allow(clippy::too_many_arguments)]
-fn e2e_pairs(tp: Tp, rate: Rate, n: usize, contours: &[Vec<Point>], meta: &RawMeta, prior: &Gmm, components: Components) -> Result<(RunResult, RunResult, PairRatios)> {
+fn e2e_pairs(
+    tp: Tp,
+    rate: Rate,
+    n: usize,
+    contours: &[Vec<Point>],
+    meta: &RawMeta,
+    prior: &Gmm,
+    components: Components,
+) -> Result<(RunResult, RunResult, PairRatios)> {
     let block = (n / PAIRS).max(1);
     let mut merged: [Option<(RunResult, Histogram<u64>, f64)>; 2] = [None, None];
     let mut ratios: [Vec<f64>; 4] = Default::default();
     for _ in 0..PAIRS {
-        let (b, bh) = e2e_run_hist(tp, Side::Bare, rate, block, contours, meta, prior, components)?;
-        let (sv, sh) = e2e_run_hist(tp, Side::Service, rate, block, contours, meta, prior, components)?;
-        for (k, f) in [|p: &Pcts| p.p50, |p: &Pcts| p.p90, |p: &Pcts| p.p99, |p: &Pcts| p.p999].into_iter().enumerate() {
+        let (b, bh) = e2e_run_hist(
+            tp,
+            Side::Bare,
+            rate,
+            block,
+            contours,
+            meta,
+            prior,
+            components,
+        )?;
+        let (sv, sh) = e2e_run_hist(
+            tp,
+            Side::Service,
+            rate,
+            block,
+            contours,
+            meta,
+            prior,
+            components,
+        )?;
+        for (k, f) in [
+            |p: &Pcts| p.p50,
+            |p: &Pcts| p.p90,
+            |p: &Pcts| p.p99,
+            |p: &Pcts| p.p999,
+        ]
+        .into_iter()
+        .enumerate()
+        {
             ratios[k].push(f(&sv.latency_us) as f64 / f(&b.latency_us).max(1) as f64);
         }
         for (slot, (r, h)) in merged.iter_mut().zip([(b, bh), (sv, sh)]) {
@@ -524,21 +676,50 @@ fn e2e_pairs(tp: Tp, rate: Rate, n: usize, contours: &[Vec<Point>], meta: &RawMe
         r
     });
     let [p50, p90, p99, p999] = ratios.map(ratio_stats);
-    Ok((b, sv, PairRatios { transport: tp, rate: rate_label(rate), pairs: PAIRS, block_events: block, p50, p90, p99, p999 }))
+    Ok((
+        b,
+        sv,
+        PairRatios {
+            transport: tp,
+            rate: rate_label(rate),
+            pairs: PAIRS,
+            block_events: block,
+            p50,
+            p90,
+            p99,
+            p999,
+        },
+    ))
 }
 
 /// As [`e2e_run`], with the latency histogram (µs).
 #[allow(clippy::too_many_arguments)]
-fn e2e_run_hist(tp: Tp, side: Side, rate: Rate, n: usize, contours: &[Vec<Point>], meta: &RawMeta, prior: &Gmm, components: Components) -> Result<(RunResult, Histogram<u64>)> {
+fn e2e_run_hist(
+    tp: Tp,
+    side: Side,
+    rate: Rate,
+    n: usize,
+    contours: &[Vec<Point>],
+    meta: &RawMeta,
+    prior: &Gmm,
+    components: Components,
+) -> Result<(RunResult, Histogram<u64>)> {
     let run = RUN.fetch_add(1, Ordering::Relaxed);
     let prefix = format!("guvsort-bench/p{}-r{run}", std::process::id());
     let names = ServiceNames::new(&prefix, "bench")?;
-    let endpoint = if tp.is_zenoh() { format!("tcp/127.0.0.1:{}", free_port()?) } else { String::new() };
+    let endpoint = if tp.is_zenoh() {
+        format!("tcp/127.0.0.1:{}", free_port()?)
+    } else {
+        String::new()
+    };
     let stop = Arc::new(AtomicBool::new(false));
     let (ready_tx, ready_rx) = crossbeam_channel::bounded::<()>(1);
     let server: std::thread::JoinHandle<Result<u64>> = match side {
         Side::Service => {
-            let mut cfg = SorterConfig { instrument: "bench".into(), ..SorterConfig::default() };
+            let mut cfg = SorterConfig {
+                instrument: "bench".into(),
+                ..SorterConfig::default()
+            };
             cfg.transport.service_prefix = prefix.clone();
             cfg.transport.reports = vec![];
             cfg.policy.deadline_us = 0;
@@ -547,7 +728,11 @@ fn e2e_run_hist(tp: Tp, side: Side, rate: Rate, n: usize, contours: &[Vec<Point>
                 Tp::IoxBusy | Tp::IoxEvent => {
                     cfg.transport.input = TransportKind::Iceoryx2;
                     cfg.transport.decisions = vec![TransportKind::Iceoryx2];
-                    cfg.transport.wait = if tp == Tp::IoxBusy { WaitMode::Busy } else { WaitMode::Event };
+                    cfg.transport.wait = if tp == Tp::IoxBusy {
+                        WaitMode::Busy
+                    } else {
+                        WaitMode::Event
+                    };
                 }
                 Tp::Zenoh | Tp::ZenohFull => {
                     cfg.transport.input = TransportKind::Zenoh;
@@ -557,21 +742,42 @@ fn e2e_run_hist(tp: Tp, side: Side, rate: Rate, n: usize, contours: &[Vec<Point>
             }
             let stop = Arc::clone(&stop);
             let prior = prior.clone();
-            std::thread::Builder::new().name("bench-serve".into()).spawn(move || {
-                let _ = ready_tx.send(());
-                let s = serve::serve(&cfg, ServeOptions { stop: Some(stop), prior: Some(prior), ..ServeOptions::default() }).map_err(|e| anyhow!("serve: {e}"))?;
-                Ok(s.counters.events_in)
-            })?
+            std::thread::Builder::new()
+                .name("bench-serve".into())
+                .spawn(move || {
+                    let _ = ready_tx.send(());
+                    let s = serve::serve(
+                        &cfg,
+                        ServeOptions {
+                            stop: Some(stop),
+                            prior: Some(prior),
+                            ..ServeOptions::default()
+                        },
+                    )
+                    .map_err(|e| anyhow!("serve: {e}"))?;
+                    Ok(s.counters.events_in)
+                })?
         }
         Side::Bare => {
             let stop = Arc::clone(&stop);
             let (names, ep) = (names.clone(), endpoint.clone());
-            std::thread::Builder::new().name("bench-echo".into()).spawn(move || echo(tp, &names, &ep, &stop, ready_tx).map_err(|e| anyhow!("echo: {e}")))?
+            std::thread::Builder::new()
+                .name("bench-echo".into())
+                .spawn(move || {
+                    echo(tp, &names, &ep, &stop, ready_tx).map_err(|e| anyhow!("echo: {e}"))
+                })?
         }
     };
     let _ = ready_rx.recv_timeout(Duration::from_secs(20));
     let result = (|| -> Result<client::ReplayStats> {
-        let ct = if tp.is_zenoh() { ClientTransport::Zenoh { listen: vec![], connect: vec![endpoint.clone()] } } else { ClientTransport::Iceoryx2 };
+        let ct = if tp.is_zenoh() {
+            ClientTransport::Zenoh {
+                listen: vec![],
+                connect: vec![endpoint.clone()],
+            }
+        } else {
+            ClientTransport::Iceoryx2
+        };
         let c = Client::open(ct, names.clone())?;
         let mut feeder = c.feeder(true)?;
         #[cfg(feature = "zenoh")]
@@ -584,11 +790,28 @@ fn e2e_run_hist(tp: Tp, side: Side, rate: Rate, n: usize, contours: &[Vec<Point>
         // (and zenoh's subscription has to propagate): give both a moment.
         std::thread::sleep(Duration::from_millis(if tp.is_zenoh() { 500 } else { 200 }));
         let info = measurement_info(1, meta, "bench");
-        let (slice, loops) = if n <= contours.len() { (&contours[..n], 1) } else { (contours, n.div_ceil(contours.len())) };
-        Ok(client::replay(slice, &info, &mut feeder, &mut decisions, &ReplayOptions { rate, loops, measurement_id: 1, drain_timeout: Duration::from_secs(2) })?)
+        let (slice, loops) = if n <= contours.len() {
+            (&contours[..n], 1)
+        } else {
+            (contours, n.div_ceil(contours.len()))
+        };
+        Ok(client::replay(
+            slice,
+            &info,
+            &mut feeder,
+            &mut decisions,
+            &ReplayOptions {
+                rate,
+                loops,
+                measurement_id: 1,
+                drain_timeout: Duration::from_secs(2),
+            },
+        )?)
     })();
     stop.store(true, Ordering::Relaxed);
-    let joined = server.join().map_err(|_| anyhow!("the {side:?} thread panicked"))?;
+    let joined = server
+        .join()
+        .map_err(|_| anyhow!("the {side:?} thread panicked"))?;
     let st = result?;
     joined?;
     Ok((
@@ -596,7 +819,11 @@ fn e2e_run_hist(tp: Tp, side: Side, rate: Rate, n: usize, contours: &[Vec<Point>
             transport: tp,
             side,
             rate: rate_label(rate),
-            asked_hz: if let Rate::Hz(h) = rate { Some(h) } else { None },
+            asked_hz: if let Rate::Hz(h) = rate {
+                Some(h)
+            } else {
+                None
+            },
             sent: st.sent,
             decisions: st.decisions,
             missing: st.missing,
@@ -663,11 +890,24 @@ pub struct LoadResult {
 
 /// A `/proc/self/status` field in kB.
 fn status_kib(field: &str) -> u64 {
-    std::fs::read_to_string("/proc/self/status").ok().and_then(|t| t.lines().find(|l| l.starts_with(field)).and_then(|l| l.split_whitespace().nth(1)).and_then(|v| v.parse().ok())).unwrap_or(0)
+    std::fs::read_to_string("/proc/self/status")
+        .ok()
+        .and_then(|t| {
+            t.lines()
+                .find(|l| l.starts_with(field))
+                .and_then(|l| l.split_whitespace().nth(1))
+                .and_then(|v| v.parse().ok())
+        })
+        .unwrap_or(0)
 }
 
 #[cfg(feature = "iceoryx2")]
-fn load_run(seconds: f64, contours: &[Vec<Point>], prior: &Gmm, components: Components) -> Result<LoadResult> {
+fn load_run(
+    seconds: f64,
+    contours: &[Vec<Point>],
+    prior: &Gmm,
+    components: Components,
+) -> Result<LoadResult> {
     use crate::transport::iceoryx2::{DecisionSubscriber, EventPublisher};
     let asked_hz = 100.0 * INSTRUMENT_HZ;
     let run = RUN.fetch_add(1, Ordering::Relaxed);
@@ -680,24 +920,32 @@ fn load_run(seconds: f64, contours: &[Vec<Point>], prior: &Gmm, components: Comp
     let done = Arc::new(AtomicBool::new(false));
     let sampler = {
         let done = Arc::clone(&done);
-        std::thread::Builder::new().name("bench-rss".into()).spawn(move || {
-            let mut v = Vec::new();
-            let mut last = None::<Instant>;
-            let mut max = 0;
-            while !done.load(Ordering::Relaxed) {
-                let r = status_kib("VmRSS:");
-                max = max.max(r);
-                if last.is_none_or(|t| t.elapsed() >= Duration::from_secs(1)) {
-                    last = Some(Instant::now());
-                    v.push(RssSample { t_s: started.elapsed().as_secs_f64(), rss_kib: r });
+        std::thread::Builder::new()
+            .name("bench-rss".into())
+            .spawn(move || {
+                let mut v = Vec::new();
+                let mut last = None::<Instant>;
+                let mut max = 0;
+                while !done.load(Ordering::Relaxed) {
+                    let r = status_kib("VmRSS:");
+                    max = max.max(r);
+                    if last.is_none_or(|t| t.elapsed() >= Duration::from_secs(1)) {
+                        last = Some(Instant::now());
+                        v.push(RssSample {
+                            t_s: started.elapsed().as_secs_f64(),
+                            rss_kib: r,
+                        });
+                    }
+                    std::thread::sleep(Duration::from_millis(100));
                 }
-                std::thread::sleep(Duration::from_millis(100));
-            }
-            (v, max)
-        })?
+                (v, max)
+            })?
     };
     let stop = Arc::new(AtomicBool::new(false));
-    let mut cfg = SorterConfig { instrument: "bench".into(), ..SorterConfig::default() };
+    let mut cfg = SorterConfig {
+        instrument: "bench".into(),
+        ..SorterConfig::default()
+    };
     cfg.transport.service_prefix = prefix.clone();
     cfg.transport.reports = vec![];
     cfg.transport.input = TransportKind::Iceoryx2;
@@ -706,7 +954,19 @@ fn load_run(seconds: f64, contours: &[Vec<Point>], prior: &Gmm, components: Comp
     cfg.mixture.components = components;
     let server = {
         let (stop, prior) = (Arc::clone(&stop), prior.clone());
-        std::thread::Builder::new().name("bench-load-serve".into()).spawn(move || serve::serve(&cfg, ServeOptions { stop: Some(stop), prior: Some(prior), ..ServeOptions::default() }).map_err(|e| anyhow!("serve: {e}")))?
+        std::thread::Builder::new()
+            .name("bench-load-serve".into())
+            .spawn(move || {
+                serve::serve(
+                    &cfg,
+                    ServeOptions {
+                        stop: Some(stop),
+                        prior: Some(prior),
+                        ..ServeOptions::default()
+                    },
+                )
+                .map_err(|e| anyhow!("serve: {e}"))
+            })?
     };
     let gen = (|| -> Result<(u64, u64, Histogram<u64>, f64)> {
         let mut publ = EventPublisher::new(&names)?;
@@ -714,8 +974,20 @@ fn load_run(seconds: f64, contours: &[Vec<Point>], prior: &Gmm, components: Comp
         publ.wait_for_subscribers(1, Duration::from_secs(20))?;
         std::thread::sleep(Duration::from_millis(200));
         let mut events = events_of(contours, 1);
-        publ.publish_measurement(&measurement_info(1, &RawMeta { pixel_size_um: Some(0.34), flow_rate_ul_s: Some(0.04), channel_width_um: Some(20.0), medium: Some("CellCarrier".into()), temperature_c: Some(23.0), ..RawMeta::default() }, "bench"))?;
-        let mut h = Histogram::<u64>::new_with_bounds(1, 60_000_000, 3).expect("valid histogram bounds");
+        publ.publish_measurement(&measurement_info(
+            1,
+            &RawMeta {
+                pixel_size_um: Some(0.34),
+                flow_rate_ul_s: Some(0.04),
+                channel_width_um: Some(20.0),
+                medium: Some("CellCarrier".into()),
+                temperature_c: Some(23.0),
+                ..RawMeta::default()
+            },
+            "bench",
+        ))?;
+        let mut h =
+            Histogram::<u64>::new_with_bounds(1, 60_000_000, 3).expect("valid histogram bounds");
         let received = std::cell::Cell::new(0u64);
         let mut on = |d: &SortDecision| {
             received.set(received.get() + 1);
@@ -757,15 +1029,31 @@ fn load_run(seconds: f64, contours: &[Vec<Point>], prior: &Gmm, components: Comp
         Ok((sent, received.get(), h, offered))
     })();
     stop.store(true, Ordering::Relaxed);
-    let summary = server.join().map_err(|_| anyhow!("the load serve thread panicked"))?;
+    let summary = server
+        .join()
+        .map_err(|_| anyhow!("the load serve thread panicked"))?;
     done.store(true, Ordering::Relaxed);
-    let (rss, rss_max_kib) = sampler.join().map_err(|_| anyhow!("the RSS sampler panicked"))?;
+    let (rss, rss_max_kib) = sampler
+        .join()
+        .map_err(|_| anyhow!("the RSS sampler panicked"))?;
     let (sent, received, h, offered_s) = gen?;
     let summary = summary?;
     let c = &summary.counters;
-    let named = |counts: &[u64], names: &[(&'static str, usize)]| names.iter().filter(|(_, i)| counts[*i] > 0).map(|(n, i)| (n.to_string(), counts[*i])).collect::<Vec<_>>();
-    let drop_names: Vec<_> = guvsort_proto::DropReason::ALL.iter().map(|r| (r.name(), r.code() as usize)).collect();
-    let reason_names: Vec<_> = ReasonCode::ALL.iter().map(|r| (r.name(), r.code() as usize)).collect();
+    let named = |counts: &[u64], names: &[(&'static str, usize)]| {
+        names
+            .iter()
+            .filter(|(_, i)| counts[*i] > 0)
+            .map(|(n, i)| (n.to_string(), counts[*i]))
+            .collect::<Vec<_>>()
+    };
+    let drop_names: Vec<_> = guvsort_proto::DropReason::ALL
+        .iter()
+        .map(|r| (r.name(), r.code() as usize))
+        .collect();
+    let reason_names: Vec<_> = ReasonCode::ALL
+        .iter()
+        .map(|r| (r.name(), r.code() as usize))
+        .collect();
     Ok(LoadResult {
         asked_hz,
         duration_s: offered_s,
@@ -802,24 +1090,71 @@ fn load_section(quick: bool) -> Result<LoadResult> {
     let mut cfg = SorterConfig::default();
     cfg.mixture.components = components_for(scene);
     let prior = prior_model(&simulate::simulate(scene, 2000, 6), &cfg)?;
-    load_run(if quick { 2.0 } else { 60.0 }, &contours, &prior, cfg.mixture.components)
+    load_run(
+        if quick { 2.0 } else { 60.0 },
+        &contours,
+        &prior,
+        cfg.mixture.components,
+    )
 }
 
 fn load_md(l: &LoadResult) -> String {
     let mut r = String::new();
-    let list = |v: &[(String, u64)]| if v.is_empty() { "none".to_string() } else { v.iter().map(|(k, n)| format!("{k} {n}")).collect::<Vec<_>>().join(", ") };
+    let list = |v: &[(String, u64)]| {
+        if v.is_empty() {
+            "none".to_string()
+        } else {
+            v.iter()
+                .map(|(k, n)| format!("{k} {n}"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        }
+    };
     let _ = writeln!(r, "## Load: 100× the instrument rate\n\n{:.0} events/s asked (100 × {:.0}/s) for {:.0} s over iceoryx2 busy-poll into `serve` (a thread of this process, prior model, default 1 ms deadline); the generator publishes the events that are due, at most 32 at a time, and polls for decisions in between (when it cannot keep the asked rate it sends back to back: the offered rate below is what it achieved); event 0 goes first, alone, until its decision is back (serve counts a loss as a gap after the first event it has seen). Every event serve took is decided or counted under a drop reason; `unaccounted` is sent − taken. Latency is acquisition timestamp → decision receipt at the generator. RSS is this process's (`/proc/self/status`), sampled every 100 ms (below: about every second, or every 5 s for long runs; all in `report.json`).\n", l.asked_hz, INSTRUMENT_HZ, l.duration_s);
     let _ = writeln!(r, "| | |\n|---|---|");
-    let _ = writeln!(r, "| events sent | {} ({:.0} events/s offered) |", l.sent, l.offered_hz);
+    let _ = writeln!(
+        r,
+        "| events sent | {} ({:.0} events/s offered) |",
+        l.sent, l.offered_hz
+    );
     let _ = writeln!(r, "| events taken by serve | {} |", l.events_in);
-    let _ = writeln!(r, "| decisions | {} ({}) |", l.decisions, list(&l.decisions_by_reason));
+    let _ = writeln!(
+        r,
+        "| decisions | {} ({}) |",
+        l.decisions,
+        list(&l.decisions_by_reason)
+    );
     let _ = writeln!(r, "| drops | {} ({}) |", l.drops, list(&l.drops_by_reason));
     let _ = writeln!(r, "| unaccounted (sent − taken) | {} |", l.unaccounted);
     let _ = writeln!(r, "| decisions received by the generator | {} (copies discarded for its full buffer, RECEIVER_FULL: {}) |", l.decisions_received, l.decisions_discarded);
-    let _ = writeln!(r, "| latency µs p50 / p99 / p99.9 / max | {} / {} / {} / {} |", l.latency_us.p50, l.latency_us.p99, l.latency_us.p999, l.latency_us.max);
-    let _ = writeln!(r, "| peak RSS (VmHWM{}) | {:.1} MiB |", if l.hwm_reset { ", reset at the start" } else { ", process lifetime: could not be reset" }, l.vm_hwm_kib as f64 / 1024.0);
-    let _ = writeln!(r, "| RSS start / max sampled / end | {:.1} / {:.1} / {:.1} MiB |", l.rss_start_kib as f64 / 1024.0, l.rss_max_kib as f64 / 1024.0, l.rss_end_kib as f64 / 1024.0);
-    let series: Vec<String> = l.rss.iter().step_by(if l.rss.len() > 20 { 5 } else { 1 }).map(|s| format!("{:.0} s {:.1}", s.t_s, s.rss_kib as f64 / 1024.0)).collect();
+    let _ = writeln!(
+        r,
+        "| latency µs p50 / p99 / p99.9 / max | {} / {} / {} / {} |",
+        l.latency_us.p50, l.latency_us.p99, l.latency_us.p999, l.latency_us.max
+    );
+    let _ = writeln!(
+        r,
+        "| peak RSS (VmHWM{}) | {:.1} MiB |",
+        if l.hwm_reset {
+            ", reset at the start"
+        } else {
+            ", process lifetime: could not be reset"
+        },
+        l.vm_hwm_kib as f64 / 1024.0
+    );
+    let _ = writeln!(
+        r,
+        "| RSS start / max sampled / end | {:.1} / {:.1} / {:.1} MiB |",
+        l.rss_start_kib as f64 / 1024.0,
+        l.rss_max_kib as f64 / 1024.0,
+        l.rss_end_kib as f64 / 1024.0
+    );
+    let series: Vec<String> = l
+        .rss
+        .iter()
+        .step_by(if l.rss.len() > 20 { 5 } else { 1 })
+        .map(|s| format!("{:.0} s {:.1}", s.t_s, s.rss_kib as f64 / 1024.0))
+        .collect();
     let _ = writeln!(r, "\nRSS over time (MiB): {}\n", series.join(", "));
     r
 }
@@ -846,7 +1181,14 @@ fn truth_for(sim: &SimMeasurement, n_total: usize, n: usize, classes: usize) -> 
     };
     match classes {
         3 => vec![None, Some(soft), Some(p.k_stiff)],
-        _ => vec![None, Some(if p.stiff_share >= 1.0 { p.k_stiff } else { soft })],
+        _ => vec![
+            None,
+            Some(if p.stiff_share >= 1.0 {
+                p.k_stiff
+            } else {
+                soft
+            }),
+        ],
     }
 }
 
@@ -856,7 +1198,9 @@ fn max_rel_err(run: &[Option<f64>], reference: &[Option<f64>], vesicle: &[bool])
         if !v {
             continue;
         }
-        let (Some(Some(k)), Some(Some(r))) = (run.get(i), reference.get(i)) else { return None };
+        let (Some(Some(k)), Some(Some(r))) = (run.get(i), reference.get(i)) else {
+            return None;
+        };
         let e = (k / r - 1.0).abs();
         worst = Some(worst.map_or(e, |w: f64| w.max(e)));
     }
@@ -876,11 +1220,24 @@ impl Setting {
     }
 }
 
-const DEFAULT_SETTING: Setting = Setting { warmup: 500, alpha: 0.6, lambda: 0.002 };
+const DEFAULT_SETTING: Setting = Setting {
+    warmup: 500,
+    alpha: 0.6,
+    lambda: 0.002,
+};
 
-fn online_curve(scene: Scene, sim: &SimMeasurement, batches: &[BatchAt], step: usize, s: Setting) -> Result<ErrorCurve> {
+fn online_curve(
+    scene: Scene,
+    sim: &SimMeasurement,
+    batches: &[BatchAt],
+    step: usize,
+    s: Setting,
+) -> Result<ErrorCurve> {
     let n_total = sim.events.len();
-    let mut cfg = SorterConfig { instrument: "bench".into(), ..SorterConfig::default() };
+    let mut cfg = SorterConfig {
+        instrument: "bench".into(),
+        ..SorterConfig::default()
+    };
     cfg.mixture.components = components_for(scene);
     cfg.policy.deadline_us = 0;
     cfg.warmup.background = false;
@@ -889,7 +1246,10 @@ fn online_curve(scene: Scene, sim: &SimMeasurement, batches: &[BatchAt], step: u
     cfg.mixture.online.alpha = s.alpha;
     cfg.mixture.online.lambda = s.lambda;
     let mut sorter = Sorter::new(cfg, None)?;
-    sorter.on_measurement(&measurement_info(1, &sim.meta, "bench"), &Overrides::default())?;
+    sorter.on_measurement(
+        &measurement_info(1, &sim.meta, "bench"),
+        &Overrides::default(),
+    )?;
     let mut ev = Box::new(ContourEvent::new(1, 0, 0, 0));
     let mut live_class: Vec<Option<usize>> = vec![None; n_total];
     let mut compute = Duration::ZERO;
@@ -910,15 +1270,37 @@ fn online_curve(scene: Scene, sim: &SimMeasurement, batches: &[BatchAt], step: u
             while b < batches.len() && batches[b].n < n {
                 b += 1;
             }
-            let batch = batches.get(b).filter(|x| x.n == n).and_then(|x| x.a.as_ref());
+            let batch = batches
+                .get(b)
+                .filter(|x| x.n == n)
+                .and_then(|x| x.a.as_ref());
             let rep = sorter.report();
             let k_running: Vec<Option<f64>> = rep.classes().iter().map(|c| c.running_k()).collect();
             let k_batch = batch.map(k_of).unwrap_or_default();
-            let vesicle: Vec<bool> = batch.map(|a| a.populations.iter().map(|p| p.role == Role::Vesicle).collect()).unwrap_or_default();
+            let vesicle: Vec<bool> = batch
+                .map(|a| {
+                    a.populations
+                        .iter()
+                        .map(|p| p.role == Role::Vesicle)
+                        .collect()
+                })
+                .unwrap_or_default();
             let k_truth = truth_for(sim, n_total, n, components_count(scene));
             let same_shape = k_running.len() == k_batch.len();
-            let err_batch = if same_shape && batch.is_some() { max_rel_err(&k_running, &k_batch, &vesicle) } else { None };
-            let err_truth = if k_running.len() == k_truth.len() { max_rel_err(&k_running, &k_truth, &k_truth.iter().map(Option::is_some).collect::<Vec<_>>()) } else { None };
+            let err_batch = if same_shape && batch.is_some() {
+                max_rel_err(&k_running, &k_batch, &vesicle)
+            } else {
+                None
+            };
+            let err_truth = if k_running.len() == k_truth.len() {
+                max_rel_err(
+                    &k_running,
+                    &k_truth,
+                    &k_truth.iter().map(Option::is_some).collect::<Vec<_>>(),
+                )
+            } else {
+                None
+            };
             let agreement = batch.and_then(|a| {
                 let (mut agree, mut total) = (0u64, 0u64);
                 for (j, lc) in live_class.iter().enumerate().take(n) {
@@ -929,10 +1311,29 @@ fn online_curve(scene: Scene, sim: &SimMeasurement, batches: &[BatchAt], step: u
                 }
                 (total > 0).then(|| agree as f64 / total as f64)
             });
-            points.push(ErrPoint { events: n, compute_ms: compute.as_secs_f64() * 1e3, err_batch, err_truth, agreement, k_running, k_batch, k_truth });
+            points.push(ErrPoint {
+                events: n,
+                compute_ms: compute.as_secs_f64() * 1e3,
+                err_batch,
+                err_truth,
+                agreement,
+                k_running,
+                k_batch,
+                k_truth,
+            });
         }
     }
-    Ok(ErrorCurve { scene: scene.name(), setting: s.label(), online: true, warmup: s.warmup, alpha: s.alpha, lambda: s.lambda, refit_every: 0, points, ns_per_event: compute.as_nanos() as f64 / n_total as f64 })
+    Ok(ErrorCurve {
+        scene: scene.name(),
+        setting: s.label(),
+        online: true,
+        warmup: s.warmup,
+        alpha: s.alpha,
+        lambda: s.lambda,
+        refit_every: 0,
+        points,
+        ns_per_event: compute.as_nanos() as f64 / n_total as f64,
+    })
 }
 
 fn components_count(scene: Scene) -> usize {
@@ -944,7 +1345,13 @@ fn components_count(scene: Scene) -> usize {
 
 /// The alternative: a full batch refit every `every` events; between refits the last
 /// refit's numbers stand (and its model classifies the new events).
-fn refit_curve(scene: Scene, sim: &SimMeasurement, batches: &[BatchAt], every: usize, online_ns: f64) -> ErrorCurve {
+fn refit_curve(
+    scene: Scene,
+    sim: &SimMeasurement,
+    batches: &[BatchAt],
+    every: usize,
+    online_ns: f64,
+) -> ErrorCurve {
     let n_total = sim.events.len();
     let find = |n: usize| batches.iter().find(|b| b.n == n);
     let mut points = Vec::new();
@@ -959,43 +1366,118 @@ fn refit_curve(scene: Scene, sim: &SimMeasurement, batches: &[BatchAt], every: u
             }
         }
         let k_truth = truth_for(sim, n_total, n, components_count(scene));
-        let (Some(now), Some(r)) = (b.a.as_ref(), last_refit.and_then(|r| r.a.as_ref().map(|a| (r.n, a)))) else {
-            points.push(ErrPoint { events: n, compute_ms: refit_ms + online_ns * n as f64 * 1e-6, err_batch: None, err_truth: None, agreement: None, k_running: vec![], k_batch: b.a.as_ref().map(k_of).unwrap_or_default(), k_truth });
+        let (Some(now), Some(r)) = (
+            b.a.as_ref(),
+            last_refit.and_then(|r| r.a.as_ref().map(|a| (r.n, a))),
+        ) else {
+            points.push(ErrPoint {
+                events: n,
+                compute_ms: refit_ms + online_ns * n as f64 * 1e-6,
+                err_batch: None,
+                err_truth: None,
+                agreement: None,
+                k_running: vec![],
+                k_batch: b.a.as_ref().map(k_of).unwrap_or_default(),
+                k_truth,
+            });
             continue;
         };
         let (m, ra) = r;
         let k_run = k_of(ra);
         let k_batch = k_of(now);
-        let vesicle: Vec<bool> = now.populations.iter().map(|p| p.role == Role::Vesicle).collect();
-        let err_batch = if k_run.len() == k_batch.len() { max_rel_err(&k_run, &k_batch, &vesicle) } else { None };
-        let err_truth = if k_run.len() == k_truth.len() { max_rel_err(&k_run, &k_truth, &k_truth.iter().map(Option::is_some).collect::<Vec<_>>()) } else { None };
+        let vesicle: Vec<bool> = now
+            .populations
+            .iter()
+            .map(|p| p.role == Role::Vesicle)
+            .collect();
+        let err_batch = if k_run.len() == k_batch.len() {
+            max_rel_err(&k_run, &k_batch, &vesicle)
+        } else {
+            None
+        };
+        let err_truth = if k_run.len() == k_truth.len() {
+            max_rel_err(
+                &k_run,
+                &k_truth,
+                &k_truth.iter().map(Option::is_some).collect::<Vec<_>>(),
+            )
+        } else {
+            None
+        };
         let mut post = [0.0; MAX_COMPONENTS];
         let (mut agree, mut total) = (0u64, 0u64);
         for j in 0..n {
-            let Some(bc) = now.per_event[j].class else { continue };
-            let rc = if j < m { ra.per_event[j].class } else { now.per_event[j].ln_k.filter(|_| !now.per_event[j].flags.contains(crate::physics::LawFlags::STIFF_CENSORED)).and_then(|x| ra.model.as_ref().map(|g| g.posteriors(x, &mut post))) };
+            let Some(bc) = now.per_event[j].class else {
+                continue;
+            };
+            let rc = if j < m {
+                ra.per_event[j].class
+            } else {
+                now.per_event[j]
+                    .ln_k
+                    .filter(|_| {
+                        !now.per_event[j]
+                            .flags
+                            .contains(crate::physics::LawFlags::STIFF_CENSORED)
+                    })
+                    .and_then(|x| ra.model.as_ref().map(|g| g.posteriors(x, &mut post)))
+            };
             if let Some(rc) = rc {
                 total += 1;
                 agree += u64::from(rc == bc);
             }
         }
         let agreement = (total > 0).then(|| agree as f64 / total as f64);
-        points.push(ErrPoint { events: n, compute_ms: refit_ms + online_ns * n as f64 * 1e-6, err_batch, err_truth, agreement, k_running: k_run, k_batch, k_truth });
+        points.push(ErrPoint {
+            events: n,
+            compute_ms: refit_ms + online_ns * n as f64 * 1e-6,
+            err_batch,
+            err_truth,
+            agreement,
+            k_running: k_run,
+            k_batch,
+            k_truth,
+        });
     }
-    let total_refit_ms: f64 = batches.iter().filter(|b| b.n % every == 0).map(|b| b.ms).sum();
-    ErrorCurve { scene: scene.name(), setting: format!("batch refit every {every}"), online: false, warmup: every, alpha: f64::NAN, lambda: f64::NAN, refit_every: every, points, ns_per_event: online_ns + total_refit_ms * 1e6 / n_total as f64 }
+    let total_refit_ms: f64 = batches
+        .iter()
+        .filter(|b| b.n % every == 0)
+        .map(|b| b.ms)
+        .sum();
+    ErrorCurve {
+        scene: scene.name(),
+        setting: format!("batch refit every {every}"),
+        online: false,
+        warmup: every,
+        alpha: f64::NAN,
+        lambda: f64::NAN,
+        refit_every: every,
+        points,
+        ns_per_event: online_ns + total_refit_ms * 1e6 / n_total as f64,
+    }
 }
 
 fn error_runs(quick: bool, log: &mut dyn FnMut(&str)) -> Result<Vec<ErrorCurve>> {
     let (n, step) = if quick { (1200, 200) } else { (4000, 250) };
     let settings: Vec<Setting> = if quick {
-        vec![Setting { warmup: 200, alpha: 0.6, lambda: 0.002 }, DEFAULT_SETTING]
+        vec![
+            Setting {
+                warmup: 200,
+                alpha: 0.6,
+                lambda: 0.002,
+            },
+            DEFAULT_SETTING,
+        ]
     } else {
         let mut v = Vec::new();
         for w in [200, 500, 1000] {
             for a in [0.6, 1.0] {
                 for l in [0.0, 0.002, 0.01] {
-                    v.push(Setting { warmup: w, alpha: a, lambda: l });
+                    v.push(Setting {
+                        warmup: w,
+                        alpha: a,
+                        lambda: l,
+                    });
                 }
             }
         }
@@ -1006,9 +1488,13 @@ fn error_runs(quick: bool, log: &mut dyn FnMut(&str)) -> Result<Vec<ErrorCurve>>
     for scene in [Scene::Dopc, Scene::Mixed, Scene::Drift] {
         log(&format!("error vs run time: scene {scene}, {n} events"));
         let sim = simulate::simulate(scene, n, 11);
-        let meas = Measurement::resolve(&sim.meta, &Overrides::default()).map_err(|e| anyhow!("{e}"))?;
+        let meas =
+            Measurement::resolve(&sim.meta, &Overrides::default()).map_err(|e| anyhow!("{e}"))?;
         let contours: Vec<Vec<Point>> = sim.events.iter().map(|e| e.contour.clone()).collect();
-        let acfg = AnalysisConfig { components: components_for(scene), ..AnalysisConfig::default() };
+        let acfg = AnalysisConfig {
+            components: components_for(scene),
+            ..AnalysisConfig::default()
+        };
         let mut batches = Vec::new();
         let mut fx = FeatureExtractor::new();
         let mut cps: Vec<usize> = (1..=n / step).map(|k| k * step).collect();
@@ -1019,14 +1505,27 @@ fn error_runs(quick: bool, log: &mut dyn FnMut(&str)) -> Result<Vec<ErrorCurve>>
             // A refit redoes features too: what a periodic refit of the recorded
             // contours costs.
             let t = Instant::now();
-            let feats: Vec<_> = contours[..m].iter().map(|c| fx.compute(c, meas.pixel_size_um).map(|f| analysis::Measured::from(&f))).collect();
+            let feats: Vec<_> = contours[..m]
+                .iter()
+                .map(|c| {
+                    fx.compute(c, meas.pixel_size_um)
+                        .map(|f| analysis::Measured::from(&f))
+                })
+                .collect();
             let a = analysis::analyze(&feats, &meas, &acfg).ok();
-            batches.push(BatchAt { n: m, a, ms: t.elapsed().as_secs_f64() * 1e3 });
+            batches.push(BatchAt {
+                n: m,
+                a,
+                ms: t.elapsed().as_secs_f64() * 1e3,
+            });
         }
         let mut default_ns = None;
         for s in &settings {
             let c = online_curve(scene, &sim, &batches, step, *s)?;
-            if s.warmup == DEFAULT_SETTING.warmup && s.alpha == DEFAULT_SETTING.alpha && s.lambda == DEFAULT_SETTING.lambda {
+            if s.warmup == DEFAULT_SETTING.warmup
+                && s.alpha == DEFAULT_SETTING.alpha
+                && s.lambda == DEFAULT_SETTING.lambda
+            {
                 default_ns = Some(c.ns_per_event);
             }
             out.push(c);
@@ -1046,7 +1545,10 @@ fn error_runs(quick: bool, log: &mut dyn FnMut(&str)) -> Result<Vec<ErrorCurve>>
 /// The callgrind child's work: the compute loop only.
 fn profile_child() -> Result<()> {
     let r = measure_compute(30_000, 0)?;
-    eprintln!("profile child: {} events, decide p50 {} ns", r.events, r.decide_ns.p50);
+    eprintln!(
+        "profile child: {} events, decide p50 {} ns",
+        r.events, r.decide_ns.p50
+    );
     Ok(())
 }
 
@@ -1070,7 +1572,10 @@ fn profile(out: &Path) -> Option<String> {
     if !st.success() {
         return None;
     }
-    let text = sh("callgrind_annotate", &["--inclusive=no", &file.display().to_string()])?;
+    let text = sh(
+        "callgrind_annotate",
+        &["--inclusive=no", &file.display().to_string()],
+    )?;
     let _ = std::fs::remove_file(&file);
     // Keep the totals line and the top 20 functions.
     let mut lines = Vec::new();
@@ -1106,12 +1611,33 @@ fn peers(out: &Path, log: &mut dyn FnMut(&str)) -> Option<String> {
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/peers/run_peers.sh");
     let exe = std::env::current_exe().ok()?;
     // The guvsort binary next to this executable (examples live one directory down).
-    let bin = [exe.parent().map(|p| p.join("guvsort")), exe.parent().and_then(Path::parent).map(|p| p.join("guvsort"))].into_iter().flatten().find(|p| p.is_file())?;
+    let bin = [
+        exe.parent().map(|p| p.join("guvsort")),
+        exe.parent()
+            .and_then(Path::parent)
+            .map(|p| p.join("guvsort")),
+    ]
+    .into_iter()
+    .flatten()
+    .find(|p| p.is_file())?;
     let md = out.join("peers.md");
-    log(&format!("peers: {} {} {}", script.display(), bin.display(), md.display()));
-    let st = std::process::Command::new("bash").arg(&script).arg(&bin).arg(&md).status().ok()?;
+    log(&format!(
+        "peers: {} {} {}",
+        script.display(),
+        bin.display(),
+        md.display()
+    ));
+    let st = std::process::Command::new("bash")
+        .arg(&script)
+        .arg(&bin)
+        .arg(&md)
+        .status()
+        .ok()?;
     if !st.success() {
-        return Some(format!("`scripts/peers/run_peers.sh` failed (exit {:?}); see its output.", st.code()));
+        return Some(format!(
+            "`scripts/peers/run_peers.sh` failed (exit {:?}); see its output.",
+            st.code()
+        ));
     }
     std::fs::read_to_string(&md).ok()
 }
@@ -1120,7 +1646,10 @@ fn peers(out: &Path, log: &mut dyn FnMut(&str)) -> Option<String> {
 // Plots (plain SVG)
 // ---------------------------------------------------------------------------------------
 
-const COLORS: [&str; 10] = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#e377c2", "#17becf", "#7f7f7f", "#bcbd22"];
+const COLORS: [&str; 10] = [
+    "#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#e377c2", "#17becf",
+    "#7f7f7f", "#bcbd22",
+];
 
 /// A plotted series.
 pub struct Series {
@@ -1133,12 +1662,19 @@ pub struct Series {
 fn ticks(lo: f64, hi: f64, log: bool) -> Vec<f64> {
     if log {
         let (a, b) = (lo.log10().floor() as i32, hi.log10().ceil() as i32);
-        return (a..=b).map(|e| 10f64.powi(e)).filter(|v| *v >= lo * 0.999 && *v <= hi * 1.001).collect();
+        return (a..=b)
+            .map(|e| 10f64.powi(e))
+            .filter(|v| *v >= lo * 0.999 && *v <= hi * 1.001)
+            .collect();
     }
     let span = (hi - lo).max(1e-12);
     let raw = span / 5.0;
     let mag = 10f64.powf(raw.log10().floor());
-    let step = [1.0, 2.0, 5.0, 10.0].iter().map(|m| m * mag).find(|s| span / s <= 6.0).unwrap_or(10.0 * mag);
+    let step = [1.0, 2.0, 5.0, 10.0]
+        .iter()
+        .map(|m| m * mag)
+        .find(|s| span / s <= 6.0)
+        .unwrap_or(10.0 * mag);
     let mut v = (lo / step).ceil() * step;
     let mut out = Vec::new();
     while v <= hi + 1e-9 * span {
@@ -1164,33 +1700,80 @@ fn fmt_num(v: f64) -> String {
 }
 
 fn esc(s: &str) -> String {
-    s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;")
+    s.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
 }
 
 /// A line plot with a legend on the right; log axes take positive values only.
-pub fn line_plot(title: &str, xlabel: &str, ylabel: &str, series: &[Series], logx: bool, logy: bool, hline: Option<(f64, &str)>) -> String {
+pub fn line_plot(
+    title: &str,
+    xlabel: &str,
+    ylabel: &str,
+    series: &[Series],
+    logx: bool,
+    logy: bool,
+    hline: Option<(f64, &str)>,
+) -> String {
     let (w, h) = (820.0, 440.0);
     let (l, r, t, b) = (70.0, 560.0, 34.0, 390.0);
     let ok = |v: f64, log: bool| v.is_finite() && (!log || v > 0.0);
-    let all: Vec<(f64, f64)> = series.iter().flat_map(|s| s.pts.iter().copied()).filter(|&(x, y)| ok(x, logx) && ok(y, logy)).chain(hline.map(|(y, _)| (f64::NAN, y)).filter(|&(_, y)| ok(y, logy))).collect();
+    let all: Vec<(f64, f64)> = series
+        .iter()
+        .flat_map(|s| s.pts.iter().copied())
+        .filter(|&(x, y)| ok(x, logx) && ok(y, logy))
+        .chain(
+            hline
+                .map(|(y, _)| (f64::NAN, y))
+                .filter(|&(_, y)| ok(y, logy)),
+        )
+        .collect();
     let mut s = String::new();
-    let _ = write!(s, r#"<svg xmlns="http://www.w3.org/2000/svg" width="{w}" height="{h}" viewBox="0 0 {w} {h}" font-family="sans-serif"><rect width="{w}" height="{h}" fill="white"/>"#);
-    let _ = write!(s, r#"<text x="{:.1}" y="20" text-anchor="middle" font-size="14">{}</text>"#, (l + r) / 2.0, esc(title));
+    let _ = write!(
+        s,
+        r#"<svg xmlns="http://www.w3.org/2000/svg" width="{w}" height="{h}" viewBox="0 0 {w} {h}" font-family="sans-serif"><rect width="{w}" height="{h}" fill="white"/>"#
+    );
+    let _ = write!(
+        s,
+        r#"<text x="{:.1}" y="20" text-anchor="middle" font-size="14">{}</text>"#,
+        (l + r) / 2.0,
+        esc(title)
+    );
     if all.is_empty() {
-        let _ = write!(s, r#"<text x="{:.1}" y="{:.1}" text-anchor="middle" font-size="12">no data</text></svg>"#, (l + r) / 2.0, (t + b) / 2.0);
+        let _ = write!(
+            s,
+            r#"<text x="{:.1}" y="{:.1}" text-anchor="middle" font-size="12">no data</text></svg>"#,
+            (l + r) / 2.0,
+            (t + b) / 2.0
+        );
         return s;
     }
     let range = |vals: Vec<f64>, log: bool| {
-        let (mut lo, mut hi) = vals.iter().filter(|v| v.is_finite()).fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)));
+        let (mut lo, mut hi) = vals
+            .iter()
+            .filter(|v| v.is_finite())
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
+                (a.min(v), b.max(v))
+            });
         if !lo.is_finite() {
             lo = if log { 1.0 } else { 0.0 };
             hi = lo + 1.0;
         }
         if log {
-            (10f64.powf(lo.log10().floor()), 10f64.powf(hi.log10().ceil().max(lo.log10().floor() + 1.0)))
+            (
+                10f64.powf(lo.log10().floor()),
+                10f64.powf(hi.log10().ceil().max(lo.log10().floor() + 1.0)),
+            )
         } else {
             let pad = ((hi - lo) * 0.05).max(1e-9);
-            (if lo >= 0.0 { 0.0f64.max(lo - pad) } else { lo - pad }, hi + pad)
+            (
+                if lo >= 0.0 {
+                    0.0f64.max(lo - pad)
+                } else {
+                    lo - pad
+                },
+                hi + pad,
+            )
         }
     };
     let xr = range(all.iter().map(|p| p.0).collect(), logx);
@@ -1199,34 +1782,103 @@ pub fn line_plot(title: &str, xlabel: &str, ylabel: &str, series: &[Series], log
     let ty = |v: f64| if logy { v.log10() } else { v };
     let px = |x: f64| l + (tx(x) - tx(xr.0)) / (tx(xr.1) - tx(xr.0)) * (r - l);
     let py = |y: f64| b - (ty(y) - ty(yr.0)) / (ty(yr.1) - ty(yr.0)) * (b - t);
-    let _ = write!(s, r##"<rect x="{l}" y="{t}" width="{}" height="{}" fill="none" stroke="#333"/>"##, r - l, b - t);
+    let _ = write!(
+        s,
+        r##"<rect x="{l}" y="{t}" width="{}" height="{}" fill="none" stroke="#333"/>"##,
+        r - l,
+        b - t
+    );
     for v in ticks(xr.0, xr.1, logx) {
         let x = px(v);
-        let _ = write!(s, r##"<line x1="{x:.1}" y1="{b}" x2="{x:.1}" y2="{t}" stroke="#eee"/><text x="{x:.1}" y="{:.1}" text-anchor="middle" font-size="10">{}</text>"##, b + 14.0, fmt_num(v));
+        let _ = write!(
+            s,
+            r##"<line x1="{x:.1}" y1="{b}" x2="{x:.1}" y2="{t}" stroke="#eee"/><text x="{x:.1}" y="{:.1}" text-anchor="middle" font-size="10">{}</text>"##,
+            b + 14.0,
+            fmt_num(v)
+        );
     }
     for v in ticks(yr.0, yr.1, logy) {
         let y = py(v);
-        let _ = write!(s, r##"<line x1="{l}" y1="{y:.1}" x2="{r}" y2="{y:.1}" stroke="#eee"/><text x="{:.1}" y="{:.1}" text-anchor="end" font-size="10">{}</text>"##, l - 4.0, y + 3.0, fmt_num(v));
+        let _ = write!(
+            s,
+            r##"<line x1="{l}" y1="{y:.1}" x2="{r}" y2="{y:.1}" stroke="#eee"/><text x="{:.1}" y="{:.1}" text-anchor="end" font-size="10">{}</text>"##,
+            l - 4.0,
+            y + 3.0,
+            fmt_num(v)
+        );
     }
-    let _ = write!(s, r#"<text x="{:.1}" y="{:.1}" text-anchor="middle" font-size="12">{}</text>"#, (l + r) / 2.0, b + 34.0, esc(xlabel));
-    let _ = write!(s, r#"<text x="16" y="{:.1}" text-anchor="middle" font-size="12" transform="rotate(-90 16 {:.1})">{}</text>"#, (t + b) / 2.0, (t + b) / 2.0, esc(ylabel));
+    let _ = write!(
+        s,
+        r#"<text x="{:.1}" y="{:.1}" text-anchor="middle" font-size="12">{}</text>"#,
+        (l + r) / 2.0,
+        b + 34.0,
+        esc(xlabel)
+    );
+    let _ = write!(
+        s,
+        r#"<text x="16" y="{:.1}" text-anchor="middle" font-size="12" transform="rotate(-90 16 {:.1})">{}</text>"#,
+        (t + b) / 2.0,
+        (t + b) / 2.0,
+        esc(ylabel)
+    );
     if let Some((y, label)) = hline.filter(|&(y, _)| ok(y, logy) && y >= yr.0 && y <= yr.1) {
         let yy = py(y);
-        let _ = write!(s, r##"<line x1="{l}" y1="{yy:.1}" x2="{r}" y2="{yy:.1}" stroke="#000" stroke-dasharray="2,3"/><text x="{:.1}" y="{:.1}" text-anchor="end" font-size="10">{}</text>"##, r - 4.0, yy - 4.0, esc(label));
+        let _ = write!(
+            s,
+            r##"<line x1="{l}" y1="{yy:.1}" x2="{r}" y2="{yy:.1}" stroke="#000" stroke-dasharray="2,3"/><text x="{:.1}" y="{:.1}" text-anchor="end" font-size="10">{}</text>"##,
+            r - 4.0,
+            yy - 4.0,
+            esc(label)
+        );
     }
     for (i, se) in series.iter().enumerate() {
         let c = COLORS[i % COLORS.len()];
-        let pts: Vec<(f64, f64)> = se.pts.iter().copied().filter(|&(x, y)| ok(x, logx) && ok(y, logy)).collect();
+        let pts: Vec<(f64, f64)> = se
+            .pts
+            .iter()
+            .copied()
+            .filter(|&(x, y)| ok(x, logx) && ok(y, logy))
+            .collect();
         if !se.markers && pts.len() > 1 {
-            let d: Vec<String> = pts.iter().map(|&(x, y)| format!("{:.1},{:.1}", px(x), py(y))).collect();
-            let dash = if se.dashed { r#" stroke-dasharray="6,4""# } else { "" };
-            let _ = write!(s, r#"<polyline points="{}" fill="none" stroke="{c}" stroke-width="1.6"{dash}/>"#, d.join(" "));
+            let d: Vec<String> = pts
+                .iter()
+                .map(|&(x, y)| format!("{:.1},{:.1}", px(x), py(y)))
+                .collect();
+            let dash = if se.dashed {
+                r#" stroke-dasharray="6,4""#
+            } else {
+                ""
+            };
+            let _ = write!(
+                s,
+                r#"<polyline points="{}" fill="none" stroke="{c}" stroke-width="1.6"{dash}/>"#,
+                d.join(" ")
+            );
         }
         for &(x, y) in &pts {
-            let _ = write!(s, r#"<circle cx="{:.1}" cy="{:.1}" r="{}" fill="{c}"/>"#, px(x), py(y), if se.markers { 3.5 } else { 2.0 });
+            let _ = write!(
+                s,
+                r#"<circle cx="{:.1}" cy="{:.1}" r="{}" fill="{c}"/>"#,
+                px(x),
+                py(y),
+                if se.markers { 3.5 } else { 2.0 }
+            );
         }
         let ly = t + 8.0 + i as f64 * 16.0;
-        let _ = write!(s, r#"<line x1="{:.1}" y1="{ly:.1}" x2="{:.1}" y2="{ly:.1}" stroke="{c}" stroke-width="2"{}/><text x="{:.1}" y="{:.1}" font-size="11">{}</text>"#, r + 12.0, r + 34.0, if se.dashed { r#" stroke-dasharray="6,4""# } else { "" }, r + 40.0, ly + 4.0, esc(&se.name));
+        let _ = write!(
+            s,
+            r#"<line x1="{:.1}" y1="{ly:.1}" x2="{:.1}" y2="{ly:.1}" stroke="{c}" stroke-width="2"{}/><text x="{:.1}" y="{:.1}" font-size="11">{}</text>"#,
+            r + 12.0,
+            r + 34.0,
+            if se.dashed {
+                r#" stroke-dasharray="6,4""#
+            } else {
+                ""
+            },
+            r + 40.0,
+            ly + 4.0,
+            esc(&se.name)
+        );
     }
     s.push_str("</svg>");
     s
@@ -1246,13 +1898,20 @@ pub fn run(opts: &BenchOptions) -> Result<BenchSummary> {
         profile_child()?;
         std::process::exit(0);
     }
-    std::fs::create_dir_all(&opts.out).with_context(|| format!("creating {}", opts.out.display()))?;
+    std::fs::create_dir_all(&opts.out)
+        .with_context(|| format!("creating {}", opts.out.display()))?;
     let mut log = |m: &str| eprintln!("guvsort bench: {m}");
     if std::env::var(ONLY_ENV).is_ok_and(|v| v == "load") {
-        log(&format!("{ONLY_ENV}=load: only the load section, {} s", if opts.quick { 2 } else { 60 }));
+        log(&format!(
+            "{ONLY_ENV}=load: only the load section, {} s",
+            if opts.quick { 2 } else { 60 }
+        ));
         let l = load_section(opts.quick)?;
         std::fs::write(opts.out.join("load.md"), load_md(&l))?;
-        std::fs::write(opts.out.join("load.json"), serde_json::to_string_pretty(&l)?)?;
+        std::fs::write(
+            opts.out.join("load.json"),
+            serde_json::to_string_pretty(&l)?,
+        )?;
         eprint!("{}", load_md(&l));
         std::process::exit(0);
     }
@@ -1260,7 +1919,10 @@ pub fn run(opts: &BenchOptions) -> Result<BenchSummary> {
     let q = opts.quick;
 
     log("per-event compute");
-    let compute = measure_compute(if q { 20_000 } else { 200_000 }, if q { 2_000 } else { 20_000 })?;
+    let compute = measure_compute(
+        if q { 20_000 } else { 200_000 },
+        if q { 2_000 } else { 20_000 },
+    )?;
 
     // The replayed measurement: a mixed scene, a prior from another seed.
     let scene = Scene::Mixed;
@@ -1270,12 +1932,33 @@ pub fn run(opts: &BenchOptions) -> Result<BenchSummary> {
     cfg.mixture.components = components_for(scene);
     let prior = prior_model(&simulate::simulate(scene, 2000, 6), &cfg)?;
 
-    let rates: Vec<(Rate, usize)> = if q { vec![(Rate::Hz(4000.0), 2000)] } else { vec![(Rate::Hz(4000.0), 20_000), (Rate::Hz(40_000.0), 100_000), (Rate::Max { window: 32 }, 100_000)] };
+    let rates: Vec<(Rate, usize)> = if q {
+        vec![(Rate::Hz(4000.0), 2000)]
+    } else {
+        vec![
+            (Rate::Hz(4000.0), 20_000),
+            (Rate::Hz(40_000.0), 100_000),
+            (Rate::Max { window: 32 }, 100_000),
+        ]
+    };
     let (mut e2e, mut latency_pairs) = (Vec::new(), Vec::new());
     for &(rate, n) in &rates {
         for tp in Tp::ALL {
-            log(&format!("end to end: {} at {}, {PAIRS} alternating bare/service pairs of {} events", tp.name(), rate_label(rate), n / PAIRS));
-            let (b, sv, ratios) = e2e_pairs(tp, rate, n, &contours, &sim.meta, &prior, cfg.mixture.components)?;
+            log(&format!(
+                "end to end: {} at {}, {PAIRS} alternating bare/service pairs of {} events",
+                tp.name(),
+                rate_label(rate),
+                n / PAIRS
+            ));
+            let (b, sv, ratios) = e2e_pairs(
+                tp,
+                rate,
+                n,
+                &contours,
+                &sim.meta,
+                &prior,
+                cfg.mixture.components,
+            )?;
             e2e.push(b);
             e2e.push(sv);
             latency_pairs.push(ratios);
@@ -1288,7 +1971,16 @@ pub fn run(opts: &BenchOptions) -> Result<BenchSummary> {
         for &w in windows {
             let n = if q { 2000 } else { 100_000 };
             log(&format!("throughput: {} window {w}", tp.name()));
-            throughput.push(e2e_run(tp, Side::Service, Rate::Max { window: w }, n, &contours, &sim.meta, &prior, cfg.mixture.components)?);
+            throughput.push(e2e_run(
+                tp,
+                Side::Service,
+                Rate::Max { window: w },
+                n,
+                &contours,
+                &sim.meta,
+                &prior,
+                cfg.mixture.components,
+            )?);
         }
     }
 
@@ -1297,8 +1989,21 @@ pub fn run(opts: &BenchOptions) -> Result<BenchSummary> {
         let n = if q { 2000 } else { 20_000 };
         for rate in [Rate::Hz(4000.0), Rate::Max { window: 32 }] {
             for tp in [Tp::Zenoh, Tp::ZenohFull, Tp::Zenoh, Tp::ZenohFull] {
-                log(&format!("zenoh payload: {} at {}, {n} events", tp.name(), rate_label(rate)));
-                zenoh_payload.push(e2e_run(tp, Side::Service, rate, n, &contours, &sim.meta, &prior, cfg.mixture.components)?);
+                log(&format!(
+                    "zenoh payload: {} at {}, {n} events",
+                    tp.name(),
+                    rate_label(rate)
+                ));
+                zenoh_payload.push(e2e_run(
+                    tp,
+                    Side::Service,
+                    rate,
+                    n,
+                    &contours,
+                    &sim.meta,
+                    &prior,
+                    cfg.mixture.components,
+                )?);
             }
         }
     }
@@ -1307,13 +2012,29 @@ pub fn run(opts: &BenchOptions) -> Result<BenchSummary> {
     if !q {
         for tp in Tp::ALL {
             let mut fails = 0;
-            for hz in [4_000.0, 10_000.0, 20_000.0, 40_000.0, 70_000.0, 100_000.0, 150_000.0, 200_000.0] {
+            for hz in [
+                4_000.0, 10_000.0, 20_000.0, 40_000.0, 70_000.0, 100_000.0, 150_000.0, 200_000.0,
+            ] {
                 let n = ((hz * 1.0) as usize).clamp(8_000, 100_000);
                 log(&format!("rate sweep: {} at {hz:.0}/s", tp.name()));
-                let run = e2e_run(tp, Side::Service, Rate::Hz(hz), n, &contours, &sim.meta, &prior, cfg.mixture.components)?;
+                let run = e2e_run(
+                    tp,
+                    Side::Service,
+                    Rate::Hz(hz),
+                    n,
+                    &contours,
+                    &sim.meta,
+                    &prior,
+                    cfg.mixture.components,
+                )?;
                 let sustained = run.missing == 0 && run.achieved_hz >= 0.97 * hz;
                 fails = if sustained { 0 } else { fails + 1 };
-                sweep.push(SweepPoint { transport: tp, asked_hz: hz, run, sustained });
+                sweep.push(SweepPoint {
+                    transport: tp,
+                    asked_hz: hz,
+                    run,
+                    sustained,
+                });
                 if fails >= 2 {
                     break;
                 }
@@ -1323,7 +2044,11 @@ pub fn run(opts: &BenchOptions) -> Result<BenchSummary> {
 
     let error = error_runs(q, &mut log)?;
 
-    log(&format!("load: {:.0} events/s for {} s", 100.0 * INSTRUMENT_HZ, if q { 2 } else { 60 }));
+    log(&format!(
+        "load: {:.0} events/s for {} s",
+        100.0 * INSTRUMENT_HZ,
+        if q { 2 } else { 60 }
+    ));
     let load = Some(load_section(q)?);
 
     let profile = if q {
@@ -1332,64 +2057,169 @@ pub fn run(opts: &BenchOptions) -> Result<BenchSummary> {
         log("profile: callgrind on the compute loop");
         profile(&opts.out)
     };
-    let peers = if opts.peers { peers(&opts.out, &mut log) } else { None };
+    let peers = if opts.peers {
+        peers(&opts.out, &mut log)
+    } else {
+        None
+    };
     machine.load_end = loadavg();
 
-    let mut summary = BenchSummary { machine, quick: q, compute, e2e, throughput, latency_pairs, zenoh_payload, sweep, error, load, targets: vec![], profile, peers, files: vec![] };
+    let mut summary = BenchSummary {
+        machine,
+        quick: q,
+        compute,
+        e2e,
+        throughput,
+        latency_pairs,
+        zenoh_payload,
+        sweep,
+        error,
+        load,
+        targets: vec![],
+        profile,
+        peers,
+        files: vec![],
+    };
     summary.targets = targets(&summary);
     summary.files = write_plots(&summary, &opts.out)?;
     std::fs::write(opts.out.join("report.md"), report_md(&summary))?;
-    std::fs::write(opts.out.join("report.json"), serde_json::to_string_pretty(&summary)?)?;
+    std::fs::write(
+        opts.out.join("report.json"),
+        serde_json::to_string_pretty(&summary)?,
+    )?;
     Ok(summary)
 }
 
 fn find_e2e(s: &BenchSummary, tp: Tp, side: Side, rate: &str) -> Option<RunResult> {
-    s.e2e.iter().find(|r| r.transport == tp && r.side == side && r.rate == rate).cloned()
+    s.e2e
+        .iter()
+        .find(|r| r.transport == tp && r.side == side && r.rate == rate)
+        .cloned()
 }
 
 /// Highest zero-loss rate per transport: the best of the `max` runs and of the
 /// sustained sweep points.
 pub fn max_zero_loss(s: &BenchSummary, tp: Tp) -> Option<f64> {
-    let a = s.throughput.iter().filter(|r| r.transport == tp && r.missing == 0 && r.sent > 0).map(|r| r.achieved_hz);
-    let b = s.sweep.iter().filter(|p| p.transport == tp && p.sustained).map(|p| p.run.achieved_hz);
-    a.chain(b).fold(None, |m: Option<f64>, v| Some(m.map_or(v, |m| m.max(v))))
+    let a = s
+        .throughput
+        .iter()
+        .filter(|r| r.transport == tp && r.missing == 0 && r.sent > 0)
+        .map(|r| r.achieved_hz);
+    let b = s
+        .sweep
+        .iter()
+        .filter(|p| p.transport == tp && p.sustained)
+        .map(|p| p.run.achieved_hz);
+    a.chain(b)
+        .fold(None, |m: Option<f64>, v| Some(m.map_or(v, |m| m.max(v))))
 }
 
 fn err_at(c: &ErrorCurve, n: usize) -> Option<f64> {
-    c.points.iter().find(|p| p.events == n).and_then(|p| p.err_batch)
+    c.points
+        .iter()
+        .find(|p| p.events == n)
+        .and_then(|p| p.err_batch)
 }
 
 fn targets(s: &BenchSummary) -> Vec<Target> {
     let mut t = Vec::new();
-    let load: f64 = s.machine.load_start.split_whitespace().next().and_then(|v| v.parse().ok()).unwrap_or(0.0);
+    let load: f64 = s
+        .machine
+        .load_start
+        .split_whitespace()
+        .next()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(0.0);
     let nproc = s.machine.nproc;
     let overloaded = load > nproc as f64;
-    let sched = |what: &str| if overloaded { format!("load {load:.1} on {nproc} cores at the start: {what} time-sliced with other processes, so tails are scheduler quanta (ms), not this code") } else { String::new() };
+    let sched = |what: &str| {
+        if overloaded {
+            format!("load {load:.1} on {nproc} cores at the start: {what} time-sliced with other processes, so tails are scheduler quanta (ms), not this code")
+        } else {
+            String::new()
+        }
+    };
     let c = &s.compute.decide_learn_ns;
     let p = c.p999;
-    let mut note = if p >= 5_000 && c.p99 < 5_000 { format!("p99 {:.2} µs meets it; the 0.1 % above is descheduling: {}", c.p99 as f64 / 1e3, sched("the timing thread is")) } else { String::new() };
+    let mut note = if p >= 5_000 && c.p99 < 5_000 {
+        format!(
+            "p99 {:.2} µs meets it; the 0.1 % above is descheduling: {}",
+            c.p99 as f64 / 1e3,
+            sched("the timing thread is")
+        )
+    } else {
+        String::new()
+    };
     // The goal covers contours up to 1024 points: the longest synthetic contour
     // measured (decide alone, so a lower bound of decide + learn) counts too.
-    let longest = s.compute.by_length.iter().filter(|(n, _)| *n <= 1024).max_by_key(|(n, _)| *n);
-    let mut measured = format!("scene contours (≤ {} points): p99.9 {:.2} µs (decide alone {:.2} µs)", s.compute.max_points, p as f64 / 1e3, s.compute.decide_ns.p999 as f64 / 1e3);
+    let longest = s
+        .compute
+        .by_length
+        .iter()
+        .filter(|(n, _)| *n <= 1024)
+        .max_by_key(|(n, _)| *n);
+    let mut measured = format!(
+        "scene contours (≤ {} points): p99.9 {:.2} µs (decide alone {:.2} µs)",
+        s.compute.max_points,
+        p as f64 / 1e3,
+        s.compute.decide_ns.p999 as f64 / 1e3
+    );
     let mut met = p < 5_000;
     if let Some((n, q)) = longest {
-        let _ = write!(measured, "; {n}-point contour: decide p50 {:.2} µs, p99.9 {:.2} µs", q.p50 as f64 / 1e3, q.p999 as f64 / 1e3);
+        let _ = write!(
+            measured,
+            "; {n}-point contour: decide p50 {:.2} µs, p99.9 {:.2} µs",
+            q.p50 as f64 / 1e3,
+            q.p999 as f64 / 1e3
+        );
         if q.p999 >= 5_000 {
             met = false;
             let sep = if note.is_empty() { "" } else { "; " };
             let _ = write!(note, "{sep}missed for the {n}-point contour by {:.1}× at p99.9 ({:.1}× at p50): features are linear in the point count, {:.1} ns per point at p50 here (the convex hull from per-column extremes, no sort); vesicle contours at RT-DC resolution have 60–200 points", q.p999 as f64 / 5_000.0, q.p50 as f64 / 5_000.0, q.p50 as f64 / *n as f64);
         }
     }
-    t.push(Target { name: "per-event compute".into(), goal: "decide + learn p99.9 < 5 µs (contours ≤ 1024 points)".into(), measured, met, note });
-    let rate = s.e2e.iter().find(|r| r.transport == Tp::IoxBusy).map(|r| r.rate.clone()).unwrap_or_default();
-    let rate = if s.e2e.iter().any(|r| r.rate == "40000/s") { "40000/s".to_string() } else { rate };
-    if let (Some(sv), Some(bare)) = (find_e2e(s, Tp::IoxBusy, Side::Service, &rate), find_e2e(s, Tp::IoxBusy, Side::Bare, &rate)) {
+    t.push(Target {
+        name: "per-event compute".into(),
+        goal: "decide + learn p99.9 < 5 µs (contours ≤ 1024 points)".into(),
+        measured,
+        met,
+        note,
+    });
+    let rate = s
+        .e2e
+        .iter()
+        .find(|r| r.transport == Tp::IoxBusy)
+        .map(|r| r.rate.clone())
+        .unwrap_or_default();
+    let rate = if s.e2e.iter().any(|r| r.rate == "40000/s") {
+        "40000/s".to_string()
+    } else {
+        rate
+    };
+    if let (Some(sv), Some(bare)) = (
+        find_e2e(s, Tp::IoxBusy, Side::Service, &rate),
+        find_e2e(s, Tp::IoxBusy, Side::Bare, &rate),
+    ) {
         let ratio = sv.latency_us.p999 as f64 / bare.latency_us.p999.max(1) as f64;
-        t.push(Target { name: "iceoryx2 busy-poll tail".into(), goal: format!("service p99.9 ≤ 2 × bare p99.9 (at {rate})"), measured: format!("service {} µs, bare {} µs: {ratio:.2} ×", sv.latency_us.p999, bare.latency_us.p999), met: ratio <= 2.0, note: sched("the spinning replayer and sorter threads are") });
+        t.push(Target {
+            name: "iceoryx2 busy-poll tail".into(),
+            goal: format!("service p99.9 ≤ 2 × bare p99.9 (at {rate})"),
+            measured: format!(
+                "service {} µs, bare {} µs: {ratio:.2} ×",
+                sv.latency_us.p999, bare.latency_us.p999
+            ),
+            met: ratio <= 2.0,
+            note: sched("the spinning replayer and sorter threads are"),
+        });
     }
     let best = max_zero_loss(s, Tp::IoxBusy).unwrap_or(0.0);
-    t.push(Target { name: "throughput over iceoryx2".into(), goal: "≥ 100 000 events/s with zero loss".into(), measured: format!("{best:.0} events/s (busy-poll)"), met: best >= 100_000.0, note: sched("two spinning threads need both cores and are") });
+    t.push(Target {
+        name: "throughput over iceoryx2".into(),
+        goal: "≥ 100 000 events/s with zero loss".into(),
+        measured: format!("{best:.0} events/s (busy-poll)"),
+        met: best >= 100_000.0,
+        note: sched("two spinning threads need both cores and are"),
+    });
     if let Some(l) = &s.load {
         t.push(Target {
             name: "load at 100× the instrument rate".into(),
@@ -1400,9 +2230,20 @@ fn targets(s: &BenchSummary) -> Vec<Target> {
         });
     }
     for scene in ["dopc", "mixed", "drift"] {
-        if let Some(c) = s.error.iter().find(|c| c.scene == scene && c.online && c.warmup == DEFAULT_SETTING.warmup && c.alpha == DEFAULT_SETTING.alpha && c.lambda == DEFAULT_SETTING.lambda) {
+        if let Some(c) = s.error.iter().find(|c| {
+            c.scene == scene
+                && c.online
+                && c.warmup == DEFAULT_SETTING.warmup
+                && c.alpha == DEFAULT_SETTING.alpha
+                && c.lambda == DEFAULT_SETTING.lambda
+        }) {
             let e = err_at(c, 2000);
-            let best = s.error.iter().filter(|c| c.scene == scene && c.online).filter_map(|c| err_at(c, 2000).map(|e| (e, c.setting.clone()))).min_by(|a, b| a.0.total_cmp(&b.0));
+            let best = s
+                .error
+                .iter()
+                .filter(|c| c.scene == scene && c.online)
+                .filter_map(|c| err_at(c, 2000).map(|e| (e, c.setting.clone())))
+                .min_by(|a, b| a.0.total_cmp(&b.0));
             t.push(Target {
                 name: format!("running K after 2000 events, {scene}"),
                 goal: "each vesicle class within 5 % of the batch K (default online settings)".into(),
@@ -1433,12 +2274,16 @@ fn write_plots(s: &BenchSummary, out: &Path) -> Result<Vec<String>> {
     };
     // Latency percentiles, service vs bare, per transport and rate.
     let qs = [("p50", 0.5), ("p90", 0.9), ("p99", 0.99), ("p99.9", 0.999)];
-    let rates: Vec<String> = s.e2e.iter().map(|r| r.rate.clone()).fold(Vec::new(), |mut v, r| {
-        if !v.contains(&r) {
-            v.push(r);
-        }
-        v
-    });
+    let rates: Vec<String> = s
+        .e2e
+        .iter()
+        .map(|r| r.rate.clone())
+        .fold(Vec::new(), |mut v, r| {
+            if !v.contains(&r) {
+                v.push(r);
+            }
+            v
+        });
     for rate in &rates {
         let mut series = Vec::new();
         for tp in Tp::ALL {
@@ -1446,12 +2291,42 @@ fn write_plots(s: &BenchSummary, out: &Path) -> Result<Vec<String>> {
                 if let Some(r) = find_e2e(s, tp, side, rate) {
                     let p = r.latency_us;
                     let ys = [p.p50, p.p90, p.p99, p.p999];
-                    series.push(Series { name: format!("{} {}", tp.name(), if side == Side::Bare { "bare" } else { "service" }), pts: qs.iter().zip(ys).map(|((_, q), y)| (1.0 / (1.0 - q), y as f64)).collect(), dashed: side == Side::Bare, markers: false });
+                    series.push(Series {
+                        name: format!(
+                            "{} {}",
+                            tp.name(),
+                            if side == Side::Bare {
+                                "bare"
+                            } else {
+                                "service"
+                            }
+                        ),
+                        pts: qs
+                            .iter()
+                            .zip(ys)
+                            .map(|((_, q), y)| (1.0 / (1.0 - q), y as f64))
+                            .collect(),
+                        dashed: side == Side::Bare,
+                        markers: false,
+                    });
                 }
             }
         }
-        let slug = rate.replace("/s", "hz").replace(|c: char| !c.is_ascii_alphanumeric(), "");
-        save(&format!("latency_{slug}.svg"), line_plot(&format!("send → decision latency at {rate}"), "1 / (1 − quantile): 2 = p50, 10 = p90, 100 = p99, 1000 = p99.9", "latency (µs)", &series, true, true, None))?;
+        let slug = rate
+            .replace("/s", "hz")
+            .replace(|c: char| !c.is_ascii_alphanumeric(), "");
+        save(
+            &format!("latency_{slug}.svg"),
+            line_plot(
+                &format!("send → decision latency at {rate}"),
+                "1 / (1 − quantile): 2 = p50, 10 = p90, 100 = p99, 1000 = p99.9",
+                "latency (µs)",
+                &series,
+                true,
+                true,
+                None,
+            ),
+        )?;
     }
     // Latency vs achieved rate (sweep).
     let mut series = Vec::new();
@@ -1460,33 +2335,138 @@ fn write_plots(s: &BenchSummary, out: &Path) -> Result<Vec<String>> {
         if pts.is_empty() {
             continue;
         }
-        series.push(Series { name: format!("{} p50", tp.name()), pts: pts.iter().map(|p| (p.run.achieved_hz, p.run.latency_us.p50 as f64)).collect(), dashed: false, markers: false });
-        series.push(Series { name: format!("{} p99.9", tp.name()), pts: pts.iter().map(|p| (p.run.achieved_hz, p.run.latency_us.p999 as f64)).collect(), dashed: true, markers: false });
+        series.push(Series {
+            name: format!("{} p50", tp.name()),
+            pts: pts
+                .iter()
+                .map(|p| (p.run.achieved_hz, p.run.latency_us.p50 as f64))
+                .collect(),
+            dashed: false,
+            markers: false,
+        });
+        series.push(Series {
+            name: format!("{} p99.9", tp.name()),
+            pts: pts
+                .iter()
+                .map(|p| (p.run.achieved_hz, p.run.latency_us.p999 as f64))
+                .collect(),
+            dashed: true,
+            markers: false,
+        });
     }
-    save("latency_vs_rate.svg", line_plot("latency vs achieved rate (paced sweep, service)", "achieved events/s", "latency (µs)", &series, true, true, None))?;
+    save(
+        "latency_vs_rate.svg",
+        line_plot(
+            "latency vs achieved rate (paced sweep, service)",
+            "achieved events/s",
+            "latency (µs)",
+            &series,
+            true,
+            true,
+            None,
+        ),
+    )?;
     // Error vs events / time, per scene.
-    let plotted = |c: &ErrorCurve| !c.online || (c.warmup == 500 && c.alpha == 0.6) || (c.alpha == 0.6 && c.lambda == 0.002) || (c.warmup == 500 && c.alpha == 1.0 && c.lambda == 0.0) || s.quick;
+    let plotted = |c: &ErrorCurve| {
+        !c.online
+            || (c.warmup == 500 && c.alpha == 0.6)
+            || (c.alpha == 0.6 && c.lambda == 0.002)
+            || (c.warmup == 500 && c.alpha == 1.0 && c.lambda == 0.0)
+            || s.quick
+    };
     for scene in ["dopc", "mixed", "drift"] {
-        let cs: Vec<&ErrorCurve> = s.error.iter().filter(|c| c.scene == scene && plotted(c)).collect();
-        let ser = |x: &dyn Fn(&ErrPoint) -> f64| cs.iter().map(|c| Series { name: c.setting.clone(), pts: c.points.iter().filter_map(|p| p.err_batch.map(|e| (x(p), 100.0 * e))).collect(), dashed: !c.online, markers: false }).collect::<Vec<_>>();
-        save(&format!("error_vs_events_{scene}.svg"), line_plot(&format!("{scene}: running K vs batch K on the same events"), "events processed", "max |K_run / K_batch − 1| over vesicle classes (%)", &ser(&|p| p.events as f64), false, true, Some((5.0, "5 % target"))))?;
-        save(&format!("error_vs_time_{scene}.svg"), line_plot(&format!("{scene}: error vs compute time"), "cumulative compute (ms)", "max |K_run / K_batch − 1| (%)", &ser(&|p| p.compute_ms), true, true, Some((5.0, "5 % target"))))?;
+        let cs: Vec<&ErrorCurve> = s
+            .error
+            .iter()
+            .filter(|c| c.scene == scene && plotted(c))
+            .collect();
+        let ser = |x: &dyn Fn(&ErrPoint) -> f64| {
+            cs.iter()
+                .map(|c| Series {
+                    name: c.setting.clone(),
+                    pts: c
+                        .points
+                        .iter()
+                        .filter_map(|p| p.err_batch.map(|e| (x(p), 100.0 * e)))
+                        .collect(),
+                    dashed: !c.online,
+                    markers: false,
+                })
+                .collect::<Vec<_>>()
+        };
+        save(
+            &format!("error_vs_events_{scene}.svg"),
+            line_plot(
+                &format!("{scene}: running K vs batch K on the same events"),
+                "events processed",
+                "max |K_run / K_batch − 1| over vesicle classes (%)",
+                &ser(&|p| p.events as f64),
+                false,
+                true,
+                Some((5.0, "5 % target")),
+            ),
+        )?;
+        save(
+            &format!("error_vs_time_{scene}.svg"),
+            line_plot(
+                &format!("{scene}: error vs compute time"),
+                "cumulative compute (ms)",
+                "max |K_run / K_batch − 1| (%)",
+                &ser(&|p| p.compute_ms),
+                true,
+                true,
+                Some((5.0, "5 % target")),
+            ),
+        )?;
     }
     // Compute per event vs error reached at 2000 events.
     let mut series = Vec::new();
     for scene in ["dopc", "mixed", "drift"] {
         for online in [true, false] {
-            let pts: Vec<(f64, f64)> = s.error.iter().filter(|c| c.scene == scene && c.online == online).filter_map(|c| err_at(c, 2000).or_else(|| c.points.last().and_then(|p| p.err_batch)).map(|e| (c.ns_per_event, 100.0 * e))).collect();
-            series.push(Series { name: format!("{scene} {}", if online { "online" } else { "batch refit" }), pts, dashed: false, markers: true });
+            let pts: Vec<(f64, f64)> = s
+                .error
+                .iter()
+                .filter(|c| c.scene == scene && c.online == online)
+                .filter_map(|c| {
+                    err_at(c, 2000)
+                        .or_else(|| c.points.last().and_then(|p| p.err_batch))
+                        .map(|e| (c.ns_per_event, 100.0 * e))
+                })
+                .collect();
+            series.push(Series {
+                name: format!("{scene} {}", if online { "online" } else { "batch refit" }),
+                pts,
+                dashed: false,
+                markers: true,
+            });
         }
     }
-    save("compute_vs_error.svg", line_plot("compute per event vs error after 2000 events", "compute per event (ns)", "max |K_run / K_batch − 1| (%)", &series, true, true, Some((5.0, "5 % target"))))?;
+    save(
+        "compute_vs_error.svg",
+        line_plot(
+            "compute per event vs error after 2000 events",
+            "compute per event (ns)",
+            "max |K_run / K_batch − 1| (%)",
+            &series,
+            true,
+            true,
+            Some((5.0, "5 % target")),
+        ),
+    )?;
     Ok(files)
 }
 
 fn pct_row(p: &Pcts, unit_div: f64) -> String {
     let f = |v: u64| fmt_num(v as f64 / unit_div);
-    format!("{} | {} | {} | {} | {} | {}", f(p.p50), f(p.p90), f(p.p99), f(p.p999), f(p.max), p.n)
+    format!(
+        "{} | {} | {} | {} | {} | {}",
+        f(p.p50),
+        f(p.p90),
+        f(p.p99),
+        f(p.p999),
+        f(p.max),
+        p.n
+    )
 }
 
 fn opt_pct(v: Option<f64>) -> String {
@@ -1496,22 +2476,47 @@ fn opt_pct(v: Option<f64>) -> String {
 fn report_md(s: &BenchSummary) -> String {
     let m = &s.machine;
     let mut r = String::new();
-    let _ = writeln!(r, "# guvsort bench{}\n", if s.quick { " (quick smoke run)" } else { "" });
+    let _ = writeln!(
+        r,
+        "# guvsort bench{}\n",
+        if s.quick { " (quick smoke run)" } else { "" }
+    );
     let _ = writeln!(r, "Absolute numbers are those of the machine below — a **2-core VM shared with other engineers' builds and benchmarks** when run for the repository; compare the ratios measured in the same run (service vs bare transport), not absolute values across runs. Every number here was measured by the run that wrote this file (`src/bench.rs`).\n");
     let _ = writeln!(r, "## Machine and run\n\n| | |\n|---|---|");
     let _ = writeln!(r, "| date | {} |\n| git rev | {} |\n| command | `{}` |\n| build | {} |\n| nproc | {} |\n| CPU | {} |\n| load (1, 5, 15 min) at start | {} |\n| load at end | {} |\n", m.date_utc, m.git_rev, m.command, m.build, m.nproc, m.cpu_model, m.load_start, m.load_end);
 
-    let _ = writeln!(r, "## Targets\n\n| target | goal | measured | met | note |\n|---|---|---|---|---|");
+    let _ = writeln!(
+        r,
+        "## Targets\n\n| target | goal | measured | met | note |\n|---|---|---|---|---|"
+    );
     for t in &s.targets {
-        let _ = writeln!(r, "| {} | {} | {} | {} | {} |", t.name, t.goal, t.measured, if t.met { "**yes**" } else { "**no**" }, t.note);
+        let _ = writeln!(
+            r,
+            "| {} | {} | {} | {} | {} |",
+            t.name,
+            t.goal,
+            t.measured,
+            if t.met { "**yes**" } else { "**no**" },
+            t.note
+        );
     }
 
     let c = &s.compute;
     let _ = writeln!(r, "\n## Per-event compute (no transport)\n\n`Sorter::decide` and `Sorter::learn` on the `{}` scene's contours (≤ 1024 points; mean {:.0}, max {}), after warm-up (prior from a batch fit), {} calls, each timed with `Instant` (timer overhead ≈ {} ns, included).\n", c.scene, c.mean_points, c.max_points, c.events, c.timer_overhead_ns);
     let _ = writeln!(r, "| stage | p50 µs | p90 µs | p99 µs | p99.9 µs | max µs | n |\n|---|---|---|---|---|---|---|");
-    let _ = writeln!(r, "| decide | {} |\n| learn | {} |\n| decide + learn | {} |", pct_row(&c.decide_ns, 1e3), pct_row(&c.learn_ns, 1e3), pct_row(&c.decide_learn_ns, 1e3));
+    let _ = writeln!(
+        r,
+        "| decide | {} |\n| learn | {} |\n| decide + learn | {} |",
+        pct_row(&c.decide_ns, 1e3),
+        pct_row(&c.learn_ns, 1e3),
+        pct_row(&c.decide_learn_ns, 1e3)
+    );
     for (len, p) in &c.by_length {
-        let _ = writeln!(r, "| decide, ellipse of {len} points | {} |", pct_row(p, 1e3));
+        let _ = writeln!(
+            r,
+            "| decide, ellipse of {len} points | {} |",
+            pct_row(p, 1e3)
+        );
     }
     let _ = writeln!(r, "\nThe ellipse rows are rejected by the area gate after features and direct law (they are far larger than a vesicle), so they show the contour-length cost; the max column is a single worst call and on a shared VM usually a preemption.\n");
 
@@ -1520,38 +2525,103 @@ fn report_md(s: &BenchSummary) -> String {
     for e in &s.e2e {
         let bare = find_e2e(s, e.transport, Side::Bare, &e.rate);
         let ratio = |f: fn(&Pcts) -> u64| match (e.side, &bare) {
-            (Side::Service, Some(b)) => format!("{:.2}", f(&e.latency_us) as f64 / f(&b.latency_us).max(1) as f64),
+            (Side::Service, Some(b)) => format!(
+                "{:.2}",
+                f(&e.latency_us) as f64 / f(&b.latency_us).max(1) as f64
+            ),
             _ => String::new(),
         };
         let p = &e.latency_us;
-        let _ = writeln!(r, "| {} | {:?} | {} | {} | {} | {} | {:.0} | {} | {} | {} | {} | {} | {} | {} |", e.transport.name(), e.side, e.rate, e.sent, e.decisions, e.missing, e.achieved_hz, p.p50, p.p90, p.p99, p.p999, p.max, ratio(|p| p.p50), ratio(|p| p.p999));
+        let _ = writeln!(
+            r,
+            "| {} | {:?} | {} | {} | {} | {} | {:.0} | {} | {} | {} | {} | {} | {} | {} |",
+            e.transport.name(),
+            e.side,
+            e.rate,
+            e.sent,
+            e.decisions,
+            e.missing,
+            e.achieved_hz,
+            p.p50,
+            p.p90,
+            p.p99,
+            p.p999,
+            p.max,
+            ratio(|p| p.p50),
+            ratio(|p| p.p999)
+        );
     }
     let _ = writeln!(r, "\nEach transport and rate row above is {PAIRS} alternating blocks, bare then service, merged per side; the ratios in the table are of the merged rows. Per pair (one bare block and the service block right after it), the service/bare ratio at each percentile; median over the pairs, with min–max:\n");
     let _ = writeln!(r, "| transport | rate | pairs × events | p50 | p90 | p99 | p99.9 |\n|---|---|---|---|---|---|---|");
     for x in &s.latency_pairs {
         let f = |(m, lo, hi): (f64, f64, f64)| format!("{m:.2} ({lo:.2}–{hi:.2})");
-        let _ = writeln!(r, "| {} | {} | {} × {} | {} | {} | {} | {} |", x.transport.name(), x.rate, x.pairs, x.block_events, f(x.p50), f(x.p90), f(x.p99), f(x.p999));
+        let _ = writeln!(
+            r,
+            "| {} | {} | {} × {} | {} | {} | {} | {} |",
+            x.transport.name(),
+            x.rate,
+            x.pairs,
+            x.block_events,
+            f(x.p50),
+            f(x.p90),
+            f(x.p99),
+            f(x.p999)
+        );
     }
-    for f in s.files.iter().filter(|f| f.starts_with("latency_") && *f != "latency_vs_rate.svg") {
+    for f in s
+        .files
+        .iter()
+        .filter(|f| f.starts_with("latency_") && *f != "latency_vs_rate.svg")
+    {
         let _ = writeln!(r, "\n![{f}]({f})");
     }
 
     let _ = writeln!(r, "\n## Throughput\n\n`Rate::Max`: as fast as the sorter answers with at most *window* events in flight (flow control; zero loss unless a queue overflows). Paced sweep: events sent at a fixed rate for about a second; a rate is **sustained** when every event got its decision and the achieved rate is within 3 % of it (the sweep stops after two failures).\n");
     let _ = writeln!(r, "| transport | window | events | missing | events/s | p50 µs | p99.9 µs |\n|---|---|---|---|---|---|---|");
     for e in &s.throughput {
-        let _ = writeln!(r, "| {} | {} | {} | {} | {:.0} | {} | {} |", e.transport.name(), e.rate, e.sent, e.missing, e.achieved_hz, e.latency_us.p50, e.latency_us.p999);
+        let _ = writeln!(
+            r,
+            "| {} | {} | {} | {} | {:.0} | {} | {} |",
+            e.transport.name(),
+            e.rate,
+            e.sent,
+            e.missing,
+            e.achieved_hz,
+            e.latency_us.p50,
+            e.latency_us.p999
+        );
     }
     if !s.sweep.is_empty() {
         let _ = writeln!(r, "\n| transport | asked/s | achieved/s | missing | sustained | p50 µs | p99 µs | p99.9 µs | max µs |\n|---|---|---|---|---|---|---|---|---|");
         for p in &s.sweep {
             let l = &p.run.latency_us;
-            let _ = writeln!(r, "| {} | {:.0} | {:.0} | {} | {} | {} | {} | {} | {} |", p.transport.name(), p.asked_hz, p.run.achieved_hz, p.run.missing, if p.sustained { "yes" } else { "no" }, l.p50, l.p99, l.p999, l.max);
+            let _ = writeln!(
+                r,
+                "| {} | {:.0} | {:.0} | {} | {} | {} | {} | {} | {} |",
+                p.transport.name(),
+                p.asked_hz,
+                p.run.achieved_hz,
+                p.run.missing,
+                if p.sustained { "yes" } else { "no" },
+                l.p50,
+                l.p99,
+                l.p999,
+                l.max
+            );
         }
         let _ = writeln!(r, "\n![latency vs rate](latency_vs_rate.svg)");
     }
-    let _ = writeln!(r, "\n**Highest zero-loss rate** (best of the `max` runs and sustained sweep points):\n");
+    let _ = writeln!(
+        r,
+        "\n**Highest zero-loss rate** (best of the `max` runs and sustained sweep points):\n"
+    );
     for tp in Tp::ALL {
-        let _ = writeln!(r, "- {}: {}", tp.name(), max_zero_loss(s, tp).map_or("none".into(), |v| format!("{v:.0} events/s")));
+        let _ = writeln!(
+            r,
+            "- {}: {}",
+            tp.name(),
+            max_zero_loss(s, tp).map_or("none".into(), |v| format!("{v:.0} events/s"))
+        );
     }
 
     let _ = writeln!(r, "\n## Error against run time\n\nThe `Sorter` driven directly (no transport; warm-up fit in line, so runs are deterministic) on `dopc`, `mixed` and `drift` scenes (seed 11). At each checkpoint the running K per class (`Sorter::report()`, collective law on the running per-class line fit) is compared with the batch `analyze` of the **same events so far** (error = max over vesicle classes of |K_run/K_batch − 1|) and with the scene's ground truth (for `drift` the K in force at that event: it steps from 0.18 to 0.30 N/m at half the events). Agreement = share of events classified online after warm-up that the batch puts in the same class. The alternative \"batch refit every N\" runs the full batch method every N events (features included) and keeps its numbers until the next refit; its compute per event is the online decide + learn plus the refits' time spread over all events. Compute per event of the online settings is decide + learn including the in-line warm-up fit.\n");
@@ -1576,23 +2646,57 @@ fn report_md(s: &BenchSummary) -> String {
         );
     }
     let _ = writeln!(r, "\nK per class at the last checkpoint (default online setting; N/m; class 0 is the outlier class):\n\n| scene | events | class | running | batch | truth |\n|---|---|---|---|---|---|");
-    for c in s.error.iter().filter(|c| c.online && c.warmup == DEFAULT_SETTING.warmup && c.alpha == DEFAULT_SETTING.alpha && c.lambda == DEFAULT_SETTING.lambda) {
+    for c in s.error.iter().filter(|c| {
+        c.online
+            && c.warmup == DEFAULT_SETTING.warmup
+            && c.alpha == DEFAULT_SETTING.alpha
+            && c.lambda == DEFAULT_SETTING.lambda
+    }) {
         if let Some(p) = c.points.last() {
             for i in 0..p.k_running.len().max(p.k_batch.len()) {
-                let f = |v: Option<&Option<f64>>| v.copied().flatten().map_or("–".into(), |k| format!("{k:.3}"));
-                let _ = writeln!(r, "| {} | {} | {i} | {} | {} | {} |", c.scene, p.events, f(p.k_running.get(i)), f(p.k_batch.get(i)), f(p.k_truth.get(i)));
+                let f = |v: Option<&Option<f64>>| {
+                    v.copied()
+                        .flatten()
+                        .map_or("–".into(), |k| format!("{k:.3}"))
+                };
+                let _ = writeln!(
+                    r,
+                    "| {} | {} | {i} | {} | {} | {} |",
+                    c.scene,
+                    p.events,
+                    f(p.k_running.get(i)),
+                    f(p.k_batch.get(i)),
+                    f(p.k_truth.get(i))
+                );
             }
         }
     }
-    for f in s.files.iter().filter(|f| f.starts_with("error_vs_") || *f == "compute_vs_error.svg") {
+    for f in s
+        .files
+        .iter()
+        .filter(|f| f.starts_with("error_vs_") || *f == "compute_vs_error.svg")
+    {
         let _ = writeln!(r, "\n![{f}]({f})");
     }
 
     if !s.zenoh_payload.is_empty() {
         let _ = writeln!(r, "\n## zenoh: trimmed vs full event payload\n\nThe service over zenoh TCP loopback, events sent as their header and used points (40 + 4·n bytes, what `replay --to zenoh` and the Python client send) or as the whole 16 424-byte struct; two runs of each, alternating. Latency: send → decision at the replayer, µs.\n\n| payload | rate asked | sent | decisions | missing | achieved /s | p50 | p90 | p99 | p99.9 | max | n |\n|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
         for x in &s.zenoh_payload {
-            let kind = if x.transport == Tp::ZenohFull { "full 16 424 B" } else { "trimmed" };
-            let _ = writeln!(r, "| {kind} | {} | {} | {} | {} | {:.0} | {} |", x.rate, x.sent, x.decisions, x.missing, x.achieved_hz, pct_row(&x.latency_us, 1.0));
+            let kind = if x.transport == Tp::ZenohFull {
+                "full 16 424 B"
+            } else {
+                "trimmed"
+            };
+            let _ = writeln!(
+                r,
+                "| {kind} | {} | {} | {} | {} | {:.0} | {} |",
+                x.rate,
+                x.sent,
+                x.decisions,
+                x.missing,
+                x.achieved_hz,
+                pct_row(&x.latency_us, 1.0)
+            );
         }
     }
     if let Some(l) = &s.load {
@@ -1604,7 +2708,15 @@ fn report_md(s: &BenchSummary) -> String {
             let _ = writeln!(r, "`valgrind --tool=callgrind --collect-atstart=no --toggle-collect=*compute_loop*` on the compute loop alone: 30 000 decide + learn calls on the `mixed` scene (the simulation and prior fit that set it up are not collected), `callgrind_annotate --inclusive=no`: instructions per function, top 20.\n\n```\n{p}\n```");
         }
         None => {
-            let _ = writeln!(r, "Not run ({}).", if s.quick { "quick run" } else { "valgrind not found or failed" });
+            let _ = writeln!(
+                r,
+                "Not run ({}).",
+                if s.quick {
+                    "quick run"
+                } else {
+                    "valgrind not found or failed"
+                }
+            );
         }
     }
     if let Some(p) = &s.peers {

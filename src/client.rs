@@ -20,7 +20,10 @@ use crate::geometry::Point;
 use crate::measurement::RawMeta;
 use crate::service::monotonic_ns;
 use crate::transport::{ServiceNames, TransportError};
-use guvsort_proto::{ContourEvent, MeasurementInfo, MeasurementStatus, MediumCode, PopulationReport, ReasonCode, SortDecision, Verdict, MAX_POINTS};
+use guvsort_proto::{
+    ContourEvent, MeasurementInfo, MeasurementStatus, MediumCode, PopulationReport, ReasonCode,
+    SortDecision, Verdict, MAX_POINTS,
+};
 use hdrhistogram::Histogram;
 use std::time::{Duration, Instant};
 
@@ -29,7 +32,10 @@ use std::time::{Duration, Instant};
 pub enum ClientTransport {
     Iceoryx2,
     /// zenoh peer with these endpoints (e.g. connect to the sorter's listen endpoint).
-    Zenoh { listen: Vec<String>, connect: Vec<String> },
+    Zenoh {
+        listen: Vec<String>,
+        connect: Vec<String>,
+    },
 }
 
 /// Publishes measurement info and events.
@@ -69,7 +75,11 @@ impl StatusStream {
     ///
     /// # Errors
     /// The transport failed.
-    pub fn wait(&mut self, timeout: Duration, f: impl FnMut(&MeasurementStatus)) -> Result<usize, TransportError> {
+    pub fn wait(
+        &mut self,
+        timeout: Duration,
+        f: impl FnMut(&MeasurementStatus),
+    ) -> Result<usize, TransportError> {
         match self {
             #[cfg(feature = "iceoryx2")]
             StatusStream::Iceoryx2(s) => s.wait(timeout, f),
@@ -83,7 +93,11 @@ impl StatusStream {
     ///
     /// # Errors
     /// The transport failed.
-    pub fn status_of(&mut self, measurement_id: u32, timeout: Duration) -> Result<Option<MeasurementStatus>, TransportError> {
+    pub fn status_of(
+        &mut self,
+        measurement_id: u32,
+        timeout: Duration,
+    ) -> Result<Option<MeasurementStatus>, TransportError> {
         let deadline = Instant::now() + timeout;
         let mut found = None;
         loop {
@@ -103,13 +117,19 @@ impl StatusStream {
 /// One line saying what the sorter answered to a measurement, e.g.
 /// `measurement 1: ACCEPTED — accepted: viscosity 4.7130 mPa*s`.
 pub fn status_line(st: &MeasurementStatus) -> String {
-    let state = st.state().map_or_else(|| format!("state {}", st.state), |s| s.name().to_owned());
+    let state = st
+        .state()
+        .map_or_else(|| format!("state {}", st.state), |s| s.name().to_owned());
     let field = match st.field() {
         Some(guvsort_proto::MeasurementField::NONE) => String::new(),
         Some(f) => format!(" (field {f})"),
         None => format!(" (field code {})", st.field),
     };
-    format!("measurement {}: {state}{field} — {}", st.measurement_id, st.message())
+    format!(
+        "measurement {}: {state}{field} — {}",
+        st.measurement_id,
+        st.message()
+    )
 }
 
 impl ReportStream {
@@ -117,7 +137,11 @@ impl ReportStream {
     ///
     /// # Errors
     /// The transport failed.
-    pub fn wait(&mut self, timeout: Duration, f: impl FnMut(&PopulationReport)) -> Result<usize, TransportError> {
+    pub fn wait(
+        &mut self,
+        timeout: Duration,
+        f: impl FnMut(&PopulationReport),
+    ) -> Result<usize, TransportError> {
         match self {
             #[cfg(feature = "iceoryx2")]
             ReportStream::Iceoryx2(s) => s.wait(timeout, f),
@@ -136,7 +160,9 @@ pub struct Client {
 }
 
 fn not_built(what: &str) -> TransportError {
-    TransportError::Config(format!("transport {what} is not built into this binary (cargo feature {what:?})"))
+    TransportError::Config(format!(
+        "transport {what} is not built into this binary (cargo feature {what:?})"
+    ))
 }
 
 impl Client {
@@ -159,9 +185,16 @@ impl Client {
             }
             #[cfg(feature = "zenoh")]
             ClientTransport::Zenoh { listen, connect } => {
-                let sc = crate::transport::zenoh::SessionConfig { listen: listen.clone(), connect: connect.clone() };
+                let sc = crate::transport::zenoh::SessionConfig {
+                    listen: listen.clone(),
+                    connect: connect.clone(),
+                };
                 let session = crate::transport::zenoh::Session::open(&names, &sc)?;
-                Ok(Client { session: Some(session), transport, names })
+                Ok(Client {
+                    session: Some(session),
+                    transport,
+                    names,
+                })
             }
             #[cfg(not(feature = "zenoh"))]
             ClientTransport::Zenoh { .. } => Err(not_built("zenoh")),
@@ -176,9 +209,16 @@ impl Client {
         let _ = block;
         match &self.transport {
             #[cfg(feature = "iceoryx2")]
-            ClientTransport::Iceoryx2 => Ok(Feeder::Iceoryx2(crate::transport::iceoryx2::EventPublisher::new(&self.names)?)),
+            ClientTransport::Iceoryx2 => Ok(Feeder::Iceoryx2(
+                crate::transport::iceoryx2::EventPublisher::new(&self.names)?,
+            )),
             #[cfg(feature = "zenoh")]
-            ClientTransport::Zenoh { .. } => Ok(Feeder::Zenoh(crate::transport::zenoh::EventPublisher::new(self.session.as_ref().expect("zenoh session"), block)?)),
+            ClientTransport::Zenoh { .. } => {
+                Ok(Feeder::Zenoh(crate::transport::zenoh::EventPublisher::new(
+                    self.session.as_ref().expect("zenoh session"),
+                    block,
+                )?))
+            }
             #[allow(unreachable_patterns)]
             _ => Err(not_built("transport")),
         }
@@ -191,9 +231,16 @@ impl Client {
     pub fn decisions(&self) -> Result<DecisionStream, TransportError> {
         match &self.transport {
             #[cfg(feature = "iceoryx2")]
-            ClientTransport::Iceoryx2 => Ok(DecisionStream::Iceoryx2(crate::transport::iceoryx2::DecisionSubscriber::new(&self.names)?)),
+            ClientTransport::Iceoryx2 => Ok(DecisionStream::Iceoryx2(
+                crate::transport::iceoryx2::DecisionSubscriber::new(&self.names)?,
+            )),
             #[cfg(feature = "zenoh")]
-            ClientTransport::Zenoh { .. } => Ok(DecisionStream::Zenoh(crate::transport::zenoh::DecisionSubscriber::new(self.session.as_ref().expect("zenoh session"), 1 << 16)?)),
+            ClientTransport::Zenoh { .. } => Ok(DecisionStream::Zenoh(
+                crate::transport::zenoh::DecisionSubscriber::new(
+                    self.session.as_ref().expect("zenoh session"),
+                    1 << 16,
+                )?,
+            )),
             #[allow(unreachable_patterns)]
             _ => Err(not_built("transport")),
         }
@@ -209,9 +256,16 @@ impl Client {
     pub fn statuses(&self) -> Result<StatusStream, TransportError> {
         match &self.transport {
             #[cfg(feature = "iceoryx2")]
-            ClientTransport::Iceoryx2 => Ok(StatusStream::Iceoryx2(crate::transport::iceoryx2::StatusSubscriber::new(&self.names)?)),
+            ClientTransport::Iceoryx2 => Ok(StatusStream::Iceoryx2(
+                crate::transport::iceoryx2::StatusSubscriber::new(&self.names)?,
+            )),
             #[cfg(feature = "zenoh")]
-            ClientTransport::Zenoh { .. } => Ok(StatusStream::Zenoh(crate::transport::zenoh::StatusSubscriber::new(self.session.as_ref().expect("zenoh session"), 64)?)),
+            ClientTransport::Zenoh { .. } => Ok(StatusStream::Zenoh(
+                crate::transport::zenoh::StatusSubscriber::new(
+                    self.session.as_ref().expect("zenoh session"),
+                    64,
+                )?,
+            )),
             #[allow(unreachable_patterns)]
             _ => Err(not_built("transport")),
         }
@@ -224,9 +278,16 @@ impl Client {
     pub fn reports(&self) -> Result<ReportStream, TransportError> {
         match &self.transport {
             #[cfg(feature = "iceoryx2")]
-            ClientTransport::Iceoryx2 => Ok(ReportStream::Iceoryx2(crate::transport::iceoryx2::ReportSubscriber::new(&self.names)?)),
+            ClientTransport::Iceoryx2 => Ok(ReportStream::Iceoryx2(
+                crate::transport::iceoryx2::ReportSubscriber::new(&self.names)?,
+            )),
             #[cfg(feature = "zenoh")]
-            ClientTransport::Zenoh { .. } => Ok(ReportStream::Zenoh(crate::transport::zenoh::ReportSubscriber::new(self.session.as_ref().expect("zenoh session"), 256)?)),
+            ClientTransport::Zenoh { .. } => Ok(ReportStream::Zenoh(
+                crate::transport::zenoh::ReportSubscriber::new(
+                    self.session.as_ref().expect("zenoh session"),
+                    256,
+                )?,
+            )),
             #[allow(unreachable_patterns)]
             _ => Err(not_built("transport")),
         }
@@ -288,7 +349,11 @@ impl DecisionStream {
     ///
     /// # Errors
     /// The transport failed.
-    pub fn wait(&mut self, timeout: Duration, f: impl FnMut(&SortDecision)) -> Result<usize, TransportError> {
+    pub fn wait(
+        &mut self,
+        timeout: Duration,
+        f: impl FnMut(&SortDecision),
+    ) -> Result<usize, TransportError> {
         match self {
             #[cfg(feature = "iceoryx2")]
             DecisionStream::Iceoryx2(s) => s.wait(timeout, f),
@@ -300,10 +365,18 @@ impl DecisionStream {
 
 /// The measurement info an acquisition system would send for `meta`.
 pub fn measurement_info(id: u32, meta: &RawMeta, instrument: &str) -> MeasurementInfo {
-    let mut m = MeasurementInfo::new(id, meta.pixel_size_um.unwrap_or(f64::NAN), meta.flow_rate_ul_s.unwrap_or(f64::NAN), meta.channel_width_um.unwrap_or(f64::NAN));
+    let mut m = MeasurementInfo::new(
+        id,
+        meta.pixel_size_um.unwrap_or(f64::NAN),
+        meta.flow_rate_ul_s.unwrap_or(f64::NAN),
+        meta.channel_width_um.unwrap_or(f64::NAN),
+    );
     m.temperature_c = meta.temperature_c.unwrap_or(f64::NAN);
     m.viscosity_mpa_s = meta.viscosity_mpa_s.unwrap_or(f64::NAN);
-    let medium = meta.medium.as_deref().and_then(|s| s.parse::<crate::physics::Medium>().ok());
+    let medium = meta
+        .medium
+        .as_deref()
+        .and_then(|s| s.parse::<crate::physics::Medium>().ok());
     m.medium = match medium {
         Some(crate::physics::Medium::CellCarrier) => MediumCode::CellCarrier,
         Some(crate::physics::Medium::CellCarrierB) => MediumCode::CellCarrierB,
@@ -379,7 +452,13 @@ impl ReplayStats {
 ///
 /// # Errors
 /// A transport failure while publishing or receiving.
-pub fn replay(contours: &[Vec<Point>], info: &MeasurementInfo, feeder: &mut Feeder, decisions: &mut DecisionStream, opts: &ReplayOptions) -> Result<ReplayStats, TransportError> {
+pub fn replay(
+    contours: &[Vec<Point>],
+    info: &MeasurementInfo,
+    feeder: &mut Feeder,
+    decisions: &mut DecisionStream,
+    opts: &ReplayOptions,
+) -> Result<ReplayStats, TransportError> {
     let n = contours.len();
     let total = n * opts.loops.max(1);
     let mut st = ReplayStats {
@@ -414,7 +493,9 @@ pub fn replay(contours: &[Vec<Point>], info: &MeasurementInfo, feeder: &mut Feed
         st.decisions += 1;
         st.by_reason[(d.reason as usize).min(guvsort_proto::MAX_REASONS - 1)] += 1;
         st.by_verdict[(d.verdict as usize).min(2)] += 1;
-        let _ = st.latency_us.record(((now.saturating_sub(sent_at[i])) / 1000).max(1));
+        let _ = st
+            .latency_us
+            .record(((now.saturating_sub(sent_at[i])) / 1000).max(1));
     };
     let mut frame = 0u64;
     for idx in 0..total {
@@ -451,7 +532,9 @@ pub fn replay(contours: &[Vec<Point>], info: &MeasurementInfo, feeder: &mut Feed
     }
     let deadline = Instant::now() + opts.drain_timeout;
     while st.decisions < st.sent && Instant::now() < deadline {
-        decisions.wait(Duration::from_millis(10), |d| on_decision(d, &mut st, &sent_at))?;
+        decisions.wait(Duration::from_millis(10), |d| {
+            on_decision(d, &mut st, &sent_at)
+        })?;
     }
     st.elapsed = start.elapsed();
     st.missing = st.sent - st.decisions;
@@ -462,7 +545,9 @@ pub fn replay(contours: &[Vec<Point>], info: &MeasurementInfo, feeder: &mut Feed
 ///
 /// # Errors
 /// The file cannot be read.
-pub fn load_contours(path: &std::path::Path) -> Result<(RawMeta, Vec<Vec<Point>>), crate::io::IoError> {
+pub fn load_contours(
+    path: &std::path::Path,
+) -> Result<(RawMeta, Vec<Vec<Point>>), crate::io::IoError> {
     let mut f = crate::io::rtdc::RtdcFile::open(path)?;
     let mut out = Vec::with_capacity(f.len());
     for i in 0..f.len() {
@@ -504,8 +589,19 @@ pub struct GateOptions {
 ///
 /// # Errors
 /// A transport failure.
-pub fn gate(decisions: &mut DecisionStream, opts: &GateOptions, stop: &dyn Fn() -> bool) -> Result<GateStats, TransportError> {
-    let mut st = GateStats { decisions: 0, triggers: 0, by_reason: [0; guvsort_proto::MAX_REASONS], by_verdict: [0; 3], age_us: Histogram::new_with_bounds(1, 60_000_000, 3).expect("valid histogram bounds"), elapsed: Duration::ZERO };
+pub fn gate(
+    decisions: &mut DecisionStream,
+    opts: &GateOptions,
+    stop: &dyn Fn() -> bool,
+) -> Result<GateStats, TransportError> {
+    let mut st = GateStats {
+        decisions: 0,
+        triggers: 0,
+        by_reason: [0; guvsort_proto::MAX_REASONS],
+        by_verdict: [0; 3],
+        age_us: Histogram::new_with_bounds(1, 60_000_000, 3).expect("valid histogram bounds"),
+        elapsed: Duration::ZERO,
+    };
     let start = Instant::now();
     let mut last = Instant::now();
     let out = std::io::stdout();
@@ -515,12 +611,22 @@ pub fn gate(decisions: &mut DecisionStream, opts: &GateOptions, stop: &dyn Fn() 
             st.decisions += 1;
             st.by_reason[(d.reason as usize).min(guvsort_proto::MAX_REASONS - 1)] += 1;
             st.by_verdict[(d.verdict as usize).min(2)] += 1;
-            let _ = st.age_us.record((now.saturating_sub(d.acq_timestamp_ns) / 1000).max(1));
+            let _ = st
+                .age_us
+                .record((now.saturating_sub(d.acq_timestamp_ns) / 1000).max(1));
             if d.verdict == Verdict::Sort.code() {
                 st.triggers += 1;
                 if opts.print_triggers {
                     use std::io::Write;
-                    let _ = writeln!(out.lock(), "TRIGGER event {} class {} posterior {:.3} K {:.3} N/m age {} µs", d.event_index, d.class, d.posterior, d.ln_k.exp(), now.saturating_sub(d.acq_timestamp_ns) / 1000);
+                    let _ = writeln!(
+                        out.lock(),
+                        "TRIGGER event {} class {} posterior {:.3} K {:.3} N/m age {} µs",
+                        d.event_index,
+                        d.class,
+                        d.posterior,
+                        d.ln_k.exp(),
+                        now.saturating_sub(d.acq_timestamp_ns) / 1000
+                    );
                 }
             }
         };
@@ -554,14 +660,26 @@ pub fn gate(decisions: &mut DecisionStream, opts: &GateOptions, stop: &dyn Fn() 
 
 /// Counts by reason as `(name, count)` for every reason with a non-zero count.
 pub fn reason_counts(by_reason: &[u64]) -> Vec<(&'static str, u64)> {
-    ReasonCode::ALL.iter().filter_map(|r| {
-        let c = by_reason[r.code() as usize];
-        (c > 0).then(|| (r.name(), c))
-    }).collect()
+    ReasonCode::ALL
+        .iter()
+        .filter_map(|r| {
+            let c = by_reason[r.code() as usize];
+            (c > 0).then(|| (r.name(), c))
+        })
+        .collect()
 }
 
 /// The features of a contour at pixel size `px` (for batch comparisons of replays).
-pub fn features_of(contours: &[Vec<Point>], px: f64) -> Vec<Result<crate::analysis::Measured, crate::features::ContourError>> {
+pub fn features_of(
+    contours: &[Vec<Point>],
+    px: f64,
+) -> Vec<Result<crate::analysis::Measured, crate::features::ContourError>> {
     let mut fx = FeatureExtractor::new();
-    contours.iter().map(|c| fx.compute(c, px).map(|f| crate::analysis::Measured::from(&f))).collect()
+    contours
+        .iter()
+        .map(|c| {
+            fx.compute(c, px)
+                .map(|f| crate::analysis::Measured::from(&f))
+        })
+        .collect()
 }

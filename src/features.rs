@@ -84,7 +84,10 @@ impl FeatureExtractor {
     /// Pre-sizes the buffers so that contours of up to `max_points` points never
     /// allocate.
     pub fn with_capacity(max_points: usize) -> Self {
-        FeatureExtractor { scratch: Vec::with_capacity(max_points), hull: Vec::with_capacity(max_points) }
+        FeatureExtractor {
+            scratch: Vec::with_capacity(max_points),
+            hull: Vec::with_capacity(max_points),
+        }
     }
 
     /// The convex hull of the last contour computed (counter-clockwise).
@@ -107,7 +110,11 @@ impl FeatureExtractor {
         if self.hull.len() < 3 || area_cvx <= 0.0 {
             // The rare degenerate case: count distinct points to say which it is.
             let distinct = geometry::distinct_count(contour, &mut self.scratch);
-            return Err(if distinct < 3 { ContourError::TooFewPoints(distinct) } else { ContourError::Collinear });
+            return Err(if distinct < 3 {
+                ContourError::TooFewPoints(distinct)
+            } else {
+                ContourError::Collinear
+            });
         }
         let area_msd = geometry::shoelace_area(contour);
         if area_msd <= 0.0 {
@@ -175,12 +182,27 @@ mod tests {
     #[test]
     fn degenerate_contours_are_rejected_with_reason() {
         let mut fx = FeatureExtractor::new();
-        assert_eq!(fx.compute(&pts(&[(1, 1), (1, 1), (2, 2)]), 0.34), Err(ContourError::TooFewPoints(2)));
-        assert_eq!(fx.compute(&pts(&[(0, 0), (1, 1), (2, 2), (3, 3)]), 0.34), Err(ContourError::Collinear));
+        assert_eq!(
+            fx.compute(&pts(&[(1, 1), (1, 1), (2, 2)]), 0.34),
+            Err(ContourError::TooFewPoints(2))
+        );
+        assert_eq!(
+            fx.compute(&pts(&[(0, 0), (1, 1), (2, 2), (3, 3)]), 0.34),
+            Err(ContourError::Collinear)
+        );
         // Walks out and back: hull is a triangle, raw area zero.
-        assert_eq!(fx.compute(&pts(&[(0, 0), (2, 0), (1, 1), (2, 0)]), 0.34), Err(ContourError::ZeroArea));
-        assert!(matches!(fx.compute(&pts(&[(0, 0), (2, 0), (0, 2)]), 0.0), Err(ContourError::BadPixelSize(_))));
-        assert!(matches!(fx.compute(&[], 0.34), Err(ContourError::TooFewPoints(0))));
+        assert_eq!(
+            fx.compute(&pts(&[(0, 0), (2, 0), (1, 1), (2, 0)]), 0.34),
+            Err(ContourError::ZeroArea)
+        );
+        assert!(matches!(
+            fx.compute(&pts(&[(0, 0), (2, 0), (0, 2)]), 0.0),
+            Err(ContourError::BadPixelSize(_))
+        ));
+        assert!(matches!(
+            fx.compute(&[], 0.34),
+            Err(ContourError::TooFewPoints(0))
+        ));
     }
 
     proptest! {

@@ -74,7 +74,12 @@ pub fn centroid(poly: &[Point]) -> Option<(f64, f64)> {
     let (mut a2, mut cx, mut cy) = (0.0f64, 0.0f64, 0.0f64);
     let mut prev = poly[n - 1];
     for &p in poly {
-        let d = |q: Point| ((q.x as i64 - o.x as i64) as f64, (q.y as i64 - o.y as i64) as f64);
+        let d = |q: Point| {
+            (
+                (q.x as i64 - o.x as i64) as f64,
+                (q.y as i64 - o.y as i64) as f64,
+            )
+        };
         let ((x0, y0), (x1, y1)) = (d(prev), d(p));
         let c = x0 * y1 - x1 * y0;
         a2 += c;
@@ -90,7 +95,12 @@ pub fn centroid(poly: &[Point]) -> Option<(f64, f64)> {
 
 /// Exact for any `i32` points: differences (< 2³²) in i64, products (< 2⁶⁴) in i128.
 fn cross(o: Point, a: Point, b: Point) -> i128 {
-    let d = |p: Point, q: Point| ((p.x as i64 - q.x as i64) as i128, (p.y as i64 - q.y as i64) as i128);
+    let d = |p: Point, q: Point| {
+        (
+            (p.x as i64 - q.x as i64) as i128,
+            (p.y as i64 - q.y as i64) as i128,
+        )
+    };
     let ((ax, ay), (bx, by)) = (d(a, o), d(b, o));
     ax * by - ay * bx
 }
@@ -158,7 +168,12 @@ pub fn convex_hull(points: &[Point], scratch: &mut Vec<Point>, hull: &mut Vec<Po
 /// Andrew's monotone chain over per-column extremes (see [`convex_hull`]); `turns_cw`
 /// is the pop test (clockwise or collinear).
 #[inline]
-fn column_chain(cols: &[Point], xmin: i32, hull: &mut Vec<Point>, turns_cw: impl Fn(Point, Point, Point) -> bool) {
+fn column_chain(
+    cols: &[Point],
+    xmin: i32,
+    hull: &mut Vec<Point>,
+    turns_cw: impl Fn(Point, Point, Point) -> bool,
+) {
     let at = |c: usize, y: i32| Point::new((xmin as i64 + c as i64) as i32, y);
     let push = |hull: &mut Vec<Point>, floor: usize, p: Point| {
         while hull.len() >= floor && turns_cw(hull[hull.len() - 2], hull[hull.len() - 1], p) {
@@ -255,7 +270,16 @@ mod tests {
 
     #[test]
     fn hull_drops_interior_collinear_and_duplicates() {
-        let p = pts(&[(0, 0), (2, 0), (4, 0), (4, 4), (2, 2), (0, 4), (0, 4), (1, 1)]);
+        let p = pts(&[
+            (0, 0),
+            (2, 0),
+            (4, 0),
+            (4, 4),
+            (2, 2),
+            (0, 4),
+            (0, 4),
+            (1, 1),
+        ]);
         let (mut s, mut h) = (Vec::new(), Vec::new());
         convex_hull(&p, &mut s, &mut h);
         assert_eq!(h, pts(&[(0, 0), (4, 0), (4, 4), (0, 4)]));

@@ -74,9 +74,19 @@ pub struct Measurement {
 #[non_exhaustive]
 pub enum MetaError {
     #[error("missing {what}: the input has no `{attribute}`; give it with {flag}")]
-    Missing { what: &'static str, attribute: &'static str, flag: &'static str },
+    Missing {
+        what: &'static str,
+        attribute: &'static str,
+        flag: &'static str,
+    },
     #[error("{what} = {value} is not valid ({why}); fix `{attribute}` or give {flag}")]
-    Invalid { what: &'static str, attribute: &'static str, flag: &'static str, value: String, why: &'static str },
+    Invalid {
+        what: &'static str,
+        attribute: &'static str,
+        flag: &'static str,
+        value: String,
+        why: &'static str,
+    },
 }
 
 struct Item {
@@ -85,19 +95,53 @@ struct Item {
     flag: &'static str,
 }
 
-const PIXEL: Item = Item { what: "pixel size (µm)", attribute: "imaging:pixel size", flag: "--pixel-size" };
-const FLOW: Item = Item { what: "flow rate (µL/s)", attribute: "setup:flow rate", flag: "--flow-rate" };
-const WIDTH: Item = Item { what: "channel width (µm)", attribute: "setup:channel width", flag: "--channel-width" };
-const TEMP: Item = Item { what: "temperature (°C)", attribute: "setup:temperature", flag: "--temperature" };
-const MEDIUM: Item = Item { what: "medium", attribute: "setup:medium", flag: "--medium (or --viscosity)" };
-const VISC: Item = Item { what: "viscosity (mPa·s)", attribute: "setup:viscosity", flag: "--viscosity" };
+const PIXEL: Item = Item {
+    what: "pixel size (µm)",
+    attribute: "imaging:pixel size",
+    flag: "--pixel-size",
+};
+const FLOW: Item = Item {
+    what: "flow rate (µL/s)",
+    attribute: "setup:flow rate",
+    flag: "--flow-rate",
+};
+const WIDTH: Item = Item {
+    what: "channel width (µm)",
+    attribute: "setup:channel width",
+    flag: "--channel-width",
+};
+const TEMP: Item = Item {
+    what: "temperature (°C)",
+    attribute: "setup:temperature",
+    flag: "--temperature",
+};
+const MEDIUM: Item = Item {
+    what: "medium",
+    attribute: "setup:medium",
+    flag: "--medium (or --viscosity)",
+};
+const VISC: Item = Item {
+    what: "viscosity (mPa·s)",
+    attribute: "setup:viscosity",
+    flag: "--viscosity",
+};
 
 fn positive(item: &Item, v: Option<f64>) -> Result<f64, MetaError> {
-    let v = v.ok_or(MetaError::Missing { what: item.what, attribute: item.attribute, flag: item.flag })?;
+    let v = v.ok_or(MetaError::Missing {
+        what: item.what,
+        attribute: item.attribute,
+        flag: item.flag,
+    })?;
     if v.is_finite() && v > 0.0 {
         Ok(v)
     } else {
-        Err(MetaError::Invalid { what: item.what, attribute: item.attribute, flag: item.flag, value: v.to_string(), why: "must be a positive finite number" })
+        Err(MetaError::Invalid {
+            what: item.what,
+            attribute: item.attribute,
+            flag: item.flag,
+            value: v.to_string(),
+            why: "must be a positive finite number",
+        })
     }
 }
 
@@ -112,7 +156,11 @@ impl RawMeta {
             temperature_c: o.temperature_c.or(self.temperature_c),
             // A medium given on the command line means "compute it", unless a viscosity
             // is given there too.
-            viscosity_mpa_s: o.viscosity_mpa_s.or(if o.medium.is_some() { None } else { self.viscosity_mpa_s }),
+            viscosity_mpa_s: o.viscosity_mpa_s.or(if o.medium.is_some() {
+                None
+            } else {
+                self.viscosity_mpa_s
+            }),
             chip_region: self.chip_region.clone(),
             frame_rate_hz: self.frame_rate_hz,
             sample: self.sample.clone(),
@@ -133,14 +181,31 @@ impl Measurement {
         let channel_width_um = positive(&WIDTH, m.channel_width_um)?;
         if let Some(t) = m.temperature_c {
             if !t.is_finite() {
-                return Err(MetaError::Invalid { what: TEMP.what, attribute: TEMP.attribute, flag: TEMP.flag, value: t.to_string(), why: "must be finite" });
+                return Err(MetaError::Invalid {
+                    what: TEMP.what,
+                    attribute: TEMP.attribute,
+                    flag: TEMP.flag,
+                    value: t.to_string(),
+                    why: "must be finite",
+                });
             }
         }
         if m.viscosity_mpa_s.is_some() {
             let viscosity_mpa_s = positive(&VISC, m.viscosity_mpa_s)?;
-            return Ok(Measurement { pixel_size_um, flow_rate_ul_s, channel_width_um, viscosity_mpa_s, temperature_c: m.temperature_c, viscosity_source: ViscositySource::Given });
+            return Ok(Measurement {
+                pixel_size_um,
+                flow_rate_ul_s,
+                channel_width_um,
+                viscosity_mpa_s,
+                temperature_c: m.temperature_c,
+                viscosity_source: ViscositySource::Given,
+            });
         }
-        let name = m.medium.as_deref().ok_or(MetaError::Missing { what: MEDIUM.what, attribute: MEDIUM.attribute, flag: MEDIUM.flag })?;
+        let name = m.medium.as_deref().ok_or(MetaError::Missing {
+            what: MEDIUM.what,
+            attribute: MEDIUM.attribute,
+            flag: MEDIUM.flag,
+        })?;
         let medium: Medium = name.parse().map_err(|_| MetaError::Invalid {
             what: MEDIUM.what,
             attribute: MEDIUM.attribute,
@@ -148,14 +213,19 @@ impl Measurement {
             value: format!("{name:?}"),
             why: "known media: CellCarrier (0.49 % MC-PBS), CellCarrierB (0.59 %), 0.83%, water",
         })?;
-        let t = m.temperature_c.ok_or(MetaError::Missing { what: TEMP.what, attribute: TEMP.attribute, flag: "--temperature (needed to compute the viscosity; or give --viscosity)" })?;
-        let viscosity_mpa_s = physics::viscosity_mpa_s(medium, t, flow_rate_ul_s, channel_width_um).map_err(|e| MetaError::Invalid {
-            what: VISC.what,
-            attribute: VISC.attribute,
-            flag: VISC.flag,
-            value: e.to_string(),
-            why: "the viscosity model failed",
+        let t = m.temperature_c.ok_or(MetaError::Missing {
+            what: TEMP.what,
+            attribute: TEMP.attribute,
+            flag: "--temperature (needed to compute the viscosity; or give --viscosity)",
         })?;
+        let viscosity_mpa_s = physics::viscosity_mpa_s(medium, t, flow_rate_ul_s, channel_width_um)
+            .map_err(|e| MetaError::Invalid {
+                what: VISC.what,
+                attribute: VISC.attribute,
+                flag: VISC.flag,
+                value: e.to_string(),
+                why: "the viscosity model failed",
+            })?;
         let (lo, hi) = medium.valid_temperature();
         Ok(Measurement {
             pixel_size_um,
@@ -163,13 +233,20 @@ impl Measurement {
             channel_width_um,
             viscosity_mpa_s,
             temperature_c: Some(t),
-            viscosity_source: ViscositySource::Model { medium, extrapolated: !(lo..=hi).contains(&t) },
+            viscosity_source: ViscositySource::Model {
+                medium,
+                extrapolated: !(lo..=hi).contains(&t),
+            },
         })
     }
 
     /// `ln(η·Q/L²)` in the K̂ convention, computed once per measurement.
     pub fn ln_scale(&self) -> f64 {
-        physics::laws::ln_scale(self.viscosity_mpa_s, self.flow_rate_ul_s, self.channel_width_um)
+        physics::laws::ln_scale(
+            self.viscosity_mpa_s,
+            self.flow_rate_ul_s,
+            self.channel_width_um,
+        )
     }
 }
 
@@ -192,40 +269,103 @@ mod tests {
     fn resolves_viscosity_from_medium() {
         let m = Measurement::resolve(&dopc_raw(), &Overrides::default()).unwrap();
         assert!((m.viscosity_mpa_s - 6.273).abs() < 5e-4);
-        assert_eq!(m.viscosity_source, ViscositySource::Model { medium: Medium::CellCarrierB, extrapolated: false });
+        assert_eq!(
+            m.viscosity_source,
+            ViscositySource::Model {
+                medium: Medium::CellCarrierB,
+                extrapolated: false
+            }
+        );
     }
 
     #[test]
     fn overrides_win() {
-        let o = Overrides { flow_rate_ul_s: Some(0.08), ..Overrides::default() };
+        let o = Overrides {
+            flow_rate_ul_s: Some(0.08),
+            ..Overrides::default()
+        };
         let m = Measurement::resolve(&dopc_raw(), &o).unwrap();
         assert!((m.viscosity_mpa_s - 4.713).abs() < 5e-4);
-        let o = Overrides { viscosity_mpa_s: Some(6.3), ..Overrides::default() };
-        assert_eq!(Measurement::resolve(&dopc_raw(), &o).unwrap().viscosity_mpa_s, 6.3);
-        let o = Overrides { medium: Some("water".into()), temperature_c: Some(20.0), ..Overrides::default() };
-        assert!((Measurement::resolve(&dopc_raw(), &o).unwrap().viscosity_mpa_s - 1.002).abs() < 1e-9);
+        let o = Overrides {
+            viscosity_mpa_s: Some(6.3),
+            ..Overrides::default()
+        };
+        assert_eq!(
+            Measurement::resolve(&dopc_raw(), &o)
+                .unwrap()
+                .viscosity_mpa_s,
+            6.3
+        );
+        let o = Overrides {
+            medium: Some("water".into()),
+            temperature_c: Some(20.0),
+            ..Overrides::default()
+        };
+        assert!(
+            (Measurement::resolve(&dopc_raw(), &o)
+                .unwrap()
+                .viscosity_mpa_s
+                - 1.002)
+                .abs()
+                < 1e-9
+        );
     }
 
     #[test]
     fn missing_items_name_attribute_and_flag() {
-        let raw = RawMeta { channel_width_um: None, ..dopc_raw() };
-        let e = Measurement::resolve(&raw, &Overrides::default()).unwrap_err().to_string();
-        assert!(e.contains("setup:channel width") && e.contains("--channel-width"), "{e}");
-        let raw = RawMeta { temperature_c: None, ..dopc_raw() };
-        let e = Measurement::resolve(&raw, &Overrides::default()).unwrap_err().to_string();
+        let raw = RawMeta {
+            channel_width_um: None,
+            ..dopc_raw()
+        };
+        let e = Measurement::resolve(&raw, &Overrides::default())
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("setup:channel width") && e.contains("--channel-width"),
+            "{e}"
+        );
+        let raw = RawMeta {
+            temperature_c: None,
+            ..dopc_raw()
+        };
+        let e = Measurement::resolve(&raw, &Overrides::default())
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("--temperature"), "{e}");
-        let raw = RawMeta { pixel_size_um: Some(-0.34), ..dopc_raw() };
-        let e = Measurement::resolve(&raw, &Overrides::default()).unwrap_err().to_string();
-        assert!(e.contains("imaging:pixel size") && e.contains("-0.34"), "{e}");
-        let raw = RawMeta { medium: Some("honey".into()), ..dopc_raw() };
-        let e = Measurement::resolve(&raw, &Overrides::default()).unwrap_err().to_string();
+        let raw = RawMeta {
+            pixel_size_um: Some(-0.34),
+            ..dopc_raw()
+        };
+        let e = Measurement::resolve(&raw, &Overrides::default())
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("imaging:pixel size") && e.contains("-0.34"),
+            "{e}"
+        );
+        let raw = RawMeta {
+            medium: Some("honey".into()),
+            ..dopc_raw()
+        };
+        let e = Measurement::resolve(&raw, &Overrides::default())
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("honey") && e.contains("--medium"), "{e}");
     }
 
     #[test]
     fn extrapolation_is_flagged() {
-        let raw = RawMeta { temperature_c: Some(40.0), ..dopc_raw() };
+        let raw = RawMeta {
+            temperature_c: Some(40.0),
+            ..dopc_raw()
+        };
         let m = Measurement::resolve(&raw, &Overrides::default()).unwrap();
-        assert_eq!(m.viscosity_source, ViscositySource::Model { medium: Medium::CellCarrierB, extrapolated: true });
+        assert_eq!(
+            m.viscosity_source,
+            ViscositySource::Model {
+                medium: Medium::CellCarrierB,
+                extrapolated: true
+            }
+        );
     }
 }

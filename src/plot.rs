@@ -9,7 +9,9 @@ use std::fmt::Write;
 const W: f64 = 460.0;
 const H: f64 = 340.0;
 const M: (f64, f64, f64, f64) = (56.0, 16.0, 28.0, 48.0); // left, right, top, bottom
-const COLORS: [&str; 8] = ["#888888", "#d62728", "#1f77b4", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#e377c2"];
+const COLORS: [&str; 8] = [
+    "#888888", "#d62728", "#1f77b4", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#e377c2",
+];
 
 struct Axes {
     x0: f64,
@@ -25,19 +27,65 @@ impl Axes {
     fn py(&self, y: f64) -> f64 {
         self.y0 + H - M.3 - (y - self.yr.0) / (self.yr.1 - self.yr.0) * (H - M.2 - M.3)
     }
-    fn frame(&self, s: &mut String, title: &str, xlabel: &str, ylabel: &str, xticks: &[(f64, String)], yticks: &[(f64, String)]) {
-        let (l, r, t, b) = (self.x0 + M.0, self.x0 + W - M.1, self.y0 + M.2, self.y0 + H - M.3);
-        let _ = write!(s, r##"<rect x="{l:.1}" y="{t:.1}" width="{:.1}" height="{:.1}" fill="none" stroke="#333"/>"##, r - l, b - t);
-        let _ = write!(s, r##"<text x="{:.1}" y="{:.1}" text-anchor="middle" font-size="13">{title}</text>"##, (l + r) / 2.0, self.y0 + 18.0);
-        let _ = write!(s, r##"<text x="{:.1}" y="{:.1}" text-anchor="middle" font-size="12">{xlabel}</text>"##, (l + r) / 2.0, b + 36.0);
-        let _ = write!(s, r##"<text x="{:.1}" y="{:.1}" text-anchor="middle" font-size="12" transform="rotate(-90 {:.1} {:.1})">{ylabel}</text>"##, self.x0 + 14.0, (t + b) / 2.0, self.x0 + 14.0, (t + b) / 2.0);
+    fn frame(
+        &self,
+        s: &mut String,
+        title: &str,
+        xlabel: &str,
+        ylabel: &str,
+        xticks: &[(f64, String)],
+        yticks: &[(f64, String)],
+    ) {
+        let (l, r, t, b) = (
+            self.x0 + M.0,
+            self.x0 + W - M.1,
+            self.y0 + M.2,
+            self.y0 + H - M.3,
+        );
+        let _ = write!(
+            s,
+            r##"<rect x="{l:.1}" y="{t:.1}" width="{:.1}" height="{:.1}" fill="none" stroke="#333"/>"##,
+            r - l,
+            b - t
+        );
+        let _ = write!(
+            s,
+            r##"<text x="{:.1}" y="{:.1}" text-anchor="middle" font-size="13">{title}</text>"##,
+            (l + r) / 2.0,
+            self.y0 + 18.0
+        );
+        let _ = write!(
+            s,
+            r##"<text x="{:.1}" y="{:.1}" text-anchor="middle" font-size="12">{xlabel}</text>"##,
+            (l + r) / 2.0,
+            b + 36.0
+        );
+        let _ = write!(
+            s,
+            r##"<text x="{:.1}" y="{:.1}" text-anchor="middle" font-size="12" transform="rotate(-90 {:.1} {:.1})">{ylabel}</text>"##,
+            self.x0 + 14.0,
+            (t + b) / 2.0,
+            self.x0 + 14.0,
+            (t + b) / 2.0
+        );
         for (v, label) in xticks {
             let x = self.px(*v);
-            let _ = write!(s, r##"<line x1="{x:.1}" y1="{b:.1}" x2="{x:.1}" y2="{:.1}" stroke="#333"/><text x="{x:.1}" y="{:.1}" text-anchor="middle" font-size="10">{label}</text>"##, b + 4.0, b + 16.0);
+            let _ = write!(
+                s,
+                r##"<line x1="{x:.1}" y1="{b:.1}" x2="{x:.1}" y2="{:.1}" stroke="#333"/><text x="{x:.1}" y="{:.1}" text-anchor="middle" font-size="10">{label}</text>"##,
+                b + 4.0,
+                b + 16.0
+            );
         }
         for (v, label) in yticks {
             let y = self.py(*v);
-            let _ = write!(s, r##"<line x1="{:.1}" y1="{y:.1}" x2="{l:.1}" y2="{y:.1}" stroke="#333"/><text x="{:.1}" y="{:.1}" text-anchor="end" font-size="10">{label}</text>"##, l - 4.0, l - 6.0, y + 3.0);
+            let _ = write!(
+                s,
+                r##"<line x1="{:.1}" y1="{y:.1}" x2="{l:.1}" y2="{y:.1}" stroke="#333"/><text x="{:.1}" y="{:.1}" text-anchor="end" font-size="10">{label}</text>"##,
+                l - 4.0,
+                l - 6.0,
+                y + 3.0
+            );
         }
     }
 }
@@ -46,7 +94,11 @@ fn nice_ticks(lo: f64, hi: f64, n: usize) -> Vec<f64> {
     let span = (hi - lo).max(1e-12);
     let raw = span / n as f64;
     let mag = 10f64.powf(raw.log10().floor());
-    let step = [1.0, 2.0, 5.0, 10.0].iter().map(|m| m * mag).find(|s| span / s <= n as f64).unwrap_or(10.0 * mag);
+    let step = [1.0, 2.0, 5.0, 10.0]
+        .iter()
+        .map(|m| m * mag)
+        .find(|s| span / s <= n as f64)
+        .unwrap_or(10.0 * mag);
     let mut v = (lo / step).ceil() * step;
     let mut out = Vec::new();
     while v <= hi + 1e-12 * span {
@@ -85,8 +137,18 @@ fn normal_pdf(x: f64, m: f64, s: f64) -> f64 {
 /// The figure as an SVG document.
 pub fn render(a: &Analysis, title: &str) -> String {
     let mut s = String::new();
-    let _ = write!(s, r##"<svg xmlns="http://www.w3.org/2000/svg" width="{}" height="{}" font-family="sans-serif"><rect width="100%" height="100%" fill="white"/>"##, 2.0 * W, H + 24.0);
-    let _ = write!(s, r##"<text x="{}" y="16" text-anchor="middle" font-size="14" font-weight="bold">{}</text>"##, W, xml_escape(title));
+    let _ = write!(
+        s,
+        r##"<svg xmlns="http://www.w3.org/2000/svg" width="{}" height="{}" font-family="sans-serif"><rect width="100%" height="100%" fill="white"/>"##,
+        2.0 * W,
+        H + 24.0
+    );
+    let _ = write!(
+        s,
+        r##"<text x="{}" y="16" text-anchor="middle" font-size="14" font-weight="bold">{}</text>"##,
+        W,
+        xml_escape(title)
+    );
     hist_panel(&mut s, a, 0.0, 20.0);
     scatter_panel(&mut s, a, W, 20.0);
     s.push_str("</svg>\n");
@@ -94,7 +156,9 @@ pub fn render(a: &Analysis, title: &str) -> String {
 }
 
 fn xml_escape(t: &str) -> String {
-    t.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;")
+    t.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
 }
 
 fn class_color(a: &Analysis, c: usize) -> &'static str {
@@ -105,13 +169,22 @@ fn class_color(a: &Analysis, c: usize) -> &'static str {
 }
 
 fn hist_panel(s: &mut String, a: &Analysis, x0: f64, y0: f64) {
-    let xs: Vec<f64> = a.per_event.iter().filter(|r| r.reject.is_none()).filter_map(|r| r.ln_k).collect();
+    let xs: Vec<f64> = a
+        .per_event
+        .iter()
+        .filter(|r| r.reject.is_none())
+        .filter_map(|r| r.ln_k)
+        .collect();
     if xs.is_empty() {
         return;
     }
     let lo = xs.iter().copied().fold(f64::INFINITY, f64::min);
     let hi = xs.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-    let (lo, hi) = if hi - lo < 1e-9 { (lo - 1.0, hi + 1.0) } else { (lo, hi) };
+    let (lo, hi) = if hi - lo < 1e-9 {
+        (lo - 1.0, hi + 1.0)
+    } else {
+        (lo, hi)
+    };
     let bins = ((xs.len() as f64).sqrt().ceil() as usize).clamp(10, 80);
     let bw = (hi - lo) / bins as f64;
     let mut counts = vec![0usize; bins];
@@ -121,52 +194,147 @@ fn hist_panel(s: &mut String, a: &Analysis, x0: f64, y0: f64) {
     let n = xs.len() as f64;
     let dens: Vec<f64> = counts.iter().map(|&c| c as f64 / (n * bw)).collect();
     let mut ymax = dens.iter().copied().fold(0.0, f64::max);
-    let grid: Vec<f64> = (0..=200).map(|i| lo + (hi - lo) * i as f64 / 200.0).collect();
+    let grid: Vec<f64> = (0..=200)
+        .map(|i| lo + (hi - lo) * i as f64 / 200.0)
+        .collect();
     if let Some(g) = &a.model {
         for x in &grid {
-            let t: f64 = (0..g.n_components()).map(|j| g.weights()[j] * normal_pdf(*x, g.means()[j], g.sds()[j])).sum();
+            let t: f64 = (0..g.n_components())
+                .map(|j| g.weights()[j] * normal_pdf(*x, g.means()[j], g.sds()[j]))
+                .sum();
             ymax = ymax.max(t);
         }
     }
-    let ax = Axes { x0, y0, xr: (lo, hi), yr: (0.0, ymax * 1.08) };
-    let xt: Vec<(f64, String)> = nice_ticks(lo, hi, 6).into_iter().map(|v| (v, format!("{} ({})", fmt_tick(v), fmt_sig(v.exp())))).collect();
-    let yt: Vec<(f64, String)> = nice_ticks(0.0, ymax * 1.08, 5).into_iter().map(|v| (v, fmt_tick(v))).collect();
-    ax.frame(s, "direct law: ln K with mixture components", "ln K  (K in N/m)", "density", &xt, &yt);
+    let ax = Axes {
+        x0,
+        y0,
+        xr: (lo, hi),
+        yr: (0.0, ymax * 1.08),
+    };
+    let xt: Vec<(f64, String)> = nice_ticks(lo, hi, 6)
+        .into_iter()
+        .map(|v| (v, format!("{} ({})", fmt_tick(v), fmt_sig(v.exp()))))
+        .collect();
+    let yt: Vec<(f64, String)> = nice_ticks(0.0, ymax * 1.08, 5)
+        .into_iter()
+        .map(|v| (v, fmt_tick(v)))
+        .collect();
+    ax.frame(
+        s,
+        "direct law: ln K with mixture components",
+        "ln K  (K in N/m)",
+        "density",
+        &xt,
+        &yt,
+    );
     for (i, d) in dens.iter().enumerate() {
         let (xa, xb) = (ax.px(lo + i as f64 * bw), ax.px(lo + (i + 1) as f64 * bw));
         let (ya, yb) = (ax.py(*d), ax.py(0.0));
-        let _ = write!(s, r##"<rect x="{xa:.1}" y="{ya:.1}" width="{:.1}" height="{:.1}" fill="#cccccc" stroke="#999" stroke-width="0.5"/>"##, (xb - xa).max(0.5), (yb - ya).max(0.0));
+        let _ = write!(
+            s,
+            r##"<rect x="{xa:.1}" y="{ya:.1}" width="{:.1}" height="{:.1}" fill="#cccccc" stroke="#999" stroke-width="0.5"/>"##,
+            (xb - xa).max(0.5),
+            (yb - ya).max(0.0)
+        );
     }
     if let Some(g) = &a.model {
         for j in 0..g.n_components() {
-            let pts: Vec<String> = grid.iter().map(|x| format!("{:.1},{:.1}", ax.px(*x), ax.py(g.weights()[j] * normal_pdf(*x, g.means()[j], g.sds()[j])))).collect();
-            let _ = write!(s, r##"<polyline fill="none" stroke="{}" stroke-width="2" points="{}"/>"##, class_color(a, j), pts.join(" "));
+            let pts: Vec<String> = grid
+                .iter()
+                .map(|x| {
+                    format!(
+                        "{:.1},{:.1}",
+                        ax.px(*x),
+                        ax.py(g.weights()[j] * normal_pdf(*x, g.means()[j], g.sds()[j]))
+                    )
+                })
+                .collect();
+            let _ = write!(
+                s,
+                r##"<polyline fill="none" stroke="{}" stroke-width="2" points="{}"/>"##,
+                class_color(a, j),
+                pts.join(" ")
+            );
         }
     }
 }
 
 fn scatter_panel(s: &mut String, a: &Analysis, x0: f64, y0: f64) {
-    let pts: Vec<(f64, f64, Option<usize>)> = a.per_event.iter().filter(|r| r.reject.is_none()).filter_map(|r| Some((r.measured?.area_um, r.deform_corrected?, r.class))).collect();
+    let pts: Vec<(f64, f64, Option<usize>)> = a
+        .per_event
+        .iter()
+        .filter(|r| r.reject.is_none())
+        .filter_map(|r| Some((r.measured?.area_um, r.deform_corrected?, r.class)))
+        .collect();
     if pts.is_empty() {
         return;
     }
-    let (xl, xh) = pts.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), p| (l.min(p.0), h.max(p.0)));
-    let (yl, yh) = pts.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), p| (l.min(p.1), h.max(p.1)));
-    let pad = |l: f64, h: f64| if h - l < 1e-12 { (l - 1.0, h + 1.0) } else { (l - 0.03 * (h - l), h + 0.03 * (h - l)) };
+    let (xl, xh) = pts
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), p| {
+            (l.min(p.0), h.max(p.0))
+        });
+    let (yl, yh) = pts
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), p| {
+            (l.min(p.1), h.max(p.1))
+        });
+    let pad = |l: f64, h: f64| {
+        if h - l < 1e-12 {
+            (l - 1.0, h + 1.0)
+        } else {
+            (l - 0.03 * (h - l), h + 0.03 * (h - l))
+        }
+    };
     let (xr, yr) = (pad(xl, xh), pad(yl, yh));
     let ax = Axes { x0, y0, xr, yr };
-    let xt: Vec<(f64, String)> = nice_ticks(xr.0, xr.1, 6).into_iter().map(|v| (v, fmt_tick(v))).collect();
-    let yt: Vec<(f64, String)> = nice_ticks(yr.0, yr.1, 6).into_iter().map(|v| (v, fmt_tick(v))).collect();
-    ax.frame(s, "collective law: D vs A per class", "area A (µm²)", "deformation D (corrected)", &xt, &yt);
+    let xt: Vec<(f64, String)> = nice_ticks(xr.0, xr.1, 6)
+        .into_iter()
+        .map(|v| (v, fmt_tick(v)))
+        .collect();
+    let yt: Vec<(f64, String)> = nice_ticks(yr.0, yr.1, 6)
+        .into_iter()
+        .map(|v| (v, fmt_tick(v)))
+        .collect();
+    ax.frame(
+        s,
+        "collective law: D vs A per class",
+        "area A (µm²)",
+        "deformation D (corrected)",
+        &xt,
+        &yt,
+    );
     for (x, y, c) in &pts {
-        let _ = write!(s, r##"<circle cx="{:.1}" cy="{:.1}" r="1.6" fill="{}" fill-opacity="0.55"/>"##, ax.px(*x), ax.py(*y), c.map_or("#000", |c| class_color(a, c)));
+        let _ = write!(
+            s,
+            r##"<circle cx="{:.1}" cy="{:.1}" r="1.6" fill="{}" fill-opacity="0.55"/>"##,
+            ax.px(*x),
+            ax.py(*y),
+            c.map_or("#000", |c| class_color(a, c))
+        );
     }
     for (c, p) in a.populations.iter().enumerate() {
         if let (Some(sl), Some(ic)) = (p.slope, p.intercept) {
             let (ya, yb) = (sl * xr.0 + ic, sl * xr.1 + ic);
-            let label = p.k_collective.map_or("K n/a".to_string(), |k| format!("K = {k:.3} N/m"));
-            let _ = write!(s, r##"<line x1="{:.1}" y1="{:.1}" x2="{:.1}" y2="{:.1}" stroke="{}" stroke-width="2"/>"##, ax.px(xr.0), ax.py(ya.clamp(yr.0, yr.1)), ax.px(xr.1), ax.py(yb.clamp(yr.0, yr.1)), class_color(a, c));
-            let _ = write!(s, r##"<text x="{:.1}" y="{:.1}" font-size="11" fill="{}">class {c}: {label}</text>"##, x0 + M.0 + 6.0, y0 + M.2 + 14.0 + 13.0 * c as f64, class_color(a, c));
+            let label = p
+                .k_collective
+                .map_or("K n/a".to_string(), |k| format!("K = {k:.3} N/m"));
+            let _ = write!(
+                s,
+                r##"<line x1="{:.1}" y1="{:.1}" x2="{:.1}" y2="{:.1}" stroke="{}" stroke-width="2"/>"##,
+                ax.px(xr.0),
+                ax.py(ya.clamp(yr.0, yr.1)),
+                ax.px(xr.1),
+                ax.py(yb.clamp(yr.0, yr.1)),
+                class_color(a, c)
+            );
+            let _ = write!(
+                s,
+                r##"<text x="{:.1}" y="{:.1}" font-size="11" fill="{}">class {c}: {label}</text>"##,
+                x0 + M.0 + 6.0,
+                y0 + M.2 + 14.0 + 13.0 * c as f64,
+                class_color(a, c)
+            );
         }
     }
 }
@@ -177,10 +345,15 @@ mod tests {
 
     #[test]
     fn ticks_are_round_and_cover() {
-        assert_eq!(nice_ticks(0.0, 10.0, 5), vec![0.0, 2.0, 4.0, 6.0, 8.0, 10.0]);
+        assert_eq!(
+            nice_ticks(0.0, 10.0, 5),
+            vec![0.0, 2.0, 4.0, 6.0, 8.0, 10.0]
+        );
         let t = nice_ticks(-3.3, 1.2, 6);
         assert_eq!(t.first().copied(), Some(-3.0));
-        assert!(t.iter().all(|v| (*v * 2.0).fract().abs() < 1e-9 || (*v).fract().abs() < 1e-9));
+        assert!(t
+            .iter()
+            .all(|v| (*v * 2.0).fract().abs() < 1e-9 || (*v).fract().abs() < 1e-9));
         assert_eq!(fmt_tick(0.25), "0.25");
         assert_eq!(fmt_tick(0.001), "1e-3");
         assert_eq!(fmt_sig(54.598), "55");

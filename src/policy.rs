@@ -123,7 +123,11 @@ pub enum Classification {
     /// No mixture stage (fixed K gate).
     None,
     /// The event's class, its posterior, and the number of classes.
-    Class { class: usize, posterior: f64, n_classes: usize },
+    Class {
+        class: usize,
+        posterior: f64,
+        n_classes: usize,
+    },
 }
 
 impl PolicyConfig {
@@ -140,7 +144,10 @@ impl PolicyConfig {
         }
         let g = &self.gates;
         if !(g.max_area_ratio >= 1.0 && g.area_um.0 < g.area_um.1 && g.max_deform.is_finite()) {
-            return Err(PolicyError::Gates(format!("max_area_ratio {} (≥ 1), area_um {:?} (min < max), max_deform {}", g.max_area_ratio, g.area_um, g.max_deform)));
+            return Err(PolicyError::Gates(format!(
+                "max_area_ratio {} (≥ 1), area_um {:?} (min < max), max_deform {}",
+                g.max_area_ratio, g.area_um, g.max_deform
+            )));
         }
         Ok(())
     }
@@ -149,7 +156,11 @@ impl PolicyConfig {
     pub fn target_class(&self, n_classes: usize) -> Option<usize> {
         match self.target {
             Target::Named(NamedTarget::Stiff) => n_classes.checked_sub(1),
-            Target::Named(NamedTarget::Soft) => Some(if n_classes >= 2 { 1.min(n_classes - 1) } else { 0 }),
+            Target::Named(NamedTarget::Soft) => Some(if n_classes >= 2 {
+                1.min(n_classes - 1)
+            } else {
+                0
+            }),
             Target::Class(c) => (c < n_classes).then_some(c),
             Target::KRange { .. } => None,
         }
@@ -167,7 +178,8 @@ impl PolicyConfig {
 
     /// The verdict for an event that passed the gates.
     pub fn decide(&self, ln_k: f64, flags: LawFlags, c: Classification) -> (Verdict, ReasonCode) {
-        if self.outside_law_range == Handling::NoSort && flags.contains(LawFlags::OUTSIDE_LAW_RANGE) {
+        if self.outside_law_range == Handling::NoSort && flags.contains(LawFlags::OUTSIDE_LAW_RANGE)
+        {
             return (Verdict::NoSort, ReasonCode::OUTSIDE_LAW_RANGE);
         }
         if self.censored == Handling::NoSort && flags.contains(LawFlags::STIFF_CENSORED) {
@@ -185,8 +197,17 @@ impl PolicyConfig {
                 }
             }
             (_, Classification::None) => (Verdict::NoSort, ReasonCode::NOT_TARGET),
-            (_, Classification::Class { class, posterior, n_classes }) => match self.target_class(n_classes) {
-                Some(t) if t == class && posterior >= self.min_posterior => (Verdict::Sort, ReasonCode::SORT),
+            (
+                _,
+                Classification::Class {
+                    class,
+                    posterior,
+                    n_classes,
+                },
+            ) => match self.target_class(n_classes) {
+                Some(t) if t == class && posterior >= self.min_posterior => {
+                    (Verdict::Sort, ReasonCode::SORT)
+                }
                 Some(t) if t == class => (Verdict::NoSort, ReasonCode::LOW_CONFIDENCE),
                 _ => (Verdict::NoSort, ReasonCode::NOT_TARGET),
             },
@@ -199,58 +220,137 @@ mod tests {
     use super::*;
 
     fn class(class: usize, posterior: f64) -> Classification {
-        Classification::Class { class, posterior, n_classes: 3 }
+        Classification::Class {
+            class,
+            posterior,
+            n_classes: 3,
+        }
     }
 
     #[test]
     fn stiff_target() {
         let p = PolicyConfig::default();
-        assert_eq!(p.decide(0.5, LawFlags::empty(), class(2, 0.99)), (Verdict::Sort, ReasonCode::SORT));
-        assert_eq!(p.decide(0.5, LawFlags::empty(), class(2, 0.90)), (Verdict::NoSort, ReasonCode::LOW_CONFIDENCE));
-        assert_eq!(p.decide(-1.5, LawFlags::empty(), class(1, 0.99)), (Verdict::NoSort, ReasonCode::NOT_TARGET));
-        assert_eq!(p.decide(-1.5, LawFlags::empty(), Classification::Warmup), (Verdict::NoSort, ReasonCode::WARMUP));
+        assert_eq!(
+            p.decide(0.5, LawFlags::empty(), class(2, 0.99)),
+            (Verdict::Sort, ReasonCode::SORT)
+        );
+        assert_eq!(
+            p.decide(0.5, LawFlags::empty(), class(2, 0.90)),
+            (Verdict::NoSort, ReasonCode::LOW_CONFIDENCE)
+        );
+        assert_eq!(
+            p.decide(-1.5, LawFlags::empty(), class(1, 0.99)),
+            (Verdict::NoSort, ReasonCode::NOT_TARGET)
+        );
+        assert_eq!(
+            p.decide(-1.5, LawFlags::empty(), Classification::Warmup),
+            (Verdict::NoSort, ReasonCode::WARMUP)
+        );
         // Exactly at the threshold sorts.
-        assert_eq!(p.decide(0.5, LawFlags::empty(), class(2, 0.95)).1, ReasonCode::SORT);
+        assert_eq!(
+            p.decide(0.5, LawFlags::empty(), class(2, 0.95)).1,
+            ReasonCode::SORT
+        );
     }
 
     #[test]
     fn soft_and_index_targets() {
-        let soft = PolicyConfig { target: Target::Named(NamedTarget::Soft), ..PolicyConfig::default() };
+        let soft = PolicyConfig {
+            target: Target::Named(NamedTarget::Soft),
+            ..PolicyConfig::default()
+        };
         assert_eq!(soft.target_class(3), Some(1));
         assert_eq!(soft.target_class(2), Some(1));
         assert_eq!(soft.target_class(1), Some(0));
-        let idx = PolicyConfig { target: Target::Class(5), ..PolicyConfig::default() };
+        let idx = PolicyConfig {
+            target: Target::Class(5),
+            ..PolicyConfig::default()
+        };
         assert_eq!(idx.target_class(3), None);
-        assert_eq!(idx.decide(0.0, LawFlags::empty(), class(2, 1.0)).1, ReasonCode::NOT_TARGET);
+        assert_eq!(
+            idx.decide(0.0, LawFlags::empty(), class(2, 1.0)).1,
+            ReasonCode::NOT_TARGET
+        );
     }
 
     #[test]
     fn k_range_needs_no_mixture_but_skips_outliers() {
-        let p = PolicyConfig { target: Target::KRange { k_min: 1.0, k_max: 5.0 }, ..PolicyConfig::default() };
-        assert_eq!(p.decide(2f64.ln(), LawFlags::empty(), Classification::None).1, ReasonCode::SORT);
-        assert_eq!(p.decide(0.5f64.ln(), LawFlags::empty(), Classification::None).1, ReasonCode::NOT_TARGET);
-        assert_eq!(p.decide(2f64.ln(), LawFlags::empty(), class(0, 1.0)).1, ReasonCode::NOT_TARGET);
-        assert!(PolicyConfig { target: Target::KRange { k_min: 5.0, k_max: 1.0 }, ..p }.validate().is_err());
+        let p = PolicyConfig {
+            target: Target::KRange {
+                k_min: 1.0,
+                k_max: 5.0,
+            },
+            ..PolicyConfig::default()
+        };
+        assert_eq!(
+            p.decide(2f64.ln(), LawFlags::empty(), Classification::None)
+                .1,
+            ReasonCode::SORT
+        );
+        assert_eq!(
+            p.decide(0.5f64.ln(), LawFlags::empty(), Classification::None)
+                .1,
+            ReasonCode::NOT_TARGET
+        );
+        assert_eq!(
+            p.decide(2f64.ln(), LawFlags::empty(), class(0, 1.0)).1,
+            ReasonCode::NOT_TARGET
+        );
+        assert!(PolicyConfig {
+            target: Target::KRange {
+                k_min: 5.0,
+                k_max: 1.0
+            },
+            ..p
+        }
+        .validate()
+        .is_err());
     }
 
     #[test]
     fn flags_handling() {
-        let p = PolicyConfig { censored: Handling::NoSort, outside_law_range: Handling::NoSort, ..PolicyConfig::default() };
-        assert_eq!(p.decide(3.0, LawFlags::STIFF_CENSORED, class(2, 1.0)), (Verdict::NoSort, ReasonCode::STIFF_CENSORED));
-        assert_eq!(p.decide(3.0, LawFlags::OUTSIDE_LAW_RANGE, class(2, 1.0)), (Verdict::NoSort, ReasonCode::OUTSIDE_LAW_RANGE));
+        let p = PolicyConfig {
+            censored: Handling::NoSort,
+            outside_law_range: Handling::NoSort,
+            ..PolicyConfig::default()
+        };
+        assert_eq!(
+            p.decide(3.0, LawFlags::STIFF_CENSORED, class(2, 1.0)),
+            (Verdict::NoSort, ReasonCode::STIFF_CENSORED)
+        );
+        assert_eq!(
+            p.decide(3.0, LawFlags::OUTSIDE_LAW_RANGE, class(2, 1.0)),
+            (Verdict::NoSort, ReasonCode::OUTSIDE_LAW_RANGE)
+        );
         let d = PolicyConfig::default();
-        assert_eq!(d.decide(3.0, LawFlags::STIFF_CENSORED, class(2, 1.0)).1, ReasonCode::SORT);
+        assert_eq!(
+            d.decide(3.0, LawFlags::STIFF_CENSORED, class(2, 1.0)).1,
+            ReasonCode::SORT
+        );
     }
 
     #[test]
     fn gates_map_to_reasons() {
         let p = PolicyConfig::default();
-        let m = |a, r| Measured { area_um: a, deform: 0.01, area_ratio: Some(r), area_msd: None, pos_x: None, size_x: None };
+        let m = |a, r| Measured {
+            area_um: a,
+            deform: 0.01,
+            area_ratio: Some(r),
+            area_msd: None,
+            pos_x: None,
+            size_x: None,
+        };
         assert_eq!(p.gate(&m(100.0, 1.01), 0.01), None);
-        assert_eq!(p.gate(&m(100.0, 1.2), 0.01), Some(ReasonCode::REJECT_POROSITY));
+        assert_eq!(
+            p.gate(&m(100.0, 1.2), 0.01),
+            Some(ReasonCode::REJECT_POROSITY)
+        );
         assert_eq!(p.gate(&m(20.0, 1.0), 0.01), Some(ReasonCode::REJECT_AREA));
         assert_eq!(p.gate(&m(100.0, 1.0), 0.2), Some(ReasonCode::REJECT_DEFORM));
-        assert_eq!(p.gate(&m(f64::NAN, 1.0), 0.01), Some(ReasonCode::REJECT_CONTOUR));
+        assert_eq!(
+            p.gate(&m(f64::NAN, 1.0), 0.01),
+            Some(ReasonCode::REJECT_CONTOUR)
+        );
     }
 
     #[test]
@@ -260,8 +360,16 @@ mod tests {
         let p: PolicyConfig = toml::from_str("target = 2\n").unwrap();
         assert_eq!(p.target, Target::Class(2));
         let p: PolicyConfig = toml::from_str("target = { k_min = 1.0, k_max = 4.0 }\n").unwrap();
-        assert_eq!(p.target, Target::KRange { k_min: 1.0, k_max: 4.0 });
-        let e = toml::from_str::<PolicyConfig>("min_posterier = 0.9\n").unwrap_err().to_string();
+        assert_eq!(
+            p.target,
+            Target::KRange {
+                k_min: 1.0,
+                k_max: 4.0
+            }
+        );
+        let e = toml::from_str::<PolicyConfig>("min_posterier = 0.9\n")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("min_posterier"), "{e}");
     }
 }

@@ -19,7 +19,11 @@ use crate::physics::CollectiveLaw;
 #[non_exhaustive]
 pub enum PopulationError {
     #[error("{name} = {value} is invalid: {why}")]
-    InvalidOption { name: &'static str, value: f64, why: &'static str },
+    InvalidOption {
+        name: &'static str,
+        value: f64,
+        why: &'static str,
+    },
 }
 
 fn invalid(name: &'static str, value: f64, why: &'static str) -> PopulationError {
@@ -129,15 +133,38 @@ pub fn fit_line(a: &[f64], d: &[f64], w: Option<&[f64]>) -> Option<LineFit> {
     finish(slope, intercept, ss_res, saa, sdd, n, sw)
 }
 
-fn finish(slope: f64, intercept: f64, ss_res: f64, saa: f64, sdd: f64, n: usize, sw: f64) -> Option<LineFit> {
+fn finish(
+    slope: f64,
+    intercept: f64,
+    ss_res: f64,
+    saa: f64,
+    sdd: f64,
+    n: usize,
+    sw: f64,
+) -> Option<LineFit> {
     if !(slope.is_finite() && intercept.is_finite()) {
         return None;
     }
     let ss_res = ss_res.max(0.0);
     let dof = sw - 2.0;
-    let slope_se = if dof > 0.0 { Some((ss_res / dof / saa).sqrt()).filter(|v| v.is_finite()) } else { None };
-    let r2 = if sdd > 0.0 { (1.0 - ss_res / sdd).clamp(0.0, 1.0) } else { 1.0 };
-    Some(LineFit { slope, intercept, slope_se, n, weight_sum: sw, r2 })
+    let slope_se = if dof > 0.0 {
+        Some((ss_res / dof / saa).sqrt()).filter(|v| v.is_finite())
+    } else {
+        None
+    };
+    let r2 = if sdd > 0.0 {
+        (1.0 - ss_res / sdd).clamp(0.0, 1.0)
+    } else {
+        1.0
+    };
+    Some(LineFit {
+        slope,
+        intercept,
+        slope_se,
+        n,
+        weight_sum: sw,
+        r2,
+    })
 }
 
 /// Streaming weighted least squares D = s·A + c with optional exponential forgetting.
@@ -176,12 +203,36 @@ impl RunningLineFit {
         if !(phi > 0.0 && phi <= 1.0) {
             return Err(invalid("forgetting factor φ", phi, "must be in (0, 1]"));
         }
-        Ok(RunningLineFit { phi, w: 0.0, ma: 0.0, md: 0.0, saa: 0.0, sad: 0.0, sdd: 0.0, n: 0, a0: 0.0, all_equal: true, rejected: 0 })
+        Ok(RunningLineFit {
+            phi,
+            w: 0.0,
+            ma: 0.0,
+            md: 0.0,
+            saa: 0.0,
+            sad: 0.0,
+            sdd: 0.0,
+            n: 0,
+            a0: 0.0,
+            all_equal: true,
+            rejected: 0,
+        })
     }
 
     /// Forgets every point (keeps φ): as new.
     pub fn reset(&mut self) {
-        *self = RunningLineFit { phi: self.phi, w: 0.0, ma: 0.0, md: 0.0, saa: 0.0, sad: 0.0, sdd: 0.0, n: 0, a0: 0.0, all_equal: true, rejected: 0 };
+        *self = RunningLineFit {
+            phi: self.phi,
+            w: 0.0,
+            ma: 0.0,
+            md: 0.0,
+            saa: 0.0,
+            sad: 0.0,
+            sdd: 0.0,
+            n: 0,
+            a0: 0.0,
+            all_equal: true,
+            rejected: 0,
+        };
     }
 
     /// Adds a point. Returns `false` (and counts it in [`RunningLineFit::rejected`]) for
@@ -267,7 +318,19 @@ pub struct RunningLineState {
 impl RunningLineFit {
     /// The accumulators, to persist.
     pub fn state(&self) -> RunningLineState {
-        RunningLineState { phi: self.phi, weight_sum: self.w, mean_a: self.ma, mean_d: self.md, s_aa: self.saa, s_ad: self.sad, s_dd: self.sdd, n: self.n as u64, first_a: self.a0, all_a_equal: self.all_equal, rejected: self.rejected }
+        RunningLineState {
+            phi: self.phi,
+            weight_sum: self.w,
+            mean_a: self.ma,
+            mean_d: self.md,
+            s_aa: self.saa,
+            s_ad: self.sad,
+            s_dd: self.sdd,
+            n: self.n as u64,
+            first_a: self.a0,
+            all_a_equal: self.all_equal,
+            rejected: self.rejected,
+        }
     }
 
     /// The fit [`RunningLineFit::state`] described.
@@ -277,12 +340,21 @@ impl RunningLineFit {
     /// large for this platform: the error names it.
     pub fn from_state(s: &RunningLineState) -> Result<Self, PopulationError> {
         let mut f = RunningLineFit::new(s.phi)?;
-        for (name, v) in [("weight_sum", s.weight_sum), ("s_aa", s.s_aa), ("s_dd", s.s_dd)] {
+        for (name, v) in [
+            ("weight_sum", s.weight_sum),
+            ("s_aa", s.s_aa),
+            ("s_dd", s.s_dd),
+        ] {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(invalid(name, v, "must be finite and ≥ 0"));
             }
         }
-        for (name, v) in [("mean_a", s.mean_a), ("mean_d", s.mean_d), ("s_ad", s.s_ad), ("first_a", s.first_a)] {
+        for (name, v) in [
+            ("mean_a", s.mean_a),
+            ("mean_d", s.mean_d),
+            ("s_ad", s.s_ad),
+            ("first_a", s.first_a),
+        ] {
             if !v.is_finite() {
                 return Err(invalid(name, v, "must be finite"));
             }
@@ -344,20 +416,44 @@ impl CollectiveK {
 ///
 /// # Errors
 /// `level` not in (0, 1), `channel_width_um` not finite and > 0, `ln_scale` not finite.
-pub fn collective_k(fit: &LineFit, law: &CollectiveLaw, channel_width_um: f64, ln_scale: f64, level: f64) -> Result<CollectiveK, PopulationError> {
+pub fn collective_k(
+    fit: &LineFit,
+    law: &CollectiveLaw,
+    channel_width_um: f64,
+    ln_scale: f64,
+    level: f64,
+) -> Result<CollectiveK, PopulationError> {
     if !(level > 0.0 && level < 1.0) {
         return Err(invalid("confidence level", level, "must be in (0, 1)"));
     }
     if !(channel_width_um.is_finite() && channel_width_um > 0.0) {
-        return Err(invalid("channel width (µm)", channel_width_um, "must be finite and > 0"));
+        return Err(invalid(
+            "channel width (µm)",
+            channel_width_um,
+            "must be finite and > 0",
+        ));
     }
     if !ln_scale.is_finite() {
         return Err(invalid("ln_scale", ln_scale, "must be finite"));
     }
-    let k_of = |s: f64| law.ln_k(s, channel_width_um, ln_scale).map(|l| l.clamp(-700.0, 700.0).exp());
+    let k_of = |s: f64| {
+        law.ln_k(s, channel_width_um, ln_scale)
+            .map(|l| l.clamp(-700.0, 700.0).exp())
+    };
     let k = k_of(fit.slope);
-    let t = fit.slope_se.and_then(|_| student_t_quantile(0.5 * (1.0 + level), fit.dof()));
-    let mut out = CollectiveK { k, ci_lo: None, ci_hi: None, upper_unbounded: false, no_interval: true, slope_interval: None, t_quantile: t, level };
+    let t = fit
+        .slope_se
+        .and_then(|_| student_t_quantile(0.5 * (1.0 + level), fit.dof()));
+    let mut out = CollectiveK {
+        k,
+        ci_lo: None,
+        ci_hi: None,
+        upper_unbounded: false,
+        no_interval: true,
+        slope_interval: None,
+        t_quantile: t,
+        level,
+    };
     if let (Some(se), Some(t)) = (fit.slope_se, t) {
         let (lo, hi) = (fit.slope - t * se, fit.slope + t * se);
         out.no_interval = false;
@@ -482,12 +578,17 @@ pub fn student_t_cdf(t: f64, nu: f64) -> f64 {
 pub fn erfc(x: f64) -> f64 {
     let z = x.abs();
     let t = 1.0 / (1.0 + 0.5 * z);
-    let r = t * (-z * z - 1.265_512_23
-        + t * (1.000_023_68
-            + t * (0.374_091_96
-                + t * (0.096_784_18
-                    + t * (-0.186_288_06 + t * (0.278_868_07 + t * (-1.135_203_98 + t * (1.488_515_87 + t * (-0.822_152_23 + t * 0.170_872_77)))))))))
-        .exp();
+    let r = t
+        * (-z * z - 1.265_512_23
+            + t * (1.000_023_68
+                + t * (0.374_091_96
+                    + t * (0.096_784_18
+                        + t * (-0.186_288_06
+                            + t * (0.278_868_07
+                                + t * (-1.135_203_98
+                                    + t * (1.488_515_87
+                                        + t * (-0.822_152_23 + t * 0.170_872_77)))))))))
+            .exp();
     if x >= 0.0 {
         r
     } else {
@@ -498,18 +599,45 @@ pub fn erfc(x: f64) -> f64 {
 /// Standard normal quantile (Acklam's rational approximation, relative error
 /// < 1.2e-9), p in (0, 1).
 fn normal_quantile(p: f64) -> f64 {
-    const A: [f64; 6] = [-3.969_683_028_665_376e1, 2.209_460_984_245_205e2, -2.759_285_104_469_687e2, 1.383_577_518_672_69e2, -3.066_479_806_614_716e1, 2.506_628_277_459_239];
-    const B: [f64; 5] = [-5.447_609_879_822_406e1, 1.615_858_368_580_409e2, -1.556_989_798_598_866e2, 6.680_131_188_771_972e1, -1.328_068_155_288_572e1];
-    const C: [f64; 6] = [-7.784_894_002_430_293e-3, -3.223_964_580_411_365e-1, -2.400_758_277_161_838, -2.549_732_539_343_734, 4.374_664_141_464_968, 2.938_163_982_698_783];
-    const D: [f64; 4] = [7.784_695_709_041_462e-3, 3.224_671_290_700_398e-1, 2.445_134_137_142_996, 3.754_408_661_907_416];
+    const A: [f64; 6] = [
+        -3.969_683_028_665_376e1,
+        2.209_460_984_245_205e2,
+        -2.759_285_104_469_687e2,
+        1.383_577_518_672_69e2,
+        -3.066_479_806_614_716e1,
+        2.506_628_277_459_239,
+    ];
+    const B: [f64; 5] = [
+        -5.447_609_879_822_406e1,
+        1.615_858_368_580_409e2,
+        -1.556_989_798_598_866e2,
+        6.680_131_188_771_972e1,
+        -1.328_068_155_288_572e1,
+    ];
+    const C: [f64; 6] = [
+        -7.784_894_002_430_293e-3,
+        -3.223_964_580_411_365e-1,
+        -2.400_758_277_161_838,
+        -2.549_732_539_343_734,
+        4.374_664_141_464_968,
+        2.938_163_982_698_783,
+    ];
+    const D: [f64; 4] = [
+        7.784_695_709_041_462e-3,
+        3.224_671_290_700_398e-1,
+        2.445_134_137_142_996,
+        3.754_408_661_907_416,
+    ];
     let pl = 0.02425;
     if p < pl {
         let q = (-2.0 * p.ln()).sqrt();
-        (((((C[0] * q + C[1]) * q + C[2]) * q + C[3]) * q + C[4]) * q + C[5]) / ((((D[0] * q + D[1]) * q + D[2]) * q + D[3]) * q + 1.0)
+        (((((C[0] * q + C[1]) * q + C[2]) * q + C[3]) * q + C[4]) * q + C[5])
+            / ((((D[0] * q + D[1]) * q + D[2]) * q + D[3]) * q + 1.0)
     } else if p <= 1.0 - pl {
         let q = p - 0.5;
         let r = q * q;
-        (((((A[0] * r + A[1]) * r + A[2]) * r + A[3]) * r + A[4]) * r + A[5]) * q / (((((B[0] * r + B[1]) * r + B[2]) * r + B[3]) * r + B[4]) * r + 1.0)
+        (((((A[0] * r + A[1]) * r + A[2]) * r + A[3]) * r + A[4]) * r + A[5]) * q
+            / (((((B[0] * r + B[1]) * r + B[2]) * r + B[3]) * r + B[4]) * r + 1.0)
     } else {
         -normal_quantile(1.0 - p)
     }
@@ -542,7 +670,10 @@ pub fn student_t_quantile(p: f64, nu: f64) -> Option<f64> {
         return Some(0.0);
     }
     // The t quantile is above the normal one for p > ½.
-    let (mut lo, mut hi) = (normal_quantile(p).max(0.0) * 0.999, normal_quantile(p).max(1.0));
+    let (mut lo, mut hi) = (
+        normal_quantile(p).max(0.0) * 0.999,
+        normal_quantile(p).max(1.0),
+    );
     while student_t_cdf(hi, nu) < p {
         lo = hi;
         hi *= 2.0;
@@ -604,7 +735,11 @@ impl HistogramMedian {
     /// Bounds not finite or `lo ≥ hi`, width not finite and > 0, or more than 10⁷ bins.
     pub fn new(lo: f64, hi: f64, bin_width: f64) -> Result<Self, PopulationError> {
         if !(lo.is_finite() && hi.is_finite() && lo < hi) {
-            return Err(invalid("histogram lower bound", lo, "bounds must be finite with lo < hi"));
+            return Err(invalid(
+                "histogram lower bound",
+                lo,
+                "bounds must be finite with lo < hi",
+            ));
         }
         if !(bin_width.is_finite() && bin_width > 0.0) {
             return Err(invalid("bin width", bin_width, "must be finite and > 0"));
@@ -613,7 +748,15 @@ impl HistogramMedian {
         if !(nb >= 1.0 && nb <= 1e7) {
             return Err(invalid("bin count", nb, "must be between 1 and 1e7"));
         }
-        Ok(HistogramMedian { lo, width: bin_width, counts: vec![0; nb as usize], under: 0, over: 0, n: 0, rejected: 0 })
+        Ok(HistogramMedian {
+            lo,
+            width: bin_width,
+            counts: vec![0; nb as usize],
+            under: 0,
+            over: 0,
+            n: 0,
+            rejected: 0,
+        })
     }
 
     /// ln K (N/m) in [ln 1e-4, ln 1e3) with bins of 0.001 (K to 0.1 %): 16 119 bins.
@@ -668,18 +811,27 @@ impl HistogramMedian {
         }
         let r = q * (self.n - 1) as f64;
         if r < self.under as f64 {
-            return Some(HistQuantile { value: self.lo, clipped: true });
+            return Some(HistQuantile {
+                value: self.lo,
+                clipped: true,
+            });
         }
         let mut before = self.under as f64;
         for (b, &c) in self.counts.iter().enumerate() {
             let c = c as f64;
             if c > 0.0 && r < before + c {
                 let frac = (r.floor() - before + 0.5) / c;
-                return Some(HistQuantile { value: self.lo + self.width * (b as f64 + frac), clipped: false });
+                return Some(HistQuantile {
+                    value: self.lo + self.width * (b as f64 + frac),
+                    clipped: false,
+                });
             }
             before += c;
         }
-        Some(HistQuantile { value: self.lo + self.width * self.counts.len() as f64, clipped: true })
+        Some(HistQuantile {
+            value: self.lo + self.width * self.counts.len() as f64,
+            clipped: true,
+        })
     }
 }
 
@@ -704,8 +856,23 @@ pub struct HistogramState {
 impl HistogramMedian {
     /// The range and the non-empty bins, to persist.
     pub fn state(&self) -> HistogramState {
-        let counts = self.counts.iter().enumerate().filter(|(_, c)| **c > 0).map(|(b, c)| (b as u64, *c)).collect();
-        HistogramState { lo: self.lo, width: self.width, bins: self.counts.len() as u64, under: self.under, over: self.over, n: self.n, rejected: self.rejected, counts }
+        let counts = self
+            .counts
+            .iter()
+            .enumerate()
+            .filter(|(_, c)| **c > 0)
+            .map(|(b, c)| (b as u64, *c))
+            .collect();
+        HistogramState {
+            lo: self.lo,
+            width: self.width,
+            bins: self.counts.len() as u64,
+            under: self.under,
+            over: self.over,
+            n: self.n,
+            rejected: self.rejected,
+            counts,
+        }
     }
 
     /// Loads `s` into this histogram, which must have the same range (`lo`, `width`,
@@ -716,27 +883,47 @@ impl HistogramMedian {
     /// counts: the error names the item.
     pub fn load_state(&mut self, s: &HistogramState) -> Result<(), PopulationError> {
         if s.lo != self.lo || !s.lo.is_finite() {
-            return Err(invalid("lo", s.lo, "must equal this histogram's lower bound"));
+            return Err(invalid(
+                "lo",
+                s.lo,
+                "must equal this histogram's lower bound",
+            ));
         }
         if s.width != self.width || !s.width.is_finite() {
-            return Err(invalid("width", s.width, "must equal this histogram's bin width"));
+            return Err(invalid(
+                "width",
+                s.width,
+                "must equal this histogram's bin width",
+            ));
         }
         if s.bins != self.counts.len() as u64 {
-            return Err(invalid("bins", s.bins as f64, "must equal this histogram's bin count"));
+            return Err(invalid(
+                "bins",
+                s.bins as f64,
+                "must equal this histogram's bin count",
+            ));
         }
         let mut counts = vec![0u64; self.counts.len()];
         let mut total = s.under.checked_add(s.over);
         let mut prev: Option<u64> = None;
         for &(b, c) in &s.counts {
             if b >= s.bins || prev.is_some_and(|p| b <= p) {
-                return Err(invalid("counts", b as f64, "bin out of range or not increasing"));
+                return Err(invalid(
+                    "counts",
+                    b as f64,
+                    "bin out of range or not increasing",
+                ));
             }
             prev = Some(b);
             counts[b as usize] = c;
             total = total.and_then(|t| t.checked_add(c));
         }
         if total != Some(s.n) {
-            return Err(invalid("n", s.n as f64, "must equal under + over + the sum of the counts"));
+            return Err(invalid(
+                "n",
+                s.n as f64,
+                "must equal under + over + the sum of the counts",
+            ));
         }
         self.counts = counts;
         self.under = s.under;
@@ -767,7 +954,12 @@ mod tests {
         assert!((f.r2 - (1.0 - 0.7 / 18.75)).abs() < 1e-14);
         assert_eq!((f.n, f.weight_sum), (4, 4.0));
         // Frequency weights: weight 2 on a point = the point twice.
-        let fw = fit_line(&[1.0, 2.0, 3.0, 4.0], &[2.0, 4.0, 5.0, 8.0], Some(&[1.0, 2.0, 1.0, 1.0])).unwrap();
+        let fw = fit_line(
+            &[1.0, 2.0, 3.0, 4.0],
+            &[2.0, 4.0, 5.0, 8.0],
+            Some(&[1.0, 2.0, 1.0, 1.0]),
+        )
+        .unwrap();
         let fd = fit_line(&[1.0, 2.0, 2.0, 3.0, 4.0], &[2.0, 4.0, 4.0, 5.0, 8.0], None).unwrap();
         assert!((fw.slope - fd.slope).abs() < 1e-14 && (fw.intercept - fd.intercept).abs() < 1e-14);
         assert!((fw.slope_se.unwrap() - fd.slope_se.unwrap()).abs() < 1e-14);
@@ -782,12 +974,23 @@ mod tests {
         assert!(f.slope_se.unwrap() < 1e-15 && (f.r2 - 1.0).abs() < 1e-12);
         assert_eq!(fit_line(&[], &[], None), None);
         assert_eq!(fit_line(&[1.0], &[1.0], None), None);
-        assert_eq!(fit_line(&[2.0, 2.0, 2.0], &[1.0, 2.0, 3.0], None), None, "all A equal");
-        assert_eq!(fit_line(&[0.1; 7], &[1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0], None), None);
+        assert_eq!(
+            fit_line(&[2.0, 2.0, 2.0], &[1.0, 2.0, 3.0], None),
+            None,
+            "all A equal"
+        );
+        assert_eq!(
+            fit_line(&[0.1; 7], &[1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0], None),
+            None
+        );
         assert_eq!(fit_line(&[1.0, 2.0], &[1.0], None), None);
         assert_eq!(fit_line(&[1.0, f64::NAN], &[1.0, 2.0], None), None);
         assert_eq!(fit_line(&[1.0, 2.0], &[1.0, 2.0], Some(&[1.0, -1.0])), None);
-        assert_eq!(fit_line(&[1.0, 2.0, 3.0], &[1.0, 2.0, 9.0], Some(&[1.0, 0.0, 0.0])), None, "one point with weight");
+        assert_eq!(
+            fit_line(&[1.0, 2.0, 3.0], &[1.0, 2.0, 9.0], Some(&[1.0, 0.0, 0.0])),
+            None,
+            "one point with weight"
+        );
         // Two points: exact line, no dof, no se.
         let f = fit_line(&[1.0, 3.0], &[1.0, 2.0], None).unwrap();
         assert!((f.slope - 0.5).abs() < 1e-15 && (f.intercept - 0.5).abs() < 1e-15);
@@ -804,7 +1007,11 @@ mod tests {
         assert_eq!(r.fit(), None, "all A equal");
         assert!(!r.update(f64::NAN, 1.0, 1.0) && !r.update(1.0, 1.0, 0.0));
         assert_eq!(r.rejected(), 2);
-        assert!(RunningLineFit::new(0.0).is_err() && RunningLineFit::new(1.1).is_err() && RunningLineFit::new(f64::NAN).is_err());
+        assert!(
+            RunningLineFit::new(0.0).is_err()
+                && RunningLineFit::new(1.1).is_err()
+                && RunningLineFit::new(f64::NAN).is_err()
+        );
     }
 
     /// A = 1e6 + u, u in [0, 1): the same slope as the fit on u alone (a shift of A
@@ -814,7 +1021,10 @@ mod tests {
     fn large_offset_tiny_spread() {
         let mut g = Rng::new(3);
         let u: Vec<f64> = (0..5000).map(|_| g.uniform()).collect();
-        let d: Vec<f64> = u.iter().map(|x| 0.002 * x + 0.01 + 1e-4 * g.normal()).collect();
+        let d: Vec<f64> = u
+            .iter()
+            .map(|x| 0.002 * x + 0.01 + 1e-4 * g.normal())
+            .collect();
         let a: Vec<f64> = u.iter().map(|x| 1e6 + x).collect();
         let reference = fit_line(&u, &d, None).unwrap();
         let batch = fit_line(&a, &d, None).unwrap();
@@ -826,7 +1036,12 @@ mod tests {
         for f in [batch, stream] {
             // The u = a − 1e6 conversion itself rounds u by up to 1.2e-10, so agreement is
             // to ~1e-8 relative, not machine precision.
-            assert!((f.slope / reference.slope - 1.0).abs() < 1e-7, "{} vs {}", f.slope, reference.slope);
+            assert!(
+                (f.slope / reference.slope - 1.0).abs() < 1e-7,
+                "{} vs {}",
+                f.slope,
+                reference.slope
+            );
             assert!((f.slope_se.unwrap() / reference.slope_se.unwrap() - 1.0).abs() < 1e-6);
             assert!((f.r2 - reference.r2).abs() < 1e-6);
         }
@@ -882,7 +1097,13 @@ mod tests {
     /// digits at a few points.
     #[test]
     fn student_t_known_values() {
-        for (nu, t) in [(1.0, 12.706), (2.0, 4.303), (10.0, 2.228), (30.0, 2.042), (f64::INFINITY, 1.960)] {
+        for (nu, t) in [
+            (1.0, 12.706),
+            (2.0, 4.303),
+            (10.0, 2.228),
+            (30.0, 2.042),
+            (f64::INFINITY, 1.960),
+        ] {
             let q = student_t_quantile(0.975, nu).unwrap();
             assert!((q - t).abs() < 5e-4, "ν = {nu}: {q}");
         }
@@ -897,12 +1118,19 @@ mod tests {
             (0.025, 4.0, -2.776_445_105),
         ] {
             let q = student_t_quantile(p, nu).unwrap();
-            assert!((q - t).abs() < 1e-8 * t.abs().max(1.0), "p {p} ν {nu}: {q} vs {t}");
+            assert!(
+                (q - t).abs() < 1e-8 * t.abs().max(1.0),
+                "p {p} ν {nu}: {q} vs {t}"
+            );
         }
         assert!((student_t_cdf(1.0, 1.0) - 0.75).abs() < 1e-14, "Cauchy");
         assert!((student_t_cdf(0.0, 7.0) - 0.5).abs() < 1e-15);
         // Fractional ν lies between its neighbours.
-        let (a, b, c) = (student_t_quantile(0.975, 4.0).unwrap(), student_t_quantile(0.975, 4.5).unwrap(), student_t_quantile(0.975, 5.0).unwrap());
+        let (a, b, c) = (
+            student_t_quantile(0.975, 4.0).unwrap(),
+            student_t_quantile(0.975, 4.5).unwrap(),
+            student_t_quantile(0.975, 5.0).unwrap(),
+        );
         assert!(a > b && b > c);
         assert_eq!(student_t_quantile(0.0, 3.0), None);
         assert_eq!(student_t_quantile(0.5, 0.0), None);
@@ -918,7 +1146,11 @@ mod tests {
         let s0 = law.slope_for(0.186, 20.0, sc);
         // Points with a known residual pattern: A = 60..225 in 12 steps, alternating ±e.
         let a: Vec<f64> = (0..12).map(|i| 60.0 + 15.0 * i as f64).collect();
-        let d: Vec<f64> = a.iter().enumerate().map(|(i, x)| s0 * x + 0.001 + if i % 2 == 0 { 5e-4 } else { -5e-4 }).collect();
+        let d: Vec<f64> = a
+            .iter()
+            .enumerate()
+            .map(|(i, x)| s0 * x + 0.001 + if i % 2 == 0 { 5e-4 } else { -5e-4 })
+            .collect();
         let f = fit_line(&a, &d, None).unwrap();
         let c = collective_k(&f, &law, 20.0, sc, 0.95).unwrap();
         let t = student_t_quantile(0.975, 10.0).unwrap();
@@ -933,17 +1165,32 @@ mod tests {
         assert!((c.k.unwrap() - 0.186).abs() < 0.01, "K = {}", c.k.unwrap());
 
         // A noisy flat population: lower slope bound ≤ 0 → upper K unbounded.
-        let d2: Vec<f64> = a.iter().enumerate().map(|(i, x)| 5e-5 * x + if i % 2 == 0 { 0.01 } else { -0.01 }).collect();
+        let d2: Vec<f64> = a
+            .iter()
+            .enumerate()
+            .map(|(i, x)| 5e-5 * x + if i % 2 == 0 { 0.01 } else { -0.01 })
+            .collect();
         let f2 = fit_line(&a, &d2, None).unwrap();
         let c2 = collective_k(&f2, &law, 20.0, sc, 0.95).unwrap();
         assert!(c2.k.is_some() && c2.ci_hi.is_none() && c2.upper_unbounded && c2.ci().is_none());
         assert!(c2.ci_lo.unwrap() < c2.k.unwrap());
         // Falling D(A): no K, but a lower bound when the upper slope bound is > 0.
-        let d3: Vec<f64> = a.iter().enumerate().map(|(i, x)| -1e-6 * x + if i % 2 == 0 { 0.01 } else { -0.01 }).collect();
+        let d3: Vec<f64> = a
+            .iter()
+            .enumerate()
+            .map(|(i, x)| -1e-6 * x + if i % 2 == 0 { 0.01 } else { -0.01 })
+            .collect();
         let c3 = collective_k(&fit_line(&a, &d3, None).unwrap(), &law, 20.0, sc, 0.95).unwrap();
         assert!(c3.k.is_none() && c3.upper_unbounded && c3.ci_lo.is_some());
         // Two points: K, no interval.
-        let c4 = collective_k(&fit_line(&[60.0, 200.0], &[0.004, 0.02], None).unwrap(), &law, 20.0, sc, 0.95).unwrap();
+        let c4 = collective_k(
+            &fit_line(&[60.0, 200.0], &[0.004, 0.02], None).unwrap(),
+            &law,
+            20.0,
+            sc,
+            0.95,
+        )
+        .unwrap();
         assert!(c4.k.is_some() && c4.no_interval && c4.ci_lo.is_none() && c4.ci_hi.is_none());
         // Invalid arguments.
         assert!(collective_k(&f, &law, 20.0, sc, 1.0).is_err());
@@ -962,11 +1209,23 @@ mod tests {
                 h.update(v);
             }
             x.sort_by(f64::total_cmp);
-            let exact = if n % 2 == 1 { x[n / 2] } else { 0.5 * (x[n / 2 - 1] + x[n / 2]) };
-            let half_gap = if n % 2 == 1 { 0.0 } else { 0.5 * (x[n / 2] - x[n / 2 - 1]) };
+            let exact = if n % 2 == 1 {
+                x[n / 2]
+            } else {
+                0.5 * (x[n / 2 - 1] + x[n / 2])
+            };
+            let half_gap = if n % 2 == 1 {
+                0.0
+            } else {
+                0.5 * (x[n / 2] - x[n / 2 - 1])
+            };
             let m = h.median().unwrap();
             assert!(!m.clipped);
-            assert!((m.value - exact).abs() <= h.bin_width() + half_gap + 1e-12, "n {n}: {} vs {exact}", m.value);
+            assert!(
+                (m.value - exact).abs() <= h.bin_width() + half_gap + 1e-12,
+                "n {n}: {} vs {exact}",
+                m.value
+            );
             for q in [0.1, 0.9] {
                 let r = (q * (n - 1) as f64).floor() as usize;
                 assert!((h.quantile(q).unwrap().value - x[r]).abs() <= h.bin_width() + 1e-12);
@@ -977,8 +1236,18 @@ mod tests {
         for v in [-5.0, -4.0, -3.0, 0.55, f64::NAN] {
             h.update(v);
         }
-        assert_eq!(h.median(), Some(HistQuantile { value: 0.0, clipped: true }));
+        assert_eq!(
+            h.median(),
+            Some(HistQuantile {
+                value: 0.0,
+                clipped: true
+            })
+        );
         assert_eq!((h.count(), h.rejected()), (4, 1));
-        assert!(HistogramMedian::new(1.0, 0.0, 0.1).is_err() && HistogramMedian::new(0.0, 1.0, 0.0).is_err() && HistogramMedian::new(0.0, 1e9, 1e-3).is_err());
+        assert!(
+            HistogramMedian::new(1.0, 0.0, 0.1).is_err()
+                && HistogramMedian::new(0.0, 1.0, 0.0).is_err()
+                && HistogramMedian::new(0.0, 1e9, 1e-3).is_err()
+        );
     }
 }

@@ -130,16 +130,32 @@ impl EventRecord {
     pub fn extras(&self) -> [f64; 9] {
         let d = &self.decision;
         let has = |bit: u32| d.flags & bit != 0;
-        let ln_k = if has(decision_flags::HAS_LN_K) { d.ln_k } else { f64::NAN };
-        let latency = if d.send_ns >= d.recv_ns && d.recv_ns != 0 { (d.send_ns - d.recv_ns) as f64 / 1e3 } else { f64::NAN };
+        let ln_k = if has(decision_flags::HAS_LN_K) {
+            d.ln_k
+        } else {
+            f64::NAN
+        };
+        let latency = if d.send_ns >= d.recv_ns && d.recv_ns != 0 {
+            (d.send_ns - d.recv_ns) as f64 / 1e3
+        } else {
+            f64::NAN
+        };
         [
             ln_k,
             ln_k.exp(),
             d.class as f64,
-            if has(decision_flags::HAS_POSTERIOR) { d.posterior as f64 } else { f64::NAN },
+            if has(decision_flags::HAS_POSTERIOR) {
+                d.posterior as f64
+            } else {
+                f64::NAN
+            },
             d.verdict as f64,
             d.reason as f64,
-            if has(decision_flags::HAS_DEFORM) { d.deform_corrected as f64 } else { f64::NAN },
+            if has(decision_flags::HAS_DEFORM) {
+                d.deform_corrected as f64
+            } else {
+                f64::NAN
+            },
             d.event_index as f64,
             latency,
         ]
@@ -166,7 +182,14 @@ pub struct RecorderConfig {
 impl RecorderConfig {
     /// Defaults: flush every 5000 events or 2 s, queue of 4096 events.
     pub fn new(path: impl Into<PathBuf>, meta: WriteMeta, config_text: impl Into<String>) -> Self {
-        RecorderConfig { path: path.into(), meta, config_text: config_text.into(), flush_every_events: 5000, flush_every: Duration::from_secs(2), queue: 4096 }
+        RecorderConfig {
+            path: path.into(),
+            meta,
+            config_text: config_text.into(),
+            flush_every_events: 5000,
+            flush_every: Duration::from_secs(2),
+            queue: 4096,
+        }
     }
 }
 
@@ -205,7 +228,10 @@ impl From<IoError> for RecordError {
 }
 
 fn os(path: &Path) -> impl FnOnce(std::io::Error) -> RecordError + '_ {
-    move |source| RecordError::Os { path: path.to_path_buf(), source }
+    move |source| RecordError::Os {
+        path: path.to_path_buf(),
+        source,
+    }
 }
 
 /// Counters shared by the recorder thread and the senders.
@@ -239,7 +265,14 @@ pub struct RecorderStats {
 impl Counters {
     fn snapshot(&self) -> RecorderStats {
         let l = |a: &AtomicU64| a.load(Ordering::Acquire);
-        RecorderStats { dropped: l(&self.dropped), written: l(&self.written), flushed: l(&self.flushed), segments: l(&self.segments), flushes: l(&self.flushes), failed: l(&self.failed) }
+        RecorderStats {
+            dropped: l(&self.dropped),
+            written: l(&self.written),
+            flushed: l(&self.flushed),
+            segments: l(&self.segments),
+            flushes: l(&self.flushes),
+            failed: l(&self.failed),
+        }
     }
 }
 
@@ -262,7 +295,9 @@ pub struct RecordSender {
 
 impl std::fmt::Debug for RecordSender {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("RecordSender").field("stats", &self.counters.snapshot()).finish()
+        f.debug_struct("RecordSender")
+            .field("stats", &self.counters.snapshot())
+            .finish()
     }
 }
 
@@ -294,7 +329,9 @@ impl RecordSender {
 
     /// As [`try_record`](Self::try_record) for a wire contour (`ContourEvent::points()`).
     pub fn try_record_u16(&self, rec: &EventRecord, contour: &[PointU16]) -> bool {
-        self.send_with(rec, |b| b.extend(contour.iter().map(|p| Point::new(p.x as i32, p.y as i32))))
+        self.send_with(rec, |b| {
+            b.extend(contour.iter().map(|p| Point::new(p.x as i32, p.y as i32)))
+        })
     }
 
     /// Asks the recorder to close the open segment now; `false` if the queue is full.
@@ -329,7 +366,9 @@ pub struct Recorder {
 
 impl std::fmt::Debug for Recorder {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Recorder").field("stats", &self.sender.stats()).finish()
+        f.debug_struct("Recorder")
+            .field("stats", &self.sender.stats())
+            .finish()
     }
 }
 
@@ -343,12 +382,26 @@ struct Names {
 
 impl Names {
     fn new(path: &Path) -> Result<Names, RecordError> {
-        let stem = path.file_stem().and_then(|s| s.to_str()).filter(|s| !s.is_empty());
+        let stem = path
+            .file_stem()
+            .and_then(|s| s.to_str())
+            .filter(|s| !s.is_empty());
         let Some(stem) = stem else {
-            return Err(RecordError::Invalid { path: path.into(), why: "needs a UTF-8 file name".into() });
+            return Err(RecordError::Invalid {
+                path: path.into(),
+                why: "needs a UTF-8 file name".into(),
+            });
         };
-        let dir = path.parent().map(Path::to_path_buf).filter(|p| !p.as_os_str().is_empty()).unwrap_or_else(|| PathBuf::from("."));
-        Ok(Names { dir, stem: stem.to_string(), path: path.to_path_buf() })
+        let dir = path
+            .parent()
+            .map(Path::to_path_buf)
+            .filter(|p| !p.as_os_str().is_empty())
+            .unwrap_or_else(|| PathBuf::from("."));
+        Ok(Names {
+            dir,
+            stem: stem.to_string(),
+            path: path.to_path_buf(),
+        })
     }
     fn segment(&self, k: usize) -> PathBuf {
         self.dir.join(format!("{}.seg{k:05}.rtdc", self.stem))
@@ -383,7 +436,10 @@ pub fn segments(path: impl AsRef<Path>) -> Result<Vec<PathBuf>, RecordError> {
         Some(i) => &text[..=i],
         None => "",
     };
-    for line in complete.lines().filter(|l| !l.starts_with('#') && !l.trim().is_empty()) {
+    for line in complete
+        .lines()
+        .filter(|l| !l.starts_with('#') && !l.trim().is_empty())
+    {
         if let Some(name) = line.split('\t').nth(1) {
             let p = names.dir.join(name);
             if p.is_file() {
@@ -416,7 +472,13 @@ impl Worker {
         let partial = Names::partial(&self.names.segment(k));
         let mut meta = self.meta.clone();
         meta.logs = self.logs.clone();
-        meta.logs.push(Log { name: "guvsort-segment".into(), lines: vec![format!("segment {k} of recording {}, first row {}", self.names.stem, self.rows)] });
+        meta.logs.push(Log {
+            name: "guvsort-segment".into(),
+            lines: vec![format!(
+                "segment {k} of recording {}, first row {}",
+                self.names.stem, self.rows
+            )],
+        });
         let w = RtdcWriter::create(&partial, &meta)?;
         self.open = Some((w, partial, first_event));
         Ok(())
@@ -437,17 +499,31 @@ impl Worker {
 
     /// Closes the open segment: finish, fsync, rename, fsync dir, index line, fsync.
     fn close_segment(&mut self, last_event: u64) -> Result<(), RecordError> {
-        let Some((w, partial, first_event)) = self.open.take() else { return Ok(()) };
+        let Some((w, partial, first_event)) = self.open.take() else {
+            return Ok(());
+        };
         let n = w.finish()?;
-        File::open(&partial).and_then(|f| f.sync_all()).map_err(os(&partial))?;
+        File::open(&partial)
+            .and_then(|f| f.sync_all())
+            .map_err(os(&partial))?;
         let k = self.next_segment;
         let seg = self.names.segment(k);
         std::fs::rename(&partial, &seg).map_err(os(&seg))?;
         fsync_dir(&self.names.dir)?;
-        let name = seg.file_name().and_then(|s| s.to_str()).unwrap_or_default().to_string();
-        let line = format!("{k}\t{name}\t{}\t{n}\t{first_event}\t{last_event}\n", self.rows);
+        let name = seg
+            .file_name()
+            .and_then(|s| s.to_str())
+            .unwrap_or_default()
+            .to_string();
+        let line = format!(
+            "{k}\t{name}\t{}\t{n}\t{first_event}\t{last_event}\n",
+            self.rows
+        );
         let index = self.names.index();
-        self.index.write_all(line.as_bytes()).and_then(|_| self.index.sync_data()).map_err(os(&index))?;
+        self.index
+            .write_all(line.as_bytes())
+            .and_then(|_| self.index.sync_data())
+            .map_err(os(&index))?;
         self.next_segment += 1;
         self.rows += n as u64;
         self.counters.flushed.fetch_add(n as u64, Ordering::Release);
@@ -456,7 +532,12 @@ impl Worker {
     }
 }
 
-fn run(rx: Receiver<Msg>, pool: Sender<Vec<Point>>, mut w: Worker, flush_every: Duration) -> Result<RecordSummary, RecordError> {
+fn run(
+    rx: Receiver<Msg>,
+    pool: Sender<Vec<Point>>,
+    mut w: Worker,
+    flush_every: Duration,
+) -> Result<RecordSummary, RecordError> {
     let mut error: Option<RecordError> = None;
     let mut last_event = 0u64;
     let mut deadline: Option<Instant> = None;
@@ -498,7 +579,12 @@ fn run(rx: Receiver<Msg>, pool: Sender<Vec<Point>>, mut w: Worker, flush_every: 
             Some(Msg::Gone) => {
                 w.close_segment(last_event)?;
                 let stats = w.counters.snapshot();
-                return Ok(RecordSummary { path: w.names.path.clone(), events: 0, segments: stats.segments as usize, stats });
+                return Ok(RecordSummary {
+                    path: w.names.path.clone(),
+                    events: 0,
+                    segments: stats.segments as usize,
+                    stats,
+                });
             }
             Some(Msg::Finish(report)) => {
                 if let Some(e) = error {
@@ -523,7 +609,12 @@ fn run(rx: Receiver<Msg>, pool: Sender<Vec<Point>>, mut w: Worker, flush_every: 
                 let segs = segments(&w.names.path)?;
                 let events = merge(&segs, &w.names.path, &w.meta, &logs)?;
                 remove_segments(&w.names, &segs)?;
-                return Ok(RecordSummary { path: w.names.path.clone(), events, segments: segs.len(), stats });
+                return Ok(RecordSummary {
+                    path: w.names.path.clone(),
+                    events,
+                    segments: segs.len(),
+                    stats,
+                });
             }
         }
         // Time-based flush also under a steady stream (when `recv_deadline` never
@@ -546,8 +637,12 @@ fn run(rx: Receiver<Msg>, pool: Sender<Vec<Point>>, mut w: Worker, flush_every: 
 
 /// The final population report as a log (pretty JSON, one line per line).
 fn report_log(r: &PopulationReport) -> Log {
-    let s = serde_json::to_string_pretty(&PopulationSummary::from(r)).unwrap_or_else(|e| format!("unserialisable report: {e}"));
-    Log { name: "guvsort-population".into(), lines: s.lines().map(str::to_string).collect() }
+    let s = serde_json::to_string_pretty(&PopulationSummary::from(r))
+        .unwrap_or_else(|e| format!("unserialisable report: {e}"));
+    Log {
+        name: "guvsort-population".into(),
+        lines: s.lines().map(str::to_string).collect(),
+    }
 }
 
 fn remove_segments(names: &Names, segs: &[PathBuf]) -> Result<(), RecordError> {
@@ -561,7 +656,12 @@ fn remove_segments(names: &Names, segs: &[PathBuf]) -> Result<(), RecordError> {
 
 /// Merges segment files into one `.rtdc` at `out` (written as `out.partial`, fsync'd,
 /// renamed). Returns the number of events.
-fn merge(segs: &[PathBuf], out: &Path, meta: &WriteMeta, logs: &[Log]) -> Result<usize, RecordError> {
+fn merge(
+    segs: &[PathBuf],
+    out: &Path,
+    meta: &WriteMeta,
+    logs: &[Log],
+) -> Result<usize, RecordError> {
     let mut meta = meta.clone();
     meta.userdef = USERDEF.iter().map(|s| s.to_string()).collect();
     meta.logs = logs.to_vec();
@@ -571,17 +671,52 @@ fn merge(segs: &[PathBuf], out: &Path, meta: &WriteMeta, logs: &[Log]) -> Result
     for seg in segs {
         let mut f = RtdcFile::open(seg)?;
         let col = |name: &str| -> Result<Vec<f64>, RecordError> {
-            f.feature(name)?.ok_or_else(|| RecordError::Invalid { path: seg.clone(), why: format!("no feature {name}") })
+            f.feature(name)?.ok_or_else(|| RecordError::Invalid {
+                path: seg.clone(),
+                why: format!("no feature {name}"),
+            })
         };
-        let names = ["area_um", "deform", "area_msd", "area_cvx", "area_ratio", "pos_x", "pos_y", "size_x", "size_y", "frame", "time"];
-        let cols = names.iter().map(|n| col(n)).collect::<Result<Vec<_>, _>>()?;
-        let extras = (0..USERDEF.len()).map(|k| col(&format!("userdef{k}"))).collect::<Result<Vec<_>, _>>()?;
+        let names = [
+            "area_um",
+            "deform",
+            "area_msd",
+            "area_cvx",
+            "area_ratio",
+            "pos_x",
+            "pos_y",
+            "size_x",
+            "size_y",
+            "frame",
+            "time",
+        ];
+        let cols = names
+            .iter()
+            .map(|n| col(n))
+            .collect::<Result<Vec<_>, _>>()?;
+        let extras = (0..USERDEF.len())
+            .map(|k| col(&format!("userdef{k}")))
+            .collect::<Result<Vec<_>, _>>()?;
         let mut ex = vec![0.0; USERDEF.len()];
         for i in 0..f.len() {
             f.contour(i, &mut contour)?;
             let c = |k: usize| cols[k][i];
-            let shape = Features { area_um: c(0), deform: c(1), area_msd: c(2), area_cvx: c(3), area_ratio: c(4), pos_x: c(5), pos_y: c(6), size_x: c(7), size_y: c(8), perimeter_cvx: f64::NAN };
-            let ef = EventFeatures { shape, frame: c(9) as u64, time_s: c(10) };
+            let shape = Features {
+                area_um: c(0),
+                deform: c(1),
+                area_msd: c(2),
+                area_cvx: c(3),
+                area_ratio: c(4),
+                pos_x: c(5),
+                pos_y: c(6),
+                size_x: c(7),
+                size_y: c(8),
+                perimeter_cvx: f64::NAN,
+            };
+            let ef = EventFeatures {
+                shape,
+                frame: c(9) as u64,
+                time_s: c(10),
+            };
             for (k, e) in ex.iter_mut().enumerate() {
                 *e = extras[k][i];
             }
@@ -589,7 +724,9 @@ fn merge(segs: &[PathBuf], out: &Path, meta: &WriteMeta, logs: &[Log]) -> Result
         }
     }
     let n = w.finish()?;
-    File::open(&partial).and_then(|f| f.sync_all()).map_err(os(&partial))?;
+    File::open(&partial)
+        .and_then(|f| f.sync_all())
+        .map_err(os(&partial))?;
     std::fs::rename(&partial, out).map_err(os(out))?;
     if let Some(d) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
         fsync_dir(d)?;
@@ -609,7 +746,10 @@ impl Recorder {
     /// thread not spawned.
     pub fn start(cfg: RecorderConfig) -> Result<Recorder, RecordError> {
         let names = Names::new(&cfg.path)?;
-        let invalid = |why: &str| RecordError::Invalid { path: cfg.path.clone(), why: why.into() };
+        let invalid = |why: &str| RecordError::Invalid {
+            path: cfg.path.clone(),
+            why: why.into(),
+        };
         if cfg.flush_every_events == 0 || cfg.queue == 0 {
             return Err(invalid("flush_every_events and queue must be at least 1"));
         }
@@ -617,13 +757,21 @@ impl Recorder {
             return Err(invalid("WriteMeta::userdef must be empty: the recorder defines userdef0..8 (record::USERDEF)"));
         }
         let index_path = names.index();
-        let mut index = OpenOptions::new().create_new(true).append(true).open(&index_path).map_err(|e| {
-            if e.kind() == std::io::ErrorKind::AlreadyExists {
-                RecordError::Invalid { path: index_path.clone(), why: "segments of an earlier recording are left: run record::recover first".into() }
-            } else {
-                os(&index_path)(e)
-            }
-        })?;
+        let mut index = OpenOptions::new()
+            .create_new(true)
+            .append(true)
+            .open(&index_path)
+            .map_err(|e| {
+                if e.kind() == std::io::ErrorKind::AlreadyExists {
+                    RecordError::Invalid {
+                        path: index_path.clone(),
+                        why: "segments of an earlier recording are left: run record::recover first"
+                            .into(),
+                    }
+                } else {
+                    os(&index_path)(e)
+                }
+            })?;
         index.write_all(b"# guvsort segment index v1: segment\tfile\tfirst_row\tevents\tfirst_event_index\tlast_event_index\n").and_then(|_| index.sync_data()).map_err(os(&index_path))?;
         fsync_dir(&names.dir)?;
 
@@ -633,12 +781,17 @@ impl Recorder {
         if config_lines.is_empty() {
             config_lines.push("(no configuration given)".into());
         }
-        let logs = vec![Log { name: "guvsort-config".into(), lines: config_lines }];
+        let logs = vec![Log {
+            name: "guvsort-config".into(),
+            lines: config_lines,
+        }];
         let counters = Arc::new(Counters::default());
         let (tx, rx) = bounded(cfg.queue);
         let (pool_tx, pool_rx) = bounded(cfg.queue + 1);
         for _ in 0..=cfg.queue {
-            pool_tx.try_send(Vec::with_capacity(256)).expect("pool sized for its buffers");
+            pool_tx
+                .try_send(Vec::with_capacity(256))
+                .expect("pool sized for its buffers");
         }
         let pool_back = pool_tx.clone();
         let flush_every = cfg.flush_every;
@@ -648,11 +801,29 @@ impl Recorder {
         let thread = std::thread::Builder::new()
             .name("guvsort-recorder".into())
             .spawn(move || {
-                let worker = Worker { names, meta, logs, flush_every_events, counters: c, open: None, next_segment: 0, rows: 0, index };
+                let worker = Worker {
+                    names,
+                    meta,
+                    logs,
+                    flush_every_events,
+                    counters: c,
+                    open: None,
+                    next_segment: 0,
+                    rows: 0,
+                    index,
+                };
                 run(rx, pool_tx, worker, flush_every)
             })
             .map_err(os(&cfg.path))?;
-        Ok(Recorder { sender: RecordSender { tx, pool: pool_rx, pool_back, counters }, thread: Some(thread) })
+        Ok(Recorder {
+            sender: RecordSender {
+                tx,
+                pool: pool_rx,
+                pool_back,
+                counters,
+            },
+            thread: Some(thread),
+        })
     }
 
     /// A handle for the decision path.
@@ -671,8 +842,14 @@ impl Recorder {
     ///
     /// # Errors
     /// The first write error of the recording, or one of the merge.
-    pub fn finish(mut self, report: Option<&PopulationReport>) -> Result<RecordSummary, RecordError> {
-        let _ = self.sender.tx.send(Msg::Finish(report.map(|r| Box::new(*r))));
+    pub fn finish(
+        mut self,
+        report: Option<&PopulationReport>,
+    ) -> Result<RecordSummary, RecordError> {
+        let _ = self
+            .sender
+            .tx
+            .send(Msg::Finish(report.map(|r| Box::new(*r))));
         let t = self.thread.take().expect("thread joined only here");
         t.join().map_err(|_| RecordError::Panicked)?
     }
@@ -691,13 +868,34 @@ impl Drop for Recorder {
     }
 }
 
-pub(crate) fn meta_from_attrs(path: &Path, attrs: &std::collections::BTreeMap<String, AttrValue>) -> Result<WriteMeta, RecordError> {
+pub(crate) fn meta_from_attrs(
+    path: &Path,
+    attrs: &std::collections::BTreeMap<String, AttrValue>,
+) -> Result<WriteMeta, RecordError> {
     let s = |k: &str| match attrs.get(k) {
         Some(AttrValue::Str(v)) => Ok(v.clone()),
-        _ => Err(RecordError::Invalid { path: path.into(), why: format!("attribute {k} missing or not text") }),
+        _ => Err(RecordError::Invalid {
+            path: path.into(),
+            why: format!("attribute {k} missing or not text"),
+        }),
     };
-    let f = |k: &str| attrs.get(k).and_then(AttrValue::as_f64).ok_or_else(|| RecordError::Invalid { path: path.into(), why: format!("attribute {k} missing or not a number") });
-    let mut m = WriteMeta::channel(&s("experiment:sample")?, f("imaging:pixel size")?, f("setup:channel width")?, f("setup:flow rate")?, &s("setup:medium")?, f("setup:temperature")?);
+    let f = |k: &str| {
+        attrs
+            .get(k)
+            .and_then(AttrValue::as_f64)
+            .ok_or_else(|| RecordError::Invalid {
+                path: path.into(),
+                why: format!("attribute {k} missing or not a number"),
+            })
+    };
+    let mut m = WriteMeta::channel(
+        &s("experiment:sample")?,
+        f("imaging:pixel size")?,
+        f("setup:channel width")?,
+        f("setup:flow rate")?,
+        &s("setup:medium")?,
+        f("setup:temperature")?,
+    );
     m.run_index = f("experiment:run index")? as i64;
     m.date = s("experiment:date")?;
     m.time = s("experiment:time")?;
@@ -730,7 +928,12 @@ pub fn read_log(path: &Path, name: &str) -> Option<Vec<String>> {
     let f = rust_hdf5::H5File::open(path).ok()?;
     let ds = f.dataset(&format!("logs/{name}")).ok()?;
     let lines = ds.read_strings_lossy().ok()?;
-    Some(lines.into_iter().map(|l| l.trim_end_matches('\0').to_string()).collect())
+    Some(
+        lines
+            .into_iter()
+            .map(|l| l.trim_end_matches('\0').to_string())
+            .collect(),
+    )
 }
 
 /// After a crash: merges the closed segments of the recording at `path` (the final
@@ -747,12 +950,16 @@ pub fn recover(path: impl AsRef<Path>) -> Result<RecordSummary, RecordError> {
     let names = Names::new(path)?;
     let segs = segments(path)?;
     let Some(first) = segs.first() else {
-        return Err(RecordError::Invalid { path: names.index(), why: "no closed segments to recover".into() });
+        return Err(RecordError::Invalid {
+            path: names.index(),
+            why: "no closed segments to recover".into(),
+        });
     };
     let meta = meta_from_attrs(first, RtdcFile::open(first)?.attrs())?;
     let mut meta = meta;
     meta.userdef.clear();
-    let config = read_log(first, "guvsort-config").unwrap_or_else(|| vec!["(configuration log unreadable)".into()]);
+    let config = read_log(first, "guvsort-config")
+        .unwrap_or_else(|| vec!["(configuration log unreadable)".into()]);
     let logs = vec![
         Log { name: "guvsort-config".into(), lines: config },
         Log { name: "guvsort-record".into(), lines: vec![format!("recovered from {} segments after an unclean stop; events after the last flush are lost", segs.len())] },
@@ -769,7 +976,12 @@ pub fn recover(path: impl AsRef<Path>) -> Result<RecordSummary, RecordError> {
             }
         }
     }
-    Ok(RecordSummary { path: path.to_path_buf(), events, segments: segs.len(), stats: RecorderStats::default() })
+    Ok(RecordSummary {
+        path: path.to_path_buf(),
+        events,
+        segments: segs.len(),
+        stats: RecorderStats::default(),
+    })
 }
 
 #[cfg(test)]
@@ -784,16 +996,30 @@ mod tests {
     fn events(n: usize, seed: u64) -> Vec<(EventRecord, Vec<Point>)> {
         let sim = simulate(Scene::Mixed, n, seed);
         let p = &sim.params;
-        let ln_scale = crate::physics::laws::ln_scale(sim.viscosity_mpa_s, p.flow_rate_ul_s, p.channel_width_um);
+        let ln_scale = crate::physics::laws::ln_scale(
+            sim.viscosity_mpa_s,
+            p.flow_rate_ul_s,
+            p.channel_width_um,
+        );
         let mut fx = FeatureExtractor::new();
         let mut out = Vec::new();
         for (i, e) in sim.events.iter().enumerate() {
-            let Ok(shape) = fx.compute(&e.contour, 0.34) else { continue };
+            let Ok(shape) = fx.compute(&e.contour, 0.34) else {
+                continue;
+            };
             let ce = ContourEvent::new(7, i as u64, 1000 * i as u64, e.frame);
             let d = shape.deform - pixelation_offset(shape.area_um, 0.34);
             let k = DirectLaw::default().ln_k(d, shape.area_um, p.channel_width_um, ln_scale);
             let sort = k.ln_k > 0.0;
-            let mut dec = SortDecision::new(&ce, if sort { Verdict::Sort } else { Verdict::NoSort }, if sort { ReasonCode::SORT } else { ReasonCode::NOT_TARGET });
+            let mut dec = SortDecision::new(
+                &ce,
+                if sort { Verdict::Sort } else { Verdict::NoSort },
+                if sort {
+                    ReasonCode::SORT
+                } else {
+                    ReasonCode::NOT_TARGET
+                },
+            );
             dec.set_ln_k((!k.censored()).then_some(k.ln_k));
             dec.class = if sort { 2 } else { 1 };
             dec.posterior = 0.9;
@@ -801,7 +1027,17 @@ mod tests {
             dec.flags |= decision_flags::HAS_POSTERIOR | decision_flags::HAS_DEFORM;
             dec.recv_ns = 5_000 + i as u64;
             dec.send_ns = dec.recv_ns + 12_000;
-            out.push((EventRecord { features: EventFeatures { shape, frame: e.frame, time_s: e.time_s }, decision: dec }, e.contour.clone()));
+            out.push((
+                EventRecord {
+                    features: EventFeatures {
+                        shape,
+                        frame: e.frame,
+                        time_s: e.time_s,
+                    },
+                    decision: dec,
+                },
+                e.contour.clone(),
+            ));
         }
         out
     }
@@ -814,7 +1050,10 @@ mod tests {
     fn wait_until(what: &str, mut f: impl FnMut() -> bool) {
         let t0 = Instant::now();
         while !f() {
-            assert!(t0.elapsed() < Duration::from_secs(120), "timed out waiting for {what}");
+            assert!(
+                t0.elapsed() < Duration::from_secs(120),
+                "timed out waiting for {what}"
+            );
             std::thread::sleep(Duration::from_millis(5));
         }
     }
@@ -823,14 +1062,29 @@ mod tests {
     /// "SKIPPED" when unset.
     fn dclab_check(path: &Path) -> Option<String> {
         let Some(py) = std::env::var_os("GUVSORT_PYTHON") else {
-            println!("SKIPPED: dclab check of {}: GUVSORT_PYTHON is not set", path.display());
+            println!(
+                "SKIPPED: dclab check of {}: GUVSORT_PYTHON is not set",
+                path.display()
+            );
             return None;
         };
         let script = concat!(env!("CARGO_MANIFEST_DIR"), "/scripts/check_dclab.py");
-        let o = std::process::Command::new(py).arg(script).arg(path).output().expect("run check_dclab.py");
-        let out = format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
+        let o = std::process::Command::new(py)
+            .arg(script)
+            .arg(path)
+            .output()
+            .expect("run check_dclab.py");
+        let out = format!(
+            "{}{}",
+            String::from_utf8_lossy(&o.stdout),
+            String::from_utf8_lossy(&o.stderr)
+        );
         println!("{out}");
-        assert!(o.status.success(), "check_dclab.py failed on {}:\n{out}", path.display());
+        assert!(
+            o.status.success(),
+            "check_dclab.py failed on {}:\n{out}",
+            path.display()
+        );
         Some(out)
     }
 
@@ -873,7 +1127,12 @@ mod tests {
         d.flags = 0;
         d.recv_ns = 0;
         let ex = EventRecord { decision: d, ..*r }.extras();
-        assert!(ex[userdef::LN_K].is_nan() && ex[userdef::POSTERIOR].is_nan() && ex[userdef::DEFORM_CORRECTED].is_nan() && ex[userdef::LATENCY_US].is_nan());
+        assert!(
+            ex[userdef::LN_K].is_nan()
+                && ex[userdef::POSTERIOR].is_nan()
+                && ex[userdef::DEFORM_CORRECTED].is_nan()
+                && ex[userdef::LATENCY_US].is_nan()
+        );
     }
 
     /// A clean run: segments merged into one file with the population report; the
@@ -902,11 +1161,24 @@ mod tests {
         let pop = read_log(&path, "guvsort-population").unwrap().join("\n");
         let back: PopulationSummary = serde_json::from_str(&pop).unwrap();
         assert_eq!(back.events_in, evs.len() as u64);
-        assert_eq!(read_log(&path, "guvsort-config").unwrap(), vec!["[sorter]", "target = 2"]);
-        let left: Vec<_> = std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name()).collect();
-        assert_eq!(left, vec![std::ffi::OsString::from("run.rtdc")], "segments and index removed");
+        assert_eq!(
+            read_log(&path, "guvsort-config").unwrap(),
+            vec!["[sorter]", "target = 2"]
+        );
+        let left: Vec<_> = std::fs::read_dir(dir.path())
+            .unwrap()
+            .map(|e| e.unwrap().file_name())
+            .collect();
+        assert_eq!(
+            left,
+            vec![std::ffi::OsString::from("run.rtdc")],
+            "segments and index removed"
+        );
         let f = RtdcFile::open(&path).unwrap();
-        assert_eq!(f.attrs().get("user:userdef5"), Some(&AttrValue::Str(USERDEF[5].into())));
+        assert_eq!(
+            f.attrs().get("user:userdef5"),
+            Some(&AttrValue::Str(USERDEF[5].into()))
+        );
         if let Some(out) = dclab_check(&path) {
             assert!(out.contains(&format!(": {} events", evs.len())), "{out}");
             assert!(out.contains("userdef7"), "{out}");
@@ -958,7 +1230,11 @@ mod tests {
         assert_holds(&segments(&path).unwrap()[0], &evs[..5]);
         assert!(tx.request_flush());
         wait_until("the requested flush", || rec.stats().flushes >= 2);
-        assert_eq!(rec.stats().segments, 1, "a flush with nothing pending writes no segment");
+        assert_eq!(
+            rec.stats().segments,
+            1,
+            "a flush with nothing pending writes no segment"
+        );
         let sum = rec.finish(None).unwrap();
         assert_eq!(sum.events, 5);
     }
@@ -969,7 +1245,10 @@ mod tests {
         let path = dir.path().join("x.rtdc");
         let mut cfg = RecorderConfig::new(&path, meta(), "");
         cfg.meta.userdef = vec!["mine".into()];
-        assert!(Recorder::start(cfg.clone()).unwrap_err().to_string().contains("userdef"));
+        assert!(Recorder::start(cfg.clone())
+            .unwrap_err()
+            .to_string()
+            .contains("userdef"));
         cfg.meta.userdef.clear();
         let rec = Recorder::start(cfg.clone()).unwrap();
         let e = Recorder::start(cfg).unwrap_err().to_string();
@@ -987,7 +1266,9 @@ mod tests {
     /// one), then aborts: no destructor, no finish.
     #[test]
     fn child_records_then_aborts() {
-        let Some(dir) = std::env::var_os(CHILD_ENV) else { return };
+        let Some(dir) = std::env::var_os(CHILD_ENV) else {
+            return;
+        };
         let path = Path::new(&dir).join("killed.rtdc");
         let mut cfg = RecorderConfig::new(&path, meta(), "killed = true");
         cfg.flush_every_events = 100;
@@ -1010,11 +1291,20 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let exe = std::env::current_exe().unwrap();
         let out = std::process::Command::new(exe)
-            .args(["record::tests::child_records_then_aborts", "--exact", "--nocapture", "--test-threads=1"])
+            .args([
+                "record::tests::child_records_then_aborts",
+                "--exact",
+                "--nocapture",
+                "--test-threads=1",
+            ])
             .env(CHILD_ENV, dir.path())
             .output()
             .unwrap();
-        assert!(!out.status.success(), "the child must die by abort: {}", String::from_utf8_lossy(&out.stderr));
+        assert!(
+            !out.status.success(),
+            "the child must die by abort: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
         let path = dir.path().join("killed.rtdc");
         assert!(!path.exists(), "no merged file after a kill");
         let evs = events(300, 21);
@@ -1024,14 +1314,20 @@ mod tests {
             assert_holds(s, &evs[100 * k..100 * (k + 1)]);
         }
         let partial = Names::partial(&Names::new(&path).unwrap().segment(2));
-        assert!(partial.exists(), "the open segment was being written at the kill");
+        assert!(
+            partial.exists(),
+            "the open segment was being written at the kill"
+        );
         if let Some(out) = dclab_check(&segs[1]) {
             assert!(out.contains(": 100 events"), "{out}");
         }
         let sum = recover(&path).unwrap();
         assert_eq!((sum.events, sum.segments), (200, 2));
         assert_holds(&path, &evs[..200]);
-        assert_eq!(read_log(&path, "guvsort-config").unwrap(), vec!["killed = true"]);
+        assert_eq!(
+            read_log(&path, "guvsort-config").unwrap(),
+            vec!["killed = true"]
+        );
         assert!(!partial.exists() && segments(&path).unwrap().is_empty());
         if let Some(out) = dclab_check(&path) {
             assert!(out.contains(": 200 events"), "{out}");

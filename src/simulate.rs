@@ -116,7 +116,14 @@ pub enum Scene {
 
 impl Scene {
     /// All scenes, in the order of the docs.
-    pub const ALL: [Scene; 6] = [Scene::Dopc, Scene::SmChol, Scene::SmCholQ04, Scene::Mixed, Scene::Drift, Scene::Extremes];
+    pub const ALL: [Scene; 6] = [
+        Scene::Dopc,
+        Scene::SmChol,
+        Scene::SmCholQ04,
+        Scene::Mixed,
+        Scene::Drift,
+        Scene::Extremes,
+    ];
 
     pub fn name(self) -> &'static str {
         match self {
@@ -162,12 +169,36 @@ impl Scene {
             stiff_share: 0.0,
         };
         match self {
-            Scene::Dopc => SceneParams { missed_edge_fraction: 0.02, ..base },
-            Scene::SmChol => SceneParams { flow_rate_ul_s: 0.08, stiff_share: 1.0, ..base },
-            Scene::SmCholQ04 => SceneParams { stiff_share: 1.0, ..base },
-            Scene::Mixed => SceneParams { flow_rate_ul_s: 0.08, stiff_share: 0.5, ..base },
-            Scene::Drift => SceneParams { k_soft: 0.18, k_after_step: Some(0.30), missed_edge_fraction: 0.01, ..base },
-            Scene::Extremes => SceneParams { doublet_fraction: 0.0, jagged_fraction: 0.0, unsteady_fraction: 0.0, ..base },
+            Scene::Dopc => SceneParams {
+                missed_edge_fraction: 0.02,
+                ..base
+            },
+            Scene::SmChol => SceneParams {
+                flow_rate_ul_s: 0.08,
+                stiff_share: 1.0,
+                ..base
+            },
+            Scene::SmCholQ04 => SceneParams {
+                stiff_share: 1.0,
+                ..base
+            },
+            Scene::Mixed => SceneParams {
+                flow_rate_ul_s: 0.08,
+                stiff_share: 0.5,
+                ..base
+            },
+            Scene::Drift => SceneParams {
+                k_soft: 0.18,
+                k_after_step: Some(0.30),
+                missed_edge_fraction: 0.01,
+                ..base
+            },
+            Scene::Extremes => SceneParams {
+                doublet_fraction: 0.0,
+                jagged_fraction: 0.0,
+                unsteady_fraction: 0.0,
+                ..base
+            },
         }
     }
 }
@@ -187,7 +218,10 @@ impl std::str::FromStr for Scene {
     type Err = UnknownScene;
     fn from_str(s: &str) -> Result<Self, Self::Err> {
         let k = s.trim().to_ascii_lowercase().replace('_', "-");
-        Scene::ALL.into_iter().find(|sc| sc.name() == k).ok_or(UnknownScene(s.to_string()))
+        Scene::ALL
+            .into_iter()
+            .find(|sc| sc.name() == k)
+            .ok_or(UnknownScene(s.to_string()))
     }
 }
 
@@ -223,7 +257,13 @@ pub struct SceneParams {
 impl SceneParams {
     /// Viscosity of the medium at Q and L (SCIENCE §4), mPa·s.
     pub fn viscosity_mpa_s(&self) -> f64 {
-        viscosity_mpa_s(self.medium, self.temperature_c, self.flow_rate_ul_s, self.channel_width_um).expect("scene parameters are inside the viscosity model")
+        viscosity_mpa_s(
+            self.medium,
+            self.temperature_c,
+            self.flow_rate_ul_s,
+            self.channel_width_um,
+        )
+        .expect("scene parameters are inside the viscosity model")
     }
 }
 
@@ -268,7 +308,15 @@ impl SimKind {
     }
 
     pub fn is_outlier(self) -> bool {
-        matches!(self, SimKind::Doublet | SimKind::Jagged | SimKind::MissedEdge | SimKind::Unsteady | SimKind::Degenerate | SimKind::BorderTouching)
+        matches!(
+            self,
+            SimKind::Doublet
+                | SimKind::Jagged
+                | SimKind::MissedEdge
+                | SimKind::Unsteady
+                | SimKind::Degenerate
+                | SimKind::BorderTouching
+        )
     }
 }
 
@@ -290,7 +338,8 @@ impl MaskCrop {
         frame.resize(ROI.0 * ROI.1, 0);
         for r in 0..self.height {
             let row = (self.y0 + r) * ROI.0 + self.x0;
-            frame[row..row + self.width].copy_from_slice(&self.data[r * self.width..(r + 1) * self.width]);
+            frame[row..row + self.width]
+                .copy_from_slice(&self.data[r * self.width..(r + 1) * self.width]);
         }
     }
 }
@@ -379,7 +428,13 @@ pub fn ellipse_axes_px(area_um: f64, d: f64, px: f64) -> (f64, f64) {
 
 /// Rasterises `inside(x, y)` (pixel-centre coordinates) over the box
 /// `[x_lo, x_hi] × [y_lo, y_hi]` clipped to the ROI.
-fn raster(x_lo: f64, x_hi: f64, y_lo: f64, y_hi: f64, inside: impl Fn(f64, f64) -> bool) -> MaskCrop {
+fn raster(
+    x_lo: f64,
+    x_hi: f64,
+    y_lo: f64,
+    y_hi: f64,
+    inside: impl Fn(f64, f64) -> bool,
+) -> MaskCrop {
     let cl = |v: f64, hi: usize| v.clamp(0.0, (hi - 1) as f64) as usize;
     let (x0, x1) = (cl(x_lo.floor(), ROI.0), cl(x_hi.ceil(), ROI.0));
     let (y0, y1) = (cl(y_lo.floor(), ROI.1), cl(y_hi.ceil(), ROI.1));
@@ -392,15 +447,27 @@ fn raster(x_lo: f64, x_hi: f64, y_lo: f64, y_hi: f64, inside: impl Fn(f64, f64) 
             }
         }
     }
-    MaskCrop { x0, y0, width: w, height: h, data }
+    MaskCrop {
+        x0,
+        y0,
+        width: w,
+        height: h,
+        data,
+    }
 }
 
 /// Mask of an ellipse with semi-axes `a`, `b` (px, `a` along x) centred at `(cx, cy)`.
 pub fn ellipse_mask(cx: f64, cy: f64, a: f64, b: f64) -> MaskCrop {
-    raster(cx - a - 1.0, cx + a + 1.0, cy - b - 1.0, cy + b + 1.0, |x, y| {
-        let (u, v) = ((x - cx) / a, (y - cy) / b);
-        u * u + v * v <= 1.0
-    })
+    raster(
+        cx - a - 1.0,
+        cx + a + 1.0,
+        cy - b - 1.0,
+        cy + b + 1.0,
+        |x, y| {
+            let (u, v) = ((x - cx) / a, (y - cy) / b);
+            u * u + v * v <= 1.0
+        },
+    )
 }
 
 /// The generator: scene parameters, the law, the random stream and reusable buffers.
@@ -427,7 +494,9 @@ impl Gen {
 
     /// The true D of a vesicle of modulus `k` and area `area`: law + scatter, ≥ 0.
     fn draw_deform(&mut self, k: f64, area: f64) -> f64 {
-        let d = self.law.deform_for(k, area, self.p.channel_width_um, self.ln_scale);
+        let d = self
+            .law
+            .deform_for(k, area, self.p.channel_width_um, self.ln_scale);
         (d + SIGMA_D * self.rng.normal()).max(0.0)
     }
 
@@ -452,77 +521,155 @@ impl Gen {
         let d = self.draw_deform(k, area);
         let (a, b) = ellipse_axes_px(area, d, PIXEL_SIZE_UM);
         let (cx, cy) = self.centre_jitter(if area > 300.0 { 0.0 } else { 2.0 });
-        Shape { mask: ellipse_mask(cx, cy, a, b), true_k: k, true_deform: d, true_area_um: area }
+        Shape {
+            mask: ellipse_mask(cx, cy, a, b),
+            true_k: k,
+            true_deform: d,
+            true_area_um: area,
+        }
     }
 
     fn doublet(&mut self, k_pop: f64) -> Shape {
         let (k1, k2) = (self.draw_k(k_pop), self.draw_k(k_pop));
         let (a1_um, a2_um) = (self.rng.range(40.0, 120.0), self.rng.range(40.0, 120.0));
         let (d1, d2) = (self.draw_deform(k1, a1_um), self.draw_deform(k2, a2_um));
-        let (ea, eb) = (ellipse_axes_px(a1_um, d1, PIXEL_SIZE_UM), ellipse_axes_px(a2_um, d2, PIXEL_SIZE_UM));
+        let (ea, eb) = (
+            ellipse_axes_px(a1_um, d1, PIXEL_SIZE_UM),
+            ellipse_axes_px(a2_um, d2, PIXEL_SIZE_UM),
+        );
         let (cx, cy) = self.centre();
         let sep = 0.92 * (ea.0 + eb.0);
         let (c1x, c2x) = (cx - 0.5 * sep, cx + 0.5 * sep);
         let c2y = cy + self.rng.range(-0.3, 0.3) * ea.1.min(eb.1);
-        let mask = raster(c1x - ea.0 - 1.0, c2x + eb.0 + 1.0, cy.min(c2y) - ea.1.max(eb.1) - 1.0, cy.max(c2y) + ea.1.max(eb.1) + 1.0, |x, y| {
-            let (u1, v1) = ((x - c1x) / ea.0, (y - cy) / ea.1);
-            let (u2, v2) = ((x - c2x) / eb.0, (y - c2y) / eb.1);
-            u1 * u1 + v1 * v1 <= 1.0 || u2 * u2 + v2 * v2 <= 1.0
-        });
-        Shape { mask, true_k: f64::NAN, true_deform: f64::NAN, true_area_um: a1_um + a2_um }
+        let mask = raster(
+            c1x - ea.0 - 1.0,
+            c2x + eb.0 + 1.0,
+            cy.min(c2y) - ea.1.max(eb.1) - 1.0,
+            cy.max(c2y) + ea.1.max(eb.1) + 1.0,
+            |x, y| {
+                let (u1, v1) = ((x - c1x) / ea.0, (y - cy) / ea.1);
+                let (u2, v2) = ((x - c2x) / eb.0, (y - c2y) / eb.1);
+                u1 * u1 + v1 * v1 <= 1.0 || u2 * u2 + v2 * v2 <= 1.0
+            },
+        );
+        Shape {
+            mask,
+            true_k: f64::NAN,
+            true_deform: f64::NAN,
+            true_area_um: a1_um + a2_um,
+        }
     }
 
     fn jagged(&mut self, k_pop: f64) -> Shape {
         let k = self.draw_k(k_pop);
-        let area = self.rng.range(self.p.area_range_um2.0, self.p.area_range_um2.1);
+        let area = self
+            .rng
+            .range(self.p.area_range_um2.0, self.p.area_range_um2.1);
         let d = self.draw_deform(k, area);
         let (a, b) = ellipse_axes_px(area, d, PIXEL_SIZE_UM);
         let (cx, cy) = self.centre();
         // 8 harmonics of order 6..=18, amplitudes N(0, 1) scaled to a total rms of ~6 %.
-        let harmonics: Vec<(f64, f64, f64)> = (0..8).map(|_| (6.0 + self.rng.below(13) as f64, 0.06 / 8f64.sqrt() * self.rng.normal(), 2.0 * PI * self.rng.uniform())).collect();
-        let mask = raster(cx - 1.3 * a - 1.0, cx + 1.3 * a + 1.0, cy - 1.3 * b - 1.0, cy + 1.3 * b + 1.0, |x, y| {
-            let (u, v) = ((x - cx) / a, (y - cy) / b);
-            let th = v.atan2(u);
-            let rho = 1.0 + harmonics.iter().map(|&(n, c, ph)| c * (n * th + ph).cos()).sum::<f64>();
-            (u * u + v * v).sqrt() <= rho
-        });
-        Shape { mask, true_k: f64::NAN, true_deform: f64::NAN, true_area_um: area }
+        let harmonics: Vec<(f64, f64, f64)> = (0..8)
+            .map(|_| {
+                (
+                    6.0 + self.rng.below(13) as f64,
+                    0.06 / 8f64.sqrt() * self.rng.normal(),
+                    2.0 * PI * self.rng.uniform(),
+                )
+            })
+            .collect();
+        let mask = raster(
+            cx - 1.3 * a - 1.0,
+            cx + 1.3 * a + 1.0,
+            cy - 1.3 * b - 1.0,
+            cy + 1.3 * b + 1.0,
+            |x, y| {
+                let (u, v) = ((x - cx) / a, (y - cy) / b);
+                let th = v.atan2(u);
+                let rho = 1.0
+                    + harmonics
+                        .iter()
+                        .map(|&(n, c, ph)| c * (n * th + ph).cos())
+                        .sum::<f64>();
+                (u * u + v * v).sqrt() <= rho
+            },
+        );
+        Shape {
+            mask,
+            true_k: f64::NAN,
+            true_deform: f64::NAN,
+            true_area_um: area,
+        }
     }
 
     fn missed_edge(&mut self, k_pop: f64) -> Shape {
         let k = self.draw_k(k_pop);
-        let area = self.rng.range(self.p.area_range_um2.0, self.p.area_range_um2.1);
+        let area = self
+            .rng
+            .range(self.p.area_range_um2.0, self.p.area_range_um2.1);
         let d = self.draw_deform(k, area);
         let (a, b) = ellipse_axes_px(area, d, PIXEL_SIZE_UM);
         let (cx, cy) = self.centre();
         let t = 2.0 * PI * self.rng.uniform();
         let (bx, by, rb) = (cx + a * t.cos(), cy + b * t.sin(), 0.45 * b);
-        let mask = raster(cx - a - 1.0, cx + a + 1.0, cy - b - 1.0, cy + b + 1.0, |x, y| {
-            let (u, v) = ((x - cx) / a, (y - cy) / b);
-            u * u + v * v <= 1.0 && (x - bx).powi(2) + (y - by).powi(2) > rb * rb
-        });
-        Shape { mask, true_k: f64::NAN, true_deform: f64::NAN, true_area_um: area }
+        let mask = raster(
+            cx - a - 1.0,
+            cx + a + 1.0,
+            cy - b - 1.0,
+            cy + b + 1.0,
+            |x, y| {
+                let (u, v) = ((x - cx) / a, (y - cy) / b);
+                u * u + v * v <= 1.0 && (x - bx).powi(2) + (y - by).powi(2) > rb * rb
+            },
+        );
+        Shape {
+            mask,
+            true_k: f64::NAN,
+            true_deform: f64::NAN,
+            true_area_um: area,
+        }
     }
 
     fn degenerate(&mut self, variant: usize) -> Shape {
-        let (cx, cy) = (100 + self.rng.below(50) as usize, 35 + self.rng.below(10) as usize);
+        let (cx, cy) = (
+            100 + self.rng.below(50) as usize,
+            35 + self.rng.below(10) as usize,
+        );
         let (w, h) = match variant % 3 {
             0 => (1, 1),
             1 => (2, 1),
             _ => (12, 1),
         };
-        let mask = MaskCrop { x0: cx, y0: cy, width: w, height: h, data: vec![1; w * h] };
-        Shape { mask, true_k: f64::NAN, true_deform: f64::NAN, true_area_um: (w * h) as f64 * PIXEL_SIZE_UM * PIXEL_SIZE_UM }
+        let mask = MaskCrop {
+            x0: cx,
+            y0: cy,
+            width: w,
+            height: h,
+            data: vec![1; w * h],
+        };
+        Shape {
+            mask,
+            true_k: f64::NAN,
+            true_deform: f64::NAN,
+            true_area_um: (w * h) as f64 * PIXEL_SIZE_UM * PIXEL_SIZE_UM,
+        }
     }
 
     fn border(&mut self, k_pop: f64) -> Shape {
         let k = self.draw_k(k_pop);
-        let area = self.rng.range(self.p.area_range_um2.0, self.p.area_range_um2.1);
+        let area = self
+            .rng
+            .range(self.p.area_range_um2.0, self.p.area_range_um2.1);
         let d = self.draw_deform(k, area);
         let (a, b) = ellipse_axes_px(area, d, PIXEL_SIZE_UM);
         let (cx, _) = self.centre();
         let cy = 2.0 + self.rng.uniform();
-        Shape { mask: ellipse_mask(cx, cy, a, b), true_k: f64::NAN, true_deform: f64::NAN, true_area_um: area }
+        Shape {
+            mask: ellipse_mask(cx, cy, a, b),
+            true_k: f64::NAN,
+            true_deform: f64::NAN,
+            true_area_um: area,
+        }
     }
 }
 
@@ -546,16 +693,34 @@ pub fn simulate_with(scene: Scene, p: SceneParams, n: usize, seed: u64) -> SimMe
     // Kinds: fixed counts, shuffled (Fisher–Yates) so outliers are spread over the run.
     let mut kinds = vec![SimKind::Vesicle; n];
     if scene == Scene::Extremes {
-        let cycle = [SimKind::Tiny, SimKind::Huge, SimKind::VeryStiff, SimKind::Degenerate, SimKind::BorderTouching];
+        let cycle = [
+            SimKind::Tiny,
+            SimKind::Huge,
+            SimKind::VeryStiff,
+            SimKind::Degenerate,
+            SimKind::BorderTouching,
+        ];
         for (i, k) in kinds.iter_mut().enumerate() {
             *k = cycle[i % cycle.len()];
         }
     } else {
         let counts = [
-            (SimKind::Doublet, (p.doublet_fraction * n as f64).round() as usize),
-            (SimKind::Jagged, (p.jagged_fraction * n as f64).round() as usize),
-            (SimKind::MissedEdge, (p.missed_edge_fraction * n as f64).round() as usize),
-            (SimKind::Unsteady, (p.unsteady_fraction * n as f64).round() as usize),
+            (
+                SimKind::Doublet,
+                (p.doublet_fraction * n as f64).round() as usize,
+            ),
+            (
+                SimKind::Jagged,
+                (p.jagged_fraction * n as f64).round() as usize,
+            ),
+            (
+                SimKind::MissedEdge,
+                (p.missed_edge_fraction * n as f64).round() as usize,
+            ),
+            (
+                SimKind::Unsteady,
+                (p.unsteady_fraction * n as f64).round() as usize,
+            ),
         ];
         let mut at = 0;
         for (kind, c) in counts {
@@ -595,7 +760,10 @@ pub fn simulate_with(scene: Scene, p: SceneParams, n: usize, seed: u64) -> SimMe
         };
         let k_pop = if stiff[i] { p.k_stiff } else { k_soft };
         let (shape, class) = match kind {
-            SimKind::Vesicle => (g.vesicle(k_pop, p.area_range_um2), if stiff[i] { 2 } else { 1 }),
+            SimKind::Vesicle => (
+                g.vesicle(k_pop, p.area_range_um2),
+                if stiff[i] { 2 } else { 1 },
+            ),
             SimKind::Doublet => (g.doublet(k_pop), 0),
             SimKind::Jagged => (g.jagged(k_pop), 0),
             SimKind::MissedEdge => (g.missed_edge(k_pop), 0),
@@ -617,7 +785,9 @@ pub fn simulate_with(scene: Scene, p: SceneParams, n: usize, seed: u64) -> SimMe
         };
         shape.mask.paint(&mut g.frame);
         let mut contour = Vec::new();
-        g.tracer.trace(&g.frame, ROI.0, ROI.1, &mut contour).expect("every synthetic mask has a pixel inside the ROI");
+        g.tracer
+            .trace(&g.frame, ROI.0, ROI.1, &mut contour)
+            .expect("every synthetic mask has a pixel inside the ROI");
         frame_no += 1 + g.rng.below(20);
         events.push(SimEvent {
             contour,
@@ -643,7 +813,14 @@ pub fn simulate_with(scene: Scene, p: SceneParams, n: usize, seed: u64) -> SimMe
         frame_rate_hz: Some(FRAME_RATE_HZ),
         sample: Some(format!("guvsort-sim {} seed {seed}", scene.name())),
     };
-    SimMeasurement { scene, seed, params: p, viscosity_mpa_s: eta, meta, events }
+    SimMeasurement {
+        scene,
+        seed,
+        params: p,
+        viscosity_mpa_s: eta,
+        meta,
+        events,
+    }
 }
 
 fn medium_name(m: Medium) -> &'static str {
@@ -668,11 +845,23 @@ impl SimMeasurement {
     /// The writer metadata of this measurement.
     pub fn write_meta(&self, masks: bool) -> WriteMeta {
         let p = &self.params;
-        let mut m = WriteMeta::channel(self.meta.sample.as_deref().unwrap_or("guvsort-sim"), PIXEL_SIZE_UM, p.channel_width_um, p.flow_rate_ul_s, medium_name(p.medium), p.temperature_c);
+        let mut m = WriteMeta::channel(
+            self.meta.sample.as_deref().unwrap_or("guvsort-sim"),
+            PIXEL_SIZE_UM,
+            p.channel_width_um,
+            p.flow_rate_ul_s,
+            medium_name(p.medium),
+            p.temperature_c,
+        );
         m.roi_size_x = ROI.0 as u32;
         m.roi_size_y = ROI.1 as u32;
         m.frame_rate_hz = FRAME_RATE_HZ;
-        m.identifier = format!("guvsort-sim-{}-{}-{}", self.scene.name(), self.events.len(), self.seed);
+        m.identifier = format!(
+            "guvsort-sim-{}-{}-{}",
+            self.scene.name(),
+            self.events.len(),
+            self.seed
+        );
         m.userdef = USERDEF.iter().map(|s| s.to_string()).collect();
         m.masks = masks;
         m.logs.push(Log {
@@ -681,10 +870,19 @@ impl SimMeasurement {
                 format!("scene = {}", self.scene.name()),
                 format!("events = {}", self.events.len()),
                 format!("seed = {}", self.seed),
-                format!("k_soft = {} N/m, k_stiff = {} N/m, k_after_step = {:?}", p.k_soft, p.k_stiff, p.k_after_step),
+                format!(
+                    "k_soft = {} N/m, k_stiff = {} N/m, k_after_step = {:?}",
+                    p.k_soft, p.k_stiff, p.k_after_step
+                ),
                 format!("sigma_ln_k = {}, sigma_d = {}", p.sigma_ln_k, SIGMA_D),
-                format!("flow rate = {} uL/s, channel width = {} um", p.flow_rate_ul_s, p.channel_width_um),
-                format!("viscosity = {:.4} mPa s (medium model)", self.viscosity_mpa_s),
+                format!(
+                    "flow rate = {} uL/s, channel width = {} um",
+                    p.flow_rate_ul_s, p.channel_width_um
+                ),
+                format!(
+                    "viscosity = {:.4} mPa s (medium model)",
+                    self.viscosity_mpa_s
+                ),
             ],
         });
         m
@@ -693,18 +891,19 @@ impl SimMeasurement {
     /// Shape-In's stored features of event `i`: computed from the traced contour,
     /// uncorrected; NaN everywhere for a contour [`FeatureExtractor`] rejects.
     pub fn features(&self, fx: &mut FeatureExtractor, i: usize) -> Features {
-        fx.compute(&self.events[i].contour, PIXEL_SIZE_UM).unwrap_or(Features {
-            area_msd: f64::NAN,
-            area_cvx: f64::NAN,
-            area_um: f64::NAN,
-            perimeter_cvx: f64::NAN,
-            deform: f64::NAN,
-            area_ratio: f64::NAN,
-            pos_x: f64::NAN,
-            pos_y: f64::NAN,
-            size_x: f64::NAN,
-            size_y: f64::NAN,
-        })
+        fx.compute(&self.events[i].contour, PIXEL_SIZE_UM)
+            .unwrap_or(Features {
+                area_msd: f64::NAN,
+                area_cvx: f64::NAN,
+                area_um: f64::NAN,
+                perimeter_cvx: f64::NAN,
+                deform: f64::NAN,
+                area_ratio: f64::NAN,
+                pos_x: f64::NAN,
+                pos_y: f64::NAN,
+                size_x: f64::NAN,
+                size_y: f64::NAN,
+            })
     }
 }
 
@@ -729,8 +928,18 @@ fn write_inner(sim: &SimMeasurement, path: &Path, masks: bool) -> Result<usize, 
     let mut fx = FeatureExtractor::new();
     let mut frame = Vec::new();
     for (i, e) in sim.events.iter().enumerate() {
-        let ef = EventFeatures { shape: sim.features(&mut fx, i), frame: e.frame, time_s: e.time_s };
-        let extras = [e.true_k, e.true_class as f64, e.true_deform, e.true_area_um, e.kind.code() as f64];
+        let ef = EventFeatures {
+            shape: sim.features(&mut fx, i),
+            frame: e.frame,
+            time_s: e.time_s,
+        };
+        let extras = [
+            e.true_k,
+            e.true_class as f64,
+            e.true_deform,
+            e.true_area_um,
+            e.kind.code() as f64,
+        ];
         if masks {
             e.mask.paint(&mut frame);
             w.push_event_with_mask(&e.contour, &ef, &extras, &frame)?;
@@ -762,7 +971,11 @@ mod tests {
     fn median(v: &mut [f64]) -> f64 {
         v.sort_by(|a, b| a.total_cmp(b));
         let n = v.len();
-        if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) }
+        if n % 2 == 1 {
+            v[n / 2]
+        } else {
+            0.5 * (v[n / 2 - 1] + v[n / 2])
+        }
     }
 
     #[test]
@@ -779,7 +992,10 @@ mod tests {
             // Ramanujan II: relative error of D < 1e-8 up to r = 2 (D ≈ 0.083), 1.5e-7 at 3.
             let tol = if r <= 2.0 { 1e-8 } else { 1e-6 };
             // (The numeric reference is good to ~1e-15 absolute: 1 − x cancels at r → 1.)
-            assert!((got - want).abs() < (tol * want).max(1e-14), "r = {r}: {got} vs {want}");
+            assert!(
+                (got - want).abs() < (tol * want).max(1e-14),
+                "r = {r}: {got} vs {want}"
+            );
             let back = aspect_for_deform(got);
             assert!((back - r).abs() < 1e-9, "r = {r}: solved {back}");
         }
@@ -827,7 +1043,10 @@ mod tests {
         println!("pixelation: uncorrected median error {raw_med:.2e}; corrected median {med:.2e}, mean {mean:.2e}, sd {sd:.2e}, IQR/1.349 {iqr_sd:.2e} (n = 2000)");
         assert!(raw_med > 2e-3, "pixelation shows up by itself: {raw_med}");
         assert!(med.abs() < 1.5e-4, "median corrected error {med}");
-        assert!(sd > 5e-4 && sd < 2e-3 && iqr_sd > 5e-4 && iqr_sd < 2e-3, "scatter {sd}, {iqr_sd}");
+        assert!(
+            sd > 5e-4 && sd < 2e-3 && iqr_sd > 5e-4 && iqr_sd < 2e-3,
+            "scatter {sd}, {iqr_sd}"
+        );
     }
 
     #[test]
@@ -873,7 +1092,13 @@ mod tests {
         assert_eq!(count(&d, |e| e.kind == SimKind::MissedEdge), 10);
         assert_eq!(count(&d, |e| e.true_class == 1), 900);
         let x = simulate(Scene::Extremes, 100, 4);
-        for kind in [SimKind::Tiny, SimKind::Huge, SimKind::VeryStiff, SimKind::Degenerate, SimKind::BorderTouching] {
+        for kind in [
+            SimKind::Tiny,
+            SimKind::Huge,
+            SimKind::VeryStiff,
+            SimKind::Degenerate,
+            SimKind::BorderTouching,
+        ] {
             assert_eq!(count(&x, |e| e.kind == kind), 20, "{kind:?}");
         }
         assert_eq!(count(&x, |e| e.true_class == 0), 40);
@@ -887,17 +1112,30 @@ mod tests {
         // Outliers are spread over the run, not bunched at the start.
         let first_half = s.events[..500].iter().filter(|e| e.true_class == 0).count();
         // (110 outliers: binomial(110, ½) has sd 5.2, so 35..=75 is ±3.8 sd.)
-        assert!((35..=75).contains(&first_half), "{first_half} of 110 outliers in the first half");
+        assert!(
+            (35..=75).contains(&first_half),
+            "{first_half} of 110 outliers in the first half"
+        );
 
         // Frames and times increase.
-        assert!(s.events.windows(2).all(|w| w[1].frame > w[0].frame && w[1].time_s > w[0].time_s));
+        assert!(s
+            .events
+            .windows(2)
+            .all(|w| w[1].frame > w[0].frame && w[1].time_s > w[0].time_s));
         // Every contour lies in the ROI; vesicles sit near the channel centre.
         let mut fx = FeatureExtractor::new();
         for (i, e) in s.events.iter().enumerate() {
-            assert!(e.contour.iter().all(|p| p.x >= 0 && p.y >= 0 && (p.x as usize) < ROI.0 && (p.y as usize) < ROI.1));
+            assert!(e
+                .contour
+                .iter()
+                .all(|p| p.x >= 0 && p.y >= 0 && (p.x as usize) < ROI.0 && (p.y as usize) < ROI.1));
             if e.kind == SimKind::Vesicle {
                 let f = s.features(&mut fx, i);
-                assert!((f.pos_y / PIXEL_SIZE_UM - 40.0).abs() < 3.1, "pos_y {}", f.pos_y);
+                assert!(
+                    (f.pos_y / PIXEL_SIZE_UM - 40.0).abs() < 3.1,
+                    "pos_y {}",
+                    f.pos_y
+                );
             }
         }
     }
@@ -905,7 +1143,12 @@ mod tests {
     #[test]
     fn true_k_is_log_normal_around_the_population() {
         let s = simulate(Scene::Dopc, 1000, 5);
-        let mut lk: Vec<f64> = s.events.iter().filter(|e| e.true_class == 1).map(|e| e.true_k.ln()).collect();
+        let mut lk: Vec<f64> = s
+            .events
+            .iter()
+            .filter(|e| e.true_class == 1)
+            .map(|e| e.true_k.ln())
+            .collect();
         let n = lk.len() as f64;
         let mean = lk.iter().sum::<f64>() / n;
         let sd = (lk.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
@@ -915,7 +1158,11 @@ mod tests {
         // Drift: a step from 0.18 to 0.30 N/m at n/2.
         let d = simulate(Scene::Drift, 1000, 6);
         let med_k = |ev: &[SimEvent]| {
-            let mut v: Vec<f64> = ev.iter().filter(|e| e.true_class == 1).map(|e| e.true_k).collect();
+            let mut v: Vec<f64> = ev
+                .iter()
+                .filter(|e| e.true_class == 1)
+                .map(|e| e.true_k)
+                .collect();
             median(&mut v)
         };
         let (k0, k1) = (med_k(&d.events[..500]), med_k(&d.events[500..]));
@@ -962,9 +1209,15 @@ mod tests {
                 }
             }
             let share = le0 as f64 / tot as f64;
-            println!("{scene}: corrected D <= 0 for {le0} of {tot} stiff vesicles ({:.1} %)", 100.0 * share);
+            println!(
+                "{scene}: corrected D <= 0 for {le0} of {tot} stiff vesicles ({:.1} %)",
+                100.0 * share
+            );
             if scene == Scene::SmChol {
-                assert!(share > 0.04 && share < 0.16, "share {share}, SCIENCE says about 8 %");
+                assert!(
+                    share > 0.04 && share < 0.16,
+                    "share {share}, SCIENCE says about 8 %"
+                );
             }
         }
     }
@@ -996,8 +1249,17 @@ mod tests {
             assert!(md > vd, "kind {code}: D {md} vs {vd}");
         }
         // Doublets: porosity above the paper's cut of 1.03 for most of them.
-        let doublet_above = s.events.iter().enumerate().filter(|(_, e)| e.kind == SimKind::Doublet).filter(|(i, _)| s.features(&mut fx, *i).area_ratio > 1.03).count();
-        assert!(doublet_above >= 30, "{doublet_above} of 40 doublets above porosity 1.03");
+        let doublet_above = s
+            .events
+            .iter()
+            .enumerate()
+            .filter(|(_, e)| e.kind == SimKind::Doublet)
+            .filter(|(i, _)| s.features(&mut fx, *i).area_ratio > 1.03)
+            .count();
+        assert!(
+            doublet_above >= 30,
+            "{doublet_above} of 40 doublets above porosity 1.03"
+        );
     }
 
     #[test]
@@ -1013,7 +1275,10 @@ mod tests {
                 SimKind::Tiny => assert!(r.unwrap().area_um < 20.0),
                 SimKind::Huge => {
                     assert!(r.unwrap().area_um > 400.0);
-                    assert!(e.contour.iter().all(|p| p.y > 0 && p.y < ROI.1 as i32 - 1), "inside the ROI");
+                    assert!(
+                        e.contour.iter().all(|p| p.y > 0 && p.y < ROI.1 as i32 - 1),
+                        "inside the ROI"
+                    );
                 }
                 SimKind::VeryStiff => {
                     let f = r.unwrap();
@@ -1025,7 +1290,10 @@ mod tests {
                     assert!(e.contour.len() <= 22);
                 }
                 SimKind::BorderTouching => {
-                    assert!(e.contour.iter().any(|p| p.y == 0), "touches the ROI's top edge");
+                    assert!(
+                        e.contour.iter().any(|p| p.y == 0),
+                        "touches the ROI's top edge"
+                    );
                     assert!(r.is_ok());
                 }
                 other => panic!("unexpected kind {other:?}"),
@@ -1034,23 +1302,72 @@ mod tests {
         assert_eq!(seen.len(), 5);
         // Very stiff: corrected D scatters around 0 with the pixel scatter (~1e-3).
         let med = median(&mut stiff_corrected);
-        assert!(med.abs() < 1e-3, "median corrected D of very stiff vesicles {med}");
-        assert!(stiff_corrected.iter().any(|&d| d <= 0.0), "some very stiff vesicles have D <= 0");
-        assert!(stiff_corrected.iter().all(|&d| d.abs() < 5e-3), "{stiff_corrected:?}");
-        let lens: std::collections::BTreeSet<usize> = s.events.iter().filter(|e| e.kind == SimKind::Degenerate).map(|e| e.contour.len()).collect();
-        assert!(lens.contains(&1) && lens.contains(&2) && lens.len() == 3, "1 point, 2 points and a line: {lens:?}");
+        assert!(
+            med.abs() < 1e-3,
+            "median corrected D of very stiff vesicles {med}"
+        );
+        assert!(
+            stiff_corrected.iter().any(|&d| d <= 0.0),
+            "some very stiff vesicles have D <= 0"
+        );
+        assert!(
+            stiff_corrected.iter().all(|&d| d.abs() < 5e-3),
+            "{stiff_corrected:?}"
+        );
+        let lens: std::collections::BTreeSet<usize> = s
+            .events
+            .iter()
+            .filter(|e| e.kind == SimKind::Degenerate)
+            .map(|e| e.contour.len())
+            .collect();
+        assert!(
+            lens.contains(&1) && lens.contains(&2) && lens.len() == 3,
+            "1 point, 2 points and a line: {lens:?}"
+        );
     }
 
     #[test]
     fn deterministic_for_a_seed() {
         for scene in Scene::ALL {
             let (a, b) = (simulate(scene, 120, 77), simulate(scene, 120, 77));
-            let truth = |s: &SimMeasurement| s.events.iter().map(|e| (e.true_k.to_bits(), e.true_deform.to_bits(), e.true_area_um.to_bits(), e.true_class, e.kind, e.frame, e.mask.clone())).collect::<Vec<_>>();
-            assert!(truth(&a) == truth(&b), "{scene}: same seed, same truth and masks");
-            let bytes = |s: &SimMeasurement| s.events.iter().flat_map(|e| e.contour.iter().flat_map(|p| [p.x.to_le_bytes(), p.y.to_le_bytes()]).flatten()).collect::<Vec<u8>>();
+            let truth = |s: &SimMeasurement| {
+                s.events
+                    .iter()
+                    .map(|e| {
+                        (
+                            e.true_k.to_bits(),
+                            e.true_deform.to_bits(),
+                            e.true_area_um.to_bits(),
+                            e.true_class,
+                            e.kind,
+                            e.frame,
+                            e.mask.clone(),
+                        )
+                    })
+                    .collect::<Vec<_>>()
+            };
+            assert!(
+                truth(&a) == truth(&b),
+                "{scene}: same seed, same truth and masks"
+            );
+            let bytes = |s: &SimMeasurement| {
+                s.events
+                    .iter()
+                    .flat_map(|e| {
+                        e.contour
+                            .iter()
+                            .flat_map(|p| [p.x.to_le_bytes(), p.y.to_le_bytes()])
+                            .flatten()
+                    })
+                    .collect::<Vec<u8>>()
+            };
             assert_eq!(bytes(&a), bytes(&b));
             if scene != Scene::Extremes {
-                assert_ne!(bytes(&a), bytes(&simulate(scene, 120, 78)), "{scene}: another seed, other contours");
+                assert_ne!(
+                    bytes(&a),
+                    bytes(&simulate(scene, 120, 78)),
+                    "{scene}: another seed, other contours"
+                );
             }
         }
     }
@@ -1064,11 +1381,27 @@ mod tests {
         assert_eq!(write(&s, &p).unwrap(), 200);
         let f = rust_hdf5::H5File::open(&p).unwrap();
         let mut fx = FeatureExtractor::new();
-        let deform = f.dataset("events/deform").unwrap().read_raw::<f64>().unwrap();
-        let cls = f.dataset("events/userdef1").unwrap().read_raw::<f64>().unwrap();
-        let tk = f.dataset("events/userdef0").unwrap().read_raw::<f64>().unwrap();
+        let deform = f
+            .dataset("events/deform")
+            .unwrap()
+            .read_raw::<f64>()
+            .unwrap();
+        let cls = f
+            .dataset("events/userdef1")
+            .unwrap()
+            .read_raw::<f64>()
+            .unwrap();
+        let tk = f
+            .dataset("events/userdef0")
+            .unwrap()
+            .read_raw::<f64>()
+            .unwrap();
         for (i, e) in s.events.iter().enumerate() {
-            let c = f.dataset(&format!("events/contour/{i}")).unwrap().read_raw::<i32>().unwrap();
+            let c = f
+                .dataset(&format!("events/contour/{i}"))
+                .unwrap()
+                .read_raw::<i32>()
+                .unwrap();
             let want: Vec<i32> = e.contour.iter().flat_map(|p| [p.x, p.y]).collect();
             assert_eq!(c, want, "contour {i}");
             assert_eq!(deform[i], s.features(&mut fx, i).deform);
@@ -1100,7 +1433,10 @@ mod tests {
             assert_eq!(c, e.contour, "contour {i}");
             e.mask.paint(&mut frame);
             let m = f.mask(i).unwrap();
-            assert!(m.iter().zip(&frame).all(|(&a, &b)| (a != 0) == (b != 0)), "mask {i}");
+            assert!(
+                m.iter().zip(&frame).all(|(&a, &b)| (a != 0) == (b != 0)),
+                "mask {i}"
+            );
             assert_eq!(area[i], s.features(&mut fx, i).area_um);
             assert_eq!(class[i], e.true_class as f64);
             assert_eq!(kind[i], e.kind.code() as f64);
@@ -1112,18 +1448,35 @@ mod tests {
     #[test]
     fn dclab_accepts_simulated_files() {
         let dir = tempfile::tempdir().unwrap();
-        for (scene, n, masks) in [(Scene::Dopc, 150, true), (Scene::Extremes, 25, true), (Scene::Mixed, 100, false)] {
+        for (scene, n, masks) in [
+            (Scene::Dopc, 150, true),
+            (Scene::Extremes, 25, true),
+            (Scene::Mixed, 100, false),
+        ] {
             let p = dir.path().join(format!("{scene}.rtdc"));
             let s = simulate(scene, n, 13);
-            if masks { write_with_masks(&s, &p).unwrap() } else { write(&s, &p).unwrap() };
+            if masks {
+                write_with_masks(&s, &p).unwrap()
+            } else {
+                write(&s, &p).unwrap()
+            };
             if let Some(out) = crate::io::rtdc_write::tests::run_dclab_check(&p) {
                 assert!(out.contains(&format!(": {n} events")), "{out}");
                 if masks {
                     // dclab's tracer finds nothing in a single-pixel mask; every other mask
                     // is compared.
-                    let single = s.events.iter().filter(|e| e.mask.data.iter().filter(|&&b| b != 0).count() == 1).count();
+                    let single = s
+                        .events
+                        .iter()
+                        .filter(|e| e.mask.data.iter().filter(|&&b| b != 0).count() == 1)
+                        .count();
                     let k = n - single;
-                    assert!(out.contains(&format!("masks: dclab's tracer agrees with the stored contour on {k} of {k}")), "{out}");
+                    assert!(
+                        out.contains(&format!(
+                            "masks: dclab's tracer agrees with the stored contour on {k} of {k}"
+                        )),
+                        "{out}"
+                    );
                 }
             }
         }

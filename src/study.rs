@@ -29,7 +29,10 @@ pub struct StudyScene {
 
 impl StudyScene {
     pub fn plain(scene: Scene) -> StudyScene {
-        StudyScene { scene, unsteady_fraction: None }
+        StudyScene {
+            scene,
+            unsteady_fraction: None,
+        }
     }
     pub fn label(&self) -> String {
         match self.unsteady_fraction {
@@ -89,7 +92,10 @@ pub struct SeedRun {
 /// The sorter settings of a run: the defaults, the scene's components, in-line
 /// warm-up and refit (reproducible), no deadline.
 pub fn config(scene: Scene, model: MixtureKind, refit: bool) -> SorterConfig {
-    let mut cfg = SorterConfig { instrument: "study".into(), ..SorterConfig::default() };
+    let mut cfg = SorterConfig {
+        instrument: "study".into(),
+        ..SorterConfig::default()
+    };
     cfg.mixture.components = components_for(scene);
     cfg.mixture.model = model;
     cfg.policy.deadline_us = 0;
@@ -111,16 +117,40 @@ pub fn run_seed(sc: StudyScene, seed: u64, n: usize, cfg: SorterConfig) -> Resul
 ///
 /// # Errors
 /// As [`run_seed`].
-pub fn run_seed_from(sc: StudyScene, seed: u64, n: usize, cfg: SorterConfig, prior: Option<crate::mixture::Gmm>) -> Result<SeedRun> {
+pub fn run_seed_from(
+    sc: StudyScene,
+    seed: u64,
+    n: usize,
+    cfg: SorterConfig,
+    prior: Option<crate::mixture::Gmm>,
+) -> Result<SeedRun> {
     let sim = simulate::simulate_with(sc.scene, sc.params(), n, seed);
-    let meas = Measurement::resolve(&sim.meta, &Overrides::default()).map_err(|e| anyhow!("{e}"))?;
-    let acfg = AnalysisConfig { components: cfg.mixture.components, seed: cfg.mixture.seed, mixture: cfg.mixture.model, shape_sd: cfg.mixture.shape_sd, ..AnalysisConfig::default() };
+    let meas =
+        Measurement::resolve(&sim.meta, &Overrides::default()).map_err(|e| anyhow!("{e}"))?;
+    let acfg = AnalysisConfig {
+        components: cfg.mixture.components,
+        seed: cfg.mixture.seed,
+        mixture: cfg.mixture.model,
+        shape_sd: cfg.mixture.shape_sd,
+        ..AnalysisConfig::default()
+    };
     let mut fx = FeatureExtractor::new();
-    let feats: Vec<_> = sim.events.iter().map(|e| fx.compute(&e.contour, meas.pixel_size_um).map(|f| analysis::Measured::from(&f))).collect();
-    let batch = analysis::analyze(&feats, &meas, &acfg).map_err(|e| anyhow!("batch analysis: {e}"))?;
+    let feats: Vec<_> = sim
+        .events
+        .iter()
+        .map(|e| {
+            fx.compute(&e.contour, meas.pixel_size_um)
+                .map(|f| analysis::Measured::from(&f))
+        })
+        .collect();
+    let batch =
+        analysis::analyze(&feats, &meas, &acfg).map_err(|e| anyhow!("batch analysis: {e}"))?;
     let (model, refit) = (cfg.mixture.model.name(), cfg.refit.enabled);
     let mut sorter = Sorter::new(cfg, prior)?;
-    sorter.on_measurement(&measurement_info(1, &sim.meta, "study"), &Overrides::default())?;
+    sorter.on_measurement(
+        &measurement_info(1, &sim.meta, "study"),
+        &Overrides::default(),
+    )?;
     let mut ev = Box::new(ContourEvent::new(1, 0, 0, 0));
     let mut live: Vec<Option<(usize, u64)>> = vec![None; n];
     let mut nan_seen = false;
@@ -128,7 +158,10 @@ pub fn run_seed_from(sc: StudyScene, seed: u64, n: usize, cfg: SorterConfig, pri
         fill_event(&mut ev, &e.contour);
         ev.event_index = i as u64;
         let (d, l) = sorter.decide(&ev, 0);
-        nan_seen |= !(d.ln_k.is_finite() && d.posterior.is_finite() && d.deform_corrected.is_finite() && d.area_um.is_finite());
+        nan_seen |= !(d.ln_k.is_finite()
+            && d.posterior.is_finite()
+            && d.deform_corrected.is_finite()
+            && d.area_um.is_finite());
         sorter.learn(l)?;
         if d.class >= 0 && d.reason != ReasonCode::WARMUP.code() {
             live[i] = Some((d.class as usize, sorter.model_changes()));
@@ -137,8 +170,14 @@ pub fn run_seed_from(sc: StudyScene, seed: u64, n: usize, cfg: SorterConfig, pri
     let rep = sorter.report();
     let k_running: Vec<Option<f64>> = rep.classes().iter().map(|c| c.running_k()).collect();
     let k_batch: Vec<Option<f64>> = batch.populations.iter().map(|p| p.k_collective).collect();
-    let vesicle: Vec<bool> = batch.populations.iter().map(|p| p.role == Role::Vesicle).collect();
-    let err_batch = (k_running.len() == k_batch.len()).then(|| max_rel_err(&k_running, &k_batch, &vesicle)).flatten();
+    let vesicle: Vec<bool> = batch
+        .populations
+        .iter()
+        .map(|p| p.role == Role::Vesicle)
+        .collect();
+    let err_batch = (k_running.len() == k_batch.len())
+        .then(|| max_rel_err(&k_running, &k_batch, &vesicle))
+        .flatten();
     let changes = sorter.model_changes();
     let agree = |only_after: bool| {
         let (mut a, mut t) = (0u64, 0u64);
@@ -177,13 +216,19 @@ pub fn run_seed_from(sc: StudyScene, seed: u64, n: usize, cfg: SorterConfig, pri
 }
 
 /// max over the flagged classes of |run/reference − 1|; `None` when one is missing.
-pub fn max_rel_err(run: &[Option<f64>], reference: &[Option<f64>], flagged: &[bool]) -> Option<f64> {
+pub fn max_rel_err(
+    run: &[Option<f64>],
+    reference: &[Option<f64>],
+    flagged: &[bool],
+) -> Option<f64> {
     let mut worst: Option<f64> = None;
     for (i, v) in flagged.iter().enumerate() {
         if !v {
             continue;
         }
-        let (Some(Some(k)), Some(Some(r))) = (run.get(i), reference.get(i)) else { return None };
+        let (Some(Some(k)), Some(Some(r))) = (run.get(i), reference.get(i)) else {
+            return None;
+        };
         let e = (k / r - 1.0).abs();
         worst = Some(worst.map_or(e, |w: f64| w.max(e)));
     }
@@ -213,9 +258,13 @@ pub struct SeedSummary {
 /// Summarises the runs of one scene and setting.
 pub fn summarise(runs: &[SeedRun]) -> Option<SeedSummary> {
     let first = runs.first()?;
-    let errs: Vec<(u64, f64)> = runs.iter().map(|r| (r.seed, r.err_batch.unwrap_or(f64::INFINITY))).collect();
+    let errs: Vec<(u64, f64)> = runs
+        .iter()
+        .map(|r| (r.seed, r.err_batch.unwrap_or(f64::INFINITY)))
+        .collect();
     let worst = errs.iter().copied().max_by(|a, b| a.1.total_cmp(&b.1));
-    let minf = |f: &dyn Fn(&SeedRun) -> Option<f64>| runs.iter().filter_map(f).min_by(f64::total_cmp);
+    let minf =
+        |f: &dyn Fn(&SeedRun) -> Option<f64>| runs.iter().filter_map(f).min_by(f64::total_cmp);
     Some(SeedSummary {
         scene: first.scene.clone(),
         model: first.model,

@@ -5,21 +5,56 @@
 fn quick_bench_writes_report_and_plots() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("bench");
-    let opts = guvsort::bench::BenchOptions { out: out.clone(), quick: true, peers: false, command: "tests/bench_smoke.rs".into() };
+    let opts = guvsort::bench::BenchOptions {
+        out: out.clone(),
+        quick: true,
+        peers: false,
+        command: "tests/bench_smoke.rs".into(),
+    };
     let s = guvsort::bench::run(&opts).unwrap();
     let report = std::fs::read_to_string(out.join("report.md")).unwrap();
-    for section in ["## Machine and run", "## Targets", "## Per-event compute", "## End-to-end latency", "## Throughput", "## Error against run time", "## Profile", "nproc", "git rev"] {
+    for section in [
+        "## Machine and run",
+        "## Targets",
+        "## Per-event compute",
+        "## End-to-end latency",
+        "## Throughput",
+        "## Error against run time",
+        "## Profile",
+        "nproc",
+        "git rev",
+    ] {
         assert!(report.contains(section), "report lacks {section:?}");
     }
-    for f in ["latency_4000hz.svg", "latency_vs_rate.svg", "error_vs_events_dopc.svg", "error_vs_events_mixed.svg", "error_vs_events_drift.svg", "error_vs_time_mixed.svg", "compute_vs_error.svg"] {
+    for f in [
+        "latency_4000hz.svg",
+        "latency_vs_rate.svg",
+        "error_vs_events_dopc.svg",
+        "error_vs_events_mixed.svg",
+        "error_vs_events_drift.svg",
+        "error_vs_time_mixed.svg",
+        "compute_vs_error.svg",
+    ] {
         let svg = std::fs::read_to_string(out.join(f)).unwrap_or_else(|e| panic!("{f}: {e}"));
-        assert!(svg.starts_with("<svg") && svg.ends_with("</svg>"), "{f} is not an SVG document");
-        assert!(report.contains(f) || f == "latency_vs_rate.svg", "report does not show {f}");
+        assert!(
+            svg.starts_with("<svg") && svg.ends_with("</svg>"),
+            "{f} is not an SVG document"
+        );
+        assert!(
+            report.contains(f) || f == "latency_vs_rate.svg",
+            "report does not show {f}"
+        );
     }
     assert!(out.join("report.json").is_file());
     // Every replay ran and got decisions back (losses are load-dependent: reported, not asserted).
     for r in s.e2e.iter().chain(&s.throughput) {
-        assert!(r.sent > 0 && r.decisions > 0, "{:?} {:?} {}", r.transport, r.side, r.rate);
+        assert!(
+            r.sent > 0 && r.decisions > 0,
+            "{:?} {:?} {}",
+            r.transport,
+            r.side,
+            r.rate
+        );
     }
     assert!(s.compute.events > 0 && !s.error.is_empty());
 }

@@ -164,7 +164,13 @@ int main(void) {
         p,
         "  printf(\"S default_prefix %s\\n\", GUVSORT_DEFAULT_PREFIX);"
     );
-    for kind in ["events", "measurements", "decisions", "population", "measurement_status"] {
+    for kind in [
+        "events",
+        "measurements",
+        "decisions",
+        "population",
+        "measurement_status",
+    ] {
         let m = format!("GUVSORT_SERVICE_{}_FMT", kind.to_ascii_uppercase());
         let _ = writeln!(
             p,
@@ -179,7 +185,10 @@ int main(void) {
                     svc.to_ascii_uppercase(),
                     k.to_ascii_uppercase()
                 );
-                let _ = writeln!(p, "  printf(\"Q {part} {svc} {k} %lld\\n\", (long long)({m}));");
+                let _ = writeln!(
+                    p,
+                    "  printf(\"Q {part} {svc} {k} %lld\\n\", (long long)({m}));"
+                );
             }
         }
     }
@@ -331,9 +340,16 @@ fn c_compiler_sees_the_rust_layout() {
         "only {checked_consts} constants compared"
     );
     assert_eq!(checked_services, 6, "service names compared");
-    let settings: usize = ["iceoryx2_qos", "iceoryx2_event"].iter().flat_map(|p| j[p].as_object().unwrap().values()).map(|v| v.as_object().unwrap().len()).sum();
+    let settings: usize = ["iceoryx2_qos", "iceoryx2_event"]
+        .iter()
+        .flat_map(|p| j[p].as_object().unwrap().values())
+        .map(|v| v.as_object().unwrap().len())
+        .sum();
     assert_eq!(checked_qos, settings, "iceoryx2 settings compared");
-    assert!(checked_qos >= 35, "every setting of 5 publish-subscribe and 1 event service");
+    assert!(
+        checked_qos >= 35,
+        "every setting of 5 publish-subscribe and 1 event service"
+    );
 }
 
 /// The other way round: every flag bit the header defines is one of proto's, with the
@@ -355,14 +371,34 @@ fn header_flag_lists_equal_proto() {
             })
             .collect();
         in_header.sort();
-        let mut want: Vec<(String, u64)> = bits.as_object().unwrap().iter().map(|(k, v)| (k.clone(), v.as_u64().unwrap())).collect();
+        let mut want: Vec<(String, u64)> = bits
+            .as_object()
+            .unwrap()
+            .iter()
+            .map(|(k, v)| (k.clone(), v.as_u64().unwrap()))
+            .collect();
         want.sort();
-        assert_eq!(in_header, want, "{group}: header {prefix}* vs guvsort_proto");
+        assert_eq!(
+            in_header, want,
+            "{group}: header {prefix}* vs guvsort_proto"
+        );
     }
     // And every enum constant of the header is one of proto's.
-    for (name, prefix) in [("MeasurementState", "GUVSORT_MEASUREMENT_"), ("MeasurementField", "GUVSORT_FIELD_"), ("ReasonCode", "GUVSORT_REASON_"), ("DropReason", "GUVSORT_DROP_")] {
-        let n = header.lines().filter(|l| l.trim_start().starts_with(prefix) && l.contains(" = ")).count();
-        assert_eq!(n, j["enums"][name].as_object().unwrap().len(), "{name}: enum constants in the header");
+    for (name, prefix) in [
+        ("MeasurementState", "GUVSORT_MEASUREMENT_"),
+        ("MeasurementField", "GUVSORT_FIELD_"),
+        ("ReasonCode", "GUVSORT_REASON_"),
+        ("DropReason", "GUVSORT_DROP_"),
+    ] {
+        let n = header
+            .lines()
+            .filter(|l| l.trim_start().starts_with(prefix) && l.contains(" = "))
+            .count();
+        assert_eq!(
+            n,
+            j["enums"][name].as_object().unwrap().len(),
+            "{name}: enum constants in the header"
+        );
     }
 }
 
@@ -391,7 +427,9 @@ fn header_enum_counts_match() {
     );
     let out = run_ok(&mut Command::new(&exe));
     let got: Vec<usize> = out.split_whitespace().map(|s| s.parse().unwrap()).collect();
-    use guvsort_proto::{DropReason, MeasurementField, MeasurementState, MediumCode, ReasonCode, Verdict};
+    use guvsort_proto::{
+        DropReason, MeasurementField, MeasurementState, MediumCode, ReasonCode, Verdict,
+    };
     assert_eq!(
         got,
         vec![

@@ -5,38 +5,76 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 fn guvsort(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_guvsort")).args(args).env("IOX2_LOG_LEVEL", "Error").output().expect("run guvsort")
+    Command::new(env!("CARGO_BIN_EXE_guvsort"))
+        .args(args)
+        .env("IOX2_LOG_LEVEL", "Error")
+        .output()
+        .expect("run guvsort")
 }
 
 fn ok_json(args: &[&str]) -> serde_json::Value {
     let o = guvsort(args);
-    let (out, err) = (String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
+    let (out, err) = (
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr),
+    );
     assert_eq!(o.status.code(), Some(0), "guvsort {args:?}: {err}");
     serde_json::from_str(&out).unwrap_or_else(|e| panic!("guvsort {args:?}: not JSON ({e}): {out}"))
 }
 
 fn simulated(dir: &Path, scene: &str, n: usize) -> PathBuf {
     let p = dir.join(format!("{scene}.rtdc"));
-    let o = guvsort(&["simulate", "--scene", scene, "--events", &n.to_string(), "--seed", "1", "--out", p.to_str().unwrap()]);
-    assert_eq!(o.status.code(), Some(0), "simulate {scene}: {}", String::from_utf8_lossy(&o.stderr));
+    let o = guvsort(&[
+        "simulate",
+        "--scene",
+        scene,
+        "--events",
+        &n.to_string(),
+        "--seed",
+        "1",
+        "--out",
+        p.to_str().unwrap(),
+    ]);
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "simulate {scene}: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
     p
 }
 
 fn vesicle_ks(a: &serde_json::Value) -> Vec<f64> {
-    a["populations"].as_array().unwrap().iter().filter(|p| p["role"] == "vesicle").map(|p| p["k_collective"].as_f64().expect("k_collective")).collect()
+    a["populations"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|p| p["role"] == "vesicle")
+        .map(|p| p["k_collective"].as_f64().expect("k_collective"))
+        .collect()
 }
 
 /// The per-event table of `analyze --events`: header → column index, rows.
 fn events_table(p: &Path) -> (Vec<String>, Vec<Vec<String>>) {
     let text = std::fs::read_to_string(p).unwrap();
     let mut lines = text.lines();
-    let header: Vec<String> = lines.next().unwrap().split('\t').map(str::to_string).collect();
-    let rows = lines.map(|l| l.split('\t').map(str::to_string).collect::<Vec<_>>()).collect::<Vec<_>>();
+    let header: Vec<String> = lines
+        .next()
+        .unwrap()
+        .split('\t')
+        .map(str::to_string)
+        .collect();
+    let rows = lines
+        .map(|l| l.split('\t').map(str::to_string).collect::<Vec<_>>())
+        .collect::<Vec<_>>();
     (header, rows)
 }
 
 fn col(header: &[String], name: &str) -> usize {
-    header.iter().position(|h| h == name).unwrap_or_else(|| panic!("no column {name} in {header:?}"))
+    header
+        .iter()
+        .position(|h| h == name)
+        .unwrap_or_else(|| panic!("no column {name} in {header:?}"))
 }
 
 #[allow(dead_code)] // only the demo tests (transport features) use it
@@ -54,7 +92,11 @@ fn assert_latency(v: &serde_json::Value) {
 #[test]
 fn demo_json_accounts_for_every_event() {
     let d = ok_json(&["demo", "--json"]);
-    let (inn, dec, drops) = (d["events_in"].as_u64().unwrap(), d["decisions"].as_u64().unwrap(), d["drops"].as_u64().unwrap());
+    let (inn, dec, drops) = (
+        d["events_in"].as_u64().unwrap(),
+        d["decisions"].as_u64().unwrap(),
+        d["drops"].as_u64().unwrap(),
+    );
     println!("demo: events_in {inn} decisions {dec} drops {drops} agreement {} over {} events, latency {}", d["agreement_with_batch"], d["agreement_events"], d["latency_us"]);
     assert_eq!(inn, 2000);
     assert_eq!(inn, dec + drops);
@@ -73,7 +115,10 @@ fn demo_json_accounts_for_every_event() {
 #[test]
 fn demo_json_agrees_with_the_batch_analysis() {
     let d = ok_json(&["demo", "--json", "--rate", "max"]);
-    println!("demo --rate max: agreement {} over {} events, classes {}", d["agreement_with_batch"], d["agreement_events"], d["classes"]);
+    println!(
+        "demo --rate max: agreement {} over {} events, classes {}",
+        d["agreement_with_batch"], d["agreement_events"], d["classes"]
+    );
     assert_eq!(d["events_in"], 2000);
     assert_eq!(d["decisions"], 2000);
     assert_eq!(d["drops"], 0);
@@ -90,7 +135,11 @@ fn analyze_dopc_recovers_k() {
     let ks = vesicle_ks(&a);
     assert_eq!(ks.len(), 1, "{a}");
     let err = (ks[0] - 0.186) / 0.186;
-    println!("dopc: combined K {:.4} N/m, {:+.1} % vs 0.186", ks[0], 100.0 * err);
+    println!(
+        "dopc: combined K {:.4} N/m, {:+.1} % vs 0.186",
+        ks[0],
+        100.0 * err
+    );
     assert!(err.abs() < 0.10);
 }
 
@@ -99,19 +148,34 @@ fn analyze_mixed_three_components_recovers_both_populations() {
     let dir = tempfile::tempdir().unwrap();
     let f = simulated(dir.path(), "mixed", 2000);
     let ev = dir.path().join("mixed-events.tsv");
-    let a = ok_json(&["analyze", f.to_str().unwrap(), "--components", "3", "--json", "--events", ev.to_str().unwrap()]);
+    let a = ok_json(&[
+        "analyze",
+        f.to_str().unwrap(),
+        "--components",
+        "3",
+        "--json",
+        "--events",
+        ev.to_str().unwrap(),
+    ]);
     let pops = a["populations"].as_array().unwrap();
     assert_eq!(pops.len(), 3, "{a}");
     assert_eq!(pops[0]["role"], "outlier");
     let ks = vesicle_ks(&a);
     assert_eq!(ks.len(), 2);
     for (k, truth) in ks.iter().zip([0.186, 2.5]) {
-        println!("mixed: K {k:.4} N/m, {:+.1} % vs {truth}", 100.0 * (k / truth - 1.0));
+        println!(
+            "mixed: K {k:.4} N/m, {:+.1} % vs {truth}",
+            100.0 * (k / truth - 1.0)
+        );
         assert!((k / truth - 1.0).abs() < 0.15, "K {k} vs truth {truth}");
     }
     // Classes are in order of mean ln K: 0 outlier, 1 DOPC, 2 SM/Chol — the codes of
     // the ground truth in userdef1.
-    let truth = guvsort::io::rtdc::RtdcFile::open(&f).unwrap().feature("userdef1").unwrap().expect("userdef1");
+    let truth = guvsort::io::rtdc::RtdcFile::open(&f)
+        .unwrap()
+        .feature("userdef1")
+        .unwrap()
+        .expect("userdef1");
     let (h, rows) = events_table(&ev);
     assert_eq!(rows.len(), truth.len());
     let (ci, ii) = (col(&h, "class"), col(&h, "index"));
@@ -138,29 +202,51 @@ fn analyze_smchol_counts_censored_events() {
     let dir = tempfile::tempdir().unwrap();
     let f = simulated(dir.path(), "smchol", 2000);
     let ev = dir.path().join("smchol-events.tsv");
-    let a = ok_json(&["analyze", f.to_str().unwrap(), "--json", "--events", ev.to_str().unwrap()]);
+    let a = ok_json(&[
+        "analyze",
+        f.to_str().unwrap(),
+        "--json",
+        "--events",
+        ev.to_str().unwrap(),
+    ]);
     let ks = vesicle_ks(&a);
     assert_eq!(ks.len(), 1);
     let censored = a["events"]["censored"].as_u64().unwrap();
     println!("smchol: K {:.3} N/m, {censored} censored events", ks[0]);
-    assert!((1.5..=3.6).contains(&ks[0]), "K {} outside 1.5–3.6 N/m", ks[0]);
+    assert!(
+        (1.5..=3.6).contains(&ks[0]),
+        "K {} outside 1.5–3.6 N/m",
+        ks[0]
+    );
     assert!(censored > 0);
     let (h, rows) = events_table(&ev);
     let (fl, rj) = (col(&h, "flags"), col(&h, "reject"));
     // events.censored counts the censored events that were used (not rejected by a
     // filter); a rejected event keeps its law flags in the table too.
-    let flagged = rows.iter().filter(|r| r[rj] == "-" && r[fl].split(',').any(|x| x == "stiff_censored")).count() as u64;
-    assert_eq!(flagged, censored, "used rows flagged stiff_censored vs events.censored");
+    let flagged = rows
+        .iter()
+        .filter(|r| r[rj] == "-" && r[fl].split(',').any(|x| x == "stiff_censored"))
+        .count() as u64;
+    assert_eq!(
+        flagged, censored,
+        "used rows flagged stiff_censored vs events.censored"
+    );
     // Censored events are kept and classified (given to the stiffest class).
     let ci = col(&h, "class");
-    assert!(rows.iter().filter(|r| r[rj] == "-" && r[fl].contains("stiff_censored")).all(|r| !r[ci].is_empty()));
+    assert!(rows
+        .iter()
+        .filter(|r| r[rj] == "-" && r[fl].contains("stiff_censored"))
+        .all(|r| !r[ci].is_empty()));
 }
 
 fn assert_bad_input(args: &[&str], needle: &str) {
     let o = guvsort(args);
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(3), "guvsort {args:?}: {err}");
-    assert!(err.contains(needle), "guvsort {args:?}: message does not name {needle:?}: {err}");
+    assert!(
+        err.contains(needle),
+        "guvsort {args:?}: message does not name {needle:?}: {err}"
+    );
 }
 
 #[test]
@@ -178,8 +264,23 @@ fn bad_input_exits_3_with_a_message_naming_the_problem() {
     let t = tsv.to_str().unwrap();
     assert_bad_input(&["analyze", t], "--pixel-size");
     assert_bad_input(&["analyze", t, "--pixel-size", "0.34"], "--flow-rate");
-    assert_bad_input(&["analyze", t, "--pixel-size", "0.34", "--flow-rate", "0.04"], "--channel-width");
-    assert_bad_input(&["analyze", t, "--pixel-size", "0.34", "--flow-rate", "0.04", "--channel-width", "20"], "--medium");
+    assert_bad_input(
+        &["analyze", t, "--pixel-size", "0.34", "--flow-rate", "0.04"],
+        "--channel-width",
+    );
+    assert_bad_input(
+        &[
+            "analyze",
+            t,
+            "--pixel-size",
+            "0.34",
+            "--flow-rate",
+            "0.04",
+            "--channel-width",
+            "20",
+        ],
+        "--medium",
+    );
 }
 
 #[test]
@@ -192,7 +293,12 @@ fn every_subcommand_has_help() {
     }
     for sub in subs {
         let o = guvsort(&[sub, "--help"]);
-        assert_eq!(o.status.code(), Some(0), "{sub} --help: {}", String::from_utf8_lossy(&o.stderr));
+        assert_eq!(
+            o.status.code(),
+            Some(0),
+            "{sub} --help: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
         assert!(!o.stdout.is_empty(), "{sub} --help printed nothing");
     }
 }

@@ -9,7 +9,10 @@
 //! measured time of that per-event computation.
 #![cfg(feature = "dashboard")]
 
-use guvsort::dashboard::{dashboard_channel, ClassFit, DashboardConfig, DashboardEvent, DashboardReport, DashboardSender, DashboardServer, DashboardUpdate};
+use guvsort::dashboard::{
+    dashboard_channel, ClassFit, DashboardConfig, DashboardEvent, DashboardReport, DashboardSender,
+    DashboardServer, DashboardUpdate,
+};
 use guvsort::features::FeatureExtractor;
 use guvsort::physics::laws::ln_scale;
 use guvsort::physics::{pixelation_offset, CollectiveLaw, DirectLaw};
@@ -87,7 +90,11 @@ impl Feeder {
         let sim = simulate(scene, 600, 1);
         let p = &sim.params;
         let ls = ln_scale(sim.viscosity_mpa_s, p.flow_rate_ul_s, p.channel_width_um);
-        let n_classes = if sim.events.iter().any(|e| e.true_class == 2) { 3 } else { 2 };
+        let n_classes = if sim.events.iter().any(|e| e.true_class == 2) {
+            3
+        } else {
+            2
+        };
         Feeder {
             id: id.into(),
             tx,
@@ -135,7 +142,9 @@ impl Feeder {
             };
             self.decisions[reason.code() as usize] += 1;
             self.classes[class].add(f.area_um, d, (!k.censored()).then_some(k.ln_k));
-            self.lat.record(t0.elapsed().as_nanos().max(1) as u64).unwrap();
+            self.lat
+                .record(t0.elapsed().as_nanos().max(1) as u64)
+                .unwrap();
             self.batch.push(DashboardEvent {
                 event_index: idx,
                 area_um: f.area_um as f32,
@@ -146,7 +155,10 @@ impl Feeder {
                 reason: reason.code(),
             });
             if self.batch.len() == 10 {
-                self.tx.try_send(DashboardUpdate::Events { instrument: self.id.clone(), events: std::mem::take(&mut self.batch) });
+                self.tx.try_send(DashboardUpdate::Events {
+                    instrument: self.id.clone(),
+                    events: std::mem::take(&mut self.batch),
+                });
             }
             if self.events_in.is_multiple_of(30) {
                 self.report(self.t_offset + e.time_s);
@@ -172,7 +184,14 @@ impl Feeder {
             let sd = (c.lnk.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / m).sqrt();
             let mut sorted = c.lnk.clone();
             sorted.sort_by(f64::total_cmp);
-            let mut st = ClassStats { flags: class_flags::VALID, n: c.n as u64, weight: c.n / total.max(1.0), lnk_mean: mean, lnk_sd: sd.max(0.05), ..ClassStats::default() };
+            let mut st = ClassStats {
+                flags: class_flags::VALID,
+                n: c.n as u64,
+                weight: c.n / total.max(1.0),
+                lnk_mean: mean,
+                lnk_sd: sd.max(0.05),
+                ..ClassStats::default()
+            };
             match sorted.get(sorted.len() / 2) {
                 Some(&med) => st.k_direct_median = med.exp(),
                 None => st.flags |= class_flags::NO_DIRECT_MEDIAN,
@@ -196,19 +215,29 @@ impl Feeder {
                 }
             }
             r.classes[i] = st;
-            fits.push(ClassFit { slope_per_um2: fit.map(|f| f.0), intercept: fit.map(|f| f.1) });
+            fits.push(ClassFit {
+                slope_per_um2: fit.map(|f| f.0),
+                intercept: fit.map(|f| f.1),
+            });
         }
         let q = |p: f64| Some(self.lat.value_at_quantile(p) as f64 / 1e3);
         let target = (self.classes.len() > 2).then_some(2);
         let rep = DashboardReport::from_report(&r, l, &fits, (q(0.5), q(0.999)), 0, target);
-        self.tx.try_send(DashboardUpdate::Report { instrument: self.id.clone(), report: rep });
+        self.tx.try_send(DashboardUpdate::Report {
+            instrument: self.id.clone(),
+            report: rep,
+        });
     }
 }
 
 fn artifacts_dir() -> PathBuf {
     // <target>/debug/deps/<test exe>
     let exe = std::env::current_exe().unwrap();
-    let target = exe.ancestors().nth(3).map(Path::to_path_buf).unwrap_or_else(|| PathBuf::from("target"));
+    let target = exe
+        .ancestors()
+        .nth(3)
+        .map(Path::to_path_buf)
+        .unwrap_or_else(|| PathBuf::from("target"));
     let d = target.join("test-artifacts");
     std::fs::create_dir_all(&d).unwrap();
     d
@@ -232,16 +261,49 @@ impl Cdp {
         let profile = tempfile::tempdir().unwrap();
         let (cmd_r, cmd_w) = std::io::pipe().unwrap();
         let (ans_r, ans_w) = std::io::pipe().unwrap();
-        let flags = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update", "--disable-sync", "--no-first-run", "--hide-scrollbars", "--mute-audio", "--window-size=1500,1750", "--remote-debugging-pipe"];
+        let flags = [
+            "--headless",
+            "--no-sandbox",
+            "--disable-gpu",
+            "--disable-background-networking",
+            "--disable-component-update",
+            "--disable-sync",
+            "--no-first-run",
+            "--hide-scrollbars",
+            "--mute-audio",
+            "--window-size=1500,1750",
+            "--remote-debugging-pipe",
+        ];
         // The shell moves our pipes to fds 3 and 4, where Chromium expects them.
-        let script = format!("exec {CHROMIUM} {} --user-data-dir=\"$1\" about:blank 3<&0 4>&1 </dev/null >/dev/null", flags.join(" "));
-        let child = Command::new("sh").args(["-c", &script, "sh"]).arg(profile.path()).stdin(Stdio::from(cmd_r)).stdout(Stdio::from(ans_w)).stderr(Stdio::null()).spawn().expect("start chromium");
-        Cdp { child, to: cmd_w, from: std::io::BufReader::new(ans_r), next_id: 0, _profile: profile }
+        let script = format!(
+            "exec {CHROMIUM} {} --user-data-dir=\"$1\" about:blank 3<&0 4>&1 </dev/null >/dev/null",
+            flags.join(" ")
+        );
+        let child = Command::new("sh")
+            .args(["-c", &script, "sh"])
+            .arg(profile.path())
+            .stdin(Stdio::from(cmd_r))
+            .stdout(Stdio::from(ans_w))
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("start chromium");
+        Cdp {
+            child,
+            to: cmd_w,
+            from: std::io::BufReader::new(ans_r),
+            next_id: 0,
+            _profile: profile,
+        }
     }
 
     /// Sends a command and returns its `result` (events in between are skipped).
     /// Bounded: a watchdog kills Chromium if no answer comes within 60 s.
-    fn call(&mut self, session: Option<&str>, method: &str, params: serde_json::Value) -> serde_json::Value {
+    fn call(
+        &mut self,
+        session: Option<&str>,
+        method: &str,
+        params: serde_json::Value,
+    ) -> serde_json::Value {
         use std::io::{BufRead, Write};
         self.next_id += 1;
         let id = self.next_id;
@@ -279,12 +341,20 @@ impl Cdp {
         };
         done.store(true, Ordering::Relaxed);
         watchdog.join().unwrap();
-        assert!(answer.get("error").is_none(), "{method}: {}", answer["error"]);
+        assert!(
+            answer.get("error").is_none(),
+            "{method}: {}",
+            answer["error"]
+        );
         answer["result"].clone()
     }
 
     fn eval(&mut self, session: &str, expr: &str) -> serde_json::Value {
-        let r = self.call(Some(session), "Runtime.evaluate", serde_json::json!({"expression": expr, "returnByValue": true}));
+        let r = self.call(
+            Some(session),
+            "Runtime.evaluate",
+            serde_json::json!({"expression": expr, "returnByValue": true}),
+        );
         r["result"]["value"].clone()
     }
 }
@@ -305,10 +375,17 @@ fn base64_decode(s: &str) -> Vec<u8> {
         b'/' => 63,
         _ => panic!("not base64: {c}"),
     };
-    let b: Vec<u8> = s.bytes().filter(|&c| c != b'=' && !c.is_ascii_whitespace()).map(val).collect();
+    let b: Vec<u8> = s
+        .bytes()
+        .filter(|&c| c != b'=' && !c.is_ascii_whitespace())
+        .map(val)
+        .collect();
     let mut out = Vec::with_capacity(b.len() * 3 / 4);
     for ch in b.chunks(4) {
-        let n = ch.iter().enumerate().fold(0u32, |acc, (i, &v)| acc | (v as u32) << (18 - 6 * i));
+        let n = ch
+            .iter()
+            .enumerate()
+            .fold(0u32, |acc, (i, &v)| acc | (v as u32) << (18 - 6 * i));
         out.extend_from_slice(&n.to_be_bytes()[1..ch.len()]);
     }
     out
@@ -320,22 +397,40 @@ fn load_in_chromium(url: &str, min_deltas: u64, min_panels: u64) -> (String, Vec
     let mut cdp = Cdp::launch();
     let target = cdp.call(None, "Target.createTarget", serde_json::json!({"url": url}));
     let target_id = target["targetId"].as_str().unwrap().to_string();
-    let att = cdp.call(None, "Target.attachToTarget", serde_json::json!({"targetId": target_id, "flatten": true}));
+    let att = cdp.call(
+        None,
+        "Target.attachToTarget",
+        serde_json::json!({"targetId": target_id, "flatten": true}),
+    );
     let session = att["sessionId"].as_str().unwrap().to_string();
     let t0 = Instant::now();
     loop {
         let v = cdp.eval(&session, "JSON.stringify({s: document.body ? document.body.dataset.status : null, d: document.body ? +document.body.dataset.deltas : 0, p: document.querySelectorAll('section.panel').length})");
         let v: serde_json::Value = serde_json::from_str(v.as_str().unwrap_or("{}")).unwrap();
-        if v["s"] == "live" && v["d"].as_u64().unwrap_or(0) >= min_deltas && v["p"].as_u64().unwrap_or(0) >= min_panels {
+        if v["s"] == "live"
+            && v["d"].as_u64().unwrap_or(0) >= min_deltas
+            && v["p"].as_u64().unwrap_or(0) >= min_panels
+        {
             break;
         }
-        assert!(t0.elapsed() < Duration::from_secs(60), "page not live with {min_deltas} deltas after 60 s: {v}");
+        assert!(
+            t0.elapsed() < Duration::from_secs(60),
+            "page not live with {min_deltas} deltas after 60 s: {v}"
+        );
         std::thread::sleep(Duration::from_millis(200));
     }
     // Let one render tick (250 ms) pass after the last delta counted.
     std::thread::sleep(Duration::from_millis(400));
-    let dom = cdp.eval(&session, "document.documentElement.outerHTML").as_str().unwrap().to_string();
-    let shot = cdp.call(Some(&session), "Page.captureScreenshot", serde_json::json!({"format": "png", "captureBeyondViewport": true}));
+    let dom = cdp
+        .eval(&session, "document.documentElement.outerHTML")
+        .as_str()
+        .unwrap()
+        .to_string();
+    let shot = cdp.call(
+        Some(&session),
+        "Page.captureScreenshot",
+        serde_json::json!({"format": "png", "captureBeyondViewport": true}),
+    );
     let png = base64_decode(shot["data"].as_str().unwrap());
     let _ = cdp.call(None, "Browser.close", serde_json::json!({}));
     (dom, png)
@@ -354,25 +449,36 @@ fn attr(dom: &str, marker: &str, name: &str) -> Option<String> {
 /// The HTML of the panel of `instrument` (up to the next panel).
 fn panel<'a>(dom: &'a str, instrument: &str) -> &'a str {
     let marker = format!("data-instrument=\"{instrument}\"");
-    let at = dom.find(&marker).unwrap_or_else(|| panic!("no panel for {instrument} in the DOM"));
+    let at = dom
+        .find(&marker)
+        .unwrap_or_else(|| panic!("no panel for {instrument} in the DOM"));
     let start = dom[..at].rfind("<section").unwrap();
     let end = dom[at..].find("</section>").map_or(dom.len(), |e| at + e);
     &dom[start..end]
 }
 
 fn num(s: Option<String>, what: &str) -> u64 {
-    s.unwrap_or_else(|| panic!("{what} missing")).parse().unwrap_or_else(|e| panic!("{what}: {e}"))
+    s.unwrap_or_else(|| panic!("{what} missing"))
+        .parse()
+        .unwrap_or_else(|e| panic!("{what}: {e}"))
 }
 
 #[test]
 fn dashboard_in_headless_chromium() {
     if !Path::new(CHROMIUM).exists() {
-        assert!(std::env::var_os("CI").is_none(), "{CHROMIUM} is missing and CI is set: install chromium");
+        assert!(
+            std::env::var_os("CI").is_none(),
+            "{CHROMIUM} is missing and CI is set: install chromium"
+        );
         println!("SKIPPED: {CHROMIUM} not installed");
         return;
     }
     let (tx, feed) = dashboard_channel(1024);
-    let cfg = DashboardConfig { addr: "127.0.0.1:0".parse().unwrap(), title: "guvsort · test bench".into(), ..DashboardConfig::default() };
+    let cfg = DashboardConfig {
+        addr: "127.0.0.1:0".parse().unwrap(),
+        title: "guvsort · test bench".into(),
+        ..DashboardConfig::default()
+    };
     let server = DashboardServer::start(cfg, feed).unwrap();
     let url = format!("http://{}/", server.local_addr());
     assert!(server.local_addr().ip().is_loopback());
@@ -397,10 +503,16 @@ fn dashboard_in_headless_chromium() {
     let t0 = Instant::now();
     loop {
         let body = http_get(&snap_url);
-        if body.matches("\"fit_slope_per_um2\":").count() >= 5 && body.contains("rtdc-B dopc") && body.contains("\"history\":[{") {
+        if body.matches("\"fit_slope_per_um2\":").count() >= 5
+            && body.contains("rtdc-B dopc")
+            && body.contains("\"history\":[{")
+        {
             break;
         }
-        assert!(t0.elapsed() < Duration::from_secs(60), "no reports reached the dashboard: {body:.300}");
+        assert!(
+            t0.elapsed() < Duration::from_secs(60),
+            "no reports reached the dashboard: {body:.300}"
+        );
         std::thread::sleep(Duration::from_millis(100));
     }
 
@@ -414,27 +526,69 @@ fn dashboard_in_headless_chromium() {
     server.stop().unwrap();
     std::fs::write(artifacts_dir().join("dashboard-dom.html"), &dom).unwrap();
 
-    assert_eq!(attr(&dom, "<body", "data-status").as_deref(), Some("live"), "the page connected to the event stream");
+    assert_eq!(
+        attr(&dom, "<body", "data-status").as_deref(),
+        Some("live"),
+        "the page connected to the event stream"
+    );
     let deltas = num(attr(&dom, "<body", "data-deltas"), "data-deltas");
-    assert!(deltas >= 1, "the page received live deltas after its snapshot ({deltas})");
+    assert!(
+        deltas >= 1,
+        "the page received live deltas after its snapshot ({deltas})"
+    );
     for (id, classes) in [("rtdc-A mixed", 3usize), ("rtdc-B dopc", 2)] {
         let p = panel(&dom, id);
         let m = &format!("data-instrument=\"{id}\"");
-        assert_eq!(num(attr(p, m, "data-classes"), "data-classes") as usize, classes, "{id}: classes in the panel");
+        assert_eq!(
+            num(attr(p, m, "data-classes"), "data-classes") as usize,
+            classes,
+            "{id}: classes in the panel"
+        );
         let first = num(attr(p, m, "data-first-events-in"), "first events in");
         let now = num(attr(p, m, "data-events-in"), "events in");
-        assert!(now > first, "{id}: counters advanced while the page was open ({first} -> {now})");
+        assert!(
+            now > first,
+            "{id}: counters advanced while the page was open ({first} -> {now})"
+        );
         assert!(num(attr(p, m, "data-points"), "points") > 0);
-        assert_eq!(p.matches("class=\"fit\"").count(), classes, "{id}: a collective fit line per class");
-        assert_eq!(p.matches("class=\"component\"").count(), classes, "{id}: a mixture component per class");
-        assert_eq!(p.matches("class=\"kline\"").count(), classes, "{id}: a running-K line per class");
-        assert_eq!(num(attr(p, "<svg class=\"scatter\"", "data-classes"), "scatter classes") as usize, classes);
-        assert!(p.matches("<circle").count() > 50, "{id}: scatter points drawn");
-        assert!(p.contains("data-reason=\"SORT\""), "{id}: decision rates by reason");
+        assert_eq!(
+            p.matches("class=\"fit\"").count(),
+            classes,
+            "{id}: a collective fit line per class"
+        );
+        assert_eq!(
+            p.matches("class=\"component\"").count(),
+            classes,
+            "{id}: a mixture component per class"
+        );
+        assert_eq!(
+            p.matches("class=\"kline\"").count(),
+            classes,
+            "{id}: a running-K line per class"
+        );
+        assert_eq!(
+            num(
+                attr(p, "<svg class=\"scatter\"", "data-classes"),
+                "scatter classes"
+            ) as usize,
+            classes
+        );
+        assert!(
+            p.matches("<circle").count() > 50,
+            "{id}: scatter points drawn"
+        );
+        assert!(
+            p.contains("data-reason=\"SORT\""),
+            "{id}: decision rates by reason"
+        );
         assert!(p.contains("law validity"), "{id}: the validity box");
     }
     assert!(panel(&dom, "rtdc-A mixed").contains("data-reason=\"NOT_TARGET\""));
-    assert!(png.starts_with(b"\x89PNG") && png.len() > 20_000, "screenshot {} looks empty", shot.display());
+    assert!(
+        png.starts_with(b"\x89PNG") && png.len() > 20_000,
+        "screenshot {} looks empty",
+        shot.display()
+    );
     println!("screenshot: {}", shot.display());
 }
 
@@ -450,13 +604,22 @@ fn serve_dashboard_in_headless_chromium() {
     use guvsort::service::config::{SorterConfig, TransportKind, WaitMode};
     use guvsort::service::serve::{self, ServeOptions};
     if !Path::new(CHROMIUM).exists() {
-        assert!(std::env::var_os("CI").is_none(), "{CHROMIUM} is missing and CI is set: install chromium");
+        assert!(
+            std::env::var_os("CI").is_none(),
+            "{CHROMIUM} is missing and CI is set: install chromium"
+        );
         println!("SKIPPED: {CHROMIUM} not installed");
         return;
     }
-    let prefix = format!("guvsort-test/{}-serve_dashboard_in_headless_chromium", std::process::id());
+    let prefix = format!(
+        "guvsort-test/{}-serve_dashboard_in_headless_chromium",
+        std::process::id()
+    );
     let instrument = "dash1";
-    let mut cfg = SorterConfig { instrument: instrument.into(), ..SorterConfig::default() };
+    let mut cfg = SorterConfig {
+        instrument: instrument.into(),
+        ..SorterConfig::default()
+    };
     cfg.transport.service_prefix = prefix.clone();
     cfg.transport.input = TransportKind::Iceoryx2;
     cfg.transport.wait = WaitMode::Busy;
@@ -473,9 +636,20 @@ fn serve_dashboard_in_headless_chromium() {
     let (addr_tx, addr_rx) = crossbeam_channel::bounded(1);
     let server = {
         let (cfg, stop) = (cfg.clone(), stop.clone());
-        std::thread::spawn(move || serve::serve(&cfg, ServeOptions { stop: Some(stop), dashboard_addr: Some(addr_tx), ..ServeOptions::default() }))
+        std::thread::spawn(move || {
+            serve::serve(
+                &cfg,
+                ServeOptions {
+                    stop: Some(stop),
+                    dashboard_addr: Some(addr_tx),
+                    ..ServeOptions::default()
+                },
+            )
+        })
     };
-    let addr: std::net::SocketAddr = addr_rx.recv_timeout(Duration::from_secs(60)).expect("the dashboard listens");
+    let addr: std::net::SocketAddr = addr_rx
+        .recv_timeout(Duration::from_secs(60))
+        .expect("the dashboard listens");
     assert!(addr.ip().is_loopback());
     let url = format!("http://{addr}/");
     // The acquisition side: a bounded replay (600 events × 12 at 400 events/s).
@@ -484,12 +658,28 @@ fn serve_dashboard_in_headless_chromium() {
         std::thread::spawn(move || {
             let sim = simulate(Scene::Mixed, 600, 2);
             let contours: Vec<_> = sim.events.iter().map(|e| e.contour.clone()).collect();
-            let c = Client::open(ClientTransport::Iceoryx2, guvsort::transport::ServiceNames::new(&prefix, instrument).unwrap()).unwrap();
+            let c = Client::open(
+                ClientTransport::Iceoryx2,
+                guvsort::transport::ServiceNames::new(&prefix, instrument).unwrap(),
+            )
+            .unwrap();
             let mut feeder = c.feeder(true).unwrap();
             let mut decisions = c.decisions().unwrap();
             feeder.wait_for_sorter(Duration::from_secs(60)).unwrap();
             let info = client::measurement_info(1, &sim.meta, instrument);
-            client::replay(&contours, &info, &mut feeder, &mut decisions, &ReplayOptions { rate: Rate::Hz(400.0), loops: 12, measurement_id: 1, drain_timeout: Duration::from_secs(2) }).unwrap()
+            client::replay(
+                &contours,
+                &info,
+                &mut feeder,
+                &mut decisions,
+                &ReplayOptions {
+                    rate: Rate::Hz(400.0),
+                    loops: 12,
+                    measurement_id: 1,
+                    drain_timeout: Duration::from_secs(2),
+                },
+            )
+            .unwrap()
         })
     };
     // Bounded wait until the sorter has its 3-class model and fit lines on the page's
@@ -498,11 +688,21 @@ fn serve_dashboard_in_headless_chromium() {
     let t0 = Instant::now();
     loop {
         let body = http_get(&snap_url);
-        if body.matches("\"fit_slope_per_um2\":").count() - body.matches("\"fit_slope_per_um2\":null").count() >= 3 && body.contains("\"history\":[{") {
+        if body.matches("\"fit_slope_per_um2\":").count()
+            - body.matches("\"fit_slope_per_um2\":null").count()
+            >= 3
+            && body.contains("\"history\":[{")
+        {
             break;
         }
-        assert!(t0.elapsed() < Duration::from_secs(90), "no 3-class reports with fits reached the dashboard: {body:.400}");
-        assert!(!replayer.is_finished(), "the replay ended before the dashboard had classes");
+        assert!(
+            t0.elapsed() < Duration::from_secs(90),
+            "no 3-class reports with fits reached the dashboard: {body:.400}"
+        );
+        assert!(
+            !replayer.is_finished(),
+            "the replay ended before the dashboard had classes"
+        );
         std::thread::sleep(Duration::from_millis(100));
     }
     let (dom, png) = load_in_chromium(&url, 4, 1);
@@ -516,16 +716,42 @@ fn serve_dashboard_in_headless_chromium() {
     assert_eq!(attr(&dom, "<body", "data-status").as_deref(), Some("live"));
     let p = panel(&dom, instrument);
     let m = &format!("data-instrument=\"{instrument}\"");
-    assert_eq!(num(attr(p, m, "data-classes"), "data-classes"), 3, "the sorter's three classes");
+    assert_eq!(
+        num(attr(p, m, "data-classes"), "data-classes"),
+        3,
+        "the sorter's three classes"
+    );
     let first = num(attr(p, m, "data-first-events-in"), "first events in");
     let now = num(attr(p, m, "data-events-in"), "events in");
-    assert!(now > first, "counters advanced while the page was open ({first} -> {now})");
-    assert!(now <= summary.counters.events_in && now <= replay.sent, "the page counts what the sorter got ({now} of {})", summary.counters.events_in);
-    assert_eq!(p.matches("class=\"fit\"").count(), 3, "a fit line per class");
-    assert_eq!(p.matches("class=\"component\"").count(), 3, "a mixture component per class");
+    assert!(
+        now > first,
+        "counters advanced while the page was open ({first} -> {now})"
+    );
+    assert!(
+        now <= summary.counters.events_in && now <= replay.sent,
+        "the page counts what the sorter got ({now} of {})",
+        summary.counters.events_in
+    );
+    assert_eq!(
+        p.matches("class=\"fit\"").count(),
+        3,
+        "a fit line per class"
+    );
+    assert_eq!(
+        p.matches("class=\"component\"").count(),
+        3,
+        "a mixture component per class"
+    );
     assert!(p.matches("<circle").count() > 50, "scatter points drawn");
-    assert!(p.contains("data-reason=\"SORT\""), "decision rates by reason");
-    assert!(png.starts_with(b"\x89PNG") && png.len() > 20_000, "screenshot {} looks empty", shot.display());
+    assert!(
+        p.contains("data-reason=\"SORT\""),
+        "decision rates by reason"
+    );
+    assert!(
+        png.starts_with(b"\x89PNG") && png.len() > 20_000,
+        "screenshot {} looks empty",
+        shot.display()
+    );
     println!("screenshot: {}", shot.display());
 }
 
@@ -536,7 +762,11 @@ fn http_get(url: &str) -> String {
     let (host, path) = rest.split_at(rest.find('/').unwrap());
     let mut s = std::net::TcpStream::connect(host).unwrap();
     s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
-    write!(s, "GET {path} HTTP/1.1\r\nHost: {host}\r\nConnection: close\r\n\r\n").unwrap();
+    write!(
+        s,
+        "GET {path} HTTP/1.1\r\nHost: {host}\r\nConnection: close\r\n\r\n"
+    )
+    .unwrap();
     let mut out = String::new();
     s.read_to_string(&mut out).unwrap();
     out

@@ -7,7 +7,9 @@ use guvsort::service::config::{SorterConfig, TransportKind, WaitMode};
 use std::path::Path;
 
 fn load(name: &str) -> SorterConfig {
-    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("deploy/scenes").join(name);
+    let p = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("deploy/scenes")
+        .join(name);
     SorterConfig::load(&p).unwrap_or_else(|e| panic!("{e}"))
 }
 
@@ -41,7 +43,13 @@ fn scenes_say_what_they_do() {
     assert!(!b.warmup.background && b.policy.deadline_us == 0);
     let k = load("kgate-zenoh.toml");
     assert!(!k.stages.mixture);
-    assert_eq!(k.policy.target, Target::KRange { k_min: 1.0, k_max: 5.0 });
+    assert_eq!(
+        k.policy.target,
+        Target::KRange {
+            k_min: 1.0,
+            k_max: 5.0
+        }
+    );
 }
 
 #[test]
@@ -54,6 +62,7 @@ fn config_errors_name_the_key() {
     assert!(e.contains("k_min"), "{e}");
     let e = SorterConfig::from_toml("[population]\nforgetting = 0\n", "x.toml").unwrap_err();
     assert!(e.contains("population.forgetting"), "{e}");
-    let e = SorterConfig::from_toml("[transport]\ninput = \"carrier-pigeon\"\n", "x.toml").unwrap_err();
+    let e =
+        SorterConfig::from_toml("[transport]\ninput = \"carrier-pigeon\"\n", "x.toml").unwrap_err();
     assert!(e.contains("carrier-pigeon") || e.contains("input"), "{e}");
 }

@@ -41,7 +41,10 @@ const STEP: usize = 10;
 const MAX_RECOVERY: usize = 600;
 
 fn drift_config(phi: f64) -> SorterConfig {
-    let mut cfg = SorterConfig { instrument: "drift".into(), ..SorterConfig::default() };
+    let mut cfg = SorterConfig {
+        instrument: "drift".into(),
+        ..SorterConfig::default()
+    };
     cfg.mixture.components = Components::Fixed(2);
     cfg.warmup.events = 500;
     cfg.warmup.background = false;
@@ -54,7 +57,11 @@ fn drift_config(phi: f64) -> SorterConfig {
 /// (event index, running K of the vesicle class) every STEP events after warm-up.
 fn trajectory(sim: &SimMeasurement, phi: f64) -> Vec<(usize, f64)> {
     let mut s = Sorter::new(drift_config(phi), None).unwrap();
-    s.on_measurement(&client::measurement_info(1, &sim.meta, "drift"), &Overrides::default()).unwrap();
+    s.on_measurement(
+        &client::measurement_info(1, &sim.meta, "drift"),
+        &Overrides::default(),
+    )
+    .unwrap();
     let mut ev = Box::new(ContourEvent::new(1, 0, 0, 0));
     let mut out = Vec::new();
     for (i, e) in sim.events.iter().enumerate() {
@@ -79,16 +86,36 @@ fn trajectory(sim: &SimMeasurement, phi: f64) -> Vec<(usize, f64)> {
 }
 
 fn batch_k(sim: &SimMeasurement, range: std::ops::Range<usize>) -> f64 {
-    let contours: Vec<_> = sim.events[range].iter().map(|e| e.contour.clone()).collect();
+    let contours: Vec<_> = sim.events[range]
+        .iter()
+        .map(|e| e.contour.clone())
+        .collect();
     let meas = Measurement::resolve(&sim.meta, &Overrides::default()).unwrap();
-    let a = analysis::analyze(&client::features_of(&contours, meas.pixel_size_um), &meas, &AnalysisConfig { components: Components::Fixed(2), ..AnalysisConfig::default() }).unwrap();
-    let p = a.populations.iter().rev().find(|p| p.role == Role::Vesicle).unwrap();
+    let a = analysis::analyze(
+        &client::features_of(&contours, meas.pixel_size_um),
+        &meas,
+        &AnalysisConfig {
+            components: Components::Fixed(2),
+            ..AnalysisConfig::default()
+        },
+    )
+    .unwrap();
+    let p = a
+        .populations
+        .iter()
+        .rev()
+        .find(|p| p.role == Role::Vesicle)
+        .unwrap();
     p.k_collective.unwrap()
 }
 
 /// Events after the step until the error vs `k_ref` stays under 10 % to the end.
 fn recovery(traj: &[(usize, f64)], step_at: usize, k_ref: f64) -> Option<usize> {
-    let last_bad = traj.iter().filter(|(i, k)| *i > step_at && (k - k_ref).abs() / k_ref >= 0.10).map(|(i, _)| *i).max();
+    let last_bad = traj
+        .iter()
+        .filter(|(i, k)| *i > step_at && (k - k_ref).abs() / k_ref >= 0.10)
+        .map(|(i, _)| *i)
+        .max();
     match last_bad {
         None => Some(0),
         Some(i) if i >= traj.last().unwrap().0 => None,
@@ -109,21 +136,40 @@ fn running_k_follows_a_step_with_forgetting() {
     let before = traj.iter().rev().find(|(i, _)| *i <= step_at).unwrap().1;
     let end = traj.last().unwrap().1;
     println!("φ = 0.995: running K just before the step {before:.4} N/m ({:+.1} % vs batch), at the end {end:.4} N/m ({:+.1} % vs batch, {:+.1} % vs truth)", 100.0 * (before / k_before - 1.0), 100.0 * (end / k_after - 1.0), 100.0 * (end / 0.30 - 1.0));
-    assert!((before - k_before).abs() / k_before < 0.10, "before the step the running K {before} is not within 10 % of {k_before}");
+    assert!(
+        (before - k_before).abs() / k_before < 0.10,
+        "before the step the running K {before} is not within 10 % of {k_before}"
+    );
     let rec = recovery(&traj, step_at, k_after);
     println!("φ = 0.995: back under 10 % of the post-step batch K for good {rec:?} events after the step");
     let rec = rec.expect("φ = 0.995 never recovered");
-    assert!(rec <= MAX_RECOVERY, "φ = 0.995 took {rec} events (> {MAX_RECOVERY})");
+    assert!(
+        rec <= MAX_RECOVERY,
+        "φ = 0.995 took {rec} events (> {MAX_RECOVERY})"
+    );
     let rec_truth = recovery(&traj, step_at, 0.30);
-    println!("φ = 0.995: back under 10 % of the truth 0.30 for good {rec_truth:?} events after the step");
+    println!(
+        "φ = 0.995: back under 10 % of the truth 0.30 for good {rec_truth:?} events after the step"
+    );
 
     let traj1 = trajectory(&sim, 1.0);
     let end1 = traj1.last().unwrap().1;
-    println!("φ = 1: running K at the end {end1:.4} N/m ({:+.1} % vs post-step batch) — never follows", 100.0 * (end1 / k_after - 1.0));
-    assert_eq!(recovery(&traj1, step_at, k_after), None, "φ = 1 should not follow the step");
+    println!(
+        "φ = 1: running K at the end {end1:.4} N/m ({:+.1} % vs post-step batch) — never follows",
+        100.0 * (end1 / k_after - 1.0)
+    );
+    assert_eq!(
+        recovery(&traj1, step_at, k_after),
+        None,
+        "φ = 1 should not follow the step"
+    );
     for phi in [0.999, 0.99] {
         let t = trajectory(&sim, phi);
-        println!("φ = {phi}: recovery {:?} events; end {:.4} N/m", recovery(&t, step_at, k_after), t.last().unwrap().1);
+        println!(
+            "φ = {phi}: recovery {:?} events; end {:.4} N/m",
+            recovery(&t, step_at, k_after),
+            t.last().unwrap().1
+        );
     }
 }
 
@@ -139,7 +185,11 @@ fn background_warmup_ends_within_two_warmups() {
     cfg.warmup.events = 300;
     cfg.warmup.background = true;
     let mut s = Sorter::new(cfg, None).unwrap();
-    s.on_measurement(&client::measurement_info(1, &sim.meta, "drift"), &Overrides::default()).unwrap();
+    s.on_measurement(
+        &client::measurement_info(1, &sim.meta, "drift"),
+        &Overrides::default(),
+    )
+    .unwrap();
     let mut ev = Box::new(ContourEvent::new(1, 0, 0, 0));
     let mut warmup_decisions = 0;
     for (i, e) in sim.events.iter().enumerate() {
@@ -154,5 +204,8 @@ fn background_warmup_ends_within_two_warmups() {
     }
     assert!(s.warmed_up());
     println!("background warm-up: {warmup_decisions} WARMUP decisions (warmup.events 300)");
-    assert!((300..=600).contains(&warmup_decisions), "{warmup_decisions} WARMUP decisions");
+    assert!(
+        (300..=600).contains(&warmup_decisions),
+        "{warmup_decisions} WARMUP decisions"
+    );
 }

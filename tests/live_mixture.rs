@@ -43,20 +43,46 @@ fn allocs() -> u64 {
 /// The failure of issue 10: two components in the soft (DOPC-like) population, the
 /// outliers unmodelled.
 fn wrong_model() -> Gmm {
-    Gmm::new(vec![0.25, 0.25, 0.5], vec![-1.95, -1.45, 0.9], vec![0.2, 0.2, 0.3]).unwrap()
+    Gmm::new(
+        vec![0.25, 0.25, 0.5],
+        vec![-1.95, -1.45, 0.9],
+        vec![0.2, 0.2, 0.3],
+    )
+    .unwrap()
 }
 
 #[test]
 fn a_wrong_model_is_replaced_once_and_announced_then_k_matches_the_batch() {
     for model in [MixtureKind::Deconvolved, MixtureKind::Plain] {
         let cfg = study::config(Scene::Mixed, model, true);
-        let r = study::run_seed_from(StudyScene::plain(Scene::Mixed), 3, 2000, cfg, Some(wrong_model())).unwrap();
+        let r = study::run_seed_from(
+            StudyScene::plain(Scene::Mixed),
+            3,
+            2000,
+            cfg,
+            Some(wrong_model()),
+        )
+        .unwrap();
         eprintln!("{model:?}: {r:?}");
         assert_eq!(r.changes, 1, "{model:?}: one announced change");
-        assert!(r.last_change_at.unwrap() <= 1000, "{model:?}: the change within 1000 events ({:?})", r.last_change_at);
+        assert!(
+            r.last_change_at.unwrap() <= 1000,
+            "{model:?}: the change within 1000 events ({:?})",
+            r.last_change_at
+        );
         let e = r.err_batch.expect("every vesicle class has a running K");
-        assert!(e <= 0.02, "{model:?}: running K {:?} vs batch {:?}: {:.2} %", r.k_running, r.k_batch, 100.0 * e);
-        assert!(r.agreement_after_change.unwrap() >= 0.99, "{model:?}: agreement after the change {:?}", r.agreement_after_change);
+        assert!(
+            e <= 0.02,
+            "{model:?}: running K {:?} vs batch {:?}: {:.2} %",
+            r.k_running,
+            r.k_batch,
+            100.0 * e
+        );
+        assert!(
+            r.agreement_after_change.unwrap() >= 0.99,
+            "{model:?}: agreement after the change {:?}",
+            r.agreement_after_change
+        );
         assert_eq!(r.events_in, r.decisions + r.drops);
         assert!(!r.nan_seen);
     }
@@ -72,7 +98,11 @@ fn a_stationary_stream_causes_no_change() {
     let mut cfg = study::config(Scene::Dopc, MixtureKind::Deconvolved, true);
     cfg.refit.reservoir = 1000;
     let mut s = Sorter::new(cfg, None).unwrap();
-    s.on_measurement(&measurement_info(1, &sim.meta, "study"), &Overrides::default()).unwrap();
+    s.on_measurement(
+        &measurement_info(1, &sim.meta, "study"),
+        &Overrides::default(),
+    )
+    .unwrap();
     let mut ev = Box::new(ContourEvent::new(1, 0, 0, 0));
     for i in 0..100_000usize {
         fill_event(&mut ev, &sim.events[i % sim.events.len()].contour);
@@ -81,7 +111,10 @@ fn a_stationary_stream_causes_no_change() {
         s.learn(l).unwrap();
     }
     let (runs, gain) = s.refits();
-    eprintln!("refits {runs}, last gain {gain:?} nats, changes {}", s.model_changes());
+    eprintln!(
+        "refits {runs}, last gain {gain:?} nats, changes {}",
+        s.model_changes()
+    );
     assert!(runs >= 20, "refits ran: {runs}");
     assert_eq!(s.model_changes(), 0, "no change on a stationary stream");
     let c = s.counters();
@@ -94,7 +127,11 @@ fn decide_and_learn_do_not_allocate_during_a_refit_and_across_an_adoption() {
     let mut cfg = study::config(Scene::Mixed, MixtureKind::Deconvolved, true);
     cfg.refit.background = true;
     let mut s = Sorter::new(cfg, Some(wrong_model())).unwrap();
-    s.on_measurement(&measurement_info(1, &sim.meta, "study"), &Overrides::default()).unwrap();
+    s.on_measurement(
+        &measurement_info(1, &sim.meta, "study"),
+        &Overrides::default(),
+    )
+    .unwrap();
     let mut ev = Box::new(ContourEvent::new(1, 0, 0, 0));
     let mut sink = 0.0;
     // A few events before counting: nothing here is lazy, but the first calls of the
@@ -131,7 +168,10 @@ fn decide_and_learn_do_not_allocate_during_a_refit_and_across_an_adoption() {
     }
     let n = allocs() - before;
     assert!(sink.is_finite());
-    assert!(saw_running, "a refit ran in the background during the counted calls");
+    assert!(
+        saw_running,
+        "a refit ran in the background during the counted calls"
+    );
     assert_eq!(s.model_changes(), 1, "the wrong model was replaced");
     assert_eq!(n, 0, "{n} allocations in {} decide + learn calls", i - 20);
 }

@@ -15,13 +15,17 @@ fn rasterised_circle_deformation_is_the_pixelation_offset() {
     let mut fx = FeatureExtractor::new();
     let mut contour = Vec::new();
     // A deterministic low-discrepancy set of sub-pixel centres.
-    let offsets: Vec<(f64, f64)> = (0..64).map(|i| ((i as f64 * 0.618_034) % 1.0, (i as f64 * 0.414_214) % 1.0)).collect();
+    let offsets: Vec<(f64, f64)> = (0..64)
+        .map(|i| ((i as f64 * 0.618_034) % 1.0, (i as f64 * 0.414_214) % 1.0))
+        .collect();
     for r in [6.0, 9.0, 13.0, 18.0, 25.0, 34.0] {
         let mut ds = Vec::new();
         let mut area = 0.0;
         for &(ox, oy) in &offsets {
             let mask = ellipse_mask(120.0 + ox, 40.0 + oy, r, r);
-            tracer.trace(&mask.data, mask.width, mask.height, &mut contour).expect("one blob");
+            tracer
+                .trace(&mask.data, mask.width, mask.height, &mut contour)
+                .expect("one blob");
             let f = fx.compute(&contour, px).expect("features");
             ds.push(f.deform);
             area += f.area_um / offsets.len() as f64;
@@ -37,6 +41,9 @@ fn rasterised_circle_deformation_is_the_pixelation_offset() {
         // Within one standard deviation of the placement scatter (measured: 0.1–0.4 sd
         // for r ≥ 9 px, 0.36 sd at 6 px); Δ of a wrong pixel-size scaling or of D
         // itself uncorrected would be off by several.
-        assert!((mean - delta).abs() < sd, "r {r} px: mean D {mean:.5} ± {sd:.5} vs Δ(A) {delta:.5}");
+        assert!(
+            (mean - delta).abs() < sd,
+            "r {r} px: mean D {mean:.5} ± {sd:.5} vs Δ(A) {delta:.5}"
+        );
     }
 }

@@ -47,7 +47,11 @@ fn prefix(test: &str) -> String {
 }
 
 fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
 }
 
 /// event_index → (verdict, reason, class) as names, the way Python prints them.
@@ -60,7 +64,9 @@ enum Via<'a> {
 
 fn write_config(dir: &Path, name: &str, prefix: &str, via: &Via) -> PathBuf {
     let transport = match via {
-        Via::Iceoryx2 => "input = \"iceoryx2\"\ndecisions = [\"iceoryx2\"]\nwait = \"event\"".to_string(),
+        Via::Iceoryx2 => {
+            "input = \"iceoryx2\"\ndecisions = [\"iceoryx2\"]\nwait = \"event\"".to_string()
+        }
         Via::Zenoh(_) => "input = \"zenoh\"\ndecisions = [\"zenoh\"]".to_string(),
     };
     let zenoh = match via {
@@ -98,7 +104,11 @@ impl Proc {
                 let out = self.2.take().unwrap().join().unwrap();
                 return (st.code().unwrap_or(-1), out);
             }
-            assert!(Instant::now() < deadline, "{} did not exit within {TIMEOUT:?}", self.1);
+            assert!(
+                Instant::now() < deadline,
+                "{} did not exit within {TIMEOUT:?}",
+                self.1
+            );
             std::thread::sleep(Duration::from_millis(20));
         }
     }
@@ -115,7 +125,14 @@ impl Drop for Proc {
 
 fn serve(config: &Path) -> Proc {
     let c = Command::new(env!("CARGO_BIN_EXE_guvsort"))
-        .args(["serve", "--config", config.to_str().unwrap(), "--max-events", &N.to_string(), "--json"])
+        .args([
+            "serve",
+            "--config",
+            config.to_str().unwrap(),
+            "--max-events",
+            &N.to_string(),
+            "--json",
+        ])
         .env("IOX2_LOG_LEVEL", "Error")
         .stdout(Stdio::piped())
         .stderr(Stdio::inherit())
@@ -127,9 +144,14 @@ fn serve(config: &Path) -> Proc {
 fn check_serve(p: Proc, what: &str) {
     let (code, out) = p.finish();
     assert_eq!(code, 0, "{what}: serve exit code; stdout {out}");
-    let s: serde_json::Value = serde_json::from_str(&out).unwrap_or_else(|e| panic!("{what}: serve JSON {e}: {out}"));
+    let s: serde_json::Value =
+        serde_json::from_str(&out).unwrap_or_else(|e| panic!("{what}: serve JSON {e}: {out}"));
     assert_eq!(s["events_in"], N as u64, "{what}: {s}");
-    assert_eq!(s["events_in"].as_u64().unwrap(), s["decisions"].as_u64().unwrap() + s["drops"].as_u64().unwrap(), "{what}: {s}");
+    assert_eq!(
+        s["events_in"].as_u64().unwrap(),
+        s["decisions"].as_u64().unwrap() + s["drops"].as_u64().unwrap(),
+        "{what}: {s}"
+    );
     assert_eq!(s["drops"], 0, "{what}: {s}");
     assert_eq!(s["decisions_unsent"], 0, "{what}: {s}");
     println!("{what}: serve {}", s["decisions_by_reason"]);
@@ -153,19 +175,46 @@ fn rust_reference(dir: &Path, file: &Path) -> Decisions {
     let c = Client::open(ClientTransport::Iceoryx2, names).unwrap();
     let mut decisions = c.decisions().unwrap();
     let mut feeder = c.feeder(true).unwrap();
-    feeder.wait_for_sorter(TIMEOUT).expect("serve subscribes to events");
+    feeder
+        .wait_for_sorter(TIMEOUT)
+        .expect("serve subscribes to events");
     let info = client::measurement_info(1, &meta, INSTRUMENT);
-    let st = client::replay(&contours, &info, &mut feeder, &mut decisions, &ReplayOptions { rate: Rate::Max { window: 32 }, loops: 1, measurement_id: 1, drain_timeout: TIMEOUT }).unwrap();
+    let st = client::replay(
+        &contours,
+        &info,
+        &mut feeder,
+        &mut decisions,
+        &ReplayOptions {
+            rate: Rate::Max { window: 32 },
+            loops: 1,
+            measurement_id: 1,
+            drain_timeout: TIMEOUT,
+        },
+    )
+    .unwrap();
     check_serve(server, "rust reference");
-    assert_eq!((st.sent, st.missing, st.duplicates, st.unexpected), (N as u64, 0, 0, 0));
+    assert_eq!(
+        (st.sent, st.missing, st.duplicates, st.unexpected),
+        (N as u64, 0, 0, 0)
+    );
     // Python prints enum member names: Verdict's are `NoSort`/`Sort`/`Reject` (the Rust
     // variant names), ReasonCode's the upper-case names.
     let name = |v| Verdict::from_repr(v).map_or(format!("CODE_{v}"), |x| format!("{x:?}"));
     let reason = |r| ReasonCode::from_repr(r).map_or(format!("CODE_{r}"), |x| x.name().to_string());
-    st.per_event.iter().map(|d| {
-        let d = d.expect("every event decided");
-        (d.event_index, (name(d.verdict), reason(d.reason), (d.class >= 0).then_some(d.class as i64)))
-    }).collect()
+    st.per_event
+        .iter()
+        .map(|d| {
+            let d = d.expect("every event decided");
+            (
+                d.event_index,
+                (
+                    name(d.verdict),
+                    reason(d.reason),
+                    (d.class >= 0).then_some(d.class as i64),
+                ),
+            )
+        })
+        .collect()
 }
 
 fn python_run(py: &OsString, dir: &Path, file: &Path, test: &str, via: Via) -> Decisions {
@@ -173,32 +222,86 @@ fn python_run(py: &OsString, dir: &Path, file: &Path, test: &str, via: Via) -> D
     let cfg = write_config(dir, test, &p, &via);
     let server = serve(&cfg);
     let client_dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("clients/python");
-    let mut args: Vec<String> = vec!["-m".into(), "guvsort_client.replay".into(), file.to_str().unwrap().into()];
+    let mut args: Vec<String> = vec![
+        "-m".into(),
+        "guvsort_client.replay".into(),
+        file.to_str().unwrap().into(),
+    ];
     match via {
         Via::Iceoryx2 => args.extend(["--to".into(), "iceoryx2".into()]),
-        Via::Zenoh(ep) => args.extend(["--to".into(), "zenoh".into(), "--connect".into(), ep.into()]),
+        Via::Zenoh(ep) => {
+            args.extend(["--to".into(), "zenoh".into(), "--connect".into(), ep.into()])
+        }
     }
-    args.extend(["--prefix", &p, "--instrument", INSTRUMENT, "--rate", "0", "--window", "32", "--timeout", "60", "--json", "--per-event"].map(String::from));
-    let child = Command::new(py).args(&args).env("PYTHONPATH", &client_dir).env("PYTHONDONTWRITEBYTECODE", "1").stdout(Stdio::piped()).stderr(Stdio::inherit()).spawn().unwrap_or_else(|e| panic!("cannot start {py:?}: {e}"));
+    args.extend(
+        [
+            "--prefix",
+            &p,
+            "--instrument",
+            INSTRUMENT,
+            "--rate",
+            "0",
+            "--window",
+            "32",
+            "--timeout",
+            "60",
+            "--json",
+            "--per-event",
+        ]
+        .map(String::from),
+    );
+    let child = Command::new(py)
+        .args(&args)
+        .env("PYTHONPATH", &client_dir)
+        .env("PYTHONDONTWRITEBYTECODE", "1")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .unwrap_or_else(|e| panic!("cannot start {py:?}: {e}"));
     let (code, out) = Proc::new(child, "python replay").finish();
     check_serve(server, test);
     assert_eq!(code, 0, "{test}: python replay exit code; stdout {out}");
-    let s: serde_json::Value = serde_json::from_str(out.trim()).unwrap_or_else(|e| panic!("{test}: python JSON {e}: {out}"));
+    let s: serde_json::Value = serde_json::from_str(out.trim())
+        .unwrap_or_else(|e| panic!("{test}: python JSON {e}: {out}"));
     assert_eq!(s["events_sent"], N as u64, "{test}");
     assert_eq!(s["decisions"], N as u64, "{test}");
     assert_eq!(s["n_missing"], 0, "{test}");
     assert_eq!(s["duplicates"], 0, "{test}");
-    assert_eq!(s["refused_decisions"].as_array().unwrap().len(), 0, "{test}");
-    s["per_event"].as_array().unwrap().iter().map(|d| {
-        (d["event_index"].as_u64().unwrap(), (d["verdict"].as_str().unwrap().to_string(), d["reason"].as_str().unwrap().to_string(), d["class"].as_i64()))
-    }).collect()
+    assert_eq!(
+        s["refused_decisions"].as_array().unwrap().len(),
+        0,
+        "{test}"
+    );
+    s["per_event"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|d| {
+            (
+                d["event_index"].as_u64().unwrap(),
+                (
+                    d["verdict"].as_str().unwrap().to_string(),
+                    d["reason"].as_str().unwrap().to_string(),
+                    d["class"].as_i64(),
+                ),
+            )
+        })
+        .collect()
 }
 
 fn assert_same(a: &Decisions, b: &Decisions, what: &str) {
     assert_eq!(a.len(), N, "{what}: reference");
     assert_eq!(b.len(), N, "{what}");
-    let diff: Vec<_> = a.iter().filter(|(i, d)| b.get(i) != Some(d)).take(10).map(|(i, d)| (i, d, b.get(i))).collect();
-    assert!(diff.is_empty(), "{what}: decisions differ from the Rust replay's (first 10: index, rust, python): {diff:?}");
+    let diff: Vec<_> = a
+        .iter()
+        .filter(|(i, d)| b.get(i) != Some(d))
+        .take(10)
+        .map(|(i, d)| (i, d, b.get(i)))
+        .collect();
+    assert!(
+        diff.is_empty(),
+        "{what}: decisions differ from the Rust replay's (first 10: index, rust, python): {diff:?}"
+    );
     let classified = a.values().filter(|d| d.2.is_some()).count();
     println!("{what}: all {N} decisions equal the Rust replay's ({classified} classified)");
 }
@@ -208,8 +311,14 @@ fn python_publisher_through_guvsort_serve_gets_the_rust_replays_decisions() {
     let Some(py) = python() else { return };
     let (dir, file) = setup();
     let reference = rust_reference(dir.path(), &file);
-    let classified = reference.values().filter(|d| d.2.is_some() && d.1 != "WARMUP").count();
-    assert!(classified > 500, "only {classified} events classified after warm-up");
+    let classified = reference
+        .values()
+        .filter(|d| d.2.is_some() && d.1 != "WARMUP")
+        .count();
+    assert!(
+        classified > 500,
+        "only {classified} events classified after warm-up"
+    );
     let iox = python_run(&py, dir.path(), &file, "py-e2e-iox", Via::Iceoryx2);
     assert_same(&reference, &iox, "python over iceoryx2");
     let ep = format!("tcp/127.0.0.1:{}", free_port());

@@ -29,11 +29,18 @@ fn run(transport: &str) {
     };
     let dir = tempfile::tempdir().unwrap();
     let layout = dir.path().join("layout.json");
-    let out = Command::new(env!("CARGO_BIN_EXE_guvsort")).args(["proto", "--layout", "--json"]).output().unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_guvsort"))
+        .args(["proto", "--layout", "--json"])
+        .output()
+        .unwrap();
     assert!(out.status.success());
     std::fs::write(&layout, &out.stdout).unwrap();
     let prefix = format!("guvsort-test/{}-layout-{transport}", std::process::id());
-    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
     let ep = format!("tcp/127.0.0.1:{port}");
     let io = match transport {
         "zenoh" => format!("input = \"zenoh\"\ndecisions = [\"zenoh\"]\n[zenoh]\nlisten = [\"{ep}\"]\nblock_when_congested = true\n"),
@@ -45,7 +52,14 @@ fn run(transport: &str) {
     let cfg_path = dir.path().join("scene.toml");
     std::fs::write(&cfg_path, cfg).unwrap();
     let mut serve = Command::new(env!("CARGO_BIN_EXE_guvsort"))
-        .args(["serve", "--config", cfg_path.to_str().unwrap(), "--max-events", &(N + 1).to_string(), "--json"])
+        .args([
+            "serve",
+            "--config",
+            cfg_path.to_str().unwrap(),
+            "--max-events",
+            &(N + 1).to_string(),
+            "--json",
+        ])
         .stdout(Stdio::piped())
         .stderr(Stdio::inherit())
         .spawn()
@@ -53,7 +67,14 @@ fn run(transport: &str) {
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/layout_only_client.py");
     let client = Command::new(&py)
         .arg(&script)
-        .args([layout.to_str().unwrap(), transport, &prefix, "lay", &N.to_string(), &ep])
+        .args([
+            layout.to_str().unwrap(),
+            transport,
+            &prefix,
+            "lay",
+            &N.to_string(),
+            &ep,
+        ])
         // Nothing of the project is importable: the JSON is all the client has.
         .env_remove("PYTHONPATH")
         .current_dir(dir.path())
@@ -69,27 +90,61 @@ fn run(transport: &str) {
     let serve_out = serve.wait_with_output().unwrap();
     let text = String::from_utf8_lossy(&client.stdout);
     println!("{text}");
-    assert!(client.status.success(), "client failed: {}", String::from_utf8_lossy(&client.stderr));
+    assert!(
+        client.status.success(),
+        "client failed: {}",
+        String::from_utf8_lossy(&client.stderr)
+    );
     let statuses: Vec<&str> = text.lines().filter(|l| l.starts_with("STATUS ")).collect();
-    assert_eq!(statuses.len(), 2, "one status per MeasurementInfo: {statuses:?}");
-    assert!(statuses[0].starts_with("STATUS 1 ACCEPTED NONE accepted"), "{}", statuses[0]);
-    assert!(statuses[1].starts_with("STATUS 2 REJECTED TEMPERATURE_C "), "{}", statuses[1]);
-    assert!(statuses[1].contains("measurement.defaults.temperature_c"), "names the config key: {}", statuses[1]);
+    assert_eq!(
+        statuses.len(),
+        2,
+        "one status per MeasurementInfo: {statuses:?}"
+    );
+    assert!(
+        statuses[0].starts_with("STATUS 1 ACCEPTED NONE accepted"),
+        "{}",
+        statuses[0]
+    );
+    assert!(
+        statuses[1].starts_with("STATUS 2 REJECTED TEMPERATURE_C "),
+        "{}",
+        statuses[1]
+    );
+    assert!(
+        statuses[1].contains("measurement.defaults.temperature_c"),
+        "names the config key: {}",
+        statuses[1]
+    );
     let mut per_event: BTreeMap<(u64, u64), Vec<String>> = BTreeMap::new();
     for l in text.lines().filter(|l| l.starts_with("DECISION ")) {
         let w: Vec<&str> = l.split(' ').collect();
-        per_event.entry((w[1].parse().unwrap(), w[2].parse().unwrap())).or_default().push(w[4].to_owned());
+        per_event
+            .entry((w[1].parse().unwrap(), w[2].parse().unwrap()))
+            .or_default()
+            .push(w[4].to_owned());
     }
     let mut want: Vec<(u64, u64)> = (0..N).map(|i| (1, 1000 + i)).collect();
     want.push((2, 0));
-    assert_eq!(per_event.keys().copied().collect::<Vec<_>>(), want, "one decision per event, none extra");
-    assert!(per_event.values().all(|v| v.len() == 1), "exactly one decision each");
+    assert_eq!(
+        per_event.keys().copied().collect::<Vec<_>>(),
+        want,
+        "one decision per event, none extra"
+    );
+    assert!(
+        per_event.values().all(|v| v.len() == 1),
+        "exactly one decision each"
+    );
     assert_eq!(per_event[&(2, 0)], vec!["UNKNOWN_MEASUREMENT".to_owned()]);
     for i in 0..N {
         let r = &per_event[&(1, 1000 + i)][0];
-        assert!(!["UNKNOWN_MEASUREMENT", "REJECT_VERSION", "REJECT_CONTOUR"].contains(&r.as_str()), "event {i}: {r}");
+        assert!(
+            !["UNKNOWN_MEASUREMENT", "REJECT_VERSION", "REJECT_CONTOUR"].contains(&r.as_str()),
+            "event {i}: {r}"
+        );
     }
-    let s: serde_json::Value = serde_json::from_slice(&serve_out.stdout).unwrap_or_else(|e| panic!("serve JSON: {e}"));
+    let s: serde_json::Value =
+        serde_json::from_slice(&serve_out.stdout).unwrap_or_else(|e| panic!("serve JSON: {e}"));
     assert_eq!(s["events_in"], N + 1, "{s}");
 }
 

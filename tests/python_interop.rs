@@ -332,7 +332,11 @@ fn reports() -> Vec<PopulationReport> {
                 st.weight = 0.5;
                 st.lnk_mean = -3.0 + c as f64;
                 st.lnk_sd = 0.25;
-                st.k_running = if c == 1 && k == 1 { 0.0 } else { 0.05 * (c + 1) as f64 };
+                st.k_running = if c == 1 && k == 1 {
+                    0.0
+                } else {
+                    0.05 * (c + 1) as f64
+                };
                 st.k_ci_lo = 0.04;
                 st.k_ci_hi = if c == 1 { 0.0 } else { 0.06 };
                 st.k_direct_median = 0.05;
@@ -853,7 +857,10 @@ fn serve_stand_in(
         // As serve does: every MeasurementInfo gets its MeasurementStatus.
         for m in &ms[ms_before..] {
             let rules = guvsort::service::config::MeasurementSection::default();
-            let st = guvsort::service::measurement_status(m, &guvsort::service::resolve_measurement(m, &rules));
+            let st = guvsort::service::measurement_status(
+                m,
+                &guvsort::service::resolve_measurement(m, &rules),
+            );
             sink.send_status(&st).unwrap();
         }
         for e in &es[before..] {

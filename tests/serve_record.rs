@@ -43,7 +43,10 @@ fn prefix(test: &str) -> String {
 }
 
 fn scene_config(prefix: &str, instrument: &str) -> SorterConfig {
-    let mut cfg = SorterConfig { instrument: instrument.into(), ..SorterConfig::default() };
+    let mut cfg = SorterConfig {
+        instrument: instrument.into(),
+        ..SorterConfig::default()
+    };
     cfg.transport.service_prefix = prefix.into();
     cfg.transport.input = TransportKind::Iceoryx2;
     cfg.transport.wait = WaitMode::Busy;
@@ -56,29 +59,66 @@ fn scene_config(prefix: &str, instrument: &str) -> SorterConfig {
     cfg
 }
 
-fn replay(prefix: &str, instrument: &str, contours: &[Vec<guvsort::geometry::Point>], meta: &guvsort::measurement::RawMeta) -> ReplayStats {
+fn replay(
+    prefix: &str,
+    instrument: &str,
+    contours: &[Vec<guvsort::geometry::Point>],
+    meta: &guvsort::measurement::RawMeta,
+) -> ReplayStats {
     let names = ServiceNames::new(prefix, instrument).unwrap();
     let c = Client::open(ClientTransport::Iceoryx2, names).unwrap();
     let mut feeder = c.feeder(true).unwrap();
     let mut decisions = c.decisions().unwrap();
-    feeder.wait_for_sorter(Duration::from_secs(60)).expect("the sorter subscribed");
+    feeder
+        .wait_for_sorter(Duration::from_secs(60))
+        .expect("the sorter subscribed");
     let info = client::measurement_info(1, meta, instrument);
-    let st = client::replay(contours, &info, &mut feeder, &mut decisions, &ReplayOptions { rate: Rate::Max { window: 32 }, loops: 1, measurement_id: 1, drain_timeout: Duration::from_secs(60) }).unwrap();
-    assert_eq!((st.missing, st.duplicates, st.unexpected), (0, 0, 0), "every event got exactly one decision");
+    let st = client::replay(
+        contours,
+        &info,
+        &mut feeder,
+        &mut decisions,
+        &ReplayOptions {
+            rate: Rate::Max { window: 32 },
+            loops: 1,
+            measurement_id: 1,
+            drain_timeout: Duration::from_secs(60),
+        },
+    )
+    .unwrap();
+    assert_eq!(
+        (st.missing, st.duplicates, st.unexpected),
+        (0, 0, 0),
+        "every event got exactly one decision"
+    );
     st
 }
 
 fn column(f: &RtdcFile, k: usize) -> Vec<f64> {
-    f.feature(&format!("userdef{k}")).unwrap().unwrap_or_else(|| panic!("userdef{k} missing"))
+    f.feature(&format!("userdef{k}"))
+        .unwrap()
+        .unwrap_or_else(|| panic!("userdef{k} missing"))
 }
 
 /// The decisions from the first one the sorter made with the measurement known: what
 /// the recorder (created on the first accepted measurement) sees. The ones before are
 /// all `UNKNOWN_MEASUREMENT`.
 fn recordable(st: &ReplayStats) -> Vec<SortDecision> {
-    let all: Vec<SortDecision> = st.per_event.iter().map(|d| d.expect("no decision missing")).collect();
-    let first = all.iter().position(|d| d.reason != ReasonCode::UNKNOWN_MEASUREMENT.code()).expect("some decision with the measurement known");
-    assert!(all[first..].iter().all(|d| d.reason != ReasonCode::UNKNOWN_MEASUREMENT.code()), "the measurement stays known once seen");
+    let all: Vec<SortDecision> = st
+        .per_event
+        .iter()
+        .map(|d| d.expect("no decision missing"))
+        .collect();
+    let first = all
+        .iter()
+        .position(|d| d.reason != ReasonCode::UNKNOWN_MEASUREMENT.code())
+        .expect("some decision with the measurement known");
+    assert!(
+        all[first..]
+            .iter()
+            .all(|d| d.reason != ReasonCode::UNKNOWN_MEASUREMENT.code()),
+        "the measurement stays known once seen"
+    );
     all[first..].to_vec()
 }
 
@@ -86,12 +126,28 @@ fn recordable(st: &ReplayStats) -> Vec<SortDecision> {
 /// event index, ln K; and contours equal the replayed ones.
 fn assert_rows_are(path: &Path, want: &[SortDecision], contours: &[Vec<guvsort::geometry::Point>]) {
     let mut f = RtdcFile::open(path).unwrap();
-    assert_eq!(f.len(), want.len(), "{}: one row per decision", path.display());
-    let (class, verdict, reason, index, lnk) = (column(&f, userdef::CLASS), column(&f, userdef::VERDICT), column(&f, userdef::REASON), column(&f, userdef::EVENT_INDEX), column(&f, userdef::LN_K));
+    assert_eq!(
+        f.len(),
+        want.len(),
+        "{}: one row per decision",
+        path.display()
+    );
+    let (class, verdict, reason, index, lnk) = (
+        column(&f, userdef::CLASS),
+        column(&f, userdef::VERDICT),
+        column(&f, userdef::REASON),
+        column(&f, userdef::EVENT_INDEX),
+        column(&f, userdef::LN_K),
+    );
     let mut c = Vec::new();
     for (row, d) in want.iter().enumerate() {
         assert_eq!(index[row], d.event_index as f64, "row {row}: event index");
-        assert_eq!(class[row], f64::from(d.class), "row {row} (event {}): class", d.event_index);
+        assert_eq!(
+            class[row],
+            f64::from(d.class),
+            "row {row} (event {}): class",
+            d.event_index
+        );
         assert_eq!(verdict[row], f64::from(d.verdict), "row {row}: verdict");
         assert_eq!(reason[row], f64::from(d.reason), "row {row}: reason");
         match d.ln_k() {
@@ -105,14 +161,29 @@ fn assert_rows_are(path: &Path, want: &[SortDecision], contours: &[Vec<guvsort::
 
 fn dclab_check(path: &Path) {
     let Some(py) = std::env::var_os("GUVSORT_PYTHON") else {
-        println!("SKIPPED: dclab check of {}: GUVSORT_PYTHON is not set", path.display());
+        println!(
+            "SKIPPED: dclab check of {}: GUVSORT_PYTHON is not set",
+            path.display()
+        );
         return;
     };
     let script = concat!(env!("CARGO_MANIFEST_DIR"), "/scripts/check_dclab.py");
-    let o = Command::new(py).arg(script).arg(path).output().expect("run check_dclab.py");
-    let out = format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
+    let o = Command::new(py)
+        .arg(script)
+        .arg(path)
+        .output()
+        .expect("run check_dclab.py");
+    let out = format!(
+        "{}{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    );
     println!("{out}");
-    assert!(o.status.success(), "check_dclab.py failed on {}:\n{out}", path.display());
+    assert!(
+        o.status.success(),
+        "check_dclab.py failed on {}:\n{out}",
+        path.display()
+    );
 }
 
 #[test]
@@ -127,27 +198,50 @@ fn serve_record_in_process() {
     cfg.record.flush_every_events = 128;
     let n = contours.len() as u64;
     let serve_cfg = cfg.clone();
-    let server = std::thread::spawn(move || serve::serve(&serve_cfg, ServeOptions { max_events: Some(n), ..ServeOptions::default() }));
+    let server = std::thread::spawn(move || {
+        serve::serve(
+            &serve_cfg,
+            ServeOptions {
+                max_events: Some(n),
+                ..ServeOptions::default()
+            },
+        )
+    });
     let st = replay(&p, "rec1", &contours, &sim.meta);
     let summary = server.join().unwrap().unwrap();
     let want = recordable(&st);
 
     let rec = summary.record.expect("a recording");
     assert_eq!(rec.path, out);
-    assert_eq!(summary.record_dropped, 0, "a 500-event replay fits the recorder's queue");
+    assert_eq!(
+        summary.record_dropped, 0,
+        "a 500-event replay fits the recorder's queue"
+    );
     assert_eq!(rec.events, want.len());
     assert!(summary.recovered.is_none());
     assert_rows_are(&out, &want, &contours);
-    assert!(record::segments(&out).unwrap().is_empty(), "segments merged and removed");
+    assert!(
+        record::segments(&out).unwrap().is_empty(),
+        "segments merged and removed"
+    );
 
     let f = RtdcFile::open(&out).unwrap();
-    assert_eq!(f.meta().pixel_size_um, sim.meta.pixel_size_um, "pixel size from the measurement");
+    assert_eq!(
+        f.meta().pixel_size_um,
+        sim.meta.pixel_size_um,
+        "pixel size from the measurement"
+    );
     assert_eq!(f.meta().channel_width_um, sim.meta.channel_width_um);
     assert_eq!(f.meta().flow_rate_ul_s, sim.meta.flow_rate_ul_s);
-    let config = record::read_log(&out, "guvsort-config").expect("config log").join("\n");
-    let back = SorterConfig::from_toml(&config, "config log").expect("the config log is the effective TOML config");
+    let config = record::read_log(&out, "guvsort-config")
+        .expect("config log")
+        .join("\n");
+    let back = SorterConfig::from_toml(&config, "config log")
+        .expect("the config log is the effective TOML config");
     assert_eq!(back, cfg);
-    let pop = record::read_log(&out, "guvsort-population").expect("final report log").join("\n");
+    let pop = record::read_log(&out, "guvsort-population")
+        .expect("final report log")
+        .join("\n");
     let v: serde_json::Value = serde_json::from_str(&pop).unwrap();
     assert_eq!(v["events_in"].as_u64(), Some(n), "the final report: {v}");
     dclab_check(&out);
@@ -157,7 +251,11 @@ fn serve_record_in_process() {
 fn segment_events(index: &Path) -> Vec<usize> {
     let text = std::fs::read_to_string(index).unwrap_or_default();
     let complete = &text[..text.rfind('\n').map_or(0, |i| i + 1)];
-    complete.lines().filter(|l| !l.starts_with('#')).filter_map(|l| l.split('\t').nth(3)?.parse().ok()).collect()
+    complete
+        .lines()
+        .filter(|l| !l.starts_with('#'))
+        .filter_map(|l| l.split('\t').nth(3)?.parse().ok())
+        .collect()
 }
 
 #[test]
@@ -174,14 +272,26 @@ fn serve_record_survives_sigkill() {
     cfg.record.flush_every_ms = 600_000;
     let scene = dir.path().join("scene.toml");
     std::fs::write(&scene, toml::to_string(&cfg).unwrap()).unwrap();
-    let mut child = Command::new(EXE).args(["serve", "--config"]).arg(&scene).arg("--record").arg(&out).stdout(Stdio::null()).stderr(Stdio::piped()).spawn().unwrap();
+    let mut child = Command::new(EXE)
+        .args(["serve", "--config"])
+        .arg(&scene)
+        .arg("--record")
+        .arg(&out)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
     let st = replay(&p, "kill1", &contours, &sim.meta);
     let want = recordable(&st);
     // Bounded wait until the recorder has closed every full segment, then kill.
     let full = want.len() / 100;
     let t0 = Instant::now();
     while segment_events(&dir.path().join("killed.segments.tsv")).len() < full {
-        assert!(t0.elapsed() < Duration::from_secs(60), "segments not flushed: {:?}", segment_events(&dir.path().join("killed.segments.tsv")));
+        assert!(
+            t0.elapsed() < Duration::from_secs(60),
+            "segments not flushed: {:?}",
+            segment_events(&dir.path().join("killed.segments.tsv"))
+        );
         assert!(child.try_wait().unwrap().is_none(), "serve exited early");
         std::thread::sleep(Duration::from_millis(20));
     }
@@ -190,7 +300,9 @@ fn serve_record_survives_sigkill() {
     assert!(!status.success(), "killed, not finished: {status:?}");
     assert!(!out.exists(), "no merged file after a kill");
 
-    let flushed: usize = segment_events(&dir.path().join("killed.segments.tsv")).iter().sum();
+    let flushed: usize = segment_events(&dir.path().join("killed.segments.tsv"))
+        .iter()
+        .sum();
     assert_eq!(flushed, full * 100, "full segments of 100 events each");
     let segs = record::segments(&out).unwrap();
     assert_eq!(segs.len(), full);
@@ -202,7 +314,6 @@ fn serve_record_survives_sigkill() {
     assert!(r.events >= 400);
     assert_rows_are(&out, &want[..flushed], &contours);
     dclab_check(&out);
-
 }
 
 #[test]
@@ -219,15 +330,36 @@ fn serve_recovers_leftover_segments_at_start() {
     cfg.record.flush_every_events = 50;
     // Leftovers: a recorder at the path that was dropped without finish.
     {
-        let meta = guvsort::io::rtdc_write::WriteMeta::channel("x", 0.34, 20.0, 0.08, "CellCarrierB", 24.0);
-        let rec = record::Recorder::start(record::RecorderConfig { flush_every_events: 10, ..record::RecorderConfig::new(&out, meta, "x = 1") }).unwrap();
+        let meta = guvsort::io::rtdc_write::WriteMeta::channel(
+            "x",
+            0.34,
+            20.0,
+            0.08,
+            "CellCarrierB",
+            24.0,
+        );
+        let rec = record::Recorder::start(record::RecorderConfig {
+            flush_every_events: 10,
+            ..record::RecorderConfig::new(&out, meta, "x = 1")
+        })
+        .unwrap();
         let tx = rec.sender();
         let mut fx = guvsort::features::FeatureExtractor::new();
         for (i, c) in contours.iter().take(20).enumerate() {
             let shape = fx.compute(c, 0.34).unwrap_or_default();
             let ev = guvsort_proto::ContourEvent::new(1, i as u64, 0, 0);
             let d = SortDecision::new(&ev, guvsort_proto::Verdict::NoSort, ReasonCode::NOT_TARGET);
-            assert!(tx.try_record(&record::EventRecord { features: guvsort::io::rtdc_write::EventFeatures { shape, frame: i as u64, time_s: 0.0 }, decision: d }, c));
+            assert!(tx.try_record(
+                &record::EventRecord {
+                    features: guvsort::io::rtdc_write::EventFeatures {
+                        shape,
+                        frame: i as u64,
+                        time_s: 0.0
+                    },
+                    decision: d
+                },
+                c
+            ));
         }
         let t0 = Instant::now();
         while tx.stats().flushed < 20 {
@@ -239,7 +371,15 @@ fn serve_recovers_leftover_segments_at_start() {
     }
     assert_eq!(record::segments(&out).unwrap().len(), 2);
     let serve_cfg = cfg.clone();
-    let server = std::thread::spawn(move || serve::serve(&serve_cfg, ServeOptions { max_events: Some(100), ..ServeOptions::default() }));
+    let server = std::thread::spawn(move || {
+        serve::serve(
+            &serve_cfg,
+            ServeOptions {
+                max_events: Some(100),
+                ..ServeOptions::default()
+            },
+        )
+    });
     let st = replay(&p, "again", &contours[..100], &sim.meta);
     let s = server.join().unwrap().unwrap();
     let recovered = s.recovered.expect("leftovers recovered at start");
@@ -256,23 +396,49 @@ fn analyze_export_round_trip() {
     let out = dir.path().join("m.export.rtdc");
     let sim = simulate(Scene::Mixed, 600, 11);
     guvsort::simulate::write(&sim, &input).unwrap();
-    let o = Command::new(EXE).arg("analyze").arg(&input).args(["--components", "3", "--json", "--export"]).arg(&out).output().unwrap();
+    let o = Command::new(EXE)
+        .arg("analyze")
+        .arg(&input)
+        .args(["--components", "3", "--json", "--export"])
+        .arg(&out)
+        .output()
+        .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let json: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
 
     // The same analysis, independently, in this process.
     let meas = Measurement::resolve(&sim.meta, &Overrides::default()).unwrap();
     let contours: Vec<_> = sim.events.iter().map(|e| e.contour.clone()).collect();
-    let a = analysis::analyze(&client::features_of(&contours, meas.pixel_size_um), &meas, &AnalysisConfig { components: Components::Fixed(3), ..AnalysisConfig::default() }).unwrap();
+    let a = analysis::analyze(
+        &client::features_of(&contours, meas.pixel_size_um),
+        &meas,
+        &AnalysisConfig {
+            components: Components::Fixed(3),
+            ..AnalysisConfig::default()
+        },
+    )
+    .unwrap();
 
     let mut f = RtdcFile::open(&out).unwrap();
     assert_eq!(f.len(), sim.events.len(), "every event exported");
-    let (lnk, class, post, verdict, reason, index, flags) = (column(&f, 0), column(&f, 2), column(&f, 3), column(&f, 4), column(&f, 5), column(&f, 7), column(&f, 9));
+    let (lnk, class, post, verdict, reason, index, flags) = (
+        column(&f, 0),
+        column(&f, 2),
+        column(&f, 3),
+        column(&f, 4),
+        column(&f, 5),
+        column(&f, 7),
+        column(&f, 9),
+    );
     let mut c = Vec::new();
     let (mut classified, mut rejected) = (0, 0);
     for (i, r) in a.per_event.iter().enumerate() {
         assert_eq!(index[i], i as f64);
-        assert_eq!(class[i], r.class.map_or(-1.0, |c| c as f64), "event {i}: class");
+        assert_eq!(
+            class[i],
+            r.class.map_or(-1.0, |c| c as f64),
+            "event {i}: class"
+        );
         match r.posterior {
             Some(p) => assert_eq!(post[i], p, "event {i}: posterior"),
             None => assert!(post[i].is_nan()),
@@ -285,9 +451,21 @@ fn analyze_export_round_trip() {
         if r.reject.is_some() {
             rejected += 1;
             assert_eq!(verdict[i], 2.0, "event {i}: rejected");
-            assert!(reason[i] != guvsort::cli::analyze::REASON_NOT_APPLICABLE && ReasonCode::from_u16(reason[i] as u16).is_some_and(|c| c.name().starts_with("REJECT_")), "event {i}: reason {}", reason[i]);
+            assert!(
+                reason[i] != guvsort::cli::analyze::REASON_NOT_APPLICABLE
+                    && ReasonCode::from_u16(reason[i] as u16)
+                        .is_some_and(|c| c.name().starts_with("REJECT_")),
+                "event {i}: reason {}",
+                reason[i]
+            );
         } else {
-            assert_eq!((verdict[i], reason[i]), (guvsort::cli::analyze::VERDICT_NOT_APPLICABLE, guvsort::cli::analyze::REASON_NOT_APPLICABLE));
+            assert_eq!(
+                (verdict[i], reason[i]),
+                (
+                    guvsort::cli::analyze::VERDICT_NOT_APPLICABLE,
+                    guvsort::cli::analyze::REASON_NOT_APPLICABLE
+                )
+            );
         }
         if r.class.is_some() {
             classified += 1;
@@ -295,12 +473,30 @@ fn analyze_export_round_trip() {
         f.contour(i, &mut c).unwrap();
         assert_eq!(c, contours[i], "event {i}: contour");
     }
-    assert!(classified > 500 && rejected > 0, "classified {classified}, rejected {rejected}");
-    let log = record::read_log(&out, "guvsort-analysis").expect("analysis log").join("\n");
-    assert_eq!(serde_json::from_str::<serde_json::Value>(&log).unwrap(), json, "the log is the analysis JSON");
+    assert!(
+        classified > 500 && rejected > 0,
+        "classified {classified}, rejected {rejected}"
+    );
+    let log = record::read_log(&out, "guvsort-analysis")
+        .expect("analysis log")
+        .join("\n");
+    assert_eq!(
+        serde_json::from_str::<serde_json::Value>(&log).unwrap(),
+        json,
+        "the log is the analysis JSON"
+    );
     // The export is itself a measurement the analysis reads to the same result.
-    let o2 = Command::new(EXE).arg("analyze").arg(&out).args(["--components", "3", "--json"]).output().unwrap();
-    assert!(o2.status.success(), "{}", String::from_utf8_lossy(&o2.stderr));
+    let o2 = Command::new(EXE)
+        .arg("analyze")
+        .arg(&out)
+        .args(["--components", "3", "--json"])
+        .output()
+        .unwrap();
+    assert!(
+        o2.status.success(),
+        "{}",
+        String::from_utf8_lossy(&o2.stderr)
+    );
     let again: serde_json::Value = serde_json::from_slice(&o2.stdout).unwrap();
     assert_eq!(again["populations"], json["populations"]);
     dclab_check(&out);

@@ -19,7 +19,11 @@ fn zenoh_replays_into_a_dropping_sorter_miss_no_decision() {
     let file = dir.path().join("mixed.rtdc");
     let sim = guvsort::simulate::simulate(guvsort::simulate::Scene::Mixed, N, 3);
     guvsort::simulate::write(&sim, &file).unwrap();
-    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
     let ep = format!("tcp/127.0.0.1:{port}");
     let prefix = format!("guvsort-test/{}-zreplay", std::process::id());
     // No deadline and no mixture (a fixed K gate): the run is about the transport. With
@@ -33,7 +37,14 @@ fn zenoh_replays_into_a_dropping_sorter_miss_no_decision() {
     std::fs::write(&cfg_path, cfg).unwrap();
     let total = u64::from(RUNS) * N as u64;
     let mut serve = Command::new(env!("CARGO_BIN_EXE_guvsort"))
-        .args(["serve", "--config", cfg_path.to_str().unwrap(), "--max-events", &total.to_string(), "--json"])
+        .args([
+            "serve",
+            "--config",
+            cfg_path.to_str().unwrap(),
+            "--max-events",
+            &total.to_string(),
+            "--json",
+        ])
         .stdout(Stdio::piped())
         .stderr(Stdio::inherit())
         .spawn()
@@ -41,16 +52,44 @@ fn zenoh_replays_into_a_dropping_sorter_miss_no_decision() {
     let mut missing = Vec::new();
     for run in 0..RUNS {
         let out = Command::new(env!("CARGO_BIN_EXE_guvsort"))
-            .args(["replay", file.to_str().unwrap(), "--to", "zenoh", "--rate", "4000", "--json", "--timeout", "30"])
-            .args(["--connect", &ep, "--instrument", "zrep", "--service-prefix", &prefix, "--measurement-id", &(run + 1).to_string()])
+            .args([
+                "replay",
+                file.to_str().unwrap(),
+                "--to",
+                "zenoh",
+                "--rate",
+                "4000",
+                "--json",
+                "--timeout",
+                "30",
+            ])
+            .args([
+                "--connect",
+                &ep,
+                "--instrument",
+                "zrep",
+                "--service-prefix",
+                &prefix,
+                "--measurement-id",
+                &(run + 1).to_string(),
+            ])
             .output()
             .unwrap();
         let text = String::from_utf8_lossy(&out.stdout);
-        let v: serde_json::Value = serde_json::from_str(&text).unwrap_or_else(|e| panic!("run {run}: replay JSON {e}: {text} {}", String::from_utf8_lossy(&out.stderr)));
+        let v: serde_json::Value = serde_json::from_str(&text).unwrap_or_else(|e| {
+            panic!(
+                "run {run}: replay JSON {e}: {text} {}",
+                String::from_utf8_lossy(&out.stderr)
+            )
+        });
         println!("run {run}: sent {} decisions {} missing {} (first {}) duplicates {} rate {:.0}/s, status {}", v["sent"], v["decisions"], v["missing"], v["first_missing"], v["duplicates"], v["rate_hz"].as_f64().unwrap_or(0.0), v["measurement_status"]["state"]);
         assert_eq!(v["sent"], N as u64, "run {run}");
         assert_eq!(v["measurement_status"]["state"], "ACCEPTED", "run {run}");
-        missing.push((v["missing"].as_u64().unwrap(), v["duplicates"].as_u64().unwrap(), out.status.code()));
+        missing.push((
+            v["missing"].as_u64().unwrap(),
+            v["duplicates"].as_u64().unwrap(),
+            out.status.code(),
+        ));
     }
     let deadline = Instant::now() + Duration::from_secs(60);
     while serve.try_wait().unwrap().is_none() && Instant::now() < deadline {
@@ -59,9 +98,17 @@ fn zenoh_replays_into_a_dropping_sorter_miss_no_decision() {
     if serve.try_wait().unwrap().is_none() {
         let _ = serve.kill();
     }
-    let s: serde_json::Value = serde_json::from_slice(&serve.wait_with_output().unwrap().stdout).unwrap();
-    println!("serve: events_in {} decisions {} drops {} by reason {}", s["events_in"], s["decisions"], s["drops"], s["decisions_by_reason"]);
-    assert_eq!(missing, vec![(0, 0, Some(0)); RUNS as usize], "(missing, duplicates, replay exit code) per run");
+    let s: serde_json::Value =
+        serde_json::from_slice(&serve.wait_with_output().unwrap().stdout).unwrap();
+    println!(
+        "serve: events_in {} decisions {} drops {} by reason {}",
+        s["events_in"], s["decisions"], s["drops"], s["decisions_by_reason"]
+    );
+    assert_eq!(
+        missing,
+        vec![(0, 0, Some(0)); RUNS as usize],
+        "(missing, duplicates, replay exit code) per run"
+    );
     assert_eq!(s["events_in"], total);
     assert_eq!(s["drops"], 0, "{s}");
 }

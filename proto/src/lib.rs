@@ -725,7 +725,8 @@ const _: () = assert!(size_of::<SortDecision>() == 72 && align_of::<SortDecision
 const _: () = assert!(size_of::<ClassStats>() == 72 && align_of::<ClassStats>() == 8);
 const _: () = assert!(size_of::<ModelChange>() == 280 && align_of::<ModelChange>() == 8);
 const _: () = assert!(size_of::<PopulationReport>() == 1224 && align_of::<PopulationReport>() == 8);
-const _: () = assert!(size_of::<MeasurementStatus>() == 256 && align_of::<MeasurementStatus>() == 8);
+const _: () =
+    assert!(size_of::<MeasurementStatus>() == 256 && align_of::<MeasurementStatus>() == 8);
 const _: () = assert!(offset_of!(MeasurementStatus, message) == 72);
 const _: () = assert!(offset_of!(PopulationReport, model_changes) == 928);
 const _: () = assert!(offset_of!(PopulationReport, last_change) == 936);
@@ -1246,7 +1247,11 @@ impl MeasurementStatus {
 
     /// The message up to the first NUL (invalid UTF-8 replaced).
     pub fn message(&self) -> String {
-        let end = self.message.iter().position(|&b| b == 0).unwrap_or(STATUS_MESSAGE_LEN);
+        let end = self
+            .message
+            .iter()
+            .position(|&b| b == 0)
+            .unwrap_or(STATUS_MESSAGE_LEN);
         String::from_utf8_lossy(&self.message[..end]).into_owned()
     }
 }
@@ -1289,14 +1294,23 @@ impl ContourEvent {
             });
         }
         let n_points = u32::from_le_bytes(bytes[32..36].try_into().expect("4 bytes"));
-        if (n_points as usize) > MAX_POINTS || bytes.len() != CONTOUR_HEADER_LEN + 4 * n_points as usize {
-            return Err(WireError::TrimmedLength { n_points, got: bytes.len() });
+        if (n_points as usize) > MAX_POINTS
+            || bytes.len() != CONTOUR_HEADER_LEN + 4 * n_points as usize
+        {
+            return Err(WireError::TrimmedLength {
+                n_points,
+                got: bytes.len(),
+            });
         }
         let before = (self.n_points as usize).min(MAX_POINTS);
         // SAFETY: `bytes.len()` ≤ size_of::<Self>() was checked; every bit pattern of the
         // prefix is valid (integers only); source and destination cannot overlap.
         unsafe {
-            core::ptr::copy_nonoverlapping(bytes.as_ptr(), (self as *mut Self).cast::<u8>(), bytes.len());
+            core::ptr::copy_nonoverlapping(
+                bytes.as_ptr(),
+                (self as *mut Self).cast::<u8>(),
+                bytes.len(),
+            );
         }
         let now = n_points as usize;
         if before > now {
@@ -1377,7 +1391,10 @@ pub struct ModelChangeSummary {
 
 impl From<&ModelChange> for ModelChangeSummary {
     fn from(c: &ModelChange) -> Self {
-        let (o, n) = ((c.old_n as usize).min(MAX_CLASSES), (c.new_n as usize).min(MAX_CLASSES));
+        let (o, n) = (
+            (c.old_n as usize).min(MAX_CLASSES),
+            (c.new_n as usize).min(MAX_CLASSES),
+        );
         ModelChangeSummary {
             at_event: c.at_event,
             snapshot_events: c.snapshot_events,
@@ -1763,12 +1780,37 @@ pub struct ServiceSpec {
     pub zenoh: Option<ZenohKey>,
 }
 
-const fn pubsub(history: usize, buffer: usize, safe_overflow: bool, max_subscribers: usize, max_publishers: usize, max_nodes: usize) -> Iceoryx2Service {
-    Iceoryx2Service::PublishSubscribe { history, buffer, safe_overflow, max_subscribers, max_publishers, max_nodes }
+const fn pubsub(
+    history: usize,
+    buffer: usize,
+    safe_overflow: bool,
+    max_subscribers: usize,
+    max_publishers: usize,
+    max_nodes: usize,
+) -> Iceoryx2Service {
+    Iceoryx2Service::PublishSubscribe {
+        history,
+        buffer,
+        safe_overflow,
+        max_subscribers,
+        max_publishers,
+        max_nodes,
+    }
 }
 
-const fn zkey(congestion_control: &'static str, priority: &'static str, express: bool, note: &'static str) -> Option<ZenohKey> {
-    Some(ZenohKey { reliability: "reliable", congestion_control, priority, express, note })
+const fn zkey(
+    congestion_control: &'static str,
+    priority: &'static str,
+    express: bool,
+    note: &'static str,
+) -> Option<ZenohKey> {
+    Some(ZenohKey {
+        reliability: "reliable",
+        congestion_control,
+        priority,
+        express,
+        note,
+    })
 }
 
 /// `…/events` (publish-subscribe): [`ContourEvent`].
@@ -1834,7 +1876,14 @@ pub const POPULATION_SERVICE: ServiceSpec = ServiceSpec {
 
 /// Every service (iceoryx2) and key expression (zenoh) of an instrument, with the
 /// settings a client must use.
-pub const SERVICES: &[ServiceSpec] = &[EVENTS_SERVICE, EVENTS_NOTIFY_SERVICE, MEASUREMENTS_SERVICE, STATUS_SERVICE, DECISIONS_SERVICE, POPULATION_SERVICE];
+pub const SERVICES: &[ServiceSpec] = &[
+    EVENTS_SERVICE,
+    EVENTS_NOTIFY_SERVICE,
+    MEASUREMENTS_SERVICE,
+    STATUS_SERVICE,
+    DECISIONS_SERVICE,
+    POPULATION_SERVICE,
+];
 
 #[cfg(test)]
 mod tests;

@@ -171,16 +171,40 @@ fn no_implicit_padding() {
 /// every field holding codes names a set that exists, every array says what its index is.
 #[test]
 fn every_field_code_and_bit_has_a_meaning() {
-    let sets = ["decision_flags", "class_flags", "contour_event_flags", "measurement_fields", "status_flags"];
-    let enums = ["ReasonCode", "DropReason", "Verdict", "MediumCode", "MeasurementState", "MeasurementField"];
+    let sets = [
+        "decision_flags",
+        "class_flags",
+        "contour_event_flags",
+        "measurement_fields",
+        "status_flags",
+    ];
+    let enums = [
+        "ReasonCode",
+        "DropReason",
+        "Verdict",
+        "MediumCode",
+        "MeasurementState",
+        "MeasurementField",
+    ];
     for t in layouts() {
         assert!(!t.meaning.is_empty(), "{}", t.name);
         for f in &t.fields {
             assert!(f.meaning.len() > 3, "{}.{} has no meaning", t.name, f.name);
             if let Some(c) = f.codes {
-                assert!(sets.contains(&c) || enums.contains(&c), "{}.{}: codes {c:?} is no set", t.name, f.name);
+                assert!(
+                    sets.contains(&c) || enums.contains(&c),
+                    "{}.{}: codes {c:?} is no set",
+                    t.name,
+                    f.name
+                );
             }
-            assert_eq!(f.ty.starts_with('['), f.index.is_some(), "{}.{}: an array says what its index means, a scalar has none", t.name, f.name);
+            assert_eq!(
+                f.ty.starts_with('['),
+                f.index.is_some(),
+                "{}.{}: an array says what its index means, a scalar has none",
+                t.name,
+                f.name
+            );
         }
     }
     for r in ReasonCode::ALL {
@@ -190,11 +214,19 @@ fn every_field_code_and_bit_has_a_meaning() {
         assert!(!m.meaning().is_empty());
         assert_eq!(m.dclab_name().is_none(), *m == MediumCode::Unknown);
     }
-    for b in DECISION_FLAGS.iter().chain(CLASS_FLAGS).chain(MEASUREMENT_FIELDS).chain(STATUS_FLAGS) {
+    for b in DECISION_FLAGS
+        .iter()
+        .chain(CLASS_FLAGS)
+        .chain(MEASUREMENT_FIELDS)
+        .chain(STATUS_FLAGS)
+    {
         assert!(b.value.is_power_of_two(), "{}", b.name);
         assert!(b.meaning().len() > 3, "{}", b.name);
     }
-    assert_eq!(ReasonCode::DEADLINE.meaning().split_whitespace().next(), Some("The"));
+    assert_eq!(
+        ReasonCode::DEADLINE.meaning().split_whitespace().next(),
+        Some("The")
+    );
     assert!(CONTRACTS.iter().any(|(k, _)| *k == "clock"));
 }
 
@@ -225,16 +257,31 @@ fn trimmed_event_payload_round_trips_and_wrong_lengths_are_refused() {
     assert_eq!(t.len(), 40 + 4 * 300);
     let mut back = ContourEvent::new(0, 0, 0, 0);
     back.copy_from_payload(t).unwrap();
-    assert_eq!(back, e, "trimmed bytes carry the whole event (the rest of the slots were zero)");
+    assert_eq!(
+        back, e,
+        "trimmed bytes carry the whole event (the rest of the slots were zero)"
+    );
     let mut full = ContourEvent::new(0, 0, 0, 0);
     full.copy_from_payload(e.as_bytes()).unwrap();
     assert_eq!(full, e);
     let before = back;
-    assert_eq!(back.copy_from_payload(&t[..t.len() - 4]), Err(WireError::TrimmedLength { n_points: 300, got: 40 + 4 * 299 }));
-    assert!(matches!(back.copy_from_payload(&t[..39]), Err(WireError::Length { got: 39, .. })));
+    assert_eq!(
+        back.copy_from_payload(&t[..t.len() - 4]),
+        Err(WireError::TrimmedLength {
+            n_points: 300,
+            got: 40 + 4 * 299
+        })
+    );
+    assert!(matches!(
+        back.copy_from_payload(&t[..39]),
+        Err(WireError::Length { got: 39, .. })
+    ));
     let mut long = e.as_bytes().to_vec();
     long.push(0);
-    assert!(matches!(back.copy_from_payload(&long), Err(WireError::Length { .. })));
+    assert!(matches!(
+        back.copy_from_payload(&long),
+        Err(WireError::Length { .. })
+    ));
     assert_eq!(back, before, "a refused payload changes nothing");
     let empty = ContourEvent::new(1, 2, 3, 4);
     assert_eq!(empty.trimmed_bytes().len(), 40);
@@ -245,7 +292,11 @@ fn trimmed_event_payload_round_trips_and_wrong_lengths_are_refused() {
 
 #[test]
 fn status_message_is_nul_padded_and_cut_at_a_character() {
-    let mut st = MeasurementStatus::new(3, MeasurementState::REJECTED, MeasurementField::TEMPERATURE_C);
+    let mut st = MeasurementStatus::new(
+        3,
+        MeasurementState::REJECTED,
+        MeasurementField::TEMPERATURE_C,
+    );
     st.set_message("temperature_c is NaN");
     assert_eq!(st.message(), "temperature_c is NaN");
     assert_eq!(st.message[20], 0);
@@ -254,7 +305,13 @@ fn status_message_is_nul_padded_and_cut_at_a_character() {
     assert_eq!(st.message().len(), STATUS_MESSAGE_LEN / 2 * 2);
     assert!(st.message().chars().all(|c| c == 'é'));
     let back = MeasurementStatus::from_bytes(st.as_bytes()).unwrap();
-    assert_eq!((back.state(), back.field()), (Some(MeasurementState::REJECTED), Some(MeasurementField::TEMPERATURE_C)));
+    assert_eq!(
+        (back.state(), back.field()),
+        (
+            Some(MeasurementState::REJECTED),
+            Some(MeasurementField::TEMPERATURE_C)
+        )
+    );
 }
 
 #[test]
@@ -319,7 +376,10 @@ fn summary_maps_flags_to_options_and_names() {
     assert_eq!(s.classes[0].k_ci_hi, None);
     assert_eq!(s.classes[1].k_direct_median, None);
     assert_eq!(s.classes[0].k_running, Some(0.135));
-    assert_eq!(s.classes[1].k_running, None, "NO_K_RUNNING is None, not 0.0 N/m");
+    assert_eq!(
+        s.classes[1].k_running, None,
+        "NO_K_RUNNING is None, not 0.0 N/m"
+    );
 }
 
 #[test]

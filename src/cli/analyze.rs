@@ -84,11 +84,15 @@ pub struct FilterArgs {
 
 impl FilterArgs {
     pub fn config(&self, components: Components, seed: u64) -> Result<AnalysisConfig, CliError> {
-        let bad = |what: &str, v: f64| CliError::bad_input(anyhow::anyhow!("{what} = {v} is not valid"));
+        let bad =
+            |what: &str, v: f64| CliError::bad_input(anyhow::anyhow!("{what} = {v} is not valid"));
         if !(self.max_area_ratio.is_finite() && self.max_area_ratio >= 1.0) {
             return Err(bad("--max-area-ratio (must be ≥ 1)", self.max_area_ratio));
         }
-        if !(self.area_min.is_finite() && self.area_max.is_finite() && self.area_min < self.area_max) {
+        if !(self.area_min.is_finite()
+            && self.area_max.is_finite()
+            && self.area_min < self.area_max)
+        {
             return Err(bad("--area-min/--area-max (need min < max)", self.area_min));
         }
         if !self.max_deform.is_finite() {
@@ -97,7 +101,12 @@ impl FilterArgs {
         if !(self.d_floor.is_finite() && self.d_floor > 0.0) {
             return Err(bad("--d-floor (must be > 0)", self.d_floor));
         }
-        let mut cfg = AnalysisConfig { components, seed, pixelation_correction: !self.no_pixelation_correction, ..AnalysisConfig::default() };
+        let mut cfg = AnalysisConfig {
+            components,
+            seed,
+            pixelation_correction: !self.no_pixelation_correction,
+            ..AnalysisConfig::default()
+        };
         cfg.filters.max_area_ratio = self.max_area_ratio;
         cfg.filters.area_um = (self.area_min, self.area_max);
         cfg.filters.max_deform = self.max_deform;
@@ -112,7 +121,9 @@ fn parse_components(s: &str) -> Result<Components, String> {
     }
     match s.parse::<usize>() {
         Ok(k) if (1..=8).contains(&k) => Ok(Components::Fixed(k)),
-        _ => Err(format!("{s:?} is not a component count: give 1–8 or `auto`")),
+        _ => Err(format!(
+            "{s:?} is not a component count: give 1–8 or `auto`"
+        )),
     }
 }
 
@@ -123,7 +134,13 @@ pub struct Loaded {
 }
 
 fn is_table(path: &Path) -> bool {
-    matches!(path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).as_deref(), Some("tsv" | "csv" | "txt" | "tab"))
+    matches!(
+        path.extension()
+            .and_then(|e| e.to_str())
+            .map(str::to_ascii_lowercase)
+            .as_deref(),
+        Some("tsv" | "csv" | "txt" | "tab")
+    )
 }
 
 /// Loads `path` (.rtdc via contours or traced masks; TSV/CSV via its columns).
@@ -136,8 +153,16 @@ pub fn load(path: &Path, pixel_size_um: Option<f64>) -> Result<Loaded, CliError>
     if is_table(path) {
         let t = tsv::read_table(path).map_err(CliError::bad_input)?;
         let col = |n: &str| t.column(n);
-        let (area, deform) = (col("area_um").unwrap_or_default(), col("deform").unwrap_or_default());
-        let (ratio, msd, posx, sizex) = (col("area_ratio"), col("area_msd"), col("pos_x"), col("size_x"));
+        let (area, deform) = (
+            col("area_um").unwrap_or_default(),
+            col("deform").unwrap_or_default(),
+        );
+        let (ratio, msd, posx, sizex) = (
+            col("area_ratio"),
+            col("area_msd"),
+            col("pos_x"),
+            col("size_x"),
+        );
         let events = (0..area.len())
             .map(|i| {
                 Ok(Measured {
@@ -150,7 +175,10 @@ pub fn load(path: &Path, pixel_size_um: Option<f64>) -> Result<Loaded, CliError>
                 })
             })
             .collect();
-        return Ok(Loaded { meta: t.meta.clone(), events });
+        return Ok(Loaded {
+            meta: t.meta.clone(),
+            events,
+        });
     }
     let mut f = RtdcFile::open(path).map_err(CliError::bad_input)?;
     let meta = f.meta().clone();
@@ -164,7 +192,9 @@ pub fn load(path: &Path, pixel_size_um: Option<f64>) -> Result<Loaded, CliError>
         f.contour(i, &mut contour).map_err(CliError::bad_input)?;
         // Without a pixel size the features cannot be computed; Measurement::resolve
         // reports that (with the flag to give it) before anything is used.
-        let r = fx.compute(&contour, px.unwrap_or(f64::NAN)).map(|ft| Measured::from(&ft));
+        let r = fx
+            .compute(&contour, px.unwrap_or(f64::NAN))
+            .map(|ft| Measured::from(&ft));
         events.push(r);
         progress.tick(i + 1);
     }
@@ -176,9 +206,13 @@ pub fn run(args: &AnalyzeArgs) -> CliResult {
     cfg.mixture = args.mixture;
     let overrides = args.meta.overrides();
     let loaded = load(&args.file, overrides.pixel_size_um)?;
-    let meas = Measurement::resolve(&loaded.meta, &overrides).map_err(|e| CliError::bad_input(anyhow::anyhow!("{}: {e}", args.file.display())))?;
+    let meas = Measurement::resolve(&loaded.meta, &overrides)
+        .map_err(|e| CliError::bad_input(anyhow::anyhow!("{}: {e}", args.file.display())))?;
     let a = analysis::analyze(&loaded.events, &meas, &cfg).map_err(|e| match e {
-        AnalysisError::NoEvents { .. } => CliError { code: exit::NO_EVENTS, error: anyhow::anyhow!("{}: {e}", args.file.display()) },
+        AnalysisError::NoEvents { .. } => CliError {
+            code: exit::NO_EVENTS,
+            error: anyhow::anyhow!("{}: {e}", args.file.display()),
+        },
         other => CliError::from(anyhow::anyhow!("{}: {other}", args.file.display())),
     })?;
     if let Some(p) = &args.events {
@@ -186,13 +220,25 @@ pub fn run(args: &AnalyzeArgs) -> CliResult {
     }
     if let Some(p) = &args.export {
         if is_table(&args.file) {
-            return Err(CliError::bad_input(anyhow::anyhow!("--export needs an .rtdc input (with contours or masks); {} is a table", args.file.display())));
+            return Err(CliError::bad_input(anyhow::anyhow!(
+                "--export needs an .rtdc input (with contours or masks); {} is a table",
+                args.file.display()
+            )));
         }
-        export(&args.file, p, &a, &meas, overrides.pixel_size_um).map_err(|e| anyhow::anyhow!("writing {}: {e:#}", p.display()))?;
+        export(&args.file, p, &a, &meas, overrides.pixel_size_um)
+            .map_err(|e| anyhow::anyhow!("writing {}: {e:#}", p.display()))?;
     }
     if let Some(p) = &args.plot {
-        let title = format!("{} — {} events used", args.file.file_name().map_or_else(|| args.file.display().to_string(), |n| n.to_string_lossy().into_owned()), a.events.used);
-        std::fs::write(p, crate::plot::render(&a, &title)).map_err(|e| anyhow::anyhow!("writing {}: {e}", p.display()))?;
+        let title = format!(
+            "{} — {} events used",
+            args.file.file_name().map_or_else(
+                || args.file.display().to_string(),
+                |n| n.to_string_lossy().into_owned()
+            ),
+            a.events.used
+        );
+        std::fs::write(p, crate::plot::render(&a, &title))
+            .map_err(|e| anyhow::anyhow!("writing {}: {e}", p.display()))?;
     }
     let stdout = std::io::stdout();
     let mut out = stdout.lock();
@@ -252,35 +298,78 @@ pub fn export_extras(r: &analysis::EventResult) -> [f64; 10] {
                 analysis::RejectReason::Porosity => ReasonCode::REJECT_POROSITY,
                 analysis::RejectReason::Area => ReasonCode::REJECT_AREA,
                 analysis::RejectReason::Deform => ReasonCode::REJECT_DEFORM,
-                analysis::RejectReason::Contour | analysis::RejectReason::NotFinite => ReasonCode::REJECT_CONTOUR,
+                analysis::RejectReason::Contour | analysis::RejectReason::NotFinite => {
+                    ReasonCode::REJECT_CONTOUR
+                }
             };
-            (f64::from(guvsort_proto::Verdict::Reject.code()), f64::from(code.code()))
+            (
+                f64::from(guvsort_proto::Verdict::Reject.code()),
+                f64::from(code.code()),
+            )
         }
     };
-    [ln_k, ln_k.exp(), r.class.map_or(-1.0, |c| c as f64), r.posterior.unwrap_or(nan), verdict, reason, r.deform_corrected.unwrap_or(nan), r.index as f64, nan, f64::from(r.flags.0)]
+    [
+        ln_k,
+        ln_k.exp(),
+        r.class.map_or(-1.0, |c| c as f64),
+        r.posterior.unwrap_or(nan),
+        verdict,
+        reason,
+        r.deform_corrected.unwrap_or(nan),
+        r.index as f64,
+        nan,
+        f64::from(r.flags.0),
+    ]
 }
 
 /// Writes `--export`: every event of `input` (contour, Shape-In features computed at
 /// the analysis' pixel size) with [`export_extras`], the input's metadata, and the
 /// analysis JSON as `logs/guvsort-analysis`.
-fn export(input: &Path, out: &Path, a: &Analysis, meas: &Measurement, pixel_size_um: Option<f64>) -> anyhow::Result<()> {
+fn export(
+    input: &Path,
+    out: &Path,
+    a: &Analysis,
+    meas: &Measurement,
+    pixel_size_um: Option<f64>,
+) -> anyhow::Result<()> {
     use crate::io::rtdc_write::{EventFeatures, Log, RtdcWriter, WriteMeta};
     let mut f = RtdcFile::open(input)?;
     let src_meta = f.meta().clone();
     let mut meta = crate::record::meta_from_attrs(input, f.attrs()).unwrap_or_else(|_| {
-        let sample = src_meta.sample.clone().unwrap_or_else(|| input.file_stem().map_or_else(|| "guvsort".into(), |s| s.to_string_lossy().into_owned()));
-        WriteMeta::channel(&sample, meas.pixel_size_um, meas.channel_width_um, meas.flow_rate_ul_s, src_meta.medium.as_deref().unwrap_or("other"), meas.temperature_c.unwrap_or(f64::NAN))
+        let sample = src_meta.sample.clone().unwrap_or_else(|| {
+            input
+                .file_stem()
+                .map_or_else(|| "guvsort".into(), |s| s.to_string_lossy().into_owned())
+        });
+        WriteMeta::channel(
+            &sample,
+            meas.pixel_size_um,
+            meas.channel_width_um,
+            meas.flow_rate_ul_s,
+            src_meta.medium.as_deref().unwrap_or("other"),
+            meas.temperature_c.unwrap_or(f64::NAN),
+        )
     });
     // What the analysis used wins over what the file says.
     meta.pixel_size_um = meas.pixel_size_um;
     meta.channel_width_um = meas.channel_width_um;
     meta.masks = false;
     meta.userdef = EXPORT_USERDEF.iter().map(|s| s.to_string()).collect();
-    meta.user.retain(|(k, _)| !k.starts_with("guvsort analysis"));
-    meta.user.push(("guvsort analysis source".into(), input.display().to_string()));
-    meta.user.push(("guvsort analysis viscosity mPa s".into(), meas.viscosity_mpa_s.to_string()));
+    meta.user
+        .retain(|(k, _)| !k.starts_with("guvsort analysis"));
+    meta.user.push((
+        "guvsort analysis source".into(),
+        input.display().to_string(),
+    ));
+    meta.user.push((
+        "guvsort analysis viscosity mPa s".into(),
+        meas.viscosity_mpa_s.to_string(),
+    ));
     let json = serde_json::to_string_pretty(a)?;
-    meta.logs = vec![Log { name: "guvsort-analysis".into(), lines: json.lines().map(str::to_string).collect() }];
+    meta.logs = vec![Log {
+        name: "guvsort-analysis".into(),
+        lines: json.lines().map(str::to_string).collect(),
+    }];
     meta.software_version = format!("guvsort {} (analyze --export)", env!("CARGO_PKG_VERSION"));
     let px = pixel_size_um.unwrap_or(meas.pixel_size_um);
     let mut w = RtdcWriter::create(out, &meta)?;
@@ -289,21 +378,50 @@ fn export(input: &Path, out: &Path, a: &Analysis, meas: &Measurement, pixel_size
     let mut fx = FeatureExtractor::new();
     let mut contour: Vec<Point> = Vec::new();
     let nan = f64::NAN;
-    let no_shape = crate::features::Features { area_msd: nan, area_cvx: nan, area_um: nan, perimeter_cvx: nan, deform: nan, area_ratio: nan, pos_x: nan, pos_y: nan, size_x: nan, size_y: nan };
+    let no_shape = crate::features::Features {
+        area_msd: nan,
+        area_cvx: nan,
+        area_um: nan,
+        perimeter_cvx: nan,
+        deform: nan,
+        area_ratio: nan,
+        pos_x: nan,
+        pos_y: nan,
+        size_x: nan,
+        size_y: nan,
+    };
     for r in &a.per_event {
         let i = r.index;
         f.contour(i, &mut contour)?;
         let shape = fx.compute(&contour, px).unwrap_or(no_shape);
-        let frame = frames.as_ref().and_then(|v| v.get(i)).copied().filter(|x| x.is_finite() && *x >= 0.0).map_or(i as u64, |x| x as u64);
-        let time_s = times.as_ref().and_then(|v| v.get(i)).copied().unwrap_or(nan);
-        w.push_event(&contour, &EventFeatures { shape, frame, time_s }, &export_extras(r))?;
+        let frame = frames
+            .as_ref()
+            .and_then(|v| v.get(i))
+            .copied()
+            .filter(|x| x.is_finite() && *x >= 0.0)
+            .map_or(i as u64, |x| x as u64);
+        let time_s = times
+            .as_ref()
+            .and_then(|v| v.get(i))
+            .copied()
+            .unwrap_or(nan);
+        w.push_event(
+            &contour,
+            &EventFeatures {
+                shape,
+                frame,
+                time_s,
+            },
+            &export_extras(r),
+        )?;
     }
     w.finish()?;
     Ok(())
 }
 
 fn opt(v: Option<f64>) -> String {
-    v.filter(|x| x.is_finite()).map_or(String::new(), |x| format!("{x}"))
+    v.filter(|x| x.is_finite())
+        .map_or(String::new(), |x| format!("{x}"))
 }
 
 /// Writes the per-event table: header first, tab-separated, empty where a value does
@@ -344,9 +462,15 @@ fn print_table(out: &mut impl Write, file: &Path, a: &Analysis) -> std::io::Resu
         m.flow_rate_ul_s,
         m.channel_width_um,
         m.viscosity_mpa_s,
-        m.temperature_c.map_or(String::new(), |t| format!(", {t} °C"))
+        m.temperature_c
+            .map_or(String::new(), |t| format!(", {t} °C"))
     )?;
-    let rej: Vec<String> = a.events.rejected.iter().map(|(k, v)| format!("{k} {v}")).collect();
+    let rej: Vec<String> = a
+        .events
+        .rejected
+        .iter()
+        .map(|(k, v)| format!("{k} {v}"))
+        .collect();
     writeln!(
         out,
         "  events: {} read, {} used ({} censored stiff, {} outside the law's range), rejected: {}",
@@ -354,14 +478,20 @@ fn print_table(out: &mut impl Write, file: &Path, a: &Analysis) -> std::io::Resu
         a.events.used,
         a.events.censored,
         a.events.outside_law_range,
-        if rej.is_empty() { "none".to_string() } else { rej.join(", ") }
+        if rej.is_empty() {
+            "none".to_string()
+        } else {
+            rej.join(", ")
+        }
     )?;
     writeln!(out)?;
     writeln!(out, "  class role     weight     n  ln K mean  ln K sd  K direct median  K direct mean  K collective [95 % CI]        N/m")?;
     for (i, p) in a.populations.iter().enumerate() {
         let f3 = |v: Option<f64>| v.map_or("-".to_string(), |x| format!("{x:.3}"));
         let end = |v: Option<f64>, none: &str| v.map_or(none.to_string(), |x| format!("{x:.3}"));
-        let ci = p.k_collective_ci.map_or(String::new(), |[lo, hi]| format!("[{}, {}]", end(lo, "0"), end(hi, "unbounded")));
+        let ci = p.k_collective_ci.map_or(String::new(), |[lo, hi]| {
+            format!("[{}, {}]", end(lo, "0"), end(hi, "unbounded"))
+        });
         writeln!(
             out,
             "  {i:>5} {:<8} {:>6.3} {:>5} {:>10.3} {:>8.3} {:>16} {:>14} {:>13} {:<18} {}",

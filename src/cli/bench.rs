@@ -33,14 +33,24 @@ pub struct BenchArgs {
 /// A transport that cannot be set up, a failed analysis, or an unwritable directory.
 pub fn run(a: &BenchArgs) -> Result<(), anyhow::Error> {
     let command = std::env::args().collect::<Vec<_>>().join(" ");
-    let s = bench::run(&BenchOptions { out: a.out.clone(), quick: a.quick, peers: a.peers, command })?;
+    let s = bench::run(&BenchOptions {
+        out: a.out.clone(),
+        quick: a.quick,
+        peers: a.peers,
+        command,
+    })?;
     if a.json {
         println!("{}", serde_json::to_string_pretty(&s)?);
         return Ok(());
     }
     println!("guvsort bench: wrote {}", a.out.join("report.md").display());
     for t in &s.targets {
-        println!("  {:<40} {:<50} {}", t.name, t.measured, if t.met { "met" } else { "NOT met" });
+        println!(
+            "  {:<40} {:<50} {}",
+            t.name,
+            t.measured,
+            if t.met { "met" } else { "NOT met" }
+        );
     }
     Ok(())
 }

@@ -79,8 +79,18 @@ pub fn run(a: &DemoArgs) -> CliResult {
         return Ok(());
     }
     println!("guvsort demo: simulated `mixed` scene ({} events, seed {}), replay → serve → gate over iceoryx2", a.events, a.seed);
-    println!("  events in {}, decisions {}, drops {}, gate triggers {} (rate {:.0} events/s)", r.events_in, r.decisions, r.drops, r.gate_triggers, r.rate_hz);
-    println!("  decisions by reason: {}", r.decisions_by_reason.iter().map(|(k, v)| format!("{k} {v}")).collect::<Vec<_>>().join(", "));
+    println!(
+        "  events in {}, decisions {}, drops {}, gate triggers {} (rate {:.0} events/s)",
+        r.events_in, r.decisions, r.drops, r.gate_triggers, r.rate_hz
+    );
+    println!(
+        "  decisions by reason: {}",
+        r.decisions_by_reason
+            .iter()
+            .map(|(k, v)| format!("{k} {v}"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
     match r.agreement_with_batch {
         Some(a) => println!("  agreement with the batch analysis after warm-up: {:.2} % of {} events", 100.0 * a, r.agreement_events),
         None => println!("  agreement with the batch analysis: no event was classified live (warm-up not over; {} drops — try --rate max)", r.drops),
@@ -89,11 +99,24 @@ pub fn run(a: &DemoArgs) -> CliResult {
     println!("  class role      n live   running K [95 % CI] (N/m)      batch K   truth");
     for c in &r.classes {
         let f = |v: Option<f64>| v.map_or("-".to_string(), |x| format!("{x:.3}"));
-        println!("  {:>5} {:<8} {:>7}   {:>7} [{}, {}]   {:>14} {:>7}", c.class, c.role, c.n_live, f(c.k_running), f(c.k_running_ci[0]), f(c.k_running_ci[1]), f(c.k_batch), f(c.k_truth));
+        println!(
+            "  {:>5} {:<8} {:>7}   {:>7} [{}, {}]   {:>14} {:>7}",
+            c.class,
+            c.role,
+            c.n_live,
+            f(c.k_running),
+            f(c.k_running_ci[0]),
+            f(c.k_running_ci[1]),
+            f(c.k_batch),
+            f(c.k_truth)
+        );
     }
     if let Some(l) = r.latency_us.as_object() {
         println!();
-        println!("  send → decision latency (µs): p50 {} p99 {} p99.9 {} max {}", l["p50"], l["p99"], l["p999"], l["max"]);
+        println!(
+            "  send → decision latency (µs): p50 {} p99 {} p99.9 {} max {}",
+            l["p50"], l["p99"], l["p999"], l["max"]
+        );
     }
     Ok(())
 }
@@ -105,17 +128,26 @@ pub fn run(a: &DemoArgs) -> CliResult {
 pub fn demo(a: &DemoArgs) -> Result<DemoResult, CliError> {
     let rate = match a.rate.as_str() {
         "max" => Rate::Max { window: 64 },
-        s => Rate::Hz(s.parse::<f64>().ok().filter(|r| *r > 0.0).ok_or_else(|| CliError::bad_input(anyhow::anyhow!("--rate {s:?}: events per second or `max`")))?),
+        s => Rate::Hz(s.parse::<f64>().ok().filter(|r| *r > 0.0).ok_or_else(|| {
+            CliError::bad_input(anyhow::anyhow!("--rate {s:?}: events per second or `max`"))
+        })?),
     };
     if a.events < a.warmup + 10 {
-        return Err(CliError::bad_input(anyhow::anyhow!("--events {} must exceed --warmup {} by at least 10", a.events, a.warmup)));
+        return Err(CliError::bad_input(anyhow::anyhow!(
+            "--events {} must exceed --warmup {} by at least 10",
+            a.events,
+            a.warmup
+        )));
     }
     let sim = simulate::simulate(Scene::Mixed, a.events, a.seed);
     let contours: Vec<_> = sim.events.iter().map(|e| e.contour.clone()).collect();
     let prefix = format!("guvsort-demo/p{}", std::process::id());
     let instrument = "demo";
     let names = ServiceNames::new(&prefix, instrument).map_err(CliError::from)?;
-    let mut cfg = SorterConfig { instrument: instrument.into(), ..SorterConfig::default() };
+    let mut cfg = SorterConfig {
+        instrument: instrument.into(),
+        ..SorterConfig::default()
+    };
     cfg.transport.service_prefix = prefix.clone();
     cfg.transport.input = TransportKind::Iceoryx2;
     cfg.transport.wait = WaitMode::Busy;
@@ -128,12 +160,22 @@ pub fn demo(a: &DemoArgs) -> Result<DemoResult, CliError> {
 
     // The sorter.
     let serve_cfg = cfg.clone();
-    let server = std::thread::spawn(move || serve::serve(&serve_cfg, ServeOptions { max_events: Some(n), ..ServeOptions::default() }));
+    let server = std::thread::spawn(move || {
+        serve::serve(
+            &serve_cfg,
+            ServeOptions {
+                max_events: Some(n),
+                ..ServeOptions::default()
+            },
+        )
+    });
     // The gate subscribes before any event flows.
     let (ready_tx, ready_rx) = crossbeam_channel::bounded::<Result<(), String>>(1);
     let gate_names = names.clone();
     let gate = std::thread::spawn(move || {
-        let c = match Client::open(ClientTransport::Iceoryx2, gate_names).and_then(|c| c.decisions().map(|d| (c, d))) {
+        let c = match Client::open(ClientTransport::Iceoryx2, gate_names)
+            .and_then(|c| c.decisions().map(|d| (c, d)))
+        {
             Ok(x) => x,
             Err(e) => {
                 let _ = ready_tx.send(Err(e.to_string()));
@@ -142,26 +184,66 @@ pub fn demo(a: &DemoArgs) -> Result<DemoResult, CliError> {
         };
         let (_client, mut d) = c;
         let _ = ready_tx.send(Ok(()));
-        client::gate(&mut d, &GateOptions { count: Some(n), idle_timeout: Some(Duration::from_secs(10)), print_triggers: false, idle_sleep: Some(Duration::from_micros(200)) }, &|| false).ok()
+        client::gate(
+            &mut d,
+            &GateOptions {
+                count: Some(n),
+                idle_timeout: Some(Duration::from_secs(10)),
+                print_triggers: false,
+                idle_sleep: Some(Duration::from_micros(200)),
+            },
+            &|| false,
+        )
+        .ok()
     });
-    ready_rx.recv().map_err(|e| anyhow::anyhow!("gate thread: {e}"))?.map_err(|e| anyhow::anyhow!("gate: {e}"))?;
+    ready_rx
+        .recv()
+        .map_err(|e| anyhow::anyhow!("gate thread: {e}"))?
+        .map_err(|e| anyhow::anyhow!("gate: {e}"))?;
     // The acquisition side.
     let c = Client::open(ClientTransport::Iceoryx2, names).map_err(CliError::from)?;
     let mut feeder = c.feeder(true)?;
     let mut decisions = c.decisions()?;
     feeder.wait_for_sorter(Duration::from_secs(20))?;
     let info = client::measurement_info(1, &sim.meta, instrument);
-    let st = client::replay(&contours, &info, &mut feeder, &mut decisions, &ReplayOptions { rate, loops: 1, measurement_id: 1, drain_timeout: Duration::from_secs(20) })?;
-    let summary = server.join().map_err(|_| anyhow::anyhow!("the serve thread panicked"))?.map_err(|e| anyhow::anyhow!(e))?;
-    let gate_stats = gate.join().map_err(|_| anyhow::anyhow!("the gate thread panicked"))?;
+    let st = client::replay(
+        &contours,
+        &info,
+        &mut feeder,
+        &mut decisions,
+        &ReplayOptions {
+            rate,
+            loops: 1,
+            measurement_id: 1,
+            drain_timeout: Duration::from_secs(20),
+        },
+    )?;
+    let summary = server
+        .join()
+        .map_err(|_| anyhow::anyhow!("the serve thread panicked"))?
+        .map_err(|e| anyhow::anyhow!(e))?;
+    let gate_stats = gate
+        .join()
+        .map_err(|_| anyhow::anyhow!("the gate thread panicked"))?;
 
     // The batch analysis of the same events.
-    let meas = Measurement::resolve(&sim.meta, &Overrides::default()).map_err(CliError::bad_input)?;
-    let acfg = AnalysisConfig { components: Components::Fixed(3), ..AnalysisConfig::default() };
-    let batch = analysis::analyze(&client::features_of(&contours, meas.pixel_size_um), &meas, &acfg).map_err(|e| anyhow::anyhow!(e))?;
+    let meas =
+        Measurement::resolve(&sim.meta, &Overrides::default()).map_err(CliError::bad_input)?;
+    let acfg = AnalysisConfig {
+        components: Components::Fixed(3),
+        ..AnalysisConfig::default()
+    };
+    let batch = analysis::analyze(
+        &client::features_of(&contours, meas.pixel_size_um),
+        &meas,
+        &acfg,
+    )
+    .map_err(|e| anyhow::anyhow!(e))?;
     let (mut agree, mut total) = (0u64, 0u64);
     for (i, d) in st.per_event.iter().enumerate() {
-        let (Some(d), Some(bc)) = (d, batch.per_event[i].class) else { continue };
+        let (Some(d), Some(bc)) = (d, batch.per_event[i].class) else {
+            continue;
+        };
         if d.class < 0 || d.reason == ReasonCode::WARMUP.code() {
             continue;
         }
@@ -176,16 +258,17 @@ pub fn demo(a: &DemoArgs) -> Result<DemoResult, CliError> {
         .classes()
         .iter()
         .enumerate()
-        .map(|(i, c)| {
-            DemoClass {
-                class: i,
-                role: batch.populations.get(i).map_or("vesicle".into(), |p| format!("{:?}", p.role).to_lowercase()),
-                n_live: c.n,
-                k_running: c.running_k(),
-                k_running_ci: [c.running_k().and(c.ci_lo()), c.running_k().and(c.ci_hi())],
-                k_batch: batch.populations.get(i).and_then(|p| p.k_collective),
-                k_truth: truth.get(i).copied().flatten(),
-            }
+        .map(|(i, c)| DemoClass {
+            class: i,
+            role: batch
+                .populations
+                .get(i)
+                .map_or("vesicle".into(), |p| format!("{:?}", p.role).to_lowercase()),
+            n_live: c.n,
+            k_running: c.running_k(),
+            k_running_ci: [c.running_k().and(c.ci_lo()), c.running_k().and(c.ci_hi())],
+            k_batch: batch.populations.get(i).and_then(|p| p.k_collective),
+            k_truth: truth.get(i).copied().flatten(),
         })
         .collect();
     let counters = &summary.counters;
@@ -193,12 +276,17 @@ pub fn demo(a: &DemoArgs) -> Result<DemoResult, CliError> {
         events_in: counters.events_in,
         decisions: counters.decided(),
         drops: counters.dropped(),
-        decisions_by_reason: client::reason_counts(&counters.decisions).into_iter().map(|(k, v)| (k.to_string(), v)).collect(),
+        decisions_by_reason: client::reason_counts(&counters.decisions)
+            .into_iter()
+            .map(|(k, v)| (k.to_string(), v))
+            .collect(),
         gate_triggers: gate_stats.as_ref().map_or(0, |g| g.triggers),
         agreement_with_batch: (total > 0).then(|| agree as f64 / total as f64),
         agreement_events: total,
         latency_us: super::live::percentiles(&st.latency_us),
-        decision_age_at_gate_us: gate_stats.as_ref().map_or(serde_json::Value::Null, |g| super::live::percentiles(&g.age_us)),
+        decision_age_at_gate_us: gate_stats.as_ref().map_or(serde_json::Value::Null, |g| {
+            super::live::percentiles(&g.age_us)
+        }),
         rate_hz: st.rate(),
         classes,
     })

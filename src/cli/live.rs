@@ -38,10 +38,14 @@ pub struct ClientArgs {
 
 impl ClientArgs {
     fn open(&self, t: TransportArg) -> Result<Client, CliError> {
-        let names = ServiceNames::new(&self.service_prefix, &self.instrument).map_err(CliError::bad_input)?;
+        let names = ServiceNames::new(&self.service_prefix, &self.instrument)
+            .map_err(CliError::bad_input)?;
         let transport = match t {
             TransportArg::Iceoryx2 => ClientTransport::Iceoryx2,
-            TransportArg::Zenoh => ClientTransport::Zenoh { listen: self.listen.clone(), connect: self.connect.clone() },
+            TransportArg::Zenoh => ClientTransport::Zenoh {
+                listen: self.listen.clone(),
+                connect: self.connect.clone(),
+            },
         };
         Client::open(transport, names).map_err(CliError::from)
     }
@@ -98,13 +102,29 @@ pub struct ServeArgs {
 /// A message naming the file and what is missing.
 pub fn load_prior(path: &Path) -> Result<Gmm, String> {
     let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
-    let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| format!("{}: not JSON: {e}", path.display()))?;
-    let pops = v.get("populations").and_then(|p| p.as_array()).ok_or_else(|| format!("{}: no `populations` array (expected `guvsort analyze --json` output)", path.display()))?;
+    let v: serde_json::Value =
+        serde_json::from_str(&text).map_err(|e| format!("{}: not JSON: {e}", path.display()))?;
+    let pops = v
+        .get("populations")
+        .and_then(|p| p.as_array())
+        .ok_or_else(|| {
+            format!(
+                "{}: no `populations` array (expected `guvsort analyze --json` output)",
+                path.display()
+            )
+        })?;
     let mut w = Vec::new();
     let mut m = Vec::new();
     let mut s = Vec::new();
     for (i, p) in pops.iter().enumerate() {
-        let get = |k: &str| p.get(k).and_then(|x| x.as_f64()).ok_or_else(|| format!("{}: populations[{i}].{k} missing or not a number", path.display()));
+        let get = |k: &str| {
+            p.get(k).and_then(|x| x.as_f64()).ok_or_else(|| {
+                format!(
+                    "{}: populations[{i}].{k} missing or not a number",
+                    path.display()
+                )
+            })
+        };
         w.push(get("weight")?);
         m.push(get("lnk_mean")?);
         s.push(get("lnk_sd")?);
@@ -123,24 +143,52 @@ pub fn run_serve(a: &ServeArgs) -> CliResult {
     };
     if let Some(p) = &a.record {
         cfg.record.path = Some(p.clone());
-        cfg.validate().map_err(|e| CliError::bad_input(anyhow::anyhow!("--record: {e}")))?;
+        cfg.validate()
+            .map_err(|e| CliError::bad_input(anyhow::anyhow!("--record: {e}")))?;
     }
     if let Some(p) = &a.state {
         cfg.state.path = Some(p.clone());
-        cfg.validate().map_err(|e| CliError::bad_input(anyhow::anyhow!("--state: {e}")))?;
+        cfg.validate()
+            .map_err(|e| CliError::bad_input(anyhow::anyhow!("--state: {e}")))?;
     }
-    let prior = a.prior.as_deref().map(load_prior).transpose().map_err(|e| CliError::bad_input(anyhow::anyhow!(e)))?;
+    let prior = a
+        .prior
+        .as_deref()
+        .map(load_prior)
+        .transpose()
+        .map_err(|e| CliError::bad_input(anyhow::anyhow!(e)))?;
     serve::install_signal_handlers();
     if a.verbose {
-        eprintln!("guvsort serve: instrument {}, input {:?} ({:?}), decisions {:?}, reports {:?}", cfg.instrument, cfg.transport.input, cfg.transport.wait, cfg.transport.decisions, cfg.transport.reports);
+        eprintln!(
+            "guvsort serve: instrument {}, input {:?} ({:?}), decisions {:?}, reports {:?}",
+            cfg.instrument,
+            cfg.transport.input,
+            cfg.transport.wait,
+            cfg.transport.decisions,
+            cfg.transport.reports
+        );
     }
-    let s = serve::serve(&cfg, ServeOptions { max_events: a.max_events, stop: None, prior, verbose: a.verbose, dashboard_addr: None }).map_err(|e| match e {
+    let s = serve::serve(
+        &cfg,
+        ServeOptions {
+            max_events: a.max_events,
+            stop: None,
+            prior,
+            verbose: a.verbose,
+            dashboard_addr: None,
+        },
+    )
+    .map_err(|e| match e {
         serve::ServeError::Resume(_) => CliError::bad_input(anyhow::anyhow!(e)),
         e => CliError::from(anyhow::anyhow!(e)),
     })?;
     let c = &s.counters;
     let reasons = client::reason_counts(&c.decisions);
-    let drops: Vec<(&str, u64)> = guvsort_proto::DropReason::ALL.iter().filter(|r| c.drops[r.code() as usize] > 0).map(|r| (r.name(), c.drops[r.code() as usize])).collect();
+    let drops: Vec<(&str, u64)> = guvsort_proto::DropReason::ALL
+        .iter()
+        .filter(|r| c.drops[r.code() as usize] > 0)
+        .map(|r| (r.name(), c.drops[r.code() as usize]))
+        .collect();
     if a.json {
         let v = serde_json::json!({
             "events_in": c.events_in,
@@ -166,23 +214,55 @@ pub fn run_serve(a: &ServeArgs) -> CliResult {
         });
         println!("{}", serde_json::to_string_pretty(&v)?);
     } else {
-        println!("guvsort serve: {} events in, {} decisions, {} drops ({:.1} s)", c.events_in, c.decided(), c.dropped(), s.elapsed.as_secs_f64());
-        println!("  decisions by reason: {}", reasons.iter().map(|(k, v)| format!("{k} {v}")).collect::<Vec<_>>().join(", "));
+        println!(
+            "guvsort serve: {} events in, {} decisions, {} drops ({:.1} s)",
+            c.events_in,
+            c.decided(),
+            c.dropped(),
+            s.elapsed.as_secs_f64()
+        );
+        println!(
+            "  decisions by reason: {}",
+            reasons
+                .iter()
+                .map(|(k, v)| format!("{k} {v}"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
         if !drops.is_empty() {
-            println!("  drops by reason: {}", drops.iter().map(|(k, v)| format!("{k} {v}")).collect::<Vec<_>>().join(", "));
+            println!(
+                "  drops by reason: {}",
+                drops
+                    .iter()
+                    .map(|(k, v)| format!("{k} {v}"))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            );
         }
         if s.decisions_discarded > 0 {
-            println!("  decision copies discarded for slow receivers: {} {}", guvsort_proto::DropReason::RECEIVER_FULL.name(), s.decisions_discarded);
+            println!(
+                "  decision copies discarded for slow receivers: {} {}",
+                guvsort_proto::DropReason::RECEIVER_FULL.name(),
+                s.decisions_discarded
+            );
         }
         println!("  {}", serve::report_line(&s.final_report));
         if s.final_report.model_changes > 0 {
-            println!("  mixture-model changes adopted: {} (the last at event {})", s.final_report.model_changes, s.final_report.last_change.at_event);
+            println!(
+                "  mixture-model changes adopted: {} (the last at event {})",
+                s.final_report.model_changes, s.final_report.last_change.at_event
+            );
         }
         if let Some(r) = &s.resumed {
             println!("  resumed from {} ({} events learned, {} events in before this run); {} state writes", r.path.display(), r.events_learned, r.events_in, s.state_writes);
         }
         if let Some(r) = &s.record {
-            println!("  recorded {} events to {} (record_dropped {})", r.events, r.path.display(), s.record_dropped);
+            println!(
+                "  recorded {} events to {} (record_dropped {})",
+                r.events,
+                r.path.display(),
+                s.record_dropped
+            );
         }
     }
     Ok(())
@@ -239,11 +319,15 @@ pub struct ReplayArgs {
 
 fn parse_rate(s: &str, window: usize) -> Result<Rate, CliError> {
     if s.eq_ignore_ascii_case("max") {
-        return Ok(Rate::Max { window: window.max(1) });
+        return Ok(Rate::Max {
+            window: window.max(1),
+        });
     }
     match s.parse::<f64>() {
         Ok(hz) if hz.is_finite() && hz > 0.0 => Ok(Rate::Hz(hz)),
-        _ => Err(CliError::bad_input(anyhow::anyhow!("--rate {s:?}: give events per second (> 0) or `max`"))),
+        _ => Err(CliError::bad_input(anyhow::anyhow!(
+            "--rate {s:?}: give events per second (> 0) or `max`"
+        ))),
     }
 }
 
@@ -251,7 +335,10 @@ pub fn run_replay(a: &ReplayArgs) -> CliResult {
     let rate = parse_rate(&a.rate, a.window)?;
     let (meta, contours) = client::load_contours(&a.file).map_err(CliError::bad_input)?;
     if contours.is_empty() {
-        return Err(CliError { code: exit::NO_EVENTS, error: anyhow::anyhow!("{}: no events to replay", a.file.display()) });
+        return Err(CliError {
+            code: exit::NO_EVENTS,
+            error: anyhow::anyhow!("{}: no events to replay", a.file.display()),
+        });
     }
     let c = a.client.open(a.to)?;
     let mut feeder = c.feeder(true)?;
@@ -260,7 +347,18 @@ pub fn run_replay(a: &ReplayArgs) -> CliResult {
     let timeout = Duration::from_secs_f64(a.timeout.max(0.1));
     feeder.wait_for_sorter(timeout).map_err(|e| anyhow::anyhow!("no sorter subscribed to the events ({e}); is `guvsort serve` running with the same --instrument/--service-prefix?"))?;
     let info = client::measurement_info(a.measurement_id, &meta, &a.client.instrument);
-    let st = client::replay(&contours, &info, &mut feeder, &mut decisions, &ReplayOptions { rate, loops: a.loops, measurement_id: a.measurement_id, drain_timeout: timeout })?;
+    let st = client::replay(
+        &contours,
+        &info,
+        &mut feeder,
+        &mut decisions,
+        &ReplayOptions {
+            rate,
+            loops: a.loops,
+            measurement_id: a.measurement_id,
+            drain_timeout: timeout,
+        },
+    )?;
     // The sorter answered the measurement before its first event; it is queued by now.
     let status = statuses.status_of(a.measurement_id, Duration::from_secs(1))?;
     if !a.json {
@@ -271,7 +369,11 @@ pub fn run_replay(a: &ReplayArgs) -> CliResult {
     }
     print_replay(&st, status.as_ref(), a.json)?;
     if st.missing > 0 || st.duplicates > 0 {
-        return Err(CliError::from(anyhow::anyhow!("{} events got no decision, {} got more than one", st.missing, st.duplicates)));
+        return Err(CliError::from(anyhow::anyhow!(
+            "{} events got no decision, {} got more than one",
+            st.missing,
+            st.duplicates
+        )));
     }
     Ok(())
 }
@@ -284,7 +386,11 @@ pub fn percentiles(h: &hdrhistogram::Histogram<u64>) -> serde_json::Value {
     serde_json::json!({ "p50": h.value_at_quantile(0.5), "p90": h.value_at_quantile(0.9), "p99": h.value_at_quantile(0.99), "p999": h.value_at_quantile(0.999), "max": h.max(), "n": h.len() })
 }
 
-fn print_replay(st: &client::ReplayStats, status: Option<&guvsort_proto::MeasurementStatus>, json: bool) -> anyhow::Result<()> {
+fn print_replay(
+    st: &client::ReplayStats,
+    status: Option<&guvsort_proto::MeasurementStatus>,
+    json: bool,
+) -> anyhow::Result<()> {
     let reasons = client::reason_counts(&st.by_reason);
     if json {
         let v = serde_json::json!({
@@ -300,11 +406,32 @@ fn print_replay(st: &client::ReplayStats, status: Option<&guvsort_proto::Measure
         });
         println!("{}", serde_json::to_string_pretty(&v)?);
     } else {
-        println!("replay: {} events sent at {:.0} events/s, {} decisions, {} missing, {} duplicate", st.sent, st.rate(), st.decisions, st.missing, st.duplicates);
-        println!("  by reason: {}", reasons.iter().map(|(k, v)| format!("{k} {v}")).collect::<Vec<_>>().join(", "));
+        println!(
+            "replay: {} events sent at {:.0} events/s, {} decisions, {} missing, {} duplicate",
+            st.sent,
+            st.rate(),
+            st.decisions,
+            st.missing,
+            st.duplicates
+        );
+        println!(
+            "  by reason: {}",
+            reasons
+                .iter()
+                .map(|(k, v)| format!("{k} {v}"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
         let h = &st.latency_us;
         if !h.is_empty() {
-            println!("  send → decision latency µs: p50 {} p90 {} p99 {} p99.9 {} max {}", h.value_at_quantile(0.5), h.value_at_quantile(0.9), h.value_at_quantile(0.99), h.value_at_quantile(0.999), h.max());
+            println!(
+                "  send → decision latency µs: p50 {} p90 {} p99 {} p99.9 {} max {}",
+                h.value_at_quantile(0.5),
+                h.value_at_quantile(0.9),
+                h.value_at_quantile(0.99),
+                h.value_at_quantile(0.999),
+                h.max()
+            );
         }
     }
     Ok(())
@@ -341,7 +468,12 @@ pub fn run_gate(a: &GateArgs) -> CliResult {
     let c = a.client.open(a.from)?;
     let mut d = c.decisions()?;
     serve::install_signal_handlers();
-    let opts = GateOptions { count: a.count, idle_timeout: a.idle_timeout.map(Duration::from_secs_f64), print_triggers: !a.quiet && !a.json, idle_sleep: (a.idle_sleep_us > 0).then(|| Duration::from_micros(a.idle_sleep_us)) };
+    let opts = GateOptions {
+        count: a.count,
+        idle_timeout: a.idle_timeout.map(Duration::from_secs_f64),
+        print_triggers: !a.quiet && !a.json,
+        idle_sleep: (a.idle_sleep_us > 0).then(|| Duration::from_micros(a.idle_sleep_us)),
+    };
     let st = client::gate(&mut d, &opts, &serve::signalled)?;
     print_gate(&st, a.json)?;
     Ok(())
@@ -359,11 +491,27 @@ pub fn print_gate(st: &client::GateStats, json: bool) -> anyhow::Result<()> {
         });
         println!("{}", serde_json::to_string_pretty(&v)?);
     } else {
-        println!("gate: {} decisions, {} triggers (sort {}, no-sort {}, reject {})", st.decisions, st.triggers, st.by_verdict[1], st.by_verdict[0], st.by_verdict[2]);
-        println!("  by reason: {}", reasons.iter().map(|(k, v)| format!("{k} {v}")).collect::<Vec<_>>().join(", "));
+        println!(
+            "gate: {} decisions, {} triggers (sort {}, no-sort {}, reject {})",
+            st.decisions, st.triggers, st.by_verdict[1], st.by_verdict[0], st.by_verdict[2]
+        );
+        println!(
+            "  by reason: {}",
+            reasons
+                .iter()
+                .map(|(k, v)| format!("{k} {v}"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
         let h = &st.age_us;
         if !h.is_empty() {
-            println!("  decision age at arrival µs: p50 {} p99 {} p99.9 {} max {}", h.value_at_quantile(0.5), h.value_at_quantile(0.99), h.value_at_quantile(0.999), h.max());
+            println!(
+                "  decision age at arrival µs: p50 {} p99 {} p99.9 {} max {}",
+                h.value_at_quantile(0.5),
+                h.value_at_quantile(0.99),
+                h.value_at_quantile(0.999),
+                h.max()
+            );
         }
     }
     Ok(())
@@ -407,7 +555,9 @@ pub fn run_monitor(a: &MonitorArgs) -> CliResult {
         #[cfg(all(feature = "zenoh", feature = "dashboard"))]
         return monitor_http::run(a, addr);
         #[cfg(not(all(feature = "zenoh", feature = "dashboard")))]
-        return Err(CliError::bad_input(anyhow::anyhow!("--http {addr}: this binary is built without the zenoh or dashboard feature")));
+        return Err(CliError::bad_input(anyhow::anyhow!(
+            "--http {addr}: this binary is built without the zenoh or dashboard feature"
+        )));
     }
     let c = a.client.open(a.from)?;
     let mut r = c.reports()?;
@@ -420,19 +570,47 @@ pub fn run_monitor(a: &MonitorArgs) -> CliResult {
         for rep in out {
             seen += 1;
             let decided: u64 = rep.decisions.iter().sum();
-            let rate = last.map(|(t, n)| (decided.saturating_sub(n)) as f64 / ((rep.time_ns.saturating_sub(t)) as f64 * 1e-9).max(1e-9));
+            let rate = last.map(|(t, n)| {
+                (decided.saturating_sub(n)) as f64
+                    / ((rep.time_ns.saturating_sub(t)) as f64 * 1e-9).max(1e-9)
+            });
             last = Some((rep.time_ns, decided));
             if a.json {
                 let v = serde_json::json!({ "report": rep.report_index, "measurement": rep.measurement_id, "events_in": rep.events_in, "decisions": decided, "drops": rep.drops.iter().sum::<u64>(), "decisions_per_s": rate, "by_reason": client::reason_counts(&rep.decisions).into_iter().map(|(k, v)| (k.to_string(), v)).collect::<std::collections::BTreeMap<_, _>>(), "classes": report_json(&rep) });
                 println!("{v}");
             } else {
-                println!("report {} (measurement {}): {} events in, {} decisions, {} drops{}", rep.report_index, rep.measurement_id, rep.events_in, decided, rep.drops.iter().sum::<u64>(), rate.map_or(String::new(), |r| format!(", {r:.0} decisions/s")));
+                println!(
+                    "report {} (measurement {}): {} events in, {} decisions, {} drops{}",
+                    rep.report_index,
+                    rep.measurement_id,
+                    rep.events_in,
+                    decided,
+                    rep.drops.iter().sum::<u64>(),
+                    rate.map_or(String::new(), |r| format!(", {r:.0} decisions/s"))
+                );
                 println!("  class  weight      n  ln K mean  ln K sd   K running [95 % CI] (N/m)   K direct median");
                 for (i, c) in rep.classes().iter().enumerate() {
                     let v = |x: Option<f64>| x.map_or("-".to_string(), |x| format!("{x:.3}"));
-                    println!("  {i:>5} {:>7.3} {:>6} {:>10.3} {:>8.3}   {:>7} [{}, {}]   {:>10}", c.weight, c.n, c.lnk_mean, c.lnk_sd, v(c.running_k()), v(c.ci_lo()), v(c.ci_hi()), v(c.direct_median()));
+                    println!(
+                        "  {i:>5} {:>7.3} {:>6} {:>10.3} {:>8.3}   {:>7} [{}, {}]   {:>10}",
+                        c.weight,
+                        c.n,
+                        c.lnk_mean,
+                        c.lnk_sd,
+                        v(c.running_k()),
+                        v(c.ci_lo()),
+                        v(c.ci_hi()),
+                        v(c.direct_median())
+                    );
                 }
-                println!("  decisions: {}", client::reason_counts(&rep.decisions).iter().map(|(k, v)| format!("{k} {v}")).collect::<Vec<_>>().join(", "));
+                println!(
+                    "  decisions: {}",
+                    client::reason_counts(&rep.decisions)
+                        .iter()
+                        .map(|(k, v)| format!("{k} {v}"))
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                );
             }
         }
     }
@@ -455,7 +633,10 @@ pub fn run_monitor(a: &MonitorArgs) -> CliResult {
 #[cfg(all(feature = "zenoh", feature = "dashboard"))]
 pub mod monitor_http {
     use super::*;
-    use crate::dashboard::{dashboard_channel, ClassFit, DashboardConfig, DashboardEvent, DashboardReport, DashboardServer, DashboardUpdate, EventBatcher};
+    use crate::dashboard::{
+        dashboard_channel, ClassFit, DashboardConfig, DashboardEvent, DashboardReport,
+        DashboardServer, DashboardUpdate, EventBatcher,
+    };
     use crate::measurement::{Measurement, Overrides};
     use crate::physics::CollectiveLaw;
     use crate::transport::zenoh::{KeyedSubscription, Session, SessionConfig};
@@ -477,19 +658,34 @@ pub mod monitor_http {
 
     impl Instrument {
         fn new(id: &str, every: u64) -> Self {
-            Instrument { batcher: EventBatcher::new(id, every, 32), recent: VecDeque::with_capacity(RECENT), seen: 0, every: every.max(1), meas: None, latency_us: hdrhistogram::Histogram::new_with_bounds(1, 60_000_000, 3).expect("valid bounds") }
+            Instrument {
+                batcher: EventBatcher::new(id, every, 32),
+                recent: VecDeque::with_capacity(RECENT),
+                seen: 0,
+                every: every.max(1),
+                meas: None,
+                latency_us: hdrhistogram::Histogram::new_with_bounds(1, 60_000_000, 3)
+                    .expect("valid bounds"),
+            }
         }
     }
 
     /// The fit line of each class of `rep`: slope from `k_running` by the collective
     /// law, through the mean (A, D) of the class's `recent` events.
-    pub fn derived_fits(rep: &PopulationReport, recent: &VecDeque<DashboardEvent>, law: &CollectiveLaw, channel_width_um: f64, ln_scale: f64) -> Vec<ClassFit> {
+    pub fn derived_fits(
+        rep: &PopulationReport,
+        recent: &VecDeque<DashboardEvent>,
+        law: &CollectiveLaw,
+        channel_width_um: f64,
+        ln_scale: f64,
+    ) -> Vec<ClassFit> {
         use guvsort_proto::class_flags as f;
         rep.classes()
             .iter()
             .enumerate()
             .map(|(i, c)| {
-                if c.flags & f::NO_K_RUNNING != 0 || !(c.k_running.is_finite() && c.k_running > 0.0) {
+                if c.flags & f::NO_K_RUNNING != 0 || !(c.k_running.is_finite() && c.k_running > 0.0)
+                {
                     return ClassFit::default();
                 }
                 let (mut n, mut sa, mut sd) = (0.0, 0.0, 0.0);
@@ -502,25 +698,61 @@ pub mod monitor_http {
                     return ClassFit::default();
                 }
                 let s = law.slope_for(c.k_running, channel_width_um, ln_scale);
-                ClassFit { slope_per_um2: Some(s), intercept: Some(sd / n - s * sa / n) }
+                ClassFit {
+                    slope_per_um2: Some(s),
+                    intercept: Some(sd / n - s * sa / n),
+                }
             })
             .collect()
     }
 
     fn instrument_of<'k>(key: &'k str, prefix: &str) -> &'k str {
-        key.strip_prefix(prefix).and_then(|k| k.strip_prefix('/')).and_then(|k| k.split('/').next()).unwrap_or(key)
+        key.strip_prefix(prefix)
+            .and_then(|k| k.strip_prefix('/'))
+            .and_then(|k| k.split('/').next())
+            .unwrap_or(key)
     }
 
     pub fn run(a: &MonitorArgs, addr: &str) -> CliResult {
-        let addr: std::net::SocketAddr = addr.parse().map_err(|e| CliError::bad_input(anyhow::anyhow!("--http {addr:?}: {e} (give ip:port, e.g. 127.0.0.1:8080)")))?;
+        let addr: std::net::SocketAddr = addr.parse().map_err(|e| {
+            CliError::bad_input(anyhow::anyhow!(
+                "--http {addr:?}: {e} (give ip:port, e.g. 127.0.0.1:8080)"
+            ))
+        })?;
         let prefix = a.client.service_prefix.trim_end_matches('/').to_string();
-        let names = ServiceNames::new(&prefix, &a.client.instrument).map_err(CliError::bad_input)?;
-        let session = Session::open(&names, &SessionConfig { listen: a.client.listen.clone(), connect: a.client.connect.clone() })?;
-        let mut reports = KeyedSubscription::<PopulationReport>::new(&session, &format!("{prefix}/*/population"), 64)?;
-        let mut decisions = KeyedSubscription::<SortDecision>::new(&session, &format!("{prefix}/*/decisions"), 65_536)?;
-        let mut measurements = KeyedSubscription::<MeasurementInfo>::new(&session, &format!("{prefix}/*/measurements"), 64)?;
+        let names =
+            ServiceNames::new(&prefix, &a.client.instrument).map_err(CliError::bad_input)?;
+        let session = Session::open(
+            &names,
+            &SessionConfig {
+                listen: a.client.listen.clone(),
+                connect: a.client.connect.clone(),
+            },
+        )?;
+        let mut reports = KeyedSubscription::<PopulationReport>::new(
+            &session,
+            &format!("{prefix}/*/population"),
+            64,
+        )?;
+        let mut decisions = KeyedSubscription::<SortDecision>::new(
+            &session,
+            &format!("{prefix}/*/decisions"),
+            65_536,
+        )?;
+        let mut measurements = KeyedSubscription::<MeasurementInfo>::new(
+            &session,
+            &format!("{prefix}/*/measurements"),
+            64,
+        )?;
         let (tx, feed) = dashboard_channel(1024);
-        let server = DashboardServer::start(DashboardConfig { addr, title: format!("guvsort monitor · {prefix}"), ..DashboardConfig::default() }, feed)?;
+        let server = DashboardServer::start(
+            DashboardConfig {
+                addr,
+                title: format!("guvsort monitor · {prefix}"),
+                ..DashboardConfig::default()
+            },
+            feed,
+        )?;
         eprintln!("guvsort monitor: dashboard on http://{}/ (zenoh {prefix}/*/population, decisions, measurements)", server.local_addr());
         serve::install_signal_handlers();
         let law = CollectiveLaw::default();
@@ -530,15 +762,25 @@ pub mod monitor_http {
         while !serve::signalled() && a.count.is_none_or(|n| seen_reports < n) {
             measurements.wait(Duration::from_millis(1), |key, m| {
                 let id = instrument_of(key, &prefix).to_string();
-                let meas = Measurement::resolve(&crate::service::raw_meta(m), &Overrides::default());
+                let meas =
+                    Measurement::resolve(&crate::service::raw_meta(m), &Overrides::default());
                 match meas {
-                    Ok(meas) => inst.entry(id.clone()).or_insert_with(|| Instrument::new(&id, every)).meas = Some((meas.channel_width_um, meas.ln_scale())),
-                    Err(e) => eprintln!("guvsort monitor: {id}: measurement {}: {e}", m.measurement_id),
+                    Ok(meas) => {
+                        inst.entry(id.clone())
+                            .or_insert_with(|| Instrument::new(&id, every))
+                            .meas = Some((meas.channel_width_um, meas.ln_scale()))
+                    }
+                    Err(e) => eprintln!(
+                        "guvsort monitor: {id}: measurement {}: {e}",
+                        m.measurement_id
+                    ),
                 }
             })?;
             decisions.wait(Duration::from_millis(20), |key, d| {
                 let id = instrument_of(key, &prefix).to_string();
-                let s = inst.entry(id.clone()).or_insert_with(|| Instrument::new(&id, every));
+                let s = inst
+                    .entry(id.clone())
+                    .or_insert_with(|| Instrument::new(&id, every));
                 if d.recv_ns != 0 && d.send_ns >= d.recv_ns {
                     let _ = s.latency_us.record(((d.send_ns - d.recv_ns) / 1000).max(1));
                 }
@@ -558,7 +800,9 @@ pub mod monitor_http {
             reports.wait(Duration::from_millis(20), |key, rep| {
                 seen_reports += 1;
                 let id = instrument_of(key, &prefix).to_string();
-                let s = inst.entry(id.clone()).or_insert_with(|| Instrument::new(&id, every));
+                let s = inst
+                    .entry(id.clone())
+                    .or_insert_with(|| Instrument::new(&id, every));
                 if let Some(u) = s.batcher.flush() {
                     tx.try_send(u);
                 }
@@ -567,10 +811,20 @@ pub mod monitor_http {
                     None => (20.0, Vec::new()),
                 };
                 let h = &s.latency_us;
-                let lat = if h.is_empty() { (None, None) } else { (Some(h.value_at_quantile(0.5) as f64), Some(h.value_at_quantile(0.999) as f64)) };
+                let lat = if h.is_empty() {
+                    (None, None)
+                } else {
+                    (
+                        Some(h.value_at_quantile(0.5) as f64),
+                        Some(h.value_at_quantile(0.999) as f64),
+                    )
+                };
                 s.latency_us.reset();
                 let report = DashboardReport::from_report(rep, l, &fits, lat, 0, None);
-                tx.try_send(DashboardUpdate::Report { instrument: id, report });
+                tx.try_send(DashboardUpdate::Report {
+                    instrument: id,
+                    report,
+                });
             })?;
         }
         server.stop()?;
@@ -588,10 +842,28 @@ pub mod monitor_http {
             let (l, ln_scale) = (20.0, crate::physics::laws::ln_scale(4.7, 0.08, 20.0));
             let mut rep = PopulationReport::new(1, 0, 0);
             rep.n_classes = 2;
-            rep.classes[0] = ClassStats { flags: class_flags::VALID | class_flags::NO_K_RUNNING, ..ClassStats::default() };
-            rep.classes[1] = ClassStats { flags: class_flags::VALID, k_running: 0.2, n: 3, ..ClassStats::default() };
-            let ev = |a: f32, d: f32, class: i8| DashboardEvent { event_index: 0, area_um: a, deform_corrected: d, ln_k: None, class, verdict: 0, reason: 0 };
-            let recent: VecDeque<_> = [ev(100.0, 0.01, 1), ev(140.0, 0.03, 1), ev(50.0, 0.5, 0)].into_iter().collect();
+            rep.classes[0] = ClassStats {
+                flags: class_flags::VALID | class_flags::NO_K_RUNNING,
+                ..ClassStats::default()
+            };
+            rep.classes[1] = ClassStats {
+                flags: class_flags::VALID,
+                k_running: 0.2,
+                n: 3,
+                ..ClassStats::default()
+            };
+            let ev = |a: f32, d: f32, class: i8| DashboardEvent {
+                event_index: 0,
+                area_um: a,
+                deform_corrected: d,
+                ln_k: None,
+                class,
+                verdict: 0,
+                reason: 0,
+            };
+            let recent: VecDeque<_> = [ev(100.0, 0.01, 1), ev(140.0, 0.03, 1), ev(50.0, 0.5, 0)]
+                .into_iter()
+                .collect();
             let f = derived_fits(&rep, &recent, &law, l, ln_scale);
             assert_eq!(f[0], ClassFit::default(), "no running K: no line");
             let s = f[1].slope_per_um2.unwrap();
@@ -600,7 +872,10 @@ pub mod monitor_http {
             let k = law.ln_k(s, l, ln_scale).unwrap().exp();
             assert!((k - 0.2).abs() < 1e-9, "{k}");
             assert!((s * 120.0 + f[1].intercept.unwrap() - 0.02).abs() < 1e-7);
-            assert_eq!(instrument_of("guvsort/rtdc-2/population", "guvsort"), "rtdc-2");
+            assert_eq!(
+                instrument_of("guvsort/rtdc-2/population", "guvsort"),
+                "rtdc-2"
+            );
         }
     }
 }

@@ -35,13 +35,19 @@ pub struct CliError {
 
 impl CliError {
     pub fn bad_input(e: impl Into<anyhow::Error>) -> Self {
-        CliError { code: exit::BAD_INPUT, error: e.into() }
+        CliError {
+            code: exit::BAD_INPUT,
+            error: e.into(),
+        }
     }
 }
 
 impl<E: Into<anyhow::Error>> From<E> for CliError {
     fn from(e: E) -> Self {
-        CliError { code: exit::FAILURE, error: e.into() }
+        CliError {
+            code: exit::FAILURE,
+            error: e.into(),
+        }
     }
 }
 
@@ -155,7 +161,11 @@ where
         Ok(c) => c,
         Err(e) => {
             let _ = e.print();
-            return if e.use_stderr() { exit::USAGE } else { exit::OK };
+            return if e.use_stderr() {
+                exit::USAGE
+            } else {
+                exit::OK
+            };
         }
     };
     let r = match cli.command {
@@ -209,12 +219,22 @@ pub struct Progress {
 impl Progress {
     pub fn new(label: &'static str, total: usize) -> Self {
         use std::io::IsTerminal;
-        Progress { label, total, shown: total >= 5000 && std::io::stderr().is_terminal(), last: std::time::Instant::now() }
+        Progress {
+            label,
+            total,
+            shown: total >= 5000 && std::io::stderr().is_terminal(),
+            last: std::time::Instant::now(),
+        }
     }
     pub fn tick(&mut self, done: usize) {
         if self.shown && (self.last.elapsed().as_millis() >= 200 || done == self.total) {
             self.last = std::time::Instant::now();
-            eprint!("\r{}: {done}/{} ({:.0} %)", self.label, self.total, 100.0 * done as f64 / self.total.max(1) as f64);
+            eprint!(
+                "\r{}: {done}/{} ({:.0} %)",
+                self.label,
+                self.total,
+                100.0 * done as f64 / self.total.max(1) as f64
+            );
             if done == self.total {
                 eprintln!();
             }
@@ -229,7 +249,9 @@ mod tests {
     #[test]
     fn error_chain_names_each_cause_once() {
         // IoError::Os prints its OS error itself and also gives it as its source.
-        let e = crate::io::RtdcFile::open(std::path::Path::new("/nonexistent/m.rtdc")).err().expect("missing file");
+        let e = crate::io::RtdcFile::open(std::path::Path::new("/nonexistent/m.rtdc"))
+            .err()
+            .expect("missing file");
         let s = error_chain(&anyhow::Error::from(e));
         assert_eq!(s.matches("No such file or directory").count(), 1, "{s}");
         assert!(s.starts_with("/nonexistent/m.rtdc: "), "{s}");

@@ -37,8 +37,10 @@ use std::fmt::Write as _;
 
 use clap::Args;
 use guvsort_proto::{
-    layouts, DropReason, FlagBit, Iceoryx2Service, MeasurementField, MeasurementState, MediumCode, ReasonCode, TypeLayout, Verdict, CLASS_FLAGS, CONTOUR_EVENT_FLAGS, CONTRACTS,
-    DECISION_FLAGS, INSTRUMENT_ID_LEN, MAX_CLASSES, MAX_DROP_REASONS, MAX_POINTS, MAX_REASONS, MEASUREMENT_FIELDS, PROTO_VERSION, SERVICES, STATUS_FLAGS, STATUS_MESSAGE_LEN,
+    layouts, DropReason, FlagBit, Iceoryx2Service, MeasurementField, MeasurementState, MediumCode,
+    ReasonCode, TypeLayout, Verdict, CLASS_FLAGS, CONTOUR_EVENT_FLAGS, CONTRACTS, DECISION_FLAGS,
+    INSTRUMENT_ID_LEN, MAX_CLASSES, MAX_DROP_REASONS, MAX_POINTS, MAX_REASONS, MEASUREMENT_FIELDS,
+    PROTO_VERSION, SERVICES, STATUS_FLAGS, STATUS_MESSAGE_LEN,
 };
 use serde_json::{json, Map, Value};
 
@@ -118,19 +120,62 @@ fn flag_sets() -> [(&'static str, &'static [FlagBit]); 5] {
 }
 
 /// One enum: `(name, wire type, [(code name, value, meaning)])`.
-type EnumRows = (&'static str, &'static str, Vec<(&'static str, u64, &'static str)>);
+type EnumRows = (
+    &'static str,
+    &'static str,
+    Vec<(&'static str, u64, &'static str)>,
+);
 
 fn enum_rows() -> Vec<EnumRows> {
-    fn rows<T: Copy>(all: &[T], f: impl Fn(T) -> (&'static str, u64, &'static str)) -> Vec<(&'static str, u64, &'static str)> {
+    fn rows<T: Copy>(
+        all: &[T],
+        f: impl Fn(T) -> (&'static str, u64, &'static str),
+    ) -> Vec<(&'static str, u64, &'static str)> {
         all.iter().map(|&c| f(c)).collect()
     }
     vec![
-        ("ReasonCode", "u16", rows(ReasonCode::ALL, |c| (c.name(), u64::from(c.code()), c.meaning()))),
-        ("DropReason", "u8", rows(DropReason::ALL, |c| (c.name(), u64::from(c.code()), c.meaning()))),
-        ("Verdict", "u8", rows(Verdict::ALL, |c| (c.name(), u64::from(c.code()), c.meaning()))),
-        ("MediumCode", "u8", rows(MediumCode::ALL, |c| (c.name(), u64::from(c.code()), c.meaning()))),
-        ("MeasurementState", "u8", rows(MeasurementState::ALL, |c| (c.name(), u64::from(c.code()), c.meaning()))),
-        ("MeasurementField", "u8", rows(MeasurementField::ALL, |c| (c.name(), u64::from(c.code()), c.meaning()))),
+        (
+            "ReasonCode",
+            "u16",
+            rows(ReasonCode::ALL, |c| {
+                (c.name(), u64::from(c.code()), c.meaning())
+            }),
+        ),
+        (
+            "DropReason",
+            "u8",
+            rows(DropReason::ALL, |c| {
+                (c.name(), u64::from(c.code()), c.meaning())
+            }),
+        ),
+        (
+            "Verdict",
+            "u8",
+            rows(Verdict::ALL, |c| {
+                (c.name(), u64::from(c.code()), c.meaning())
+            }),
+        ),
+        (
+            "MediumCode",
+            "u8",
+            rows(MediumCode::ALL, |c| {
+                (c.name(), u64::from(c.code()), c.meaning())
+            }),
+        ),
+        (
+            "MeasurementState",
+            "u8",
+            rows(MeasurementState::ALL, |c| {
+                (c.name(), u64::from(c.code()), c.meaning())
+            }),
+        ),
+        (
+            "MeasurementField",
+            "u8",
+            rows(MeasurementField::ALL, |c| {
+                (c.name(), u64::from(c.code()), c.meaning())
+            }),
+        ),
     ]
 }
 
@@ -167,14 +212,42 @@ fn iceoryx2_json() -> (Value, Value) {
 pub fn layout_json() -> Value {
     let (mut enums, mut enum_meanings, mut enum_types) = (Map::new(), Map::new(), Map::new());
     for (name, ty, rows) in enum_rows() {
-        enums.insert(name.into(), Value::Object(rows.iter().map(|(n, v, _)| ((*n).to_owned(), json!(v))).collect()));
-        enum_meanings.insert(name.into(), Value::Object(rows.iter().map(|(n, _, m)| ((*n).to_owned(), json!(m))).collect()));
+        enums.insert(
+            name.into(),
+            Value::Object(
+                rows.iter()
+                    .map(|(n, v, _)| ((*n).to_owned(), json!(v)))
+                    .collect(),
+            ),
+        );
+        enum_meanings.insert(
+            name.into(),
+            Value::Object(
+                rows.iter()
+                    .map(|(n, _, m)| ((*n).to_owned(), json!(m)))
+                    .collect(),
+            ),
+        );
         enum_types.insert(name.into(), json!(ty));
     }
     let (mut flags, mut flag_meanings) = (Map::new(), Map::new());
     for (name, bits) in flag_sets() {
-        flags.insert(name.into(), Value::Object(bits.iter().map(|b| (b.name.to_owned(), json!(b.value))).collect()));
-        flag_meanings.insert(name.into(), Value::Object(bits.iter().map(|b| (b.name.to_owned(), json!(b.meaning()))).collect()));
+        flags.insert(
+            name.into(),
+            Value::Object(
+                bits.iter()
+                    .map(|b| (b.name.to_owned(), json!(b.value)))
+                    .collect(),
+            ),
+        );
+        flag_meanings.insert(
+            name.into(),
+            Value::Object(
+                bits.iter()
+                    .map(|b| (b.name.to_owned(), json!(b.meaning())))
+                    .collect(),
+            ),
+        );
     }
     let (qos, event) = iceoryx2_json();
     json!({
@@ -205,14 +278,21 @@ pub fn layout_json() -> Value {
 /// `## Layout` (checked by a test).
 pub fn layout_tables() -> String {
     let mut s = String::new();
-    let _ = writeln!(s, "Protocol version {PROTO_VERSION}. Offsets and sizes in bytes, little-endian.");
+    let _ = writeln!(
+        s,
+        "Protocol version {PROTO_VERSION}. Offsets and sizes in bytes, little-endian."
+    );
     let _ = writeln!(s, "\n### Contracts\n");
     for (k, v) in CONTRACTS {
         let _ = writeln!(s, "- **{k}**: {v}");
     }
     for t in layouts() {
         let _ = writeln!(s);
-        let _ = writeln!(s, "### `{}` — `{}`, {} bytes, align {}", t.name, t.type_name, t.size, t.align);
+        let _ = writeln!(
+            s,
+            "### `{}` — `{}`, {} bytes, align {}",
+            t.name, t.type_name, t.size, t.align
+        );
         let _ = writeln!(s);
         let _ = writeln!(s, "{}.", t.meaning);
         let _ = writeln!(s);
@@ -226,7 +306,16 @@ pub fn layout_tables() -> String {
             if let Some(i) = f.index {
                 let _ = write!(m, " — index: {i}");
             }
-            let _ = writeln!(s, "| {} | `{}` | {} | `{}` | {} | {} |", f.offset, f.name, f.size, f.ty, f.unit, m.replace('|', "\\|"));
+            let _ = writeln!(
+                s,
+                "| {} | `{}` | {} | `{}` | {} | {} |",
+                f.offset,
+                f.name,
+                f.size,
+                f.ty,
+                f.unit,
+                m.replace('|', "\\|")
+            );
         }
     }
     for (name, ty, rows) in enum_rows() {
@@ -246,23 +335,58 @@ pub fn layout_tables() -> String {
         let _ = writeln!(s, "| bit | value | name | meaning |");
         let _ = writeln!(s, "|---:|---:|---|---|");
         for b in bits {
-            let _ = writeln!(s, "| {} | {} | `{}` | {} |", b.value.trailing_zeros(), b.value, b.name, b.meaning());
+            let _ = writeln!(
+                s,
+                "| {} | {} | `{}` | {} |",
+                b.value.trailing_zeros(),
+                b.value,
+                b.name,
+                b.meaning()
+            );
         }
     }
     let _ = writeln!(s, "\n### Services and key expressions\n");
     let _ = writeln!(s, "Names are patterns: `{{prefix}}` (default `{DEFAULT_PREFIX}`) and `{{instrument}}` are ASCII letters, digits, `-`, `_`, `.` (the prefix may hold `/` between non-empty segments). The same name is the iceoryx2 service name and the zenoh key expression.\n");
     for sp in SERVICES {
-        let _ = writeln!(s, "- `{}` (**{}**, payload {}): {}; {}.", sp.name, sp.kind, sp.payload.map_or_else(|| "none: iceoryx2 event service".to_owned(), |p| format!("`{p}`")), sp.direction, sp.client);
+        let _ = writeln!(
+            s,
+            "- `{}` (**{}**, payload {}): {}; {}.",
+            sp.name,
+            sp.kind,
+            sp.payload.map_or_else(
+                || "none: iceoryx2 event service".to_owned(),
+                |p| format!("`{p}`")
+            ),
+            sp.direction,
+            sp.client
+        );
         match sp.iceoryx2 {
-            Iceoryx2Service::PublishSubscribe { history, buffer, safe_overflow, max_subscribers, max_publishers, max_nodes } => {
+            Iceoryx2Service::PublishSubscribe {
+                history,
+                buffer,
+                safe_overflow,
+                max_subscribers,
+                max_publishers,
+                max_nodes,
+            } => {
                 let _ = writeln!(s, "  iceoryx2 publish-subscribe: history_size {history}, subscriber_max_buffer_size {buffer} (and subscriber buffer_size {buffer}), enable_safe_overflow {safe_overflow}, max_subscribers {max_subscribers}, max_publishers {max_publishers}, max_nodes {max_nodes}.");
             }
-            Iceoryx2Service::Event { max_notifiers, max_listeners, max_nodes, event_id_max_value, notify_event_id } => {
+            Iceoryx2Service::Event {
+                max_notifiers,
+                max_listeners,
+                max_nodes,
+                event_id_max_value,
+                notify_event_id,
+            } => {
                 let _ = writeln!(s, "  iceoryx2 event: max_notifiers {max_notifiers}, max_listeners {max_listeners}, max_nodes {max_nodes}, event_id_max_value {event_id_max_value}; notify with event id {notify_event_id}.");
             }
         }
         if let Some(z) = sp.zenoh {
-            let _ = writeln!(s, "  zenoh: {}, congestion control {}, priority {}, express {}; {}.", z.reliability, z.congestion_control, z.priority, z.express, z.note);
+            let _ = writeln!(
+                s,
+                "  zenoh: {}, congestion control {}, priority {}, express {}; {}.",
+                z.reliability, z.congestion_control, z.priority, z.express, z.note
+            );
         }
     }
     s

@@ -46,10 +46,22 @@ fn parse_scene(s: &str) -> Result<Scene, String> {
 
 pub fn run(a: &SimulateArgs) -> CliResult {
     if a.events == 0 {
-        return Err(CliError::bad_input(anyhow::anyhow!("--events must be at least 1")));
+        return Err(CliError::bad_input(anyhow::anyhow!(
+            "--events must be at least 1"
+        )));
     }
     let sim = simulate::simulate(a.scene, a.events, a.seed);
-    let n = if a.masks { simulate::write_with_masks(&sim, &a.out) } else { simulate::write(&sim, &a.out) }.map_err(|e| anyhow::anyhow!("{e}"))?;
-    eprintln!("wrote {n} events of scene {} (seed {}) to {}", a.scene.name(), a.seed, a.out.display());
+    let n = if a.masks {
+        simulate::write_with_masks(&sim, &a.out)
+    } else {
+        simulate::write(&sim, &a.out)
+    }
+    .map_err(|e| anyhow::anyhow!("{e}"))?;
+    eprintln!(
+        "wrote {n} events of scene {} (seed {}) to {}",
+        a.scene.name(),
+        a.seed,
+        a.out.display()
+    );
     Ok(())
 }

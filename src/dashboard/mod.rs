@@ -43,9 +43,15 @@
 //! attributes (classes, events-in, updates, points) for tests.
 
 mod types;
-pub use types::{verdict_name, ClassFit, EventBatcher, ClassPoint, ClassView, DashboardEvent, DashboardReport, DashboardState, DashboardUpdate, HistoryPoint, Limits, Panel, PanelDelta, Snapshot};
+pub use types::{
+    verdict_name, ClassFit, ClassPoint, ClassView, DashboardEvent, DashboardReport, DashboardState,
+    DashboardUpdate, EventBatcher, HistoryPoint, Limits, Panel, PanelDelta, Snapshot,
+};
 
 #[cfg(feature = "dashboard")]
 mod server;
 #[cfg(feature = "dashboard")]
-pub use server::{dashboard_channel, serve_dashboard, DashboardConfig, DashboardError, DashboardFeed, DashboardSender, DashboardServer};
+pub use server::{
+    dashboard_channel, serve_dashboard, DashboardConfig, DashboardError, DashboardFeed,
+    DashboardSender, DashboardServer,
+};

@@ -2,7 +2,9 @@
 //! Compiled without the `dashboard` feature too, so the service can build updates
 //! (and tests can check the state) without axum.
 
-use guvsort_proto::{class_flags, decision_flags, DropReason, PopulationReport, ReasonCode, SortDecision, Verdict};
+use guvsort_proto::{
+    class_flags, decision_flags, DropReason, PopulationReport, ReasonCode, SortDecision, Verdict,
+};
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, VecDeque};
 
@@ -57,7 +59,13 @@ impl EventBatcher {
     /// `keep_every` and `batch` of 0 count as 1.
     pub fn new(instrument: impl Into<String>, keep_every: u64, batch: usize) -> Self {
         let batch = batch.max(1);
-        EventBatcher { instrument: instrument.into(), keep_every: keep_every.max(1), batch, seen: 0, pending: Vec::with_capacity(batch) }
+        EventBatcher {
+            instrument: instrument.into(),
+            keep_every: keep_every.max(1),
+            batch,
+            seen: 0,
+            pending: Vec::with_capacity(batch),
+        }
     }
 
     /// Offers one decision; returns a full batch when there is one.
@@ -68,12 +76,17 @@ impl EventBatcher {
             return None;
         }
         self.pending.push(e);
-        (self.pending.len() >= self.batch).then(|| self.flush()).flatten()
+        (self.pending.len() >= self.batch)
+            .then(|| self.flush())
+            .flatten()
     }
 
     /// The kept events not yet handed out (e.g. before a report), if any.
     pub fn flush(&mut self) -> Option<DashboardUpdate> {
-        (!self.pending.is_empty()).then(|| DashboardUpdate::Events { instrument: self.instrument.clone(), events: std::mem::replace(&mut self.pending, Vec::with_capacity(self.batch)) })
+        (!self.pending.is_empty()).then(|| DashboardUpdate::Events {
+            instrument: self.instrument.clone(),
+            events: std::mem::replace(&mut self.pending, Vec::with_capacity(self.batch)),
+        })
     }
 }
 
@@ -135,20 +148,39 @@ pub struct ClassFit {
 impl DashboardReport {
     /// From the wire report. `fits[c]` is class `c`'s running collective fit (missing
     /// entries: none); latency percentiles and `record_dropped` as the service has them.
-    pub fn from_report(r: &PopulationReport, channel_width_um: f64, fits: &[ClassFit], latency_us: (Option<f64>, Option<f64>), record_dropped: u64, target_class: Option<u8>) -> DashboardReport {
+    pub fn from_report(
+        r: &PopulationReport,
+        channel_width_um: f64,
+        fits: &[ClassFit],
+        latency_us: (Option<f64>, Option<f64>),
+        record_dropped: u64,
+        target_class: Option<u8>,
+    ) -> DashboardReport {
         let decisions = r
             .decisions
             .iter()
             .enumerate()
             .filter(|(_, &n)| n > 0)
-            .map(|(i, &n)| (ReasonCode::from_u16(i as u16).map_or_else(|| format!("CODE_{i}"), |c| c.name().to_string()), n))
+            .map(|(i, &n)| {
+                (
+                    ReasonCode::from_u16(i as u16)
+                        .map_or_else(|| format!("CODE_{i}"), |c| c.name().to_string()),
+                    n,
+                )
+            })
             .collect();
         let drops = r
             .drops
             .iter()
             .enumerate()
             .filter(|(_, &n)| n > 0)
-            .map(|(i, &n)| (DropReason::from_repr(i as u8).map_or_else(|| format!("CODE_{i}"), |c| c.name().to_string()), n))
+            .map(|(i, &n)| {
+                (
+                    DropReason::from_repr(i as u8)
+                        .map_or_else(|| format!("CODE_{i}"), |c| c.name().to_string()),
+                    n,
+                )
+            })
             .collect();
         let classes = r
             .classes()
@@ -193,7 +225,11 @@ impl DashboardReport {
     }
 
     fn sorted(&self) -> u64 {
-        self.decisions.iter().filter(|(r, _)| r == ReasonCode::SORT.name()).map(|(_, n)| n).sum()
+        self.decisions
+            .iter()
+            .filter(|(r, _)| r == ReasonCode::SORT.name())
+            .map(|(_, n)| n)
+            .sum()
     }
 
     fn dropped(&self) -> u64 {
@@ -205,14 +241,21 @@ impl DashboardReport {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "type", rename_all = "snake_case")]
 pub enum DashboardUpdate {
-    Report { instrument: String, report: DashboardReport },
-    Events { instrument: String, events: Vec<DashboardEvent> },
+    Report {
+        instrument: String,
+        report: DashboardReport,
+    },
+    Events {
+        instrument: String,
+        events: Vec<DashboardEvent>,
+    },
 }
 
 impl DashboardUpdate {
     pub fn instrument(&self) -> &str {
         match self {
-            DashboardUpdate::Report { instrument, .. } | DashboardUpdate::Events { instrument, .. } => instrument,
+            DashboardUpdate::Report { instrument, .. }
+            | DashboardUpdate::Events { instrument, .. } => instrument,
         }
     }
 }
@@ -257,7 +300,11 @@ pub struct Limits {
 
 impl Default for Limits {
     fn default() -> Self {
-        Limits { events: 3000, history: 900, instruments: 16 }
+        Limits {
+            events: 3000,
+            history: 900,
+            instruments: 16,
+        }
     }
 }
 
@@ -302,8 +349,20 @@ pub struct DashboardState {
 
 impl DashboardState {
     pub fn new(limits: Limits) -> Self {
-        let limits = Limits { events: limits.events.max(1), history: limits.history.max(2), instruments: limits.instruments.max(1) };
-        DashboardState { limits, snap: Snapshot { limits_events: limits.events, limits_history: limits.history, ..Snapshot::default() }, pending: BTreeMap::new() }
+        let limits = Limits {
+            events: limits.events.max(1),
+            history: limits.history.max(2),
+            instruments: limits.instruments.max(1),
+        };
+        DashboardState {
+            limits,
+            snap: Snapshot {
+                limits_events: limits.events,
+                limits_history: limits.history,
+                ..Snapshot::default()
+            },
+            pending: BTreeMap::new(),
+        }
     }
 
     pub fn snapshot(&self) -> &Snapshot {
@@ -317,7 +376,9 @@ impl DashboardState {
     /// Applies one update (ring buffers keep the newest `limits`).
     pub fn apply(&mut self, u: DashboardUpdate) {
         let id = u.instrument().to_string();
-        if !self.snap.instruments.contains_key(&id) && self.snap.instruments.len() >= self.limits.instruments {
+        if !self.snap.instruments.contains_key(&id)
+            && self.snap.instruments.len() >= self.limits.instruments
+        {
             self.snap.ignored += 1;
             return;
         }
@@ -368,8 +429,21 @@ impl DashboardState {
 }
 
 fn history_point(prev: &DashboardReport, r: &DashboardReport, dt: f64) -> HistoryPoint {
-    let before: BTreeMap<&str, u64> = prev.decisions.iter().map(|(k, n)| (k.as_str(), *n)).collect();
-    let rates = r.decisions.iter().map(|(k, n)| (k.clone(), n.saturating_sub(*before.get(k.as_str()).unwrap_or(&0)) as f64 / dt)).collect();
+    let before: BTreeMap<&str, u64> = prev
+        .decisions
+        .iter()
+        .map(|(k, n)| (k.as_str(), *n))
+        .collect();
+    let rates = r
+        .decisions
+        .iter()
+        .map(|(k, n)| {
+            (
+                k.clone(),
+                n.saturating_sub(*before.get(k.as_str()).unwrap_or(&0)) as f64 / dt,
+            )
+        })
+        .collect();
     let decided = r.decided() - prev.decided();
     let sorted = r.sorted().saturating_sub(prev.sorted());
     HistoryPoint {
@@ -380,7 +454,17 @@ fn history_point(prev: &DashboardReport, r: &DashboardReport, dt: f64) -> Histor
         drops: r.dropped().saturating_sub(prev.dropped()),
         latency_p50_us: r.latency_p50_us,
         latency_p999_us: r.latency_p999_us,
-        classes: r.classes.iter().map(|c| ClassPoint { class: c.class, k: c.k_running, lo: c.k_ci_lo, hi: c.k_ci_hi, weight: c.weight }).collect(),
+        classes: r
+            .classes
+            .iter()
+            .map(|c| ClassPoint {
+                class: c.class,
+                k: c.k_running,
+                lo: c.k_ci_lo,
+                hi: c.k_ci_hi,
+                weight: c.weight,
+            })
+            .collect(),
     }
 }
 
@@ -401,25 +485,55 @@ mod tests {
         r.decisions[ReasonCode::NOT_TARGET.code() as usize] = other;
         r.n_classes = 2;
         for c in 0..2 {
-            r.classes[c] = ClassStats { flags: class_flags::VALID | class_flags::CI_HI_UNBOUNDED, n: 10, weight: 0.5, lnk_mean: -1.0 + c as f64, lnk_sd: 0.5, k_running: 0.2 + c as f64, k_ci_lo: 0.1, k_ci_hi: 0.0, k_direct_median: 0.3, ..ClassStats::default() };
+            r.classes[c] = ClassStats {
+                flags: class_flags::VALID | class_flags::CI_HI_UNBOUNDED,
+                n: 10,
+                weight: 0.5,
+                lnk_mean: -1.0 + c as f64,
+                lnk_sd: 0.5,
+                k_running: 0.2 + c as f64,
+                k_ci_lo: 0.1,
+                k_ci_hi: 0.0,
+                k_direct_median: 0.3,
+                ..ClassStats::default()
+            };
         }
-        let fits = [ClassFit { slope_per_um2: Some(4e-5), intercept: Some(0.001) }];
+        let fits = [ClassFit {
+            slope_per_um2: Some(4e-5),
+            intercept: Some(0.001),
+        }];
         DashboardReport::from_report(&r, 20.0, &fits, (Some(12.0), None), 3, Some(1))
     }
 
     #[test]
     fn report_conversion_keeps_absent_values_absent() {
         let r = report(0, 1.0, 5, 7);
-        assert_eq!(r.decisions, vec![("SORT".to_string(), 5), ("NOT_TARGET".to_string(), 7)]);
+        assert_eq!(
+            r.decisions,
+            vec![("SORT".to_string(), 5), ("NOT_TARGET".to_string(), 7)]
+        );
         assert_eq!(r.classes.len(), 2);
         assert_eq!(r.classes[0].k_ci_hi, None);
         assert_eq!(r.classes[0].k_ci_lo, Some(0.1));
         assert_eq!(r.classes[0].fit_slope_per_um2, Some(4e-5));
         assert_eq!(r.classes[1].fit_slope_per_um2, None);
-        let json = serde_json::to_string(&DashboardUpdate::Report { instrument: "a".into(), report: r.clone() }).unwrap();
-        assert!(json.starts_with(r#"{"type":"report","instrument":"a""#), "{json}");
+        let json = serde_json::to_string(&DashboardUpdate::Report {
+            instrument: "a".into(),
+            report: r.clone(),
+        })
+        .unwrap();
+        assert!(
+            json.starts_with(r#"{"type":"report","instrument":"a""#),
+            "{json}"
+        );
         let back: DashboardUpdate = serde_json::from_str(&json).unwrap();
-        assert_eq!(back, DashboardUpdate::Report { instrument: "a".into(), report: r });
+        assert_eq!(
+            back,
+            DashboardUpdate::Report {
+                instrument: "a".into(),
+                report: r
+            }
+        );
     }
 
     #[test]
@@ -451,14 +565,38 @@ mod tests {
 
     #[test]
     fn history_rates_and_bounded_memory() {
-        let mut s = DashboardState::new(Limits { events: 50, history: 10, instruments: 2 });
+        let mut s = DashboardState::new(Limits {
+            events: 50,
+            history: 10,
+            instruments: 2,
+        });
         for i in 0..100u64 {
-            s.apply(DashboardUpdate::Report { instrument: "a".into(), report: report(i, i as f64 * 0.5, 10 * i, 30 * i) });
-            let ev = DashboardEvent { event_index: i, area_um: 100.0, deform_corrected: 0.01, ln_k: Some(-1.5), class: 1, verdict: 0, reason: 1 };
-            s.apply(DashboardUpdate::Events { instrument: "a".into(), events: vec![ev; 3] });
+            s.apply(DashboardUpdate::Report {
+                instrument: "a".into(),
+                report: report(i, i as f64 * 0.5, 10 * i, 30 * i),
+            });
+            let ev = DashboardEvent {
+                event_index: i,
+                area_um: 100.0,
+                deform_corrected: 0.01,
+                ln_k: Some(-1.5),
+                class: 1,
+                verdict: 0,
+                reason: 1,
+            };
+            s.apply(DashboardUpdate::Events {
+                instrument: "a".into(),
+                events: vec![ev; 3],
+            });
         }
-        s.apply(DashboardUpdate::Events { instrument: "b".into(), events: vec![] });
-        s.apply(DashboardUpdate::Events { instrument: "c".into(), events: vec![] });
+        s.apply(DashboardUpdate::Events {
+            instrument: "b".into(),
+            events: vec![],
+        });
+        s.apply(DashboardUpdate::Events {
+            instrument: "c".into(),
+            events: vec![],
+        });
         let snap = s.snapshot();
         assert_eq!(snap.ignored, 1, "a third instrument beyond the limit");
         let a = &snap.instruments["a"];
@@ -466,7 +604,10 @@ mod tests {
         assert_eq!(a.events.back().unwrap().event_index, 99);
         let h = a.history.back().unwrap();
         // 10 sorted and 30 others per 0.5 s.
-        assert_eq!(h.rates, vec![("SORT".to_string(), 20.0), ("NOT_TARGET".to_string(), 60.0)]);
+        assert_eq!(
+            h.rates,
+            vec![("SORT".to_string(), 20.0), ("NOT_TARGET".to_string(), 60.0)]
+        );
         assert_eq!(h.sort_fraction, Some(0.25));
         assert_eq!(h.drops, 0);
         let d = s.take_delta();

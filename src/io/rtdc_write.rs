@@ -122,7 +122,14 @@ impl WriteMeta {
     /// Metadata of a channel measurement with the common defaults of an AcCellerator
     /// setup: ROI 250 × 80 px at position 0, frame rate 2000 Hz, LED flash of 2 µs,
     /// sample flow a quarter of the total, Zstd 5, no masks, no extras.
-    pub fn channel(sample: &str, pixel_size_um: f64, channel_width_um: f64, flow_rate_ul_s: f64, medium: &str, temperature_c: f64) -> WriteMeta {
+    pub fn channel(
+        sample: &str,
+        pixel_size_um: f64,
+        channel_width_um: f64,
+        flow_rate_ul_s: f64,
+        medium: &str,
+        temperature_c: f64,
+    ) -> WriteMeta {
         WriteMeta {
             sample: sample.to_string(),
             run_index: 1,
@@ -182,8 +189,20 @@ pub enum WriteError {
     Invalid { file: PathBuf, why: String },
 }
 
-const SCALAR_FEATURES: [&str; 12] =
-    ["area_um", "deform", "area_msd", "area_cvx", "area_ratio", "pos_x", "pos_y", "size_x", "size_y", "index", "frame", "time"];
+const SCALAR_FEATURES: [&str; 12] = [
+    "area_um",
+    "deform",
+    "area_msd",
+    "area_cvx",
+    "area_ratio",
+    "pos_x",
+    "pos_y",
+    "size_x",
+    "size_y",
+    "index",
+    "frame",
+    "time",
+];
 const CHUNK_EVENTS: usize = 1024;
 const MASK_CHUNK_EVENTS: usize = 16;
 const LOG_MIN_WIDTH: usize = 100;
@@ -203,17 +222,26 @@ pub struct RtdcWriter {
 
 impl std::fmt::Debug for RtdcWriter {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("RtdcWriter").field("path", &self.path).field("events", &self.n).finish()
+        f.debug_struct("RtdcWriter")
+            .field("path", &self.path)
+            .field("events", &self.n)
+            .finish()
     }
 }
 
 fn pipeline(c: Compression) -> FilterPipeline {
     let mut p = match c {
-        Compression::None => FilterPipeline { filters: Vec::new() },
+        Compression::None => FilterPipeline {
+            filters: Vec::new(),
+        },
         Compression::Gzip(l) => FilterPipeline::deflate(l),
         Compression::Zstd(l) => FilterPipeline::zstd(l),
     };
-    p.filters.push(Filter { id: FILTER_FLETCHER32, flags: FLAG_MANDATORY, cd_values: Vec::new() });
+    p.filters.push(Filter {
+        id: FILTER_FLETCHER32,
+        flags: FLAG_MANDATORY,
+        cd_values: Vec::new(),
+    });
     p
 }
 
@@ -226,9 +254,15 @@ impl RtdcWriter {
     /// [`WriteError::Hdf5`] naming the object that could not be written.
     pub fn create(path: impl AsRef<Path>, meta: &WriteMeta) -> Result<RtdcWriter, WriteError> {
         let path = path.as_ref().to_path_buf();
-        let invalid = |why: String| WriteError::Invalid { file: path.clone(), why };
+        let invalid = |why: String| WriteError::Invalid {
+            file: path.clone(),
+            why,
+        };
         if meta.userdef.len() > 10 {
-            return Err(invalid(format!("{} extra features, dclab has only userdef0..userdef9", meta.userdef.len())));
+            return Err(invalid(format!(
+                "{} extra features, dclab has only userdef0..userdef9",
+                meta.userdef.len()
+            )));
         }
         if meta.masks && (meta.roi_size_x == 0 || meta.roi_size_y == 0) {
             return Err(invalid("masks need a non-zero ROI size".into()));
@@ -236,7 +270,11 @@ impl RtdcWriter {
         let h5 = |object: &str| {
             let file = path.clone();
             let object = object.to_string();
-            move |source| WriteError::Hdf5 { file, object, source }
+            move |source| WriteError::Hdf5 {
+                file,
+                object,
+                source,
+            }
         };
         let file = H5File::create(&path).map_err(h5("/"))?;
         let s = |file: &H5File, k: &str, v: &str| file.set_attr_string(k, v).map_err(h5(k));
@@ -269,7 +307,9 @@ impl RtdcWriter {
         }
         for (k, v) in &meta.user {
             if k.contains(':') || k.trim().is_empty() {
-                return Err(invalid(format!("user attribute key {k:?} must be non-empty and contain no ':'")));
+                return Err(invalid(format!(
+                    "user attribute key {k:?} must be non-empty and contain no ':'"
+                )));
             }
             s(&file, &format!("user:{k}"), v)?;
         }
@@ -279,7 +319,12 @@ impl RtdcWriter {
         if !meta.userdef.is_empty() {
             logs.push(Log {
                 name: "guvsort-userdef".into(),
-                lines: meta.userdef.iter().enumerate().map(|(k, t)| format!("userdef{k}: {t}")).collect(),
+                lines: meta
+                    .userdef
+                    .iter()
+                    .enumerate()
+                    .map(|(k, t)| format!("userdef{k}: {t}"))
+                    .collect(),
             });
         }
         if !logs.is_empty() {
@@ -288,9 +333,18 @@ impl RtdcWriter {
         for log in &logs {
             let name = format!("logs/{}", log.name);
             if log.name.is_empty() || log.name.contains('/') || log.lines.is_empty() {
-                return Err(invalid(format!("log {:?}: the name must be non-empty without '/', and it needs a line", log.name)));
+                return Err(invalid(format!(
+                    "log {:?}: the name must be non-empty without '/', and it needs a line",
+                    log.name
+                )));
             }
-            let width = log.lines.iter().map(|l| l.len()).max().unwrap_or(0).max(LOG_MIN_WIDTH);
+            let width = log
+                .lines
+                .iter()
+                .map(|l| l.len())
+                .max()
+                .unwrap_or(0)
+                .max(LOG_MIN_WIDTH);
             let mut bytes = vec![0u8; width * log.lines.len()];
             for (j, l) in log.lines.iter().enumerate() {
                 bytes[j * width..j * width + l.len()].copy_from_slice(l.as_bytes());
@@ -308,7 +362,8 @@ impl RtdcWriter {
         }
 
         file.create_group("events").map_err(h5("events"))?;
-        file.create_group("events/contour").map_err(h5("events/contour"))?;
+        file.create_group("events/contour")
+            .map_err(h5("events/contour"))?;
         let scalar = |name: &str| -> Result<H5Dataset, WriteError> {
             let full = format!("events/{name}");
             file.new_dataset::<f64>()
@@ -319,8 +374,13 @@ impl RtdcWriter {
                 .create(&full)
                 .map_err(h5(&full))
         };
-        let scalars = SCALAR_FEATURES.iter().map(|n| scalar(n)).collect::<Result<Vec<_>, _>>()?;
-        let userdef = (0..meta.userdef.len()).map(|k| scalar(&format!("userdef{k}"))).collect::<Result<Vec<_>, _>>()?;
+        let scalars = SCALAR_FEATURES
+            .iter()
+            .map(|n| scalar(n))
+            .collect::<Result<Vec<_>, _>>()?;
+        let userdef = (0..meta.userdef.len())
+            .map(|k| scalar(&format!("userdef{k}")))
+            .collect::<Result<Vec<_>, _>>()?;
         let roi = (meta.roi_size_x as usize, meta.roi_size_y as usize);
         let mask = if meta.masks {
             let ds = file
@@ -331,15 +391,33 @@ impl RtdcWriter {
                 .filter_pipeline(pl.clone())
                 .create("events/mask")
                 .map_err(h5("events/mask"))?;
-            for (k, v) in [("CLASS", "IMAGE"), ("IMAGE_SUBCLASS", "IMAGE_GRAYSCALE"), ("IMAGE_VERSION", "1.2")] {
-                ds.set_attr_typed(k, DatatypeMessage::fixed_string(v.len() as u32), v.as_bytes().to_vec())
-                    .map_err(h5(&format!("events/mask@{k}")))?;
+            for (k, v) in [
+                ("CLASS", "IMAGE"),
+                ("IMAGE_SUBCLASS", "IMAGE_GRAYSCALE"),
+                ("IMAGE_VERSION", "1.2"),
+            ] {
+                ds.set_attr_typed(
+                    k,
+                    DatatypeMessage::fixed_string(v.len() as u32),
+                    v.as_bytes().to_vec(),
+                )
+                .map_err(h5(&format!("events/mask@{k}")))?;
             }
             Some(ds)
         } else {
             None
         };
-        Ok(RtdcWriter { path, file: Some(file), scalars, userdef, mask, n: 0, pipeline: Some(pl), roi, frame_bytes: Vec::new() })
+        Ok(RtdcWriter {
+            path,
+            file: Some(file),
+            scalars,
+            userdef,
+            mask,
+            n: 0,
+            pipeline: Some(pl),
+            roi,
+            frame_bytes: Vec::new(),
+        })
     }
 
     /// The number of events written so far.
@@ -353,11 +431,18 @@ impl RtdcWriter {
 
     fn err(&self, object: String) -> impl FnOnce(rust_hdf5::Hdf5Error) -> WriteError {
         let file = self.path.clone();
-        move |source| WriteError::Hdf5 { file, object, source }
+        move |source| WriteError::Hdf5 {
+            file,
+            object,
+            source,
+        }
     }
 
     fn invalid(&self, why: String) -> WriteError {
-        WriteError::Invalid { file: self.path.clone(), why }
+        WriteError::Invalid {
+            file: self.path.clone(),
+            why,
+        }
     }
 
     /// Appends one event without mask. `extras` must hold one value per
@@ -366,9 +451,17 @@ impl RtdcWriter {
     /// # Errors
     /// [`WriteError::Invalid`] for an empty contour, a wrong number of extras, or when
     /// the file stores masks; [`WriteError::Hdf5`] naming the dataset.
-    pub fn push_event(&mut self, contour: &[Point], features: &EventFeatures, extras: &[f64]) -> Result<(), WriteError> {
+    pub fn push_event(
+        &mut self,
+        contour: &[Point],
+        features: &EventFeatures,
+        extras: &[f64],
+    ) -> Result<(), WriteError> {
         if self.mask.is_some() {
-            return Err(self.invalid(format!("event {}: this file stores masks, use push_event_with_mask", self.n)));
+            return Err(self.invalid(format!(
+                "event {}: this file stores masks, use push_event_with_mask",
+                self.n
+            )));
         }
         self.push_inner(contour, features, extras, None)
     }
@@ -379,28 +472,60 @@ impl RtdcWriter {
     /// # Errors
     /// As [`RtdcWriter::push_event`], and for a mask of the wrong size or a file
     /// created without masks.
-    pub fn push_event_with_mask(&mut self, contour: &[Point], features: &EventFeatures, extras: &[f64], mask: &[u8]) -> Result<(), WriteError> {
+    pub fn push_event_with_mask(
+        &mut self,
+        contour: &[Point],
+        features: &EventFeatures,
+        extras: &[f64],
+        mask: &[u8],
+    ) -> Result<(), WriteError> {
         if self.mask.is_none() {
-            return Err(self.invalid(format!("event {}: this file was created without masks (WriteMeta::masks)", self.n)));
+            return Err(self.invalid(format!(
+                "event {}: this file was created without masks (WriteMeta::masks)",
+                self.n
+            )));
         }
         if mask.len() != self.roi.0 * self.roi.1 {
-            return Err(self.invalid(format!("event {}: mask has {} bytes, the ROI {}×{} needs {}", self.n, mask.len(), self.roi.0, self.roi.1, self.roi.0 * self.roi.1)));
+            return Err(self.invalid(format!(
+                "event {}: mask has {} bytes, the ROI {}×{} needs {}",
+                self.n,
+                mask.len(),
+                self.roi.0,
+                self.roi.1,
+                self.roi.0 * self.roi.1
+            )));
         }
         self.push_inner(contour, features, extras, Some(mask))
     }
 
-    fn push_inner(&mut self, contour: &[Point], features: &EventFeatures, extras: &[f64], mask: Option<&[u8]>) -> Result<(), WriteError> {
+    fn push_inner(
+        &mut self,
+        contour: &[Point],
+        features: &EventFeatures,
+        extras: &[f64],
+        mask: Option<&[u8]>,
+    ) -> Result<(), WriteError> {
         let i = self.n;
         if contour.is_empty() {
             return Err(self.invalid(format!("event {i}: empty contour")));
         }
         if extras.len() != self.userdef.len() {
-            return Err(self.invalid(format!("event {i}: {} extra values, the file declares {} userdef features", extras.len(), self.userdef.len())));
+            return Err(self.invalid(format!(
+                "event {i}: {} extra values, the file declares {} userdef features",
+                extras.len(),
+                self.userdef.len()
+            )));
         }
-        let file = self.file.as_ref().ok_or_else(|| self.invalid("writer already finished".into()))?;
+        let file = self
+            .file
+            .as_ref()
+            .ok_or_else(|| self.invalid("writer already finished".into()))?;
         let name = format!("events/contour/{i}");
         let xy: Vec<i32> = contour.iter().flat_map(|p| [p.x, p.y]).collect();
-        let pl = self.pipeline.clone().expect("pipeline lives as long as the file");
+        let pl = self
+            .pipeline
+            .clone()
+            .expect("pipeline lives as long as the file");
         let ds = file
             .new_dataset::<i32>()
             .shape([contour.len(), 2])
@@ -410,18 +535,34 @@ impl RtdcWriter {
             .map_err(self.err(name.clone()))?;
         ds.write_raw(&xy).map_err(self.err(name))?;
         let f = &features.shape;
-        let values =
-            [f.area_um, f.deform, f.area_msd, f.area_cvx, f.area_ratio, f.pos_x, f.pos_y, f.size_x, f.size_y, (i + 1) as f64, features.frame as f64, features.time_s];
+        let values = [
+            f.area_um,
+            f.deform,
+            f.area_msd,
+            f.area_cvx,
+            f.area_ratio,
+            f.pos_x,
+            f.pos_y,
+            f.size_x,
+            f.size_y,
+            (i + 1) as f64,
+            features.frame as f64,
+            features.time_s,
+        ];
         for (k, (ds, v)) in self.scalars.iter().zip(values).enumerate() {
-            ds.append(&[v]).map_err(self.err(format!("events/{}", SCALAR_FEATURES[k])))?;
+            ds.append(&[v])
+                .map_err(self.err(format!("events/{}", SCALAR_FEATURES[k])))?;
         }
         for (k, (ds, v)) in self.userdef.iter().zip(extras).enumerate() {
-            ds.append(&[*v]).map_err(self.err(format!("events/userdef{k}")))?;
+            ds.append(&[*v])
+                .map_err(self.err(format!("events/userdef{k}")))?;
         }
         if let (Some(ds), Some(m)) = (&self.mask, mask) {
             self.frame_bytes.clear();
-            self.frame_bytes.extend(m.iter().map(|&b| if b != 0 { 255u8 } else { 0 }));
-            ds.append(&self.frame_bytes).map_err(self.err("events/mask".into()))?;
+            self.frame_bytes
+                .extend(m.iter().map(|&b| if b != 0 { 255u8 } else { 0 }));
+            ds.append(&self.frame_bytes)
+                .map_err(self.err("events/mask".into()))?;
         }
         self.n += 1;
         Ok(())
@@ -433,8 +574,12 @@ impl RtdcWriter {
     /// # Errors
     /// [`WriteError::Hdf5`] naming the attribute or the file.
     pub fn finish(mut self) -> Result<usize, WriteError> {
-        let file = self.file.take().ok_or_else(|| self.invalid("writer already finished".into()))?;
-        file.set_attr_numeric("experiment:event count", &(self.n as i64)).map_err(self.err("experiment:event count".into()))?;
+        let file = self
+            .file
+            .take()
+            .ok_or_else(|| self.invalid("writer already finished".into()))?;
+        file.set_attr_numeric("experiment:event count", &(self.n as i64))
+            .map_err(self.err("experiment:event count".into()))?;
         self.scalars.clear();
         self.userdef.clear();
         self.mask = None;
@@ -457,12 +602,24 @@ pub(crate) mod tests {
         assert!(e.contains("bad.rtdc") && e.contains("11 extra"), "{e}");
         meta.userdef = vec!["true K".into()];
         let mut w = RtdcWriter::create(&p, &meta).unwrap();
-        let e = w.push_event(&[], &EventFeatures::default(), &[1.0]).unwrap_err().to_string();
+        let e = w
+            .push_event(&[], &EventFeatures::default(), &[1.0])
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("bad.rtdc") && e.contains("empty contour"), "{e}");
         let c = [Point::new(0, 0), Point::new(1, 0), Point::new(0, 1)];
-        let e = w.push_event(&c, &EventFeatures::default(), &[]).unwrap_err().to_string();
-        assert!(e.contains("0 extra values") && e.contains("1 userdef"), "{e}");
-        let e = w.push_event_with_mask(&c, &EventFeatures::default(), &[1.0], &[0; 4]).unwrap_err().to_string();
+        let e = w
+            .push_event(&c, &EventFeatures::default(), &[])
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("0 extra values") && e.contains("1 userdef"),
+            "{e}"
+        );
+        let e = w
+            .push_event_with_mask(&c, &EventFeatures::default(), &[1.0], &[0; 4])
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("without masks"), "{e}");
         w.push_event(&c, &EventFeatures::default(), &[1.0]).unwrap();
         assert_eq!(w.finish().unwrap(), 1);
@@ -478,9 +635,17 @@ pub(crate) mod tests {
         meta.masks = true;
         meta.roi_size_x = 8;
         meta.roi_size_y = 4;
-        meta.logs.push(Log { name: "cfg".into(), lines: vec!["a = 1".into(), "b = 2".into()] });
+        meta.logs.push(Log {
+            name: "cfg".into(),
+            lines: vec!["a = 1".into(), "b = 2".into()],
+        });
         let mut w = RtdcWriter::create(&p, &meta).unwrap();
-        let c0 = vec![Point::new(1, 1), Point::new(3, 1), Point::new(3, 2), Point::new(1, 2)];
+        let c0 = vec![
+            Point::new(1, 1),
+            Point::new(3, 1),
+            Point::new(3, 2),
+            Point::new(1, 2),
+        ];
         let mut m = vec![0u8; 32];
         for (x, y) in [(1, 1), (2, 1), (3, 1), (1, 2), (2, 2), (3, 2)] {
             m[y * 8 + x] = 1;
@@ -489,28 +654,51 @@ pub(crate) mod tests {
         for i in 0..n_events {
             let mut c = c0.clone();
             c[0].x = (i % 2) as i32;
-            let ef = EventFeatures { shape: Features { area_um: i as f64 * 0.5, deform: 0.01, ..Features::default() }, frame: 3 * i as u64, time_s: i as f64 / 2000.0 };
-            w.push_event_with_mask(&c, &ef, &[i as f64 * 0.25], &m).unwrap();
+            let ef = EventFeatures {
+                shape: Features {
+                    area_um: i as f64 * 0.5,
+                    deform: 0.01,
+                    ..Features::default()
+                },
+                frame: 3 * i as u64,
+                time_s: i as f64 / 2000.0,
+            };
+            w.push_event_with_mask(&c, &ef, &[i as f64 * 0.25], &m)
+                .unwrap();
         }
         assert_eq!(w.finish().unwrap(), n_events);
 
         let f = H5File::open(&p).unwrap();
         assert_eq!(f.attr_string("setup:medium").unwrap(), "CellCarrierB");
         assert_eq!(f.attr_string("user:userdef0").unwrap(), "true K (N/m)");
-        let area = f.dataset("events/area_um").unwrap().read_raw::<f64>().unwrap();
+        let area = f
+            .dataset("events/area_um")
+            .unwrap()
+            .read_raw::<f64>()
+            .unwrap();
         assert_eq!(area.len(), n_events);
         assert!(area.iter().enumerate().all(|(i, &a)| a == i as f64 * 0.5));
-        let idx = f.dataset("events/index").unwrap().read_raw::<f64>().unwrap();
+        let idx = f
+            .dataset("events/index")
+            .unwrap()
+            .read_raw::<f64>()
+            .unwrap();
         assert_eq!(idx[0], 1.0);
         assert_eq!(idx[n_events - 1], n_events as f64);
-        let u = f.dataset("events/userdef0").unwrap().read_raw::<f64>().unwrap();
+        let u = f
+            .dataset("events/userdef0")
+            .unwrap()
+            .read_raw::<f64>()
+            .unwrap();
         assert_eq!(u[1999], 1999.0 * 0.25);
         let c = f.dataset("events/contour/1").unwrap();
         assert_eq!(c.shape(), vec![4, 2]);
         assert_eq!(c.read_raw::<i32>().unwrap(), vec![1, 1, 3, 1, 3, 2, 1, 2]);
         let mask = f.dataset("events/mask").unwrap();
         assert_eq!(mask.shape(), vec![n_events, 4, 8]);
-        let last = mask.read_slice::<u8>(&[n_events - 1, 0, 0], &[1, 4, 8]).unwrap();
+        let last = mask
+            .read_slice::<u8>(&[n_events - 1, 0, 0], &[1, 4, 8])
+            .unwrap();
         assert_eq!(last.iter().filter(|&&b| b == 255).count(), 6);
         assert_eq!(last[2 * 8 + 3], 255);
         assert!(last.iter().all(|&b| b == 0 || b == 255));
@@ -521,13 +709,22 @@ pub(crate) mod tests {
     /// dclab is a failure, not a skip.
     pub(crate) fn dclab_python() -> Result<String, String> {
         let py = std::env::var("GUVSORT_PYTHON").unwrap_or_else(|_| "/tmp/venv/bin/python".into());
-        let r = match std::process::Command::new(&py).args(["-c", "import dclab, h5py, scipy"]).output() {
+        let r = match std::process::Command::new(&py)
+            .args(["-c", "import dclab, h5py, scipy"])
+            .output()
+        {
             Ok(o) if o.status.success() => return Ok(py),
-            Ok(o) => Err(format!("{py} lacks dclab/h5py/scipy: {}", String::from_utf8_lossy(&o.stderr).trim())),
+            Ok(o) => Err(format!(
+                "{py} lacks dclab/h5py/scipy: {}",
+                String::from_utf8_lossy(&o.stderr).trim()
+            )),
             Err(e) => Err(format!("{py} not runnable: {e}")),
         };
         if std::env::var_os("CI").is_some() {
-            panic!("CI must run the dclab cross-check: {}", r.as_ref().unwrap_err());
+            panic!(
+                "CI must run the dclab cross-check: {}",
+                r.as_ref().unwrap_err()
+            );
         }
         r
     }
@@ -542,10 +739,22 @@ pub(crate) mod tests {
             }
         };
         let script = concat!(env!("CARGO_MANIFEST_DIR"), "/scripts/check_dclab.py");
-        let o = std::process::Command::new(&py).arg(script).arg(path).output().expect("run check_dclab.py");
-        let out = format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
+        let o = std::process::Command::new(&py)
+            .arg(script)
+            .arg(path)
+            .output()
+            .expect("run check_dclab.py");
+        let out = format!(
+            "{}{}",
+            String::from_utf8_lossy(&o.stdout),
+            String::from_utf8_lossy(&o.stderr)
+        );
         println!("{out}");
-        assert!(o.status.success(), "check_dclab.py failed on {}:\n{out}", path.display());
+        assert!(
+            o.status.success(),
+            "check_dclab.py failed on {}:\n{out}",
+            path.display()
+        );
         Some(out)
     }
 
@@ -558,7 +767,10 @@ pub(crate) mod tests {
         let mut meta = WriteMeta::channel("rects", 0.34, 20.0, 0.04, "CellCarrierB", 23.7);
         meta.userdef = vec!["true K (N/m)".into(), "true class".into()];
         meta.masks = true;
-        meta.logs.push(Log { name: "guvsort-config".into(), lines: vec!["scene = test".into()] });
+        meta.logs.push(Log {
+            name: "guvsort-config".into(),
+            lines: vec!["scene = test".into()],
+        });
         let mut w = RtdcWriter::create(&p, &meta).unwrap();
         let mut fx = crate::features::FeatureExtractor::new();
         for i in 0..40i32 {
@@ -566,23 +778,44 @@ pub(crate) mod tests {
             // Boundary pixels of the filled rectangle, in Shape-In's orientation
             // (negative shoelace sign in x, y; dclab's volume assumes it).
             let mut c = Vec::new();
-            for x in x0..x0 + wd { c.push(Point::new(x, y0)); }
-            for y in y0 + 1..y0 + ht { c.push(Point::new(x0 + wd - 1, y)); }
-            for x in (x0..x0 + wd - 1).rev() { c.push(Point::new(x, y0 + ht - 1)); }
-            for y in (y0 + 1..y0 + ht - 1).rev() { c.push(Point::new(x0, y)); }
+            for x in x0..x0 + wd {
+                c.push(Point::new(x, y0));
+            }
+            for y in y0 + 1..y0 + ht {
+                c.push(Point::new(x0 + wd - 1, y));
+            }
+            for x in (x0..x0 + wd - 1).rev() {
+                c.push(Point::new(x, y0 + ht - 1));
+            }
+            for y in (y0 + 1..y0 + ht - 1).rev() {
+                c.push(Point::new(x0, y));
+            }
             c.reverse();
             let mut m = vec![0u8; 250 * 80];
-            for y in y0..y0 + ht { for x in x0..x0 + wd { m[(y * 250 + x) as usize] = 1; } }
+            for y in y0..y0 + ht {
+                for x in x0..x0 + wd {
+                    m[(y * 250 + x) as usize] = 1;
+                }
+            }
             let shape = fx.compute(&c, 0.34).unwrap();
-            let ef = EventFeatures { shape, frame: 10 * i as u64 + 1, time_s: (10 * i + 1) as f64 / 2000.0 };
+            let ef = EventFeatures {
+                shape,
+                frame: 10 * i as u64 + 1,
+                time_s: (10 * i + 1) as f64 / 2000.0,
+            };
             w.push_event_with_mask(&c, &ef, &[0.2, 1.0], &m).unwrap();
         }
         w.finish().unwrap();
         if let Some(out) = run_dclab_check(&p) {
             assert!(out.contains(": 40 events"), "{out}");
-            assert!(out.contains("masks: dclab's tracer agrees with the stored contour on 40 of 40"), "{out}");
-            assert!(out.contains("userdef0"), "the userdef features are visible to dclab: {out}");
+            assert!(
+                out.contains("masks: dclab's tracer agrees with the stored contour on 40 of 40"),
+                "{out}"
+            );
+            assert!(
+                out.contains("userdef0"),
+                "the userdef features are visible to dclab: {out}"
+            );
         }
     }
 }
-

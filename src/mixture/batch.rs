@@ -140,7 +140,14 @@ pub struct FitOptions {
 
 impl Default for FitOptions {
     fn default() -> Self {
-        FitOptions { components: Components::Fixed(2), n_init: 10, max_iter: 2000, tol: 1e-10, var_floor: 1e-6, seed: 0 }
+        FitOptions {
+            components: Components::Fixed(2),
+            n_init: 10,
+            max_iter: 2000,
+            tol: 1e-10,
+            var_floor: 1e-6,
+            seed: 0,
+        }
     }
 }
 
@@ -162,16 +169,32 @@ impl FitOptions {
             return Err(MixtureError::TooManyComponents(k));
         }
         if self.n_init < 1 {
-            return Err(MixtureError::InvalidOption { name: "n_init", value: self.n_init as f64, why: "must be at least 1" });
+            return Err(MixtureError::InvalidOption {
+                name: "n_init",
+                value: self.n_init as f64,
+                why: "must be at least 1",
+            });
         }
         if self.max_iter < 1 {
-            return Err(MixtureError::InvalidOption { name: "max_iter", value: self.max_iter as f64, why: "must be at least 1" });
+            return Err(MixtureError::InvalidOption {
+                name: "max_iter",
+                value: self.max_iter as f64,
+                why: "must be at least 1",
+            });
         }
         if !(self.tol.is_finite() && self.tol >= 0.0) {
-            return Err(MixtureError::InvalidOption { name: "tol", value: self.tol, why: "must be finite and ≥ 0" });
+            return Err(MixtureError::InvalidOption {
+                name: "tol",
+                value: self.tol,
+                why: "must be finite and ≥ 0",
+            });
         }
         if !(self.var_floor.is_finite() && self.var_floor > 0.0) {
-            return Err(MixtureError::InvalidOption { name: "var_floor", value: self.var_floor, why: "must be finite and > 0" });
+            return Err(MixtureError::InvalidOption {
+                name: "var_floor",
+                value: self.var_floor,
+                why: "must be finite and > 0",
+            });
         }
         Ok(())
     }
@@ -242,7 +265,12 @@ pub fn fit_xd(x: &[f64], err_var: &[f64], opts: &FitOptions) -> Result<FitResult
 ///
 /// # Errors
 /// As [`fit_xd`] (or [`fit`] without errors).
-pub fn refine(x: &[f64], err_var: Option<&[f64]>, start: &Gmm, opts: &FitOptions) -> Result<FitResult, MixtureError> {
+pub fn refine(
+    x: &[f64],
+    err_var: Option<&[f64]>,
+    start: &Gmm,
+    opts: &FitOptions,
+) -> Result<FitResult, MixtureError> {
     let data = Standardised::checked(x, err_var, opts)?;
     let k = start.n_components();
     let mut p = Params::default();
@@ -279,10 +307,21 @@ struct Tuning {
 }
 
 impl Tuning {
-    const DEFAULT: Tuning = Tuning { bin_width: 1.0 / 128.0, min_compression: 4.0, n_polish: 2, polish_margin: 1e-3, binned_tol: 1e-8 };
+    const DEFAULT: Tuning = Tuning {
+        bin_width: 1.0 / 128.0,
+        min_compression: 4.0,
+        n_polish: 2,
+        polish_margin: 1e-3,
+        binned_tol: 1e-8,
+    };
 }
 
-fn fit_with(x: &[f64], err_var: Option<&[f64]>, opts: &FitOptions, tuning: &Tuning) -> Result<FitResult, MixtureError> {
+fn fit_with(
+    x: &[f64],
+    err_var: Option<&[f64]>,
+    opts: &FitOptions,
+    tuning: &Tuning,
+) -> Result<FitResult, MixtureError> {
     let data = Standardised::checked(x, err_var, opts)?;
     match opts.components {
         Components::Fixed(k) => {
@@ -326,11 +365,18 @@ struct Standardised {
 
 impl Standardised {
     /// Validates options and input, then standardises.
-    fn checked(x: &[f64], err_var: Option<&[f64]>, opts: &FitOptions) -> Result<Standardised, MixtureError> {
+    fn checked(
+        x: &[f64],
+        err_var: Option<&[f64]>,
+        opts: &FitOptions,
+    ) -> Result<Standardised, MixtureError> {
         opts.validate()?;
         if let Some(e) = err_var {
             if e.len() != x.len() {
-                return Err(MixtureError::LengthMismatch { x: x.len(), err_var: e.len() });
+                return Err(MixtureError::LengthMismatch {
+                    x: x.len(),
+                    err_var: e.len(),
+                });
             }
         }
         if x.is_empty() {
@@ -339,7 +385,12 @@ impl Standardised {
         if let Some((index, &value)) = x.iter().enumerate().find(|(_, v)| !v.is_finite()) {
             return Err(MixtureError::NonFinite { index, value });
         }
-        if let Some((index, &value)) = err_var.into_iter().flatten().enumerate().find(|(_, v)| !(v.is_finite() && **v >= 0.0)) {
+        if let Some((index, &value)) = err_var
+            .into_iter()
+            .flatten()
+            .enumerate()
+            .find(|(_, v)| !(v.is_finite() && **v >= 0.0))
+        {
             return Err(MixtureError::InvalidErrorVariance { index, value });
         }
         Ok(Standardised::new(x, err_var, opts.var_floor))
@@ -381,7 +432,15 @@ impl Standardised {
             .collect();
         let floor = (var_floor / (scale * scale)).clamp(f64::MIN_POSITIVE, 1e200);
         let e = e_raw.map(|e| e.iter().map(|v| (v / scale / scale).min(1e300)).collect());
-        Standardised { y, e, centre, scale, floor, n_distinct, prefix }
+        Standardised {
+            y,
+            e,
+            centre,
+            scale,
+            floor,
+            n_distinct,
+            prefix,
+        }
     }
 
     /// Largest |mean| (y units) an extrapolated or given start may have: beyond the
@@ -394,9 +453,16 @@ impl Standardised {
     /// Maps an EM run (y units) back to x units.
     fn result(&self, run: &Run, k: usize, k_req: usize, labelled: bool) -> FitResult {
         let w = run.p.w[..k].to_vec();
-        let means = run.p.m[..k].iter().map(|m| self.centre + self.scale * m).collect();
+        let means = run.p.m[..k]
+            .iter()
+            .map(|m| self.centre + self.scale * m)
+            .collect();
         let sds = run.p.v[..k].iter().map(|v| self.scale * v.sqrt()).collect();
-        let model = if labelled { Gmm::new_labelled(w, means, sds) } else { Gmm::new(w, means, sds) };
+        let model = if labelled {
+            Gmm::new_labelled(w, means, sds)
+        } else {
+            Gmm::new(w, means, sds)
+        };
         let model = model.expect("EM keeps weights > 0, sds > 0, means finite");
         // The density of x is that of y divided by the scale.
         let log_likelihood = run.ll - self.scale.ln();
@@ -416,13 +482,25 @@ impl Standardised {
     fn fit_k(&self, k_req: usize, opts: &FitOptions, tuning: &Tuning) -> FitResult {
         let k = k_req.min(self.n_distinct);
         let exact = Groups::exact(self);
-        let binned = Some(Groups::binned(self, tuning.bin_width)).filter(|b| b.len() as f64 * tuning.min_compression <= exact.len() as f64);
+        let binned = Some(Groups::binned(self, tuning.bin_width))
+            .filter(|b| b.len() as f64 * tuning.min_compression <= exact.len() as f64);
         let first = binned.as_ref().unwrap_or(&exact);
-        let first_opts = if binned.is_some() { FitOptions { tol: opts.tol.max(tuning.binned_tol), ..*opts } } else { *opts };
+        let first_opts = if binned.is_some() {
+            FitOptions {
+                tol: opts.tol.max(tuning.binned_tol),
+                ..*opts
+            }
+        } else {
+            *opts
+        };
         let mut rng = Rng::new(opts.seed);
         let mut runs = Vec::with_capacity(opts.n_init);
         for trial in 0..opts.n_init {
-            let init = if trial == 0 { self.init_quantile(k) } else { self.init_kmeanspp(k, &mut rng) };
+            let init = if trial == 0 {
+                self.init_quantile(k)
+            } else {
+                self.init_kmeanspp(k, &mut rng)
+            };
             runs.push(first.em(init, k, self.floor, &first_opts, binned.is_none()));
         }
         let mut best: Option<Run> = None;
@@ -443,7 +521,10 @@ impl Standardised {
                 if chosen.len() >= tuning.n_polish || runs[i].ll < top - tuning.polish_margin {
                     break;
                 }
-                if !chosen.iter().any(|&c| same_optimum(&runs[c].p, &runs[i].p, k)) {
+                if !chosen
+                    .iter()
+                    .any(|&c| same_optimum(&runs[c].p, &runs[i].p, k))
+                {
                     chosen.push(i);
                 }
             }
@@ -481,7 +562,11 @@ impl Standardised {
             p.v[j] += (y - p.m[j]).powi(2);
         }
         for j in 0..k {
-            p.v[j] = if cnt[j] > 0 { (p.v[j] / cnt[j] as f64).max(self.floor) } else { 1.0f64.max(self.floor) };
+            p.v[j] = if cnt[j] > 0 {
+                (p.v[j] / cnt[j] as f64).max(self.floor)
+            } else {
+                1.0f64.max(self.floor)
+            };
             p.w[j] = cnt[j].max(1) as f64;
         }
         let tw: f64 = p.w[..k].iter().sum();
@@ -543,7 +628,9 @@ impl Standardised {
                     continue; // a duplicate centre: the lower index keeps every point
                 }
                 let (a, b) = (c[cur], c[j]);
-                let to_b = |y: f64| (y - b).abs() < (y - a).abs() || ((y - b).abs() == (y - a).abs() && j < cur);
+                let to_b = |y: f64| {
+                    (y - b).abs() < (y - a).abs() || ((y - b).abs() == (y - a).abs() && j < cur)
+                };
                 let end = start + self.y[start..].partition_point(|&y| !to_b(y));
                 (nlo[cur], nhi[cur]) = (start, end);
                 start = end;
@@ -581,7 +668,9 @@ fn same_optimum(a: &Params, b: &Params, k: usize) -> bool {
     let (ia, ib) = (sorted(a), sorted(b));
     (0..k).all(|j| {
         let (x, y) = (ia[j], ib[j]);
-        (a.w[x] - b.w[y]).abs() < 1e-3 && (a.m[x] - b.m[y]).abs() < 1e-3 && (a.v[x].sqrt() - b.v[y].sqrt()).abs() < 1e-3
+        (a.w[x] - b.w[y]).abs() < 1e-3
+            && (a.m[x] - b.m[y]).abs() < 1e-3
+            && (a.v[x].sqrt() - b.v[y].sqrt()).abs() < 1e-3
     })
 }
 
@@ -622,7 +711,14 @@ impl Groups {
     /// together.
     fn build(d: &Standardised, same: impl Fn(usize, usize) -> bool) -> Groups {
         let n = d.y.len();
-        let mut g = Groups { y: Vec::new(), e: Vec::new(), c: Vec::new(), q: Vec::new(), n: n as f64, bound: d.mean_bound() };
+        let mut g = Groups {
+            y: Vec::new(),
+            e: Vec::new(),
+            c: Vec::new(),
+            q: Vec::new(),
+            n: n as f64,
+            bound: d.mean_bound(),
+        };
         let mut s = 0;
         while s < n {
             let mut j = s + 1;
@@ -633,12 +729,20 @@ impl Groups {
             // Shifted sums: accurate for a narrow group far from 0.
             let y0 = d.y[s];
             let ym = y0 + d.y[s..j].iter().map(|v| v - y0).sum::<f64>() / c;
-            let q = if j - s > 1 { d.y[s..j].iter().map(|v| (v - ym).powi(2)).sum::<f64>() } else { 0.0 };
+            let q = if j - s > 1 {
+                d.y[s..j].iter().map(|v| (v - ym).powi(2)).sum::<f64>()
+            } else {
+                0.0
+            };
             g.y.push(if j - s > 1 { ym } else { y0 });
             g.c.push(c);
             g.q.push(q);
             if let Some(e) = &d.e {
-                g.e.push(if j - s > 1 { e[s..j].iter().sum::<f64>() / c } else { e[s] });
+                g.e.push(if j - s > 1 {
+                    e[s..j].iter().sum::<f64>() / c
+                } else {
+                    e[s]
+                });
             }
             s = j;
         }
@@ -738,7 +842,12 @@ impl Groups {
         passes += 1;
         loop {
             if passes >= opts.max_iter {
-                return Run { p: p0, ll: ll0, n_iter: passes, converged: met_tol };
+                return Run {
+                    p: p0,
+                    ll: ll0,
+                    n_iter: passes,
+                    converged: met_tol,
+                };
             }
             let (ll1, p2) = self.pass(&p1, k, floor);
             passes += 1;
@@ -747,11 +856,23 @@ impl Groups {
                 met_tol = true;
                 met_at = passes;
             }
-            if gain <= opts.tol && (!finish || passes >= 2 * met_at || step_norm(&p0, &p1, k) <= FINISH_STEP) {
-                return Run { p: p1, ll: ll1, n_iter: passes, converged: true };
+            if gain <= opts.tol
+                && (!finish || passes >= 2 * met_at || step_norm(&p0, &p1, k) <= FINISH_STEP)
+            {
+                return Run {
+                    p: p1,
+                    ll: ll1,
+                    n_iter: passes,
+                    converged: true,
+                };
             }
             if passes >= opts.max_iter {
-                return Run { p: p1, ll: ll1, n_iter: passes, converged: met_tol };
+                return Run {
+                    p: p1,
+                    ll: ll1,
+                    n_iter: passes,
+                    converged: met_tol,
+                };
             }
             let (t0, t1, t2) = (theta(&p0, k), theta(&p1, k), theta(&p2, k));
             let (mut rr, mut vv) = (0.0, 0.0);
@@ -761,7 +882,11 @@ impl Groups {
                 rr += r * r;
                 vv += v * v;
             }
-            let alpha = if vv > 0.0 && (rr / vv).is_finite() { (rr / vv).sqrt().clamp(1.0, step_max) } else { 1.0 };
+            let alpha = if vv > 0.0 && (rr / vv).is_finite() {
+                (rr / vv).sqrt().clamp(1.0, step_max)
+            } else {
+                1.0
+            };
             let cand = if alpha == 1.0 {
                 Some(p2)
             } else {
@@ -790,7 +915,12 @@ impl Groups {
             // The extrapolation lost likelihood: take the plain step p2 = F(p1) instead.
             step_max = (step_max / 4.0).max(1.0);
             if passes >= opts.max_iter {
-                return Run { p: p1, ll: ll1, n_iter: passes, converged: met_tol };
+                return Run {
+                    p: p1,
+                    ll: ll1,
+                    n_iter: passes,
+                    converged: met_tol,
+                };
             }
             let (ll2, p3) = self.pass(&p2, k, floor);
             passes += 1;
@@ -815,7 +945,11 @@ const ACCEPT_SLACK: f64 = 1e-12;
 /// EM step from p0 to p1 = F(p0).
 fn step_norm(p0: &Params, p1: &Params, k: usize) -> f64 {
     let (a, b) = (theta(p0, k), theta(p1, k));
-    a[..3 * k].iter().zip(&b[..3 * k]).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max)
+    a[..3 * k]
+        .iter()
+        .zip(&b[..3 * k])
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f64::max)
 }
 
 /// SQUAREM coordinates: (ln wⱼ, μⱼ, ln σⱼ²), unconstrained.
@@ -879,7 +1013,12 @@ struct Params {
 impl Standardised {
     /// EM from `p`; returns the final parameters, their mean log-likelihood (y units),
     /// the number of M-steps and whether `tol` was met.
-    fn em_reference(&self, mut p: Params, opts: &FitOptions, resp: &mut [f64]) -> (Params, f64, usize, bool) {
+    fn em_reference(
+        &self,
+        mut p: Params,
+        opts: &FitOptions,
+        resp: &mut [f64],
+    ) -> (Params, f64, usize, bool) {
         let k = resp.len() / self.y.len();
         let n = self.y.len() as f64;
         let mut prev: Option<f64> = None;
@@ -951,17 +1090,28 @@ impl Standardised {
 /// `Components::Fixed` only: the reference optimum of the tests.
 #[cfg(test)]
 pub(crate) fn fit_reference(x: &[f64], opts: &FitOptions) -> FitResult {
-    let Components::Fixed(k_req) = opts.components else { panic!("fit_reference: Fixed(k) only") };
+    let Components::Fixed(k_req) = opts.components else {
+        panic!("fit_reference: Fixed(k) only")
+    };
     let data = Standardised::checked(x, None, opts).expect("valid input");
     let k = k_req.min(data.n_distinct);
     let mut rng = Rng::new(opts.seed);
     let mut resp = vec![0.0; data.y.len() * k];
     let mut best: Option<Run> = None;
     for trial in 0..opts.n_init {
-        let init = if trial == 0 { data.init_quantile(k) } else { data.init_kmeanspp(k, &mut rng) };
+        let init = if trial == 0 {
+            data.init_quantile(k)
+        } else {
+            data.init_kmeanspp(k, &mut rng)
+        };
         let (p, ll, n_iter, converged) = data.em_reference(init, opts, &mut resp);
         if best.as_ref().is_none_or(|b| ll > b.ll) {
-            best = Some(Run { p, ll, n_iter, converged });
+            best = Some(Run {
+                p,
+                ll,
+                n_iter,
+                converged,
+            });
         }
     }
     data.result(&best.expect("n_init ≥ 1"), k, k_req, false)
@@ -994,7 +1144,14 @@ mod tests {
     /// − 1e-6 (both maximise the same likelihood; ours may be higher).
     fn check_against_sklearn(name: &str, opts: FitOptions) -> FitResult {
         let f = load(name);
-        let r = fit(&f.x, &FitOptions { components: Components::Fixed(f.k), ..opts }).unwrap();
+        let r = fit(
+            &f.x,
+            &FitOptions {
+                components: Components::Fixed(f.k),
+                ..opts
+            },
+        )
+        .unwrap();
         let g = &r.model;
         eprintln!(
             "{name}: ours w {:?} m {:?} s {:?} ll {} (iter {}, conv {}); sklearn w {:?} m {:?} s {:?} ll {}",
@@ -1002,13 +1159,30 @@ mod tests {
         );
         assert_eq!(g.n_components(), f.k);
         for j in 0..f.k {
-            assert!((g.weights()[j] / f.weights[j] - 1.0).abs() < 0.01, "{name} weight {j}");
+            assert!(
+                (g.weights()[j] / f.weights[j] - 1.0).abs() < 0.01,
+                "{name} weight {j}"
+            );
             assert!((g.sds()[j] / f.sds[j] - 1.0).abs() < 0.01, "{name} sd {j}");
-            assert!((g.means()[j] - f.means[j]).abs() < 0.01 * f.means[j].abs().max(1.0), "{name} mean {j}");
+            assert!(
+                (g.means()[j] - f.means[j]).abs() < 0.01 * f.means[j].abs().max(1.0),
+                "{name} mean {j}"
+            );
         }
-        assert!(r.log_likelihood >= f.mean_log_likelihood - 1e-6, "{name}: ll {} < sklearn {}", r.log_likelihood, f.mean_log_likelihood);
+        assert!(
+            r.log_likelihood >= f.mean_log_likelihood - 1e-6,
+            "{name}: ll {} < sklearn {}",
+            r.log_likelihood,
+            f.mean_log_likelihood
+        );
         // BIC is the same formula as sklearn's: it follows from the likelihoods.
-        assert!((r.bic - f.bic).abs() <= 2.0 * f.x.len() as f64 * 1e-6 + 1e-6 * f.bic.abs() || r.bic < f.bic, "{name} bic {} vs {}", r.bic, f.bic);
+        assert!(
+            (r.bic - f.bic).abs() <= 2.0 * f.x.len() as f64 * 1e-6 + 1e-6 * f.bic.abs()
+                || r.bic < f.bic,
+            "{name} bic {} vs {}",
+            r.bic,
+            f.bic
+        );
         // The model's own log-likelihood agrees with the reported one.
         assert!((g.mean_log_likelihood(&f.x).unwrap() - r.log_likelihood).abs() < 1e-10);
         r
@@ -1029,9 +1203,22 @@ mod tests {
         assert!(r.converged && r.n_iter < 2000, "{} passes", r.n_iter);
         // And at the reference's optimum (plain EM to convergence, 3 starts).
         let f = load("gmm_3.json");
-        let reference = fit_reference(&f.x, &FitOptions { components: Components::Fixed(3), max_iter: 20_000, n_init: 3, ..FitOptions::default() });
+        let reference = fit_reference(
+            &f.x,
+            &FitOptions {
+                components: Components::Fixed(3),
+                max_iter: 20_000,
+                n_init: 3,
+                ..FitOptions::default()
+            },
+        );
         assert!(reference.converged);
-        assert!((r.log_likelihood - reference.log_likelihood).abs() < 1e-6, "{} vs {}", r.log_likelihood, reference.log_likelihood);
+        assert!(
+            (r.log_likelihood - reference.log_likelihood).abs() < 1e-6,
+            "{} vs {}",
+            r.log_likelihood,
+            reference.log_likelihood
+        );
     }
 
     #[test]
@@ -1039,7 +1226,16 @@ mod tests {
         let f = load("gmm_2.json");
         // Two initialisations and 300 iterations keep the debug-build test short; the
         // assertions are about the selection, not the optimum.
-        let r = fit(&f.x, &FitOptions { components: Components::Auto { max: 4 }, n_init: 2, max_iter: 300, ..FitOptions::default() }).unwrap();
+        let r = fit(
+            &f.x,
+            &FitOptions {
+                components: Components::Auto { max: 4 },
+                n_init: 2,
+                max_iter: 300,
+                ..FitOptions::default()
+            },
+        )
+        .unwrap();
         assert_eq!(r.bic_by_k.len(), 4);
         let min = r.bic_by_k.iter().map(|b| b.1).fold(f64::INFINITY, f64::min);
         assert_eq!(r.bic, min);
@@ -1049,8 +1245,17 @@ mod tests {
         let n = f.x.len() as f64;
         let m = f.x.iter().sum::<f64>() / n;
         let s = (f.x.iter().map(|v| (v - m).powi(2)).sum::<f64>() / n).sqrt();
-        let r1 = fit(&f.x, &FitOptions { components: Components::Fixed(1), ..FitOptions::default() }).unwrap();
-        assert!((r1.model.means()[0] - m).abs() < 1e-12 && (r1.model.sds()[0] / s - 1.0).abs() < 1e-12);
+        let r1 = fit(
+            &f.x,
+            &FitOptions {
+                components: Components::Fixed(1),
+                ..FitOptions::default()
+            },
+        )
+        .unwrap();
+        assert!(
+            (r1.model.means()[0] - m).abs() < 1e-12 && (r1.model.sds()[0] / s - 1.0).abs() < 1e-12
+        );
         let ll1 = -0.5 * (2.0 * std::f64::consts::PI * s * s).ln() - 0.5;
         assert!((r1.log_likelihood - ll1).abs() < 1e-12);
         assert!((r.bic_by_k[0].1 - (-2.0 * n * ll1 + 2.0 * n.ln())).abs() < 1e-6);
@@ -1060,47 +1265,130 @@ mod tests {
     fn errors() {
         let o = FitOptions::default();
         assert_eq!(fit(&[], &o), Err(MixtureError::Empty));
-        assert_eq!(fit(&[1.0, 2.0, f64::NAN, 3.0], &o).unwrap_err().to_string(), "value at index 2 is not finite (NaN)");
-        assert!(matches!(fit(&[1.0, f64::INFINITY], &o), Err(MixtureError::NonFinite { index: 1, .. })));
-        assert_eq!(fit(&[1.0], &FitOptions { components: Components::Fixed(0), ..o }), Err(MixtureError::NoComponents(0)));
-        assert_eq!(fit(&[1.0], &FitOptions { components: Components::Auto { max: 0 }, ..o }), Err(MixtureError::NoComponents(0)));
-        assert_eq!(fit(&[1.0], &FitOptions { components: Components::Fixed(9), ..o }), Err(MixtureError::TooManyComponents(9)));
-        assert!(matches!(fit(&[1.0], &FitOptions { var_floor: 0.0, ..o }), Err(MixtureError::InvalidOption { name: "var_floor", .. })));
-        assert!(matches!(fit(&[1.0], &FitOptions { tol: f64::NAN, ..o }), Err(MixtureError::InvalidOption { name: "tol", .. })));
-        assert!(matches!(fit(&[1.0], &FitOptions { n_init: 0, ..o }), Err(MixtureError::InvalidOption { name: "n_init", .. })));
-        assert!(matches!(fit(&[1.0], &FitOptions { max_iter: 0, ..o }), Err(MixtureError::InvalidOption { name: "max_iter", .. })));
+        assert_eq!(
+            fit(&[1.0, 2.0, f64::NAN, 3.0], &o).unwrap_err().to_string(),
+            "value at index 2 is not finite (NaN)"
+        );
+        assert!(matches!(
+            fit(&[1.0, f64::INFINITY], &o),
+            Err(MixtureError::NonFinite { index: 1, .. })
+        ));
+        assert_eq!(
+            fit(
+                &[1.0],
+                &FitOptions {
+                    components: Components::Fixed(0),
+                    ..o
+                }
+            ),
+            Err(MixtureError::NoComponents(0))
+        );
+        assert_eq!(
+            fit(
+                &[1.0],
+                &FitOptions {
+                    components: Components::Auto { max: 0 },
+                    ..o
+                }
+            ),
+            Err(MixtureError::NoComponents(0))
+        );
+        assert_eq!(
+            fit(
+                &[1.0],
+                &FitOptions {
+                    components: Components::Fixed(9),
+                    ..o
+                }
+            ),
+            Err(MixtureError::TooManyComponents(9))
+        );
+        assert!(matches!(
+            fit(
+                &[1.0],
+                &FitOptions {
+                    var_floor: 0.0,
+                    ..o
+                }
+            ),
+            Err(MixtureError::InvalidOption {
+                name: "var_floor",
+                ..
+            })
+        ));
+        assert!(matches!(
+            fit(&[1.0], &FitOptions { tol: f64::NAN, ..o }),
+            Err(MixtureError::InvalidOption { name: "tol", .. })
+        ));
+        assert!(matches!(
+            fit(&[1.0], &FitOptions { n_init: 0, ..o }),
+            Err(MixtureError::InvalidOption { name: "n_init", .. })
+        ));
+        assert!(matches!(
+            fit(&[1.0], &FitOptions { max_iter: 0, ..o }),
+            Err(MixtureError::InvalidOption {
+                name: "max_iter",
+                ..
+            })
+        ));
     }
 
     fn finite(r: &FitResult) -> bool {
         let g = &r.model;
         r.log_likelihood.is_finite()
             && r.bic.is_finite()
-            && g.weights().iter().chain(g.means()).chain(g.sds()).all(|v| v.is_finite())
+            && g.weights()
+                .iter()
+                .chain(g.means())
+                .chain(g.sds())
+                .all(|v| v.is_finite())
             && g.sds().iter().all(|s| *s > 0.0)
     }
 
     #[test]
     fn degenerate_inputs() {
-        let o = FitOptions { components: Components::Fixed(3), ..FitOptions::default() };
+        let o = FitOptions {
+            components: Components::Fixed(3),
+            ..FitOptions::default()
+        };
         // All identical: one component at the value, sd at the floor.
         let r = fit(&[0.5; 100], &o).unwrap();
         assert!(finite(&r));
         assert_eq!(r.model.n_components(), 1);
         assert_eq!(r.requested_components, 3);
         assert_eq!(r.model.means()[0], 0.5);
-        assert!((r.model.sds()[0] - 1e-3).abs() < 1e-15, "sd = sqrt(var_floor)");
+        assert!(
+            (r.model.sds()[0] - 1e-3).abs() < 1e-15,
+            "sd = sqrt(var_floor)"
+        );
         // Single event.
         let r = fit(&[-1.7], &o).unwrap();
         assert!(finite(&r) && r.model.n_components() == 1 && r.model.means()[0] == -1.7);
         // More components than distinct values: reduced to 2, at the two values.
-        let x: Vec<f64> = (0..50).map(|i| if i % 3 == 0 { 1.0 } else { 2.0 }).collect();
-        let r = fit(&x, &FitOptions { components: Components::Fixed(5), ..FitOptions::default() }).unwrap();
+        let x: Vec<f64> = (0..50)
+            .map(|i| if i % 3 == 0 { 1.0 } else { 2.0 })
+            .collect();
+        let r = fit(
+            &x,
+            &FitOptions {
+                components: Components::Fixed(5),
+                ..FitOptions::default()
+            },
+        )
+        .unwrap();
         assert!(finite(&r));
         assert_eq!(r.model.n_components(), 2);
         assert!((r.model.means()[0] - 1.0).abs() < 1e-9 && (r.model.means()[1] - 2.0).abs() < 1e-9);
         assert!((r.model.weights()[0] - 17.0 / 50.0).abs() < 1e-9);
         // Auto never asks for more than the distinct values.
-        let r = fit(&[3.0, 3.0, 4.0], &FitOptions { components: Components::Auto { max: 4 }, ..FitOptions::default() }).unwrap();
+        let r = fit(
+            &[3.0, 3.0, 4.0],
+            &FitOptions {
+                components: Components::Auto { max: 4 },
+                ..FitOptions::default()
+            },
+        )
+        .unwrap();
         assert!(finite(&r) && r.bic_by_k.len() == 2);
     }
 
@@ -1108,15 +1396,32 @@ mod tests {
     #[test]
     fn huge_offset_tiny_spread() {
         let mut rng = Rng::new(5);
-        let z: Vec<f64> = (0..1000).map(|i| if i % 2 == 0 { rng.normal() - 4.0 } else { rng.normal() + 4.0 }).collect();
+        let z: Vec<f64> = (0..1000)
+            .map(|i| {
+                if i % 2 == 0 {
+                    rng.normal() - 4.0
+                } else {
+                    rng.normal() + 4.0
+                }
+            })
+            .collect();
         let x: Vec<f64> = z.iter().map(|v| 1e6 + 1e-4 * v).collect();
-        let o = FitOptions { var_floor: 1e-20, ..FitOptions::default() };
+        let o = FitOptions {
+            var_floor: 1e-20,
+            ..FitOptions::default()
+        };
         let rz = fit(&z, &o).unwrap();
         let rx = fit(&x, &o).unwrap();
         assert!(finite(&rx));
         for j in 0..2 {
-            assert!(((rx.model.means()[j] - 1e6) / 1e-4 - rz.model.means()[j]).abs() < 1e-4, "mean {j}");
-            assert!((rx.model.sds()[j] / 1e-4 / rz.model.sds()[j] - 1.0).abs() < 1e-6, "sd {j}");
+            assert!(
+                ((rx.model.means()[j] - 1e6) / 1e-4 - rz.model.means()[j]).abs() < 1e-4,
+                "mean {j}"
+            );
+            assert!(
+                (rx.model.sds()[j] / 1e-4 / rz.model.sds()[j] - 1.0).abs() < 1e-6,
+                "sd {j}"
+            );
             assert!((rx.model.weights()[j] - rz.model.weights()[j]).abs() < 1e-9);
         }
         // ll shifts by −ln(1e-4) exactly: the density of x is that of z over 1e-4.
@@ -1129,7 +1434,15 @@ mod tests {
 
     fn sample(seed: u64, n: usize) -> Vec<f64> {
         let mut r = Rng::new(seed);
-        (0..n).map(|_| if r.uniform() < 0.3 { -2.5 + 0.5 * r.normal() } else { -1.5 + 0.45 * r.normal() }).collect()
+        (0..n)
+            .map(|_| {
+                if r.uniform() < 0.3 {
+                    -2.5 + 0.5 * r.normal()
+                } else {
+                    -1.5 + 0.45 * r.normal()
+                }
+            })
+            .collect()
     }
 
     proptest! {
@@ -1217,10 +1530,21 @@ mod fast_tests {
     }
 
     /// Forces the binned multi-start phase on small data.
-    const BINNED: Tuning = Tuning { bin_width: 1.0 / 64.0, min_compression: 1.0, n_polish: 2, polish_margin: 1e-3, binned_tol: 1e-8 };
+    const BINNED: Tuning = Tuning {
+        bin_width: 1.0 / 64.0,
+        min_compression: 1.0,
+        n_polish: 2,
+        polish_margin: 1e-3,
+        binned_tol: 1e-8,
+    };
 
     fn three(n_init: usize) -> FitOptions {
-        FitOptions { components: Components::Fixed(3), n_init, max_iter: 100_000, ..FitOptions::default() }
+        FitOptions {
+            components: Components::Fixed(3),
+            n_init,
+            max_iter: 100_000,
+            ..FitOptions::default()
+        }
     }
 
     /// Same optimum as the plain-EM reference (converged, max_iter 100 000) on the
@@ -1233,13 +1557,22 @@ mod fast_tests {
         assert!(r.converged);
         for (name, t) in [("exact", Tuning::DEFAULT), ("binned", BINNED)] {
             let f = fit_with(&x, None, &o, &t).unwrap();
-            eprintln!("{name}: ll {} (n_iter {}) vs reference {} (n_iter {}); {:?} vs {:?}", f.log_likelihood, f.n_iter, r.log_likelihood, r.n_iter, f.model, r.model);
+            eprintln!(
+                "{name}: ll {} (n_iter {}) vs reference {} (n_iter {}); {:?} vs {:?}",
+                f.log_likelihood, f.n_iter, r.log_likelihood, r.n_iter, f.model, r.model
+            );
             assert!(f.converged);
             assert!((f.log_likelihood - r.log_likelihood).abs() < 1e-6, "{name}");
-            assert!(f.log_likelihood >= r.log_likelihood - 1e-9, "{name}: the accelerated EM stops nearer the optimum");
+            assert!(
+                f.log_likelihood >= r.log_likelihood - 1e-9,
+                "{name}: the accelerated EM stops nearer the optimum"
+            );
             assert!((f.model.mean_log_likelihood(&x).unwrap() - f.log_likelihood).abs() < 1e-10);
             for j in 0..3 {
-                assert!((f.model.means()[j] - r.model.means()[j]).abs() < 0.05, "{name} mean {j}");
+                assert!(
+                    (f.model.means()[j] - r.model.means()[j]).abs() < 0.05,
+                    "{name} mean {j}"
+                );
             }
         }
     }
@@ -1251,10 +1584,28 @@ mod fast_tests {
     fn ridge_20k_same_optimum_as_reference() {
         for seed in [1, 2, 3] {
             let x = ridge(20_000, seed);
-            let o = FitOptions { components: Components::Fixed(3), ..FitOptions::default() };
-            let r = fit_reference(&x, &FitOptions { max_iter: 100_000, ..o });
+            let o = FitOptions {
+                components: Components::Fixed(3),
+                ..FitOptions::default()
+            };
+            let r = fit_reference(
+                &x,
+                &FitOptions {
+                    max_iter: 100_000,
+                    ..o
+                },
+            );
             let f = fit(&x, &o).unwrap();
-            eprintln!("seed {seed}: ll {} (n_iter {}, conv {}) vs reference {} (n_iter {}); {:?} vs {:?}", f.log_likelihood, f.n_iter, f.converged, r.log_likelihood, r.n_iter, f.model, r.model);
+            eprintln!(
+                "seed {seed}: ll {} (n_iter {}, conv {}) vs reference {} (n_iter {}); {:?} vs {:?}",
+                f.log_likelihood,
+                f.n_iter,
+                f.converged,
+                r.log_likelihood,
+                r.n_iter,
+                f.model,
+                r.model
+            );
             assert!(f.converged && r.converged);
             assert!((f.log_likelihood - r.log_likelihood).abs() < 1e-6);
         }
@@ -1265,18 +1616,37 @@ mod fast_tests {
     #[test]
     fn xd_pass_matches_textbook_formulas() {
         let mut rng = Rng::new(3);
-        let x: Vec<f64> = (0..500).map(|i| if i % 3 == 0 { rng.normal() - 2.0 } else { 0.5 * rng.normal() + 1.0 }).collect();
-        let e: Vec<f64> = (0..500).map(|i| if i % 7 == 0 { 0.0 } else { rng.range(0.0, 0.8) }).collect();
+        let x: Vec<f64> = (0..500)
+            .map(|i| {
+                if i % 3 == 0 {
+                    rng.normal() - 2.0
+                } else {
+                    0.5 * rng.normal() + 1.0
+                }
+            })
+            .collect();
+        let e: Vec<f64> = (0..500)
+            .map(|i| if i % 7 == 0 { 0.0 } else { rng.range(0.0, 0.8) })
+            .collect();
         let d = Standardised::new(&x, Some(&e), 1e-6);
         let g = Groups::exact(&d);
         let k = 2;
-        let p = Params { w: [0.3, 0.7, 0., 0., 0., 0., 0., 0.], m: [-1.0, 0.6, 0., 0., 0., 0., 0., 0.], v: [0.5, 0.2, 0., 0., 0., 0., 0., 0.] };
+        let p = Params {
+            w: [0.3, 0.7, 0., 0., 0., 0., 0., 0.],
+            m: [-1.0, 0.6, 0., 0., 0., 0., 0., 0.],
+            v: [0.5, 0.2, 0., 0., 0., 0., 0., 0.],
+        };
         let (ll, np) = g.pass(&p, k, d.floor);
         let ye = d.y.iter().zip(d.e.as_ref().unwrap());
         let (mut sq, mut sqb, mut llr) = ([10.0 * f64::EPSILON; 2], [0.0; 2], 0.0);
         let mut qs = Vec::new();
         for (&y, &ei) in ye.clone() {
-            let dens: Vec<f64> = (0..k).map(|j| p.w[j] * (-(y - p.m[j]).powi(2) / (2.0 * (p.v[j] + ei))).exp() / (2.0 * std::f64::consts::PI * (p.v[j] + ei)).sqrt()).collect();
+            let dens: Vec<f64> = (0..k)
+                .map(|j| {
+                    p.w[j] * (-(y - p.m[j]).powi(2) / (2.0 * (p.v[j] + ei))).exp()
+                        / (2.0 * std::f64::consts::PI * (p.v[j] + ei)).sqrt()
+                })
+                .collect();
             let tot: f64 = dens.iter().sum();
             llr += tot.ln();
             let q: Vec<f64> = dens.iter().map(|v| v / tot).collect();
@@ -1302,7 +1672,12 @@ mod fast_tests {
         for j in 0..k {
             assert!((np.w[j] - sq[j] / (sq[0] + sq[1])).abs() < 1e-12);
             assert!((np.m[j] - mu[j]).abs() < 1e-12);
-            assert!((np.v[j] - sv[j] / sq[j]).abs() < 1e-12, "{} vs {}", np.v[j], sv[j] / sq[j]);
+            assert!(
+                (np.v[j] - sv[j] / sq[j]).abs() < 1e-12,
+                "{} vs {}",
+                np.v[j],
+                sv[j] / sq[j]
+            );
         }
     }
 
@@ -1324,10 +1699,16 @@ mod fast_tests {
             x.push(mu[j] + sd[j] * rng.normal() + ei.sqrt() * rng.normal());
             e.push(ei);
         }
-        let o = FitOptions { n_init: 3, ..FitOptions::default() };
+        let o = FitOptions {
+            n_init: 3,
+            ..FitOptions::default()
+        };
         let r = fit_xd(&x, &e, &o).unwrap();
         let plain = fit(&x, &o).unwrap();
-        eprintln!("xd {:?} ll {} n_iter {}; plain {:?}", r.model, r.log_likelihood, r.n_iter, plain.model);
+        eprintln!(
+            "xd {:?} ll {} n_iter {}; plain {:?}",
+            r.model, r.log_likelihood, r.n_iter, plain.model
+        );
         assert!(r.converged);
         let (me, me2) = (0.18, 0.09 * 0.09 * 4.0 * 4.0 / 3.0); // E e, E e² for U[0, 0.36]
         for j in 0..2 {
@@ -1337,14 +1718,32 @@ mod fast_tests {
             let se_sd = 1.5 * ((v * v + 2.0 * v * me + me2) / (2.0 * nj)).sqrt() / sd[j];
             let se_w = (w[j] * (1.0 - w[j]) / n as f64).sqrt() * 1.5;
             let g = &r.model;
-            assert!((g.means()[j] - mu[j]).abs() < 4.0 * se_mu, "mean {j}: {} ± {se_mu}", g.means()[j]);
-            assert!((g.sds()[j] - sd[j]).abs() < 4.0 * se_sd, "sd {j}: {} ± {se_sd}", g.sds()[j]);
-            assert!((g.weights()[j] - w[j]).abs() < 4.0 * se_w, "weight {j}: {} ± {se_w}", g.weights()[j]);
-            assert!(plain.model.sds()[j] > sd[j] + 10.0 * se_sd, "plain sd {j} = {} not inflated", plain.model.sds()[j]);
+            assert!(
+                (g.means()[j] - mu[j]).abs() < 4.0 * se_mu,
+                "mean {j}: {} ± {se_mu}",
+                g.means()[j]
+            );
+            assert!(
+                (g.sds()[j] - sd[j]).abs() < 4.0 * se_sd,
+                "sd {j}: {} ± {se_sd}",
+                g.sds()[j]
+            );
+            assert!(
+                (g.weights()[j] - w[j]).abs() < 4.0 * se_w,
+                "weight {j}: {} ± {se_w}",
+                g.weights()[j]
+            );
+            assert!(
+                plain.model.sds()[j] > sd[j] + 10.0 * se_sd,
+                "plain sd {j} = {} not inflated",
+                plain.model.sds()[j]
+            );
         }
         // The reported likelihood is the deconvolved model's own.
         assert!((r.model.mean_log_likelihood_xd(&x, &e).unwrap() - r.log_likelihood).abs() < 1e-10);
-        assert!((r.bic - (-2.0 * n as f64 * r.log_likelihood + 5.0 * (n as f64).ln())).abs() < 1e-6);
+        assert!(
+            (r.bic - (-2.0 * n as f64 * r.log_likelihood + 5.0 * (n as f64).ln())).abs() < 1e-6
+        );
     }
 
     /// One component: the ML estimate of the heteroscedastic normal model
@@ -1355,14 +1754,22 @@ mod fast_tests {
         let mut rng = Rng::new(7);
         let n = 2000;
         let e: Vec<f64> = (0..n).map(|_| rng.range(0.0, 2.0)).collect();
-        let x: Vec<f64> = e.iter().map(|ei| 3.0 + 0.8 * rng.normal() + ei.sqrt() * rng.normal()).collect();
+        let x: Vec<f64> = e
+            .iter()
+            .map(|ei| 3.0 + 0.8 * rng.normal() + ei.sqrt() * rng.normal())
+            .collect();
         let mu_of = |s: f64| {
-            let (a, b) = x.iter().zip(&e).fold((0.0, 0.0), |(a, b), (xi, ei)| (a + xi / (s + ei), b + 1.0 / (s + ei)));
+            let (a, b) = x.iter().zip(&e).fold((0.0, 0.0), |(a, b), (xi, ei)| {
+                (a + xi / (s + ei), b + 1.0 / (s + ei))
+            });
             a / b
         };
         let score = |s: f64| {
             let m = mu_of(s);
-            x.iter().zip(&e).map(|(xi, ei)| (xi - m).powi(2) / (s + ei).powi(2) - 1.0 / (s + ei)).sum::<f64>()
+            x.iter()
+                .zip(&e)
+                .map(|(xi, ei)| (xi - m).powi(2) / (s + ei).powi(2) - 1.0 / (s + ei))
+                .sum::<f64>()
         };
         let (mut lo, mut hi) = (1e-6, 20.0);
         assert!(score(lo) > 0.0 && score(hi) < 0.0);
@@ -1375,8 +1782,23 @@ mod fast_tests {
             }
         }
         let s = 0.5 * (lo + hi);
-        let r = fit_xd(&x, &e, &FitOptions { components: Components::Fixed(1), tol: 1e-14, ..FitOptions::default() }).unwrap();
-        eprintln!("closed form mu {} sd {}; fit {:?} (n_iter {})", mu_of(s), s.sqrt(), r.model, r.n_iter);
+        let r = fit_xd(
+            &x,
+            &e,
+            &FitOptions {
+                components: Components::Fixed(1),
+                tol: 1e-14,
+                ..FitOptions::default()
+            },
+        )
+        .unwrap();
+        eprintln!(
+            "closed form mu {} sd {}; fit {:?} (n_iter {})",
+            mu_of(s),
+            s.sqrt(),
+            r.model,
+            r.n_iter
+        );
         assert!((r.model.means()[0] - mu_of(s)).abs() < 1e-6);
         assert!((r.model.sds()[0] / s.sqrt() - 1.0).abs() < 1e-6);
         assert!((r.model.weights()[0] - 1.0).abs() < 1e-15);
@@ -1385,18 +1807,38 @@ mod fast_tests {
     #[test]
     fn xd_errors() {
         let o = FitOptions::default();
-        assert_eq!(fit_xd(&[1.0, 2.0], &[0.1], &o), Err(MixtureError::LengthMismatch { x: 2, err_var: 1 }));
-        assert_eq!(fit_xd(&[], &[], &o), Err(MixtureError::Empty));
-        assert!(matches!(fit_xd(&[1.0, f64::NAN], &[0.0, 0.0], &o), Err(MixtureError::NonFinite { index: 1, .. })));
-        assert!(matches!(fit_xd(&[1.0, 2.0, 3.0], &[0.0, 0.0, -1e-3], &o), Err(MixtureError::InvalidErrorVariance { index: 2, .. })));
-        assert!(matches!(fit_xd(&[1.0, 2.0], &[f64::NAN, 0.0], &o), Err(MixtureError::InvalidErrorVariance { index: 0, .. })));
-        assert!(matches!(fit_xd(&[1.0, 2.0], &[0.0, f64::INFINITY], &o), Err(MixtureError::InvalidErrorVariance { index: 1, .. })));
         assert_eq!(
-            fit_xd(&[1.0, 2.0], &[0.0, -0.5], &o).unwrap_err().to_string(),
+            fit_xd(&[1.0, 2.0], &[0.1], &o),
+            Err(MixtureError::LengthMismatch { x: 2, err_var: 1 })
+        );
+        assert_eq!(fit_xd(&[], &[], &o), Err(MixtureError::Empty));
+        assert!(matches!(
+            fit_xd(&[1.0, f64::NAN], &[0.0, 0.0], &o),
+            Err(MixtureError::NonFinite { index: 1, .. })
+        ));
+        assert!(matches!(
+            fit_xd(&[1.0, 2.0, 3.0], &[0.0, 0.0, -1e-3], &o),
+            Err(MixtureError::InvalidErrorVariance { index: 2, .. })
+        ));
+        assert!(matches!(
+            fit_xd(&[1.0, 2.0], &[f64::NAN, 0.0], &o),
+            Err(MixtureError::InvalidErrorVariance { index: 0, .. })
+        ));
+        assert!(matches!(
+            fit_xd(&[1.0, 2.0], &[0.0, f64::INFINITY], &o),
+            Err(MixtureError::InvalidErrorVariance { index: 1, .. })
+        ));
+        assert_eq!(
+            fit_xd(&[1.0, 2.0], &[0.0, -0.5], &o)
+                .unwrap_err()
+                .to_string(),
             "error variance at index 1 is not finite and >= 0 (-0.5)"
         );
         let g = Gmm::new(vec![1.0], vec![0.0], vec![1.0]).unwrap();
-        assert!(matches!(refine(&[1.0], Some(&[]), &g, &o), Err(MixtureError::LengthMismatch { .. })));
+        assert!(matches!(
+            refine(&[1.0], Some(&[]), &g, &o),
+            Err(MixtureError::LengthMismatch { .. })
+        ));
         assert_eq!(refine(&[], None, &g, &o), Err(MixtureError::Empty));
     }
 
@@ -1407,7 +1849,12 @@ mod fast_tests {
         let x = ridge(2000, 5);
         let mut rng = Rng::new(1);
         let e: Vec<f64> = (0..x.len()).map(|_| rng.range(0.0, 0.05)).collect();
-        let o = FitOptions { components: Components::Fixed(3), n_init: 3, max_iter: 100_000, ..FitOptions::default() };
+        let o = FitOptions {
+            components: Components::Fixed(3),
+            n_init: 3,
+            max_iter: 100_000,
+            ..FitOptions::default()
+        };
         for err in [None, Some(&e[..])] {
             let f = match err {
                 None => fit(&x, &o).unwrap(),
@@ -1418,12 +1865,25 @@ mod fast_tests {
             let start = Gmm::new_labelled(rev(g.weights()), rev(g.means()), rev(g.sds())).unwrap();
             let r = refine(&x, err, &start, &o).unwrap();
             assert!(r.converged);
-            assert!((r.log_likelihood - f.log_likelihood).abs() < 1e-9, "{} vs {}", r.log_likelihood, f.log_likelihood);
+            assert!(
+                (r.log_likelihood - f.log_likelihood).abs() < 1e-9,
+                "{} vs {}",
+                r.log_likelihood,
+                f.log_likelihood
+            );
             for j in 0..3 {
-                assert!((r.model.means()[j] - g.means()[2 - j]).abs() < 1e-3, "order kept, mean {j}");
+                assert!(
+                    (r.model.means()[j] - g.means()[2 - j]).abs() < 1e-3,
+                    "order kept, mean {j}"
+                );
             }
             // A perturbed start: means shifted, sds widened, equal weights.
-            let start = Gmm::new_labelled(vec![1.0; 3], g.means().iter().map(|m| m + 0.3).collect(), g.sds().iter().map(|s| 1.5 * s).collect()).unwrap();
+            let start = Gmm::new_labelled(
+                vec![1.0; 3],
+                g.means().iter().map(|m| m + 0.3).collect(),
+                g.sds().iter().map(|s| 1.5 * s).collect(),
+            )
+            .unwrap();
             let ll0 = match err {
                 None => start.mean_log_likelihood(&x).unwrap(),
                 Some(e) => start.mean_log_likelihood_xd(&x, e).unwrap(),
@@ -1441,14 +1901,27 @@ mod fast_tests {
 
     fn sample(seed: u64, n: usize) -> Vec<f64> {
         let mut r = Rng::new(seed);
-        (0..n).map(|_| if r.uniform() < 0.3 { -2.5 + 0.5 * r.normal() } else { -1.5 + 0.45 * r.normal() }).collect()
+        (0..n)
+            .map(|_| {
+                if r.uniform() < 0.3 {
+                    -2.5 + 0.5 * r.normal()
+                } else {
+                    -1.5 + 0.45 * r.normal()
+                }
+            })
+            .collect()
     }
 
     fn close(a: &FitResult, b: &FitResult) -> bool {
         let (g, h) = (&a.model, &b.model);
         g.n_components() == h.n_components()
             && (a.log_likelihood - b.log_likelihood).abs() < 1e-9
-            && g.weights().iter().zip(h.weights()).chain(g.means().iter().zip(h.means())).chain(g.sds().iter().zip(h.sds())).all(|(u, v)| (u - v).abs() < 1e-9)
+            && g.weights()
+                .iter()
+                .zip(h.weights())
+                .chain(g.means().iter().zip(h.means()))
+                .chain(g.sds().iter().zip(h.sds()))
+                .all(|(u, v)| (u - v).abs() < 1e-9)
     }
 
     proptest! {

@@ -140,14 +140,31 @@ impl DeformObs {
     /// measurement's `ln_scale` ([`crate::physics::laws::ln_scale`]) and the error sd
     /// of D `sd_d` ([`crate::physics::resolution::deform_sd`]). Non-finite inputs give
     /// `None` (the caller rejects such events before).
-    pub fn new(law: &DirectLaw, deform_corrected: f64, area_um: f64, channel_width_um: f64, ln_scale: f64, sd_d: f64) -> Option<DeformObs> {
+    pub fn new(
+        law: &DirectLaw,
+        deform_corrected: f64,
+        area_um: f64,
+        channel_width_um: f64,
+        ln_scale: f64,
+        sd_d: f64,
+    ) -> Option<DeformObs> {
         let a_hat = area_um / (channel_width_um * channel_width_um);
-        if !(deform_corrected.is_finite() && a_hat.is_finite() && a_hat > 0.0 && ln_scale.is_finite() && sd_d.is_finite()) {
+        if !(deform_corrected.is_finite()
+            && a_hat.is_finite()
+            && a_hat > 0.0
+            && ln_scale.is_finite()
+            && sd_d.is_finite())
+        {
             return None;
         }
         let b = law.beta * a_hat.sqrt();
         let c = law.gamma.ln() - a_hat.ln() + ln_scale;
-        (b > 0.0 && c.is_finite()).then_some(DeformObs { d: deform_corrected, b, c, sd_d: sd_d.max(MIN_SD_D) })
+        (b > 0.0 && c.is_finite()).then_some(DeformObs {
+            d: deform_corrected,
+            b,
+            c,
+            sd_d: sd_d.max(MIN_SD_D),
+        })
     }
 
     /// The direct law's ln K of the measured D, `c − b·ln d`; `None` for d ≤ 0.
@@ -188,8 +205,18 @@ const BANDED_BELOW: f64 = 6.0;
 /// posterior near one mode: the adaptive rule is within 1e-4 there).
 const BANDED_TAU: f64 = 0.7;
 /// Gauss–Legendre, four nodes on [−1, 1].
-const GL_T: [f64; 4] = [-0.8611363115940526, -0.33998104358485626, 0.33998104358485626, 0.8611363115940526];
-const GL_W: [f64; 4] = [0.34785484513745357, 0.6521451548625464, 0.6521451548625464, 0.34785484513745357];
+const GL_T: [f64; 4] = [
+    -0.8611363115940526,
+    -0.33998104358485626,
+    0.33998104358485626,
+    0.8611363115940526,
+];
+const GL_W: [f64; 4] = [
+    0.34785484513745357,
+    0.6521451548625464,
+    0.6521451548625464,
+    0.34785484513745357,
+];
 
 /// ln Φ(z), the standard normal's log CDF.
 fn ln_phi_cdf(z: f64) -> f64 {
@@ -280,7 +307,11 @@ fn banded(obs: &DeformObs, m: f64, tau: f64) -> Option<Term> {
     }
     let e = s1 / sw;
     let var = (s2 / sw - e * e).max(0.0);
-    Some(Term { log_like: mx + sw.ln(), mean_u: obs.c - b * e, var_u: b * b * var })
+    Some(Term {
+        log_like: mx + sw.ln(),
+        mean_u: obs.c - b * e,
+        var_u: b * b * var,
+    })
 }
 
 /// Adaptive Gauss–Hermite around the mode of the integrand (module docs).
@@ -342,13 +373,25 @@ fn adaptive(obs: &DeformObs, m: f64, tau: f64) -> Term {
     }
     let ev = s1 / sw;
     let vv = (s2 / sw - ev * ev).max(0.0);
-    Term { log_like: mx + sw.ln() + base.ln(), mean_u: obs.c - b * ev, var_u: b * b * vv }
+    Term {
+        log_like: mx + sw.ln() + base.ln(),
+        mean_u: obs.c - b * ev,
+        var_u: b * b * vv,
+    }
 }
 
 /// Posteriors of one event under a mixture (weights, means, sds of true ln K, in
 /// label order): writes qⱼ into `q[..k]`, the posterior moments into `mean_u[..k]`
 /// and `var_u[..k]`; returns (most probable label, ln p(d)). Allocation-free.
-pub fn posteriors(obs: &DeformObs, w: &[f64], mu: &[f64], sd: &[f64], q: &mut [f64], mean_u: &mut [f64], var_u: &mut [f64]) -> (usize, f64) {
+pub fn posteriors(
+    obs: &DeformObs,
+    w: &[f64],
+    mu: &[f64],
+    sd: &[f64],
+    q: &mut [f64],
+    mean_u: &mut [f64],
+    var_u: &mut [f64],
+) -> (usize, f64) {
     let k = w.len();
     let mut mx = f64::NEG_INFINITY;
     for j in 0..k {
@@ -386,7 +429,11 @@ pub struct DeconvOptions {
 
 impl Default for DeconvOptions {
     fn default() -> Self {
-        DeconvOptions { tol: 1e-9, max_iter: 3000, var_floor: 1e-4 }
+        DeconvOptions {
+            tol: 1e-9,
+            max_iter: 3000,
+            var_floor: 1e-4,
+        }
     }
 }
 
@@ -416,7 +463,12 @@ struct P {
 
 impl P {
     fn from_gmm(g: &Gmm, floor: f64) -> P {
-        let mut p = P { k: g.n_components(), w: [0.0; MAX_COMPONENTS], m: [0.0; MAX_COMPONENTS], s: [0.0; MAX_COMPONENTS] };
+        let mut p = P {
+            k: g.n_components(),
+            w: [0.0; MAX_COMPONENTS],
+            m: [0.0; MAX_COMPONENTS],
+            s: [0.0; MAX_COMPONENTS],
+        };
         for j in 0..p.k {
             p.w[j] = g.weights()[j];
             p.m[j] = g.means()[j];
@@ -433,7 +485,12 @@ impl P {
         }
     }
     fn from_vec(k: usize, v: &[f64; 3 * MAX_COMPONENTS], floor: f64) -> Option<P> {
-        let mut p = P { k, w: [0.0; MAX_COMPONENTS], m: [0.0; MAX_COMPONENTS], s: [0.0; MAX_COMPONENTS] };
+        let mut p = P {
+            k,
+            w: [0.0; MAX_COMPONENTS],
+            m: [0.0; MAX_COMPONENTS],
+            s: [0.0; MAX_COMPONENTS],
+        };
         let mut tw = 0.0;
         for j in 0..k {
             p.w[j] = v[3 * j].clamp(-700.0, 0.0).exp();
@@ -463,7 +520,15 @@ fn em_step(obs: &[DeformObs], p: &P, floor: f64) -> (P, f64) {
     // the variances ≥ 1e-4, so no cancellation to speak of).
     let mut s2 = [0.0; MAX_COMPONENTS];
     for o in obs {
-        let (_, lp) = posteriors(o, &p.w[..k], &p.m[..k], &p.s[..k], &mut q[..k], &mut eu[..k], &mut vu[..k]);
+        let (_, lp) = posteriors(
+            o,
+            &p.w[..k],
+            &p.m[..k],
+            &p.s[..k],
+            &mut q[..k],
+            &mut eu[..k],
+            &mut vu[..k],
+        );
         ll += lp;
         for j in 0..k {
             n[j] += q[j];
@@ -487,7 +552,12 @@ fn run_em(obs: &[DeformObs], mut p: P, opts: &DeconvOptions) -> (P, f64, usize, 
     let k = p.k;
     let mut steps = 0;
     let mut prev_ll = f64::NEG_INFINITY;
-    let (mut t0, mut t1, mut t2, mut tn) = ([0.0; 3 * MAX_COMPONENTS], [0.0; 3 * MAX_COMPONENTS], [0.0; 3 * MAX_COMPONENTS], [0.0; 3 * MAX_COMPONENTS]);
+    let (mut t0, mut t1, mut t2, mut tn) = (
+        [0.0; 3 * MAX_COMPONENTS],
+        [0.0; 3 * MAX_COMPONENTS],
+        [0.0; 3 * MAX_COMPONENTS],
+        [0.0; 3 * MAX_COMPONENTS],
+    );
     loop {
         let (p1, ll0) = em_step(obs, &p, opts.var_floor);
         steps += 1;
@@ -536,26 +606,57 @@ fn run_em(obs: &[DeformObs], mut p: P, opts: &DeconvOptions) -> (P, f64, usize, 
 fn finish(obs: &[DeformObs], p: P, ll: f64, steps: usize, conv: bool, sorted: bool) -> DeconvFit {
     let k = p.k;
     let (w, m, s) = (p.w[..k].to_vec(), p.m[..k].to_vec(), p.s[..k].to_vec());
-    let model = if sorted { Gmm::new(w, m, s) } else { Gmm::new_labelled(w, m, s) }.expect("EM keeps weights > 0, sds > 0, means finite");
+    let model = if sorted {
+        Gmm::new(w, m, s)
+    } else {
+        Gmm::new_labelled(w, m, s)
+    }
+    .expect("EM keeps weights > 0, sds > 0, means finite");
     let n = obs.len();
-    DeconvFit { model, log_likelihood: ll, bic: super::bic_from(ll, n, k), n_iter: steps, converged: conv, n_events: n }
+    DeconvFit {
+        model,
+        log_likelihood: ll,
+        bic: super::bic_from(ll, n, k),
+        n_iter: steps,
+        converged: conv,
+        n_events: n,
+    }
 }
 
 fn check(obs: &[DeformObs], opts: &DeconvOptions) -> Result<(), MixtureError> {
     if obs.is_empty() {
         return Err(MixtureError::Empty);
     }
-    if let Some((index, o)) = obs.iter().enumerate().find(|(_, o)| !(o.d.is_finite() && o.b.is_finite() && o.b > 0.0 && o.c.is_finite() && o.sd_d.is_finite() && o.sd_d > 0.0)) {
+    if let Some((index, o)) = obs.iter().enumerate().find(|(_, o)| {
+        !(o.d.is_finite()
+            && o.b.is_finite()
+            && o.b > 0.0
+            && o.c.is_finite()
+            && o.sd_d.is_finite()
+            && o.sd_d > 0.0)
+    }) {
         return Err(MixtureError::NonFinite { index, value: o.d });
     }
     if !(opts.tol.is_finite() && opts.tol >= 0.0) {
-        return Err(MixtureError::InvalidOption { name: "tol", value: opts.tol, why: "must be finite and ≥ 0" });
+        return Err(MixtureError::InvalidOption {
+            name: "tol",
+            value: opts.tol,
+            why: "must be finite and ≥ 0",
+        });
     }
     if opts.max_iter < 1 {
-        return Err(MixtureError::InvalidOption { name: "max_iter", value: 0.0, why: "must be at least 1" });
+        return Err(MixtureError::InvalidOption {
+            name: "max_iter",
+            value: 0.0,
+            why: "must be at least 1",
+        });
     }
     if !(opts.var_floor.is_finite() && opts.var_floor > 0.0) {
-        return Err(MixtureError::InvalidOption { name: "var_floor", value: opts.var_floor, why: "must be finite and > 0" });
+        return Err(MixtureError::InvalidOption {
+            name: "var_floor",
+            value: opts.var_floor,
+            why: "must be finite and > 0",
+        });
     }
     Ok(())
 }
@@ -566,7 +667,11 @@ fn check(obs: &[DeformObs], opts: &DeconvOptions) -> Result<(), MixtureError> {
 /// # Errors
 /// [`MixtureError::Empty`], [`MixtureError::NonFinite`] (index of the first bad
 /// observation), or an invalid option.
-pub fn refine(obs: &[DeformObs], start: &Gmm, opts: &DeconvOptions) -> Result<DeconvFit, MixtureError> {
+pub fn refine(
+    obs: &[DeformObs],
+    start: &Gmm,
+    opts: &DeconvOptions,
+) -> Result<DeconvFit, MixtureError> {
     check(obs, opts)?;
     let (p, ll, it, conv) = run_em(obs, P::from_gmm(start, opts.var_floor), opts);
     Ok(finish(obs, p, ll, it, conv, false))
@@ -578,7 +683,11 @@ pub fn refine(obs: &[DeformObs], start: &Gmm, opts: &DeconvOptions) -> Result<De
 ///
 /// # Errors
 /// As [`refine`], and [`MixtureError::NoComponents`] when `starts` is empty.
-pub fn fit_from_starts(obs: &[DeformObs], starts: &[Gmm], opts: &DeconvOptions) -> Result<DeconvFit, MixtureError> {
+pub fn fit_from_starts(
+    obs: &[DeformObs],
+    starts: &[Gmm],
+    opts: &DeconvOptions,
+) -> Result<DeconvFit, MixtureError> {
     check(obs, opts)?;
     let mut best: Option<(P, f64, usize, bool)> = None;
     for s in starts {
@@ -603,7 +712,10 @@ pub fn default_starts(obs: &[DeformObs], k: usize, plain: Option<&Gmm>) -> Vec<G
     let n = obs.len();
     let k = k.clamp(1, MAX_COMPONENTS).min(n.max(1));
     // ln K at the measured D (at D's error where D ≤ error: a stiff guess).
-    let mut x: Vec<f64> = obs.iter().map(|o| o.c - o.b * o.d.max(o.sd_d).ln()).collect();
+    let mut x: Vec<f64> = obs
+        .iter()
+        .map(|o| o.c - o.b * o.d.max(o.sd_d).ln())
+        .collect();
     x.sort_by(f64::total_cmp);
     let (mut w, mut m, mut s) = (Vec::new(), Vec::new(), Vec::new());
     for j in 0..k {
@@ -639,7 +751,10 @@ mod tests {
         for i in 0..=n {
             let u = lo + i as f64 * h;
             let dt = ((o.c - u) / o.b).exp();
-            let f = (-0.5 * ((u - mu) / sd).powi(2)).exp() / (sd * (2.0 * std::f64::consts::PI).sqrt()) * (-0.5 * ((o.d - dt) / o.sd_d).powi(2)).exp() / (o.sd_d * (2.0 * std::f64::consts::PI).sqrt());
+            let f = (-0.5 * ((u - mu) / sd).powi(2)).exp()
+                / (sd * (2.0 * std::f64::consts::PI).sqrt())
+                * (-0.5 * ((o.d - dt) / o.sd_d).powi(2)).exp()
+                / (o.sd_d * (2.0 * std::f64::consts::PI).sqrt());
             let wt = if i == 0 || i == n { 0.5 } else { 1.0 };
             s0 += wt * f * h;
             s1 += wt * f * h * u;
@@ -652,7 +767,10 @@ mod tests {
     #[test]
     fn gauss_hermite_tables() {
         for k in 0..10 {
-            assert!((GH_LNW[k] - (GH_W[k].ln() + GH_T[k] * GH_T[k])).abs() < 1e-14, "node {k}");
+            assert!(
+                (GH_LNW[k] - (GH_W[k].ln() + GH_T[k] * GH_T[k])).abs() < 1e-14,
+                "node {k}"
+            );
             assert_eq!(GH_T[k], -GH_T[9 - k]);
         }
         // Exact for polynomials up to degree 19 against e^{−t²}: ∫ t⁴ e^{−t²} = 3√π/4.
@@ -669,11 +787,25 @@ mod tests {
         let mut worst: f64 = 0.0;
         // Soft, stiff, very stiff events against soft, stiff and outlier components,
         // and D ≤ 0 observations.
-        for &(u, area) in &[(-1.68, 60.0), (-1.68, 220.0), (0.92, 100.0), (0.92, 200.0), (2.5, 150.0), (-2.9, 80.0)] {
+        for &(u, area) in &[
+            (-1.68, 60.0),
+            (-1.68, 220.0),
+            (0.92, 100.0),
+            (0.92, 200.0),
+            (2.5, 150.0),
+            (-2.9, 80.0),
+        ] {
             for _ in 0..4 {
                 let o = obs_for(&mut rng, &law, u, area, 1.1e-3);
-                let comps = [(-1.68, 0.3), (0.92, 0.3), (-2.9, 0.55), (0.5, 1.2), (0.9, 0.02)];
-                let exact: Vec<(f64, f64, f64)> = comps.iter().map(|&(mu, sd)| brute(&o, mu, sd)).collect();
+                let comps = [
+                    (-1.68, 0.3),
+                    (0.92, 0.3),
+                    (-2.9, 0.55),
+                    (0.5, 1.2),
+                    (0.9, 0.02),
+                ];
+                let exact: Vec<(f64, f64, f64)> =
+                    comps.iter().map(|&(mu, sd)| brute(&o, mu, sd)).collect();
                 let top = exact.iter().map(|e| e.0).fold(f64::NEG_INFINITY, f64::max);
                 for (&(mu, sd), &(ll, m, v)) in comps.iter().zip(&exact) {
                     // Only where the component has any say: within 30 nats of the best.
@@ -683,9 +815,22 @@ mod tests {
                     let t = component_term(&o, mu, sd);
                     let err = (t.log_like - ll).abs();
                     worst = worst.max(err);
-                    assert!(err < 1e-4, "d {} area {area} μ {mu} σ {sd}: ln I {} vs {ll}", o.d, t.log_like);
-                    assert!((t.mean_u - m).abs() < 1e-3 * (1.0 + v.sqrt()), "E[u] {} vs {m}", t.mean_u);
-                    assert!((t.var_u - v).abs() < 2e-2 * v + 1e-6, "Var[u] {} vs {v}", t.var_u);
+                    assert!(
+                        err < 1e-4,
+                        "d {} area {area} μ {mu} σ {sd}: ln I {} vs {ll}",
+                        o.d,
+                        t.log_like
+                    );
+                    assert!(
+                        (t.mean_u - m).abs() < 1e-3 * (1.0 + v.sqrt()),
+                        "E[u] {} vs {m}",
+                        t.mean_u
+                    );
+                    assert!(
+                        (t.var_u - v).abs() < 2e-2 * v + 1e-6,
+                        "Var[u] {} vs {v}",
+                        t.var_u
+                    );
                 }
             }
         }
@@ -701,17 +846,46 @@ mod tests {
         let mut rng = Rng::new(11);
         let mut obs = Vec::new();
         for i in 0..3000 {
-            let u = if i % 2 == 0 { -1.7 + 0.3 * rng.normal() } else { -0.9 + 0.25 * rng.normal() };
+            let u = if i % 2 == 0 {
+                -1.7 + 0.3 * rng.normal()
+            } else {
+                -0.9 + 0.25 * rng.normal()
+            };
             let area = rng.range(60.0, 225.0);
             obs.push(obs_for(&mut rng, &law, u, area, 1e-7));
         }
         let x: Vec<f64> = obs.iter().map(|o| o.ln_k_measured().unwrap()).collect();
-        let plain = crate::mixture::fit(&x, &crate::mixture::FitOptions { components: crate::mixture::Components::Fixed(2), n_init: 3, max_iter: 5000, ..Default::default() }).unwrap();
-        let dc = fit_from_starts(&obs, std::slice::from_ref(&plain.model), &DeconvOptions::default()).unwrap();
+        let plain = crate::mixture::fit(
+            &x,
+            &crate::mixture::FitOptions {
+                components: crate::mixture::Components::Fixed(2),
+                n_init: 3,
+                max_iter: 5000,
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        let dc = fit_from_starts(
+            &obs,
+            std::slice::from_ref(&plain.model),
+            &DeconvOptions::default(),
+        )
+        .unwrap();
         for j in 0..2 {
-            assert!((dc.model.means()[j] - plain.model.means()[j]).abs() < 1e-4, "mean {j}: {:?} vs {:?}", dc.model, plain.model);
-            assert!((dc.model.sds()[j] / plain.model.sds()[j] - 1.0).abs() < 1e-3, "sd {j}");
-            assert!((dc.model.weights()[j] - plain.model.weights()[j]).abs() < 1e-4, "weight {j}");
+            assert!(
+                (dc.model.means()[j] - plain.model.means()[j]).abs() < 1e-4,
+                "mean {j}: {:?} vs {:?}",
+                dc.model,
+                plain.model
+            );
+            assert!(
+                (dc.model.sds()[j] / plain.model.sds()[j] - 1.0).abs() < 1e-3,
+                "sd {j}"
+            );
+            assert!(
+                (dc.model.weights()[j] - plain.model.weights()[j]).abs() < 1e-4,
+                "weight {j}"
+            );
         }
     }
 
@@ -725,24 +899,52 @@ mod tests {
         let truth = [(0.5, -1.68, 0.30), (0.5, 0.916, 0.25)];
         let mut obs = Vec::new();
         for _ in 0..6000 {
-            let (_, mu, sd) = if rng.uniform() < 0.5 { truth[0] } else { truth[1] };
+            let (_, mu, sd) = if rng.uniform() < 0.5 {
+                truth[0]
+            } else {
+                truth[1]
+            };
             let (u, area) = (mu + sd * rng.normal(), rng.range(60.0, 225.0));
             obs.push(obs_for(&mut rng, &law, u, area, 1.1e-3));
         }
         let x: Vec<f64> = obs.iter().filter_map(DeformObs::ln_k_measured).collect();
-        let plain = crate::mixture::fit(&x, &crate::mixture::FitOptions { components: crate::mixture::Components::Fixed(2), n_init: 3, max_iter: 3000, ..Default::default() }).unwrap();
+        let plain = crate::mixture::fit(
+            &x,
+            &crate::mixture::FitOptions {
+                components: crate::mixture::Components::Fixed(2),
+                n_init: 3,
+                max_iter: 3000,
+                ..Default::default()
+            },
+        )
+        .unwrap();
         let starts = default_starts(&obs, 2, Some(&plain.model));
         let r = fit_from_starts(&obs, &starts, &DeconvOptions::default()).unwrap();
-        eprintln!("plain {:?}\ndeconvolved {:?} ({} steps)", plain.model, r.model, r.n_iter);
+        eprintln!(
+            "plain {:?}\ndeconvolved {:?} ({} steps)",
+            plain.model, r.model, r.n_iter
+        );
         assert!(r.converged);
         for (j, &(w, mu, sd)) in truth.iter().enumerate() {
             // Standard errors at n ≈ 3000 per class: mean ≈ sd/√n·(1 + error) < 0.01,
             // sd ≈ 0.02 relative; bounds at about 4 of them.
-            assert!((r.model.means()[j] - mu).abs() < 0.04, "mean {j}: {} vs {mu}", r.model.means()[j]);
-            assert!((r.model.sds()[j] / sd - 1.0).abs() < 0.10, "sd {j}: {} vs {sd}", r.model.sds()[j]);
+            assert!(
+                (r.model.means()[j] - mu).abs() < 0.04,
+                "mean {j}: {} vs {mu}",
+                r.model.means()[j]
+            );
+            assert!(
+                (r.model.sds()[j] / sd - 1.0).abs() < 0.10,
+                "sd {j}: {} vs {sd}",
+                r.model.sds()[j]
+            );
             assert!((r.model.weights()[j] - w).abs() < 0.03, "weight {j}");
         }
-        assert!(plain.model.sds()[1] > 2.0 * truth[1].2, "the plain mixture inflates the stiff sd: {}", plain.model.sds()[1]);
+        assert!(
+            plain.model.sds()[1] > 2.0 * truth[1].2,
+            "the plain mixture inflates the stiff sd: {}",
+            plain.model.sds()[1]
+        );
         // refine from the answer stays there and keeps the labels.
         let again = refine(&obs, &r.model, &DeconvOptions::default()).unwrap();
         assert!((again.log_likelihood - r.log_likelihood).abs() < 1e-7);
@@ -757,12 +959,25 @@ mod tests {
                 let o = DeformObs::new(&law, d, 100.0, 20.0, 0.0, sd_d).unwrap();
                 for &(mu, sd) in &[(-30.0, 0.01), (0.0, 1.0), (30.0, 5.0), (1.0, 1e-6)] {
                     let t = component_term(&o, mu, sd);
-                    assert!(t.log_like.is_finite() && t.mean_u.is_finite() && t.var_u.is_finite() && t.var_u >= 0.0, "{o:?} {mu} {sd}: {t:?}");
+                    assert!(
+                        t.log_like.is_finite()
+                            && t.mean_u.is_finite()
+                            && t.var_u.is_finite()
+                            && t.var_u >= 0.0,
+                        "{o:?} {mu} {sd}: {t:?}"
+                    );
                 }
             }
         }
         assert!(DeformObs::new(&law, f64::NAN, 100.0, 20.0, 0.0, 1e-3).is_none());
         assert!(DeformObs::new(&law, 0.01, 0.0, 20.0, 0.0, 1e-3).is_none());
-        assert_eq!(refine(&[], &Gmm::new(vec![1.0], vec![0.0], vec![1.0]).unwrap(), &DeconvOptions::default()), Err(MixtureError::Empty));
+        assert_eq!(
+            refine(
+                &[],
+                &Gmm::new(vec![1.0], vec![0.0], vec![1.0]).unwrap(),
+                &DeconvOptions::default()
+            ),
+            Err(MixtureError::Empty)
+        );
     }
 }

@@ -54,7 +54,11 @@ pub enum MixtureError {
     #[error("{0} components requested; at most {max} are supported", max = MAX_COMPONENTS)]
     TooManyComponents(usize),
     #[error("option {name} = {value} is invalid: {why}")]
-    InvalidOption { name: &'static str, value: f64, why: &'static str },
+    InvalidOption {
+        name: &'static str,
+        value: f64,
+        why: &'static str,
+    },
     #[error("invalid mixture model: {0}")]
     InvalidModel(&'static str),
     /// [`fit_xd`]/[`refine`]: the values and their error variances differ in length.
@@ -118,7 +122,11 @@ impl Gmm {
     ///
     /// # Errors
     /// As [`Gmm::new`].
-    pub fn new_labelled(weights: Vec<f64>, means: Vec<f64>, sds: Vec<f64>) -> Result<Gmm, MixtureError> {
+    pub fn new_labelled(
+        weights: Vec<f64>,
+        means: Vec<f64>,
+        sds: Vec<f64>,
+    ) -> Result<Gmm, MixtureError> {
         let k = weights.len();
         if k == 0 {
             return Err(MixtureError::NoComponents(0));
@@ -127,7 +135,9 @@ impl Gmm {
             return Err(MixtureError::TooManyComponents(k));
         }
         if means.len() != k || sds.len() != k {
-            return Err(MixtureError::InvalidModel("weights, means and sds differ in length"));
+            return Err(MixtureError::InvalidModel(
+                "weights, means and sds differ in length",
+            ));
         }
         if weights.iter().any(|w| !(w.is_finite() && *w > 0.0)) {
             return Err(MixtureError::InvalidModel("weights must be finite and > 0"));
@@ -140,9 +150,15 @@ impl Gmm {
         }
         let total: f64 = weights.iter().sum();
         if !(total.is_finite() && total > 0.0) {
-            return Err(MixtureError::InvalidModel("weights must have a finite positive sum"));
+            return Err(MixtureError::InvalidModel(
+                "weights must have a finite positive sum",
+            ));
         }
-        Ok(Gmm { weights: weights.iter().map(|w| w / total).collect(), means, sds })
+        Ok(Gmm {
+            weights: weights.iter().map(|w| w / total).collect(),
+            means,
+            sds,
+        })
     }
 
     pub fn n_components(&self) -> usize {
@@ -186,7 +202,12 @@ impl Gmm {
     /// When `out.len() < self.n_components()`.
     pub fn posteriors(&self, x: f64, out: &mut [f64]) -> usize {
         let k = self.n_components();
-        assert!(out.len() >= k, "posteriors: buffer of {} for {} components", out.len(), k);
+        assert!(
+            out.len() >= k,
+            "posteriors: buffer of {} for {} components",
+            out.len(),
+            k
+        );
         let out = &mut out[..k];
         let m = self.log_terms(x, out);
         normalise_log(out, m)
@@ -266,7 +287,12 @@ impl Gmm {
     /// When `out.len() < self.n_components()`.
     pub fn posteriors_xd(&self, x: f64, e: f64, out: &mut [f64]) -> usize {
         let k = self.n_components();
-        assert!(out.len() >= k, "posteriors_xd: buffer of {} for {} components", out.len(), k);
+        assert!(
+            out.len() >= k,
+            "posteriors_xd: buffer of {} for {} components",
+            out.len(),
+            k
+        );
         let out = &mut out[..k];
         let m = self.log_terms_xd(x, e, out);
         normalise_log(out, m)
@@ -279,7 +305,13 @@ impl Gmm {
         if x.is_empty() || x.len() != e.len() {
             return None;
         }
-        Some(x.iter().zip(e).map(|(&v, &ev)| self.log_pdf_xd(v, ev)).sum::<f64>() / x.len() as f64)
+        Some(
+            x.iter()
+                .zip(e)
+                .map(|(&v, &ev)| self.log_pdf_xd(v, ev))
+                .sum::<f64>()
+                / x.len() as f64,
+        )
     }
 }
 
@@ -289,7 +321,13 @@ pub(crate) fn bic_from(mean_ll: f64, n: usize, k: usize) -> f64 {
 }
 
 /// Shared by [`Gmm`] and the online model (which stores fixed arrays).
-pub(crate) fn log_terms(weights: &[f64], means: &[f64], sds: &[f64], x: f64, out: &mut [f64]) -> f64 {
+pub(crate) fn log_terms(
+    weights: &[f64],
+    means: &[f64],
+    sds: &[f64],
+    x: f64,
+    out: &mut [f64],
+) -> f64 {
     let k = out.len();
     let (mut lo, mut hi, mut smin) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY);
     for j in 0..k {
@@ -316,19 +354,28 @@ pub(crate) fn log_terms(weights: &[f64], means: &[f64], sds: &[f64], x: f64, out
 /// + 105/z⁸) beyond (relative error below 1e-6 there).
 pub fn ln_normal_sf(z: f64) -> f64 {
     if z < 8.0 {
-        (0.5 * crate::population::erfc(z / std::f64::consts::SQRT_2)).max(f64::MIN_POSITIVE).ln()
+        (0.5 * crate::population::erfc(z / std::f64::consts::SQRT_2))
+            .max(f64::MIN_POSITIVE)
+            .ln()
     } else {
         let z = z.min(1e150);
         let z2 = z * z;
         let u = 1.0 / z2;
-        -0.5 * z2 - HALF_LN_2PI - z.ln() + (1.0 - u * (1.0 - 3.0 * u * (1.0 - 5.0 * u * (1.0 - 7.0 * u)))).ln()
+        -0.5 * z2 - HALF_LN_2PI - z.ln()
+            + (1.0 - u * (1.0 - 3.0 * u * (1.0 - 5.0 * u * (1.0 - 7.0 * u)))).ln()
     }
 }
 
 /// Posteriors of a **censored** observation, x ≥ `x_floor` (a stiff event whose ln K is
 /// only a lower bound): P(j | x ≥ x₀) ∝ wⱼ·(1 − Φ((x₀ − μⱼ)/σⱼ)), in log space, into
 /// `out[..k]`; returns the argmax. No allocation.
-pub(crate) fn censored_terms(weights: &[f64], means: &[f64], sds: &[f64], x_floor: f64, out: &mut [f64]) -> usize {
+pub(crate) fn censored_terms(
+    weights: &[f64],
+    means: &[f64],
+    sds: &[f64],
+    x_floor: f64,
+    out: &mut [f64],
+) -> usize {
     let mut m = f64::NEG_INFINITY;
     for j in 0..weights.len() {
         let t = weights[j].ln() + ln_normal_sf((x_floor - means[j]) / sds[j]);
@@ -381,9 +428,19 @@ mod tests {
     /// 1 − Φ(1.96) = 0.0249979, 1 − Φ(5) = 2.866516e-7, 1 − Φ(10) = 7.619853e-24.
     #[test]
     fn normal_survival_reference_values() {
-        for (z, p) in [(0.0, 0.5), (1.96, 0.024997895), (5.0, 2.8665157e-7), (10.0, 7.6198530e-24), (-3.0, 0.99865010)] {
+        for (z, p) in [
+            (0.0, 0.5),
+            (1.96, 0.024997895),
+            (5.0, 2.8665157e-7),
+            (10.0, 7.6198530e-24),
+            (-3.0, 0.99865010),
+        ] {
             let got = ln_normal_sf(z);
-            assert!((got - f64::ln(p)).abs() < 2e-6, "z = {z}: {got} vs {}", f64::ln(p));
+            assert!(
+                (got - f64::ln(p)).abs() < 2e-6,
+                "z = {z}: {got} vs {}",
+                f64::ln(p)
+            );
         }
         assert!(ln_normal_sf(1e200).is_finite());
         // Continuity at the switch between the two branches.
@@ -419,7 +476,10 @@ mod tests {
 
     #[test]
     fn rejects_bad_models() {
-        assert_eq!(Gmm::new(vec![], vec![], vec![]), Err(MixtureError::NoComponents(0)));
+        assert_eq!(
+            Gmm::new(vec![], vec![], vec![]),
+            Err(MixtureError::NoComponents(0))
+        );
         assert!(Gmm::new(vec![1.0], vec![0.0, 1.0], vec![1.0]).is_err());
         assert!(Gmm::new(vec![0.0, 1.0], vec![0.0, 1.0], vec![1.0, 1.0]).is_err());
         assert!(Gmm::new(vec![1.0], vec![f64::NAN], vec![1.0]).is_err());
@@ -432,7 +492,10 @@ mod tests {
     fn log_pdf_closed_form() {
         let g = two();
         for x in [-3.0, 0.0, 0.7, 4.0] {
-            let n = |m: f64, s: f64| (-(x - m) * (x - m) / (2.0 * s * s)).exp() / (s * (2.0 * std::f64::consts::PI).sqrt());
+            let n = |m: f64, s: f64| {
+                (-(x - m) * (x - m) / (2.0 * s * s)).exp()
+                    / (s * (2.0 * std::f64::consts::PI).sqrt())
+            };
             let p = 0.7 * n(-1.0, 2.0) + 0.3 * n(1.0, 0.5);
             assert!((g.log_pdf(x) - p.ln()).abs() < 1e-12, "x = {x}");
             let mut post = [0.0; 2];
@@ -461,8 +524,13 @@ mod tests {
         let g = two();
         let back: Gmm = serde_json::from_str(&serde_json::to_string(&g).unwrap()).unwrap();
         assert_eq!(back, g);
-        assert!(serde_json::from_str::<Gmm>(r#"{"weights":[1.0],"means":[0.0],"sds":[-1.0]}"#).is_err());
-        assert!(serde_json::from_str::<Gmm>(r#"{"weights":[1.0,1.0],"means":[0.0],"sds":[1.0]}"#).is_err());
+        assert!(
+            serde_json::from_str::<Gmm>(r#"{"weights":[1.0],"means":[0.0],"sds":[-1.0]}"#).is_err()
+        );
+        assert!(
+            serde_json::from_str::<Gmm>(r#"{"weights":[1.0,1.0],"means":[0.0],"sds":[1.0]}"#)
+                .is_err()
+        );
     }
 
     /// BIC = −2·Σ ln p + (3k − 1)·ln n by hand.
@@ -488,14 +556,22 @@ mod tests {
             assert_eq!(a, b);
         }
         let xs = [0.1, -0.5, 2.0];
-        assert_eq!(g.mean_log_likelihood_xd(&xs, &[0.0; 3]), g.mean_log_likelihood(&xs));
+        assert_eq!(
+            g.mean_log_likelihood_xd(&xs, &[0.0; 3]),
+            g.mean_log_likelihood(&xs)
+        );
         assert_eq!(g.mean_log_likelihood_xd(&xs, &[0.0; 2]), None);
         assert_eq!(g.mean_log_likelihood_xd(&[], &[]), None);
-        let n = |x: f64, m: f64, v: f64| (-(x - m) * (x - m) / (2.0 * v)).exp() / (2.0 * std::f64::consts::PI * v).sqrt();
+        let n = |x: f64, m: f64, v: f64| {
+            (-(x - m) * (x - m) / (2.0 * v)).exp() / (2.0 * std::f64::consts::PI * v).sqrt()
+        };
         for (x, e) in [(-3.0, 0.3), (0.0, 1.0), (0.7, 0.01), (4.0, 7.5)] {
             let p0 = 0.7 * n(x, -1.0, 4.0 + e);
             let p1 = 0.3 * n(x, 1.0, 0.25 + e);
-            assert!((g.log_pdf_xd(x, e) - (p0 + p1).ln()).abs() < 1e-12, "x = {x}, e = {e}");
+            assert!(
+                (g.log_pdf_xd(x, e) - (p0 + p1).ln()).abs() < 1e-12,
+                "x = {x}, e = {e}"
+            );
             let arg = g.posteriors_xd(x, e, &mut a);
             assert!((a[0] - p0 / (p0 + p1)).abs() < 1e-12 && (a[1] - p1 / (p0 + p1)).abs() < 1e-12);
             assert_eq!(arg, usize::from(p1 > p0));
@@ -509,12 +585,25 @@ mod tests {
     fn xd_evaluations_hostile() {
         let g = Gmm::new(vec![0.5, 0.5], vec![0.0, 1e200], vec![1e-200, 1e200]).unwrap();
         let mut post = [0.0; 2];
-        for e in [f64::NAN, -1.0, 0.0, 1e-300, 1.0, 1e300, f64::MAX, f64::INFINITY] {
+        for e in [
+            f64::NAN,
+            -1.0,
+            0.0,
+            1e-300,
+            1.0,
+            1e300,
+            f64::MAX,
+            f64::INFINITY,
+        ] {
             for x in [0.0, 1e300, -1e300, 5.0] {
                 let l = g.log_pdf_xd(x, e);
                 assert!(l.is_finite(), "x {x} e {e}: {l}");
                 g.posteriors_xd(x, e, &mut post);
-                assert!(post.iter().all(|p| p.is_finite()) && (post.iter().sum::<f64>() - 1.0).abs() < 1e-12, "x {x} e {e}: {post:?}");
+                assert!(
+                    post.iter().all(|p| p.is_finite())
+                        && (post.iter().sum::<f64>() - 1.0).abs() < 1e-12,
+                    "x {x} e {e}: {post:?}"
+                );
             }
         }
         assert_eq!(g.log_pdf_xd(3.0, f64::NAN), g.log_pdf(3.0));

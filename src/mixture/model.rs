@@ -42,7 +42,9 @@ impl std::str::FromStr for MixtureKind {
         match s {
             "plain" => Ok(MixtureKind::Plain),
             "deconvolved" => Ok(MixtureKind::Deconvolved),
-            _ => Err(format!("unknown mixture model {s:?}; expected \"deconvolved\" or \"plain\"")),
+            _ => Err(format!(
+                "unknown mixture model {s:?}; expected \"deconvolved\" or \"plain\""
+            )),
         }
     }
 }
@@ -75,7 +77,11 @@ pub struct ModelFit {
 }
 
 fn uncensored(events: &[FitEvent]) -> Vec<f64> {
-    events.iter().filter(|e| !e.censored).map(|e| e.ln_k).collect()
+    events
+        .iter()
+        .filter(|e| !e.censored)
+        .map(|e| e.ln_k)
+        .collect()
 }
 
 fn obs(events: &[FitEvent]) -> Vec<DeformObs> {
@@ -87,12 +93,25 @@ fn obs(events: &[FitEvent]) -> Vec<DeformObs> {
 /// # Errors
 /// [`MixtureError::Empty`] when there is nothing to fit (plain: no uncensored event),
 /// and the fit's option errors.
-pub fn fit_events(kind: MixtureKind, events: &[FitEvent], opts: &FitOptions, dopts: &DeconvOptions) -> Result<ModelFit, MixtureError> {
+pub fn fit_events(
+    kind: MixtureKind,
+    events: &[FitEvent],
+    opts: &FitOptions,
+    dopts: &DeconvOptions,
+) -> Result<ModelFit, MixtureError> {
     let x = uncensored(events);
     match kind {
         MixtureKind::Plain => {
             let r = fit(&x, opts)?;
-            Ok(ModelFit { kind, model: r.model, log_likelihood: r.log_likelihood, bic: r.bic, converged: r.converged, n_fit: x.len(), bic_by_k: r.bic_by_k })
+            Ok(ModelFit {
+                kind,
+                model: r.model,
+                log_likelihood: r.log_likelihood,
+                bic: r.bic,
+                converged: r.converged,
+                n_fit: x.len(),
+                bic_by_k: r.bic_by_k,
+            })
         }
         MixtureKind::Deconvolved => {
             opts.validate()?;
@@ -107,12 +126,32 @@ pub fn fit_events(kind: MixtureKind, events: &[FitEvent], opts: &FitOptions, dop
             let mut best: Option<ModelFit> = None;
             let mut table = Vec::new();
             for k in ks {
-                let plain = if x.is_empty() { None } else { fit(&x, &FitOptions { components: Components::Fixed(k), ..*opts }).ok().map(|r| r.model) };
+                let plain = if x.is_empty() {
+                    None
+                } else {
+                    fit(
+                        &x,
+                        &FitOptions {
+                            components: Components::Fixed(k),
+                            ..*opts
+                        },
+                    )
+                    .ok()
+                    .map(|r| r.model)
+                };
                 let starts = deconv::default_starts(&o, k, plain.as_ref());
                 let r = deconv::fit_from_starts(&o, &starts, dopts)?;
                 table.push((r.model.n_components(), r.bic));
                 if best.as_ref().is_none_or(|b| r.bic < b.bic) {
-                    best = Some(ModelFit { kind, model: r.model, log_likelihood: r.log_likelihood, bic: r.bic, converged: r.converged, n_fit: o.len(), bic_by_k: Vec::new() });
+                    best = Some(ModelFit {
+                        kind,
+                        model: r.model,
+                        log_likelihood: r.log_likelihood,
+                        bic: r.bic,
+                        converged: r.converged,
+                        n_fit: o.len(),
+                        bic_by_k: Vec::new(),
+                    });
                 }
             }
             let mut b = best.ok_or(MixtureError::NoComponents(0))?;
@@ -127,17 +166,39 @@ pub fn fit_events(kind: MixtureKind, events: &[FitEvent], opts: &FitOptions, dop
 ///
 /// # Errors
 /// As [`fit_events`].
-pub fn refine_events(kind: MixtureKind, events: &[FitEvent], start: &Gmm, opts: &FitOptions, dopts: &DeconvOptions) -> Result<ModelFit, MixtureError> {
+pub fn refine_events(
+    kind: MixtureKind,
+    events: &[FitEvent],
+    start: &Gmm,
+    opts: &FitOptions,
+    dopts: &DeconvOptions,
+) -> Result<ModelFit, MixtureError> {
     match kind {
         MixtureKind::Plain => {
             let x = uncensored(events);
             let r = super::batch::refine(&x, None, start, opts)?;
-            Ok(ModelFit { kind, model: r.model, log_likelihood: r.log_likelihood, bic: r.bic, converged: r.converged, n_fit: x.len(), bic_by_k: Vec::new() })
+            Ok(ModelFit {
+                kind,
+                model: r.model,
+                log_likelihood: r.log_likelihood,
+                bic: r.bic,
+                converged: r.converged,
+                n_fit: x.len(),
+                bic_by_k: Vec::new(),
+            })
         }
         MixtureKind::Deconvolved => {
             let o = obs(events);
             let r = deconv::refine(&o, start, dopts)?;
-            Ok(ModelFit { kind, model: r.model, log_likelihood: r.log_likelihood, bic: r.bic, converged: r.converged, n_fit: o.len(), bic_by_k: Vec::new() })
+            Ok(ModelFit {
+                kind,
+                model: r.model,
+                log_likelihood: r.log_likelihood,
+                bic: r.bic,
+                converged: r.converged,
+                n_fit: o.len(),
+                bic_by_k: Vec::new(),
+            })
         }
     }
 }
@@ -145,7 +206,12 @@ pub fn refine_events(kind: MixtureKind, events: &[FitEvent], start: &Gmm, opts: 
 /// Classifies one event under `model`: writes the posteriors into `post[..k]` and
 /// returns the most probable class. Plain: a censored event goes to the stiffest class
 /// (k − 1) with its censored-likelihood posterior. No allocation.
-pub fn classify(kind: MixtureKind, model: &Gmm, ev: &FitEvent, post: &mut [f64; MAX_COMPONENTS]) -> usize {
+pub fn classify(
+    kind: MixtureKind,
+    model: &Gmm,
+    ev: &FitEvent,
+    post: &mut [f64; MAX_COMPONENTS],
+) -> usize {
     let k = model.n_components();
     match kind {
         MixtureKind::Plain if ev.censored => {
@@ -155,8 +221,16 @@ pub fn classify(kind: MixtureKind, model: &Gmm, ev: &FitEvent, post: &mut [f64; 
         MixtureKind::Plain => model.posteriors(ev.ln_k, &mut post[..k]),
         MixtureKind::Deconvolved => {
             let (mut eu, mut vu) = ([0.0; MAX_COMPONENTS], [0.0; MAX_COMPONENTS]);
-            deconv::posteriors(&ev.obs, model.weights(), model.means(), model.sds(), &mut post[..k], &mut eu[..k], &mut vu[..k]).0
+            deconv::posteriors(
+                &ev.obs,
+                model.weights(),
+                model.means(),
+                model.sds(),
+                &mut post[..k],
+                &mut eu[..k],
+                &mut vu[..k],
+            )
+            .0
         }
     }
 }
-

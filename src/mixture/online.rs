@@ -118,13 +118,21 @@ impl OnlineParams {
             return bad("lambda", self.lambda, "must be in [0, 1)");
         }
         if !(self.warmup_events.is_finite() && self.warmup_events >= 1.0) {
-            return bad("warmup_events", self.warmup_events, "must be finite and ≥ 1");
+            return bad(
+                "warmup_events",
+                self.warmup_events,
+                "must be finite and ≥ 1",
+            );
         }
         if !(self.var_floor.is_finite() && self.var_floor > 0.0) {
             return bad("var_floor", self.var_floor, "must be finite and > 0");
         }
         if !(self.prior_strength.is_finite() && self.prior_strength > 0.0) {
-            return bad("prior_strength", self.prior_strength, "must be finite and > 0");
+            return bad(
+                "prior_strength",
+                self.prior_strength,
+                "must be finite and > 0",
+            );
         }
         if !(self.starve_weight > 0.0 && self.starve_weight < 1.0) {
             return bad("starve_weight", self.starve_weight, "must be in (0, 1)");
@@ -133,7 +141,11 @@ impl OnlineParams {
             return bad("starve_patience", 0.0, "must be at least 1");
         }
         if !(self.reseed_weight > self.starve_weight && self.reseed_weight < 1.0) {
-            return bad("reseed_weight", self.reseed_weight, "must be in (starve_weight, 1)");
+            return bad(
+                "reseed_weight",
+                self.reseed_weight,
+                "must be in (starve_weight, 1)",
+            );
         }
         Ok(())
     }
@@ -232,7 +244,9 @@ impl OnlineGmm {
 
     /// The step ρₙ = max((n₀ + n)^(−α), λ) the next update will use.
     pub fn next_step(&self) -> f64 {
-        (self.p.warmup_events + (self.n + 1) as f64).powf(-self.p.alpha).max(self.p.lambda)
+        (self.p.warmup_events + (self.n + 1) as f64)
+            .powf(-self.p.alpha)
+            .max(self.p.lambda)
     }
 
     /// Recomputes the effective parameters from the statistics and the prior.
@@ -242,7 +256,9 @@ impl OnlineGmm {
             let s = self.s0[j];
             self.w[j] = (s + kappa * self.w0[j]) / (1.0 + kappa);
             let mu = (s * self.m[j] + kappa * self.mu0[j]) / (s + kappa);
-            let var = (s * (self.v[j] + (self.m[j] - mu).powi(2)) + kappa * (self.sd0[j].powi(2) + (self.mu0[j] - mu).powi(2))) / (s + kappa);
+            let var = (s * (self.v[j] + (self.m[j] - mu).powi(2))
+                + kappa * (self.sd0[j].powi(2) + (self.mu0[j] - mu).powi(2)))
+                / (s + kappa);
             self.mu[j] = mu;
             self.sd[j] = var.max(self.p.var_floor).sqrt();
         }
@@ -274,10 +290,20 @@ impl OnlineGmm {
     /// Posteriors of a censored observation x ≥ `x_floor` (stiff event, ln K only a
     /// lower bound) under the current parameters; returns the most probable label and
     /// its posterior. No allocation. Censored events do not update the model.
-    pub fn censored_posterior(&self, x_floor: f64, out: &mut [f64; MAX_COMPONENTS]) -> (usize, f64) {
+    pub fn censored_posterior(
+        &self,
+        x_floor: f64,
+        out: &mut [f64; MAX_COMPONENTS],
+    ) -> (usize, f64) {
         let k = self.k;
         out[k..].iter_mut().for_each(|v| *v = 0.0);
-        let arg = super::censored_terms(&self.w[..k], &self.mu[..k], &self.sd[..k], x_floor, &mut out[..k]);
+        let arg = super::censored_terms(
+            &self.w[..k],
+            &self.mu[..k],
+            &self.sd[..k],
+            x_floor,
+            &mut out[..k],
+        );
         (arg, out[arg])
     }
 
@@ -303,7 +329,12 @@ impl OnlineGmm {
     /// has eu = x, vu = 0; a deconvolved one its posterior moments of the true ln K.
     /// Raw-statistics recursion s ← (1 − ρ)·s + ρ·r·(1, E[u], E[u²]), in the
     /// cancellation-free form of the module docs plus the `η·vu` term.
-    fn step(&mut self, r: &[f64; MAX_COMPONENTS], eu: &[f64; MAX_COMPONENTS], vu: &[f64; MAX_COMPONENTS]) {
+    fn step(
+        &mut self,
+        r: &[f64; MAX_COMPONENTS],
+        eu: &[f64; MAX_COMPONENTS],
+        vu: &[f64; MAX_COMPONENTS],
+    ) {
         let rho = self.next_step();
         self.n += 1;
         for j in 0..self.k {
@@ -325,10 +356,24 @@ impl OnlineGmm {
     /// **true** ln K of each component. Writes the responsibilities into `q` and the
     /// posterior moments of the event's true ln K per component into `eu`, `vu`;
     /// returns the most probable label and its posterior. No allocation.
-    pub fn posterior_deconv(&self, obs: &DeformObs, q: &mut [f64; MAX_COMPONENTS], eu: &mut [f64; MAX_COMPONENTS], vu: &mut [f64; MAX_COMPONENTS]) -> (usize, f64) {
+    pub fn posterior_deconv(
+        &self,
+        obs: &DeformObs,
+        q: &mut [f64; MAX_COMPONENTS],
+        eu: &mut [f64; MAX_COMPONENTS],
+        vu: &mut [f64; MAX_COMPONENTS],
+    ) -> (usize, f64) {
         let k = self.k;
         q[k..].iter_mut().for_each(|v| *v = 0.0);
-        let (arg, _) = super::deconv::posteriors(obs, &self.w[..k], &self.mu[..k], &self.sd[..k], &mut q[..k], &mut eu[..k], &mut vu[..k]);
+        let (arg, _) = super::deconv::posteriors(
+            obs,
+            &self.w[..k],
+            &self.mu[..k],
+            &self.sd[..k],
+            &mut q[..k],
+            &mut eu[..k],
+            &mut vu[..k],
+        );
         (arg, q[arg])
     }
 
@@ -336,9 +381,18 @@ impl OnlineGmm {
     /// deconvolved EM, one event at a time); returns its classification before the
     /// update.
     pub fn update_deconv(&mut self, obs: &DeformObs) -> (usize, f64) {
-        let (mut q, mut eu, mut vu) = ([0.0; MAX_COMPONENTS], [0.0; MAX_COMPONENTS], [0.0; MAX_COMPONENTS]);
+        let (mut q, mut eu, mut vu) = (
+            [0.0; MAX_COMPONENTS],
+            [0.0; MAX_COMPONENTS],
+            [0.0; MAX_COMPONENTS],
+        );
         let cls = self.posterior_deconv(obs, &mut q, &mut eu, &mut vu);
-        if q[..self.k].iter().chain(&eu[..self.k]).chain(&vu[..self.k]).all(|v| v.is_finite()) {
+        if q[..self.k]
+            .iter()
+            .chain(&eu[..self.k])
+            .chain(&vu[..self.k])
+            .all(|v| v.is_finite())
+        {
             self.step(&q, &eu, &vu);
         } else {
             self.skipped += 1;
@@ -381,8 +435,12 @@ impl OnlineGmm {
 
     /// The current effective parameters as a [`Gmm`] in **label order** (not sorted).
     pub fn model(&self) -> Gmm {
-        Gmm::new_labelled(self.w[..self.k].to_vec(), self.mu[..self.k].to_vec(), self.sd[..self.k].to_vec())
-            .expect("effective weights > 0, sds ≥ √var_floor, means finite")
+        Gmm::new_labelled(
+            self.w[..self.k].to_vec(),
+            self.mu[..self.k].to_vec(),
+            self.sd[..self.k].to_vec(),
+        )
+        .expect("effective weights > 0, sds ≥ √var_floor, means finite")
     }
 
     /// Current effective weight, mean and sd of label `j` (no allocation).
@@ -448,7 +506,12 @@ impl OnlineGmm {
                 reseeds: self.reseeds[j],
             })
             .collect();
-        OnlineState { params: self.p, n_updates: self.n, skipped: self.skipped, components }
+        OnlineState {
+            params: self.p,
+            n_updates: self.n,
+            skipped: self.skipped,
+            components,
+        }
     }
 
     /// The model [`OnlineGmm::state`] described: the effective parameters are
@@ -467,10 +530,28 @@ impl OnlineGmm {
             return Err(MixtureError::TooManyComponents(k));
         }
         if k == 0 {
-            return Err(MixtureError::InvalidModel("a mixture state without components"));
+            return Err(MixtureError::InvalidModel(
+                "a mixture state without components",
+            ));
         }
         let z = [0.0; MAX_COMPONENTS];
-        let mut g = OnlineGmm { k, p: s.params, w0: z, mu0: z, sd0: z, s0: z, m: z, v: z, w: z, mu: z, sd: z, starved_for: [0; MAX_COMPONENTS], reseeds: [0; MAX_COMPONENTS], n: s.n_updates, skipped: s.skipped };
+        let mut g = OnlineGmm {
+            k,
+            p: s.params,
+            w0: z,
+            mu0: z,
+            sd0: z,
+            s0: z,
+            m: z,
+            v: z,
+            w: z,
+            mu: z,
+            sd: z,
+            starved_for: [0; MAX_COMPONENTS],
+            reseeds: [0; MAX_COMPONENTS],
+            n: s.n_updates,
+            skipped: s.skipped,
+        };
         for (j, c) in s.components.iter().enumerate() {
             g.w0[j] = c.prior_weight;
             g.mu0[j] = c.prior_mean;
@@ -517,19 +598,41 @@ mod tests {
         let mut r = Rng::new(seed);
         let x: Vec<f64> = (0..21_000).map(|_| draw(&mut r, w, m, s)).collect();
         let k = crate::mixture::Components::Fixed(w.len());
-        let warm = fit(&x[..1000], &FitOptions { components: k, n_init: 3, ..FitOptions::default() }).unwrap().model;
+        let warm = fit(
+            &x[..1000],
+            &FitOptions {
+                components: k,
+                n_init: 3,
+                ..FitOptions::default()
+            },
+        )
+        .unwrap()
+        .model;
         let mut g = OnlineGmm::from_model(&warm, params).unwrap();
         for &v in &x[1000..] {
             g.update(v);
         }
-        let batch = fit(&x, &FitOptions { components: k, n_init: 2, ..FitOptions::default() }).unwrap().model;
+        let batch = fit(
+            &x,
+            &FitOptions {
+                components: k,
+                n_init: 2,
+                ..FitOptions::default()
+            },
+        )
+        .unwrap()
+        .model;
         (g.model(), batch)
     }
 
     /// Outliers, DOPC-like and SM/Chol-like vesicles, separated by about 5 sd:
     /// 10 % N(ln 0.02, 0.4), 45 % N(ln 0.19, 0.45), 45 % N(ln 2.7, 0.5).
     fn separated() -> ([f64; 3], [f64; 3], [f64; 3]) {
-        ([0.10, 0.45, 0.45], [0.02f64.ln(), 0.19f64.ln(), 2.7f64.ln()], [0.4, 0.45, 0.5])
+        (
+            [0.10, 0.45, 0.45],
+            [0.02f64.ln(), 0.19f64.ln(), 2.7f64.ln()],
+            [0.4, 0.45, 0.5],
+        )
     }
 
     /// Without forgetting (λ = 0) and α = 1 (running average since warm-up) the online
@@ -545,13 +648,26 @@ mod tests {
         let (w, m, s) = separated();
         for (alpha, tm, tw, ts) in [(1.0, 0.05, 0.02, 0.1), (0.6, 0.08, 0.055, 0.2)] {
             for seed in [1, 2] {
-                let p = OnlineParams { alpha, lambda: 0.0, ..OnlineParams::default() };
+                let p = OnlineParams {
+                    alpha,
+                    lambda: 0.0,
+                    ..OnlineParams::default()
+                };
                 let (o, b) = stationary(&w, &m, &s, p, seed);
-                let dm = (0..3).map(|j| (o.means()[j] - b.means()[j]).abs()).fold(0.0, f64::max);
-                let dw = (0..3).map(|j| (o.weights()[j] - b.weights()[j]).abs()).fold(0.0, f64::max);
-                let ds = (0..3).map(|j| (o.sds()[j] / b.sds()[j] - 1.0).abs()).fold(0.0, f64::max);
+                let dm = (0..3)
+                    .map(|j| (o.means()[j] - b.means()[j]).abs())
+                    .fold(0.0, f64::max);
+                let dw = (0..3)
+                    .map(|j| (o.weights()[j] - b.weights()[j]).abs())
+                    .fold(0.0, f64::max);
+                let ds = (0..3)
+                    .map(|j| (o.sds()[j] / b.sds()[j] - 1.0).abs())
+                    .fold(0.0, f64::max);
                 eprintln!("alpha {alpha} seed {seed}: max |Δmean| {dm:.4}, |Δweight| {dw:.4}, |Δsd|/sd {ds:.4}");
-                assert!(dm < tm && dw < tw && ds < ts, "alpha {alpha} seed {seed}: {o:?} vs {b:?}");
+                assert!(
+                    dm < tm && dw < tw && ds < ts,
+                    "alpha {alpha} seed {seed}: {o:?} vs {b:?}"
+                );
             }
         }
     }
@@ -564,9 +680,27 @@ mod tests {
     #[test]
     fn stationary_dopc_with_outliers() {
         let m2 = m2();
-        for (p, seed) in [(OnlineParams { alpha: 1.0, lambda: 0.0, ..OnlineParams::default() }, 1), (OnlineParams::default(), 3)] {
+        for (p, seed) in [
+            (
+                OnlineParams {
+                    alpha: 1.0,
+                    lambda: 0.0,
+                    ..OnlineParams::default()
+                },
+                1,
+            ),
+            (OnlineParams::default(), 3),
+        ] {
             let (o, b) = stationary(&W2, &m2, &S2, p, seed);
-            eprintln!("dopc alpha {} lambda {}: online w {:?} m {:?}; batch w {:?} m {:?}", p.alpha, p.lambda, o.weights(), o.means(), b.weights(), b.means());
+            eprintln!(
+                "dopc alpha {} lambda {}: online w {:?} m {:?}; batch w {:?} m {:?}",
+                p.alpha,
+                p.lambda,
+                o.weights(),
+                o.means(),
+                b.weights(),
+                b.means()
+            );
             assert!((o.means()[1] - b.means()[1]).abs() < 0.02);
             assert!((o.means()[0] - b.means()[0]).abs() < 0.3);
             assert!((o.weights()[0] - b.weights()[0]).abs() < 0.04);
@@ -582,7 +716,15 @@ mod tests {
         let mut r = Rng::new(11);
         let m2 = m2();
         let x: Vec<f64> = (0..2000).map(|_| draw(&mut r, &W2, &m2, &S2)).collect();
-        let warm = fit(&x, &FitOptions { n_init: 3, ..FitOptions::default() }).unwrap().model;
+        let warm = fit(
+            &x,
+            &FitOptions {
+                n_init: 3,
+                ..FitOptions::default()
+            },
+        )
+        .unwrap()
+        .model;
         let mut g = OnlineGmm::from_model(&warm, OnlineParams::default()).unwrap();
         for _ in 0..5000 {
             g.update(draw(&mut r, &W2, &m2, &S2));
@@ -623,15 +765,28 @@ mod tests {
             assert_eq!(c, 1);
         }
         let m = g.model();
-        assert!(m.weights().iter().chain(m.means()).chain(m.sds()).all(|v| v.is_finite()));
-        assert!((m.means()[1] - -1.0).abs() < 0.05, "vesicles followed: {:?}", m.means());
+        assert!(m
+            .weights()
+            .iter()
+            .chain(m.means())
+            .chain(m.sds())
+            .all(|v| v.is_finite()));
+        assert!(
+            (m.means()[1] - -1.0).abs() < 0.05,
+            "vesicles followed: {:?}",
+            m.means()
+        );
         assert!(g.reseeds_of(0) >= 1, "re-seeds: {}", g.reseeds());
         assert_eq!(g.reseeds_of(1), 0);
         // The starved component is near its warm-up position (re-seeded or relaxed).
         assert!((m.means()[0] - -3.0).abs() < 0.5, "{:?}", m.means());
         let (c, _) = g.posterior(-3.0, &mut post);
         assert_eq!(c, 0);
-        eprintln!("starved: {} re-seeds in 1e5 updates, model {:?}", g.reseeds(), m);
+        eprintln!(
+            "starved: {} re-seeds in 1e5 updates, model {:?}",
+            g.reseeds(),
+            m
+        );
     }
 
     #[test]
@@ -644,15 +799,29 @@ mod tests {
         }
         let m = g.model();
         assert!((m.means()[0] - 0.3).abs() < 1e-15, "{:?}", m.means());
-        assert!((m.sds()[0] - 1e-3).abs() < 1e-9, "sd at √var_floor: {}", m.sds()[0]);
+        assert!(
+            (m.sds()[0] - 1e-3).abs() < 1e-9,
+            "sd at √var_floor: {}",
+            m.sds()[0]
+        );
         // More components than distinct values: 3 components, stream of two values.
-        let warm = Gmm::new(vec![0.2, 0.5, 0.3], vec![-1.0, 0.0, 1.0], vec![0.3, 0.3, 0.3]).unwrap();
+        let warm = Gmm::new(
+            vec![0.2, 0.5, 0.3],
+            vec![-1.0, 0.0, 1.0],
+            vec![0.3, 0.3, 0.3],
+        )
+        .unwrap();
         let mut g = OnlineGmm::from_model(&warm, OnlineParams::default()).unwrap();
         for i in 0..50_000 {
             g.update(if i % 2 == 0 { -0.5 } else { 0.5 });
         }
         let m = g.model();
-        assert!(m.weights().iter().chain(m.means()).chain(m.sds()).all(|v| v.is_finite()));
+        assert!(m
+            .weights()
+            .iter()
+            .chain(m.means())
+            .chain(m.sds())
+            .all(|v| v.is_finite()));
         assert!(m.sds().iter().all(|s| *s >= 1e-3 - 1e-15));
         assert!((m.weights().iter().sum::<f64>() - 1.0).abs() < 1e-12);
         // Non-finite x: skipped.
@@ -666,17 +835,50 @@ mod tests {
     fn params_validated() {
         let warm = Gmm::new(vec![1.0], vec![0.0], vec![1.0]).unwrap();
         for p in [
-            OnlineParams { alpha: 0.5, ..OnlineParams::default() },
-            OnlineParams { alpha: 1.1, ..OnlineParams::default() },
-            OnlineParams { lambda: -0.1, ..OnlineParams::default() },
-            OnlineParams { lambda: 1.0, ..OnlineParams::default() },
-            OnlineParams { var_floor: 0.0, ..OnlineParams::default() },
-            OnlineParams { prior_strength: 0.0, ..OnlineParams::default() },
-            OnlineParams { warmup_events: 0.5, ..OnlineParams::default() },
-            OnlineParams { reseed_weight: 1e-5, ..OnlineParams::default() },
-            OnlineParams { starve_patience: 0, ..OnlineParams::default() },
+            OnlineParams {
+                alpha: 0.5,
+                ..OnlineParams::default()
+            },
+            OnlineParams {
+                alpha: 1.1,
+                ..OnlineParams::default()
+            },
+            OnlineParams {
+                lambda: -0.1,
+                ..OnlineParams::default()
+            },
+            OnlineParams {
+                lambda: 1.0,
+                ..OnlineParams::default()
+            },
+            OnlineParams {
+                var_floor: 0.0,
+                ..OnlineParams::default()
+            },
+            OnlineParams {
+                prior_strength: 0.0,
+                ..OnlineParams::default()
+            },
+            OnlineParams {
+                warmup_events: 0.5,
+                ..OnlineParams::default()
+            },
+            OnlineParams {
+                reseed_weight: 1e-5,
+                ..OnlineParams::default()
+            },
+            OnlineParams {
+                starve_patience: 0,
+                ..OnlineParams::default()
+            },
         ] {
-            assert!(matches!(OnlineGmm::from_model(&warm, p), Err(MixtureError::InvalidOption { .. })), "{p:?}");
+            assert!(
+                matches!(
+                    OnlineGmm::from_model(&warm, p),
+                    Err(MixtureError::InvalidOption { .. })
+                ),
+                "{p:?}"
+            );
         }
         let g = OnlineGmm::from_model(&warm, OnlineParams::default()).unwrap();
         assert!((g.next_step() - 1001f64.powf(-0.6)).abs() < 1e-15);
@@ -687,7 +889,11 @@ mod tests {
     #[test]
     fn update_matches_raw_statistics() {
         let warm = Gmm::new(vec![1.0], vec![2.0], vec![0.5]).unwrap();
-        let p = OnlineParams { prior_strength: 1e-300, lambda: 0.0, ..OnlineParams::default() };
+        let p = OnlineParams {
+            prior_strength: 1e-300,
+            lambda: 0.0,
+            ..OnlineParams::default()
+        };
         let mut g = OnlineGmm::from_model(&warm, p).unwrap();
         let (mut s1, mut s2) = (2.0, 0.25 + 4.0);
         let mut r = Rng::new(9);

@@ -49,10 +49,13 @@ impl LawFlags {
     }
     /// Names of the set flags, for TSV and JSON output.
     pub fn names(self) -> impl Iterator<Item = &'static str> {
-        [(Self::OUTSIDE_LAW_RANGE, "outside_law_range"), (Self::STIFF_CENSORED, "stiff_censored")]
-            .into_iter()
-            .filter(move |(f, _)| self.contains(*f))
-            .map(|(_, n)| n)
+        [
+            (Self::OUTSIDE_LAW_RANGE, "outside_law_range"),
+            (Self::STIFF_CENSORED, "stiff_censored"),
+        ]
+        .into_iter()
+        .filter(move |(f, _)| self.contains(*f))
+        .map(|(_, n)| n)
     }
     /// The set flags joined by `,`, or `-` when none.
     pub fn to_list(self) -> String {
@@ -92,7 +95,11 @@ pub struct DirectLaw {
 
 impl Default for DirectLaw {
     fn default() -> Self {
-        DirectLaw { gamma: 3.40e-4, beta: 2.16, d_floor: Self::DEFAULT_D_FLOOR }
+        DirectLaw {
+            gamma: 3.40e-4,
+            beta: 2.16,
+            d_floor: Self::DEFAULT_D_FLOOR,
+        }
     }
 }
 
@@ -142,7 +149,11 @@ impl DirectLaw {
                 1e-12
             }
         };
-        let floor = if self.d_floor.is_finite() && self.d_floor > 0.0 { self.d_floor } else { Self::DEFAULT_D_FLOOR };
+        let floor = if self.d_floor.is_finite() && self.d_floor > 0.0 {
+            self.d_floor
+        } else {
+            Self::DEFAULT_D_FLOOR
+        };
         let d = if deform.is_finite() && deform >= floor {
             deform
         } else {
@@ -152,8 +163,12 @@ impl DirectLaw {
         if !in_law_range(deform, a_hat) {
             flags.insert(LawFlags::OUTSIDE_LAW_RANGE);
         }
-        let ln_k = self.ln_k_hat(d.min(1.0), a_hat) + if ln_scale.is_finite() { ln_scale } else { 0.0 };
-        DirectK { ln_k: ln_k.clamp(-1e6, 1e6), flags }
+        let ln_k =
+            self.ln_k_hat(d.min(1.0), a_hat) + if ln_scale.is_finite() { ln_scale } else { 0.0 };
+        DirectK {
+            ln_k: ln_k.clamp(-1e6, 1e6),
+            flags,
+        }
     }
 
     /// Inverse of the direct law: the D a vesicle of modulus `k` (N/m) and area
@@ -244,8 +259,13 @@ mod tests {
         // The direct law's D(A) over A in [60, 225] has slope ≈ 0.046 in s·L² units.
         let dl = DirectLaw::default();
         let (a0, a1) = (60.0, 225.0);
-        let slope = (dl.deform_for(0.186, a1, 20.0, sc) - dl.deform_for(0.186, a0, 20.0, sc)) / (a1 - a0);
-        assert!((slope * 400.0 - 0.046).abs() < 0.004, "direct slope·L² = {}", slope * 400.0);
+        let slope =
+            (dl.deform_for(0.186, a1, 20.0, sc) - dl.deform_for(0.186, a0, 20.0, sc)) / (a1 - a0);
+        assert!(
+            (slope * 400.0 - 0.046).abs() < 0.004,
+            "direct slope·L² = {}",
+            slope * 400.0
+        );
     }
 
     #[test]
@@ -260,12 +280,26 @@ mod tests {
             assert_eq!(k.ln_k, at_floor.ln_k, "censored at the floor");
         }
         assert!(!at_floor.censored());
-        assert!(law.ln_k(0.07, 100.0, 20.0, s).flags.contains(LawFlags::OUTSIDE_LAW_RANGE));
-        assert!(law.ln_k(0.01, 30.0, 20.0, s).flags.contains(LawFlags::OUTSIDE_LAW_RANGE));
-        assert!(!law.ln_k(0.01, 100.0, 20.0, s).flags.contains(LawFlags::OUTSIDE_LAW_RANGE));
+        assert!(law
+            .ln_k(0.07, 100.0, 20.0, s)
+            .flags
+            .contains(LawFlags::OUTSIDE_LAW_RANGE));
+        assert!(law
+            .ln_k(0.01, 30.0, 20.0, s)
+            .flags
+            .contains(LawFlags::OUTSIDE_LAW_RANGE));
+        assert!(!law
+            .ln_k(0.01, 100.0, 20.0, s)
+            .flags
+            .contains(LawFlags::OUTSIDE_LAW_RANGE));
         // A lower bound: any resolvable D above the floor gives a smaller K.
         assert!(law.ln_k(2e-4, 100.0, 20.0, s).ln_k < at_floor.ln_k);
-        assert_eq!(LawFlags::STIFF_CENSORED.union(LawFlags::OUTSIDE_LAW_RANGE).to_list(), "outside_law_range,stiff_censored");
+        assert_eq!(
+            LawFlags::STIFF_CENSORED
+                .union(LawFlags::OUTSIDE_LAW_RANGE)
+                .to_list(),
+            "outside_law_range,stiff_censored"
+        );
         assert_eq!(LawFlags::empty().to_list(), "-");
     }
 

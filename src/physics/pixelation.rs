@@ -15,7 +15,11 @@
 /// pixel size; a non-finite or non-positive pixel size is treated as the reference
 /// 0.34 µm (callers validate the pixel size before).
 pub fn pixelation_offset(area_um: f64, pixel_size_um: f64) -> f64 {
-    let px = if pixel_size_um.is_finite() && pixel_size_um > 0.0 { pixel_size_um } else { 0.34 };
+    let px = if pixel_size_um.is_finite() && pixel_size_um > 0.0 {
+        pixel_size_um
+    } else {
+        0.34
+    };
     let s = (0.34 / px).powi(2);
     let a = area_um.max(0.0) * s;
     0.0012 + 0.020 * (-a / 7.1).exp() + 0.010 * (-a / 38.6).exp() + 0.005 * (-a / 296.0).exp()
@@ -33,7 +37,12 @@ mod tests {
     /// The numbers quoted in SCIENCE §3 (to the 6 decimals given there).
     #[test]
     fn science_md_values() {
-        for (a, want) in [(20.0, 0.013025), (50.0, 0.008178), (100.0, 0.005516), (200.0, 0.003800)] {
+        for (a, want) in [
+            (20.0, 0.013025),
+            (50.0, 0.008178),
+            (100.0, 0.005516),
+            (200.0, 0.003800),
+        ] {
             let got = pixelation_offset(a, 0.34);
             assert!((got - want).abs() < 5e-7, "Δ({a}) = {got}, want {want}");
         }

@@ -62,8 +62,15 @@ pub fn deform_sd(area_um: f64, pixel_size_um: f64, shape_sd: f64) -> f64 {
 /// First-order sd of the direct law's ln K for an event of corrected D `deform`, area
 /// `area_um` in a channel of width `channel_width_um`, D error `sd_d`, law exponent
 /// `beta`: `β·√Â·σ_D/D`. `None` for D ≤ 0 (no ln K to speak of).
-pub fn ln_k_sd(deform: f64, area_um: f64, channel_width_um: f64, sd_d: f64, beta: f64) -> Option<f64> {
-    (deform > 0.0).then(|| beta * (area_um / (channel_width_um * channel_width_um)).sqrt() * sd_d / deform)
+pub fn ln_k_sd(
+    deform: f64,
+    area_um: f64,
+    channel_width_um: f64,
+    sd_d: f64,
+    beta: f64,
+) -> Option<f64> {
+    (deform > 0.0)
+        .then(|| beta * (area_um / (channel_width_um * channel_width_um)).sqrt() * sd_d / deform)
 }
 
 #[cfg(test)]
@@ -99,7 +106,10 @@ mod tests {
             let sd = (e.iter().map(|v| (v - m).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
             let model = pixelation_sd(area, px);
             eprintln!("A {area} µm²: measured sd {sd:.3e}, model {model:.3e}");
-            assert!((sd / model - 1.0).abs() < 0.30, "A {area}: measured {sd:.3e} vs model {model:.3e}");
+            assert!(
+                (sd / model - 1.0).abs() < 0.30,
+                "A {area}: measured {sd:.3e} vs model {model:.3e}"
+            );
         }
     }
 
@@ -108,7 +118,9 @@ mod tests {
         // At 1000 px² the law's constant; quadrature with the shape term.
         let a = 1000.0 * 0.34 * 0.34;
         assert!((pixelation_sd(a, 0.34) - PIXEL_SD_AT_1000).abs() < 1e-15);
-        assert!((deform_sd(a, 0.34, 3e-4) - (PIXEL_SD_AT_1000.powi(2) + 9e-8).sqrt()).abs() < 1e-15);
+        assert!(
+            (deform_sd(a, 0.34, 3e-4) - (PIXEL_SD_AT_1000.powi(2) + 9e-8).sqrt()).abs() < 1e-15
+        );
         // Twice the pixel size: the same area has a quarter of the pixels.
         assert!((pixelation_sd(a, 0.68) / pixelation_sd(a, 0.34) - 4f64.powf(0.6)).abs() < 1e-12);
         // β√Â σ/D: A = 100 µm², L = 20 µm → √Â = 0.5.

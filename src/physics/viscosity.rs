@@ -54,7 +54,8 @@ impl Medium {
     }
 
     /// The names accepted on the command line and in `.rtdc` files.
-    pub const NAMES: &'static str = "CellCarrier (0.49 % MC-PBS), CellCarrierB (0.59 %), 0.83% (or mc0.83), water";
+    pub const NAMES: &'static str =
+        "CellCarrier (0.49 % MC-PBS), CellCarrierB (0.59 %), 0.83% (or mc0.83), water";
 }
 
 impl fmt::Display for Medium {
@@ -71,7 +72,12 @@ impl fmt::Display for Medium {
 impl FromStr for Medium {
     type Err = ViscosityError;
     fn from_str(s: &str) -> Result<Self, Self::Err> {
-        let k: String = s.trim().to_ascii_lowercase().chars().filter(|c| !c.is_whitespace() && *c != '-' && *c != '_').collect();
+        let k: String = s
+            .trim()
+            .to_ascii_lowercase()
+            .chars()
+            .filter(|c| !c.is_whitespace() && *c != '-' && *c != '_')
+            .collect();
         Ok(match k.as_str() {
             "cellcarrier" | "0.49%" | "0.49" | "mc0.49" | "0.49%mcpbs" => Medium::CellCarrier,
             "cellcarrierb" | "0.59%" | "0.59" | "mc0.59" | "0.59%mcpbs" => Medium::CellCarrierB,
@@ -110,14 +116,20 @@ fn positive(what: &'static str, value: f64) -> Result<f64, ViscosityError> {
 ///
 /// # Errors
 /// A non-finite temperature, or a non-positive flow rate or channel width.
-pub fn viscosity_mpa_s(medium: Medium, temperature_c: f64, flow_rate_ul_s: f64, channel_width_um: f64) -> Result<f64, ViscosityError> {
+pub fn viscosity_mpa_s(
+    medium: Medium,
+    temperature_c: f64,
+    flow_rate_ul_s: f64,
+    channel_width_um: f64,
+) -> Result<f64, ViscosityError> {
     if !temperature_c.is_finite() {
         return Err(ViscosityError::BadTemperature(temperature_c));
     }
     match medium.mc_coefficients() {
         None => {
             let d = 20.0 - temperature_c;
-            let e = d * (1.2378 - 1.303e-3 * d + 3.06e-6 * d * d + 2.55e-8 * d * d * d) / (96.0 + temperature_c);
+            let e = d * (1.2378 - 1.303e-3 * d + 3.06e-6 * d * d + 2.55e-8 * d * d * d)
+                / (96.0 + temperature_c);
             Ok(1.002 * 10f64.powf(e))
         }
         Some((a, b)) => {
@@ -169,8 +181,15 @@ mod tests {
         let e = viscosity_mpa_s(Medium::CellCarrier, 24.0, -1.0, 20.0).unwrap_err();
         assert!(e.to_string().contains("flow rate"));
         assert!(viscosity_mpa_s(Medium::CellCarrier, f64::NAN, 0.04, 20.0).is_err());
-        assert!("honey".parse::<Medium>().unwrap_err().to_string().contains("CellCarrierB"));
-        assert_eq!("CellCarrierB".parse::<Medium>().unwrap(), Medium::CellCarrierB);
+        assert!("honey"
+            .parse::<Medium>()
+            .unwrap_err()
+            .to_string()
+            .contains("CellCarrierB"));
+        assert_eq!(
+            "CellCarrierB".parse::<Medium>().unwrap(),
+            Medium::CellCarrierB
+        );
         assert_eq!("0.59 %".parse::<Medium>().unwrap(), Medium::CellCarrierB);
         assert_eq!("Water".parse::<Medium>().unwrap(), Medium::Water);
     }

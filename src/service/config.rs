@@ -76,9 +76,9 @@
 
 use crate::measurement::Overrides;
 use crate::mixture::{Components, MixtureKind, OnlineParams};
-use crate::service::refit::RefitSection;
 use crate::physics::{CollectiveLaw, DirectLaw};
 use crate::policy::PolicyConfig;
+use crate::service::refit::RefitSection;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -161,7 +161,11 @@ pub struct Stages {
 
 impl Default for Stages {
     fn default() -> Self {
-        Stages { pixelation_correction: true, mixture: true, population: true }
+        Stages {
+            pixelation_correction: true,
+            mixture: true,
+            population: true,
+        }
     }
 }
 
@@ -180,7 +184,10 @@ pub struct WarmupSection {
 
 impl Default for WarmupSection {
     fn default() -> Self {
-        WarmupSection { events: 500, background: true }
+        WarmupSection {
+            events: 500,
+            background: true,
+        }
     }
 }
 
@@ -201,7 +208,13 @@ pub struct MixtureSection {
 
 impl Default for MixtureSection {
     fn default() -> Self {
-        MixtureSection { components: Components::Fixed(2), seed: 0, model: MixtureKind::Deconvolved, shape_sd: crate::physics::resolution::DEFAULT_SHAPE_SD, online: OnlineParams::default() }
+        MixtureSection {
+            components: Components::Fixed(2),
+            seed: 0,
+            model: MixtureKind::Deconvolved,
+            shape_sd: crate::physics::resolution::DEFAULT_SHAPE_SD,
+            online: OnlineParams::default(),
+        }
     }
 }
 
@@ -215,7 +228,11 @@ pub struct PopulationSection {
 
 impl Default for PopulationSection {
     fn default() -> Self {
-        PopulationSection { forgetting: 1.0, posterior_weighting: false, report_interval_ms: 500 }
+        PopulationSection {
+            forgetting: 1.0,
+            posterior_weighting: false,
+            report_interval_ms: 500,
+        }
     }
 }
 
@@ -254,7 +271,11 @@ pub struct RecordSection {
 
 impl Default for RecordSection {
     fn default() -> Self {
-        RecordSection { path: None, flush_every_events: 5000, flush_every_ms: 2000 }
+        RecordSection {
+            path: None,
+            flush_every_events: 5000,
+            flush_every_ms: 2000,
+        }
     }
 }
 
@@ -273,7 +294,10 @@ pub struct StateSection {
 
 impl Default for StateSection {
     fn default() -> Self {
-        StateSection { path: None, interval_s: 5.0 }
+        StateSection {
+            path: None,
+            interval_s: 5.0,
+        }
     }
 }
 
@@ -291,7 +315,10 @@ pub struct DashboardSection {
 
 impl Default for DashboardSection {
     fn default() -> Self {
-        DashboardSection { http: None, events_every: 10 }
+        DashboardSection {
+            http: None,
+            events_every: 10,
+        }
     }
 }
 
@@ -363,7 +390,10 @@ impl SorterConfig {
     pub fn validate(&self) -> Result<(), String> {
         self.policy.validate().map_err(|e| e.to_string())?;
         if self.stages.mixture && self.warmup.events < 2 {
-            return Err(format!("warmup.events = {} must be ≥ 2 when the mixture stage is on", self.warmup.events));
+            return Err(format!(
+                "warmup.events = {} must be ≥ 2 when the mixture stage is on",
+                self.warmup.events
+            ));
         }
         self.refit.validate()?;
         let sd = self.mixture.shape_sd;
@@ -374,45 +404,89 @@ impl SorterConfig {
         if !(f > 0.0 && f <= 1.0) {
             return Err(format!("population.forgetting = {f} must be in (0, 1]"));
         }
-        if !self.stages.mixture && !matches!(self.policy.target, crate::policy::Target::KRange { .. }) {
+        if !self.stages.mixture
+            && !matches!(self.policy.target, crate::policy::Target::KRange { .. })
+        {
             return Err("stages.mixture = false needs a K-range target: policy.target = { k_min = …, k_max = … }".into());
         }
         if !(self.laws.direct.d_floor.is_finite() && self.laws.direct.d_floor > 0.0) {
-            return Err(format!("laws.direct.d_floor = {} must be > 0", self.laws.direct.d_floor));
+            return Err(format!(
+                "laws.direct.d_floor = {} must be > 0",
+                self.laws.direct.d_floor
+            ));
         }
         if self.record.flush_every_events == 0 {
             return Err("record.flush_every_events must be ≥ 1".into());
         }
-        if self.record.path.as_ref().is_some_and(|p| p.file_stem().is_none()) {
-            return Err(format!("record.path = {:?} needs a file name", self.record.path));
+        if self
+            .record
+            .path
+            .as_ref()
+            .is_some_and(|p| p.file_stem().is_none())
+        {
+            return Err(format!(
+                "record.path = {:?} needs a file name",
+                self.record.path
+            ));
         }
         let iv = self.state.interval_s;
         if !(iv.is_finite() && iv > 0.0) {
-            return Err(format!("state.interval_s = {iv} must be finite and > 0 (seconds between two persists)"));
+            return Err(format!(
+                "state.interval_s = {iv} must be finite and > 0 (seconds between two persists)"
+            ));
         }
-        if self.state.path.as_ref().is_some_and(|p| p.file_name().is_none()) {
-            return Err(format!("state.path = {:?} needs a file name", self.state.path));
+        if self
+            .state
+            .path
+            .as_ref()
+            .is_some_and(|p| p.file_name().is_none())
+        {
+            return Err(format!(
+                "state.path = {:?} needs a file name",
+                self.state.path
+            ));
         }
         if let Some(a) = &self.dashboard.http {
-            a.parse::<std::net::SocketAddr>().map_err(|e| format!("dashboard.http = {a:?}: {e} (give ip:port, e.g. \"127.0.0.1:8080\")"))?;
+            a.parse::<std::net::SocketAddr>().map_err(|e| {
+                format!("dashboard.http = {a:?}: {e} (give ip:port, e.g. \"127.0.0.1:8080\")")
+            })?;
         }
-        for (part, o) in [("defaults", &self.measurement.defaults), ("overrides", &self.measurement.overrides)] {
+        for (part, o) in [
+            ("defaults", &self.measurement.defaults),
+            ("overrides", &self.measurement.overrides),
+        ] {
             if let Some(m) = &o.medium {
                 if m.parse::<crate::physics::Medium>().is_err() {
                     return Err(format!("measurement.{part}.medium = {m:?}: known media are CellCarrier, CellCarrierB, 0.83%, water"));
                 }
             }
-            for (key, v) in [("pixel_size_um", o.pixel_size_um), ("flow_rate_ul_s", o.flow_rate_ul_s), ("channel_width_um", o.channel_width_um), ("viscosity_mpa_s", o.viscosity_mpa_s)] {
+            for (key, v) in [
+                ("pixel_size_um", o.pixel_size_um),
+                ("flow_rate_ul_s", o.flow_rate_ul_s),
+                ("channel_width_um", o.channel_width_um),
+                ("viscosity_mpa_s", o.viscosity_mpa_s),
+            ] {
                 if v.is_some_and(|v| !(v.is_finite() && v > 0.0)) {
-                    return Err(format!("measurement.{part}.{key} = {} must be a positive finite number", v.unwrap_or_default()));
+                    return Err(format!(
+                        "measurement.{part}.{key} = {} must be a positive finite number",
+                        v.unwrap_or_default()
+                    ));
                 }
             }
             if o.temperature_c.is_some_and(|t| !t.is_finite()) {
                 return Err(format!("measurement.{part}.temperature_c must be finite"));
             }
         }
-        if self.instrument.is_empty() || !self.instrument.chars().all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c)) {
-            return Err(format!("instrument = {:?} must be non-empty ASCII letters, digits, '-', '_' or '.'", self.instrument));
+        if self.instrument.is_empty()
+            || !self
+                .instrument
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c))
+        {
+            return Err(format!(
+                "instrument = {:?} must be non-empty ASCII letters, digits, '-', '_' or '.'",
+                self.instrument
+            ));
         }
         Ok(())
     }
@@ -434,11 +508,26 @@ pub struct KeyDoc {
 }
 
 const fn k(key: &'static str, ty: &'static str, meaning: &'static str) -> KeyDoc {
-    KeyDoc { key, ty, meaning, example: "" }
+    KeyDoc {
+        key,
+        ty,
+        meaning,
+        example: "",
+    }
 }
 
-const fn opt(key: &'static str, ty: &'static str, meaning: &'static str, example: &'static str) -> KeyDoc {
-    KeyDoc { key, ty, meaning, example }
+const fn opt(
+    key: &'static str,
+    ty: &'static str,
+    meaning: &'static str,
+    example: &'static str,
+) -> KeyDoc {
+    KeyDoc {
+        key,
+        ty,
+        meaning,
+        example,
+    }
 }
 
 /// Every key of the scene config (a test keeps this list equal to [`SorterConfig`]).
@@ -524,7 +613,11 @@ fn config_values(cfg: &SorterConfig) -> Result<Vec<(String, serde_json::Value)>,
 
 /// As [`config_values`], for a config already turned into JSON.
 fn documented_values(v: &serde_json::Value) -> Result<Vec<(String, serde_json::Value)>, String> {
-    fn walk(path: &str, v: &serde_json::Value, out: &mut Vec<(String, serde_json::Value)>) -> Result<(), String> {
+    fn walk(
+        path: &str,
+        v: &serde_json::Value,
+        out: &mut Vec<(String, serde_json::Value)>,
+    ) -> Result<(), String> {
         if CONFIG_KEYS.iter().any(|d| d.key == path) {
             out.push((path.to_owned(), v.clone()));
             return Ok(());
@@ -532,12 +625,18 @@ fn documented_values(v: &serde_json::Value) -> Result<Vec<(String, serde_json::V
         match v {
             serde_json::Value::Object(m) if !m.is_empty() => {
                 for (k, x) in m {
-                    let p = if path.is_empty() { k.clone() } else { format!("{path}.{k}") };
+                    let p = if path.is_empty() {
+                        k.clone()
+                    } else {
+                        format!("{path}.{k}")
+                    };
                     walk(&p, x, out)?;
                 }
                 Ok(())
             }
-            _ => Err(format!("scene-config key {path} is not documented in service::config::CONFIG_KEYS")),
+            _ => Err(format!(
+                "scene-config key {path} is not documented in service::config::CONFIG_KEYS"
+            )),
         }
     }
     let mut out = Vec::new();
@@ -563,7 +662,11 @@ pub fn reference_toml() -> String {
             section = sec.to_owned();
             s.push_str(&format!("\n[{sec}]\n"));
         }
-        let v = values.iter().find(|(k, _)| k == d.key).map(|(_, v)| v).expect("documented keys exist");
+        let v = values
+            .iter()
+            .find(|(k, _)| k == d.key)
+            .map(|(_, v)| v)
+            .expect("documented keys exist");
         s.push_str(&format!("# {} ({})\n", d.meaning, d.ty));
         match toml_value(v) {
             Some(t) => s.push_str(&format!("{name} = {t}\n")),
@@ -581,12 +684,28 @@ fn toml_value(v: &serde_json::Value) -> Option<String> {
         J::Bool(b) => b.to_string(),
         J::Number(n) if n.is_f64() => {
             let x = n.as_f64().unwrap_or_default();
-            if x.fract() == 0.0 && x.abs() < 1e15 { format!("{x:.1}") } else { format!("{x:?}") }
+            if x.fract() == 0.0 && x.abs() < 1e15 {
+                format!("{x:.1}")
+            } else {
+                format!("{x:?}")
+            }
         }
         J::Number(n) => n.to_string(),
         J::String(t) => format!("{t:?}"),
-        J::Array(a) => format!("[{}]", a.iter().filter_map(toml_value).collect::<Vec<_>>().join(", ")),
-        J::Object(m) => format!("{{ {} }}", m.iter().filter_map(|(k, x)| toml_value(x).map(|t| format!("{k} = {t}"))).collect::<Vec<_>>().join(", ")),
+        J::Array(a) => format!(
+            "[{}]",
+            a.iter()
+                .filter_map(toml_value)
+                .collect::<Vec<_>>()
+                .join(", ")
+        ),
+        J::Object(m) => format!(
+            "{{ {} }}",
+            m.iter()
+                .filter_map(|(k, x)| toml_value(x).map(|t| format!("{k} = {t}")))
+                .collect::<Vec<_>>()
+                .join(", ")
+        ),
     })
 }
 
@@ -610,7 +729,9 @@ mod tests {
         // The walker itself notices an undocumented key.
         let mut v = serde_json::to_value(SorterConfig::default()).unwrap();
         v["warmup"]["new_key"] = serde_json::json!(1);
-        assert!(documented_values(&v).unwrap_err().contains("warmup.new_key"));
+        assert!(documented_values(&v)
+            .unwrap_err()
+            .contains("warmup.new_key"));
     }
 
     /// `serve --print-config` is a config: it parses, with every default, and names
@@ -618,15 +739,33 @@ mod tests {
     #[test]
     fn the_reference_config_parses_back_to_the_defaults() {
         let text = reference_toml();
-        assert_eq!(SorterConfig::from_toml(&text, "--print-config").unwrap(), SorterConfig::default());
+        assert_eq!(
+            SorterConfig::from_toml(&text, "--print-config").unwrap(),
+            SorterConfig::default()
+        );
         for d in CONFIG_KEYS {
             let name = d.key.rsplit('.').next().unwrap();
-            assert!(text.contains(&format!("\n{name} = ")) || text.contains(&format!("\n# {name} = ")), "{} missing", d.key);
+            assert!(
+                text.contains(&format!("\n{name} = ")) || text.contains(&format!("\n# {name} = ")),
+                "{} missing",
+                d.key
+            );
         }
         // The commented examples are valid values too.
-        let uncommented: String = text.lines().map(|l| l.strip_prefix("# ").filter(|r| r.contains(" = ") && !r.contains('(')).unwrap_or(l)).collect::<Vec<_>>().join("\n");
+        let uncommented: String = text
+            .lines()
+            .map(|l| {
+                l.strip_prefix("# ")
+                    .filter(|r| r.contains(" = ") && !r.contains('('))
+                    .unwrap_or(l)
+            })
+            .collect::<Vec<_>>()
+            .join("\n");
         let c = SorterConfig::from_toml(&uncommented, "examples").unwrap();
-        assert_eq!(c.measurement.defaults.medium.as_deref(), Some("CellCarrierB"));
+        assert_eq!(
+            c.measurement.defaults.medium.as_deref(),
+            Some("CellCarrierB")
+        );
         assert_eq!(c.dashboard.http.as_deref(), Some("127.0.0.1:8080"));
     }
 
@@ -634,18 +773,46 @@ mod tests {
     fn record_and_dashboard_sections_parse_and_round_trip() {
         let c = SorterConfig::from_toml("[record]\npath = \"out/run1.rtdc\"\nflush_every_events = 100\n[dashboard]\nhttp = \"127.0.0.1:0\"\nevents_every = 5\n", "t").unwrap();
         assert_eq!(c.record.path.as_deref(), Some(Path::new("out/run1.rtdc")));
-        assert_eq!((c.record.flush_every_events, c.record.flush_every_ms), (100, 2000));
-        assert_eq!((c.dashboard.http.as_deref(), c.dashboard.events_every), (Some("127.0.0.1:0"), 5));
+        assert_eq!(
+            (c.record.flush_every_events, c.record.flush_every_ms),
+            (100, 2000)
+        );
+        assert_eq!(
+            (c.dashboard.http.as_deref(), c.dashboard.events_every),
+            (Some("127.0.0.1:0"), 5)
+        );
         // The effective config is what the recorder stores as its log: it must read back.
         let text = toml::to_string(&c).unwrap();
         assert_eq!(SorterConfig::from_toml(&text, "round trip").unwrap(), c);
-        assert_eq!(toml::from_str::<SorterConfig>(&toml::to_string(&SorterConfig::default()).unwrap()).unwrap(), SorterConfig::default());
-        assert!(SorterConfig::from_toml("[dashboard]\nhttp = \"localhost\"\n", "t").unwrap_err().contains("dashboard.http"));
-        assert!(SorterConfig::from_toml("[record]\nflush_every = 3\n", "t").unwrap_err().contains("flush_every"));
-        let c = SorterConfig::from_toml("[state]\npath = \"s/rtdc1.state.json\"\ninterval_s = 0.5\n", "t").unwrap();
-        assert_eq!((c.state.path.as_deref(), c.state.interval_s), (Some(Path::new("s/rtdc1.state.json")), 0.5));
-        assert_eq!(SorterConfig::from_toml(&toml::to_string(&c).unwrap(), "round trip").unwrap(), c);
+        assert_eq!(
+            toml::from_str::<SorterConfig>(&toml::to_string(&SorterConfig::default()).unwrap())
+                .unwrap(),
+            SorterConfig::default()
+        );
+        assert!(
+            SorterConfig::from_toml("[dashboard]\nhttp = \"localhost\"\n", "t")
+                .unwrap_err()
+                .contains("dashboard.http")
+        );
+        assert!(SorterConfig::from_toml("[record]\nflush_every = 3\n", "t")
+            .unwrap_err()
+            .contains("flush_every"));
+        let c = SorterConfig::from_toml(
+            "[state]\npath = \"s/rtdc1.state.json\"\ninterval_s = 0.5\n",
+            "t",
+        )
+        .unwrap();
+        assert_eq!(
+            (c.state.path.as_deref(), c.state.interval_s),
+            (Some(Path::new("s/rtdc1.state.json")), 0.5)
+        );
+        assert_eq!(
+            SorterConfig::from_toml(&toml::to_string(&c).unwrap(), "round trip").unwrap(),
+            c
+        );
         assert_eq!(SorterConfig::default().state.interval_s, 5.0);
-        assert!(SorterConfig::from_toml("[state]\ninterval_s = 0\n", "t").unwrap_err().contains("state.interval_s"));
+        assert!(SorterConfig::from_toml("[state]\ninterval_s = 0\n", "t")
+            .unwrap_err()
+            .contains("state.interval_s"));
     }
 }

@@ -55,19 +55,29 @@ use crate::geometry::Point;
 use crate::measurement::{Measurement, MetaError, Overrides, RawMeta};
 use crate::mixture::model::{fit_events, FitEvent, MixtureKind};
 use crate::mixture::{self, DeconvOptions, DeformObs, Gmm, OnlineGmm, MAX_COMPONENTS};
-use config::{AcquisitionClock, MeasurementSection};
-use refit::{FitSpec, ModelArrays, ModelChangeInfo, ResEvent, Reservoir};
 use crate::physics::{pixelation_offset, LawFlags};
 use crate::policy::Classification;
 use crate::population::{self, HistogramMedian, RunningLineFit};
-use guvsort_proto::{class_flags, decision_flags, measurement_fields, status_flags, ClassStats, ContourEvent, DropReason, MeasurementField, MeasurementInfo, MeasurementState, MeasurementStatus, MediumCode, PopulationReport, ReasonCode, SortDecision, Verdict, MAX_CLASSES, MAX_POINTS, PROTO_VERSION};
+use config::{AcquisitionClock, MeasurementSection};
+use guvsort_proto::{
+    class_flags, decision_flags, measurement_fields, status_flags, ClassStats, ContourEvent,
+    DropReason, MeasurementField, MeasurementInfo, MeasurementState, MeasurementStatus, MediumCode,
+    PopulationReport, ReasonCode, SortDecision, Verdict, MAX_CLASSES, MAX_POINTS, PROTO_VERSION,
+};
+use refit::{FitSpec, ModelArrays, ModelChangeInfo, ResEvent, Reservoir};
 
 // The K law's flags travel in SortDecision.flags from bit 8 (`decide` shifts them).
-const _: () = assert!(LawFlags::OUTSIDE_LAW_RANGE.0 << 8 == decision_flags::LAW_OUTSIDE_RANGE && LawFlags::STIFF_CENSORED.0 << 8 == decision_flags::LAW_STIFF_CENSORED);
+const _: () = assert!(
+    LawFlags::OUTSIDE_LAW_RANGE.0 << 8 == decision_flags::LAW_OUTSIDE_RANGE
+        && LawFlags::STIFF_CENSORED.0 << 8 == decision_flags::LAW_STIFF_CENSORED
+);
 
 /// Nanoseconds of `CLOCK_MONOTONIC`.
 pub fn monotonic_ns() -> u64 {
-    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
     // SAFETY: clock_gettime writes into the timespec we own; CLOCK_MONOTONIC always exists on Linux.
     unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
     ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
@@ -81,7 +91,10 @@ pub fn raw_meta(info: &MeasurementInfo) -> RawMeta {
         pixel_size_um: known(info.pixel_size_um),
         flow_rate_ul_s: known(info.flow_rate_ul_s),
         channel_width_um: known(info.channel_width_um),
-        medium: info.medium().and_then(MediumCode::dclab_name).map(str::to_string),
+        medium: info
+            .medium()
+            .and_then(MediumCode::dclab_name)
+            .map(str::to_string),
         temperature_c: known(info.temperature_c),
         viscosity_mpa_s: known(info.viscosity_mpa_s),
         ..RawMeta::default()
@@ -91,15 +104,26 @@ pub fn raw_meta(info: &MeasurementInfo) -> RawMeta {
 /// The [`measurement_fields`] bits of the items `o` sets.
 fn set_fields(o: &Overrides) -> u32 {
     use measurement_fields as f;
-    [(o.pixel_size_um.is_some(), f::PIXEL_SIZE_UM), (o.flow_rate_ul_s.is_some(), f::FLOW_RATE_UL_S), (o.channel_width_um.is_some(), f::CHANNEL_WIDTH_UM), (o.medium.is_some(), f::MEDIUM), (o.temperature_c.is_some(), f::TEMPERATURE_C), (o.viscosity_mpa_s.is_some(), f::VISCOSITY_MPA_S)]
-        .into_iter()
-        .filter(|(set, _)| *set)
-        .fold(0, |a, (_, b)| a | b)
+    [
+        (o.pixel_size_um.is_some(), f::PIXEL_SIZE_UM),
+        (o.flow_rate_ul_s.is_some(), f::FLOW_RATE_UL_S),
+        (o.channel_width_um.is_some(), f::CHANNEL_WIDTH_UM),
+        (o.medium.is_some(), f::MEDIUM),
+        (o.temperature_c.is_some(), f::TEMPERATURE_C),
+        (o.viscosity_mpa_s.is_some(), f::VISCOSITY_MPA_S),
+    ]
+    .into_iter()
+    .filter(|(set, _)| *set)
+    .fold(0, |a, (_, b)| a | b)
 }
 
 /// The names of the [`measurement_fields`] bits set in `bits`, e.g. `"temperature_c"`.
 pub fn field_names(bits: u32) -> Vec<&'static str> {
-    guvsort_proto::MEASUREMENT_FIELDS.iter().filter(|b| u64::from(bits) & b.value != 0).map(|b| field_key(b.name)).collect()
+    guvsort_proto::MEASUREMENT_FIELDS
+        .iter()
+        .filter(|b| u64::from(bits) & b.value != 0)
+        .map(|b| field_key(b.name))
+        .collect()
 }
 
 fn field_key(upper: &'static str) -> &'static str {
@@ -138,7 +162,10 @@ pub struct Provenance {
 ///
 /// # Errors
 /// A [`Rejection`] naming the field and the config key.
-pub fn resolve_measurement(info: &MeasurementInfo, rules: &MeasurementSection) -> Result<(Measurement, Provenance), Rejection> {
+pub fn resolve_measurement(
+    info: &MeasurementInfo,
+    rules: &MeasurementSection,
+) -> Result<(Measurement, Provenance), Rejection> {
     use measurement_fields as f;
     if info.version != PROTO_VERSION {
         return Err(Rejection { field: MeasurementField::VERSION, message: format!("MeasurementInfo version {} but this sorter speaks version {PROTO_VERSION}: update the client to the layout of `guvsort proto --layout`", info.version) });
@@ -156,37 +183,81 @@ pub fn resolve_measurement(info: &MeasurementInfo, rules: &MeasurementSection) -
     };
     defaulted |= fill(&mut raw.pixel_size_um, d.pixel_size_um, f::PIXEL_SIZE_UM);
     defaulted |= fill(&mut raw.flow_rate_ul_s, d.flow_rate_ul_s, f::FLOW_RATE_UL_S);
-    defaulted |= fill(&mut raw.channel_width_um, d.channel_width_um, f::CHANNEL_WIDTH_UM);
+    defaulted |= fill(
+        &mut raw.channel_width_um,
+        d.channel_width_um,
+        f::CHANNEL_WIDTH_UM,
+    );
     defaulted |= fill(&mut raw.temperature_c, d.temperature_c, f::TEMPERATURE_C);
     if raw.medium.is_none() && d.medium.is_some() {
         raw.medium.clone_from(&d.medium);
         defaulted |= f::MEDIUM;
     }
     if raw.medium.is_none() || raw.temperature_c.is_none() {
-        defaulted |= fill(&mut raw.viscosity_mpa_s, d.viscosity_mpa_s, f::VISCOSITY_MPA_S);
+        defaulted |= fill(
+            &mut raw.viscosity_mpa_s,
+            d.viscosity_mpa_s,
+            f::VISCOSITY_MPA_S,
+        );
     }
     let overridden = set_fields(&rules.overrides);
     // An overridden item is not "defaulted", whatever the acquisition sent.
     let defaulted = defaulted & !overridden;
-    let meas = Measurement::resolve(&raw, &rules.overrides).map_err(|e| rejection(&e, &raw, overridden))?;
-    Ok((meas, Provenance { overridden, defaulted }))
+    let meas = Measurement::resolve(&raw, &rules.overrides)
+        .map_err(|e| rejection(&e, &raw, overridden))?;
+    Ok((
+        meas,
+        Provenance {
+            overridden,
+            defaulted,
+        },
+    ))
 }
 
 fn rejection(e: &MetaError, raw: &RawMeta, overridden: u32) -> Rejection {
     use measurement_fields as f;
     let (attribute, value, why) = match e {
         MetaError::Missing { attribute, .. } => (*attribute, None, ""),
-        MetaError::Invalid { attribute, value, why, .. } => (*attribute, Some(value.as_str()), *why),
+        MetaError::Invalid {
+            attribute,
+            value,
+            why,
+            ..
+        } => (*attribute, Some(value.as_str()), *why),
     };
     let (field, key, bit) = match attribute {
-        "imaging:pixel size" => (MeasurementField::PIXEL_SIZE_UM, "pixel_size_um", f::PIXEL_SIZE_UM),
-        "setup:flow rate" => (MeasurementField::FLOW_RATE_UL_S, "flow_rate_ul_s", f::FLOW_RATE_UL_S),
-        "setup:channel width" => (MeasurementField::CHANNEL_WIDTH_UM, "channel_width_um", f::CHANNEL_WIDTH_UM),
+        "imaging:pixel size" => (
+            MeasurementField::PIXEL_SIZE_UM,
+            "pixel_size_um",
+            f::PIXEL_SIZE_UM,
+        ),
+        "setup:flow rate" => (
+            MeasurementField::FLOW_RATE_UL_S,
+            "flow_rate_ul_s",
+            f::FLOW_RATE_UL_S,
+        ),
+        "setup:channel width" => (
+            MeasurementField::CHANNEL_WIDTH_UM,
+            "channel_width_um",
+            f::CHANNEL_WIDTH_UM,
+        ),
         "setup:medium" => (MeasurementField::MEDIUM, "medium", f::MEDIUM),
-        "setup:temperature" => (MeasurementField::TEMPERATURE_C, "temperature_c", f::TEMPERATURE_C),
-        _ => (MeasurementField::VISCOSITY_MPA_S, "viscosity_mpa_s", f::VISCOSITY_MPA_S),
+        "setup:temperature" => (
+            MeasurementField::TEMPERATURE_C,
+            "temperature_c",
+            f::TEMPERATURE_C,
+        ),
+        _ => (
+            MeasurementField::VISCOSITY_MPA_S,
+            "viscosity_mpa_s",
+            f::VISCOSITY_MPA_S,
+        ),
     };
-    let source = if overridden & bit != 0 { format!("measurement.overrides.{key}") } else { format!("MeasurementInfo.{key}") };
+    let source = if overridden & bit != 0 {
+        format!("measurement.overrides.{key}")
+    } else {
+        format!("MeasurementInfo.{key}")
+    };
     let message = match value {
         None if field == MeasurementField::TEMPERATURE_C => format!("temperature_c is NaN and the viscosity must be computed from medium {}: announce temperature_c or viscosity_mpa_s, or set measurement.defaults.temperature_c", raw.medium.as_deref().unwrap_or("?")),
         None if field == MeasurementField::MEDIUM => "medium is 0 (unknown) and viscosity_mpa_s is NaN: announce one, or set measurement.defaults.medium (with temperature_c) or measurement.defaults.viscosity_mpa_s".to_owned(),
@@ -198,10 +269,17 @@ fn rejection(e: &MetaError, raw: &RawMeta, overridden: u32) -> Rejection {
 
 /// The [`MeasurementStatus`] for a measurement `info` announced: accepted with its
 /// effective values, or rejected with the field and why.
-pub fn measurement_status(info: &MeasurementInfo, result: &Result<(Measurement, Provenance), Rejection>) -> MeasurementStatus {
+pub fn measurement_status(
+    info: &MeasurementInfo,
+    result: &Result<(Measurement, Provenance), Rejection>,
+) -> MeasurementStatus {
     match result {
         Ok((m, p)) => {
-            let mut st = MeasurementStatus::new(info.measurement_id, MeasurementState::ACCEPTED, MeasurementField::NONE);
+            let mut st = MeasurementStatus::new(
+                info.measurement_id,
+                MeasurementState::ACCEPTED,
+                MeasurementField::NONE,
+            );
             st.pixel_size_um = m.pixel_size_um;
             st.flow_rate_ul_s = m.flow_rate_ul_s;
             st.channel_width_um = m.channel_width_um;
@@ -210,7 +288,9 @@ pub fn measurement_status(info: &MeasurementInfo, result: &Result<(Measurement, 
                 st.temperature_c = t;
                 st.flags |= status_flags::HAS_TEMPERATURE;
             }
-            if let crate::measurement::ViscositySource::Model { extrapolated, .. } = m.viscosity_source {
+            if let crate::measurement::ViscositySource::Model { extrapolated, .. } =
+                m.viscosity_source
+            {
                 st.flags |= status_flags::VISCOSITY_FROM_MEDIUM;
                 if extrapolated {
                     st.flags |= status_flags::VISCOSITY_EXTRAPOLATED;
@@ -220,17 +300,24 @@ pub fn measurement_status(info: &MeasurementInfo, result: &Result<(Measurement, 
             st.defaulted = p.defaulted;
             let mut text = format!("accepted: viscosity {:.4} mPa*s", m.viscosity_mpa_s);
             if p.overridden != 0 {
-                text.push_str(&format!("; measurement.overrides: {}", field_names(p.overridden).join(", ")));
+                text.push_str(&format!(
+                    "; measurement.overrides: {}",
+                    field_names(p.overridden).join(", ")
+                ));
             }
             if p.defaulted != 0 {
-                text.push_str(&format!("; measurement.defaults: {}", field_names(p.defaulted).join(", ")));
+                text.push_str(&format!(
+                    "; measurement.defaults: {}",
+                    field_names(p.defaulted).join(", ")
+                ));
             }
             st.set_message(&text);
             st.time_ns = monotonic_ns();
             st
         }
         Err(r) => {
-            let mut st = MeasurementStatus::new(info.measurement_id, MeasurementState::REJECTED, r.field);
+            let mut st =
+                MeasurementStatus::new(info.measurement_id, MeasurementState::REJECTED, r.field);
             st.set_message(&r.message);
             st.time_ns = monotonic_ns();
             st
@@ -287,7 +374,21 @@ enum LearnKind {
     NoMixture,
 }
 
-const NOTHING: Learn = Learn { kind: LearnKind::Nothing, ln_k: 0.0, area_um: 0.0, deform_corrected: 0.0, censored: false, class: 0, posterior: 0.0, obs: DeformObs { d: 0.0, b: 1.0, c: 0.0, sd_d: 1.0 } };
+const NOTHING: Learn = Learn {
+    kind: LearnKind::Nothing,
+    ln_k: 0.0,
+    area_um: 0.0,
+    deform_corrected: 0.0,
+    censored: false,
+    class: 0,
+    posterior: 0.0,
+    obs: DeformObs {
+        d: 0.0,
+        b: 1.0,
+        c: 0.0,
+        sd_d: 1.0,
+    },
+};
 
 /// Per-class running statistics.
 #[derive(Debug, Clone)]
@@ -304,7 +405,9 @@ struct WarmupBuf {
 
 impl WarmupBuf {
     fn new(n: usize) -> Self {
-        WarmupBuf { ev: Vec::with_capacity(n) }
+        WarmupBuf {
+            ev: Vec::with_capacity(n),
+        }
     }
     fn fit_events(&self) -> Vec<FitEvent> {
         self.ev.iter().map(Learn::fit_event).collect()
@@ -313,17 +416,31 @@ impl WarmupBuf {
 
 impl Learn {
     fn fit_event(&self) -> FitEvent {
-        FitEvent { ln_k: self.ln_k, censored: self.censored, obs: self.obs }
+        FitEvent {
+            ln_k: self.ln_k,
+            censored: self.censored,
+            obs: self.obs,
+        }
     }
     fn res_event(&self) -> ResEvent {
-        ResEvent { fit: self.fit_event(), area_um: self.area_um, deform_corrected: self.deform_corrected }
+        ResEvent {
+            fit: self.fit_event(),
+            area_um: self.area_um,
+            deform_corrected: self.deform_corrected,
+        }
     }
 }
 
 /// The online model's classification of one event (no allocation): plain — the
 /// measured ln K, censored events to the stiffest class; deconvolved — the measured D
 /// with its error.
-fn classify_online(g: &OnlineGmm, kind: MixtureKind, ln_k: f64, censored: bool, obs: &DeformObs) -> (usize, f64) {
+fn classify_online(
+    g: &OnlineGmm,
+    kind: MixtureKind,
+    ln_k: f64,
+    censored: bool,
+    obs: &DeformObs,
+) -> (usize, f64) {
     let mut post = [0.0; MAX_COMPONENTS];
     match kind {
         MixtureKind::Plain if censored => {
@@ -353,7 +470,14 @@ fn update_online(g: &mut OnlineGmm, kind: MixtureKind, l: &Learn) {
 }
 
 /// Adds one event to a class's running statistics.
-fn add_point(classes: &mut [ClassPop], class: usize, area_um: f64, deform_corrected: f64, ln_k: f64, w: f64) {
+fn add_point(
+    classes: &mut [ClassPop],
+    class: usize,
+    area_um: f64,
+    deform_corrected: f64,
+    ln_k: f64,
+    w: f64,
+) {
     if let Some(c) = classes.get_mut(class) {
         c.n += 1;
         c.line.update(area_um, deform_corrected, w);
@@ -365,7 +489,11 @@ enum Model {
     Warmup(WarmupBuf),
     /// The warm-up fit runs on its own thread; events meanwhile get `WARMUP` and are
     /// kept (up to the warm-up size) to be learned when the model arrives.
-    Fitting { fitted: WarmupBuf, during: WarmupBuf, rx: crossbeam_channel::Receiver<Result<Gmm, mixture::MixtureError>> },
+    Fitting {
+        fitted: WarmupBuf,
+        during: WarmupBuf,
+        rx: crossbeam_channel::Receiver<Result<Gmm, mixture::MixtureError>>,
+    },
     Online(Box<OnlineGmm>),
     Disabled,
 }
@@ -375,7 +503,11 @@ enum Model {
 #[non_exhaustive]
 pub enum ServiceError {
     #[error("measurement {id}: {message}")]
-    Measurement { id: u32, field: MeasurementField, message: String },
+    Measurement {
+        id: u32,
+        field: MeasurementField,
+        message: String,
+    },
     #[error("measurement {id}: version {got}, this sorter speaks version {PROTO_VERSION}")]
     Version { id: u32, got: u16 },
     #[error("prior model: {0}")]
@@ -452,13 +584,25 @@ impl Sorter {
             Model::Online(g) => g.n_components(),
             _ => 1,
         };
-        let spec = FitSpec { kind: cfg.mixture.model, components: cfg.mixture.components, seed: cfg.mixture.seed, min_gain_nats: cfg.refit.min_gain_nats, max_disagreement: cfg.refit.max_disagreement };
+        let spec = FitSpec {
+            kind: cfg.mixture.model,
+            components: cfg.mixture.components,
+            seed: cfg.mixture.seed,
+            min_gain_nats: cfg.refit.min_gain_nats,
+            max_disagreement: cfg.refit.max_disagreement,
+        };
         let worker = if cfg.refit.enabled && cfg.refit.background && cfg.stages.mixture {
-            Some(refit::Worker::start(spec).map_err(|e| ServiceError::Config(format!("refit: cannot start its thread: {e}")))?)
+            Some(refit::Worker::start(spec).map_err(|e| {
+                ServiceError::Config(format!("refit: cannot start its thread: {e}"))
+            })?)
         } else {
             None
         };
-        let next_at = if matches!(model, Model::Online(_)) { cfg.warmup.events as u64 } else { 0 };
+        let next_at = if matches!(model, Model::Online(_)) {
+            cfg.warmup.events as u64
+        } else {
+            0
+        };
         let refit = RefitState {
             reservoir: Reservoir::new(cfg.refit.reservoir),
             spare: Some(Vec::with_capacity(cfg.refit.reservoir)),
@@ -490,7 +634,14 @@ impl Sorter {
     fn reset_classes(&mut self, n: usize) {
         // The forgetting factor was validated with the config.
         let phi = self.cfg.population.forgetting;
-        self.classes = (0..n.max(1)).map(|_| ClassPop { n: 0, line: RunningLineFit::new(phi).unwrap_or_else(|_| RunningLineFit::new(1.0).expect("φ = 1 is valid")), median: HistogramMedian::for_ln_k() }).collect();
+        self.classes = (0..n.max(1))
+            .map(|_| ClassPop {
+                n: 0,
+                line: RunningLineFit::new(phi)
+                    .unwrap_or_else(|_| RunningLineFit::new(1.0).expect("φ = 1 is valid")),
+                median: HistogramMedian::for_ln_k(),
+            })
+            .collect();
     }
 
     pub fn config(&self) -> &SorterConfig {
@@ -528,19 +679,29 @@ impl Sorter {
     /// The resolved metadata of the measurement the last report is about (the one last
     /// announced), if it was accepted.
     pub fn current_measurement(&self) -> Option<&Measurement> {
-        self.measurements.iter().find(|m| m.id == self.current_measurement).map(|m| &m.meas)
+        self.measurements
+            .iter()
+            .find(|m| m.id == self.current_measurement)
+            .map(|m| &m.meas)
     }
 
     /// `ln_scale` (viscosity, flow rate, channel width) of [`Sorter::current_measurement`].
     pub fn current_ln_scale(&self) -> Option<f64> {
-        self.measurements.iter().find(|m| m.id == self.current_measurement).map(|m| m.ln_scale)
+        self.measurements
+            .iter()
+            .find(|m| m.id == self.current_measurement)
+            .map(|m| m.ln_scale)
     }
 
     /// Each class's running collective fit D = slope·A + intercept (A in µm²), in class
     /// order as in [`Sorter::report`]; `None` while a class has no fit. Not on the wire
     /// (the report layout stays as it is); the in-process dashboard draws these lines.
     pub fn class_lines(&self) -> Vec<Option<(f64, f64)>> {
-        self.classes.iter().take(MAX_CLASSES).map(|c| c.line.fit().map(|f| (f.slope, f.intercept))).collect()
+        self.classes
+            .iter()
+            .take(MAX_CLASSES)
+            .map(|c| c.line.fit().map(|f| (f.slope, f.intercept)))
+            .collect()
     }
 
     /// Whether the warm-up is over (or not needed).
@@ -556,12 +717,26 @@ impl Sorter {
     ///
     /// # Errors
     /// A version mismatch or invalid metadata (the measurement stays unknown).
-    pub fn on_measurement(&mut self, info: &MeasurementInfo, overrides: &Overrides) -> Result<&Measurement, ServiceError> {
-        let rules = MeasurementSection { defaults: Overrides::default(), overrides: overrides.clone() };
+    pub fn on_measurement(
+        &mut self,
+        info: &MeasurementInfo,
+        overrides: &Overrides,
+    ) -> Result<&Measurement, ServiceError> {
+        let rules = MeasurementSection {
+            defaults: Overrides::default(),
+            overrides: overrides.clone(),
+        };
         match resolve_measurement(info, &rules) {
             Ok((meas, p)) => Ok(self.take_measurement(info, meas, p)),
-            Err(r) if r.field == MeasurementField::VERSION => Err(ServiceError::Version { id: info.measurement_id, got: info.version }),
-            Err(r) => Err(ServiceError::Measurement { id: info.measurement_id, field: r.field, message: r.message }),
+            Err(r) if r.field == MeasurementField::VERSION => Err(ServiceError::Version {
+                id: info.measurement_id,
+                got: info.version,
+            }),
+            Err(r) => Err(ServiceError::Measurement {
+                id: info.measurement_id,
+                field: r.field,
+                message: r.message,
+            }),
         }
     }
 
@@ -581,7 +756,12 @@ impl Sorter {
         }
     }
 
-    fn take_measurement(&mut self, info: &MeasurementInfo, meas: Measurement, provenance: Provenance) -> &Measurement {
+    fn take_measurement(
+        &mut self,
+        info: &MeasurementInfo,
+        meas: Measurement,
+        provenance: Provenance,
+    ) -> &Measurement {
         let ln_scale = meas.ln_scale();
         let id = info.measurement_id;
         self.current_measurement = id;
@@ -593,21 +773,37 @@ impl Sorter {
                 i
             }
             None => {
-                self.measurements.push(KnownMeasurement { id, meas, ln_scale, last_index: None, roi, provenance });
+                self.measurements.push(KnownMeasurement {
+                    id,
+                    meas,
+                    ln_scale,
+                    last_index: None,
+                    roi,
+                    provenance,
+                });
                 self.measurements.len() - 1
             }
         };
         &self.measurements[pos].meas
     }
 
-    fn finish(&mut self, mut d: SortDecision, verdict: Verdict, reason: ReasonCode, recv_ns: u64) -> SortDecision {
+    fn finish(
+        &mut self,
+        mut d: SortDecision,
+        verdict: Verdict,
+        reason: ReasonCode,
+        recv_ns: u64,
+    ) -> SortDecision {
         // The vesicle's age is what matters to the gate: count from its acquisition
         // timestamp when that is this host's CLOCK_MONOTONIC (and set), else from receipt.
         let since = match self.cfg.transport.acquisition_clock {
             AcquisitionClock::Monotonic if d.acq_timestamp_ns != 0 => d.acq_timestamp_ns,
             _ => recv_ns,
         };
-        let (verdict, reason) = if self.cfg.policy.deadline_us > 0 && verdict != Verdict::Reject && monotonic_ns().saturating_sub(since) > self.cfg.policy.deadline_us * 1000 {
+        let (verdict, reason) = if self.cfg.policy.deadline_us > 0
+            && verdict != Verdict::Reject
+            && monotonic_ns().saturating_sub(since) > self.cfg.policy.deadline_us * 1000
+        {
             (self.cfg.policy.fail_safe.verdict(), ReasonCode::DEADLINE)
         } else {
             (verdict, reason)
@@ -628,22 +824,47 @@ impl Sorter {
         let mut d = SortDecision::new(ev, Verdict::Reject, ReasonCode::REJECT_CONTOUR);
         d.recv_ns = recv_ns;
         if ev.version != PROTO_VERSION {
-            return (self.finish(d, Verdict::Reject, ReasonCode::REJECT_VERSION, recv_ns), NOTHING);
+            return (
+                self.finish(d, Verdict::Reject, ReasonCode::REJECT_VERSION, recv_ns),
+                NOTHING,
+            );
         }
-        let Some(mi) = self.measurements.iter().position(|m| m.id == ev.measurement_id) else {
-            return (self.finish(d, Verdict::Reject, ReasonCode::UNKNOWN_MEASUREMENT, recv_ns), NOTHING);
+        let Some(mi) = self
+            .measurements
+            .iter()
+            .position(|m| m.id == ev.measurement_id)
+        else {
+            return (
+                self.finish(d, Verdict::Reject, ReasonCode::UNKNOWN_MEASUREMENT, recv_ns),
+                NOTHING,
+            );
         };
         if ev.n_points as usize > MAX_POINTS {
-            return (self.finish(d, Verdict::Reject, ReasonCode::REJECT_TOO_MANY_POINTS, recv_ns), NOTHING);
+            return (
+                self.finish(
+                    d,
+                    Verdict::Reject,
+                    ReasonCode::REJECT_TOO_MANY_POINTS,
+                    recv_ns,
+                ),
+                NOTHING,
+            );
         }
         {
             let km = &mut self.measurements[mi];
             if km.last_index.is_some_and(|l| ev.event_index <= l) {
-                return (self.finish(d, Verdict::Reject, ReasonCode::DUPLICATE_INDEX, recv_ns), NOTHING);
+                return (
+                    self.finish(d, Verdict::Reject, ReasonCode::DUPLICATE_INDEX, recv_ns),
+                    NOTHING,
+                );
             }
             km.last_index = Some(ev.event_index);
         }
-        let (meas, ln_scale, (roi_w, roi_h)) = (self.measurements[mi].meas, self.measurements[mi].ln_scale, self.measurements[mi].roi);
+        let (meas, ln_scale, (roi_w, roi_h)) = (
+            self.measurements[mi].meas,
+            self.measurements[mi].ln_scale,
+            self.measurements[mi].roi,
+        );
         // One pass: copy the points and find their largest coordinates for the ROI check.
         let (mut x_max, mut y_max) = (0u16, 0u16);
         self.contour.clear();
@@ -654,29 +875,69 @@ impl Sorter {
         }));
         if roi_w > 0 && roi_h > 0 && (x_max >= roi_w || y_max >= roi_h) {
             // Outside the declared ROI: not a contour the camera could have traced.
-            return (self.finish(d, Verdict::Reject, ReasonCode::REJECT_CONTOUR, recv_ns), NOTHING);
+            return (
+                self.finish(d, Verdict::Reject, ReasonCode::REJECT_CONTOUR, recv_ns),
+                NOTHING,
+            );
         }
         let f = match self.fx.compute(&self.contour, meas.pixel_size_um) {
             Ok(f) => f,
-            Err(_) => return (self.finish(d, Verdict::Reject, ReasonCode::REJECT_CONTOUR, recv_ns), NOTHING),
+            Err(_) => {
+                return (
+                    self.finish(d, Verdict::Reject, ReasonCode::REJECT_CONTOUR, recv_ns),
+                    NOTHING,
+                )
+            }
         };
         self.last_features = Some(f);
         let m = Measured::from(&f);
-        let dc = if self.cfg.stages.pixelation_correction { f.deform - pixelation_offset(f.area_um, meas.pixel_size_um) } else { f.deform };
-        let k = self.cfg.laws.direct.ln_k(dc, f.area_um, meas.channel_width_um, ln_scale);
+        let dc = if self.cfg.stages.pixelation_correction {
+            f.deform - pixelation_offset(f.area_um, meas.pixel_size_um)
+        } else {
+            f.deform
+        };
+        let k = self
+            .cfg
+            .laws
+            .direct
+            .ln_k(dc, f.area_um, meas.channel_width_um, ln_scale);
         d.ln_k = k.ln_k;
         d.deform_corrected = dc as f32;
         d.area_um = f.area_um as f32;
-        d.flags = decision_flags::HAS_LN_K | decision_flags::HAS_DEFORM | decision_flags::HAS_AREA | (k.flags.0 << 8);
+        d.flags = decision_flags::HAS_LN_K
+            | decision_flags::HAS_DEFORM
+            | decision_flags::HAS_AREA
+            | (k.flags.0 << 8);
         if let Some(reason) = self.cfg.policy.gate(&m, dc) {
             return (self.finish(d, Verdict::Reject, reason, recv_ns), NOTHING);
         }
         let censored = k.flags.contains(LawFlags::STIFF_CENSORED);
-        let sd_d = crate::physics::resolution::deform_sd(f.area_um, meas.pixel_size_um, self.cfg.mixture.shape_sd);
+        let sd_d = crate::physics::resolution::deform_sd(
+            f.area_um,
+            meas.pixel_size_um,
+            self.cfg.mixture.shape_sd,
+        );
         // Features are finite with area > 0, so the observation always exists; the
         // fallback only keeps this total.
-        let obs = DeformObs::new(&self.cfg.laws.direct, dc, f.area_um, meas.channel_width_um, ln_scale, sd_d).unwrap_or(NOTHING.obs);
-        let mut learn = Learn { kind: LearnKind::NoMixture, ln_k: k.ln_k, area_um: f.area_um, deform_corrected: dc, censored, class: 0, posterior: 1.0, obs };
+        let obs = DeformObs::new(
+            &self.cfg.laws.direct,
+            dc,
+            f.area_um,
+            meas.channel_width_um,
+            ln_scale,
+            sd_d,
+        )
+        .unwrap_or(NOTHING.obs);
+        let mut learn = Learn {
+            kind: LearnKind::NoMixture,
+            ln_k: k.ln_k,
+            area_um: f.area_um,
+            deform_corrected: dc,
+            censored,
+            class: 0,
+            posterior: 1.0,
+            obs,
+        };
         let classification = match &self.model {
             Model::Warmup(_) | Model::Fitting { .. } => {
                 learn.kind = LearnKind::Warmup;
@@ -692,7 +953,11 @@ impl Sorter {
                 d.class = class as i8;
                 d.posterior = p as f32;
                 d.flags |= decision_flags::HAS_POSTERIOR;
-                Classification::Class { class, posterior: p, n_classes: n }
+                Classification::Class {
+                    class,
+                    posterior: p,
+                    n_classes: n,
+                }
             }
         };
         let (verdict, reason) = self.cfg.policy.decide(k.ln_k, k.flags, classification);
@@ -715,7 +980,11 @@ impl Sorter {
                 if let Model::Online(g) = &mut self.model {
                     update_online(g, self.cfg.mixture.model, &l);
                 }
-                let w = if self.cfg.population.posterior_weighting { l.posterior } else { 1.0 };
+                let w = if self.cfg.population.posterior_weighting {
+                    l.posterior
+                } else {
+                    1.0
+                };
                 self.add_to_class(l.class, &l, w);
                 self.refit.accepted += 1;
                 self.refit.reservoir.push(l.res_event());
@@ -754,12 +1023,25 @@ impl Sorter {
     }
 
     fn add_to_class(&mut self, class: usize, l: &Learn, w: f64) {
-        add_point(&mut self.classes, class, l.area_um, l.deform_corrected, l.ln_k, w);
+        add_point(
+            &mut self.classes,
+            class,
+            l.area_um,
+            l.deform_corrected,
+            l.ln_k,
+            w,
+        );
     }
 
     /// The fit options of the warm-up and of the refit: those of `analyze`.
     fn fit_spec(&self) -> FitSpec {
-        FitSpec { kind: self.cfg.mixture.model, components: self.cfg.mixture.components, seed: self.cfg.mixture.seed, min_gain_nats: self.cfg.refit.min_gain_nats, max_disagreement: self.cfg.refit.max_disagreement }
+        FitSpec {
+            kind: self.cfg.mixture.model,
+            components: self.cfg.mixture.components,
+            seed: self.cfg.mixture.seed,
+            min_gain_nats: self.cfg.refit.min_gain_nats,
+            max_disagreement: self.cfg.refit.max_disagreement,
+        }
     }
 
     /// Starts a refit when one is due and none is running (see [`refit`]). No
@@ -767,13 +1049,19 @@ impl Sorter {
     /// back.
     fn maybe_refit(&mut self) -> Result<(), ServiceError> {
         let r = &mut self.refit;
-        if !self.cfg.refit.enabled || r.next_at == 0 || r.accepted < r.next_at || r.spare.is_none() {
+        if !self.cfg.refit.enabled || r.next_at == 0 || r.accepted < r.next_at || r.spare.is_none()
+        {
             return Ok(());
         }
         let Model::Online(g) = &self.model else {
             return Ok(());
         };
-        let mut current = ModelArrays { k: g.n_components(), w: [0.0; MAX_COMPONENTS], mu: [0.0; MAX_COMPONENTS], sd: [0.0; MAX_COMPONENTS] };
+        let mut current = ModelArrays {
+            k: g.n_components(),
+            w: [0.0; MAX_COMPONENTS],
+            mu: [0.0; MAX_COMPONENTS],
+            sd: [0.0; MAX_COMPONENTS],
+        };
         for j in 0..current.k {
             if let Some((w, m, s)) = g.component(j) {
                 (current.w[j], current.mu[j], current.sd[j]) = (w, m, s);
@@ -781,8 +1069,16 @@ impl Sorter {
         }
         let mut events = r.spare.take().expect("checked above");
         r.reservoir.copy_into(&mut events);
-        r.next_at = refit::next_refit(r.next_at.max(r.accepted), self.cfg.warmup.events as u64, self.cfg.refit.every);
-        let job = refit::Job { events, current, at_accepted: r.accepted };
+        r.next_at = refit::next_refit(
+            r.next_at.max(r.accepted),
+            self.cfg.warmup.events as u64,
+            self.cfg.refit.every,
+        );
+        let job = refit::Job {
+            events,
+            current,
+            at_accepted: r.accepted,
+        };
         match &r.worker {
             Some(w) => match w.tx.try_send(job) {
                 Ok(()) => Ok(()),
@@ -790,7 +1086,9 @@ impl Sorter {
                 Err(e) => {
                     r.spare = Some(e.into_inner().events);
                     r.next_at = 0;
-                    Err(ServiceError::Config("refit: the worker thread ended; refits are off for this run".into()))
+                    Err(ServiceError::Config(
+                        "refit: the worker thread ended; refits are off for this run".into(),
+                    ))
                 }
             },
             None => {
@@ -878,7 +1176,14 @@ impl Sorter {
         let weighting = self.cfg.population.posterior_weighting;
         for e in self.refit.reservoir.iter() {
             let (class, p) = classify_online(g, kind, e.fit.ln_k, e.fit.censored, &e.fit.obs);
-            add_point(&mut self.classes, class, e.area_um, e.deform_corrected, e.fit.ln_k, if weighting { p } else { 1.0 });
+            add_point(
+                &mut self.classes,
+                class,
+                e.area_um,
+                e.deform_corrected,
+                e.fit.ln_k,
+                if weighting { p } else { 1.0 },
+            );
         }
         self.refit.changes += 1;
         self.refit.last_change = Some(info);
@@ -916,15 +1221,30 @@ impl Sorter {
         let spec = self.fit_spec();
         let (tx, rx) = crossbeam_channel::bounded(1);
         let fit = move || {
-            let _ = tx.send(fit_events(spec.kind, &events, &spec.options(), &DeconvOptions::default()).map(|f| f.model));
+            let _ = tx.send(
+                fit_events(
+                    spec.kind,
+                    &events,
+                    &spec.options(),
+                    &DeconvOptions::default(),
+                )
+                .map(|f| f.model),
+            );
         };
         if self.cfg.warmup.background {
-            std::thread::Builder::new().name("guvsort-warmup-fit".into()).spawn(fit).expect("spawn the warm-up fit thread");
+            std::thread::Builder::new()
+                .name("guvsort-warmup-fit".into())
+                .spawn(fit)
+                .expect("spawn the warm-up fit thread");
         } else {
             fit();
         }
         let n = self.cfg.warmup.events;
-        self.model = Model::Fitting { fitted: buf, during: WarmupBuf::new(n), rx };
+        self.model = Model::Fitting {
+            fitted: buf,
+            during: WarmupBuf::new(n),
+            rx,
+        };
     }
 
     /// Takes the warm-up model when its fit has finished. Called by `learn` and by the
@@ -942,7 +1262,8 @@ impl Sorter {
     }
 
     fn take_background(&mut self, block: bool) -> Result<(), ServiceError> {
-        let lost = || mixture::MixtureError::InvalidModel("the warm-up fit thread ended without a result");
+        let lost =
+            || mixture::MixtureError::InvalidModel("the warm-up fit thread ended without a result");
         let result = match &self.model {
             Model::Fitting { rx, .. } if block => rx.recv().unwrap_or_else(|_| Err(lost())),
             Model::Fitting { rx, .. } => match rx.try_recv() {
@@ -952,7 +1273,9 @@ impl Sorter {
             },
             _ => return Ok(()),
         };
-        let Model::Fitting { fitted, during, .. } = std::mem::replace(&mut self.model, Model::Disabled) else {
+        let Model::Fitting { fitted, during, .. } =
+            std::mem::replace(&mut self.model, Model::Disabled)
+        else {
             return Ok(());
         };
         let model = match result {
@@ -973,7 +1296,11 @@ impl Sorter {
             if i >= fitted.ev.len() {
                 update_online(&mut g, kind, l);
             }
-            let w = if self.cfg.population.posterior_weighting { p } else { 1.0 };
+            let w = if self.cfg.population.posterior_weighting {
+                p
+            } else {
+                1.0
+            };
             self.add_to_class(class, l, w);
         }
         self.model = Model::Online(Box::new(g));
@@ -991,7 +1318,14 @@ impl Sorter {
         r.model_changes = self.refit.changes;
         if let Some(c) = &self.refit.last_change {
             let n = MAX_CLASSES.min(MAX_COMPONENTS);
-            let mut lc = guvsort_proto::ModelChange { at_event: c.at_event, snapshot_events: c.snapshot_events, old_n: c.old_n, new_n: c.new_n, ll_gain_nats: c.ll_gain_nats, ..Default::default() };
+            let mut lc = guvsort_proto::ModelChange {
+                at_event: c.at_event,
+                snapshot_events: c.snapshot_events,
+                old_n: c.old_n,
+                new_n: c.new_n,
+                ll_gain_nats: c.ll_gain_nats,
+                ..Default::default()
+            };
             lc.old_mean[..n].copy_from_slice(&c.old_mean[..n]);
             lc.old_weight[..n].copy_from_slice(&c.old_weight[..n]);
             lc.new_mean[..n].copy_from_slice(&c.new_mean[..n]);
@@ -999,7 +1333,10 @@ impl Sorter {
             r.last_change = lc;
         }
         let model = self.model();
-        let km = self.measurements.iter().find(|m| m.id == self.current_measurement);
+        let km = self
+            .measurements
+            .iter()
+            .find(|m| m.id == self.current_measurement);
         if let Some(km) = km {
             r.measurement_overridden = km.provenance.overridden;
             r.measurement_defaulted = km.provenance.defaulted;
@@ -1007,7 +1344,11 @@ impl Sorter {
         let n = self.classes.len().min(MAX_CLASSES);
         r.n_classes = n as u8;
         for (i, c) in self.classes.iter().take(n).enumerate() {
-            let mut s = ClassStats { flags: class_flags::VALID, n: c.n, ..ClassStats::default() };
+            let mut s = ClassStats {
+                flags: class_flags::VALID,
+                n: c.n,
+                ..ClassStats::default()
+            };
             if let Some(g) = &model {
                 s.weight = g.weights()[i];
                 s.lnk_mean = g.means()[i];
@@ -1019,7 +1360,18 @@ impl Sorter {
                 Some(m) => s.k_direct_median = m.value.exp(),
                 None => s.flags |= class_flags::NO_DIRECT_MEDIAN,
             }
-            let ck = km.and_then(|km| c.line.fit().and_then(|f| population::collective_k(&f, &self.cfg.laws.collective, km.meas.channel_width_um, km.ln_scale, 0.95).ok()));
+            let ck = km.and_then(|km| {
+                c.line.fit().and_then(|f| {
+                    population::collective_k(
+                        &f,
+                        &self.cfg.laws.collective,
+                        km.meas.channel_width_um,
+                        km.ln_scale,
+                        0.95,
+                    )
+                    .ok()
+                })
+            });
             match ck.as_ref().and_then(|ck| ck.k.map(|k| (k, ck))) {
                 Some((k, ck)) => {
                     s.k_running = k;
@@ -1032,7 +1384,11 @@ impl Sorter {
                         None => s.flags |= class_flags::CI_HI_UNBOUNDED,
                     }
                 }
-                None => s.flags |= class_flags::NO_K_RUNNING | class_flags::CI_LO_UNBOUNDED | class_flags::CI_HI_UNBOUNDED,
+                None => {
+                    s.flags |= class_flags::NO_K_RUNNING
+                        | class_flags::CI_LO_UNBOUNDED
+                        | class_flags::CI_HI_UNBOUNDED
+                }
             }
             r.classes[i] = s;
         }
@@ -1062,7 +1418,10 @@ mod tests {
         let mut v: Vec<(u16, u16)> = Vec::new();
         for i in 0..360 {
             let t = (i as f64).to_radians();
-            let p = ((cx + r * t.cos()).round() as u16, (cy + r * t.sin()).round() as u16);
+            let p = (
+                (cx + r * t.cos()).round() as u16,
+                (cy + r * t.sin()).round() as u16,
+            );
             if v.last() != Some(&p) && v.first() != Some(&p) {
                 v.push(p);
             }
@@ -1077,7 +1436,12 @@ mod tests {
     }
 
     fn assert_finite(d: &SortDecision) {
-        for v in [d.posterior as f64, d.deform_corrected as f64, d.ln_k, d.area_um as f64] {
+        for v in [
+            d.posterior as f64,
+            d.deform_corrected as f64,
+            d.ln_k,
+            d.area_um as f64,
+        ] {
             assert!(v.is_finite(), "non-finite number in {d:?}");
         }
     }
@@ -1088,50 +1452,114 @@ mod tests {
         s.on_measurement(&info(1), &Overrides::default()).unwrap();
         let good = circle(120.0, 40.0, 20.0);
         let mut expect: Vec<(&str, ReasonCode)> = Vec::new();
-        let mut run = |s: &mut Sorter, what: &'static str, ev: &ContourEvent, want: Option<ReasonCode>| {
-            let (d, l) = s.decide(ev, 0);
-            assert_finite(&d);
-            if let Some(r) = want {
-                assert_eq!(d.reason, r.code(), "{what}: {d:?}");
-                assert_eq!(d.verdict, Verdict::Reject.code(), "{what}");
-                expect.push((what, r));
-            } else {
-                assert_ne!(d.verdict, Verdict::Reject.code(), "{what}: {d:?}");
-            }
-            s.learn(l).unwrap();
-        };
+        let mut run =
+            |s: &mut Sorter, what: &'static str, ev: &ContourEvent, want: Option<ReasonCode>| {
+                let (d, l) = s.decide(ev, 0);
+                assert_finite(&d);
+                if let Some(r) = want {
+                    assert_eq!(d.reason, r.code(), "{what}: {d:?}");
+                    assert_eq!(d.verdict, Verdict::Reject.code(), "{what}");
+                    expect.push((what, r));
+                } else {
+                    assert_ne!(d.verdict, Verdict::Reject.code(), "{what}: {d:?}");
+                }
+                s.learn(l).unwrap();
+            };
         run(&mut s, "a good vesicle", &event(1, 0, &good), None);
         let mut wrong_version = event(1, 1, &good);
         wrong_version.version = PROTO_VERSION + 1;
-        run(&mut s, "wrong proto version", &wrong_version, Some(ReasonCode::REJECT_VERSION));
-        run(&mut s, "unknown measurement id", &event(7, 2, &good), Some(ReasonCode::UNKNOWN_MEASUREMENT));
+        run(
+            &mut s,
+            "wrong proto version",
+            &wrong_version,
+            Some(ReasonCode::REJECT_VERSION),
+        );
+        run(
+            &mut s,
+            "unknown measurement id",
+            &event(7, 2, &good),
+            Some(ReasonCode::UNKNOWN_MEASUREMENT),
+        );
         let mut too_many = event(1, 3, &good);
         too_many.n_points = MAX_POINTS as u32 + 1;
-        run(&mut s, "point count beyond capacity", &too_many, Some(ReasonCode::REJECT_TOO_MANY_POINTS));
+        run(
+            &mut s,
+            "point count beyond capacity",
+            &too_many,
+            Some(ReasonCode::REJECT_TOO_MANY_POINTS),
+        );
         let mut outside = good.clone();
         outside[5] = (300, 40);
-        run(&mut s, "x outside the 250 px ROI", &event(1, 4, &outside), Some(ReasonCode::REJECT_CONTOUR));
+        run(
+            &mut s,
+            "x outside the 250 px ROI",
+            &event(1, 4, &outside),
+            Some(ReasonCode::REJECT_CONTOUR),
+        );
         let mut below = good.clone();
         below[9] = (120, 80);
-        run(&mut s, "y = ROI height", &event(1, 5, &below), Some(ReasonCode::REJECT_CONTOUR));
-        run(&mut s, "collinear points", &event(1, 6, &[(10, 10), (11, 11), (12, 12), (13, 13)]), Some(ReasonCode::REJECT_CONTOUR));
-        run(&mut s, "no points", &event(1, 7, &[]), Some(ReasonCode::REJECT_CONTOUR));
-        run(&mut s, "the next good vesicle", &event(1, 8, &circle(100.0, 40.0, 21.0)), None);
-        run(&mut s, "a duplicated index", &event(1, 8, &good), Some(ReasonCode::DUPLICATE_INDEX));
-        run(&mut s, "an index out of order", &event(1, 3, &good), Some(ReasonCode::DUPLICATE_INDEX));
+        run(
+            &mut s,
+            "y = ROI height",
+            &event(1, 5, &below),
+            Some(ReasonCode::REJECT_CONTOUR),
+        );
+        run(
+            &mut s,
+            "collinear points",
+            &event(1, 6, &[(10, 10), (11, 11), (12, 12), (13, 13)]),
+            Some(ReasonCode::REJECT_CONTOUR),
+        );
+        run(
+            &mut s,
+            "no points",
+            &event(1, 7, &[]),
+            Some(ReasonCode::REJECT_CONTOUR),
+        );
+        run(
+            &mut s,
+            "the next good vesicle",
+            &event(1, 8, &circle(100.0, 40.0, 21.0)),
+            None,
+        );
+        run(
+            &mut s,
+            "a duplicated index",
+            &event(1, 8, &good),
+            Some(ReasonCode::DUPLICATE_INDEX),
+        );
+        run(
+            &mut s,
+            "an index out of order",
+            &event(1, 3, &good),
+            Some(ReasonCode::DUPLICATE_INDEX),
+        );
         run(&mut s, "the sorter keeps going", &event(1, 9, &good), None);
 
         let c = s.counters();
         assert_eq!(c.events_in, 12);
-        assert_eq!(c.decided() + c.dropped(), c.events_in, "events in = decisions + drops");
-        for r in [ReasonCode::REJECT_VERSION, ReasonCode::UNKNOWN_MEASUREMENT, ReasonCode::REJECT_TOO_MANY_POINTS, ReasonCode::REJECT_CONTOUR, ReasonCode::DUPLICATE_INDEX] {
+        assert_eq!(
+            c.decided() + c.dropped(),
+            c.events_in,
+            "events in = decisions + drops"
+        );
+        for r in [
+            ReasonCode::REJECT_VERSION,
+            ReasonCode::UNKNOWN_MEASUREMENT,
+            ReasonCode::REJECT_TOO_MANY_POINTS,
+            ReasonCode::REJECT_CONTOUR,
+            ReasonCode::DUPLICATE_INDEX,
+        ] {
             let n = expect.iter().filter(|(_, e)| *e == r).count() as u64;
             assert_eq!(c.decisions[r.code() as usize], n, "count of {r:?}");
         }
         // The report carries the same counts and no NaN.
         let rep = s.report();
         assert_eq!(rep.events_in, 12);
-        assert_eq!(rep.decisions[ReasonCode::DUPLICATE_INDEX.code() as usize], 2);
+        assert_eq!(
+            rep.decisions[ReasonCode::DUPLICATE_INDEX.code() as usize],
+            2
+        );
     }
 
     /// The deadline counts from the acquisition timestamp (CLOCK_MONOTONIC, same host):
@@ -1141,7 +1569,10 @@ mod tests {
     fn events_stamped_in_the_past_miss_the_deadline_fresh_ones_do_not() {
         let mut cfg = SorterConfig::default();
         cfg.stages.mixture = false;
-        cfg.policy.target = crate::policy::Target::KRange { k_min: 1e-3, k_max: 1e3 };
+        cfg.policy.target = crate::policy::Target::KRange {
+            k_min: 1e-3,
+            k_max: 1e3,
+        };
         cfg.policy.deadline_us = 1000;
         let good = circle(120.0, 40.0, 20.0);
         let decide_stamped = |cfg: &SorterConfig, age_ns: u64| {
@@ -1151,10 +1582,17 @@ mod tests {
             let now = monotonic_ns();
             ev.timestamp_ns = now - age_ns;
             let (d, _) = s.decide(&ev, now);
-            (ReasonCode::from_u16(d.reason).unwrap(), Verdict::from_repr(d.verdict).unwrap())
+            (
+                ReasonCode::from_u16(d.reason).unwrap(),
+                Verdict::from_repr(d.verdict).unwrap(),
+            )
         };
         let (late, verdict) = decide_stamped(&cfg, 5_000_000);
-        assert_eq!((late, verdict), (ReasonCode::DEADLINE, Verdict::NoSort), "5 ms old at receipt, 1 ms deadline");
+        assert_eq!(
+            (late, verdict),
+            (ReasonCode::DEADLINE, Verdict::NoSort),
+            "5 ms old at receipt, 1 ms deadline"
+        );
         // Fresh: stamped now (a vesicle decided within the deadline is not late).
         let (fresh, _) = decide_stamped(&cfg, 0);
         assert_ne!(fresh, ReasonCode::DEADLINE);
@@ -1181,9 +1619,23 @@ mod tests {
         let mut s = Sorter::new(SorterConfig::default(), None).unwrap();
         let (st, m) = s.announce(&no_temp);
         assert!(m.is_none());
-        assert_eq!((st.state(), st.field()), (Some(MeasurementState::REJECTED), Some(MeasurementField::TEMPERATURE_C)));
-        assert!(st.message().contains("measurement.defaults.temperature_c"), "{}", st.message());
-        assert!(!st.message().contains("--temperature"), "serve has no such flag: {}", st.message());
+        assert_eq!(
+            (st.state(), st.field()),
+            (
+                Some(MeasurementState::REJECTED),
+                Some(MeasurementField::TEMPERATURE_C)
+            )
+        );
+        assert!(
+            st.message().contains("measurement.defaults.temperature_c"),
+            "{}",
+            st.message()
+        );
+        assert!(
+            !st.message().contains("--temperature"),
+            "serve has no such flag: {}",
+            st.message()
+        );
         let (d, _) = s.decide(&event(3, 0, &circle(120.0, 40.0, 20.0)), 0);
         assert_eq!(d.reason, ReasonCode::UNKNOWN_MEASUREMENT.code());
 
@@ -1193,12 +1645,19 @@ mod tests {
         let mut s = Sorter::new(cfg.clone(), None).unwrap();
         let (st, m) = s.announce(&no_temp);
         let m = m.expect("accepted with the default");
-        assert_eq!((st.state(), st.defaulted, st.overridden), (Some(MeasurementState::ACCEPTED), mf::TEMPERATURE_C, 0));
+        assert_eq!(
+            (st.state(), st.defaulted, st.overridden),
+            (Some(MeasurementState::ACCEPTED), mf::TEMPERATURE_C, 0)
+        );
         assert_eq!(m.temperature_c, Some(22.0));
         // … but not an announced temperature: 23.7 °C stays 23.7 °C (η 4.713 mPa·s at 0.08 µL/s).
         let (st, m) = s.announce(&info(4));
         assert_eq!((st.defaulted, m.unwrap().temperature_c), (0, Some(23.7)));
-        assert!((st.viscosity_mpa_s - 4.713).abs() < 5e-4, "{}", st.viscosity_mpa_s);
+        assert!(
+            (st.viscosity_mpa_s - 4.713).abs() < 5e-4,
+            "{}",
+            st.viscosity_mpa_s
+        );
 
         // An override replaces the announced value and is announced in status and report.
         cfg.measurement.overrides.temperature_c = Some(22.0);
@@ -1206,8 +1665,17 @@ mod tests {
         let (st, m) = s.announce(&info(5));
         assert_eq!((st.overridden, st.defaulted), (mf::TEMPERATURE_C, 0));
         assert_eq!(m.unwrap().temperature_c, Some(22.0));
-        assert!(st.message().contains("measurement.overrides: temperature_c"), "{}", st.message());
-        assert!((st.viscosity_mpa_s - 4.713).abs() > 0.05, "the override changed η: {}", st.viscosity_mpa_s);
+        assert!(
+            st.message()
+                .contains("measurement.overrides: temperature_c"),
+            "{}",
+            st.message()
+        );
+        assert!(
+            (st.viscosity_mpa_s - 4.713).abs() > 0.05,
+            "the override changed η: {}",
+            st.viscosity_mpa_s
+        );
         assert_eq!(s.report().measurement_overridden, mf::TEMPERATURE_C);
 
         // A wrong version is a rejected status too, not silence.
@@ -1232,15 +1700,23 @@ mod tests {
             let id = 10 + i as u32;
             let mut m = info(id);
             broken(&mut m);
-            let e = s.on_measurement(&m, &Overrides::default()).expect_err("refused");
-            assert!(e.to_string().to_lowercase().contains(field), "case {i}: {e}");
+            let e = s
+                .on_measurement(&m, &Overrides::default())
+                .expect_err("refused");
+            assert!(
+                e.to_string().to_lowercase().contains(field),
+                "case {i}: {e}"
+            );
             let (d, _) = s.decide(&event(id, 0, &circle(120.0, 40.0, 20.0)), 0);
             assert_eq!(d.reason, ReasonCode::UNKNOWN_MEASUREMENT.code(), "case {i}");
             assert_finite(&d);
         }
         let mut v = info(20);
         v.version = PROTO_VERSION + 1;
-        assert!(matches!(s.on_measurement(&v, &Overrides::default()), Err(ServiceError::Version { .. })));
+        assert!(matches!(
+            s.on_measurement(&v, &Overrides::default()),
+            Err(ServiceError::Version { .. })
+        ));
         assert_eq!(s.counters().decided(), cases.len() as u64);
     }
 }

@@ -80,7 +80,14 @@ pub struct RefitSection {
 
 impl Default for RefitSection {
     fn default() -> Self {
-        RefitSection { enabled: true, background: true, reservoir: 5000, every: 5000, min_gain_nats: 10.0, max_disagreement: 0.02 }
+        RefitSection {
+            enabled: true,
+            background: true,
+            reservoir: 5000,
+            every: 5000,
+            min_gain_nats: 10.0,
+            max_disagreement: 0.02,
+        }
     }
 }
 
@@ -89,16 +96,25 @@ impl RefitSection {
     /// The first key out of range, named as in the config file.
     pub fn validate(&self) -> Result<(), String> {
         if self.reservoir < 100 {
-            return Err(format!("refit.reservoir = {} must be at least 100", self.reservoir));
+            return Err(format!(
+                "refit.reservoir = {} must be at least 100",
+                self.reservoir
+            ));
         }
         if self.every < 1 {
             return Err("refit.every must be at least 1".into());
         }
         if !(self.min_gain_nats.is_finite() && self.min_gain_nats >= 0.0) {
-            return Err(format!("refit.min_gain_nats = {} must be finite and ≥ 0", self.min_gain_nats));
+            return Err(format!(
+                "refit.min_gain_nats = {} must be finite and ≥ 0",
+                self.min_gain_nats
+            ));
         }
         if !(0.0..=1.0).contains(&self.max_disagreement) {
-            return Err(format!("refit.max_disagreement = {} must be in [0, 1]", self.max_disagreement));
+            return Err(format!(
+                "refit.max_disagreement = {} must be in [0, 1]",
+                self.max_disagreement
+            ));
         }
         Ok(())
     }
@@ -130,7 +146,11 @@ pub struct Reservoir {
 
 impl Reservoir {
     pub fn new(cap: usize) -> Reservoir {
-        Reservoir { buf: Vec::with_capacity(cap), cap: cap.max(1), next: 0 }
+        Reservoir {
+            buf: Vec::with_capacity(cap),
+            cap: cap.max(1),
+            next: 0,
+        }
     }
     pub fn capacity(&self) -> usize {
         self.cap
@@ -152,7 +172,11 @@ impl Reservoir {
     }
     /// The events, oldest first.
     pub fn iter(&self) -> impl Iterator<Item = &ResEvent> {
-        let (a, b) = if self.buf.len() < self.cap { (&self.buf[..], &self.buf[..0]) } else { (&self.buf[self.next..], &self.buf[..self.next]) };
+        let (a, b) = if self.buf.len() < self.cap {
+            (&self.buf[..], &self.buf[..0])
+        } else {
+            (&self.buf[self.next..], &self.buf[..self.next])
+        };
         a.iter().chain(b.iter())
     }
     /// Copies the events, oldest first, into `out` (cleared first; no allocation when
@@ -174,7 +198,11 @@ pub struct ModelArrays {
 
 impl ModelArrays {
     pub fn to_gmm(&self) -> Result<Gmm, MixtureError> {
-        Gmm::new_labelled(self.w[..self.k].to_vec(), self.mu[..self.k].to_vec(), self.sd[..self.k].to_vec())
+        Gmm::new_labelled(
+            self.w[..self.k].to_vec(),
+            self.mu[..self.k].to_vec(),
+            self.sd[..self.k].to_vec(),
+        )
     }
 }
 
@@ -191,7 +219,11 @@ pub struct FitSpec {
 impl FitSpec {
     /// The options of the full fit: those of `analyze`.
     pub fn options(&self) -> FitOptions {
-        FitOptions { components: self.components, seed: self.seed, ..FitOptions::default() }
+        FitOptions {
+            components: self.components,
+            seed: self.seed,
+            ..FitOptions::default()
+        }
     }
 }
 
@@ -219,7 +251,11 @@ pub struct Evaluation {
 ///
 /// # Errors
 /// The fits' errors (no events, …).
-pub fn evaluate(events: &[ResEvent], current: &Gmm, spec: &FitSpec) -> Result<Evaluation, MixtureError> {
+pub fn evaluate(
+    events: &[ResEvent],
+    current: &Gmm,
+    spec: &FitSpec,
+) -> Result<Evaluation, MixtureError> {
     let fe: Vec<FitEvent> = events.iter().map(|e| e.fit).collect();
     let opts = spec.options();
     let dopts = DeconvOptions::default();
@@ -227,10 +263,25 @@ pub fn evaluate(events: &[ResEvent], current: &Gmm, spec: &FitSpec) -> Result<Ev
     let local = refine_events(spec.kind, &fe, current, &opts, &dopts)?;
     let gain_nats = 0.5 * (local.bic - full.bic);
     let mut post = [0.0; MAX_COMPONENTS];
-    let differ = fe.iter().filter(|e| classify(spec.kind, current, e, &mut post) != classify(spec.kind, &full.model, e, &mut post)).count();
+    let differ = fe
+        .iter()
+        .filter(|e| {
+            classify(spec.kind, current, e, &mut post)
+                != classify(spec.kind, &full.model, e, &mut post)
+        })
+        .count();
     let disagreement = differ as f64 / fe.len().max(1) as f64;
     let propose = gain_nats > spec.min_gain_nats || disagreement > spec.max_disagreement;
-    Ok(Evaluation { n: events.len(), propose, gain_nats, disagreement, bic_full: full.bic, bic_local: local.bic, full: full.model, local: local.model })
+    Ok(Evaluation {
+        n: events.len(),
+        propose,
+        gain_nats,
+        disagreement,
+        bic_full: full.bic,
+        bic_local: local.bic,
+        full: full.model,
+        local: local.model,
+    })
 }
 
 /// A job for the worker: the snapshot (a buffer that travels back and forth, so that
@@ -251,8 +302,15 @@ pub struct Outcome {
 
 /// Runs a job (on the worker thread, or in line).
 pub fn run_job(job: Job, spec: &FitSpec) -> Outcome {
-    let result = job.current.to_gmm().and_then(|g| evaluate(&job.events, &g, spec));
-    Outcome { events: job.events, result, at_accepted: job.at_accepted }
+    let result = job
+        .current
+        .to_gmm()
+        .and_then(|g| evaluate(&job.events, &g, spec));
+    Outcome {
+        events: job.events,
+        result,
+        at_accepted: job.at_accepted,
+    }
 }
 
 /// The worker thread: takes jobs, answers outcomes, ends when the sorter (the sending
@@ -270,13 +328,15 @@ impl Worker {
     pub fn start(spec: FitSpec) -> std::io::Result<Worker> {
         let (tx, jobs) = crossbeam_channel::bounded::<Job>(1);
         let (done, rx) = crossbeam_channel::bounded::<Outcome>(1);
-        std::thread::Builder::new().name("guvsort-refit".into()).spawn(move || {
-            for job in jobs.iter() {
-                if done.send(run_job(job, &spec)).is_err() {
-                    break;
+        std::thread::Builder::new()
+            .name("guvsort-refit".into())
+            .spawn(move || {
+                for job in jobs.iter() {
+                    if done.send(run_job(job, &spec)).is_err() {
+                        break;
+                    }
                 }
-            }
-        })?;
+            })?;
         Ok(Worker { tx, rx })
     }
 }
@@ -304,7 +364,12 @@ pub struct ModelChangeInfo {
 impl ModelChangeInfo {
     /// One line for the log.
     pub fn describe(&self) -> String {
-        let fmt = |n: u8, m: &[f64], w: &[f64]| (0..n as usize).map(|j| format!("{:.2}@{:.0}%", m[j], 100.0 * w[j])).collect::<Vec<_>>().join(" ");
+        let fmt = |n: u8, m: &[f64], w: &[f64]| {
+            (0..n as usize)
+                .map(|j| format!("{:.2}@{:.0}%", m[j], 100.0 * w[j]))
+                .collect::<Vec<_>>()
+                .join(" ")
+        };
         format!(
             "model change at event {} (snapshot of {} events): gain {:.1} nats; ln K means@weights {} → {}",
             self.at_event,
@@ -322,7 +387,20 @@ mod tests {
     use crate::mixture::deconv::DeformObs;
 
     fn ev(i: usize) -> ResEvent {
-        ResEvent { fit: FitEvent { ln_k: i as f64, censored: false, obs: DeformObs { d: 0.01, b: 1.0, c: 0.0, sd_d: 1e-3 } }, area_um: 100.0, deform_corrected: 0.01 }
+        ResEvent {
+            fit: FitEvent {
+                ln_k: i as f64,
+                censored: false,
+                obs: DeformObs {
+                    d: 0.01,
+                    b: 1.0,
+                    c: 0.0,
+                    sd_d: 1e-3,
+                },
+            },
+            area_um: 100.0,
+            deform_corrected: 0.01,
+        }
     }
 
     #[test]
@@ -331,12 +409,18 @@ mod tests {
         for i in 0..3 {
             r.push(ev(i));
         }
-        assert_eq!(r.iter().map(|e| e.fit.ln_k).collect::<Vec<_>>(), vec![0.0, 1.0, 2.0]);
+        assert_eq!(
+            r.iter().map(|e| e.fit.ln_k).collect::<Vec<_>>(),
+            vec![0.0, 1.0, 2.0]
+        );
         for i in 3..10 {
             r.push(ev(i));
         }
         assert_eq!(r.len(), 4);
-        assert_eq!(r.iter().map(|e| e.fit.ln_k).collect::<Vec<_>>(), vec![6.0, 7.0, 8.0, 9.0]);
+        assert_eq!(
+            r.iter().map(|e| e.fit.ln_k).collect::<Vec<_>>(),
+            vec![6.0, 7.0, 8.0, 9.0]
+        );
         let mut out = Vec::with_capacity(4);
         r.copy_into(&mut out);
         assert_eq!(out.len(), 4);

@@ -73,12 +73,12 @@
 use super::config::{SorterConfig, TransportKind, WaitMode};
 use super::state::{self as persist, SorterState, StateError};
 use super::{Counters, ServiceError, Sorter};
-use crate::mixture::Gmm;
-use crate::transport::{DecisionSink, EventSource, Incoming, ServiceNames, TransportError};
 use crate::features::Features;
 use crate::io::rtdc_write::{EventFeatures, WriteMeta};
 use crate::measurement::Measurement;
+use crate::mixture::Gmm;
 use crate::record::{self, EventRecord, RecordError, RecordSender, Recorder, RecorderConfig};
+use crate::transport::{DecisionSink, EventSource, Incoming, ServiceNames, TransportError};
 use guvsort_proto::{ContourEvent, DropReason, MeasurementInfo, PopulationReport, SortDecision};
 use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -199,11 +199,16 @@ struct Transports {
 
 impl Transports {
     fn open(cfg: &SorterConfig, names: &ServiceNames) -> Result<Self, ServeError> {
-        let uses_zenoh = cfg.transport.input == TransportKind::Zenoh || cfg.transport.decisions.contains(&TransportKind::Zenoh) || cfg.transport.reports.contains(&TransportKind::Zenoh);
+        let uses_zenoh = cfg.transport.input == TransportKind::Zenoh
+            || cfg.transport.decisions.contains(&TransportKind::Zenoh)
+            || cfg.transport.reports.contains(&TransportKind::Zenoh);
         #[cfg(feature = "zenoh")]
         {
             let zenoh = if uses_zenoh {
-                let sc = crate::transport::zenoh::SessionConfig { listen: cfg.zenoh.listen.clone(), connect: cfg.zenoh.connect.clone() };
+                let sc = crate::transport::zenoh::SessionConfig {
+                    listen: cfg.zenoh.listen.clone(),
+                    connect: cfg.zenoh.connect.clone(),
+                };
                 Some(crate::transport::zenoh::Session::open(names, &sc)?)
             } else {
                 None
@@ -220,7 +225,11 @@ impl Transports {
         }
     }
 
-    fn source(&self, cfg: &SorterConfig, names: &ServiceNames) -> Result<Box<dyn EventSource>, ServeError> {
+    fn source(
+        &self,
+        cfg: &SorterConfig,
+        names: &ServiceNames,
+    ) -> Result<Box<dyn EventSource>, ServeError> {
         let _ = names;
         match cfg.transport.input {
             #[cfg(feature = "iceoryx2")]
@@ -237,14 +246,22 @@ impl Transports {
             #[cfg(feature = "zenoh")]
             TransportKind::Zenoh => {
                 let s = self.zenoh.as_ref().ok_or(ServeError::NotBuilt("zenoh"))?;
-                Ok(Box::new(crate::transport::zenoh::Source::new(s, Default::default())?))
+                Ok(Box::new(crate::transport::zenoh::Source::new(
+                    s,
+                    Default::default(),
+                )?))
             }
             #[cfg(not(feature = "zenoh"))]
             TransportKind::Zenoh => Err(ServeError::NotBuilt("zenoh")),
         }
     }
 
-    fn sink(&self, kind: TransportKind, cfg: &SorterConfig, names: &ServiceNames) -> Result<Box<dyn DecisionSink>, ServeError> {
+    fn sink(
+        &self,
+        kind: TransportKind,
+        cfg: &SorterConfig,
+        names: &ServiceNames,
+    ) -> Result<Box<dyn DecisionSink>, ServeError> {
         let _ = (cfg, names);
         match kind {
             #[cfg(feature = "iceoryx2")]
@@ -254,7 +271,9 @@ impl Transports {
             #[cfg(feature = "zenoh")]
             TransportKind::Zenoh => {
                 let s = self.zenoh.as_ref().ok_or(ServeError::NotBuilt("zenoh"))?;
-                let o = crate::transport::zenoh::SinkOptions { block_when_congested: cfg.zenoh.block_when_congested };
+                let o = crate::transport::zenoh::SinkOptions {
+                    block_when_congested: cfg.zenoh.block_when_congested,
+                };
                 Ok(Box::new(crate::transport::zenoh::Sink::new(s, o)?))
             }
             #[cfg(not(feature = "zenoh"))]
@@ -275,7 +294,11 @@ pub fn serve(cfg: &SorterConfig, opts: ServeOptions) -> Result<ServeSummary, Ser
         Some(p) => resume(p, &mut sorter, opts.prior.is_some()).map_err(ServeError::Resume)?,
         None => None,
     };
-    let mut state = cfg.state.path.as_ref().map(|p| StateTap::start(p, cfg.state.interval_s));
+    let mut state = cfg
+        .state
+        .path
+        .as_ref()
+        .map(|p| StateTap::start(p, cfg.state.interval_s));
     let events_at_start = sorter.counters().events_in;
     let transports = Transports::open(cfg, &names)?;
     // One sink per transport; each carries decisions, reports, or both.
@@ -289,9 +312,15 @@ pub fn serve(cfg: &SorterConfig, opts: ServeOptions) -> Result<ServeSummary, Ser
     let mut sinks: Vec<(Box<dyn DecisionSink>, bool, bool)> = Vec::new();
     for k in kinds {
         let s = transports.sink(k, cfg, &names)?;
-        sinks.push((s, cfg.transport.decisions.contains(&k), cfg.stages.population && cfg.transport.reports.contains(&k)));
+        sinks.push((
+            s,
+            cfg.transport.decisions.contains(&k),
+            cfg.stages.population && cfg.transport.reports.contains(&k),
+        ));
     }
-    let config_text = toml::to_string(cfg).unwrap_or_else(|e| format!("# the configuration could not be written as TOML: {e}\n{cfg:?}"));
+    let config_text = toml::to_string(cfg).unwrap_or_else(|e| {
+        format!("# the configuration could not be written as TOML: {e}\n{cfg:?}")
+    });
     let mut rec = RecordTap::new(cfg, config_text);
     rec.recover_leftovers()?;
     #[cfg(feature = "dashboard")]
@@ -308,7 +337,8 @@ pub fn serve(cfg: &SorterConfig, opts: ServeOptions) -> Result<ServeSummary, Ser
     announce_rules(cfg);
     let started = Instant::now();
     let interval = Duration::from_millis(cfg.population.report_interval_ms.max(1));
-    let idle = (cfg.transport.idle_timeout_ms > 0).then(|| Duration::from_millis(cfg.transport.idle_timeout_ms));
+    let idle = (cfg.transport.idle_timeout_ms > 0)
+        .then(|| Duration::from_millis(cfg.transport.idle_timeout_ms));
     let mut last_report = Instant::now();
     let mut last_event = Instant::now();
     let mut seen = LossSeen::default();
@@ -317,7 +347,13 @@ pub fn serve(cfg: &SorterConfig, opts: ServeOptions) -> Result<ServeSummary, Ser
     let mut changes_logged = sorter.model_changes();
     let mut last_maintain = Instant::now();
     let (mut dead_nodes_cleaned, mut publishers_lost, mut publishers) = (0u64, 0u64, None::<usize>);
-    let stop_requested = || signalled() || opts.stop.as_ref().is_some_and(|s| s.load(Ordering::Relaxed));
+    let stop_requested = || {
+        signalled()
+            || opts
+                .stop
+                .as_ref()
+                .is_some_and(|s| s.load(Ordering::Relaxed))
+    };
     loop {
         let mut got_event = false;
         let r = source.wait(Duration::from_millis(20), &mut |m| match m {
@@ -416,7 +452,9 @@ pub fn serve(cfg: &SorterConfig, opts: ServeOptions) -> Result<ServeSummary, Ser
         if let Some(t) = state.as_mut() {
             t.tick(&sorter);
         }
-        let done = opts.max_events.is_some_and(|m| sorter.counters().events_in - events_at_start >= m);
+        let done = opts
+            .max_events
+            .is_some_and(|m| sorter.counters().events_in - events_at_start >= m);
         if done || stop_requested() || idle.is_some_and(|t| last_event.elapsed() >= t) {
             break;
         }
@@ -447,28 +485,61 @@ pub fn serve(cfg: &SorterConfig, opts: ServeOptions) -> Result<ServeSummary, Ser
         Some(t) => t.finish(&sorter).map_err(ServeError::Persist)?,
         None => 0,
     };
-    let decisions_discarded = sinks.iter().map(|(s, _, _)| s.stats().decisions_discarded).sum();
+    let decisions_discarded = sinks
+        .iter()
+        .map(|(s, _, _)| s.stats().decisions_discarded)
+        .sum();
     let record_dropped = rec.dropped();
     let recovered = rec.recovered.take();
     let record = rec.finish(&final_report)?;
-    Ok(ServeSummary { counters: sorter.counters().clone(), final_report, decisions_unsent, reports_sent, model: sorter.model(), elapsed: started.elapsed(), record_dropped, record, recovered, resumed, state_writes, decisions_discarded, dead_nodes_cleaned, publishers_lost })
+    Ok(ServeSummary {
+        counters: sorter.counters().clone(),
+        final_report,
+        decisions_unsent,
+        reports_sent,
+        model: sorter.model(),
+        elapsed: started.elapsed(),
+        record_dropped,
+        record,
+        recovered,
+        resumed,
+        state_writes,
+        decisions_discarded,
+        dead_nodes_cleaned,
+        publishers_lost,
+    })
 }
 
 /// Says on stderr, once at start, which measurement values the scene config overrides
 /// (they replace whatever the acquisition announces) and which it fills in.
 fn announce_rules(cfg: &SorterConfig) {
-    let line = |o: &crate::measurement::Overrides| toml::to_string(o).unwrap_or_default().trim().replace('\n', ", ");
+    let line = |o: &crate::measurement::Overrides| {
+        toml::to_string(o)
+            .unwrap_or_default()
+            .trim()
+            .replace('\n', ", ")
+    };
     let (d, o) = (&cfg.measurement.defaults, &cfg.measurement.overrides);
     if *o != crate::measurement::Overrides::default() {
-        eprintln!("guvsort serve: measurement.overrides replace what the acquisition announces: {}", line(o));
+        eprintln!(
+            "guvsort serve: measurement.overrides replace what the acquisition announces: {}",
+            line(o)
+        );
     }
     if *d != crate::measurement::Overrides::default() {
-        eprintln!("guvsort serve: measurement.defaults fill in what the acquisition leaves unknown: {}", line(d));
+        eprintln!(
+            "guvsort serve: measurement.defaults fill in what the acquisition leaves unknown: {}",
+            line(d)
+        );
     }
 }
 
 /// Restores the sorter from the state file at `path` if there is one.
-fn resume(path: &Path, sorter: &mut Sorter, have_prior: bool) -> Result<Option<Resumed>, StateError> {
+fn resume(
+    path: &Path,
+    sorter: &mut Sorter,
+    have_prior: bool,
+) -> Result<Option<Resumed>, StateError> {
     let stale = persist::remove_stale_temps(path);
     if stale > 0 {
         eprintln!("guvsort serve: removed {stale} temp file(s) of a state write that was interrupted (the state file is whole: writes are atomic)");
@@ -478,18 +549,31 @@ fn resume(path: &Path, sorter: &mut Sorter, have_prior: bool) -> Result<Option<R
             eprintln!("guvsort serve: no state at {} yet: starting afresh (it is written every so often and at shutdown)", path.display());
             return Ok(None);
         }
-        Err(source) => return Err(StateError::Io { path: path.to_path_buf(), source }),
+        Err(source) => {
+            return Err(StateError::Io {
+                path: path.to_path_buf(),
+                source,
+            })
+        }
         Ok(_) => {}
     }
     let st = persist::read(path)?;
     let line = st.summary();
     let (events_learned, events_in) = (st.events_learned(), st.counters.events_in);
-    sorter.restore(st).map_err(|source| StateError::Invalid { path: path.to_path_buf(), source })?;
+    sorter.restore(st).map_err(|source| StateError::Invalid {
+        path: path.to_path_buf(),
+        source,
+    })?;
     eprintln!("guvsort serve: resumed from {}: {line}", path.display());
     if have_prior {
         eprintln!("guvsort serve: the prior model is ignored: the state's model continues");
     }
-    Ok(Some(Resumed { path: path.to_path_buf(), events_learned, events_in, warmed_up: sorter.warmed_up() }))
+    Ok(Some(Resumed {
+        path: path.to_path_buf(),
+        events_learned,
+        events_in,
+        warmed_up: sorter.warmed_up(),
+    }))
 }
 
 /// The periodic persist: snapshots in the serve loop, written by a thread of its own.
@@ -521,7 +605,14 @@ impl StateTap {
                 (writes, last)
             })
             .expect("spawn the state writer thread");
-        StateTap { path: at, interval: Duration::from_secs_f64(interval_s), last: Instant::now(), last_events_in: None, tx, writer }
+        StateTap {
+            path: at,
+            interval: Duration::from_secs_f64(interval_s),
+            last: Instant::now(),
+            last_events_in: None,
+            tx,
+            writer,
+        }
     }
 
     /// Between batches: a snapshot for the writer when the interval is over, events
@@ -545,7 +636,15 @@ impl StateTap {
         let _ = self.tx.send(sorter.snapshot());
         drop(self.tx);
         let path = self.path;
-        let (writes, last) = self.writer.join().unwrap_or_else(|_| (0, Err(StateError::Io { path, source: std::io::Error::other("the state writer thread panicked") })));
+        let (writes, last) = self.writer.join().unwrap_or_else(|_| {
+            (
+                0,
+                Err(StateError::Io {
+                    path,
+                    source: std::io::Error::other("the state writer thread panicked"),
+                }),
+            )
+        });
         last.map(|()| writes)
     }
 }
@@ -566,26 +665,42 @@ struct RecordTap {
 
 impl RecordTap {
     fn new(cfg: &SorterConfig, config_text: String) -> RecordTap {
-        RecordTap { path: cfg.record.path.clone(), cfg: cfg.record.clone(), instrument: cfg.instrument.clone(), config_text, recorder: None, t0_ns: None, recovered: None, failed: false }
+        RecordTap {
+            path: cfg.record.path.clone(),
+            cfg: cfg.record.clone(),
+            instrument: cfg.instrument.clone(),
+            config_text,
+            recorder: None,
+            t0_ns: None,
+            recovered: None,
+            failed: false,
+        }
     }
 
     /// At start: segments of an earlier recording at the path that did not finish are
     /// merged by `recover` and the result moved aside, before this run records there.
     fn recover_leftovers(&mut self) -> Result<(), RecordError> {
-        let Some(path) = self.path.clone() else { return Ok(()) };
+        let Some(path) = self.path.clone() else {
+            return Ok(());
+        };
         if record::segments(&path)?.is_empty() {
             return Ok(());
         }
         let r = record::recover(&path)?;
         let aside = aside_name(&path);
-        std::fs::rename(&path, &aside).map_err(|source| RecordError::Os { path: aside.clone(), source })?;
+        std::fs::rename(&path, &aside).map_err(|source| RecordError::Os {
+            path: aside.clone(),
+            source,
+        })?;
         eprintln!("guvsort serve: recovered {} events in {} segments of an earlier recording that did not finish into {} (this run records to {})", r.events, r.segments, aside.display(), path.display());
         self.recovered = Some(crate::record::RecordSummary { path: aside, ..r });
         Ok(())
     }
 
     fn on_measurement(&mut self, info: &MeasurementInfo, meas: &Measurement) {
-        let Some(path) = self.path.clone() else { return };
+        let Some(path) = self.path.clone() else {
+            return;
+        };
         if self.recorder.is_some() || self.failed {
             return;
         }
@@ -596,13 +711,28 @@ impl RecordTap {
             }
             Err(e) => {
                 self.failed = true;
-                eprintln!("guvsort serve: cannot record to {}: {e} — serving without recording", path.display());
+                eprintln!(
+                    "guvsort serve: cannot record to {}: {e} — serving without recording",
+                    path.display()
+                );
             }
         }
     }
 
-    fn start(&mut self, path: &Path, info: &MeasurementInfo, meas: &Measurement) -> Result<Recorder, RecordError> {
-        let mut meta = WriteMeta::channel(&self.instrument, meas.pixel_size_um, meas.channel_width_um, meas.flow_rate_ul_s, medium_name(info), meas.temperature_c.unwrap_or(f64::NAN));
+    fn start(
+        &mut self,
+        path: &Path,
+        info: &MeasurementInfo,
+        meas: &Measurement,
+    ) -> Result<Recorder, RecordError> {
+        let mut meta = WriteMeta::channel(
+            &self.instrument,
+            meas.pixel_size_um,
+            meas.channel_width_um,
+            meas.flow_rate_ul_s,
+            medium_name(info),
+            meas.temperature_c.unwrap_or(f64::NAN),
+        );
         if info.roi_width > 0 && info.roi_height > 0 {
             meta.roi_size_x = u32::from(info.roi_width);
             meta.roi_size_y = u32::from(info.roi_height);
@@ -611,8 +741,14 @@ impl RecordTap {
         meta.date = date;
         meta.time = time;
         meta.run_index = i64::from(info.measurement_id);
-        meta.user.push(("guvsort viscosity mPa s".into(), format!("{}", meas.viscosity_mpa_s)));
-        meta.user.push(("guvsort measurement id".into(), info.measurement_id.to_string()));
+        meta.user.push((
+            "guvsort viscosity mPa s".into(),
+            format!("{}", meas.viscosity_mpa_s),
+        ));
+        meta.user.push((
+            "guvsort measurement id".into(),
+            info.measurement_id.to_string(),
+        ));
         let mut rc = RecorderConfig::new(path, meta, self.config_text.clone());
         rc.flush_every_events = self.cfg.flush_every_events.max(1);
         rc.flush_every = Duration::from_millis(self.cfg.flush_every_ms.max(1));
@@ -622,18 +758,37 @@ impl RecordTap {
     /// Offers one decided event; never blocks (a refusal is counted by the recorder).
     #[inline]
     fn record(&mut self, ev: &ContourEvent, d: &SortDecision, f: Option<&Features>) {
-        let Some((_, tx)) = &self.recorder else { return };
+        let Some((_, tx)) = &self.recorder else {
+            return;
+        };
         let t0 = *self.t0_ns.get_or_insert(ev.timestamp_ns);
-        let features = EventFeatures { shape: f.copied().unwrap_or(NO_FEATURES), frame: ev.frame, time_s: ev.timestamp_ns.saturating_sub(t0) as f64 * 1e-9 };
-        let _ = tx.try_record_u16(&EventRecord { features, decision: *d }, ev.points());
+        let features = EventFeatures {
+            shape: f.copied().unwrap_or(NO_FEATURES),
+            frame: ev.frame,
+            time_s: ev.timestamp_ns.saturating_sub(t0) as f64 * 1e-9,
+        };
+        let _ = tx.try_record_u16(
+            &EventRecord {
+                features,
+                decision: *d,
+            },
+            ev.points(),
+        );
     }
 
     fn dropped(&self) -> u64 {
-        self.recorder.as_ref().map_or(0, |(_, tx)| tx.stats().dropped)
+        self.recorder
+            .as_ref()
+            .map_or(0, |(_, tx)| tx.stats().dropped)
     }
 
-    fn finish(mut self, report: &PopulationReport) -> Result<Option<crate::record::RecordSummary>, ServeError> {
-        let Some((r, tx)) = self.recorder.take() else { return Ok(None) };
+    fn finish(
+        mut self,
+        report: &PopulationReport,
+    ) -> Result<Option<crate::record::RecordSummary>, ServeError> {
+        let Some((r, tx)) = self.recorder.take() else {
+            return Ok(None);
+        };
         drop(tx);
         Ok(Some(r.finish(Some(report))?))
     }
@@ -641,13 +796,33 @@ impl RecordTap {
 
 /// The features recorded for an event rejected before they were computed: NaN, as the
 /// writer stores a degenerate contour's (dclab's check expects that).
-const NO_FEATURES: Features = Features { area_msd: f64::NAN, area_cvx: f64::NAN, area_um: f64::NAN, perimeter_cvx: f64::NAN, deform: f64::NAN, area_ratio: f64::NAN, pos_x: f64::NAN, pos_y: f64::NAN, size_x: f64::NAN, size_y: f64::NAN };
+const NO_FEATURES: Features = Features {
+    area_msd: f64::NAN,
+    area_cvx: f64::NAN,
+    area_um: f64::NAN,
+    perimeter_cvx: f64::NAN,
+    deform: f64::NAN,
+    area_ratio: f64::NAN,
+    pos_x: f64::NAN,
+    pos_y: f64::NAN,
+    size_x: f64::NAN,
+    size_y: f64::NAN,
+};
 
 /// `<stem>.recovered-<n>.rtdc`, the first that does not exist.
 fn aside_name(path: &Path) -> std::path::PathBuf {
-    let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
-    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
-    (1..).map(|n| dir.join(format!("{stem}.recovered-{n}.rtdc"))).find(|p| !p.exists()).expect("a free name")
+    let stem = path
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let dir = path
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    (1..)
+        .map(|n| dir.join(format!("{stem}.recovered-{n}.rtdc")))
+        .find(|p| !p.exists())
+        .expect("a free name")
 }
 
 fn medium_name(info: &MeasurementInfo) -> &'static str {
@@ -663,7 +838,9 @@ fn medium_name(info: &MeasurementInfo) -> &'static str {
 
 /// Today's date and time, UTC, as `YYYY-MM-DD` and `HH:MM:SS`.
 fn utc_now() -> (String, String) {
-    let secs = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_secs()) as i64;
+    let secs = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs()) as i64;
     let (days, rem) = (secs.div_euclid(86_400), secs.rem_euclid(86_400));
     // Civil from days (H. Hinnant's algorithm).
     let z = days + 719_468;
@@ -675,7 +852,10 @@ fn utc_now() -> (String, String) {
     let d = doy - (153 * mp + 2) / 5 + 1;
     let m = if mp < 10 { mp + 3 } else { mp - 9 };
     let y = yoe + era * 400 + i64::from(m <= 2);
-    (format!("{y:04}-{m:02}-{d:02}"), format!("{:02}:{:02}:{:02}", rem / 3600, rem % 3600 / 60, rem % 60))
+    (
+        format!("{y:04}-{m:02}-{d:02}"),
+        format!("{:02}:{:02}:{:02}", rem / 3600, rem % 3600 / 60, rem % 60),
+    )
 }
 
 /// The in-process dashboard: its server, feed and the decision batcher.
@@ -691,13 +871,25 @@ struct DashTap {
 
 #[cfg(feature = "dashboard")]
 impl DashTap {
-    fn start(cfg: &SorterConfig, tell: Option<&crossbeam_channel::Sender<std::net::SocketAddr>>) -> Result<Option<DashTap>, ServeError> {
+    fn start(
+        cfg: &SorterConfig,
+        tell: Option<&crossbeam_channel::Sender<std::net::SocketAddr>>,
+    ) -> Result<Option<DashTap>, ServeError> {
         use crate::dashboard::{dashboard_channel, DashboardConfig, DashboardServer, EventBatcher};
-        let Some(http) = &cfg.dashboard.http else { return Ok(None) };
-        let addr: std::net::SocketAddr = http.parse().map_err(|e| ServeError::Dashboard(format!("dashboard.http = {http:?}: {e}")))?;
+        let Some(http) = &cfg.dashboard.http else {
+            return Ok(None);
+        };
+        let addr: std::net::SocketAddr = http
+            .parse()
+            .map_err(|e| ServeError::Dashboard(format!("dashboard.http = {http:?}: {e}")))?;
         let (tx, feed) = dashboard_channel(256);
-        let dc = DashboardConfig { addr, title: format!("guvsort {}", cfg.instrument), ..DashboardConfig::default() };
-        let server = DashboardServer::start(dc, feed).map_err(|e| ServeError::Dashboard(e.to_string()))?;
+        let dc = DashboardConfig {
+            addr,
+            title: format!("guvsort {}", cfg.instrument),
+            ..DashboardConfig::default()
+        };
+        let server =
+            DashboardServer::start(dc, feed).map_err(|e| ServeError::Dashboard(e.to_string()))?;
         let at = server.local_addr();
         eprintln!("guvsort serve: dashboard on http://{at}/");
         if let Some(t) = tell {
@@ -708,14 +900,17 @@ impl DashTap {
             tx,
             batcher: EventBatcher::new(cfg.instrument.clone(), cfg.dashboard.events_every, 32),
             instrument: cfg.instrument.clone(),
-            latency_us: hdrhistogram::Histogram::new_with_bounds(1, 60_000_000, 3).expect("valid histogram bounds"),
+            latency_us: hdrhistogram::Histogram::new_with_bounds(1, 60_000_000, 3)
+                .expect("valid histogram bounds"),
         }))
     }
 
     #[inline]
     fn on_decision(&mut self, d: &SortDecision) {
         if d.recv_ns != 0 && d.send_ns >= d.recv_ns {
-            let _ = self.latency_us.record(((d.send_ns - d.recv_ns) / 1000).max(1));
+            let _ = self
+                .latency_us
+                .record(((d.send_ns - d.recv_ns) / 1000).max(1));
         }
         if let Some(u) = self.batcher.push(d) {
             let _ = self.tx.try_send(u);
@@ -727,14 +922,37 @@ impl DashTap {
         if let Some(u) = self.batcher.flush() {
             let _ = self.tx.try_send(u);
         }
-        let fits: Vec<ClassFit> = sorter.class_lines().into_iter().map(|l| ClassFit { slope_per_um2: l.map(|l| l.0), intercept: l.map(|l| l.1) }).collect();
+        let fits: Vec<ClassFit> = sorter
+            .class_lines()
+            .into_iter()
+            .map(|l| ClassFit {
+                slope_per_um2: l.map(|l| l.0),
+                intercept: l.map(|l| l.1),
+            })
+            .collect();
         let h = &self.latency_us;
-        let lat = if h.is_empty() { (None, None) } else { (Some(h.value_at_quantile(0.5) as f64), Some(h.value_at_quantile(0.999) as f64)) };
+        let lat = if h.is_empty() {
+            (None, None)
+        } else {
+            (
+                Some(h.value_at_quantile(0.5) as f64),
+                Some(h.value_at_quantile(0.999) as f64),
+            )
+        };
         self.latency_us.reset();
-        let l = sorter.current_measurement().map_or(f64::NAN, |m| m.channel_width_um);
-        let target = sorter.config().policy.target_class(rep.n_classes as usize).and_then(|c| u8::try_from(c).ok());
+        let l = sorter
+            .current_measurement()
+            .map_or(f64::NAN, |m| m.channel_width_um);
+        let target = sorter
+            .config()
+            .policy
+            .target_class(rep.n_classes as usize)
+            .and_then(|c| u8::try_from(c).ok());
         let report = DashboardReport::from_report(rep, l, &fits, lat, record_dropped, target);
-        let _ = self.tx.try_send(DashboardUpdate::Report { instrument: self.instrument.clone(), report });
+        let _ = self.tx.try_send(DashboardUpdate::Report {
+            instrument: self.instrument.clone(),
+            report,
+        });
     }
 
     fn stop(mut self) {
@@ -759,7 +977,11 @@ struct LossSeen {
 impl LossSeen {
     /// Counts what the transport lost since the last call as received and dropped.
     fn account(&mut self, st: &crate::transport::SourceStats, sorter: &mut Sorter) {
-        for (now, before, reason) in [(st.sequence_gaps, &mut self.gaps, DropReason::SEQUENCE_GAP), (st.queue_full, &mut self.queue_full, DropReason::QUEUE_FULL), (st.malformed, &mut self.malformed, DropReason::MALFORMED)] {
+        for (now, before, reason) in [
+            (st.sequence_gaps, &mut self.gaps, DropReason::SEQUENCE_GAP),
+            (st.queue_full, &mut self.queue_full, DropReason::QUEUE_FULL),
+            (st.malformed, &mut self.malformed, DropReason::MALFORMED),
+        ] {
             if now > *before {
                 sorter.count_drop(reason, now - *before);
                 *before = now;
@@ -772,7 +994,9 @@ impl LossSeen {
 pub fn report_line(r: &PopulationReport) -> String {
     let mut s = format!("report {}: {} events", r.report_index, r.events_in);
     for (i, c) in r.classes().iter().enumerate() {
-        let k = c.running_k().map_or_else(|| "– (none yet)".into(), |k| format!("{k:.3} N/m"));
+        let k = c
+            .running_k()
+            .map_or_else(|| "– (none yet)".into(), |k| format!("{k:.3} N/m"));
         s.push_str(&format!("; class {i}: n {} w {:.2} K {k}", c.n, c.weight));
     }
     s

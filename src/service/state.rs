@@ -84,13 +84,33 @@ pub struct WarmupEvent {
 
 impl WarmupEvent {
     fn of(l: &Learn) -> WarmupEvent {
-        WarmupEvent { ln_k: l.ln_k, area_um: l.area_um, deform_corrected: l.deform_corrected, censored: l.censored, obs: l.obs }
+        WarmupEvent {
+            ln_k: l.ln_k,
+            area_um: l.area_um,
+            deform_corrected: l.deform_corrected,
+            censored: l.censored,
+            obs: l.obs,
+        }
     }
     fn of_res(e: &ResEvent) -> WarmupEvent {
-        WarmupEvent { ln_k: e.fit.ln_k, area_um: e.area_um, deform_corrected: e.deform_corrected, censored: e.fit.censored, obs: e.fit.obs }
+        WarmupEvent {
+            ln_k: e.fit.ln_k,
+            area_um: e.area_um,
+            deform_corrected: e.deform_corrected,
+            censored: e.fit.censored,
+            obs: e.fit.obs,
+        }
     }
     fn learn(&self) -> Learn {
-        Learn { kind: LearnKind::Warmup, ln_k: self.ln_k, area_um: self.area_um, deform_corrected: self.deform_corrected, censored: self.censored, obs: self.obs, ..NOTHING }
+        Learn {
+            kind: LearnKind::Warmup,
+            ln_k: self.ln_k,
+            area_um: self.area_um,
+            deform_corrected: self.deform_corrected,
+            censored: self.censored,
+            obs: self.obs,
+            ..NOTHING
+        }
     }
     fn check(&self, at: &str) -> Result<(), StateInvalid> {
         finite(|| format!("{at}.ln_k"), self.ln_k)?;
@@ -99,10 +119,16 @@ impl WarmupEvent {
         finite(|| format!("{at}.obs.d"), self.obs.d)?;
         finite(|| format!("{at}.obs.c"), self.obs.c)?;
         if !(self.obs.b.is_finite() && self.obs.b > 0.0) {
-            return Err(bad(format!("{at}.obs.b"), format!("{} must be finite and > 0", self.obs.b)));
+            return Err(bad(
+                format!("{at}.obs.b"),
+                format!("{} must be finite and > 0", self.obs.b),
+            ));
         }
         if !(self.obs.sd_d.is_finite() && self.obs.sd_d > 0.0) {
-            return Err(bad(format!("{at}.obs.sd_d"), format!("{} must be finite and > 0", self.obs.sd_d)));
+            return Err(bad(
+                format!("{at}.obs.sd_d"),
+                format!("{} must be finite and > 0", self.obs.sd_d),
+            ));
         }
         Ok(())
     }
@@ -167,7 +193,10 @@ pub struct StateInvalid {
 }
 
 fn bad(field: impl Into<String>, why: impl Into<String>) -> StateInvalid {
-    StateInvalid { field: field.into(), why: why.into() }
+    StateInvalid {
+        field: field.into(),
+        why: why.into(),
+    }
 }
 
 /// A state file that cannot be read, parsed, used or written; names the file.
@@ -175,7 +204,10 @@ fn bad(field: impl Into<String>, why: impl Into<String>) -> StateInvalid {
 #[non_exhaustive]
 pub enum StateError {
     #[error("state file {}: {source}", path.display())]
-    Io { path: PathBuf, source: std::io::Error },
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
     #[error("state file {}: {msg}", path.display())]
     Parse { path: PathBuf, msg: String },
     #[error("state file {}: {source}", path.display())]
@@ -191,14 +223,31 @@ fn finite(field: impl FnOnce() -> String, v: f64) -> Result<(), StateInvalid> {
 }
 
 /// Counts by code name, zero counts left out.
-fn by_name<T: Copy>(counts: &[u64], all: &[T], code: impl Fn(T) -> usize, name: impl Fn(T) -> &'static str) -> BTreeMap<String, u64> {
-    all.iter().filter(|c| counts.get(code(**c)).is_some_and(|n| *n > 0)).map(|c| (name(*c).to_string(), counts[code(*c)])).collect()
+fn by_name<T: Copy>(
+    counts: &[u64],
+    all: &[T],
+    code: impl Fn(T) -> usize,
+    name: impl Fn(T) -> &'static str,
+) -> BTreeMap<String, u64> {
+    all.iter()
+        .filter(|c| counts.get(code(**c)).is_some_and(|n| *n > 0))
+        .map(|c| (name(*c).to_string(), counts[code(*c)]))
+        .collect()
 }
 
-fn from_names<T: Copy>(field: &str, m: &BTreeMap<String, u64>, out: &mut [u64], lookup: impl Fn(&str) -> Option<T>, code: impl Fn(T) -> usize) -> Result<(), StateInvalid> {
+fn from_names<T: Copy>(
+    field: &str,
+    m: &BTreeMap<String, u64>,
+    out: &mut [u64],
+    lookup: impl Fn(&str) -> Option<T>,
+    code: impl Fn(T) -> usize,
+) -> Result<(), StateInvalid> {
     for (k, v) in m {
-        let c = lookup(k).ok_or_else(|| bad(format!("{field}.{k}"), "not a code this build knows"))?;
-        let slot = out.get_mut(code(c)).ok_or_else(|| bad(format!("{field}.{k}"), "code out of range"))?;
+        let c =
+            lookup(k).ok_or_else(|| bad(format!("{field}.{k}"), "not a code this build knows"))?;
+        let slot = out
+            .get_mut(code(c))
+            .ok_or_else(|| bad(format!("{field}.{k}"), "code out of range"))?;
         *slot = *v;
     }
     Ok(())
@@ -208,20 +257,65 @@ impl CounterState {
     fn of(c: &Counters) -> CounterState {
         CounterState {
             events_in: c.events_in,
-            decisions: by_name(&c.decisions, ReasonCode::ALL, |r| r.code() as usize, ReasonCode::name),
-            drops: by_name(&c.drops, DropReason::ALL, |r| r.code() as usize, DropReason::name),
-            verdicts: by_name(&c.verdicts, Verdict::ALL, |r| r.code() as usize, Verdict::name),
+            decisions: by_name(
+                &c.decisions,
+                ReasonCode::ALL,
+                |r| r.code() as usize,
+                ReasonCode::name,
+            ),
+            drops: by_name(
+                &c.drops,
+                DropReason::ALL,
+                |r| r.code() as usize,
+                DropReason::name,
+            ),
+            verdicts: by_name(
+                &c.verdicts,
+                Verdict::ALL,
+                |r| r.code() as usize,
+                Verdict::name,
+            ),
         }
     }
 
     fn counters(&self) -> Result<Counters, StateInvalid> {
-        let mut c = Counters { events_in: self.events_in, ..Counters::default() };
-        from_names("counters.decisions", &self.decisions, &mut c.decisions, ReasonCode::from_name, |r| r.code() as usize)?;
-        from_names("counters.drops", &self.drops, &mut c.drops, DropReason::from_name, |r| r.code() as usize)?;
-        from_names("counters.verdicts", &self.verdicts, &mut c.verdicts, Verdict::from_name, |r| r.code() as usize)?;
-        let (d, x) = (c.decisions.iter().try_fold(0u64, |a, b| a.checked_add(*b)), c.drops.iter().try_fold(0u64, |a, b| a.checked_add(*b)));
+        let mut c = Counters {
+            events_in: self.events_in,
+            ..Counters::default()
+        };
+        from_names(
+            "counters.decisions",
+            &self.decisions,
+            &mut c.decisions,
+            ReasonCode::from_name,
+            |r| r.code() as usize,
+        )?;
+        from_names(
+            "counters.drops",
+            &self.drops,
+            &mut c.drops,
+            DropReason::from_name,
+            |r| r.code() as usize,
+        )?;
+        from_names(
+            "counters.verdicts",
+            &self.verdicts,
+            &mut c.verdicts,
+            Verdict::from_name,
+            |r| r.code() as usize,
+        )?;
+        let (d, x) = (
+            c.decisions.iter().try_fold(0u64, |a, b| a.checked_add(*b)),
+            c.drops.iter().try_fold(0u64, |a, b| a.checked_add(*b)),
+        );
         if d.zip(x).and_then(|(d, x)| d.checked_add(x)) != Some(c.events_in) {
-            return Err(bad("counters.events_in", format!("{} is not the sum of the decisions and the drops", c.events_in)));
+            return Err(bad(
+                "counters.events_in",
+                format!(
+                    "{} is not the sum of the decisions and the drops",
+                    c.events_in
+                ),
+            ));
         }
         if c.verdicts.iter().try_fold(0u64, |a, b| a.checked_add(*b)) != d {
             return Err(bad("counters.verdicts", "do not sum to the decisions"));
@@ -237,18 +331,43 @@ fn class_pops(classes: &[ClassState]) -> Result<Vec<ClassPop>, StateInvalid> {
         .enumerate()
         .map(|(j, c)| {
             if c.label != j {
-                return Err(bad(format!("classes[{j}].label"), format!("{} where label {j} belongs (labels are 0, 1, … in order)", c.label)));
+                return Err(bad(
+                    format!("classes[{j}].label"),
+                    format!(
+                        "{} where label {j} belongs (labels are 0, 1, … in order)",
+                        c.label
+                    ),
+                ));
             }
-            let line = RunningLineFit::from_state(&c.line).map_err(|e| bad(format!("classes[{j}].line"), e.to_string()))?;
+            let line = RunningLineFit::from_state(&c.line)
+                .map_err(|e| bad(format!("classes[{j}].line"), e.to_string()))?;
             let mut median = HistogramMedian::for_ln_k();
-            median.load_state(&c.ln_k_histogram).map_err(|e| bad(format!("classes[{j}].ln_k_histogram"), e.to_string()))?;
+            median
+                .load_state(&c.ln_k_histogram)
+                .map_err(|e| bad(format!("classes[{j}].ln_k_histogram"), e.to_string()))?;
             if c.line.n.checked_add(c.line.rejected) != Some(c.n) {
-                return Err(bad(format!("classes[{j}].n"), format!("{} is not line.n + line.rejected = {} + {}", c.n, c.line.n, c.line.rejected)));
+                return Err(bad(
+                    format!("classes[{j}].n"),
+                    format!(
+                        "{} is not line.n + line.rejected = {} + {}",
+                        c.n, c.line.n, c.line.rejected
+                    ),
+                ));
             }
             if c.ln_k_histogram.n.checked_add(c.ln_k_histogram.rejected) != Some(c.n) {
-                return Err(bad(format!("classes[{j}].n"), format!("{} is not ln_k_histogram.n + ln_k_histogram.rejected = {} + {}", c.n, c.ln_k_histogram.n, c.ln_k_histogram.rejected)));
+                return Err(bad(
+                    format!("classes[{j}].n"),
+                    format!(
+                        "{} is not ln_k_histogram.n + ln_k_histogram.rejected = {} + {}",
+                        c.n, c.ln_k_histogram.n, c.ln_k_histogram.rejected
+                    ),
+                ));
             }
-            Ok(ClassPop { n: c.n, line, median })
+            Ok(ClassPop {
+                n: c.n,
+                line,
+                median,
+            })
         })
         .collect()
 }
@@ -261,16 +380,37 @@ fn agrees(written: f64, computed: f64) -> bool {
 fn online_model(s: &OnlineState) -> Result<OnlineGmm, StateInvalid> {
     let k = s.components.len();
     if k == 0 || k > MAX_COMPONENTS {
-        return Err(bad("mixture.components", format!("{k} components; 1 to {MAX_COMPONENTS} are possible")));
+        return Err(bad(
+            "mixture.components",
+            format!("{k} components; 1 to {MAX_COMPONENTS} are possible"),
+        ));
     }
-    s.params.validate().map_err(|e| bad("mixture.params", e.to_string()))?;
+    s.params
+        .validate()
+        .map_err(|e| bad("mixture.params", e.to_string()))?;
     let mut sum_s0 = 0.0;
     for (j, c) in s.components.iter().enumerate() {
         let f = |name: &str| format!("mixture.components[{j}].{name}");
         if c.label != j {
-            return Err(bad(f("label"), format!("{} where label {j} belongs (labels are 0, 1, … in order)", c.label)));
+            return Err(bad(
+                f("label"),
+                format!(
+                    "{} where label {j} belongs (labels are 0, 1, … in order)",
+                    c.label
+                ),
+            ));
         }
-        for (name, v) in [("weight", c.weight), ("mean", c.mean), ("sd", c.sd), ("prior_weight", c.prior_weight), ("prior_mean", c.prior_mean), ("prior_sd", c.prior_sd), ("s0", c.s0), ("m", c.m), ("v", c.v)] {
+        for (name, v) in [
+            ("weight", c.weight),
+            ("mean", c.mean),
+            ("sd", c.sd),
+            ("prior_weight", c.prior_weight),
+            ("prior_mean", c.prior_mean),
+            ("prior_sd", c.prior_sd),
+            ("s0", c.s0),
+            ("m", c.m),
+            ("v", c.v),
+        ] {
             finite(|| f(name), v)?;
         }
         for (name, v) in [("prior_weight", c.prior_weight), ("prior_sd", c.prior_sd)] {
@@ -287,12 +427,19 @@ fn online_model(s: &OnlineState) -> Result<OnlineGmm, StateInvalid> {
         sum_s0 += c.s0;
     }
     if (sum_s0 - 1.0).abs() > 1e-6 {
-        return Err(bad("mixture.components[*].s0", format!("sum to {sum_s0}, not 1")));
+        return Err(bad(
+            "mixture.components[*].s0",
+            format!("sum to {sum_s0}, not 1"),
+        ));
     }
     let g = OnlineGmm::from_state(s).map_err(|e| bad("mixture", e.to_string()))?;
     for (j, c) in s.components.iter().enumerate() {
         let (w, mu, sd) = g.component(j).expect("j < k");
-        for (name, written, computed) in [("weight", c.weight, w), ("mean", c.mean, mu), ("sd", c.sd, sd)] {
+        for (name, written, computed) in [
+            ("weight", c.weight, w),
+            ("mean", c.mean, mu),
+            ("sd", c.sd, sd),
+        ] {
             if !agrees(written, computed) {
                 return Err(bad(format!("mixture.components[{j}].{name}"), format!("{written}, but the statistics and the prior give {computed} (edit s0, m, v or the prior, not the derived values)")));
             }
@@ -305,7 +452,15 @@ fn online_model(s: &OnlineState) -> Result<OnlineGmm, StateInvalid> {
 fn params_differ(a: &OnlineParams, b: &OnlineParams) -> Option<(String, String, String)> {
     let (va, vb) = (serde_json::to_value(a).ok()?, serde_json::to_value(b).ok()?);
     let (oa, ob) = (va.as_object()?, vb.as_object()?);
-    oa.iter().find(|(k, v)| ob.get(*k) != Some(*v)).map(|(k, v)| (k.clone(), v.to_string(), ob.get(k).map_or_else(|| "?".into(), |x| x.to_string())))
+    oa.iter()
+        .find(|(k, v)| ob.get(*k) != Some(*v))
+        .map(|(k, v)| {
+            (
+                k.clone(),
+                v.to_string(),
+                ob.get(k).map_or_else(|| "?".into(), |x| x.to_string()),
+            )
+        })
 }
 
 impl SorterState {
@@ -317,18 +472,36 @@ impl SorterState {
     /// The first problem found, with its field path.
     pub fn validate(&self) -> Result<(), StateInvalid> {
         if self.format != STATE_FORMAT {
-            return Err(bad("format", format!("{:?}, expected {STATE_FORMAT:?}", self.format)));
+            return Err(bad(
+                "format",
+                format!("{:?}, expected {STATE_FORMAT:?}", self.format),
+            ));
         }
         if self.version != STATE_VERSION {
-            return Err(bad("version", format!("{}, this build reads version {STATE_VERSION}", self.version)));
+            return Err(bad(
+                "version",
+                format!("{}, this build reads version {STATE_VERSION}", self.version),
+            ));
         }
         match (self.status, &self.mixture) {
             (Status::Online, None) => return Err(bad("mixture", "null, but status is \"online\"")),
-            (Status::Warmup | Status::NoMixture, Some(_)) => return Err(bad("mixture", format!("present, but status is {:?}", self.status))),
+            (Status::Warmup | Status::NoMixture, Some(_)) => {
+                return Err(bad(
+                    "mixture",
+                    format!("present, but status is {:?}", self.status),
+                ))
+            }
             _ => {}
         }
         if self.status != Status::Warmup && !self.warmup_events.is_empty() {
-            return Err(bad("warmup_events", format!("{} events, but status is {:?}", self.warmup_events.len(), self.status)));
+            return Err(bad(
+                "warmup_events",
+                format!(
+                    "{} events, but status is {:?}",
+                    self.warmup_events.len(),
+                    self.status
+                ),
+            ));
         }
         for (i, e) in self.warmup_events.iter().enumerate() {
             e.check(&format!("warmup_events[{i}]"))?;
@@ -340,22 +513,48 @@ impl SorterState {
             finite(|| "refit.last_gain".to_string(), g)?;
         }
         if let Some(c) = &self.refit.last_change {
-            finite(|| "refit.last_change.ll_gain_nats".to_string(), c.ll_gain_nats)?;
-            for (name, v) in [("old_mean", &c.old_mean), ("old_weight", &c.old_weight), ("new_mean", &c.new_mean), ("new_weight", &c.new_weight)] {
+            finite(
+                || "refit.last_change.ll_gain_nats".to_string(),
+                c.ll_gain_nats,
+            )?;
+            for (name, v) in [
+                ("old_mean", &c.old_mean),
+                ("old_weight", &c.old_weight),
+                ("new_mean", &c.new_mean),
+                ("new_weight", &c.new_weight),
+            ] {
                 for (j, x) in v.iter().enumerate() {
                     finite(|| format!("refit.last_change.{name}[{j}]"), *x)?;
                 }
             }
         }
         if self.refit.changes > self.refit.runs {
-            return Err(bad("refit.changes", format!("{} changes but {} refits run", self.refit.changes, self.refit.runs)));
+            return Err(bad(
+                "refit.changes",
+                format!(
+                    "{} changes but {} refits run",
+                    self.refit.changes, self.refit.runs
+                ),
+            ));
         }
         let k = match &self.mixture {
             Some(m) => online_model(m)?.n_components(),
             None => 1,
         };
         if self.classes.len() != k {
-            return Err(bad("classes", format!("{} classes, but {} expected ({})", self.classes.len(), k, if self.mixture.is_some() { "one per mixture component" } else { "one while warming up or without a mixture" })));
+            return Err(bad(
+                "classes",
+                format!(
+                    "{} classes, but {} expected ({})",
+                    self.classes.len(),
+                    k,
+                    if self.mixture.is_some() {
+                        "one per mixture component"
+                    } else {
+                        "one while warming up or without a mixture"
+                    }
+                ),
+            ));
         }
         class_pops(&self.classes)?;
         self.counters.counters()?;
@@ -382,9 +581,21 @@ impl SorterState {
         let cls: Vec<String> = self
             .classes
             .iter()
-            .map(|c| match self.mixture.as_ref().and_then(|m| m.components.get(c.label)) {
-                Some(m) => format!("{}: n {} w {:.3} K̄ {:.4} N/m", c.label, c.n, m.weight, m.mean.exp()),
-                None => format!("{}: n {}", c.label, c.n),
+            .map(|c| {
+                match self
+                    .mixture
+                    .as_ref()
+                    .and_then(|m| m.components.get(c.label))
+                {
+                    Some(m) => format!(
+                        "{}: n {} w {:.3} K̄ {:.4} N/m",
+                        c.label,
+                        c.n,
+                        m.weight,
+                        m.mean.exp()
+                    ),
+                    None => format!("{}: n {}", c.label, c.n),
+                }
             })
             .collect();
         s.push_str(&cls.join("; "));
@@ -415,18 +626,36 @@ impl SorterState {
         let header = serde_json::from_str::<Header>(text);
         if let Ok(h) = &header {
             if h.format.as_ref().and_then(|v| v.as_str()) != Some(STATE_FORMAT) {
-                return Err(format!("format: {}, expected {STATE_FORMAT:?} (not a guvsort sorter state)", h.format.as_ref().map_or_else(|| "missing".into(), |v| v.to_string())));
+                return Err(format!(
+                    "format: {}, expected {STATE_FORMAT:?} (not a guvsort sorter state)",
+                    h.format
+                        .as_ref()
+                        .map_or_else(|| "missing".into(), |v| v.to_string())
+                ));
             }
             if h.version.as_ref().and_then(|v| v.as_u64()) != Some(u64::from(STATE_VERSION)) {
-                return Err(format!("version: {}, this build reads version {STATE_VERSION}", h.version.as_ref().map_or_else(|| "missing".into(), |v| v.to_string())));
+                return Err(format!(
+                    "version: {}, this build reads version {STATE_VERSION}",
+                    h.version
+                        .as_ref()
+                        .map_or_else(|| "missing".into(), |v| v.to_string())
+                ));
             }
         }
         let de = &mut serde_json::Deserializer::from_str(text);
         let s: SorterState = serde_path_to_error::deserialize(de).map_err(|e| {
             let path = e.path().to_string();
             let inner = e.into_inner().to_string();
-            let hint = if inner.contains("null") { " (a non-finite number? a state file holds only finite numbers)" } else { "" };
-            let what = if header.is_err() { "not valid JSON at " } else { "" };
+            let hint = if inner.contains("null") {
+                " (a non-finite number? a state file holds only finite numbers)"
+            } else {
+                ""
+            };
+            let what = if header.is_err() {
+                "not valid JSON at "
+            } else {
+                ""
+            };
             format!("{what}{path}: {inner}{hint}")
         })?;
         s.validate().map_err(|e| e.to_string())?;
@@ -439,8 +668,14 @@ impl SorterState {
 /// # Errors
 /// [`StateError`] naming the file, and the field where one is at fault.
 pub fn read(path: &Path) -> Result<SorterState, StateError> {
-    let text = std::fs::read_to_string(path).map_err(|source| StateError::Io { path: path.to_path_buf(), source })?;
-    SorterState::from_json(&text).map_err(|msg| StateError::Parse { path: path.to_path_buf(), msg })
+    let text = std::fs::read_to_string(path).map_err(|source| StateError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    SorterState::from_json(&text).map_err(|msg| StateError::Parse {
+        path: path.to_path_buf(),
+        msg,
+    })
 }
 
 /// Writes a state file atomically: `.<name>.tmp-<pid>` in the same directory, fsync,
@@ -451,9 +686,18 @@ pub fn read(path: &Path) -> Result<SorterState, StateError> {
 /// The state is invalid (nothing written) or an I/O step failed (the temp file is
 /// removed).
 pub fn write(path: &Path, state: &SorterState) -> Result<(), StateError> {
-    let json = state.to_json().map_err(|source| StateError::Invalid { path: path.to_path_buf(), source })?;
-    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
-    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "state".into());
+    let json = state.to_json().map_err(|source| StateError::Invalid {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let dir = path
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "state".into());
     let tmp = dir.join(format!(".{name}.tmp-{}", std::process::id()));
     let io = |p: &Path| {
         let p = p.to_path_buf();
@@ -481,28 +725,78 @@ pub fn write(path: &Path, state: &SorterState) -> Result<(), StateError> {
 /// Removes temp files `.<name>.tmp-<pid>` that a [`write`] killed mid-way left next to
 /// `path` (the state file itself is untouched); returns how many. Called at start.
 pub fn remove_stale_temps(path: &Path) -> usize {
-    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
-    let Some(name) = path.file_name().map(|n| n.to_string_lossy().into_owned()) else { return 0 };
+    let dir = path
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    let Some(name) = path.file_name().map(|n| n.to_string_lossy().into_owned()) else {
+        return 0;
+    };
     let prefix = format!(".{name}.tmp-");
-    let Ok(entries) = std::fs::read_dir(dir) else { return 0 };
-    entries.filter_map(Result::ok).filter(|e| e.file_name().to_string_lossy().strip_prefix(&prefix).is_some_and(|pid| !pid.is_empty() && pid.bytes().all(|b| b.is_ascii_digit()))).filter(|e| std::fs::remove_file(e.path()).is_ok()).count()
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return 0;
+    };
+    entries
+        .filter_map(Result::ok)
+        .filter(|e| {
+            e.file_name()
+                .to_string_lossy()
+                .strip_prefix(&prefix)
+                .is_some_and(|pid| !pid.is_empty() && pid.bytes().all(|b| b.is_ascii_digit()))
+        })
+        .filter(|e| std::fs::remove_file(e.path()).is_ok())
+        .count()
 }
 
 impl Sorter {
     /// The learned state, to persist ([`write`]). Allocates (a few kB): call it between
     /// events, not on the per-event path.
     pub fn snapshot(&self) -> SorterState {
-        let warm = |ev: &mut dyn Iterator<Item = &Learn>| ev.map(WarmupEvent::of).collect::<Vec<_>>();
+        let warm =
+            |ev: &mut dyn Iterator<Item = &Learn>| ev.map(WarmupEvent::of).collect::<Vec<_>>();
         let r = &self.refit;
-        let refit = RefitPersist { accepted: r.accepted, next_at: r.next_at, runs: r.runs, changes: r.changes, last_change: r.last_change, last_gain: r.last_gain, reservoir: r.reservoir.iter().map(WarmupEvent::of_res).collect() };
+        let refit = RefitPersist {
+            accepted: r.accepted,
+            next_at: r.next_at,
+            runs: r.runs,
+            changes: r.changes,
+            last_change: r.last_change,
+            last_gain: r.last_gain,
+            reservoir: r.reservoir.iter().map(WarmupEvent::of_res).collect(),
+        };
         let (status, mixture, warmup_events) = match &self.model {
             Model::Warmup(b) => (Status::Warmup, None, warm(&mut b.ev.iter())),
-            Model::Fitting { fitted, during, .. } => (Status::Warmup, None, warm(&mut fitted.ev.iter().chain(during.ev.iter()))),
+            Model::Fitting { fitted, during, .. } => (
+                Status::Warmup,
+                None,
+                warm(&mut fitted.ev.iter().chain(during.ev.iter())),
+            ),
             Model::Online(g) => (Status::Online, Some(g.state()), Vec::new()),
             Model::Disabled => (Status::NoMixture, None, Vec::new()),
         };
-        let classes = self.classes.iter().enumerate().map(|(j, c)| ClassState { label: j, n: c.n, line: c.line.state(), ln_k_histogram: c.median.state() }).collect();
-        SorterState { format: STATE_FORMAT.into(), version: STATE_VERSION, instrument: self.cfg.instrument.clone(), status, mixture, warmup_events, refit, classes, counters: CounterState::of(&self.counters), reports: self.reports }
+        let classes = self
+            .classes
+            .iter()
+            .enumerate()
+            .map(|(j, c)| ClassState {
+                label: j,
+                n: c.n,
+                line: c.line.state(),
+                ln_k_histogram: c.median.state(),
+            })
+            .collect();
+        SorterState {
+            format: STATE_FORMAT.into(),
+            version: STATE_VERSION,
+            instrument: self.cfg.instrument.clone(),
+            status,
+            mixture,
+            warmup_events,
+            refit,
+            classes,
+            counters: CounterState::of(&self.counters),
+            reports: self.reports,
+        }
     }
 
     /// Continues from a persisted state: the mixture, the classes' running fits and
@@ -518,17 +812,39 @@ impl Sorter {
         st.validate()?;
         let cfg = &self.cfg;
         if st.instrument != cfg.instrument {
-            return Err(bad("instrument", format!("{:?} in the state, {:?} in the config (a state of another instrument)", st.instrument, cfg.instrument)));
+            return Err(bad(
+                "instrument",
+                format!(
+                    "{:?} in the state, {:?} in the config (a state of another instrument)",
+                    st.instrument, cfg.instrument
+                ),
+            ));
         }
         match (st.status, cfg.stages.mixture) {
-            (Status::NoMixture, true) => return Err(bad("status", "\"no_mixture\", but the config has stages.mixture = true")),
-            (Status::Warmup | Status::Online, false) => return Err(bad("status", format!("{:?}, but the config has stages.mixture = false", st.status))),
+            (Status::NoMixture, true) => {
+                return Err(bad(
+                    "status",
+                    "\"no_mixture\", but the config has stages.mixture = true",
+                ))
+            }
+            (Status::Warmup | Status::Online, false) => {
+                return Err(bad(
+                    "status",
+                    format!("{:?}, but the config has stages.mixture = false", st.status),
+                ))
+            }
             _ => {}
         }
         let phi = cfg.population.forgetting;
         for c in &st.classes {
             if c.line.phi != phi {
-                return Err(bad(format!("classes[{}].line.phi", c.label), format!("{} in the state, population.forgetting = {phi} in the config", c.line.phi)));
+                return Err(bad(
+                    format!("classes[{}].line.phi", c.label),
+                    format!(
+                        "{} in the state, population.forgetting = {phi} in the config",
+                        c.line.phi
+                    ),
+                ));
             }
         }
         let classes = class_pops(&st.classes)?;
@@ -536,7 +852,10 @@ impl Sorter {
         let model = match st.status {
             Status::NoMixture => Model::Disabled,
             Status::Online => {
-                let m = st.mixture.as_ref().expect("validated: online has a mixture");
+                let m = st
+                    .mixture
+                    .as_ref()
+                    .expect("validated: online has a mixture");
                 let k = m.components.len();
                 match cfg.mixture.components {
                     Components::Fixed(want) if k != want => return Err(bad("mixture.components", format!("{k} components in the state, mixture.components = {{ fixed = {want} }} in the config"))),
@@ -551,7 +870,8 @@ impl Sorter {
             Status::Warmup => {
                 let n = cfg.warmup.events;
                 let mut buf = WarmupBuf::new(n);
-                buf.ev.extend(st.warmup_events.iter().take(n).map(WarmupEvent::learn));
+                buf.ev
+                    .extend(st.warmup_events.iter().take(n).map(WarmupEvent::learn));
                 Model::Warmup(buf)
             }
         };
@@ -559,7 +879,21 @@ impl Sorter {
         self.classes = classes;
         self.counters = counters;
         let r = &mut self.refit;
-        (r.accepted, r.next_at, r.runs, r.changes, r.last_change, r.last_gain) = (st.refit.accepted, st.refit.next_at, st.refit.runs, st.refit.changes, st.refit.last_change, st.refit.last_gain);
+        (
+            r.accepted,
+            r.next_at,
+            r.runs,
+            r.changes,
+            r.last_change,
+            r.last_gain,
+        ) = (
+            st.refit.accepted,
+            st.refit.next_at,
+            st.refit.runs,
+            st.refit.changes,
+            st.refit.last_change,
+            st.refit.last_gain,
+        );
         r.reservoir = Reservoir::new(self.cfg.refit.reservoir);
         for e in &st.refit.reservoir {
             r.reservoir.push(e.learn().res_event());
@@ -572,7 +906,11 @@ impl Sorter {
                 // again; the events that came during the fit are learned after it.
                 self.start_fit();
                 if let Model::Fitting { during, .. } = &mut self.model {
-                    let rest = st.warmup_events.iter().skip(self.cfg.warmup.events).take(during.ev.capacity());
+                    let rest = st
+                        .warmup_events
+                        .iter()
+                        .skip(self.cfg.warmup.events)
+                        .take(during.ev.capacity());
                     during.ev.extend(rest.map(WarmupEvent::learn));
                 }
             }
@@ -601,7 +939,12 @@ mod tests {
 
     fn info(sim: &SimMeasurement) -> MeasurementInfo {
         let m = &sim.meta;
-        let mut i = MeasurementInfo::new(1, m.pixel_size_um.unwrap(), m.flow_rate_ul_s.unwrap(), m.channel_width_um.unwrap());
+        let mut i = MeasurementInfo::new(
+            1,
+            m.pixel_size_um.unwrap(),
+            m.flow_rate_ul_s.unwrap(),
+            m.channel_width_um.unwrap(),
+        );
         i.temperature_c = m.temperature_c.unwrap_or(f64::NAN);
         i.viscosity_mpa_s = m.viscosity_mpa_s.unwrap_or(f64::NAN);
         i.medium = match m.medium.as_deref() {
@@ -622,11 +965,19 @@ mod tests {
 
     /// Decides and learns events `range` of `sim`; the decisions (send/recv times
     /// zeroed: they are clock readings).
-    fn feed(s: &mut Sorter, sim: &SimMeasurement, range: std::ops::Range<usize>) -> Vec<SortDecision> {
+    fn feed(
+        s: &mut Sorter,
+        sim: &SimMeasurement,
+        range: std::ops::Range<usize>,
+    ) -> Vec<SortDecision> {
         let mut ev = Box::new(ContourEvent::new(1, 0, 0, 0));
         range
             .map(|i| {
-                let pts: Vec<(u16, u16)> = sim.events[i].contour.iter().map(|p| (p.x as u16, p.y as u16)).collect();
+                let pts: Vec<(u16, u16)> = sim.events[i]
+                    .contour
+                    .iter()
+                    .map(|p| (p.x as u16, p.y as u16))
+                    .collect();
                 ev.set_points(&pts).unwrap();
                 ev.event_index = i as u64;
                 let (mut d, l) = s.decide(&ev, 1);
@@ -640,7 +991,14 @@ mod tests {
     }
 
     fn bits(d: &SortDecision) -> (u8, u16, i8, u32, u64, u32) {
-        (d.verdict, d.reason, d.class, d.posterior.to_bits(), d.ln_k.to_bits(), d.flags)
+        (
+            d.verdict,
+            d.reason,
+            d.class,
+            d.posterior.to_bits(),
+            d.ln_k.to_bits(),
+            d.flags,
+        )
     }
 
     /// Snapshot after 700 events (online since event 200) → JSON → restore into a new
@@ -654,7 +1012,10 @@ mod tests {
         feed(&mut a, &sim, 0..700);
         assert!(a.warmed_up());
         let json = a.snapshot().to_json().unwrap();
-        assert!(!json.contains("NaN") && !json.contains("null,"), "finite numbers only");
+        assert!(
+            !json.contains("NaN") && !json.contains("null,"),
+            "finite numbers only"
+        );
         let st = SorterState::from_json(&json).unwrap();
         assert_eq!(st, a.snapshot(), "JSON round trip is exact");
         let mut b = sorter(&cfg, &sim);
@@ -662,7 +1023,10 @@ mod tests {
         assert!(b.warmed_up(), "no new warm-up");
         assert_eq!(b.counters(), a.counters());
         let (da, db) = (feed(&mut a, &sim, 700..1200), feed(&mut b, &sim, 700..1200));
-        let online = db.iter().filter(|d| d.flags & guvsort_proto::decision_flags::HAS_POSTERIOR != 0).count();
+        let online = db
+            .iter()
+            .filter(|d| d.flags & guvsort_proto::decision_flags::HAS_POSTERIOR != 0)
+            .count();
         assert!(online > 300, "{online} of 500 decided by the online model");
         assert!(db.iter().all(|d| d.reason != ReasonCode::WARMUP.code()));
         for (i, (x, y)) in da.iter().zip(&db).enumerate() {
@@ -672,10 +1036,33 @@ mod tests {
         assert_eq!(ra.report_index, rb.report_index);
         let mut with_k = 0;
         for (i, (x, y)) in ra.classes().iter().zip(rb.classes()).enumerate() {
-            assert_eq!((x.n, x.weight.to_bits(), x.lnk_mean.to_bits(), x.lnk_sd.to_bits(), x.k_running.to_bits(), x.k_direct_median.to_bits(), x.flags), (y.n, y.weight.to_bits(), y.lnk_mean.to_bits(), y.lnk_sd.to_bits(), y.k_running.to_bits(), y.k_direct_median.to_bits(), y.flags), "class {i}");
+            assert_eq!(
+                (
+                    x.n,
+                    x.weight.to_bits(),
+                    x.lnk_mean.to_bits(),
+                    x.lnk_sd.to_bits(),
+                    x.k_running.to_bits(),
+                    x.k_direct_median.to_bits(),
+                    x.flags
+                ),
+                (
+                    y.n,
+                    y.weight.to_bits(),
+                    y.lnk_mean.to_bits(),
+                    y.lnk_sd.to_bits(),
+                    y.k_running.to_bits(),
+                    y.k_direct_median.to_bits(),
+                    y.flags
+                ),
+                "class {i}"
+            );
             if x.flags & guvsort_proto::class_flags::NO_K_RUNNING == 0 {
                 with_k += 1;
-                eprintln!("class {i}: n {}, running K {:.5} N/m (both)", x.n, x.k_running);
+                eprintln!(
+                    "class {i}: n {}, running K {:.5} N/m (both)",
+                    x.n, x.k_running
+                );
             }
         }
         assert!(with_k >= 2, "two vesicle classes have a running K");
@@ -693,12 +1080,21 @@ mod tests {
         feed(&mut a, &sim, 0..120);
         let st = SorterState::from_json(&a.snapshot().to_json().unwrap()).unwrap();
         assert_eq!(st.status, Status::Warmup);
-        assert!(st.warmup_events.len() > 50 && st.warmup_events.len() < 200, "{}", st.warmup_events.len());
+        assert!(
+            st.warmup_events.len() > 50 && st.warmup_events.len() < 200,
+            "{}",
+            st.warmup_events.len()
+        );
         let mut b = sorter(&cfg, &sim);
         b.restore(st).unwrap();
         assert!(!b.warmed_up());
         let (da, db) = (feed(&mut a, &sim, 120..500), feed(&mut b, &sim, 120..500));
-        assert!(da.iter().any(|d| d.reason == ReasonCode::WARMUP.code()) && da.iter().any(|d| d.flags & guvsort_proto::decision_flags::HAS_POSTERIOR != 0));
+        assert!(
+            da.iter().any(|d| d.reason == ReasonCode::WARMUP.code())
+                && da
+                    .iter()
+                    .any(|d| d.flags & guvsort_proto::decision_flags::HAS_POSTERIOR != 0)
+        );
         for (i, (x, y)) in da.iter().zip(&db).enumerate() {
             assert_eq!(bits(x), bits(y), "event {}", 120 + i);
         }
@@ -722,31 +1118,62 @@ mod tests {
         assert_eq!(e.field, "mixture.components[1].m", "{e}");
         let mut bad_line = st.clone();
         bad_line.classes[2].line.s_ad = f64::INFINITY;
-        assert!(bad_line.to_json().unwrap_err().to_string().contains("classes[2].line"));
+        assert!(bad_line
+            .to_json()
+            .unwrap_err()
+            .to_string()
+            .contains("classes[2].line"));
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("s.json");
-        assert!(matches!(write(&p, &bad_state), Err(StateError::Invalid { .. })));
+        assert!(matches!(
+            write(&p, &bad_state),
+            Err(StateError::Invalid { .. })
+        ));
         assert!(!p.exists(), "nothing written");
         // Not read: null (what serde_json makes of NaN), NaN, a number out of range.
         let json = st.to_json().unwrap();
         let v = st.mixture.as_ref().unwrap().components[1].m;
         let written = format!("\"m\": {}", serde_json::to_string(&v).unwrap());
         assert!(json.contains(&written), "{written}");
-        for (replacement, what) in [("\"m\": null", "null"), ("\"m\": NaN", "NaN"), ("\"m\": 1e999", "out of range")] {
+        for (replacement, what) in [
+            ("\"m\": null", "null"),
+            ("\"m\": NaN", "NaN"),
+            ("\"m\": 1e999", "out of range"),
+        ] {
             let text = json.replacen(&written, replacement, 1);
             std::fs::write(&p, &text).unwrap();
             let e = read(&p).unwrap_err().to_string();
             eprintln!("{what}: {e}");
             assert!(e.contains(&p.display().to_string()), "names the file: {e}");
-            assert!(e.contains("mixture.components[1].m"), "names the field: {e}");
+            assert!(
+                e.contains("mixture.components[1].m"),
+                "names the field: {e}"
+            );
         }
         // A derived value edited by hand is noticed.
-        let text = json.replacen(&format!("\"weight\": {}", serde_json::to_string(&st.mixture.as_ref().unwrap().components[0].weight).unwrap()), "\"weight\": 0.5", 1);
-        assert!(SorterState::from_json(&text).unwrap_err().contains("mixture.components[0].weight"));
+        let text = json.replacen(
+            &format!(
+                "\"weight\": {}",
+                serde_json::to_string(&st.mixture.as_ref().unwrap().components[0].weight).unwrap()
+            ),
+            "\"weight\": 0.5",
+            1,
+        );
+        assert!(SorterState::from_json(&text)
+            .unwrap_err()
+            .contains("mixture.components[0].weight"));
         // Torn or foreign files.
-        assert!(SorterState::from_json(&json[..json.len() / 2]).unwrap_err().starts_with("not valid JSON"));
-        assert!(SorterState::from_json("{\"populations\": []}").unwrap_err().starts_with("format"));
-        assert!(SorterState::from_json(&json.replacen("\"version\": 1", "\"version\": 2", 1)).unwrap_err().starts_with("version: 2"));
+        assert!(SorterState::from_json(&json[..json.len() / 2])
+            .unwrap_err()
+            .starts_with("not valid JSON"));
+        assert!(SorterState::from_json("{\"populations\": []}")
+            .unwrap_err()
+            .starts_with("format"));
+        assert!(
+            SorterState::from_json(&json.replacen("\"version\": 1", "\"version\": 2", 1))
+                .unwrap_err()
+                .starts_with("version: 2")
+        );
     }
 
     #[test]
@@ -757,33 +1184,57 @@ mod tests {
         let mut s2 = sorter(&config(2), &sim);
         let e = s2.restore(st.clone()).unwrap_err();
         assert_eq!(e.field, "mixture.components");
-        assert!(e.why.contains("3 components in the state") && e.why.contains("fixed = 2"), "{e}");
+        assert!(
+            e.why.contains("3 components in the state") && e.why.contains("fixed = 2"),
+            "{e}"
+        );
         assert!(!s2.warmed_up(), "nothing changed on error");
         // Labels out of order.
         let mut swapped = st.clone();
         swapped.classes.swap(0, 1);
-        assert_eq!(sorter(&cfg, &sim).restore(swapped).unwrap_err().field, "classes[0].label");
+        assert_eq!(
+            sorter(&cfg, &sim).restore(swapped).unwrap_err().field,
+            "classes[0].label"
+        );
         // One class short.
         let mut short = st.clone();
         short.classes.pop();
-        assert_eq!(sorter(&cfg, &sim).restore(short).unwrap_err().field, "classes");
+        assert_eq!(
+            sorter(&cfg, &sim).restore(short).unwrap_err().field,
+            "classes"
+        );
         // Other online parameters, other forgetting, other instrument.
         let mut c = cfg.clone();
         c.mixture.online.lambda = 0.001;
-        assert_eq!(sorter(&c, &sim).restore(st.clone()).unwrap_err().field, "mixture.params.lambda");
+        assert_eq!(
+            sorter(&c, &sim).restore(st.clone()).unwrap_err().field,
+            "mixture.params.lambda"
+        );
         let mut c = cfg.clone();
         c.population.forgetting = 0.999;
-        assert_eq!(sorter(&c, &sim).restore(st.clone()).unwrap_err().field, "classes[0].line.phi");
+        assert_eq!(
+            sorter(&c, &sim).restore(st.clone()).unwrap_err().field,
+            "classes[0].line.phi"
+        );
         let mut c = cfg.clone();
         c.instrument = "rtdc2".into();
-        assert_eq!(sorter(&c, &sim).restore(st.clone()).unwrap_err().field, "instrument");
+        assert_eq!(
+            sorter(&c, &sim).restore(st.clone()).unwrap_err().field,
+            "instrument"
+        );
         // Counts that do not add up.
         let mut counts = st.clone();
         counts.counters.events_in += 1;
-        assert_eq!(sorter(&cfg, &sim).restore(counts).unwrap_err().field, "counters.events_in");
+        assert_eq!(
+            sorter(&cfg, &sim).restore(counts).unwrap_err().field,
+            "counters.events_in"
+        );
         let mut counts = st;
         counts.classes[1].n += 1;
-        assert_eq!(sorter(&cfg, &sim).restore(counts).unwrap_err().field, "classes[1].n");
+        assert_eq!(
+            sorter(&cfg, &sim).restore(counts).unwrap_err().field,
+            "classes[1].n"
+        );
     }
 
     fn write_read_round_trip(st: &SorterState) {
@@ -792,16 +1243,30 @@ mod tests {
         write(&p, st).unwrap();
         write(&p, st).unwrap();
         assert_eq!(&read(&p).unwrap(), st);
-        let names: Vec<_> = std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name()).collect();
+        let names: Vec<_> = std::fs::read_dir(dir.path())
+            .unwrap()
+            .map(|e| e.unwrap().file_name())
+            .collect();
         assert_eq!(names.len(), 1, "no temp file left: {names:?}");
         // What a write killed before its rename leaves: removed at start, the rest kept.
-        for n in [".rtdc1.state.json.tmp-123", ".rtdc1.state.json.tmp-9", ".rtdc1.state.json.tmp-x", "other.json"] {
+        for n in [
+            ".rtdc1.state.json.tmp-123",
+            ".rtdc1.state.json.tmp-9",
+            ".rtdc1.state.json.tmp-x",
+            "other.json",
+        ] {
             std::fs::write(dir.path().join(n), "{").unwrap();
         }
         assert_eq!(remove_stale_temps(&p), 2);
-        let mut left: Vec<_> = std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name().into_string().unwrap()).collect();
+        let mut left: Vec<_> = std::fs::read_dir(dir.path())
+            .unwrap()
+            .map(|e| e.unwrap().file_name().into_string().unwrap())
+            .collect();
         left.sort();
-        assert_eq!(left, [".rtdc1.state.json.tmp-x", "other.json", "rtdc1.state.json"]);
+        assert_eq!(
+            left,
+            [".rtdc1.state.json.tmp-x", "other.json", "rtdc1.state.json"]
+        );
         assert_eq!(&read(&p).unwrap(), st);
     }
 }

@@ -74,7 +74,10 @@ use ::iceoryx2::service::builder::publish_subscribe::{
 };
 use ::iceoryx2::service::port_factory::{event as event_factory, publish_subscribe};
 use ::iceoryx2::waitset::WaitSetRunResult;
-use guvsort_proto::{ContourEvent, Iceoryx2Service, MeasurementInfo, MeasurementStatus, PopulationReport, SortDecision, Wire};
+use guvsort_proto::{
+    ContourEvent, Iceoryx2Service, MeasurementInfo, MeasurementStatus, PopulationReport,
+    SortDecision, Wire,
+};
 
 use super::{
     count_gap, DecisionSink, EventSource, Incoming, Maintenance, ServiceNames, SinkStats,
@@ -104,17 +107,33 @@ pub struct Qos {
 
 const fn qos_of(spec: &guvsort_proto::ServiceSpec) -> Qos {
     match spec.iceoryx2 {
-        Iceoryx2Service::PublishSubscribe { history, buffer, safe_overflow, max_subscribers, max_publishers, max_nodes } => {
-            Qos { history, buffer, safe_overflow, max_subscribers, max_publishers, max_nodes }
-        }
+        Iceoryx2Service::PublishSubscribe {
+            history,
+            buffer,
+            safe_overflow,
+            max_subscribers,
+            max_publishers,
+            max_nodes,
+        } => Qos {
+            history,
+            buffer,
+            safe_overflow,
+            max_subscribers,
+            max_publishers,
+            max_nodes,
+        },
         Iceoryx2Service::Event { .. } => panic!("not a publish-subscribe service"),
     }
 }
 
 /// The event id publishers notify `…/events` (event service) with.
 pub const NOTIFY_EVENT_ID: usize = match guvsort_proto::EVENTS_NOTIFY_SERVICE.iceoryx2 {
-    Iceoryx2Service::Event { notify_event_id, .. } => notify_event_id,
-    Iceoryx2Service::PublishSubscribe { .. } => panic!("the events_notify service is an event service"),
+    Iceoryx2Service::Event {
+        notify_event_id, ..
+    } => notify_event_id,
+    Iceoryx2Service::PublishSubscribe { .. } => {
+        panic!("the events_notify service is an event service")
+    }
 };
 
 /// `…/events`: see the module table.
@@ -226,7 +245,14 @@ fn open_event(
     node: &Node<Ipc>,
     name: &str,
 ) -> Result<event_factory::PortFactory<Ipc>, TransportError> {
-    let Iceoryx2Service::Event { max_notifiers, max_listeners, max_nodes, event_id_max_value, .. } = guvsort_proto::EVENTS_NOTIFY_SERVICE.iceoryx2 else {
+    let Iceoryx2Service::Event {
+        max_notifiers,
+        max_listeners,
+        max_nodes,
+        event_id_max_value,
+        ..
+    } = guvsort_proto::EVENTS_NOTIFY_SERVICE.iceoryx2
+    else {
         unreachable!("the events_notify service is an event service")
     };
     node.service_builder(&service_name(name)?)
@@ -519,11 +545,7 @@ impl EventSource for Source {
         let c = self._node.try_cleanup_dead_nodes();
         Maintenance {
             dead_nodes_cleaned: c.cleanups,
-            publishers: Some(
-                self._events_service
-                    .dynamic_config()
-                    .number_of_publishers(),
-            ),
+            publishers: Some(self._events_service.dynamic_config().number_of_publishers()),
         }
     }
 }
@@ -569,7 +591,8 @@ impl Sink {
             .publisher_builder()
             .create()
             .map_err(|e| port_error("publisher", &names.population, e))?;
-        let status_service = open_pubsub::<MeasurementStatus>(&node, &names.measurement_status, STATUS_QOS)?;
+        let status_service =
+            open_pubsub::<MeasurementStatus>(&node, &names.measurement_status, STATUS_QOS)?;
         let status = status_service
             .publisher_builder()
             .create()
@@ -801,7 +824,11 @@ impl Subscription<MeasurementStatus> {
     ///
     /// As [`Source::new`].
     pub fn new(names: &ServiceNames) -> Result<Self, TransportError> {
-        Self::open(&names.measurement_status, STATUS_QOS, "guvsort-status-subscriber")
+        Self::open(
+            &names.measurement_status,
+            STATUS_QOS,
+            "guvsort-status-subscriber",
+        )
     }
 }
 

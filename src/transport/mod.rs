@@ -57,7 +57,9 @@
 use core::fmt;
 use core::time::Duration;
 
-use guvsort_proto::{ContourEvent, MeasurementInfo, MeasurementStatus, PopulationReport, SortDecision};
+use guvsort_proto::{
+    ContourEvent, MeasurementInfo, MeasurementStatus, PopulationReport, SortDecision,
+};
 
 #[cfg(feature = "iceoryx2")]
 pub mod iceoryx2;
@@ -358,8 +360,22 @@ mod tests {
         assert_eq!(n.measurement_status, "guvsort/acc-7/measurement_status");
         // The patterns the layout JSON publishes name the same services.
         for spec in guvsort_proto::SERVICES {
-            let name = spec.name.replace("{prefix}", "guvsort").replace("{instrument}", "acc-7");
-            assert!([&n.events, &n.measurements, &n.decisions, &n.population, &n.measurement_status].contains(&&name), "{}", spec.kind);
+            let name = spec
+                .name
+                .replace("{prefix}", "guvsort")
+                .replace("{instrument}", "acc-7");
+            assert!(
+                [
+                    &n.events,
+                    &n.measurements,
+                    &n.decisions,
+                    &n.population,
+                    &n.measurement_status
+                ]
+                .contains(&&name),
+                "{}",
+                spec.kind
+            );
         }
         assert!(ServiceNames::new("lab/guvsort", "x").is_ok());
     }

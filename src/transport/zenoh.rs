@@ -60,7 +60,9 @@ use ::zenoh::pubsub::{Publisher, Subscriber};
 use ::zenoh::qos::{CongestionControl, Priority};
 use ::zenoh::{Config, Wait};
 use crossbeam_channel::{Receiver, RecvTimeoutError, TryRecvError, TrySendError};
-use guvsort_proto::{ContourEvent, MeasurementInfo, MeasurementStatus, PopulationReport, SortDecision, Wire};
+use guvsort_proto::{
+    ContourEvent, MeasurementInfo, MeasurementStatus, PopulationReport, SortDecision, Wire,
+};
 
 use super::{
     DecisionSink, EventSource, Incoming, ServiceNames, SinkStats, SourceStats, TransportError,
@@ -292,12 +294,7 @@ impl Source {
             Msg::Measurement,
             Arc::clone(&queue_full),
         )?;
-        let events = session.subscriber(
-            &names.events,
-            tx,
-            Msg::Event,
-            Arc::clone(&queue_full),
-        )?;
+        let events = session.subscriber(&names.events, tx, Msg::Event, Arc::clone(&queue_full))?;
         Ok(Source {
             names,
             rx,
@@ -428,9 +425,16 @@ impl Sink {
         // 900 each) before CongestionControl::Drop drops any, instead of 16 decisions
         // (one express message per batch). An idle link sends a message at once either
         // way. See guvsort_proto::DECISIONS_SERVICE.
-        let express = guvsort_proto::DECISIONS_SERVICE.zenoh.is_some_and(|z| z.express);
+        let express = guvsort_proto::DECISIONS_SERVICE
+            .zenoh
+            .is_some_and(|z| z.express);
         let decisions = session.publisher(&names.decisions, cc, Priority::RealTime, express)?;
-        let status = session.publisher(&names.measurement_status, CongestionControl::Block, Priority::DataHigh, false)?;
+        let status = session.publisher(
+            &names.measurement_status,
+            CongestionControl::Block,
+            Priority::DataHigh,
+            false,
+        )?;
         let population = session.publisher(
             &names.population,
             CongestionControl::Drop,
@@ -580,7 +584,11 @@ impl EventPublisher {
     ///
     /// [`TransportError::Send`] if zenoh refuses the put (closed session).
     pub fn publish_event(&mut self, e: &ContourEvent) -> Result<(), TransportError> {
-        let payload = if self.full_payload { e.as_bytes() } else { e.trimmed_bytes() };
+        let payload = if self.full_payload {
+            e.as_bytes()
+        } else {
+            e.trimmed_bytes()
+        };
         self.events
             .put(payload)
             .wait()
@@ -752,16 +760,32 @@ impl<T: Wire> KeyedSubscription<T> {
             session
                 .session
                 .declare_subscriber(key_expr.to_owned())
-                .callback(move |sample| match tx.try_send((sample.key_expr().as_str().to_owned(), sample.payload().clone())) {
-                    Ok(()) | Err(TrySendError::Disconnected(_)) => {}
-                    Err(TrySendError::Full(_)) => {
-                        full.fetch_add(1, Ordering::Relaxed);
+                .callback(move |sample| {
+                    match tx.try_send((
+                        sample.key_expr().as_str().to_owned(),
+                        sample.payload().clone(),
+                    )) {
+                        Ok(()) | Err(TrySendError::Disconnected(_)) => {}
+                        Err(TrySendError::Full(_)) => {
+                            full.fetch_add(1, Ordering::Relaxed);
+                        }
                     }
                 })
                 .wait()
-                .map_err(|e| TransportError::Setup { what: format!("zenoh subscriber on {key_expr:?}"), detail: e.to_string() })?
+                .map_err(|e| TransportError::Setup {
+                    what: format!("zenoh subscriber on {key_expr:?}"),
+                    detail: e.to_string(),
+                })?
         };
-        Ok(KeyedSubscription { key: key_expr.to_owned(), rx, queue_full, malformed: 0, _sub: sub, _session: session.clone(), _t: core::marker::PhantomData })
+        Ok(KeyedSubscription {
+            key: key_expr.to_owned(),
+            rx,
+            queue_full,
+            malformed: 0,
+            _sub: sub,
+            _session: session.clone(),
+            _t: core::marker::PhantomData,
+        })
     }
 
     /// Waits up to `timeout` for a message, then hands it and all others queued to `f`
@@ -770,8 +794,15 @@ impl<T: Wire> KeyedSubscription<T> {
     /// # Errors
     ///
     /// [`TransportError::Receive`] if the subscriber is gone.
-    pub fn wait(&mut self, timeout: Duration, mut f: impl FnMut(&str, &T)) -> Result<usize, TransportError> {
-        let gone = |key: &str| TransportError::Receive { service: key.to_owned(), detail: "subscriber is gone".into() };
+    pub fn wait(
+        &mut self,
+        timeout: Duration,
+        mut f: impl FnMut(&str, &T),
+    ) -> Result<usize, TransportError> {
+        let gone = |key: &str| TransportError::Receive {
+            service: key.to_owned(),
+            detail: "subscriber is gone".into(),
+        };
         let mut n = 0;
         let mut next = match self.rx.recv_timeout(timeout) {
             Ok(m) => Some(m),
@@ -866,12 +897,18 @@ mod tests {
             while got < n && Instant::now() < deadline {
                 got += sub
                     .wait(Duration::from_millis(50), |d| {
-                        assert!(last.is_none_or(|l| d.event_index == l + 1), "in order, no gap");
+                        assert!(
+                            last.is_none_or(|l| d.event_index == l + 1),
+                            "in order, no gap"
+                        );
                         last = Some(d.event_index);
                     })
                     .unwrap() as u64;
             }
-            assert_eq!(got, n, "round {round}: decisions received of a burst through a Drop sink");
+            assert_eq!(
+                got, n,
+                "round {round}: decisions received of a burst through a Drop sink"
+            );
         }
     }
 

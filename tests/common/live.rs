@@ -9,7 +9,9 @@
 #![allow(dead_code)]
 
 use guvsort::analysis::{self, Analysis, AnalysisConfig};
-use guvsort::client::{self, Client, ClientTransport, GateOptions, GateStats, Rate, ReplayOptions, ReplayStats};
+use guvsort::client::{
+    self, Client, ClientTransport, GateOptions, GateStats, Rate, ReplayOptions, ReplayStats,
+};
 use guvsort::measurement::{Measurement, Overrides};
 use guvsort::mixture::Components;
 use guvsort::service::config::{SorterConfig, TransportKind, WaitMode};
@@ -28,7 +30,11 @@ pub fn prefix(test: &str) -> String {
 }
 
 pub fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
 }
 
 /// Which transport carries events and decisions.
@@ -42,7 +48,10 @@ pub enum Via {
 /// The demo's scene config, made deterministic: warm-up fitted in line, no deadline
 /// (a debug build on a shared machine must not turn decisions into DEADLINE).
 pub fn config(test: &str, via: &Via, components: usize) -> SorterConfig {
-    let mut cfg = SorterConfig { instrument: INSTRUMENT.into(), ..SorterConfig::default() };
+    let mut cfg = SorterConfig {
+        instrument: INSTRUMENT.into(),
+        ..SorterConfig::default()
+    };
     cfg.transport.service_prefix = prefix(test);
     cfg.transport.wait = WaitMode::Event;
     cfg.transport.reports = vec![];
@@ -69,7 +78,10 @@ pub fn config(test: &str, via: &Via, components: usize) -> SorterConfig {
 fn client_transport(via: &Via) -> ClientTransport {
     match via {
         Via::Iceoryx2 => ClientTransport::Iceoryx2,
-        Via::Zenoh(ep) => ClientTransport::Zenoh { listen: vec![], connect: vec![ep.clone()] },
+        Via::Zenoh(ep) => ClientTransport::Zenoh {
+            listen: vec![],
+            connect: vec![ep.clone()],
+        },
     }
 }
 
@@ -86,11 +98,21 @@ pub fn run(cfg: &SorterConfig, via: &Via, sim: &SimMeasurement) -> Run {
     let n = contours.len() as u64;
     let names = ServiceNames::new(&cfg.transport.service_prefix, &cfg.instrument).unwrap();
     let serve_cfg = cfg.clone();
-    let server = std::thread::spawn(move || serve::serve(&serve_cfg, ServeOptions { max_events: Some(n), ..ServeOptions::default() }));
+    let server = std::thread::spawn(move || {
+        serve::serve(
+            &serve_cfg,
+            ServeOptions {
+                max_events: Some(n),
+                ..ServeOptions::default()
+            },
+        )
+    });
     let (ready_tx, ready_rx) = crossbeam_channel::bounded::<Result<(), String>>(1);
     let (gate_names, gate_via) = (names.clone(), via.clone());
     let gate = std::thread::spawn(move || {
-        let (_c, mut d) = match Client::open(client_transport(&gate_via), gate_names).and_then(|c| c.decisions().map(|d| (c, d))) {
+        let (_c, mut d) = match Client::open(client_transport(&gate_via), gate_names)
+            .and_then(|c| c.decisions().map(|d| (c, d)))
+        {
             Ok(x) => x,
             Err(e) => {
                 let _ = ready_tx.send(Err(e.to_string()));
@@ -98,13 +120,28 @@ pub fn run(cfg: &SorterConfig, via: &Via, sim: &SimMeasurement) -> Run {
             }
         };
         let _ = ready_tx.send(Ok(()));
-        client::gate(&mut d, &GateOptions { count: Some(n), idle_timeout: Some(Duration::from_secs(30)), print_triggers: false, idle_sleep: Some(Duration::from_micros(500)) }, &|| false).ok()
+        client::gate(
+            &mut d,
+            &GateOptions {
+                count: Some(n),
+                idle_timeout: Some(Duration::from_secs(30)),
+                print_triggers: false,
+                idle_sleep: Some(Duration::from_micros(500)),
+            },
+            &|| false,
+        )
+        .ok()
     });
-    ready_rx.recv_timeout(TIMEOUT).expect("gate thread answers").expect("gate opens");
+    ready_rx
+        .recv_timeout(TIMEOUT)
+        .expect("gate thread answers")
+        .expect("gate opens");
     let c = Client::open(client_transport(via), names).unwrap();
     let mut feeder = c.feeder(true).unwrap();
     let mut decisions = c.decisions().unwrap();
-    feeder.wait_for_sorter(TIMEOUT).expect("the sorter subscribes");
+    feeder
+        .wait_for_sorter(TIMEOUT)
+        .expect("the sorter subscribes");
     if let Via::Zenoh(_) = via {
         // zenoh: the sorter's decision publisher must have learnt of both subscribers
         // before the first decision (a put before that is dropped). The link is up once
@@ -112,25 +149,51 @@ pub fn run(cfg: &SorterConfig, via: &Via, sim: &SimMeasurement) -> Run {
         std::thread::sleep(Duration::from_millis(300));
     }
     let info = client::measurement_info(1, &sim.meta, INSTRUMENT);
-    let replay = client::replay(&contours, &info, &mut feeder, &mut decisions, &ReplayOptions { rate: Rate::Max { window: WINDOW }, loops: 1, measurement_id: 1, drain_timeout: TIMEOUT }).unwrap();
+    let replay = client::replay(
+        &contours,
+        &info,
+        &mut feeder,
+        &mut decisions,
+        &ReplayOptions {
+            rate: Rate::Max { window: WINDOW },
+            loops: 1,
+            measurement_id: 1,
+            drain_timeout: TIMEOUT,
+        },
+    )
+    .unwrap();
     let summary = server.join().expect("serve thread").expect("serve ran");
     let gate = gate.join().expect("gate thread").expect("gate ran");
-    Run { replay, summary, gate }
+    Run {
+        replay,
+        summary,
+        gate,
+    }
 }
 
 /// The batch method (`analyze`) on the same events.
 pub fn batch(sim: &SimMeasurement, components: usize) -> Analysis {
     let contours: Vec<_> = sim.events.iter().map(|e| e.contour.clone()).collect();
     let meas = Measurement::resolve(&sim.meta, &Overrides::default()).unwrap();
-    let acfg = AnalysisConfig { components: Components::Fixed(components), ..AnalysisConfig::default() };
-    analysis::analyze(&client::features_of(&contours, meas.pixel_size_um), &meas, &acfg).unwrap()
+    let acfg = AnalysisConfig {
+        components: Components::Fixed(components),
+        ..AnalysisConfig::default()
+    };
+    analysis::analyze(
+        &client::features_of(&contours, meas.pixel_size_um),
+        &meas,
+        &acfg,
+    )
+    .unwrap()
 }
 
 /// (agreeing, compared): post-warm-up events classified live and by the batch.
 pub fn agreement(st: &ReplayStats, batch: &Analysis) -> (u64, u64) {
     let (mut agree, mut total) = (0, 0);
     for (i, d) in st.per_event.iter().enumerate() {
-        let (Some(d), Some(bc)) = (d, batch.per_event[i].class) else { continue };
+        let (Some(d), Some(bc)) = (d, batch.per_event[i].class) else {
+            continue;
+        };
         if d.class < 0 || d.reason == ReasonCode::WARMUP.code() {
             continue;
         }
@@ -146,24 +209,44 @@ pub fn agreement(st: &ReplayStats, batch: &Analysis) -> (u64, u64) {
 pub fn check(name: &str, r: &Run, batch: &Analysis, n: u64) {
     let c = &r.summary.counters;
     assert_eq!(r.replay.sent, n);
-    assert_eq!((r.replay.missing, r.replay.duplicates, r.replay.unexpected), (0, 0, 0), "{name}: replay");
+    assert_eq!(
+        (r.replay.missing, r.replay.duplicates, r.replay.unexpected),
+        (0, 0, 0),
+        "{name}: replay"
+    );
     assert!(r.replay.per_event.iter().all(Option::is_some));
     assert_eq!(c.events_in, n, "{name}");
     assert_eq!(c.events_in, c.decided() + c.dropped(), "{name}");
     assert_eq!(c.dropped(), 0, "{name}: drops {:?}", c.drops);
     assert_eq!(r.summary.decisions_unsent, 0, "{name}");
     assert_eq!(r.gate.decisions, n, "{name}: gate");
-    let sorts = r.replay.per_event.iter().flatten().filter(|d| d.verdict == guvsort_proto::Verdict::Sort.code()).count() as u64;
+    let sorts = r
+        .replay
+        .per_event
+        .iter()
+        .flatten()
+        .filter(|d| d.verdict == guvsort_proto::Verdict::Sort.code())
+        .count() as u64;
     assert_eq!(r.gate.triggers, sorts, "{name}: one trigger per SORT");
 
     let (agree, total) = agreement(&r.replay, batch);
     let frac = agree as f64 / total.max(1) as f64;
-    println!("{name}: agreement with batch after warm-up {agree}/{total} = {:.4}", frac);
-    assert!(total > 1000, "{name}: only {total} post-warm-up events compared");
+    println!(
+        "{name}: agreement with batch after warm-up {agree}/{total} = {:.4}",
+        frac
+    );
+    assert!(
+        total > 1000,
+        "{name}: only {total} post-warm-up events compared"
+    );
     assert!(frac >= 0.99, "{name}: agreement {frac:.4} < 0.99");
 
     let classes = r.summary.final_report.classes();
-    assert_eq!(classes.len(), batch.populations.len(), "{name}: live vs batch class count");
+    assert_eq!(
+        classes.len(),
+        batch.populations.len(),
+        "{name}: live vs batch class count"
+    );
     for (i, p) in batch.populations.iter().enumerate() {
         if p.role != analysis::Role::Vesicle {
             continue;
@@ -171,8 +254,19 @@ pub fn check(name: &str, r: &Run, batch: &Analysis, n: u64) {
         let kb = p.k_collective.expect("batch K");
         let kl = classes[i].k_running;
         let err = (kl - kb).abs() / kb;
-        println!("{name}: class {i}: running K {kl:.4} N/m vs batch collective {kb:.4} N/m: {:+.2} %", 100.0 * (kl - kb) / kb);
-        assert_eq!(classes[i].flags & guvsort_proto::class_flags::NO_K_RUNNING, 0, "{name}: class {i} has no running K");
-        assert!(err < 0.05, "{name}: class {i}: running K {kl} vs batch {kb}: {:.1} % off", 100.0 * err);
+        println!(
+            "{name}: class {i}: running K {kl:.4} N/m vs batch collective {kb:.4} N/m: {:+.2} %",
+            100.0 * (kl - kb) / kb
+        );
+        assert_eq!(
+            classes[i].flags & guvsort_proto::class_flags::NO_K_RUNNING,
+            0,
+            "{name}: class {i} has no running K"
+        );
+        assert!(
+            err < 0.05,
+            "{name}: class {i}: running K {kl} vs batch {kb}: {:.1} % off",
+            100.0 * err
+        );
     }
 }
