@@ -42,6 +42,7 @@ use crate::service::config::{SorterConfig, TransportKind, WaitMode};
 use crate::service::serve::{self, ServeOptions};
 use crate::service::{monotonic_ns, Sorter};
 use crate::simulate::{self, Scene, SimMeasurement};
+use crate::study::max_rel_err;
 use crate::transport::{DecisionSink, EventSource, Incoming, ServiceNames, TransportError};
 use anyhow::{anyhow, Context, Result};
 use guvsort_proto::{ContourEvent, ReasonCode, SortDecision, Verdict};
@@ -256,13 +257,7 @@ pub struct Target {
     pub note: String,
 }
 
-/// The mixture components used for a scene (outliers + one per vesicle kind).
-pub fn components_for(scene: Scene) -> Components {
-    match scene {
-        Scene::Mixed => Components::Fixed(3),
-        _ => Components::Fixed(2),
-    }
-}
+pub use crate::study::components_for;
 
 /// A prior model (the batch fit of `sim`) for a sorter with `cfg`'s components, so that
 /// latency and compute are measured after the warm-up.
@@ -1190,21 +1185,6 @@ fn truth_for(sim: &SimMeasurement, n_total: usize, n: usize, classes: usize) -> 
             }),
         ],
     }
-}
-
-fn max_rel_err(run: &[Option<f64>], reference: &[Option<f64>], vesicle: &[bool]) -> Option<f64> {
-    let mut worst: Option<f64> = None;
-    for (i, v) in vesicle.iter().enumerate() {
-        if !v {
-            continue;
-        }
-        let (Some(Some(k)), Some(Some(r))) = (run.get(i), reference.get(i)) else {
-            return None;
-        };
-        let e = (k / r - 1.0).abs();
-        worst = Some(worst.map_or(e, |w: f64| w.max(e)));
-    }
-    worst
 }
 
 #[derive(Debug, Clone, Copy)]

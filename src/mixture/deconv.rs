@@ -401,6 +401,23 @@ pub fn posteriors(
         var_u[j] = t.var_u;
         mx = mx.max(q[j]);
     }
+    if !mx.is_finite() {
+        // No component can have produced this observation (every integral
+        // underflowed): no evidence, so the weights are the posterior, and the
+        // log-density is a finite stand-in for −∞.
+        let tw: f64 = w.iter().sum();
+        let mut arg = 0;
+        for j in 0..k {
+            q[j] = w[j] / tw;
+            if q[j] > q[arg] {
+                arg = j;
+            }
+            if !(mean_u[j].is_finite() && var_u[j].is_finite()) {
+                (mean_u[j], var_u[j]) = (mu[j], sd[j] * sd[j]);
+            }
+        }
+        return (arg, -1e300);
+    }
     let mut sum = 0.0;
     for v in q[..k].iter_mut() {
         *v = (*v - mx).exp();

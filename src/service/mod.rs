@@ -1118,6 +1118,8 @@ impl Sorter {
         self.refit.spare = Some(out.events);
         self.refit.runs += 1;
         match out.result {
+            // A refit whose likelihoods are not finite says nothing: no change.
+            Ok(ev) if !ev.gain_nats.is_finite() => Ok(()),
             Ok(ev) => {
                 self.refit.last_gain = Some(ev.gain_nats);
                 if ev.propose {

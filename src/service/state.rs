@@ -1012,8 +1012,10 @@ mod tests {
         feed(&mut a, &sim, 0..700);
         assert!(a.warmed_up());
         let json = a.snapshot().to_json().unwrap();
+        // The only nulls are the refit's absent last change / gain, never a number.
+        let numbers_only = json.replace("\"last_change\": null", "").replace("\"last_gain\": null", "");
         assert!(
-            !json.contains("NaN") && !json.contains("null,"),
+            !json.contains("NaN") && !numbers_only.contains("null"),
             "finite numbers only"
         );
         let st = SorterState::from_json(&json).unwrap();
@@ -1169,10 +1171,16 @@ mod tests {
         assert!(SorterState::from_json("{\"populations\": []}")
             .unwrap_err()
             .starts_with("format"));
+        // A version-1 file (before the refit) is refused too.
         assert!(
-            SorterState::from_json(&json.replacen("\"version\": 1", "\"version\": 2", 1))
+            SorterState::from_json(&json.replacen("\"version\": 2", "\"version\": 1", 1))
                 .unwrap_err()
-                .starts_with("version: 2")
+                .starts_with("version: 1")
+        );
+        assert!(
+            SorterState::from_json(&json.replacen("\"version\": 2", "\"version\": 3", 1))
+                .unwrap_err()
+                .starts_with("version: 3")
         );
     }
 
