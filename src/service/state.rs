@@ -1013,7 +1013,9 @@ mod tests {
         assert!(a.warmed_up());
         let json = a.snapshot().to_json().unwrap();
         // The only nulls are the refit's absent last change / gain, never a number.
-        let numbers_only = json.replace("\"last_change\": null", "").replace("\"last_gain\": null", "");
+        let numbers_only = json
+            .replace("\"last_change\": null", "")
+            .replace("\"last_gain\": null", "");
         assert!(
             !json.contains("NaN") && !numbers_only.contains("null"),
             "finite numbers only"
