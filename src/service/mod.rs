@@ -584,13 +584,7 @@ impl Sorter {
             Model::Online(g) => g.n_components(),
             _ => 1,
         };
-        let spec = FitSpec {
-            kind: cfg.mixture.model,
-            components: cfg.mixture.components,
-            seed: cfg.mixture.seed,
-            min_gain_nats: cfg.refit.min_gain_nats,
-            max_disagreement: cfg.refit.max_disagreement,
-        };
+        let spec = FitSpec::of(&cfg);
         let worker = if cfg.refit.enabled && cfg.refit.background && cfg.stages.mixture {
             Some(refit::Worker::start(spec).map_err(|e| {
                 ServiceError::Config(format!("refit: cannot start its thread: {e}"))
@@ -1035,13 +1029,7 @@ impl Sorter {
 
     /// The fit options of the warm-up and of the refit: those of `analyze`.
     fn fit_spec(&self) -> FitSpec {
-        FitSpec {
-            kind: self.cfg.mixture.model,
-            components: self.cfg.mixture.components,
-            seed: self.cfg.mixture.seed,
-            min_gain_nats: self.cfg.refit.min_gain_nats,
-            max_disagreement: self.cfg.refit.max_disagreement,
-        }
+        FitSpec::of(&self.cfg)
     }
 
     /// Starts a refit when one is due and none is running (see [`refit`]). No

@@ -217,6 +217,18 @@ pub struct FitSpec {
 }
 
 impl FitSpec {
+    /// The fit of a scene config: `[mixture]` model, components and seed, `[refit]`
+    /// criterion.
+    pub fn of(cfg: &super::SorterConfig) -> FitSpec {
+        FitSpec {
+            kind: cfg.mixture.model,
+            components: cfg.mixture.components,
+            seed: cfg.mixture.seed,
+            min_gain_nats: cfg.refit.min_gain_nats,
+            max_disagreement: cfg.refit.max_disagreement,
+        }
+    }
+
     /// The options of the full fit: those of `analyze`.
     pub fn options(&self) -> FitOptions {
         FitOptions {
