@@ -314,6 +314,21 @@ fn reports() -> Vec<PopulationReport> {
             r.decisions[ReasonCode::NOT_TARGET.code() as usize] = 60;
             r.drops[DropReason::SEQUENCE_GAP.code() as usize] = k;
             r.n_classes = 2;
+            if k == 1 {
+                // The second report announces an adopted model change (2 -> 3 classes):
+                // Python lists only the valid entries, as Rust does.
+                r.model_changes = 1;
+                let ch = &mut r.last_change;
+                ch.at_event = 90;
+                ch.snapshot_events = 80;
+                ch.old_n = 2;
+                ch.new_n = 3;
+                ch.ll_gain_nats = 12.5;
+                ch.old_mean[..2].copy_from_slice(&[-3.0, -2.0]);
+                ch.old_weight[..2].copy_from_slice(&[0.5, 0.5]);
+                ch.new_mean[..3].copy_from_slice(&[-3.2, -2.6, -2.0]);
+                ch.new_weight[..3].copy_from_slice(&[0.25, 0.25, 0.5]);
+            }
             for (c, st) in r.classes.iter_mut().take(2).enumerate() {
                 // Class 1 of the second report has no running K yet: Python must say
                 // null, as Rust does, not 0.0 N/m.

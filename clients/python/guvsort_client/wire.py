@@ -669,6 +669,22 @@ def report_to_dict(r: PopulationReport) -> Dict[str, Any]:
         "decisions": [(_code_name(ReasonCode, i), n) for i, n in enumerate(r.decisions) if n],
         "drops": [(_code_name(DropReason, i), n) for i, n in enumerate(r.drops) if n],
         "classes": classes,
+        "model_changes": r.model_changes,
+        "last_change": _model_change_to_dict(r.last_change) if r.model_changes > 0 else None,
+    }
+
+
+def _model_change_to_dict(c: ModelChange) -> Dict[str, Any]:
+    """The valid entries of an adopted model change (the Rust ``ModelChangeSummary``)."""
+    o, n = min(c.old_n, MAX_CLASSES), min(c.new_n, MAX_CLASSES)
+    return {
+        "at_event": c.at_event,
+        "snapshot_events": c.snapshot_events,
+        "ll_gain_nats": c.ll_gain_nats,
+        "old_mean": list(c.old_mean[:o]),
+        "old_weight": list(c.old_weight[:o]),
+        "new_mean": list(c.new_mean[:n]),
+        "new_weight": list(c.new_weight[:n]),
     }
 
 
