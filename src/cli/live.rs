@@ -820,6 +820,8 @@ pub mod monitor_http {
                     )
                 };
                 s.latency_us.reset();
+                // No mixture kind: the wire report does not carry it (the page says
+                // "model kind not reported"); model changes come with the report.
                 let report = DashboardReport::from_report(rep, l, &fits, lat, 0, None);
                 tx.try_send(DashboardUpdate::Report {
                     instrument: id,

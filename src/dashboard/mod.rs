@@ -45,7 +45,8 @@
 mod types;
 pub use types::{
     verdict_name, ClassFit, ClassPoint, ClassView, DashboardEvent, DashboardReport, DashboardState,
-    DashboardUpdate, EventBatcher, HistoryPoint, Limits, Panel, PanelDelta, Snapshot,
+    DashboardUpdate, EventBatcher, HistoryPoint, Limits, ModelChangeMarker, Panel, PanelDelta,
+    Snapshot,
 };
 
 #[cfg(feature = "dashboard")]

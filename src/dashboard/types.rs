@@ -2,8 +2,10 @@
 //! Compiled without the `dashboard` feature too, so the service can build updates
 //! (and tests can check the state) without axum.
 
+use crate::mixture::MixtureKind;
 use guvsort_proto::{
-    class_flags, decision_flags, DropReason, PopulationReport, ReasonCode, SortDecision, Verdict,
+    class_flags, decision_flags, DropReason, ModelChangeSummary, PopulationReport, ReasonCode,
+    SortDecision, Verdict,
 };
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, VecDeque};
@@ -72,7 +74,7 @@ impl EventBatcher {
     pub fn push(&mut self, d: &SortDecision) -> Option<DashboardUpdate> {
         let e = DashboardEvent::from_decision(d)?;
         self.seen += 1;
-        if (self.seen - 1) % self.keep_every != 0 {
+        if !(self.seen - 1).is_multiple_of(self.keep_every) {
             return None;
         }
         self.pending.push(e);
@@ -98,7 +100,9 @@ pub struct ClassView {
     pub n: u64,
     /// Mixture weight.
     pub weight: f64,
-    /// Mixture component: mean and sd of ln K.
+    /// Mixture component: mean and sd of ln K (the report's `lnk_mean`, `lnk_sd`: with
+    /// the deconvolved model the component of the *true* ln K, i.e. the population's
+    /// spread without the measurement error; with the plain one of the measured ln K).
     pub lnk_mean: f64,
     pub lnk_sd: f64,
     /// Running (collective-law) K, N/m (`None` = not yet available), and its 95 % CI
@@ -135,6 +139,19 @@ pub struct DashboardReport {
     /// Class that is sorted, if any.
     pub target_class: Option<u8>,
     pub classes: Vec<ClassView>,
+    /// Mixture-model changes the sorter adopted so far (the report's `model_changes`).
+    #[serde(default)]
+    pub model_changes: u64,
+    /// The last one (`None` while `model_changes` is 0). Boxed: most reports have none,
+    /// and the update enum stays small.
+    #[serde(default)]
+    pub last_change: Option<Box<ModelChangeSummary>>,
+    /// Which mixture the components are of, when the feeder knows it (`guvsort serve`
+    /// does; the wire report does not carry it, so `guvsort monitor` leaves it `None`).
+    /// Labels the histogram's curves: deconvolved components are the populations'
+    /// spread of the true ln K, narrower than the measured values in the bars.
+    #[serde(default)]
+    pub mixture_model: Option<MixtureKind>,
 }
 
 /// Per-class extras for [`DashboardReport::from_report`].
@@ -217,7 +234,17 @@ impl DashboardReport {
             channel_width_um,
             target_class,
             classes,
+            model_changes: r.model_changes,
+            last_change: (r.model_changes > 0)
+                .then(|| Box::new(ModelChangeSummary::from(&r.last_change))),
+            mixture_model: None,
         }
+    }
+
+    /// The same report, saying which mixture its components are of.
+    pub fn with_mixture_model(mut self, kind: MixtureKind) -> DashboardReport {
+        self.mixture_model = Some(kind);
+        self
     }
 
     fn decided(&self) -> u64 {
@@ -271,6 +298,20 @@ pub struct ClassPoint {
     pub weight: f64,
 }
 
+/// A mixture-model change on the time axes: attached to the history point of the
+/// first report whose `model_changes` is higher than the previous report's.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ModelChangeMarker {
+    /// Changes adopted since the previous report: 1, unless refits were adopted faster
+    /// than reports came (then `last` is the newest of them).
+    pub new_changes: u64,
+    /// The report's `model_changes`: the number of the newest change (1, 2, …).
+    pub total: u64,
+    /// The newest change: `at_event` (events_in when adopted), the refit snapshot's
+    /// size, the gain in nats, and the old and new ln K means and weights by class.
+    pub last: ModelChangeSummary,
+}
+
 /// One point of the time history, made from two successive reports.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct HistoryPoint {
@@ -285,6 +326,14 @@ pub struct HistoryPoint {
     pub latency_p50_us: Option<f64>,
     pub latency_p999_us: Option<f64>,
     pub classes: Vec<ClassPoint>,
+    /// The report's `model_changes` (cumulative).
+    #[serde(default)]
+    pub model_changes: u64,
+    /// Set when the mixture model changed since the previous report. Kept on the point,
+    /// the markers are bounded by the history and drop out with it, and a delta carries
+    /// them with its history points.
+    #[serde(default)]
+    pub model_change: Option<ModelChangeMarker>,
 }
 
 /// Limits of the kept state (memory is bounded by these however long it runs).
@@ -316,6 +365,16 @@ pub struct Panel {
     pub report: Option<DashboardReport>,
     /// Updates received for this instrument.
     pub updates: u64,
+}
+
+impl Panel {
+    /// The model-change markers in the kept history, oldest first, with the time of
+    /// their history point (s).
+    pub fn model_change_markers(&self) -> impl Iterator<Item = (f64, &ModelChangeMarker)> {
+        self.history
+            .iter()
+            .filter_map(|p| p.model_change.as_ref().map(|m| (p.time_s, m)))
+    }
 }
 
 /// Everything the page shows; what a newly connected page gets first.
@@ -446,6 +505,16 @@ fn history_point(prev: &DashboardReport, r: &DashboardReport, dt: f64) -> Histor
         .collect();
     let decided = r.decided() - prev.decided();
     let sorted = r.sorted().saturating_sub(prev.sorted());
+    // A lower count than before is a restarted sorter (no state): no change to mark.
+    let new_changes = r.model_changes.saturating_sub(prev.model_changes);
+    let model_change = match &r.last_change {
+        Some(last) if new_changes > 0 => Some(ModelChangeMarker {
+            new_changes,
+            total: r.model_changes,
+            last: ModelChangeSummary::clone(last),
+        }),
+        _ => None,
+    };
     HistoryPoint {
         time_s: r.time_s,
         events_in: r.events_in,
@@ -465,6 +534,8 @@ fn history_point(prev: &DashboardReport, r: &DashboardReport, dt: f64) -> Histor
                 weight: c.weight,
             })
             .collect(),
+        model_changes: r.model_changes,
+        model_change,
     }
 }
 
@@ -479,6 +550,18 @@ mod tests {
     use guvsort_proto::ClassStats;
 
     fn report(i: u64, t: f64, sorted: u64, other: u64) -> DashboardReport {
+        convert(&wire(i, t, sorted, other))
+    }
+
+    fn convert(r: &PopulationReport) -> DashboardReport {
+        let fits = [ClassFit {
+            slope_per_um2: Some(4e-5),
+            intercept: Some(0.001),
+        }];
+        DashboardReport::from_report(r, 20.0, &fits, (Some(12.0), None), 3, Some(1))
+    }
+
+    fn wire(i: u64, t: f64, sorted: u64, other: u64) -> PopulationReport {
         let mut r = PopulationReport::new(1, i, (t * 1e9) as u64);
         r.events_in = sorted + other;
         r.decisions[ReasonCode::SORT.code() as usize] = sorted;
@@ -498,11 +581,52 @@ mod tests {
                 ..ClassStats::default()
             };
         }
-        let fits = [ClassFit {
-            slope_per_um2: Some(4e-5),
-            intercept: Some(0.001),
-        }];
-        DashboardReport::from_report(&r, 20.0, &fits, (Some(12.0), None), 3, Some(1))
+        r
+    }
+
+    /// Report `i` at 0.5·i s, 40 decisions per report, with `changes` model changes so
+    /// far, the last adopted at event `at` (old means −1, 0 → new −1.2, 0.3).
+    fn with_changes(i: u64, changes: u64, at: u64) -> DashboardReport {
+        let mut r = wire(i, i as f64 * 0.5, 10 * i, 30 * i);
+        r.model_changes = changes;
+        if changes > 0 {
+            r.last_change = guvsort_proto::ModelChange {
+                at_event: at,
+                snapshot_events: 2000,
+                old_n: 2,
+                new_n: 2,
+                ll_gain_nats: 31.5,
+                ..Default::default()
+            };
+            r.last_change.old_mean[..2].copy_from_slice(&[-1.0, 0.0]);
+            r.last_change.old_weight[..2].copy_from_slice(&[0.5, 0.5]);
+            r.last_change.new_mean[..2].copy_from_slice(&[-1.2, 0.3]);
+            r.last_change.new_weight[..2].copy_from_slice(&[0.4, 0.6]);
+        }
+        convert(&r)
+    }
+
+    fn feed(s: &mut DashboardState, r: DashboardReport) {
+        s.apply(DashboardUpdate::Report {
+            instrument: "a".into(),
+            report: r,
+        });
+    }
+
+    fn state(history: usize) -> DashboardState {
+        DashboardState::new(Limits {
+            events: 10,
+            history,
+            instruments: 1,
+        })
+    }
+
+    /// (time of the point, marker) of every marked history point.
+    fn markers(s: &DashboardState) -> Vec<(f64, ModelChangeMarker)> {
+        s.snapshot().instruments["a"]
+            .model_change_markers()
+            .map(|(t, m)| (t, m.clone()))
+            .collect()
     }
 
     #[test]
@@ -614,5 +738,127 @@ mod tests {
         assert_eq!(d["a"].events.len(), 50);
         assert_eq!(d["a"].history.len(), 10);
         assert!(s.take_delta().is_empty());
+    }
+
+    #[test]
+    fn a_model_change_marks_exactly_the_history_point_of_its_report() {
+        let mut s = state(100);
+        // Reports 0..=4 without a change, 5..=11 announce one (adopted at event 190,
+        // between report 4 at 160 events in and report 5 at 200).
+        for i in 0..12u64 {
+            let (n, at) = if i >= 5 { (1, 190) } else { (0, 0) };
+            feed(&mut s, with_changes(i, n, at));
+        }
+        let a = &s.snapshot().instruments["a"];
+        assert_eq!(a.history.len(), 11, "a point per report after the first");
+        let m = markers(&s);
+        assert_eq!(m.len(), 1, "one change, one marker: {m:?}");
+        let (t, mk) = &m[0];
+        assert_eq!(*t, 2.5, "at the point of report 5 (t = 0.5 s · 5)");
+        let marked: Vec<usize> = (0..a.history.len())
+            .filter(|&i| a.history[i].model_change.is_some())
+            .collect();
+        assert_eq!(marked, vec![4], "the point made from reports 4 and 5");
+        assert_eq!((mk.new_changes, mk.total), (1, 1));
+        assert_eq!(mk.last.at_event, 190);
+        assert_eq!(mk.last.snapshot_events, 2000);
+        assert_eq!(mk.last.ll_gain_nats, 31.5);
+        assert_eq!(mk.last.old_mean, vec![-1.0, 0.0]);
+        assert_eq!(mk.last.new_mean, vec![-1.2, 0.3]);
+        assert_eq!(mk.last.old_weight, vec![0.5, 0.5]);
+        assert_eq!(mk.last.new_weight, vec![0.4, 0.6]);
+        // The cumulative count on every point, and on the report the panel shows.
+        let counts: Vec<u64> = a.history.iter().map(|p| p.model_changes).collect();
+        assert_eq!(counts, [0, 0, 0, 0, 1, 1, 1, 1, 1, 1, 1]);
+        assert_eq!(a.report.as_ref().unwrap().model_changes, 1);
+        // The delta the page polls carries it with its point, in the JSON too.
+        let d = s.take_delta();
+        let dm: Vec<_> = d["a"]
+            .history
+            .iter()
+            .filter_map(|p| p.model_change.as_ref().map(|m| (p.time_s, m.clone())))
+            .collect();
+        assert_eq!(dm, m);
+        let json = serde_json::to_string(&d["a"]).unwrap();
+        assert_eq!(json.matches("\"model_change\":{").count(), 1, "{json}");
+        assert!(json.contains("\"at_event\":190"), "{json}");
+        let back: PanelDelta = serde_json::from_str(&json).unwrap();
+        assert_eq!(back, d["a"]);
+        // Two changes within one report interval: one marker, counting both, showing
+        // the newest.
+        feed(&mut s, with_changes(12, 3, 470));
+        let m = markers(&s);
+        assert_eq!(m.len(), 2);
+        assert_eq!(m[1].0, 6.0);
+        assert_eq!(
+            (m[1].1.new_changes, m[1].1.total, m[1].1.last.at_event),
+            (2, 3, 470)
+        );
+    }
+
+    #[test]
+    fn no_marker_while_model_changes_is_unchanged() {
+        let mut s = state(100);
+        // A resumed sorter: changes from before, none while the dashboard watches.
+        for i in 0..20u64 {
+            feed(&mut s, with_changes(i, 4, 120));
+        }
+        assert!(markers(&s).is_empty());
+        let a = &s.snapshot().instruments["a"];
+        assert_eq!(a.history.len(), 19);
+        assert!(a.history.iter().all(|p| p.model_changes == 4));
+        let r = a.report.as_ref().unwrap();
+        assert_eq!(r.model_changes, 4);
+        assert_eq!(r.last_change.as_ref().map(|c| c.at_event), Some(120));
+        // A sorter restarted without state counts from 0 again: no marker either.
+        let mut s = state(100);
+        for (i, n) in [(0u64, 2u64), (1, 2), (2, 0), (3, 0)] {
+            feed(&mut s, with_changes(i, n, if n > 0 { 30 } else { 0 }));
+        }
+        assert!(markers(&s).is_empty());
+        // No change ever: no last change in the report either.
+        let r = with_changes(3, 0, 0);
+        assert_eq!((r.model_changes, r.last_change), (0, None));
+    }
+
+    #[test]
+    fn markers_fall_out_with_the_history_bound() {
+        let mut s = state(10);
+        feed(&mut s, with_changes(0, 0, 0));
+        feed(&mut s, with_changes(1, 0, 0));
+        feed(&mut s, with_changes(2, 1, 70)); // the point of report 2 is marked
+        for i in 3..=11u64 {
+            feed(&mut s, with_changes(i, 1, 70));
+        }
+        // 10 points (reports 2..=11): the marked one is the oldest kept.
+        let a = &s.snapshot().instruments["a"];
+        assert_eq!(a.history.len(), 10);
+        assert_eq!(a.history.front().unwrap().time_s, 1.0);
+        assert_eq!(markers(&s).len(), 1);
+        assert_eq!(markers(&s)[0].0, 1.0);
+        // One more report pushes it out, of the state and of the pending delta alike.
+        feed(&mut s, with_changes(12, 1, 70));
+        assert_eq!(s.snapshot().instruments["a"].history.len(), 10);
+        assert!(markers(&s).is_empty());
+        let d = s.take_delta();
+        assert_eq!(d["a"].history.len(), 10);
+        assert!(d["a"].history.iter().all(|p| p.model_change.is_none()));
+        // The count survives on the report and on every point.
+        let a = &s.snapshot().instruments["a"];
+        assert_eq!(a.report.as_ref().unwrap().model_changes, 1);
+        assert!(a.history.iter().all(|p| p.model_changes == 1));
+    }
+
+    #[test]
+    fn mixture_kind_travels_with_the_report() {
+        let r = report(0, 1.0, 1, 1);
+        assert_eq!(r.mixture_model, None, "unknown unless the feeder says");
+        let r = r.with_mixture_model(MixtureKind::Plain);
+        let json = serde_json::to_string(&r).unwrap();
+        assert!(json.contains("\"mixture_model\":\"plain\""), "{json}");
+        // The class's component sd is the report's lnk_sd as is.
+        assert_eq!(r.classes[0].lnk_sd, 0.5);
+        let back: DashboardReport = serde_json::from_str(&json).unwrap();
+        assert_eq!(back, r);
     }
 }

@@ -948,7 +948,10 @@ impl DashTap {
             .policy
             .target_class(rep.n_classes as usize)
             .and_then(|c| u8::try_from(c).ok());
-        let report = DashboardReport::from_report(rep, l, &fits, lat, record_dropped, target);
+        // The live model is always of the configured kind (warm-up, updates and refit
+        // all use it); the page labels the histogram's curves with it.
+        let report = DashboardReport::from_report(rep, l, &fits, lat, record_dropped, target)
+            .with_mixture_model(sorter.config().mixture.model);
         let _ = self.tx.try_send(DashboardUpdate::Report {
             instrument: self.instrument.clone(),
             report,
