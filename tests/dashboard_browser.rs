@@ -6,7 +6,9 @@
 //! and direct-law code; the class is the simulation's ground-truth class (the test is
 //! about the dashboard, not the mixture), running per-class statistics and the
 //! collective fit are computed from the events so far, and the decision latency is the
-//! measured time of that per-event computation.
+//! measured time of that per-event computation. The mixed instrument says its model
+//! is deconvolved and announces one model change (in its fourth report); the DOPC one
+//! says neither.
 #![cfg(feature = "dashboard")]
 
 use guvsort::dashboard::{
@@ -14,14 +16,15 @@ use guvsort::dashboard::{
     DashboardServer, DashboardUpdate,
 };
 use guvsort::features::FeatureExtractor;
+use guvsort::mixture::MixtureKind;
 use guvsort::physics::laws::ln_scale;
 use guvsort::physics::{pixelation_offset, CollectiveLaw, DirectLaw};
 use guvsort::simulate::{simulate, Scene};
-use guvsort_proto::{class_flags, ClassStats, PopulationReport, ReasonCode, Verdict};
+use guvsort_proto::{class_flags, ClassStats, ModelChange, PopulationReport, ReasonCode, Verdict};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 const CHROMIUM: &str = "/usr/bin/chromium";
@@ -69,6 +72,25 @@ impl Running {
     }
 }
 
+/// The model change the mixed instrument announces from its report `CHANGE_REPORT` on:
+/// ln K means and weights of its three classes, old and new.
+const CHANGE_REPORT: u64 = 3;
+const CHANGE_OLD: ([f64; 3], [f64; 3]) = ([-2.5, -1.7, 0.9], [0.1, 0.45, 0.45]);
+const CHANGE_NEW: ([f64; 3], [f64; 3]) = ([-2.4, -1.6, 1.0], [0.08, 0.47, 0.45]);
+
+/// (instrument, class, weight, ln K mean, ln K sd) of one class in one report.
+type SentComponent = (String, u8, f64, f64, f64);
+
+/// What the feeders sent, for the checks of the page against it.
+#[derive(Default)]
+struct Sent {
+    /// Every class of every report.
+    components: Mutex<Vec<SentComponent>>,
+    /// The change's `at_event` and the `time_ns` of the report that announced it.
+    change_at_event: AtomicU64,
+    change_time_ns: AtomicU64,
+}
+
 /// One instrument's feeder state.
 struct Feeder {
     id: String,
@@ -83,10 +105,13 @@ struct Feeder {
     batch: Vec<DashboardEvent>,
     report_index: u64,
     t_offset: f64,
+    /// Announces a model change and says its model is deconvolved (the mixed one).
+    announces: bool,
+    sent: Arc<Sent>,
 }
 
 impl Feeder {
-    fn new(id: &str, scene: Scene, tx: DashboardSender) -> Feeder {
+    fn new(id: &str, scene: Scene, tx: DashboardSender, sent: Arc<Sent>) -> Feeder {
         let sim = simulate(scene, 600, 1);
         let p = &sim.params;
         let ls = ln_scale(sim.viscosity_mpa_s, p.flow_rate_ul_s, p.channel_width_um);
@@ -108,6 +133,8 @@ impl Feeder {
             batch: Vec::new(),
             report_index: 0,
             t_offset: 0.0,
+            announces: scene == Scene::Mixed,
+            sent,
         }
     }
 
@@ -170,6 +197,27 @@ impl Feeder {
 
     fn report(&mut self, time_s: f64) {
         let mut r = PopulationReport::new(1, self.report_index, (time_s * 1e9) as u64);
+        if self.announces && self.report_index >= CHANGE_REPORT {
+            if self.report_index == CHANGE_REPORT {
+                self.sent
+                    .change_at_event
+                    .store(self.events_in - 5, Ordering::Relaxed);
+                self.sent.change_time_ns.store(r.time_ns, Ordering::Relaxed);
+            }
+            r.model_changes = 1;
+            r.last_change = ModelChange {
+                at_event: self.sent.change_at_event.load(Ordering::Relaxed),
+                snapshot_events: 500,
+                old_n: 3,
+                new_n: 3,
+                ll_gain_nats: 42.5,
+                ..ModelChange::default()
+            };
+            r.last_change.old_mean[..3].copy_from_slice(&CHANGE_OLD.0);
+            r.last_change.old_weight[..3].copy_from_slice(&CHANGE_OLD.1);
+            r.last_change.new_mean[..3].copy_from_slice(&CHANGE_NEW.0);
+            r.last_change.new_weight[..3].copy_from_slice(&CHANGE_NEW.1);
+        }
         self.report_index += 1;
         r.events_in = self.events_in;
         r.decisions = self.decisions;
@@ -215,6 +263,13 @@ impl Feeder {
                 }
             }
             r.classes[i] = st;
+            self.sent.components.lock().unwrap().push((
+                self.id.clone(),
+                i as u8,
+                st.weight,
+                st.lnk_mean,
+                st.lnk_sd,
+            ));
             fits.push(ClassFit {
                 slope_per_um2: fit.map(|f| f.0),
                 intercept: fit.map(|f| f.1),
@@ -222,7 +277,10 @@ impl Feeder {
         }
         let q = |p: f64| Some(self.lat.value_at_quantile(p) as f64 / 1e3);
         let target = (self.classes.len() > 2).then_some(2);
-        let rep = DashboardReport::from_report(&r, l, &fits, (q(0.5), q(0.999)), 0, target);
+        let mut rep = DashboardReport::from_report(&r, l, &fits, (q(0.5), q(0.999)), 0, target);
+        if self.announces {
+            rep = rep.with_mixture_model(MixtureKind::Deconvolved);
+        }
         self.tx.try_send(DashboardUpdate::Report {
             instrument: self.id.clone(),
             report: rep,
@@ -463,6 +521,138 @@ fn num(s: Option<String>, what: &str) -> u64 {
         .unwrap_or_else(|e| panic!("{what}: {e}"))
 }
 
+/// The opening tags (up to `>`) that start with `start`, in order.
+fn tags<'a>(html: &'a str, start: &str) -> Vec<&'a str> {
+    html.match_indices(start)
+        .map(|(i, _)| &html[i..i + html[i..].find('>').unwrap()])
+        .collect()
+}
+
+/// The attribute `name` of one opening tag.
+fn tag_attr(tag: &str, name: &str) -> String {
+    let key = format!(" {name}=\"");
+    let i = tag
+        .find(&key)
+        .unwrap_or_else(|| panic!("no {name} in {tag:.200}"))
+        + key.len();
+    tag[i..i + tag[i..].find('"').unwrap()].to_string()
+}
+
+fn tag_f64(tag: &str, name: &str) -> f64 {
+    let v = tag_attr(tag, name);
+    v.parse().unwrap_or_else(|e| panic!("{name}={v:?}: {e}"))
+}
+
+/// `v` to 3 significant digits without trailing zeros (the page's `fmt(v, 3)` for
+/// 1e-3 ≤ |v| < 1e5).
+fn sig3(v: f64) -> String {
+    let decimals = (2 - v.abs().log10().floor() as i32).max(0) as usize;
+    let s = format!("{v:.decimals$}");
+    if s.contains('.') {
+        s.trim_end_matches('0').trim_end_matches('.').to_string()
+    } else {
+        s
+    }
+}
+
+/// Standard normal CDF.
+fn big_phi(z: f64) -> f64 {
+    0.5 * guvsort::population::erfc(-z / std::f64::consts::SQRT_2)
+}
+
+/// The histogram of one panel: the bars count the events in range, and every
+/// component curve, read back from its drawn path into (ln K, events per bin), has
+/// the area of w·N(μ, σ) scaled to the bars: ∫ curve d(ln K) / bin width =
+/// w·n·[Φ((hi − μ)/σ) − Φ((lo − μ)/σ)], in closed form, to within the trapezoid
+/// rule's error bound and the path's 0.1-px rounding. Returns the curves' (class,
+/// weight, mean, sd).
+fn check_histogram(p: &str, id: &str, kind: &str, classes: usize) -> Vec<(u8, f64, f64, f64)> {
+    let svg = tags(p, "<svg class=\"hist\"");
+    assert_eq!(svg.len(), 1, "{id}: one histogram");
+    let svg = svg[0];
+    assert_eq!(tag_attr(svg, "data-kind"), kind, "{id}: model kind");
+    let (lo, hi, bw, ymax) = (
+        tag_f64(svg, "data-lo"),
+        tag_f64(svg, "data-hi"),
+        tag_f64(svg, "data-bin-width"),
+        tag_f64(svg, "data-ymax"),
+    );
+    let n = tag_f64(svg, "data-n");
+    let bx: Vec<f64> = tag_attr(svg, "data-box")
+        .split(' ')
+        .map(|v| v.parse().unwrap())
+        .collect();
+    let (x0, y0, x1, y1) = (bx[0], bx[1], bx[2], bx[3]);
+    assert!(n > 0.0 && hi > lo && bw > 0.0 && ymax > 0.0, "{svg}");
+    assert!(
+        (bw * 48.0 - (hi - lo)).abs() < 1e-9,
+        "48 bins over the range"
+    );
+    // Bars: every event in range counted once.
+    let in_range: f64 = tags(p, "<rect class=\"bar\"")
+        .iter()
+        .map(|t| tag_f64(t, "data-count"))
+        .sum();
+    assert_eq!(in_range, tag_f64(svg, "data-in-range"), "{id}: bar counts");
+    assert!(in_range <= n && in_range > 0.0, "{id}: {in_range} of {n}");
+    let curves = tags(p, "<path class=\"component\"");
+    assert_eq!(curves.len(), classes, "{id}: a component curve per class");
+    let mut out = Vec::new();
+    for c in curves {
+        assert_eq!(tag_attr(c, "data-kind"), kind);
+        let (w, mu, sd) = (
+            tag_f64(c, "data-weight"),
+            tag_f64(c, "data-mean"),
+            tag_f64(c, "data-sd"),
+        );
+        let pts: Vec<(f64, f64)> = tag_attr(c, "d")
+            .split(['M', 'L'])
+            .filter(|s| !s.is_empty())
+            .map(|xy| {
+                let (px, py) = xy.split_once(',').unwrap();
+                let (px, py): (f64, f64) = (px.parse().unwrap(), py.parse().unwrap());
+                (
+                    lo + (px - x0) / (x1 - x0) * (hi - lo),
+                    (y1 - py) / (y1 - y0) * ymax,
+                )
+            })
+            .collect();
+        assert_eq!(
+            pts.len(),
+            161,
+            "{id}: the curve spans the range in 160 steps"
+        );
+        let area: f64 = pts
+            .windows(2)
+            .map(|s| (s[1].0 - s[0].0) * (s[0].1 + s[1].1) / 2.0)
+            .sum();
+        let want = w * n * (big_phi((hi - mu) / sd) - big_phi((lo - mu) / sd));
+        // Bounds (in events): trapezoid (b − a)·h²/12·max|f''| with max|f''| =
+        // peak/σ² of a normal of height `peak`; y rounded to 0.05 px over the range;
+        // x rounded to 0.05 px, which moves the sum by at most δx·(total variation
+        // + end values) ≤ δx·4·peak for one bump; erfc's 1.2e-7.
+        let peak = w * n * bw / (sd * (2.0 * std::f64::consts::PI).sqrt());
+        let h = (hi - lo) / 160.0;
+        let tol = ((hi - lo) * h * h / 12.0 * peak / (sd * sd)
+            + 0.05 * ymax / (y1 - y0) * (hi - lo)
+            + 0.05 * (hi - lo) / (x1 - x0) * 4.0 * peak)
+            / bw
+            + 1e-6 * want.max(1.0);
+        assert!(
+            (area / bw - want).abs() <= tol,
+            "{id}: class curve w {w} μ {mu} σ {sd}: area {} events against {want} (±{tol})",
+            area / bw
+        );
+        assert!(
+            tol < 0.1 * w * n,
+            "{id}: the bound ({tol}) is tight enough to fail for a 10 % error of the scale (w·n = {})",
+            w * n
+        );
+        out.push((tag_attr(c, "data-class").parse().unwrap(), w, mu, sd));
+    }
+    out
+}
+
 #[test]
 fn dashboard_in_headless_chromium() {
     if !Path::new(CHROMIUM).exists() {
@@ -484,12 +674,13 @@ fn dashboard_in_headless_chromium() {
     assert!(server.local_addr().ip().is_loopback());
 
     let stop = Arc::new(AtomicBool::new(false));
+    let sent = Arc::new(Sent::default());
     let feeders: Vec<_> = [("rtdc-A mixed", Scene::Mixed), ("rtdc-B dopc", Scene::Dopc)]
         .into_iter()
         .map(|(id, scene)| {
-            let (tx, stop) = (tx.clone(), stop.clone());
+            let (tx, stop, sent) = (tx.clone(), stop.clone(), sent.clone());
             std::thread::spawn(move || {
-                let mut f = Feeder::new(id, scene, tx);
+                let mut f = Feeder::new(id, scene, tx, sent);
                 while !stop.load(Ordering::Relaxed) {
                     f.pass(&stop);
                 }
@@ -506,6 +697,7 @@ fn dashboard_in_headless_chromium() {
         if body.matches("\"fit_slope_per_um2\":").count() >= 5
             && body.contains("rtdc-B dopc")
             && body.contains("\"history\":[{")
+            && body.contains("\"model_change\":{")
         {
             break;
         }
@@ -582,6 +774,77 @@ fn dashboard_in_headless_chromium() {
             "{id}: decision rates by reason"
         );
         assert!(p.contains("law validity"), "{id}: the validity box");
+        // The histogram: measured values in the bars, the components over them, each
+        // one exactly as some report of this instrument sent it.
+        let mixed = classes == 3;
+        let kind = if mixed { "deconvolved" } else { "unknown" };
+        let curves = check_histogram(p, id, kind, classes);
+        let sent_now = sent.components.lock().unwrap();
+        for (class, w, mu, sd) in curves {
+            assert!(
+                sent_now
+                    .iter()
+                    .any(|s| s.0 == id && s.1 == class && (s.2, s.3, s.4) == (w, mu, sd)),
+                "{id}: class {class} curve (w {w}, μ {mu}, σ {sd}) is not from a sent report"
+            );
+        }
+        drop(sent_now);
+        assert!(
+            p.contains("bars: measured ln K"),
+            "{id}: the bars are measured values"
+        );
+        let label = if mixed {
+            "curves: deconvolved component (population spread)"
+        } else {
+            "curves: mixture component (model kind not reported)"
+        };
+        assert!(p.contains(label), "{id}: {label}");
+        // Model changes: the mixed instrument's one, on each of its four time axes at
+        // the history point of the report that announced it; none for the other.
+        let changes = if mixed { 1 } else { 0 };
+        assert_eq!(
+            num(attr(p, m, "data-model-changes"), "model changes"),
+            changes
+        );
+        assert_eq!(num(attr(p, m, "data-change-markers"), "markers"), changes);
+        let marks = tags(p, "<g class=\"model-change\"");
+        assert_eq!(
+            marks.len() as u64,
+            4 * changes,
+            "{id}: a marker per time axis"
+        );
+        let at = sent.change_at_event.load(Ordering::Relaxed);
+        let t = sent.change_time_ns.load(Ordering::Relaxed) as f64 * 1e-9;
+        for mk in &marks {
+            assert_eq!(tag_attr(mk, "data-total"), "1");
+            assert_eq!(tag_attr(mk, "data-at-event"), at.to_string());
+            assert_eq!(
+                tag_f64(mk, "data-time"),
+                t,
+                "{id}: at the announcing report"
+            );
+            let tip = tag_attr(mk, "data-tip");
+            assert!(
+                tip.contains(&format!("model change #1 at event {at}")),
+                "{tip}"
+            );
+            for j in 0..3 {
+                let line = format!(
+                    "class {j}: ln K {} → {} (K {} → {} N/m)",
+                    CHANGE_OLD.0[j],
+                    CHANGE_NEW.0[j],
+                    sig3(CHANGE_OLD.0[j].exp()),
+                    sig3(CHANGE_NEW.0[j].exp())
+                );
+                assert!(tip.contains(&line), "{id}: {line:?} in {tip:?}");
+            }
+            assert!(tip.contains("gain 42.5 nats"), "{tip}");
+        }
+        if mixed {
+            assert!(p.contains("<b>1</b> mixture-model change adopted"), "{id}");
+        } else {
+            assert!(p.contains("no mixture-model change adopted"), "{id}");
+        }
     }
     assert!(panel(&dom, "rtdc-A mixed").contains("data-reason=\"NOT_TARGET\""));
     assert!(
@@ -742,6 +1005,12 @@ fn serve_dashboard_in_headless_chromium() {
         3,
         "a mixture component per class"
     );
+    // The sorter's default model is deconvolved and the serve process says so; the
+    // refit is off, so no model change.
+    check_histogram(p, instrument, "deconvolved", 3);
+    assert!(p.contains("curves: deconvolved component (population spread)"));
+    assert_eq!(num(attr(p, m, "data-model-changes"), "model changes"), 0);
+    assert_eq!(p.matches("class=\"model-change\"").count(), 0);
     assert!(p.matches("<circle").count() > 50, "scatter points drawn");
     assert!(
         p.contains("data-reason=\"SORT\""),

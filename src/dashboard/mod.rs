@@ -35,12 +35,39 @@
 //! D (corrected) vs A of the recent events coloured by class, with each class's running
 //! collective fit line and the direct law's validity box (Â in [0.12, 0.56], i.e.
 //! A in [48, 224] µm² at L = 20 µm; D in (0, 0.06]); the ln K histogram of the recent
-//! events with the current mixture components (weight · normal(mean, sd), scaled to
-//! the counts); the running K per class with its 95 % CI over time (log axis);
-//! decisions per second by reason; decision latency p50/p99.9; sort fraction and
-//! drops; a table per class. The class with the lowest mean ln K is drawn grey as the
-//! outlier class (SCIENCE §6). The page's `section.panel` elements carry `data-*`
-//! attributes (classes, events-in, updates, points) for tests.
+//! events; the running K per class with its 95 % CI over time (log axis); decisions per
+//! second by reason; decision latency p50/p99.9; sort fraction and drops; a table per
+//! class. The class with the lowest mean ln K is drawn grey as the outlier class
+//! (SCIENCE §6).
+//!
+//! **Histogram: measured values and components.** The bars are the *measured* ln K of
+//! the recent events (censored and rejected events have none). Over them each class's
+//! component w·N(x; μ, σ) from the report (`weight`, `lnk_mean`, `lnk_sd`: the live
+//! mixture's effective parameters), scaled to the bars by bin width × events in the
+//! histogram. With the default deconvolved mixture the components describe the
+//! vesicles' *true* ln K, so each curve is labelled "deconvolved component (population
+//! spread)" and is narrower than its bars, which add each event's measurement error;
+//! with `[mixture] model = "plain"` they are the components of the measured ln K. The
+//! kind comes with [`DashboardReport::mixture_model`] (`guvsort serve` sets it; the
+//! wire report does not carry it, so `guvsort monitor` labels the curves "model kind
+//! not reported").
+//!
+//! **Model changes.** When a report's `model_changes` is higher than the previous
+//! report's (a background refit was adopted), the history point made from the two
+//! carries a [`ModelChangeMarker`] (the report's `last_change`: at_event, snapshot
+//! size, gain, old → new ln K means and weights). The page draws it as a dashed
+//! vertical line on all four time axes with a hover tooltip (old → new ln K and K =
+//! exp per class), lists the changes in view under the running-K plot and shows the
+//! sorter's total as a "model changes" figure. Kept on the history points, markers are
+//! bounded by [`Limits::history`], drop out with their point, and reach the page in the
+//! snapshot and the deltas with the history. A lower count than before (a sorter
+//! restarted without state) marks nothing; two adoptions between two reports give one
+//! marker with `new_changes` = 2 and the newest change.
+//!
+//! The page's `section.panel` elements carry `data-*` attributes (classes, events-in,
+//! updates, points, model-changes, change-markers, mixture-model), the histogram its
+//! scales (`data-lo`, `data-hi`, `data-bin-width`, `data-ymax`, `data-box`) and each
+//! curve its parameters, for tests.
 
 mod types;
 pub use types::{
