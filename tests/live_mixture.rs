@@ -88,6 +88,28 @@ fn a_wrong_model_is_replaced_once_and_announced_then_k_matches_the_batch() {
     }
 }
 
+/// Default settings on the `mixed` seeds whose running K ended 2.1 % (seed 7) and
+/// 3.1 % (seed 15) from the batch before refits re-anchored the model and rebuilt the
+/// class statistics (the soft class's K hangs on the few events at its boundary with
+/// the outliers): every vesicle class within 2 % of the batch K of the same events.
+/// Over 20 seeds (`examples/seed_study.rs`): 19/20 within 2 %, worst 2.3 %.
+#[test]
+fn reanchored_classes_end_on_the_batch_k() {
+    for seed in [7, 15] {
+        let cfg = study::config(Scene::Mixed, MixtureKind::Deconvolved, true);
+        let r = study::run_seed(StudyScene::plain(Scene::Mixed), seed, 2000, cfg).unwrap();
+        eprintln!(
+            "seed {seed}: running K {:?} batch {:?} reanchors {} changes {}",
+            r.k_running, r.k_batch, r.reanchors, r.changes
+        );
+        assert!(r.reanchors >= 1, "seed {seed}: refits re-anchored");
+        let e = r.err_batch.expect("every vesicle class has a running K");
+        assert!(e <= 0.02, "seed {seed}: {:.2} % from the batch", 100.0 * e);
+        assert_eq!(r.events_in, r.decisions + r.drops);
+        assert!(!r.nan_seen);
+    }
+}
+
 /// 100 000 events of a stationary, well-decomposed stream (a DOPC-like measurement
 /// of 5000 distinct events, replayed 20 times under new event indices; a reservoir of
 /// 1000 keeps the debug-build test short): refits run,
@@ -117,6 +139,8 @@ fn a_stationary_stream_causes_no_change() {
     );
     assert!(runs >= 20, "refits ran: {runs}");
     assert_eq!(s.model_changes(), 0, "no change on a stationary stream");
+    // Every refit re-anchored the online model in the same decomposition instead.
+    assert_eq!(s.reanchors(), runs, "re-anchors");
     let c = s.counters();
     assert_eq!(c.events_in, c.decided() + c.dropped());
 }

@@ -52,15 +52,30 @@
 //! consecutive updates is re-seeded at its warm-up mean and sd with weight statistic
 //! `reseed_weight`, taken proportionally from the others (Σ s₀ stays 1). Each re-seed
 //! is counted ([`OnlineGmm::reseeds`], per component [`OnlineGmm::reseeds_of`]).
-//! With the defaults a component that gets nothing falls below 1e-4 after about
-//! ln(w/1e-4)/λ ≈ 3500 events and is re-seeded 10 000 updates later: measured 8
+//! With λ = 0.002 a component that gets nothing falls below 1e-4 after about
+//! ln(w/1e-4)/λ ≈ 3500 events (with the default 5e-4, four times later) and is re-seeded 10 000 updates later: measured 8
 //! re-seeds in 10⁵ updates (test `starved_component_is_reseeded`).
 //!
 //! # Measured behaviour (tests below)
 //! Stationary, λ = 0, α = 1: within 0.002 (means) and 0.0004 (weights) of the batch
-//! EM fit after 20 000 events. Defaults (α 0.6, λ 0.002): noise of a ≈ 500-event
-//! memory, up to 0.05 in means and weights. Tenfold jump in K: followed within 0.1 in
-//! ln K after 750 events.
+//! EM fit after 20 000 events. α 0.6, λ 0.002 (the defaults before the refit): noise
+//! of a ≈ 500-event memory, up to 0.05 in means and weights; a tenfold jump in K
+//! followed within 0.1 in ln K after 750 events.
+//!
+//! # Defaults: α = 1, λ = 5e-4
+//! The live sorter's model is re-anchored by the refit ([`crate::service`]'s `refit`)
+//! at growing intervals and replaced when its decomposition is wrong, so the online
+//! updates only carry it between refits. Their noise sets the class boundaries: with
+//! α = 0.6 the step right after a warm-up or a re-anchor is (1000)^(−0.6) ≈ 0.016, a
+//! memory of ≈ 60 events, and the weights of a 50/50 mix scatter by ≈ ±0.045 — at the
+//! boundary of a 4 % outlier class with a soft class that moves events across and
+//! moves the soft class's running K by 2–3 %. α = 1 makes the online model the running
+//! average of the events since the model was made (ρ = 1/(n₀ + n)), floored at
+//! λ = 5e-4 (memory ≈ 2000 events) for slow drift. Measured on 20 seeds of `mixed`
+//! (2000 events, deconvolved, refit and re-anchoring on; `examples/seed_study.rs`):
+//! running K within 2 % of the batch on 20/20 seeds (worst 1.9 %) against 19/20
+//! (2.3 %) with α 0.6, λ 0.002; lowest agreement with the batch classes 0.977
+//! against 0.974.
 
 use super::deconv::DeformObs;
 use super::{log_terms, normalise_log, Gmm, MixtureError, MAX_COMPONENTS};
@@ -72,9 +87,9 @@ pub const X_UPDATE_MAX: f64 = 1e100;
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct OnlineParams {
-    /// Step exponent α ∈ (0.5, 1] [0.6].
+    /// Step exponent α ∈ (0.5, 1] [1: the running average since the model was made].
     pub alpha: f64,
-    /// Step floor λ ∈ [0, 1) [0.002]: memory ≈ 1/λ events once (n₀ + n)^(−α) < λ.
+    /// Step floor λ ∈ [0, 1) [5e-4]: memory ≈ 1/λ events once (n₀ + n)^(−α) < λ.
     pub lambda: f64,
     /// Evidence of the warm-up model in events, n₀ ≥ 1 [1000]: the first step is
     /// (n₀ + 1)^(−α), so one event cannot overwrite the warm-up.
@@ -94,8 +109,8 @@ pub struct OnlineParams {
 impl Default for OnlineParams {
     fn default() -> Self {
         OnlineParams {
-            alpha: 0.6,
-            lambda: 0.002,
+            alpha: 1.0,
+            lambda: 5e-4,
             warmup_events: 1000.0,
             var_floor: 1e-6,
             prior_strength: 1e-3,
@@ -387,17 +402,31 @@ impl OnlineGmm {
             [0.0; MAX_COMPONENTS],
         );
         let cls = self.posterior_deconv(obs, &mut q, &mut eu, &mut vu);
+        self.apply_deconv(&q, &eu, &vu);
+        cls
+    }
+
+    /// The update of [`OnlineGmm::update_deconv`] with the posteriors
+    /// [`OnlineGmm::posterior_deconv`] gave under the **current** parameters (the caller
+    /// keeps them from classifying the event, so they are not computed twice; the
+    /// service checks [`OnlineGmm::n_updates`] to know they are still current).
+    /// Non-finite posteriors are counted in [`OnlineGmm::skipped`] and change nothing.
+    pub fn apply_deconv(
+        &mut self,
+        q: &[f64; MAX_COMPONENTS],
+        eu: &[f64; MAX_COMPONENTS],
+        vu: &[f64; MAX_COMPONENTS],
+    ) {
         if q[..self.k]
             .iter()
             .chain(&eu[..self.k])
             .chain(&vu[..self.k])
             .all(|v| v.is_finite())
         {
-            self.step(&q, &eu, &vu);
+            self.step(q, eu, vu);
         } else {
             self.skipped += 1;
         }
-        cls
     }
 
     fn check_starvation(&mut self) {
@@ -707,8 +736,21 @@ mod tests {
         }
     }
 
-    /// Drift: the vesicle component's K jumps tenfold (ln K + ln 10 = +2.30). With the
-    /// defaults (λ = 0.002, memory ≈ 500 events) the online mean follows: measured
+    /// A drift-following setting (the defaults before the refit re-anchored the live
+    /// model): a short memory, so that the online model alone follows a jump.
+    const FOLLOWING: OnlineParams = OnlineParams {
+        alpha: 0.6,
+        lambda: 0.002,
+        warmup_events: 1000.0,
+        var_floor: 1e-6,
+        prior_strength: 1e-3,
+        starve_weight: 1e-4,
+        starve_patience: 10_000,
+        reseed_weight: 0.01,
+    };
+
+    /// Drift: the vesicle component's K jumps tenfold (ln K + ln 10 = +2.30). With
+    /// α 0.6, λ = 0.002 (memory ≈ 500 events) the online mean follows: measured
     /// |error| < 0.1 after 750 events (seed 11; about 1.5/λ), and at most 0.056 from
     /// 2000 events after that on. Asserted: < 3000 events, then < 0.15.
     #[test]
@@ -725,7 +767,7 @@ mod tests {
         )
         .unwrap()
         .model;
-        let mut g = OnlineGmm::from_model(&warm, OnlineParams::default()).unwrap();
+        let mut g = OnlineGmm::from_model(&warm, FOLLOWING).unwrap();
         for _ in 0..5000 {
             g.update(draw(&mut r, &W2, &m2, &S2));
         }
@@ -755,7 +797,7 @@ mod tests {
     #[test]
     fn starved_component_is_reseeded() {
         let warm = Gmm::new(vec![0.1, 0.9], vec![-3.0, -1.5], vec![0.5, 0.4]).unwrap();
-        let mut g = OnlineGmm::from_model(&warm, OnlineParams::default()).unwrap();
+        let mut g = OnlineGmm::from_model(&warm, FOLLOWING).unwrap();
         let mut r = Rng::new(4);
         let mut post = [0.0; MAX_COMPONENTS];
         for _ in 0..100_000 {

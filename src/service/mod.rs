@@ -360,7 +360,27 @@ pub struct Learn {
     posterior: f64,
     /// The measured D with its error (the deconvolved model's observation).
     obs: DeformObs,
+    /// The deconvolved posteriors `decide` computed, and the model they were computed
+    /// under (`(model epoch, online updates)`): `learn` reuses them when the model is
+    /// still that one instead of computing them a second time.
+    post: OnlinePost,
+    post_at: Option<(u64, u64)>,
 }
+
+/// An event's deconvolved posteriors under one online model: responsibilities and the
+/// posterior mean and variance of its true ln K per component.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct OnlinePost {
+    q: [f64; MAX_COMPONENTS],
+    eu: [f64; MAX_COMPONENTS],
+    vu: [f64; MAX_COMPONENTS],
+}
+
+const NO_POST: OnlinePost = OnlinePost {
+    q: [0.0; MAX_COMPONENTS],
+    eu: [0.0; MAX_COMPONENTS],
+    vu: [0.0; MAX_COMPONENTS],
+};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum LearnKind {
@@ -388,6 +408,8 @@ const NOTHING: Learn = Learn {
         c: 0.0,
         sd_d: 1.0,
     },
+    post: NO_POST,
+    post_at: None,
 };
 
 /// Per-class running statistics.
@@ -433,39 +455,42 @@ impl Learn {
 
 /// The online model's classification of one event (no allocation): plain — the
 /// measured ln K, censored events to the stiffest class; deconvolved — the measured D
-/// with its error.
+/// with its error (its posteriors are left in `post` for the update).
 fn classify_online(
     g: &OnlineGmm,
     kind: MixtureKind,
     ln_k: f64,
     censored: bool,
     obs: &DeformObs,
+    post: &mut OnlinePost,
 ) -> (usize, f64) {
-    let mut post = [0.0; MAX_COMPONENTS];
     match kind {
         MixtureKind::Plain if censored => {
             let n = g.n_components();
-            g.censored_posterior(ln_k, &mut post);
-            (n - 1, post[n - 1])
+            g.censored_posterior(ln_k, &mut post.q);
+            (n - 1, post.q[n - 1])
         }
-        MixtureKind::Plain => g.posterior(ln_k, &mut post),
+        MixtureKind::Plain => g.posterior(ln_k, &mut post.q),
         MixtureKind::Deconvolved => {
-            let (mut eu, mut vu) = ([0.0; MAX_COMPONENTS], [0.0; MAX_COMPONENTS]);
-            g.posterior_deconv(obs, &mut post, &mut eu, &mut vu)
+            g.posterior_deconv(obs, &mut post.q, &mut post.eu, &mut post.vu)
         }
     }
 }
 
-/// The online update with one event (plain: censored events do not update).
-fn update_online(g: &mut OnlineGmm, kind: MixtureKind, l: &Learn) {
+/// The online update with one event (plain: censored events do not update). `post`:
+/// the event's deconvolved posteriors under the current parameters, when known.
+fn update_online(g: &mut OnlineGmm, kind: MixtureKind, l: &Learn, post: Option<&OnlinePost>) {
     match kind {
         MixtureKind::Plain if l.censored => {}
         MixtureKind::Plain => {
             g.update(l.ln_k);
         }
-        MixtureKind::Deconvolved => {
-            g.update_deconv(&l.obs);
-        }
+        MixtureKind::Deconvolved => match post {
+            Some(p) => g.apply_deconv(&p.q, &p.eu, &p.vu),
+            None => {
+                g.update_deconv(&l.obs);
+            }
+        },
     }
 }
 
@@ -545,13 +570,17 @@ pub struct Sorter {
     /// Shape features of the last event [`Sorter::decide`] computed them for.
     last_features: Option<Features>,
     refit: RefitState,
+    /// Counts the online models this sorter has had (warm-up ends, adoptions): with
+    /// the model's update count it tells `learn` whether `decide`'s posteriors are
+    /// still current.
+    model_epoch: u64,
 }
 
 /// The background refit's state ([`refit`]).
 struct RefitState {
     reservoir: Reservoir,
     /// The snapshot buffer, here when no refit is running.
-    spare: Option<Vec<ResEvent>>,
+    spare: Option<refit::Snapshot>,
     worker: Option<refit::Worker>,
     /// Events that reached the mixture (warm-up and online).
     accepted: u64,
@@ -560,6 +589,8 @@ struct RefitState {
     /// Refits run, changes adopted, the last change.
     runs: u64,
     changes: u64,
+    /// Refits that re-anchored the online model in the same decomposition.
+    reanchors: u64,
     last_change: Option<ModelChangeInfo>,
     /// Gain of the last refit that ran (nats), adopted or not.
     last_gain: Option<f64>,
@@ -599,12 +630,13 @@ impl Sorter {
         };
         let refit = RefitState {
             reservoir: Reservoir::new(cfg.refit.reservoir),
-            spare: Some(Vec::with_capacity(cfg.refit.reservoir)),
+            spare: Some(refit::Snapshot::with_capacity(cfg.refit.reservoir)),
             worker,
             accepted: 0,
             next_at,
             runs: 0,
             changes: 0,
+            reanchors: 0,
             last_change: None,
             last_gain: None,
         };
@@ -618,6 +650,7 @@ impl Sorter {
             reports: 0,
             current_measurement: 0,
             last_features: None,
+            model_epoch: 0,
             model,
             cfg,
         };
@@ -931,6 +964,8 @@ impl Sorter {
             class: 0,
             posterior: 1.0,
             obs,
+            post: NO_POST,
+            post_at: None,
         };
         let classification = match &self.model {
             Model::Warmup(_) | Model::Fitting { .. } => {
@@ -940,7 +975,15 @@ impl Sorter {
             Model::Disabled => Classification::None,
             Model::Online(g) => {
                 let n = g.n_components();
-                let (class, p) = classify_online(g, self.cfg.mixture.model, k.ln_k, censored, &obs);
+                let (class, p) = classify_online(
+                    g,
+                    self.cfg.mixture.model,
+                    k.ln_k,
+                    censored,
+                    &obs,
+                    &mut learn.post,
+                );
+                learn.post_at = Some((self.model_epoch, g.n_updates()));
                 learn.kind = LearnKind::Online;
                 learn.class = class;
                 learn.posterior = p;
@@ -972,7 +1015,10 @@ impl Sorter {
             }
             LearnKind::Online => {
                 if let Model::Online(g) = &mut self.model {
-                    update_online(g, self.cfg.mixture.model, &l);
+                    // The posteriors of `decide` are reused when the model has not
+                    // changed since (no update, no adoption in between).
+                    let current = l.post_at == Some((self.model_epoch, g.n_updates()));
+                    update_online(g, self.cfg.mixture.model, &l, current.then_some(&l.post));
                 }
                 let w = if self.cfg.population.posterior_weighting {
                     l.posterior
@@ -1055,15 +1101,15 @@ impl Sorter {
                 (current.w[j], current.mu[j], current.sd[j]) = (w, m, s);
             }
         }
-        let mut events = r.spare.take().expect("checked above");
-        r.reservoir.copy_into(&mut events);
+        let mut snap = r.spare.take().expect("checked above");
+        r.reservoir.copy_into(&mut snap.events);
         r.next_at = refit::next_refit(
             r.next_at.max(r.accepted),
             self.cfg.warmup.events as u64,
             self.cfg.refit.every,
         );
         let job = refit::Job {
-            events,
+            snap,
             current,
             at_accepted: r.accepted,
         };
@@ -1072,7 +1118,7 @@ impl Sorter {
                 Ok(()) => Ok(()),
                 // The worker is gone (it panicked): no more refits, say so once.
                 Err(e) => {
-                    r.spare = Some(e.into_inner().events);
+                    r.spare = Some(e.into_inner().snap);
                     r.next_at = 0;
                     Err(ServiceError::Config(
                         "refit: the worker thread ended; refits are off for this run".into(),
@@ -1103,26 +1149,28 @@ impl Sorter {
     }
 
     fn take_outcome(&mut self, out: refit::Outcome) -> Result<(), ServiceError> {
-        self.refit.spare = Some(out.events);
         self.refit.runs += 1;
-        match out.result {
+        let result = match &out.result {
             // A refit whose likelihoods are not finite says nothing: no change.
             Ok(ev) if !ev.gain_nats.is_finite() => Ok(()),
             Ok(ev) => {
                 self.refit.last_gain = Some(ev.gain_nats);
                 if ev.propose {
-                    self.adopt(&ev, out.at_accepted)?;
+                    self.adopt(ev, &out)
+                } else {
+                    self.reanchor(ev, &out)
                 }
-                Ok(())
             }
             // A refit that could not fit (e.g. too few distinct events) changes nothing.
             Err(_) => Ok(()),
-        }
+        };
+        self.refit.spare = Some(out.snap);
+        result
     }
 
     /// Adopts a refit's model between two events (see [`refit`], "Adoption").
-    fn adopt(&mut self, ev: &refit::Evaluation, at_accepted: u64) -> Result<(), ServiceError> {
-        let kind = self.cfg.mixture.model;
+    fn adopt(&mut self, ev: &refit::Evaluation, out: &refit::Outcome) -> Result<(), ServiceError> {
+        let at_accepted = out.at_accepted;
         let Model::Online(g) = &mut self.model else {
             return Ok(());
         };
@@ -1150,6 +1198,45 @@ impl Sorter {
             }
         }
         **g = new;
+        self.model_epoch += 1;
+        self.rebuild_classes(out);
+        self.refit.changes += 1;
+        self.refit.last_change = Some(info);
+        Ok(())
+    }
+
+    /// Re-anchors the online model at the local optimum of the current decomposition
+    /// on the refit's snapshot (see [`refit`], "Re-anchoring"): same labels, no model
+    /// change; the class statistics are rebuilt while the snapshot holds every event
+    /// they summarise.
+    fn reanchor(
+        &mut self,
+        ev: &refit::Evaluation,
+        out: &refit::Outcome,
+    ) -> Result<(), ServiceError> {
+        let Model::Online(g) = &mut self.model else {
+            return Ok(());
+        };
+        if ev.local.n_components() != g.n_components() {
+            return Ok(());
+        }
+        **g = OnlineGmm::from_model(&ev.local, self.cfg.mixture.online)?;
+        self.model_epoch += 1;
+        self.refit.reanchors += 1;
+        if out.at_accepted <= out.snap.events.len() as u64 {
+            self.rebuild_classes(out);
+        }
+        Ok(())
+    }
+
+    /// Every class's running statistics rebuilt under the model just installed: the
+    /// snapshot's events with the classes the worker gave them, then the events
+    /// accepted since the snapshot (the reservoir's newest), classified here.
+    fn rebuild_classes(&mut self, out: &refit::Outcome) {
+        let kind = self.cfg.mixture.model;
+        let Model::Online(g) = &self.model else {
+            return;
+        };
         let n = g.n_components();
         if n == self.classes.len() {
             for c in &mut self.classes {
@@ -1161,23 +1248,36 @@ impl Sorter {
             self.reset_classes(n);
         }
         let Model::Online(g) = &self.model else {
-            return Ok(());
+            return;
         };
         let weighting = self.cfg.population.posterior_weighting;
-        for e in self.refit.reservoir.iter() {
-            let (class, p) = classify_online(g, kind, e.fit.ln_k, e.fit.censored, &e.fit.obs);
+        let w = |p: f64| if weighting { p } else { 1.0 };
+        for (e, &(class, p)) in out.snap.events.iter().zip(&out.snap.assign) {
             add_point(
                 &mut self.classes,
                 class,
                 e.area_um,
                 e.deform_corrected,
                 e.fit.ln_k,
-                if weighting { p } else { 1.0 },
+                w(p),
             );
         }
-        self.refit.changes += 1;
-        self.refit.last_change = Some(info);
-        Ok(())
+        let since = (self.refit.accepted.saturating_sub(out.at_accepted) as usize)
+            .min(self.refit.reservoir.len());
+        let skip = self.refit.reservoir.len() - since;
+        for e in self.refit.reservoir.iter().skip(skip) {
+            let mut post = NO_POST;
+            let (class, p) =
+                classify_online(g, kind, e.fit.ln_k, e.fit.censored, &e.fit.obs, &mut post);
+            add_point(
+                &mut self.classes,
+                class,
+                e.area_um,
+                e.deform_corrected,
+                e.fit.ln_k,
+                w(p),
+            );
+        }
     }
 
     /// Model changes adopted so far (background refits that replaced the model).
@@ -1193,6 +1293,12 @@ impl Sorter {
     /// Refits run so far, and the gain (nats) of the last one, adopted or not.
     pub fn refits(&self) -> (u64, Option<f64>) {
         (self.refit.runs, self.refit.last_gain)
+    }
+
+    /// Refits that re-anchored the online model in the same decomposition (no model
+    /// change; [`refit`], "Re-anchoring").
+    pub fn reanchors(&self) -> u64 {
+        self.refit.reanchors
     }
 
     /// Whether a background refit is running now.
@@ -1282,9 +1388,10 @@ impl Sorter {
         // model; the events decided while it was fitted also update the model.
         let kind = self.cfg.mixture.model;
         for (i, l) in fitted.ev.iter().chain(during.ev.iter()).enumerate() {
-            let (class, p) = classify_online(&g, kind, l.ln_k, l.censored, &l.obs);
+            let mut post = NO_POST;
+            let (class, p) = classify_online(&g, kind, l.ln_k, l.censored, &l.obs, &mut post);
             if i >= fitted.ev.len() {
-                update_online(&mut g, kind, l);
+                update_online(&mut g, kind, l, Some(&post));
             }
             let w = if self.cfg.population.posterior_weighting {
                 p
@@ -1294,6 +1401,7 @@ impl Sorter {
             self.add_to_class(class, l, w);
         }
         self.model = Model::Online(Box::new(g));
+        self.model_epoch += 1;
         self.refit.next_at = self.refit.accepted + self.cfg.warmup.events as u64;
         Ok(())
     }
@@ -1436,6 +1544,54 @@ mod tests {
         }
     }
 
+    /// `learn` reuses `decide`'s deconvolved posteriors only while the model they were
+    /// computed under is current: a sorter that decides two events before learning
+    /// either must end exactly where one that decides and learns each in turn does
+    /// (the second token is stale after the first update and is recomputed).
+    #[test]
+    fn learn_reuses_posteriors_only_while_they_are_current() {
+        let sim = crate::simulate::simulate(crate::simulate::Scene::Mixed, 400, 3);
+        let mut cfg = SorterConfig::default();
+        cfg.mixture.components = crate::mixture::Components::Fixed(3);
+        cfg.warmup.events = 150;
+        cfg.warmup.background = false;
+        cfg.refit.enabled = false;
+        cfg.policy.deadline_us = 0;
+        let info = crate::client::measurement_info(1, &sim.meta, "t");
+        let (mut a, mut b) = (
+            Sorter::new(cfg.clone(), None).unwrap(),
+            Sorter::new(cfg, None).unwrap(),
+        );
+        a.on_measurement(&info, &Overrides::default()).unwrap();
+        b.on_measurement(&info, &Overrides::default()).unwrap();
+        let evs: Vec<Box<ContourEvent>> = sim
+            .events
+            .iter()
+            .enumerate()
+            .map(|(i, e)| {
+                let mut ev = Box::new(ContourEvent::new(1, i as u64, 0, i as u64));
+                crate::client::fill_event(&mut ev, &e.contour);
+                ev
+            })
+            .collect();
+        for pair in evs.chunks(2) {
+            // a: decide both, then learn both; b: one at a time.
+            let la: Vec<Learn> = pair.iter().map(|e| a.decide(e, 0).1).collect();
+            for l in la {
+                a.learn(l).unwrap();
+            }
+            for e in pair {
+                let (_, l) = b.decide(e, 0);
+                b.learn(l).unwrap();
+            }
+        }
+        let (ma, mb) = (a.model().expect("warmed up"), b.model().expect("warmed up"));
+        assert_eq!(ma, mb, "interleaved learning changed the online model");
+        assert_eq!(ma.n_components(), 3);
+        let (ra, rb) = (a.report(), b.report());
+        assert_eq!(ra.classes, rb.classes);
+    }
+
     #[test]
     fn hostile_events_are_rejected_with_their_reason_and_counted() {
         let mut s = Sorter::new(SorterConfig::default(), None).unwrap();
@@ -1563,32 +1719,35 @@ mod tests {
             k_min: 1e-3,
             k_max: 1e3,
         };
-        cfg.policy.deadline_us = 1000;
+        // A 1 s deadline and events 5 s old: the outcome does not depend on how long a
+        // decision takes on a loaded machine (a 1 ms deadline did, in a debug build).
+        cfg.policy.deadline_us = 1_000_000;
+        const OLD_NS: u64 = 5_000_000_000;
         let good = circle(120.0, 40.0, 20.0);
         let decide_stamped = |cfg: &SorterConfig, age_ns: u64| {
             let mut s = Sorter::new(cfg.clone(), None).unwrap();
             s.on_measurement(&info(1), &Overrides::default()).unwrap();
             let mut ev = event(1, 0, &good);
             let now = monotonic_ns();
-            ev.timestamp_ns = now - age_ns;
+            ev.timestamp_ns = now.saturating_sub(age_ns).max(1);
             let (d, _) = s.decide(&ev, now);
             (
                 ReasonCode::from_u16(d.reason).unwrap(),
                 Verdict::from_repr(d.verdict).unwrap(),
             )
         };
-        let (late, verdict) = decide_stamped(&cfg, 5_000_000);
+        let (late, verdict) = decide_stamped(&cfg, OLD_NS);
         assert_eq!(
             (late, verdict),
             (ReasonCode::DEADLINE, Verdict::NoSort),
-            "5 ms old at receipt, 1 ms deadline"
+            "5 s old at receipt, 1 s deadline"
         );
         // Fresh: stamped now (a vesicle decided within the deadline is not late).
         let (fresh, _) = decide_stamped(&cfg, 0);
         assert_ne!(fresh, ReasonCode::DEADLINE);
         // A foreign clock: the stamp says nothing, receipt counts.
         cfg.transport.acquisition_clock = AcquisitionClock::Foreign;
-        let (foreign, _) = decide_stamped(&cfg, 5_000_000);
+        let (foreign, _) = decide_stamped(&cfg, OLD_NS);
         assert_ne!(foreign, ReasonCode::DEADLINE);
         // Not stamped (0): receipt counts, not the host's uptime.
         cfg.transport.acquisition_clock = AcquisitionClock::Monotonic;

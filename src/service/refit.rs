@@ -45,16 +45,38 @@
 //! warm-up — so class 0 stays the outlier class and the last class the stiffest
 //! (`policy.target = "stiff"` keeps its meaning). The online mixture restarts from the
 //! new model; every class's running D(A) fit and direct-K median are rebuilt from the
-//! reservoir's events classified by the new model. Events older than the reservoir
+//! snapshot's events, which the worker classified under the new model (so the hot
+//! thread does not), and the few events accepted since the snapshot, classified in
+//! line. Events older than the reservoir
 //! (`refit.reservoir`, default 5000) no longer count in the per-class statistics after
 //! a change: they were classified by the model now known to be wrong. Each change is
 //! counted and described ([`ModelChangeInfo`]) in the report, the log, `serve --json`,
 //! the state file and the dashboard. Adoption does not allocate (with a fixed component
 //! count; a change of count under `components = { auto = … }` builds the new classes'
 //! histograms once).
+//!
+//! # Re-anchoring (a refit that proposes no change)
+//! The local optimum of the current model on the snapshot is the same decomposition
+//! with the same labels, estimated from every event of the snapshot rather than the
+//! online model's ≈ 500-event memory. The online model restarts from it (counted in
+//! [`super::Sorter::reanchors`], not a model change: no class changes meaning, nothing
+//! to announce), and while the snapshot still holds every accepted event (the first
+//! `refit.reservoir` events of a run) the class statistics are rebuilt under it as
+//! on adoption. Why: the running K of a class is sensitive to the few events at a
+//! class boundary (a soft class next to a 4 % outlier class with a third of its K), and
+//! those were classified by whichever model was live when they came. Measured on 20
+//! seeds of `mixed` (2000 events, deconvolved, `examples/seed_study.rs`): seeds with
+//! every vesicle class's running K within 2 % of the batch K 16/20 without
+//! re-anchoring (worst 3.1 %), 19/20 with it (worst 2.3 %). After the first
+//! `refit.reservoir` events only the model is re-anchored: rebuilding from the
+//! reservoir then would turn a whole-measurement running K into a window of the last
+//! `refit.reservoir` events.
 
 use crate::mixture::model::{classify, fit_events, refine_events, FitEvent, MixtureKind};
-use crate::mixture::{Components, DeconvOptions, FitOptions, Gmm, MixtureError, MAX_COMPONENTS};
+use crate::mixture::{
+    Components, DeconvOptions, FitOptions, Gmm, MixtureError, OnlineGmm, OnlineParams,
+    MAX_COMPONENTS,
+};
 use serde::{Deserialize, Serialize};
 
 /// `[refit]` of the scene config.
@@ -214,6 +236,9 @@ pub struct FitSpec {
     pub seed: u64,
     pub min_gain_nats: f64,
     pub max_disagreement: f64,
+    /// The online model's parameters: the worker classifies the snapshot with the
+    /// online model the sorter will install, built the same way.
+    pub online: OnlineParams,
 }
 
 impl FitSpec {
@@ -226,6 +251,7 @@ impl FitSpec {
             seed: cfg.mixture.seed,
             min_gain_nats: cfg.refit.min_gain_nats,
             max_disagreement: cfg.refit.max_disagreement,
+            online: cfg.mixture.online,
         }
     }
 
@@ -257,6 +283,18 @@ pub struct Evaluation {
     pub disagreement: f64,
     /// Whether the full fit should replace the current model.
     pub propose: bool,
+}
+
+impl Evaluation {
+    /// The model the sorter installs: the full fit when proposed (a model change),
+    /// else the current model's local optimum (a re-anchor, same labels).
+    pub fn installs(&self) -> &Gmm {
+        if self.propose {
+            &self.full
+        } else {
+            &self.local
+        }
+    }
 }
 
 /// Runs the criterion of the module docs on `events` against `current`.
@@ -296,30 +334,64 @@ pub fn evaluate(
     })
 }
 
-/// A job for the worker: the snapshot (a buffer that travels back and forth, so that
-/// the hot thread never allocates one) and the current model.
-pub struct Job {
+/// The snapshot buffers, which travel between the sorter and the worker so that the
+/// hot thread never allocates them: the events, and their classes `(label, posterior)`
+/// under the model the outcome installs.
+pub struct Snapshot {
     pub events: Vec<ResEvent>,
+    pub assign: Vec<(usize, f64)>,
+}
+
+impl Snapshot {
+    /// Empty buffers for `cap` events.
+    pub fn with_capacity(cap: usize) -> Snapshot {
+        Snapshot {
+            events: Vec::with_capacity(cap),
+            assign: Vec::with_capacity(cap),
+        }
+    }
+}
+
+/// A job for the worker: the snapshot and the current model.
+pub struct Job {
+    pub snap: Snapshot,
     pub current: ModelArrays,
     /// The sorter's accepted-event count when the snapshot was taken.
     pub at_accepted: u64,
 }
 
-/// The worker's answer; `events` is the job's buffer, returned for reuse.
+/// The worker's answer; `snap` is the job's buffers, returned for reuse, with
+/// `snap.assign` filled (one entry per event) when `result` is `Ok`.
 pub struct Outcome {
-    pub events: Vec<ResEvent>,
+    pub snap: Snapshot,
     pub result: Result<Evaluation, MixtureError>,
     pub at_accepted: u64,
 }
 
-/// Runs a job (on the worker thread, or in line).
+/// Runs a job (on the worker thread, or in line): the criterion, then the snapshot's
+/// classes under the model the sorter will install — the full fit when it is
+/// proposed, the local optimum of the current model (a re-anchor) otherwise — so that
+/// the sorter rebuilds its class statistics without classifying them again.
 pub fn run_job(job: Job, spec: &FitSpec) -> Outcome {
+    let mut snap = job.snap;
     let result = job
         .current
         .to_gmm()
-        .and_then(|g| evaluate(&job.events, &g, spec));
+        .and_then(|g| evaluate(&snap.events, &g, spec))
+        .and_then(|ev| {
+            let g = OnlineGmm::from_model(ev.installs(), spec.online)?;
+            snap.assign.clear();
+            let mut post = super::NO_POST;
+            for e in &snap.events {
+                let f = &e.fit;
+                snap.assign.push(super::classify_online(
+                    &g, spec.kind, f.ln_k, f.censored, &f.obs, &mut post,
+                ));
+            }
+            Ok(ev)
+        });
     Outcome {
-        events: job.events,
+        snap,
         result,
         at_accepted: job.at_accepted,
     }

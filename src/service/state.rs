@@ -22,7 +22,7 @@
 //! | `status` | `"warmup"` (still collecting warm-up events), `"online"` (the online mixture decides), `"no_mixture"` (`stages.mixture = false`) |
 //! | `mixture` | `null` unless `online`: the [`OnlineState`] — `params` (the `[mixture.online]` the statistics were learned with; must equal the config's), `n_updates`, `skipped`, and per label `components[j]`: `label` (= j), `weight`, `mean`, `sd` (effective ln K parameters, derived: a restore recomputes and checks them), `prior_weight`, `prior_mean`, `prior_sd` (the warm-up model), `s0`, `m`, `v` (the statistics of [`crate::mixture::online`]), `starved_for`, `reseeds` |
 //! | `warmup_events` | while `warmup`: the accepted events buffered for the warm-up fit, each `ln_k`, `area_um`, `deform_corrected`, `censored`, `obs` (the deconvolved model's observation: `d`, `b`, `c`, `sd_d`, [`crate::mixture::DeformObs`]); empty otherwise |
-//! | `refit` | the background refit ([`super::refit`]): `accepted` (events that reached the mixture), `next_at` (accepted count of the next refit, 0 none), `runs`, `changes` (model changes adopted: a restored sorter keeps the count), `last_change` (`null` or the [`super::refit::ModelChangeInfo`]: `at_event`, `at_accepted`, `snapshot_events`, `ll_gain_nats`, `old_n`, `new_n`, `old_mean`, `old_weight`, `new_mean`, `new_weight`), `last_gain` (nats of the last refit, or `null`), `reservoir` (its events oldest first, as `warmup_events`) |
+//! | `refit` | the background refit ([`super::refit`]): `accepted` (events that reached the mixture), `next_at` (accepted count of the next refit, 0 none), `runs`, `changes` (model changes adopted: a restored sorter keeps the count), `reanchors` (refits that re-anchored the online model in the same decomposition; absent = 0), `last_change` (`null` or the [`super::refit::ModelChangeInfo`]: `at_event`, `at_accepted`, `snapshot_events`, `ll_gain_nats`, `old_n`, `new_n`, `old_mean`, `old_weight`, `new_mean`, `new_weight`), `last_gain` (nats of the last refit, or `null`), `reservoir` (its events oldest first, as `warmup_events`) |
 //! | `classes[j]` | per class (label j): `label`, `n` (events learned into it), `line` (the running D(A) fit that gives the collective K: `phi`, `weight_sum`, `mean_a`, `mean_d`, `s_aa`, `s_ad`, `s_dd`, `n`, `first_a`, `all_a_equal`, `rejected`; `phi` must equal `population.forgetting`), `ln_k_histogram` (the running direct-law median: `lo`, `width`, `bins`, `under`, `over`, `n`, `rejected`, `counts` = `[bin, count]` of the non-empty bins) |
 //! | `counters` | cumulative `events_in`, `decisions` and `drops` by reason name (`"SORT"`, `"QUEUE_FULL"`, …; zero counts omitted), `verdicts` by name (`"Sort"`, `"NoSort"`, `"Reject"`); `events_in` = Σ decisions + Σ drops |
 //! | `reports` | population reports emitted so far (the next report's `report_index`) |
@@ -142,6 +142,9 @@ pub struct RefitPersist {
     pub next_at: u64,
     pub runs: u64,
     pub changes: u64,
+    /// Re-anchors of the online model (refits in the same decomposition).
+    #[serde(default)]
+    pub reanchors: u64,
     pub last_change: Option<ModelChangeInfo>,
     pub last_gain: Option<f64>,
     pub reservoir: Vec<WarmupEvent>,
@@ -760,6 +763,7 @@ impl Sorter {
             next_at: r.next_at,
             runs: r.runs,
             changes: r.changes,
+            reanchors: r.reanchors,
             last_change: r.last_change,
             last_gain: r.last_gain,
             reservoir: r.reservoir.iter().map(WarmupEvent::of_res).collect(),
@@ -884,6 +888,7 @@ impl Sorter {
             r.next_at,
             r.runs,
             r.changes,
+            r.reanchors,
             r.last_change,
             r.last_gain,
         ) = (
@@ -891,6 +896,7 @@ impl Sorter {
             st.refit.next_at,
             st.refit.runs,
             st.refit.changes,
+            st.refit.reanchors,
             st.refit.last_change,
             st.refit.last_gain,
         );
