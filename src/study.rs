@@ -80,8 +80,16 @@ pub struct SeedRun {
     /// all of them and over those decided after the last model change.
     pub agreement: Option<f64>,
     pub agreement_after_change: Option<f64>,
-    /// Refits run.
+    /// Agreement over the events decided online in each quarter of the run (by event
+    /// index): where the disagreement sits.
+    pub agreement_by_quarter: Vec<Option<f64>>,
+    /// The live model at the end and the batch model, each as (weights, ln K means,
+    /// sds) by label.
+    pub live_model: Option<[Vec<f64>; 3]>,
+    pub batch_model: Option<[Vec<f64>; 3]>,
+    /// Refits run, and re-anchors among them.
     pub refits: u64,
+    pub reanchors: u64,
     pub decisions: u64,
     pub drops: u64,
     pub events_in: u64,
@@ -179,9 +187,9 @@ pub fn run_seed_from(
         .then(|| max_rel_err(&k_running, &k_batch, &vesicle))
         .flatten();
     let changes = sorter.model_changes();
-    let agree = |only_after: bool| {
+    let agree_in = |only_after: bool, range: std::ops::Range<usize>| {
         let (mut a, mut t) = (0u64, 0u64);
-        for (j, lc) in live.iter().enumerate() {
+        for (j, lc) in live.iter().enumerate().take(range.end).skip(range.start) {
             if let (Some((c, ch)), Some(bc)) = (lc, batch.per_event[j].class) {
                 if only_after && *ch < changes {
                     continue;
@@ -192,6 +200,7 @@ pub fn run_seed_from(
         }
         (t > 0).then(|| a as f64 / t as f64)
     };
+    let agree = |only_after: bool| agree_in(only_after, 0..n);
     let c = sorter.counters();
     Ok(SeedRun {
         scene: sc.label(),
@@ -204,7 +213,13 @@ pub fn run_seed_from(
         last_change_at: sorter.last_model_change().map(|c| c.at_event),
         agreement: agree(false),
         agreement_after_change: agree(true),
+        agreement_by_quarter: (0..4)
+            .map(|q| agree_in(false, q * n / 4..(q + 1) * n / 4))
+            .collect(),
         refits: sorter.refits().0,
+        reanchors: sorter.reanchors(),
+        live_model: sorter.model().map(|g| parts(&g)),
+        batch_model: batch.model.as_ref().map(parts),
         decisions: c.decided(),
         drops: c.dropped(),
         events_in: c.events_in,
@@ -213,6 +228,10 @@ pub fn run_seed_from(
         k_batch,
         vesicle,
     })
+}
+
+fn parts(g: &crate::mixture::Gmm) -> [Vec<f64>; 3] {
+    [g.weights().to_vec(), g.means().to_vec(), g.sds().to_vec()]
 }
 
 /// max over the flagged classes of |run/reference − 1|; `None` when one is missing.
