@@ -228,6 +228,8 @@ impl Progress {
     }
     pub fn tick(&mut self, done: usize) {
         if self.shown && (self.last.elapsed().as_millis() >= 200 || done == self.total) {
+            // The final line once, however often the total is ticked.
+            self.shown = done != self.total;
             self.last = std::time::Instant::now();
             eprint!(
                 "\r{}: {done}/{} ({:.0} %)",
