@@ -298,3 +298,90 @@ pub fn summarise(runs: &[SeedRun]) -> Option<SeedSummary> {
         max_last_change_at: runs.iter().filter_map(|r| r.last_change_at).max(),
     })
 }
+
+/// The settings of the drift study (`tests/live_drift.rs`, `examples/drift_study.rs`):
+/// two components (outliers, vesicles), a 500-event in-line warm-up, the refit in line
+/// (reproducible), no deadline, forgetting `phi` on the running K.
+pub fn drift_config(phi: f64) -> SorterConfig {
+    let mut cfg = SorterConfig {
+        instrument: "drift".into(),
+        ..SorterConfig::default()
+    };
+    cfg.mixture.components = Components::Fixed(2);
+    cfg.warmup.events = 500;
+    cfg.warmup.background = false;
+    // The refit is part of following a step (a changed population is a changed
+    // decomposition); in line, so that the trajectory is reproducible.
+    cfg.refit.background = false;
+    cfg.policy.deadline_us = 0;
+    cfg.population.forgetting = phi;
+    cfg
+}
+
+/// `(events so far, running K of the highest class)` every `every` events after the
+/// warm-up, for a sorter with `cfg` fed `sim` in order (classes without a running K
+/// yet are skipped).
+///
+/// # Errors
+/// The sorter refuses the config, the measurement or a warm-up fit.
+pub fn running_k_trajectory(
+    sim: &simulate::SimMeasurement,
+    cfg: SorterConfig,
+    every: usize,
+) -> Result<Vec<(usize, f64)>> {
+    let info = measurement_info(1, &sim.meta, &cfg.instrument);
+    let mut s = Sorter::new(cfg, None)?;
+    s.on_measurement(&info, &Overrides::default())?;
+    let mut ev = Box::new(ContourEvent::new(1, 0, 0, 0));
+    let mut out = Vec::new();
+    for (i, e) in sim.events.iter().enumerate() {
+        ev.event_index = i as u64;
+        ev.frame = e.frame;
+        ev.timestamp_ns = i as u64 + 1;
+        fill_event(&mut ev, &e.contour);
+        let (_, learn) = s.decide(&ev, 0);
+        s.learn(learn)?;
+        if s.warmed_up() && (i + 1) % every.max(1) == 0 {
+            let r = s.report();
+            if let Some(k) = r.classes().last().and_then(|c| c.running_k()) {
+                out.push((i + 1, k));
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// The batch collective K of the highest vesicle population of `sim.events[range]`.
+///
+/// # Errors
+/// The metadata cannot be resolved, or the analysis fails.
+pub fn batch_vesicle_k(
+    sim: &simulate::SimMeasurement,
+    range: std::ops::Range<usize>,
+    components: Components,
+) -> Result<Option<f64>> {
+    let meas =
+        Measurement::resolve(&sim.meta, &Overrides::default()).map_err(|e| anyhow!("{e}"))?;
+    let mut fx = FeatureExtractor::new();
+    let feats: Vec<_> = sim.events[range]
+        .iter()
+        .map(|e| {
+            fx.compute(&e.contour, meas.pixel_size_um)
+                .map(|f| analysis::Measured::from(&f))
+        })
+        .collect();
+    let a = analysis::analyze(
+        &feats,
+        &meas,
+        &AnalysisConfig {
+            components,
+            ..AnalysisConfig::default()
+        },
+    )
+    .map_err(|e| anyhow!("batch analysis: {e}"))?;
+    Ok(a.populations
+        .iter()
+        .rev()
+        .find(|p| p.role == Role::Vesicle)
+        .and_then(|p| p.k_collective))
+}

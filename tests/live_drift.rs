@@ -36,13 +36,13 @@
 //! K: it never follows.
 #![cfg(any(feature = "iceoryx2", feature = "zenoh"))]
 
-use guvsort::analysis::{self, AnalysisConfig, Role};
 use guvsort::client;
-use guvsort::measurement::{Measurement, Overrides};
+use guvsort::measurement::Overrides;
 use guvsort::mixture::Components;
 use guvsort::service::{Sorter, SorterConfig};
 use guvsort::simulate::{self, Scene, SimMeasurement};
-use guvsort_proto::{class_flags, ContourEvent};
+use guvsort::study;
+use guvsort_proto::ContourEvent;
 
 const N: usize = 4000;
 const STEP: usize = 10;
@@ -51,74 +51,17 @@ const STEP: usize = 10;
 const MAX_LAG: usize = 800;
 
 fn drift_config(phi: f64) -> SorterConfig {
-    let mut cfg = SorterConfig {
-        instrument: "drift".into(),
-        ..SorterConfig::default()
-    };
-    cfg.mixture.components = Components::Fixed(2);
-    cfg.warmup.events = 500;
-    cfg.warmup.background = false;
-    // The refit is part of following a step (a changed population is a changed
-    // decomposition); in line, so that the trajectory is reproducible.
-    cfg.refit.background = false;
-    cfg.policy.deadline_us = 0;
-    cfg.population.forgetting = phi;
-    cfg
+    study::drift_config(phi)
 }
 
-/// (event index, running K of the vesicle class) every STEP events after warm-up.
 fn trajectory(sim: &SimMeasurement, phi: f64) -> Vec<(usize, f64)> {
-    let mut s = Sorter::new(drift_config(phi), None).unwrap();
-    s.on_measurement(
-        &client::measurement_info(1, &sim.meta, "drift"),
-        &Overrides::default(),
-    )
-    .unwrap();
-    let mut ev = Box::new(ContourEvent::new(1, 0, 0, 0));
-    let mut out = Vec::new();
-    for (i, e) in sim.events.iter().enumerate() {
-        ev.event_index = i as u64;
-        ev.frame = e.frame;
-        ev.timestamp_ns = i as u64 + 1;
-        client::fill_event(&mut ev, &e.contour);
-        let (_, learn) = s.decide(&ev, 0);
-        s.learn(learn).unwrap();
-        if s.warmed_up() && (i + 1) % STEP == 0 {
-            let r = s.report();
-            let classes = r.classes();
-            assert_eq!(classes.len(), 2);
-            // Class 1 (higher mean ln K) is the vesicle class; 0 the outliers.
-            let c = &classes[1];
-            if c.flags & class_flags::NO_K_RUNNING == 0 {
-                out.push((i + 1, c.k_running));
-            }
-        }
-    }
-    out
+    study::running_k_trajectory(sim, drift_config(phi), STEP).unwrap()
 }
 
 fn batch_k(sim: &SimMeasurement, range: std::ops::Range<usize>) -> f64 {
-    let contours: Vec<_> = sim.events[range]
-        .iter()
-        .map(|e| e.contour.clone())
-        .collect();
-    let meas = Measurement::resolve(&sim.meta, &Overrides::default()).unwrap();
-    let a = analysis::analyze(
-        &client::features_of(&contours, meas.pixel_size_um),
-        &meas,
-        &AnalysisConfig {
-            components: Components::Fixed(2),
-            ..AnalysisConfig::default()
-        },
-    )
-    .unwrap();
-    let p = a
-        .populations
-        .iter()
-        .rev()
-        .find(|p| p.role == Role::Vesicle)
-        .unwrap();
-    p.k_collective.unwrap()
+    study::batch_vesicle_k(sim, range, Components::Fixed(2))
+        .unwrap()
+        .expect("a vesicle class with a collective K")
 }
 
 /// Events after the step until the error vs `k_ref` stays under 10 % to the end.

@@ -738,16 +738,13 @@ mod tests {
 
     /// A drift-following setting (the defaults before the refit re-anchored the live
     /// model): a short memory, so that the online model alone follows a jump.
-    const FOLLOWING: OnlineParams = OnlineParams {
-        alpha: 0.6,
-        lambda: 0.002,
-        warmup_events: 1000.0,
-        var_floor: 1e-6,
-        prior_strength: 1e-3,
-        starve_weight: 1e-4,
-        starve_patience: 10_000,
-        reseed_weight: 0.01,
-    };
+    fn following() -> OnlineParams {
+        OnlineParams {
+            alpha: 0.6,
+            lambda: 0.002,
+            ..OnlineParams::default()
+        }
+    }
 
     /// Drift: the vesicle component's K jumps tenfold (ln K + ln 10 = +2.30). With
     /// α 0.6, λ = 0.002 (memory ≈ 500 events) the online mean follows: measured
@@ -767,7 +764,7 @@ mod tests {
         )
         .unwrap()
         .model;
-        let mut g = OnlineGmm::from_model(&warm, FOLLOWING).unwrap();
+        let mut g = OnlineGmm::from_model(&warm, following()).unwrap();
         for _ in 0..5000 {
             g.update(draw(&mut r, &W2, &m2, &S2));
         }
@@ -797,7 +794,7 @@ mod tests {
     #[test]
     fn starved_component_is_reseeded() {
         let warm = Gmm::new(vec![0.1, 0.9], vec![-3.0, -1.5], vec![0.5, 0.4]).unwrap();
-        let mut g = OnlineGmm::from_model(&warm, FOLLOWING).unwrap();
+        let mut g = OnlineGmm::from_model(&warm, following()).unwrap();
         let mut r = Rng::new(4);
         let mut post = [0.0; MAX_COMPONENTS];
         for _ in 0..100_000 {

@@ -1251,31 +1251,26 @@ impl Sorter {
             return;
         };
         let weighting = self.cfg.population.posterior_weighting;
-        let w = |p: f64| if weighting { p } else { 1.0 };
-        for (e, &(class, p)) in out.snap.events.iter().zip(&out.snap.assign) {
-            add_point(
-                &mut self.classes,
-                class,
-                e.area_um,
-                e.deform_corrected,
-                e.fit.ln_k,
-                w(p),
-            );
-        }
         let since = (self.refit.accepted.saturating_sub(out.at_accepted) as usize)
             .min(self.refit.reservoir.len());
         let skip = self.refit.reservoir.len() - since;
-        for e in self.refit.reservoir.iter().skip(skip) {
-            let mut post = NO_POST;
-            let (class, p) =
-                classify_online(g, kind, e.fit.ln_k, e.fit.censored, &e.fit.obs, &mut post);
+        let mut post = NO_POST;
+        let assigned = out.snap.events.iter().zip(out.snap.assign.iter().copied());
+        let newer = self.refit.reservoir.iter().skip(skip).map(|e| {
+            let f = &e.fit;
+            (
+                e,
+                classify_online(g, kind, f.ln_k, f.censored, &f.obs, &mut post),
+            )
+        });
+        for (e, (class, p)) in assigned.chain(newer) {
             add_point(
                 &mut self.classes,
                 class,
                 e.area_um,
                 e.deform_corrected,
                 e.fit.ln_k,
-                w(p),
+                if weighting { p } else { 1.0 },
             );
         }
     }
