@@ -27,9 +27,10 @@
 //!
 //! Measured over 20 seeds (`examples/drift_study.rs`, release; scene `drift`, 4000
 //! events, step at 2000, report every 10 events, no timing involved): lag 180–560
-//! events (seed 1: 290, as before the deconvolved mixture and the refit); relative
-//! error from 600 events after the step on: rms 3.4–8.8 %, mean −7 %…+2 %; "within
-//! 10 % for good" 280–1990 events, which is why it is printed, not asserted. The test
+//! events (seed 1: 290, as before the deconvolved mixture and the refit); tracking
+//! error over the last 1000 events 2.2–8.1 %; φ = 1 ends 19–27 % below the post-step
+//! batch K; "within 10 % for good" 280–1990 events, which is why it is printed, not
+//! asserted. The test
 //! runs seeds 1–4 (debug cost) and asserts 100 ≤ lag ≤ 800 (a lag under 100 would mean
 //! the pre-step events weigh < 60 % too early: forgetting faster than φ says) and a
 //! tracking error ≤ 10 %. With φ = 1 (seed 1) it ends ≈ 20 % below the post-step batch
