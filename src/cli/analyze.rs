@@ -571,15 +571,16 @@ mod tests {
     use super::*;
 
     /// Reading in parallel ranges gives the events of one sequential read, in order
-    /// (a real Shape-In file, its contours traced from masks).
+    /// (a real Shape-In file, 8 events, its contours traced from masks).
     #[test]
     fn parallel_read_is_the_sequential_read() {
         let path = Path::new(env!("CARGO_MANIFEST_DIR"))
             .join("../shared/data/rtdc/mask_contour_reference.rtdc");
         let one = load_in_chunks(&path, None, usize::MAX).unwrap();
-        let many = load_in_chunks(&path, None, 7).unwrap();
+        // One event a range: as many threads as cores (≤ 8, ≤ the events).
+        let many = load_in_chunks(&path, None, 1).unwrap();
         let n = RtdcFile::open(&path).unwrap().len();
-        assert!(n > 14, "the file has {n} events");
+        assert!(n >= 2, "the file has {n} events");
         assert_eq!(one.events.len(), n);
         assert_eq!(
             format!("{:?}", one.events),

@@ -666,7 +666,7 @@ mod tests {
 
     /// Without forgetting (λ = 0) and α = 1 (running average since warm-up) the online
     /// model reaches the batch fit: means within 0.05, weights within 0.02, sds within
-    /// 10 % (measured: 0.002, 0.0004, 0.5 %). With the default α = 0.6 the step at
+    /// 10 % (measured: 0.002, 0.0004, 0.5 %). With α = 0.6 (the default before the refit) the step at
     /// n = 20 000 is still ρ = 0.0025 (memory ≈ 400 events), so the estimate carries
     /// Robbins–Monro noise of variance ≈ ρ/2 × (per-event variance): sd ≈ 0.018 for a
     /// weight of 0.45 and ≈ 0.026 for its mean. Bounds there are 3 sd: 0.08 (means),
@@ -919,8 +919,9 @@ mod tests {
                 "{p:?}"
             );
         }
+        // Defaults α = 1, n₀ = 1000: the first step is 1/1001 (above λ = 5e-4).
         let g = OnlineGmm::from_model(&warm, OnlineParams::default()).unwrap();
-        assert!((g.next_step() - 1001f64.powf(-0.6)).abs() < 1e-15);
+        assert!((g.next_step() - 1.0 / 1001.0).abs() < 1e-15);
     }
 
     /// The update rule against the raw-statistics recursion s ← (1−ρ)s + ρ·r·(1, x, x²)
@@ -931,6 +932,7 @@ mod tests {
         let p = OnlineParams {
             prior_strength: 1e-300,
             lambda: 0.0,
+            alpha: 0.6,
             ..OnlineParams::default()
         };
         let mut g = OnlineGmm::from_model(&warm, p).unwrap();
