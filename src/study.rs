@@ -7,17 +7,21 @@
 //! is reproducible); at the end compare each vesicle class's running K (collective
 //! law) with the batch method's K on all `n` events, and each event's live class with
 //! its batch class. Used by `guvsort bench` (its seed section) and by the tests.
+//!
+//! [`drive`] is the one harness that feeds a simulation through a sorter; the
+//! seed runs here and the bench's error-against-run-time curves both use it.
 
-use crate::analysis::{self, AnalysisConfig, Role};
+use crate::analysis::{self, Analysis, AnalysisConfig, Role};
 use crate::client::{fill_event, measurement_info};
-use crate::features::FeatureExtractor;
+use crate::features::{ContourError, FeatureExtractor};
 use crate::measurement::{Measurement, Overrides};
-use crate::mixture::{Components, MixtureKind};
+use crate::mixture::{Components, Gmm, MixtureKind};
 use crate::service::{Sorter, SorterConfig};
-use crate::simulate::{self, Scene, SceneParams};
+use crate::simulate::{self, Scene, SceneParams, SimMeasurement};
 use anyhow::{anyhow, Result};
 use guvsort_proto::{ContourEvent, ReasonCode};
 use serde::Serialize;
+use std::time::{Duration, Instant};
 
 /// A scene of the study: a simulator scene, possibly with its outlier share changed.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -73,8 +77,9 @@ pub struct SeedRun {
     /// max over vesicle classes of |K_run/K_batch − 1|; `None` when a class has no K
     /// or the class counts differ.
     pub err_batch: Option<f64>,
-    /// Model changes adopted, and the events_in of the last one.
+    /// Model changes adopted, and the events_in of the first and of the last one.
     pub changes: u64,
+    pub first_change_at: Option<u64>,
     pub last_change_at: Option<u64>,
     /// Share of the events decided online (after warm-up) in the batch's class, over
     /// all of them and over those decided after the last model change.
@@ -87,6 +92,8 @@ pub struct SeedRun {
     pub events_in: u64,
     /// A NaN in any decision.
     pub nan_seen: bool,
+    /// decide + learn time of the run, ms (in-line warm-up and refits included).
+    pub compute_ms: f64,
 }
 
 /// The sorter settings of a run: the defaults, the scene's components, in-line
@@ -103,6 +110,166 @@ pub fn config(scene: Scene, model: MixtureKind, refit: bool) -> SorterConfig {
     cfg.refit.background = false;
     cfg.refit.enabled = refit;
     cfg
+}
+
+/// The batch method's settings that go with a sorter's: the same components, seed,
+/// mixture model and shape scatter, the rest `analyze`'s defaults.
+pub fn batch_config(cfg: &SorterConfig) -> AnalysisConfig {
+    AnalysisConfig {
+        components: cfg.mixture.components,
+        seed: cfg.mixture.seed,
+        mixture: cfg.mixture.model,
+        shape_sd: cfg.mixture.shape_sd,
+        ..AnalysisConfig::default()
+    }
+}
+
+/// Per-event measured values of a contour, as [`analysis::analyze`] takes them.
+pub type Features = Vec<Result<analysis::Measured, ContourError>>;
+
+/// The resolved measurement of a simulation and its events' features.
+///
+/// # Errors
+/// The simulation's metadata cannot be resolved.
+pub fn features(sim: &SimMeasurement) -> Result<(Measurement, Features)> {
+    let meas =
+        Measurement::resolve(&sim.meta, &Overrides::default()).map_err(|e| anyhow!("{e}"))?;
+    let mut fx = FeatureExtractor::new();
+    let feats = sim
+        .events
+        .iter()
+        .map(|e| {
+            fx.compute(&e.contour, meas.pixel_size_um)
+                .map(|f| analysis::Measured::from(&f))
+        })
+        .collect();
+    Ok((meas, feats))
+}
+
+/// An event's live class after warm-up, and the model changes adopted before it was
+/// decided; `None` for warm-up decisions and rejects.
+pub type LiveClass = Option<(usize, u64)>;
+
+/// What [`drive`] calls at a checkpoint: `(events so far, the sorter, their live
+/// classes, decide + learn time so far)`.
+pub type AtCheckpoint<'a> =
+    dyn FnMut(usize, &mut Sorter, &[LiveClass], Duration) -> Result<()> + 'a;
+
+/// What [`drive`] leaves: the sorter after the last event and what it decided.
+pub struct Driven {
+    pub sorter: Sorter,
+    /// Per event.
+    pub live: Vec<LiveClass>,
+    /// A NaN in any decision.
+    pub nan_seen: bool,
+    /// decide + learn time over all events (in-line warm-up fit and refits included).
+    pub compute: Duration,
+    /// The events_in of the first adopted model change.
+    pub first_change_at: Option<u64>,
+}
+
+/// The one harness of the live mixture: every event of `sim` decided and learned, in
+/// order, by a [`Sorter`] with `cfg` (starting from `prior` when given, else with its
+/// warm-up); each call timed. After every `every`-th event and after the last one
+/// (`every` = 0: after the last only) `at(n, sorter, live[..n], compute so far)` runs,
+/// outside the timing.
+///
+/// # Errors
+/// The sorter cannot be built, the measurement is refused, a learn step fails, or `at`
+/// fails.
+pub fn drive(
+    sim: &SimMeasurement,
+    cfg: SorterConfig,
+    prior: Option<Gmm>,
+    every: usize,
+    at: &mut AtCheckpoint<'_>,
+) -> Result<Driven> {
+    let n_total = sim.events.len();
+    let mut sorter = Sorter::new(cfg, prior)?;
+    sorter.on_measurement(
+        &measurement_info(1, &sim.meta, "study"),
+        &Overrides::default(),
+    )?;
+    let mut ev = Box::new(ContourEvent::new(1, 0, 0, 0));
+    let mut live: Vec<LiveClass> = vec![None; n_total];
+    let (mut nan_seen, mut compute, mut first_change_at) = (false, Duration::ZERO, None);
+    for (i, e) in sim.events.iter().enumerate() {
+        fill_event(&mut ev, &e.contour);
+        ev.event_index = i as u64;
+        let changes = sorter.model_changes();
+        let t = Instant::now();
+        let (d, l) = sorter.decide(&ev, 0);
+        sorter.learn(l)?;
+        compute += t.elapsed();
+        nan_seen |= !(d.ln_k.is_finite()
+            && d.posterior.is_finite()
+            && d.deform_corrected.is_finite()
+            && d.area_um.is_finite());
+        if d.class >= 0 && d.reason != ReasonCode::WARMUP.code() {
+            live[i] = Some((d.class as usize, changes));
+        }
+        if first_change_at.is_none() && sorter.model_changes() > 0 {
+            first_change_at = sorter.last_model_change().map(|c| c.at_event);
+        }
+        let n = i + 1;
+        if (every > 0 && n % every == 0) || n == n_total {
+            at(n, &mut sorter, &live[..n], compute)?;
+        }
+    }
+    Ok(Driven {
+        sorter,
+        live,
+        nan_seen,
+        compute,
+        first_change_at,
+    })
+}
+
+/// The running K (collective law) of each class of the sorter, N/m.
+pub fn running_k(sorter: &mut Sorter) -> Vec<Option<f64>> {
+    sorter
+        .report()
+        .classes()
+        .iter()
+        .map(|c| c.running_k())
+        .collect()
+}
+
+/// The batch K (collective law) of each class, N/m.
+pub fn batch_k(a: &Analysis) -> Vec<Option<f64>> {
+    a.populations.iter().map(|p| p.k_collective).collect()
+}
+
+/// Which of the batch's classes are vesicle classes.
+pub fn vesicle_classes(a: &Analysis) -> Vec<bool> {
+    a.populations
+        .iter()
+        .map(|p| p.role == Role::Vesicle)
+        .collect()
+}
+
+/// max over the batch's vesicle classes of |K_run/K_batch − 1|; `None` when the class
+/// counts differ or a class has no K.
+pub fn err_vs_batch(k_running: &[Option<f64>], a: &Analysis) -> Option<f64> {
+    (k_running.len() == a.populations.len())
+        .then(|| max_rel_err(k_running, &batch_k(a), &vesicle_classes(a)))
+        .flatten()
+}
+
+/// Of the events in `live` decided after warm-up (after `since_changes` model
+/// changes, when given), the share that the batch `a` puts in the same class.
+pub fn agreement(live: &[LiveClass], a: &Analysis, since_changes: Option<u64>) -> Option<f64> {
+    let (mut agree, mut total) = (0u64, 0u64);
+    for (j, lc) in live.iter().enumerate() {
+        if let (Some((c, ch)), Some(bc)) = (lc, a.per_event.get(j).and_then(|r| r.class)) {
+            if since_changes.is_some_and(|s| *ch < s) {
+                continue;
+            }
+            total += 1;
+            agree += u64::from(*c == bc);
+        }
+    }
+    (total > 0).then(|| agree as f64 / total as f64)
 }
 
 /// Runs one seed (module docs). `cfg` is usually [`config`].
@@ -122,96 +289,41 @@ pub fn run_seed_from(
     seed: u64,
     n: usize,
     cfg: SorterConfig,
-    prior: Option<crate::mixture::Gmm>,
+    prior: Option<Gmm>,
 ) -> Result<SeedRun> {
     let sim = simulate::simulate_with(sc.scene, sc.params(), n, seed);
-    let meas =
-        Measurement::resolve(&sim.meta, &Overrides::default()).map_err(|e| anyhow!("{e}"))?;
-    let acfg = AnalysisConfig {
-        components: cfg.mixture.components,
-        seed: cfg.mixture.seed,
-        mixture: cfg.mixture.model,
-        shape_sd: cfg.mixture.shape_sd,
-        ..AnalysisConfig::default()
-    };
-    let mut fx = FeatureExtractor::new();
-    let feats: Vec<_> = sim
-        .events
-        .iter()
-        .map(|e| {
-            fx.compute(&e.contour, meas.pixel_size_um)
-                .map(|f| analysis::Measured::from(&f))
-        })
-        .collect();
-    let batch =
-        analysis::analyze(&feats, &meas, &acfg).map_err(|e| anyhow!("batch analysis: {e}"))?;
+    let (meas, feats) = features(&sim)?;
+    let batch = analysis::analyze(&feats, &meas, &batch_config(&cfg))
+        .map_err(|e| anyhow!("batch analysis: {e}"))?;
     let (model, refit) = (cfg.mixture.model.name(), cfg.refit.enabled);
-    let mut sorter = Sorter::new(cfg, prior)?;
-    sorter.on_measurement(
-        &measurement_info(1, &sim.meta, "study"),
-        &Overrides::default(),
-    )?;
-    let mut ev = Box::new(ContourEvent::new(1, 0, 0, 0));
-    let mut live: Vec<Option<(usize, u64)>> = vec![None; n];
-    let mut nan_seen = false;
-    for (i, e) in sim.events.iter().enumerate() {
-        fill_event(&mut ev, &e.contour);
-        ev.event_index = i as u64;
-        let (d, l) = sorter.decide(&ev, 0);
-        nan_seen |= !(d.ln_k.is_finite()
-            && d.posterior.is_finite()
-            && d.deform_corrected.is_finite()
-            && d.area_um.is_finite());
-        sorter.learn(l)?;
-        if d.class >= 0 && d.reason != ReasonCode::WARMUP.code() {
-            live[i] = Some((d.class as usize, sorter.model_changes()));
-        }
-    }
-    let rep = sorter.report();
-    let k_running: Vec<Option<f64>> = rep.classes().iter().map(|c| c.running_k()).collect();
-    let k_batch: Vec<Option<f64>> = batch.populations.iter().map(|p| p.k_collective).collect();
-    let vesicle: Vec<bool> = batch
-        .populations
-        .iter()
-        .map(|p| p.role == Role::Vesicle)
-        .collect();
-    let err_batch = (k_running.len() == k_batch.len())
-        .then(|| max_rel_err(&k_running, &k_batch, &vesicle))
-        .flatten();
-    let changes = sorter.model_changes();
-    let agree = |only_after: bool| {
-        let (mut a, mut t) = (0u64, 0u64);
-        for (j, lc) in live.iter().enumerate() {
-            if let (Some((c, ch)), Some(bc)) = (lc, batch.per_event[j].class) {
-                if only_after && *ch < changes {
-                    continue;
-                }
-                t += 1;
-                a += u64::from(*c == bc);
-            }
-        }
-        (t > 0).then(|| a as f64 / t as f64)
-    };
-    let c = sorter.counters();
+    let mut k_running = Vec::new();
+    let d = drive(&sim, cfg, prior, 0, &mut |_, s, _, _| {
+        k_running = running_k(s);
+        Ok(())
+    })?;
+    let changes = d.sorter.model_changes();
+    let c = d.sorter.counters();
     Ok(SeedRun {
         scene: sc.label(),
         seed,
         n,
         model,
         refit,
-        err_batch,
+        err_batch: err_vs_batch(&k_running, &batch),
         changes,
-        last_change_at: sorter.last_model_change().map(|c| c.at_event),
-        agreement: agree(false),
-        agreement_after_change: agree(true),
-        refits: sorter.refits().0,
+        first_change_at: d.first_change_at,
+        last_change_at: d.sorter.last_model_change().map(|c| c.at_event),
+        agreement: agreement(&d.live, &batch, None),
+        agreement_after_change: agreement(&d.live, &batch, Some(changes)),
+        refits: d.sorter.refits().0,
         decisions: c.decided(),
         drops: c.dropped(),
         events_in: c.events_in,
-        nan_seen,
+        nan_seen: d.nan_seen,
         k_running,
-        k_batch,
-        vesicle,
+        k_batch: batch_k(&batch),
+        vesicle: vesicle_classes(&batch),
+        compute_ms: d.compute.as_secs_f64() * 1e3,
     })
 }
 
@@ -242,17 +354,35 @@ pub struct SeedSummary {
     pub model: &'static str,
     pub refit: bool,
     pub seeds: usize,
+    pub events: usize,
     /// Seeds whose running K ends within 2 % of the batch K (every vesicle class).
     pub within_2pct: usize,
-    /// The worst seed and its error.
+    /// The worst seed and its error (`None`: that seed has a class without K, or
+    /// other classes than the batch).
     pub worst_seed: Option<u64>,
     pub worst_err: Option<f64>,
-    /// Lowest agreement after the last change, over seeds.
-    pub min_agreement_after_change: Option<f64>,
+    /// Lowest agreement with the batch's classes over seeds, and its seed: over all
+    /// events decided after warm-up, and over those decided after the last change.
     pub min_agreement: Option<f64>,
-    /// Seeds with at least one model change, and the largest events_in at a last change.
+    pub min_agreement_seed: Option<u64>,
+    pub min_agreement_after_change: Option<f64>,
+    pub min_agreement_after_change_seed: Option<u64>,
+    /// Seeds with at least one model change; over them, the events_in at the first
+    /// and at the last change (median and largest), and the most changes of a seed.
     pub seeds_with_change: usize,
+    pub median_first_change_at: Option<u64>,
+    pub max_first_change_at: Option<u64>,
+    pub median_last_change_at: Option<u64>,
     pub max_last_change_at: Option<u64>,
+    pub max_changes: u64,
+    /// Seeds with a NaN in a decision, or events_in ≠ decisions + drops.
+    pub seeds_with_nan: usize,
+    pub seeds_unaccounted: usize,
+}
+
+fn median_u64(mut v: Vec<u64>) -> Option<u64> {
+    v.sort_unstable();
+    v.get(v.len() / 2).copied()
 }
 
 /// Summarises the runs of one scene and setting.
@@ -263,19 +393,37 @@ pub fn summarise(runs: &[SeedRun]) -> Option<SeedSummary> {
         .map(|r| (r.seed, r.err_batch.unwrap_or(f64::INFINITY)))
         .collect();
     let worst = errs.iter().copied().max_by(|a, b| a.1.total_cmp(&b.1));
-    let minf =
-        |f: &dyn Fn(&SeedRun) -> Option<f64>| runs.iter().filter_map(f).min_by(f64::total_cmp);
+    let minf = |f: &dyn Fn(&SeedRun) -> Option<f64>| {
+        runs.iter()
+            .filter_map(|r| f(r).map(|v| (r.seed, v)))
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+    };
+    let (agree, agree_after) = (minf(&|r| r.agreement), minf(&|r| r.agreement_after_change));
+    let firsts: Vec<u64> = runs.iter().filter_map(|r| r.first_change_at).collect();
+    let lasts: Vec<u64> = runs.iter().filter_map(|r| r.last_change_at).collect();
     Some(SeedSummary {
         scene: first.scene.clone(),
         model: first.model,
         refit: first.refit,
         seeds: runs.len(),
+        events: first.n,
         within_2pct: errs.iter().filter(|e| e.1 <= 0.02).count(),
         worst_seed: worst.map(|w| w.0),
         worst_err: worst.map(|w| w.1).filter(|e| e.is_finite()),
-        min_agreement_after_change: minf(&|r| r.agreement_after_change),
-        min_agreement: minf(&|r| r.agreement),
+        min_agreement: agree.map(|a| a.1),
+        min_agreement_seed: agree.map(|a| a.0),
+        min_agreement_after_change: agree_after.map(|a| a.1),
+        min_agreement_after_change_seed: agree_after.map(|a| a.0),
         seeds_with_change: runs.iter().filter(|r| r.changes > 0).count(),
-        max_last_change_at: runs.iter().filter_map(|r| r.last_change_at).max(),
+        max_first_change_at: firsts.iter().copied().max(),
+        median_first_change_at: median_u64(firsts),
+        max_last_change_at: lasts.iter().copied().max(),
+        median_last_change_at: median_u64(lasts),
+        max_changes: runs.iter().map(|r| r.changes).max().unwrap_or(0),
+        seeds_with_nan: runs.iter().filter(|r| r.nan_seen).count(),
+        seeds_unaccounted: runs
+            .iter()
+            .filter(|r| r.events_in != r.decisions + r.drops)
+            .count(),
     })
 }
