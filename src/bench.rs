@@ -20,10 +20,17 @@
 //! - **Throughput**: `Rate::Max` (flow control with a window of events in flight) and a
 //!   paced rate sweep; a rate counts as sustained when every event got its decision and
 //!   the achieved rate is within 3 % of the asked one.
-//! - **Error against run time**: the [`Sorter`] driven directly (no transport, warm-up
-//!   fit in line, so it is deterministic), with a grid of online settings and a
-//!   periodic full batch refit as the alternative; running K per class against ground
-//!   truth and against [`crate::analysis::analyze`] on the same events.
+//! - **Error against run time**: the [`Sorter`] driven directly by [`study::drive`]
+//!   (no transport, warm-up fit and refits in line, so it is deterministic), with each
+//!   mixture model, a grid of online settings, the defaults (refit on) and a periodic
+//!   full batch refit as the alternative; running K per class against ground truth and
+//!   against [`crate::analysis::analyze`] (same model) on the same events. The
+//!   statistical floor: the bootstrap standard error of the batch K at a few event
+//!   counts (the first n events resampled with replacement, the batch rerun), drawn on
+//!   the error-vs-events plots; the online–batch distance is also given in its units.
+//! - **Seeds**: [`study::run_seed`] over 20 seeds of every scene with both models at
+//!   the default settings: how many seeds end within 2 % of the batch K, the worst
+//!   seed, the agreement with the batch's classes, the events until a model change.
 //! - **Profile**: when `valgrind` is on the PATH (and not `quick`), the compute loop runs
 //!   once more under callgrind in a child process, and the top functions go in the
 //!   report.
@@ -37,12 +44,15 @@ use crate::client::{
 use crate::features::FeatureExtractor;
 use crate::geometry::Point;
 use crate::measurement::{Measurement, Overrides, RawMeta};
+use crate::mixture::deconv::DeformObs;
+use crate::mixture::model::{self as mixture_model, FitEvent, MixtureKind};
 use crate::mixture::{Components, Gmm, MAX_COMPONENTS};
+use crate::rng::Rng;
 use crate::service::config::{SorterConfig, TransportKind, WaitMode};
 use crate::service::serve::{self, ServeOptions};
 use crate::service::{monotonic_ns, Sorter};
 use crate::simulate::{self, Scene, SimMeasurement};
-use crate::study::max_rel_err;
+use crate::study::{self, max_rel_err, SeedRun, SeedSummary, StudyScene};
 use crate::transport::{DecisionSink, EventSource, Incoming, ServiceNames, TransportError};
 use anyhow::{anyhow, Context, Result};
 use guvsort_proto::{ContourEvent, ReasonCode, SortDecision, Verdict};
@@ -195,11 +205,17 @@ pub struct SweepPoint {
 #[derive(Debug, Clone, Serialize)]
 pub struct ErrorCurve {
     pub scene: &'static str,
+    /// Mixture model (`deconvolved` or `plain`), of the sorter and of the batch.
+    pub model: &'static str,
     pub setting: String,
     pub online: bool,
+    /// The sorter's default settings (with this model).
+    pub default: bool,
     pub warmup: usize,
     pub alpha: f64,
     pub lambda: f64,
+    /// The sorter's own refit (in line) on.
+    pub refit: bool,
     pub refit_every: usize,
     pub points: Vec<ErrPoint>,
     /// Compute per event, ns: decide + learn for the online settings; for a refit, the
@@ -219,6 +235,13 @@ pub struct ErrPoint {
     pub err_truth: Option<f64>,
     /// Of the events classified so far (after warm-up), share in the batch's class.
     pub agreement: Option<f64>,
+    /// The bootstrap floor here (max over vesicle classes of the batch K's relative
+    /// standard error), where one was computed.
+    pub floor: Option<f64>,
+    /// max over vesicle classes of |K_running − K_batch| / (bootstrap SE of that K).
+    pub floor_units: Option<f64>,
+    /// Model changes the sorter adopted so far.
+    pub model_changes: u64,
     pub k_running: Vec<Option<f64>>,
     pub k_batch: Vec<Option<f64>>,
     pub k_truth: Vec<Option<f64>>,
@@ -239,6 +262,10 @@ pub struct BenchSummary {
     pub zenoh_payload: Vec<RunResult>,
     pub sweep: Vec<SweepPoint>,
     pub error: Vec<ErrorCurve>,
+    /// The bootstrap floor of the batch K per scene and model.
+    pub error_floor: Vec<ErrorFloor>,
+    /// The live mixture over many seeds.
+    pub seeds: Option<SeedSection>,
     /// The load section (100× the instrument rate).
     pub load: Option<LoadResult>,
     pub targets: Vec<Target>,
@@ -555,6 +582,7 @@ fn rate_label(r: Rate) -> String {
 }
 
 /// One replay of `n` events against the service or the bare echo.
+#[allow(clippy::too_many_arguments)]
 fn e2e_run(
     tp: Tp,
     side: Side,
@@ -1164,10 +1192,6 @@ struct BatchAt {
     ms: f64,
 }
 
-fn k_of(a: &Analysis) -> Vec<Option<f64>> {
-    a.populations.iter().map(|p| p.k_collective).collect()
-}
-
 fn truth_for(sim: &SimMeasurement, n_total: usize, n: usize, classes: usize) -> Vec<Option<f64>> {
     let p = &sim.params;
     let soft = match p.k_after_step {
@@ -1187,133 +1211,45 @@ fn truth_for(sim: &SimMeasurement, n_total: usize, n: usize, classes: usize) -> 
     }
 }
 
+/// A setting of the online mixture in the error section.
 #[derive(Debug, Clone, Copy)]
 struct Setting {
+    model: MixtureKind,
     warmup: usize,
     alpha: f64,
     lambda: f64,
+    refit: bool,
 }
 
 impl Setting {
+    /// The sorter's defaults (`SorterConfig::default()`) with `model`.
+    fn default_for(model: MixtureKind) -> Setting {
+        let d = SorterConfig::default();
+        Setting {
+            model,
+            warmup: d.warmup.events,
+            alpha: d.mixture.online.alpha,
+            lambda: d.mixture.online.lambda,
+            refit: d.refit.enabled,
+        }
+    }
+    fn is_default(&self) -> bool {
+        let d = Setting::default_for(self.model);
+        self.warmup == d.warmup
+            && self.alpha == d.alpha
+            && self.lambda == d.lambda
+            && self.refit == d.refit
+    }
     fn label(&self) -> String {
-        format!("online w{} α{} λ{}", self.warmup, self.alpha, self.lambda)
-    }
-}
-
-const DEFAULT_SETTING: Setting = Setting {
-    warmup: 500,
-    alpha: 0.6,
-    lambda: 0.002,
-};
-
-fn online_curve(
-    scene: Scene,
-    sim: &SimMeasurement,
-    batches: &[BatchAt],
-    step: usize,
-    s: Setting,
-) -> Result<ErrorCurve> {
-    let n_total = sim.events.len();
-    let mut cfg = SorterConfig {
-        instrument: "bench".into(),
-        ..SorterConfig::default()
-    };
-    cfg.mixture.components = components_for(scene);
-    cfg.policy.deadline_us = 0;
-    cfg.warmup.background = false;
-    cfg.refit.enabled = false;
-    cfg.warmup.events = s.warmup;
-    cfg.mixture.online.alpha = s.alpha;
-    cfg.mixture.online.lambda = s.lambda;
-    let mut sorter = Sorter::new(cfg, None)?;
-    sorter.on_measurement(
-        &measurement_info(1, &sim.meta, "bench"),
-        &Overrides::default(),
-    )?;
-    let mut ev = Box::new(ContourEvent::new(1, 0, 0, 0));
-    let mut live_class: Vec<Option<usize>> = vec![None; n_total];
-    let mut compute = Duration::ZERO;
-    let mut points = Vec::new();
-    let mut b = 0usize;
-    for (i, e) in sim.events.iter().enumerate() {
-        fill_event(&mut ev, &e.contour);
-        ev.event_index = i as u64;
-        let t = Instant::now();
-        let (d, l) = sorter.decide(&ev, 0);
-        sorter.learn(l)?;
-        compute += t.elapsed();
-        if d.class >= 0 && d.reason != ReasonCode::WARMUP.code() {
-            live_class[i] = Some(d.class as usize);
+        let mut l = format!("online w{} α{} λ{}", self.warmup, self.alpha, self.lambda);
+        if self.refit {
+            l.push_str(" + refit");
         }
-        let n = i + 1;
-        if n % step == 0 || n == n_total {
-            while b < batches.len() && batches[b].n < n {
-                b += 1;
-            }
-            let batch = batches
-                .get(b)
-                .filter(|x| x.n == n)
-                .and_then(|x| x.a.as_ref());
-            let rep = sorter.report();
-            let k_running: Vec<Option<f64>> = rep.classes().iter().map(|c| c.running_k()).collect();
-            let k_batch = batch.map(k_of).unwrap_or_default();
-            let vesicle: Vec<bool> = batch
-                .map(|a| {
-                    a.populations
-                        .iter()
-                        .map(|p| p.role == Role::Vesicle)
-                        .collect()
-                })
-                .unwrap_or_default();
-            let k_truth = truth_for(sim, n_total, n, components_count(scene));
-            let same_shape = k_running.len() == k_batch.len();
-            let err_batch = if same_shape && batch.is_some() {
-                max_rel_err(&k_running, &k_batch, &vesicle)
-            } else {
-                None
-            };
-            let err_truth = if k_running.len() == k_truth.len() {
-                max_rel_err(
-                    &k_running,
-                    &k_truth,
-                    &k_truth.iter().map(Option::is_some).collect::<Vec<_>>(),
-                )
-            } else {
-                None
-            };
-            let agreement = batch.and_then(|a| {
-                let (mut agree, mut total) = (0u64, 0u64);
-                for (j, lc) in live_class.iter().enumerate().take(n) {
-                    if let (Some(lc), Some(bc)) = (lc, a.per_event[j].class) {
-                        total += 1;
-                        agree += u64::from(*lc == bc);
-                    }
-                }
-                (total > 0).then(|| agree as f64 / total as f64)
-            });
-            points.push(ErrPoint {
-                events: n,
-                compute_ms: compute.as_secs_f64() * 1e3,
-                err_batch,
-                err_truth,
-                agreement,
-                k_running,
-                k_batch,
-                k_truth,
-            });
+        if self.is_default() {
+            l.push_str(" (default)");
         }
+        l
     }
-    Ok(ErrorCurve {
-        scene: scene.name(),
-        setting: s.label(),
-        online: true,
-        warmup: s.warmup,
-        alpha: s.alpha,
-        lambda: s.lambda,
-        refit_every: 0,
-        points,
-        ns_per_event: compute.as_nanos() as f64 / n_total as f64,
-    })
 }
 
 fn components_count(scene: Scene) -> usize {
@@ -1323,12 +1259,128 @@ fn components_count(scene: Scene) -> usize {
     }
 }
 
-/// The alternative: a full batch refit every `every` events; between refits the last
-/// refit's numbers stand (and its model classifies the new events).
-fn refit_curve(
+/// max over the batch's vesicle classes of |K_run − K_batch| / SE, the SE being the
+/// bootstrap standard error of the batch K at these events; `None` without a floor,
+/// with other classes than the batch, or without a K.
+fn floor_units(k_running: &[Option<f64>], batch: &Analysis, f: &FloorPoint) -> Option<f64> {
+    if k_running.len() != batch.populations.len() || f.k_se.len() != k_running.len() {
+        return None;
+    }
+    let mut worst: Option<f64> = None;
+    for (i, p) in batch.populations.iter().enumerate() {
+        if p.role != Role::Vesicle {
+            continue;
+        }
+        let (Some(k), Some(b), Some(se)) = (k_running[i], p.k_collective, f.k_se[i]) else {
+            return None;
+        };
+        if se <= 0.0 {
+            return None;
+        }
+        let z = (k - b).abs() / se;
+        worst = Some(worst.map_or(z, |w: f64| w.max(z)));
+    }
+    worst
+}
+
+/// One online setting on one scene: [`study::drive`] with checkpoints every `step`
+/// events, each compared with the batch of the same events.
+fn online_curve(
     scene: Scene,
     sim: &SimMeasurement,
     batches: &[BatchAt],
+    floor: &[FloorPoint],
+    step: usize,
+    s: Setting,
+) -> Result<ErrorCurve> {
+    let n_total = sim.events.len();
+    let mut cfg = study::config(scene, s.model, s.refit);
+    cfg.instrument = "bench".into();
+    cfg.warmup.events = s.warmup;
+    cfg.mixture.online.alpha = s.alpha;
+    cfg.mixture.online.lambda = s.lambda;
+    let mut points = Vec::new();
+    let d = study::drive(sim, cfg, None, step, &mut |n, sorter, live, compute| {
+        let batch = batches.iter().find(|x| x.n == n).and_then(|x| x.a.as_ref());
+        let k_running = study::running_k(sorter);
+        let k_truth = truth_for(sim, n_total, n, components_count(scene));
+        let err_truth = (k_running.len() == k_truth.len())
+            .then(|| {
+                max_rel_err(
+                    &k_running,
+                    &k_truth,
+                    &k_truth.iter().map(Option::is_some).collect::<Vec<_>>(),
+                )
+            })
+            .flatten();
+        let fp = floor.iter().find(|f| f.events == n);
+        points.push(ErrPoint {
+            events: n,
+            compute_ms: compute.as_secs_f64() * 1e3,
+            err_batch: batch.and_then(|a| study::err_vs_batch(&k_running, a)),
+            err_truth,
+            agreement: batch.and_then(|a| study::agreement(live, a, None)),
+            floor: fp.and_then(|f| f.floor),
+            floor_units: batch
+                .zip(fp)
+                .and_then(|(a, f)| floor_units(&k_running, a, f)),
+            model_changes: sorter.model_changes(),
+            k_batch: batch.map(study::batch_k).unwrap_or_default(),
+            k_running,
+            k_truth,
+        });
+        Ok(())
+    })?;
+    Ok(ErrorCurve {
+        scene: scene.name(),
+        model: s.model.name(),
+        setting: s.label(),
+        online: true,
+        default: s.is_default(),
+        warmup: s.warmup,
+        alpha: s.alpha,
+        lambda: s.lambda,
+        refit: s.refit,
+        refit_every: 0,
+        points,
+        ns_per_event: d.compute.as_nanos() as f64 / n_total as f64,
+    })
+}
+
+/// The model's input for event `r` of a batch analysis (as `analyze` builds it), for
+/// classifying it under another model.
+fn fit_event_of(
+    r: &analysis::EventResult,
+    meas: &Measurement,
+    acfg: &AnalysisConfig,
+) -> Option<FitEvent> {
+    let (m, dc, ln_k) = (r.measured?, r.deform_corrected?, r.ln_k?);
+    let sd_d = crate::physics::resolution::deform_sd(m.area_um, meas.pixel_size_um, acfg.shape_sd);
+    let obs = DeformObs::new(
+        &acfg.direct_law,
+        dc,
+        m.area_um,
+        meas.channel_width_um,
+        meas.ln_scale(),
+        sd_d,
+    )?;
+    Some(FitEvent {
+        ln_k,
+        censored: r.flags.contains(crate::physics::LawFlags::STIFF_CENSORED),
+        obs,
+    })
+}
+
+/// The alternative: a full batch refit every `every` events; between refits the last
+/// refit's numbers stand (and its model classifies the new events).
+#[allow(clippy::too_many_arguments)]
+fn refit_curve(
+    scene: Scene,
+    sim: &SimMeasurement,
+    meas: &Measurement,
+    acfg: &AnalysisConfig,
+    batches: &[BatchAt],
+    floor: &[FloorPoint],
     every: usize,
     online_ns: f64,
 ) -> ErrorCurve {
@@ -1346,7 +1398,7 @@ fn refit_curve(
             }
         }
         let k_truth = truth_for(sim, n_total, n, components_count(scene));
-        let (Some(now), Some(r)) = (
+        let (Some(now), Some((m, ra))) = (
             b.a.as_ref(),
             last_refit.and_then(|r| r.a.as_ref().map(|a| (r.n, a))),
         ) else {
@@ -1356,34 +1408,25 @@ fn refit_curve(
                 err_batch: None,
                 err_truth: None,
                 agreement: None,
+                floor: None,
+                floor_units: None,
+                model_changes: 0,
                 k_running: vec![],
-                k_batch: b.a.as_ref().map(k_of).unwrap_or_default(),
+                k_batch: b.a.as_ref().map(study::batch_k).unwrap_or_default(),
                 k_truth,
             });
             continue;
         };
-        let (m, ra) = r;
-        let k_run = k_of(ra);
-        let k_batch = k_of(now);
-        let vesicle: Vec<bool> = now
-            .populations
-            .iter()
-            .map(|p| p.role == Role::Vesicle)
-            .collect();
-        let err_batch = if k_run.len() == k_batch.len() {
-            max_rel_err(&k_run, &k_batch, &vesicle)
-        } else {
-            None
-        };
-        let err_truth = if k_run.len() == k_truth.len() {
-            max_rel_err(
-                &k_run,
-                &k_truth,
-                &k_truth.iter().map(Option::is_some).collect::<Vec<_>>(),
-            )
-        } else {
-            None
-        };
+        let k_run = study::batch_k(ra);
+        let err_truth = (k_run.len() == k_truth.len())
+            .then(|| {
+                max_rel_err(
+                    &k_run,
+                    &k_truth,
+                    &k_truth.iter().map(Option::is_some).collect::<Vec<_>>(),
+                )
+            })
+            .flatten();
         let mut post = [0.0; MAX_COMPONENTS];
         let (mut agree, mut total) = (0u64, 0u64);
         for j in 0..n {
@@ -1393,29 +1436,28 @@ fn refit_curve(
             let rc = if j < m {
                 ra.per_event[j].class
             } else {
-                now.per_event[j]
-                    .ln_k
-                    .filter(|_| {
-                        !now.per_event[j]
-                            .flags
-                            .contains(crate::physics::LawFlags::STIFF_CENSORED)
-                    })
-                    .and_then(|x| ra.model.as_ref().map(|g| g.posteriors(x, &mut post)))
+                ra.model.as_ref().and_then(|g| {
+                    fit_event_of(&now.per_event[j], meas, acfg)
+                        .map(|fe| mixture_model::classify(acfg.mixture, g, &fe, &mut post))
+                })
             };
             if let Some(rc) = rc {
                 total += 1;
                 agree += u64::from(rc == bc);
             }
         }
-        let agreement = (total > 0).then(|| agree as f64 / total as f64);
+        let fp = floor.iter().find(|f| f.events == n);
         points.push(ErrPoint {
             events: n,
             compute_ms: refit_ms + online_ns * n as f64 * 1e-6,
-            err_batch,
+            err_batch: study::err_vs_batch(&k_run, now),
             err_truth,
-            agreement,
+            agreement: (total > 0).then(|| agree as f64 / total as f64),
+            floor: fp.and_then(|f| f.floor),
+            floor_units: fp.and_then(|f| floor_units(&k_run, now, f)),
+            model_changes: 0,
             k_running: k_run,
-            k_batch,
+            k_batch: study::batch_k(now),
             k_truth,
         });
     }
@@ -1426,96 +1468,348 @@ fn refit_curve(
         .sum();
     ErrorCurve {
         scene: scene.name(),
+        model: acfg.mixture.name(),
         setting: format!("batch refit every {every}"),
         online: false,
+        default: false,
         warmup: every,
         alpha: f64::NAN,
         lambda: f64::NAN,
+        refit: false,
         refit_every: every,
         points,
         ns_per_event: online_ns + total_refit_ms * 1e6 / n_total as f64,
     }
 }
 
-fn error_runs(quick: bool, log: &mut dyn FnMut(&str)) -> Result<Vec<ErrorCurve>> {
-    let (n, step) = if quick { (1200, 200) } else { (4000, 250) };
-    let settings: Vec<Setting> = if quick {
-        vec![
-            Setting {
-                warmup: 200,
-                alpha: 0.6,
-                lambda: 0.002,
-            },
-            DEFAULT_SETTING,
-        ]
-    } else {
-        let mut v = Vec::new();
-        for w in [200, 500, 1000] {
-            for a in [0.6, 1.0] {
-                for l in [0.0, 0.002, 0.01] {
-                    v.push(Setting {
-                        warmup: w,
-                        alpha: a,
-                        lambda: l,
-                    });
-                }
-            }
-        }
-        v
-    };
-    let refits: &[usize] = if quick { &[400] } else { &[500, 1000] };
-    let mut out = Vec::new();
-    for scene in [Scene::Dopc, Scene::Mixed, Scene::Drift] {
-        log(&format!("error vs run time: scene {scene}, {n} events"));
-        let sim = simulate::simulate(scene, n, 11);
-        let meas =
-            Measurement::resolve(&sim.meta, &Overrides::default()).map_err(|e| anyhow!("{e}"))?;
-        let contours: Vec<Vec<Point>> = sim.events.iter().map(|e| e.contour.clone()).collect();
-        let acfg = AnalysisConfig {
-            components: components_for(scene),
-            ..AnalysisConfig::default()
-        };
-        let mut batches = Vec::new();
-        let mut fx = FeatureExtractor::new();
-        let mut cps: Vec<usize> = (1..=n / step).map(|k| k * step).collect();
-        if cps.last() != Some(&n) {
-            cps.push(n);
-        }
-        for &m in &cps {
-            // A refit redoes features too: what a periodic refit of the recorded
-            // contours costs.
-            let t = Instant::now();
-            let feats: Vec<_> = contours[..m]
-                .iter()
-                .map(|c| {
-                    fx.compute(c, meas.pixel_size_um)
-                        .map(|f| analysis::Measured::from(&f))
-                })
-                .collect();
-            let a = analysis::analyze(&feats, &meas, &acfg).ok();
-            batches.push(BatchAt {
-                n: m,
-                a,
-                ms: t.elapsed().as_secs_f64() * 1e3,
+/// `f` over `items` on every core (the order of the results is the items'): for the
+/// untimed, independent parts (bootstrap resamples, seeds).
+fn par_map<T: Sync, R: Send>(items: &[T], f: impl Fn(&T) -> R + Sync) -> Vec<R> {
+    let threads = std::thread::available_parallelism()
+        .map_or(1, |n| n.get())
+        .min(items.len())
+        .max(1);
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let out: std::sync::Mutex<Vec<Option<R>>> =
+        std::sync::Mutex::new((0..items.len()).map(|_| None).collect());
+    std::thread::scope(|sc| {
+        for _ in 0..threads {
+            sc.spawn(|| loop {
+                let i = next.fetch_add(1, Ordering::Relaxed);
+                let Some(item) = items.get(i) else {
+                    break;
+                };
+                let r = f(item);
+                out.lock().unwrap_or_else(|e| e.into_inner())[i] = Some(r);
             });
         }
-        let mut default_ns = None;
-        for s in &settings {
-            let c = online_curve(scene, &sim, &batches, step, *s)?;
-            if s.warmup == DEFAULT_SETTING.warmup
-                && s.alpha == DEFAULT_SETTING.alpha
-                && s.lambda == DEFAULT_SETTING.lambda
-            {
-                default_ns = Some(c.ns_per_event);
+    });
+    out.into_inner()
+        .unwrap_or_else(|e| e.into_inner())
+        .into_iter()
+        .map(|r| r.expect("every item was mapped"))
+        .collect()
+}
+
+/// The statistical floor at `n` events: the bootstrap standard error of the batch K
+/// (the first `n` events resampled with replacement, the whole batch method rerun on
+/// each resample).
+#[derive(Debug, Clone, Serialize)]
+pub struct FloorPoint {
+    pub events: usize,
+    pub resamples: usize,
+    /// Resamples whose batch gave the same number of classes and a K for each class
+    /// that has one in the batch of the `n` events (the others are left out).
+    pub used: usize,
+    /// Bootstrap standard error of each class's batch K, N/m: half the central
+    /// 68.3 % range of the resampled K (the sd for a normal spread, but not inflated
+    /// by the few resamples whose fit lands in another decomposition); `None`: the
+    /// class has no K.
+    pub k_se: Vec<Option<f64>>,
+    /// The plain sd of the resampled K, N/m.
+    pub k_sd: Vec<Option<f64>>,
+    /// k_se / batch K per class.
+    pub rel_se: Vec<Option<f64>>,
+    /// max over vesicle classes of rel_se: the floor drawn on the error plot.
+    pub floor: Option<f64>,
+}
+
+/// The bootstrap floors of one scene and model.
+#[derive(Debug, Clone, Serialize)]
+pub struct ErrorFloor {
+    pub scene: &'static str,
+    pub model: &'static str,
+    pub points: Vec<FloorPoint>,
+}
+
+/// The q-quantile of sorted values, linear between order statistics.
+fn quantile_sorted(v: &[f64], q: f64) -> f64 {
+    let h = q * (v.len() - 1) as f64;
+    let (lo, hi) = (h.floor() as usize, h.ceil() as usize);
+    v[lo] + (h - lo as f64) * (v[hi] - v[lo])
+}
+
+fn bootstrap_floor(
+    feats: &[Result<analysis::Measured, crate::features::ContourError>],
+    meas: &Measurement,
+    acfg: &AnalysisConfig,
+    batch: &Analysis,
+    n: usize,
+    resamples: usize,
+    seed: u64,
+) -> FloorPoint {
+    let ids: Vec<u64> = (0..resamples as u64).collect();
+    let classes = batch.populations.len();
+    let ks: Vec<Option<Vec<Option<f64>>>> = par_map(&ids, |&b| {
+        let mut rng = Rng::new(seed ^ (n as u64).rotate_left(32) ^ b.wrapping_mul(0x9E37_79B9));
+        let sample: Vec<_> = (0..n)
+            .map(|_| feats[rng.below(n as u64) as usize])
+            .collect();
+        let a = analysis::analyze(&sample, meas, acfg).ok()?;
+        let k = study::batch_k(&a);
+        (k.len() == classes).then_some(k)
+    });
+    let base = study::batch_k(batch);
+    let vesicle = study::vesicle_classes(batch);
+    let used: Vec<&Vec<Option<f64>>> = ks
+        .iter()
+        .flatten()
+        .filter(|k| k.iter().zip(&base).all(|(k, b)| b.is_none() || k.is_some()))
+        .collect();
+    let values = |c: usize| -> Option<Vec<f64>> {
+        base[c]?;
+        let mut v: Vec<f64> = used.iter().filter_map(|k| k[c]).collect();
+        v.sort_by(f64::total_cmp);
+        (v.len() >= 2).then_some(v)
+    };
+    let k_se: Vec<Option<f64>> = (0..classes)
+        .map(|c| {
+            let v = values(c)?;
+            Some(0.5 * (quantile_sorted(&v, 0.841_344_7) - quantile_sorted(&v, 0.158_655_3)))
+        })
+        .collect();
+    let k_sd: Vec<Option<f64>> = (0..classes)
+        .map(|c| {
+            let v = values(c)?;
+            let m = v.iter().sum::<f64>() / v.len() as f64;
+            Some((v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (v.len() - 1) as f64).sqrt())
+        })
+        .collect();
+    let rel_se: Vec<Option<f64>> = k_se
+        .iter()
+        .zip(&base)
+        .map(|(s, b)| Some(s.as_ref()? / b.as_ref()?))
+        .collect();
+    let floor = rel_se
+        .iter()
+        .zip(&vesicle)
+        .filter(|(_, v)| **v)
+        .map(|(r, _)| *r)
+        .try_fold(None, |w: Option<f64>, r| {
+            r.map(|r| Some(w.map_or(r, |w| w.max(r))))
+        })
+        .flatten();
+    FloorPoint {
+        events: n,
+        resamples,
+        used: used.len(),
+        k_se,
+        k_sd,
+        rel_se,
+        floor,
+    }
+}
+
+/// The error section: for `dopc`, `mixed` and `drift` and both mixture models, the
+/// online settings, the batch-refit alternative and the bootstrap floor.
+fn error_runs(
+    quick: bool,
+    log: &mut dyn FnMut(&str),
+) -> Result<(Vec<ErrorCurve>, Vec<ErrorFloor>)> {
+    let (n, step) = if quick { (1200, 200) } else { (4000, 250) };
+    // The floor: a handful of checkpoints, a bounded number of resamples.
+    let (floor_at, resamples): (&[usize], usize) = if quick {
+        (&[600], 4)
+    } else {
+        (&[500, 1000, 2000, 4000], 60)
+    };
+    let models = [MixtureKind::Deconvolved, MixtureKind::Plain];
+    let mut out = Vec::new();
+    let mut floors = Vec::new();
+    for scene in [Scene::Dopc, Scene::Mixed, Scene::Drift] {
+        let sim = simulate::simulate(scene, n, 11);
+        let (meas, feats) = study::features(&sim)?;
+        for model in models {
+            log(&format!(
+                "error vs run time: scene {scene}, {} mixture, {n} events",
+                model.name()
+            ));
+            let default = Setting::default_for(model);
+            let mut settings = vec![default];
+            if quick {
+                settings.push(Setting {
+                    warmup: 200,
+                    refit: false,
+                    ..default
+                });
+            } else {
+                for w in [200, 500, 1000] {
+                    for a in [0.6, 1.0] {
+                        for l in [0.0, 0.002, 0.01] {
+                            settings.push(Setting {
+                                model,
+                                warmup: w,
+                                alpha: a,
+                                lambda: l,
+                                refit: false,
+                            });
+                        }
+                    }
+                }
             }
-            out.push(c);
-        }
-        let online_ns = default_ns.unwrap_or_else(|| out.last().map_or(0.0, |c| c.ns_per_event));
-        for &r in refits {
-            out.push(refit_curve(scene, &sim, &batches, r, online_ns));
+            let refits: &[usize] = if quick { &[400] } else { &[500, 1000] };
+            let acfg = study::batch_config(&study::config(scene, model, true));
+            let mut batches = Vec::new();
+            let mut fx = FeatureExtractor::new();
+            let mut cps: Vec<usize> = (1..=n / step).map(|k| k * step).collect();
+            if cps.last() != Some(&n) {
+                cps.push(n);
+            }
+            for &m in &cps {
+                // A refit redoes features too: what a periodic refit of the recorded
+                // contours costs.
+                let t = Instant::now();
+                let f: Vec<_> = sim.events[..m]
+                    .iter()
+                    .map(|e| {
+                        fx.compute(&e.contour, meas.pixel_size_um)
+                            .map(|f| analysis::Measured::from(&f))
+                    })
+                    .collect();
+                let a = analysis::analyze(&f, &meas, &acfg).ok();
+                batches.push(BatchAt {
+                    n: m,
+                    a,
+                    ms: t.elapsed().as_secs_f64() * 1e3,
+                });
+            }
+            let t = Instant::now();
+            let floor: Vec<FloorPoint> = floor_at
+                .iter()
+                .filter_map(|&m| {
+                    let b = batches.iter().find(|b| b.n == m)?.a.as_ref()?;
+                    Some(bootstrap_floor(
+                        &feats[..m],
+                        &meas,
+                        &acfg,
+                        b,
+                        m,
+                        resamples,
+                        17,
+                    ))
+                })
+                .collect();
+            log(&format!(
+                "  bootstrap floor: {resamples} resamples at {floor_at:?} events, {:.1} s",
+                t.elapsed().as_secs_f64()
+            ));
+            let mut default_ns = None;
+            for s in &settings {
+                let c = online_curve(scene, &sim, &batches, &floor, step, *s)?;
+                if s.is_default() {
+                    default_ns = Some(c.ns_per_event);
+                }
+                out.push(c);
+            }
+            let online_ns =
+                default_ns.unwrap_or_else(|| out.last().map_or(0.0, |c| c.ns_per_event));
+            for &r in refits {
+                out.push(refit_curve(
+                    scene, &sim, &meas, &acfg, &batches, &floor, r, online_ns,
+                ));
+            }
+            floors.push(ErrorFloor {
+                scene: scene.name(),
+                model: model.name(),
+                points: floor,
+            });
         }
     }
-    Ok(out)
+    Ok((out, floors))
+}
+
+// ---------------------------------------------------------------------------------------
+// Seeds
+// ---------------------------------------------------------------------------------------
+
+/// The live mixture over many seeds ([`crate::study`]): every scene, both mixture
+/// models, default settings (in-line warm-up and refit), against the batch of the
+/// same events.
+#[derive(Debug, Clone, Serialize)]
+pub struct SeedSection {
+    pub seeds: u64,
+    pub events: usize,
+    pub summaries: Vec<SeedSummary>,
+    pub runs: Vec<SeedRun>,
+    /// Wall time of the section, s (seeds run on every core).
+    pub wall_s: f64,
+}
+
+fn seed_section(quick: bool, log: &mut dyn FnMut(&str)) -> Result<SeedSection> {
+    let mixed10 = StudyScene {
+        scene: Scene::Mixed,
+        unsteady_fraction: Some(0.10),
+    };
+    let (seeds, n, scenes) = if quick {
+        (2u64, 800usize, vec![StudyScene::plain(Scene::Mixed)])
+    } else {
+        (
+            20,
+            2000,
+            vec![
+                StudyScene::plain(Scene::Mixed),
+                StudyScene::plain(Scene::Dopc),
+                StudyScene::plain(Scene::SmChol),
+                StudyScene::plain(Scene::Drift),
+                mixed10,
+            ],
+        )
+    };
+    let t0 = Instant::now();
+    let ids: Vec<u64> = (0..seeds).collect();
+    let (mut summaries, mut all) = (Vec::new(), Vec::new());
+    for sc in scenes {
+        for model in [MixtureKind::Deconvolved, MixtureKind::Plain] {
+            let t = Instant::now();
+            let runs = par_map(&ids, |&seed| {
+                study::run_seed(sc, seed, n, study::config(sc.scene, model, true))
+            })
+            .into_iter()
+            .collect::<Result<Vec<_>>>()?;
+            if let Some(s) = study::summarise(&runs) {
+                log(&format!(
+                    "seeds: {} {}: {}/{} within 2 %, worst seed {:?} ({}), {:.1} s",
+                    s.scene,
+                    s.model,
+                    s.within_2pct,
+                    s.seeds,
+                    s.worst_seed,
+                    s.worst_err
+                        .map_or("no K".into(), |e| format!("{:.2} %", 100.0 * e)),
+                    t.elapsed().as_secs_f64()
+                ));
+                summaries.push(s);
+            }
+            all.extend(runs);
+        }
+    }
+    Ok(SeedSection {
+        seeds,
+        events: n,
+        summaries,
+        runs: all,
+        wall_s: t0.elapsed().as_secs_f64(),
+    })
 }
 
 // ---------------------------------------------------------------------------------------
@@ -1668,7 +1962,7 @@ fn fmt_num(v: f64) -> String {
     let a = v.abs();
     if a == 0.0 {
         "0".into()
-    } else if a >= 1e5 || a < 1e-3 {
+    } else if !(1e-3..1e5).contains(&a) {
         format!("{v:.0e}")
     } else if a >= 100.0 {
         format!("{v:.0}")
@@ -1880,7 +2174,13 @@ pub fn run(opts: &BenchOptions) -> Result<BenchSummary> {
     }
     std::fs::create_dir_all(&opts.out)
         .with_context(|| format!("creating {}", opts.out.display()))?;
-    let mut log = |m: &str| eprintln!("guvsort bench: {m}");
+    let started = Instant::now();
+    let mut log = |m: &str| {
+        eprintln!(
+            "guvsort bench [{:.0} s]: {m}",
+            started.elapsed().as_secs_f64()
+        );
+    };
     if std::env::var(ONLY_ENV).is_ok_and(|v| v == "load") {
         log(&format!(
             "{ONLY_ENV}=load: only the load section, {} s",
@@ -2022,7 +2322,8 @@ pub fn run(opts: &BenchOptions) -> Result<BenchSummary> {
         }
     }
 
-    let error = error_runs(q, &mut log)?;
+    let (error, error_floor) = error_runs(q, &mut log)?;
+    let seeds = Some(seed_section(q, &mut log)?);
 
     log(&format!(
         "load: {:.0} events/s for {} s",
@@ -2054,6 +2355,8 @@ pub fn run(opts: &BenchOptions) -> Result<BenchSummary> {
         zenoh_payload,
         sweep,
         error,
+        error_floor,
+        seeds,
         load,
         targets: vec![],
         profile,
@@ -2180,14 +2483,31 @@ fn targets(s: &BenchSummary) -> Vec<Target> {
         find_e2e(s, Tp::IoxBusy, Side::Service, &rate),
         find_e2e(s, Tp::IoxBusy, Side::Bare, &rate),
     ) {
-        let ratio = sv.latency_us.p999 as f64 / bare.latency_us.p999.max(1) as f64;
+        let merged = sv.latency_us.p999 as f64 / bare.latency_us.p999.max(1) as f64;
+        // The median over the interleaved pairs is the judged ratio: it is what a
+        // drift of the machine's state between blocks moves least.
+        let pairs = s
+            .latency_pairs
+            .iter()
+            .find(|x| x.transport == Tp::IoxBusy && x.rate == rate);
+        let ratio = pairs.map_or(merged, |x| x.p999.0);
+        let mut measured = format!(
+            "merged blocks: service {} µs, bare {} µs ({merged:.2} ×)",
+            sv.latency_us.p999, bare.latency_us.p999
+        );
+        if let Some(x) = pairs {
+            let _ = write!(
+                measured,
+                "; per pair: median {:.2} × (min {:.2}, max {:.2}) over {} pairs",
+                x.p999.0, x.p999.1, x.p999.2, x.pairs
+            );
+        }
         t.push(Target {
             name: "iceoryx2 busy-poll tail".into(),
-            goal: format!("service p99.9 ≤ 2 × bare p99.9 (at {rate})"),
-            measured: format!(
-                "service {} µs, bare {} µs: {ratio:.2} ×",
-                sv.latency_us.p999, bare.latency_us.p999
+            goal: format!(
+                "service p99.9 ≤ 2 × bare p99.9 (at {rate}; median over the interleaved pairs)"
             ),
+            measured,
             met: ratio <= 2.0,
             note: sched("the spinning replayer and sorter threads are"),
         });
@@ -2209,35 +2529,69 @@ fn targets(s: &BenchSummary) -> Vec<Target> {
             note: if l.duration_s < 60.0 { format!("quick run: {:.0} s only", l.duration_s) } else { sched("the generator and the sorter spin and are") },
         });
     }
+    let default_model = MixtureKind::default().name();
     for scene in ["dopc", "mixed", "drift"] {
-        if let Some(c) = s.error.iter().find(|c| {
-            c.scene == scene
-                && c.online
-                && c.warmup == DEFAULT_SETTING.warmup
-                && c.alpha == DEFAULT_SETTING.alpha
-                && c.lambda == DEFAULT_SETTING.lambda
-        }) {
+        if let Some(c) = s
+            .error
+            .iter()
+            .find(|c| c.scene == scene && c.default && c.model == default_model)
+        {
             let e = err_at(c, 2000);
             let best = s
                 .error
                 .iter()
                 .filter(|c| c.scene == scene && c.online)
-                .filter_map(|c| err_at(c, 2000).map(|e| (e, c.setting.clone())))
+                .filter_map(|c| err_at(c, 2000).map(|e| (e, format!("{} {}", c.model, c.setting))))
                 .min_by(|a, b| a.0.total_cmp(&b.0));
+            let at = c.points.iter().find(|p| p.events == 2000);
             t.push(Target {
                 name: format!("running K after 2000 events, {scene}"),
-                goal: "each vesicle class within 5 % of the batch K (default online settings)".into(),
-                measured: e.map_or("not available (fewer than 2000 events or no running K)".into(), |e| format!("{:.1} %", 100.0 * e)),
+                goal: format!("each vesicle class within 5 % of the batch K (default settings: {}, {} mixture; seed 11)", c.setting, c.model),
+                measured: e.map_or("not available (fewer than 2000 events or no running K)".into(), |e| {
+                    let mut m = format!("{:.1} %", 100.0 * e);
+                    if let Some(z) = at.and_then(|p| p.floor_units) {
+                        let _ = write!(m, " ({z:.1} bootstrap SE of the batch K)");
+                    }
+                    m
+                }),
                 met: e.is_some_and(|e| e <= 0.05),
                 note: {
                     let mut note = best.map_or(String::new(), |(e, n)| format!("best setting: {n}, {:.1} %", 100.0 * e));
-                    let agreement = c.points.iter().find(|p| p.events == 2000).and_then(|p| p.agreement);
-                    if let (Some(e), Some(a)) = (e, agreement) {
+                    if let (Some(e), Some(a)) = (e, at.and_then(|p| p.agreement)) {
                         if e > 0.05 && a < 0.9 {
-                            let _ = write!(note, "; why: only {:.1} % of the events are in the batch's class, so the online classes are another decomposition of the mixture: the warm-up fit of the first {} events found a different likelihood optimum than the batch fit of 2000, and the online updates keep their labels rather than jump to it. A prior from a calibration run (`serve --prior`) or a larger warm-up avoids it", 100.0 * a, c.warmup);
+                            let _ = write!(note, "; why: only {:.1} % of the events are in the batch's class, so the online classes are another decomposition of the mixture than the batch fit of 2000 events ({} model changes adopted by then)", 100.0 * a, at.map_or(0, |p| p.model_changes));
                         }
                     }
                     note
+                },
+            });
+        }
+    }
+    if let Some(sec) = &s.seeds {
+        for x in sec.summaries.iter().filter(|x| x.model == default_model) {
+            let worst = match (x.worst_seed, x.worst_err) {
+                (Some(w), Some(e)) => format!("worst seed {w}: {:.2} %", 100.0 * e),
+                (Some(w), None) => {
+                    format!("worst seed {w}: a class without K or other classes than the batch")
+                }
+                _ => "no seed".into(),
+            };
+            t.push(Target {
+                name: format!("running K over {} seeds, {}", x.seeds, x.scene),
+                goal: format!("every seed ({} events, default settings, {} mixture): each vesicle class within 2 % of the batch K; ≥ 99 % of the events decided after the last model change in the batch's class", x.events, x.model),
+                measured: format!(
+                    "{}/{} within 2 % ({worst}); agreement after the last change ≥ {} % (all post-warm-up events ≥ {} %)",
+                    x.within_2pct,
+                    x.seeds,
+                    opt_pct(x.min_agreement_after_change),
+                    opt_pct(x.min_agreement)
+                ),
+                met: x.within_2pct == x.seeds
+                    && x.min_agreement_after_change.is_some_and(|a| a >= 0.99),
+                note: if s.quick {
+                    format!("quick run: {} seeds of {} events only", x.seeds, x.events)
+                } else {
+                    String::new()
                 },
             });
         }
@@ -2346,79 +2700,111 @@ fn write_plots(s: &BenchSummary, out: &Path) -> Result<Vec<String>> {
             None,
         ),
     )?;
-    // Error vs events / time, per scene.
+    // Error vs events / time, per scene and model, with the bootstrap floor.
+    let d = Setting::default_for(MixtureKind::default());
     let plotted = |c: &ErrorCurve| {
         !c.online
-            || (c.warmup == 500 && c.alpha == 0.6)
-            || (c.alpha == 0.6 && c.lambda == 0.002)
-            || (c.warmup == 500 && c.alpha == 1.0 && c.lambda == 0.0)
+            || c.default
             || s.quick
+            || (c.warmup == d.warmup && c.alpha == d.alpha)
+            || (c.alpha == d.alpha && c.lambda == d.lambda)
+            || (c.warmup == d.warmup && c.alpha == 1.0 && c.lambda == 0.0)
     };
     for scene in ["dopc", "mixed", "drift"] {
-        let cs: Vec<&ErrorCurve> = s
-            .error
-            .iter()
-            .filter(|c| c.scene == scene && plotted(c))
-            .collect();
-        let ser = |x: &dyn Fn(&ErrPoint) -> f64| {
-            cs.iter()
-                .map(|c| Series {
-                    name: c.setting.clone(),
-                    pts: c
+        for model in [MixtureKind::Deconvolved, MixtureKind::Plain].map(MixtureKind::name) {
+            let cs: Vec<&ErrorCurve> = s
+                .error
+                .iter()
+                .filter(|c| c.scene == scene && c.model == model && plotted(c))
+                .collect();
+            if cs.is_empty() {
+                continue;
+            }
+            let ser = |x: &dyn Fn(&ErrPoint) -> f64| {
+                cs.iter()
+                    .map(|c| Series {
+                        name: c.setting.clone(),
+                        pts: c
+                            .points
+                            .iter()
+                            .filter_map(|p| p.err_batch.map(|e| (x(p), 100.0 * e)))
+                            .collect(),
+                        dashed: !c.online,
+                        markers: false,
+                    })
+                    .collect::<Vec<_>>()
+            };
+            let mut by_events = ser(&|p| p.events as f64);
+            if let Some(f) = s
+                .error_floor
+                .iter()
+                .find(|f| f.scene == scene && f.model == model)
+            {
+                by_events.push(Series {
+                    name: "floor: bootstrap SE of the batch K".into(),
+                    pts: f
                         .points
                         .iter()
-                        .filter_map(|p| p.err_batch.map(|e| (x(p), 100.0 * e)))
+                        .filter_map(|p| p.floor.map(|e| (p.events as f64, 100.0 * e)))
                         .collect(),
-                    dashed: !c.online,
+                    dashed: true,
                     markers: false,
-                })
-                .collect::<Vec<_>>()
-        };
-        save(
-            &format!("error_vs_events_{scene}.svg"),
-            line_plot(
-                &format!("{scene}: running K vs batch K on the same events"),
-                "events processed",
-                "max |K_run / K_batch − 1| over vesicle classes (%)",
-                &ser(&|p| p.events as f64),
-                false,
-                true,
-                Some((5.0, "5 % target")),
-            ),
-        )?;
-        save(
-            &format!("error_vs_time_{scene}.svg"),
-            line_plot(
-                &format!("{scene}: error vs compute time"),
-                "cumulative compute (ms)",
-                "max |K_run / K_batch − 1| (%)",
-                &ser(&|p| p.compute_ms),
-                true,
-                true,
-                Some((5.0, "5 % target")),
-            ),
-        )?;
+                });
+            }
+            save(
+                &format!("error_vs_events_{scene}_{model}.svg"),
+                line_plot(
+                    &format!("{scene}, {model} mixture: running K vs batch K on the same events"),
+                    "events processed",
+                    "max |K_run / K_batch − 1| over vesicle classes (%)",
+                    &by_events,
+                    false,
+                    true,
+                    Some((5.0, "5 % target")),
+                ),
+            )?;
+            save(
+                &format!("error_vs_time_{scene}_{model}.svg"),
+                line_plot(
+                    &format!("{scene}, {model} mixture: error vs compute time"),
+                    "cumulative compute (ms)",
+                    "max |K_run / K_batch − 1| (%)",
+                    &ser(&|p| p.compute_ms),
+                    true,
+                    true,
+                    Some((5.0, "5 % target")),
+                ),
+            )?;
+        }
     }
     // Compute per event vs error reached at 2000 events.
     let mut series = Vec::new();
     for scene in ["dopc", "mixed", "drift"] {
-        for online in [true, false] {
-            let pts: Vec<(f64, f64)> = s
-                .error
-                .iter()
-                .filter(|c| c.scene == scene && c.online == online)
-                .filter_map(|c| {
-                    err_at(c, 2000)
-                        .or_else(|| c.points.last().and_then(|p| p.err_batch))
-                        .map(|e| (c.ns_per_event, 100.0 * e))
-                })
-                .collect();
-            series.push(Series {
-                name: format!("{scene} {}", if online { "online" } else { "batch refit" }),
-                pts,
-                dashed: false,
-                markers: true,
-            });
+        for model in [MixtureKind::Deconvolved, MixtureKind::Plain].map(MixtureKind::name) {
+            for online in [true, false] {
+                let pts: Vec<(f64, f64)> = s
+                    .error
+                    .iter()
+                    .filter(|c| c.scene == scene && c.model == model && c.online == online)
+                    .filter_map(|c| {
+                        err_at(c, 2000)
+                            .or_else(|| c.points.last().and_then(|p| p.err_batch))
+                            .map(|e| (c.ns_per_event, 100.0 * e))
+                    })
+                    .collect();
+                if pts.is_empty() {
+                    continue;
+                }
+                series.push(Series {
+                    name: format!(
+                        "{scene} {model} {}",
+                        if online { "online" } else { "batch refit" }
+                    ),
+                    pts,
+                    dashed: false,
+                    markers: true,
+                });
+            }
         }
     }
     save(
@@ -2451,6 +2837,10 @@ fn pct_row(p: &Pcts, unit_div: f64) -> String {
 
 fn opt_pct(v: Option<f64>) -> String {
     v.map_or("–".into(), |e| format!("{:.1}", 100.0 * e))
+}
+
+fn opt_pct2(v: Option<f64>) -> String {
+    v.map_or("–".into(), |e| format!("{:.2}", 100.0 * e))
 }
 
 fn report_md(s: &BenchSummary) -> String {
@@ -2604,34 +2994,63 @@ fn report_md(s: &BenchSummary) -> String {
         );
     }
 
-    let _ = writeln!(r, "\n## Error against run time\n\nThe `Sorter` driven directly (no transport; warm-up fit in line, so runs are deterministic) on `dopc`, `mixed` and `drift` scenes (seed 11). At each checkpoint the running K per class (`Sorter::report()`, collective law on the running per-class line fit) is compared with the batch `analyze` of the **same events so far** (error = max over vesicle classes of |K_run/K_batch − 1|) and with the scene's ground truth (for `drift` the K in force at that event: it steps from 0.18 to 0.30 N/m at half the events). Agreement = share of events classified online after warm-up that the batch puts in the same class. The alternative \"batch refit every N\" runs the full batch method every N events (features included) and keeps its numbers until the next refit; its compute per event is the online decide + learn plus the refits' time spread over all events. Compute per event of the online settings is decide + learn including the in-line warm-up fit.\n");
-    let _ = writeln!(r, "| scene | setting | compute ns/event | err vs batch @500 % | @1000 | @2000 | @end | err vs truth @2000 % | @end | agreement @2000 | @end |\n|---|---|---|---|---|---|---|---|---|---|---|");
+    let _ = writeln!(r, "\n## Error against run time\n\nThe `Sorter` driven directly (`study::drive`: no transport; warm-up fit and refits in line, so runs are deterministic) on `dopc`, `mixed` and `drift` scenes (seed 11), with each mixture model (`deconvolved`, the default, and `plain`) for the sorter and for the batch it is judged against. At each checkpoint the running K per class (`Sorter::report()`, collective law on the running per-class line fit) is compared with the batch `analyze` of the **same events so far** (error = max over vesicle classes of |K_run/K_batch − 1|) and with the scene's ground truth (for `drift` the K in force at that event: it steps from the soft K to a stiffer one at half the events). Agreement = share of events classified online after warm-up that the batch puts in the same class. Settings `online wW αA λL` are warm-up size, step-size exponent and forgetting with the sorter's background refit **off**; `+ refit` has it on (in line), and `(default)` marks the sorter's defaults. The alternative \"batch refit every N\" runs the full batch method every N events (features included) and keeps its numbers until the next refit; its compute per event is the online decide + learn plus the refits' time spread over all events. Compute per event of the online settings is decide + learn including the in-line warm-up fit and refits.\n");
+    let _ = writeln!(r, "**Statistical floor.** At a few checkpoints the first n events are resampled with replacement and the whole batch method (same model) is rerun on each resample; the spread of each class's batch K over the resamples is the bootstrap standard error (SE) of the batch K at n events — half the central 68.3 % range of the resampled K, which is the standard deviation for a normal spread but is not inflated by the few resamples whose fit lands in another decomposition (the plain sd is in `report.json`, `error_floor`). It is drawn on the error-vs-events plots (max over vesicle classes of SE/K), and \"in SE\" below is the online–batch distance in units of it (max over vesicle classes of |K_run − K_batch| / SE): below about 1 the running K is as close to the batch K as the batch K itself is to a rerun of the measurement.\n");
+    let _ = writeln!(r, "| scene | model | setting | compute ns/event | err vs batch @500 % | @1000 | @2000 | @end | in SE @2000 | in SE @end | err vs truth @2000 % | @end | agreement @2000 % | @end | model changes |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
+    let units = |v: Option<f64>| v.map_or("–".into(), |z| format!("{z:.2}"));
     for c in &s.error {
         let at = |n: usize| c.points.iter().find(|p| p.events == n);
         let end = c.points.last();
         let _ = writeln!(
             r,
-            "| {} | {} | {:.0} | {} | {} | {} | {} | {} | {} | {} | {} |",
+            "| {} | {} | {} | {:.0} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
             c.scene,
+            c.model,
             c.setting,
             c.ns_per_event,
             opt_pct(at(500).and_then(|p| p.err_batch)),
             opt_pct(at(1000).and_then(|p| p.err_batch)),
             opt_pct(at(2000).and_then(|p| p.err_batch)),
             opt_pct(end.and_then(|p| p.err_batch)),
+            units(at(2000).and_then(|p| p.floor_units)),
+            units(end.and_then(|p| p.floor_units)),
             opt_pct(at(2000).and_then(|p| p.err_truth)),
             opt_pct(end.and_then(|p| p.err_truth)),
             opt_pct(at(2000).and_then(|p| p.agreement)),
             opt_pct(end.and_then(|p| p.agreement)),
+            end.map_or(0, |p| p.model_changes),
         );
     }
-    let _ = writeln!(r, "\nK per class at the last checkpoint (default online setting; N/m; class 0 is the outlier class):\n\n| scene | events | class | running | batch | truth |\n|---|---|---|---|---|---|");
-    for c in s.error.iter().filter(|c| {
-        c.online
-            && c.warmup == DEFAULT_SETTING.warmup
-            && c.alpha == DEFAULT_SETTING.alpha
-            && c.lambda == DEFAULT_SETTING.lambda
-    }) {
+    let _ = writeln!(r, "\nThe floor per checkpoint (relative SE of each class's batch K; class 0 is the outlier class, not part of the floor; resamples used = those whose batch gave the same classes, each with a K) and the default online setting's distance in units of it:\n\n| scene | model | events | resamples used | SE / K per class % | floor % | default online err % | in SE |\n|---|---|---|---|---|---|---|---|");
+    for f in &s.error_floor {
+        let dc = s
+            .error
+            .iter()
+            .find(|c| c.scene == f.scene && c.model == f.model && c.default);
+        for p in &f.points {
+            let cp = dc.and_then(|c| c.points.iter().find(|q| q.events == p.events));
+            let rel: Vec<String> = p
+                .rel_se
+                .iter()
+                .map(|v| v.map_or("–".into(), |v| format!("{:.2}", 100.0 * v)))
+                .collect();
+            let _ = writeln!(
+                r,
+                "| {} | {} | {} | {}/{} | {} | {} | {} | {} |",
+                f.scene,
+                f.model,
+                p.events,
+                p.used,
+                p.resamples,
+                rel.join(", "),
+                opt_pct(p.floor),
+                opt_pct(cp.and_then(|q| q.err_batch)),
+                units(cp.and_then(|q| q.floor_units))
+            );
+        }
+    }
+    let _ = writeln!(r, "\nK per class at the last checkpoint (default online setting; N/m; class 0 is the outlier class):\n\n| scene | model | events | class | running | batch | truth |\n|---|---|---|---|---|---|---|");
+    for c in s.error.iter().filter(|c| c.online && c.default) {
         if let Some(p) = c.points.last() {
             for i in 0..p.k_running.len().max(p.k_batch.len()) {
                 let f = |v: Option<&Option<f64>>| {
@@ -2641,8 +3060,9 @@ fn report_md(s: &BenchSummary) -> String {
                 };
                 let _ = writeln!(
                     r,
-                    "| {} | {} | {i} | {} | {} | {} |",
+                    "| {} | {} | {} | {i} | {} | {} | {} |",
                     c.scene,
+                    c.model,
                     p.events,
                     f(p.k_running.get(i)),
                     f(p.k_batch.get(i)),
@@ -2658,7 +3078,36 @@ fn report_md(s: &BenchSummary) -> String {
     {
         let _ = writeln!(r, "\n![{f}]({f})");
     }
-
+    if let Some(sec) = &s.seeds {
+        let _ = writeln!(r, "\n## Running K over seeds\n\nThe live mixture over {} seeds per scene (seeds 0–{}), {} events each (`study::run_seed`: the sorter at its defaults — in-line warm-up of {} events, refit on — driven directly, no transport), with each mixture model, against the batch `analyze` of the same events with the same model. **within 2 %**: seeds whose running K of every vesicle class ends within 2 % of the batch K. **worst**: the seed with the largest such error (\"no K\": a class without a running K, or other classes than the batch). **agreement**: share of the events decided after warm-up that the batch puts in the same class, over all of them and over those decided after the seed's last model change; the lowest over the seeds, with its seed. **changes**: seeds that adopted a model change (a refit), and over those the events_in at the first and at the last change (median / largest). `mixed-outliers10` is `mixed` with 10 % convex outliers. The section took {:.0} s (seeds on {} threads).\n", sec.seeds, sec.seeds.saturating_sub(1), sec.events, Setting::default_for(MixtureKind::default()).warmup, sec.wall_s, std::thread::available_parallelism().map_or(1, |n| n.get()));
+        let _ = writeln!(r, "| scene | model | within 2 % | worst seed: err % | lowest agreement, all post-warm-up % (seed) | lowest agreement after the last change % (seed) | seeds with a change | first change at events (median / max) | last change at (median / max) | most changes in a seed | NaN / unaccounted seeds |\n|---|---|---|---|---|---|---|---|---|---|---|");
+        let u = |v: Option<u64>| v.map_or("–".into(), |v| v.to_string());
+        for x in &sec.summaries {
+            let _ = writeln!(
+                r,
+                "| {} | {} | {}/{} | {}: {} | {} ({}) | {} ({}) | {} | {} / {} | {} / {} | {} | {} / {} |",
+                x.scene,
+                x.model,
+                x.within_2pct,
+                x.seeds,
+                u(x.worst_seed),
+                x.worst_err.map_or("no K".into(), |e| format!("{:.2}", 100.0 * e)),
+                opt_pct2(x.min_agreement),
+                u(x.min_agreement_seed),
+                opt_pct2(x.min_agreement_after_change),
+                u(x.min_agreement_after_change_seed),
+                x.seeds_with_change,
+                u(x.median_first_change_at),
+                u(x.max_first_change_at),
+                u(x.median_last_change_at),
+                u(x.max_last_change_at),
+                x.max_changes,
+                x.seeds_with_nan,
+                x.seeds_unaccounted
+            );
+        }
+        let _ = writeln!(r, "\nEvery seed's numbers (running and batch K per class, changes, agreement) are in `report.json` under `seeds.runs`.");
+    }
     if !s.zenoh_payload.is_empty() {
         let _ = writeln!(r, "\n## zenoh: trimmed vs full event payload\n\nThe service over zenoh TCP loopback, events sent as their header and used points (40 + 4·n bytes, what `replay --to zenoh` and the Python client send) or as the whole 16 424-byte struct; two runs of each, alternating. Latency: send → decision at the replayer, µs.\n\n| payload | rate asked | sent | decisions | missing | achieved /s | p50 | p90 | p99 | p99.9 | max | n |\n|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
         for x in &s.zenoh_payload {

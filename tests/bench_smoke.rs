@@ -20,6 +20,8 @@ fn quick_bench_writes_report_and_plots() {
         "## End-to-end latency",
         "## Throughput",
         "## Error against run time",
+        "**Statistical floor.**",
+        "## Running K over seeds",
         "## Profile",
         "nproc",
         "git rev",
@@ -29,10 +31,12 @@ fn quick_bench_writes_report_and_plots() {
     for f in [
         "latency_4000hz.svg",
         "latency_vs_rate.svg",
-        "error_vs_events_dopc.svg",
-        "error_vs_events_mixed.svg",
-        "error_vs_events_drift.svg",
-        "error_vs_time_mixed.svg",
+        "error_vs_events_dopc_deconvolved.svg",
+        "error_vs_events_mixed_deconvolved.svg",
+        "error_vs_events_drift_deconvolved.svg",
+        "error_vs_events_mixed_plain.svg",
+        "error_vs_time_mixed_deconvolved.svg",
+        "error_vs_time_mixed_plain.svg",
         "compute_vs_error.svg",
     ] {
         let svg = std::fs::read_to_string(out.join(f)).unwrap_or_else(|e| panic!("{f}: {e}"));
@@ -57,4 +61,23 @@ fn quick_bench_writes_report_and_plots() {
         );
     }
     assert!(s.compute.events > 0 && !s.error.is_empty());
+    // Both mixture models in the error section, each with its bootstrap floor drawn.
+    for model in ["deconvolved", "plain"] {
+        assert!(s.error.iter().any(|c| c.model == model && c.default));
+        assert!(s
+            .error_floor
+            .iter()
+            .any(|f| f.model == model && f.points.iter().any(|p| p.floor.is_some())));
+    }
+    let svg = std::fs::read_to_string(out.join("error_vs_events_mixed_deconvolved.svg")).unwrap();
+    assert!(svg.contains("bootstrap SE"), "the floor is drawn");
+    // The seed section: every run accounted for, both models summarised.
+    let seeds = s.seeds.as_ref().expect("seed section");
+    for model in ["deconvolved", "plain"] {
+        assert!(seeds.summaries.iter().any(|x| x.model == model));
+    }
+    for r in &seeds.runs {
+        assert_eq!(r.events_in, r.decisions + r.drops, "{r:?}");
+        assert!(!r.nan_seen, "{r:?}");
+    }
 }

@@ -8,8 +8,10 @@ use std::path::PathBuf;
 #[derive(Debug, Clone, Args)]
 #[command(after_help = "\
 Writes DIR/report.md (tables: machine, targets, per-event compute, end-to-end latency
-against the bare transport, throughput, error of the running K against run time, a
-callgrind profile), DIR/report.json and SVG plots. Absolute numbers are the machine's;
+against the bare transport, throughput, error of the running K against run time with
+both mixture models and the bootstrap floor of the batch K, the running K over 20 seeds
+of every scene, zenoh trimmed vs full payloads, load at 100x, a callgrind profile),
+DIR/report.json and SVG plots. Absolute numbers are the machine's;
 compare the service/bare ratios measured in the same run.")]
 pub struct BenchArgs {
     /// Directory of the report and plots.
