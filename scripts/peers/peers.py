@@ -63,6 +63,10 @@ with open(table, "w") as f:
 _, t_gv_table = run([gv, "analyze", table, "--components", str(COMPONENTS), "--json", "--pixel-size", str(m["pixel_size_um"]),
                      "--flow-rate", str(m["flow_rate_ul_s"]), "--channel-width", str(m["channel_width_um"]), "--viscosity", str(m["viscosity_mpa_s"])])
 _, t_gv_start = run([gv, "--version"])
+# scikit-learn fits the paper's plain mixture on ln K: compare it with guvsort's plain
+# mixture (the default `deconvolved` one describes the true ln K, not the measured one).
+out, t_gv_plain = run([gv, "analyze", sim, "--components", str(COMPONENTS), "--json", "--mixture", "plain"])
+a_plain = json.loads(out)
 
 # The ln K values guvsort's batch mixture is fitted on: used, uncensored events.
 used = [r for r in rows if r[col["reject"]] == "-" and r[col["k_direct"]] != "" and "stiff_censored" not in r[col["flags"]]]
@@ -76,6 +80,7 @@ lines.append("| step | tool | events | time (s) | events/s | agreement with guvs
 lines.append("|---|---|---|---|---|---|")
 lines.append(f"| contours → features → K → mixture → collective K | guvsort `analyze FILE.rtdc --events` | {len(rows)} | {t_gv:.3f} | {len(rows) / t_gv:.0f} | – |")
 lines.append(f"| features table → K → mixture → collective K | guvsort `analyze TABLE.tsv` | {np.isfinite(gv_area).sum()} | {t_gv_table:.3f} | {np.isfinite(gv_area).sum() / t_gv_table:.0f} | – |")
+lines.append(f"| contours → features → K → plain mixture → collective K | guvsort `analyze FILE.rtdc --mixture plain` | {len(rows)} | {t_gv_plain:.3f} | {len(rows) / t_gv_plain:.0f} | – |")
 
 # --- dclab: ancillary features from the contours of a copy without scalar features
 try:
@@ -146,19 +151,62 @@ try:
     sk_means = gm.means_.ravel()[order]
     sk_w = gm.weights_[order]
     sk_sd = np.sqrt(gm.covariances_.ravel()[order])
-    pops = a["populations"]
+    pops = a_plain["populations"]
     g_means = np.array([p["lnk_mean"] for p in pops])
     g_w = np.array([p["weight"] for p in pops])
     g_sd = np.array([p["lnk_sd"] for p in pops])
-    lines.append(f"| mixture of {COMPONENTS} Gaussians on ln K (EM, 10 starts) | scikit-learn {sklearn.__version__} | {len(x)} | {t_sk:.3f} | {len(x) / t_sk:.0f} | max abs Δmean {np.max(np.abs(sk_means - g_means)):.2e}, Δweight {np.max(np.abs(sk_w - g_w)):.2e}, Δsd {np.max(np.abs(sk_sd - g_sd)):.2e} |")
+    lines.append(f"| mixture of {COMPONENTS} Gaussians on ln K (EM, 10 starts, tol 1e-6) | scikit-learn {sklearn.__version__} | {len(x)} | {t_sk:.3f} | {len(x) / t_sk:.0f} | max abs Δmean {np.max(np.abs(sk_means - g_means)):.2e}, Δweight {np.max(np.abs(sk_w - g_w)):.2e}, Δsd {np.max(np.abs(sk_sd - g_sd)):.2e} |")
     lines.append("")
     lines.append("| component | guvsort weight | sklearn weight | guvsort mean ln K | sklearn mean ln K | guvsort sd | sklearn sd |")
     lines.append("|---|---|---|---|---|---|---|")
     for i in range(COMPONENTS):
         lines.append(f"| {i} | {g_w[i]:.4f} | {sk_w[i]:.4f} | {g_means[i]:.4f} | {sk_means[i]:.4f} | {g_sd[i]:.4f} | {sk_sd[i]:.4f} |")
-    notes.append("guvsort's mixture weights are over the uncensored events it fits (censored stiff events are given to the stiffest class afterwards), as are scikit-learn's here.")
+    notes.append("The components compared with scikit-learn are those of guvsort's `--mixture plain` (the paper's mixture on the measured ln K, which scikit-learn also fits); guvsort's mixture weights are over the uncensored events it fits (censored stiff events are given to the stiffest class afterwards), as are scikit-learn's here.")
 except Exception as e:  # noqa: BLE001
     notes.append(f"scikit-learn: {type(e).__name__}: {e}")
+
+# --- 20 000 events: guvsort analyze (both models), and scikit-learn at guvsort's tolerance
+N_BIG = 20000
+try:
+    import sklearn
+    from sklearn.mixture import GaussianMixture
+
+    big = os.path.join(work, "big.rtdc")
+    run([gv, "simulate", "--scene", "mixed", "--events", str(N_BIG), "--seed", "3", "--out", big])
+    big_tsv = os.path.join(work, "big_events.tsv")
+    out, t_big = run([gv, "analyze", big, "--components", str(COMPONENTS), "--json"])
+    a_big = json.loads(out)
+    out, t_big_plain = run([gv, "analyze", big, "--components", str(COMPONENTS), "--json", "--mixture", "plain", "--events", big_tsv])
+    a_big_plain = json.loads(out)
+    bcols = open(big_tsv).readline().rstrip("\n").split("\t")
+    bcol = {c: i for i, c in enumerate(bcols)}
+    brows = [l.rstrip("\n").split("\t") for l in open(big_tsv).readlines()[1:]]
+    xb = np.log(np.array([float(r[bcol["k_direct"]]) for r in brows
+                          if r[bcol["reject"]] == "-" and r[bcol["k_direct"]] != "" and "stiff_censored" not in r[bcol["flags"]]]))
+    g_ll = a_big_plain["mixture"]["log_likelihood"]
+    g_big_means = [p["lnk_mean"] for p in a_big_plain["populations"]]
+    sk_rows = []
+    for tol, max_iter in ((1e-10, 2000), (1e-3, 100)):
+        t = time.perf_counter()
+        gm = GaussianMixture(n_components=COMPONENTS, n_init=10, tol=tol, max_iter=max_iter, random_state=0).fit(xb.reshape(-1, 1))
+        dt = time.perf_counter() - t
+        means = np.sort(gm.means_.ravel())
+        sk_rows.append((tol, max_iter, dt, float(gm.score(xb.reshape(-1, 1))), means, bool(gm.converged_)))
+    lines.append("")
+    lines.append(f"**{N_BIG} events** (`guvsort simulate --scene mixed --events {N_BIG} --seed 3`, {COMPONENTS} components): `guvsort analyze` wall clock with each mixture model, and scikit-learn's EM (10 starts) on the same {len(xb)} ln K values the plain mixture is fitted on, at guvsort's tolerance (1e-10 on the change of the mean log-likelihood, max 2000 iterations) and at its own default (1e-3, 100).\n")
+    lines.append("| fit | time (s) | mean log-likelihood of ln K | component means of ln K | converged |")
+    lines.append("|---|---|---|---|---|")
+    def fmt_means(ms):
+        return ", ".join(f"{m:.3f}" for m in ms)
+
+    deconv_means = fmt_means(p["lnk_mean"] for p in a_big["populations"])
+    deconv_ll = a_big["mixture"]["log_likelihood"]
+    lines.append(f"| guvsort `analyze` (deconvolved, the default; whole command) | {t_big:.3f} | – (its likelihood is of D: {deconv_ll:.6f}) | {deconv_means} | {a_big['mixture']['converged']} |")
+    lines.append(f"| guvsort `analyze --mixture plain` (whole command) | {t_big_plain:.3f} | {g_ll:.8f} | {fmt_means(g_big_means)} | {a_big_plain['mixture']['converged']} |")
+    for tol, max_iter, dt, ll, means, conv in sk_rows:
+        lines.append(f"| scikit-learn {sklearn.__version__} tol {tol:g}, max_iter {max_iter} (fit only) | {dt:.3f} | {ll:.8f} ({ll - g_ll:+.2e} vs guvsort plain) | {fmt_means(means)} | {conv} |")
+except Exception as e:  # noqa: BLE001
+    notes.append(f"{N_BIG}-event comparison: {type(e).__name__}: {e}")
 
 if notes:
     lines.append("")
