@@ -150,15 +150,6 @@ fn is_table(path: &Path) -> bool {
 /// # Errors
 /// A [`CliError`] with exit code 3 naming the file and what is wrong.
 pub fn load(path: &Path, pixel_size_um: Option<f64>) -> Result<Loaded, CliError> {
-    load_in_chunks(path, pixel_size_um, 4000)
-}
-
-/// [`load`], one reader thread per `read_chunk` events (at most the cores, ≤ 8).
-fn load_in_chunks(
-    path: &Path,
-    pixel_size_um: Option<f64>,
-    read_chunk: usize,
-) -> Result<Loaded, CliError> {
     if is_table(path) {
         let t = tsv::read_table(path).map_err(CliError::bad_input)?;
         let col = |n: &str| t.column(n);
@@ -189,67 +180,23 @@ fn load_in_chunks(
             events,
         });
     }
-    let f = RtdcFile::open(path).map_err(CliError::bad_input)?;
+    let mut f = RtdcFile::open(path).map_err(CliError::bad_input)?;
     let meta = f.meta().clone();
     let n = f.len();
     let px = pixel_size_um.or(meta.pixel_size_um);
-    // Reading a contour (an HDF5 dataset per event: a path lookup and a file-size
-    // check per read in rust-hdf5) and its features is most of `analyze`'s time: split
-    // the events into contiguous ranges, one file handle and thread each.
-    let threads = std::thread::available_parallelism()
-        .map_or(1, |t| t.get())
-        .clamp(1, 8)
-        .min(n.div_ceil(read_chunk.max(1)).max(1));
-    let done = std::sync::atomic::AtomicUsize::new(0);
-    // The file handle is not `Send`: each thread opens its own; this thread reads the
-    // first range with the handle opened above and shows the progress of all.
-    let read_range =
-        |f: &mut RtdcFile, range: std::ops::Range<usize>, mut progress: Option<&mut Progress>| {
-            let mut fx = FeatureExtractor::new();
-            let mut contour: Vec<Point> = Vec::new();
-            let mut out = Vec::with_capacity(range.len());
-            for i in range {
-                f.contour(i, &mut contour)?;
-                // Without a pixel size the features cannot be computed;
-                // Measurement::resolve reports that (with the flag to give it) before
-                // anything is used.
-                out.push(
-                    fx.compute(&contour, px.unwrap_or(f64::NAN))
-                        .map(|ft| Measured::from(&ft)),
-                );
-                let d = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
-                if let Some(p) = progress.as_deref_mut() {
-                    p.tick(d);
-                }
-            }
-            Ok::<_, crate::io::IoError>(out)
-        };
-    let bounds: Vec<std::ops::Range<usize>> = (0..threads)
-        .map(|t| t * n / threads..(t + 1) * n / threads)
-        .collect();
-    let mut f0 = f;
-    let parts: Vec<Result<Vec<_>, crate::io::IoError>> = std::thread::scope(|sc| {
-        let handles: Vec<_> = bounds[1..]
-            .iter()
-            .map(|r| {
-                let (r, read_range) = (r.clone(), &read_range);
-                sc.spawn(move || RtdcFile::open(path).and_then(|mut f| read_range(&mut f, r, None)))
-            })
-            .collect();
-        let mut progress = Progress::new("reading events", n);
-        let own = read_range(&mut f0, bounds[0].clone(), Some(&mut progress));
-        let mut parts = vec![own];
-        parts.extend(
-            handles
-                .into_iter()
-                .map(|h| h.join().expect("reader thread")),
-        );
-        progress.tick(n);
-        parts
-    });
+    let mut fx = FeatureExtractor::new();
+    let mut contour: Vec<Point> = Vec::new();
     let mut events = Vec::with_capacity(n);
-    for p in parts {
-        events.extend(p.map_err(CliError::bad_input)?);
+    let mut progress = Progress::new("reading events", n);
+    for i in 0..n {
+        f.contour(i, &mut contour).map_err(CliError::bad_input)?;
+        // Without a pixel size the features cannot be computed; Measurement::resolve
+        // reports that (with the flag to give it) before anything is used.
+        let r = fx
+            .compute(&contour, px.unwrap_or(f64::NAN))
+            .map(|ft| Measured::from(&ft));
+        events.push(r);
+        progress.tick(i + 1);
     }
     Ok(Loaded { meta, events })
 }
@@ -564,29 +511,4 @@ fn print_table(out: &mut impl Write, file: &Path, a: &Analysis) -> std::io::Resu
         writeln!(out, "  warning: {w}")?;
     }
     Ok(())
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    /// Reading in parallel ranges gives the events of one sequential read, in order
-    /// (a real Shape-In file, 8 events, its contours traced from masks).
-    #[test]
-    fn parallel_read_is_the_sequential_read() {
-        let path = Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../shared/data/rtdc/mask_contour_reference.rtdc");
-        let one = load_in_chunks(&path, None, usize::MAX).unwrap();
-        // One event a range: as many threads as cores (≤ 8, ≤ the events).
-        let many = load_in_chunks(&path, None, 1).unwrap();
-        let n = RtdcFile::open(&path).unwrap().len();
-        assert!(n >= 2, "the file has {n} events");
-        assert_eq!(one.events.len(), n);
-        assert_eq!(
-            format!("{:?}", one.events),
-            format!("{:?}", many.events),
-            "parallel read differs"
-        );
-        assert!(one.events.iter().filter(|e| e.is_ok()).count() > n / 2);
-    }
 }
