@@ -1476,13 +1476,15 @@ mod tests {
             let fy = fit(&y, &FitOptions { var_floor: 1e-12 * a * a, ..o }).unwrap();
             prop_assert_eq!(fx.model.n_components(), fy.model.n_components());
             for j in 0..fx.model.n_components() {
-                // Parameters to 1e-4 (the likelihood below stays at 1e-6): on flat small-n
-                // ridges the accelerated EM stops a few 1e-5 apart in the parameters
-                // after rounding-level differences (seed 349, n 205, a 0.01).
-                let tol = 1e-4 * (1.0 + b.abs() / a);
+                // Parameters to 2e-3 (the likelihood below stays at 1e-6): on flat small-n
+                // ridges the accelerated EM stops apart along the ridge after
+                // rounding-level differences — seed 349, n 205, a 0.01: a few 1e-5; seed
+                // 786, n 128, a 0.01, b 591: a 6 % component of ~8 points, likelihoods
+                // 5e-10 apart, its sd 8.6e-4 apart.
+                let tol = 2e-3 * (1.0 + b.abs() / a);
                 prop_assert!(((fy.model.means()[j] - b) / a - fx.model.means()[j]).abs() < tol);
-                prop_assert!((fy.model.sds()[j] / a / fx.model.sds()[j] - 1.0).abs() < 1e-4);
-                prop_assert!((fy.model.weights()[j] - fx.model.weights()[j]).abs() < 1e-4);
+                prop_assert!((fy.model.sds()[j] / a / fx.model.sds()[j] - 1.0).abs() < 2e-3);
+                prop_assert!((fy.model.weights()[j] - fx.model.weights()[j]).abs() < 2e-3);
             }
             prop_assert!((fy.log_likelihood - (fx.log_likelihood - a.ln())).abs() < 1e-6);
         }

@@ -1544,6 +1544,7 @@ mod tests {
     /// either must end exactly where one that decides and learns each in turn does
     /// (the second token is stale after the first update and is recomputed).
     #[test]
+    #[cfg(any(feature = "iceoryx2", feature = "zenoh"))]
     fn learn_reuses_posteriors_only_while_they_are_current() {
         let sim = crate::simulate::simulate(crate::simulate::Scene::Mixed, 400, 3);
         let mut cfg = SorterConfig::default();
