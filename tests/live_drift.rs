@@ -26,11 +26,13 @@
 //! |K_running/K_batch − 1|.
 //!
 //! Measured over 20 seeds (`examples/drift_study.rs`, release; scene `drift`, 4000
-//! events, step at 2000, report every 10 events, no timing involved): lag 180–560
-//! events (seed 1: 290, as before the deconvolved mixture and the refit); tracking
-//! error over the last 1000 events 2.2–8.1 %; φ = 1 ends 19–27 % below the post-step
-//! batch K; "within 10 % for good" 280–1990 events, which is why it is printed, not
-//! asserted. The test
+//! events, step at 2000, report every 10 events, no timing involved), with the online
+//! defaults α = 1, λ = 5e-4: lag 200–690 events (seed 1: 290, as before the
+//! deconvolved mixture and the refit); tracking error over the last 1000 events
+//! 2.7–9.3 % (with α 0.6, λ 0.002: lag 180–560, tracking 2.2–8.1 % — the longer
+//! mixture memory moves the class boundary after the step more slowly); φ = 1 ends
+//! 19–27 % below the post-step batch K; "within 10 % for good" 780–2010 events, which
+//! is why it is printed, not asserted. The test
 //! runs seeds 1–4 (debug cost) and asserts 100 ≤ lag ≤ 800 (a lag under 100 would mean
 //! the pre-step events weigh < 60 % too early: forgetting faster than φ says) and a
 //! tracking error ≤ 10 %. With φ = 1 (seed 1) it ends ≈ 20 % below the post-step batch
@@ -48,7 +50,7 @@ use guvsort_proto::ContourEvent;
 const N: usize = 4000;
 const STEP: usize = 10;
 /// Events after the step within which the running K must first be within 10 % of the
-/// post-step batch K (closed form ≈ 270; worst of 20 seeds 560).
+/// post-step batch K (closed form ≈ 270; worst of 20 seeds 690).
 const MAX_LAG: usize = 800;
 
 fn drift_config(phi: f64) -> SorterConfig {
