@@ -2583,8 +2583,8 @@ fn targets(s: &BenchSummary) -> Vec<Target> {
                     "{}/{} within 2 % ({worst}); agreement after the last change ≥ {} % (all post-warm-up events ≥ {} %)",
                     x.within_2pct,
                     x.seeds,
-                    opt_pct(x.min_agreement_after_change),
-                    opt_pct(x.min_agreement)
+                    opt_pct2(x.min_agreement_after_change),
+                    opt_pct2(x.min_agreement)
                 ),
                 met: x.within_2pct == x.seeds
                     && x.min_agreement_after_change.is_some_and(|a| a >= 0.99),
