@@ -1,5 +1,5 @@
 //! The `drift` scene over 20 seeds: how the running K with forgetting follows the step
-//! (the numbers quoted in `tests/live_drift.rs`). `cargo run --release --example
+//! (the numbers quoted in `tests/it/live_drift.rs`). `cargo run --release --example
 //! drift_study [φ]`.
 
 use guvsort::mixture::Components;

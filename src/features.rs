@@ -11,7 +11,7 @@
 //! | `size_x`     | `(x_max − x_min + 1) · px`                                     | µm   |
 //!
 //! These reproduce the stored values of real Shape-In files to float32 precision
-//! (tested in `tests/real_files.rs`).
+//! (tested in `tests/it/real_files.rs`).
 //!
 //! [`FeatureExtractor`] owns the scratch buffers for the hull, so that computing
 //! features for one event after another allocates nothing once the buffers have

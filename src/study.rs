@@ -44,7 +44,8 @@ impl StudyScene {
             None => self.scene.name().to_string(),
         }
     }
-    fn params(&self) -> SceneParams {
+    /// The scene's simulation parameters, with this study's outlier share.
+    pub fn params(&self) -> SceneParams {
         let mut p = self.scene.params();
         if let Some(f) = self.unsteady_fraction {
             p.unsteady_fraction = f;
@@ -456,7 +457,7 @@ pub fn summarise(runs: &[SeedRun]) -> Option<SeedSummary> {
     })
 }
 
-/// The settings of the drift study (`tests/live_drift.rs`, `examples/drift_study.rs`):
+/// The settings of the drift study (`tests/it/live_drift.rs`, `examples/drift_study.rs`):
 /// two components (outliers, vesicles), a 500-event in-line warm-up, the refit in line
 /// (reproducible), no deadline, forgetting `phi` on the running K.
 pub fn drift_config(phi: f64) -> SorterConfig {

@@ -17,7 +17,7 @@
 //!
 //! Checked against every stored contour of `mask_contour_reference.rtdc` (identical
 //! sequences) and the stored `area_msd` of `calibration_beads.rtdc`
-//! (`tests/real_files.rs`).
+//! (`tests/it/real_files.rs`).
 //!
 //! With several blobs the largest (8-connected pixel count; ties: first in raster
 //! order) is traced and the others are counted. Holes are ignored (only the outer

@@ -4,7 +4,7 @@ Why: a lab's acquisition software is written by people who read the layout, not 
 source or ``clients/python``. This script imports neither: it builds every message with
 ``struct`` from the JSON's field list (offsets, types), takes service names, settings,
 enum values and flag bits from the JSON, and talks to a running ``guvsort serve`` over
-iceoryx2 or zenoh. ``tests/python_from_layout.rs`` runs it.
+iceoryx2 or zenoh. ``tests/it/python_from_layout.rs`` runs it.
 
 Usage: layout_only_client.py LAYOUT.json iceoryx2|zenoh PREFIX INSTRUMENT N [ENDPOINT]
 

@@ -1,7 +1,7 @@
 //! The checks behind each fuzz target, as plain functions on bytes.
 //!
 //! Shared by the libFuzzer targets (`fuzz/fuzz_targets/*.rs`) and by the regression
-//! test of the main crate (`tests/fuzz_regressions.rs`, which includes this module by
+//! test of the main crate (`tests/it/fuzz_regressions.rs`, which includes this module by
 //! path), so a committed crasher is replayed through exactly the checks that found
 //! it. No dependency beyond `guvsort` and `guvsort-proto`: inputs are decoded by
 //! hand with [`Bytes`].

@@ -5,8 +5,8 @@
 //! off by a few bytes would connect and misread silently. This command prints the layout
 //! computed from the Rust definitions ([`guvsort_proto::layouts`]) so that mirrors
 //! (`clients/python/guvsort_client/wire.py`, `proto/include/guvsort_proto.h`) can be
-//! checked against it mechanically — and are, by `tests/python_layout.rs`,
-//! `tests/c_layout.rs` and the README drift test in this module.
+//! checked against it mechanically — and are, by `tests/it/python_layout.rs`,
+//! `tests/it/c_layout.rs` and the README drift test in this module.
 //!
 //! The JSON form ([`layout_json`]) is one object:
 //!

@@ -17,7 +17,7 @@
 //!
 //! Every call into `rust-hdf5` runs under `catch_unwind`: a panic in the crate on a
 //! malformed file becomes an [`IoError`], never a crash of the caller (none was seen
-//! in `tests/real_files.rs`, which reads hundreds of corrupted copies). Truncated
+//! in `tests/it/real_files.rs`, which reads hundreds of corrupted copies). Truncated
 //! files are caught at open by comparing the superblock's end-of-file address with
 //! the file length, as libhdf5 does.
 //!
@@ -1145,7 +1145,7 @@ mod tests {
     /// Claimed sizes that no camera or measurement has, in a file of a few kB
     /// (chunked datasets without written chunks): refused with an error naming the
     /// dataset instead of allocating them (the fuzzer's `rtdc_open` found a 17 GB
-    /// allocation from a 4-byte change; see tests/fuzz_regressions.rs).
+    /// allocation from a 4-byte change; see tests/it/fuzz_regressions.rs).
     #[test]
     fn huge_claimed_sizes_are_errors_not_allocations() {
         let dir = tempfile::tempdir().unwrap();

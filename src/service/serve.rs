@@ -24,7 +24,7 @@
 //! is `DUPLICATE_INDEX`). A slow or stopped gate costs only its own copies
 //! ([`ServeSummary::decisions_discarded`], `RECEIVER_FULL`); a zenoh peer that goes away
 //! costs only the reports (and zenoh decisions) sent meanwhile — zenoh reconnects to
-//! `connect` endpoints by itself. `tests/live_faults.rs` exercises all three. With
+//! `connect` endpoints by itself. `tests/it/live_faults.rs` exercises all three. With
 //! `transport.idle_timeout_ms > 0` the loop also ends after that long without events,
 //! and [`ServeOptions::max_events`] ends it after so many events.
 //!

@@ -2,8 +2,7 @@
 //! listening on its own free loopback TCP port and the replayer and gate connecting.
 #![cfg(feature = "zenoh")]
 
-mod common;
-use common::live::{self, Via};
+use crate::common::live::{self, Via};
 
 #[test]
 fn mixed_scene_over_zenoh_matches_the_batch_analysis() {

@@ -3,8 +3,7 @@
 //! the replayer and to a gate, compared with the batch analysis of the same events.
 #![cfg(feature = "iceoryx2")]
 
-mod common;
-use common::live::{self, Via};
+use crate::common::live::{self, Via};
 
 #[test]
 fn mixed_scene_over_iceoryx2_matches_the_batch_analysis() {

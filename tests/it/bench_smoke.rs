@@ -9,7 +9,7 @@ fn quick_bench_writes_report_and_plots() {
         out: out.clone(),
         quick: true,
         peers: false,
-        command: "tests/bench_smoke.rs".into(),
+        command: "tests/it/bench_smoke.rs".into(),
     };
     let s = guvsort::bench::run(&opts).unwrap();
     let report = std::fs::read_to_string(out.join("report.md")).unwrap();

@@ -20,8 +20,7 @@
 //! it was.
 #![cfg(all(feature = "iceoryx2", unix))]
 
-mod common;
-use common::live::{self, Via, INSTRUMENT};
+use crate::common::live::{self, Via, INSTRUMENT};
 use guvsort::client::{self, Client, ClientTransport, Rate, ReplayOptions, ReplayStats};
 use guvsort::service::config::SorterConfig;
 use guvsort::service::serve::{self, ServeOptions};

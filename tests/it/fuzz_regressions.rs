@@ -5,7 +5,7 @@
 //! below name the input and the bug; `every_committed_input_passes` also replays any
 //! file without its own test.
 
-#[path = "../fuzz/harness/mod.rs"]
+#[path = "../../fuzz/harness/mod.rs"]
 mod harness;
 
 use std::path::{Path, PathBuf};
