@@ -60,7 +60,10 @@ fn main() -> anyhow::Result<()> {
             }
             let ag = agree as f64 / total.max(1) as f64;
             worst = worst.min(ag);
-            println!("{} seed {seed:>2}: oracle agreement {ag:.4} over {total}", sc.label());
+            println!(
+                "{} seed {seed:>2}: oracle agreement {ag:.4} over {total}",
+                sc.label()
+            );
         }
         println!("WORST {} {worst:.4}", sc.label());
     }
