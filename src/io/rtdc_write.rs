@@ -182,8 +182,9 @@ pub enum WriteError {
     Hdf5 {
         file: PathBuf,
         object: String,
+        /// Boxed: `Hdf5Error` is large, and every write returns this `Result`.
         #[source]
-        source: rust_hdf5::Hdf5Error,
+        source: Box<rust_hdf5::Hdf5Error>,
     },
     #[error("{}: {why}", file.display())]
     Invalid { file: PathBuf, why: String },
@@ -273,7 +274,7 @@ impl RtdcWriter {
             move |source| WriteError::Hdf5 {
                 file,
                 object,
-                source,
+                source: Box::new(source),
             }
         };
         let file = H5File::create(&path).map_err(h5("/"))?;
@@ -434,7 +435,7 @@ impl RtdcWriter {
         move |source| WriteError::Hdf5 {
             file,
             object,
-            source,
+            source: Box::new(source),
         }
     }
 
