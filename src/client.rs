@@ -38,12 +38,13 @@ pub enum ClientTransport {
     },
 }
 
-/// Publishes measurement info and events.
+/// Publishes measurement info and events. The publishers are boxed: they are large
+/// (iceoryx2's about 1.7 kB, zenoh's about 0.5 kB) and of very different sizes.
 pub enum Feeder {
     #[cfg(feature = "iceoryx2")]
-    Iceoryx2(crate::transport::iceoryx2::EventPublisher),
+    Iceoryx2(Box<crate::transport::iceoryx2::EventPublisher>),
     #[cfg(feature = "zenoh")]
-    Zenoh(crate::transport::zenoh::EventPublisher),
+    Zenoh(Box<crate::transport::zenoh::EventPublisher>),
 }
 
 /// Receives decisions.
@@ -209,16 +210,16 @@ impl Client {
         let _ = block;
         match &self.transport {
             #[cfg(feature = "iceoryx2")]
-            ClientTransport::Iceoryx2 => Ok(Feeder::Iceoryx2(
+            ClientTransport::Iceoryx2 => Ok(Feeder::Iceoryx2(Box::new(
                 crate::transport::iceoryx2::EventPublisher::new(&self.names)?,
-            )),
+            ))),
             #[cfg(feature = "zenoh")]
-            ClientTransport::Zenoh { .. } => {
-                Ok(Feeder::Zenoh(crate::transport::zenoh::EventPublisher::new(
+            ClientTransport::Zenoh { .. } => Ok(Feeder::Zenoh(Box::new(
+                crate::transport::zenoh::EventPublisher::new(
                     self.session.as_ref().expect("zenoh session"),
                     block,
-                )?))
-            }
+                )?,
+            ))),
             #[allow(unreachable_patterns)]
             _ => Err(not_built("transport")),
         }
