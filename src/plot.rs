@@ -112,7 +112,7 @@ fn fmt_tick(v: f64) -> String {
     let a = v.abs();
     if a == 0.0 {
         "0".into()
-    } else if a >= 1000.0 || a < 0.01 {
+    } else if !(0.01..1000.0).contains(&a) {
         format!("{v:.0e}")
     } else {
         let s = format!("{v:.3}");
@@ -122,7 +122,7 @@ fn fmt_tick(v: f64) -> String {
 
 /// Two significant digits, for K in N/m on the ln K axis.
 fn fmt_sig(v: f64) -> String {
-    if v >= 100.0 || v < 0.001 {
+    if !(0.001..100.0).contains(&v) {
         format!("{v:.1e}")
     } else {
         let d = (1 - v.log10().floor() as i32).max(0) as usize;

@@ -651,7 +651,7 @@ fn normal_quantile(p: f64) -> f64 {
 /// ~1e-12 relative, bracketed from the normal quantile. ν = ∞ uses Acklam's normal
 /// quantile (relative error < 1.2e-9).
 pub fn student_t_quantile(p: f64, nu: f64) -> Option<f64> {
-    if !(p > 0.0 && p < 1.0) || !(nu > 0.0) {
+    if !(p > 0.0 && p < 1.0 && nu > 0.0) {
         return None;
     }
     if nu.is_infinite() {
@@ -745,7 +745,7 @@ impl HistogramMedian {
             return Err(invalid("bin width", bin_width, "must be finite and > 0"));
         }
         let nb = ((hi - lo) / bin_width).ceil();
-        if !(nb >= 1.0 && nb <= 1e7) {
+        if !(1.0..=1e7).contains(&nb) {
             return Err(invalid("bin count", nb, "must be between 1 and 1e7"));
         }
         Ok(HistogramMedian {

@@ -62,7 +62,7 @@ fn check_read_size(ds: &H5Dataset, elems: usize, out_size: usize) -> Result<(), 
         let bytes = chunk
             .iter()
             .try_fold(esize.max(1), |a, &d| a.checked_mul(d));
-        if !bytes.is_some_and(|b| b <= MAX_READ_BYTES) {
+        if bytes.is_none_or(|b| b > MAX_READ_BYTES) {
             return Err(format!(
                 "chunks of {chunk:?} values of {esize} bytes exceed the {MAX_READ_BYTES} bytes read at once (corrupt file?)"
             ));
