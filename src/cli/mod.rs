@@ -252,8 +252,7 @@ mod tests {
     fn error_chain_names_each_cause_once() {
         // IoError::Os prints its OS error itself and also gives it as its source.
         let e = crate::io::RtdcFile::open(std::path::Path::new("/nonexistent/m.rtdc"))
-            .err()
-            .expect("missing file");
+            .expect_err("missing file");
         let s = error_chain(&anyhow::Error::from(e));
         assert_eq!(s.matches("No such file or directory").count(), 1, "{s}");
         assert!(s.starts_with("/nonexistent/m.rtdc: "), "{s}");

@@ -1164,8 +1164,7 @@ mod tests {
         assert_eq!(f.len(), 1 << 26);
         let e = f
             .feature("deform")
-            .err()
-            .expect("a 512 MiB read is refused")
+            .expect_err("a 512 MiB read is refused")
             .to_string();
         assert!(
             e.contains("dataset events/deform: claims 67108864 values of 4 bytes, more than the 268435456 bytes read at once"),

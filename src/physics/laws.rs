@@ -331,7 +331,7 @@ mod tests {
             prop_assert!(k.k().is_finite() && k.k() > 0.0);
             if neg { prop_assert!(k.censored()); }
             let c = CollectiveLaw::default().ln_k(10f64.powf(log_d) / 100.0, l, s);
-            prop_assert!(c.map_or(true, f64::is_finite));
+            prop_assert!(c.is_none_or(f64::is_finite));
         }
     }
 }

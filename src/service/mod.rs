@@ -1833,7 +1833,8 @@ mod tests {
     #[test]
     fn broken_metadata_is_refused_naming_the_field_and_its_events_stay_unknown() {
         let mut s = Sorter::new(SorterConfig::default(), None).unwrap();
-        let cases: [(&str, fn(&mut MeasurementInfo)); 6] = [
+        type Breaker = fn(&mut MeasurementInfo);
+        let cases: [(&str, Breaker); 6] = [
             ("pixel", |m| m.pixel_size_um = f64::NAN),
             ("pixel", |m| m.pixel_size_um = 0.0),
             ("pixel", |m| m.pixel_size_um = -0.34),
