@@ -542,7 +542,12 @@ impl Standardised {
     /// Weights, means, variances from a hard partition given by `label(i)`; an empty
     /// block keeps `centres[j]` with the variance of all data (1 in y units) and one
     /// event's weight.
-    fn from_partition(&self, k: usize, label: impl Fn(usize) -> usize, centres: &[f64]) -> Params {
+    fn params_from_partition(
+        &self,
+        k: usize,
+        label: impl Fn(usize) -> usize,
+        centres: &[f64],
+    ) -> Params {
         let mut p = Params::default();
         let mut cnt = [0usize; MAX_COMPONENTS];
         for (i, &y) in self.y.iter().enumerate() {
@@ -550,9 +555,9 @@ impl Standardised {
             cnt[j] += 1;
             p.m[j] += y;
         }
-        for j in 0..k {
-            if cnt[j] > 0 {
-                p.m[j] /= cnt[j] as f64;
+        for (j, &n) in cnt[..k].iter().enumerate() {
+            if n > 0 {
+                p.m[j] /= n as f64;
             } else {
                 p.m[j] = centres[j];
             }
@@ -561,13 +566,13 @@ impl Standardised {
             let j = label(i);
             p.v[j] += (y - p.m[j]).powi(2);
         }
-        for j in 0..k {
-            p.v[j] = if cnt[j] > 0 {
-                (p.v[j] / cnt[j] as f64).max(self.floor)
+        for (j, &n) in cnt[..k].iter().enumerate() {
+            p.v[j] = if n > 0 {
+                (p.v[j] / n as f64).max(self.floor)
             } else {
                 1.0f64.max(self.floor)
             };
-            p.w[j] = cnt[j].max(1) as f64;
+            p.w[j] = n.max(1) as f64;
         }
         let tw: f64 = p.w[..k].iter().sum();
         p.w[..k].iter_mut().for_each(|w| *w /= tw);
@@ -578,7 +583,7 @@ impl Standardised {
     fn init_quantile(&self, k: usize) -> Params {
         let n = self.y.len();
         let c = [0.0; MAX_COMPONENTS];
-        self.from_partition(k, |i| (i * k / n).min(k - 1), &c)
+        self.params_from_partition(k, |i| (i * k / n).min(k - 1), &c)
     }
 
     /// k-means++ seeding and Lloyd refinement.
@@ -587,7 +592,7 @@ impl Standardised {
         let mut c = [0.0; MAX_COMPONENTS];
         c[0] = self.y[rng.below(n as u64) as usize];
         let mut d2: Vec<f64> = self.y.iter().map(|y| (y - c[0]).powi(2)).collect();
-        for j in 1..k {
+        for cj in &mut c[1..k] {
             let total: f64 = d2.iter().sum();
             let pick = if total > 0.0 {
                 let u = rng.uniform() * total;
@@ -604,9 +609,9 @@ impl Standardised {
             } else {
                 rng.below(n as u64) as usize
             };
-            c[j] = self.y[pick];
+            *cj = self.y[pick];
             for (i, y) in self.y.iter().enumerate() {
-                d2[i] = d2[i].min((y - c[j]).powi(2));
+                d2[i] = d2[i].min((y - *cj).powi(2));
             }
         }
         // Lloyd's k-means in 1-D on sorted data: each centre's cell is an interval of
@@ -652,7 +657,7 @@ impl Standardised {
         for j in 0..k {
             label[lo[j]..hi[j]].iter_mut().for_each(|l| *l = j);
         }
-        self.from_partition(k, |i| label[i], &c)
+        self.params_from_partition(k, |i| label[i], &c)
     }
 }
 
