@@ -80,7 +80,8 @@ pub struct Cli {
 pub enum Command {
     /// Batch analysis of one measurement (.rtdc, or a TSV/CSV export): features,
     /// pixelation correction, direct-law K, Gaussian mixture, collective K per class.
-    Analyze(analyze::AnalyzeArgs),
+    // Boxed: 280 bytes, the others (without a transport) are < 50 (large_enum_variant).
+    Analyze(Box<analyze::AnalyzeArgs>),
     /// Write a synthetic measurement (.rtdc) with ground truth, built as SCIENCE §8
     /// says: shapes rasterised on the pixel grid and traced, so pixelation is real.
     Simulate(simulate::SimulateArgs),
