@@ -1325,7 +1325,10 @@ impl Sorter {
         if self.cfg.warmup.background {
             std::thread::Builder::new()
                 .name("guvsort-warmup-fit".into())
-                .spawn(fit)
+                .spawn(move || {
+                    refit::lower_priority();
+                    fit();
+                })
                 .expect("spawn the warm-up fit thread");
         } else {
             fit();

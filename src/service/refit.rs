@@ -404,8 +404,28 @@ pub struct Worker {
     pub rx: crossbeam_channel::Receiver<Outcome>,
 }
 
+/// Lowers the calling thread to the lowest CPU priority (nice 19; Linux, where nice
+/// is per thread). For the fits that run beside the hot path (the refit worker and the
+/// background warm-up fit): on a machine with as many busy threads as cores (a
+/// busy-polling sorter and its replayer on 2 cores) an equal-priority fit takes a core
+/// from `decide`. Measured with `serve` + `replay --rate max --window 32` over
+/// iceoryx2 busy-poll on this 2-core VM (2000 events × 25 loops, two runs each):
+/// 41 000–45 000 events/s with the refit at normal priority, 65 000–69 000 at nice 19,
+/// 59 000–87 000 without a refit. At nice 19 the fit gets the CPU the hot path leaves,
+/// so a refit only takes longer under load (the schedule waits for it). Elsewhere a no-op; a refusal is ignored (the thread then runs at normal
+/// priority, as before).
+pub fn lower_priority() {
+    #[cfg(target_os = "linux")]
+    // SAFETY: gettid takes no arguments; setpriority with a thread id only changes
+    // that thread's nice value and reports failure through its return value.
+    unsafe {
+        let tid = libc::syscall(libc::SYS_gettid);
+        let _ = libc::setpriority(libc::PRIO_PROCESS, tid as libc::id_t, 19);
+    }
+}
+
 impl Worker {
-    /// Starts the thread.
+    /// Starts the thread (at the lowest priority: [`lower_priority`]).
     ///
     /// # Errors
     /// The OS refused a thread.
@@ -415,6 +435,7 @@ impl Worker {
         std::thread::Builder::new()
             .name("guvsort-refit".into())
             .spawn(move || {
+                lower_priority();
                 for job in jobs.iter() {
                     if done.send(run_job(job, &spec)).is_err() {
                         break;
@@ -509,6 +530,27 @@ mod tests {
         r.copy_into(&mut out);
         assert_eq!(out.len(), 4);
         assert_eq!(out[0].fit.ln_k, 6.0);
+    }
+
+    #[test]
+    #[cfg(target_os = "linux")]
+    fn lowered_thread_runs_at_nice_19_and_others_keep_theirs() {
+        let nice = || {
+            // SAFETY: as in lower_priority.
+            unsafe {
+                let tid = libc::syscall(libc::SYS_gettid);
+                libc::getpriority(libc::PRIO_PROCESS, tid as libc::id_t)
+            }
+        };
+        let before = nice();
+        let inside = std::thread::spawn(move || {
+            lower_priority();
+            nice()
+        })
+        .join()
+        .unwrap();
+        assert_eq!(inside, 19);
+        assert_eq!(nice(), before, "only the calling thread is lowered");
     }
 
     #[test]
