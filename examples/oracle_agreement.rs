@@ -3,6 +3,15 @@
 //! little future knowledge; every other live method knows less), against the batch
 //! of all events: `cargo run --release --example oracle_agreement -- [SEEDS] [N]
 //! [STEP] [SCENES…]`.
+//!
+//! Measured (2000 events, step 100, deconvolved, 20 seeds; 2026-12-16): the oracle's
+//! agreement with the batch of all events over events 500–2000 is below 99 % on 3 of
+//! 20 seeds of `mixed` (lowest 0.977, seed 7), 4 of `drift` (0.985) and 3 of `mixed`
+//! with 10 % outliers (0.975). The class boundary of a model fit on 600–1900 events is
+//! not that of the fit on 2000: events near it change class with the evidence, so a
+//! live classifier cannot be held to ≥ 99 % agreement with the final batch on every
+//! seed. The live sorter (`examples/seed_study.rs`, same seeds) is on average 0.2–0.3
+//! points below this oracle.
 
 use guvsort::analysis;
 use guvsort::mixture::MixtureKind;
