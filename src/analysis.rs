@@ -290,8 +290,15 @@ impl From<&Measurement> for MeasurementSummary {
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum AnalysisError {
+    /// `partial` is the analysis without a mixture: every event's measured values and
+    /// why it was rejected, no populations — what `analyze --events` and `--export`
+    /// still write, since a user needs the features most when nothing passes.
     #[error("no event passed the filters ({total} read; rejected: {rejected}) — loosen the filters or check the metadata")]
-    NoEvents { total: usize, rejected: String },
+    NoEvents {
+        total: usize,
+        rejected: String,
+        partial: Box<Analysis>,
+    },
     #[error("mixture fit failed: {0}")]
     Mixture(#[from] mixture::MixtureError),
 }
@@ -415,6 +422,15 @@ pub fn analyze(
         return Err(AnalysisError::NoEvents {
             total: counts.total,
             rejected,
+            partial: Box::new(Analysis {
+                measurement: meas.into(),
+                events: counts,
+                populations: Vec::new(),
+                mixture: None,
+                warnings,
+                per_event: rows,
+                model: None,
+            }),
         });
     }
     let censored: Vec<bool> = rows

@@ -339,6 +339,134 @@ fn scatter_panel(s: &mut String, a: &Analysis, x0: f64, y0: f64) {
     }
 }
 
+/// The series figure of `analyze` on many files: K (collective law, N/m, log axis)
+/// with its 95 % CI per file (x, in input order) and population (a colour per
+/// population index within its file; outlier classes grey). Files without a K are
+/// named on the axis and marked "no K". Readable for about 30 files (the width grows
+/// with the count).
+pub fn render_series(rows: &[crate::cli::series::SummaryRow], title: &str) -> String {
+    let mut files: Vec<&str> = Vec::new();
+    for r in rows {
+        if files.last() != Some(&r.file.as_str()) && !files.contains(&r.file.as_str()) {
+            files.push(&r.file);
+        }
+    }
+    let (left, right, top, bottom) = (70.0, 20.0, 40.0, 150.0);
+    let step = 28.0;
+    let width = left + right + step * files.len().max(1) as f64;
+    let height = 420.0;
+    let ks: Vec<f64> = rows
+        .iter()
+        .flat_map(|r| [r.k_collective, r.k_collective_lo, r.k_collective_hi])
+        .flatten()
+        .filter(|k| k.is_finite() && *k > 0.0)
+        .collect();
+    let (lo, hi) = if ks.is_empty() {
+        (-3.0, 0.0)
+    } else {
+        let lo = ks.iter().copied().fold(f64::INFINITY, f64::min).log10();
+        let hi = ks.iter().copied().fold(f64::NEG_INFINITY, f64::max).log10();
+        ((lo - 0.1).floor().min(hi - 1.0), (hi + 0.1).ceil())
+    };
+    let py = |k: f64| top + (hi - k.log10()) / (hi - lo) * (height - top - bottom);
+    let mut s = String::new();
+    let _ = write!(
+        s,
+        r##"<svg xmlns="http://www.w3.org/2000/svg" width="{width:.0}" height="{height:.0}" font-family="sans-serif"><rect width="100%" height="100%" fill="white"/>"##
+    );
+    let _ = write!(
+        s,
+        r##"<text x="{:.1}" y="20" text-anchor="middle" font-size="14" font-weight="bold">{}</text>"##,
+        width / 2.0,
+        xml_escape(title)
+    );
+    let (l, r, t, b) = (left, width - right, top, height - bottom);
+    let _ = write!(
+        s,
+        r##"<rect x="{l:.1}" y="{t:.1}" width="{:.1}" height="{:.1}" fill="none" stroke="#333"/>"##,
+        r - l,
+        b - t
+    );
+    let _ = write!(
+        s,
+        r##"<text x="16" y="{:.1}" text-anchor="middle" font-size="12" transform="rotate(-90 16 {:.1})">K, collective law (N/m)</text>"##,
+        (t + b) / 2.0,
+        (t + b) / 2.0
+    );
+    let mut decade = lo.ceil() as i32;
+    while f64::from(decade) <= hi + 1e-9 {
+        let k = 10f64.powi(decade);
+        let y = py(k);
+        let _ = write!(
+            s,
+            r##"<line x1="{:.1}" y1="{y:.1}" x2="{r:.1}" y2="{y:.1}" stroke="#ddd"/><text x="{:.1}" y="{:.1}" text-anchor="end" font-size="10">{}</text>"##,
+            l - 4.0,
+            l - 6.0,
+            y + 3.0,
+            fmt_sig(k)
+        );
+        decade += 1;
+    }
+    for (fi, f) in files.iter().enumerate() {
+        let x = l + step * (fi as f64 + 0.5);
+        let name = std::path::Path::new(f)
+            .file_name()
+            .map_or((*f).to_string(), |n| n.to_string_lossy().into_owned());
+        let _ = write!(
+            s,
+            r##"<text x="{x:.1}" y="{:.1}" text-anchor="end" font-size="10" transform="rotate(-60 {x:.1} {:.1})">{}</text>"##,
+            b + 10.0,
+            b + 10.0,
+            xml_escape(&name)
+        );
+        let mine: Vec<&crate::cli::series::SummaryRow> =
+            rows.iter().filter(|r| r.file == *f).collect();
+        let with_k: Vec<_> = mine.iter().filter(|r| r.k_collective.is_some()).collect();
+        if with_k.is_empty() {
+            let _ = write!(
+                s,
+                r##"<text x="{x:.1}" y="{:.1}" text-anchor="middle" font-size="9" fill="#a00" transform="rotate(-90 {x:.1} {:.1})">no K</text>"##,
+                b - 20.0,
+                b - 20.0
+            );
+            continue;
+        }
+        let nk = with_k.len() as f64;
+        for (pi, row) in with_k.iter().enumerate() {
+            let dx = (pi as f64 - (nk - 1.0) / 2.0) * 6.0;
+            let xx = x + dx;
+            let color = if row.role.as_deref() == Some("outlier") {
+                COLORS[0]
+            } else {
+                COLORS[1 + pi % (COLORS.len() - 1)]
+            };
+            let k = row.k_collective.unwrap_or(f64::NAN);
+            if let (Some(a), Some(c)) = (row.k_collective_lo, row.k_collective_hi) {
+                if a > 0.0 && c > 0.0 {
+                    let _ = write!(
+                        s,
+                        r##"<line x1="{xx:.1}" y1="{:.1}" x2="{xx:.1}" y2="{:.1}" stroke="{color}"/>"##,
+                        py(a),
+                        py(c)
+                    );
+                }
+            }
+            if k > 0.0 {
+                let _ = write!(
+                    s,
+                    r##"<circle cx="{xx:.1}" cy="{:.1}" r="3" fill="{color}"><title>{}: {} K = {} N/m</title></circle>"##,
+                    py(k),
+                    xml_escape(&name),
+                    row.role.as_deref().unwrap_or("?"),
+                    fmt_sig(k)
+                );
+            }
+        }
+    }
+    s.push_str("</svg>\n");
+    s
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

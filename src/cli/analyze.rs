@@ -1,4 +1,5 @@
-//! `guvsort analyze`: the paper's batch method on one file.
+//! `guvsort analyze`: the paper's batch method on one file, or on a series of files
+//! ([`super::series`]: several files, a directory or a pattern).
 
 use super::{exit, CliError, CliResult, MetaArgs, Progress};
 use crate::analysis::{self, Analysis, AnalysisConfig, AnalysisError, Measured};
@@ -19,12 +20,33 @@ Examples:
   guvsort analyze m.rtdc --components 3 --json   the paper's 3-class fit, as JSON
   guvsort analyze m.tsv --pixel-size 0.34 --flow-rate 0.04 --channel-width 20 \\
       --medium CellCarrierB --temperature 23.7   a dclab TSV export (area_um, deform)
+  guvsort analyze day1/ --summary day1.tsv --plot day1.svg
+                                                 a series: every .rtdc/.tsv/.csv of a
+                                                 directory, in parallel, one row per
+                                                 file and population
+  guvsort analyze 'day1/dopc_*.rtdc' b.rtdc --json --jobs 2
+
+With more than one input (or a directory or a pattern) every file gets the same
+options and is analysed on its own; a file that fails is listed with its error and
+exit code and does not stop the others; the exit code is 0 when every file was
+analysed, else that of the first failing file in input order.
 
 The JSON schema is documented in the README (`analyze --json`).")]
 pub struct AnalyzeArgs {
-    /// Measurement: .rtdc (HDF5, Shape-In/dclab) or a TSV/CSV export with at least
-    /// `area_um` and `deform` columns.
-    pub file: PathBuf,
+    /// Measurements: .rtdc files (HDF5, Shape-In/dclab) or TSV/CSV exports with at
+    /// least `area_um` and `deform` columns; a directory stands for its .rtdc, .tsv
+    /// and .csv files (not recursive), a file name with `*` or `?` for the files it
+    /// matches in its directory.
+    #[arg(required = true, num_args = 1.., value_name = "FILE")]
+    pub files: Vec<PathBuf>,
+    /// Series: one row per file and population, tab-separated, to this file (columns
+    /// as in `--json`'s `rows`).
+    #[arg(long, value_name = "OUT.tsv")]
+    pub summary: Option<PathBuf>,
+    /// Series: files analysed at once (default: the machine's cores; ignored for one
+    /// file).
+    #[arg(long, value_name = "N")]
+    pub jobs: Option<usize>,
     /// Mixture components on ln K: 2 (vesicles + outliers), 3 (two vesicle kinds +
     /// outliers), any count up to 8, or `auto` (lowest BIC over 1–4).
     #[arg(long, default_value = "2", value_parser = parse_components)]
@@ -32,16 +54,19 @@ pub struct AnalyzeArgs {
     /// Print one JSON object on stdout instead of the table.
     #[arg(long)]
     pub json: bool,
-    /// Write one row per event (tab-separated) to this file.
+    /// Write one row per event (tab-separated) to this file; also when no event
+    /// passes the filters (exit 4). One input only.
     #[arg(long, value_name = "OUT.tsv")]
     pub events: Option<PathBuf>,
-    /// Write an SVG figure: ln K histogram with components, D vs A with fit lines.
+    /// Write an SVG figure: ln K histogram with components, D vs A with fit lines;
+    /// for a series, K (collective, with its CI) per file and population.
     #[arg(long, value_name = "OUT.svg")]
     pub plot: Option<PathBuf>,
     /// Write the analysed events (contours, Shape-In features) with their per-event
     /// results as dclab user-defined features (`userdef0..9`, see
     /// `guvsort::cli::analyze::EXPORT_USERDEF`) and the analysis JSON as the log
-    /// `guvsort-analysis`, to this .rtdc file. Needs an .rtdc input.
+    /// `guvsort-analysis`, to this .rtdc file; also when no event passes the
+    /// filters. Needs one .rtdc input.
     #[arg(long, value_name = "OUT.rtdc")]
     pub export: Option<PathBuf>,
     #[command(flatten)]
@@ -150,6 +175,19 @@ fn is_table(path: &Path) -> bool {
 /// # Errors
 /// A [`CliError`] with exit code 3 naming the file and what is wrong.
 pub fn load(path: &Path, pixel_size_um: Option<f64>) -> Result<Loaded, CliError> {
+    load_with(path, pixel_size_um, true)
+}
+
+/// [`load`], with the progress line on stderr only when `progress` (a series shows
+/// its own).
+///
+/// # Errors
+/// As [`load`].
+pub fn load_with(
+    path: &Path,
+    pixel_size_um: Option<f64>,
+    progress: bool,
+) -> Result<Loaded, CliError> {
     if is_table(path) {
         let t = tsv::read_table(path).map_err(CliError::bad_input)?;
         let col = |n: &str| t.column(n);
@@ -187,7 +225,7 @@ pub fn load(path: &Path, pixel_size_um: Option<f64>) -> Result<Loaded, CliError>
     let mut fx = FeatureExtractor::new();
     let mut contour: Vec<Point> = Vec::new();
     let mut events = Vec::with_capacity(n);
-    let mut progress = Progress::new("reading events", n);
+    let mut progress = Progress::new("reading events", if progress { n } else { 0 });
     for i in 0..n {
         f.contour(i, &mut contour).map_err(CliError::bad_input)?;
         // Without a pixel size the features cannot be computed; Measurement::resolve
@@ -201,38 +239,114 @@ pub fn load(path: &Path, pixel_size_um: Option<f64>) -> Result<Loaded, CliError>
     Ok(Loaded { meta, events })
 }
 
-pub fn run(args: &AnalyzeArgs) -> CliResult {
+/// The analysis settings of `args` (filters, components, seed, model).
+///
+/// # Errors
+/// An invalid filter value, exit code 3.
+pub fn config(args: &AnalyzeArgs) -> Result<AnalysisConfig, CliError> {
     let mut cfg = args.filters.config(args.components, args.seed)?;
     cfg.mixture = args.mixture;
+    Ok(cfg)
+}
+
+/// What analysing one file gave: the analysis, or the error with its exit code and,
+/// when no event passed the filters, the partial analysis (measurement and per-event
+/// rows, no populations).
+pub struct FileOutcome {
+    pub analysis: Option<Analysis>,
+    /// The resolved measurement, when the metadata could be resolved.
+    pub measurement: Option<Measurement>,
+    pub error: Option<CliError>,
+}
+
+/// Loads and analyses one file with `cfg` and the metadata flags of `args`.
+pub fn analyze_file(
+    path: &Path,
+    args: &AnalyzeArgs,
+    cfg: &AnalysisConfig,
+    progress: bool,
+) -> FileOutcome {
+    let fail = |error: CliError| FileOutcome {
+        analysis: None,
+        measurement: None,
+        error: Some(error),
+    };
     let overrides = args.meta.overrides();
-    let loaded = load(&args.file, overrides.pixel_size_um)?;
-    let meas = Measurement::resolve(&loaded.meta, &overrides)
-        .map_err(|e| CliError::bad_input(anyhow::anyhow!("{}: {e}", args.file.display())))?;
-    let a = analysis::analyze(&loaded.events, &meas, &cfg).map_err(|e| match e {
-        AnalysisError::NoEvents { .. } => CliError {
-            code: exit::NO_EVENTS,
-            error: anyhow::anyhow!("{}: {e}", args.file.display()),
-        },
-        other => CliError::from(anyhow::anyhow!("{}: {other}", args.file.display())),
-    })?;
-    if let Some(p) = &args.events {
-        write_events(p, &a).map_err(|e| anyhow::anyhow!("writing {}: {e}", p.display()))?;
-    }
-    if let Some(p) = &args.export {
-        if is_table(&args.file) {
-            return Err(CliError::bad_input(anyhow::anyhow!(
-                "--export needs an .rtdc input (with contours or masks); {} is a table",
-                args.file.display()
-            )));
+    let loaded = match load_with(path, overrides.pixel_size_um, progress) {
+        Ok(l) => l,
+        Err(e) => return fail(e),
+    };
+    let meas = match Measurement::resolve(&loaded.meta, &overrides) {
+        Ok(m) => m,
+        Err(e) => {
+            return fail(CliError::bad_input(anyhow::anyhow!(
+                "{}: {e}",
+                path.display()
+            )))
         }
-        export(&args.file, p, &a, &meas, overrides.pixel_size_um)
-            .map_err(|e| anyhow::anyhow!("writing {}: {e:#}", p.display()))?;
+    };
+    match analysis::analyze(&loaded.events, &meas, cfg) {
+        Ok(a) => FileOutcome {
+            analysis: Some(a),
+            measurement: Some(meas),
+            error: None,
+        },
+        Err(e) => {
+            let msg = format!("{}: {e}", path.display());
+            match e {
+                AnalysisError::NoEvents { partial, .. } => FileOutcome {
+                    analysis: Some(*partial),
+                    measurement: Some(meas),
+                    error: Some(CliError {
+                        code: exit::NO_EVENTS,
+                        error: anyhow::anyhow!(msg),
+                    }),
+                },
+                _ => FileOutcome {
+                    analysis: None,
+                    measurement: Some(meas),
+                    error: Some(CliError::from(anyhow::anyhow!(msg))),
+                },
+            }
+        }
     }
+}
+
+pub fn run(args: &AnalyzeArgs) -> CliResult {
+    let cfg = config(args)?;
+    let inputs = super::series::expand_inputs(&args.files)?;
+    // A --summary makes a series of one file too (a pattern may match one file).
+    if inputs.series || args.summary.is_some() {
+        return super::series::run(args, &cfg, &inputs.files);
+    }
+    let file = &inputs.files[0];
+    if args.export.is_some() && is_table(file) {
+        return Err(CliError::bad_input(anyhow::anyhow!(
+            "--export needs an .rtdc input (with contours or masks); {} is a table",
+            file.display()
+        )));
+    }
+    let out = analyze_file(file, args, &cfg, true);
+    // --events and --export are written whenever the events were read, also when none
+    // passed the filters.
+    if let Some(a) = &out.analysis {
+        if let Some(p) = &args.events {
+            write_events(p, a).map_err(|e| anyhow::anyhow!("writing {}: {e}", p.display()))?;
+        }
+        if let (Some(p), Some(meas)) = (&args.export, &out.measurement) {
+            export(file, p, a, meas, args.meta.overrides().pixel_size_um)
+                .map_err(|e| anyhow::anyhow!("writing {}: {e:#}", p.display()))?;
+        }
+    }
+    if let Some(e) = out.error {
+        return Err(e);
+    }
+    let a = out.analysis.expect("an analysis when there is no error");
     if let Some(p) = &args.plot {
         let title = format!(
             "{} — {} events used",
-            args.file.file_name().map_or_else(
-                || args.file.display().to_string(),
+            file.file_name().map_or_else(
+                || file.display().to_string(),
                 |n| n.to_string_lossy().into_owned()
             ),
             a.events.used
@@ -246,7 +360,7 @@ pub fn run(args: &AnalyzeArgs) -> CliResult {
         serde_json::to_writer_pretty(&mut out, &a)?;
         writeln!(out)?;
     } else {
-        print_table(&mut out, &args.file, &a)?;
+        print_table(&mut out, file, &a)?;
     }
     Ok(())
 }

@@ -13,6 +13,7 @@ pub mod demo;
 #[cfg(any(feature = "iceoryx2", feature = "zenoh"))]
 pub mod live;
 pub mod proto;
+pub mod series;
 pub mod simulate;
 
 use clap::{Args, Parser, Subcommand};

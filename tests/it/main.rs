@@ -14,6 +14,8 @@ mod alloc_count;
 #[cfg(any(feature = "iceoryx2", feature = "zenoh"))]
 mod common;
 
+#[cfg(unix)]
+mod analyze_series;
 #[cfg(feature = "iceoryx2")]
 mod bench_smoke;
 mod c_layout;

@@ -1,0 +1,493 @@
+//! `guvsort analyze` over a measurement series: several files, a directory or a
+//! pattern, analysed in parallel with the same options, summarised as one table (one
+//! row per file × population), one JSON document and one plot.
+//!
+//! Each file is analysed exactly as `guvsort analyze FILE` would (the same
+//! [`super::analyze::analyze_file`]); only the reporting differs. A file that fails
+//! is a row with its error and exit code and does not stop the others.
+
+use super::analyze::{analyze_file, AnalyzeArgs};
+use super::{exit, CliError, CliResult};
+use crate::analysis::{Analysis, AnalysisConfig, MeasurementSummary};
+use serde::Serialize;
+use std::io::{IsTerminal, Write};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Mutex;
+use std::time::Instant;
+
+/// The files named on the command line.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Inputs {
+    pub files: Vec<PathBuf>,
+    /// More than one input, or a directory or a pattern: the series report.
+    pub series: bool,
+}
+
+/// Extensions a directory or a pattern picks up.
+const MEASUREMENT_EXT: [&str; 3] = ["rtdc", "tsv", "csv"];
+
+fn has_measurement_ext(p: &Path) -> bool {
+    p.extension()
+        .and_then(|e| e.to_str())
+        .is_some_and(|e| MEASUREMENT_EXT.iter().any(|m| e.eq_ignore_ascii_case(m)))
+}
+
+/// `*` (any run, also empty) and `?` (one character) against a whole file name.
+pub fn wildcard_match(pattern: &str, name: &str) -> bool {
+    let (p, n): (Vec<char>, Vec<char>) = (pattern.chars().collect(), name.chars().collect());
+    // Iterative matcher with one backtrack point (the last `*`).
+    let (mut i, mut j, mut star, mut mark) = (0, 0, None, 0);
+    while j < n.len() {
+        if i < p.len() && (p[i] == '?' || p[i] == n[j]) {
+            i += 1;
+            j += 1;
+        } else if i < p.len() && p[i] == '*' {
+            star = Some(i);
+            mark = j;
+            i += 1;
+        } else if let Some(s) = star {
+            i = s + 1;
+            mark += 1;
+            j = mark;
+        } else {
+            return false;
+        }
+    }
+    p[i..].iter().all(|&c| c == '*')
+}
+
+fn sorted_dir(dir: &Path, keep: impl Fn(&Path) -> bool) -> Result<Vec<PathBuf>, CliError> {
+    let rd = std::fs::read_dir(dir)
+        .map_err(|e| CliError::bad_input(anyhow::anyhow!("{}: {e}", dir.display())))?;
+    let mut v = Vec::new();
+    for entry in rd {
+        let p = entry
+            .map_err(|e| CliError::bad_input(anyhow::anyhow!("{}: {e}", dir.display())))?
+            .path();
+        if p.is_file() && keep(&p) {
+            v.push(p);
+        }
+    }
+    v.sort();
+    Ok(v)
+}
+
+/// Expands the command line's inputs, in order: a file as given, a directory to its
+/// .rtdc/.tsv/.csv files (sorted by name, not recursive), a file name containing `*`
+/// or `?` to the files it matches in its directory (sorted; the pattern is matched
+/// here, so it works quoted and on shells that do not expand it).
+///
+/// # Errors
+/// Exit code 3 for a directory that cannot be read, a pattern that matches nothing or
+/// a directory without measurements, naming it.
+pub fn expand_inputs(inputs: &[PathBuf]) -> Result<Inputs, CliError> {
+    let mut files = Vec::new();
+    let mut series = inputs.len() > 1;
+    for p in inputs {
+        let name = p.file_name().and_then(|n| n.to_str()).unwrap_or("");
+        if p.is_dir() {
+            series = true;
+            let found = sorted_dir(p, has_measurement_ext)?;
+            if found.is_empty() {
+                return Err(CliError::bad_input(anyhow::anyhow!(
+                    "{}: no .rtdc, .tsv or .csv file in this directory",
+                    p.display()
+                )));
+            }
+            files.extend(found);
+        } else if !p.exists() && (name.contains('*') || name.contains('?')) {
+            series = true;
+            let dir = match p.parent() {
+                Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
+                _ => PathBuf::from("."),
+            };
+            let found = sorted_dir(&dir, |f| {
+                f.file_name()
+                    .and_then(|n| n.to_str())
+                    .is_some_and(|n| wildcard_match(name, n))
+            })?;
+            if found.is_empty() {
+                return Err(CliError::bad_input(anyhow::anyhow!(
+                    "{}: the pattern matches no file",
+                    p.display()
+                )));
+            }
+            files.extend(found);
+        } else {
+            files.push(p.clone());
+        }
+    }
+    Ok(Inputs { files, series })
+}
+
+/// One file of a series in `--json`.
+#[derive(Debug, Serialize)]
+pub struct SeriesFile {
+    pub file: String,
+    /// 0 analysed; else the exit code `guvsort analyze FILE` would give (3 bad input,
+    /// 4 no event passed the filters, 1 other failure).
+    pub exit_code: i32,
+    pub error: Option<String>,
+    /// The analysis, as `analyze --json` prints it (without populations when no event
+    /// passed the filters; absent when the file could not be read).
+    pub analysis: Option<Analysis>,
+}
+
+/// One row of the summary: a file × population, or a file without population (its
+/// error, or no vesicle found).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct SummaryRow {
+    pub file: String,
+    pub pixel_size_um: Option<f64>,
+    pub flow_rate_ul_s: Option<f64>,
+    pub channel_width_um: Option<f64>,
+    pub viscosity_mpa_s: Option<f64>,
+    pub temperature_c: Option<f64>,
+    /// `outlier` or `vesicle`; absent on a row without population.
+    pub role: Option<String>,
+    pub n: Option<usize>,
+    pub weight: Option<f64>,
+    pub lnk_mean: Option<f64>,
+    pub lnk_sd: Option<f64>,
+    pub k_direct_median: Option<f64>,
+    pub k_collective: Option<f64>,
+    pub k_collective_lo: Option<f64>,
+    pub k_collective_hi: Option<f64>,
+    pub n_censored: Option<usize>,
+    /// The population's flags, comma-separated.
+    pub flags: String,
+    pub exit_code: i32,
+    pub error: Option<String>,
+}
+
+/// The columns of `--summary`, in order (the [`SummaryRow`] fields).
+pub const SUMMARY_COLUMNS: [&str; 19] = [
+    "file",
+    "pixel_size_um",
+    "flow_rate_ul_s",
+    "channel_width_um",
+    "viscosity_mpa_s",
+    "temperature_c",
+    "role",
+    "n",
+    "weight",
+    "lnk_mean",
+    "lnk_sd",
+    "k_direct_median",
+    "k_collective",
+    "k_collective_lo",
+    "k_collective_hi",
+    "n_censored",
+    "flags",
+    "exit_code",
+    "error",
+];
+
+/// The whole series in `--json`.
+#[derive(Debug, Serialize)]
+pub struct SeriesReport {
+    pub files: Vec<SeriesFile>,
+    pub rows: Vec<SummaryRow>,
+    /// Files that failed (exit code ≠ 0).
+    pub failed: usize,
+    /// Files analysed at once.
+    pub jobs: usize,
+}
+
+/// The summary rows of one file.
+pub fn rows_of(f: &SeriesFile) -> Vec<SummaryRow> {
+    let m: Option<MeasurementSummary> = f.analysis.as_ref().map(|a| a.measurement);
+    let base = SummaryRow {
+        file: f.file.clone(),
+        pixel_size_um: m.map(|m| m.pixel_size_um),
+        flow_rate_ul_s: m.map(|m| m.flow_rate_ul_s),
+        channel_width_um: m.map(|m| m.channel_width_um),
+        viscosity_mpa_s: m.map(|m| m.viscosity_mpa_s),
+        temperature_c: m.and_then(|m| m.temperature_c),
+        role: None,
+        n: None,
+        weight: None,
+        lnk_mean: None,
+        lnk_sd: None,
+        k_direct_median: None,
+        k_collective: None,
+        k_collective_lo: None,
+        k_collective_hi: None,
+        n_censored: None,
+        flags: String::new(),
+        exit_code: f.exit_code,
+        error: f.error.clone(),
+    };
+    let pops = f.analysis.as_ref().map_or(&[][..], |a| &a.populations[..]);
+    if pops.is_empty() {
+        return vec![base];
+    }
+    pops.iter()
+        .map(|p| {
+            let ci = p.k_collective_ci.unwrap_or([None, None]);
+            SummaryRow {
+                role: serde_json::to_value(p.role)
+                    .ok()
+                    .and_then(|v| v.as_str().map(str::to_string)),
+                n: Some(p.n),
+                weight: Some(p.weight),
+                lnk_mean: Some(p.lnk_mean),
+                lnk_sd: Some(p.lnk_sd),
+                k_direct_median: p.k_direct_median,
+                k_collective: p.k_collective,
+                k_collective_lo: ci[0],
+                k_collective_hi: ci[1],
+                n_censored: Some(p.n_censored),
+                flags: p.flags.join(","),
+                ..base.clone()
+            }
+        })
+        .collect()
+}
+
+fn cell<T: std::fmt::Display>(v: Option<T>) -> String {
+    v.map_or(String::new(), |x| x.to_string())
+}
+
+/// `--summary`: a header of [`SUMMARY_COLUMNS`], then one line per row; empty cells
+/// for absent values; tabs and newlines in an error text become spaces.
+pub fn write_summary(path: &Path, rows: &[SummaryRow]) -> std::io::Result<()> {
+    let mut w = std::io::BufWriter::new(std::fs::File::create(path)?);
+    writeln!(w, "{}", SUMMARY_COLUMNS.join("\t"))?;
+    for r in rows {
+        let clean = |s: &str| s.replace(['\t', '\n', '\r'], " ");
+        let cells = [
+            clean(&r.file),
+            cell(r.pixel_size_um),
+            cell(r.flow_rate_ul_s),
+            cell(r.channel_width_um),
+            cell(r.viscosity_mpa_s),
+            cell(r.temperature_c),
+            r.role.clone().unwrap_or_default(),
+            cell(r.n),
+            cell(r.weight),
+            cell(r.lnk_mean),
+            cell(r.lnk_sd),
+            cell(r.k_direct_median),
+            cell(r.k_collective),
+            cell(r.k_collective_lo),
+            cell(r.k_collective_hi),
+            cell(r.n_censored),
+            r.flags.clone(),
+            r.exit_code.to_string(),
+            r.error.as_deref().map(clean).unwrap_or_default(),
+        ];
+        writeln!(w, "{}", cells.join("\t"))?;
+    }
+    w.flush()
+}
+
+/// Analyses `files` with `jobs` workers; the outcomes in input order. `tick(done,
+/// events)` runs after each file.
+pub fn analyze_all(
+    files: &[PathBuf],
+    args: &AnalyzeArgs,
+    cfg: &AnalysisConfig,
+    jobs: usize,
+    tick: &(dyn Fn(usize, usize) + Sync),
+) -> Vec<SeriesFile> {
+    let next = AtomicUsize::new(0);
+    let done = AtomicUsize::new(0);
+    let events = AtomicUsize::new(0);
+    let out: Mutex<Vec<Option<SeriesFile>>> = Mutex::new((0..files.len()).map(|_| None).collect());
+    std::thread::scope(|s| {
+        for _ in 0..jobs.clamp(1, files.len().max(1)) {
+            s.spawn(|| loop {
+                let i = next.fetch_add(1, Ordering::Relaxed);
+                let Some(path) = files.get(i) else { break };
+                let o = analyze_file(path, args, cfg, false);
+                let n = o.analysis.as_ref().map_or(0, |a| a.events.total);
+                let f = SeriesFile {
+                    file: path.display().to_string(),
+                    exit_code: o.error.as_ref().map_or(exit::OK, |e| e.code),
+                    error: o.error.as_ref().map(|e| super::error_chain(&e.error)),
+                    analysis: o.analysis,
+                };
+                out.lock().expect("no worker panics holding it")[i] = Some(f);
+                let d = done.fetch_add(1, Ordering::Relaxed) + 1;
+                let ev = events.fetch_add(n, Ordering::Relaxed) + n;
+                tick(d, ev);
+            });
+        }
+    });
+    out.into_inner()
+        .expect("no worker panicked")
+        .into_iter()
+        .map(|f| f.expect("every file analysed"))
+        .collect()
+}
+
+/// `guvsort analyze` on a series (module docs).
+pub fn run(args: &AnalyzeArgs, cfg: &AnalysisConfig, files: &[PathBuf]) -> CliResult {
+    if args.events.is_some() || args.export.is_some() {
+        return Err(CliError {
+            code: exit::USAGE,
+            error: anyhow::anyhow!(
+                "--events and --export write one file's events; {} inputs given (use --summary for the series)",
+                files.len()
+            ),
+        });
+    }
+    let jobs = match args.jobs {
+        Some(0) => {
+            return Err(CliError {
+                code: exit::USAGE,
+                error: anyhow::anyhow!("--jobs 0: give at least 1"),
+            })
+        }
+        Some(j) => j,
+        None => std::thread::available_parallelism().map_or(1, |n| n.get()),
+    };
+    let show = !args.json && std::io::stderr().is_terminal();
+    let t0 = Instant::now();
+    let total = files.len();
+    let progress = Mutex::new(());
+    let tick = |done: usize, events: usize| {
+        if show {
+            let _g = progress.lock();
+            let rate = events as f64 / t0.elapsed().as_secs_f64().max(1e-9);
+            eprint!("\ranalysing: {done}/{total} files, {rate:.0} events/s");
+            if done == total {
+                eprintln!();
+            }
+        }
+    };
+    let outcomes = analyze_all(files, args, cfg, jobs, &tick);
+    let rows: Vec<SummaryRow> = outcomes.iter().flat_map(rows_of).collect();
+    let failed = outcomes.iter().filter(|f| f.exit_code != exit::OK).count();
+    if let Some(p) = &args.summary {
+        write_summary(p, &rows).map_err(|e| anyhow::anyhow!("writing {}: {e}", p.display()))?;
+    }
+    if let Some(p) = &args.plot {
+        let title = format!("{} files, K per population", outcomes.len());
+        std::fs::write(p, crate::plot::render_series(&rows, &title))
+            .map_err(|e| anyhow::anyhow!("writing {}: {e}", p.display()))?;
+    }
+    let stdout = std::io::stdout();
+    let mut out = stdout.lock();
+    let first_code = outcomes
+        .iter()
+        .map(|f| f.exit_code)
+        .find(|&c| c != exit::OK);
+    if args.json {
+        let report = SeriesReport {
+            files: outcomes,
+            rows,
+            failed,
+            jobs,
+        };
+        serde_json::to_writer_pretty(&mut out, &report)?;
+        writeln!(out)?;
+    } else {
+        print_series(&mut out, &rows)?;
+        for f in outcomes.iter().filter(|f| f.exit_code != exit::OK) {
+            eprintln!(
+                "guvsort: {} (exit {})",
+                f.error.as_deref().unwrap_or("failed"),
+                f.exit_code
+            );
+        }
+    }
+    match first_code {
+        None => Ok(()),
+        Some(code) => Err(CliError {
+            code,
+            error: anyhow::anyhow!(
+                "{failed} of {total} files failed (each is in the report with its error and exit code)"
+            ),
+        }),
+    }
+}
+
+fn print_series(out: &mut impl Write, rows: &[SummaryRow]) -> std::io::Result<()> {
+    writeln!(
+        out,
+        "{:<40} {:>8} {:>6} {:>7} {:>10} {:>22}  error",
+        "file", "role", "n", "weight", "K [mN/m]", "K coll. (95 % CI)"
+    )?;
+    let mn = |v: Option<f64>| v.map_or("-".to_string(), |k| format!("{:.1}", k * 1e3));
+    for r in rows {
+        let name = Path::new(&r.file)
+            .file_name()
+            .map_or(r.file.clone(), |n| n.to_string_lossy().into_owned());
+        writeln!(
+            out,
+            "{:<40} {:>8} {:>6} {:>7} {:>10} {:>22}  {}",
+            name,
+            r.role.as_deref().unwrap_or("-"),
+            r.n.map_or("-".into(), |n| n.to_string()),
+            r.weight.map_or("-".into(), |w| format!("{w:.3}")),
+            mn(r.k_direct_median),
+            format!(
+                "{} ({}–{})",
+                mn(r.k_collective),
+                mn(r.k_collective_lo),
+                mn(r.k_collective_hi)
+            ),
+            r.error.as_deref().unwrap_or("")
+        )?;
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn wildcards() {
+        for (p, n, want) in [
+            ("*.rtdc", "a.rtdc", true),
+            ("*.rtdc", "a.rtdc.bak", false),
+            ("dopc_?.rtdc", "dopc_1.rtdc", true),
+            ("dopc_?.rtdc", "dopc_12.rtdc", false),
+            ("*", "", true),
+            ("a*b*c", "aXbYc", true),
+            ("a*b*c", "aXbYd", false),
+            ("**x", "x", true),
+            ("", "a", false),
+        ] {
+            assert_eq!(wildcard_match(p, n), want, "{p:?} vs {n:?}");
+        }
+    }
+
+    #[test]
+    fn expands_directories_and_patterns_in_order() {
+        let d = tempfile::tempdir().unwrap();
+        for f in ["b.rtdc", "a.tsv", "c.txt", "d.CSV"] {
+            std::fs::write(d.path().join(f), "").unwrap();
+        }
+        let one = d.path().join("b.rtdc");
+        let r = expand_inputs(std::slice::from_ref(&one)).unwrap();
+        assert_eq!(
+            r,
+            Inputs {
+                files: vec![one.clone()],
+                series: false
+            }
+        );
+        let r = expand_inputs(&[d.path().to_path_buf()]).unwrap();
+        let names: Vec<_> = r
+            .files
+            .iter()
+            .map(|p| p.file_name().unwrap().to_str().unwrap().to_string())
+            .collect();
+        assert_eq!(names, ["a.tsv", "b.rtdc", "d.CSV"]);
+        assert!(r.series);
+        let r = expand_inputs(&[d.path().join("*.rtdc"), d.path().join("a.tsv")]).unwrap();
+        assert_eq!(r.files, vec![one, d.path().join("a.tsv")]);
+        let e = expand_inputs(&[d.path().join("*.h5")]).unwrap_err();
+        assert_eq!(e.code, exit::BAD_INPUT);
+        assert!(
+            e.error.to_string().contains("matches no file"),
+            "{}",
+            e.error
+        );
+    }
+}
