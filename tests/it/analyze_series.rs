@@ -3,15 +3,9 @@
 //! table, one JSON document and one plot; each file's result equal to its
 //! single-file analysis; `--events` written also when no event passes the filters.
 
+use crate::cmd::{guvsort, simulate};
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
-
-fn guvsort(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_guvsort"))
-        .args(args)
-        .output()
-        .expect("run guvsort")
-}
+use std::process::Output;
 
 fn real_files() -> Vec<PathBuf> {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/rtdc");
@@ -31,23 +25,7 @@ fn series_dir(dir: &Path, n: usize) -> (Vec<PathBuf>, Vec<PathBuf>) {
     for scene in ["dopc", "smchol", "mixed"] {
         for seed in 1..=4 {
             let p = dir.join(format!("{scene}_{seed}.rtdc"));
-            let o = guvsort(&[
-                "simulate",
-                "--scene",
-                scene,
-                "--events",
-                &n.to_string(),
-                "--seed",
-                &seed.to_string(),
-                "--out",
-                p.to_str().unwrap(),
-            ]);
-            assert_eq!(
-                o.status.code(),
-                Some(0),
-                "{}",
-                String::from_utf8_lossy(&o.stderr)
-            );
+            simulate(&p, scene, n, seed);
             sim.push(p);
         }
     }
@@ -219,18 +197,7 @@ fn a_directory_is_one_series_each_file_as_analysed_alone() {
 fn a_missing_file_in_a_series_is_listed_and_the_others_analysed() {
     let tmp = tempfile::tempdir().unwrap();
     let good = tmp.path().join("dopc.rtdc");
-    let o = guvsort(&[
-        "simulate",
-        "--scene",
-        "dopc",
-        "--events",
-        "200",
-        "--seed",
-        "2",
-        "--out",
-        good.to_str().unwrap(),
-    ]);
-    assert_eq!(o.status.code(), Some(0));
+    simulate(&good, "dopc", 200, 2);
     let missing = tmp.path().join("missing.rtdc");
     let o = guvsort(&[
         "analyze",

@@ -1,16 +1,8 @@
 //! The `guvsort` binary as a user runs it: `demo`, `simulate` + `analyze` on the
 //! synthetic scenes against their ground truth, error exits, and every `--help`.
 
+use crate::cmd::guvsort;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
-
-fn guvsort(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_guvsort"))
-        .args(args)
-        .env("IOX2_LOG_LEVEL", "Error")
-        .output()
-        .expect("run guvsort")
-}
 
 fn ok_json(args: &[&str]) -> serde_json::Value {
     let o = guvsort(args);
@@ -24,23 +16,7 @@ fn ok_json(args: &[&str]) -> serde_json::Value {
 
 fn simulated(dir: &Path, scene: &str, n: usize) -> PathBuf {
     let p = dir.join(format!("{scene}.rtdc"));
-    let o = guvsort(&[
-        "simulate",
-        "--scene",
-        scene,
-        "--events",
-        &n.to_string(),
-        "--seed",
-        "1",
-        "--out",
-        p.to_str().unwrap(),
-    ]);
-    assert_eq!(
-        o.status.code(),
-        Some(0),
-        "simulate {scene}: {}",
-        String::from_utf8_lossy(&o.stderr)
-    );
+    crate::cmd::simulate(&p, scene, n, 1);
     p
 }
 

@@ -10,6 +10,7 @@
 //! iceoryx2`, …) skip them instead of failing to build.
 
 mod alloc_count;
+mod cmd;
 
 #[cfg(any(feature = "iceoryx2", feature = "zenoh"))]
 mod common;
