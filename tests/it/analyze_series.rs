@@ -240,9 +240,13 @@ fn events_are_written_when_no_event_passes_the_filters() {
         Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/rtdc/calibration_beads.rtdc");
     let tmp = tempfile::tempdir().unwrap();
     let ev = tmp.path().join("beads.tsv");
+    // The file has no setup:temperature: given here, so that the metadata resolves
+    // and it is the filters that reject every event (beads are too small and round).
     let o = guvsort(&[
         "analyze",
         beads.to_str().unwrap(),
+        "--temperature",
+        "23",
         "--events",
         ev.to_str().unwrap(),
     ]);
