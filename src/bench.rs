@@ -64,6 +64,12 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
+/// `refit.nice` of the bench's sorters: the lowest priority, so that on a machine with
+/// as many busy threads as cores (the bench's replayer and sorter on 2 cores) the
+/// refit does not take a core from `decide` ([`crate::service::refit::set_nice`]).
+/// Reported with the numbers.
+pub const BENCH_REFIT_NICE: i32 = 19;
+
 /// Environment variable that turns a run into the callgrind child (compute loop only).
 pub const PROFILE_CHILD_ENV: &str = "GUVSORT_BENCH_PROFILE_CHILD";
 
@@ -400,6 +406,7 @@ fn warmed_sorter(scene: Scene, seed: u64) -> Result<(Sorter, SimMeasurement)> {
     };
     cfg.mixture.components = components_for(scene);
     cfg.policy.deadline_us = 0;
+    cfg.refit.nice = BENCH_REFIT_NICE;
     let prior = prior_model(&simulate::simulate(scene, 2000, seed + 1000), &cfg)?;
     let sim = simulate::simulate(scene, 2000, seed);
     let mut s = Sorter::new(cfg, Some(prior))?;
@@ -744,6 +751,7 @@ fn e2e_run_hist(
                 ..SorterConfig::default()
             };
             cfg.transport.service_prefix = prefix.clone();
+            cfg.refit.nice = BENCH_REFIT_NICE;
             cfg.transport.reports = vec![];
             cfg.policy.deadline_us = 0;
             cfg.mixture.components = components;
@@ -970,6 +978,7 @@ fn load_run(
         ..SorterConfig::default()
     };
     cfg.transport.service_prefix = prefix.clone();
+    cfg.refit.nice = BENCH_REFIT_NICE;
     cfg.transport.reports = vec![];
     cfg.transport.input = TransportKind::Iceoryx2;
     cfg.transport.decisions = vec![TransportKind::Iceoryx2];
@@ -1112,6 +1121,7 @@ fn load_section(quick: bool) -> Result<LoadResult> {
     let contours: Vec<Vec<Point>> = sim.events.iter().map(|e| e.contour.clone()).collect();
     let mut cfg = SorterConfig::default();
     cfg.mixture.components = components_for(scene);
+    cfg.refit.nice = BENCH_REFIT_NICE;
     let prior = prior_model(&simulate::simulate(scene, 2000, 6), &cfg)?;
     load_run(
         if quick { 2.0 } else { 60.0 },
@@ -2210,6 +2220,7 @@ pub fn run(opts: &BenchOptions) -> Result<BenchSummary> {
     let contours: Vec<Vec<Point>> = sim.events.iter().map(|e| e.contour.clone()).collect();
     let mut cfg = SorterConfig::default();
     cfg.mixture.components = components_for(scene);
+    cfg.refit.nice = BENCH_REFIT_NICE;
     let prior = prior_model(&simulate::simulate(scene, 2000, 6), &cfg)?;
 
     let rates: Vec<(Rate, usize)> = if q {
@@ -2890,7 +2901,7 @@ fn report_md(s: &BenchSummary) -> String {
     }
     let _ = writeln!(r, "\nThe ellipse rows are rejected by the area gate after features and direct law (they are far larger than a vesicle), so they show the contour-length cost; the max column is a single worst call and on a shared VM usually a preemption.\n");
 
-    let _ = writeln!(r, "## End-to-end latency: replay → serve → decision back\n\nThree threads in this process (replay, serve or bare echo; the client polls for decisions between sends), the `mixed` scene's contours (`ContourEvent` payload), a sorter started from a prior model (no warm-up in the measurement). **bare** = the same transport ports and wait mode answering each event with a `SortDecision` without computing. Latency is send → decision receipt at the replayer, µs, HDR histogram with 1 µs resolution.\n");
+    let _ = writeln!(r, "## End-to-end latency: replay → serve → decision back\n\nThree threads in this process (replay, serve or bare echo; the client polls for decisions between sends), the `mixed` scene's contours (`ContourEvent` payload), a sorter started from a prior model (no warm-up in the measurement), its background refit thread at `refit.nice = {BENCH_REFIT_NICE}` (the default is 0; at 0 the refit takes a core from the sorter on 2 cores, `service::refit::set_nice`). **bare** = the same transport ports and wait mode answering each event with a `SortDecision` without computing. Latency is send → decision receipt at the replayer, µs, HDR histogram with 1 µs resolution.\n");
     let _ = writeln!(r, "| transport | side | rate | sent | decisions | missing | achieved/s | p50 | p90 | p99 | p99.9 | max | service/bare p50 | service/bare p99.9 |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
     for e in &s.e2e {
         let bare = find_e2e(s, e.transport, Side::Bare, &e.rate);

@@ -44,6 +44,7 @@
 //! every = 5000                         # largest gap between refits (accepted events)
 //! min_gain_nats = 10.0                 # adopt a refit this much better than the local optimum
 //! max_disagreement = 0.02              # … or classifying this share of events differently
+//! nice = 0                             # refit thread's nice value (19: never takes CPU from decide)
 //!
 //! [population]
 //! forgetting = 1.0                     # 1 = none; 0.999 ≈ memory of 1000 events
@@ -558,6 +559,7 @@ pub const CONFIG_KEYS: &[KeyDoc] = &[
     k("refit.every", "integer ≥ 1, events", "largest gap between two refits in accepted events (earlier ones at 2×, then ×1.25 of the warm-up)"),
     k("refit.min_gain_nats", "float ≥ 0, nats", "adopt a refit when it beats the current model's local optimum on the same events by more than this"),
     k("refit.max_disagreement", "float in [0, 1]", "… or when the current model classifies more than this share of the reservoir's events differently from the refit"),
+    k("refit.nice", "integer 0–19", "nice value of the refit thread (Linux): 19 keeps it from taking CPU from a busy sorter, but then it may wait long for a core (0 = the sorter's priority)"),
     k("mixture.online.alpha", "float in (0.5, 1]", "step exponent of the online update"),
     k("mixture.online.lambda", "float in [0, 1)", "step floor: memory of about 1/lambda events once warmed up"),
     k("mixture.online.warmup_events", "float ≥ 1", "evidence of the warm-up model in events"),

@@ -617,7 +617,7 @@ impl Sorter {
         };
         let spec = FitSpec::of(&cfg);
         let worker = if cfg.refit.enabled && cfg.refit.background && cfg.stages.mixture {
-            Some(refit::Worker::start(spec).map_err(|e| {
+            Some(refit::Worker::start(spec, cfg.refit.nice).map_err(|e| {
                 ServiceError::Config(format!("refit: cannot start its thread: {e}"))
             })?)
         } else {
@@ -1325,10 +1325,7 @@ impl Sorter {
         if self.cfg.warmup.background {
             std::thread::Builder::new()
                 .name("guvsort-warmup-fit".into())
-                .spawn(move || {
-                    refit::lower_priority();
-                    fit();
-                })
+                .spawn(fit)
                 .expect("spawn the warm-up fit thread");
         } else {
             fit();

@@ -98,6 +98,9 @@ pub struct RefitSection {
     /// Share of the snapshot's events the current model classifies differently from
     /// the refit above which the refit is adopted, in [0, 1].
     pub max_disagreement: f64,
+    /// Nice value of the background refit thread, 0–19 (Linux; 0 = the sorter's own
+    /// priority, the default). See [`set_nice`] for the trade-off.
+    pub nice: i32,
 }
 
 impl Default for RefitSection {
@@ -109,6 +112,7 @@ impl Default for RefitSection {
             every: 5000,
             min_gain_nats: 10.0,
             max_disagreement: 0.02,
+            nice: 0,
         }
     }
 }
@@ -131,6 +135,9 @@ impl RefitSection {
                 "refit.min_gain_nats = {} must be finite and ≥ 0",
                 self.min_gain_nats
             ));
+        }
+        if !(0..=19).contains(&self.nice) {
+            return Err(format!("refit.nice = {} must be in 0–19", self.nice));
         }
         if !(0.0..=1.0).contains(&self.max_disagreement) {
             return Err(format!(
@@ -404,38 +411,46 @@ pub struct Worker {
     pub rx: crossbeam_channel::Receiver<Outcome>,
 }
 
-/// Lowers the calling thread to the lowest CPU priority (nice 19; Linux, where nice
-/// is per thread). For the fits that run beside the hot path (the refit worker and the
-/// background warm-up fit): on a machine with as many busy threads as cores (a
-/// busy-polling sorter and its replayer on 2 cores) an equal-priority fit takes a core
-/// from `decide`. Measured with `serve` + `replay --rate max --window 32` over
-/// iceoryx2 busy-poll on this 2-core VM (2000 events × 25 loops, two runs each):
-/// 41 000–45 000 events/s with the refit at normal priority, 65 000–69 000 at nice 19,
-/// 59 000–87 000 without a refit. At nice 19 the fit gets the CPU the hot path leaves,
-/// so a refit only takes longer under load (the schedule waits for it). Elsewhere a no-op; a refusal is ignored (the thread then runs at normal
-/// priority, as before).
-pub fn lower_priority() {
+/// Sets the calling thread's nice value (Linux, where nice is per thread; elsewhere a
+/// no-op; a refusal is ignored and the thread keeps its priority). `refit.nice`, for
+/// the refit worker.
+///
+/// The trade-off, measured with `serve` + `replay --rate max --window 32` over
+/// iceoryx2 busy-poll on this 2-core VM (2000 events × 25 loops, two runs each): with
+/// as many busy threads as cores, a refit at the sorter's priority takes a core from
+/// `decide` (41 000–45 000 events/s, against 59 000–87 000 with the refit off); at
+/// nice 19 it does not (65 000–69 000). But a nice-19 thread gets about 1.5 % of a core
+/// that a nice-0 thread keeps busy, and a busy-polling sorter keeps its core busy at
+/// any event rate: where the refit has no core of its own it then takes ~70× longer
+/// (a debug-build test that waits for an adoption never saw one). So the default is
+/// 0; 19 suits a machine where throughput at full load matters more than a prompt
+/// refit.
+pub fn set_nice(nice: i32) {
     #[cfg(target_os = "linux")]
     // SAFETY: gettid takes no arguments; setpriority with a thread id only changes
     // that thread's nice value and reports failure through its return value.
     unsafe {
         let tid = libc::syscall(libc::SYS_gettid);
-        let _ = libc::setpriority(libc::PRIO_PROCESS, tid as libc::id_t, 19);
+        let _ = libc::setpriority(libc::PRIO_PROCESS, tid as libc::id_t, nice);
     }
+    #[cfg(not(target_os = "linux"))]
+    let _ = nice;
 }
 
 impl Worker {
-    /// Starts the thread (at the lowest priority: [`lower_priority`]).
+    /// Starts the thread, at nice `nice` ([`set_nice`]; 0 leaves it alone).
     ///
     /// # Errors
     /// The OS refused a thread.
-    pub fn start(spec: FitSpec) -> std::io::Result<Worker> {
+    pub fn start(spec: FitSpec, nice: i32) -> std::io::Result<Worker> {
         let (tx, jobs) = crossbeam_channel::bounded::<Job>(1);
         let (done, rx) = crossbeam_channel::bounded::<Outcome>(1);
         std::thread::Builder::new()
             .name("guvsort-refit".into())
             .spawn(move || {
-                lower_priority();
+                if nice != 0 {
+                    set_nice(nice);
+                }
                 for job in jobs.iter() {
                     if done.send(run_job(job, &spec)).is_err() {
                         break;
@@ -534,9 +549,9 @@ mod tests {
 
     #[test]
     #[cfg(target_os = "linux")]
-    fn lowered_thread_runs_at_nice_19_and_others_keep_theirs() {
+    fn set_nice_lowers_only_the_calling_thread() {
         let nice = || {
-            // SAFETY: as in lower_priority.
+            // SAFETY: as in set_nice.
             unsafe {
                 let tid = libc::syscall(libc::SYS_gettid);
                 libc::getpriority(libc::PRIO_PROCESS, tid as libc::id_t)
@@ -544,7 +559,7 @@ mod tests {
         };
         let before = nice();
         let inside = std::thread::spawn(move || {
-            lower_priority();
+            set_nice(19);
             nice()
         })
         .join()
