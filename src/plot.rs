@@ -347,7 +347,7 @@ fn scatter_panel(s: &mut String, a: &Analysis, x0: f64, y0: f64) {
 pub fn render_series(rows: &[crate::cli::series::SummaryRow], title: &str) -> String {
     let mut files: Vec<&str> = Vec::new();
     for r in rows {
-        if files.last() != Some(&r.file.as_str()) && !files.contains(&r.file.as_str()) {
+        if !files.contains(&r.file.as_str()) {
             files.push(&r.file);
         }
     }

@@ -170,24 +170,12 @@ fn is_table(path: &Path) -> bool {
 
 /// Loads `path` (.rtdc via contours or traced masks; TSV/CSV via its columns).
 /// Features of contours are computed at `pixel_size_um` when given, else at the
-/// file's pixel size.
+/// file's pixel size. `progress`: a progress line on stderr for long files (a series
+/// shows its own instead).
 ///
 /// # Errors
 /// A [`CliError`] with exit code 3 naming the file and what is wrong.
-pub fn load(path: &Path, pixel_size_um: Option<f64>) -> Result<Loaded, CliError> {
-    load_with(path, pixel_size_um, true)
-}
-
-/// [`load`], with the progress line on stderr only when `progress` (a series shows
-/// its own).
-///
-/// # Errors
-/// As [`load`].
-pub fn load_with(
-    path: &Path,
-    pixel_size_um: Option<f64>,
-    progress: bool,
-) -> Result<Loaded, CliError> {
+pub fn load(path: &Path, pixel_size_um: Option<f64>, progress: bool) -> Result<Loaded, CliError> {
     if is_table(path) {
         let t = tsv::read_table(path).map_err(CliError::bad_input)?;
         let col = |n: &str| t.column(n);
@@ -272,7 +260,7 @@ pub fn analyze_file(
         error: Some(error),
     };
     let overrides = args.meta.overrides();
-    let loaded = match load_with(path, overrides.pixel_size_um, progress) {
+    let loaded = match load(path, overrides.pixel_size_um, progress) {
         Ok(l) => l,
         Err(e) => return fail(e),
     };
