@@ -246,38 +246,23 @@ pub fn rows_of(f: &SeriesFile) -> Vec<SummaryRow> {
         .collect()
 }
 
-fn cell<T: std::fmt::Display>(v: Option<T>) -> String {
-    v.map_or(String::new(), |x| x.to_string())
-}
-
-/// `--summary`: a header of [`SUMMARY_COLUMNS`], then one line per row; empty cells
-/// for absent values; tabs and newlines in an error text become spaces.
+/// `--summary`: a header of [`SUMMARY_COLUMNS`], then one line per row, each cell
+/// the row's JSON value of that column (so the table and `--json`'s `rows` cannot
+/// disagree); empty cells for absent values; tabs and newlines in a text become
+/// spaces.
 pub fn write_summary(path: &Path, rows: &[SummaryRow]) -> std::io::Result<()> {
     let mut w = std::io::BufWriter::new(std::fs::File::create(path)?);
     writeln!(w, "{}", SUMMARY_COLUMNS.join("\t"))?;
     for r in rows {
-        let clean = |s: &str| s.replace(['\t', '\n', '\r'], " ");
-        let cells = [
-            clean(&r.file),
-            cell(r.pixel_size_um),
-            cell(r.flow_rate_ul_s),
-            cell(r.channel_width_um),
-            cell(r.viscosity_mpa_s),
-            cell(r.temperature_c),
-            r.role.clone().unwrap_or_default(),
-            cell(r.n),
-            cell(r.weight),
-            cell(r.lnk_mean),
-            cell(r.lnk_sd),
-            cell(r.k_direct_median),
-            cell(r.k_collective),
-            cell(r.k_collective_lo),
-            cell(r.k_collective_hi),
-            cell(r.n_censored),
-            r.flags.clone(),
-            r.exit_code.to_string(),
-            r.error.as_deref().map(clean).unwrap_or_default(),
-        ];
+        let v = serde_json::to_value(r).map_err(std::io::Error::other)?;
+        let cells: Vec<String> = SUMMARY_COLUMNS
+            .iter()
+            .map(|c| match &v[*c] {
+                serde_json::Value::Null => String::new(),
+                serde_json::Value::String(t) => t.replace(['\t', '\n', '\r'], " "),
+                other => other.to_string(),
+            })
+            .collect();
         writeln!(w, "{}", cells.join("\t"))?;
     }
     w.flush()
@@ -439,6 +424,22 @@ fn print_series(out: &mut impl Write, rows: &[SummaryRow]) -> std::io::Result<()
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn summary_columns_are_the_rows_fields() {
+        let row = rows_of(&SeriesFile {
+            file: "x.rtdc".into(),
+            exit_code: 3,
+            error: Some("bad".into()),
+            analysis: None,
+        });
+        let v = serde_json::to_value(&row[0]).unwrap();
+        let mut keys: Vec<&str> = v.as_object().unwrap().keys().map(String::as_str).collect();
+        let mut cols = SUMMARY_COLUMNS.to_vec();
+        keys.sort_unstable();
+        cols.sort_unstable();
+        assert_eq!(keys, cols);
+    }
 
     #[test]
     fn wildcards() {
