@@ -1121,7 +1121,6 @@ fn load_section(quick: bool) -> Result<LoadResult> {
     let contours: Vec<Vec<Point>> = sim.events.iter().map(|e| e.contour.clone()).collect();
     let mut cfg = SorterConfig::default();
     cfg.mixture.components = components_for(scene);
-    cfg.refit.nice = BENCH_REFIT_NICE;
     let prior = prior_model(&simulate::simulate(scene, 2000, 6), &cfg)?;
     load_run(
         if quick { 2.0 } else { 60.0 },
@@ -2220,7 +2219,6 @@ pub fn run(opts: &BenchOptions) -> Result<BenchSummary> {
     let contours: Vec<Vec<Point>> = sim.events.iter().map(|e| e.contour.clone()).collect();
     let mut cfg = SorterConfig::default();
     cfg.mixture.components = components_for(scene);
-    cfg.refit.nice = BENCH_REFIT_NICE;
     let prior = prior_model(&simulate::simulate(scene, 2000, 6), &cfg)?;
 
     let rates: Vec<(Rate, usize)> = if q {
