@@ -26,17 +26,8 @@ fn main() -> anyhow::Result<()> {
     let scenes: Vec<StudyScene> = if a.len() > 3 {
         a[3..]
             .iter()
-            .map(|s| {
-                if s == "mixed10" {
-                    StudyScene {
-                        scene: Scene::Mixed,
-                        unsteady_fraction: Some(0.10),
-                    }
-                } else {
-                    StudyScene::plain(s.parse().unwrap())
-                }
-            })
-            .collect()
+            .map(|s| StudyScene::parse(s).map_err(anyhow::Error::msg))
+            .collect::<anyhow::Result<_>>()?
     } else {
         vec![StudyScene::plain(Scene::Mixed)]
     };

@@ -44,6 +44,22 @@ impl StudyScene {
             None => self.scene.name().to_string(),
         }
     }
+    /// A scene by name, as the study examples take it: a simulator scene name, or
+    /// `mixed10` for `mixed` with 10 % outliers (the issue-10 variant).
+    ///
+    /// # Errors
+    /// The simulator's message for an unknown name.
+    pub fn parse(name: &str) -> Result<StudyScene, String> {
+        if name == "mixed10" {
+            return Ok(StudyScene {
+                scene: Scene::Mixed,
+                unsteady_fraction: Some(0.10),
+            });
+        }
+        name.parse::<Scene>()
+            .map(StudyScene::plain)
+            .map_err(|e| e.to_string())
+    }
     /// The scene's simulation parameters, with this study's outlier share.
     pub fn params(&self) -> SceneParams {
         let mut p = self.scene.params();
