@@ -326,40 +326,39 @@ fn adaptive(obs: &DeformObs, m: f64, tau: f64) -> Term {
         m
     };
     let mut h2 = -it2;
+    let mut ev_hat = v.exp();
     for _ in 0..30 {
-        let e = v.exp();
+        let e = ev_hat;
         let g = -(v - m) * it2 + (d - e) * e * is2;
         h2 = -it2 + (d * e - 2.0 * e * e) * is2;
         // Where the likelihood is not concave, step with the prior's curvature only.
         let curv = h2.min(-it2);
         let step = (g / -curv).clamp(-2.0, 2.0);
-        let nv = (v + step).clamp(V_RANGE.0, V_RANGE.1);
         // The rule needs the mode only to a small fraction of the posterior's width
-        // (a Gauss–Hermite rule a little off-centre is still exact for a Gaussian).
-        let done = (nv - v).abs() < 1e-3 / (-curv).sqrt();
-        v = nv;
-        if done {
-            let e = v.exp();
-            h2 = -it2 + (d * e - 2.0 * e * e) * is2;
+        // (a Gauss–Hermite rule a little off-centre is still exact for a Gaussian): a
+        // step that small is not taken, and the rule is centred at v with the
+        // curvature there (one exponential fewer per term).
+        if step.abs() < 1e-3 / (-curv).sqrt() {
             break;
         }
+        v = (v + step).clamp(V_RANGE.0, V_RANGE.1);
+        ev_hat = v.exp();
     }
     let sh = 1.0 / (-h2).max(0.25 * it2).sqrt();
     let base = std::f64::consts::SQRT_2 * sh;
     let mut lw = [0.0; 10];
     let mut vs = [0.0; 10];
     let mut mx = f64::NEG_INFINITY;
-    let norm = -LN_2PI - tau.ln() - s.ln();
     // e^{v_k} = e^{v̂}·e^{±base·t_k}: the nodes are symmetric, so five exponentials
-    // serve all ten.
-    let ev_hat = v.exp();
+    // serve all ten. The constant −ln 2π − ln τ − ln s + ln base is added at the end
+    // (one logarithm instead of three).
     for (k, t) in GH_T.iter().enumerate().skip(5) {
         let g = (base * t).exp();
         for (kk, e) in [(k, ev_hat * g), (9 - k, ev_hat / g)] {
             let vk = v + base * GH_T[kk];
             let zv = vk - m;
             let zd = d - e;
-            lw[kk] = GH_LNW[kk] + norm - 0.5 * zv * zv * it2 - 0.5 * zd * zd * is2;
+            lw[kk] = GH_LNW[kk] - 0.5 * zv * zv * it2 - 0.5 * zd * zd * is2;
             vs[kk] = vk;
             mx = mx.max(lw[kk]);
         }
@@ -374,7 +373,7 @@ fn adaptive(obs: &DeformObs, m: f64, tau: f64) -> Term {
     let ev = s1 / sw;
     let vv = (s2 / sw - ev * ev).max(0.0);
     Term {
-        log_like: mx + sw.ln() + base.ln(),
+        log_like: mx - LN_2PI + (sw * base / (tau * s)).ln(),
         mean_u: obs.c - b * ev,
         var_u: b * b * vv,
     }
@@ -464,7 +463,7 @@ pub struct DeconvFit {
     pub log_likelihood: f64,
     /// `−2·n·log_likelihood + (3k − 1)·ln n`.
     pub bic: f64,
-    /// EM steps taken (a SQUAREM cycle counts its three).
+    /// EM steps taken, over all starts (a SQUAREM cycle counts its three).
     pub n_iter: usize,
     pub converged: bool,
     pub n_events: usize,
@@ -706,16 +705,37 @@ pub fn fit_from_starts(
     opts: &DeconvOptions,
 ) -> Result<DeconvFit, MixtureError> {
     check(obs, opts)?;
+    // Screening: every start to a loose tolerance, then only the best on to `tol`.
+    // Starts that head for different optima differ by ≥ 1e-3 nats per event long
+    // before the loose tolerance is reached; starts that head for the same one would
+    // each pay the whole way to `tol` for one answer.
+    let screen = DeconvOptions {
+        tol: opts.tol.max(SCREEN_TOL),
+        ..*opts
+    };
     let mut best: Option<(P, f64, usize, bool)> = None;
+    let mut steps = 0;
     for s in starts {
-        let r = run_em(obs, P::from_gmm(s, opts.var_floor), opts);
+        let r = run_em(obs, P::from_gmm(s, opts.var_floor), &screen);
+        steps += r.2;
         if best.as_ref().is_none_or(|b| r.1 > b.1) {
             best = Some(r);
         }
     }
-    let (p, ll, it, conv) = best.ok_or(MixtureError::NoComponents(0))?;
-    Ok(finish(obs, p, ll, it, conv, true))
+    let (p, ll, _, conv) = best.ok_or(MixtureError::NoComponents(0))?;
+    let (p, ll, conv) = if screen.tol > opts.tol && conv {
+        let r = run_em(obs, p, opts);
+        steps += r.2;
+        (r.0, r.1, r.3)
+    } else {
+        (p, ll, conv)
+    };
+    Ok(finish(obs, p, ll, steps, conv, true))
 }
+
+/// Tolerance (change of the mean log-likelihood per event, nats) to which every start
+/// of [`fit_from_starts`] runs before the best one alone goes on.
+const SCREEN_TOL: f64 = 1e-6;
 
 /// Starting models for k components: `plain` (the plain mixture's fit of the measured
 /// ln K, if any, with its sds shrunk by the median measurement error so that the
