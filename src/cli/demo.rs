@@ -150,11 +150,21 @@ pub fn demo(a: &DemoArgs) -> Result<DemoResult, CliError> {
     };
     cfg.transport.service_prefix = prefix.clone();
     cfg.transport.input = TransportKind::Iceoryx2;
-    cfg.transport.wait = WaitMode::Busy;
+    // Event-driven, not busy-polling: on two cores the replayer's paced spin and a
+    // busy sorter left the background warm-up fit no core, and at 4000 events/s the
+    // 2000-event run ended before the warm-up did.
+    cfg.transport.wait = WaitMode::Event;
     cfg.transport.decisions = vec![TransportKind::Iceoryx2];
     cfg.transport.reports = vec![];
     cfg.mixture.components = Components::Fixed(3);
     cfg.warmup.events = a.warmup;
+    if matches!(rate, Rate::Max { .. }) {
+        // Flow-controlled: the replayer waits for decisions, so waiting for a warm-up
+        // fit that outlasts another warm-up's worth of events loses nothing (a slow
+        // machine would otherwise decide WARMUP for the whole run). A paced feed
+        // never waits: the events service would lose what arrives meanwhile.
+        cfg.warmup.wait_after = a.warmup;
+    }
     cfg.policy.deadline_us = 0;
     let n = contours.len() as u64;
 

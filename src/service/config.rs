@@ -29,6 +29,7 @@
 //! [warmup]
 //! events = 500                         # batch EM on the first N accepted events
 //! background = true                    # fit on its own thread (false: in line, reproducible)
+//! wait_after = 0                       # block for a background fit still running N events later (0: never)
 //!
 //! [mixture]
 //! components = { fixed = 3 }           # or { auto = { max = 4 } }
@@ -177,10 +178,16 @@ pub struct WarmupSection {
     /// Fit the warm-up model on a thread of its own (the hot path keeps deciding, with
     /// `WARMUP`, while EM runs). `false`: fit in line — the events that arrive meanwhile
     /// wait in the transport's queue, and every run of the same input gives the same
-    /// decisions (tests, reproducible replays). A background fit that has not finished
-    /// when another `events` accepted events have arrived is waited for (a slow or
-    /// overloaded machine), so the warm-up never lasts more than twice `events`.
+    /// decisions (tests, reproducible replays). The hot path never waits for a
+    /// background fit unless `wait_after` says so.
     pub background: bool,
+    /// Wait (block the hot path) for a background fit that is still running after this
+    /// many more accepted events; 0 (default): never. Waiting bounds the warm-up at
+    /// `events + wait_after` on a machine too slow for the fit, but while the hot path
+    /// waits the events service loses the oldest events of a paced feed (a camera does
+    /// not wait): `guvsort demo` at 4000 events/s lost 795 of 2000 events when this
+    /// waited after 500. Only for flow-controlled replays on slow machines.
+    pub wait_after: usize,
 }
 
 impl Default for WarmupSection {
@@ -188,6 +195,7 @@ impl Default for WarmupSection {
         WarmupSection {
             events: 500,
             background: true,
+            wait_after: 0,
         }
     }
 }
@@ -549,6 +557,7 @@ pub const CONFIG_KEYS: &[KeyDoc] = &[
     k("stages.population", "bool", "running per-class K and population reports"),
     k("warmup.events", "integer ≥ 2", "batch EM on the first N accepted events; they get WARMUP"),
     k("warmup.background", "bool", "fit the warm-up model on its own thread (false: in line, reproducible decisions)"),
+    k("warmup.wait_after", "integer ≥ 0", "block the hot path for a background fit still running after N more events (0: never; a paced feed loses events meanwhile)"),
     k("mixture.components", "{ fixed = k } | { auto = { max = k } }", "number of mixture components (auto: lowest BIC up to max)"),
     k("mixture.seed", "integer", "seed of the warm-up fit's starts"),
     k("mixture.model", "\"deconvolved\" | \"plain\"", "deconvolved = components of the vesicles' true ln K, each event's measurement error of D deconvolved (default); plain = the paper's mixture on the measured ln K"),

@@ -1043,11 +1043,11 @@ impl Sorter {
                         if during.ev.len() < during.ev.capacity() {
                             during.ev.push(l);
                         }
-                        if during.ev.len() >= during.ev.capacity() {
-                            // The fit has taken a whole warm-up's worth of events (a
-                            // slow or overloaded machine: a debug build on shared
-                            // cores took > 1000 events). Wait for it rather than
-                            // decide WARMUP for the rest of the run.
+                        let wait = self.cfg.warmup.wait_after;
+                        if wait > 0 && during.ev.len() >= wait.min(during.ev.capacity()) {
+                            // Asked for (`warmup.wait_after`): a flow-controlled replay
+                            // on a machine too slow for the fit. Never by default: a
+                            // paced feed loses the events that arrive while we wait.
                             return self.wait_background();
                         }
                         false
@@ -1333,7 +1333,7 @@ impl Sorter {
         let n = self.cfg.warmup.events;
         self.model = Model::Fitting {
             fitted: buf,
-            during: WarmupBuf::new(n),
+            during: WarmupBuf::new(n.max(self.cfg.warmup.wait_after)),
             rx,
         };
     }

@@ -139,17 +139,88 @@ fn tracking_error(traj: &[(usize, f64)], from: usize, k_ref: f64) -> f64 {
     e.iter().sum::<f64>() / e.len() as f64
 }
 
-/// The background warm-up fit is waited for once another warm-up's worth of events
-/// has been decided WARMUP (a machine too slow for the fit to finish meanwhile), so the
-/// warm-up ends within 2 × `warmup.events` accepted events however slow the machine.
-/// Before, a debug `guvsort demo` on two shared cores decided WARMUP for the whole run.
+/// Fed one event after another in this thread, far faster than any paced feed: with
+/// `warmup.wait_after = 300` the background warm-up fit is waited for once another 300
+/// events have been decided WARMUP, so the warm-up ends within 600 accepted events
+/// however slow the machine (a flow-controlled replay on a loaded debug build).
 #[test]
-fn background_warmup_ends_within_two_warmups() {
+fn background_warmup_waited_for_after_wait_after_events() {
     let sim = simulate::simulate(Scene::Mixed, 1500, 1);
     let mut cfg = drift_config(1.0);
     cfg.mixture.components = Components::Fixed(3);
     cfg.warmup.events = 300;
     cfg.warmup.background = true;
+    cfg.warmup.wait_after = 300;
+    let (warmup_decisions, warmed) = feed_counting_warmup(cfg, &sim);
+    println!("background warm-up, wait_after 300: {warmup_decisions} WARMUP decisions");
+    assert!(warmed);
+    assert!(
+        (300..=600).contains(&warmup_decisions),
+        "{warmup_decisions} WARMUP decisions"
+    );
+}
+
+/// By default (`warmup.wait_after = 0`) the hot path never waits for the background
+/// warm-up fit: a paced feed would lose the events that arrive meanwhile (the demo at
+/// 4000 events/s lost 795 of 2000 when it waited after 500). A 2000-event warm-up's
+/// deconvolved EM takes ≥ 0.1 s in a release build; the 2000 events after it are decided
+/// here in a few ms, so every one of them is still WARMUP, and the fit is then taken
+/// by polling.
+#[test]
+fn background_warmup_is_never_waited_for_by_default() {
+    let sim = simulate::simulate(Scene::Mixed, 4000, 2);
+    let mut cfg = drift_config(1.0);
+    cfg.mixture.components = Components::Fixed(3);
+    cfg.warmup.events = 2000;
+    cfg.warmup.background = true;
+    assert_eq!(cfg.warmup.wait_after, 0, "the default");
+    let mut s = Sorter::new(cfg, None).unwrap();
+    s.on_measurement(
+        &client::measurement_info(1, &sim.meta, "drift"),
+        &Overrides::default(),
+    )
+    .unwrap();
+    let mut ev = Box::new(ContourEvent::new(1, 0, 0, 0));
+    let (mut warmup, mut classified) = (0, 0);
+    let t0 = std::time::Instant::now();
+    for (i, e) in sim.events.iter().enumerate() {
+        ev.event_index = i as u64;
+        ev.timestamp_ns = i as u64 + 1;
+        client::fill_event(&mut ev, &e.contour);
+        let (d, learn) = s.decide(&ev, 0);
+        if d.reason == guvsort_proto::ReasonCode::WARMUP.code() {
+            warmup += 1;
+        }
+        if d.class >= 0 {
+            classified += 1;
+        }
+        s.learn(learn).unwrap();
+    }
+    let took = t0.elapsed();
+    println!("default: {warmup} WARMUP, {classified} classified of 4000 in {took:?}");
+    // With a wait (the old rule: after another warm-up's worth), the last `learn`
+    // would have blocked until the fit was taken.
+    assert!(
+        !s.warmed_up(),
+        "warmed up after 4000 events decided in {took:?}: either the hot path waited for the fit, or the fit of 2000 events was faster than 2000 decisions"
+    );
+    assert_eq!(classified, 0);
+    assert!(warmup > 3000, "{warmup} WARMUP decisions");
+    let t1 = std::time::Instant::now();
+    while !s.warmed_up() {
+        assert!(
+            t1.elapsed() < std::time::Duration::from_secs(300),
+            "the fit never finished"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(5));
+        s.poll_background().unwrap();
+    }
+    println!("fit taken {:?} after the last event", t1.elapsed());
+}
+
+/// Feeds `sim` into a new sorter of `cfg`, one event at a time; returns the number of
+/// WARMUP decisions and whether the model was warmed up at the end.
+fn feed_counting_warmup(cfg: SorterConfig, sim: &SimMeasurement) -> (usize, bool) {
     let mut s = Sorter::new(cfg, None).unwrap();
     s.on_measurement(
         &client::measurement_info(1, &sim.meta, "drift"),
@@ -168,10 +239,5 @@ fn background_warmup_ends_within_two_warmups() {
         }
         s.learn(learn).unwrap();
     }
-    assert!(s.warmed_up());
-    println!("background warm-up: {warmup_decisions} WARMUP decisions (warmup.events 300)");
-    assert!(
-        (300..=600).contains(&warmup_decisions),
-        "{warmup_decisions} WARMUP decisions"
-    );
+    (warmup_decisions, s.warmed_up())
 }
