@@ -1,5 +1,5 @@
 //! Wall-clock time of the batch EM (`guvsort::mixture::fit`) on ln K-like data, for the
-//! numbers in `src/mixture/batch.rs` and the bench report.
+//! numbers in `core/src/mixture/batch.rs` and the bench report.
 //!
 //! `cargo run --release --no-default-features --example em_timing [-- [--dump DIR] VALUES.txt ...]`
 //!

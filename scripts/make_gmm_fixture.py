@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Reference fits of 1-D Gaussian mixtures on x = ln K, for guvsort's mixture tests.
 
-Why: `src/mixture/batch.rs` fits the paper's "combined fitting" mixture (SCIENCE §6) with
+Why: `core/src/mixture/batch.rs` fits the paper's "combined fitting" mixture (SCIENCE §6) with
 its own EM. This script gives an independent answer (scikit-learn) on the same data so
 the Rust test can compare weights, means, standard deviations and the mean
 log-likelihood.

@@ -21,8 +21,8 @@ use crate::measurement::RawMeta;
 use crate::service::monotonic_ns;
 use crate::transport::{ServiceNames, TransportError};
 use guvsort_proto::{
-    ContourEvent, MeasurementInfo, MeasurementStatus, MediumCode, PopulationReport, ReasonCode,
-    SortDecision, Verdict, MAX_POINTS,
+    ContourEvent, MeasurementInfo, MeasurementStatus, PopulationReport, ReasonCode, SortDecision,
+    Verdict,
 };
 use hdrhistogram::Histogram;
 use std::time::{Duration, Instant};
@@ -364,43 +364,7 @@ impl DecisionStream {
     }
 }
 
-/// The measurement info an acquisition system would send for `meta`.
-pub fn measurement_info(id: u32, meta: &RawMeta, instrument: &str) -> MeasurementInfo {
-    let mut m = MeasurementInfo::new(
-        id,
-        meta.pixel_size_um.unwrap_or(f64::NAN),
-        meta.flow_rate_ul_s.unwrap_or(f64::NAN),
-        meta.channel_width_um.unwrap_or(f64::NAN),
-    );
-    m.temperature_c = meta.temperature_c.unwrap_or(f64::NAN);
-    m.viscosity_mpa_s = meta.viscosity_mpa_s.unwrap_or(f64::NAN);
-    let medium = meta
-        .medium
-        .as_deref()
-        .and_then(|s| s.parse::<crate::physics::Medium>().ok());
-    m.medium = match medium {
-        Some(crate::physics::Medium::CellCarrier) => MediumCode::CellCarrier,
-        Some(crate::physics::Medium::CellCarrierB) => MediumCode::CellCarrierB,
-        Some(crate::physics::Medium::Mc083) => MediumCode::Mc083,
-        Some(crate::physics::Medium::Water) => MediumCode::Water,
-        None => MediumCode::Unknown,
-    }
-    .code();
-    let _ = m.set_instrument_id(instrument);
-    m
-}
-
-/// Fills `ev` with a contour (pixel coordinates clamped into u16; more than
-/// [`MAX_POINTS`] points are not truncated: `n_points` says how many there were and the
-/// sorter rejects the event with `REJECT_TOO_MANY_POINTS`).
-pub fn fill_event(ev: &mut ContourEvent, contour: &[Point]) {
-    let n = contour.len().min(MAX_POINTS);
-    for (slot, p) in ev.points.iter_mut().zip(&contour[..n]) {
-        slot.x = p.x.clamp(0, u16::MAX as i32) as u16;
-        slot.y = p.y.clamp(0, u16::MAX as i32) as u16;
-    }
-    ev.n_points = contour.len().min(u32::MAX as usize) as u32;
-}
+pub use guvsort_core::wire::{fill_event, measurement_info};
 
 /// How a replay is paced.
 #[derive(Debug, Clone, Copy, PartialEq)]

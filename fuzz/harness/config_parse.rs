@@ -13,7 +13,7 @@ pub fn run(data: &[u8]) {
     };
     match SorterConfig::from_toml(text, "fuzz.toml") {
         Err(e) => assert!(
-            e.starts_with("fuzz.toml: "),
+            e.to_string().starts_with("fuzz.toml: "),
             "error does not name the origin: {e}"
         ),
         Ok(c) => {

@@ -825,15 +825,11 @@ fn aside_name(path: &Path) -> std::path::PathBuf {
         .expect("a free name")
 }
 
+/// The recording's `setup:medium`: the wire code's dclab name, `other` for none.
 fn medium_name(info: &MeasurementInfo) -> &'static str {
-    use guvsort_proto::MediumCode;
-    match info.medium() {
-        Some(MediumCode::CellCarrier) => "CellCarrier",
-        Some(MediumCode::CellCarrierB) => "CellCarrierB",
-        Some(MediumCode::Mc083) => "0.83%",
-        Some(MediumCode::Water) => "water",
-        _ => "other",
-    }
+    info.medium()
+        .and_then(guvsort_proto::MediumCode::dclab_name)
+        .unwrap_or("other")
 }
 
 /// Today's date and time, UTC, as `YYYY-MM-DD` and `HH:MM:SS`.

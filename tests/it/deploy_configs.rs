@@ -54,15 +54,24 @@ fn scenes_say_what_they_do() {
 
 #[test]
 fn config_errors_name_the_key() {
-    let e = SorterConfig::from_toml("[policy]\nmin_posterier = 0.9\n", "x.toml").unwrap_err();
+    let from = |t: &str| SorterConfig::from_toml(t, "x.toml").unwrap_err();
+    let e = from("[policy]\nmin_posterier = 0.9\n");
+    assert_eq!(e.key(), None, "an unknown key is a parse error: {e}");
+    let e = e.to_string();
     assert!(e.contains("min_posterier") && e.contains("x.toml"), "{e}");
-    let e = SorterConfig::from_toml("[policy]\nmin_posterior = 1.5\n", "x.toml").unwrap_err();
+    let e = from("[policy]\nmin_posterior = 1.5\n").to_string();
     assert!(e.contains("min_posterior") && e.contains("1.5"), "{e}");
-    let e = SorterConfig::from_toml("[stages]\nmixture = false\n", "x.toml").unwrap_err();
-    assert!(e.contains("k_min"), "{e}");
-    let e = SorterConfig::from_toml("[population]\nforgetting = 0\n", "x.toml").unwrap_err();
-    assert!(e.contains("population.forgetting"), "{e}");
-    let e =
-        SorterConfig::from_toml("[transport]\ninput = \"carrier-pigeon\"\n", "x.toml").unwrap_err();
+    let e = from("[stages]\nmixture = false\n");
+    assert_eq!(e.key(), Some("stages.mixture"), "{e}");
+    assert!(e.to_string().contains("k_min"), "{e}");
+    let e = from("[population]\nforgetting = 0\n");
+    assert_eq!(e.key(), Some("population.forgetting"), "{e}");
+    assert!(
+        e.to_string().starts_with("x.toml: population.forgetting"),
+        "{e}"
+    );
+    let e = from("[refit]\nnice = 20\n");
+    assert_eq!(e.key(), Some("refit.nice"), "{e}");
+    let e = from("[transport]\ninput = \"carrier-pigeon\"\n").to_string();
     assert!(e.contains("carrier-pigeon") || e.contains("input"), "{e}");
 }

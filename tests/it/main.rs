@@ -21,6 +21,7 @@ mod analyze_series;
 mod bench_smoke;
 mod c_layout;
 mod cli;
+mod crate_boundaries;
 #[cfg(feature = "dashboard")]
 mod dashboard_browser;
 mod deploy_configs;

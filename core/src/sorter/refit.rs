@@ -72,6 +72,7 @@
 //! reservoir then would turn a whole-measurement running K into a window of the last
 //! `refit.reservoir` events.
 
+use super::config::ConfigError;
 use crate::mixture::model::{classify, fit_events, refine_events, FitEvent, MixtureKind};
 use crate::mixture::{
     Components, DeconvOptions, FitOptions, Gmm, MixtureError, OnlineGmm, OnlineParams,
@@ -120,29 +121,41 @@ impl Default for RefitSection {
 impl RefitSection {
     /// # Errors
     /// The first key out of range, named as in the config file.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), ConfigError> {
         if self.reservoir < 100 {
-            return Err(format!(
-                "refit.reservoir = {} must be at least 100",
-                self.reservoir
+            return Err(ConfigError::invalid(
+                "refit.reservoir",
+                format!("refit.reservoir = {} must be at least 100", self.reservoir),
             ));
         }
         if self.every < 1 {
-            return Err("refit.every must be at least 1".into());
+            return Err(ConfigError::invalid(
+                "refit.every",
+                "refit.every must be at least 1",
+            ));
         }
         if !(self.min_gain_nats.is_finite() && self.min_gain_nats >= 0.0) {
-            return Err(format!(
-                "refit.min_gain_nats = {} must be finite and ≥ 0",
-                self.min_gain_nats
+            return Err(ConfigError::invalid(
+                "refit.min_gain_nats",
+                format!(
+                    "refit.min_gain_nats = {} must be finite and ≥ 0",
+                    self.min_gain_nats
+                ),
             ));
         }
         if !(0..=19).contains(&self.nice) {
-            return Err(format!("refit.nice = {} must be in 0–19", self.nice));
+            return Err(ConfigError::invalid(
+                "refit.nice",
+                format!("refit.nice = {} must be in 0–19", self.nice),
+            ));
         }
         if !(0.0..=1.0).contains(&self.max_disagreement) {
-            return Err(format!(
-                "refit.max_disagreement = {} must be in [0, 1]",
-                self.max_disagreement
+            return Err(ConfigError::invalid(
+                "refit.max_disagreement",
+                format!(
+                    "refit.max_disagreement = {} must be in [0, 1]",
+                    self.max_disagreement
+                ),
             ));
         }
         Ok(())

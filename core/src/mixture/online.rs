@@ -63,7 +63,7 @@
 //! followed within 0.1 in ln K after 750 events.
 //!
 //! # Defaults: α = 1, λ = 5e-4
-//! The live sorter's model is re-anchored by the refit ([`crate::service`]'s `refit`)
+//! The live sorter's model is re-anchored by the refit ([`crate::sorter`]'s `refit`)
 //! at growing intervals and replaced when its decomposition is wrong, so the online
 //! updates only carry it between refits. Their noise sets the class boundaries: with
 //! α = 0.6 the step right after a warm-up or a re-anchor is (1000)^(−0.6) ≈ 0.016, a
@@ -546,7 +546,7 @@ impl OnlineGmm {
     /// The model [`OnlineGmm::state`] described: the effective parameters are
     /// recomputed from the statistics and the prior, so every later posterior and
     /// update equals the original's bit for bit. Field-level checks (finite, ranges,
-    /// labels) are the caller's ([`crate::service::state`] names the field); this
+    /// labels) are the caller's ([`crate::sorter::state`] names the field); this
     /// checks the parameters and the component count.
     ///
     /// # Errors

@@ -80,7 +80,7 @@ use crate::measurement::Overrides;
 use crate::mixture::{Components, MixtureKind, OnlineParams};
 use crate::physics::{CollectiveLaw, DirectLaw};
 use crate::policy::PolicyConfig;
-use crate::service::refit::RefitSection;
+use crate::sorter::refit::RefitSection;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -266,7 +266,7 @@ pub struct MeasurementSection {
 }
 
 /// `[record]`: record every decided event with its result to an `.rtdc` file
-/// ([`crate::record`]). Off unless `path` is set (or `serve --record OUT.rtdc`).
+/// (`guvsort::record`). Off unless `path` is set (or `serve --record OUT.rtdc`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct RecordSection {
@@ -288,7 +288,7 @@ impl Default for RecordSection {
     }
 }
 
-/// `[state]`: persist the sorter's learned state ([`crate::service::state`]) and resume
+/// `[state]`: persist the sorter's learned state ([`crate::sorter::state`]) and resume
 /// from it after a restart. Off unless `path` is set (or `serve --state PATH`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -372,14 +372,67 @@ impl Default for SorterConfig {
     }
 }
 
+/// What is wrong with a scene config: the file, and the key where there is one.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("{}: {source}", path.display())]
+    Read {
+        path: std::path::PathBuf,
+        source: std::io::Error,
+    },
+    /// Not TOML, an unknown key or a wrong type (toml's message names key and line).
+    #[error("{origin}: {message}")]
+    Parse { origin: String, message: String },
+    /// A value out of range; `key` is its dotted path (`warmup.events`), `message`
+    /// says what is allowed (and names the key too).
+    #[error("{}{message}", origin.as_ref().map(|o| format!("{o}: ")).unwrap_or_default())]
+    Invalid {
+        origin: Option<String>,
+        key: String,
+        message: String,
+    },
+}
+
+impl ConfigError {
+    pub(crate) fn invalid(key: impl Into<String>, message: impl Into<String>) -> ConfigError {
+        ConfigError::Invalid {
+            origin: None,
+            key: key.into(),
+            message: message.into(),
+        }
+    }
+
+    fn with_origin(self, origin: &str) -> ConfigError {
+        match self {
+            ConfigError::Invalid { key, message, .. } => ConfigError::Invalid {
+                origin: Some(origin.to_owned()),
+                key,
+                message,
+            },
+            e => e,
+        }
+    }
+
+    /// The dotted key of an [`ConfigError::Invalid`] value.
+    pub fn key(&self) -> Option<&str> {
+        match self {
+            ConfigError::Invalid { key, .. } => Some(key),
+            _ => None,
+        }
+    }
+}
+
 impl SorterConfig {
     /// Parses a TOML scene config. `origin` names the file in errors.
     ///
     /// # Errors
     /// The TOML error (it names the key and line), or a semantic check failure.
-    pub fn from_toml(text: &str, origin: &str) -> Result<SorterConfig, String> {
-        let c: SorterConfig = toml::from_str(text).map_err(|e| format!("{origin}: {e}"))?;
-        c.validate().map_err(|e| format!("{origin}: {e}"))?;
+    pub fn from_toml(text: &str, origin: &str) -> Result<SorterConfig, ConfigError> {
+        let c: SorterConfig = toml::from_str(text).map_err(|e| ConfigError::Parse {
+            origin: origin.to_owned(),
+            message: e.to_string(),
+        })?;
+        c.validate().map_err(|e| e.with_origin(origin))?;
         Ok(c)
     }
 
@@ -387,45 +440,65 @@ impl SorterConfig {
     ///
     /// # Errors
     /// As [`SorterConfig::from_toml`], or the file cannot be read.
-    pub fn load(path: &Path) -> Result<SorterConfig, String> {
-        let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    pub fn load(path: &Path) -> Result<SorterConfig, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+            path: path.to_owned(),
+            source,
+        })?;
         Self::from_toml(&text, &path.display().to_string())
     }
 
     /// Semantic checks that TOML types cannot express.
     ///
     /// # Errors
-    /// A message naming the key.
-    pub fn validate(&self) -> Result<(), String> {
-        self.policy.validate().map_err(|e| e.to_string())?;
+    /// [`ConfigError::Invalid`] naming the key.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        self.policy
+            .validate()
+            .map_err(|e| ConfigError::invalid("policy", e.to_string()))?;
         if self.stages.mixture && self.warmup.events < 2 {
-            return Err(format!(
-                "warmup.events = {} must be ≥ 2 when the mixture stage is on",
-                self.warmup.events
+            return Err(ConfigError::invalid(
+                "warmup.events",
+                format!(
+                    "warmup.events = {} must be ≥ 2 when the mixture stage is on",
+                    self.warmup.events
+                ),
             ));
         }
         self.refit.validate()?;
         let sd = self.mixture.shape_sd;
         if !(sd.is_finite() && sd >= 0.0) {
-            return Err(format!("mixture.shape_sd = {sd} must be finite and ≥ 0"));
+            return Err(ConfigError::invalid(
+                "mixture.shape_sd",
+                format!("mixture.shape_sd = {sd} must be finite and ≥ 0"),
+            ));
         }
         let f = self.population.forgetting;
         if !(f > 0.0 && f <= 1.0) {
-            return Err(format!("population.forgetting = {f} must be in (0, 1]"));
+            return Err(ConfigError::invalid(
+                "population.forgetting",
+                format!("population.forgetting = {f} must be in (0, 1]"),
+            ));
         }
         if !self.stages.mixture
             && !matches!(self.policy.target, crate::policy::Target::KRange { .. })
         {
-            return Err("stages.mixture = false needs a K-range target: policy.target = { k_min = …, k_max = … }".into());
+            return Err(ConfigError::invalid("stages.mixture", "stages.mixture = false needs a K-range target: policy.target = { k_min = …, k_max = … }"));
         }
         if !(self.laws.direct.d_floor.is_finite() && self.laws.direct.d_floor > 0.0) {
-            return Err(format!(
-                "laws.direct.d_floor = {} must be > 0",
-                self.laws.direct.d_floor
+            return Err(ConfigError::invalid(
+                "laws.direct.d_floor",
+                format!(
+                    "laws.direct.d_floor = {} must be > 0",
+                    self.laws.direct.d_floor
+                ),
             ));
         }
         if self.record.flush_every_events == 0 {
-            return Err("record.flush_every_events must be ≥ 1".into());
+            return Err(ConfigError::invalid(
+                "record.flush_every_events",
+                "record.flush_every_events must be ≥ 1",
+            ));
         }
         if self
             .record
@@ -433,15 +506,18 @@ impl SorterConfig {
             .as_ref()
             .is_some_and(|p| p.file_stem().is_none())
         {
-            return Err(format!(
-                "record.path = {:?} needs a file name",
-                self.record.path
+            return Err(ConfigError::invalid(
+                "record.path",
+                format!("record.path = {:?} needs a file name", self.record.path),
             ));
         }
         let iv = self.state.interval_s;
         if !(iv.is_finite() && iv > 0.0) {
-            return Err(format!(
-                "state.interval_s = {iv} must be finite and > 0 (seconds between two persists)"
+            return Err(ConfigError::invalid(
+                "state.interval_s",
+                format!(
+                    "state.interval_s = {iv} must be finite and > 0 (seconds between two persists)"
+                ),
             ));
         }
         if self
@@ -450,14 +526,17 @@ impl SorterConfig {
             .as_ref()
             .is_some_and(|p| p.file_name().is_none())
         {
-            return Err(format!(
-                "state.path = {:?} needs a file name",
-                self.state.path
+            return Err(ConfigError::invalid(
+                "state.path",
+                format!("state.path = {:?} needs a file name", self.state.path),
             ));
         }
         if let Some(a) = &self.dashboard.http {
             a.parse::<std::net::SocketAddr>().map_err(|e| {
-                format!("dashboard.http = {a:?}: {e} (give ip:port, e.g. \"127.0.0.1:8080\")")
+                ConfigError::invalid(
+                    "dashboard.http",
+                    format!("dashboard.http = {a:?}: {e} (give ip:port, e.g. \"127.0.0.1:8080\")"),
+                )
             })?;
         }
         for (part, o) in [
@@ -466,7 +545,7 @@ impl SorterConfig {
         ] {
             if let Some(m) = &o.medium {
                 if m.parse::<crate::physics::Medium>().is_err() {
-                    return Err(format!("measurement.{part}.medium = {m:?}: known media are CellCarrier, CellCarrierB, 0.83%, water"));
+                    return Err(ConfigError::invalid(format!("measurement.{part}.medium"), format!("measurement.{part}.medium = {m:?}: known media are CellCarrier, CellCarrierB, 0.83%, water")));
                 }
             }
             for (key, v) in [
@@ -476,14 +555,20 @@ impl SorterConfig {
                 ("viscosity_mpa_s", o.viscosity_mpa_s),
             ] {
                 if v.is_some_and(|v| !(v.is_finite() && v > 0.0)) {
-                    return Err(format!(
-                        "measurement.{part}.{key} = {} must be a positive finite number",
-                        v.unwrap_or_default()
+                    return Err(ConfigError::invalid(
+                        format!("measurement.{part}.{key}"),
+                        format!(
+                            "measurement.{part}.{key} = {} must be a positive finite number",
+                            v.unwrap_or_default()
+                        ),
                     ));
                 }
             }
             if o.temperature_c.is_some_and(|t| !t.is_finite()) {
-                return Err(format!("measurement.{part}.temperature_c must be finite"));
+                return Err(ConfigError::invalid(
+                    format!("measurement.{part}.temperature_c"),
+                    format!("measurement.{part}.temperature_c must be finite"),
+                ));
             }
         }
         if self.instrument.is_empty()
@@ -492,9 +577,12 @@ impl SorterConfig {
                 .chars()
                 .all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c))
         {
-            return Err(format!(
-                "instrument = {:?} must be non-empty ASCII letters, digits, '-', '_' or '.'",
-                self.instrument
+            return Err(ConfigError::invalid(
+                "instrument",
+                format!(
+                    "instrument = {:?} must be non-empty ASCII letters, digits, '-', '_' or '.'",
+                    self.instrument
+                ),
             ));
         }
         Ok(())
@@ -742,6 +830,7 @@ mod tests {
         v["warmup"]["new_key"] = serde_json::json!(1);
         assert!(documented_values(&v)
             .unwrap_err()
+            .to_string()
             .contains("warmup.new_key"));
     }
 
@@ -803,10 +892,12 @@ mod tests {
         assert!(
             SorterConfig::from_toml("[dashboard]\nhttp = \"localhost\"\n", "t")
                 .unwrap_err()
+                .to_string()
                 .contains("dashboard.http")
         );
         assert!(SorterConfig::from_toml("[record]\nflush_every = 3\n", "t")
             .unwrap_err()
+            .to_string()
             .contains("flush_every"));
         let c = SorterConfig::from_toml(
             "[state]\npath = \"s/rtdc1.state.json\"\ninterval_s = 0.5\n",
@@ -824,6 +915,7 @@ mod tests {
         assert_eq!(SorterConfig::default().state.interval_s, 5.0);
         assert!(SorterConfig::from_toml("[state]\ninterval_s = 0\n", "t")
             .unwrap_err()
+            .to_string()
             .contains("state.interval_s"));
     }
 }

@@ -290,7 +290,7 @@ impl RunningLineFit {
 }
 
 /// The persisted form of a [`RunningLineFit`] (the sorter's state file,
-/// [`crate::service::state`]): its accumulators by name. [`RunningLineFit::from_state`]
+/// [`crate::sorter::state`]): its accumulators by name. [`RunningLineFit::from_state`]
 /// continues exactly where [`RunningLineFit::state`] left off.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields)]

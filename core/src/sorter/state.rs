@@ -929,8 +929,8 @@ impl Sorter {
 mod tests {
     use super::*;
     use crate::measurement::Overrides;
-    use crate::service::SorterConfig;
     use crate::simulate::{simulate, Scene, SimMeasurement};
+    use crate::sorter::SorterConfig;
     use guvsort_proto::{ContourEvent, MeasurementInfo, MediumCode, SortDecision};
 
     fn config(components: usize) -> SorterConfig {
