@@ -157,7 +157,7 @@ pub fn run_serve(a: &ServeArgs) -> CliResult {
         .map(load_prior)
         .transpose()
         .map_err(|e| CliError::bad_input(anyhow::anyhow!(e)))?;
-    serve::install_signal_handlers();
+    let stop = crate::cli::signals::stop_flag();
     if a.verbose {
         eprintln!(
             "guvsort serve: instrument {}, input {:?} ({:?}), decisions {:?}, reports {:?}",
@@ -172,7 +172,7 @@ pub fn run_serve(a: &ServeArgs) -> CliResult {
         &cfg,
         ServeOptions {
             max_events: a.max_events,
-            stop: None,
+            stop: Some(stop),
             prior,
             verbose: a.verbose,
             dashboard_addr: None,
@@ -467,14 +467,14 @@ pub struct GateArgs {
 pub fn run_gate(a: &GateArgs) -> CliResult {
     let c = a.client.open(a.from)?;
     let mut d = c.decisions()?;
-    serve::install_signal_handlers();
+    let _ = crate::cli::signals::stop_flag();
     let opts = GateOptions {
         count: a.count,
         idle_timeout: a.idle_timeout.map(Duration::from_secs_f64),
         print_triggers: !a.quiet && !a.json,
         idle_sleep: (a.idle_sleep_us > 0).then(|| Duration::from_micros(a.idle_sleep_us)),
     };
-    let st = client::gate(&mut d, &opts, &serve::signalled)?;
+    let st = client::gate(&mut d, &opts, &crate::cli::signals::signalled)?;
     print_gate(&st, a.json)?;
     Ok(())
 }
@@ -561,10 +561,10 @@ pub fn run_monitor(a: &MonitorArgs) -> CliResult {
     }
     let c = a.client.open(a.from)?;
     let mut r = c.reports()?;
-    serve::install_signal_handlers();
+    let _ = crate::cli::signals::stop_flag();
     let mut seen = 0u64;
     let mut last: Option<(u64, u64)> = None;
-    while !serve::signalled() && a.count.is_none_or(|n| seen < n) {
+    while !crate::cli::signals::signalled() && a.count.is_none_or(|n| seen < n) {
         let mut out = Vec::new();
         r.wait(Duration::from_millis(200), |rep| out.push(*rep))?;
         for rep in out {
@@ -754,12 +754,12 @@ pub mod monitor_http {
             feed,
         )?;
         eprintln!("guvsort monitor: dashboard on http://{}/ (zenoh {prefix}/*/population, decisions, measurements)", server.local_addr());
-        serve::install_signal_handlers();
+        let _ = crate::cli::signals::stop_flag();
         let law = CollectiveLaw::default();
         let mut inst: BTreeMap<String, Instrument> = BTreeMap::new();
         let mut seen_reports = 0u64;
         let every = a.events_every;
-        while !serve::signalled() && a.count.is_none_or(|n| seen_reports < n) {
+        while !crate::cli::signals::signalled() && a.count.is_none_or(|n| seen_reports < n) {
             measurements.wait(Duration::from_millis(1), |key, m| {
                 let id = instrument_of(key, &prefix).to_string();
                 let meas =

@@ -14,6 +14,7 @@ pub mod demo;
 pub mod live;
 pub mod proto;
 pub mod series;
+mod signals;
 pub mod simulate;
 
 use clap::{Args, Parser, Subcommand};

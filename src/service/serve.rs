@@ -7,7 +7,7 @@
 //! drop reason) and emits a population report every `population.report_interval_ms`.
 //!
 //! # Shutdown
-//! SIGINT or SIGTERM (or [`ServeOptions::stop`]) ends the loop after the events already
+//! [`ServeOptions::stop`] (which the binary sets on SIGINT or SIGTERM) ends the loop after the events already
 //! received are decided; events that arrived in the transport's queue but were not yet
 //! taken are then counted as `SHUTDOWN` drops (and gaps found meanwhile as
 //! `SEQUENCE_GAP`); then the final report is published and returned.
@@ -85,33 +85,14 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-static SIGNALLED: AtomicBool = AtomicBool::new(false);
-
-extern "C" fn on_signal(_: libc::c_int) {
-    SIGNALLED.store(true, Ordering::SeqCst);
-}
-
-/// Makes SIGINT and SIGTERM set a flag that [`serve`] checks (no other effect).
-pub fn install_signal_handlers() {
-    // SAFETY: the handler only stores to an atomic, which is async-signal-safe.
-    unsafe {
-        libc::signal(libc::SIGINT, on_signal as *const () as libc::sighandler_t);
-        libc::signal(libc::SIGTERM, on_signal as *const () as libc::sighandler_t);
-    }
-}
-
-/// Whether SIGINT/SIGTERM arrived since start.
-pub fn signalled() -> bool {
-    SIGNALLED.load(Ordering::SeqCst)
-}
-
 /// Options of one [`serve`] run beyond the scene config.
 #[derive(Debug, Clone, Default)]
 pub struct ServeOptions {
     /// Stop after this many events (decided or dropped) of this run (not counting the
     /// events of a resumed state).
     pub max_events: Option<u64>,
-    /// Set to stop the loop from another thread.
+    /// Set to stop the loop from another thread (the binary's SIGINT/SIGTERM handler
+    /// sets the one it passes; the library installs no signal handler).
     pub stop: Option<Arc<AtomicBool>>,
     /// Start from this model instead of warming up.
     pub prior: Option<Gmm>,
@@ -348,11 +329,9 @@ pub fn serve(cfg: &SorterConfig, opts: ServeOptions) -> Result<ServeSummary, Ser
     let mut last_maintain = Instant::now();
     let (mut dead_nodes_cleaned, mut publishers_lost, mut publishers) = (0u64, 0u64, None::<usize>);
     let stop_requested = || {
-        signalled()
-            || opts
-                .stop
-                .as_ref()
-                .is_some_and(|s| s.load(Ordering::Relaxed))
+        opts.stop
+            .as_ref()
+            .is_some_and(|s| s.load(Ordering::Relaxed))
     };
     loop {
         let mut got_event = false;
