@@ -46,6 +46,23 @@ pub struct Features {
     pub size_y: f64,
 }
 
+impl Features {
+    /// Every feature NaN: what the writers store for a contour that has no features
+    /// (rejected or degenerate; dclab's check expects NaN there).
+    pub const NAN: Features = Features {
+        area_msd: f64::NAN,
+        area_cvx: f64::NAN,
+        area_um: f64::NAN,
+        perimeter_cvx: f64::NAN,
+        deform: f64::NAN,
+        area_ratio: f64::NAN,
+        pos_x: f64::NAN,
+        pos_y: f64::NAN,
+        size_x: f64::NAN,
+        size_y: f64::NAN,
+    };
+}
+
 /// Largest pixel size [`FeatureExtractor::compute`] accepts, µm (RT-DC cameras have
 /// ~0.1–1 µm). Up to it every feature of any `i32` contour is finite (areas below 2⁶⁴
 /// px² times 10⁶); a larger finite pixel size could give `area_um = inf`.

@@ -846,18 +846,7 @@ impl SimMeasurement {
     /// uncorrected; NaN everywhere for a contour [`FeatureExtractor`] rejects.
     pub fn features(&self, fx: &mut FeatureExtractor, i: usize) -> Features {
         fx.compute(&self.events[i].contour, PIXEL_SIZE_UM)
-            .unwrap_or(Features {
-                area_msd: f64::NAN,
-                area_cvx: f64::NAN,
-                area_um: f64::NAN,
-                perimeter_cvx: f64::NAN,
-                deform: f64::NAN,
-                area_ratio: f64::NAN,
-                pos_x: f64::NAN,
-                pos_y: f64::NAN,
-                size_x: f64::NAN,
-                size_y: f64::NAN,
-            })
+            .unwrap_or(Features::NAN)
     }
 }
 

@@ -773,20 +773,8 @@ impl RecordTap {
     }
 }
 
-/// The features recorded for an event rejected before they were computed: NaN, as the
-/// writer stores a degenerate contour's (dclab's check expects that).
-const NO_FEATURES: Features = Features {
-    area_msd: f64::NAN,
-    area_cvx: f64::NAN,
-    area_um: f64::NAN,
-    perimeter_cvx: f64::NAN,
-    deform: f64::NAN,
-    area_ratio: f64::NAN,
-    pos_x: f64::NAN,
-    pos_y: f64::NAN,
-    size_x: f64::NAN,
-    size_y: f64::NAN,
-};
+/// The features recorded for an event rejected before they were computed.
+const NO_FEATURES: Features = Features::NAN;
 
 /// `<stem>.recovered-<n>.rtdc`, the first that does not exist.
 fn aside_name(path: &Path) -> std::path::PathBuf {

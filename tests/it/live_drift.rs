@@ -151,9 +151,9 @@ fn background_warmup_waited_for_after_wait_after_events() {
     cfg.warmup.events = 300;
     cfg.warmup.background = true;
     cfg.warmup.wait_after = 300;
-    let (warmup_decisions, warmed) = feed_counting_warmup(cfg, &sim);
+    let (s, warmup_decisions, _) = feed_counting_warmup(cfg, &sim);
     println!("background warm-up, wait_after 300: {warmup_decisions} WARMUP decisions");
-    assert!(warmed);
+    assert!(s.warmed_up());
     assert!(
         (300..=600).contains(&warmup_decisions),
         "{warmup_decisions} WARMUP decisions"
@@ -174,28 +174,8 @@ fn background_warmup_is_never_waited_for_by_default() {
     cfg.warmup.events = 2000;
     cfg.warmup.background = true;
     assert_eq!(cfg.warmup.wait_after, 0, "the default");
-    let mut s = Sorter::new(cfg, None).unwrap();
-    s.on_measurement(
-        &client::measurement_info(1, &sim.meta, "drift"),
-        &Overrides::default(),
-    )
-    .unwrap();
-    let mut ev = Box::new(ContourEvent::new(1, 0, 0, 0));
-    let (mut warmup, mut classified) = (0, 0);
     let t0 = std::time::Instant::now();
-    for (i, e) in sim.events.iter().enumerate() {
-        ev.event_index = i as u64;
-        ev.timestamp_ns = i as u64 + 1;
-        client::fill_event(&mut ev, &e.contour);
-        let (d, learn) = s.decide(&ev, 0);
-        if d.reason == guvsort_proto::ReasonCode::WARMUP.code() {
-            warmup += 1;
-        }
-        if d.class >= 0 {
-            classified += 1;
-        }
-        s.learn(learn).unwrap();
-    }
+    let (mut s, warmup, classified) = feed_counting_warmup(cfg, &sim);
     let took = t0.elapsed();
     println!("default: {warmup} WARMUP, {classified} classified of 4000 in {took:?}");
     // With a wait (the old rule: after another warm-up's worth), the last `learn`
@@ -218,9 +198,9 @@ fn background_warmup_is_never_waited_for_by_default() {
     println!("fit taken {:?} after the last event", t1.elapsed());
 }
 
-/// Feeds `sim` into a new sorter of `cfg`, one event at a time; returns the number of
-/// WARMUP decisions and whether the model was warmed up at the end.
-fn feed_counting_warmup(cfg: SorterConfig, sim: &SimMeasurement) -> (usize, bool) {
+/// Feeds `sim` into a new sorter of `cfg`, one event at a time; returns the sorter and
+/// the numbers of WARMUP and of classified decisions.
+fn feed_counting_warmup(cfg: SorterConfig, sim: &SimMeasurement) -> (Sorter, usize, usize) {
     let mut s = Sorter::new(cfg, None).unwrap();
     s.on_measurement(
         &client::measurement_info(1, &sim.meta, "drift"),
@@ -228,16 +208,19 @@ fn feed_counting_warmup(cfg: SorterConfig, sim: &SimMeasurement) -> (usize, bool
     )
     .unwrap();
     let mut ev = Box::new(ContourEvent::new(1, 0, 0, 0));
-    let mut warmup_decisions = 0;
+    let (mut warmup, mut classified) = (0, 0);
     for (i, e) in sim.events.iter().enumerate() {
         ev.event_index = i as u64;
         ev.timestamp_ns = i as u64 + 1;
         client::fill_event(&mut ev, &e.contour);
         let (d, learn) = s.decide(&ev, 0);
         if d.reason == guvsort_proto::ReasonCode::WARMUP.code() {
-            warmup_decisions += 1;
+            warmup += 1;
+        }
+        if d.class >= 0 {
+            classified += 1;
         }
         s.learn(learn).unwrap();
     }
-    (warmup_decisions, s.warmed_up())
+    (s, warmup, classified)
 }
