@@ -1140,7 +1140,7 @@ mod tests {
     }
 
     fn load(name: &str) -> Fixture {
-        let p = format!("{}/tests/fixtures/{name}", env!("CARGO_MANIFEST_DIR"));
+        let p = format!("{}/../tests/fixtures/{name}", env!("CARGO_MANIFEST_DIR"));
         serde_json::from_str(&std::fs::read_to_string(&p).expect("fixture")).expect("fixture json")
     }
 
