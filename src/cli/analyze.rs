@@ -2,12 +2,12 @@
 //! ([`super::series`]: several files, a directory or a pattern).
 
 use super::{exit, CliError, CliResult, MetaArgs, Progress};
-use crate::analysis::{self, Analysis, AnalysisConfig, AnalysisError, Measured};
-use crate::features::{ContourError, FeatureExtractor};
+use crate::analysis::{self, Analysis, AnalysisConfig, AnalysisError};
+use crate::features::FeatureExtractor;
 use crate::geometry::Point;
+use crate::io::load::{is_table, FileAnalysis, FileError};
 use crate::io::rtdc::RtdcFile;
-use crate::io::tsv;
-use crate::measurement::{Measurement, RawMeta};
+use crate::measurement::Measurement;
 use crate::mixture::Components;
 use clap::Args;
 use std::io::Write;
@@ -152,79 +152,14 @@ fn parse_components(s: &str) -> Result<Components, String> {
     }
 }
 
-/// A measurement loaded from a file: metadata and per-event measured values.
-pub struct Loaded {
-    pub meta: RawMeta,
-    pub events: Vec<Result<Measured, ContourError>>,
-}
-
-fn is_table(path: &Path) -> bool {
-    matches!(
-        path.extension()
-            .and_then(|e| e.to_str())
-            .map(str::to_ascii_lowercase)
-            .as_deref(),
-        Some("tsv" | "csv" | "txt" | "tab")
-    )
-}
-
-/// Loads `path` (.rtdc via contours or traced masks; TSV/CSV via its columns).
-/// Features of contours are computed at `pixel_size_um` when given, else at the
-/// file's pixel size. `progress`: a progress line on stderr for long files (a series
-/// shows its own instead).
-///
-/// # Errors
-/// A [`CliError`] with exit code 3 naming the file and what is wrong.
-pub fn load(path: &Path, pixel_size_um: Option<f64>, progress: bool) -> Result<Loaded, CliError> {
-    if is_table(path) {
-        let t = tsv::read_table(path).map_err(CliError::bad_input)?;
-        let col = |n: &str| t.column(n);
-        let (area, deform) = (
-            col("area_um").unwrap_or_default(),
-            col("deform").unwrap_or_default(),
-        );
-        let (ratio, msd, posx, sizex) = (
-            col("area_ratio"),
-            col("area_msd"),
-            col("pos_x"),
-            col("size_x"),
-        );
-        let events = (0..area.len())
-            .map(|i| {
-                Ok(Measured {
-                    area_um: area[i],
-                    deform: deform[i],
-                    area_ratio: ratio.map(|c| c[i]),
-                    area_msd: msd.map(|c| c[i]),
-                    pos_x: posx.map(|c| c[i]),
-                    size_x: sizex.map(|c| c[i]),
-                })
-            })
-            .collect();
-        return Ok(Loaded {
-            meta: t.meta.clone(),
-            events,
-        });
+/// A `(done, total)` callback that shows "reading events" on stderr when `show` (and
+/// stderr is a terminal and the file is long: [`Progress`]).
+fn progress_bar(show: bool) -> impl FnMut(usize, usize) {
+    let mut bar: Option<Progress> = None;
+    move |done, total| {
+        bar.get_or_insert_with(|| Progress::new("reading events", if show { total } else { 0 }))
+            .tick(done);
     }
-    let mut f = RtdcFile::open(path).map_err(CliError::bad_input)?;
-    let meta = f.meta().clone();
-    let n = f.len();
-    let px = pixel_size_um.or(meta.pixel_size_um);
-    let mut fx = FeatureExtractor::new();
-    let mut contour: Vec<Point> = Vec::new();
-    let mut events = Vec::with_capacity(n);
-    let mut progress = Progress::new("reading events", if progress { n } else { 0 });
-    for i in 0..n {
-        f.contour(i, &mut contour).map_err(CliError::bad_input)?;
-        // Without a pixel size the features cannot be computed; Measurement::resolve
-        // reports that (with the flag to give it) before anything is used.
-        let r = fx
-            .compute(&contour, px.unwrap_or(f64::NAN))
-            .map(|ft| Measured::from(&ft));
-        events.push(r);
-        progress.tick(i + 1);
-    }
-    Ok(Loaded { meta, events })
 }
 
 /// The analysis settings of `args` (filters, components, seed, model).
@@ -247,54 +182,52 @@ pub struct FileOutcome {
     pub error: Option<CliError>,
 }
 
-/// Loads and analyses one file with `cfg` and the metadata flags of `args`.
+/// Loads and analyses one file with `cfg` and the metadata flags of `args`
+/// ([`crate::io::load::analyze_file`]), the error mapped to its exit code.
 pub fn analyze_file(
     path: &Path,
     args: &AnalyzeArgs,
     cfg: &AnalysisConfig,
     progress: bool,
 ) -> FileOutcome {
-    let fail = |error: CliError| FileOutcome {
-        analysis: None,
-        measurement: None,
-        error: Some(error),
-    };
     let overrides = args.meta.overrides();
-    let loaded = match load(path, overrides.pixel_size_um, progress) {
-        Ok(l) => l,
-        Err(e) => return fail(e),
-    };
-    let meas = match Measurement::resolve(&loaded.meta, &overrides) {
-        Ok(m) => m,
-        Err(e) => {
-            return fail(CliError::bad_input(anyhow::anyhow!(
-                "{}: {e}",
-                path.display()
-            )))
-        }
-    };
-    match analysis::analyze(&loaded.events, &meas, cfg) {
-        Ok(a) => FileOutcome {
-            analysis: Some(a),
-            measurement: Some(meas),
+    let mut bar = progress_bar(progress);
+    match crate::io::load::analyze_file(path, &overrides, cfg, &mut bar) {
+        Ok(FileAnalysis {
+            measurement,
+            analysis,
+        }) => FileOutcome {
+            analysis: Some(analysis),
+            measurement: Some(measurement),
             error: None,
         },
         Err(e) => {
-            let msg = format!("{}: {e}", path.display());
-            match e {
-                AnalysisError::NoEvents { partial, .. } => FileOutcome {
-                    analysis: Some(*partial),
-                    measurement: Some(meas),
-                    error: Some(CliError {
+            let msg = e.to_string();
+            let (analysis, measurement, error) = match e {
+                FileError::Analysis {
+                    measurement,
+                    source: AnalysisError::NoEvents { partial, .. },
+                    ..
+                } => (
+                    Some(*partial),
+                    Some(*measurement),
+                    CliError {
                         code: exit::NO_EVENTS,
                         error: anyhow::anyhow!(msg),
-                    }),
-                },
-                _ => FileOutcome {
-                    analysis: None,
-                    measurement: Some(meas),
-                    error: Some(CliError::from(anyhow::anyhow!(msg))),
-                },
+                    },
+                ),
+                FileError::Analysis { measurement, .. } => (
+                    None,
+                    Some(*measurement),
+                    CliError::from(anyhow::anyhow!(msg)),
+                ),
+                FileError::Io(e) => (None, None, CliError::bad_input(e)),
+                FileError::Meta { .. } => (None, None, CliError::bad_input(anyhow::anyhow!(msg))),
+            };
+            FileOutcome {
+                analysis,
+                measurement,
+                error: Some(error),
             }
         }
     }

@@ -1,5 +1,6 @@
 //! Reading measurements from files: `.rtdc` (HDF5, as Shape-In and dclab write it)
-//! and dclab-style TSV/CSV feature tables.
+//! and dclab-style TSV/CSV feature tables; [`load`] turns either into the batch
+//! method's input and runs it on a file.
 //!
 //! Offline analysis and the tests start from files recorded by the acquisition
 //! software; this module turns them into the types the pure core uses: contours
@@ -12,6 +13,7 @@
 //! `catch_unwind` so a panic inside the crate on a malformed file also becomes an
 //! [`IoError::Hdf5`].
 
+pub mod load;
 pub mod rtdc;
 pub mod rtdc_write;
 pub mod tsv;

@@ -1,0 +1,214 @@
+//! One measurement file → the batch method's input, and the batch method on a file.
+//!
+//! [`load`] reads a `.rtdc` (contours, or contours traced from the stored masks) or a
+//! dclab TSV/CSV export into per-event measured values; [`analyze_file`] adds the
+//! metadata ([`Measurement::resolve`]) and runs [`analysis::analyze`]. They are what
+//! `guvsort analyze FILE` does before it prints anything, and what the Python
+//! bindings (`python/`) call, so the command and `guvsort.analyze` cannot drift apart:
+//! the analysis JSON of both is the [`Analysis`]'s `Serialize`.
+//!
+//! Errors are typed and name the file: [`IoError`] for the file itself (with the
+//! dataset, attribute, line or column), [`FileError`] for the steps after it.
+
+use super::rtdc::RtdcFile;
+use super::{tsv, IoError};
+use crate::analysis::{self, Analysis, AnalysisConfig, AnalysisError, Measured};
+use crate::features::{ContourError, FeatureExtractor};
+use crate::geometry::Point;
+use crate::measurement::{Measurement, MetaError, Overrides, RawMeta};
+use std::path::{Path, PathBuf};
+
+/// A measurement loaded from a file: metadata and per-event measured values.
+pub struct Loaded {
+    pub meta: RawMeta,
+    /// Event i's measured values, or why its contour gives none.
+    pub events: Vec<Result<Measured, ContourError>>,
+}
+
+/// A dclab-style text export rather than an HDF5 file: by extension, `.tsv`, `.csv`,
+/// `.txt` or `.tab` (any case).
+pub fn is_table(path: &Path) -> bool {
+    matches!(
+        path.extension()
+            .and_then(|e| e.to_str())
+            .map(str::to_ascii_lowercase)
+            .as_deref(),
+        Some("tsv" | "csv" | "txt" | "tab")
+    )
+}
+
+/// Loads `path` (.rtdc via contours or traced masks; TSV/CSV via its columns).
+/// Features of contours are computed at `pixel_size_um` when given, else at the
+/// file's pixel size. `progress(done, total)` runs after each event read from an
+/// .rtdc file (a table is read at once and does not call it).
+///
+/// # Errors
+/// An [`IoError`] naming the file and the dataset, attribute, line or column that is
+/// wrong (missing, not HDF5, truncated, no contours, …).
+pub fn load(
+    path: &Path,
+    pixel_size_um: Option<f64>,
+    progress: &mut dyn FnMut(usize, usize),
+) -> Result<Loaded, IoError> {
+    if is_table(path) {
+        let t = tsv::read_table(path)?;
+        let col = |n: &str| t.column(n);
+        let (area, deform) = (
+            col("area_um").unwrap_or_default(),
+            col("deform").unwrap_or_default(),
+        );
+        let (ratio, msd, posx, sizex) = (
+            col("area_ratio"),
+            col("area_msd"),
+            col("pos_x"),
+            col("size_x"),
+        );
+        let events = (0..area.len())
+            .map(|i| {
+                Ok(Measured {
+                    area_um: area[i],
+                    deform: deform[i],
+                    area_ratio: ratio.map(|c| c[i]),
+                    area_msd: msd.map(|c| c[i]),
+                    pos_x: posx.map(|c| c[i]),
+                    size_x: sizex.map(|c| c[i]),
+                })
+            })
+            .collect();
+        return Ok(Loaded {
+            meta: t.meta.clone(),
+            events,
+        });
+    }
+    let mut f = RtdcFile::open(path)?;
+    let meta = f.meta().clone();
+    let n = f.len();
+    let px = pixel_size_um.or(meta.pixel_size_um);
+    let mut fx = FeatureExtractor::new();
+    let mut contour: Vec<Point> = Vec::new();
+    let mut events = Vec::with_capacity(n);
+    for i in 0..n {
+        f.contour(i, &mut contour)?;
+        // Without a pixel size the features cannot be computed; Measurement::resolve
+        // reports that (with the flag to give it) before anything is used.
+        let r = fx
+            .compute(&contour, px.unwrap_or(f64::NAN))
+            .map(|ft| Measured::from(&ft));
+        events.push(r);
+        progress(i + 1, n);
+    }
+    Ok(Loaded { meta, events })
+}
+
+/// The batch method's result on one file.
+#[derive(Debug, Clone)]
+pub struct FileAnalysis {
+    /// The resolved metadata the analysis used.
+    pub measurement: Measurement,
+    pub analysis: Analysis,
+}
+
+/// Why [`analyze_file`] gave no analysis. Every message starts with the file.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum FileError {
+    /// The file cannot be read (its message names the file and what is wrong).
+    #[error(transparent)]
+    Io(#[from] IoError),
+    /// A metadata item is missing or invalid: the message names the file attribute
+    /// and the flag that gives it.
+    #[error("{}: {source}", path.display())]
+    Meta {
+        path: PathBuf,
+        #[source]
+        source: MetaError,
+    },
+    /// The batch method failed; [`AnalysisError::NoEvents`] holds the partial analysis
+    /// (per-event values and reject reasons, no populations).
+    #[error("{}: {source}", path.display())]
+    Analysis {
+        path: PathBuf,
+        /// The metadata were resolved before the analysis failed (boxed: the error
+        /// stays small on the success path).
+        measurement: Box<Measurement>,
+        #[source]
+        source: AnalysisError,
+    },
+}
+
+/// Loads `path` ([`load`], features at `overrides.pixel_size_um` when given), resolves
+/// its metadata with `overrides` and runs the batch method with `cfg`: what `guvsort
+/// analyze FILE` computes.
+///
+/// # Errors
+/// [`FileError`]: the file (exit code 3 in the command), the metadata (3), no event
+/// passing the filters (4, with the partial analysis), the mixture fit (1).
+pub fn analyze_file(
+    path: &Path,
+    overrides: &Overrides,
+    cfg: &AnalysisConfig,
+    progress: &mut dyn FnMut(usize, usize),
+) -> Result<FileAnalysis, FileError> {
+    let loaded = load(path, overrides.pixel_size_um, progress)?;
+    let measurement =
+        Measurement::resolve(&loaded.meta, overrides).map_err(|source| FileError::Meta {
+            path: path.to_path_buf(),
+            source,
+        })?;
+    match analysis::analyze(&loaded.events, &measurement, cfg) {
+        Ok(analysis) => Ok(FileAnalysis {
+            measurement,
+            analysis,
+        }),
+        Err(source) => Err(FileError::Analysis {
+            path: path.to_path_buf(),
+            measurement: Box::new(measurement),
+            source,
+        }),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn errors_name_the_file() {
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("garbage.rtdc");
+        std::fs::write(&p, b"not an hdf5 file at all").unwrap();
+        let mut calls = 0;
+        let e = analyze_file(
+            &p,
+            &Overrides::default(),
+            &AnalysisConfig::default(),
+            &mut |_, _| calls += 1,
+        )
+        .unwrap_err();
+        assert!(matches!(e, FileError::Io(IoError::Hdf5 { .. })), "{e:?}");
+        assert!(e.to_string().starts_with(&p.display().to_string()), "{e}");
+        assert_eq!(calls, 0);
+    }
+
+    #[test]
+    fn a_table_without_metadata_names_the_attribute_and_flag() {
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("m.tsv");
+        std::fs::write(&p, "area_um\tdeform\n100\t0.01\n").unwrap();
+        let e = analyze_file(
+            &p,
+            &Overrides::default(),
+            &AnalysisConfig::default(),
+            &mut |_, _| {},
+        )
+        .unwrap_err();
+        let FileError::Meta { path, source } = &e else {
+            panic!("{e:?}")
+        };
+        assert_eq!(path, &p);
+        assert!(matches!(source, MetaError::Missing { .. }), "{source:?}");
+        let s = e.to_string();
+        assert!(s.starts_with(&format!("{}: missing", p.display())), "{s}");
+        assert!(s.contains("--pixel-size"), "{s}");
+    }
+}
