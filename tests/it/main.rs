@@ -39,6 +39,7 @@ mod live_zenoh;
 #[cfg(all(feature = "zenoh", feature = "dashboard", unix))]
 mod monitor_http;
 mod pixelation_circle;
+mod python_analyze;
 #[cfg(all(feature = "iceoryx2", feature = "zenoh"))]
 mod python_e2e;
 #[cfg(all(feature = "iceoryx2", feature = "zenoh"))]
