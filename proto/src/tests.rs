@@ -1,3 +1,6 @@
+//! Unit tests of the wire types: byte layouts, round trips through the raw bytes, the
+//! enum and flag tables, and the contract data.
+
 use super::*;
 
 fn sample_event() -> ContourEvent {

@@ -754,6 +754,9 @@ pub mod monitor_http {
             feed,
         )?;
         eprintln!("guvsort monitor: dashboard on http://{}/ (zenoh {prefix}/*/population, decisions, measurements)", server.local_addr());
+        if let Some(w) = crate::dashboard::exposure_warning(server.local_addr()) {
+            eprintln!("guvsort monitor: {w}");
+        }
         let _ = crate::cli::signals::stop_flag();
         let law = CollectiveLaw::default();
         let mut inst: BTreeMap<String, Instrument> = BTreeMap::new();

@@ -69,6 +69,34 @@
 //! scales (`data-lo`, `data-hi`, `data-bin-width`, `data-ymax`, `data-box`) and each
 //! curve its parameters, for tests.
 
+/// The warning to print when the dashboard listens on `addr`: `Some` unless it is a
+/// loopback address. The page and its JSON have no authentication and no TLS: anyone
+/// who can reach the address sees the live results (read-only: nothing on the page
+/// changes the sorter).
+pub fn exposure_warning(addr: std::net::SocketAddr) -> Option<String> {
+    (!addr.ip().is_loopback()).then(|| {
+        format!(
+            "warning: the dashboard listens on {addr}, not on loopback: the page has no authentication and no TLS, so anyone who can reach this address can watch the live results (read-only). Restrict it with the host firewall, or listen on 127.0.0.1 and reach it through an SSH tunnel"
+        )
+    })
+}
+
+#[cfg(test)]
+mod exposure_tests {
+    use super::exposure_warning;
+
+    #[test]
+    fn only_non_loopback_addresses_warn() {
+        for quiet in ["127.0.0.1:8080", "127.3.4.5:0", "[::1]:8080"] {
+            assert_eq!(exposure_warning(quiet.parse().unwrap()), None, "{quiet}");
+        }
+        for loud in ["0.0.0.0:8080", "192.168.1.20:8080", "[::]:8080"] {
+            let w = exposure_warning(loud.parse().unwrap()).expect(loud);
+            assert!(w.contains("no authentication") && w.contains(loud), "{w}");
+        }
+    }
+}
+
 mod types;
 pub use types::{
     verdict_name, ClassFit, ClassPoint, ClassView, DashboardEvent, DashboardReport, DashboardState,

@@ -855,6 +855,9 @@ impl DashTap {
             DashboardServer::start(dc, feed).map_err(|e| ServeError::Dashboard(e.to_string()))?;
         let at = server.local_addr();
         eprintln!("guvsort serve: dashboard on http://{at}/");
+        if let Some(w) = crate::dashboard::exposure_warning(at) {
+            eprintln!("guvsort serve: {w}");
+        }
         if let Some(t) = tell {
             let _ = t.send(at);
         }

@@ -53,5 +53,6 @@ mod real_files;
 mod serve_record;
 #[cfg(all(feature = "iceoryx2", unix))]
 mod serve_state;
+mod tidy;
 #[cfg(feature = "zenoh")]
 mod zenoh_replay_repeat;
