@@ -270,19 +270,10 @@ pub fn run_serve(a: &ServeArgs) -> CliResult {
 
 /// The classes of a report as JSON (NaN-free: unbounded ends are null).
 pub fn report_json(r: &guvsort_proto::PopulationReport) -> serde_json::Value {
-    let classes: Vec<serde_json::Value> = r
-        .classes()
-        .iter()
-        .map(|c| {
-            serde_json::json!({
-                "n": c.n, "weight": c.weight, "lnk_mean": c.lnk_mean, "lnk_sd": c.lnk_sd,
-                "k_running": c.running_k(),
-                "k_ci": [c.ci_lo(), c.ci_hi()],
-                "k_direct_median": c.direct_median(),
-            })
-        })
-        .collect();
-    serde_json::Value::Array(classes)
+    // The classes as the recording's log and the dashboard name them
+    // (`guvsort_proto::ClassSummary`): one JSON shape of a population report.
+    serde_json::to_value(guvsort_proto::PopulationSummary::from(r).classes)
+        .expect("a summary serializes")
 }
 
 #[derive(Debug, Clone, Args)]

@@ -4,8 +4,8 @@
 
 use crate::mixture::MixtureKind;
 use guvsort_proto::{
-    class_flags, decision_flags, DropReason, ModelChangeSummary, PopulationReport, ReasonCode,
-    SortDecision, Verdict,
+    decision_flags, DropReason, ModelChangeSummary, PopulationReport, ReasonCode, SortDecision,
+    Verdict,
 };
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, VecDeque};
@@ -199,24 +199,24 @@ impl DashboardReport {
                 )
             })
             .collect();
-        let classes = r
-            .classes()
-            .iter()
-            .enumerate()
-            .filter(|(_, c)| c.flags & class_flags::VALID != 0)
-            .map(|(i, c)| {
+        // The wire report's own JSON view of the classes (the recording's log and
+        // `serve --json` use it too), with the fit lines the wire does not carry.
+        let classes = guvsort_proto::PopulationSummary::from(r)
+            .classes
+            .into_iter()
+            .map(|c| {
                 let finite = |v: Option<f64>| v.filter(|v| v.is_finite());
-                let fit = fits.get(i).copied().unwrap_or_default();
+                let fit = fits.get(c.class as usize).copied().unwrap_or_default();
                 ClassView {
-                    class: i as u8,
+                    class: c.class,
                     n: c.n,
                     weight: c.weight,
                     lnk_mean: c.lnk_mean,
                     lnk_sd: c.lnk_sd,
-                    k_running: finite(c.running_k()),
-                    k_ci_lo: finite(c.ci_lo()),
-                    k_ci_hi: finite(c.ci_hi()),
-                    k_direct_median: finite(c.direct_median()),
+                    k_running: finite(c.k_running),
+                    k_ci_lo: finite(c.k_ci_lo),
+                    k_ci_hi: finite(c.k_ci_hi),
+                    k_direct_median: finite(c.k_direct_median),
                     fit_slope_per_um2: fit.slope_per_um2,
                     fit_intercept: fit.intercept,
                 }
@@ -547,6 +547,7 @@ pub fn verdict_name(code: u8) -> &'static str {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use guvsort_proto::class_flags;
     use guvsort_proto::ClassStats;
 
     fn report(i: u64, t: f64, sorted: u64, other: u64) -> DashboardReport {
