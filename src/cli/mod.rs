@@ -14,6 +14,8 @@ pub mod demo;
 pub mod live;
 pub mod proto;
 pub mod series;
+// Only the commands that run until stopped (serve, gate, monitor: `live`) need them.
+#[cfg(any(feature = "iceoryx2", feature = "zenoh"))]
 mod signals;
 pub mod simulate;
 
