@@ -458,14 +458,16 @@ pub struct GateArgs {
 pub fn run_gate(a: &GateArgs) -> CliResult {
     let c = a.client.open(a.from)?;
     let mut d = c.decisions()?;
-    let _ = crate::cli::signals::stop_flag();
+    let stop = crate::cli::signals::stop_flag();
     let opts = GateOptions {
         count: a.count,
         idle_timeout: a.idle_timeout.map(Duration::from_secs_f64),
         print_triggers: !a.quiet && !a.json,
         idle_sleep: (a.idle_sleep_us > 0).then(|| Duration::from_micros(a.idle_sleep_us)),
     };
-    let st = client::gate(&mut d, &opts, &crate::cli::signals::signalled)?;
+    let st = client::gate(&mut d, &opts, &|| {
+        stop.load(std::sync::atomic::Ordering::SeqCst)
+    })?;
     print_gate(&st, a.json)?;
     Ok(())
 }
@@ -552,10 +554,10 @@ pub fn run_monitor(a: &MonitorArgs) -> CliResult {
     }
     let c = a.client.open(a.from)?;
     let mut r = c.reports()?;
-    let _ = crate::cli::signals::stop_flag();
+    let stop = crate::cli::signals::stop_flag();
     let mut seen = 0u64;
     let mut last: Option<(u64, u64)> = None;
-    while !crate::cli::signals::signalled() && a.count.is_none_or(|n| seen < n) {
+    while !stop.load(std::sync::atomic::Ordering::SeqCst) && a.count.is_none_or(|n| seen < n) {
         let mut out = Vec::new();
         r.wait(Duration::from_millis(200), |rep| out.push(*rep))?;
         for rep in out {
@@ -748,12 +750,14 @@ pub mod monitor_http {
         if let Some(w) = crate::dashboard::exposure_warning(server.local_addr()) {
             eprintln!("guvsort monitor: {w}");
         }
-        let _ = crate::cli::signals::stop_flag();
+        let stop = crate::cli::signals::stop_flag();
         let law = CollectiveLaw::default();
         let mut inst: BTreeMap<String, Instrument> = BTreeMap::new();
         let mut seen_reports = 0u64;
         let every = a.events_every;
-        while !crate::cli::signals::signalled() && a.count.is_none_or(|n| seen_reports < n) {
+        while !stop.load(std::sync::atomic::Ordering::SeqCst)
+            && a.count.is_none_or(|n| seen_reports < n)
+        {
             measurements.wait(Duration::from_millis(1), |key, m| {
                 let id = instrument_of(key, &prefix).to_string();
                 let meas =

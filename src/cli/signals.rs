@@ -32,8 +32,3 @@ pub fn stop_flag() -> Arc<AtomicBool> {
     });
     s
 }
-
-/// Whether SIGINT or SIGTERM arrived since [`stop_flag`] was first called.
-pub fn signalled() -> bool {
-    STOP.get().is_some_and(|s| s.load(Ordering::SeqCst))
-}

@@ -7,10 +7,11 @@
 //! drop reason) and emits a population report every `population.report_interval_ms`.
 //!
 //! # Shutdown
-//! [`ServeOptions::stop`] (which the binary sets on SIGINT or SIGTERM) ends the loop after the events already
-//! received are decided; events that arrived in the transport's queue but were not yet
-//! taken are then counted as `SHUTDOWN` drops (and gaps found meanwhile as
-//! `SEQUENCE_GAP`); then the final report is published and returned.
+//! [`ServeOptions::stop`] (which the binary sets on SIGINT or SIGTERM) ends the loop
+//! after the events already received are decided; events that arrived in the
+//! transport's queue but were not yet taken are then counted as `SHUTDOWN` drops (and
+//! gaps found meanwhile as `SEQUENCE_GAP`); then the final report is published and
+//! returned.
 //!
 //! # Faults of the peers
 //! About twice a second, between batches, the loop calls [`EventSource::maintain`]:
@@ -742,7 +743,7 @@ impl RecordTap {
         };
         let t0 = *self.t0_ns.get_or_insert(ev.timestamp_ns);
         let features = EventFeatures {
-            shape: f.copied().unwrap_or(NO_FEATURES),
+            shape: f.copied().unwrap_or(Features::NAN),
             frame: ev.frame,
             time_s: ev.timestamp_ns.saturating_sub(t0) as f64 * 1e-9,
         };
@@ -772,9 +773,6 @@ impl RecordTap {
         Ok(Some(r.finish(Some(report))?))
     }
 }
-
-/// The features recorded for an event rejected before they were computed.
-const NO_FEATURES: Features = Features::NAN;
 
 /// `<stem>.recovered-<n>.rtdc`, the first that does not exist.
 fn aside_name(path: &Path) -> std::path::PathBuf {

@@ -1017,7 +1017,7 @@ impl Sorter {
                             during.ev.push(l);
                         }
                         let wait = self.cfg.warmup.wait_after;
-                        if wait > 0 && during.ev.len() >= wait.min(during.ev.capacity()) {
+                        if wait > 0 && during.ev.len() >= wait {
                             // Asked for (`warmup.wait_after`): a flow-controlled replay
                             // on a machine too slow for the fit. Never by default: a
                             // paced feed loses the events that arrive while we wait.
