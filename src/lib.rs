@@ -6,22 +6,18 @@
 //! module names); this crate adds files, transports, the serve loop, the dashboard,
 //! the clients and the command line. See `ARCHITECTURE.md` for the map.
 
+pub use guvsort_bench as bench;
+pub use guvsort_bench::study;
 pub use guvsort_core::{
     analysis, features, geometry, measurement, mixture, physics, policy, population, rng, trace,
     wire,
 };
+pub use guvsort_io as io;
+pub use guvsort_io::{plot, record, simulate};
+pub use guvsort_service as service;
+#[cfg(any(feature = "iceoryx2", feature = "zenoh"))]
+pub use guvsort_service::client;
+pub use guvsort_service::dashboard;
+pub use guvsort_transport as transport;
 
-#[cfg(any(feature = "iceoryx2", feature = "zenoh"))]
-pub mod bench;
-pub mod cli;
-#[cfg(any(feature = "iceoryx2", feature = "zenoh"))]
-pub mod client;
-pub mod dashboard;
-pub mod io;
-pub mod plot;
-pub mod record;
-pub mod service;
-pub mod simulate;
-#[cfg(any(feature = "iceoryx2", feature = "zenoh"))]
-pub mod study;
-pub mod transport;
+pub mod options;

@@ -1,6 +1,12 @@
-//! The `guvsort` binary: parses arguments and hands over to [`guvsort::cli::run`].
-//! All logic lives in the library.
+//! The `guvsort` binary: the command line (`cli`, private to the binary: argument
+//! definitions, the commands, everything that prints) over the library crates, which
+//! the `guvsort` library re-exports under their module names (`use guvsort::*` makes
+//! them `crate::…` here).
+
+use guvsort::*;
+
+mod cli;
 
 fn main() {
-    std::process::exit(guvsort::cli::run(std::env::args_os()));
+    std::process::exit(cli::run(std::env::args_os()));
 }

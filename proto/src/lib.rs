@@ -83,6 +83,9 @@ use serde::{Deserialize, Serialize};
 #[cfg(feature = "iceoryx2")]
 use iceoryx2::prelude::ZeroCopySend;
 
+#[cfg(feature = "layout")]
+pub mod layout;
+
 /// Version of the wire layout; the first field of every message.
 pub const PROTO_VERSION: u16 = 2;
 /// Capacity of [`ContourEvent::points`].
@@ -1873,6 +1876,9 @@ pub const POPULATION_SERVICE: ServiceSpec = ServiceSpec {
     iceoryx2: pubsub(1, 8, true, 8, 2, 20),
     zenoh: zkey("drop", "data", false, "the next report replaces a lost one"),
 };
+
+/// The default service prefix: names are `<prefix>/<instrument>/<service>`.
+pub const DEFAULT_PREFIX: &str = "guvsort";
 
 /// Every service (iceoryx2) and key expression (zenoh) of an instrument, with the
 /// settings a client must use.

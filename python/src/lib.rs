@@ -21,12 +21,12 @@
 
 use clap::{ArgAction, Args, FromArgMatches};
 use guvsort::analysis::{Analysis, AnalysisError, EventResult};
-use guvsort::cli::analyze::AnalyzeArgs;
 use guvsort::features::FeatureExtractor;
 use guvsort::geometry::Point;
 use guvsort::io::load::{analyze_file, FileError};
 use guvsort::io::IoError;
 use guvsort::measurement::MetaError;
+use guvsort::options::AnalyzeArgs;
 use pyo3::create_exception;
 use pyo3::exceptions::{PyException, PyTypeError, PyValueError};
 use pyo3::prelude::*;
@@ -401,10 +401,10 @@ fn analyze<'py>(
     options: Option<&Bound<'py, PyDict>>,
 ) -> PyResult<Bound<'py, PyAny>> {
     let args = parse_options(&path, options)?;
-    let cfg = guvsort::cli::analyze::config(&args).map_err(|e| {
+    let cfg = guvsort::options::config(&args).map_err(|e| {
         PyValueError::new_err(format!(
             "analyze(): {}",
-            pythonize(&analyze_command(), &guvsort::cli::error_chain(&e.error))
+            pythonize(&analyze_command(), &e.to_string())
         ))
     })?;
     let overrides = args.meta.overrides();

@@ -19,7 +19,7 @@ pub mod series;
 mod signals;
 pub mod simulate;
 
-use clap::{Args, Parser, Subcommand};
+use clap::{Parser, Subcommand};
 
 /// Exit codes of the `guvsort` binary.
 pub mod exit {
@@ -116,44 +116,6 @@ pub enum Command {
     /// with plots (`--quick` for a smoke run).
     #[cfg(any(feature = "iceoryx2", feature = "zenoh"))]
     Bench(bench::BenchArgs),
-}
-
-/// Measurement metadata given on the command line; each wins over the file's value.
-#[derive(Debug, Clone, Default, Args)]
-pub struct MetaArgs {
-    /// Pixel size in µm/pixel [file: imaging:pixel size].
-    #[arg(long, value_name = "UM")]
-    pub pixel_size: Option<f64>,
-    /// Total flow rate (sample + sheath) in µL/s [file: setup:flow rate].
-    #[arg(long, value_name = "UL_S")]
-    pub flow_rate: Option<f64>,
-    /// Channel width in µm [file: setup:channel width].
-    #[arg(long, value_name = "UM")]
-    pub channel_width: Option<f64>,
-    /// Medium: CellCarrier (0.49 % MC-PBS), CellCarrierB (0.59 %), 0.83%, water
-    /// [file: setup:medium]. Its viscosity is computed from temperature, flow rate and
-    /// channel width (Büyükurgancı 2022; water: Kestin 1978).
-    #[arg(long, value_name = "NAME")]
-    pub medium: Option<String>,
-    /// Temperature in °C [file: setup:temperature].
-    #[arg(long, value_name = "C")]
-    pub temperature: Option<f64>,
-    /// Viscosity in mPa·s; skips the medium model.
-    #[arg(long, value_name = "MPA_S")]
-    pub viscosity: Option<f64>,
-}
-
-impl MetaArgs {
-    pub fn overrides(&self) -> crate::measurement::Overrides {
-        crate::measurement::Overrides {
-            pixel_size_um: self.pixel_size,
-            flow_rate_ul_s: self.flow_rate,
-            channel_width_um: self.channel_width,
-            medium: self.medium.clone(),
-            temperature_c: self.temperature,
-            viscosity_mpa_s: self.viscosity,
-        }
-    }
 }
 
 /// Parses the arguments and runs the command; returns the process exit code.

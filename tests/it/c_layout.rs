@@ -17,7 +17,7 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use guvsort::cli::proto::layout_json;
+use guvsort_proto::layout::layout_json;
 use guvsort_proto::layouts;
 
 fn header_dir() -> PathBuf {

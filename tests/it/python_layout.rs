@@ -2,7 +2,7 @@
 //!
 //! Why: iceoryx2 matches payloads by type name, size and alignment only, so a Python
 //! mirror with shuffled fields would connect and misread silently. This test writes
-//! `guvsort::cli::proto::layout_json()` (computed from the Rust definitions) to a temp
+//! `guvsort_proto::layout::layout_json()` (computed from the Rust definitions) to a temp
 //! file and runs the client's pytest suite against it (`GUVSORT_LAYOUT_JSON`), with the
 //! Python interpreter named by `GUVSORT_PYTHON` (CI points it at a venv with numpy,
 //! pytest, iceoryx2, eclipse-zenoh, h5py). The suite compares every size, alignment,
@@ -28,7 +28,7 @@ fn python_mirrors_match_layout_json() {
     let json_path = dir.path().join("layout.json");
     std::fs::write(
         &json_path,
-        serde_json::to_vec_pretty(&guvsort::cli::proto::layout_json()).unwrap(),
+        serde_json::to_vec_pretty(&guvsort_proto::layout::layout_json()).unwrap(),
     )
     .unwrap();
 

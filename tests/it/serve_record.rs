@@ -452,7 +452,7 @@ fn analyze_export_round_trip() {
             rejected += 1;
             assert_eq!(verdict[i], 2.0, "event {i}: rejected");
             assert!(
-                reason[i] != guvsort::cli::analyze::REASON_NOT_APPLICABLE
+                reason[i] != guvsort::io::export::REASON_NOT_APPLICABLE
                     && ReasonCode::from_u16(reason[i] as u16)
                         .is_some_and(|c| c.name().starts_with("REJECT_")),
                 "event {i}: reason {}",
@@ -462,8 +462,8 @@ fn analyze_export_round_trip() {
             assert_eq!(
                 (verdict[i], reason[i]),
                 (
-                    guvsort::cli::analyze::VERDICT_NOT_APPLICABLE,
-                    guvsort::cli::analyze::REASON_NOT_APPLICABLE
+                    guvsort::io::export::VERDICT_NOT_APPLICABLE,
+                    guvsort::io::export::REASON_NOT_APPLICABLE
                 )
             );
         }

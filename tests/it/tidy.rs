@@ -19,7 +19,16 @@ fn rust_files(dir: &Path, out: &mut Vec<PathBuf>) {
 fn every_module_has_a_doc_comment() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let mut files = Vec::new();
-    for d in ["src", "core/src", "proto/src", "python/src"] {
+    for d in [
+        "src",
+        "proto/src",
+        "core/src",
+        "io/src",
+        "transport/src",
+        "service/src",
+        "bench/src",
+        "python/src",
+    ] {
         rust_files(&root.join(d), &mut files);
     }
     assert!(

@@ -11,14 +11,14 @@
 //! [`drive`] is the one harness that feeds a simulation through a sorter; the
 //! seed runs here and the bench's error-against-run-time curves both use it.
 
-use crate::analysis::{self, Analysis, AnalysisConfig, Role};
-use crate::client::{fill_event, measurement_info};
-use crate::features::{ContourError, FeatureExtractor};
-use crate::measurement::{Measurement, Overrides};
-use crate::mixture::{Components, Gmm, MixtureKind};
-use crate::service::{Sorter, SorterConfig};
-use crate::simulate::{self, Scene, SceneParams, SimMeasurement};
 use anyhow::{anyhow, Result};
+use guvsort_core::analysis::{self, Analysis, AnalysisConfig, Role};
+use guvsort_core::features::{ContourError, FeatureExtractor};
+use guvsort_core::measurement::{Measurement, Overrides};
+use guvsort_core::mixture::{Components, Gmm, MixtureKind};
+use guvsort_core::simulate::{self, Scene, SceneParams, SimMeasurement};
+use guvsort_core::sorter::{Sorter, SorterConfig};
+use guvsort_core::wire::{fill_event, measurement_info};
 use guvsort_proto::{ContourEvent, ReasonCode};
 use serde::Serialize;
 use std::time::{Duration, Instant};
@@ -368,7 +368,7 @@ pub fn run_seed_from(
     })
 }
 
-fn parts(g: &crate::mixture::Gmm) -> [Vec<f64>; 3] {
+fn parts(g: &guvsort_core::mixture::Gmm) -> [Vec<f64>; 3] {
     [g.weights().to_vec(), g.means().to_vec(), g.sds().to_vec()]
 }
 

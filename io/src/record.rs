@@ -12,7 +12,7 @@
 //! contour. Its files also carry the SWMR-write flag in the superblock, which libhdf5
 //! (h5py, hence dclab) refuses to open after a crash until `h5clear` is run. Plain
 //! `H5File::flush` leaves object headers and the superblock to `close` (see
-//! [`crate::io::rtdc_write`]). So neither gives "a killed process leaves a file dclab
+//! [`crate::rtdc_write`]). So neither gives "a killed process leaves a file dclab
 //! opens".
 //!
 //! What does: **closed segment files**. The recorder writes events into
@@ -46,12 +46,12 @@
 //! `recorder.finish(Some(&last_report))`. At startup, if [`segments`] of the target
 //! path is non-empty, an earlier run crashed: call [`recover`] (or pick a new path).
 //! `guvsort serve --record OUT.rtdc` (or `[record] path` in the scene config) does
-//! exactly this, see [`crate::service::serve`]; `guvsort analyze --export OUT.rtdc`
+//! exactly this (the serve loop in `guvsort-service`); `guvsort analyze --export OUT.rtdc`
 //! writes a batch analysis in the same userdef layout
-//! ([`crate::cli::analyze::EXPORT_USERDEF`], which adds `userdef9`, law flags).
+//! ([`crate::export::EXPORT_USERDEF`], which adds `userdef9`, law flags).
 //!
 //! # Layout of the recorded files
-//! As [`crate::io::rtdc_write`]: contours `events/contour/<i>`, Shape-In features
+//! As [`crate::rtdc_write`]: contours `events/contour/<i>`, Shape-In features
 //! (`area_um`, `deform` uncorrected, `area_msd`, `area_cvx`, `area_ratio`, `pos_x`,
 //! `pos_y`, `size_x`, `size_y`, `index` 1-based in the file, `frame`, `time`), and the
 //! sorter's results as dclab user-defined features, documented in the root attributes
@@ -74,11 +74,11 @@
 //! population report as JSON, `guvsort_proto::PopulationSummary`) and
 //! `logs/guvsort-record` (segments merged, events dropped).
 
-use crate::features::Features;
-use crate::geometry::Point;
-use crate::io::rtdc_write::{EventFeatures, Log, RtdcWriter, WriteError, WriteMeta};
-use crate::io::{AttrValue, IoError, RtdcFile};
+use crate::rtdc_write::{EventFeatures, Log, RtdcWriter, WriteError, WriteMeta};
+use crate::{AttrValue, IoError, RtdcFile};
 use crossbeam_channel::{bounded, Receiver, RecvTimeoutError, Sender, TrySendError};
+use guvsort_core::features::Features;
+use guvsort_core::geometry::Point;
 use guvsort_proto::{decision_flags, PointU16, PopulationReport, PopulationSummary, SortDecision};
 use std::fs::{File, OpenOptions};
 use std::io::Write;
@@ -987,16 +987,16 @@ pub fn recover(path: impl AsRef<Path>) -> Result<RecordSummary, RecordError> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::features::FeatureExtractor;
-    use crate::physics::{pixelation_offset, DirectLaw};
     use crate::simulate::{simulate, Scene};
+    use guvsort_core::features::FeatureExtractor;
+    use guvsort_core::physics::{pixelation_offset, DirectLaw};
     use guvsort_proto::{ContourEvent, ReasonCode, Verdict};
 
     /// Events of a synthetic mixed scene with plausible decisions.
     fn events(n: usize, seed: u64) -> Vec<(EventRecord, Vec<Point>)> {
         let sim = simulate(Scene::Mixed, n, seed);
         let p = &sim.params;
-        let ln_scale = crate::physics::laws::ln_scale(
+        let ln_scale = guvsort_core::physics::laws::ln_scale(
             sim.viscosity_mpa_s,
             p.flow_rate_ul_s,
             p.channel_width_um,

@@ -1,11 +1,11 @@
 //! Synthetic measurements written as `.rtdc` files: the scenes of
 //! [`guvsort_core::simulate`] (generation is pure and lives there) through
-//! [`crate::io::rtdc_write`], with the ground truth as dclab user-defined features
+//! [`crate::rtdc_write`], with the ground truth as dclab user-defined features
 //! ([`USERDEF`]).
 
 pub use guvsort_core::simulate::*;
 
-use crate::io::rtdc_write::{EventFeatures, Log, RtdcWriter, WriteError, WriteMeta};
+use crate::rtdc_write::{EventFeatures, Log, RtdcWriter, WriteError, WriteMeta};
 use guvsort_core::features::FeatureExtractor;
 use std::path::Path;
 
@@ -145,7 +145,7 @@ mod tests {
     /// metadata, masks, features and ground truth.
     #[test]
     fn rtdc_reader_reads_written_file_back() {
-        use crate::io::RtdcFile;
+        use crate::RtdcFile;
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("dopc.rtdc");
         let s = simulate(Scene::Dopc, 120, 14);
@@ -190,7 +190,7 @@ mod tests {
             } else {
                 write(&s, &p).unwrap()
             };
-            if let Some(out) = crate::io::rtdc_write::tests::run_dclab_check(&p) {
+            if let Some(out) = crate::rtdc_write::tests::run_dclab_check(&p) {
                 assert!(out.contains(&format!(": {n} events")), "{out}");
                 if masks {
                     // dclab's tracer finds nothing in a single-pixel mask; every other mask

@@ -12,10 +12,10 @@
 
 use super::rtdc::RtdcFile;
 use super::{tsv, IoError};
-use crate::analysis::{self, Analysis, AnalysisConfig, AnalysisError, Measured};
-use crate::features::{ContourError, FeatureExtractor};
-use crate::geometry::Point;
-use crate::measurement::{Measurement, MetaError, Overrides, RawMeta};
+use guvsort_core::analysis::{self, Analysis, AnalysisConfig, AnalysisError, Measured};
+use guvsort_core::features::{ContourError, FeatureExtractor};
+use guvsort_core::geometry::Point;
+use guvsort_core::measurement::{Measurement, MetaError, Overrides, RawMeta};
 use std::path::{Path, PathBuf};
 
 /// A measurement loaded from a file: metadata and per-event measured values.

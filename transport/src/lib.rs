@@ -209,8 +209,7 @@ pub struct ServiceNames {
     pub measurement_status: String,
 }
 
-/// The default prefix.
-pub const DEFAULT_PREFIX: &str = "guvsort";
+pub use guvsort_proto::DEFAULT_PREFIX;
 
 impl ServiceNames {
     /// Names under `prefix` (e.g. [`DEFAULT_PREFIX`], may contain `/`) for `instrument`.

@@ -22,7 +22,7 @@
 //!   skipped.
 
 use super::IoError;
-use crate::measurement::RawMeta;
+use guvsort_core::measurement::RawMeta;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 

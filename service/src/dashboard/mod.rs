@@ -21,15 +21,15 @@
 //! # Where it runs
 //! - In the sorter: `[dashboard] http = "127.0.0.1:8080"` (and `events_every`) in the
 //!   scene config of `guvsort serve` serves the page from the serve process, fed
-//!   in-process after each decision is published (see [`crate::service::serve`]); fit
+//!   in-process after each decision is published (see [`crate::serve`]); fit
 //!   lines are the sorter's own running collective fits.
 //! - Apart from it: `guvsort monitor --http [ADDR] --connect tcp/…` subscribes over
 //!   zenoh to `<prefix>/*/population`, `<prefix>/*/decisions` and
 //!   `<prefix>/*/measurements` (every instrument of the prefix, told apart by the key;
-//!   [`crate::transport::zenoh::KeyedSubscription`]). The wire report has no fit line:
+//!   [`guvsort_transport::zenoh::KeyedSubscription`]). The wire report has no fit line:
 //!   the monitor derives the slope from each class's `k_running` by the collective law
 //!   and draws it through the class's mean (A, D) of the recent decisions it has seen
-//!   (see [`crate::cli::live::monitor_http`]).
+//!   (`guvsort monitor --http`).
 //!
 //! # What the page shows, per instrument
 //! D (corrected) vs A of the recent events coloured by class, with each class's running

@@ -1,11 +1,17 @@
-//! Reading measurements from files: `.rtdc` (HDF5, as Shape-In and dclab write it)
-//! and dclab-style TSV/CSV feature tables; [`load`] turns either into the batch
-//! method's input and runs it on a file.
+//! guvsort's files: reading measurements (`.rtdc`, HDF5 as Shape-In and dclab write
+//! it, and dclab-style TSV/CSV feature tables; [`load`] turns either into the batch
+//! method's input and runs it on a file), writing them ([`rtdc_write`], crash-safe
+//! live recording in [`record`], synthetic scenes in [`simulate`]) and what a batch
+//! analysis writes: per-event tables and exports ([`export`]), series summaries
+//! ([`series`]) and SVG figures ([`plot`]).
+//!
+//! Depends on `guvsort-core` and `guvsort-proto` only: never on a transport or the
+//! serve loop (checked by `tests/it/crate_boundaries.rs`).
 //!
 //! Offline analysis and the tests start from files recorded by the acquisition
 //! software; this module turns them into the types the pure core uses: contours
-//! ([`crate::geometry::Point`]), feature columns (`f64`) and metadata
-//! ([`crate::measurement::RawMeta`]).
+//! ([`guvsort_core::geometry::Point`]), feature columns (`f64`) and metadata
+//! ([`guvsort_core::measurement::RawMeta`]).
 //!
 //! Every failure is an [`IoError`] whose message names the file, the dataset or
 //! attribute (or line and column) and what was wrong. A broken, truncated or
@@ -13,9 +19,14 @@
 //! `catch_unwind` so a panic inside the crate on a malformed file also becomes an
 //! [`IoError::Hdf5`].
 
+pub mod export;
 pub mod load;
+pub mod plot;
+pub mod record;
 pub mod rtdc;
 pub mod rtdc_write;
+pub mod series;
+pub mod simulate;
 pub mod tsv;
 
 pub use rtdc::{AttrValue, ContourSource, RtdcFile};

@@ -24,7 +24,7 @@
 //!   (no transport, warm-up fit and refits in line, so it is deterministic), with each
 //!   mixture model, a grid of online settings, the defaults (refit on) and a periodic
 //!   full batch refit as the alternative; running K per class against ground truth and
-//!   against [`crate::analysis::analyze`] (same model) on the same events. The
+//!   against [`guvsort_core::analysis::analyze`] (same model) on the same events. The
 //!   statistical floor: the bootstrap standard error of the batch K at a few event
 //!   counts (the first n events resampled with replacement, the batch rerun), drawn on
 //!   the error-vs-events plots; the online–batch distance is also given in its units.
@@ -37,25 +37,25 @@
 //!
 //! Every number in the report is measured by this run; nothing is copied in.
 
-use crate::analysis::{self, Analysis, AnalysisConfig, Role};
-use crate::client::{
+use crate::study::{self, max_rel_err, SeedRun, SeedSummary, StudyScene};
+use anyhow::{anyhow, Context, Result};
+use guvsort_core::analysis::{self, Analysis, AnalysisConfig, Role};
+use guvsort_core::features::FeatureExtractor;
+use guvsort_core::geometry::Point;
+use guvsort_core::measurement::{Measurement, Overrides, RawMeta};
+use guvsort_core::mixture::deconv::DeformObs;
+use guvsort_core::mixture::model::{self as mixture_model, FitEvent, MixtureKind};
+use guvsort_core::mixture::{Components, Gmm, MAX_COMPONENTS};
+use guvsort_core::rng::Rng;
+use guvsort_io::simulate::{self, Scene, SimMeasurement};
+use guvsort_proto::{ContourEvent, ReasonCode, SortDecision, Verdict};
+use guvsort_service::client::{
     self, fill_event, measurement_info, Client, ClientTransport, Rate, ReplayOptions,
 };
-use crate::features::FeatureExtractor;
-use crate::geometry::Point;
-use crate::measurement::{Measurement, Overrides, RawMeta};
-use crate::mixture::deconv::DeformObs;
-use crate::mixture::model::{self as mixture_model, FitEvent, MixtureKind};
-use crate::mixture::{Components, Gmm, MAX_COMPONENTS};
-use crate::rng::Rng;
-use crate::service::config::{SorterConfig, TransportKind, WaitMode};
-use crate::service::serve::{self, ServeOptions};
-use crate::service::{monotonic_ns, Sorter};
-use crate::simulate::{self, Scene, SimMeasurement};
-use crate::study::{self, max_rel_err, SeedRun, SeedSummary, StudyScene};
-use crate::transport::{DecisionSink, EventSource, Incoming, ServiceNames, TransportError};
-use anyhow::{anyhow, Context, Result};
-use guvsort_proto::{ContourEvent, ReasonCode, SortDecision, Verdict};
+use guvsort_service::config::{SorterConfig, TransportKind, WaitMode};
+use guvsort_service::serve::{self, ServeOptions};
+use guvsort_service::{monotonic_ns, Sorter};
+use guvsort_transport::{DecisionSink, EventSource, Incoming, ServiceNames, TransportError};
 use hdrhistogram::Histogram;
 use serde::Serialize;
 use std::fmt::Write as _;
@@ -66,7 +66,7 @@ use std::time::{Duration, Instant};
 
 /// `refit.nice` of the bench's sorters: the lowest priority, so that on a machine with
 /// as many busy threads as cores (the bench's replayer and sorter on 2 cores) the
-/// refit does not take a core from `decide` ([`crate::service::refit::set_nice`]).
+/// refit does not take a core from `decide` ([`guvsort_service::refit::set_nice`]).
 /// Reported with the numbers.
 pub const BENCH_REFIT_NICE: i32 = 19;
 
@@ -526,7 +526,7 @@ fn echo(
     let (mut src, mut sink): (Box<dyn EventSource>, Box<dyn DecisionSink>) = match tp {
         #[cfg(feature = "iceoryx2")]
         Tp::IoxBusy | Tp::IoxEvent => {
-            use crate::transport::iceoryx2 as iox;
+            use guvsort_transport::iceoryx2 as iox;
             let mode = if tp == Tp::IoxBusy {
                 iox::WaitMode::BusyPoll
             } else {
@@ -539,7 +539,7 @@ fn echo(
         }
         #[cfg(feature = "zenoh")]
         Tp::Zenoh | Tp::ZenohFull => {
-            use crate::transport::zenoh as zen;
+            use guvsort_transport::zenoh as zen;
             let s = zen::Session::open(
                 names,
                 &zen::SessionConfig {
@@ -939,7 +939,7 @@ fn load_run(
     prior: &Gmm,
     components: Components,
 ) -> Result<LoadResult> {
-    use crate::transport::iceoryx2::{DecisionSubscriber, EventPublisher};
+    use guvsort_transport::iceoryx2::{DecisionSubscriber, EventPublisher};
     let asked_hz = 100.0 * INSTRUMENT_HZ;
     let run = RUN.fetch_add(1, Ordering::Relaxed);
     let prefix = format!("guvsort-bench/p{}-load{run}", std::process::id());
@@ -1364,7 +1364,8 @@ fn fit_event_of(
     acfg: &AnalysisConfig,
 ) -> Option<FitEvent> {
     let (m, dc, ln_k) = (r.measured?, r.deform_corrected?, r.ln_k?);
-    let sd_d = crate::physics::resolution::deform_sd(m.area_um, meas.pixel_size_um, acfg.shape_sd);
+    let sd_d =
+        guvsort_core::physics::resolution::deform_sd(m.area_um, meas.pixel_size_um, acfg.shape_sd);
     let obs = DeformObs::new(
         &acfg.direct_law,
         dc,
@@ -1375,7 +1376,9 @@ fn fit_event_of(
     )?;
     Some(FitEvent {
         ln_k,
-        censored: r.flags.contains(crate::physics::LawFlags::STIFF_CENSORED),
+        censored: r
+            .flags
+            .contains(guvsort_core::physics::LawFlags::STIFF_CENSORED),
         obs,
     })
 }
@@ -1559,7 +1562,7 @@ fn quantile_sorted(v: &[f64], q: f64) -> f64 {
 }
 
 fn bootstrap_floor(
-    feats: &[Result<analysis::Measured, crate::features::ContourError>],
+    feats: &[Result<analysis::Measured, guvsort_core::features::ContourError>],
     meas: &Measurement,
     acfg: &AnalysisConfig,
     batch: &Analysis,

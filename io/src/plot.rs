@@ -3,7 +3,7 @@
 //! the paper's combined-fitting figure. Plain SVG text, no dependencies, opens in any
 //! browser.
 
-use crate::analysis::{Analysis, Role};
+use guvsort_core::analysis::{Analysis, Role};
 use std::fmt::Write;
 
 const W: f64 = 460.0;
@@ -344,7 +344,7 @@ fn scatter_panel(s: &mut String, a: &Analysis, x0: f64, y0: f64) {
 /// population index within its file; outlier classes grey). Files without a K are
 /// named on the axis and marked "no K". Readable for about 30 files (the width grows
 /// with the count).
-pub fn render_series(rows: &[crate::cli::series::SummaryRow], title: &str) -> String {
+pub fn render_series(rows: &[crate::series::SummaryRow], title: &str) -> String {
     let mut files: Vec<&str> = Vec::new();
     for r in rows {
         if !files.contains(&r.file.as_str()) {
@@ -419,8 +419,7 @@ pub fn render_series(rows: &[crate::cli::series::SummaryRow], title: &str) -> St
             b + 10.0,
             xml_escape(&name)
         );
-        let mine: Vec<&crate::cli::series::SummaryRow> =
-            rows.iter().filter(|r| r.file == *f).collect();
+        let mine: Vec<&crate::series::SummaryRow> = rows.iter().filter(|r| r.file == *f).collect();
         let with_k: Vec<_> = mine.iter().filter(|r| r.k_collective.is_some()).collect();
         if with_k.is_empty() {
             let _ = write!(

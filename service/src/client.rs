@@ -15,15 +15,15 @@
 //! of that event's decision, on `CLOCK_MONOTONIC`, into an HDR histogram (µs, 3
 //! significant digits).
 
-use crate::features::FeatureExtractor;
-use crate::geometry::Point;
-use crate::measurement::RawMeta;
-use crate::service::monotonic_ns;
-use crate::transport::{ServiceNames, TransportError};
+use crate::monotonic_ns;
+use guvsort_core::features::FeatureExtractor;
+use guvsort_core::geometry::Point;
+use guvsort_core::measurement::RawMeta;
 use guvsort_proto::{
     ContourEvent, MeasurementInfo, MeasurementStatus, PopulationReport, ReasonCode, SortDecision,
     Verdict,
 };
+use guvsort_transport::{ServiceNames, TransportError};
 use hdrhistogram::Histogram;
 use std::time::{Duration, Instant};
 
@@ -42,33 +42,33 @@ pub enum ClientTransport {
 /// (iceoryx2's about 1.7 kB, zenoh's about 0.5 kB) and of very different sizes.
 pub enum Feeder {
     #[cfg(feature = "iceoryx2")]
-    Iceoryx2(Box<crate::transport::iceoryx2::EventPublisher>),
+    Iceoryx2(Box<guvsort_transport::iceoryx2::EventPublisher>),
     #[cfg(feature = "zenoh")]
-    Zenoh(Box<crate::transport::zenoh::EventPublisher>),
+    Zenoh(Box<guvsort_transport::zenoh::EventPublisher>),
 }
 
 /// Receives decisions.
 pub enum DecisionStream {
     #[cfg(feature = "iceoryx2")]
-    Iceoryx2(crate::transport::iceoryx2::DecisionSubscriber),
+    Iceoryx2(guvsort_transport::iceoryx2::DecisionSubscriber),
     #[cfg(feature = "zenoh")]
-    Zenoh(crate::transport::zenoh::DecisionSubscriber),
+    Zenoh(guvsort_transport::zenoh::DecisionSubscriber),
 }
 
 /// Receives population reports.
 pub enum ReportStream {
     #[cfg(feature = "iceoryx2")]
-    Iceoryx2(crate::transport::iceoryx2::ReportSubscriber),
+    Iceoryx2(guvsort_transport::iceoryx2::ReportSubscriber),
     #[cfg(feature = "zenoh")]
-    Zenoh(crate::transport::zenoh::ReportSubscriber),
+    Zenoh(guvsort_transport::zenoh::ReportSubscriber),
 }
 
 /// Receives the sorter's [`MeasurementStatus`] answers.
 pub enum StatusStream {
     #[cfg(feature = "iceoryx2")]
-    Iceoryx2(crate::transport::iceoryx2::StatusSubscriber),
+    Iceoryx2(guvsort_transport::iceoryx2::StatusSubscriber),
     #[cfg(feature = "zenoh")]
-    Zenoh(crate::transport::zenoh::StatusSubscriber),
+    Zenoh(guvsort_transport::zenoh::StatusSubscriber),
 }
 
 impl StatusStream {
@@ -155,7 +155,7 @@ impl ReportStream {
 /// An open client connection: one feeder and/or one decision stream.
 pub struct Client {
     #[cfg(feature = "zenoh")]
-    session: Option<crate::transport::zenoh::Session>,
+    session: Option<guvsort_transport::zenoh::Session>,
     transport: ClientTransport,
     names: ServiceNames,
 }
@@ -186,11 +186,11 @@ impl Client {
             }
             #[cfg(feature = "zenoh")]
             ClientTransport::Zenoh { listen, connect } => {
-                let sc = crate::transport::zenoh::SessionConfig {
+                let sc = guvsort_transport::zenoh::SessionConfig {
                     listen: listen.clone(),
                     connect: connect.clone(),
                 };
-                let session = crate::transport::zenoh::Session::open(&names, &sc)?;
+                let session = guvsort_transport::zenoh::Session::open(&names, &sc)?;
                 Ok(Client {
                     session: Some(session),
                     transport,
@@ -211,11 +211,11 @@ impl Client {
         match &self.transport {
             #[cfg(feature = "iceoryx2")]
             ClientTransport::Iceoryx2 => Ok(Feeder::Iceoryx2(Box::new(
-                crate::transport::iceoryx2::EventPublisher::new(&self.names)?,
+                guvsort_transport::iceoryx2::EventPublisher::new(&self.names)?,
             ))),
             #[cfg(feature = "zenoh")]
             ClientTransport::Zenoh { .. } => Ok(Feeder::Zenoh(Box::new(
-                crate::transport::zenoh::EventPublisher::new(
+                guvsort_transport::zenoh::EventPublisher::new(
                     self.session.as_ref().expect("zenoh session"),
                     block,
                 )?,
@@ -233,11 +233,11 @@ impl Client {
         match &self.transport {
             #[cfg(feature = "iceoryx2")]
             ClientTransport::Iceoryx2 => Ok(DecisionStream::Iceoryx2(
-                crate::transport::iceoryx2::DecisionSubscriber::new(&self.names)?,
+                guvsort_transport::iceoryx2::DecisionSubscriber::new(&self.names)?,
             )),
             #[cfg(feature = "zenoh")]
             ClientTransport::Zenoh { .. } => Ok(DecisionStream::Zenoh(
-                crate::transport::zenoh::DecisionSubscriber::new(
+                guvsort_transport::zenoh::DecisionSubscriber::new(
                     self.session.as_ref().expect("zenoh session"),
                     1 << 16,
                 )?,
@@ -258,11 +258,11 @@ impl Client {
         match &self.transport {
             #[cfg(feature = "iceoryx2")]
             ClientTransport::Iceoryx2 => Ok(StatusStream::Iceoryx2(
-                crate::transport::iceoryx2::StatusSubscriber::new(&self.names)?,
+                guvsort_transport::iceoryx2::StatusSubscriber::new(&self.names)?,
             )),
             #[cfg(feature = "zenoh")]
             ClientTransport::Zenoh { .. } => Ok(StatusStream::Zenoh(
-                crate::transport::zenoh::StatusSubscriber::new(
+                guvsort_transport::zenoh::StatusSubscriber::new(
                     self.session.as_ref().expect("zenoh session"),
                     64,
                 )?,
@@ -280,11 +280,11 @@ impl Client {
         match &self.transport {
             #[cfg(feature = "iceoryx2")]
             ClientTransport::Iceoryx2 => Ok(ReportStream::Iceoryx2(
-                crate::transport::iceoryx2::ReportSubscriber::new(&self.names)?,
+                guvsort_transport::iceoryx2::ReportSubscriber::new(&self.names)?,
             )),
             #[cfg(feature = "zenoh")]
             ClientTransport::Zenoh { .. } => Ok(ReportStream::Zenoh(
-                crate::transport::zenoh::ReportSubscriber::new(
+                guvsort_transport::zenoh::ReportSubscriber::new(
                     self.session.as_ref().expect("zenoh session"),
                     256,
                 )?,
@@ -512,8 +512,8 @@ pub fn replay(
 /// The file cannot be read.
 pub fn load_contours(
     path: &std::path::Path,
-) -> Result<(RawMeta, Vec<Vec<Point>>), crate::io::IoError> {
-    let mut f = crate::io::rtdc::RtdcFile::open(path)?;
+) -> Result<(RawMeta, Vec<Vec<Point>>), guvsort_io::IoError> {
+    let mut f = guvsort_io::rtdc::RtdcFile::open(path)?;
     let mut out = Vec::with_capacity(f.len());
     for i in 0..f.len() {
         let mut c = Vec::new();
@@ -638,13 +638,13 @@ pub fn reason_counts(by_reason: &[u64]) -> Vec<(&'static str, u64)> {
 pub fn features_of(
     contours: &[Vec<Point>],
     px: f64,
-) -> Vec<Result<crate::analysis::Measured, crate::features::ContourError>> {
+) -> Vec<Result<guvsort_core::analysis::Measured, guvsort_core::features::ContourError>> {
     let mut fx = FeatureExtractor::new();
     contours
         .iter()
         .map(|c| {
             fx.compute(c, px)
-                .map(|f| crate::analysis::Measured::from(&f))
+                .map(|f| guvsort_core::analysis::Measured::from(&f))
         })
         .collect()
 }

@@ -33,7 +33,7 @@
 //! After a decision has been sent on every sink, the event — its contour, the shape
 //! features [`Sorter::decide`] computed ([`Sorter::last_features`]; NaN for an event
 //! rejected before they existed), its camera frame, its time since the first recorded
-//! event, and the decision — is offered to a [`crate::record::Recorder`] with
+//! event, and the decision — is offered to a [`guvsort_io::record::Recorder`] with
 //! `try_record_u16`, which never blocks: what it refuses is counted and returned as
 //! [`ServeSummary::record_dropped`] (the serve JSON's `record_dropped`). Rejected
 //! events are recorded too (their userdef verdict/reason say why).
@@ -43,7 +43,7 @@
 //! configuration (`toml::to_string`) is its `guvsort-config` log. Events decided before
 //! any measurement was accepted (all `UNKNOWN_MEASUREMENT`) are not recorded. If
 //! segments of an earlier run that did not finish are found for the path at start (a
-//! failing recovery is the run's error), they are first merged by [`crate::record::recover`] and the merged file is moved aside to
+//! failing recovery is the run's error), they are first merged by [`guvsort_io::record::recover`] and the merged file is moved aside to
 //! `<stem>.recovered-<n>.rtdc` (said on stderr; [`ServeSummary::recovered`]), so that
 //! this run's recording does not overwrite it. A recorder that cannot start is said on
 //! stderr and the service runs on without recording. At shutdown the recorder is
@@ -58,9 +58,9 @@
 //! every `state.interval_s` (and only if events came since the last one) the loop
 //! takes a [`Sorter::snapshot`] between batches and hands it to a writer thread
 //! (`try_send` on a one-slot channel: a slow disk skips a persist, it never holds up
-//! the sort path), which writes it atomically ([`crate::service::state::write`]). At
+//! the sort path), which writes it atomically ([`crate::state::write`]). At
 //! shutdown the final state is written and waited for; a failing final write is the
-//! run's error ([`ServeError::Persist`]). The format: [`crate::service::state`].
+//! run's error ([`ServeError::Persist`]). The format: [`crate::state`].
 //!
 //! # Dashboard (`[dashboard]`, feature `dashboard`)
 //! With `dashboard.http` set, the process serves the live page itself
@@ -74,13 +74,13 @@
 use super::config::{SorterConfig, TransportKind, WaitMode};
 use super::state::{self as persist, SorterState, StateError};
 use super::{Counters, ServiceError, Sorter};
-use crate::features::Features;
-use crate::io::rtdc_write::{EventFeatures, WriteMeta};
-use crate::measurement::Measurement;
-use crate::mixture::Gmm;
-use crate::record::{self, EventRecord, RecordError, RecordSender, Recorder, RecorderConfig};
-use crate::transport::{DecisionSink, EventSource, Incoming, ServiceNames, TransportError};
+use guvsort_core::features::Features;
+use guvsort_core::measurement::Measurement;
+use guvsort_core::mixture::Gmm;
+use guvsort_io::record::{self, EventRecord, RecordError, RecordSender, Recorder, RecorderConfig};
+use guvsort_io::rtdc_write::{EventFeatures, WriteMeta};
 use guvsort_proto::{ContourEvent, DropReason, MeasurementInfo, PopulationReport, SortDecision};
+use guvsort_transport::{DecisionSink, EventSource, Incoming, ServiceNames, TransportError};
 use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -116,9 +116,9 @@ pub struct ServeSummary {
     /// Events the recorder refused (queue full or no buffer): `record_dropped`.
     pub record_dropped: u64,
     /// The finished recording, with `[record]`/`--record` (none if no measurement came).
-    pub record: Option<crate::record::RecordSummary>,
+    pub record: Option<guvsort_io::record::RecordSummary>,
     /// A recording found from an earlier crashed run and merged at start.
-    pub recovered: Option<crate::record::RecordSummary>,
+    pub recovered: Option<guvsort_io::record::RecordSummary>,
     /// The persisted state this run resumed from (`[state] path`).
     pub resumed: Option<Resumed>,
     /// State files written (periodic and final).
@@ -162,7 +162,7 @@ pub enum ServeError {
     #[error("transport {0:?} is not built into this binary (cargo feature {0:?})")]
     NotBuilt(&'static str),
     #[error("record: {0}")]
-    Record(#[from] crate::record::RecordError),
+    Record(#[from] guvsort_io::record::RecordError),
     #[error("{0}")]
     Dashboard(String),
     /// The state file at start cannot be read, parsed or used (bad input).
@@ -176,7 +176,7 @@ pub enum ServeError {
 /// Transports opened once per run: one zenoh session serves every zenoh port.
 struct Transports {
     #[cfg(feature = "zenoh")]
-    zenoh: Option<crate::transport::zenoh::Session>,
+    zenoh: Option<guvsort_transport::zenoh::Session>,
 }
 
 impl Transports {
@@ -187,11 +187,11 @@ impl Transports {
         #[cfg(feature = "zenoh")]
         {
             let zenoh = if uses_zenoh {
-                let sc = crate::transport::zenoh::SessionConfig {
+                let sc = guvsort_transport::zenoh::SessionConfig {
                     listen: cfg.zenoh.listen.clone(),
                     connect: cfg.zenoh.connect.clone(),
                 };
-                Some(crate::transport::zenoh::Session::open(names, &sc)?)
+                Some(guvsort_transport::zenoh::Session::open(names, &sc)?)
             } else {
                 None
             };
@@ -216,7 +216,7 @@ impl Transports {
         match cfg.transport.input {
             #[cfg(feature = "iceoryx2")]
             TransportKind::Iceoryx2 => {
-                use crate::transport::iceoryx2 as iox;
+                use guvsort_transport::iceoryx2 as iox;
                 let mode = match cfg.transport.wait {
                     WaitMode::Busy => iox::WaitMode::BusyPoll,
                     WaitMode::Event => iox::WaitMode::EventDriven,
@@ -228,7 +228,7 @@ impl Transports {
             #[cfg(feature = "zenoh")]
             TransportKind::Zenoh => {
                 let s = self.zenoh.as_ref().ok_or(ServeError::NotBuilt("zenoh"))?;
-                Ok(Box::new(crate::transport::zenoh::Source::new(
+                Ok(Box::new(guvsort_transport::zenoh::Source::new(
                     s,
                     Default::default(),
                 )?))
@@ -247,16 +247,16 @@ impl Transports {
         let _ = (cfg, names);
         match kind {
             #[cfg(feature = "iceoryx2")]
-            TransportKind::Iceoryx2 => Ok(Box::new(crate::transport::iceoryx2::Sink::new(names)?)),
+            TransportKind::Iceoryx2 => Ok(Box::new(guvsort_transport::iceoryx2::Sink::new(names)?)),
             #[cfg(not(feature = "iceoryx2"))]
             TransportKind::Iceoryx2 => Err(ServeError::NotBuilt("iceoryx2")),
             #[cfg(feature = "zenoh")]
             TransportKind::Zenoh => {
                 let s = self.zenoh.as_ref().ok_or(ServeError::NotBuilt("zenoh"))?;
-                let o = crate::transport::zenoh::SinkOptions {
+                let o = guvsort_transport::zenoh::SinkOptions {
                     block_when_congested: cfg.zenoh.block_when_congested,
                 };
-                Ok(Box::new(crate::transport::zenoh::Sink::new(s, o)?))
+                Ok(Box::new(guvsort_transport::zenoh::Sink::new(s, o)?))
             }
             #[cfg(not(feature = "zenoh"))]
             TransportKind::Zenoh => Err(ServeError::NotBuilt("zenoh")),
@@ -493,20 +493,20 @@ pub fn serve(cfg: &SorterConfig, opts: ServeOptions) -> Result<ServeSummary, Ser
 /// Says on stderr, once at start, which measurement values the scene config overrides
 /// (they replace whatever the acquisition announces) and which it fills in.
 fn announce_rules(cfg: &SorterConfig) {
-    let line = |o: &crate::measurement::Overrides| {
+    let line = |o: &guvsort_core::measurement::Overrides| {
         toml::to_string(o)
             .unwrap_or_default()
             .trim()
             .replace('\n', ", ")
     };
     let (d, o) = (&cfg.measurement.defaults, &cfg.measurement.overrides);
-    if *o != crate::measurement::Overrides::default() {
+    if *o != guvsort_core::measurement::Overrides::default() {
         eprintln!(
             "guvsort serve: measurement.overrides replace what the acquisition announces: {}",
             line(o)
         );
     }
-    if *d != crate::measurement::Overrides::default() {
+    if *d != guvsort_core::measurement::Overrides::default() {
         eprintln!(
             "guvsort serve: measurement.defaults fill in what the acquisition leaves unknown: {}",
             line(d)
@@ -632,13 +632,13 @@ impl StateTap {
 /// The recorder as the serve loop feeds it: created on the first accepted measurement.
 struct RecordTap {
     path: Option<std::path::PathBuf>,
-    cfg: crate::service::config::RecordSection,
+    cfg: crate::config::RecordSection,
     instrument: String,
     config_text: String,
     recorder: Option<(Recorder, RecordSender)>,
     /// Acquisition timestamp of the first recorded event (the file's `time` origin).
     t0_ns: Option<u64>,
-    recovered: Option<crate::record::RecordSummary>,
+    recovered: Option<guvsort_io::record::RecordSummary>,
     /// The recorder could not be started: said once on stderr, then not retried.
     failed: bool,
 }
@@ -673,7 +673,7 @@ impl RecordTap {
             source,
         })?;
         eprintln!("guvsort serve: recovered {} events in {} segments of an earlier recording that did not finish into {} (this run records to {})", r.events, r.segments, aside.display(), path.display());
-        self.recovered = Some(crate::record::RecordSummary { path: aside, ..r });
+        self.recovered = Some(guvsort_io::record::RecordSummary { path: aside, ..r });
         Ok(())
     }
 
@@ -765,7 +765,7 @@ impl RecordTap {
     fn finish(
         mut self,
         report: &PopulationReport,
-    ) -> Result<Option<crate::record::RecordSummary>, ServeError> {
+    ) -> Result<Option<guvsort_io::record::RecordSummary>, ServeError> {
         let Some((r, tx)) = self.recorder.take() else {
             return Ok(None);
         };
@@ -943,7 +943,7 @@ struct LossSeen {
 
 impl LossSeen {
     /// Counts what the transport lost since the last call as received and dropped.
-    fn account(&mut self, st: &crate::transport::SourceStats, sorter: &mut Sorter) {
+    fn account(&mut self, st: &guvsort_transport::SourceStats, sorter: &mut Sorter) {
         for (now, before, reason) in [
             (st.sequence_gaps, &mut self.gaps, DropReason::SEQUENCE_GAP),
             (st.queue_full, &mut self.queue_full, DropReason::QUEUE_FULL),

@@ -8,7 +8,7 @@
 //! | object | layout |
 //! |---|---|
 //! | root attributes `section:key` | scalar strings (variable-length UTF-8), `int64`, `float64`; every name has exactly one `:` (dclab splits on it) |
-//! | `events/contour/<i>` | `N × 2` `int32`, columns (x, y) in pixels, one dataset per event, `i` from 0; in Shape-In's orientation (negative shoelace sign in x, y, as [`crate::trace`] gives): dclab's `volume` comes out negative for the reverse order |
+//! | `events/contour/<i>` | `N × 2` `int32`, columns (x, y) in pixels, one dataset per event, `i` from 0; in Shape-In's orientation (negative shoelace sign in x, y, as [`guvsort_core::trace`] gives): dclab's `volume` comes out negative for the reverse order |
 //! | `events/<feature>` | 1-D `float64`: `area_um`, `deform`, `area_msd`, `area_cvx`, `area_ratio`, `pos_x`, `pos_y`, `size_x`, `size_y`, `index` (1-based, as the checker demands), `frame`, `time` (s) |
 //! | `events/userdef<k>` | 1-D `float64`, per-event extra values (ground truth of synthetic files) |
 //! | `events/mask` | optional `N × H × W` `uint8` 0/255 with fixed-length ASCII attributes `CLASS = IMAGE`, `IMAGE_SUBCLASS = IMAGE_GRAYSCALE`, `IMAGE_VERSION = 1.2` |
@@ -36,8 +36,8 @@
 //! closed segment files (rust-hdf5's SWMR writer cannot commit the per-event contour
 //! datasets dclab needs before `close`; see there).
 
-use crate::features::Features;
-use crate::geometry::Point;
+use guvsort_core::features::Features;
+use guvsort_core::geometry::Point;
 use rust_hdf5::format::messages::filter::{FILTER_FLETCHER32, FLAG_MANDATORY};
 use rust_hdf5::{DatatypeMessage, Filter, FilterPipeline, H5Dataset, H5File};
 use std::path::{Path, PathBuf};
@@ -773,7 +773,7 @@ pub(crate) mod tests {
             lines: vec!["scene = test".into()],
         });
         let mut w = RtdcWriter::create(&p, &meta).unwrap();
-        let mut fx = crate::features::FeatureExtractor::new();
+        let mut fx = guvsort_core::features::FeatureExtractor::new();
         for i in 0..40i32 {
             let (x0, y0, wd, ht) = (20 + i, 30 + i % 5, 10 + i % 7, 8 + i % 3);
             // Boundary pixels of the filled rectangle, in Shape-In's orientation

@@ -2,7 +2,7 @@
 //! Compiled without the `dashboard` feature too, so the service can build updates
 //! (and tests can check the state) without axum.
 
-use crate::mixture::MixtureKind;
+use guvsort_core::mixture::MixtureKind;
 use guvsort_proto::{
     decision_flags, DropReason, ModelChangeSummary, PopulationReport, ReasonCode, SortDecision,
     Verdict,

@@ -922,7 +922,7 @@ impl<T: Debug + ZeroCopySend + Wire> Subscription<T> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::transport::test_util::{event, unique_prefix};
+    use crate::test_util::{event, unique_prefix};
     use guvsort_proto::{ReasonCode, Verdict};
 
     const TIMEOUT: Duration = Duration::from_secs(10);

@@ -25,9 +25,9 @@
 //! open the file in the thread that reads it.
 
 use super::IoError;
-use crate::geometry::Point;
-use crate::measurement::RawMeta;
-use crate::trace::Tracer;
+use guvsort_core::geometry::Point;
+use guvsort_core::measurement::RawMeta;
+use guvsort_core::trace::Tracer;
 use rust_hdf5::{DatatypeMessage, H5Dataset, H5File};
 use std::collections::BTreeMap;
 use std::panic::{catch_unwind, AssertUnwindSafe};
@@ -624,7 +624,7 @@ impl RtdcFile {
 
     /// The contour of event `i` into `out` (cleared first): the stored
     /// `events/contour/<i>` if the file has contours, else the outer boundary traced
-    /// from `events/mask[i]` ([`crate::trace`]).
+    /// from `events/mask[i]` ([`guvsort_core::trace`]).
     ///
     /// # Errors
     /// [`IoError::EventIndex`] for `i ≥ len`, [`IoError::NoContours`] if the file
@@ -1019,7 +1019,7 @@ mod tests {
         );
         f.contour(0, &mut c).unwrap();
         assert_eq!(c.len(), 12);
-        assert_eq!(crate::geometry::shoelace_area(&c), 9.0);
+        assert_eq!(guvsort_core::geometry::shoelace_area(&c), 9.0);
         let e = f.mask(0).unwrap_err();
         assert!(
             e.to_string()
@@ -1127,7 +1127,7 @@ mod tests {
             f.contour(k, &mut c).unwrap();
             let side = (1 + k % 4) as f64;
             assert_eq!(
-                crate::geometry::shoelace_area(&c),
+                guvsort_core::geometry::shoelace_area(&c),
                 (side - 1.0) * (side - 1.0),
                 "event {k}"
             );
