@@ -12,4 +12,6 @@ pub use guvsort_core::sorter::*;
 pub mod client;
 pub mod dashboard;
 #[cfg(any(feature = "iceoryx2", feature = "zenoh"))]
+pub mod harness;
+#[cfg(any(feature = "iceoryx2", feature = "zenoh"))]
 pub mod serve;

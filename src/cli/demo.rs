@@ -7,13 +7,12 @@
 
 use super::{CliError, CliResult};
 use crate::analysis::{self, AnalysisConfig};
-use crate::client::{self, Client, ClientTransport, GateOptions, Rate, ReplayOptions};
+use crate::client::{self, ClientTransport, Rate, ReplayOptions};
 use crate::measurement::{Measurement, Overrides};
 use crate::mixture::Components;
 use crate::service::config::{SorterConfig, TransportKind, WaitMode};
-use crate::service::serve::{self, ServeOptions};
+use crate::service::harness::{self, InProcess};
 use crate::simulate::{self, Scene};
-use crate::transport::ServiceNames;
 use clap::Args;
 use guvsort_proto::ReasonCode;
 use std::time::Duration;
@@ -143,7 +142,6 @@ pub fn demo(a: &DemoArgs) -> Result<DemoResult, CliError> {
     let contours: Vec<_> = sim.events.iter().map(|e| e.contour.clone()).collect();
     let prefix = format!("guvsort-demo/p{}", std::process::id());
     let instrument = "demo";
-    let names = ServiceNames::new(&prefix, instrument).map_err(CliError::from)?;
     let mut cfg = SorterConfig {
         instrument: instrument.into(),
         ..SorterConfig::default()
@@ -166,75 +164,27 @@ pub fn demo(a: &DemoArgs) -> Result<DemoResult, CliError> {
         cfg.warmup.wait_after = a.warmup;
     }
     cfg.policy.deadline_us = 0;
-    let n = contours.len() as u64;
-
-    // The sorter.
-    let serve_cfg = cfg.clone();
-    let server = std::thread::spawn(move || {
-        serve::serve(
-            &serve_cfg,
-            ServeOptions {
-                max_events: Some(n),
-                ..ServeOptions::default()
-            },
-        )
-    });
-    // The gate subscribes before any event flows.
-    let (ready_tx, ready_rx) = crossbeam_channel::bounded::<Result<(), String>>(1);
-    let gate_names = names.clone();
-    let gate = std::thread::spawn(move || {
-        let c = match Client::open(ClientTransport::Iceoryx2, gate_names)
-            .and_then(|c| c.decisions().map(|d| (c, d)))
-        {
-            Ok(x) => x,
-            Err(e) => {
-                let _ = ready_tx.send(Err(e.to_string()));
-                return None;
-            }
-        };
-        let (_client, mut d) = c;
-        let _ = ready_tx.send(Ok(()));
-        client::gate(
-            &mut d,
-            &GateOptions {
-                count: Some(n),
-                idle_timeout: Some(Duration::from_secs(10)),
-                print_triggers: false,
-                idle_sleep: Some(Duration::from_micros(200)),
-            },
-            &|| false,
-        )
-        .ok()
-    });
-    ready_rx
-        .recv()
-        .map_err(|e| anyhow::anyhow!("gate thread: {e}"))?
-        .map_err(|e| anyhow::anyhow!("gate: {e}"))?;
-    // The acquisition side.
-    let c = Client::open(ClientTransport::Iceoryx2, names).map_err(CliError::from)?;
-    let mut feeder = c.feeder(true)?;
-    let mut decisions = c.decisions()?;
-    feeder.wait_for_sorter(Duration::from_secs(20))?;
     let info = client::measurement_info(1, &sim.meta, instrument);
-    let st = client::replay(
+    let run = harness::run(
+        &cfg,
         &contours,
         &info,
-        &mut feeder,
-        &mut decisions,
-        &ReplayOptions {
-            rate,
-            loops: 1,
-            measurement_id: 1,
-            drain_timeout: Duration::from_secs(20),
+        &InProcess {
+            client: ClientTransport::Iceoryx2,
+            replay: ReplayOptions {
+                rate,
+                loops: 1,
+                measurement_id: 1,
+                drain_timeout: Duration::from_secs(20),
+            },
+            gate_idle_timeout: Duration::from_secs(10),
+            gate_idle_sleep: Duration::from_micros(200),
+            connect_timeout: Duration::from_secs(20),
+            settle: Duration::ZERO,
         },
-    )?;
-    let summary = server
-        .join()
-        .map_err(|_| anyhow::anyhow!("the serve thread panicked"))?
-        .map_err(|e| anyhow::anyhow!(e))?;
-    let gate_stats = gate
-        .join()
-        .map_err(|_| anyhow::anyhow!("the gate thread panicked"))?;
+    )
+    .map_err(|e| anyhow::anyhow!(e))?;
+    let (st, summary, gate_stats) = (run.replay, run.summary, run.gate);
 
     // The batch analysis of the same events.
     let meas =
@@ -290,13 +240,11 @@ pub fn demo(a: &DemoArgs) -> Result<DemoResult, CliError> {
             .into_iter()
             .map(|(k, v)| (k.to_string(), v))
             .collect(),
-        gate_triggers: gate_stats.as_ref().map_or(0, |g| g.triggers),
+        gate_triggers: gate_stats.triggers,
         agreement_with_batch: (total > 0).then(|| agree as f64 / total as f64),
         agreement_events: total,
         latency_us: super::live::percentiles(&st.latency_us),
-        decision_age_at_gate_us: gate_stats.as_ref().map_or(serde_json::Value::Null, |g| {
-            super::live::percentiles(&g.age_us)
-        }),
+        decision_age_at_gate_us: super::live::percentiles(&gate_stats.age_us),
         rate_hz: st.rate(),
         classes,
     })

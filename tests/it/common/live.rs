@@ -9,15 +9,13 @@
 #![allow(dead_code)]
 
 use guvsort::analysis::{self, Analysis, AnalysisConfig};
-use guvsort::client::{
-    self, Client, ClientTransport, GateOptions, GateStats, Rate, ReplayOptions, ReplayStats,
-};
+use guvsort::client::{self, ClientTransport, GateStats, Rate, ReplayOptions, ReplayStats};
 use guvsort::measurement::{Measurement, Overrides};
 use guvsort::mixture::Components;
 use guvsort::service::config::{SorterConfig, TransportKind, WaitMode};
-use guvsort::service::serve::{self, ServeOptions, ServeSummary};
+use guvsort::service::harness::{self, InProcess};
+use guvsort::service::serve::ServeSummary;
 use guvsort::simulate::SimMeasurement;
-use guvsort::transport::ServiceNames;
 use guvsort_proto::ReasonCode;
 use std::time::Duration;
 
@@ -92,82 +90,41 @@ pub struct Run {
     pub gate: GateStats,
 }
 
-/// serve (thread) + gate (thread) + replay of `sim`'s contours, as in `guvsort demo`.
+/// serve (thread) + gate (thread) + replay of `sim`'s contours: the harness of
+/// `guvsort demo` (`guvsort::service::harness`), flow-controlled.
 pub fn run(cfg: &SorterConfig, via: &Via, sim: &SimMeasurement) -> Run {
     let contours: Vec<_> = sim.events.iter().map(|e| e.contour.clone()).collect();
-    let n = contours.len() as u64;
-    let names = ServiceNames::new(&cfg.transport.service_prefix, &cfg.instrument).unwrap();
-    let serve_cfg = cfg.clone();
-    let server = std::thread::spawn(move || {
-        serve::serve(
-            &serve_cfg,
-            ServeOptions {
-                max_events: Some(n),
-                ..ServeOptions::default()
-            },
-        )
-    });
-    let (ready_tx, ready_rx) = crossbeam_channel::bounded::<Result<(), String>>(1);
-    let (gate_names, gate_via) = (names.clone(), via.clone());
-    let gate = std::thread::spawn(move || {
-        let (_c, mut d) = match Client::open(client_transport(&gate_via), gate_names)
-            .and_then(|c| c.decisions().map(|d| (c, d)))
-        {
-            Ok(x) => x,
-            Err(e) => {
-                let _ = ready_tx.send(Err(e.to_string()));
-                return None;
-            }
-        };
-        let _ = ready_tx.send(Ok(()));
-        client::gate(
-            &mut d,
-            &GateOptions {
-                count: Some(n),
-                idle_timeout: Some(Duration::from_secs(30)),
-                print_triggers: false,
-                idle_sleep: Some(Duration::from_micros(500)),
-            },
-            &|| false,
-        )
-        .ok()
-    });
-    ready_rx
-        .recv_timeout(TIMEOUT)
-        .expect("gate thread answers")
-        .expect("gate opens");
-    let c = Client::open(client_transport(via), names).unwrap();
-    let mut feeder = c.feeder(true).unwrap();
-    let mut decisions = c.decisions().unwrap();
-    feeder
-        .wait_for_sorter(TIMEOUT)
-        .expect("the sorter subscribes");
-    if let Via::Zenoh(_) = via {
-        // zenoh: the sorter's decision publisher must have learnt of both subscribers
-        // before the first decision (a put before that is dropped). The link is up once
-        // the sorter's event subscriber is seen; declarations travel on it in order.
-        std::thread::sleep(Duration::from_millis(300));
-    }
     let info = client::measurement_info(1, &sim.meta, INSTRUMENT);
-    let replay = client::replay(
+    let r = harness::run(
+        cfg,
         &contours,
         &info,
-        &mut feeder,
-        &mut decisions,
-        &ReplayOptions {
-            rate: Rate::Max { window: WINDOW },
-            loops: 1,
-            measurement_id: 1,
-            drain_timeout: TIMEOUT,
+        &InProcess {
+            client: client_transport(via),
+            replay: ReplayOptions {
+                rate: Rate::Max { window: WINDOW },
+                loops: 1,
+                measurement_id: 1,
+                drain_timeout: TIMEOUT,
+            },
+            gate_idle_timeout: Duration::from_secs(30),
+            gate_idle_sleep: Duration::from_micros(500),
+            connect_timeout: TIMEOUT,
+            // zenoh: the sorter's decision publisher must have learnt of both
+            // subscribers before the first decision (a put before that is dropped).
+            // The link is up once the sorter's event subscriber is seen; declarations
+            // travel on it in order.
+            settle: match via {
+                Via::Zenoh(_) => Duration::from_millis(300),
+                Via::Iceoryx2 => Duration::ZERO,
+            },
         },
     )
-    .unwrap();
-    let summary = server.join().expect("serve thread").expect("serve ran");
-    let gate = gate.join().expect("gate thread").expect("gate ran");
+    .unwrap_or_else(|e| panic!("in-process run: {e}"));
     Run {
-        replay,
-        summary,
-        gate,
+        replay: r.replay,
+        summary: r.summary,
+        gate: r.gate,
     }
 }
 
