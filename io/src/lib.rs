@@ -22,6 +22,7 @@
 pub mod export;
 pub mod load;
 pub mod plot;
+pub mod prior;
 pub mod record;
 pub mod rtdc;
 pub mod rtdc_write;

@@ -5,12 +5,11 @@
 
 use super::{exit, CliError, CliResult};
 use crate::client::{self, Client, ClientTransport, GateOptions, Rate, ReplayOptions};
-use crate::mixture::Gmm;
 use crate::service::config::SorterConfig;
 use crate::service::serve::{self, ServeOptions};
 use crate::transport::{ServiceNames, DEFAULT_PREFIX};
 use clap::{Args, ValueEnum};
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::time::Duration;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -96,42 +95,6 @@ pub struct ServeArgs {
     pub print_config: bool,
 }
 
-/// Reads a prior model from an `analyze --json` file.
-///
-/// # Errors
-/// A message naming the file and what is missing.
-pub fn load_prior(path: &Path) -> Result<Gmm, String> {
-    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
-    let v: serde_json::Value =
-        serde_json::from_str(&text).map_err(|e| format!("{}: not JSON: {e}", path.display()))?;
-    let pops = v
-        .get("populations")
-        .and_then(|p| p.as_array())
-        .ok_or_else(|| {
-            format!(
-                "{}: no `populations` array (expected `guvsort analyze --json` output)",
-                path.display()
-            )
-        })?;
-    let mut w = Vec::new();
-    let mut m = Vec::new();
-    let mut s = Vec::new();
-    for (i, p) in pops.iter().enumerate() {
-        let get = |k: &str| {
-            p.get(k).and_then(|x| x.as_f64()).ok_or_else(|| {
-                format!(
-                    "{}: populations[{i}].{k} missing or not a number",
-                    path.display()
-                )
-            })
-        };
-        w.push(get("weight")?);
-        m.push(get("lnk_mean")?);
-        s.push(get("lnk_sd")?);
-    }
-    Gmm::new(w, m, s).map_err(|e| format!("{}: {e}", path.display()))
-}
-
 pub fn run_serve(a: &ServeArgs) -> CliResult {
     if a.print_config {
         print!("{}", crate::service::config::reference_toml());
@@ -154,7 +117,7 @@ pub fn run_serve(a: &ServeArgs) -> CliResult {
     let prior = a
         .prior
         .as_deref()
-        .map(load_prior)
+        .map(crate::io::prior::load_prior)
         .transpose()
         .map_err(|e| CliError::bad_input(anyhow::anyhow!(e)))?;
     let stop = crate::cli::signals::stop_flag();
@@ -515,8 +478,8 @@ pub fn print_gate(st: &client::GateStats, json: bool) -> anyhow::Result<()> {
 Shows each population report as a table: per class weight, n, mean and sd of ln K, the
 running collective K with its 95 % CI and the direct-law median, and the counters.
 With --http the reports (and the decisions and measurements) of every instrument of the
-prefix feed the live web page instead (fit lines derived from K running, see
-guvsort::cli::live::monitor_http). Example (the sorter listens on tcp/127.0.0.1:7447,
+prefix feed the live web page instead (fit lines derived from the running K).
+Example (the sorter listens on tcp/127.0.0.1:7447,
 see deploy/scenes/monitor-zenoh.toml):
   guvsort monitor --connect tcp/127.0.0.1:7447
   guvsort monitor --connect tcp/127.0.0.1:7447 --http 127.0.0.1:8080")]

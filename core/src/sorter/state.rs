@@ -211,10 +211,45 @@ pub enum StateError {
         path: PathBuf,
         source: std::io::Error,
     },
-    #[error("state file {}: {msg}", path.display())]
-    Parse { path: PathBuf, msg: String },
+    #[error("state file {}: {source}", path.display())]
+    Parse {
+        path: PathBuf,
+        source: StateParseError,
+    },
     #[error("state file {}: {source}", path.display())]
     Invalid { path: PathBuf, source: StateInvalid },
+}
+
+/// A state file's text is not a valid state ([`SorterState::from_json`]); each
+/// variant names what is at fault.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum StateParseError {
+    /// `format` is missing or not [`STATE_FORMAT`]: another kind of file.
+    #[error("format: {found}, expected {STATE_FORMAT:?} (not a guvsort sorter state)")]
+    Format {
+        /// The value found (`missing` when absent).
+        found: String,
+    },
+    /// `version` is missing or not [`STATE_VERSION`].
+    #[error("version: {found}, this build reads version {STATE_VERSION}")]
+    Version {
+        /// The value found (`missing` when absent).
+        found: String,
+    },
+    /// Not JSON, or a field missing, unknown, null or of the wrong type.
+    #[error("{}{path}: {message}{}", if *not_json { "not valid JSON at " } else { "" }, if message.contains("null") { " (a non-finite number? a state file holds only finite numbers)" } else { "" })]
+    Field {
+        /// The field's path (`populations[0].mean`), `.` for the whole text.
+        path: String,
+        /// What serde said of it.
+        message: String,
+        /// The text is not JSON at all.
+        not_json: bool,
+    },
+    /// Well-formed, but fails [`SorterState::validate`].
+    #[error(transparent)]
+    Invalid(#[from] StateInvalid),
 }
 
 fn finite(field: impl FnOnce() -> String, v: f64) -> Result<(), StateInvalid> {
@@ -619,7 +654,7 @@ impl SorterState {
     /// # Errors
     /// Not JSON, not a state of this format and version, a missing, unknown, null or
     /// out-of-range field, or a state that fails [`SorterState::validate`].
-    pub fn from_json(text: &str) -> Result<SorterState, String> {
+    pub fn from_json(text: &str) -> Result<SorterState, StateParseError> {
         // Format and version first, so that another file or version gets a plain answer.
         #[derive(Deserialize)]
         struct Header {
@@ -628,40 +663,29 @@ impl SorterState {
         }
         let header = serde_json::from_str::<Header>(text);
         if let Ok(h) = &header {
+            let found = |v: &Option<serde_json::Value>| {
+                v.as_ref()
+                    .map_or_else(|| "missing".into(), |v| v.to_string())
+            };
             if h.format.as_ref().and_then(|v| v.as_str()) != Some(STATE_FORMAT) {
-                return Err(format!(
-                    "format: {}, expected {STATE_FORMAT:?} (not a guvsort sorter state)",
-                    h.format
-                        .as_ref()
-                        .map_or_else(|| "missing".into(), |v| v.to_string())
-                ));
+                return Err(StateParseError::Format {
+                    found: found(&h.format),
+                });
             }
             if h.version.as_ref().and_then(|v| v.as_u64()) != Some(u64::from(STATE_VERSION)) {
-                return Err(format!(
-                    "version: {}, this build reads version {STATE_VERSION}",
-                    h.version
-                        .as_ref()
-                        .map_or_else(|| "missing".into(), |v| v.to_string())
-                ));
+                return Err(StateParseError::Version {
+                    found: found(&h.version),
+                });
             }
         }
         let de = &mut serde_json::Deserializer::from_str(text);
-        let s: SorterState = serde_path_to_error::deserialize(de).map_err(|e| {
-            let path = e.path().to_string();
-            let inner = e.into_inner().to_string();
-            let hint = if inner.contains("null") {
-                " (a non-finite number? a state file holds only finite numbers)"
-            } else {
-                ""
-            };
-            let what = if header.is_err() {
-                "not valid JSON at "
-            } else {
-                ""
-            };
-            format!("{what}{path}: {inner}{hint}")
-        })?;
-        s.validate().map_err(|e| e.to_string())?;
+        let s: SorterState =
+            serde_path_to_error::deserialize(de).map_err(|e| StateParseError::Field {
+                path: e.path().to_string(),
+                message: e.into_inner().to_string(),
+                not_json: header.is_err(),
+            })?;
+        s.validate()?;
         Ok(s)
     }
 }
@@ -675,9 +699,9 @@ pub fn read(path: &Path) -> Result<SorterState, StateError> {
         path: path.to_path_buf(),
         source,
     })?;
-    SorterState::from_json(&text).map_err(|msg| StateError::Parse {
+    SorterState::from_json(&text).map_err(|source| StateError::Parse {
         path: path.to_path_buf(),
-        msg,
+        source,
     })
 }
 
@@ -1169,27 +1193,30 @@ mod tests {
             "\"weight\": 0.5",
             1,
         );
-        assert!(SorterState::from_json(&text)
-            .unwrap_err()
-            .contains("mixture.components[0].weight"));
+        let e = SorterState::from_json(&text).unwrap_err();
+        assert!(
+            e.to_string().contains("mixture.components[0].weight"),
+            "{e}"
+        );
+        assert!(matches!(e, StateParseError::Invalid(_)), "{e:?}");
         // Torn or foreign files.
-        assert!(SorterState::from_json(&json[..json.len() / 2])
-            .unwrap_err()
-            .starts_with("not valid JSON"));
-        assert!(SorterState::from_json("{\"populations\": []}")
-            .unwrap_err()
-            .starts_with("format"));
-        // A version-1 file (before the refit) is refused too.
-        assert!(
-            SorterState::from_json(&json.replacen("\"version\": 2", "\"version\": 1", 1))
-                .unwrap_err()
-                .starts_with("version: 1")
-        );
-        assert!(
-            SorterState::from_json(&json.replacen("\"version\": 2", "\"version\": 3", 1))
-                .unwrap_err()
-                .starts_with("version: 3")
-        );
+        let e = SorterState::from_json(&json[..json.len() / 2]).unwrap_err();
+        assert!(e.to_string().starts_with("not valid JSON"), "{e}");
+        assert!(matches!(e, StateParseError::Field { not_json: true, .. }));
+        let e = SorterState::from_json("{\"populations\": []}").unwrap_err();
+        assert!(e.to_string().starts_with("format"), "{e}");
+        assert!(matches!(e, StateParseError::Format { .. }));
+        // A version-1 file (before the refit) is refused too, and a newer one.
+        for v in [1, 3] {
+            let e = SorterState::from_json(&json.replacen(
+                "\"version\": 2",
+                &format!("\"version\": {v}"),
+                1,
+            ))
+            .unwrap_err();
+            assert!(e.to_string().starts_with(&format!("version: {v}")), "{e}");
+            assert!(matches!(e, StateParseError::Version { .. }));
+        }
     }
 
     #[test]
