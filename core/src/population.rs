@@ -573,27 +573,11 @@ pub fn student_t_cdf(t: f64, nu: f64) -> f64 {
     }
 }
 
-/// Complementary error function, Numerical Recipes `erfcc` (fractional error
-/// < 1.2e-7 everywhere). Only used for the ν = ∞ limit of [`student_t_cdf`].
+/// Complementary error function, to double precision (`libm`'s port of FreeBSD's
+/// msun `erfc`, < 1 ulp): the censored terms of the mixtures' likelihoods
+/// (`mixture::ln_normal_sf`) and the ν = ∞ limit of [`student_t_cdf`].
 pub fn erfc(x: f64) -> f64 {
-    let z = x.abs();
-    let t = 1.0 / (1.0 + 0.5 * z);
-    let r = t
-        * (-z * z - 1.265_512_23
-            + t * (1.000_023_68
-                + t * (0.374_091_96
-                    + t * (0.096_784_18
-                        + t * (-0.186_288_06
-                            + t * (0.278_868_07
-                                + t * (-1.135_203_98
-                                    + t * (1.488_515_87
-                                        + t * (-0.822_152_23 + t * 0.170_872_77)))))))))
-            .exp();
-    if x >= 0.0 {
-        r
-    } else {
-        2.0 - r
-    }
+    libm::erfc(x)
 }
 
 /// Standard normal quantile (Acklam's rational approximation, relative error
@@ -937,6 +921,29 @@ impl HistogramMedian {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// erfc against tabulated values (Abramowitz & Stegun 7.1; the far tail from the
+    /// continued fraction, Mathematica to 16 digits): relative error below 1e-14, also
+    /// deep in the tail where the censored likelihood terms live.
+    #[test]
+    fn erfc_matches_tables_to_double_precision() {
+        for (x, want) in [
+            (0.0, 1.0),
+            (0.5, 0.479_500_122_186_953_5),
+            (1.0, 0.157_299_207_050_285_13),
+            (-1.0, 1.842_700_792_949_715),
+            (2.0, 4.677_734_981_047_266e-3),
+            (3.0, 2.209_049_699_858_544e-5),
+            (5.0, 1.537_459_794_428_035e-12),
+            (10.0, 2.088_487_583_762_545e-45),
+        ] {
+            let got = erfc(x);
+            assert!(
+                ((got - want) / want).abs() < 1e-14,
+                "erfc({x}) = {got:e}, table {want:e}"
+            );
+        }
+    }
     use crate::physics::laws::ln_scale;
     use crate::rng::Rng;
     use proptest::prelude::*;

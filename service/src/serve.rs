@@ -797,26 +797,17 @@ fn medium_name(info: &MeasurementInfo) -> &'static str {
         .unwrap_or("other")
 }
 
-/// Today's date and time, UTC, as `YYYY-MM-DD` and `HH:MM:SS`.
+/// Today's date and time, UTC, as `YYYY-MM-DD` and `HH:MM:SS` (the `.rtdc`
+/// attributes `experiment:date` and `experiment:time`).
 fn utc_now() -> (String, String) {
-    let secs = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0, |d| d.as_secs()) as i64;
-    let (days, rem) = (secs.div_euclid(86_400), secs.rem_euclid(86_400));
-    // Civil from days (H. Hinnant's algorithm).
-    let z = days + 719_468;
-    let era = z.div_euclid(146_097);
-    let doe = z - era * 146_097;
-    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
-    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
-    let mp = (5 * doy + 2) / 153;
-    let d = doy - (153 * mp + 2) / 5 + 1;
-    let m = if mp < 10 { mp + 3 } else { mp - 9 };
-    let y = yoe + era * 400 + i64::from(m <= 2);
-    (
-        format!("{y:04}-{m:02}-{d:02}"),
-        format!("{:02}:{:02}:{:02}", rem / 3600, rem % 3600 / 60, rem % 60),
-    )
+    utc_date_time(std::time::SystemTime::now())
+}
+
+fn utc_date_time(t: std::time::SystemTime) -> (String, String) {
+    // RFC 3339 at whole seconds: `YYYY-MM-DDTHH:MM:SSZ`.
+    let s = humantime::format_rfc3339_seconds(t).to_string();
+    let (date, time) = s.split_once('T').unwrap_or((&s, ""));
+    (date.to_string(), time.trim_end_matches('Z').to_string())
 }
 
 /// The in-process dashboard: its server, feed and the decision batcher.
@@ -967,4 +958,29 @@ pub fn report_line(r: &PopulationReport) -> String {
         s.push_str(&format!("; class {i}: n {} w {:.2} K {k}", c.n, c.weight));
     }
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::utc_date_time;
+    use std::time::{Duration, UNIX_EPOCH};
+
+    /// Known instants (seconds since the epoch, from `date -u -d @N`): the epoch, a
+    /// leap day, the last second of a century year that is a leap year.
+    #[test]
+    fn utc_date_and_time_of_known_instants() {
+        for (secs, date, time) in [
+            (0, "1970-01-01", "00:00:00"),
+            (951_782_400, "2000-02-29", "00:00:00"),
+            (978_307_199, "2000-12-31", "23:59:59"),
+            (1_797_464_191, "2026-12-16", "23:36:31"),
+        ] {
+            let t = UNIX_EPOCH + Duration::from_secs(secs);
+            assert_eq!(
+                utc_date_time(t),
+                (date.to_string(), time.to_string()),
+                "{secs}"
+            );
+        }
+    }
 }

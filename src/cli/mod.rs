@@ -175,37 +175,34 @@ pub fn error_chain(e: &anyhow::Error) -> String {
     out
 }
 
-/// A progress line on stderr for long work, shown only when stderr is a terminal.
+/// A progress bar on stderr for long work (indicatif), shown only when stderr is a
+/// terminal and the work has at least 5000 steps.
 pub struct Progress {
-    label: &'static str,
-    total: usize,
-    shown: bool,
-    last: std::time::Instant,
+    bar: Option<indicatif::ProgressBar>,
 }
 
 impl Progress {
     pub fn new(label: &'static str, total: usize) -> Self {
         use std::io::IsTerminal;
-        Progress {
-            label,
-            total,
-            shown: total >= 5000 && std::io::stderr().is_terminal(),
-            last: std::time::Instant::now(),
-        }
+        let shown = total >= 5000 && std::io::stderr().is_terminal();
+        let bar = shown.then(|| {
+            let bar = indicatif::ProgressBar::new(total as u64);
+            bar.set_style(
+                indicatif::ProgressStyle::with_template(
+                    "{msg}: {pos}/{len} ({percent} %) [{elapsed}, about {eta} left]",
+                )
+                .expect("a valid template"),
+            );
+            bar.set_message(label);
+            bar
+        });
+        Progress { bar }
     }
     pub fn tick(&mut self, done: usize) {
-        if self.shown && (self.last.elapsed().as_millis() >= 200 || done == self.total) {
-            // The final line once, however often the total is ticked.
-            self.shown = done != self.total;
-            self.last = std::time::Instant::now();
-            eprint!(
-                "\r{}: {done}/{} ({:.0} %)",
-                self.label,
-                self.total,
-                100.0 * done as f64 / self.total.max(1) as f64
-            );
-            if done == self.total {
-                eprintln!();
+        if let Some(bar) = &self.bar {
+            bar.set_position(done as u64);
+            if bar.length().is_some_and(|n| done as u64 >= n) {
+                bar.finish();
             }
         }
     }

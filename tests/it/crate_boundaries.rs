@@ -87,6 +87,7 @@ fn core_depends_on_proto_and_small_pure_crates_only() {
         "thiserror",
         "crossbeam-channel",
         "libc",
+        "libm",
     ]);
     let extra: Vec<_> = deps.difference(&allowed).collect();
     assert!(
