@@ -1,7 +1,9 @@
-//! SVG figures of a batch analysis: the histogram of ln K with the fitted mixture
-//! components, and D vs A with each class's collective fit line — the two panels of
-//! the paper's combined-fitting figure. Plain SVG text, no dependencies, opens in any
-//! browser.
+//! guvsort's SVG figures, the one plotting module: a batch analysis (the histogram
+//! of ln K with the fitted mixture components, and D vs A with each class's
+//! collective fit line — the two panels of the paper's combined-fitting figure), a
+//! measurement series (K per file and population), and line plots ([`line_plot`],
+//! the bench report's latency and error curves). Plain SVG text, no dependencies,
+//! opens in any browser.
 
 use guvsort_core::analysis::{Analysis, Role};
 use std::fmt::Write;
@@ -108,12 +110,16 @@ fn nice_ticks(lo: f64, hi: f64, n: usize) -> Vec<f64> {
     out
 }
 
-fn fmt_tick(v: f64) -> String {
+/// A tick label: plain from 0.001 to 10⁵ (at most three decimals, none from 100),
+/// else the power of ten.
+pub fn fmt_tick(v: f64) -> String {
     let a = v.abs();
     if a == 0.0 {
         "0".into()
-    } else if !(0.01..1000.0).contains(&a) {
+    } else if !(1e-3..1e5).contains(&a) {
         format!("{v:.0e}")
+    } else if a >= 100.0 {
+        format!("{v:.0}")
     } else {
         let s = format!("{v:.3}");
         s.trim_end_matches('0').trim_end_matches('.').to_string()
@@ -466,6 +472,215 @@ pub fn render_series(rows: &[crate::series::SummaryRow], title: &str) -> String 
     s
 }
 
+// ---------------------------------------------------------------------------------------
+// Line plots (the bench report's figures)
+// ---------------------------------------------------------------------------------------
+
+/// The line plots' palette (the analysis figures keep grey for the outlier class).
+const LINE_COLORS: [&str; 10] = [
+    "#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#e377c2", "#17becf",
+    "#7f7f7f", "#bcbd22",
+];
+
+/// A plotted series.
+pub struct Series {
+    pub name: String,
+    pub pts: Vec<(f64, f64)>,
+    pub dashed: bool,
+    pub markers: bool,
+}
+
+/// Axis ticks: the decades on a log axis, [`nice_ticks`] on a linear one.
+fn ticks(lo: f64, hi: f64, log: bool) -> Vec<f64> {
+    if log {
+        let (a, b) = (lo.log10().floor() as i32, hi.log10().ceil() as i32);
+        return (a..=b)
+            .map(|e| 10f64.powi(e))
+            .filter(|v| *v >= lo * 0.999 && *v <= hi * 1.001)
+            .collect();
+    }
+    nice_ticks(lo, hi, 6)
+}
+
+/// A line plot with a legend on the right; log axes take positive values only.
+pub fn line_plot(
+    title: &str,
+    xlabel: &str,
+    ylabel: &str,
+    series: &[Series],
+    logx: bool,
+    logy: bool,
+    hline: Option<(f64, &str)>,
+) -> String {
+    let (w, h) = (820.0, 440.0);
+    let (l, r, t, b) = (70.0, 560.0, 34.0, 390.0);
+    let ok = |v: f64, log: bool| v.is_finite() && (!log || v > 0.0);
+    let all: Vec<(f64, f64)> = series
+        .iter()
+        .flat_map(|s| s.pts.iter().copied())
+        .filter(|&(x, y)| ok(x, logx) && ok(y, logy))
+        .chain(
+            hline
+                .map(|(y, _)| (f64::NAN, y))
+                .filter(|&(_, y)| ok(y, logy)),
+        )
+        .collect();
+    let mut s = String::new();
+    let _ = write!(
+        s,
+        r#"<svg xmlns="http://www.w3.org/2000/svg" width="{w}" height="{h}" viewBox="0 0 {w} {h}" font-family="sans-serif"><rect width="{w}" height="{h}" fill="white"/>"#
+    );
+    let _ = write!(
+        s,
+        r#"<text x="{:.1}" y="20" text-anchor="middle" font-size="14">{}</text>"#,
+        (l + r) / 2.0,
+        xml_escape(title)
+    );
+    if all.is_empty() {
+        let _ = write!(
+            s,
+            r#"<text x="{:.1}" y="{:.1}" text-anchor="middle" font-size="12">no data</text></svg>"#,
+            (l + r) / 2.0,
+            (t + b) / 2.0
+        );
+        return s;
+    }
+    let range = |vals: Vec<f64>, log: bool| {
+        let (mut lo, mut hi) = vals
+            .iter()
+            .filter(|v| v.is_finite())
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
+                (a.min(v), b.max(v))
+            });
+        if !lo.is_finite() {
+            lo = if log { 1.0 } else { 0.0 };
+            hi = lo + 1.0;
+        }
+        if log {
+            (
+                10f64.powf(lo.log10().floor()),
+                10f64.powf(hi.log10().ceil().max(lo.log10().floor() + 1.0)),
+            )
+        } else {
+            let pad = ((hi - lo) * 0.05).max(1e-9);
+            (
+                if lo >= 0.0 {
+                    0.0f64.max(lo - pad)
+                } else {
+                    lo - pad
+                },
+                hi + pad,
+            )
+        }
+    };
+    let xr = range(all.iter().map(|p| p.0).collect(), logx);
+    let yr = range(all.iter().map(|p| p.1).collect(), logy);
+    let tx = |v: f64| if logx { v.log10() } else { v };
+    let ty = |v: f64| if logy { v.log10() } else { v };
+    let px = |x: f64| l + (tx(x) - tx(xr.0)) / (tx(xr.1) - tx(xr.0)) * (r - l);
+    let py = |y: f64| b - (ty(y) - ty(yr.0)) / (ty(yr.1) - ty(yr.0)) * (b - t);
+    let _ = write!(
+        s,
+        r##"<rect x="{l}" y="{t}" width="{}" height="{}" fill="none" stroke="#333"/>"##,
+        r - l,
+        b - t
+    );
+    for v in ticks(xr.0, xr.1, logx) {
+        let x = px(v);
+        let _ = write!(
+            s,
+            r##"<line x1="{x:.1}" y1="{b}" x2="{x:.1}" y2="{t}" stroke="#eee"/><text x="{x:.1}" y="{:.1}" text-anchor="middle" font-size="10">{}</text>"##,
+            b + 14.0,
+            fmt_tick(v)
+        );
+    }
+    for v in ticks(yr.0, yr.1, logy) {
+        let y = py(v);
+        let _ = write!(
+            s,
+            r##"<line x1="{l}" y1="{y:.1}" x2="{r}" y2="{y:.1}" stroke="#eee"/><text x="{:.1}" y="{:.1}" text-anchor="end" font-size="10">{}</text>"##,
+            l - 4.0,
+            y + 3.0,
+            fmt_tick(v)
+        );
+    }
+    let _ = write!(
+        s,
+        r#"<text x="{:.1}" y="{:.1}" text-anchor="middle" font-size="12">{}</text>"#,
+        (l + r) / 2.0,
+        b + 34.0,
+        xml_escape(xlabel)
+    );
+    let _ = write!(
+        s,
+        r#"<text x="16" y="{:.1}" text-anchor="middle" font-size="12" transform="rotate(-90 16 {:.1})">{}</text>"#,
+        (t + b) / 2.0,
+        (t + b) / 2.0,
+        xml_escape(ylabel)
+    );
+    if let Some((y, label)) = hline.filter(|&(y, _)| ok(y, logy) && y >= yr.0 && y <= yr.1) {
+        let yy = py(y);
+        let _ = write!(
+            s,
+            r##"<line x1="{l}" y1="{yy:.1}" x2="{r}" y2="{yy:.1}" stroke="#000" stroke-dasharray="2,3"/><text x="{:.1}" y="{:.1}" text-anchor="end" font-size="10">{}</text>"##,
+            r - 4.0,
+            yy - 4.0,
+            xml_escape(label)
+        );
+    }
+    for (i, se) in series.iter().enumerate() {
+        let c = LINE_COLORS[i % LINE_COLORS.len()];
+        let pts: Vec<(f64, f64)> = se
+            .pts
+            .iter()
+            .copied()
+            .filter(|&(x, y)| ok(x, logx) && ok(y, logy))
+            .collect();
+        if !se.markers && pts.len() > 1 {
+            let d: Vec<String> = pts
+                .iter()
+                .map(|&(x, y)| format!("{:.1},{:.1}", px(x), py(y)))
+                .collect();
+            let dash = if se.dashed {
+                r#" stroke-dasharray="6,4""#
+            } else {
+                ""
+            };
+            let _ = write!(
+                s,
+                r#"<polyline points="{}" fill="none" stroke="{c}" stroke-width="1.6"{dash}/>"#,
+                d.join(" ")
+            );
+        }
+        for &(x, y) in &pts {
+            let _ = write!(
+                s,
+                r#"<circle cx="{:.1}" cy="{:.1}" r="{}" fill="{c}"/>"#,
+                px(x),
+                py(y),
+                if se.markers { 3.5 } else { 2.0 }
+            );
+        }
+        let ly = t + 8.0 + i as f64 * 16.0;
+        let _ = write!(
+            s,
+            r#"<line x1="{:.1}" y1="{ly:.1}" x2="{:.1}" y2="{ly:.1}" stroke="{c}" stroke-width="2"{}/><text x="{:.1}" y="{:.1}" font-size="11">{}</text>"#,
+            r + 12.0,
+            r + 34.0,
+            if se.dashed {
+                r#" stroke-dasharray="6,4""#
+            } else {
+                ""
+            },
+            r + 40.0,
+            ly + 4.0,
+            xml_escape(&se.name)
+        );
+    }
+    s.push_str("</svg>");
+    s
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -482,7 +697,12 @@ mod tests {
             .iter()
             .all(|v| (*v * 2.0).fract().abs() < 1e-9 || (*v).fract().abs() < 1e-9));
         assert_eq!(fmt_tick(0.25), "0.25");
-        assert_eq!(fmt_tick(0.001), "1e-3");
+        assert_eq!(fmt_tick(0.001), "0.001");
+        assert_eq!(fmt_tick(2.0), "2");
+        assert_eq!(fmt_tick(-3.5), "-3.5");
+        assert_eq!(fmt_tick(40_000.0), "40000");
+        assert_eq!(fmt_tick(1e-4), "1e-4");
+        assert_eq!(fmt_tick(1e6), "1e6");
         assert_eq!(fmt_sig(54.598), "55");
         assert_eq!(fmt_sig(7.389), "7.4");
         assert_eq!(fmt_sig(0.135), "0.14");

@@ -1058,34 +1058,10 @@ mod tests {
         }
     }
 
-    /// scripts/check_dclab.py with the Python of `GUVSORT_PYTHON`; `None` and
-    /// "SKIPPED" when unset.
+    /// scripts/check_dclab.py on `path` (the writer's check: `None` and "SKIPPED"
+    /// without dclab, a failure under CI).
     fn dclab_check(path: &Path) -> Option<String> {
-        let Some(py) = std::env::var_os("GUVSORT_PYTHON") else {
-            println!(
-                "SKIPPED: dclab check of {}: GUVSORT_PYTHON is not set",
-                path.display()
-            );
-            return None;
-        };
-        let script = concat!(env!("CARGO_MANIFEST_DIR"), "/scripts/check_dclab.py");
-        let o = std::process::Command::new(py)
-            .arg(script)
-            .arg(path)
-            .output()
-            .expect("run check_dclab.py");
-        let out = format!(
-            "{}{}",
-            String::from_utf8_lossy(&o.stdout),
-            String::from_utf8_lossy(&o.stderr)
-        );
-        println!("{out}");
-        assert!(
-            o.status.success(),
-            "check_dclab.py failed on {}:\n{out}",
-            path.display()
-        );
-        Some(out)
+        crate::rtdc_write::tests::run_dclab_check(path)
     }
 
     /// Every event, contour and result value comes back from the file.
