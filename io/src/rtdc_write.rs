@@ -739,7 +739,7 @@ pub(crate) mod tests {
                 return None;
             }
         };
-        let script = concat!(env!("CARGO_MANIFEST_DIR"), "/scripts/check_dclab.py");
+        let script = concat!(env!("CARGO_MANIFEST_DIR"), "/../scripts/check_dclab.py");
         let o = std::process::Command::new(&py)
             .arg(script)
             .arg(path)

@@ -6,7 +6,7 @@ Why these settings: iceoryx2 refuses to open an existing service whose settings 
 from the requested ones (``IncompatibleQos``) and refuses another payload type name,
 size or alignment (``IncompatibleTypes``). Whoever comes first creates the service, so
 a Python client must ask for exactly what the Rust sorter asks for
-(``src/transport/iceoryx2.rs``: ``EVENTS_QOS``, ``MEASUREMENTS_QOS``, ``DECISIONS_QOS``,
+(``transport/src/iceoryx2.rs``: ``EVENTS_QOS``, ``MEASUREMENTS_QOS``, ``DECISIONS_QOS``,
 ``POPULATION_QOS``; mirrored in :mod:`guvsort_client.qos` and compared with the Rust
 values by ``tests/test_layout.py``):
 

@@ -2,7 +2,7 @@
 
 Why a module of its own: iceoryx2 refuses to open a service whose settings differ from
 the ones it was created with (``IncompatibleQos``), so these numbers must equal
-``src/transport/iceoryx2.rs`` exactly. ``tests/test_layout.py`` compares them with the
+``transport/src/iceoryx2.rs`` exactly. ``tests/test_layout.py`` compares them with the
 ``iceoryx2_qos`` and ``iceoryx2_event`` parts of ``guvsort proto --layout --json`` — also in environments
 without the iceoryx2 binding.
 """

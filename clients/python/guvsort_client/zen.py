@@ -3,7 +3,7 @@
 repr(C) struct (``bytes(obj)``), on the key expressions
 ``<prefix>/<instrument>/{events,measurements,decisions,population}``.
 
-Why this configuration (the same as ``src/transport/zenoh.rs``): peer mode on explicit
+Why this configuration (the same as ``transport/src/zenoh.rs``): peer mode on explicit
 endpoints only, multicast and gossip scouting off — no UDP socket is opened and nothing
 on the lab network is discovered by accident. Usually the sorter listens
 (``tcp/127.0.0.1:PORT``) and clients connect; connecting is retried every 100 ms (rising
