@@ -812,10 +812,7 @@ fn e2e_run_hist(
         };
         let c = Client::open(ct, names.clone())?;
         let mut feeder = c.feeder(true)?;
-        #[cfg(feature = "zenoh")]
-        if let client::Feeder::Zenoh(p) = &mut feeder {
-            p.set_full_payload(tp == Tp::ZenohFull);
-        }
+        feeder.set_full_payload(tp == Tp::ZenohFull);
         let mut decisions = c.decisions()?;
         feeder.wait_for_sorter(Duration::from_secs(20))?;
         // The sorter's decision publisher is created right after its event subscriber

@@ -23,7 +23,7 @@ use guvsort_proto::{
     ContourEvent, MeasurementInfo, MeasurementStatus, PopulationReport, ReasonCode, SortDecision,
     Verdict,
 };
-use guvsort_transport::{ServiceNames, TransportError};
+use guvsort_transport::{EventFeed, ServiceNames, Subscriber, TransportError};
 use hdrhistogram::Histogram;
 use std::time::{Duration, Instant};
 
@@ -38,38 +38,20 @@ pub enum ClientTransport {
     },
 }
 
-/// Publishes measurement info and events. The publishers are boxed: they are large
-/// (iceoryx2's about 1.7 kB, zenoh's about 0.5 kB) and of very different sizes.
-pub enum Feeder {
-    #[cfg(feature = "iceoryx2")]
-    Iceoryx2(Box<guvsort_transport::iceoryx2::EventPublisher>),
-    #[cfg(feature = "zenoh")]
-    Zenoh(Box<guvsort_transport::zenoh::EventPublisher>),
-}
+/// Publishes measurement info and events, over whichever transport the [`Client`]
+/// opened ([`EventFeed`]; boxed: the publishers are large and of very different
+/// sizes — iceoryx2's about 1.7 kB, zenoh's about 0.5 kB). Like the iceoryx2 ports,
+/// the client's ports stay on the thread that opened them (not `Send`).
+pub struct Feeder(Box<dyn EventFeed>);
 
-/// Receives decisions.
-pub enum DecisionStream {
-    #[cfg(feature = "iceoryx2")]
-    Iceoryx2(guvsort_transport::iceoryx2::DecisionSubscriber),
-    #[cfg(feature = "zenoh")]
-    Zenoh(guvsort_transport::zenoh::DecisionSubscriber),
-}
+/// Receives decisions ([`Subscriber`] of either transport).
+pub struct DecisionStream(Box<dyn Subscriber<SortDecision>>);
 
 /// Receives population reports.
-pub enum ReportStream {
-    #[cfg(feature = "iceoryx2")]
-    Iceoryx2(guvsort_transport::iceoryx2::ReportSubscriber),
-    #[cfg(feature = "zenoh")]
-    Zenoh(guvsort_transport::zenoh::ReportSubscriber),
-}
+pub struct ReportStream(Box<dyn Subscriber<PopulationReport>>);
 
 /// Receives the sorter's [`MeasurementStatus`] answers.
-pub enum StatusStream {
-    #[cfg(feature = "iceoryx2")]
-    Iceoryx2(guvsort_transport::iceoryx2::StatusSubscriber),
-    #[cfg(feature = "zenoh")]
-    Zenoh(guvsort_transport::zenoh::StatusSubscriber),
-}
+pub struct StatusStream(Box<dyn Subscriber<MeasurementStatus>>);
 
 impl StatusStream {
     /// Waits up to `timeout` for statuses, then hands them to `f`.
@@ -79,14 +61,9 @@ impl StatusStream {
     pub fn wait(
         &mut self,
         timeout: Duration,
-        f: impl FnMut(&MeasurementStatus),
+        mut f: impl FnMut(&MeasurementStatus),
     ) -> Result<usize, TransportError> {
-        match self {
-            #[cfg(feature = "iceoryx2")]
-            StatusStream::Iceoryx2(s) => s.wait(timeout, f),
-            #[cfg(feature = "zenoh")]
-            StatusStream::Zenoh(s) => s.wait(timeout, f),
-        }
+        self.0.wait(timeout, &mut f)
     }
 
     /// Waits up to `timeout` for the status of `measurement_id` (the last one if several
@@ -141,14 +118,9 @@ impl ReportStream {
     pub fn wait(
         &mut self,
         timeout: Duration,
-        f: impl FnMut(&PopulationReport),
+        mut f: impl FnMut(&PopulationReport),
     ) -> Result<usize, TransportError> {
-        match self {
-            #[cfg(feature = "iceoryx2")]
-            ReportStream::Iceoryx2(s) => s.wait(timeout, f),
-            #[cfg(feature = "zenoh")]
-            ReportStream::Zenoh(s) => s.wait(timeout, f),
-        }
+        self.0.wait(timeout, &mut f)
     }
 }
 
@@ -210,11 +182,11 @@ impl Client {
         let _ = block;
         match &self.transport {
             #[cfg(feature = "iceoryx2")]
-            ClientTransport::Iceoryx2 => Ok(Feeder::Iceoryx2(Box::new(
+            ClientTransport::Iceoryx2 => Ok(Feeder(Box::new(
                 guvsort_transport::iceoryx2::EventPublisher::new(&self.names)?,
             ))),
             #[cfg(feature = "zenoh")]
-            ClientTransport::Zenoh { .. } => Ok(Feeder::Zenoh(Box::new(
+            ClientTransport::Zenoh { .. } => Ok(Feeder(Box::new(
                 guvsort_transport::zenoh::EventPublisher::new(
                     self.session.as_ref().expect("zenoh session"),
                     block,
@@ -232,16 +204,16 @@ impl Client {
     pub fn decisions(&self) -> Result<DecisionStream, TransportError> {
         match &self.transport {
             #[cfg(feature = "iceoryx2")]
-            ClientTransport::Iceoryx2 => Ok(DecisionStream::Iceoryx2(
+            ClientTransport::Iceoryx2 => Ok(DecisionStream(Box::new(
                 guvsort_transport::iceoryx2::DecisionSubscriber::new(&self.names)?,
-            )),
+            ))),
             #[cfg(feature = "zenoh")]
-            ClientTransport::Zenoh { .. } => Ok(DecisionStream::Zenoh(
+            ClientTransport::Zenoh { .. } => Ok(DecisionStream(Box::new(
                 guvsort_transport::zenoh::DecisionSubscriber::new(
                     self.session.as_ref().expect("zenoh session"),
                     1 << 16,
                 )?,
-            )),
+            ))),
             #[allow(unreachable_patterns)]
             _ => Err(not_built("transport")),
         }
@@ -257,16 +229,16 @@ impl Client {
     pub fn statuses(&self) -> Result<StatusStream, TransportError> {
         match &self.transport {
             #[cfg(feature = "iceoryx2")]
-            ClientTransport::Iceoryx2 => Ok(StatusStream::Iceoryx2(
+            ClientTransport::Iceoryx2 => Ok(StatusStream(Box::new(
                 guvsort_transport::iceoryx2::StatusSubscriber::new(&self.names)?,
-            )),
+            ))),
             #[cfg(feature = "zenoh")]
-            ClientTransport::Zenoh { .. } => Ok(StatusStream::Zenoh(
+            ClientTransport::Zenoh { .. } => Ok(StatusStream(Box::new(
                 guvsort_transport::zenoh::StatusSubscriber::new(
                     self.session.as_ref().expect("zenoh session"),
                     64,
                 )?,
-            )),
+            ))),
             #[allow(unreachable_patterns)]
             _ => Err(not_built("transport")),
         }
@@ -279,16 +251,16 @@ impl Client {
     pub fn reports(&self) -> Result<ReportStream, TransportError> {
         match &self.transport {
             #[cfg(feature = "iceoryx2")]
-            ClientTransport::Iceoryx2 => Ok(ReportStream::Iceoryx2(
+            ClientTransport::Iceoryx2 => Ok(ReportStream(Box::new(
                 guvsort_transport::iceoryx2::ReportSubscriber::new(&self.names)?,
-            )),
+            ))),
             #[cfg(feature = "zenoh")]
-            ClientTransport::Zenoh { .. } => Ok(ReportStream::Zenoh(
+            ClientTransport::Zenoh { .. } => Ok(ReportStream(Box::new(
                 guvsort_transport::zenoh::ReportSubscriber::new(
                     self.session.as_ref().expect("zenoh session"),
                     256,
                 )?,
-            )),
+            ))),
             #[allow(unreachable_patterns)]
             _ => Err(not_built("transport")),
         }
@@ -299,23 +271,13 @@ impl Feeder {
     /// # Errors
     /// The transport failed.
     pub fn publish_measurement(&mut self, m: &MeasurementInfo) -> Result<(), TransportError> {
-        match self {
-            #[cfg(feature = "iceoryx2")]
-            Feeder::Iceoryx2(p) => p.publish_measurement(m),
-            #[cfg(feature = "zenoh")]
-            Feeder::Zenoh(p) => p.publish_measurement(m),
-        }
+        self.0.publish_measurement(m)
     }
 
     /// # Errors
     /// The transport failed.
     pub fn publish_event(&mut self, e: &ContourEvent) -> Result<(), TransportError> {
-        match self {
-            #[cfg(feature = "iceoryx2")]
-            Feeder::Iceoryx2(p) => p.publish_event(e),
-            #[cfg(feature = "zenoh")]
-            Feeder::Zenoh(p) => p.publish_event(e),
-        }
+        self.0.publish_event(e)
     }
 
     /// Waits until a sorter subscribes to the events.
@@ -323,12 +285,12 @@ impl Feeder {
     /// # Errors
     /// [`TransportError::Timeout`] when none came within `timeout`.
     pub fn wait_for_sorter(&self, timeout: Duration) -> Result<(), TransportError> {
-        match self {
-            #[cfg(feature = "iceoryx2")]
-            Feeder::Iceoryx2(p) => p.wait_for_subscribers(1, timeout),
-            #[cfg(feature = "zenoh")]
-            Feeder::Zenoh(p) => p.wait_for_subscribers(timeout),
-        }
+        self.0.wait_for_sorter(timeout)
+    }
+
+    /// zenoh: events at the full fixed size instead of trimmed (no effect on iceoryx2).
+    pub fn set_full_payload(&mut self, full: bool) {
+        self.0.set_full_payload(full);
     }
 }
 
@@ -337,13 +299,8 @@ impl DecisionStream {
     ///
     /// # Errors
     /// The transport failed.
-    pub fn poll(&mut self, f: impl FnMut(&SortDecision)) -> Result<usize, TransportError> {
-        match self {
-            #[cfg(feature = "iceoryx2")]
-            DecisionStream::Iceoryx2(s) => s.poll(f),
-            #[cfg(feature = "zenoh")]
-            DecisionStream::Zenoh(s) => s.poll(f),
-        }
+    pub fn poll(&mut self, mut f: impl FnMut(&SortDecision)) -> Result<usize, TransportError> {
+        self.0.poll(&mut f)
     }
 
     /// Waits up to `timeout` for decisions, then hands them to `f`.
@@ -353,14 +310,9 @@ impl DecisionStream {
     pub fn wait(
         &mut self,
         timeout: Duration,
-        f: impl FnMut(&SortDecision),
+        mut f: impl FnMut(&SortDecision),
     ) -> Result<usize, TransportError> {
-        match self {
-            #[cfg(feature = "iceoryx2")]
-            DecisionStream::Iceoryx2(s) => s.wait(timeout, f),
-            #[cfg(feature = "zenoh")]
-            DecisionStream::Zenoh(s) => s.wait(timeout, f),
-        }
+        self.0.wait(timeout, &mut f)
     }
 }
 

@@ -919,6 +919,27 @@ impl<T: Debug + ZeroCopySend + Wire> Subscription<T> {
     }
 }
 
+impl crate::EventFeed for EventPublisher {
+    fn publish_measurement(&mut self, m: &MeasurementInfo) -> Result<(), TransportError> {
+        EventPublisher::publish_measurement(self, m)
+    }
+    fn publish_event(&mut self, e: &ContourEvent) -> Result<(), TransportError> {
+        EventPublisher::publish_event(self, e)
+    }
+    fn wait_for_sorter(&self, timeout: Duration) -> Result<(), TransportError> {
+        self.wait_for_subscribers(1, timeout)
+    }
+}
+
+impl<T: Debug + ZeroCopySend + Wire> crate::Subscriber<T> for Subscription<T> {
+    fn poll(&mut self, f: &mut dyn FnMut(&T)) -> Result<usize, TransportError> {
+        Subscription::poll(self, f)
+    }
+    fn wait(&mut self, timeout: Duration, f: &mut dyn FnMut(&T)) -> Result<usize, TransportError> {
+        Subscription::wait(self, timeout, f)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

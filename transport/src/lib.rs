@@ -165,6 +165,50 @@ pub struct Maintenance {
     pub publishers: Option<usize>,
 }
 
+/// The clients' side of the events service: an acquisition program or a replayer
+/// publishes a measurement and its events through it (`EventPublisher` of either
+/// transport module). Client publishers may block instead of dropping, so that a
+/// replay is complete.
+pub trait EventFeed {
+    /// Publishes the measurement's info (before its events).
+    ///
+    /// # Errors
+    /// The transport failed.
+    fn publish_measurement(&mut self, m: &MeasurementInfo) -> Result<(), TransportError>;
+    /// Publishes one event.
+    ///
+    /// # Errors
+    /// The transport failed.
+    fn publish_event(&mut self, e: &ContourEvent) -> Result<(), TransportError>;
+    /// Waits until a sorter subscribes to the events.
+    ///
+    /// # Errors
+    /// [`TransportError::Timeout`] when none came within `timeout`.
+    fn wait_for_sorter(&self, timeout: Duration) -> Result<(), TransportError>;
+    /// zenoh: send every event at the full fixed size instead of trimmed to its points
+    /// (for the bench's comparison); iceoryx2 always shares the whole sample.
+    fn set_full_payload(&mut self, full: bool) {
+        let _ = full;
+    }
+}
+
+/// A client's subscription to one of the sorter's outputs: decisions (a sort gate),
+/// population reports (a monitor) or measurement statuses (an acquisition program);
+/// `Subscription<T>` of either transport module.
+pub trait Subscriber<T> {
+    /// Hands every message that has arrived to `f`; how many.
+    ///
+    /// # Errors
+    /// The transport failed.
+    fn poll(&mut self, f: &mut dyn FnMut(&T)) -> Result<usize, TransportError>;
+    /// Like [`poll`](Self::poll) after waiting up to `timeout` for something to
+    /// arrive; `Ok(0)` when nothing did.
+    ///
+    /// # Errors
+    /// The transport failed.
+    fn wait(&mut self, timeout: Duration, f: &mut dyn FnMut(&T)) -> Result<usize, TransportError>;
+}
+
 /// Where the sorter's decisions and reports go.
 pub trait DecisionSink {
     /// Publishes one decision. Never blocks on a slow receiver.

@@ -832,6 +832,30 @@ impl<T: Wire> KeyedSubscription<T> {
     }
 }
 
+impl crate::EventFeed for EventPublisher {
+    fn publish_measurement(&mut self, m: &MeasurementInfo) -> Result<(), TransportError> {
+        EventPublisher::publish_measurement(self, m)
+    }
+    fn publish_event(&mut self, e: &ContourEvent) -> Result<(), TransportError> {
+        EventPublisher::publish_event(self, e)
+    }
+    fn wait_for_sorter(&self, timeout: Duration) -> Result<(), TransportError> {
+        self.wait_for_subscribers(timeout)
+    }
+    fn set_full_payload(&mut self, full: bool) {
+        EventPublisher::set_full_payload(self, full);
+    }
+}
+
+impl<T: Wire> crate::Subscriber<T> for Subscription<T> {
+    fn poll(&mut self, f: &mut dyn FnMut(&T)) -> Result<usize, TransportError> {
+        Subscription::poll(self, f)
+    }
+    fn wait(&mut self, timeout: Duration, f: &mut dyn FnMut(&T)) -> Result<usize, TransportError> {
+        Subscription::wait(self, timeout, f)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
