@@ -6,6 +6,13 @@
 //! the transport lost (gaps in `event_index`, full queues, malformed payloads — each a
 //! drop reason) and emits a population report every `population.report_interval_ms`.
 //!
+//! # What it has to say
+//! Through the `log` crate, never by printing: warnings (a measurement rejected, a
+//! publisher gone, a failed fit, events counted as SHUTDOWN), information (dashboard
+//! address, resumed state, stale peers removed, model changes) and, at debug level,
+//! each measurement's resolved values and a line per population report. The binary
+//! prints them on stderr (`guvsort serve: …`; the debug lines with `--verbose`).
+//!
 //! # Shutdown
 //! [`ServeOptions::stop`] (which the binary sets on SIGINT or SIGTERM) ends the loop
 //! after the events already received are decided; events that arrived in the
@@ -17,7 +24,7 @@
 //! About twice a second, between batches, the loop calls [`EventSource::maintain`]:
 //! over iceoryx2 it removes the resources of dead nodes (a SIGKILLed replayer or gate —
 //! a killed gate's subscriber would otherwise stay connected with a full buffer, and
-//! every decision would be a discarded copy for it) and says on stderr when the number
+//! every decision would be a discarded copy for it) and says (log) when the number
 //! of event publishers changes. A publisher that goes away changes nothing else: the
 //! model, the counters and the known measurements stay, and the next publisher's events
 //! are decided with them (a restarted acquisition should use a new measurement id, or
@@ -97,8 +104,6 @@ pub struct ServeOptions {
     pub stop: Option<Arc<AtomicBool>>,
     /// Start from this model instead of warming up.
     pub prior: Option<Gmm>,
-    /// Called with each population report (e.g. to print a live line).
-    pub verbose: bool,
     /// Told the dashboard's address once it listens (`[dashboard] http` may use port 0).
     pub dashboard_addr: Option<crossbeam_channel::Sender<std::net::SocketAddr>>,
 }
@@ -264,6 +269,84 @@ impl Transports {
     }
 }
 
+/// One transport's sink and what it carries: every sink carries the measurement
+/// statuses; decisions and reports where the config says so.
+struct Output {
+    sink: Box<dyn DecisionSink>,
+    decisions: bool,
+    reports: bool,
+}
+
+impl Output {
+    /// One sink per transport; each carries decisions, reports, or both. The input's
+    /// transport carries the measurement status back to the acquisition.
+    fn open_all(
+        transports: &Transports,
+        cfg: &SorterConfig,
+        names: &ServiceNames,
+    ) -> Result<Vec<Output>, ServeError> {
+        let mut kinds: Vec<TransportKind> = cfg.transport.decisions.clone();
+        for k in cfg.transport.reports.iter().chain([&cfg.transport.input]) {
+            if !kinds.contains(k) {
+                kinds.push(*k);
+            }
+        }
+        kinds
+            .into_iter()
+            .map(|k| {
+                Ok(Output {
+                    sink: transports.sink(k, cfg, names)?,
+                    decisions: cfg.transport.decisions.contains(&k),
+                    reports: cfg.stages.population && cfg.transport.reports.contains(&k),
+                })
+            })
+            .collect()
+    }
+}
+
+/// The peers as the loop sees them, checked about twice a second
+/// ([`EventSource::maintain`]): stale resources of dead peers removed, event
+/// publishers coming and going (said, counted; nothing else changes).
+struct PeerWatch {
+    last: Instant,
+    dead_nodes_cleaned: u64,
+    publishers_lost: u64,
+    publishers: Option<usize>,
+}
+
+impl PeerWatch {
+    fn new() -> PeerWatch {
+        PeerWatch {
+            last: Instant::now(),
+            dead_nodes_cleaned: 0,
+            publishers_lost: 0,
+            publishers: None,
+        }
+    }
+
+    fn check(&mut self, source: &mut dyn EventSource, events_in: u64) {
+        if self.last.elapsed() < MAINTAIN_EVERY {
+            return;
+        }
+        self.last = Instant::now();
+        let m = source.maintain();
+        if m.dead_nodes_cleaned > 0 {
+            self.dead_nodes_cleaned += m.dead_nodes_cleaned;
+            log::info!("removed the stale resources of {} dead transport peer(s) (a process that died without cleaning up)", m.dead_nodes_cleaned);
+        }
+        // The first count is compared with 0: a publisher already there is news too.
+        if let (before, Some(now)) = (self.publishers.unwrap_or(0), m.publishers) {
+            if now < before {
+                self.publishers_lost += 1;
+                log::warn!("event publishers {before} -> {now} (a replayer or acquisition went away); keeping the model and counters, {events_in} events in so far");
+            } else if now > before {
+                log::info!("event publishers {before} -> {now}");
+            }
+        }
+        self.publishers = m.publishers.or(self.publishers);
+    }
+}
+
 /// Runs the live service until stopped.
 ///
 /// # Errors
@@ -276,37 +359,24 @@ pub fn serve(cfg: &SorterConfig, opts: ServeOptions) -> Result<ServeSummary, Ser
         Some(p) => resume(p, &mut sorter, opts.prior.is_some()).map_err(ServeError::Resume)?,
         None => None,
     };
-    let mut state = cfg
-        .state
-        .path
-        .as_ref()
-        .map(|p| StateTap::start(p, cfg.state.interval_s));
+    // The taps, fed in this thread after each step; none may block it.
+    let mut taps: Vec<Box<dyn Tap>> = Vec::new();
+    if let Some(p) = &cfg.state.path {
+        taps.push(Box::new(StateTap::start(p, cfg.state.interval_s)));
+    }
     let events_at_start = sorter.counters().events_in;
     let transports = Transports::open(cfg, &names)?;
-    // One sink per transport; each carries decisions, reports, or both.
-    // The input's transport carries the measurement status back to the acquisition.
-    let mut kinds: Vec<TransportKind> = cfg.transport.decisions.clone();
-    for k in cfg.transport.reports.iter().chain([&cfg.transport.input]) {
-        if !kinds.contains(k) {
-            kinds.push(*k);
-        }
-    }
-    let mut sinks: Vec<(Box<dyn DecisionSink>, bool, bool)> = Vec::new();
-    for k in kinds {
-        let s = transports.sink(k, cfg, &names)?;
-        sinks.push((
-            s,
-            cfg.transport.decisions.contains(&k),
-            cfg.stages.population && cfg.transport.reports.contains(&k),
-        ));
-    }
+    let mut sinks = Output::open_all(&transports, cfg, &names)?;
     let config_text = toml::to_string(cfg).unwrap_or_else(|e| {
         format!("# the configuration could not be written as TOML: {e}\n{cfg:?}")
     });
     let mut rec = RecordTap::new(cfg, config_text);
     rec.recover_leftovers()?;
+    taps.push(Box::new(rec));
     #[cfg(feature = "dashboard")]
-    let mut dash = DashTap::start(cfg, opts.dashboard_addr.as_ref())?;
+    if let Some(d) = DashTap::start(cfg, opts.dashboard_addr.as_ref())? {
+        taps.push(Box::new(d));
+    }
     #[cfg(not(feature = "dashboard"))]
     if cfg.dashboard.http.is_some() {
         return Err(ServeError::NotBuilt("dashboard"));
@@ -327,8 +397,7 @@ pub fn serve(cfg: &SorterConfig, opts: ServeOptions) -> Result<ServeSummary, Ser
     let mut decisions_unsent = 0u64;
     let mut reports_sent = 0u64;
     let mut changes_logged = sorter.model_changes();
-    let mut last_maintain = Instant::now();
-    let (mut dead_nodes_cleaned, mut publishers_lost, mut publishers) = (0u64, 0u64, None::<usize>);
+    let mut peers = PeerWatch::new();
     let stop_requested = || {
         opts.stop
             .as_ref()
@@ -339,38 +408,38 @@ pub fn serve(cfg: &SorterConfig, opts: ServeOptions) -> Result<ServeSummary, Ser
         let r = source.wait(Duration::from_millis(20), &mut |m| match m {
             Incoming::Measurement(info) => {
                 let (status, meas) = sorter.announce(&info);
-                for (s, _, _) in sinks.iter_mut() {
-                    if let Err(e) = s.send_status(&status) {
-                        eprintln!("guvsort serve: measurement status: {e}");
+                for o in sinks.iter_mut() {
+                    if let Err(e) = o.sink.send_status(&status) {
+                        log::warn!("measurement status: {e}");
                     }
                 }
                 match meas {
                     Some(meas) => {
-                        if opts.verbose {
-                            eprintln!("measurement {}: pixel {} µm, flow {} µL/s, channel {} µm, viscosity {:.3} mPa·s ({})", info.measurement_id, meas.pixel_size_um, meas.flow_rate_ul_s, meas.channel_width_um, meas.viscosity_mpa_s, status.message());
+                        {
+                            log::debug!("measurement {}: pixel {} µm, flow {} µL/s, channel {} µm, viscosity {:.3} mPa·s ({})", info.measurement_id, meas.pixel_size_um, meas.flow_rate_ul_s, meas.channel_width_um, meas.viscosity_mpa_s, status.message());
                         }
-                        rec.on_measurement(&info, &meas);
+                        for t in taps.iter_mut() {
+                            t.on_measurement(&info, &meas);
+                        }
                     }
-                    None => eprintln!("guvsort serve: measurement {} rejected: {} — its events will be rejected as UNKNOWN_MEASUREMENT", info.measurement_id, status.message()),
+                    None => log::warn!("measurement {} rejected: {} — its events will be rejected as UNKNOWN_MEASUREMENT", info.measurement_id, status.message()),
                 }
             }
             Incoming::Event(ev) => {
                 got_event = true;
                 let recv = super::monotonic_ns();
                 let (d, learn) = sorter.decide(ev, recv);
-                for (s, dec, _) in sinks.iter_mut() {
-                    if *dec && s.send_decision(&d).is_err() {
+                for o in sinks.iter_mut() {
+                    if o.decisions && o.sink.send_decision(&d).is_err() {
                         decisions_unsent += 1;
                     }
                 }
                 // Published: now the non-blocking taps (recorder, dashboard).
-                rec.record(ev, &d, sorter.last_features());
-                #[cfg(feature = "dashboard")]
-                if let Some(t) = dash.as_mut() {
-                    t.on_decision(&d);
+                for t in taps.iter_mut() {
+                    t.on_decision(ev, &d, sorter.last_features());
                 }
                 if let Err(e) = sorter.learn(learn) {
-                    eprintln!("guvsort serve: learning failed: {e}");
+                    log::warn!("learning failed: {e}");
                 }
             }
         });
@@ -379,15 +448,15 @@ pub fn serve(cfg: &SorterConfig, opts: ServeOptions) -> Result<ServeSummary, Ser
             Err(e) => return Err(e.into()),
         }
         if let Err(e) = sorter.poll_background() {
-            eprintln!("guvsort serve: warm-up fit failed ({e}); warming up again");
+            log::warn!("warm-up fit failed ({e}); warming up again");
         }
         if let Err(e) = sorter.poll_refit() {
-            eprintln!("guvsort serve: refit: {e}");
+            log::warn!("refit: {e}");
         }
         if sorter.model_changes() != changes_logged {
             changes_logged = sorter.model_changes();
             if let Some(c) = sorter.last_model_change() {
-                eprintln!("guvsort serve: {}", c.describe());
+                log::info!("{}", c.describe());
             }
         }
         // What the transport lost counts as received and dropped.
@@ -395,41 +464,22 @@ pub fn serve(cfg: &SorterConfig, opts: ServeOptions) -> Result<ServeSummary, Ser
         if got_event {
             last_event = Instant::now();
         }
-        if last_maintain.elapsed() >= MAINTAIN_EVERY {
-            last_maintain = Instant::now();
-            let m = source.maintain();
-            if m.dead_nodes_cleaned > 0 {
-                dead_nodes_cleaned += m.dead_nodes_cleaned;
-                eprintln!("guvsort serve: removed the stale resources of {} dead transport peer(s) (a process that died without cleaning up)", m.dead_nodes_cleaned);
-            }
-            // The first count is compared with 0: a publisher already there is news too.
-            if let (before, Some(now)) = (publishers.unwrap_or(0), m.publishers) {
-                if now < before {
-                    publishers_lost += 1;
-                    eprintln!("guvsort serve: event publishers {before} -> {now} (a replayer or acquisition went away); keeping the model and counters, {} events in so far", sorter.counters().events_in);
-                } else if now > before {
-                    eprintln!("guvsort serve: event publishers {before} -> {now}");
-                }
-            }
-            publishers = m.publishers.or(publishers);
-        }
+        peers.check(source.as_mut(), sorter.counters().events_in);
         if cfg.stages.population && last_report.elapsed() >= interval {
             last_report = Instant::now();
             let rep = sorter.report();
-            for (s, _, rep_on) in sinks.iter_mut() {
-                if *rep_on && s.send_report(&rep).is_ok() {
+            for o in sinks.iter_mut() {
+                if o.reports && o.sink.send_report(&rep).is_ok() {
                     reports_sent += 1;
                 }
             }
-            if opts.verbose {
-                eprintln!("{}", report_line(&rep));
-            }
-            #[cfg(feature = "dashboard")]
-            if let Some(t) = dash.as_mut() {
-                t.on_report(&rep, &sorter, rec.dropped());
+            log::debug!("{}", report_line(&rep));
+            let refused = taps.iter().map(|t| t.refused()).sum();
+            for t in taps.iter_mut() {
+                t.on_report(&rep, &sorter, refused);
             }
         }
-        if let Some(t) = state.as_mut() {
+        for t in taps.iter_mut() {
             t.tick(&sorter);
         }
         let done = opts
@@ -443,35 +493,40 @@ pub fn serve(cfg: &SorterConfig, opts: ServeOptions) -> Result<ServeSummary, Ser
     // (SHUTDOWN), not left in the transport's queue unaccounted for.
     let mut pending = 0u64;
     if let Err(e) = source.poll(&mut |m| pending += u64::from(matches!(m, Incoming::Event(_)))) {
-        eprintln!("guvsort serve: at shutdown: {e}");
+        log::warn!("at shutdown: {e}");
     }
     if pending > 0 {
         sorter.count_drop(DropReason::SHUTDOWN, pending);
-        eprintln!("guvsort serve: {pending} events arrived after the stop and are counted as SHUTDOWN drops");
+        log::warn!("{pending} events arrived after the stop and are counted as SHUTDOWN drops");
     }
     seen.account(&source.stats(), &mut sorter);
     let final_report = sorter.report();
-    for (s, _, rep_on) in sinks.iter_mut() {
-        if *rep_on && s.send_report(&final_report).is_ok() {
+    for o in sinks.iter_mut() {
+        if o.reports && o.sink.send_report(&final_report).is_ok() {
             reports_sent += 1;
         }
     }
-    #[cfg(feature = "dashboard")]
-    if let Some(mut t) = dash.take() {
-        t.on_report(&final_report, &sorter, rec.dropped());
-        t.stop();
-    }
-    let state_writes = match state.take() {
-        Some(t) => t.finish(&sorter).map_err(ServeError::Persist)?,
-        None => 0,
-    };
     let decisions_discarded = sinks
         .iter()
-        .map(|(s, _, _)| s.stats().decisions_discarded)
+        .map(|o| o.sink.stats().decisions_discarded)
         .sum();
-    let record_dropped = rec.dropped();
-    let recovered = rec.recovered.take();
-    let record = rec.finish(&final_report)?;
+    // Every tap is finished, also after one failed; the first failure is the run's.
+    let record_dropped = taps.iter().map(|t| t.refused()).sum();
+    let mut done = TapResults::default();
+    let mut first_error = None;
+    for t in taps {
+        if let Err(e) = t.finish(&sorter, &final_report, record_dropped, &mut done) {
+            first_error.get_or_insert(e);
+        }
+    }
+    if let Some(e) = first_error {
+        return Err(e);
+    }
+    let TapResults {
+        record,
+        recovered,
+        state_writes,
+    } = done;
     Ok(ServeSummary {
         counters: sorter.counters().clone(),
         final_report,
@@ -485,8 +540,8 @@ pub fn serve(cfg: &SorterConfig, opts: ServeOptions) -> Result<ServeSummary, Ser
         resumed,
         state_writes,
         decisions_discarded,
-        dead_nodes_cleaned,
-        publishers_lost,
+        dead_nodes_cleaned: peers.dead_nodes_cleaned,
+        publishers_lost: peers.publishers_lost,
     })
 }
 
@@ -501,17 +556,56 @@ fn announce_rules(cfg: &SorterConfig) {
     };
     let (d, o) = (&cfg.measurement.defaults, &cfg.measurement.overrides);
     if *o != guvsort_core::measurement::Overrides::default() {
-        eprintln!(
-            "guvsort serve: measurement.overrides replace what the acquisition announces: {}",
+        log::info!(
+            "measurement.overrides replace what the acquisition announces: {}",
             line(o)
         );
     }
     if *d != guvsort_core::measurement::Overrides::default() {
-        eprintln!(
-            "guvsort serve: measurement.defaults fill in what the acquisition leaves unknown: {}",
+        log::info!(
+            "measurement.defaults fill in what the acquisition leaves unknown: {}",
             line(d)
         );
     }
+}
+
+/// What the serve loop tells a tap (state file, recording, dashboard). Every call is
+/// made in the loop's thread, after the step it reports on is done and published;
+/// a tap never blocks the loop (it hands work to a thread of its own or drops and
+/// counts) and does not allocate per event.
+trait Tap {
+    /// A measurement was accepted (its values resolved).
+    fn on_measurement(&mut self, _info: &MeasurementInfo, _meas: &Measurement) {}
+    /// An event was decided and its decision published.
+    fn on_decision(&mut self, _ev: &ContourEvent, _d: &SortDecision, _f: Option<&Features>) {}
+    /// A population report was made and published; `refused`: events the taps have
+    /// refused so far (the recorder's, for the dashboard's counter).
+    fn on_report(&mut self, _rep: &PopulationReport, _sorter: &Sorter, _refused: u64) {}
+    /// Between batches of events.
+    fn tick(&mut self, _sorter: &Sorter) {}
+    /// Events this tap refused (a full queue): counted, never waited for.
+    fn refused(&self) -> u64 {
+        0
+    }
+    /// At shutdown, after the final report: the tap's last word, into `out`.
+    ///
+    /// # Errors
+    /// The tap's work could not be completed (a state or recording write).
+    fn finish(
+        self: Box<Self>,
+        sorter: &Sorter,
+        final_report: &PopulationReport,
+        refused: u64,
+        out: &mut TapResults,
+    ) -> Result<(), ServeError>;
+}
+
+/// What the taps leave for the [`ServeSummary`].
+#[derive(Default)]
+struct TapResults {
+    record: Option<guvsort_io::record::RecordSummary>,
+    recovered: Option<guvsort_io::record::RecordSummary>,
+    state_writes: u64,
 }
 
 /// Restores the sorter from the state file at `path` if there is one.
@@ -522,11 +616,11 @@ fn resume(
 ) -> Result<Option<Resumed>, StateError> {
     let stale = persist::remove_stale_temps(path);
     if stale > 0 {
-        eprintln!("guvsort serve: removed {stale} temp file(s) of a state write that was interrupted (the state file is whole: writes are atomic)");
+        log::info!("removed {stale} temp file(s) of a state write that was interrupted (the state file is whole: writes are atomic)");
     }
     match std::fs::metadata(path) {
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
-            eprintln!("guvsort serve: no state at {} yet: starting afresh (it is written every so often and at shutdown)", path.display());
+            log::info!("no state at {} yet: starting afresh (it is written every so often and at shutdown)", path.display());
             return Ok(None);
         }
         Err(source) => {
@@ -544,9 +638,9 @@ fn resume(
         path: path.to_path_buf(),
         source,
     })?;
-    eprintln!("guvsort serve: resumed from {}: {line}", path.display());
+    log::info!("resumed from {}: {line}", path.display());
     if have_prior {
-        eprintln!("guvsort serve: the prior model is ignored: the state's model continues");
+        log::info!("the prior model is ignored: the state's model continues");
     }
     Ok(Some(Resumed {
         path: path.to_path_buf(),
@@ -579,7 +673,7 @@ impl StateTap {
                     last = persist::write(&path, &st);
                     match &last {
                         Ok(()) => writes += 1,
-                        Err(e) => eprintln!("guvsort serve: {e} — the previous state file stays"),
+                        Err(e) => log::warn!("{e} — the previous state file stays"),
                     }
                 }
                 (writes, last)
@@ -612,7 +706,7 @@ impl StateTap {
     }
 
     /// At shutdown: the final state, written and waited for. Returns the writes.
-    fn finish(self, sorter: &Sorter) -> Result<u64, StateError> {
+    fn write_last(self, sorter: &Sorter) -> Result<u64, StateError> {
         let _ = self.tx.send(sorter.snapshot());
         drop(self.tx);
         let path = self.path;
@@ -626,6 +720,22 @@ impl StateTap {
             )
         });
         last.map(|()| writes)
+    }
+}
+
+impl Tap for StateTap {
+    fn tick(&mut self, sorter: &Sorter) {
+        StateTap::tick(self, sorter);
+    }
+    fn finish(
+        self: Box<Self>,
+        sorter: &Sorter,
+        _: &PopulationReport,
+        _: u64,
+        out: &mut TapResults,
+    ) -> Result<(), ServeError> {
+        out.state_writes = self.write_last(sorter).map_err(ServeError::Persist)?;
+        Ok(())
     }
 }
 
@@ -672,7 +782,7 @@ impl RecordTap {
             path: aside.clone(),
             source,
         })?;
-        eprintln!("guvsort serve: recovered {} events in {} segments of an earlier recording that did not finish into {} (this run records to {})", r.events, r.segments, aside.display(), path.display());
+        log::info!("recovered {} events in {} segments of an earlier recording that did not finish into {} (this run records to {})", r.events, r.segments, aside.display(), path.display());
         self.recovered = Some(guvsort_io::record::RecordSummary { path: aside, ..r });
         Ok(())
     }
@@ -691,8 +801,8 @@ impl RecordTap {
             }
             Err(e) => {
                 self.failed = true;
-                eprintln!(
-                    "guvsort serve: cannot record to {}: {e} — serving without recording",
+                log::warn!(
+                    "cannot record to {}: {e} — serving without recording",
                     path.display()
                 );
             }
@@ -761,16 +871,32 @@ impl RecordTap {
             .as_ref()
             .map_or(0, |(_, tx)| tx.stats().dropped)
     }
+}
 
+impl Tap for RecordTap {
+    fn on_measurement(&mut self, info: &MeasurementInfo, meas: &Measurement) {
+        RecordTap::on_measurement(self, info, meas);
+    }
+    #[inline]
+    fn on_decision(&mut self, ev: &ContourEvent, d: &SortDecision, f: Option<&Features>) {
+        self.record(ev, d, f);
+    }
+    fn refused(&self) -> u64 {
+        self.dropped()
+    }
     fn finish(
-        mut self,
+        mut self: Box<Self>,
+        _: &Sorter,
         report: &PopulationReport,
-    ) -> Result<Option<guvsort_io::record::RecordSummary>, ServeError> {
-        let Some((r, tx)) = self.recorder.take() else {
-            return Ok(None);
-        };
-        drop(tx);
-        Ok(Some(r.finish(Some(report))?))
+        _: u64,
+        out: &mut TapResults,
+    ) -> Result<(), ServeError> {
+        out.recovered = self.recovered.take();
+        if let Some((r, tx)) = self.recorder.take() {
+            drop(tx);
+            out.record = Some(r.finish(Some(report))?);
+        }
+        Ok(())
     }
 }
 
@@ -843,9 +969,9 @@ impl DashTap {
         let server =
             DashboardServer::start(dc, feed).map_err(|e| ServeError::Dashboard(e.to_string()))?;
         let at = server.local_addr();
-        eprintln!("guvsort serve: dashboard on http://{at}/");
+        log::info!("dashboard on http://{at}/");
         if let Some(w) = crate::dashboard::exposure_warning(at) {
-            eprintln!("guvsort serve: {w}");
+            log::warn!("{w}");
         }
         if let Some(t) = tell {
             let _ = t.send(at);
@@ -913,14 +1039,36 @@ impl DashTap {
         });
     }
 
-    fn stop(mut self) {
+    fn stop(&mut self) {
         if let Some(s) = self.server.take() {
             // Let the last updates reach the page before it goes.
             std::thread::sleep(Duration::from_millis(300));
             if let Err(e) = s.stop() {
-                eprintln!("guvsort serve: {e}");
+                log::warn!("{e}");
             }
         }
+    }
+}
+
+#[cfg(feature = "dashboard")]
+impl Tap for DashTap {
+    #[inline]
+    fn on_decision(&mut self, _: &ContourEvent, d: &SortDecision, _: Option<&Features>) {
+        DashTap::on_decision(self, d);
+    }
+    fn on_report(&mut self, rep: &PopulationReport, sorter: &Sorter, refused: u64) {
+        DashTap::on_report(self, rep, sorter, refused);
+    }
+    fn finish(
+        mut self: Box<Self>,
+        sorter: &Sorter,
+        report: &PopulationReport,
+        refused: u64,
+        _: &mut TapResults,
+    ) -> Result<(), ServeError> {
+        DashTap::on_report(&mut self, report, sorter, refused);
+        self.stop();
+        Ok(())
     }
 }
 

@@ -137,7 +137,6 @@ pub fn run_serve(a: &ServeArgs) -> CliResult {
             max_events: a.max_events,
             stop: Some(stop),
             prior,
-            verbose: a.verbose,
             dashboard_addr: None,
         },
     )

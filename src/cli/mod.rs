@@ -12,6 +12,7 @@ pub mod bench;
 pub mod demo;
 #[cfg(any(feature = "iceoryx2", feature = "zenoh"))]
 pub mod live;
+mod logger;
 pub mod proto;
 pub mod series;
 // Only the commands that run until stopped (serve, gate, monitor: `live`) need them.
@@ -135,6 +136,12 @@ where
             };
         }
     };
+    // What the library says (log) goes to stderr; the serve loop's detail lines only
+    // with `serve --verbose`.
+    #[cfg(any(feature = "iceoryx2", feature = "zenoh"))]
+    logger::install(matches!(&cli.command, Command::Serve(a) if a.verbose));
+    #[cfg(not(any(feature = "iceoryx2", feature = "zenoh")))]
+    logger::install(false);
     let r = match cli.command {
         Command::Analyze(a) => analyze::run(&a),
         Command::Simulate(a) => simulate::run(&a),
