@@ -271,7 +271,7 @@ struct MaskCache {
 /// An open `.rtdc` file.
 ///
 /// ```no_run
-/// use guvsort::io::RtdcFile;
+/// use guvsort_io::RtdcFile;
 /// let mut f = RtdcFile::open("m.rtdc".as_ref())?;
 /// let px = f.meta().pixel_size_um;
 /// let mut c = Vec::new();
@@ -279,7 +279,7 @@ struct MaskCache {
 ///     f.contour(i, &mut c)?;
 /// }
 /// let deform = f.feature("deform")?;
-/// # Ok::<(), guvsort::io::IoError>(())
+/// # Ok::<(), guvsort_io::IoError>(())
 /// ```
 pub struct RtdcFile {
     path: PathBuf,

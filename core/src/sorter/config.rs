@@ -266,7 +266,7 @@ pub struct MeasurementSection {
 }
 
 /// `[record]`: record every decided event with its result to an `.rtdc` file
-/// (`guvsort::record`). Off unless `path` is set (or `serve --record OUT.rtdc`).
+/// (`guvsort_io::record`). Off unless `path` is set (or `serve --record OUT.rtdc`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct RecordSection {
