@@ -1,5 +1,6 @@
 //! Times the deconvolved fit on a simulated `mixed` scene: `cargo run --release
-//! --example deconv_timing -- [N] [SEED]`.
+//! --example deconv_timing -- [N] [SEED]` (each start at three tolerances, then the
+//! whole fit as `analyze` runs it on one thread and on every core).
 use guvsort::analysis::{self, AnalysisConfig};
 use guvsort::features::FeatureExtractor;
 use guvsort::measurement::{Measurement, Overrides};
@@ -87,19 +88,29 @@ fn main() {
             );
         }
     }
-    let t = Instant::now();
-    let f = fit_events(
-        MixtureKind::Deconvolved,
-        &fe,
-        &opts,
-        &DeconvOptions::default(),
-    )
-    .unwrap();
-    println!(
-        "fit_events deconvolved: {:.1} ms ll {:.8}",
-        t.elapsed().as_secs_f64() * 1e3,
-        f.log_likelihood
-    );
+    // What `analyze` runs, on 1 thread and on the machine's cores (same result).
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let mut fitted = None;
+    for threads in [1, cores] {
+        let t = Instant::now();
+        let f = fit_events(
+            MixtureKind::Deconvolved,
+            &fe,
+            &opts,
+            &DeconvOptions {
+                threads,
+                ..DeconvOptions::default()
+            },
+        )
+        .unwrap();
+        println!(
+            "fit_events deconvolved, {threads} thread(s): {:.1} ms ll {:.8}",
+            t.elapsed().as_secs_f64() * 1e3,
+            f.log_likelihood
+        );
+        fitted = Some(f);
+    }
+    let f = fitted.expect("fitted");
     let t = Instant::now();
     let mut q = [0.0; 8];
     let (mut eu, mut vu) = ([0.0; 8], [0.0; 8]);

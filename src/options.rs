@@ -215,5 +215,13 @@ fn parse_components(s: &str) -> Result<Components, String> {
 pub fn config(args: &AnalyzeArgs) -> Result<AnalysisConfig, OptionError> {
     let mut cfg = args.filters.config(args.components, args.seed)?;
     cfg.mixture = args.mixture;
+    // One file: its fit on every core (the result does not depend on the count; a
+    // series divides the cores among the files it analyses at once).
+    cfg.threads = cores();
     Ok(cfg)
+}
+
+/// The machine's cores (1 when unknown).
+pub fn cores() -> usize {
+    std::thread::available_parallelism().map_or(1, |n| n.get())
 }

@@ -150,6 +150,10 @@ pub struct AnalysisConfig {
     /// Scatter of a vesicle's own D (shape, focus) added to the pixel grid's in the
     /// per-event measurement error ([`crate::physics::resolution`]).
     pub shape_sd: f64,
+    /// Threads of the deconvolved fit's E-step (default 1). The result does not depend
+    /// on it ([`DeconvOptions::threads`]); not part of the JSON.
+    #[serde(skip)]
+    pub threads: usize,
 }
 
 impl Default for AnalysisConfig {
@@ -164,6 +168,7 @@ impl Default for AnalysisConfig {
             confidence: 0.95,
             mixture: MixtureKind::Deconvolved,
             shape_sd: crate::physics::resolution::DEFAULT_SHAPE_SD,
+            threads: 1,
         }
     }
 }
@@ -492,7 +497,10 @@ pub fn analyze(
                 seed: cfg.seed,
                 ..FitOptions::default()
             },
-            &DeconvOptions::default(),
+            &DeconvOptions {
+                threads: cfg.threads.max(1),
+                ..DeconvOptions::default()
+            },
         )?;
         let s = MixtureSummary {
             model: cfg.mixture.name(),

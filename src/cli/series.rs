@@ -180,7 +180,12 @@ pub fn run(args: &AnalyzeArgs, cfg: &AnalysisConfig, files: &[PathBuf]) -> CliRe
             })
         }
         Some(j) => j,
-        None => std::thread::available_parallelism().map_or(1, |n| n.get()),
+        None => crate::options::cores(),
+    };
+    // The cores divided among the files analysed at once.
+    let cfg = &AnalysisConfig {
+        threads: (crate::options::cores() / jobs.clamp(1, files.len().max(1))).max(1),
+        ..cfg.clone()
     };
     let show = !args.json && std::io::stderr().is_terminal();
     let t0 = Instant::now();

@@ -434,13 +434,19 @@ pub fn posteriors(
 
 /// Options of the deconvolved fit. Defaults: `tol` 1e-9 (change of the mean
 /// log-likelihood per event, nats), `max_iter` 3000 EM steps, `var_floor` 1e-4
-/// ((ln N/m)²: sd ≥ 0.01).
+/// ((ln N/m)²: sd ≥ 0.01), `threads` 1.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct DeconvOptions {
     pub tol: f64,
     pub max_iter: usize,
     pub var_floor: f64,
+    /// Threads of the E-step (the batch analysis uses the machine's cores; the live
+    /// sorter's warm-up and refit stay on one, beside the sort path). The fit is the
+    /// same for any number: the E-step's sums are taken over fixed blocks of
+    /// [`E_BLOCK`] events and added in block order. Not part of a config file.
+    #[serde(skip)]
+    pub threads: usize,
 }
 
 impl Default for DeconvOptions {
@@ -449,6 +455,7 @@ impl Default for DeconvOptions {
             tol: 1e-9,
             max_iter: 3000,
             var_floor: 1e-4,
+            threads: 1,
         }
     }
 }
@@ -522,19 +529,98 @@ impl P {
     }
 }
 
-/// One EM step from `p`; returns the new parameters and the mean log-likelihood of `p`.
-fn em_step(obs: &[DeformObs], p: &P, floor: f64) -> (P, f64) {
+/// Events per block of the E-step: each block's sums are taken in event order and
+/// the blocks' added in block order, whatever the number of threads.
+pub const E_BLOCK: usize = 1024;
+
+/// The E-step's sums over some events: Σq, Σq·E[u], Σq·(Var + E²[u]) per component
+/// and Σ ln p(d).
+#[derive(Clone, Copy)]
+struct Sums {
+    n: [f64; MAX_COMPONENTS],
+    s1: [f64; MAX_COMPONENTS],
+    s2: [f64; MAX_COMPONENTS],
+    ll: f64,
+}
+
+impl Sums {
+    const ZERO: Sums = Sums {
+        n: [0.0; MAX_COMPONENTS],
+        s1: [0.0; MAX_COMPONENTS],
+        s2: [0.0; MAX_COMPONENTS],
+        ll: 0.0,
+    };
+
+    fn add(&mut self, o: &Sums, k: usize) {
+        for j in 0..k {
+            self.n[j] += o.n[j];
+            self.s1[j] += o.s1[j];
+            self.s2[j] += o.s2[j];
+        }
+        self.ll += o.ll;
+    }
+}
+
+/// One EM step from `p` on `threads` threads (`scratch`: one [`Sums`] per block, reused
+/// across steps); returns the new parameters and the mean log-likelihood of `p`.
+fn em_step(obs: &[DeformObs], p: &P, floor: f64, threads: usize, scratch: &mut [Sums]) -> (P, f64) {
     let k = p.k;
-    let mut n = [1e-300; MAX_COMPONENTS];
-    let mut s1 = [0.0; MAX_COMPONENTS];
+    let blocks = obs.len().div_ceil(E_BLOCK);
+    let scratch = &mut scratch[..blocks];
+    let threads = threads.clamp(1, blocks.max(1));
+    if threads == 1 {
+        for (b, out) in obs.chunks(E_BLOCK).zip(scratch.iter_mut()) {
+            *out = block_sums(b, p);
+        }
+    } else {
+        // Contiguous runs of blocks per thread; the calling thread takes the first.
+        let per = blocks.div_ceil(threads);
+        std::thread::scope(|sc| {
+            let mut runs = obs.chunks(per * E_BLOCK).zip(scratch.chunks_mut(per));
+            let first = runs.next();
+            for (evs, outs) in runs {
+                sc.spawn(move || {
+                    for (b, out) in evs.chunks(E_BLOCK).zip(outs.iter_mut()) {
+                        *out = block_sums(b, p);
+                    }
+                });
+            }
+            if let Some((evs, outs)) = first {
+                for (b, out) in evs.chunks(E_BLOCK).zip(outs.iter_mut()) {
+                    *out = block_sums(b, p);
+                }
+            }
+        });
+    }
+    let mut t = Sums {
+        n: [1e-300; MAX_COMPONENTS],
+        ..Sums::ZERO
+    };
+    for b in scratch.iter() {
+        t.add(b, k);
+    }
+    let tot: f64 = t.n[..k].iter().sum();
+    let mut out = *p;
+    for j in 0..k {
+        let m = t.s1[j] / t.n[j];
+        out.m[j] = m;
+        out.s[j] = (t.s2[j] / t.n[j] - m * m).max(floor).sqrt();
+        out.w[j] = (t.n[j] / tot).max(1e-300);
+    }
+    (out, t.ll / obs.len() as f64)
+}
+
+/// The E-step's sums over `obs` under `p`, in event order.
+fn block_sums(obs: &[DeformObs], p: &P) -> Sums {
+    let k = p.k;
     let mut q = [0.0; MAX_COMPONENTS];
     let mut eu = [0.0; MAX_COMPONENTS];
     let mut vu = [0.0; MAX_COMPONENTS];
-    let mut ll = 0.0;
     // Two passes over the events would need the moments twice; instead accumulate the
     // raw second moment Σ q·(Var + E²) and centre at the end (the means are O(1) and
     // the variances ≥ 1e-4, so no cancellation to speak of).
-    let mut s2 = [0.0; MAX_COMPONENTS];
+    let mut acc = Sums::ZERO;
+    let Sums { n, s1, s2, ll } = &mut acc;
     for o in obs {
         let (_, lp) = posteriors(
             o,
@@ -545,27 +631,23 @@ fn em_step(obs: &[DeformObs], p: &P, floor: f64) -> (P, f64) {
             &mut eu[..k],
             &mut vu[..k],
         );
-        ll += lp;
+        *ll += lp;
         for j in 0..k {
             n[j] += q[j];
             s1[j] += q[j] * eu[j];
             s2[j] += q[j] * (vu[j] + eu[j] * eu[j]);
         }
     }
-    let tot: f64 = n[..k].iter().sum();
-    let mut out = *p;
-    for j in 0..k {
-        let m = s1[j] / n[j];
-        out.m[j] = m;
-        out.s[j] = (s2[j] / n[j] - m * m).max(floor).sqrt();
-        out.w[j] = (n[j] / tot).max(1e-300);
-    }
-    (out, ll / obs.len() as f64)
+    acc
 }
 
 /// EM with SQUAREM from `p` to convergence; (params, mean ll, steps, converged).
 fn run_em(obs: &[DeformObs], mut p: P, opts: &DeconvOptions) -> (P, f64, usize, bool) {
     let k = p.k;
+    let mut scratch = vec![Sums::ZERO; obs.len().div_ceil(E_BLOCK)];
+    let em_step = |obs: &[DeformObs], p: &P, floor: f64, scratch: &mut [Sums]| {
+        em_step(obs, p, floor, opts.threads, scratch)
+    };
     let mut steps = 0;
     let mut prev_ll = f64::NEG_INFINITY;
     let (mut t0, mut t1, mut t2, mut tn) = (
@@ -575,7 +657,7 @@ fn run_em(obs: &[DeformObs], mut p: P, opts: &DeconvOptions) -> (P, f64, usize, 
         [0.0; 3 * MAX_COMPONENTS],
     );
     loop {
-        let (p1, ll0) = em_step(obs, &p, opts.var_floor);
+        let (p1, ll0) = em_step(obs, &p, opts.var_floor, &mut scratch);
         steps += 1;
         if (ll0 - prev_ll).abs() <= opts.tol {
             return (p, ll0, steps, true);
@@ -583,7 +665,7 @@ fn run_em(obs: &[DeformObs], mut p: P, opts: &DeconvOptions) -> (P, f64, usize, 
         if steps >= opts.max_iter {
             return (p, ll0, steps, false);
         }
-        let (p2, ll1) = em_step(obs, &p1, opts.var_floor);
+        let (p2, ll1) = em_step(obs, &p1, opts.var_floor, &mut scratch);
         steps += 1;
         p.to_vec(&mut t0);
         p1.to_vec(&mut t1);
@@ -606,7 +688,7 @@ fn run_em(obs: &[DeformObs], mut p: P, opts: &DeconvOptions) -> (P, f64, usize, 
             }
             if let Some(pe) = P::from_vec(k, &tn, opts.var_floor) {
                 // Stabilise with one EM step; keep it only if it did not lose likelihood.
-                let (ps, lle) = em_step(obs, &pe, opts.var_floor);
+                let (ps, lle) = em_step(obs, &pe, opts.var_floor, &mut scratch);
                 steps += 1;
                 if lle.is_finite() && lle >= ll1 {
                     next = ps;
@@ -986,6 +1068,47 @@ mod tests {
         let again = refine(&obs, &r.model, &DeconvOptions::default()).unwrap();
         assert!((again.log_likelihood - r.log_likelihood).abs() < 1e-7);
         assert!((again.model.means()[1] - r.model.means()[1]).abs() < 1e-3);
+    }
+
+    /// The E-step on several threads gives the fit of one, bit for bit: the sums are
+    /// over fixed blocks added in block order (6000 events: 6 blocks, uneven runs on 4
+    /// threads, one short block at the end).
+    #[test]
+    fn threads_do_not_change_the_fit() {
+        let law = DirectLaw::default();
+        let mut rng = Rng::new(11);
+        let obs: Vec<DeformObs> = (0..6000)
+            .map(|i| {
+                let mu = if i % 3 == 0 { 0.9 } else { -1.7 };
+                let (u, area) = (mu + 0.3 * rng.normal(), rng.range(60.0, 225.0));
+                obs_for(&mut rng, &law, u, area, 1.1e-3)
+            })
+            .collect();
+        assert!(obs.len() > 5 * E_BLOCK && !obs.len().is_multiple_of(E_BLOCK));
+        let starts = default_starts(&obs, 2, None);
+        let fit = |threads| {
+            fit_from_starts(
+                &obs,
+                &starts,
+                &DeconvOptions {
+                    threads,
+                    ..DeconvOptions::default()
+                },
+            )
+            .unwrap()
+        };
+        let one = fit(1);
+        assert!(one.converged);
+        for t in [2, 3, 4, 64] {
+            let r = fit(t);
+            assert_eq!(
+                r.log_likelihood.to_bits(),
+                one.log_likelihood.to_bits(),
+                "{t}"
+            );
+            assert_eq!(r.model, one.model, "{t} threads");
+            assert_eq!(r.n_iter, one.n_iter);
+        }
     }
 
     #[test]
