@@ -19,6 +19,7 @@
 //! `catch_unwind` so a panic inside the crate on a malformed file also becomes an
 //! [`IoError::Hdf5`].
 
+pub mod config;
 pub mod export;
 pub mod load;
 pub mod plot;
@@ -28,6 +29,7 @@ pub mod rtdc;
 pub mod rtdc_write;
 pub mod series;
 pub mod simulate;
+pub mod state;
 pub mod tsv;
 
 pub use rtdc::{AttrValue, ContourSource, RtdcFile};

@@ -65,7 +65,7 @@
 //! every `state.interval_s` (and only if events came since the last one) the loop
 //! takes a [`Sorter::snapshot`] between batches and hands it to a writer thread
 //! (`try_send` on a one-slot channel: a slow disk skips a persist, it never holds up
-//! the sort path), which writes it atomically ([`crate::state::write`]). At
+//! the sort path), which writes it atomically ([`guvsort_io::state::write`]). At
 //! shutdown the final state is written and waited for; a failing final write is the
 //! run's error ([`ServeError::Persist`]). The format: [`crate::state`].
 //!
@@ -79,13 +79,14 @@
 //! never blocks; what it refuses is counted by the dashboard.
 
 use super::config::{SorterConfig, TransportKind, WaitMode};
-use super::state::{self as persist, SorterState, StateError};
+use super::state::SorterState;
 use super::{Counters, ServiceError, Sorter};
 use guvsort_core::features::Features;
 use guvsort_core::measurement::Measurement;
 use guvsort_core::mixture::Gmm;
 use guvsort_io::record::{self, EventRecord, RecordError, RecordSender, Recorder, RecorderConfig};
 use guvsort_io::rtdc_write::{EventFeatures, WriteMeta};
+use guvsort_io::state::{self as persist, StateError};
 use guvsort_proto::{ContourEvent, DropReason, MeasurementInfo, PopulationReport, SortDecision};
 use guvsort_transport::{DecisionSink, EventSource, Incoming, ServiceNames, TransportError};
 use std::path::Path;

@@ -101,7 +101,8 @@ pub fn run_serve(a: &ServeArgs) -> CliResult {
         return Ok(());
     }
     let mut cfg = match &a.config {
-        Some(p) => SorterConfig::load(p).map_err(|e| CliError::bad_input(anyhow::anyhow!(e)))?,
+        Some(p) => crate::io::config::load_config(p)
+            .map_err(|e| CliError::bad_input(anyhow::anyhow!(e)))?,
         None => SorterConfig::default(),
     };
     if let Some(p) = &a.record {

@@ -155,3 +155,33 @@ fn the_command_line_is_private_to_the_binary() {
     );
     assert!(main.lines().any(|l| l.trim() == "mod cli;"));
 }
+
+/// core does no file I/O (ARCHITECTURE.md: files are guvsort-io's): no `std::fs` and no
+/// `File` outside its test modules.
+#[test]
+fn core_does_no_file_io() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("core/src");
+    let mut stack = vec![root];
+    let mut found = Vec::new();
+    let mut files = 0;
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                stack.push(p);
+            } else if p.extension().is_some_and(|x| x == "rs") {
+                files += 1;
+                let text = std::fs::read_to_string(&p).unwrap();
+                let body = text.split("#[cfg(test)]").next().unwrap_or("");
+                for (i, line) in body.lines().enumerate() {
+                    let code = line.split("//").next().unwrap_or("");
+                    if code.contains("std::fs") || code.contains("File::") {
+                        found.push(format!("{}:{}: {}", p.display(), i + 1, line.trim()));
+                    }
+                }
+            }
+        }
+    }
+    assert!(files > 20, "only {files} files under core/src");
+    assert!(found.is_empty(), "file I/O in core: {found:#?}");
+}

@@ -10,7 +10,7 @@ fn load(name: &str) -> SorterConfig {
     let p = Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("deploy/scenes")
         .join(name);
-    SorterConfig::load(&p).unwrap_or_else(|e| panic!("{e}"))
+    guvsort::io::config::load_config(&p).unwrap_or_else(|e| panic!("{e}"))
 }
 
 #[test]
@@ -20,7 +20,7 @@ fn every_scene_parses() {
     for e in std::fs::read_dir(&dir).unwrap() {
         let p = e.unwrap().path();
         if p.extension().is_some_and(|x| x == "toml") {
-            SorterConfig::load(&p).unwrap_or_else(|e| panic!("{e}"));
+            guvsort::io::config::load_config(&p).unwrap_or_else(|e| panic!("{e}"));
             n += 1;
         }
     }

@@ -82,7 +82,6 @@ use crate::physics::{CollectiveLaw, DirectLaw};
 use crate::policy::PolicyConfig;
 use crate::sorter::refit::RefitSection;
 use serde::{Deserialize, Serialize};
-use std::path::Path;
 
 /// Which transport carries what.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -434,18 +433,6 @@ impl SorterConfig {
         })?;
         c.validate().map_err(|e| e.with_origin(origin))?;
         Ok(c)
-    }
-
-    /// Reads and parses a scene config file.
-    ///
-    /// # Errors
-    /// As [`SorterConfig::from_toml`], or the file cannot be read.
-    pub fn load(path: &Path) -> Result<SorterConfig, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
-            path: path.to_owned(),
-            source,
-        })?;
-        Self::from_toml(&text, &path.display().to_string())
     }
 
     /// Semantic checks that TOML types cannot express.
@@ -811,6 +798,7 @@ fn toml_value(v: &serde_json::Value) -> Option<String> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::path::Path;
 
     /// A key added to the config structs without a line in CONFIG_KEYS fails here, and
     /// so does a documented key the structs no longer have.
