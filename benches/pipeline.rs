@@ -6,7 +6,6 @@
 //! are the machine's; compare runs on one machine.
 
 use criterion::{criterion_group, criterion_main, BatchSize, BenchmarkId, Criterion, Throughput};
-use guvsort::client::{fill_event, measurement_info};
 use guvsort::features::FeatureExtractor;
 use guvsort::geometry::Point;
 use guvsort::mixture::{
@@ -17,6 +16,7 @@ use guvsort::physics::pixelation_offset;
 use guvsort::service::{Sorter, SorterConfig};
 use guvsort::simulate::{self, Scene};
 use guvsort::trace::Tracer;
+use guvsort::wire::{fill_event, measurement_info};
 use guvsort_proto::ContourEvent;
 use std::hint::black_box;
 
@@ -135,7 +135,7 @@ fn sorter(c: &mut Criterion) {
     let mut cfg = SorterConfig::default();
     cfg.mixture.components = Components::Fixed(3);
     cfg.policy.deadline_us = 0;
-    let prior = guvsort::bench::prior_model(&prior_sim, &cfg).expect("prior fit");
+    let prior = guvsort::study::prior_model(&prior_sim, &cfg).expect("prior fit");
     let mut s = Sorter::new(cfg, Some(prior)).expect("sorter");
     let info = measurement_info(1, &sim.meta, "bench");
     s.on_measurement(&info, &Default::default())

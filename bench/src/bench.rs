@@ -37,7 +37,7 @@
 //!
 //! Every number in the report is measured by this run; nothing is copied in.
 
-use crate::study::{self, max_rel_err, SeedRun, SeedSummary, StudyScene};
+use crate::study::{self, max_rel_err, prior_model, SeedRun, SeedSummary, StudyScene};
 use anyhow::{anyhow, Context, Result};
 use guvsort_core::analysis::{self, Analysis, AnalysisConfig, Role};
 use guvsort_core::features::FeatureExtractor;
@@ -292,29 +292,6 @@ pub struct Target {
 }
 
 pub use crate::study::components_for;
-
-/// A prior model (the batch fit of `sim`) for a sorter with `cfg`'s components, so that
-/// latency and compute are measured after the warm-up.
-///
-/// # Errors
-/// The batch analysis failed or gave no model.
-pub fn prior_model(sim: &SimMeasurement, cfg: &SorterConfig) -> Result<Gmm> {
-    let meas =
-        Measurement::resolve(&sim.meta, &Overrides::default()).map_err(|e| anyhow!("{e}"))?;
-    let contours: Vec<Vec<Point>> = sim.events.iter().map(|e| e.contour.clone()).collect();
-    let acfg = AnalysisConfig {
-        components: cfg.mixture.components,
-        ..AnalysisConfig::default()
-    };
-    let a = analysis::analyze(
-        &client::features_of(&contours, meas.pixel_size_um),
-        &meas,
-        &acfg,
-    )
-    .map_err(|e| anyhow!("{e}"))?;
-    a.model
-        .ok_or_else(|| anyhow!("the batch analysis gave no mixture model"))
-}
 
 // ---------------------------------------------------------------------------------------
 // Machine info

@@ -559,3 +559,19 @@ pub fn batch_vesicle_k(
         .find(|p| p.role == Role::Vesicle)
         .and_then(|p| p.k_collective))
 }
+
+/// A prior model (the batch fit of `sim`) for a sorter with `cfg`'s components, so that
+/// latency and compute are measured after the warm-up.
+///
+/// # Errors
+/// The batch analysis failed or gave no model.
+pub fn prior_model(sim: &SimMeasurement, cfg: &SorterConfig) -> Result<Gmm> {
+    let (meas, feats) = features(sim)?;
+    let acfg = AnalysisConfig {
+        components: cfg.mixture.components,
+        ..AnalysisConfig::default()
+    };
+    let a = analysis::analyze(&feats, &meas, &acfg).map_err(|e| anyhow!("{e}"))?;
+    a.model
+        .ok_or_else(|| anyhow!("the batch analysis gave no mixture model"))
+}
