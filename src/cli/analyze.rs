@@ -1,87 +1,14 @@
 //! `guvsort analyze`: the paper's batch method on one file, or on a series of files
 //! ([`super::series`]: several files, a directory or a pattern).
 
-use super::{exit, CliError, CliResult, Progress};
-use crate::analysis::{Analysis, AnalysisConfig, AnalysisError};
+use super::file::analyze_file;
+use super::{CliError, CliResult};
+use crate::analysis::Analysis;
 use crate::io::export::{export, write_events};
-use crate::io::load::{is_table, FileAnalysis, FileError};
-use crate::measurement::Measurement;
+use crate::io::load::is_table;
 pub use crate::options::{config, AnalyzeArgs};
 use std::io::Write;
 use std::path::Path;
-
-/// A `(done, total)` callback that shows "reading events" on stderr when `show` (and
-/// stderr is a terminal and the file is long: [`Progress`]).
-fn progress_bar(show: bool) -> impl FnMut(usize, usize) {
-    let mut bar: Option<Progress> = None;
-    move |done, total| {
-        bar.get_or_insert_with(|| Progress::new("reading events", if show { total } else { 0 }))
-            .tick(done);
-    }
-}
-
-/// What analysing one file gave: the analysis, or the error with its exit code and,
-/// when no event passed the filters, the partial analysis (measurement and per-event
-/// rows, no populations).
-pub struct FileOutcome {
-    pub analysis: Option<Analysis>,
-    /// The resolved measurement, when the metadata could be resolved.
-    pub measurement: Option<Measurement>,
-    pub error: Option<CliError>,
-}
-
-/// Loads and analyses one file with `cfg` and the metadata flags of `args`
-/// ([`crate::io::load::analyze_file`]), the error mapped to its exit code.
-pub fn analyze_file(
-    path: &Path,
-    args: &AnalyzeArgs,
-    cfg: &AnalysisConfig,
-    progress: bool,
-) -> FileOutcome {
-    let overrides = args.meta.overrides();
-    let mut bar = progress_bar(progress);
-    match crate::io::load::analyze_file(path, &overrides, cfg, &mut bar) {
-        Ok(FileAnalysis {
-            measurement,
-            analysis,
-        }) => FileOutcome {
-            analysis: Some(analysis),
-            measurement: Some(measurement),
-            error: None,
-        },
-        Err(e) => {
-            let msg = e.to_string();
-            let (analysis, measurement, error) = match e {
-                FileError::Analysis {
-                    measurement,
-                    source: AnalysisError::NoEvents { partial, .. },
-                    ..
-                } => (
-                    Some(*partial),
-                    Some(*measurement),
-                    CliError {
-                        code: exit::NO_EVENTS,
-                        error: anyhow::anyhow!(msg),
-                    },
-                ),
-                FileError::Analysis { measurement, .. } => (
-                    None,
-                    Some(*measurement),
-                    CliError::from(anyhow::anyhow!(msg)),
-                ),
-                FileError::Io(e) => (None, None, CliError::bad_input(e)),
-                FileError::Meta { .. } => (None, None, CliError::bad_input(anyhow::anyhow!(msg))),
-                // (FileError is non_exhaustive: a new kind is a failure until mapped.)
-                _ => (None, None, CliError::from(anyhow::anyhow!(msg))),
-            };
-            FileOutcome {
-                analysis,
-                measurement,
-                error: Some(error),
-            }
-        }
-    }
-}
 
 pub fn run(args: &AnalyzeArgs) -> CliResult {
     let cfg = config(args).map_err(CliError::bad_input)?;

@@ -10,6 +10,7 @@ pub mod analyze;
 pub mod bench;
 #[cfg(any(feature = "iceoryx2", feature = "zenoh"))]
 pub mod demo;
+mod file;
 #[cfg(any(feature = "iceoryx2", feature = "zenoh"))]
 pub mod live;
 mod logger;

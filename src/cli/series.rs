@@ -3,13 +3,14 @@
 //! row per file × population), one JSON document and one plot.
 //!
 //! Each file is analysed exactly as `guvsort analyze FILE` would (the same
-//! [`super::analyze::analyze_file`]); only the reporting differs. A file that fails
+//! [`super::file::analyze_file`]); only the reporting differs. A file that fails
 //! is a row with its error and exit code and does not stop the others.
 
-use super::analyze::{analyze_file, AnalyzeArgs};
+use super::file::analyze_file;
 use super::{exit, CliError, CliResult};
 use crate::analysis::AnalysisConfig;
 use crate::io::series::{rows_of, write_summary, SeriesFile, SeriesReport, SummaryRow};
+use crate::options::AnalyzeArgs;
 use std::io::{IsTerminal, Write};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};

@@ -80,7 +80,6 @@ use crate::measurement::Overrides;
 use crate::mixture::{Components, MixtureKind, OnlineParams};
 use crate::physics::{CollectiveLaw, DirectLaw};
 use crate::policy::PolicyConfig;
-use crate::sorter::refit::RefitSection;
 use serde::{Deserialize, Serialize};
 
 /// Which transport carries what.
@@ -793,6 +792,88 @@ fn toml_value(v: &serde_json::Value) -> Option<String> {
                 .join(", ")
         ),
     })
+}
+
+/// `[refit]` of the scene config.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RefitSection {
+    /// Run the background refit at all.
+    pub enabled: bool,
+    /// Run it on a thread of its own (default). `false`: in line, inside `learn`, so
+    /// that every run of the same input gives the same decisions (tests); the hot path
+    /// then waits for the fit and allocates during it.
+    pub background: bool,
+    /// Events kept for the refit (the most recent accepted ones), ≥ 100.
+    pub reservoir: usize,
+    /// Largest gap between two refits, in accepted events, ≥ 1.
+    pub every: u64,
+    /// Gain (nats, see the module docs) above which a refit is adopted, ≥ 0.
+    pub min_gain_nats: f64,
+    /// Share of the snapshot's events the current model classifies differently from
+    /// the refit above which the refit is adopted, in [0, 1].
+    pub max_disagreement: f64,
+    /// Nice value of the background refit thread, 0–19 (Linux; 0 = the sorter's own
+    /// priority, the default). See `refit::set_nice` for the trade-off.
+    pub nice: i32,
+}
+
+impl Default for RefitSection {
+    fn default() -> Self {
+        RefitSection {
+            enabled: true,
+            background: true,
+            reservoir: 5000,
+            every: 5000,
+            min_gain_nats: 10.0,
+            max_disagreement: 0.02,
+            nice: 0,
+        }
+    }
+}
+
+impl RefitSection {
+    /// # Errors
+    /// The first key out of range, named as in the config file.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        if self.reservoir < 100 {
+            return Err(ConfigError::invalid(
+                "refit.reservoir",
+                format!("refit.reservoir = {} must be at least 100", self.reservoir),
+            ));
+        }
+        if self.every < 1 {
+            return Err(ConfigError::invalid(
+                "refit.every",
+                "refit.every must be at least 1",
+            ));
+        }
+        if !(self.min_gain_nats.is_finite() && self.min_gain_nats >= 0.0) {
+            return Err(ConfigError::invalid(
+                "refit.min_gain_nats",
+                format!(
+                    "refit.min_gain_nats = {} must be finite and ≥ 0",
+                    self.min_gain_nats
+                ),
+            ));
+        }
+        if !(0..=19).contains(&self.nice) {
+            return Err(ConfigError::invalid(
+                "refit.nice",
+                format!("refit.nice = {} must be in 0–19", self.nice),
+            ));
+        }
+        if !(0.0..=1.0).contains(&self.max_disagreement) {
+            return Err(ConfigError::invalid(
+                "refit.max_disagreement",
+                format!(
+                    "refit.max_disagreement = {} must be in [0, 1]",
+                    self.max_disagreement
+                ),
+            ));
+        }
+        Ok(())
+    }
 }
 
 #[cfg(test)]
