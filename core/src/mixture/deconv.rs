@@ -568,10 +568,14 @@ fn em_step(obs: &[DeformObs], p: &P, floor: f64, threads: usize, scratch: &mut [
     let blocks = obs.len().div_ceil(E_BLOCK);
     let scratch = &mut scratch[..blocks];
     let threads = threads.clamp(1, blocks.max(1));
-    if threads == 1 {
-        for (b, out) in obs.chunks(E_BLOCK).zip(scratch.iter_mut()) {
+    // One run of whole blocks into its slots of `scratch`.
+    let run = |evs: &[DeformObs], outs: &mut [Sums]| {
+        for (b, out) in evs.chunks(E_BLOCK).zip(outs.iter_mut()) {
             *out = block_sums(b, p);
         }
+    };
+    if threads == 1 {
+        run(obs, scratch);
     } else {
         // Contiguous runs of blocks per thread; the calling thread takes the first.
         let per = blocks.div_ceil(threads);
@@ -579,16 +583,10 @@ fn em_step(obs: &[DeformObs], p: &P, floor: f64, threads: usize, scratch: &mut [
             let mut runs = obs.chunks(per * E_BLOCK).zip(scratch.chunks_mut(per));
             let first = runs.next();
             for (evs, outs) in runs {
-                sc.spawn(move || {
-                    for (b, out) in evs.chunks(E_BLOCK).zip(outs.iter_mut()) {
-                        *out = block_sums(b, p);
-                    }
-                });
+                sc.spawn(move || run(evs, outs));
             }
             if let Some((evs, outs)) = first {
-                for (b, out) in evs.chunks(E_BLOCK).zip(outs.iter_mut()) {
-                    *out = block_sums(b, p);
-                }
+                run(evs, outs);
             }
         });
     }
@@ -645,9 +643,6 @@ fn block_sums(obs: &[DeformObs], p: &P) -> Sums {
 fn run_em(obs: &[DeformObs], mut p: P, opts: &DeconvOptions) -> (P, f64, usize, bool) {
     let k = p.k;
     let mut scratch = vec![Sums::ZERO; obs.len().div_ceil(E_BLOCK)];
-    let em_step = |obs: &[DeformObs], p: &P, floor: f64, scratch: &mut [Sums]| {
-        em_step(obs, p, floor, opts.threads, scratch)
-    };
     let mut steps = 0;
     let mut prev_ll = f64::NEG_INFINITY;
     let (mut t0, mut t1, mut t2, mut tn) = (
@@ -657,7 +652,7 @@ fn run_em(obs: &[DeformObs], mut p: P, opts: &DeconvOptions) -> (P, f64, usize, 
         [0.0; 3 * MAX_COMPONENTS],
     );
     loop {
-        let (p1, ll0) = em_step(obs, &p, opts.var_floor, &mut scratch);
+        let (p1, ll0) = em_step(obs, &p, opts.var_floor, opts.threads, &mut scratch);
         steps += 1;
         if (ll0 - prev_ll).abs() <= opts.tol {
             return (p, ll0, steps, true);
@@ -665,7 +660,7 @@ fn run_em(obs: &[DeformObs], mut p: P, opts: &DeconvOptions) -> (P, f64, usize, 
         if steps >= opts.max_iter {
             return (p, ll0, steps, false);
         }
-        let (p2, ll1) = em_step(obs, &p1, opts.var_floor, &mut scratch);
+        let (p2, ll1) = em_step(obs, &p1, opts.var_floor, opts.threads, &mut scratch);
         steps += 1;
         p.to_vec(&mut t0);
         p1.to_vec(&mut t1);
@@ -688,7 +683,7 @@ fn run_em(obs: &[DeformObs], mut p: P, opts: &DeconvOptions) -> (P, f64, usize, 
             }
             if let Some(pe) = P::from_vec(k, &tn, opts.var_floor) {
                 // Stabilise with one EM step; keep it only if it did not lose likelihood.
-                let (ps, lle) = em_step(obs, &pe, opts.var_floor, &mut scratch);
+                let (ps, lle) = em_step(obs, &pe, opts.var_floor, opts.threads, &mut scratch);
                 steps += 1;
                 if lle.is_finite() && lle >= ll1 {
                     next = ps;
