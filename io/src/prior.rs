@@ -52,25 +52,14 @@ pub fn load_prior(path: &Path) -> Result<Gmm, PriorError> {
         path: path.to_path_buf(),
         source,
     })?;
-    prior_from_json(&text).map_err(|e| match e {
-        PriorError::Field { field, message, .. } => PriorError::Field {
-            path: path.to_path_buf(),
-            field,
-            message,
-        },
-        PriorError::Model { message, .. } => PriorError::Model {
-            path: path.to_path_buf(),
-            message,
-        },
-        other => other,
-    })
+    prior_from_json(&text, path)
 }
 
-/// [`load_prior`] on a text (the errors' path is empty).
-fn prior_from_json(text: &str) -> Result<Gmm, PriorError> {
+/// [`load_prior`] on the text of the file at `path` (named in the errors).
+fn prior_from_json(text: &str, path: &Path) -> Result<Gmm, PriorError> {
     let de = &mut serde_json::Deserializer::from_str(text);
     let a: AnalysisJson = serde_path_to_error::deserialize(de).map_err(|e| PriorError::Field {
-        path: PathBuf::new(),
+        path: path.to_path_buf(),
         field: e.path().to_string(),
         message: e.into_inner().to_string(),
     })?;
@@ -80,7 +69,7 @@ fn prior_from_json(text: &str) -> Result<Gmm, PriorError> {
         .map(|p| (p.weight, (p.lnk_mean, p.lnk_sd)))
         .unzip();
     Gmm::new(w, m, s).map_err(|e| PriorError::Model {
-        path: PathBuf::new(),
+        path: path.to_path_buf(),
         message: e.to_string(),
     })
 }
@@ -95,6 +84,7 @@ mod tests {
             r#"{"events": {"total": 3}, "populations": [
                 {"weight": 0.25, "lnk_mean": -3.0, "lnk_sd": 0.5, "role": "outlier"},
                 {"weight": 0.75, "lnk_mean": -1.5, "lnk_sd": 0.2}]}"#,
+            Path::new("a.json"),
         )
         .unwrap();
         assert_eq!(g.means(), &[-3.0, -1.5]);
