@@ -160,28 +160,26 @@ fn the_command_line_is_private_to_the_binary() {
 /// `File` outside its test modules.
 #[test]
 fn core_does_no_file_io() {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("core/src");
-    let mut stack = vec![root];
+    let mut files = Vec::new();
+    crate::tidy::rust_files(
+        &Path::new(env!("CARGO_MANIFEST_DIR")).join("core/src"),
+        &mut files,
+    );
     let mut found = Vec::new();
-    let mut files = 0;
-    while let Some(d) = stack.pop() {
-        for e in std::fs::read_dir(&d).unwrap() {
-            let p = e.unwrap().path();
-            if p.is_dir() {
-                stack.push(p);
-            } else if p.extension().is_some_and(|x| x == "rs") {
-                files += 1;
-                let text = std::fs::read_to_string(&p).unwrap();
-                let body = text.split("#[cfg(test)]").next().unwrap_or("");
-                for (i, line) in body.lines().enumerate() {
-                    let code = line.split("//").next().unwrap_or("");
-                    if code.contains("std::fs") || code.contains("File::") {
-                        found.push(format!("{}:{}: {}", p.display(), i + 1, line.trim()));
-                    }
-                }
+    for p in &files {
+        let text = std::fs::read_to_string(p).unwrap();
+        let body = text.split("#[cfg(test)]").next().unwrap_or("");
+        for (i, line) in body.lines().enumerate() {
+            let code = line.split("//").next().unwrap_or("");
+            if code.contains("std::fs") || code.contains("File::") {
+                found.push(format!("{}:{}: {}", p.display(), i + 1, line.trim()));
             }
         }
     }
-    assert!(files > 20, "only {files} files under core/src");
+    assert!(
+        files.len() > 20,
+        "only {} files under core/src",
+        files.len()
+    );
     assert!(found.is_empty(), "file I/O in core: {found:#?}");
 }
