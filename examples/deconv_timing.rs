@@ -2,7 +2,6 @@
 //! --example deconv_timing -- [N] [SEED]` (each start at three tolerances, then the
 //! whole fit as `analyze` runs it on one thread and on every core).
 use guvsort::analysis::{self, AnalysisConfig};
-use guvsort::features::FeatureExtractor;
 use guvsort::measurement::{Measurement, Overrides};
 use guvsort::mixture::model::{fit_events, FitEvent};
 use guvsort::mixture::{deconv, Components, DeconvOptions, DeformObs, FitOptions, MixtureKind};
@@ -15,15 +14,10 @@ fn main() {
     let seed: u64 = a.get(1).map_or(1, |s| s.parse().unwrap());
     let sim = simulate(Scene::Mixed, n, seed);
     let meas = Measurement::resolve(&sim.meta, &Overrides::default()).unwrap();
-    let mut fx = FeatureExtractor::new();
-    let feats: Vec<_> = sim
-        .events
-        .iter()
-        .map(|e| {
-            fx.compute(&e.contour, meas.pixel_size_um)
-                .map(|f| analysis::Measured::from(&f))
-        })
-        .collect();
+    let feats = analysis::measure(
+        sim.events.iter().map(|e| e.contour.as_slice()),
+        meas.pixel_size_um,
+    );
     let cfg = AnalysisConfig {
         components: Components::Fixed(3),
         ..AnalysisConfig::default()

@@ -4,7 +4,6 @@
 //! truth, and the number of components `auto` picks. `cargo run --release --example
 //! deconv_truth -- [SEEDS] [N]`.
 use guvsort::analysis::{self, AnalysisConfig, Role};
-use guvsort::features::FeatureExtractor;
 use guvsort::measurement::{Measurement, Overrides};
 use guvsort::mixture::{Components, MixtureKind};
 use guvsort::simulate::{simulate, Scene};
@@ -21,15 +20,10 @@ fn main() {
         for seed in 0..seeds {
             let sim = simulate(scene, n, seed);
             let meas = Measurement::resolve(&sim.meta, &Overrides::default()).unwrap();
-            let mut fx = FeatureExtractor::new();
-            let feats: Vec<_> = sim
-                .events
-                .iter()
-                .map(|e| {
-                    fx.compute(&e.contour, meas.pixel_size_um)
-                        .map(|f| analysis::Measured::from(&f))
-                })
-                .collect();
+            let feats = analysis::measure(
+                sim.events.iter().map(|e| e.contour.as_slice()),
+                meas.pixel_size_um,
+            );
             let mut line = format!("{} seed {seed:>2}:", scene.name());
             for model in [MixtureKind::Deconvolved, MixtureKind::Plain] {
                 let cfg = AnalysisConfig {

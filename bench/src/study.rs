@@ -13,7 +13,7 @@
 
 use anyhow::{anyhow, Result};
 use guvsort_core::analysis::{self, Analysis, AnalysisConfig, Role};
-use guvsort_core::features::{ContourError, FeatureExtractor};
+use guvsort_core::features::ContourError;
 use guvsort_core::measurement::{Measurement, Overrides};
 use guvsort_core::mixture::{Components, Gmm, MixtureKind};
 use guvsort_core::simulate::{self, Scene, SceneParams, SimMeasurement};
@@ -159,15 +159,10 @@ pub type Features = Vec<Result<analysis::Measured, ContourError>>;
 pub fn features(sim: &SimMeasurement) -> Result<(Measurement, Features)> {
     let meas =
         Measurement::resolve(&sim.meta, &Overrides::default()).map_err(|e| anyhow!("{e}"))?;
-    let mut fx = FeatureExtractor::new();
-    let feats = sim
-        .events
-        .iter()
-        .map(|e| {
-            fx.compute(&e.contour, meas.pixel_size_um)
-                .map(|f| analysis::Measured::from(&f))
-        })
-        .collect();
+    let feats = analysis::measure(
+        sim.events.iter().map(|e| e.contour.as_slice()),
+        meas.pixel_size_um,
+    );
     Ok((meas, feats))
 }
 
@@ -536,14 +531,10 @@ pub fn batch_vesicle_k(
 ) -> Result<Option<f64>> {
     let meas =
         Measurement::resolve(&sim.meta, &Overrides::default()).map_err(|e| anyhow!("{e}"))?;
-    let mut fx = FeatureExtractor::new();
-    let feats: Vec<_> = sim.events[range]
-        .iter()
-        .map(|e| {
-            fx.compute(&e.contour, meas.pixel_size_um)
-                .map(|f| analysis::Measured::from(&f))
-        })
-        .collect();
+    let feats = analysis::measure(
+        sim.events[range].iter().map(|e| e.contour.as_slice()),
+        meas.pixel_size_um,
+    );
     let a = analysis::analyze(
         &feats,
         &meas,

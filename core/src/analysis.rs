@@ -336,6 +336,19 @@ fn median_sorted(v: &[f64]) -> Option<f64> {
     }
 }
 
+/// Each contour's measured values ([`analyze`]'s input): the Shape-In features at
+/// `pixel_size_um` µm/pixel, or why the contour gave none.
+pub fn measure<'a>(
+    contours: impl IntoIterator<Item = &'a [crate::geometry::Point]>,
+    pixel_size_um: f64,
+) -> Vec<Result<Measured, ContourError>> {
+    let mut fx = crate::features::FeatureExtractor::new();
+    contours
+        .into_iter()
+        .map(|c| fx.compute(c, pixel_size_um).map(|f| Measured::from(&f)))
+        .collect()
+}
+
 /// Runs the batch method on the events of one measurement. `events[i]` is event i's
 /// measured values, or why its contour gave none.
 ///
@@ -623,7 +636,6 @@ pub fn analyze(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::features::FeatureExtractor;
     use crate::measurement::Overrides;
     use crate::simulate::{simulate, Scene};
 
@@ -637,15 +649,10 @@ mod tests {
         for seed in 0..3 {
             let sim = simulate(Scene::Mixed, 2000, seed);
             let meas = Measurement::resolve(&sim.meta, &Overrides::default()).unwrap();
-            let mut fx = FeatureExtractor::new();
-            let feats: Vec<_> = sim
-                .events
-                .iter()
-                .map(|e| {
-                    fx.compute(&e.contour, meas.pixel_size_um)
-                        .map(|f| Measured::from(&f))
-                })
-                .collect();
+            let feats = measure(
+                sim.events.iter().map(|e| e.contour.as_slice()),
+                meas.pixel_size_um,
+            );
             let true_sd = |class: u8| {
                 let v: Vec<f64> = sim
                     .events

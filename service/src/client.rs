@@ -16,7 +16,6 @@
 //! significant digits).
 
 use crate::monotonic_ns;
-use guvsort_core::features::FeatureExtractor;
 use guvsort_core::geometry::Point;
 use guvsort_core::measurement::RawMeta;
 use guvsort_proto::{
@@ -582,21 +581,6 @@ pub fn reason_counts(by_reason: &[u64]) -> Vec<(&'static str, u64)> {
         .filter_map(|r| {
             let c = by_reason[r.code() as usize];
             (c > 0).then(|| (r.name(), c))
-        })
-        .collect()
-}
-
-/// The features of a contour at pixel size `px` (for batch comparisons of replays).
-pub fn features_of(
-    contours: &[Vec<Point>],
-    px: f64,
-) -> Vec<Result<guvsort_core::analysis::Measured, guvsort_core::features::ContourError>> {
-    let mut fx = FeatureExtractor::new();
-    contours
-        .iter()
-        .map(|c| {
-            fx.compute(c, px)
-                .map(|f| guvsort_core::analysis::Measured::from(&f))
         })
         .collect()
 }

@@ -194,7 +194,7 @@ pub fn demo(a: &DemoArgs) -> Result<DemoResult, CliError> {
         ..AnalysisConfig::default()
     };
     let batch = analysis::analyze(
-        &client::features_of(&contours, meas.pixel_size_um),
+        &analysis::measure(contours.iter().map(Vec::as_slice), meas.pixel_size_um),
         &meas,
         &acfg,
     )

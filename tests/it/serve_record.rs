@@ -410,7 +410,7 @@ fn analyze_export_round_trip() {
     let meas = Measurement::resolve(&sim.meta, &Overrides::default()).unwrap();
     let contours: Vec<_> = sim.events.iter().map(|e| e.contour.clone()).collect();
     let a = analysis::analyze(
-        &client::features_of(&contours, meas.pixel_size_um),
+        &analysis::measure(contours.iter().map(Vec::as_slice), meas.pixel_size_um),
         &meas,
         &AnalysisConfig {
             components: Components::Fixed(3),

@@ -137,7 +137,7 @@ pub fn batch(sim: &SimMeasurement, components: usize) -> Analysis {
         ..AnalysisConfig::default()
     };
     analysis::analyze(
-        &client::features_of(&contours, meas.pixel_size_um),
+        &analysis::measure(contours.iter().map(Vec::as_slice), meas.pixel_size_um),
         &meas,
         &acfg,
     )
