@@ -52,6 +52,7 @@ extern "C" {
 #define GUVSORT_TYPE_NAME_MODEL_CHANGE "guvsort.ModelChange.v2"
 #define GUVSORT_TYPE_NAME_POPULATION_REPORT "guvsort.PopulationReport.v2"
 #define GUVSORT_TYPE_NAME_MEASUREMENT_STATUS "guvsort.MeasurementStatus.v2"
+#define GUVSORT_TYPE_NAME_GATE_TRIGGER "guvsort.GateTrigger.v2"
 
 /* Service names (iceoryx2) / key expressions (zenoh): printf patterns taking
  * (prefix, instrument). Prefix and instrument: ASCII letters, digits, '-', '_', '.'
@@ -62,6 +63,7 @@ extern "C" {
 #define GUVSORT_SERVICE_DECISIONS_FMT "%s/%s/decisions"
 #define GUVSORT_SERVICE_POPULATION_FMT "%s/%s/population"
 #define GUVSORT_SERVICE_MEASUREMENT_STATUS_FMT "%s/%s/measurement_status"
+#define GUVSORT_SERVICE_TRIGGERS_FMT "%s/%s/triggers"
 
 /* iceoryx2 publish-subscribe settings per service (guvsort_proto::SERVICES; printed by
  * `guvsort proto --layout`). A port that opens a service with other settings than its
@@ -98,6 +100,12 @@ extern "C" {
 #define GUVSORT_IOX_POPULATION_MAX_SUBSCRIBERS 8
 #define GUVSORT_IOX_POPULATION_MAX_PUBLISHERS 2
 #define GUVSORT_IOX_POPULATION_MAX_NODES 20
+#define GUVSORT_IOX_TRIGGERS_HISTORY 0
+#define GUVSORT_IOX_TRIGGERS_BUFFER 1024
+#define GUVSORT_IOX_TRIGGERS_SAFE_OVERFLOW 0
+#define GUVSORT_IOX_TRIGGERS_MAX_SUBSCRIBERS 8
+#define GUVSORT_IOX_TRIGGERS_MAX_PUBLISHERS 2
+#define GUVSORT_IOX_TRIGGERS_MAX_NODES 20
 
 /* The iceoryx2 *event* service named like the events service (GUVSORT_SERVICE_EVENTS_FMT):
  * an acquisition opens it with these settings and notifies after every event or
@@ -333,6 +341,20 @@ typedef struct guvsort_MeasurementStatus {
     uint8_t message[GUVSORT_STATUS_MESSAGE_LEN]; /* UTF-8, NUL-padded */
 } guvsort_MeasurementStatus;
 
+/* One fired sort pulse; gate -> DAQ / FPGA (GUVSORT_SERVICE_TRIGGERS_FMT). */
+typedef struct guvsort_GateTrigger {
+    uint16_t version;          /* GUVSORT_PROTO_VERSION */
+    uint8_t mode;              /* coincidence mode: 0 purity, 1 yield, 2 single */
+    int8_t class_;             /* class of the sorted event (SortDecision.class) */
+    uint32_t measurement_id;
+    uint64_t event_index;
+    uint64_t acq_timestamp_ns; /* SortDecision.acq_timestamp_ns */
+    uint64_t target_ns;        /* due: acquisition + transit delay - lead, CLOCK_MONOTONIC */
+    uint64_t fired_ns;         /* when the gate fired it, its CLOCK_MONOTONIC */
+    uint32_t pulse_ns;         /* pulse width */
+    uint32_t _pad0;
+} guvsort_GateTrigger;
+
 /* ---- Layout pins (same numbers as guvsort_proto::layouts()) ------------------------ */
 
 #define GUVSORT_CHECK_SIZE(T, s, a)                                                      \
@@ -390,6 +412,12 @@ GUVSORT_CHECK_SIZE(guvsort_MeasurementStatus, 256, 8);
 GUVSORT_CHECK_OFF(guvsort_MeasurementStatus, time_ns, 8);
 GUVSORT_CHECK_OFF(guvsort_MeasurementStatus, viscosity_mpa_s, 56);
 GUVSORT_CHECK_OFF(guvsort_MeasurementStatus, message, 72);
+
+GUVSORT_CHECK_SIZE(guvsort_GateTrigger, 48, 8);
+GUVSORT_CHECK_OFF(guvsort_GateTrigger, class_, 3);
+GUVSORT_CHECK_OFF(guvsort_GateTrigger, event_index, 8);
+GUVSORT_CHECK_OFF(guvsort_GateTrigger, target_ns, 24);
+GUVSORT_CHECK_OFF(guvsort_GateTrigger, pulse_ns, 40);
 
 GUVSORT_CHECK_SIZE(guvsort_PopulationReport, 1224, 8);
 GUVSORT_CHECK_OFF(guvsort_PopulationReport, model_changes, 928);

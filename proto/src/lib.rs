@@ -720,6 +720,38 @@ pub struct PopulationReport {
     pub measurement_defaulted: u32,
 }
 
+/// One fired sort pulse, as the gate publishes it for a DAQ or FPGA box
+/// (`<prefix>/<instrument>/triggers`, zenoh).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[cfg_attr(
+    feature = "iceoryx2",
+    derive(ZeroCopySend),
+    type_name("guvsort.GateTrigger.v2")
+)]
+#[repr(C)]
+pub struct GateTrigger {
+    /// [`PROTO_VERSION`].
+    pub version: u16,
+    /// The gate's coincidence mode: 0 purity, 1 yield, 2 single.
+    pub mode: u8,
+    /// Population class of the sorted event (from its decision).
+    pub class: i8,
+    /// Echoed from the decision.
+    pub measurement_id: u32,
+    /// Echoed from the decision.
+    pub event_index: u64,
+    /// The event's acquisition timestamp, echoed.
+    pub acq_timestamp_ns: u64,
+    /// When the pulse was due: acquisition + transit delay − lead, CLOCK_MONOTONIC.
+    pub target_ns: u64,
+    /// When the gate fired it, its CLOCK_MONOTONIC.
+    pub fired_ns: u64,
+    /// Pulse width, ns.
+    pub pulse_ns: u32,
+    /// Zero.
+    pub _pad0: u32,
+}
+
 // Sizes and alignments are part of the protocol (Python mirrors them).
 const _: () = assert!(size_of::<PointU16>() == 4 && align_of::<PointU16>() == 2);
 const _: () = assert!(size_of::<MeasurementInfo>() == 88 && align_of::<MeasurementInfo>() == 8);
@@ -730,6 +762,7 @@ const _: () = assert!(size_of::<ModelChange>() == 280 && align_of::<ModelChange>
 const _: () = assert!(size_of::<PopulationReport>() == 1224 && align_of::<PopulationReport>() == 8);
 const _: () =
     assert!(size_of::<MeasurementStatus>() == 256 && align_of::<MeasurementStatus>() == 8);
+const _: () = assert!(size_of::<GateTrigger>() == 48 && align_of::<GateTrigger>() == 8);
 const _: () = assert!(offset_of!(MeasurementStatus, message) == 72);
 const _: () = assert!(offset_of!(PopulationReport, model_changes) == 928);
 const _: () = assert!(offset_of!(PopulationReport, last_change) == 936);
@@ -938,6 +971,14 @@ impl sealed::Sealed for ContourEvent {}
 impl sealed::Sealed for SortDecision {}
 impl sealed::Sealed for PopulationReport {}
 impl sealed::Sealed for MeasurementStatus {}
+impl sealed::Sealed for GateTrigger {}
+
+impl Wire for GateTrigger {
+    const TYPE_NAME: &'static str = "guvsort.GateTrigger.v2";
+    fn version(&self) -> u16 {
+        self.version
+    }
+}
 
 impl Wire for MeasurementStatus {
     const TYPE_NAME: &'static str = "guvsort.MeasurementStatus.v2";
@@ -1693,6 +1734,23 @@ pub fn layouts() -> Vec<TypeLayout> {
                 (message, "[u8; 184]", "-", "", "byte of a UTF-8 string", "NUL-padded text: why it was rejected (naming the field and the scene-config key), or what was overridden or defaulted"),
             ]
         ),
+        layout!(
+            GateTrigger,
+            GateTrigger::TYPE_NAME,
+            "gate -> DAQ / FPGA: one per fired sort pulse",
+            [
+                (version, "u16", "-", "", "", VERSION_MEANING),
+                (mode, "u8", "-", "", "", "the gate's coincidence mode: 0 purity, 1 yield, 2 single"),
+                (class, "i8", "-", "", "", "population class of the sorted event (SortDecision.class)"),
+                (measurement_id, "u32", "-", "", "", "echoed from the decision"),
+                (event_index, "u64", "-", "", "", "echoed from the decision"),
+                (acq_timestamp_ns, "u64", "ns", "", "", "the event's acquisition timestamp (SortDecision.acq_timestamp_ns)"),
+                (target_ns, "u64", "ns", "", "", "when the pulse was due: acquisition + transit delay - lead, CLOCK_MONOTONIC"),
+                (fired_ns, "u64", "ns", "", "", "when the gate fired it, the gate's CLOCK_MONOTONIC"),
+                (pulse_ns, "u32", "ns", "", "", "pulse width"),
+                (_pad0, "u32", "-", "", "", PAD),
+            ]
+        ),
     ]
 }
 
@@ -1877,6 +1935,17 @@ pub const POPULATION_SERVICE: ServiceSpec = ServiceSpec {
     zenoh: zkey("drop", "data", false, "the next report replaces a lost one"),
 };
 
+/// `…/triggers`: [`GateTrigger`].
+pub const TRIGGERS_SERVICE: ServiceSpec = ServiceSpec {
+    kind: "triggers",
+    name: "{prefix}/{instrument}/triggers",
+    payload: Some(GateTrigger::TYPE_NAME),
+    direction: "gate publishes, DAQ / FPGA subscribes",
+    client: "zenoh or iceoryx2 (the gate's [gate.triggers]): subscribe any time; one GateTrigger per fired pulse, sent when the gate fires it (the pulse itself is the gate's output; this is its record for a box that acts on it or logs it)",
+    iceoryx2: pubsub(0, 1024, false, 8, 2, 20),
+    zenoh: zkey("drop", "real_time", true, "express: sent at once, not batched; a congested link drops (the gate never waits)"),
+};
+
 /// The default service prefix: names are `<prefix>/<instrument>/<service>`.
 pub const DEFAULT_PREFIX: &str = "guvsort";
 
@@ -1889,6 +1958,7 @@ pub const SERVICES: &[ServiceSpec] = &[
     STATUS_SERVICE,
     DECISIONS_SERVICE,
     POPULATION_SERVICE,
+    TRIGGERS_SERVICE,
 ];
 
 #[cfg(test)]

@@ -451,6 +451,10 @@ fn iceoryx2_type_names_match_wire_names() {
             <ModelChange as ZeroCopySend>::type_name(),
             "guvsort.ModelChange.v2"
         );
+        assert_eq!(
+            <GateTrigger as ZeroCopySend>::type_name(),
+            GateTrigger::TYPE_NAME
+        );
     }
 }
 

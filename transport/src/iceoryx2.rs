@@ -75,8 +75,8 @@ use ::iceoryx2::service::builder::publish_subscribe::{
 use ::iceoryx2::service::port_factory::{event as event_factory, publish_subscribe};
 use ::iceoryx2::waitset::WaitSetRunResult;
 use guvsort_proto::{
-    ContourEvent, Iceoryx2Service, MeasurementInfo, MeasurementStatus, PopulationReport,
-    SortDecision, Wire,
+    ContourEvent, GateTrigger, Iceoryx2Service, MeasurementInfo, MeasurementStatus,
+    PopulationReport, SortDecision, Wire,
 };
 
 use super::{
@@ -146,6 +146,8 @@ pub const STATUS_QOS: Qos = qos_of(&guvsort_proto::STATUS_SERVICE);
 pub const DECISIONS_QOS: Qos = qos_of(&guvsort_proto::DECISIONS_SERVICE);
 /// `…/population`.
 pub const POPULATION_QOS: Qos = qos_of(&guvsort_proto::POPULATION_SERVICE);
+/// `…/triggers`.
+pub const TRIGGERS_QOS: Qos = qos_of(&guvsort_proto::TRIGGERS_SERVICE);
 
 /// How [`Source::wait`] waits.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -844,6 +846,66 @@ impl Subscription<SortDecision> {
             DECISIONS_QOS,
             "guvsort-decision-subscriber",
         )
+    }
+}
+
+impl Subscription<GateTrigger> {
+    /// Subscribes to `…/triggers` (a DAQ's view of the gate's pulses).
+    ///
+    /// # Errors
+    ///
+    /// As [`Source::new`].
+    pub fn new(names: &ServiceNames) -> Result<Self, TransportError> {
+        Self::open(&names.triggers, TRIGGERS_QOS, "guvsort-trigger-subscriber")
+    }
+}
+
+/// The gate's publisher of fired pulses on `…/triggers`. A full subscriber loses the
+/// new trigger (counted by the subscriber's absence of it; the gate never waits).
+pub struct TriggerPublisher {
+    publisher: Publisher<Ipc, GateTrigger, ()>,
+    name: String,
+    _service: publish_subscribe::PortFactory<Ipc, GateTrigger, ()>,
+    _node: Node<Ipc>,
+}
+
+impl TriggerPublisher {
+    /// Opens (or creates) `…/triggers` and a publisher on it.
+    ///
+    /// # Errors
+    ///
+    /// As [`Source::new`].
+    pub fn new(names: &ServiceNames) -> Result<Self, TransportError> {
+        let node = node("guvsort-gate-triggers")?;
+        let service = open_pubsub::<GateTrigger>(&node, &names.triggers, TRIGGERS_QOS)?;
+        let publisher = service
+            .publisher_builder()
+            .backpressure_strategy(BackpressureStrategy::DiscardData)
+            .create()
+            .map_err(|e| port_error("publisher", &names.triggers, e))?;
+        Ok(TriggerPublisher {
+            publisher,
+            name: names.triggers.clone(),
+            _service: service,
+            _node: node,
+        })
+    }
+
+    /// Publishes one trigger.
+    ///
+    /// # Errors
+    ///
+    /// The sample could not be loaned or sent.
+    pub fn publish(&mut self, t: &GateTrigger) -> Result<(), TransportError> {
+        let sample = self
+            .publisher
+            .loan_uninit()
+            .map_err(|e| send_error(&self.name, e))?;
+        sample
+            .write_payload(*t)
+            .send()
+            .map_err(|e| send_error(&self.name, e))?;
+        Ok(())
     }
 }
 

@@ -251,6 +251,8 @@ pub struct ServiceNames {
     pub population: String,
     /// `<prefix>/<instrument>/measurement_status` — [`MeasurementStatus`].
     pub measurement_status: String,
+    /// `<prefix>/<instrument>/triggers` — `GateTrigger` (the gate's fired pulses).
+    pub triggers: String,
 }
 
 pub use guvsort_proto::DEFAULT_PREFIX;
@@ -288,6 +290,7 @@ impl ServiceNames {
             decisions: format!("{base}/decisions"),
             population: format!("{base}/population"),
             measurement_status: format!("{base}/measurement_status"),
+            triggers: format!("{base}/triggers"),
         })
     }
 }
@@ -413,7 +416,8 @@ mod tests {
                     &n.measurements,
                     &n.decisions,
                     &n.population,
-                    &n.measurement_status
+                    &n.measurement_status,
+                    &n.triggers
                 ]
                 .contains(&&name),
                 "{}",

@@ -61,7 +61,8 @@ use ::zenoh::qos::{CongestionControl, Priority};
 use ::zenoh::{Config, Wait};
 use crossbeam_channel::{Receiver, RecvTimeoutError, TryRecvError, TrySendError};
 use guvsort_proto::{
-    ContourEvent, MeasurementInfo, MeasurementStatus, PopulationReport, SortDecision, Wire,
+    ContourEvent, GateTrigger, MeasurementInfo, MeasurementStatus, PopulationReport, SortDecision,
+    Wire,
 };
 
 use super::{
@@ -634,6 +635,69 @@ impl Subscription<SortDecision> {
     /// [`TransportError::Setup`] if zenoh refuses the subscriber.
     pub fn new(session: &Session, capacity: usize) -> Result<Self, TransportError> {
         Self::open(session, &session.names.decisions.clone(), capacity)
+    }
+}
+
+impl Subscription<GateTrigger> {
+    /// Subscribes to `…/triggers` (a DAQ's view of the gate's pulses), buffering up to
+    /// `capacity` triggers.
+    ///
+    /// # Errors
+    ///
+    /// [`TransportError::Setup`] if zenoh refuses the subscriber.
+    pub fn new(session: &Session, capacity: usize) -> Result<Self, TransportError> {
+        Self::open(session, &session.names.triggers.clone(), capacity)
+    }
+}
+
+/// The gate's publisher of fired pulses on `…/triggers`: express (sent at once),
+/// priority `RealTime`, `CongestionControl::Drop` (the gate never waits); see
+/// `guvsort_proto::TRIGGERS_SERVICE`.
+pub struct TriggerPublisher {
+    publisher: Publisher<'static>,
+    key: String,
+    _session: Session,
+}
+
+impl TriggerPublisher {
+    /// Declares the publisher.
+    ///
+    /// # Errors
+    ///
+    /// [`TransportError::Setup`] if zenoh refuses it.
+    pub fn new(session: &Session) -> Result<Self, TransportError> {
+        let key = session.names.triggers.clone();
+        let express = guvsort_proto::TRIGGERS_SERVICE
+            .zenoh
+            .is_some_and(|z| z.express);
+        let publisher =
+            session.publisher(&key, CongestionControl::Drop, Priority::RealTime, express)?;
+        Ok(TriggerPublisher {
+            publisher,
+            key,
+            _session: session.clone(),
+        })
+    }
+
+    /// Waits until a subscriber matches `…/triggers`.
+    ///
+    /// # Errors
+    ///
+    /// [`TransportError::Timeout`] if none appears within `timeout`.
+    pub fn wait_for_subscribers(&self, timeout: Duration) -> Result<(), TransportError> {
+        wait_for_match(&self.publisher, timeout)
+    }
+
+    /// Publishes one trigger (never blocks: a congested link drops it).
+    ///
+    /// # Errors
+    ///
+    /// zenoh refused the put.
+    pub fn publish(&mut self, t: &GateTrigger) -> Result<(), TransportError> {
+        self.publisher
+            .put(t.as_bytes())
+            .wait()
+            .map_err(|e| send_error(&self.key, e))
     }
 }
 

@@ -46,6 +46,7 @@ MEASUREMENTS_QOS = Qos(history=1, buffer=4, safe_overflow=True, max_subscribers=
 STATUS_QOS = Qos(history=4, buffer=8, safe_overflow=True, max_subscribers=8, max_publishers=2, max_nodes=20)
 DECISIONS_QOS = Qos(history=0, buffer=1024, safe_overflow=False, max_subscribers=8, max_publishers=2, max_nodes=20)
 POPULATION_QOS = Qos(history=1, buffer=8, safe_overflow=True, max_subscribers=8, max_publishers=2, max_nodes=20)
+TRIGGERS_QOS = Qos(history=0, buffer=1024, safe_overflow=False, max_subscribers=8, max_publishers=2, max_nodes=20)
 EVENTS_NOTIFY_QOS = EventQos(max_notifiers=16, max_listeners=16, max_nodes=36, event_id_max_value=255, notify_event_id=0)
 
 BY_SERVICE = {
@@ -54,5 +55,6 @@ BY_SERVICE = {
     "measurement_status": STATUS_QOS,
     "decisions": DECISIONS_QOS,
     "population": POPULATION_QOS,
+    "triggers": TRIGGERS_QOS,
 }
 EVENT_SERVICES = {"events_notify": EVENTS_NOTIFY_QOS}

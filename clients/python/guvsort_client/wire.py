@@ -384,9 +384,30 @@ class MeasurementStatus(ctypes.Structure):
         return "guvsort.MeasurementStatus.v2"
 
 
-WIRE_TYPES = (PointU16, MeasurementInfo, ContourEvent, SortDecision, ClassStats, ModelChange, PopulationReport, MeasurementStatus)
+class GateTrigger(ctypes.Structure):
+    """One fired sort pulse; gate -> DAQ / FPGA (``<prefix>/<instrument>/triggers``)."""
+
+    _fields_ = [
+        ("version", c_uint16),
+        ("mode", c_uint8),
+        ("class_", c_int8),
+        ("measurement_id", c_uint32),
+        ("event_index", c_uint64),
+        ("acq_timestamp_ns", c_uint64),
+        ("target_ns", c_uint64),
+        ("fired_ns", c_uint64),
+        ("pulse_ns", c_uint32),
+        ("_pad0", c_uint32),
+    ]
+
+    @classmethod
+    def type_name(cls) -> str:
+        return "guvsort.GateTrigger.v2"
+
+
+WIRE_TYPES = (PointU16, MeasurementInfo, ContourEvent, SortDecision, ClassStats, ModelChange, PopulationReport, MeasurementStatus, GateTrigger)
 """Every mirrored type, in the order of ``guvsort_proto::layouts()``."""
-MESSAGE_TYPES = (MeasurementInfo, ContourEvent, SortDecision, PopulationReport, MeasurementStatus)
+MESSAGE_TYPES = (MeasurementInfo, ContourEvent, SortDecision, PopulationReport, MeasurementStatus, GateTrigger)
 """The top-level messages (those with a ``version`` field)."""
 
 
@@ -632,6 +653,30 @@ def decode_measurement_status(data: Any) -> MeasurementStatus:
     return decode(MeasurementStatus, data)
 
 
+GATE_MODES = ("purity", "yield", "single")
+"""``GateTrigger.mode`` codes, in order."""
+
+
+def decode_gate_trigger(data: Any) -> GateTrigger:
+    """:func:`decode` for a GateTrigger."""
+    return decode(GateTrigger, data)
+
+
+def trigger_to_dict(t: GateTrigger) -> Dict[str, Any]:
+    """A trigger with the mode's name and the fire jitter."""
+    return {
+        "measurement_id": t.measurement_id,
+        "event_index": t.event_index,
+        "class": t.class_,
+        "mode": GATE_MODES[t.mode] if t.mode < len(GATE_MODES) else t.mode,
+        "acq_timestamp_ns": t.acq_timestamp_ns,
+        "target_ns": t.target_ns,
+        "fired_ns": t.fired_ns,
+        "jitter_ns": t.fired_ns - t.target_ns,
+        "pulse_ns": t.pulse_ns,
+    }
+
+
 def trimmed_event_bytes(e: ContourEvent) -> bytes:
     """The event's header and its ``n_points`` used points (40 + 4 * n bytes): what the
     zenoh payload of an event may be."""
@@ -717,6 +762,7 @@ class ServiceNames:
         self.decisions = f"{base}/decisions"
         self.population = f"{base}/population"
         self.measurement_status = f"{base}/measurement_status"
+        self.triggers = f"{base}/triggers"
 
     def __repr__(self) -> str:
         return f"ServiceNames(events={self.events!r}, ...)"
@@ -735,5 +781,6 @@ __all__ = [
     "validate", "decode", "decode_sort_decision", "decode_population_report",
     "decode_contour_event", "decode_measurement_info", "copy_from_address",
     "measurement_info", "instrument_id_of", "contour_event", "event_points",
-    "decision_to_dict", "report_to_dict", "ServiceNames",
+    "decision_to_dict", "report_to_dict", "ServiceNames", "GateTrigger", "GATE_MODES",
+    "decode_gate_trigger", "trigger_to_dict",
 ]
