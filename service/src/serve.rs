@@ -140,6 +140,8 @@ pub struct ServeSummary {
     /// Times the number of connected event publishers fell (a replayer exited or died);
     /// the sorter keeps its model and counters and decides the next publisher's events.
     pub publishers_lost: u64,
+    /// What `[realtime]` got from the system at start.
+    pub realtime: crate::realtime::RealtimeReport,
 }
 
 /// What a run resumed from.
@@ -355,6 +357,14 @@ impl PeerWatch {
 /// an invalid configuration or prior.
 pub fn serve(cfg: &SorterConfig, opts: ServeOptions) -> Result<ServeSummary, ServeError> {
     let names = ServiceNames::new(&cfg.transport.service_prefix, &cfg.instrument)?;
+    // First, so that every thread started below (refit, transports, taps) inherits the
+    // CPU affinity; SCHED_FIFO stays with this (the hot) thread.
+    let realtime = crate::realtime::apply(&cfg.realtime);
+    if realtime.any_refused() {
+        log::warn!("{}", realtime.line());
+    } else if !realtime.is_off() {
+        log::info!("{}", realtime.line());
+    }
     let mut sorter = Sorter::new(cfg.clone(), opts.prior.clone())?;
     let resumed = match &cfg.state.path {
         Some(p) => resume(p, &mut sorter, opts.prior.is_some()).map_err(ServeError::Resume)?,
@@ -543,6 +553,7 @@ pub fn serve(cfg: &SorterConfig, opts: ServeOptions) -> Result<ServeSummary, Ser
         decisions_discarded,
         dead_nodes_cleaned: peers.dead_nodes_cleaned,
         publishers_lost: peers.publishers_lost,
+        realtime,
     })
 }
 

@@ -329,6 +329,45 @@ impl Default for DashboardSection {
     }
 }
 
+/// `[realtime]`: what the hot thread asks of the operating system at start (each
+/// applied and reported, or refused with the system's reason; never a crash). The
+/// same section configures `guvsort gate`.
+#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RealtimeSection {
+    /// Pin the process to these CPUs (empty: leave it to the scheduler).
+    pub cpus: Vec<usize>,
+    /// SCHED_FIFO priority 1–99 for the hot thread (0: normal scheduling).
+    pub fifo_priority: u8,
+    /// Lock all memory (`mlockall(MCL_CURRENT | MCL_FUTURE)`): no page faults later.
+    pub mlock: bool,
+}
+
+impl RealtimeSection {
+    /// Semantic checks.
+    ///
+    /// # Errors
+    /// [`ConfigError::Invalid`] naming the key.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        if self.fifo_priority > 99 {
+            return Err(ConfigError::invalid(
+                "realtime.fifo_priority",
+                format!(
+                    "realtime.fifo_priority = {} must be 0 (off) or 1–99",
+                    self.fifo_priority
+                ),
+            ));
+        }
+        if let Some(c) = self.cpus.iter().find(|&&c| c >= 1024) {
+            return Err(ConfigError::invalid(
+                "realtime.cpus",
+                format!("realtime.cpus: CPU {c} is out of range (0–1023)"),
+            ));
+        }
+        Ok(())
+    }
+}
+
 /// The whole scene configuration.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -347,6 +386,7 @@ pub struct SorterConfig {
     pub record: RecordSection,
     pub state: StateSection,
     pub dashboard: DashboardSection,
+    pub realtime: RealtimeSection,
 }
 
 impl Default for SorterConfig {
@@ -366,6 +406,7 @@ impl Default for SorterConfig {
             record: RecordSection::default(),
             state: StateSection::default(),
             dashboard: DashboardSection::default(),
+            realtime: RealtimeSection::default(),
         }
     }
 }
@@ -452,6 +493,7 @@ impl SorterConfig {
             ));
         }
         self.refit.validate()?;
+        self.realtime.validate()?;
         let sd = self.mixture.shape_sd;
         if !(sd.is_finite() && sd >= 0.0) {
             return Err(ConfigError::invalid(
@@ -590,13 +632,34 @@ pub struct KeyDoc {
     pub example: &'static str,
 }
 
-const fn k(key: &'static str, ty: &'static str, meaning: &'static str) -> KeyDoc {
-    KeyDoc {
-        key,
-        ty,
-        meaning,
-        example: "",
+impl KeyDoc {
+    /// A key with a default value.
+    pub const fn new(key: &'static str, ty: &'static str, meaning: &'static str) -> KeyDoc {
+        KeyDoc {
+            key,
+            ty,
+            meaning,
+            example: "",
+        }
     }
+    /// An optional key (no default), with an example value.
+    pub const fn optional(
+        key: &'static str,
+        ty: &'static str,
+        meaning: &'static str,
+        example: &'static str,
+    ) -> KeyDoc {
+        KeyDoc {
+            key,
+            ty,
+            meaning,
+            example,
+        }
+    }
+}
+
+const fn k(key: &'static str, ty: &'static str, meaning: &'static str) -> KeyDoc {
+    KeyDoc::new(key, ty, meaning)
 }
 
 const fn opt(
@@ -605,12 +668,7 @@ const fn opt(
     meaning: &'static str,
     example: &'static str,
 ) -> KeyDoc {
-    KeyDoc {
-        key,
-        ty,
-        meaning,
-        example,
-    }
+    KeyDoc::optional(key, ty, meaning, example)
 }
 
 /// Every key of the scene config (a test keeps this list equal to [`SorterConfig`]).
@@ -687,23 +745,36 @@ pub const CONFIG_KEYS: &[KeyDoc] = &[
     k("state.interval_s", "float > 0, s", "persist every so often (when events came), and at shutdown"),
     opt("dashboard.http", "\"ip:port\"", "serve the live page from this process (no authentication: keep it on loopback)", "\"127.0.0.1:8080\""),
     k("dashboard.events_every", "integer ≥ 1", "every n-th decision goes to the page's scatter and histogram"),
+    k("realtime.cpus", "array of CPU numbers", "pin the process to these CPUs (empty: any); e.g. [2] keeps the sorter off the replayer's or acquisition's core"),
+    k("realtime.fifo_priority", "integer 0–99", "SCHED_FIFO priority of the hot thread (0: normal scheduling; needs CAP_SYS_NICE or an rtprio limit, else refused with a message)"),
+    k("realtime.mlock", "bool", "lock all memory at start (mlockall): no page faults on the sort path later (needs CAP_IPC_LOCK or a memlock limit, else refused with a message)"),
 ];
 
 /// Every key of `cfg` as `(dotted path, value)`, stopping at the documented keys (a
 /// documented key whose value is a table or array is one value); `Err` names a key
 /// that [`CONFIG_KEYS`] does not document.
+#[cfg(test)]
 fn config_values(cfg: &SorterConfig) -> Result<Vec<(String, serde_json::Value)>, String> {
-    documented_values(&serde_json::to_value(cfg).map_err(|e| e.to_string())?)
+    documented_values(
+        &serde_json::to_value(cfg).map_err(|e| e.to_string())?,
+        CONFIG_KEYS,
+    )
 }
 
-/// As [`config_values`], for a config already turned into JSON.
-fn documented_values(v: &serde_json::Value) -> Result<Vec<(String, serde_json::Value)>, String> {
+/// Every key of a config turned into JSON as `(dotted path, value)`, stopping at the
+/// documented `keys` (a documented key whose value is a table or array is one value);
+/// `Err` names a key that `keys` does not document.
+fn documented_values(
+    v: &serde_json::Value,
+    keys: &[KeyDoc],
+) -> Result<Vec<(String, serde_json::Value)>, String> {
     fn walk(
         path: &str,
         v: &serde_json::Value,
+        keys: &[KeyDoc],
         out: &mut Vec<(String, serde_json::Value)>,
     ) -> Result<(), String> {
-        if CONFIG_KEYS.iter().any(|d| d.key == path) {
+        if keys.iter().any(|d| d.key == path) {
             out.push((path.to_owned(), v.clone()));
             return Ok(());
         }
@@ -715,17 +786,15 @@ fn documented_values(v: &serde_json::Value) -> Result<Vec<(String, serde_json::V
                     } else {
                         format!("{path}.{k}")
                     };
-                    walk(&p, x, out)?;
+                    walk(&p, x, keys, out)?;
                 }
                 Ok(())
             }
-            _ => Err(format!(
-                "scene-config key {path} is not documented in service::config::CONFIG_KEYS"
-            )),
+            _ => Err(format!("config key {path} is not documented")),
         }
     }
     let mut out = Vec::new();
-    walk("", v, &mut out)?;
+    walk("", v, keys, &mut out)?;
     Ok(out)
 }
 
@@ -738,10 +807,28 @@ fn documented_values(v: &serde_json::Value) -> Result<Vec<(String, serde_json::V
 /// If a key of [`SorterConfig`] is not documented in [`CONFIG_KEYS`] (a test catches
 /// that before a release).
 pub fn reference_toml() -> String {
-    let values = config_values(&SorterConfig::default()).expect("every config key is documented");
-    let mut s = String::from("# guvsort scene configuration: every key with its default value (guvsort serve --print-config).\n# Every key is optional; an unknown key or a bad value is an error that names it.\n");
+    reference_toml_of(
+        &serde_json::to_value(SorterConfig::default()).expect("the config serialises"),
+        CONFIG_KEYS,
+        "# guvsort scene configuration: every key with its default value (guvsort serve --print-config).",
+    )
+    .expect("every config key is documented")
+}
+
+/// A config (its defaults as JSON) written as commented TOML, one key of `keys` after
+/// the other under a `title` line: the shape of [`reference_toml`], for any config.
+///
+/// # Errors
+/// A key of `defaults` that `keys` does not document (named).
+pub fn reference_toml_of(
+    defaults: &serde_json::Value,
+    keys: &[KeyDoc],
+    title: &str,
+) -> Result<String, String> {
+    let values = documented_values(defaults, keys)?;
+    let mut s = format!("{title}\n# Every key is optional; an unknown key or a bad value is an error that names it.\n");
     let mut section = String::new();
-    for d in CONFIG_KEYS {
+    for d in keys {
         let (sec, name) = d.key.rsplit_once('.').unwrap_or(("", d.key));
         if sec != section {
             section = sec.to_owned();
@@ -751,14 +838,14 @@ pub fn reference_toml() -> String {
             .iter()
             .find(|(k, _)| k == d.key)
             .map(|(_, v)| v)
-            .expect("documented keys exist");
+            .ok_or_else(|| format!("documented key {} is not in the config", d.key))?;
         s.push_str(&format!("# {} ({})\n", d.meaning, d.ty));
         match toml_value(v) {
             Some(t) => s.push_str(&format!("{name} = {t}\n")),
             None => s.push_str(&format!("# {name} = {}\n", d.example)),
         }
     }
-    s
+    Ok(s)
 }
 
 /// A JSON value as an inline TOML value; `None` for null (an unset optional key).
@@ -897,7 +984,7 @@ mod tests {
         // The walker itself notices an undocumented key.
         let mut v = serde_json::to_value(SorterConfig::default()).unwrap();
         v["warmup"]["new_key"] = serde_json::json!(1);
-        assert!(documented_values(&v)
+        assert!(documented_values(&v, CONFIG_KEYS)
             .unwrap_err()
             .to_string()
             .contains("warmup.new_key"));
