@@ -18,6 +18,7 @@ pub use guvsort_service as service;
 #[cfg(any(feature = "iceoryx2", feature = "zenoh"))]
 pub use guvsort_service::client;
 pub use guvsort_service::dashboard;
+pub use guvsort_service::{gate, realtime};
 pub use guvsort_transport as transport;
 
 pub mod options;

@@ -1,8 +1,9 @@
 //! The other ends of the sort path: a **replayer** that publishes a measurement's
 //! contours as acquisition software would and collects the decisions (latency,
-//! completeness), and a **gate** that consumes decisions as a sort-gate driver would.
+//! completeness), the decision, report and status streams a [`gate`](crate::gate),
+//! monitor or acquisition program reads.
 //!
-//! Both work over iceoryx2 or zenoh through [`Feeder`] and [`DecisionStream`], which
+//! They work over iceoryx2 or zenoh through [`Feeder`] and [`DecisionStream`], which
 //! wrap the transport's client ports.
 //!
 //! # Replay pacing and flow control
@@ -20,7 +21,6 @@ use guvsort_core::geometry::Point;
 use guvsort_core::measurement::RawMeta;
 use guvsort_proto::{
     ContourEvent, MeasurementInfo, MeasurementStatus, PopulationReport, ReasonCode, SortDecision,
-    Verdict,
 };
 use guvsort_transport::{EventFeed, ServiceNames, Subscriber, TransportError};
 use hdrhistogram::Histogram;
@@ -138,6 +138,12 @@ fn not_built(what: &str) -> TransportError {
 }
 
 impl Client {
+    /// The zenoh session of a zenoh client (to declare more on the same endpoints).
+    #[cfg(feature = "zenoh")]
+    pub fn zenoh_session(&self) -> Option<&guvsort_transport::zenoh::Session> {
+        self.session.as_ref()
+    }
+
     /// Prepares a client for `names` over `transport` (zenoh: opens the session).
     ///
     /// # Errors
@@ -313,6 +319,11 @@ impl DecisionStream {
     ) -> Result<usize, TransportError> {
         self.0.wait(timeout, &mut f)
     }
+
+    /// The transport's port, as the [`gate`](crate::gate) reads it.
+    pub fn subscriber(&mut self) -> &mut dyn Subscriber<SortDecision> {
+        &mut *self.0
+    }
 }
 
 pub use guvsort_core::wire::{fill_event, measurement_info};
@@ -472,106 +483,6 @@ pub fn load_contours(
         out.push(c);
     }
     Ok((f.meta().clone(), out))
-}
-
-/// What a gate saw.
-#[derive(Debug, Clone)]
-pub struct GateStats {
-    pub decisions: u64,
-    pub triggers: u64,
-    pub by_reason: [u64; guvsort_proto::MAX_REASONS],
-    pub by_verdict: [u64; 3],
-    /// Decision age at arrival (gate clock − acquisition timestamp), µs.
-    pub age_us: Histogram<u64>,
-    pub elapsed: Duration,
-}
-
-/// Options of [`gate`].
-#[derive(Debug, Clone, Default)]
-pub struct GateOptions {
-    /// Stop after this many decisions.
-    pub count: Option<u64>,
-    /// Stop after this long without a decision (after the first one).
-    pub idle_timeout: Option<Duration>,
-    /// Print a trigger line per SORT decision.
-    pub print_triggers: bool,
-    /// Sleep this long when no decision is waiting (`None`: spin, yielding — the
-    /// lowest decision age, one core busy; a gate on a shared machine sleeps).
-    pub idle_sleep: Option<Duration>,
-}
-
-/// Consumes decisions until stopped (count, idle timeout, SIGINT/SIGTERM or `stop`),
-/// firing (printing) a trigger for every SORT.
-///
-/// # Errors
-/// A transport failure.
-pub fn gate(
-    decisions: &mut DecisionStream,
-    opts: &GateOptions,
-    stop: &dyn Fn() -> bool,
-) -> Result<GateStats, TransportError> {
-    let mut st = GateStats {
-        decisions: 0,
-        triggers: 0,
-        by_reason: [0; guvsort_proto::MAX_REASONS],
-        by_verdict: [0; 3],
-        age_us: Histogram::new_with_bounds(1, 60_000_000, 3).expect("valid histogram bounds"),
-        elapsed: Duration::ZERO,
-    };
-    let start = Instant::now();
-    let mut last = Instant::now();
-    let out = std::io::stdout();
-    loop {
-        let on = |d: &SortDecision, st: &mut GateStats| {
-            let now = monotonic_ns();
-            st.decisions += 1;
-            st.by_reason[(d.reason as usize).min(guvsort_proto::MAX_REASONS - 1)] += 1;
-            st.by_verdict[(d.verdict as usize).min(2)] += 1;
-            let _ = st
-                .age_us
-                .record((now.saturating_sub(d.acq_timestamp_ns) / 1000).max(1));
-            if d.verdict == Verdict::Sort.code() {
-                st.triggers += 1;
-                if opts.print_triggers {
-                    use std::io::Write;
-                    let _ = writeln!(
-                        out.lock(),
-                        "TRIGGER event {} class {} posterior {:.3} K {:.3} N/m age {} µs",
-                        d.event_index,
-                        d.class,
-                        d.posterior,
-                        d.ln_k.exp(),
-                        now.saturating_sub(d.acq_timestamp_ns) / 1000
-                    );
-                }
-            }
-        };
-        let got = match opts.idle_sleep {
-            None => decisions.wait(Duration::from_millis(20), |d| on(d, &mut st))?,
-            Some(t) => {
-                let n = decisions.poll(|d| on(d, &mut st))?;
-                if n == 0 {
-                    std::thread::sleep(t);
-                }
-                n
-            }
-        };
-        if got > 0 {
-            last = Instant::now();
-        }
-        let idle = st.decisions > 0 && opts.idle_timeout.is_some_and(|t| last.elapsed() >= t);
-        // A gate that was stalled (stopped, descheduled) past its idle timeout looks
-        // once more before it quits: what is queued by now is decided and must count.
-        if idle && decisions.poll(|d| on(d, &mut st))? > 0 {
-            last = Instant::now();
-            continue;
-        }
-        if opts.count.is_some_and(|c| st.decisions >= c) || stop() || idle {
-            break;
-        }
-    }
-    st.elapsed = start.elapsed();
-    Ok(st)
 }
 
 /// Counts by reason as `(name, count)` for every reason with a non-zero count.

@@ -10,9 +10,8 @@
 //! measurement and the events go out. The sorter stops after as many events as were
 //! sent (`ServeOptions::max_events`), the gate after as many decisions.
 
-use crate::client::{
-    self, Client, ClientTransport, GateOptions, GateStats, ReplayOptions, ReplayStats,
-};
+use crate::client::{self, Client, ClientTransport, ReplayOptions, ReplayStats};
+use crate::gate::{self, GateSection, GateStats, Outputs, RunOptions};
 use crate::serve::{self, ServeError, ServeOptions, ServeSummary};
 use crate::SorterConfig;
 use guvsort_core::geometry::Point;
@@ -29,8 +28,9 @@ pub struct InProcess {
     pub replay: ReplayOptions,
     /// The gate stops after this long without a decision.
     pub gate_idle_timeout: Duration,
-    /// The gate sleeps this long when no decision is waiting.
-    pub gate_idle_sleep: Duration,
+    /// The gate's timing, coincidence mode and waiting (its outputs are not opened:
+    /// the run keeps every event's outcome instead, [`GateStats::outcomes`]).
+    pub gate: GateSection,
     /// Bound on each start-up wait (gate open, sorter subscribed).
     pub connect_timeout: Duration,
     /// Pause between the sorter's subscription and the first event.
@@ -44,7 +44,7 @@ pub struct InProcessRun {
     pub replay: ReplayStats,
     /// The sorter's counters and final report.
     pub summary: ServeSummary,
-    /// The gate's count of decisions and triggers.
+    /// What the gate read and fired, with every event's outcome.
     pub gate: GateStats,
 }
 
@@ -76,6 +76,9 @@ pub fn run(
     info: &MeasurementInfo,
     opts: &InProcess,
 ) -> Result<InProcessRun, HarnessError> {
+    opts.gate
+        .timing()
+        .map_err(|e| HarnessError::Gate(e.to_string()))?;
     let n = (contours.len() * opts.replay.loops.max(1)) as u64;
     let names = ServiceNames::new(&cfg.transport.service_prefix, &cfg.instrument)?;
     let serve_cfg = cfg.clone();
@@ -94,12 +97,12 @@ pub fn run(
     // The gate subscribes before any event flows.
     let (ready_tx, ready_rx) = crossbeam_channel::bounded::<Result<(), String>>(1);
     let (gate_names, gate_client) = (names.clone(), opts.client.clone());
-    let gate_opts = GateOptions {
+    let gate_opts = RunOptions {
         count: Some(n),
         idle_timeout: Some(opts.gate_idle_timeout),
-        print_triggers: false,
-        idle_sleep: Some(opts.gate_idle_sleep),
+        keep_outcomes: true,
     };
+    let gate_cfg = opts.gate.clone();
     let gate = std::thread::Builder::new()
         .name("harness-gate".into())
         .spawn(move || {
@@ -113,7 +116,14 @@ pub fn run(
                 }
             };
             let _ = ready_tx.send(Ok(()));
-            client::gate(&mut d, &gate_opts, &|| false).map_err(|e| e.to_string())
+            gate::run_monotonic(
+                d.subscriber(),
+                &gate_cfg,
+                Outputs::new(),
+                &gate_opts,
+                &|| false,
+            )
+            .map_err(|e| e.to_string())
         })
         .map_err(|_| HarnessError::Thread("gate"))?;
     ready_rx

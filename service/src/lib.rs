@@ -11,7 +11,9 @@ pub use guvsort_core::sorter::*;
 #[cfg(any(feature = "iceoryx2", feature = "zenoh"))]
 pub mod client;
 pub mod dashboard;
+pub mod gate;
 #[cfg(any(feature = "iceoryx2", feature = "zenoh"))]
 pub mod harness;
+pub mod realtime;
 #[cfg(any(feature = "iceoryx2", feature = "zenoh"))]
 pub mod serve;

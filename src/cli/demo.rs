@@ -8,6 +8,8 @@
 use super::{CliError, CliResult};
 use crate::analysis::{self, AnalysisConfig};
 use crate::client::{self, ClientTransport, Rate, ReplayOptions};
+use crate::gate::quality::{sort_quality, SortQuality};
+use crate::gate::{Counts, GateSection, Mode};
 use crate::measurement::{Measurement, Overrides};
 use crate::mixture::Components;
 use crate::service::config::{SorterConfig, TransportKind, WaitMode};
@@ -21,8 +23,11 @@ use std::time::Duration;
 #[command(after_help = "\
 What it prints: decisions by reason, the running K per class against the batch
 (`analyze`) result on the same events, the fraction of post-warm-up events the live
-sorter put in the same class as the batch analysis, and the send → decision latency.
-Absolute latencies are this machine's; compare them with `bench`.")]
+sorter put in the same class as the batch analysis, the send → decision latency, and the
+gate's side: each SORT decision's pulse timed to the vesicle's arrival at an actuator
+--actuator-distance-um downstream (fired, late, aborted by the --gate-mode coincidence
+rule), and the purity and yield of the sorted fraction against the scene's truth (the
+stiff vesicles). Absolute latencies are this machine's; compare them with `bench`.")]
 pub struct DemoArgs {
     /// Events of the simulated `mixed` scene.
     #[arg(long, default_value_t = 2000)]
@@ -36,9 +41,39 @@ pub struct DemoArgs {
     /// Warm-up events of the live mixture.
     #[arg(long, default_value_t = 500)]
     pub warmup: usize,
+    /// Distance from the imaging region to the sort actuator, µm: the gate times each
+    /// pulse to the vesicle's arrival there (the scene's flow rate and channel give
+    /// its speed).
+    #[arg(long, default_value_t = 1000.0)]
+    pub actuator_distance_um: f64,
+    /// The gate's coincidence rule: purity, yield or single.
+    #[arg(long, default_value = "purity", value_parser = parse_mode)]
+    pub gate_mode: Mode,
     /// Print one JSON object.
     #[arg(long)]
     pub json: bool,
+}
+
+fn parse_mode(s: &str) -> Result<Mode, String> {
+    match s {
+        "purity" => Ok(Mode::Purity),
+        "yield" => Ok(Mode::Yield),
+        "single" => Ok(Mode::Single),
+        _ => Err(format!("{s:?}: purity, yield or single")),
+    }
+}
+
+/// The gate's side of the demo: what became of the SORT decisions, and the purity and
+/// yield of the sorted fraction against the scene's truth (target: the stiff class).
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct DemoGate {
+    pub mode: &'static str,
+    /// How the transit delay was worked out.
+    pub delay: String,
+    pub counts: Counts,
+    pub quality: SortQuality,
+    /// Fire time − read time of the SORT decisions, µs.
+    pub margin_us: serde_json::Value,
 }
 
 /// The demo's result.
@@ -49,6 +84,7 @@ pub struct DemoResult {
     pub drops: u64,
     pub decisions_by_reason: std::collections::BTreeMap<String, u64>,
     pub gate_triggers: u64,
+    pub gate: DemoGate,
     /// Post-warm-up events (classified live and by the batch) in the same class;
     /// `null` when no event was classified live (the warm-up did not end: e.g. most
     /// events were lost because the sorter could not keep up with `--rate`).
@@ -89,6 +125,19 @@ pub fn run(a: &DemoArgs) -> CliResult {
             .map(|(k, v)| format!("{k} {v}"))
             .collect::<Vec<_>>()
             .join(", ")
+    );
+    let g = &r.gate;
+    let pct = |v: Option<f64>| v.map_or("-".to_string(), |x| format!("{:.1} %", 100.0 * x));
+    println!(
+        "  gate ({} mode, {}): fired {}, late {}, aborted {}, dropped {}",
+        g.mode, g.delay, g.counts.fired, g.counts.late, g.counts.aborted, g.counts.dropped
+    );
+    println!(
+        "  sorted fraction against the truth (stiff vesicles): purity {} of {} events, yield {} of {} stiff vesicles",
+        pct(g.quality.purity),
+        g.quality.sorted,
+        pct(g.quality.yield_),
+        g.quality.true_targets
     );
     match r.agreement_with_batch {
         Some(a) => println!("  agreement with the batch analysis after warm-up: {:.2} % of {} events", 100.0 * a, r.agreement_events),
@@ -165,6 +214,16 @@ pub fn demo(a: &DemoArgs) -> Result<DemoResult, CliError> {
     }
     cfg.policy.deadline_us = 0;
     let info = client::measurement_info(1, &sim.meta, instrument);
+    let gate_cfg = GateSection {
+        mode: a.gate_mode,
+        distance_um: Some(a.actuator_distance_um),
+        flow_rate_ul_s: sim.meta.flow_rate_ul_s,
+        channel_width_um: sim.meta.channel_width_um.unwrap_or(20.0),
+        poll_us: 200.0,
+        ..GateSection::default()
+    };
+    let (_, delay) = gate_cfg.delay().map_err(CliError::bad_input)?;
+    let timing = gate_cfg.timing().map_err(CliError::bad_input)?;
     let run = harness::run(
         &cfg,
         &contours,
@@ -178,7 +237,7 @@ pub fn demo(a: &DemoArgs) -> Result<DemoResult, CliError> {
                 drain_timeout: Duration::from_secs(20),
             },
             gate_idle_timeout: Duration::from_secs(10),
-            gate_idle_sleep: Duration::from_micros(200),
+            gate: gate_cfg.clone(),
             connect_timeout: Duration::from_secs(20),
             settle: Duration::ZERO,
         },
@@ -232,6 +291,24 @@ pub fn demo(a: &DemoArgs) -> Result<DemoResult, CliError> {
         })
         .collect();
     let counters = &summary.counters;
+    let stiff = |_: u32, i: u64| {
+        sim.events
+            .get(i as usize)
+            .is_some_and(|e| e.true_class == 2)
+    };
+    let true_targets = sim.events.iter().filter(|e| e.true_class == 2).count() as u64;
+    let quality = sort_quality(&gate_stats.outcomes, timing.window_ns, &stiff, true_targets);
+    let m = &gate_stats.margin_ns;
+    let q = |x: f64| m.quantile(x).map(|v| v as f64 / 1e3);
+    let gate = DemoGate {
+        mode: a.gate_mode.name(),
+        delay,
+        counts: gate_stats.counts,
+        quality,
+        margin_us: serde_json::json!({
+            "p50": q(0.5), "p99": q(0.01), "p99_9": q(0.001), "min": m.min().map(|v| v as f64 / 1e3),
+        }),
+    };
     Ok(DemoResult {
         events_in: counters.events_in,
         decisions: counters.decided(),
@@ -240,7 +317,8 @@ pub fn demo(a: &DemoArgs) -> Result<DemoResult, CliError> {
             .into_iter()
             .map(|(k, v)| (k.to_string(), v))
             .collect(),
-        gate_triggers: gate_stats.triggers,
+        gate_triggers: gate_stats.triggers(),
+        gate,
         agreement_with_batch: (total > 0).then(|| agree as f64 / total as f64),
         agreement_events: total,
         latency_us: super::live::percentiles(&st.latency_us),

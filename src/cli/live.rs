@@ -4,7 +4,7 @@
 //! zenoh ([`monitor_http`]).
 
 use super::{exit, CliError, CliResult};
-use crate::client::{self, Client, ClientTransport, GateOptions, Rate, ReplayOptions};
+use crate::client::{self, Client, ClientTransport, Rate, ReplayOptions};
 use crate::service::config::SorterConfig;
 use crate::service::serve::{self, ServeOptions};
 use crate::transport::{ServiceNames, DEFAULT_PREFIX};
@@ -36,7 +36,7 @@ pub struct ClientArgs {
 }
 
 impl ClientArgs {
-    fn open(&self, t: TransportArg) -> Result<Client, CliError> {
+    pub(crate) fn open(&self, t: TransportArg) -> Result<Client, CliError> {
         let names = ServiceNames::new(&self.service_prefix, &self.instrument)
             .map_err(CliError::bad_input)?;
         let transport = match t {
@@ -93,6 +93,15 @@ pub struct ServeArgs {
     /// meaning as a comment) and exit.
     #[arg(long)]
     pub print_config: bool,
+    /// Pin serve to these CPUs (comma-separated; [realtime] cpus).
+    #[arg(long, value_delimiter = ',')]
+    pub cpus: Vec<usize>,
+    /// SCHED_FIFO priority 1–99 of the sort loop's thread ([realtime] fifo_priority).
+    #[arg(long)]
+    pub fifo_priority: Option<u8>,
+    /// Lock all memory at start ([realtime] mlock).
+    #[arg(long)]
+    pub mlock: bool,
 }
 
 pub fn run_serve(a: &ServeArgs) -> CliResult {
@@ -115,6 +124,15 @@ pub fn run_serve(a: &ServeArgs) -> CliResult {
         cfg.validate()
             .map_err(|e| CliError::bad_input(anyhow::anyhow!("--state: {e}")))?;
     }
+    if !a.cpus.is_empty() {
+        cfg.realtime.cpus.clone_from(&a.cpus);
+    }
+    if let Some(p) = a.fifo_priority {
+        cfg.realtime.fifo_priority = p;
+    }
+    cfg.realtime.mlock |= a.mlock;
+    cfg.validate()
+        .map_err(|e| CliError::bad_input(anyhow::anyhow!("--cpus/--fifo-priority: {e}")))?;
     let prior = a
         .prior
         .as_deref()
@@ -164,6 +182,7 @@ pub fn run_serve(a: &ServeArgs) -> CliResult {
             "decisions_discarded_by_reason": { guvsort_proto::DropReason::RECEIVER_FULL.name(): s.decisions_discarded },
             "dead_nodes_cleaned": s.dead_nodes_cleaned,
             "publishers_lost": s.publishers_lost,
+            "realtime": s.realtime,
             "reports_sent": s.reports_sent,
             "record_dropped": s.record_dropped,
             "record": s.record.as_ref().map(|r| serde_json::json!({ "path": r.path, "events": r.events, "segments": r.segments })),
@@ -382,88 +401,6 @@ fn print_replay(
                 "  send → decision latency µs: p50 {} p90 {} p99 {} p99.9 {} max {}",
                 h.value_at_quantile(0.5),
                 h.value_at_quantile(0.9),
-                h.value_at_quantile(0.99),
-                h.value_at_quantile(0.999),
-                h.max()
-            );
-        }
-    }
-    Ok(())
-}
-
-#[derive(Debug, Clone, Args)]
-#[command(after_help = "\
-Prints `TRIGGER event … class … posterior … K … age … µs` for every SORT decision (as a
-gate driver would fire the deflector), and a summary at exit: verdicts, reasons, and the
-decision age at arrival (gate clock − acquisition timestamp, CLOCK_MONOTONIC).")]
-pub struct GateArgs {
-    /// Transport to read decisions from.
-    #[arg(long, value_enum)]
-    pub from: TransportArg,
-    /// Stop after this many decisions.
-    #[arg(long)]
-    pub count: Option<u64>,
-    /// Stop after this many seconds without a decision (after the first).
-    #[arg(long)]
-    pub idle_timeout: Option<f64>,
-    /// Sleep this many µs when no decision is waiting (0: spin on a core of its own).
-    #[arg(long, default_value_t = 0)]
-    pub idle_sleep_us: u64,
-    /// Do not print a line per trigger.
-    #[arg(long, short)]
-    pub quiet: bool,
-    #[command(flatten)]
-    pub client: ClientArgs,
-    #[arg(long)]
-    pub json: bool,
-}
-
-pub fn run_gate(a: &GateArgs) -> CliResult {
-    let c = a.client.open(a.from)?;
-    let mut d = c.decisions()?;
-    let stop = crate::cli::signals::stop_flag();
-    let opts = GateOptions {
-        count: a.count,
-        idle_timeout: a.idle_timeout.map(Duration::from_secs_f64),
-        print_triggers: !a.quiet && !a.json,
-        idle_sleep: (a.idle_sleep_us > 0).then(|| Duration::from_micros(a.idle_sleep_us)),
-    };
-    let st = client::gate(&mut d, &opts, &|| {
-        stop.load(std::sync::atomic::Ordering::SeqCst)
-    })?;
-    print_gate(&st, a.json)?;
-    Ok(())
-}
-
-/// Prints a gate summary.
-pub fn print_gate(st: &client::GateStats, json: bool) -> anyhow::Result<()> {
-    let reasons = client::reason_counts(&st.by_reason);
-    if json {
-        let v = serde_json::json!({
-            "decisions": st.decisions, "triggers": st.triggers,
-            "verdicts": { "no_sort": st.by_verdict[0], "sort": st.by_verdict[1], "reject": st.by_verdict[2] },
-            "by_reason": reasons.iter().map(|(k, v)| (k.to_string(), *v)).collect::<std::collections::BTreeMap<_, _>>(),
-            "decision_age_us": percentiles(&st.age_us),
-        });
-        println!("{}", serde_json::to_string_pretty(&v)?);
-    } else {
-        println!(
-            "gate: {} decisions, {} triggers (sort {}, no-sort {}, reject {})",
-            st.decisions, st.triggers, st.by_verdict[1], st.by_verdict[0], st.by_verdict[2]
-        );
-        println!(
-            "  by reason: {}",
-            reasons
-                .iter()
-                .map(|(k, v)| format!("{k} {v}"))
-                .collect::<Vec<_>>()
-                .join(", ")
-        );
-        let h = &st.age_us;
-        if !h.is_empty() {
-            println!(
-                "  decision age at arrival µs: p50 {} p99 {} p99.9 {} max {}",
-                h.value_at_quantile(0.5),
                 h.value_at_quantile(0.99),
                 h.value_at_quantile(0.999),
                 h.max()

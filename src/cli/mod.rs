@@ -12,6 +12,8 @@ pub mod bench;
 pub mod demo;
 mod file;
 #[cfg(any(feature = "iceoryx2", feature = "zenoh"))]
+pub mod gate;
+#[cfg(any(feature = "iceoryx2", feature = "zenoh"))]
 pub mod live;
 mod logger;
 pub mod proto;
@@ -99,9 +101,11 @@ pub enum Command {
     /// software would, and check that every event gets exactly one decision.
     #[cfg(any(feature = "iceoryx2", feature = "zenoh"))]
     Replay(live::ReplayArgs),
-    /// The sort-gate trigger consumer: fires (prints) a trigger per SORT decision.
+    /// The sort gate: times a pulse per SORT decision to the vesicle's arrival at the
+    /// actuator, applies the coincidence rule (purity / yield / single), fires to its
+    /// outputs (printed line, serial port), and counts fired, late and aborted sorts.
     #[cfg(any(feature = "iceoryx2", feature = "zenoh"))]
-    Gate(live::GateArgs),
+    Gate(Box<gate::GateArgs>),
     /// Live table of the population reports (K per class ± CI, weights, counts, rates).
     #[cfg(any(feature = "iceoryx2", feature = "zenoh"))]
     Monitor(live::MonitorArgs),
@@ -151,7 +155,7 @@ where
         #[cfg(any(feature = "iceoryx2", feature = "zenoh"))]
         Command::Replay(a) => live::run_replay(&a),
         #[cfg(any(feature = "iceoryx2", feature = "zenoh"))]
-        Command::Gate(a) => live::run_gate(&a),
+        Command::Gate(a) => gate::run_gate(&a),
         #[cfg(any(feature = "iceoryx2", feature = "zenoh"))]
         Command::Monitor(a) => live::run_monitor(&a),
         #[cfg(any(feature = "iceoryx2", feature = "zenoh"))]

@@ -75,3 +75,22 @@ fn config_errors_name_the_key() {
     let e = from("[transport]\ninput = \"carrier-pigeon\"\n").to_string();
     assert!(e.contains("carrier-pigeon") || e.contains("input"), "{e}");
 }
+
+/// The example gate config parses, and its delay is the one its comment states (1 mm at
+/// the Poiseuille centre-line speed of 0.04 µl/s in a 20 × 20 µm channel).
+#[test]
+fn the_example_gate_config_says_what_it_does() {
+    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("deploy/gate/gate.toml");
+    let text = std::fs::read_to_string(&p).unwrap();
+    let g =
+        guvsort::gate::GateConfig::from_toml(&text, "gate.toml").unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(g.gate.mode, guvsort::gate::Mode::Purity);
+    let (delay_us, how) = g.gate.delay().unwrap();
+    assert!((delay_us - 4770.6).abs() < 2.0, "{delay_us}: {how}");
+    assert!(g.gate.triggers.iceoryx2 && !g.gate.triggers.zenoh);
+    let t = g.gate.timing().unwrap();
+    assert_eq!(
+        (t.lead_ns, t.pulse_ns, t.setup_ns),
+        (50_000, 100_000, 50_000)
+    );
+}

@@ -26,6 +26,8 @@ mod crate_boundaries;
 mod dashboard_browser;
 mod deploy_configs;
 mod fuzz_regressions;
+#[cfg(any(feature = "iceoryx2", feature = "zenoh"))]
+mod gate;
 mod hot_path_no_alloc;
 #[cfg(any(feature = "iceoryx2", feature = "zenoh"))]
 mod live_drift;

@@ -9,7 +9,8 @@
 #![allow(dead_code)]
 
 use guvsort::analysis::{self, Analysis, AnalysisConfig};
-use guvsort::client::{self, ClientTransport, GateStats, Rate, ReplayOptions, ReplayStats};
+use guvsort::client::{self, ClientTransport, Rate, ReplayOptions, ReplayStats};
+use guvsort::gate::{GateSection, GateStats, Mode};
 use guvsort::measurement::{Measurement, Overrides};
 use guvsort::mixture::Components;
 use guvsort::service::config::{SorterConfig, TransportKind, WaitMode};
@@ -108,7 +109,15 @@ pub fn run(cfg: &SorterConfig, via: &Via, sim: &SimMeasurement) -> Run {
                 drain_timeout: TIMEOUT,
             },
             gate_idle_timeout: Duration::from_secs(30),
-            gate_idle_sleep: Duration::from_micros(500),
+            // Decisions come flow-controlled, so the acquisition times are those of
+            // the sends; a delay of a second leaves no decision late even on a loaded
+            // debug build, and yield mode fires every SORT.
+            gate: GateSection {
+                mode: Mode::Yield,
+                delay_us: Some(1e6),
+                poll_us: 500.0,
+                ..GateSection::default()
+            },
             connect_timeout: TIMEOUT,
             // zenoh: the sorter's decision publisher must have learnt of both
             // subscribers before the first decision (a put before that is dropped).
@@ -184,7 +193,10 @@ pub fn check(name: &str, r: &Run, batch: &Analysis, n: u64) {
         .flatten()
         .filter(|d| d.verdict == guvsort_proto::Verdict::Sort.code())
         .count() as u64;
-    assert_eq!(r.gate.triggers, sorts, "{name}: one trigger per SORT");
+    let g = r.gate.counts;
+    assert!(g.balanced() && g.pending == 0, "{name}: gate counts {g:?}");
+    assert_eq!(g.not_target, n - sorts, "{name}: gate");
+    assert_eq!(g.fired, sorts, "{name}: one pulse per SORT: {g:?}");
 
     let (agree, total) = agreement(&r.replay, batch);
     let frac = agree as f64 / total.max(1) as f64;
