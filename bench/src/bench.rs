@@ -275,6 +275,8 @@ pub struct BenchSummary {
     pub seeds: Option<SeedSection>,
     /// The load section (100× the instrument rate).
     pub load: Option<LoadResult>,
+    /// The gate: purity and yield against the rate, fire jitter and late share.
+    pub gate: Option<crate::gate::GateBench>,
     pub targets: Vec<Target>,
     pub profile: Option<String>,
     pub peers: Option<String>,
@@ -2076,6 +2078,7 @@ pub fn run(opts: &BenchOptions) -> Result<BenchSummary> {
         if q { 2 } else { 60 }
     ));
     let load = Some(load_section(q)?);
+    let gate = Some(crate::gate::gate_bench(q, &mut log)?);
 
     let profile = if q {
         None
@@ -2103,6 +2106,7 @@ pub fn run(opts: &BenchOptions) -> Result<BenchSummary> {
         error_floor,
         seeds,
         load,
+        gate,
         targets: vec![],
         profile,
         peers,
@@ -2351,6 +2355,9 @@ fn write_plots(s: &BenchSummary, out: &Path) -> Result<Vec<String>> {
         files.push(name.to_string());
         Ok(())
     };
+    if let Some(g) = &s.gate {
+        save("gate_quality.svg", crate::gate::gate_plot(g))?;
+    }
     // Latency percentiles, service vs bare, per transport and rate.
     let qs = [("p50", 0.5), ("p90", 0.9), ("p99", 0.99), ("p99.9", 0.999)];
     let rates: Vec<String> = s
@@ -2875,6 +2882,9 @@ fn report_md(s: &BenchSummary) -> String {
     }
     if let Some(l) = &s.load {
         let _ = writeln!(r, "\n{}", load_md(l));
+    }
+    if let Some(g) = &s.gate {
+        let _ = writeln!(r, "\n{}", crate::gate::gate_md(g));
     }
     let _ = writeln!(r, "\n## Profile\n");
     match &s.profile {

@@ -9,6 +9,8 @@
 
 #[cfg(any(feature = "iceoryx2", feature = "zenoh"))]
 mod bench;
+#[cfg(any(feature = "iceoryx2", feature = "zenoh"))]
+pub mod gate;
 pub mod study;
 
 #[cfg(any(feature = "iceoryx2", feature = "zenoh"))]

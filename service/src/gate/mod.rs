@@ -75,6 +75,22 @@ impl SignedHistogram {
     pub fn min(&self) -> Option<i64> {
         self.min
     }
+    /// The share of values below `x` (to the histogram's 0.1 % resolution).
+    pub fn share_below(&self, x: i64) -> f64 {
+        let n = self.len();
+        if n == 0 {
+            return 0.0;
+        }
+        let below = if x <= 0 {
+            // Negative values v < x ⇔ |v| > |x|.
+            let m = x.unsigned_abs();
+            self.neg.count_between(m.saturating_add(1), u64::MAX)
+        } else {
+            self.neg.len() + self.pos.count_between(0, (x as u64).saturating_sub(1))
+        };
+        below as f64 / n as f64
+    }
+
     /// The value at quantile `q` (0–1) of the signed distribution.
     pub fn quantile(&self, q: f64) -> Option<i64> {
         let n = self.len();

@@ -241,6 +241,10 @@ fn signed_histogram_quantiles() {
     assert!(near(h.quantile(0.4), -1000));
     assert!(near(h.quantile(0.5), 1000));
     assert!(near(h.quantile(1.0), 3000));
+    assert_eq!(h.share_below(-2000), 0.2);
+    assert_eq!(h.share_below(0), 0.4);
+    assert_eq!(h.share_below(1500), 0.6);
+    assert_eq!(h.share_below(10_000), 1.0);
 }
 
 // --- Poisson arrivals: purity and yield against closed forms -----------------------

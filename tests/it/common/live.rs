@@ -110,8 +110,9 @@ pub fn run(cfg: &SorterConfig, via: &Via, sim: &SimMeasurement) -> Run {
             },
             gate_idle_timeout: Duration::from_secs(30),
             // Decisions come flow-controlled, so the acquisition times are those of
-            // the sends; a delay of a second leaves no decision late even on a loaded
-            // debug build, and yield mode fires every SORT.
+            // the sends. With a second of transit only the events in flight while the
+            // sorter fits in line (the warm-up, a refit: seconds in a debug build) can
+            // be late; yield mode aborts nothing.
             gate: GateSection {
                 mode: Mode::Yield,
                 delay_us: Some(1e6),
@@ -196,7 +197,15 @@ pub fn check(name: &str, r: &Run, batch: &Analysis, n: u64) {
     let g = r.gate.counts;
     assert!(g.balanced() && g.pending == 0, "{name}: gate counts {g:?}");
     assert_eq!(g.not_target, n - sorts, "{name}: gate");
-    assert_eq!(g.fired, sorts, "{name}: one pulse per SORT: {g:?}");
+    // Every SORT is a pulse, or a late one: decided more than the transit after its
+    // acquisition, which only the ≤ WINDOW events in flight during an in-line fit are.
+    assert_eq!(g.fired + g.late, sorts, "{name}: one pulse per SORT: {g:?}");
+    assert!(
+        g.late <= 2 * WINDOW as u64,
+        "{name}: {} late: {g:?}",
+        g.late
+    );
+    assert_eq!((g.aborted, g.dropped), (0, 0), "{name}: {g:?}");
 
     let (agree, total) = agreement(&r.replay, batch);
     let frac = agree as f64 / total.max(1) as f64;
