@@ -847,7 +847,8 @@ fn e2e_run_hist(
 // ---------------------------------------------------------------------------------------
 
 /// Environment variable: `GUVSORT_BENCH_ONLY=load` runs only the load section (its
-/// report is `load.md` / `load.json` in the output directory), for checking it alone.
+/// report is `load.md` / `load.json` in the output directory), `=gate` only the gate
+/// section (`gate.md`, `gate.json`, `gate_quality.svg`), for checking one alone.
 pub const ONLY_ENV: &str = "GUVSORT_BENCH_ONLY";
 
 /// The instrument's event rate the load section multiplies (RT-DC: ≈ 4000 events/s).
@@ -1940,6 +1941,21 @@ pub fn run(opts: &BenchOptions) -> Result<BenchSummary> {
             serde_json::to_string_pretty(&l)?,
         )?;
         eprint!("{}", load_md(&l));
+        std::process::exit(0);
+    }
+    if std::env::var(ONLY_ENV).is_ok_and(|v| v == "gate") {
+        log(&format!("{ONLY_ENV}=gate: only the gate section"));
+        let g = crate::gate::gate_bench(opts.quick, &mut log)?;
+        std::fs::write(opts.out.join("gate.md"), crate::gate::gate_md(&g))?;
+        std::fs::write(
+            opts.out.join("gate_quality.svg"),
+            crate::gate::gate_plot(&g),
+        )?;
+        std::fs::write(
+            opts.out.join("gate.json"),
+            serde_json::to_string_pretty(&g)?,
+        )?;
+        eprint!("{}", crate::gate::gate_md(&g));
         std::process::exit(0);
     }
     let mut machine = machine(&opts.command);

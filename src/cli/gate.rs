@@ -280,6 +280,8 @@ fn add_trigger_outputs(
     client: &ClientArgs,
     decisions_client: &client::Client,
 ) -> Result<(), CliError> {
+    #[cfg(not(feature = "zenoh"))]
+    let _ = decisions_client;
     let t = &cfg.gate.triggers;
     let names = crate::transport::ServiceNames::new(&client.service_prefix, &client.instrument)
         .map_err(CliError::bad_input)?;

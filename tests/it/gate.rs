@@ -10,7 +10,7 @@ use guvsort::gate::{
     run, Mode, Outputs, RunOptions, Scheduler, Simulated, Timing, WaitSetting, Waiting,
 };
 use guvsort::transport::ServiceNames;
-use guvsort_proto::{ContourEvent, GateTrigger, ReasonCode, SortDecision, Verdict, Wire};
+use guvsort_proto::{ContourEvent, GateTrigger, ReasonCode, SortDecision, Verdict};
 use std::io::Read;
 use std::os::fd::{FromRawFd, OwnedFd};
 use std::process::{Command, Stdio};
@@ -399,6 +399,7 @@ fn gate_over_zenoh_publishes_triggers_that_the_python_mirror_decodes() {
     }
 
     // The Python mirror decodes the bytes as they travelled.
+    use guvsort_proto::Wire;
     let Some(python) = std::env::var_os("GUVSORT_PYTHON") else {
         println!("SKIPPED (Python part): GUVSORT_PYTHON not set");
         return;
