@@ -3,7 +3,7 @@
 //! rule, fires to its outputs, and at exit says what became of every decision
 //! ([`crate::gate`]).
 
-use super::live::{percentiles, ClientArgs, TransportArg};
+use super::live::{percentiles, ClientArgs, RealtimeArgs, TransportArg};
 use super::{CliError, CliResult};
 use crate::client;
 use crate::gate::config::SerialFormat;
@@ -120,15 +120,10 @@ pub struct GateArgs {
     /// The same over iceoryx2, for a DAQ process on this host.
     #[arg(long)]
     pub iceoryx2_triggers: bool,
-    /// Pin the gate's timing thread to these CPUs (comma-separated).
-    #[arg(long, value_delimiter = ',')]
-    pub cpus: Vec<usize>,
-    /// SCHED_FIFO priority of the timing thread (1–99).
-    #[arg(long)]
-    pub fifo_priority: Option<u8>,
-    /// Lock all memory (mlockall).
-    #[arg(long)]
-    pub mlock: bool,
+    /// Real-time settings of the gate's timing thread (output and transport threads
+    /// keep normal scheduling and any CPU).
+    #[command(flatten)]
+    pub realtime: RealtimeArgs,
     /// Stop after this many decisions.
     #[arg(long)]
     pub count: Option<u64>,
@@ -210,14 +205,7 @@ fn config(a: &GateArgs) -> Result<GateConfig, CliError> {
     }
     c.gate.triggers.zenoh |= a.zenoh_triggers;
     c.gate.triggers.iceoryx2 |= a.iceoryx2_triggers;
-    let r = &mut c.realtime;
-    if !a.cpus.is_empty() {
-        r.cpus.clone_from(&a.cpus);
-    }
-    if let Some(p) = a.fifo_priority {
-        r.fifo_priority = p;
-    }
-    r.mlock |= a.mlock;
+    a.realtime.apply_to(&mut c.realtime);
     c.validate().map_err(CliError::bad_input)?;
     Ok(c)
 }

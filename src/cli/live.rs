@@ -93,15 +93,35 @@ pub struct ServeArgs {
     /// meaning as a comment) and exit.
     #[arg(long)]
     pub print_config: bool,
-    /// Pin serve to these CPUs (comma-separated; [realtime] cpus).
+    #[command(flatten)]
+    pub realtime: RealtimeArgs,
+}
+
+/// `[realtime]` on the command line (serve and gate), over the config file's.
+#[derive(Debug, Clone, Args)]
+pub struct RealtimeArgs {
+    /// Pin to these CPUs (comma-separated; [realtime] cpus).
     #[arg(long, value_delimiter = ',')]
     pub cpus: Vec<usize>,
-    /// SCHED_FIFO priority 1–99 of the sort loop's thread ([realtime] fifo_priority).
+    /// SCHED_FIFO priority 1–99 of the hot thread ([realtime] fifo_priority).
     #[arg(long)]
     pub fifo_priority: Option<u8>,
     /// Lock all memory at start ([realtime] mlock).
     #[arg(long)]
     pub mlock: bool,
+}
+
+impl RealtimeArgs {
+    /// Puts the flags given over `r`.
+    pub fn apply_to(&self, r: &mut crate::service::config::RealtimeSection) {
+        if !self.cpus.is_empty() {
+            r.cpus.clone_from(&self.cpus);
+        }
+        if let Some(p) = self.fifo_priority {
+            r.fifo_priority = p;
+        }
+        r.mlock |= self.mlock;
+    }
 }
 
 pub fn run_serve(a: &ServeArgs) -> CliResult {
@@ -124,13 +144,7 @@ pub fn run_serve(a: &ServeArgs) -> CliResult {
         cfg.validate()
             .map_err(|e| CliError::bad_input(anyhow::anyhow!("--state: {e}")))?;
     }
-    if !a.cpus.is_empty() {
-        cfg.realtime.cpus.clone_from(&a.cpus);
-    }
-    if let Some(p) = a.fifo_priority {
-        cfg.realtime.fifo_priority = p;
-    }
-    cfg.realtime.mlock |= a.mlock;
+    a.realtime.apply_to(&mut cfg.realtime);
     cfg.validate()
         .map_err(|e| CliError::bad_input(anyhow::anyhow!("--cpus/--fifo-priority: {e}")))?;
     let prior = a

@@ -433,3 +433,44 @@ fn gate_over_zenoh_publishes_triggers_that_the_python_mirror_decodes() {
     assert_eq!(py["mode"], "purity");
     assert_eq!(py["jitter_ns"], t.fired_ns - t.target_ns);
 }
+
+#[test]
+fn a_gate_without_its_delay_is_refused_naming_the_key_and_print_config_lists_every_key() {
+    let out = crate::cmd::guvsort(&["gate", "--from", "iceoryx2", "--count", "1"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(3), "{err}");
+    assert!(
+        err.contains("gate.delay_us") && err.contains("--distance-um"),
+        "{err}"
+    );
+    let out = crate::cmd::guvsort(&[
+        "gate",
+        "--from",
+        "iceoryx2",
+        "--delay-us",
+        "100",
+        "--lead-us",
+        "200",
+    ]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(3), "{err}");
+    assert!(err.contains("gate.lead_us"), "{err}");
+    let out = crate::cmd::guvsort(&["gate", "--print-config"]);
+    assert!(out.status.success());
+    let text = String::from_utf8_lossy(&out.stdout);
+    for d in guvsort::gate::config::GATE_KEYS {
+        let name = d.key.rsplit_once('.').map_or(d.key, |(_, n)| n);
+        assert!(
+            text.contains(&format!("{name} =")),
+            "{} missing:\n{text}",
+            d.key
+        );
+    }
+    // With a delay it is a config the gate takes.
+    let g = guvsort::gate::GateConfig::from_toml(
+        &text.replace("# delay_us = 2000.0", "delay_us = 2000.0"),
+        "printed",
+    )
+    .unwrap();
+    assert_eq!(g.gate.delay().unwrap().0, 2000.0);
+}
