@@ -67,8 +67,13 @@
 //! fall-back to the plain EM step when an extrapolation lowers the likelihood), on
 //! the parameters (ln w, μ, ln σ). Starting points: the plain mixture's multi-start
 //! optimum on the measured x (a good guess of the decomposition) and an equal-count
-//! split of the events ordered by d; each is run to convergence and the highest
-//! likelihood wins.
+//! split of the events ordered by d; the highest likelihood wins. Screening keeps
+//! that affordable without changing the answer: every start runs to a loose
+//! tolerance and only the best on; a start that comes near an optimum another one
+//! already reached stops there (it would reach the same answer); and with many events
+//! the starts are screened on a subsample first, so that usually one start alone runs
+//! on all events. Each event's and component's Newton search for the quadrature's
+//! centre starts from where it ended at the previous EM step.
 
 use super::{Gmm, MixtureError, MAX_COMPONENTS};
 use crate::physics::laws::DirectLaw;
@@ -188,6 +193,36 @@ pub struct Term {
 /// mean `mu` and sd `sd` (ln N/m). Allocation-free; finite for finite inputs with
 /// `sd > 0`.
 pub fn component_term(obs: &DeformObs, mu: f64, sd: f64) -> Term {
+    let mut cold = f64::NAN;
+    raw_term(obs, mu, sd, &mut cold).term(obs)
+}
+
+/// A term before its last logarithm: ln Iᵢⱼ = `lmax + ln(lin)` (`lin` > 0, moderate),
+/// and the posterior mean and variance of v = ln D_true. The E-step multiplies the
+/// `lin`s of an event's components instead of taking their logarithms.
+#[derive(Debug, Clone, Copy)]
+struct Raw {
+    lmax: f64,
+    lin: f64,
+    mean_v: f64,
+    var_v: f64,
+}
+
+impl Raw {
+    fn term(self, obs: &DeformObs) -> Term {
+        Term {
+            log_like: self.lmax + self.lin.ln(),
+            mean_u: obs.c - obs.b * self.mean_v,
+            var_u: obs.b * obs.b * self.var_v,
+        }
+    }
+}
+
+/// [`component_term`] before the logarithm, with the adaptive rule's Newton search
+/// started at `*mode` when that is finite (the mode of the same event and component
+/// at the previous EM step: one or two Newton steps fewer), and the mode it found
+/// written back (unchanged by the banded rule).
+fn raw_term(obs: &DeformObs, mu: f64, sd: f64, mode: &mut f64) -> Raw {
     let (d, b, s) = (obs.d, obs.b, obs.sd_d);
     let m = ((obs.c - mu) / b).clamp(V_RANGE.0, V_RANGE.1);
     let tau = (sd / b).max(1e-12);
@@ -196,7 +231,7 @@ pub fn component_term(obs: &DeformObs, mu: f64, sd: f64) -> Term {
             return t;
         }
     }
-    adaptive(obs, m, tau)
+    adaptive(obs, m, tau, mode)
 }
 
 /// Regime of [`banded`]: D within this many error sds of 0 …
@@ -211,11 +246,20 @@ const GL_T: [f64; 4] = [
     0.33998104358485626,
     0.8611363115940526,
 ];
+/// Gauss–Legendre weights (the source of [`GL_LNW`]; the tests check the two agree).
+#[cfg_attr(not(test), allow(dead_code))]
 const GL_W: [f64; 4] = [
     0.34785484513745357,
     0.6521451548625464,
     0.6521451548625464,
     0.34785484513745357,
+];
+/// ln of [`GL_W`] (checked by the test `gauss_legendre_tables`).
+const GL_LNW: [f64; 4] = [
+    -1.0559699978969186,
+    -0.4274881116766202,
+    -0.4274881116766202,
+    -1.0559699978969186,
 ];
 
 /// ln Φ(z), the standard normal's log CDF.
@@ -233,8 +277,8 @@ fn ln_phi_cdf(z: f64) -> f64 {
 /// ln(0.2·s), of 0.15 (the likelihood's width s/d ≥ 0.17 here) up to ln(d + 8s),
 /// beyond which the likelihood is below e⁻³² of its peak. `None` when the component
 /// has no mass in that range (the adaptive rule then answers).
-fn banded(obs: &DeformObs, m: f64, tau: f64) -> Option<Term> {
-    let (d, s, b) = (obs.d, obs.sd_d, obs.b);
+fn banded(obs: &DeformObs, m: f64, tau: f64) -> Option<Raw> {
+    let (d, s) = (obs.d, obs.sd_d);
     let v_lo = (0.005 * s).ln();
     let v_mid = (0.2 * s).ln();
     let v_hi = (d.max(0.0) + 8.0 * s).ln();
@@ -258,12 +302,13 @@ fn banded(obs: &DeformObs, m: f64, tau: f64) -> Option<Term> {
         }
         let np = (((z - a) / width).ceil() as usize).clamp(1, most);
         let h = (z - a) / np as f64;
+        let ln_h = (0.5 * h).ln() + norm;
         for p in 0..np {
             let centre = a + h * (p as f64 + 0.5);
             for q in 0..4 {
                 let v = centre + 0.5 * h * GL_T[q];
                 let (zv, zd) = (v - m, d - v.exp());
-                lw[n] = (0.5 * h * GL_W[q]).ln() + norm - 0.5 * zv * zv * it2 - 0.5 * zd * zd * is2;
+                lw[n] = ln_h + GL_LNW[q] - 0.5 * zv * zv * it2 - 0.5 * zd * zd * is2;
                 vs[n] = v;
                 mx = mx.max(lw[n]);
                 n += 1;
@@ -307,19 +352,24 @@ fn banded(obs: &DeformObs, m: f64, tau: f64) -> Option<Term> {
     }
     let e = s1 / sw;
     let var = (s2 / sw - e * e).max(0.0);
-    Some(Term {
-        log_like: mx + sw.ln(),
-        mean_u: obs.c - b * e,
-        var_u: b * b * var,
+    Some(Raw {
+        lmax: mx,
+        lin: sw,
+        mean_v: e,
+        var_v: var,
     })
 }
 
-/// Adaptive Gauss–Hermite around the mode of the integrand (module docs).
-fn adaptive(obs: &DeformObs, m: f64, tau: f64) -> Term {
-    let (d, b, s) = (obs.d, obs.b, obs.sd_d);
+/// Adaptive Gauss–Hermite around the mode of the integrand (module docs); the Newton
+/// search starts at `*mode` if finite, and the centre of the rule is written there.
+fn adaptive(obs: &DeformObs, m: f64, tau: f64, mode: &mut f64) -> Raw {
+    let (d, s) = (obs.d, obs.sd_d);
     let (it2, is2) = (1.0 / (tau * tau), 1.0 / (s * s));
-    // Start: precision-weighted compromise of the prior mode and ln d.
-    let mut v = if d > 0.0 {
+    // Start: the previous mode, else the precision-weighted compromise of the prior
+    // mode and ln d.
+    let mut v = if mode.is_finite() {
+        mode.clamp(V_RANGE.0, V_RANGE.1)
+    } else if d > 0.0 {
         let pd = d * d * is2;
         (m * it2 + d.ln() * pd) / (it2 + pd)
     } else {
@@ -338,7 +388,8 @@ fn adaptive(obs: &DeformObs, m: f64, tau: f64) -> Term {
         // (a Gauss–Hermite rule a little off-centre is still exact for a Gaussian): a
         // step that small is not taken, and the rule is centred at v with the
         // curvature there (one exponential fewer per term).
-        if step.abs() < 1e-3 / (-curv).sqrt() {
+        // (|step| < 1e-3·sd, squared: no root, no division.)
+        if step * step * -curv < 1e-6 {
             break;
         }
         v = (v + step).clamp(V_RANGE.0, V_RANGE.1);
@@ -360,7 +411,9 @@ fn adaptive(obs: &DeformObs, m: f64, tau: f64) -> Term {
             let zd = d - e;
             lw[kk] = GH_LNW[kk] - 0.5 * zv * zv * it2 - 0.5 * zd * zd * is2;
             vs[kk] = vk;
-            mx = mx.max(lw[kk]);
+            if lw[kk] > mx {
+                mx = lw[kk];
+            }
         }
     }
     let (mut sw, mut s1, mut s2) = (0.0, 0.0, 0.0);
@@ -372,10 +425,12 @@ fn adaptive(obs: &DeformObs, m: f64, tau: f64) -> Term {
     }
     let ev = s1 / sw;
     let vv = (s2 / sw - ev * ev).max(0.0);
-    Term {
-        log_like: mx - LN_2PI + (sw * base / (tau * s)).ln(),
-        mean_u: obs.c - b * ev,
-        var_u: b * b * vv,
+    *mode = v;
+    Raw {
+        lmax: mx - LN_2PI,
+        lin: sw * base / (tau * s),
+        mean_v: ev,
+        var_v: vv,
     }
 }
 
@@ -392,27 +447,86 @@ pub fn posteriors(
     var_u: &mut [f64],
 ) -> (usize, f64) {
     let k = w.len();
+    let mut ln_w = [0.0; MAX_COMPONENTS];
+    let mut modes = [f64::NAN; MAX_COMPONENTS];
+    for j in 0..k {
+        ln_w[j] = w[j].ln();
+    }
+    let comps = Comps {
+        w,
+        ln_w: &ln_w[..k],
+        mu,
+        sd,
+    };
+    posteriors_warm(obs, &comps, q, mean_u, var_u, &mut modes[..k])
+}
+
+/// A mixture as the E-step reads it: weights with their logarithms, means, sds.
+struct Comps<'a> {
+    w: &'a [f64],
+    ln_w: &'a [f64],
+    mu: &'a [f64],
+    sd: &'a [f64],
+}
+
+/// [`posteriors`] with the weights' logarithms given and each component's Newton
+/// search warm-started from `modes[j]` (updated; see [`raw_term`]).
+fn posteriors_warm(
+    obs: &DeformObs,
+    c: &Comps,
+    q: &mut [f64],
+    mean_u: &mut [f64],
+    var_u: &mut [f64],
+    modes: &mut [f64],
+) -> (usize, f64) {
+    let k = c.w.len();
+    let mut lin = [0.0; MAX_COMPONENTS];
     let mut mx = f64::NEG_INFINITY;
     for j in 0..k {
-        let t = component_term(obs, mu[j], sd[j]);
-        q[j] = w[j].ln() + t.log_like;
-        mean_u[j] = t.mean_u;
-        var_u[j] = t.var_u;
+        let r = raw_term(obs, c.mu[j], c.sd[j], &mut modes[j]);
+        q[j] = c.ln_w[j] + r.lmax;
+        lin[j] = r.lin;
+        mean_u[j] = obs.c - obs.b * r.mean_v;
+        var_u[j] = obs.b * obs.b * r.var_v;
         mx = mx.max(q[j]);
+    }
+    // qⱼ ∝ wⱼ·Iᵢⱼ = e^{ln wⱼ + lmaxⱼ − mx}·linⱼ: one logarithm per event (for ln p).
+    if mx.is_finite() {
+        let mut sum = 0.0;
+        let mut e = [0.0; MAX_COMPONENTS];
+        for j in 0..k {
+            e[j] = (q[j] - mx).exp() * lin[j];
+            sum += e[j];
+        }
+        if sum > 0.0 && sum.is_finite() {
+            let mut arg = 0;
+            for j in 0..k {
+                q[j] = e[j] / sum;
+                if q[j] > q[arg] {
+                    arg = j;
+                }
+            }
+            return (arg, mx + sum.ln());
+        }
+        // (A `lin` out of range: the log-space form below.)
+        for j in 0..k {
+            q[j] += lin[j].ln();
+        }
+        mx = q[..k].iter().copied().fold(f64::NEG_INFINITY, f64::max);
     }
     if !mx.is_finite() {
         // No component can have produced this observation (every integral
         // underflowed): no evidence, so the weights are the posterior, and the
         // log-density is a finite stand-in for −∞.
-        let tw: f64 = w.iter().sum();
+        let tw: f64 = c.w.iter().sum();
         let mut arg = 0;
         for j in 0..k {
-            q[j] = w[j] / tw;
+            q[j] = c.w[j] / tw;
             if q[j] > q[arg] {
                 arg = j;
             }
             if !(mean_u[j].is_finite() && var_u[j].is_finite()) {
-                (mean_u[j], var_u[j]) = (mu[j], sd[j] * sd[j]);
+                (mean_u[j], var_u[j]) = (c.mu[j], c.sd[j] * c.sd[j]);
             }
         }
         return (arg, -1e300);
@@ -562,31 +676,58 @@ impl Sums {
 }
 
 /// One EM step from `p` on `threads` threads (`scratch`: one [`Sums`] per block, reused
-/// across steps); returns the new parameters and the mean log-likelihood of `p`.
-fn em_step(obs: &[DeformObs], p: &P, floor: f64, threads: usize, scratch: &mut [Sums]) -> (P, f64) {
+/// across steps; `modes`: each event's and component's last quadrature centre,
+/// `modes[i·k + j]`, updated); returns the new parameters and the mean log-likelihood
+/// of `p`.
+fn em_step(
+    obs: &[DeformObs],
+    p: &P,
+    floor: f64,
+    threads: usize,
+    scratch: &mut [Sums],
+    modes: &mut [f64],
+) -> (P, f64) {
     let k = p.k;
     let blocks = obs.len().div_ceil(E_BLOCK);
     let scratch = &mut scratch[..blocks];
     let threads = threads.clamp(1, blocks.max(1));
+    let mut ln_w = [0.0; MAX_COMPONENTS];
+    for j in 0..k {
+        ln_w[j] = p.w[j].ln();
+    }
+    let comps = Comps {
+        w: &p.w[..k],
+        ln_w: &ln_w[..k],
+        mu: &p.m[..k],
+        sd: &p.s[..k],
+    };
+    let comps = &comps;
     // One run of whole blocks into its slots of `scratch`.
-    let run = |evs: &[DeformObs], outs: &mut [Sums]| {
-        for (b, out) in evs.chunks(E_BLOCK).zip(outs.iter_mut()) {
-            *out = block_sums(b, p);
+    let run = |evs: &[DeformObs], modes: &mut [f64], outs: &mut [Sums]| {
+        for ((b, md), out) in evs
+            .chunks(E_BLOCK)
+            .zip(modes.chunks_mut(E_BLOCK * k))
+            .zip(outs.iter_mut())
+        {
+            *out = block_sums(b, comps, md);
         }
     };
     if threads == 1 {
-        run(obs, scratch);
+        run(obs, modes, scratch);
     } else {
         // Contiguous runs of blocks per thread; the calling thread takes the first.
         let per = blocks.div_ceil(threads);
         std::thread::scope(|sc| {
-            let mut runs = obs.chunks(per * E_BLOCK).zip(scratch.chunks_mut(per));
+            let mut runs = obs
+                .chunks(per * E_BLOCK)
+                .zip(modes.chunks_mut(per * E_BLOCK * k))
+                .zip(scratch.chunks_mut(per));
             let first = runs.next();
-            for (evs, outs) in runs {
-                sc.spawn(move || run(evs, outs));
+            for ((evs, md), outs) in runs {
+                sc.spawn(move || run(evs, md, outs));
             }
-            if let Some((evs, outs)) = first {
-                run(evs, outs);
+            if let Some(((evs, md), outs)) = first {
+                run(evs, md, outs);
             }
         });
     }
@@ -608,9 +749,10 @@ fn em_step(obs: &[DeformObs], p: &P, floor: f64, threads: usize, scratch: &mut [
     (out, t.ll / obs.len() as f64)
 }
 
-/// The E-step's sums over `obs` under `p`, in event order.
-fn block_sums(obs: &[DeformObs], p: &P) -> Sums {
-    let k = p.k;
+/// The E-step's sums over `obs` under `c`, in event order (`modes`: as in [`em_step`],
+/// for these events).
+fn block_sums(obs: &[DeformObs], c: &Comps, modes: &mut [f64]) -> Sums {
+    let k = c.w.len();
     let mut q = [0.0; MAX_COMPONENTS];
     let mut eu = [0.0; MAX_COMPONENTS];
     let mut vu = [0.0; MAX_COMPONENTS];
@@ -619,16 +761,8 @@ fn block_sums(obs: &[DeformObs], p: &P) -> Sums {
     // the variances ≥ 1e-4, so no cancellation to speak of).
     let mut acc = Sums::ZERO;
     let Sums { n, s1, s2, ll } = &mut acc;
-    for o in obs {
-        let (_, lp) = posteriors(
-            o,
-            &p.w[..k],
-            &p.m[..k],
-            &p.s[..k],
-            &mut q[..k],
-            &mut eu[..k],
-            &mut vu[..k],
-        );
+    for (o, md) in obs.iter().zip(modes.chunks_mut(k)) {
+        let (_, lp) = posteriors_warm(o, c, &mut q[..k], &mut eu[..k], &mut vu[..k], md);
         *ll += lp;
         for j in 0..k {
             n[j] += q[j];
@@ -639,28 +773,67 @@ fn block_sums(obs: &[DeformObs], p: &P) -> Sums {
     acc
 }
 
-/// EM with SQUAREM from `p` to convergence; (params, mean ll, steps, converged).
-fn run_em(obs: &[DeformObs], mut p: P, opts: &DeconvOptions) -> (P, f64, usize, bool) {
+/// How a run of EM ended.
+struct EmRun {
+    p: P,
+    /// Mean log-likelihood at `p`.
+    ll: f64,
+    steps: usize,
+    converged: bool,
+    /// Stopped because it came near an optimum already found (see [`near`]).
+    merged: bool,
+}
+
+/// EM with SQUAREM from `p` to convergence: a round's gain in mean log-likelihood
+/// within `opts.tol` — with `strict`, of a round whose extrapolation was kept (or not
+/// tried). Where the likelihood has a flat ridge (two components sharing one
+/// population) a rejected extrapolation leaves a round of plain EM, which creeps
+/// along the ridge at about the tolerance with 1e-6 nats still to go: where the fit
+/// stopped then was chance. With `known` (optima other starts reached, with their
+/// likelihoods) the run stops early, `merged`, once its parameters are [`near`] one
+/// of them at a lower likelihood: it is on its way to an answer already known, and
+/// finishing it would only pay again for that answer.
+fn run_em(
+    obs: &[DeformObs],
+    mut p: P,
+    opts: &DeconvOptions,
+    strict: bool,
+    known: &[(P, f64)],
+) -> EmRun {
     let k = p.k;
     let mut scratch = vec![Sums::ZERO; obs.len().div_ceil(E_BLOCK)];
+    let mut modes = vec![f64::NAN; obs.len() * k];
     let mut steps = 0;
     let mut prev_ll = f64::NEG_INFINITY;
+    let mut rejected = false;
     let (mut t0, mut t1, mut t2, mut tn) = (
         [0.0; 3 * MAX_COMPONENTS],
         [0.0; 3 * MAX_COMPONENTS],
         [0.0; 3 * MAX_COMPONENTS],
         [0.0; 3 * MAX_COMPONENTS],
     );
+    let (floor, threads) = (opts.var_floor, opts.threads);
+    let end = |p, ll, steps, converged, merged| EmRun {
+        p,
+        ll,
+        steps,
+        converged,
+        merged,
+    };
     loop {
-        let (p1, ll0) = em_step(obs, &p, opts.var_floor, opts.threads, &mut scratch);
+        let (p1, ll0) = em_step(obs, &p, floor, threads, &mut scratch, &mut modes);
         steps += 1;
-        if (ll0 - prev_ll).abs() <= opts.tol {
-            return (p, ll0, steps, true);
+        let gain = ll0 - prev_ll;
+        if gain.abs() <= opts.tol && !rejected {
+            return end(p, ll0, steps, true, false);
         }
         if steps >= opts.max_iter {
-            return (p, ll0, steps, false);
+            return end(p, ll0, steps, false, false);
         }
-        let (p2, ll1) = em_step(obs, &p1, opts.var_floor, opts.threads, &mut scratch);
+        if known.iter().any(|(kp, kll)| ll0 < *kll && near(&p, kp)) {
+            return end(p, ll0, steps, false, true);
+        }
+        let (p2, ll1) = em_step(obs, &p1, floor, threads, &mut scratch, &mut modes);
         steps += 1;
         p.to_vec(&mut t0);
         p1.to_vec(&mut t1);
@@ -674,6 +847,7 @@ fn run_em(obs: &[DeformObs], mut p: P, opts: &DeconvOptions) -> (P, f64, usize, 
         }
         let alpha = if vv > 0.0 { -(rr / vv).sqrt() } else { -1.0 };
         let mut next = p2;
+        rejected = false;
         if alpha < -1.0 {
             let a = alpha.max(-64.0);
             for i in 0..3 * k {
@@ -681,12 +855,14 @@ fn run_em(obs: &[DeformObs], mut p: P, opts: &DeconvOptions) -> (P, f64, usize, 
                 let v = t2[i] - 2.0 * t1[i] + t0[i];
                 tn[i] = t0[i] - 2.0 * a * r + a * a * v;
             }
-            if let Some(pe) = P::from_vec(k, &tn, opts.var_floor) {
+            if let Some(pe) = P::from_vec(k, &tn, floor) {
                 // Stabilise with one EM step; keep it only if it did not lose likelihood.
-                let (ps, lle) = em_step(obs, &pe, opts.var_floor, opts.threads, &mut scratch);
+                let (ps, lle) = em_step(obs, &pe, floor, threads, &mut scratch, &mut modes);
                 steps += 1;
                 if lle.is_finite() && lle >= ll1 {
                     next = ps;
+                } else {
+                    rejected = strict;
                 }
             }
         }
@@ -694,6 +870,36 @@ fn run_em(obs: &[DeformObs], mut p: P, opts: &DeconvOptions) -> (P, f64, usize, 
         prev_ll = ll0;
         p = next;
     }
+}
+
+/// How close (components matched by rank of mean) a run must come to a known optimum
+/// to count as on its way there: every weight and sd within 5 % (in ln), every mean
+/// within 0.05 sd. Distinct local optima of a mixture are different decompositions,
+/// far apart on this scale; the screening tolerance leaves a run of the same optimum
+/// about 0.02 away along the likelihood's flat directions.
+const NEAR: f64 = 0.05;
+
+/// [`NEAR`]: whether `a` and `b` are the same decomposition to within it.
+fn near(a: &P, b: &P) -> bool {
+    let k = a.k;
+    if b.k != k {
+        return false;
+    }
+    let (ia, ib) = (by_mean(a), by_mean(b));
+    (0..k).all(|r| {
+        let (x, y) = (ia[r], ib[r]);
+        let sd = a.s[x].min(b.s[y]);
+        (a.m[x] - b.m[y]).abs() <= NEAR * sd
+            && (a.s[x] / b.s[y]).ln().abs() <= NEAR
+            && (a.w[x] / b.w[y]).ln().abs() <= NEAR
+    })
+}
+
+/// The labels of `p` in order of increasing mean.
+fn by_mean(p: &P) -> [usize; MAX_COMPONENTS] {
+    let mut idx = [0, 1, 2, 3, 4, 5, 6, 7];
+    idx[..p.k].sort_by(|&x, &y| p.m[x].total_cmp(&p.m[y]));
+    idx
 }
 
 fn finish(obs: &[DeformObs], p: P, ll: f64, steps: usize, conv: bool, sorted: bool) -> DeconvFit {
@@ -766,13 +972,15 @@ pub fn refine(
     opts: &DeconvOptions,
 ) -> Result<DeconvFit, MixtureError> {
     check(obs, opts)?;
-    let (p, ll, it, conv) = run_em(obs, P::from_gmm(start, opts.var_floor), opts);
-    Ok(finish(obs, p, ll, it, conv, false))
+    let r = run_em(obs, P::from_gmm(start, opts.var_floor), opts, true, &[]);
+    Ok(finish(obs, r.p, r.ll, r.steps, r.converged, false))
 }
 
-/// The deconvolved fit from several starting models (each run to convergence; the
-/// highest likelihood wins, the earliest on ties), components sorted by mean. Every
-/// start must have the same number of components.
+/// The deconvolved fit from several starting models (the highest likelihood wins,
+/// the earliest on ties; screened as the module docs say), components sorted by mean.
+/// Every start must have the same number of components. `n_iter` counts the EM steps
+/// of the subsample's screening too (each ~n/2048 times cheaper than one on all
+/// events).
 ///
 /// # Errors
 /// As [`refine`], and [`MixtureError::NoComponents`] when `starts` is empty.
@@ -790,29 +998,79 @@ pub fn fit_from_starts(
         tol: opts.tol.max(SCREEN_TOL),
         ..*opts
     };
-    let mut best: Option<(P, f64, usize, bool)> = None;
+    let mut candidates: Vec<P> = starts
+        .iter()
+        .map(|s| P::from_gmm(s, opts.var_floor))
+        .collect();
     let mut steps = 0;
-    for s in starts {
-        let r = run_em(obs, P::from_gmm(s, opts.var_floor), &screen);
-        steps += r.2;
-        if best.as_ref().is_none_or(|b| r.1 > b.1) {
-            best = Some(r);
-        }
+    // Many events: the starts screened on a subsample first; those that lead to
+    // distinct optima there (best first) are the full data's starts — usually one.
+    // (From its own start, not from the subsample's optimum: that one's outlier
+    // component, fitted to a few dozen events, is further along the likelihood's flat
+    // direction from the full data's answer than the start is.)
+    if obs.len() >= SUBSAMPLE_FROM && candidates.len() > 1 {
+        let sub: Vec<DeformObs> = obs.iter().step_by(obs.len() / SUBSAMPLE).copied().collect();
+        let mut found = screen_starts(&sub, &candidates, &screen, &mut steps);
+        found.sort_by(|a, b| b.1.ll.total_cmp(&a.1.ll));
+        candidates = found.iter().map(|(i, _)| candidates[*i]).collect();
     }
-    let (p, ll, _, conv) = best.ok_or(MixtureError::NoComponents(0))?;
-    let (p, ll, conv) = if screen.tol > opts.tol && conv {
-        let r = run_em(obs, p, opts);
-        steps += r.2;
-        (r.0, r.1, r.3)
+    let b = if candidates.len() == 1 {
+        // One start: straight to `tol`.
+        let r = run_em(obs, candidates[0], opts, true, &[]);
+        steps += r.steps;
+        r
     } else {
-        (p, ll, conv)
+        let found = screen_starts(obs, &candidates, &screen, &mut steps);
+        // The highest likelihood, the earliest on ties.
+        found
+            .into_iter()
+            .map(|(_, r)| r)
+            .reduce(|b, r| if r.ll > b.ll { r } else { b })
+            .ok_or(MixtureError::NoComponents(0))?
+    };
+
+    let (p, ll, conv) = if screen.tol > opts.tol && b.converged && candidates.len() > 1 {
+        let r = run_em(obs, b.p, opts, true, &[]);
+        steps += r.steps;
+        (r.p, r.ll, r.converged)
+    } else {
+        (b.p, b.ll, b.converged)
     };
     Ok(finish(obs, p, ll, steps, conv, true))
+}
+
+/// Every start in `starts` from its point to `screen`'s tolerance, except that a start
+/// that comes [`near`] an optimum an earlier one reached (at a lower likelihood) stops
+/// there: it would reach the same answer. Returns the runs that were not merged with
+/// their start's index, in start order (the first always is); adds the steps taken
+/// to `steps`.
+fn screen_starts(
+    obs: &[DeformObs],
+    starts: &[P],
+    screen: &DeconvOptions,
+    steps: &mut usize,
+) -> Vec<(usize, EmRun)> {
+    let mut known: Vec<(P, f64)> = Vec::with_capacity(starts.len());
+    let mut found = Vec::with_capacity(starts.len());
+    for (i, &s) in starts.iter().enumerate() {
+        let r = run_em(obs, s, screen, false, &known);
+        *steps += r.steps;
+        if !r.merged {
+            known.push((r.p, r.ll));
+            found.push((i, r));
+        }
+    }
+    found
 }
 
 /// Tolerance (change of the mean log-likelihood per event, nats) to which every start
 /// of [`fit_from_starts`] runs before the best one alone goes on.
 const SCREEN_TOL: f64 = 1e-6;
+
+/// Events from which [`fit_from_starts`] screens its starts on a subsample first …
+const SUBSAMPLE_FROM: usize = 8 * 1024;
+/// … of about this many events (every ⌊n/2048⌋-th).
+const SUBSAMPLE: usize = 2048;
 
 /// Starting models for k components: `plain` (the plain mixture's fit of the measured
 /// ln K, if any, with its sds shrunk by the median measurement error so that the
@@ -876,6 +1134,13 @@ mod tests {
         }
         let m = s1 / s0;
         (s0.ln(), m, s2 / s0 - m * m)
+    }
+
+    #[test]
+    fn gauss_legendre_tables() {
+        for q in 0..4 {
+            assert!((GL_LNW[q] - GL_W[q].ln()).abs() < 1e-15, "node {q}");
+        }
     }
 
     #[test]
@@ -1063,6 +1328,167 @@ mod tests {
         let again = refine(&obs, &r.model, &DeconvOptions::default()).unwrap();
         assert!((again.log_likelihood - r.log_likelihood).abs() < 1e-7);
         assert!((again.model.means()[1] - r.model.means()[1]).abs() < 1e-3);
+    }
+
+    /// The E-step's posteriors (the integrals' logarithms deferred to one per event)
+    /// are those of the terms' log-densities combined in log space.
+    #[test]
+    fn posteriors_match_the_terms() {
+        let law = DirectLaw::default();
+        let mut rng = Rng::new(21);
+        let (w, mu, sd) = ([0.05, 0.5, 0.45], [-2.8, -1.7, 0.9], [0.5, 0.3, 1.2]);
+        for i in 0..400 {
+            let u = mu[i % 3] + sd[i % 3] * rng.normal();
+            let area = rng.range(60.0, 225.0);
+            let o = obs_for(&mut rng, &law, u, area, 1.1e-3);
+            let (mut q, mut eu, mut vu) = ([0.0; 3], [0.0; 3], [0.0; 3]);
+            let (arg, lp) = posteriors(&o, &w, &mu, &sd, &mut q, &mut eu, &mut vu);
+            let t: Vec<Term> = (0..3).map(|j| component_term(&o, mu[j], sd[j])).collect();
+            let a: Vec<f64> = (0..3).map(|j| w[j].ln() + t[j].log_like).collect();
+            let mx = a.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            let sum: f64 = a.iter().map(|x| (x - mx).exp()).sum();
+            assert!(
+                (lp - (mx + sum.ln())).abs() < 1e-12 * (1.0 + lp.abs()),
+                "{o:?}"
+            );
+            for j in 0..3 {
+                assert!((q[j] - (a[j] - mx).exp() / sum).abs() < 1e-12, "{o:?} q{j}");
+                assert_eq!((eu[j], vu[j]), (t[j].mean_u, t[j].var_u));
+            }
+            assert!(q[arg] >= q.iter().copied().fold(0.0, f64::max));
+        }
+    }
+
+    /// A term whose Newton search starts at the mode of a nearby component (the
+    /// previous EM step's) is the term started cold, to well within the quadrature's
+    /// own error (up to 7e-5 against brute force, `quadrature_matches_brute_force`):
+    /// the rule is centred within 1e-3 posterior sds of the mode either way, and only
+    /// where the integrand is far from Gaussian (a stiff event under a broad
+    /// component) does that show, at a few 1e-7.
+    #[test]
+    fn warm_started_terms_are_the_cold_ones() {
+        let law = DirectLaw::default();
+        let mut rng = Rng::new(8);
+        let mut worst: f64 = 0.0;
+        for i in 0..2000 {
+            let (mu, sd) = [(-1.7, 0.3), (0.9, 0.3), (-2.8, 0.5), (0.5, 1.2)][i % 4];
+            let u = mu + sd * rng.normal();
+            let area = rng.range(60.0, 225.0);
+            let o = obs_for(&mut rng, &law, u, area, 1.1e-3);
+            let cold = component_term(&o, mu, sd);
+            // The mode under a component moved by up to 0.1 in mean and 10 % in sd.
+            let mut mode = f64::NAN;
+            let (dm, ds) = (rng.range(-0.1, 0.1), rng.range(0.9, 1.1));
+            raw_term(&o, mu + dm, sd * ds, &mut mode);
+            let warm = raw_term(&o, mu, sd, &mut mode).term(&o);
+            let err = (warm.log_like - cold.log_like).abs();
+            worst = worst.max(err);
+            assert!(err < 2e-6, "{o:?} {mu} {sd}: {warm:?} vs {cold:?}");
+            assert!((warm.mean_u - cold.mean_u).abs() < 1e-5 * (1.0 + cold.var_u.sqrt()));
+            assert!((warm.var_u - cold.var_u).abs() < 1e-4 * cold.var_u + 1e-9);
+        }
+        eprintln!("worst |Δ ln I| warm vs cold = {worst:.2e}");
+    }
+
+    /// The fit of many events (starts screened on a subsample, runs merged when they
+    /// come near an optimum already found) reaches the optimum that running every
+    /// start on all events to convergence and keeping the best reaches.
+    #[test]
+    fn screening_shortcuts_reach_the_same_optimum() {
+        let law = DirectLaw::default();
+        for seed in [1, 2] {
+            let mut rng = Rng::new(seed);
+            let obs: Vec<DeformObs> = (0..SUBSAMPLE_FROM + 500)
+                .map(|i| {
+                    let (mu, sd) = match i % 20 {
+                        0 => (-2.9, 0.5),
+                        1..=10 => (-1.7, 0.3),
+                        _ => (0.9, 0.3),
+                    };
+                    let (u, area) = (mu + sd * rng.normal(), rng.range(60.0, 225.0));
+                    obs_for(&mut rng, &law, u, area, 1.1e-3)
+                })
+                .collect();
+            let x: Vec<f64> = obs.iter().filter_map(DeformObs::ln_k_measured).collect();
+            let plain = crate::mixture::fit(
+                &x,
+                &crate::mixture::FitOptions {
+                    components: crate::mixture::Components::Fixed(3),
+                    ..Default::default()
+                },
+            )
+            .unwrap();
+            let starts = default_starts(&obs, 3, Some(&plain.model));
+            assert_eq!(starts.len(), 2);
+            let opts = DeconvOptions::default();
+            let fast = fit_from_starts(&obs, &starts, &opts).unwrap();
+            let full = starts
+                .iter()
+                .map(|s| refine(&obs, s, &opts).unwrap())
+                .reduce(|b, r| {
+                    if r.log_likelihood > b.log_likelihood {
+                        r
+                    } else {
+                        b
+                    }
+                })
+                .unwrap();
+            assert!(fast.converged);
+            assert!(
+                (fast.log_likelihood - full.log_likelihood).abs() < 1e-7,
+                "seed {seed}: {} vs {}",
+                fast.log_likelihood,
+                full.log_likelihood
+            );
+            let mut sorted = full.model.clone();
+            sorted = Gmm::new(
+                sorted.weights().to_vec(),
+                sorted.means().to_vec(),
+                sorted.sds().to_vec(),
+            )
+            .unwrap();
+            for j in 0..3 {
+                assert!(
+                    (fast.model.means()[j] - sorted.means()[j]).abs() < 2e-3,
+                    "{j}"
+                );
+                assert!(
+                    (fast.model.sds()[j] / sorted.sds()[j] - 1.0).abs() < 5e-3,
+                    "{j}"
+                );
+                assert!(
+                    (fast.model.weights()[j] - sorted.weights()[j]).abs() < 1e-3,
+                    "{j}"
+                );
+            }
+        }
+    }
+
+    /// `near` matches components by the rank of their means, and a change of 10 % in
+    /// one weight is not near.
+    #[test]
+    fn near_is_label_free_and_tight() {
+        let g = Gmm::new(
+            vec![0.1, 0.5, 0.4],
+            vec![-2.8, -1.7, 0.9],
+            vec![0.5, 0.3, 0.3],
+        )
+        .unwrap();
+        let a = P::from_gmm(&g, 1e-4);
+        let mut b = a;
+        b.w.swap(0, 2);
+        b.m.swap(0, 2);
+        b.s.swap(0, 2);
+        assert!(near(&a, &b) && near(&b, &a));
+        let mut c = a;
+        c.m[1] += 0.01;
+        c.s[2] *= 1.03;
+        assert!(near(&a, &c));
+        c.w[0] *= 1.1;
+        assert!(!near(&a, &c));
+        let mut d = a;
+        d.m[2] += 0.05 * 0.3 * 1.01;
+        assert!(!near(&a, &d));
     }
 
     /// The E-step on several threads gives the fit of one, bit for bit: the sums are
