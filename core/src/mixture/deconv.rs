@@ -692,8 +692,8 @@ fn em_step(
     let scratch = &mut scratch[..blocks];
     let threads = threads.clamp(1, blocks.max(1));
     let mut ln_w = [0.0; MAX_COMPONENTS];
-    for j in 0..k {
-        ln_w[j] = p.w[j].ln();
+    for (l, w) in ln_w.iter_mut().zip(&p.w[..k]) {
+        *l = w.ln();
     }
     let comps = Comps {
         w: &p.w[..k],
