@@ -63,6 +63,8 @@ use guvsort_proto::{
 
 #[cfg(feature = "iceoryx2")]
 pub mod iceoryx2;
+#[cfg(all(feature = "iceoryx2", unix))]
+pub mod shm_permissions;
 #[cfg(feature = "zenoh")]
 pub mod zenoh;
 
@@ -235,6 +237,83 @@ pub trait DecisionSink {
 
     /// The counters so far.
     fn stats(&self) -> SinkStats;
+}
+
+/// How a zenoh session takes part in the network.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub enum ZenohMode {
+    /// A peer: listens and/or connects on explicit endpoints, routes for its clients
+    /// (the default; a sorter that clients connect to directly).
+    #[default]
+    Peer,
+    /// A client of one router or peer (the first of the connect endpoints that
+    /// answers): every message goes through it. Behind a lab router, every process is
+    /// a client — a zenoh router does not pass declarations between peers that scout
+    /// for each other (gossip is off here), and only what goes through the router is
+    /// seen by its access control.
+    Client,
+}
+
+/// Who a zenoh session is and whom it trusts (feature `zenoh-tls`): mutual TLS with a
+/// lab CA, and zenoh's username/password authentication. Only paths: no key or password
+/// is ever inline in a config. Empty (the default): plain TCP, no authentication.
+///
+/// A router's access control (`deploy/zenoh/router-lab.json5`) knows a process by its
+/// certificate's common name and its username; `deploy/zenoh/make-lab-certs.sh` makes
+/// the CA, the certificates and the keys.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct ZenohSecurity {
+    /// The lab CA's certificate (PEM). Listeners accept only clients with a
+    /// certificate it signed (mutual TLS); connectors check the listener against it.
+    pub root_ca: Option<std::path::PathBuf>,
+    /// This process's certificate (PEM), signed by the lab CA; its common name is the
+    /// identity the router's access control knows. Used to connect and to listen.
+    pub certificate: Option<std::path::PathBuf>,
+    /// The certificate's private key (PEM, unencrypted; keep it mode 0600).
+    pub private_key: Option<std::path::PathBuf>,
+    /// Username for zenoh's user/password authentication (needs `password_file`).
+    pub user: Option<String>,
+    /// A file whose first line is the password (keep it mode 0600).
+    pub password_file: Option<std::path::PathBuf>,
+}
+
+impl ZenohSecurity {
+    /// Nothing set: plain TCP, no authentication.
+    pub fn is_empty(&self) -> bool {
+        *self == ZenohSecurity::default()
+    }
+
+    /// Reads the password file: its first line, without the line end.
+    ///
+    /// # Errors
+    ///
+    /// [`TransportError::Config`] naming the file, if it cannot be read or is empty;
+    /// if a password file is given without a user, or a user without one.
+    pub fn password(&self) -> Result<Option<String>, TransportError> {
+        match (&self.user, &self.password_file) {
+            (None, None) => Ok(None),
+            (Some(u), None) => Err(TransportError::Config(format!(
+                "zenoh user {u:?} has no password file (give one with the user)"
+            ))),
+            (None, Some(p)) => Err(TransportError::Config(format!(
+                "zenoh password file {}: no user given with it",
+                p.display()
+            ))),
+            (Some(_), Some(p)) => {
+                let text = std::fs::read_to_string(p).map_err(|e| {
+                    TransportError::Config(format!("zenoh password file {}: {e}", p.display()))
+                })?;
+                let line = text.lines().next().unwrap_or("");
+                if line.is_empty() {
+                    return Err(TransportError::Config(format!(
+                        "zenoh password file {}: the first line (the password) is empty",
+                        p.display()
+                    )));
+                }
+                Ok(Some(line.to_owned()))
+            }
+        }
+    }
 }
 
 /// The service names (iceoryx2) or key expressions (zenoh) of one instrument (their

@@ -11,6 +11,19 @@
 //! socket is opened), the sorter usually listens (`tcp/127.0.0.1:PORT`) and clients
 //! connect, retrying every 100 ms rising to 1 s until the listener is there.
 //!
+//! Behind a lab router ([`SessionConfig::mode`] = [`ZenohMode::Client`](crate::ZenohMode)):
+//! the session is a zenoh client of the one router it connects to, so that every
+//! message passes the router's access control; the open fails if the router cannot be
+//! reached (or refuses this session) within [`CLIENT_CONNECT_TIMEOUT`].
+//!
+//! **Security** (feature `zenoh-tls`, [`SessionConfig::security`]): with a certificate
+//! and key the session uses mutual TLS (`tls/HOST:PORT` endpoints; a plain `tcp/`
+//! endpoint is then refused), checking the other side against the lab CA; with a user
+//! and password file, zenoh's user/password authentication. Every file is checked
+//! before zenoh sees it, so a missing one is an error naming the setting and the path.
+//! [`Router`] runs a router from a zenoh config file in process
+//! (`deploy/zenoh/router-lab.json5`: TLS, usrpwd, access control).
+//!
 //! Reliability is zenoh's default (reliable; the per-publisher setting is unstable API).
 //!
 //! | key | publisher settings | why |
@@ -68,13 +81,109 @@ use super::{
     DecisionSink, EventSource, Incoming, ServiceNames, SinkStats, SourceStats, TransportError,
 };
 
-/// Endpoints of a session.
+/// Endpoints of a session, and how it authenticates.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct SessionConfig {
-    /// Endpoints to listen on, e.g. `tcp/127.0.0.1:7447`.
+    /// Endpoints to listen on, e.g. `tcp/127.0.0.1:7447` (or `tls/…`).
     pub listen: Vec<String>,
-    /// Endpoints to connect to (retried until they answer).
+    /// Endpoints to connect to (retried until they answer), e.g. `tls/router.lab:7447`.
     pub connect: Vec<String>,
+    /// Certificates and credentials (feature `zenoh-tls`); empty: none.
+    pub security: crate::ZenohSecurity,
+    /// Peer (default) or client (everything through one router: a lab router's
+    /// access control sees every message).
+    pub mode: crate::ZenohMode,
+}
+
+/// How long a session in client mode tries to reach its router before the open fails.
+pub const CLIENT_CONNECT_TIMEOUT: Duration = Duration::from_secs(5);
+
+/// A file the zenoh config names, checked before zenoh sees it, so that the error names
+/// the setting and the path (zenoh's own says neither clearly, and for a connecting
+/// session it would only be logged while the connection is retried).
+fn readable(what: &str, p: &std::path::Path) -> Result<String, TransportError> {
+    std::fs::File::open(p)
+        .map_err(|e| TransportError::Config(format!("zenoh {what} {}: {e}", p.display())))?;
+    p.to_str().map(str::to_owned).ok_or_else(|| {
+        TransportError::Config(format!("zenoh {what} {}: not valid UTF-8", p.display()))
+    })
+}
+
+/// The TLS and user/password parts of a zenoh config.
+fn apply_security(
+    c: &mut Config,
+    sec: &crate::ZenohSecurity,
+    endpoints: &[String],
+) -> Result<(), TransportError> {
+    if sec.is_empty() {
+        return Ok(());
+    }
+    if !cfg!(feature = "zenoh-tls") {
+        return Err(TransportError::Config(
+            "zenoh TLS and user/password authentication are not built into this binary (cargo feature \"zenoh-tls\")".into(),
+        ));
+    }
+    let bad = |what: &str, e: ::zenoh::Error| TransportError::Config(format!("zenoh {what}: {e}"));
+    let json = |s: &str| serde_json::to_string(s).expect("strings serialize");
+    let tls = sec.root_ca.is_some() || sec.certificate.is_some() || sec.private_key.is_some();
+    if tls {
+        let ca = sec.root_ca.as_deref().ok_or_else(|| {
+            TransportError::Config(
+                "zenoh TLS: a certificate is given but no root CA to check the peer against".into(),
+            )
+        })?;
+        let ca = readable("TLS root CA", ca)?;
+        c.insert_json5("transport/link/tls/root_ca_certificate", &json(&ca))
+            .map_err(|e| bad("tls root_ca_certificate", e))?;
+        match (&sec.certificate, &sec.private_key) {
+            (Some(cert), Some(key)) => {
+                let cert = readable("TLS certificate", cert)?;
+                let key = readable("TLS private key", key)?;
+                for side in ["connect", "listen"] {
+                    c.insert_json5(
+                        &format!("transport/link/tls/{side}_certificate"),
+                        &json(&cert),
+                    )
+                    .map_err(|e| bad("tls certificate", e))?;
+                    c.insert_json5(
+                        &format!("transport/link/tls/{side}_private_key"),
+                        &json(&key),
+                    )
+                    .map_err(|e| bad("tls private key", e))?;
+                }
+                // Mutual TLS: a listener asks its clients for a certificate signed by
+                // the CA; a connector presents its own.
+                c.insert_json5("transport/link/tls/enable_mtls", "true")
+                    .map_err(|e| bad("tls enable_mtls", e))?;
+            }
+            (None, None) => {}
+            (Some(cert), None) => {
+                return Err(TransportError::Config(format!(
+                    "zenoh TLS certificate {}: no private key given with it",
+                    cert.display()
+                )))
+            }
+            (None, Some(key)) => {
+                return Err(TransportError::Config(format!(
+                    "zenoh TLS private key {}: no certificate given with it",
+                    key.display()
+                )))
+            }
+        }
+        if let Some(ep) = endpoints.iter().find(|e| e.starts_with("tcp/")) {
+            return Err(TransportError::Config(format!(
+                "zenoh endpoint {ep:?}: TLS certificates are configured but the endpoint is plain TCP (use tls/HOST:PORT)"
+            )));
+        }
+    }
+    if let Some(password) = sec.password()? {
+        let user = sec.user.as_deref().expect("password() checked the user");
+        c.insert_json5("transport/auth/usrpwd/user", &json(user))
+            .map_err(|e| bad("auth usrpwd user", e))?;
+        c.insert_json5("transport/auth/usrpwd/password", &json(&password))
+            .map_err(|e| bad("auth usrpwd password", e))?;
+    }
+    Ok(())
 }
 
 impl SessionConfig {
@@ -83,14 +192,38 @@ impl SessionConfig {
             |what: &str, e: ::zenoh::Error| TransportError::Config(format!("zenoh {what}: {e}"));
         let list = |v: &[String]| serde_json::to_string(v).expect("strings serialize");
         let mut c = Config::default();
-        c.insert_json5("mode", r#""peer""#)
-            .map_err(|e| bad("mode", e))?;
+        let mode = match self.mode {
+            crate::ZenohMode::Peer => r#""peer""#,
+            crate::ZenohMode::Client => {
+                if let Some(ep) = self.listen.first() {
+                    return Err(TransportError::Config(format!(
+                        "zenoh listen endpoint {ep:?}: a session in client mode does not listen (leave listen empty, or use peer mode)"
+                    )));
+                }
+                r#""client""#
+            }
+        };
+        c.insert_json5("mode", mode).map_err(|e| bad("mode", e))?;
         c.insert_json5("listen/endpoints", &list(&self.listen))
             .map_err(|e| bad("listen endpoints", e))?;
         c.insert_json5("connect/endpoints", &list(&self.connect))
             .map_err(|e| bad("connect endpoints", e))?;
-        c.insert_json5("connect/exit_on_failure", "false")
-            .map_err(|e| bad("connect/exit_on_failure", e))?;
+        // A peer opens at once and keeps retrying; a client has nothing to do without
+        // its router: it retries for CLIENT_CONNECT_TIMEOUT, then the open fails (also
+        // when the router refuses it: no or a wrong certificate, a wrong password).
+        let client = self.mode == crate::ZenohMode::Client;
+        c.insert_json5(
+            "connect/exit_on_failure",
+            if client { "true" } else { "false" },
+        )
+        .map_err(|e| bad("connect/exit_on_failure", e))?;
+        if client {
+            c.insert_json5(
+                "connect/timeout_ms",
+                &CLIENT_CONNECT_TIMEOUT.as_millis().to_string(),
+            )
+            .map_err(|e| bad("connect/timeout_ms", e))?;
+        }
         c.insert_json5(
             "connect/retry",
             r#"{ period_init_ms: 100, period_max_ms: 1000, period_increase_factor: 2 }"#,
@@ -104,6 +237,8 @@ impl SessionConfig {
         // before CongestionControl::Drop starts dropping (1 MiB at most).
         c.insert_json5("transport/link/tx/queue/size/real_time", "16")
             .map_err(|e| bad("real-time tx queue size", e))?;
+        let endpoints: Vec<String> = self.listen.iter().chain(&self.connect).cloned().collect();
+        apply_security(&mut c, &self.security, &endpoints)?;
         Ok(c)
     }
 }
@@ -140,7 +275,13 @@ impl Session {
         let session = runtime
             .block_on(async { ::zenoh::open(cfg).await })
             .map_err(|e| TransportError::Setup {
-                what: "zenoh session".into(),
+                what: match config.mode {
+                    crate::ZenohMode::Peer => "zenoh session".into(),
+                    crate::ZenohMode::Client => format!(
+                        "zenoh client session to {:?} (is the router up, and does it accept this certificate, user and password? its log says why it refused)",
+                        config.connect
+                    ),
+                },
                 detail: e.to_string(),
             })?;
         Ok(Session {
@@ -158,6 +299,12 @@ impl Session {
     /// Number of zenoh peers currently connected.
     pub fn peers(&self) -> usize {
         self.session.info().peers_zid().wait().count()
+    }
+
+    /// Number of zenoh routers currently connected (0 while a router refuses this
+    /// session: no or a wrong certificate, a wrong password).
+    pub fn routers(&self) -> usize {
+        self.session.info().routers_zid().wait().count()
     }
 
     fn publisher(
@@ -203,6 +350,71 @@ impl Session {
                 what: format!("zenoh subscriber on {key:?}"),
                 detail: e.to_string(),
             })
+    }
+}
+
+/// A zenoh router in this process, from a zenoh (json5) config file such as
+/// `deploy/zenoh/router-lab.json5` — what `zenohd -c FILE` runs, without needing a
+/// `zenohd` of the same zenoh version. The tests open the lab router this way.
+pub struct Router {
+    session: ::zenoh::Session,
+    // Declared last: dropped after the session.
+    _runtime: tokio::runtime::Runtime,
+}
+
+impl Router {
+    /// Opens a router from `file`, with `overrides` (zenoh config path, json5 value)
+    /// applied on top, e.g. `("listen/endpoints", r#"["tls/127.0.0.1:7447"]"#)`.
+    ///
+    /// # Errors
+    ///
+    /// [`TransportError::Config`] naming the file (or the override) if zenoh cannot
+    /// read or accept it, or if it is not in router mode; [`TransportError::Setup`] if
+    /// the router cannot start (port in use, a certificate zenoh cannot load).
+    pub fn open(
+        file: &std::path::Path,
+        overrides: &[(&str, &str)],
+    ) -> Result<Self, TransportError> {
+        let mut c = Config::from_file(file)
+            .map_err(|e| TransportError::Config(format!("zenoh config {}: {e}", file.display())))?;
+        for (key, value) in overrides {
+            c.insert_json5(key, value).map_err(|e| {
+                TransportError::Config(format!(
+                    "zenoh config {}: {key} = {value}: {e}",
+                    file.display()
+                ))
+            })?;
+        }
+        if c.get_json("mode").ok().as_deref() != Some("\"router\"") {
+            return Err(TransportError::Config(format!(
+                "zenoh config {}: mode is not \"router\"",
+                file.display()
+            )));
+        }
+        let runtime = tokio::runtime::Builder::new_multi_thread()
+            .worker_threads(2)
+            .thread_name("guvsort-zenoh-router")
+            .enable_all()
+            .build()
+            .map_err(|e| TransportError::Setup {
+                what: "tokio runtime for the zenoh router".into(),
+                detail: e.to_string(),
+            })?;
+        let session = runtime
+            .block_on(async { ::zenoh::open(c).await })
+            .map_err(|e| TransportError::Setup {
+                what: format!("zenoh router from {}", file.display()),
+                detail: e.to_string(),
+            })?;
+        Ok(Router {
+            session,
+            _runtime: runtime,
+        })
+    }
+
+    /// The router's zenoh id (to tell it apart in logs).
+    pub fn zid(&self) -> String {
+        self.session.zid().to_string()
     }
 }
 
@@ -881,6 +1093,7 @@ mod tests {
             &SessionConfig {
                 listen: vec![ep.clone()],
                 connect: vec![],
+                ..Default::default()
             },
         )
         .unwrap();
@@ -889,6 +1102,7 @@ mod tests {
             &SessionConfig {
                 listen: vec![],
                 connect: vec![ep],
+                ..Default::default()
             },
         )
         .unwrap();
@@ -1145,6 +1359,128 @@ mod tests {
             })]
         );
         assert_eq!(src.stats().malformed, 0);
+    }
+
+    /// Each security setting is checked before zenoh sees it, and the error names the
+    /// setting and the file; a complete identity turns into zenoh's TLS and usrpwd keys.
+    #[test]
+    fn security_settings_are_checked_naming_the_setting_and_file() {
+        let dir = std::env::temp_dir().join(format!("guvsort-zsec-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = |name: &str, text: &str| {
+            let p = dir.join(name);
+            std::fs::write(&p, text).unwrap();
+            p
+        };
+        let (ca, cert, key) = (file("ca.pem", "x"), file("c.pem", "x"), file("c.key", "x"));
+        let (pw, empty) = (file("pw", "s3cret\nignored\n"), file("empty", "\n"));
+        let full = crate::ZenohSecurity {
+            root_ca: Some(ca.clone()),
+            certificate: Some(cert.clone()),
+            private_key: Some(key.clone()),
+            user: Some("sorter-rtdc1".into()),
+            password_file: Some(pw.clone()),
+        };
+        let cfg = |security: crate::ZenohSecurity, ep: &str| SessionConfig {
+            listen: vec![],
+            connect: vec![ep.into()],
+            security,
+            mode: crate::ZenohMode::Client,
+        };
+        let err = |sec: crate::ZenohSecurity, ep: &str| match cfg(sec, ep).to_zenoh() {
+            Ok(_) => panic!("accepted"),
+            Err(e) => e.to_string(),
+        };
+        let tls = "tls/127.0.0.1:7447";
+        if !cfg!(feature = "zenoh-tls") {
+            assert!(err(full, tls).contains("zenoh-tls"));
+            std::fs::remove_dir_all(&dir).unwrap();
+            return;
+        }
+        let c = cfg(full.clone(), tls).to_zenoh().unwrap();
+        let get = |k: &str| c.get_json(k).unwrap();
+        assert_eq!(get("transport/link/tls/enable_mtls"), "true");
+        assert_eq!(
+            get("transport/link/tls/connect_certificate"),
+            serde_json::to_string(cert.to_str().unwrap()).unwrap()
+        );
+        assert_eq!(get("transport/auth/usrpwd/user"), "\"sorter-rtdc1\"");
+        assert_eq!(get("transport/auth/usrpwd/password"), "\"s3cret\"");
+
+        let gone = dir.join("no-such-ca.pem");
+        let e = err(
+            crate::ZenohSecurity {
+                root_ca: Some(gone.clone()),
+                ..full.clone()
+            },
+            tls,
+        );
+        assert!(
+            e.contains("TLS root CA") && e.contains(gone.to_str().unwrap()),
+            "{e}"
+        );
+        let e = err(
+            crate::ZenohSecurity {
+                private_key: None,
+                ..full.clone()
+            },
+            tls,
+        );
+        assert!(
+            e.contains("no private key") && e.contains(cert.to_str().unwrap()),
+            "{e}"
+        );
+        let e = err(
+            crate::ZenohSecurity {
+                root_ca: None,
+                ..full.clone()
+            },
+            tls,
+        );
+        assert!(e.contains("no root CA"), "{e}");
+        let e = err(full.clone(), "tcp/127.0.0.1:7447");
+        assert!(
+            e.contains("tcp/127.0.0.1:7447") && e.contains("tls/"),
+            "{e}"
+        );
+        let e = err(
+            crate::ZenohSecurity {
+                password_file: None,
+                ..full.clone()
+            },
+            tls,
+        );
+        assert!(
+            e.contains("sorter-rtdc1") && e.contains("no password file"),
+            "{e}"
+        );
+        let e = err(
+            crate::ZenohSecurity {
+                password_file: Some(empty.clone()),
+                ..full.clone()
+            },
+            tls,
+        );
+        assert!(
+            e.contains(empty.to_str().unwrap()) && e.contains("empty"),
+            "{e}"
+        );
+        // User and password without TLS (plain TCP) are allowed.
+        let c = cfg(
+            crate::ZenohSecurity {
+                user: full.user.clone(),
+                password_file: Some(pw),
+                ..Default::default()
+            },
+            "tcp/127.0.0.1:7447",
+        )
+        .to_zenoh()
+        .unwrap();
+        assert_eq!(
+            c.get_json("transport/auth/usrpwd/user").unwrap(),
+            "\"sorter-rtdc1\""
+        );
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]
