@@ -523,6 +523,7 @@ fn echo(
                 &zen::SessionConfig {
                     listen: vec![endpoint.to_string()],
                     connect: vec![],
+                    ..Default::default()
                 },
             )?;
             let src = zen::Source::new(&s, zen::SourceOptions::default())?;
@@ -783,6 +784,8 @@ fn e2e_run_hist(
             ClientTransport::Zenoh {
                 listen: vec![],
                 connect: vec![endpoint.clone()],
+                security: Default::default(),
+                mode: Default::default(),
             }
         } else {
             ClientTransport::Iceoryx2

@@ -30,10 +30,14 @@ use std::time::{Duration, Instant};
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum ClientTransport {
     Iceoryx2,
-    /// zenoh peer with these endpoints (e.g. connect to the sorter's listen endpoint).
+    /// zenoh peer with these endpoints (e.g. connect to the sorter's listen endpoint,
+    /// or to a lab router), with its certificates and credentials (none: empty).
     Zenoh {
         listen: Vec<String>,
         connect: Vec<String>,
+        security: guvsort_transport::ZenohSecurity,
+        /// Peer, or client of one router (behind a lab router).
+        mode: guvsort_transport::ZenohMode,
     },
 }
 
@@ -156,10 +160,17 @@ impl Client {
                 })
             }
             #[cfg(feature = "zenoh")]
-            ClientTransport::Zenoh { listen, connect } => {
+            ClientTransport::Zenoh {
+                listen,
+                connect,
+                security,
+                mode,
+            } => {
                 let sc = guvsort_transport::zenoh::SessionConfig {
                     listen: listen.clone(),
                     connect: connect.clone(),
+                    security: security.clone(),
+                    mode: *mode,
                 };
                 let session = guvsort_transport::zenoh::Session::open(&names, &sc)?;
                 Ok(Client {

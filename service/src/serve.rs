@@ -187,15 +187,37 @@ struct Transports {
 
 impl Transports {
     fn open(cfg: &SorterConfig, names: &ServiceNames) -> Result<Self, ServeError> {
+        let uses_iceoryx2 = cfg.transport.input == TransportKind::Iceoryx2
+            || cfg.transport.decisions.contains(&TransportKind::Iceoryx2)
+            || cfg.transport.reports.contains(&TransportKind::Iceoryx2);
+        // Refuse service files or directories another user could write into (events
+        // or decisions injected through shared memory): guvsort_transport::shm_permissions.
+        #[cfg(all(feature = "iceoryx2", unix))]
+        if uses_iceoryx2 {
+            guvsort_transport::shm_permissions::check()?;
+        }
+        let _ = uses_iceoryx2;
         let uses_zenoh = cfg.transport.input == TransportKind::Zenoh
             || cfg.transport.decisions.contains(&TransportKind::Zenoh)
             || cfg.transport.reports.contains(&TransportKind::Zenoh);
         #[cfg(feature = "zenoh")]
         {
             let zenoh = if uses_zenoh {
+                let z = &cfg.zenoh;
                 let sc = guvsort_transport::zenoh::SessionConfig {
-                    listen: cfg.zenoh.listen.clone(),
-                    connect: cfg.zenoh.connect.clone(),
+                    listen: z.listen.clone(),
+                    connect: z.connect.clone(),
+                    mode: match z.mode {
+                        crate::config::ZenohMode::Peer => guvsort_transport::ZenohMode::Peer,
+                        crate::config::ZenohMode::Client => guvsort_transport::ZenohMode::Client,
+                    },
+                    security: guvsort_transport::ZenohSecurity {
+                        root_ca: z.tls_root_ca.clone(),
+                        certificate: z.tls_certificate.clone(),
+                        private_key: z.tls_private_key.clone(),
+                        user: z.user.clone(),
+                        password_file: z.password_file.clone(),
+                    },
                 };
                 Some(guvsort_transport::zenoh::Session::open(names, &sc)?)
             } else {

@@ -18,6 +18,15 @@ pub enum TransportArg {
     Zenoh,
 }
 
+/// `--zenoh-mode`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum ZenohModeArg {
+    /// Listen and/or connect on explicit endpoints (e.g. straight to the sorter).
+    Peer,
+    /// Everything through the one router of --connect (a lab router).
+    Client,
+}
+
 /// Where a client finds the sorter.
 #[derive(Debug, Clone, Args)]
 pub struct ClientArgs {
@@ -33,9 +42,48 @@ pub struct ClientArgs {
     /// zenoh endpoint(s) to listen on.
     #[arg(long, value_name = "ENDPOINT")]
     pub listen: Vec<String>,
+    /// zenoh: peer, or client of the one router of --connect (behind a lab router,
+    /// deploy/zenoh/router-lab.json5: client).
+    #[arg(long, value_enum, default_value = "peer")]
+    pub zenoh_mode: ZenohModeArg,
+    /// zenoh mutual TLS: the lab CA's certificate (PEM); endpoints are then
+    /// tls/HOST:PORT (deploy/zenoh/make-lab-certs.sh makes the CA and certificates).
+    #[arg(long, value_name = "PEM")]
+    pub tls_root_ca: Option<PathBuf>,
+    /// zenoh mutual TLS: this process's certificate (PEM, signed by the lab CA); its
+    /// common name is the identity the router's access control knows.
+    #[arg(long, value_name = "PEM")]
+    pub tls_certificate: Option<PathBuf>,
+    /// zenoh mutual TLS: the certificate's private key (PEM, mode 0600).
+    #[arg(long, value_name = "PEM")]
+    pub tls_private_key: Option<PathBuf>,
+    /// zenoh user/password authentication: the username (with --zenoh-password-file).
+    #[arg(long, value_name = "NAME")]
+    pub zenoh_user: Option<String>,
+    /// zenoh user/password authentication: a file whose first line is the password.
+    #[arg(long, value_name = "FILE")]
+    pub zenoh_password_file: Option<PathBuf>,
 }
 
 impl ClientArgs {
+    fn zenoh_mode(&self) -> crate::transport::ZenohMode {
+        match self.zenoh_mode {
+            ZenohModeArg::Peer => crate::transport::ZenohMode::Peer,
+            ZenohModeArg::Client => crate::transport::ZenohMode::Client,
+        }
+    }
+
+    /// The zenoh certificates and credentials of the flags.
+    fn zenoh_security(&self) -> crate::transport::ZenohSecurity {
+        crate::transport::ZenohSecurity {
+            root_ca: self.tls_root_ca.clone(),
+            certificate: self.tls_certificate.clone(),
+            private_key: self.tls_private_key.clone(),
+            user: self.zenoh_user.clone(),
+            password_file: self.zenoh_password_file.clone(),
+        }
+    }
+
     fn open(&self, t: TransportArg) -> Result<Client, CliError> {
         let names = ServiceNames::new(&self.service_prefix, &self.instrument)
             .map_err(CliError::bad_input)?;
@@ -44,6 +92,8 @@ impl ClientArgs {
             TransportArg::Zenoh => ClientTransport::Zenoh {
                 listen: self.listen.clone(),
                 connect: self.connect.clone(),
+                security: self.zenoh_security(),
+                mode: self.zenoh_mode(),
             },
         };
         Client::open(transport, names).map_err(CliError::from)
@@ -683,6 +733,8 @@ pub mod monitor_http {
             &SessionConfig {
                 listen: a.client.listen.clone(),
                 connect: a.client.connect.clone(),
+                security: a.client.zenoh_security(),
+                mode: a.client.zenoh_mode(),
             },
         )?;
         let mut reports = KeyedSubscription::<PopulationReport>::new(

@@ -129,6 +129,8 @@ fn monitor_http_shows_every_instrument_of_the_prefix() {
                 ClientTransport::Zenoh {
                     listen: vec![],
                     connect: vec![ep, monitor_ep],
+                    security: Default::default(),
+                    mode: Default::default(),
                 },
                 ServiceNames::new(&prefix, id).unwrap(),
             )

@@ -637,6 +637,7 @@ mod zenoh {
             &SessionConfig {
                 listen: vec![ep.clone()],
                 connect: vec![],
+                ..Default::default()
             },
         )
         .unwrap();

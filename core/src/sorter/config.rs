@@ -18,8 +18,14 @@
 //! acquisition_clock = "monotonic"      # timestamp_ns clock: "monotonic" (this host) | "foreign"
 //!
 //! [zenoh]
+//! mode = "peer"                        # or "client": everything through one router
 //! listen = []                          # e.g. ["tcp/127.0.0.1:7447"]
-//! connect = []
+//! connect = []                         # e.g. ["tls/192.0.2.10:7447"] (a lab router)
+//! # tls_root_ca = "/etc/guvsort/tls/ca.pem"         # mutual TLS (feature zenoh-tls)
+//! # tls_certificate = "/etc/guvsort/tls/sorter-rtdc1.pem"
+//! # tls_private_key = "/etc/guvsort/tls/sorter-rtdc1.key"
+//! # user = "sorter-rtdc1"                           # user/password authentication
+//! # password_file = "/etc/guvsort/tls/sorter-rtdc1.password"
 //!
 //! [stages]
 //! pixelation_correction = true         # off when the feed is pre-corrected
@@ -90,6 +96,16 @@ pub enum TransportKind {
     Zenoh,
 }
 
+/// How the zenoh session takes part: a peer (listens for clients, or connects to a
+/// peer) or a client of one router (a lab router with access control).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ZenohMode {
+    #[default]
+    Peer,
+    Client,
+}
+
 /// How the iceoryx2 receiver waits for events.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -144,11 +160,25 @@ impl Default for TransportSection {
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ZenohSection {
+    /// Peer, or client of one router (behind a lab router: client).
+    pub mode: ZenohMode,
     pub listen: Vec<String>,
     pub connect: Vec<String>,
     /// Decisions wait for a congested link instead of being dropped (offline replays
     /// and tests that must see every decision; never on the live sort path).
     pub block_when_congested: bool,
+    /// The lab CA's certificate (PEM): mutual TLS (feature `zenoh-tls`).
+    pub tls_root_ca: Option<std::path::PathBuf>,
+    /// This sorter's certificate (PEM, signed by the lab CA; its common name is the
+    /// identity the router's access control knows).
+    pub tls_certificate: Option<std::path::PathBuf>,
+    /// The certificate's private key (PEM, mode 0600).
+    pub tls_private_key: Option<std::path::PathBuf>,
+    /// Username for zenoh's user/password authentication.
+    pub user: Option<String>,
+    /// File whose first line is the password (mode 0600; never the password itself
+    /// in the scene config).
+    pub password_file: Option<std::path::PathBuf>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -623,9 +653,15 @@ pub const CONFIG_KEYS: &[KeyDoc] = &[
     k("transport.service_prefix", "string", "prefix of the service names / key expressions"),
     k("transport.idle_timeout_ms", "integer, ms", "exit after this long without events (0 = never)"),
     k("transport.acquisition_clock", "\"monotonic\" | \"foreign\"", "clock of ContourEvent.timestamp_ns: monotonic = this host's CLOCK_MONOTONIC, the deadline counts from it (an event stamped 0 counts from receipt); foreign = not comparable (a remote zenoh feed), the deadline counts from receipt"),
+    k("zenoh.mode", "\"peer\" | \"client\"", "peer = listen and/or connect on explicit endpoints (clients may connect to it); client = everything through the one router of connect (a lab router with access control: deploy/zenoh/router-lab.json5); a client does not listen"),
     k("zenoh.listen", "array of endpoints", "zenoh endpoints to listen on, e.g. [\"tcp/127.0.0.1:7447\"]"),
     k("zenoh.connect", "array of endpoints", "zenoh endpoints to connect to (retried until they answer)"),
     k("zenoh.block_when_congested", "bool", "zenoh decisions wait for a congested link instead of being dropped (offline replays and tests; never on the live sort path)"),
+    opt("zenoh.tls_root_ca", "path", "the lab CA's certificate (PEM; mutual TLS, endpoints tls/HOST:PORT; feature zenoh-tls; see deploy/zenoh/)", "\"/etc/guvsort/tls/ca.pem\""),
+    opt("zenoh.tls_certificate", "path", "this sorter's certificate (PEM, signed by the lab CA); its common name is the identity the router's access control knows", "\"/etc/guvsort/tls/sorter-rtdc1.pem\""),
+    opt("zenoh.tls_private_key", "path", "the certificate's private key (PEM, mode 0600)", "\"/etc/guvsort/tls/sorter-rtdc1.key\""),
+    opt("zenoh.user", "string", "username for zenoh's user/password authentication (with password_file)", "\"sorter-rtdc1\""),
+    opt("zenoh.password_file", "path", "file whose first line is the password (mode 0600; never the password itself here)", "\"/etc/guvsort/tls/sorter-rtdc1.password\""),
     k("stages.pixelation_correction", "bool", "correct D for pixelation (off when the feed is pre-corrected)"),
     k("stages.mixture", "bool", "online mixture on ln K (off: a fixed K gate, policy.target = { k_min, k_max })"),
     k("stages.population", "bool", "running per-class K and population reports"),

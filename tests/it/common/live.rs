@@ -79,6 +79,8 @@ fn client_transport(via: &Via) -> ClientTransport {
         Via::Zenoh(ep) => ClientTransport::Zenoh {
             listen: vec![],
             connect: vec![ep.clone()],
+            security: Default::default(),
+            mode: Default::default(),
         },
     }
 }
