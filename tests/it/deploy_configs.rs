@@ -41,6 +41,15 @@ fn scenes_say_what_they_do() {
     assert_eq!(m.zenoh.listen, vec!["tcp/127.0.0.1:7447".to_string()]);
     let b = load("replay-bench.toml");
     assert!(!b.warmup.background && b.policy.deadline_us == 0);
+    let t = load("sort-lab-tls.toml");
+    assert_eq!(t.zenoh.connect, vec!["tls/192.0.2.10:7447".to_string()]);
+    assert!(
+        t.zenoh.listen.is_empty(),
+        "behind the router nothing listens"
+    );
+    assert_eq!(t.zenoh.mode, guvsort::service::config::ZenohMode::Client);
+    assert_eq!(t.zenoh.user.as_deref(), Some("sorter-rtdc1"));
+    assert!(t.zenoh.tls_certificate.is_some() && t.zenoh.password_file.is_some());
     let k = load("kgate-zenoh.toml");
     assert!(!k.stages.mixture);
     assert_eq!(

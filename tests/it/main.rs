@@ -56,3 +56,5 @@ mod serve_state;
 mod tidy;
 #[cfg(feature = "zenoh")]
 mod zenoh_replay_repeat;
+#[cfg(feature = "zenoh-tls")]
+mod zenoh_tls;
