@@ -382,6 +382,9 @@ fn a_monitor_identity_cannot_put_events_or_decisions() {
 #[test]
 fn the_live_path_through_the_tls_router_gives_one_decision_per_event() {
     let lab = lab();
+    // 600 events. Not yet understood: with 1200 (and block_when_congested) this run
+    // stalled twice on a loaded 2-core machine, the sorter receiving no events; 600
+    // passed every time, alone and beside the other tests here.
     let n = 600;
     let sim = guvsort::simulate::simulate(guvsort::simulate::Scene::Mixed, n, 5);
     let cfg = lab.sorter_config();
@@ -511,4 +514,3 @@ fn serve_names_a_missing_certificate_file() {
         .to_string();
     assert!(e.contains("no private key"), "{e}");
 }
-
