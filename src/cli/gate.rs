@@ -285,6 +285,8 @@ fn add_trigger_outputs(
                     &SessionConfig {
                         listen: client.listen.clone(),
                         connect: client.connect.clone(),
+                        security: client.zenoh_security(),
+                        mode: client.zenoh_mode(),
                     },
                 )?)?,
             };

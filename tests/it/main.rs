@@ -58,3 +58,5 @@ mod serve_state;
 mod tidy;
 #[cfg(feature = "zenoh")]
 mod zenoh_replay_repeat;
+#[cfg(feature = "zenoh-tls")]
+mod zenoh_tls;
