@@ -324,9 +324,6 @@ pub enum GateError {
     /// The configuration (the key is named).
     #[error(transparent)]
     Config(#[from] guvsort_core::sorter::config::ConfigError),
-    /// An output could not be opened (the message names it).
-    #[error("{0}")]
-    Output(String),
     /// The decisions' transport.
     #[error(transparent)]
     Transport(#[from] TransportError),

@@ -246,7 +246,10 @@ impl Scheduler {
     }
     /// The counts so far.
     pub fn counts(&self) -> Counts {
-        self.counts
+        Counts {
+            pending: (self.pending.len() + self.armed.len()) as u64,
+            ..self.counts
+        }
     }
 
     /// Takes a decision read at `now_ns`.
@@ -305,7 +308,6 @@ impl Scheduler {
                 read_ns: now_ns,
             },
         }));
-        self.counts.pending += 1;
         Offered::Queued
     }
 
@@ -340,7 +342,6 @@ impl Scheduler {
                 .find(|s| !me(s) && s.arrival_ns.abs_diff(t.arrival_ns) <= half),
         };
         if let Some(b) = blocker {
-            self.counts.pending -= 1;
             self.counts.aborted += 1;
             return Some(Committed::Aborted {
                 trigger: t,
@@ -362,7 +363,6 @@ impl Scheduler {
             return None;
         }
         let t = self.armed.pop_front()?;
-        self.counts.pending -= 1;
         self.counts.fired += 1;
         Some(t)
     }
