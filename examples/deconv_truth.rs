@@ -2,16 +2,47 @@
 //! class the fitted sd and mean of ln K against those of the true K of the events the
 //! batch put in that class, the plain mixture beside it, classification against the
 //! truth, and the number of components `auto` picks. `cargo run --release --example
-//! deconv_truth -- [SEEDS] [N]`.
+//! deconv_truth -- [SEEDS] [N] [lattice]`.
+//!
+//! `lattice`: each event's area is replaced by the lattice count of its hull (the
+//! unbiased area of `examples/k_bias_budget.rs`) before the analysis, its corrected D
+//! kept as it was (the pixelation correction still reads the hull area). An
+//! experiment on where the population means' bias comes from, not an analysis mode.
 use guvsort::analysis::{self, AnalysisConfig, Role};
+use guvsort::geometry::{convex_hull, Point};
 use guvsort::measurement::{Measurement, Overrides};
 use guvsort::mixture::{Components, MixtureKind};
+use guvsort::physics::pixelation_offset;
 use guvsort::simulate::{simulate, Scene};
+
+fn gcd(a: i64, b: i64) -> i64 {
+    if b == 0 {
+        a
+    } else {
+        gcd(b, a % b)
+    }
+}
+
+/// `m` with the lattice-count area of `contour`'s hull and the same corrected D.
+fn with_lattice_area(m: &mut analysis::Measured, contour: &[Point], px: f64) {
+    let (mut scratch, mut hull) = (Vec::new(), Vec::new());
+    convex_hull(contour, &mut scratch, &mut hull);
+    let b: i64 = (0..hull.len())
+        .map(|k| {
+            let (p, q) = (hull[k], hull[(k + 1) % hull.len()]);
+            gcd((q.x - p.x).abs() as i64, (q.y - p.y).abs() as i64)
+        })
+        .sum();
+    let lattice = m.area_um + (b as f64 / 2.0 + 1.0) * px * px;
+    m.deform += pixelation_offset(lattice, px) - pixelation_offset(m.area_um, px);
+    m.area_um = lattice;
+}
 
 fn main() {
     let a: Vec<String> = std::env::args().skip(1).collect();
     let seeds: u64 = a.first().map_or(20, |s| s.parse().unwrap());
     let n: usize = a.get(1).map_or(2000, |s| s.parse().unwrap());
+    let lattice = a.get(2).is_some_and(|s| s == "lattice");
     for scene in [Scene::Mixed, Scene::Dopc, Scene::SmChol] {
         let k_true = if scene == Scene::Mixed { 3 } else { 2 };
         let (mut worst_sd, mut worst_mean, mut auto_ok, mut worst_class) =
@@ -20,10 +51,17 @@ fn main() {
         for seed in 0..seeds {
             let sim = simulate(scene, n, seed);
             let meas = Measurement::resolve(&sim.meta, &Overrides::default()).unwrap();
-            let feats = analysis::measure(
+            let mut feats = analysis::measure(
                 sim.events.iter().map(|e| e.contour.as_slice()),
                 meas.pixel_size_um,
             );
+            if lattice {
+                for (f, e) in feats.iter_mut().zip(&sim.events) {
+                    if let Ok(m) = f {
+                        with_lattice_area(m, &e.contour, meas.pixel_size_um);
+                    }
+                }
+            }
             let mut line = format!("{} seed {seed:>2}:", scene.name());
             for model in [MixtureKind::Deconvolved, MixtureKind::Plain] {
                 let cfg = AnalysisConfig {
