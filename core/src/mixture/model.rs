@@ -203,6 +203,33 @@ pub fn refine_events(
     }
 }
 
+/// One event's log-density under `model`, as the fits count it: plain, ln p(ln K)
+/// (a censored event is not part of the plain fit: `None`); deconvolved, ln p(D).
+/// No allocation.
+pub fn log_density(kind: MixtureKind, model: &Gmm, ev: &FitEvent) -> Option<f64> {
+    match kind {
+        MixtureKind::Plain if ev.censored => None,
+        MixtureKind::Plain => Some(model.log_pdf(ev.ln_k)),
+        MixtureKind::Deconvolved => {
+            let k = model.n_components();
+            let mut q = [0.0; MAX_COMPONENTS];
+            let (mut eu, mut vu) = ([0.0; MAX_COMPONENTS], [0.0; MAX_COMPONENTS]);
+            Some(
+                deconv::posteriors(
+                    &ev.obs,
+                    model.weights(),
+                    model.means(),
+                    model.sds(),
+                    &mut q[..k],
+                    &mut eu[..k],
+                    &mut vu[..k],
+                )
+                .1,
+            )
+        }
+    }
+}
+
 /// Classifies one event under `model`: writes the posteriors into `post[..k]` and
 /// returns the most probable class. Plain: a censored event goes to the stiffest class
 /// (k − 1) with its censored-likelihood posterior. No allocation.

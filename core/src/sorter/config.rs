@@ -51,6 +51,7 @@
 //! every = 5000                         # largest gap between refits (accepted events)
 //! min_gain_nats = 10.0                 # adopt a refit this much better than the local optimum
 //! max_disagreement = 0.02              # … or classifying this share of events differently
+//! min_deficit_nats_per_event = 0.02    # … while fitting them this much worse than its optimum
 //! nice = 0                             # refit thread's nice value (19: never takes CPU from decide)
 //!
 //! [population]
@@ -733,9 +734,10 @@ pub const CONFIG_KEYS: &[KeyDoc] = &[
     k("refit.enabled", "bool", "refit the mixture on recent events off the hot path and adopt a clearly better decomposition (an announced model change)"),
     k("refit.background", "bool", "refit on a thread of its own (false: in line inside learn, reproducible; the hot path waits and allocates)"),
     k("refit.reservoir", "integer ≥ 100", "most recent accepted events kept for the refit (the per-class statistics are rebuilt from them at a change)"),
-    k("refit.every", "integer ≥ 1, events", "largest gap between two refits in accepted events (earlier ones at 2×, then ×1.25 of the warm-up)"),
+    k("refit.every", "integer ≥ 1, events", "largest gap between two refits in accepted events (earlier ones at 2× the warm-up, then every half warm-up up to 4×, then ×1.25)"),
     k("refit.min_gain_nats", "float ≥ 0, nats", "adopt a refit when it beats the current model's local optimum on the same events by more than this"),
     k("refit.max_disagreement", "float in [0, 1]", "… or when the current model classifies more than this share of the reservoir's events differently from the refit"),
+    k("refit.min_deficit_nats_per_event", "float ≥ 0, nats", "… and explains them worse than its own local optimum by more than this per event (above the noise of a model made from a few hundred events)"),
     k("refit.nice", "integer 0–19", "nice value of the refit thread (Linux): 19 keeps it from taking CPU from a busy sorter, but then it may wait long for a core (0 = the sorter's priority)"),
     k("mixture.online.alpha", "float in (0.5, 1]", "step exponent of the online update"),
     k("mixture.online.lambda", "float in [0, 1)", "step floor: memory of about 1/lambda events once warmed up"),
@@ -934,8 +936,13 @@ pub struct RefitSection {
     /// Gain (nats, see the module docs) above which a refit is adopted, ≥ 0.
     pub min_gain_nats: f64,
     /// Share of the snapshot's events the current model classifies differently from
-    /// the refit above which the refit is adopted, in [0, 1].
+    /// the refit above which the refit is adopted, in [0, 1] — when the current
+    /// model also explains the snapshot worse than its local optimum by more than
+    /// `min_deficit_nats_per_event` (see `refit`, "The criterion").
     pub max_disagreement: f64,
+    /// Mean log-likelihood per event by which the current model must fall short of
+    /// its local optimum on the snapshot for a disagreement to count, ≥ 0.
+    pub min_deficit_nats_per_event: f64,
     /// Nice value of the background refit thread, 0–19 (Linux; 0 = the sorter's own
     /// priority, the default). See `refit::set_nice` for the trade-off.
     pub nice: i32,
@@ -950,6 +957,7 @@ impl Default for RefitSection {
             every: 5000,
             min_gain_nats: 10.0,
             max_disagreement: 0.02,
+            min_deficit_nats_per_event: 0.02,
             nice: 0,
         }
     }
@@ -984,6 +992,16 @@ impl RefitSection {
             return Err(ConfigError::invalid(
                 "refit.nice",
                 format!("refit.nice = {} must be in 0–19", self.nice),
+            ));
+        }
+        if !(self.min_deficit_nats_per_event.is_finite() && self.min_deficit_nats_per_event >= 0.0)
+        {
+            return Err(ConfigError::invalid(
+                "refit.min_deficit_nats_per_event",
+                format!(
+                    "refit.min_deficit_nats_per_event = {} must be finite and ≥ 0",
+                    self.min_deficit_nats_per_event
+                ),
             ));
         }
         if !(0.0..=1.0).contains(&self.max_disagreement) {

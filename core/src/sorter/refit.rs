@@ -14,10 +14,20 @@
 //! # Schedule
 //! Counted in accepted events (those that reach the mixture). The first refit comes
 //! `w` = `warmup.events` accepted events after the model was made (at 2·w after a
-//! warm-up, at w after a prior or a restored state), then each gap grows by a quarter
-//! and by at least w/2 (w = 500: 1000, 1250, 1562, 1952, 2440, …) up to `refit.every`
-//! (default 5000), which it keeps. A refit that is due while the previous one still
-//! runs waits for it.
+//! warm-up, at w after a prior or a restored state), then every w/2 up to 4·w, then
+//! each gap a quarter of the count (w = 500: 1000, 1250, 1500, 1750, 2000, 2500, 3125,
+//! 3906, …) up to `refit.every` (default 5000), which it keeps. A refit that is due
+//! while the previous one still runs waits for it.
+//!
+//! Why w/2 up to 4·w: early on the batch optimum itself still moves with every few
+//! hundred events (on `mixed` seed 12 the batch K of the soft class is 0.217, 0.222,
+//! 0.216 and 0.211 N/m on the first 1500, 1750, 1900 and 2000 events), and the class
+//! statistics follow the latest refit. Measured on 20 seeds × 5 scenes (2000 events,
+//! deconvolved, `examples/seed_study.rs`): with gaps growing by a quarter from 2·w
+//! (1000, 1250, 1562, 1952, …) `drift` had 19/20 seeds within 2 % of the batch K
+//! (worst 2.3 %, seed 6); with this schedule 20/20 (worst 0.7 %), and `mixed` 19/20
+//! (worst 2.22 % against 2.26 %), the other scenes unchanged at 20/20. The cost is one
+//! more refit in the first 2000 events.
 //!
 //! # The criterion
 //! On the snapshot (the reservoir's events, oldest first), the worker computes
@@ -26,19 +36,44 @@
 //!
 //! and the gain `G = ½·(BIC_local − BIC_full)` in nats (with equal component counts
 //! `G = n·(ℓ_full − ℓ_local)`, the log-likelihood ratio of the two optima). The refit
-//! is proposed when `G > refit.min_gain_nats` (default 10: a likelihood ratio of
-//! e¹⁰ ≈ 22 000), or when the current model itself classifies more than
-//! `refit.max_disagreement` (default 2 %) of the snapshot's events differently from
-//! the full fit. The second rule catches an online model that has crept towards the
-//! right optimum's basin without reaching it (its local optimum is the full fit's, so
-//! G ≈ 0, but its own classes are still the old ones: seen on a sorter started from a
-//! model with two components in one population, 10 % of events in another class).
-//! The online model of a well-decomposed stream agrees with the batch on 99.5 % or
-//! more of the events (the study below), well inside 2 %. Comparing with the *local optimum* rather than with the online
-//! model itself is what keeps a well-decomposed stream from flapping: the online
-//! model carries the noise of its ≈ 500-event memory, worth tens of nats on a
-//! 5000-event snapshot, but its local optimum is the full fit's optimum whenever the
-//! decomposition is the same, and then G ≈ 0.
+//! is proposed
+//! 1. when `G > refit.min_gain_nats` (default 10: a likelihood ratio of
+//!    e¹⁰ ≈ 22 000): the current model sits in another decomposition's basin; or
+//! 2. when the current model itself classifies more than `refit.max_disagreement`
+//!    (default 2 %) of the snapshot's events differently from the full fit **and**
+//!    explains them worse than its own local optimum by more than
+//!    `refit.min_deficit_nats_per_event` (default 0.02 nats per event: the deficit
+//!    `ℓ_local − ℓ_current`).
+//!
+//! The second rule catches an online model that has crept into the right optimum's
+//! basin without reaching it: its local optimum is the full fit's, so G ≈ 0, but its
+//! own classes are still the old ones. That is what a sorter started from the wrong
+//! model of issue 10 (two components in the soft population, outliers unmodelled)
+//! looks like at its first refit: on 20 seeds of `mixed` G ≈ 0, 18–28 % of the
+//! events in another class, a deficit of 0.08–0.16 nats per event
+//! (`examples/wrong_start_study.rs`). The deficit is what tells it from a
+//! well-decomposed stream whose class boundary merely moved: there the outlier
+//! component, a few percent of the events, is weakly identified, and the optimum of a
+//! 1000-event snapshot puts its weight anywhere between 0.03 and 0.12, so the current
+//! model disagrees with it on 2–5 % of the events — while the likelihood is flat along
+//! that direction, and the deficit stays at 0.0003–0.0084 nats per event (measured on
+//! stationary `dopc` streams with a 1000-event reservoir and on the seed studies of
+//! `mixed`, `drift` and `mixed` with 10 % outliers). That is the estimation noise of
+//! a model made from a few hundred events, ≈ p/(2·m) for p parameters and m events
+//! (0.008 for p = 8, m = 500). Without the deficit, such boundary shifts were adopted as
+//! announced changes: 3 of 20 stationary `dopc` streams of 100 000 events changed (up
+//! to 3 times; 5 of 20 with the schedule above), and every change of the 20-seed
+//! studies of the defaults was one of them; with it none does
+//! (`examples/stationary_study.rs`), and a wrong start is still replaced by exactly one
+//! announced change within 1000 events on 20 of 20 seeds. A refit
+//! that is not proposed still re-anchors the model at its local optimum (below), which
+//! here is the full fit, so the boundary follows either way, unannounced.
+//!
+//! Comparing with the *local optimum* rather than with the online model itself is
+//! what keeps a well-decomposed stream from flapping: the online model carries the
+//! noise of its memory, worth tens of nats on a 5000-event snapshot, but its local
+//! optimum is the full fit's optimum whenever the decomposition is the same, and then
+//! G ≈ 0.
 //!
 //! # Adoption (in [`super::Sorter::learn`], between two events)
 //! The new model's components are labelled by increasing mean — the rule of the
@@ -72,7 +107,9 @@
 //! reservoir then would turn a whole-measurement running K into a window of the last
 //! `refit.reservoir` events.
 
-use crate::mixture::model::{classify, fit_events, refine_events, FitEvent, MixtureKind};
+use crate::mixture::model::{
+    classify, fit_events, log_density, refine_events, FitEvent, MixtureKind,
+};
 use crate::mixture::{
     Components, DeconvOptions, FitOptions, Gmm, MixtureError, OnlineGmm, OnlineParams,
     MAX_COMPONENTS,
@@ -81,10 +118,15 @@ use serde::{Deserialize, Serialize};
 
 pub use super::config::RefitSection;
 
-/// The next refit point after one at `prev` accepted events: a quarter more, at least
-/// `w/2` more, at most `every` more.
+/// The next refit point after one at `prev` accepted events: `w/2` more up to `4·w`,
+/// then a quarter more; at most `every` more.
 pub fn next_refit(prev: u64, warmup: u64, every: u64) -> u64 {
-    let grow = (prev / 4).max(warmup / 2).max(1);
+    let grow = if prev < 4 * warmup {
+        warmup / 2
+    } else {
+        prev / 4
+    }
+    .max(1);
     prev + grow.min(every)
 }
 
@@ -175,6 +217,7 @@ pub struct FitSpec {
     pub seed: u64,
     pub min_gain_nats: f64,
     pub max_disagreement: f64,
+    pub min_deficit_nats_per_event: f64,
     /// The online model's parameters: the worker classifies the snapshot with the
     /// online model the sorter will install, built the same way.
     pub online: OnlineParams,
@@ -190,6 +233,7 @@ impl FitSpec {
             seed: cfg.mixture.seed,
             min_gain_nats: cfg.refit.min_gain_nats,
             max_disagreement: cfg.refit.max_disagreement,
+            min_deficit_nats_per_event: cfg.refit.min_deficit_nats_per_event,
             online: cfg.mixture.online,
         }
     }
@@ -220,6 +264,9 @@ pub struct Evaluation {
     /// Share of the snapshot's events the current model puts in another class than
     /// the full fit.
     pub disagreement: f64,
+    /// n·(ℓ_local − ℓ_current), nats: how much better the local optimum explains the
+    /// snapshot than the current model itself.
+    pub deficit_nats: f64,
     /// Whether the full fit should replace the current model.
     pub propose: bool,
 }
@@ -259,13 +306,22 @@ pub fn evaluate(
                 != classify(spec.kind, &full.model, e, &mut post)
         })
         .count();
+    let ll_current: f64 = fe
+        .iter()
+        .filter_map(|e| log_density(spec.kind, current, e))
+        .sum();
+    let deficit_nats = local.log_likelihood * local.n_fit as f64 - ll_current;
     let disagreement = differ as f64 / fe.len().max(1) as f64;
-    let propose = gain_nats > spec.min_gain_nats || disagreement > spec.max_disagreement;
+    let deficit_per_event = deficit_nats / local.n_fit.max(1) as f64;
+    let propose = gain_nats > spec.min_gain_nats
+        || (disagreement > spec.max_disagreement
+            && deficit_per_event > spec.min_deficit_nats_per_event);
     Ok(Evaluation {
         n: events.len(),
         propose,
         gain_nats,
         disagreement,
+        deficit_nats,
         bic_full: full.bic,
         bic_local: local.bic,
         full: full.model,
@@ -508,7 +564,7 @@ mod tests {
             p = next_refit(p, 500, 5000);
             v.push(p);
         }
-        assert_eq!(v, vec![1000, 1250, 1562, 1952, 2440, 3050]);
+        assert_eq!(v, vec![1000, 1250, 1500, 1750, 2000, 2500]);
         assert_eq!(next_refit(40_000, 500, 5000), 45_000);
         assert_eq!(next_refit(0, 500, 5000), 250);
     }
