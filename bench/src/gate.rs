@@ -61,6 +61,11 @@ pub struct JitterRow {
     pub margin_us: [f64; 2],
     /// (delay µs, share of SORT decisions that would be late at that delay).
     pub late_share: Vec<(f64, f64)>,
+    /// The same run's end-to-end latency (the replayer's send → decision received),
+    /// µs: p50, p99, p99.9, max; and decisions received of events sent.
+    pub e2e_us: [f64; 4],
+    pub e2e_decisions: u64,
+    pub e2e_sent: u64,
 }
 
 /// The gate section.
@@ -224,6 +229,20 @@ fn live_run(
         });
     }
     let run = run.map_err(|e| anyhow!(e))?;
+    let l = &run.replay.latency_us;
+    let lq = |x: f64| {
+        if l.is_empty() {
+            0.0
+        } else {
+            l.value_at_quantile(x) as f64
+        }
+    };
+    let e2e_us = [
+        lq(0.5),
+        lq(0.99),
+        lq(0.999),
+        if l.is_empty() { 0.0 } else { l.max() as f64 },
+    ];
     let g = &run.gate;
     let j = &g.jitter_ns;
     let q = |x: f64| {
@@ -274,6 +293,9 @@ fn live_run(
             m.min().map_or(0.0, |v| v as f64 / 1e3),
         ],
         late_share,
+        e2e_us,
+        e2e_decisions: run.replay.decisions,
+        e2e_sent: run.replay.sent,
     })
 }
 
@@ -343,12 +365,12 @@ pub fn gate_md(g: &GateBench) -> String {
             p.sorted
         );
     }
-    let _ = writeln!(r, "\n**Fire timing, live.** `serve` + gate + paced replay in one process over iceoryx2 (event-driven sorter, background warm-up: the first 500 events are WARMUP, not sorted), gate in yield mode with a {:.0} µs transit delay, set-up 50 µs. Jitter = fired − target time of each pulse (the gate's own clock reads: what a pulse driver called from the gate loop would see). The late share at 0.5, 1 and 2 ms of delay is read off the same run's decision margins (late ⇔ margin − (run delay − delay) < set-up). Realtime on: serve pinned to CPU 1 with SCHED_FIFO 10, the replayer and the gate on CPU 0.\n", g.run_delay_us);
-    let _ = writeln!(r, "| events/s | wait | realtime | fired | late | jitter p50 / p99 / p99.9 / max (µs) | margin p50 / min (µs) | late at 0.5 / 1 / 2 ms |\n|---:|---|---|---:|---:|---|---|---|");
+    let _ = writeln!(r, "\n**Fire timing, live.** `serve` + gate + paced replay in one process over iceoryx2 (event-driven sorter, background warm-up: the first 500 events are WARMUP, not sorted), gate in yield mode with a {:.0} µs transit delay, set-up 50 µs. Jitter = fired − target time of each pulse (the gate's own clock reads: what a pulse driver called from the gate loop would see). The late share at 0.5, 1 and 2 ms of delay is read off the same run's decision margins (late ⇔ margin − (run delay − delay) < set-up). Realtime on: serve pinned to CPU 1 with SCHED_FIFO 10, the replayer and the gate on CPU 0. The e2e columns are the same run's send → decision latency as the replayer saw it (the e2e rows with and without realtime): rows of one rate and wait differ only in the realtime setting, so compare them, not the absolute numbers, on a shared machine.\n", g.run_delay_us);
+    let _ = writeln!(r, "| events/s | wait | realtime | fired | late | jitter p50 / p99 / p99.9 / max (µs) | margin p50 / min (µs) | late at 0.5 / 1 / 2 ms | e2e decisions / sent | e2e p50 / p99 / p99.9 / max (µs) |\n|---:|---|---|---:|---:|---|---|---|---:|---|");
     for j in &g.jitter {
         let _ = writeln!(
             r,
-            "| {:.0} | {} | {} | {} | {} | {:.1} / {:.1} / {:.1} / {:.1} | {:.0} / {:.0} | {} |",
+            "| {:.0} | {} | {} | {} | {} | {:.1} / {:.1} / {:.1} / {:.1} | {:.0} / {:.0} | {} | {} / {} | {:.0} / {:.0} / {:.0} / {:.0} |",
             j.rate_hz,
             j.wait,
             if j.realtime { "on" } else { "off" },
@@ -364,7 +386,13 @@ pub fn gate_md(g: &GateBench) -> String {
                 .iter()
                 .map(|(_, s)| format!("{:.2} %", 100.0 * s))
                 .collect::<Vec<_>>()
-                .join(" / ")
+                .join(" / "),
+            j.e2e_decisions,
+            j.e2e_sent,
+            j.e2e_us[0],
+            j.e2e_us[1],
+            j.e2e_us[2],
+            j.e2e_us[3],
         );
     }
     for j in g.jitter.iter().filter(|j| j.realtime).take(1) {

@@ -61,6 +61,13 @@ fn quick_bench_writes_report_and_plots() {
         );
     }
     assert!(s.compute.events > 0 && !s.error.is_empty());
+    // The gate section: each live row also carries the same run's end-to-end latency.
+    let g = s.gate.as_ref().expect("gate section");
+    assert!(report.contains("## Gate: purity, yield, timing"));
+    for j in &g.jitter {
+        assert!(j.e2e_sent > 0 && j.e2e_decisions > 0, "{j:?}");
+        assert!(j.e2e_us[0] > 0.0 && j.e2e_us[0] <= j.e2e_us[3], "{j:?}");
+    }
     // Both mixture models in the error section, each with its bootstrap floor drawn.
     for model in ["deconvolved", "plain"] {
         assert!(s.error.iter().any(|c| c.model == model && c.default));
