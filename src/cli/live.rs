@@ -47,7 +47,8 @@ pub struct ClientArgs {
     #[arg(long, value_enum, default_value = "peer")]
     pub zenoh_mode: ZenohModeArg,
     /// zenoh mutual TLS: the lab CA's certificate (PEM); endpoints are then
-    /// tls/HOST:PORT (deploy/zenoh/make-lab-certs.sh makes the CA and certificates).
+    /// quic/HOST:PORT (the lab router) or tls/HOST:PORT (deploy/zenoh/make-lab-certs.sh
+    /// makes the CA and certificates).
     #[arg(long, value_name = "PEM")]
     pub tls_root_ca: Option<PathBuf>,
     /// zenoh mutual TLS: this process's certificate (PEM, signed by the lab CA); its

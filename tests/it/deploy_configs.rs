@@ -42,7 +42,7 @@ fn scenes_say_what_they_do() {
     let b = load("replay-bench.toml");
     assert!(!b.warmup.background && b.policy.deadline_us == 0);
     let t = load("sort-lab-tls.toml");
-    assert_eq!(t.zenoh.connect, vec!["tls/192.0.2.10:7447".to_string()]);
+    assert_eq!(t.zenoh.connect, vec!["quic/192.0.2.10:7447".to_string()]);
     assert!(
         t.zenoh.listen.is_empty(),
         "behind the router nothing listens"

@@ -1,5 +1,5 @@
 //! Only the right peers (issue 16): the lab router of `deploy/zenoh/router-lab.json5`
-//! (mutual TLS, user/password, access control with default deny), opened in this
+//! (mutual TLS over QUIC, user/password, access control with default deny), opened in this
 //! process on a free loopback port with certificates made by
 //! `deploy/zenoh/make-lab-certs.sh` in a temporary directory.
 //!
@@ -7,7 +7,7 @@
 //! another CA, with a wrong password or over plain TCP is refused; the monitor's
 //! identity cannot put events or decisions (its puts reach neither the sorter nor the
 //! gate: counted); and the whole live path — replay → serve → gate — works through the
-//! router with one decision per event.
+//! router with one decision per event (and through a plain-TCP router, for comparison).
 #![cfg(feature = "zenoh-tls")]
 
 use crate::common::live;
@@ -27,6 +27,8 @@ use std::time::{Duration, Instant};
 const PREFIX: &str = "guvsort";
 const INSTRUMENT: &str = "rtdc1";
 const TIMEOUT: Duration = Duration::from_secs(30);
+/// Bound on a whole live-path run (a hang guard: 2000 events take seconds).
+const LIVE_BOUND: Duration = Duration::from_secs(180);
 
 fn repo() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -58,6 +60,8 @@ struct Lab {
     certs: PathBuf,
     endpoint: String,
     _router: Router,
+    /// No certificates or passwords: the identities are all empty.
+    plain: bool,
 }
 
 /// The deploy config's router, its files and address replaced by the test's.
@@ -69,7 +73,7 @@ fn lab_with(extra: &[(&str, &str)]) -> Lab {
     let dir = tempfile::tempdir().unwrap();
     let certs = dir.path().join("tls");
     make_certs(&certs);
-    let endpoint = format!("tls/127.0.0.1:{}", live::free_port());
+    let endpoint = format!("quic/127.0.0.1:{}", free_udp_port());
     let f = |name: &str| serde_json::to_string(certs.join(name).to_str().unwrap()).unwrap();
     let listen = serde_json::to_string(&[&endpoint]).unwrap();
     let (ca, cert, key, dict) = (
@@ -98,12 +102,45 @@ fn lab_with(extra: &[(&str, &str)]) -> Lab {
         certs,
         endpoint,
         _router: router,
+        plain: false,
+    }
+}
+
+/// A free UDP port on loopback (QUIC is UDP).
+fn free_udp_port() -> u16 {
+    std::net::UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+/// A plain-TCP router (`deploy/zenoh/router-loopback.json5`: no TLS, no passwords, no
+/// access control), for the same topology without the encryption.
+fn lab_plain() -> Lab {
+    let dir = tempfile::tempdir().unwrap();
+    let endpoint = format!("tcp/127.0.0.1:{}", live::free_port());
+    let listen = serde_json::to_string(&[&endpoint]).unwrap();
+    let router = Router::open(
+        &repo().join("deploy/zenoh/router-loopback.json5"),
+        &[("listen/endpoints", listen.as_str())],
+    )
+    .unwrap_or_else(|e| panic!("router: {e}"));
+    Lab {
+        certs: dir.path().join("no-certificates"),
+        _dir: dir,
+        endpoint,
+        _router: router,
+        plain: true,
     }
 }
 
 impl Lab {
     /// An identity made by the script: certificate, key, user and password file.
     fn identity(&self, name: &str) -> ZenohSecurity {
+        if self.plain {
+            return ZenohSecurity::default();
+        }
         ZenohSecurity {
             root_ca: Some(self.certs.join("ca.pem")),
             certificate: Some(self.certs.join(format!("{name}.pem"))),
@@ -215,10 +252,11 @@ fn lab_identities_connect_and_strangers_are_refused() {
             },
         ),
     ];
-    // Plain TCP to the TLS port, without any security.
+    // Plain TCP to the router's port, without any security (the router listens on
+    // QUIC only).
     let plain = SessionConfig {
         listen: vec![],
-        connect: vec![lab.endpoint.replace("tls/", "tcp/")],
+        connect: vec![lab.endpoint.replace("quic/", "tcp/")],
         mode: ZenohMode::Client,
         ..Default::default()
     };
@@ -378,20 +416,28 @@ fn a_monitor_identity_cannot_put_events_or_decisions() {
 }
 
 /// replay (as acquisition-rtdc1) → serve (sorter-rtdc1) → gate (gate-rtdc1), all
-/// through the TLS router: one decision per event, at the replayer and at the gate.
+/// through the lab router (mutual TLS over QUIC, passwords, access control): one
+/// decision per event at the replayer and at the gate, and serve accounts for every
+/// event (`events_in = decisions + drops`, no drops).
 ///
-/// Ignored: it stalls intermittently (the sorter stops receiving events through the
-/// router in client mode; seen with 1200 and, in CI at load 5, with 600 events), a
-/// defect of the TLS path still open under issue 16. Run it with
-/// `cargo nextest run --run-ignored all -E 'test(/tls_router/)'`.
+/// Through a `tls/` (TLS over TCP) router the same run lost a whole flow-control window
+/// of decisions in about half the runs of 1200 events and then waited for them: zenoh
+/// 1.10 closes a TLS link when a write meets the reader mid-batch, and what was in
+/// flight is lost (eclipse-zenoh/zenoh#2557; transport/src/zenoh.rs says more). The lab
+/// router therefore listens on QUIC.
 #[test]
-#[ignore = "stalls intermittently through the TLS router (issue 16, open)"]
-fn the_live_path_through_the_tls_router_gives_one_decision_per_event() {
-    let lab = lab();
-    // 600 events. Not yet understood: with 1200 (and block_when_congested) this run
-    // stalled twice on a loaded 2-core machine, the sorter receiving no events; 600
-    // passed every time, alone and beside the other tests here.
-    let n = 600;
+fn the_live_path_through_the_lab_router_gives_one_decision_per_event() {
+    live_path(&lab(), 2000);
+}
+
+/// The same path through a plain-TCP router (client mode, no TLS, no access control):
+/// what the router and client mode do without the encryption.
+#[test]
+fn the_live_path_through_a_plain_router_gives_one_decision_per_event() {
+    live_path(&lab_plain(), 2000);
+}
+
+fn live_path(lab: &Lab, n: usize) {
     let sim = guvsort::simulate::simulate(guvsort::simulate::Scene::Mixed, n, 5);
     let cfg = lab.sorter_config();
     let serve_cfg = cfg.clone();
@@ -409,7 +455,7 @@ fn the_live_path_through_the_tls_router_gives_one_decision_per_event() {
         )
     });
     let names = ServiceNames::new(PREFIX, INSTRUMENT).unwrap();
-    // The gate's ports stay on the thread that opens them (not Send).
+    // The client ports stay on the thread that opens them (not Send).
     let (gate_client, gate_names) = (lab.client("gate-rtdc1"), names.clone());
     let (ready_tx, ready_rx) = std::sync::mpsc::channel();
     let (gate_tx, gate_rx) = std::sync::mpsc::channel();
@@ -418,13 +464,14 @@ fn the_live_path_through_the_tls_router_gives_one_decision_per_event() {
         let mut gate = gate_client.decisions().unwrap();
         ready_tx.send(()).unwrap();
         let mut seen = std::collections::HashMap::<u64, u32>::new();
-        let deadline = Instant::now() + Duration::from_secs(60);
+        let deadline = Instant::now() + LIVE_BOUND;
         while (seen.len() as u64) < n as u64 && Instant::now() < deadline {
             gate.wait(Duration::from_millis(100), |d| {
                 *seen.entry(d.event_index).or_default() += 1;
             })
             .unwrap();
         }
+        // Duplicates would come here.
         gate.wait(Duration::from_millis(300), |d| {
             *seen.entry(d.event_index).or_default() += 1;
         })
@@ -434,48 +481,62 @@ fn the_live_path_through_the_tls_router_gives_one_decision_per_event() {
     });
 
     ready_rx.recv_timeout(TIMEOUT).unwrap();
-    let c = Client::open(lab.client("acquisition-rtdc1"), names).unwrap();
-    let mut feeder = c.feeder(true).unwrap();
-    let mut decisions = c.decisions().unwrap();
-    feeder.wait_for_sorter(TIMEOUT).unwrap();
-    std::thread::sleep(Duration::from_millis(500));
+    // The replay in a thread of its own: `Rate::Max` sends on after 5 s without the
+    // window's decisions, so a lost window would make it crawl, not fail.
+    let acq = lab.client("acquisition-rtdc1");
+    let (replay_tx, replay_rx) = std::sync::mpsc::channel();
     let contours: Vec<_> = sim.events.iter().map(|e| e.contour.clone()).collect();
     let info = client::measurement_info(1, &sim.meta, INSTRUMENT);
-    let r = client::replay(
-        &contours,
-        &info,
-        &mut feeder,
-        &mut decisions,
-        &ReplayOptions {
-            rate: Rate::Max {
-                window: live::WINDOW,
+    std::thread::spawn(move || {
+        let c = Client::open(acq, names).unwrap();
+        let mut feeder = c.feeder(true).unwrap();
+        let mut decisions = c.decisions().unwrap();
+        feeder.wait_for_sorter(TIMEOUT).unwrap();
+        // The sorter's decision publisher learns of both decision subscribers.
+        std::thread::sleep(Duration::from_millis(500));
+        let r = client::replay(
+            &contours,
+            &info,
+            &mut feeder,
+            &mut decisions,
+            &ReplayOptions {
+                rate: Rate::Max {
+                    window: live::WINDOW,
+                },
+                loops: 1,
+                measurement_id: 1,
+                drain_timeout: Duration::from_secs(10),
             },
-            loops: 1,
-            measurement_id: 1,
-            drain_timeout: Duration::from_secs(10),
-        },
-    )
-    .unwrap_or_else(|e| panic!("replay: {e}"));
-    eprintln!(
-        "replay: sent {} decisions {} missing {}",
-        r.sent, r.decisions, r.missing
-    );
+        );
+        let _ = replay_tx.send(r.map_err(|e| e.to_string()));
+    });
+    let r = replay_rx
+        .recv_timeout(LIVE_BOUND)
+        .unwrap_or_else(|_| panic!("the replay of {n} events did not end within {LIVE_BOUND:?}"))
+        .unwrap_or_else(|e| panic!("replay: {e}"));
     stop.store(true, std::sync::atomic::Ordering::Relaxed);
     let summary = server
         .join()
         .unwrap()
         .unwrap_or_else(|e| panic!("serve: {e}"));
-    let seen = gate_rx.recv_timeout(Duration::from_secs(150)).unwrap();
+    let seen = gate_rx.recv_timeout(LIVE_BOUND).unwrap();
     gate_thread.join().unwrap();
 
     let n = n as u64;
     assert_eq!(
         (r.sent, r.decisions, r.missing, r.duplicates, r.unexpected),
         (n, n, 0, 0, 0),
-        "replayer: one decision per event"
+        "replayer: one decision per event (first missing: {:?})",
+        r.per_event.iter().position(Option::is_none)
     );
-    assert_eq!(summary.counters.events_in, n);
-    assert_eq!(summary.counters.decided(), n, "serve decided every event");
+    let c = &summary.counters;
+    assert_eq!(c.events_in, n, "serve took every event");
+    assert_eq!(
+        c.events_in,
+        c.decided() + c.dropped(),
+        "every event decided or counted as a drop"
+    );
+    assert_eq!(c.decided(), n, "serve decided every event");
     assert_eq!(
         seen.len() as u64,
         n,
@@ -501,7 +562,7 @@ fn serve_names_a_missing_certificate_file() {
     cfg.transport.input = TransportKind::Zenoh;
     cfg.transport.decisions = vec![TransportKind::Zenoh];
     cfg.transport.reports = vec![];
-    cfg.zenoh.connect = vec![format!("tls/127.0.0.1:{}", live::free_port())];
+    cfg.zenoh.connect = vec![format!("quic/127.0.0.1:{}", free_udp_port())];
     cfg.zenoh.tls_root_ca = Some(lab_dir.path().join("ca.pem"));
     let missing = lab_dir.path().join("no-such-sorter.pem");
     cfg.zenoh.tls_certificate = Some(missing.clone());

@@ -17,12 +17,14 @@
 //! reached (or refuses this session) within [`CLIENT_CONNECT_TIMEOUT`].
 //!
 //! **Security** (feature `zenoh-tls`, [`SessionConfig::security`]): with a certificate
-//! and key the session uses mutual TLS (`tls/HOST:PORT` endpoints; a plain `tcp/`
-//! endpoint is then refused), checking the other side against the lab CA; with a user
-//! and password file, zenoh's user/password authentication. Every file is checked
-//! before zenoh sees it, so a missing one is an error naming the setting and the path.
-//! [`Router`] runs a router from a zenoh config file in process
-//! (`deploy/zenoh/router-lab.json5`: TLS, usrpwd, access control).
+//! and key the session uses mutual TLS, checking the other side against the lab CA —
+//! over QUIC (`quic/HOST:PORT`, TLS 1.3 inside QUIC; what the lab router listens on) or
+//! over TCP (`tls/HOST:PORT`, see below why not on the sort path); a plain `tcp/`
+//! endpoint is then refused. With a user and password file, zenoh's user/password
+//! authentication. Every file is checked before zenoh sees it, so a missing one is an
+//! error naming the setting and the path. [`Router`] runs a router from a zenoh config
+//! file in process (`deploy/zenoh/router-lab.json5`: QUIC with mutual TLS, usrpwd,
+//! access control).
 //!
 //! Reliability is zenoh's default (reliable; the per-publisher setting is unstable API).
 //!
@@ -59,6 +61,22 @@
 //! ([`SourceStats::malformed`]) and skipped; version checks are left to the caller, as on
 //! iceoryx2.
 //!
+//! **TLS over TCP loses messages (zenoh 1.10, upstream eclipse-zenoh/zenoh#2557).**
+//! zenoh's `tls/` link shares one rustls stream between the link's reading and writing
+//! tasks (an `UnsafeCell`, no lock). While the reader decrypts a batch, rustls parks the
+//! connection's state as `Err(HandshakeNotComplete)`; a write that comes in that moment
+//! fails with "handshake not complete", zenoh closes the link and the session
+//! reconnects — and whatever was in flight on that link is gone. On the live path
+//! events come in while decisions go out on the same link all the time, so a replay of
+//! a few hundred events through a TLS router lost 32 decisions (a whole flow-control
+//! window) in about half the runs and then waited for them (`tests/it/zenoh_tls.rs`,
+//! the live-path test, and the zenoh log: `TX task failed: handshake not complete`).
+//! Plain TCP has no such state, and zenoh's QUIC link keeps separate send and receive
+//! streams (quinn locks its connection state), so the lab router listens on `quic/`
+//! with the same certificates, access control and passwords. QUIC's own catch: zenoh
+//! closes a QUIC connection at once, discarding what quinn has not sent yet, so a
+//! session with a `quic/` endpoint waits [`QUIC_CLOSE_LINGER`] before it closes.
+//!
 //! **Where to call from.** All methods are synchronous; call them from plain threads (or
 //! from a multi-thread tokio runtime via `spawn_blocking`), never from inside a
 //! current-thread runtime.
@@ -85,9 +103,9 @@ use super::{
 /// Endpoints of a session, and how it authenticates.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct SessionConfig {
-    /// Endpoints to listen on, e.g. `tcp/127.0.0.1:7447` (or `tls/…`).
+    /// Endpoints to listen on, e.g. `tcp/127.0.0.1:7447` (or `quic/…`, `tls/…`).
     pub listen: Vec<String>,
-    /// Endpoints to connect to (retried until they answer), e.g. `tls/router.lab:7447`.
+    /// Endpoints to connect to (retried until they answer), e.g. `quic/router.lab:7447`.
     pub connect: Vec<String>,
     /// Certificates and credentials (feature `zenoh-tls`); empty: none.
     pub security: crate::ZenohSecurity,
@@ -173,7 +191,7 @@ fn apply_security(
         }
         if let Some(ep) = endpoints.iter().find(|e| e.starts_with("tcp/")) {
             return Err(TransportError::Config(format!(
-                "zenoh endpoint {ep:?}: TLS certificates are configured but the endpoint is plain TCP (use tls/HOST:PORT)"
+                "zenoh endpoint {ep:?}: TLS certificates are configured but the endpoint is plain TCP (use quic/HOST:PORT, as the lab router listens, or tls/HOST:PORT)"
             )));
         }
     }
@@ -248,10 +266,31 @@ impl SessionConfig {
 /// Cheap to clone; all ports of one process can share one session.
 #[derive(Clone)]
 pub struct Session {
+    // Declared first: with the last clone it waits before the session closes.
+    _linger: Arc<Linger>,
     names: ServiceNames,
     session: ::zenoh::Session,
     // Declared last: dropped after the session (and with the last clone).
     runtime: Arc<tokio::runtime::Runtime>,
+}
+
+/// How long a session with a QUIC endpoint waits before it closes ([`Linger`]).
+pub const QUIC_CLOSE_LINGER: Duration = Duration::from_millis(200);
+
+/// Waits [`QUIC_CLOSE_LINGER`] when the last clone of a session over QUIC goes away,
+/// before zenoh closes it: zenoh writes what its queues still hold into the link and
+/// then closes the QUIC connection at once, which discards whatever quinn has not yet
+/// sent (over TCP the kernel still delivers it) — a sorter that stopped right after
+/// its last decision lost the last few (`tests/it/zenoh_tls.rs`, the monitor test).
+/// A pause, not a guarantee: zenoh has no flush.
+struct Linger(bool);
+
+impl Drop for Linger {
+    fn drop(&mut self) {
+        if self.0 {
+            std::thread::sleep(QUIC_CLOSE_LINGER);
+        }
+    }
 }
 
 impl Session {
@@ -285,7 +324,13 @@ impl Session {
                 },
                 detail: e.to_string(),
             })?;
+        let quic = config
+            .listen
+            .iter()
+            .chain(&config.connect)
+            .any(|e| e.starts_with("quic/"));
         Ok(Session {
+            _linger: Arc::new(Linger(quic)),
             names: names.clone(),
             session,
             runtime: Arc::new(runtime),
@@ -365,7 +410,7 @@ pub struct Router {
 
 impl Router {
     /// Opens a router from `file`, with `overrides` (zenoh config path, json5 value)
-    /// applied on top, e.g. `("listen/endpoints", r#"["tls/127.0.0.1:7447"]"#)`.
+    /// applied on top, e.g. `("listen/endpoints", r#"["quic/127.0.0.1:7447"]"#)`.
     ///
     /// # Errors
     ///
@@ -1504,9 +1549,11 @@ mod tests {
         assert!(e.contains("no root CA"), "{e}");
         let e = err(full.clone(), "tcp/127.0.0.1:7447");
         assert!(
-            e.contains("tcp/127.0.0.1:7447") && e.contains("tls/"),
+            e.contains("tcp/127.0.0.1:7447") && e.contains("quic/"),
             "{e}"
         );
+        // QUIC carries the same TLS settings (zenoh's QUIC link reads transport/link/tls).
+        assert!(cfg(full.clone(), "quic/127.0.0.1:7447").to_zenoh().is_ok());
         let e = err(
             crate::ZenohSecurity {
                 password_file: None,

@@ -20,7 +20,7 @@
 //! [zenoh]
 //! mode = "peer"                        # or "client": everything through one router
 //! listen = []                          # e.g. ["tcp/127.0.0.1:7447"]
-//! connect = []                         # e.g. ["tls/192.0.2.10:7447"] (a lab router)
+//! connect = []                         # e.g. ["quic/192.0.2.10:7447"] (a lab router)
 //! # tls_root_ca = "/etc/guvsort/tls/ca.pem"         # mutual TLS (feature zenoh-tls)
 //! # tls_certificate = "/etc/guvsort/tls/sorter-rtdc1.pem"
 //! # tls_private_key = "/etc/guvsort/tls/sorter-rtdc1.key"
