@@ -17,6 +17,12 @@
 //!   same replay against a **bare echo** (same transport ports and wait mode, answers
 //!   each event with a `SortDecision` without computing), so the service/bare ratio
 //!   is of two numbers taken minutes apart on the same load.
+//! - **Through a router**: the service over zenoh peer to peer (TCP), through a plain
+//!   router and through the lab router (mutual TLS over QUIC, passwords, access
+//!   control; `deploy/zenoh/router-lab.json5`, certificates by `make-lab-certs.sh`),
+//!   each router in this process and every session its client, in turn on the same
+//!   events; latency ratios to the peer-to-peer row of the same round
+//!   (`GUVSORT_BENCH_ONLY=zenoh-router` runs this alone).
 //! - **Throughput**: `Rate::Max` (flow control with a window of events in flight) and a
 //!   paced rate sweep; a rate counts as sustained when every event got its decision and
 //!   the achieved rate is within 3 % of the asked one.
@@ -159,6 +165,14 @@ pub enum Tp {
     /// zenoh with the whole 16 KiB event struct as payload instead of the trimmed one
     /// (only in the payload comparison).
     ZenohFull,
+    /// zenoh through a plain-TCP router in this process, every session a client
+    /// (`deploy/zenoh/router-loopback.json5`; only in the router comparison).
+    ZenohRouter,
+    /// zenoh through the lab router in this process (`deploy/zenoh/router-lab.json5`:
+    /// mutual TLS over QUIC, passwords, access control), with certificates made by
+    /// `deploy/zenoh/make-lab-certs.sh` (only in the router comparison; feature
+    /// `zenoh-tls`).
+    ZenohLab,
 }
 
 impl Tp {
@@ -169,10 +183,15 @@ impl Tp {
             Tp::IoxEvent => "iceoryx2 event",
             Tp::Zenoh => "zenoh tcp loopback",
             Tp::ZenohFull => "zenoh tcp loopback, full 16 KiB payload",
+            Tp::ZenohRouter => "zenoh tcp through a router (clients)",
+            Tp::ZenohLab => "zenoh mutual TLS (QUIC) through the lab router (clients, ACL)",
         }
     }
     fn is_zenoh(self) -> bool {
-        matches!(self, Tp::Zenoh | Tp::ZenohFull)
+        matches!(
+            self,
+            Tp::Zenoh | Tp::ZenohFull | Tp::ZenohRouter | Tp::ZenohLab
+        )
     }
 }
 
@@ -267,6 +286,10 @@ pub struct BenchSummary {
     /// zenoh with trimmed (40 + 4·n bytes) vs full (16 424 bytes) event payloads, the
     /// service side, alternating: at 4000 events/s and at `max` (window 32).
     pub zenoh_payload: Vec<RunResult>,
+    /// zenoh peer to peer over plain TCP, through a plain-TCP router, and through the
+    /// lab router (mutual TLS over QUIC, ACL), the service side, same events, rounds
+    /// in turn; with each row's latency ratio to the plain-TCP row of its round.
+    pub zenoh_router: Option<RouterSection>,
     pub sweep: Vec<SweepPoint>,
     pub error: Vec<ErrorCurve>,
     /// The bootstrap floor of the batch K per scene and model.
@@ -493,11 +516,152 @@ fn free_port() -> Result<u16> {
         .port())
 }
 
+/// How the two ends of a zenoh run reach each other: the sorter listens (peer to peer)
+/// or both are clients of a router opened here for the run.
+#[derive(Clone, Default)]
+struct Route {
+    /// The sorter's endpoint (peer) or the router's (clients).
+    endpoint: String,
+    clients: bool,
+    sorter: guvsort_transport::ZenohSecurity,
+    acquisition: guvsort_transport::ZenohSecurity,
+    /// Service prefix and instrument (the lab router's rules name `guvsort/rtdc1`).
+    fixed_names: Option<(&'static str, &'static str)>,
+    #[cfg(feature = "zenoh")]
+    _router: Option<Arc<guvsort_transport::zenoh::Router>>,
+}
+
+impl Route {
+    /// The sorter's listen and connect endpoints.
+    fn sorter_ends(&self) -> (Vec<String>, Vec<String>) {
+        let ep = vec![self.endpoint.clone()];
+        if self.clients {
+            (vec![], ep)
+        } else {
+            (ep, vec![])
+        }
+    }
+    fn mode(&self) -> guvsort_transport::ZenohMode {
+        if self.clients {
+            guvsort_transport::ZenohMode::Client
+        } else {
+            guvsort_transport::ZenohMode::Peer
+        }
+    }
+}
+
+fn deploy_zenoh() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/zenoh")
+}
+
+/// The lab CA and identities, made once per process by `make-lab-certs.sh` in a
+/// temporary directory.
+fn lab_certs() -> Result<PathBuf> {
+    static CERTS: std::sync::OnceLock<std::result::Result<PathBuf, String>> =
+        std::sync::OnceLock::new();
+    CERTS
+        .get_or_init(|| {
+            let dir =
+                std::env::temp_dir().join(format!("guvsort-bench-lab-{}", std::process::id()));
+            let script = deploy_zenoh().join("make-lab-certs.sh");
+            let o = std::process::Command::new("bash")
+                .arg(&script)
+                .args(["-i", "rtdc1", "-r", "127.0.0.1", "-o"])
+                .arg(&dir)
+                .output()
+                .map_err(|e| format!("{}: {e}", script.display()))?;
+            if !o.status.success() {
+                return Err(format!(
+                    "{}: {}",
+                    script.display(),
+                    String::from_utf8_lossy(&o.stderr)
+                ));
+            }
+            Ok(dir)
+        })
+        .clone()
+        .map_err(|e| anyhow!("lab certificates: {e}"))
+}
+
+fn free_udp_port() -> Result<u16> {
+    Ok(std::net::UdpSocket::bind("127.0.0.1:0")?
+        .local_addr()?
+        .port())
+}
+
+/// The route of one zenoh run (a router of its own for the router rows).
+fn route(tp: Tp) -> Result<Route> {
+    match tp {
+        Tp::Zenoh | Tp::ZenohFull => Ok(Route {
+            endpoint: format!("tcp/127.0.0.1:{}", free_port()?),
+            ..Route::default()
+        }),
+        #[cfg(feature = "zenoh")]
+        Tp::ZenohRouter => {
+            let endpoint = format!("tcp/127.0.0.1:{}", free_port()?);
+            let listen = serde_json::to_string(&[&endpoint])?;
+            let router = guvsort_transport::zenoh::Router::open(
+                &deploy_zenoh().join("router-loopback.json5"),
+                &[("listen/endpoints", listen.as_str())],
+            )?;
+            Ok(Route {
+                endpoint,
+                clients: true,
+                _router: Some(Arc::new(router)),
+                ..Route::default()
+            })
+        }
+        #[cfg(feature = "zenoh")]
+        Tp::ZenohLab => {
+            let certs = lab_certs()?;
+            let endpoint = format!("quic/127.0.0.1:{}", free_udp_port()?);
+            let f = |name: &str| -> Result<String> {
+                Ok(serde_json::to_string(
+                    certs.join(name).to_str().context("certificate path")?,
+                )?)
+            };
+            let listen = serde_json::to_string(&[&endpoint])?;
+            let (ca, cert, key, dict) = (
+                f("ca.pem")?,
+                f("router.pem")?,
+                f("router.key")?,
+                f("passwords.txt")?,
+            );
+            let router = guvsort_transport::zenoh::Router::open(
+                &deploy_zenoh().join("router-lab.json5"),
+                &[
+                    ("listen/endpoints", listen.as_str()),
+                    ("transport/link/tls/root_ca_certificate", &ca),
+                    ("transport/link/tls/listen_certificate", &cert),
+                    ("transport/link/tls/listen_private_key", &key),
+                    ("transport/auth/usrpwd/dictionary_file", &dict),
+                ],
+            )?;
+            let id = |name: &str| guvsort_transport::ZenohSecurity {
+                root_ca: Some(certs.join("ca.pem")),
+                certificate: Some(certs.join(format!("{name}.pem"))),
+                private_key: Some(certs.join(format!("{name}.key"))),
+                user: Some(name.into()),
+                password_file: Some(certs.join(format!("{name}.password"))),
+            };
+            Ok(Route {
+                endpoint,
+                clients: true,
+                sorter: id("sorter-rtdc1"),
+                acquisition: id("acquisition-rtdc1"),
+                fixed_names: Some(("guvsort", "rtdc1")),
+                _router: Some(Arc::new(router)),
+            })
+        }
+        _ => Ok(Route::default()),
+    }
+}
+
 /// The bare echo: the service's ports and wait, a decision per event without computing.
 fn echo(
     tp: Tp,
     names: &ServiceNames,
-    endpoint: &str,
+    route: &Route,
     stop: &AtomicBool,
     ready: crossbeam_channel::Sender<()>,
 ) -> Result<u64, TransportError> {
@@ -518,14 +682,16 @@ fn echo(
             )
         }
         #[cfg(feature = "zenoh")]
-        Tp::Zenoh | Tp::ZenohFull => {
+        Tp::Zenoh | Tp::ZenohFull | Tp::ZenohRouter | Tp::ZenohLab => {
             use guvsort_transport::zenoh as zen;
+            let (listen, connect) = route.sorter_ends();
             let s = zen::Session::open(
                 names,
                 &zen::SessionConfig {
-                    listen: vec![endpoint.to_string()],
-                    connect: vec![],
-                    ..Default::default()
+                    listen,
+                    connect,
+                    security: route.sorter.clone(),
+                    mode: route.mode(),
                 },
             )?;
             let src = zen::Source::new(&s, zen::SourceOptions::default())?;
@@ -541,7 +707,7 @@ fn echo(
             )))
         }
     };
-    let _ = (endpoint, ready.send(()));
+    let _ = (route, ready.send(()));
     let mut n = 0u64;
     while !stop.load(Ordering::Relaxed) {
         let r = src.wait(Duration::from_millis(20), &mut |m| {
@@ -598,6 +764,103 @@ pub struct PairRatios {
     pub p90: (f64, f64, f64),
     pub p99: (f64, f64, f64),
     pub p999: (f64, f64, f64),
+}
+
+/// The router comparison: plain TCP peer to peer, through a router, through the lab
+/// router with mutual TLS, one round after the other on the same events.
+#[derive(Debug, Clone, Serialize)]
+pub struct RouterSection {
+    pub rounds: usize,
+    pub rows: Vec<RouterRow>,
+}
+
+/// One run of the router comparison.
+#[derive(Debug, Clone, Serialize)]
+pub struct RouterRow {
+    pub round: usize,
+    pub run: RunResult,
+    /// This run's p50 and p99.9 over those of the plain-TCP run of its round and rate.
+    pub p50_ratio: f64,
+    pub p999_ratio: f64,
+}
+
+/// Runs the router comparison: per rate and round, `Tp::Zenoh`, `Tp::ZenohRouter`
+/// and (feature `zenoh-tls`) `Tp::ZenohLab`, `n` events each.
+#[allow(clippy::too_many_arguments)]
+fn router_section(
+    quick: bool,
+    contours: &[Vec<Point>],
+    meta: &RawMeta,
+    prior: &Gmm,
+    components: Components,
+    log: &mut dyn FnMut(&str),
+) -> Result<RouterSection> {
+    let (n, rounds, rates) = if quick {
+        (2000, 1, vec![Rate::Hz(4000.0)])
+    } else {
+        (20_000, 2, vec![Rate::Hz(4000.0), Rate::Max { window: 32 }])
+    };
+    let mut tps = vec![Tp::Zenoh, Tp::ZenohRouter];
+    if cfg!(feature = "zenoh-tls") {
+        tps.push(Tp::ZenohLab);
+    }
+    let mut rows = Vec::new();
+    for rate in rates {
+        for round in 0..rounds {
+            let mut base: Option<Pcts> = None;
+            for &tp in &tps {
+                log(&format!(
+                    "zenoh router: {} at {}, {n} events (round {})",
+                    tp.name(),
+                    rate_label(rate),
+                    round + 1
+                ));
+                let run = e2e_run(
+                    tp,
+                    Side::Service,
+                    rate,
+                    n,
+                    contours,
+                    meta,
+                    prior,
+                    components,
+                )?;
+                let b = *base.get_or_insert(run.latency_us);
+                rows.push(RouterRow {
+                    round,
+                    p50_ratio: run.latency_us.p50 as f64 / b.p50.max(1) as f64,
+                    p999_ratio: run.latency_us.p999 as f64 / b.p999.max(1) as f64,
+                    run,
+                });
+            }
+        }
+    }
+    Ok(RouterSection { rounds, rows })
+}
+
+/// The router comparison as a Markdown section.
+pub fn router_md(x: &RouterSection) -> String {
+    let mut r = String::new();
+    let _ = writeln!(r, "## zenoh through a router: plain TCP and mutual TLS\n\nThe service, events replayed and decisions back (send → decision at the replayer, µs), over zenoh peer to peer on TCP loopback, through a plain-TCP router (`deploy/zenoh/router-loopback.json5`), and through the lab router (`deploy/zenoh/router-lab.json5`: mutual TLS over QUIC, user/password, access control; certificates by `make-lab-certs.sh`) — each router in this process, every session its client. {} round(s) per rate, the three in turn on the same events; the ratios are to the plain-TCP peer-to-peer run of the same round and rate.\n", x.rounds);
+    let _ = writeln!(r, "| transport | rate | round | sent | decisions | missing | achieved /s | p50 | p90 | p99 | p99.9 | max | n | p50 ratio | p99.9 ratio |\n|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
+    for row in &x.rows {
+        let e = &row.run;
+        let _ = writeln!(
+            r,
+            "| {} | {} | {} | {} | {} | {} | {:.0} | {} | {:.2} | {:.2} |",
+            e.transport.name(),
+            e.rate,
+            row.round + 1,
+            e.sent,
+            e.decisions,
+            e.missing,
+            e.achieved_hz,
+            pct_row(&e.latency_us, 1.0),
+            row.p50_ratio,
+            row.p999_ratio
+        );
+    }
+    r
 }
 
 /// Bare/service pairs per transport and rate row.
@@ -716,19 +979,25 @@ fn e2e_run_hist(
     components: Components,
 ) -> Result<(RunResult, Histogram<u64>)> {
     let run = RUN.fetch_add(1, Ordering::Relaxed);
-    let prefix = format!("guvsort-bench/p{}-r{run}", std::process::id());
-    let names = ServiceNames::new(&prefix, "bench")?;
-    let endpoint = if tp.is_zenoh() {
-        format!("tcp/127.0.0.1:{}", free_port()?)
+    let route = if tp.is_zenoh() {
+        route(tp)?
     } else {
-        String::new()
+        Route::default()
     };
+    let (prefix, instrument) = match route.fixed_names {
+        Some((p, i)) => (p.to_string(), i),
+        None => (
+            format!("guvsort-bench/p{}-r{run}", std::process::id()),
+            "bench",
+        ),
+    };
+    let names = ServiceNames::new(&prefix, instrument)?;
     let stop = Arc::new(AtomicBool::new(false));
     let (ready_tx, ready_rx) = crossbeam_channel::bounded::<()>(1);
     let server: std::thread::JoinHandle<Result<u64>> = match side {
         Side::Service => {
             let mut cfg = SorterConfig {
-                instrument: "bench".into(),
+                instrument: instrument.into(),
                 ..SorterConfig::default()
             };
             cfg.transport.service_prefix = prefix.clone();
@@ -746,10 +1015,18 @@ fn e2e_run_hist(
                         WaitMode::Event
                     };
                 }
-                Tp::Zenoh | Tp::ZenohFull => {
+                Tp::Zenoh | Tp::ZenohFull | Tp::ZenohRouter | Tp::ZenohLab => {
                     cfg.transport.input = TransportKind::Zenoh;
                     cfg.transport.decisions = vec![TransportKind::Zenoh];
-                    cfg.zenoh.listen = vec![endpoint.clone()];
+                    let z = &mut cfg.zenoh;
+                    (z.listen, z.connect) = route.sorter_ends();
+                    if route.clients {
+                        z.mode = guvsort_service::config::ZenohMode::Client;
+                    }
+                    let sec = route.sorter.clone();
+                    (z.tls_root_ca, z.tls_certificate, z.tls_private_key) =
+                        (sec.root_ca, sec.certificate, sec.private_key);
+                    (z.user, z.password_file) = (sec.user, sec.password_file);
                 }
             }
             let stop = Arc::clone(&stop);
@@ -772,11 +1049,11 @@ fn e2e_run_hist(
         }
         Side::Bare => {
             let stop = Arc::clone(&stop);
-            let (names, ep) = (names.clone(), endpoint.clone());
+            let (names, route) = (names.clone(), route.clone());
             std::thread::Builder::new()
                 .name("bench-echo".into())
                 .spawn(move || {
-                    echo(tp, &names, &ep, &stop, ready_tx).map_err(|e| anyhow!("echo: {e}"))
+                    echo(tp, &names, &route, &stop, ready_tx).map_err(|e| anyhow!("echo: {e}"))
                 })?
         }
     };
@@ -785,9 +1062,9 @@ fn e2e_run_hist(
         let ct = if tp.is_zenoh() {
             ClientTransport::Zenoh {
                 listen: vec![],
-                connect: vec![endpoint.clone()],
-                security: Default::default(),
-                mode: Default::default(),
+                connect: vec![route.endpoint.clone()],
+                security: route.acquisition.clone(),
+                mode: route.mode(),
             }
         } else {
             ClientTransport::Iceoryx2
@@ -800,7 +1077,7 @@ fn e2e_run_hist(
         // The sorter's decision publisher is created right after its event subscriber
         // (and zenoh's subscription has to propagate): give both a moment.
         std::thread::sleep(Duration::from_millis(if tp.is_zenoh() { 500 } else { 200 }));
-        let info = measurement_info(1, meta, "bench");
+        let info = measurement_info(1, meta, instrument);
         let (slice, loops) = if n <= contours.len() {
             (&contours[..n], 1)
         } else {
@@ -851,7 +1128,8 @@ fn e2e_run_hist(
 
 /// Environment variable: `GUVSORT_BENCH_ONLY=load` runs only the load section (its
 /// report is `load.md` / `load.json` in the output directory), `=gate` only the gate
-/// section (`gate.md`, `gate.json`, `gate_quality.svg`), for checking one alone.
+/// section (`gate.md`, `gate.json`, `gate_quality.svg`), `=zenoh-router` only the
+/// router comparison (`zenoh_router.md`, `zenoh_router.json`), for checking one alone.
 pub const ONLY_ENV: &str = "GUVSORT_BENCH_ONLY";
 
 /// The instrument's event rate the load section multiplies (RT-DC: ≈ 4000 events/s).
@@ -1963,6 +2241,43 @@ pub fn run(opts: &BenchOptions) -> Result<BenchSummary> {
     }
     let mut machine = machine(&opts.command);
     let q = opts.quick;
+    if std::env::var(ONLY_ENV).is_ok_and(|v| v == "zenoh-router") {
+        log(&format!(
+            "{ONLY_ENV}=zenoh-router: only the router comparison"
+        ));
+        let scene = Scene::Mixed;
+        let sim = simulate::simulate(scene, if q { 2000 } else { 4000 }, 5);
+        let contours: Vec<Vec<Point>> = sim.events.iter().map(|e| e.contour.clone()).collect();
+        let mut cfg = SorterConfig::default();
+        cfg.mixture.components = components_for(scene);
+        let prior = prior_model(&simulate::simulate(scene, 2000, 6), &cfg)?;
+        let x = router_section(
+            q,
+            &contours,
+            &sim.meta,
+            &prior,
+            cfg.mixture.components,
+            &mut log,
+        )?;
+        machine.load_end = loadavg();
+        let md = format!(
+            "load {} → {}, {} build, git {}\n\n{}",
+            machine.load_start,
+            machine.load_end,
+            machine.build,
+            machine.git_rev,
+            router_md(&x)
+        );
+        std::fs::write(opts.out.join("zenoh_router.md"), &md)?;
+        std::fs::write(
+            opts.out.join("zenoh_router.json"),
+            serde_json::to_string_pretty(
+                &serde_json::json!({ "machine": machine, "zenoh_router": x }),
+            )?,
+        )?;
+        eprint!("{md}");
+        std::process::exit(0);
+    }
 
     log("per-event compute");
     let compute = measure_compute(
@@ -2054,6 +2369,19 @@ pub fn run(opts: &BenchOptions) -> Result<BenchSummary> {
         }
     }
 
+    let zenoh_router = if cfg!(feature = "zenoh") {
+        Some(router_section(
+            q,
+            &contours,
+            &sim.meta,
+            &prior,
+            cfg.mixture.components,
+            &mut log,
+        )?)
+    } else {
+        None
+    };
+
     let mut sweep = Vec::new();
     if !q {
         for tp in Tp::ALL {
@@ -2120,6 +2448,7 @@ pub fn run(opts: &BenchOptions) -> Result<BenchSummary> {
         throughput,
         latency_pairs,
         zenoh_payload,
+        zenoh_router,
         sweep,
         error,
         error_floor,
@@ -2898,6 +3227,9 @@ fn report_md(s: &BenchSummary) -> String {
                 pct_row(&x.latency_us, 1.0)
             );
         }
+    }
+    if let Some(x) = &s.zenoh_router {
+        let _ = writeln!(r, "\n{}", router_md(x));
     }
     if let Some(l) = &s.load {
         let _ = writeln!(r, "\n{}", load_md(l));

@@ -19,6 +19,7 @@ fn quick_bench_writes_report_and_plots() {
         "## Per-event compute",
         "## End-to-end latency",
         "## Throughput",
+        "## zenoh through a router",
         "## Error against run time",
         "**Statistical floor.**",
         "## Running K over seeds",
@@ -51,7 +52,20 @@ fn quick_bench_writes_report_and_plots() {
     }
     assert!(out.join("report.json").is_file());
     // Every replay ran and got decisions back (losses are load-dependent: reported, not asserted).
-    for r in s.e2e.iter().chain(&s.throughput) {
+    let router = s.zenoh_router.as_ref().expect("the router comparison ran");
+    assert!(
+        router
+            .rows
+            .iter()
+            .any(|r| r.run.transport == guvsort::bench::Tp::ZenohLab),
+        "the lab router (mutual TLS) row is there"
+    );
+    for r in s
+        .e2e
+        .iter()
+        .chain(&s.throughput)
+        .chain(router.rows.iter().map(|r| &r.run))
+    {
         assert!(
             r.sent > 0 && r.decisions > 0,
             "{:?} {:?} {}",
