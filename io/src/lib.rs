@@ -19,6 +19,7 @@
 //! `catch_unwind` so a panic inside the crate on a malformed file also becomes an
 //! [`IoError::Hdf5`].
 
+pub mod chunk;
 pub mod config;
 pub mod export;
 pub mod load;

@@ -39,8 +39,10 @@ pub fn is_table(path: &Path) -> bool {
 
 /// Loads `path` (.rtdc via contours or traced masks; TSV/CSV via its columns).
 /// Features of contours are computed at `pixel_size_um` when given, else at the
-/// file's pixel size. `progress(done, total)` runs after each event read from an
-/// .rtdc file (a table is read at once and does not call it).
+/// file's pixel size. Contours are decoded (masks traced) and their features computed
+/// on [`decode_threads`] threads ([`RtdcFile::map_contours`]), with the same result
+/// as one. `progress(done, total)` runs as events of an .rtdc file are done (a table
+/// is read at once and does not call it).
 ///
 /// # Errors
 /// An [`IoError`] naming the file and the dataset, attribute, line or column that is
@@ -82,22 +84,34 @@ pub fn load(
     }
     let mut f = RtdcFile::open(path)?;
     let meta = f.meta().clone();
-    let n = f.len();
     let px = pixel_size_um.or(meta.pixel_size_um);
-    let mut fx = FeatureExtractor::new();
-    let mut contour: Vec<Point> = Vec::new();
-    let mut events = Vec::with_capacity(n);
-    for i in 0..n {
-        f.contour(i, &mut contour)?;
-        // Without a pixel size the features cannot be computed; Measurement::resolve
-        // reports that (with the flag to give it) before anything is used.
-        let r = fx
-            .compute(&contour, px.unwrap_or(f64::NAN))
-            .map(|ft| Measured::from(&ft));
-        events.push(r);
-        progress(i + 1, n);
-    }
+    // Without a pixel size the features cannot be computed; Measurement::resolve
+    // reports that (with the flag to give it) before anything is used.
+    let events = f.map_contours(
+        decode_threads(),
+        progress,
+        FeatureExtractor::new,
+        |fx, contour: &[Point]| {
+            fx.compute(contour, px.unwrap_or(f64::NAN))
+                .map(|ft| Measured::from(&ft))
+        },
+    )?;
     Ok(Loaded { meta, events })
+}
+
+/// Threads [`load`] decodes and computes features on: the machine's cores, at most 8
+/// (`GUVSORT_DECODE_THREADS` overrides it; 1 reads serially).
+pub fn decode_threads() -> usize {
+    std::env::var("GUVSORT_DECODE_THREADS")
+        .ok()
+        .and_then(|v| v.trim().parse::<usize>().ok())
+        .filter(|&n| n > 0)
+        .unwrap_or_else(|| {
+            std::thread::available_parallelism()
+                .map(|n| n.get())
+                .unwrap_or(1)
+                .min(8)
+        })
 }
 
 /// The batch method's result on one file.

@@ -24,14 +24,17 @@
 //! [`RtdcFile`] is not `Send` (`rust-hdf5` shares its file handle through `Rc`):
 //! open the file in the thread that reads it.
 
+use super::chunk::ChunkDecoder;
 use super::IoError;
 use guvsort_core::geometry::Point;
 use guvsort_core::measurement::RawMeta;
 use guvsort_core::trace::Tracer;
-use rust_hdf5::{DatatypeMessage, H5Dataset, H5File};
+use rust_hdf5::format::messages::filter::FilterPipeline;
+use rust_hdf5::{ByteOrder, DatatypeMessage, H5Dataset, H5File};
 use std::collections::BTreeMap;
 use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 /// Upper bound of the mask cache: a chunk row larger than this is read one event at
 /// a time instead. Also the largest mask frame accepted (a frame must fit the cache).
@@ -48,6 +51,16 @@ pub const MAX_READ_BYTES: usize = 256 << 20;
 /// Refuses to read `elems` values of `ds` (converted to values of `out_size` bytes)
 /// if that, or one chunk of the dataset, claims more than [`MAX_READ_BYTES`].
 fn check_read_size(ds: &H5Dataset, elems: usize, out_size: usize) -> Result<(), String> {
+    check_read_size_chunked(ds, ds.chunk_dims().as_deref(), elems, out_size)
+}
+
+/// [`check_read_size`] with the dataset's chunk dimensions already looked up.
+fn check_read_size_chunked(
+    ds: &H5Dataset,
+    chunk: Option<&[usize]>,
+    elems: usize,
+    out_size: usize,
+) -> Result<(), String> {
     let esize = ds.element_size();
     let width = esize.max(out_size);
     match elems.checked_mul(width) {
@@ -58,7 +71,7 @@ fn check_read_size(ds: &H5Dataset, elems: usize, out_size: usize) -> Result<(), 
             ))
         }
     }
-    if let Some(chunk) = ds.chunk_dims() {
+    if let Some(chunk) = chunk {
         let bytes = chunk
             .iter()
             .try_fold(esize.max(1), |a, &d| a.checked_mul(d));
@@ -117,6 +130,134 @@ pub enum ContourSource {
     Masks { width: usize, height: usize },
     /// Neither is stored.
     None,
+}
+
+/// Events per job of [`RtdcFile::map_contours`] with stored contours.
+const JOB_EVENTS: usize = 64;
+
+/// The stored bytes of one mask chunk: `frames` frames of `height` × `width` bytes.
+struct RawMaskChunk {
+    stored: Vec<u8>,
+    mask: u32,
+    pipeline: Arc<FilterPipeline>,
+    frames: usize,
+    height: usize,
+    width: usize,
+}
+
+/// One unit of [`RtdcFile::map_contours`]' work: the events from `first` on.
+enum Job {
+    Contours {
+        first: usize,
+        raws: Vec<Result<RawContour, IoError>>,
+    },
+    Masks {
+        first: usize,
+        count: usize,
+        chunk: Result<RawMaskChunk, IoError>,
+    },
+}
+
+impl Job {
+    fn len(&self) -> usize {
+        match self {
+            Job::Contours { raws, .. } => raws.len(),
+            Job::Masks { count, .. } => *count,
+        }
+    }
+}
+
+/// A thread of [`RtdcFile::map_contours`]: its decoders, tracer and buffers.
+struct Worker<S> {
+    state: S,
+    contours: ContourDecoder,
+    chunks: ChunkDecoder,
+    tracer: Tracer,
+    frames: Vec<u8>,
+    points: Vec<Point>,
+}
+
+impl<S> Worker<S> {
+    fn new(state: S) -> Self {
+        Worker {
+            state,
+            contours: ContourDecoder::new(),
+            chunks: ChunkDecoder::new(),
+            tracer: Tracer::new(),
+            frames: Vec::new(),
+            points: Vec::new(),
+        }
+    }
+
+    fn run<T>(
+        &mut self,
+        path: &Path,
+        job: Job,
+        f: &impl Fn(&mut S, &[Point]) -> T,
+    ) -> (usize, Vec<Result<T, IoError>>) {
+        match job {
+            Job::Contours { first, raws } => {
+                let rs = raws
+                    .into_iter()
+                    .map(|raw| {
+                        self.contours.decode(path, &raw?, &mut self.points)?;
+                        Ok(f(&mut self.state, &self.points))
+                    })
+                    .collect();
+                (first, rs)
+            }
+            Job::Masks {
+                first,
+                count,
+                chunk,
+            } => {
+                let c = match chunk {
+                    Ok(c) => c,
+                    Err(e) => {
+                        // Every event of the chunk fails with the chunk's error.
+                        let msg = e.to_string();
+                        let mut rs = vec![Err(e)];
+                        rs.extend((1..count).map(|_| {
+                            Err(IoError::Dataset {
+                                path: path.to_path_buf(),
+                                dataset: format!("events/mask[{first}..{}]", first + count),
+                                what: msg.clone(),
+                            })
+                        }));
+                        return (first, rs);
+                    }
+                };
+                let frame = c.height * c.width;
+                let dec = &mut self.chunks;
+                let frames = &mut self.frames;
+                let decoded =
+                    catch(|| dec.decode(&c.pipeline, &c.stored, c.mask, c.frames * frame, frames))
+                        .and_then(|r| r);
+                if let Err(what) = decoded {
+                    let err = || IoError::Dataset {
+                        path: path.to_path_buf(),
+                        dataset: format!("events/mask[{first}..{}]", first + count),
+                        what: what.clone(),
+                    };
+                    return (first, (0..count).map(|_| Err(err())).collect());
+                }
+                let rs = (0..count)
+                    .map(|k| {
+                        let data = &self.frames[k * frame..(k + 1) * frame];
+                        self.tracer
+                            .trace(data, c.width, c.height, &mut self.points)
+                            .map_err(|e| IoError::Dataset {
+                                path: path.to_path_buf(),
+                                dataset: format!("events/mask[{}]", first + k),
+                                what: e.to_string(),
+                            })?;
+                        Ok(f(&mut self.state, &self.points))
+                    })
+                    .collect();
+                (first, rs)
+            }
+        }
+    }
 }
 
 /// Runs `f`, turning a panic inside it into `Err(message)`.
@@ -266,6 +407,180 @@ struct MaskCache {
     first: usize,
     count: usize,
     data: Vec<u8>,
+    /// How to decode a stored chunk outside the reader, when each chunk holds whole
+    /// frames of `u8` (`block` events of them): Shape-In's and dclab's layout.
+    plan: Option<Arc<FilterPipeline>>,
+    dec: ChunkDecoder,
+}
+
+/// How the stored integers of a chunk are laid out: element size (1, 2, 4 or 8
+/// bytes), signedness, byte order.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct IntLayout {
+    size: usize,
+    signed: bool,
+    big_endian: bool,
+}
+
+impl IntLayout {
+    /// The layout of a plain integer datatype (no bit offset or padding), else `None`.
+    fn of(dt: &DatatypeMessage) -> Option<IntLayout> {
+        match *dt {
+            DatatypeMessage::FixedPoint {
+                size,
+                byte_order,
+                signed,
+                bit_offset: 0,
+                bit_precision,
+            } if matches!(size, 1 | 2 | 4 | 8) && bit_precision as u32 == size * 8 => {
+                Some(IntLayout {
+                    size: size as usize,
+                    signed,
+                    big_endian: byte_order == ByteOrder::BigEndian,
+                })
+            }
+            _ => None,
+        }
+    }
+
+    /// Value `k` of `bytes` (which holds at least k + 1 values), widened to `i64`;
+    /// unsigned values above `i64::MAX` become `i64::MAX` (they fit no `i32` either).
+    #[inline]
+    fn get(self, bytes: &[u8], k: usize) -> i64 {
+        let b = &bytes[k * self.size..(k + 1) * self.size];
+        let mut w = [0u8; 8];
+        if self.big_endian {
+            w[8 - self.size..].copy_from_slice(b);
+            w.reverse();
+        } else {
+            w[..self.size].copy_from_slice(b);
+        }
+        let u = u64::from_le_bytes(w);
+        if self.signed {
+            let shift = 64 - 8 * self.size as u32;
+            ((u << shift) as i64) >> shift
+        } else {
+            i64::try_from(u).unwrap_or(i64::MAX)
+        }
+    }
+}
+
+/// A stored contour as the reader hands it over ([`RtdcFile::raw_contour`]): the
+/// stored bytes of its one chunk and how to decode them, or, for layouts the fast
+/// path does not take, the points the HDF5 reader decoded. `Send`: it is decoded
+/// on any thread ([`ContourDecoder`]).
+#[derive(Debug)]
+pub struct RawContour {
+    index: usize,
+    kind: RawKind,
+}
+
+#[derive(Debug)]
+enum RawKind {
+    Chunk {
+        stored: Vec<u8>,
+        mask: u32,
+        points: usize,
+        layout: IntLayout,
+        pipeline: Arc<FilterPipeline>,
+    },
+    Points(Vec<Point>),
+}
+
+/// Decodes [`RawContour`]s, keeping its buffers from one contour to the next.
+#[derive(Debug, Default)]
+pub struct ContourDecoder {
+    chunk: ChunkDecoder,
+    bytes: Vec<u8>,
+}
+
+impl ContourDecoder {
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// The points of `raw` into `out` (cleared first).
+    ///
+    /// # Errors
+    /// [`IoError::Dataset`] naming `events/contour/<i>` of `path`: the chunk does not
+    /// decode, or a point does not fit `i32`.
+    pub fn decode(
+        &mut self,
+        path: &Path,
+        raw: &RawContour,
+        out: &mut Vec<Point>,
+    ) -> Result<(), IoError> {
+        out.clear();
+        let r = match &raw.kind {
+            RawKind::Points(p) => {
+                out.extend_from_slice(p);
+                Ok(())
+            }
+            RawKind::Chunk {
+                stored,
+                mask,
+                points,
+                layout,
+                pipeline,
+            } => {
+                let dec = &mut self.chunk;
+                let bytes = &mut self.bytes;
+                catch(|| dec.decode(pipeline, stored, *mask, points * 2 * layout.size, bytes))
+                    .and_then(|r| r)
+                    .and_then(|()| {
+                        out.reserve(*points);
+                        // The common layouts without a per-value check: every
+                        // int32 and (u)int16 value fits.
+                        let le = !layout.big_endian;
+                        match (layout.size, layout.signed) {
+                            (4, true) if le => {
+                                out.extend(bytes.chunks_exact(8).map(|b| {
+                                    Point::new(
+                                        i32::from_le_bytes([b[0], b[1], b[2], b[3]]),
+                                        i32::from_le_bytes([b[4], b[5], b[6], b[7]]),
+                                    )
+                                }));
+                                return Ok(());
+                            }
+                            (2, signed) if le => {
+                                let v = |b0: u8, b1: u8| {
+                                    if signed {
+                                        i16::from_le_bytes([b0, b1]) as i32
+                                    } else {
+                                        u16::from_le_bytes([b0, b1]) as i32
+                                    }
+                                };
+                                out.extend(
+                                    bytes
+                                        .chunks_exact(4)
+                                        .map(|b| Point::new(v(b[0], b[1]), v(b[2], b[3]))),
+                                );
+                                return Ok(());
+                            }
+                            _ => {}
+                        }
+                        for k in 0..*points {
+                            let (x, y) = (layout.get(bytes, 2 * k), layout.get(bytes, 2 * k + 1));
+                            match (i32::try_from(x), i32::try_from(y)) {
+                                (Ok(x), Ok(y)) => out.push(Point::new(x, y)),
+                                _ => {
+                                    return Err(format!("point {k} = ({x}, {y}) does not fit i32"))
+                                }
+                            }
+                        }
+                        Ok(())
+                    })
+            }
+        };
+        r.map_err(|what| {
+            out.clear();
+            IoError::Dataset {
+                path: path.to_path_buf(),
+                dataset: format!("events/contour/{}", raw.index),
+                what,
+            }
+        })
+    }
 }
 
 /// An open `.rtdc` file.
@@ -291,6 +606,9 @@ pub struct RtdcFile {
     source: ContourSource,
     mask: Option<MaskCache>,
     tracer: Tracer,
+    contour_dec: ContourDecoder,
+    /// The last contour filter pipeline seen, shared by the contours that have it.
+    pipeline: Option<Arc<FilterPipeline>>,
 }
 
 impl std::fmt::Debug for RtdcFile {
@@ -492,11 +810,23 @@ impl RtdcFile {
                 catch(|| check_read_size(&ds, frame, 1))
                     .and_then(|r| r)
                     .map_err(|e| dserr("events/mask", e))?;
-                let c0 = catch(|| ds.chunk_dims())
-                    .map_err(hdf5)?
-                    .and_then(|c| c.first().copied())
-                    .unwrap_or(1);
+                let chunk = catch(|| ds.chunk_dims()).map_err(hdf5)?;
+                let c0 = chunk.as_ref().and_then(|c| c.first().copied()).unwrap_or(1);
                 let block = c0.clamp(1, (MASK_CACHE_BYTES / frame).max(1));
+                // Chunks of whole u8 frames, `block` events each, are decoded here
+                // rather than by the reader (see `chunk`).
+                let whole_frames = chunk.as_deref() == Some(&[block, height, width][..]);
+                let plan = if whole_frames {
+                    catch(|| -> Option<Arc<FilterPipeline>> {
+                        let dt = ds.datatype().ok()?;
+                        (IntLayout::of(&dt)?.size == 1).then_some(())?;
+                        let filters = ds.filters().ok()?;
+                        Some(Arc::new(FilterPipeline { filters }))
+                    })
+                    .map_err(hdf5)?
+                } else {
+                    None
+                };
                 Some(MaskCache {
                     ds,
                     n,
@@ -506,6 +836,8 @@ impl RtdcFile {
                     first: 0,
                     count: 0,
                     data: Vec::new(),
+                    plan,
+                    dec: ChunkDecoder::new(),
                 })
             }
         };
@@ -530,6 +862,8 @@ impl RtdcFile {
             source,
             mask,
             tracer: Tracer::new(),
+            contour_dec: ContourDecoder::new(),
+            pipeline: None,
         })
     }
 
@@ -634,7 +968,10 @@ impl RtdcFile {
         out.clear();
         self.check_index(i)?;
         match self.source {
-            ContourSource::Contours => self.stored_contour(i, out),
+            ContourSource::Contours => {
+                let raw = self.raw_contour(i)?;
+                self.contour_dec.decode(&self.path, &raw, out)
+            }
             ContourSource::Masks { width, height } => {
                 self.load_mask(i)?;
                 let m = self.mask.as_ref().expect("mask source has a mask");
@@ -686,16 +1023,38 @@ impl RtdcFile {
         let count = m.block.min(m.n - first);
         let (h, w) = (m.height, m.width);
         let ds = &m.ds;
-        let data = catch(|| {
-            ds.read_numeric_slice_as::<u8>(&[first, 0, 0], &[count, h, w])
-                .map_err(|e| e.to_string())
-        })
-        .and_then(|r| r)
+        let data = match m.plan.clone() {
+            Some(pipeline) => {
+                let mut data = std::mem::take(&mut m.data);
+                let dec = &mut m.dec;
+                catch(|| -> Result<Vec<u8>, String> {
+                    let (stored, mask) = ds
+                        .read_chunk_raw_at(&[first / m.block, 0, 0])
+                        .map_err(|e| e.to_string())?;
+                    dec.decode(&pipeline, &stored, mask, m.block * h * w, &mut data)?;
+                    data.truncate(count * h * w);
+                    Ok(data)
+                })
+                .and_then(|r| r)
+            }
+            None => catch(|| {
+                ds.read_numeric_slice_as::<u8>(&[first, 0, 0], &[count, h, w])
+                    .map_err(|e| e.to_string())
+            })
+            .and_then(|r| r),
+        }
         .map_err(|e| IoError::Dataset {
             path: path.clone(),
             dataset: format!("events/mask[{first}..{}]", first + count),
             what: e,
-        })?;
+        });
+        let data = match data {
+            Ok(d) => d,
+            Err(e) => {
+                m.count = 0;
+                return Err(e);
+            }
+        };
         if data.len() != count * h * w {
             m.count = 0;
             return Err(IoError::Dataset {
@@ -710,10 +1069,161 @@ impl RtdcFile {
         Ok(())
     }
 
-    fn stored_contour(&self, i: usize, out: &mut Vec<Point>) -> Result<(), IoError> {
+    /// `f(state, contour)` for the contour of every event ([`contour`](Self::contour)),
+    /// in event order, with the decoding (Zstd, mask tracing) and `f` spread over
+    /// `threads` threads; `init` makes each thread's `state` (a feature extractor).
+    /// This thread reads the stored chunks, the only part that needs the HDF5 reader
+    /// (not `Send`); `progress(done, total)` runs here as results come in. The
+    /// results are those of a serial loop over [`contour`](Self::contour), whatever
+    /// `threads` is.
+    ///
+    /// # Errors
+    /// The error of the first event (by index) whose contour cannot be read, as
+    /// [`contour`](Self::contour) gives it.
+    pub fn map_contours<S, T, I, F>(
+        &mut self,
+        threads: usize,
+        progress: &mut dyn FnMut(usize, usize),
+        init: I,
+        f: F,
+    ) -> Result<Vec<T>, IoError>
+    where
+        T: Send,
+        I: Fn() -> S + Sync,
+        F: Fn(&mut S, &[Point]) -> T + Sync,
+    {
+        let n = self.len;
+        let fast_masks = matches!(&self.mask, Some(m) if m.plan.is_some());
+        let parallel = threads > 1
+            && n >= 2 * JOB_EVENTS
+            && (self.source == ContourSource::Contours
+                || (matches!(self.source, ContourSource::Masks { .. }) && fast_masks));
+        if !parallel {
+            let mut state = init();
+            let mut c = Vec::new();
+            let mut out = Vec::with_capacity(n);
+            for i in 0..n {
+                self.contour(i, &mut c)?;
+                out.push(f(&mut state, &c));
+                progress(i + 1, n);
+            }
+            return Ok(out);
+        }
+        let path = self.path.clone();
+        let mut slots: Vec<Option<Result<T, IoError>>> = (0..n).map(|_| None).collect();
+        let mut done = 0usize;
+        let (job_tx, job_rx) = crossbeam_channel::bounded::<Job>(2 * threads);
+        let (res_tx, res_rx) = crossbeam_channel::unbounded::<(usize, Vec<Result<T, IoError>>)>();
+        let mut place = |first: usize, rs: Vec<Result<T, IoError>>, done: &mut usize| {
+            *done += rs.len();
+            for (k, r) in rs.into_iter().enumerate() {
+                slots[first + k] = Some(r);
+            }
+            progress(*done, n);
+        };
+        std::thread::scope(|scope| {
+            for _ in 0..threads {
+                let (job_rx, res_tx) = (job_rx.clone(), res_tx.clone());
+                let (init, f, path) = (&init, &f, &path);
+                scope.spawn(move || {
+                    let mut w = Worker::new(init());
+                    for job in job_rx {
+                        let r = w.run(path, job, f);
+                        if res_tx.send(r).is_err() {
+                            break;
+                        }
+                    }
+                });
+            }
+            drop((job_rx, res_tx));
+            let mut first = 0;
+            while first < n {
+                let job = match self.source {
+                    ContourSource::Contours => {
+                        let end = (first + JOB_EVENTS).min(n);
+                        let raws = (first..end).map(|i| self.raw_contour(i)).collect();
+                        Job::Contours { first, raws }
+                    }
+                    _ => {
+                        let m = self.mask.as_ref().expect("a mask source has masks");
+                        let count = m.block.min(n - first);
+                        let chunk = self.raw_mask_chunk(first);
+                        Job::Masks {
+                            first,
+                            count,
+                            chunk,
+                        }
+                    }
+                };
+                first += job.len();
+                if job_tx.send(job).is_err() {
+                    break; // every worker is gone (a panic, which the scope re-raises)
+                }
+                while let Ok((k, rs)) = res_rx.try_recv() {
+                    place(k, rs, &mut done);
+                }
+            }
+            drop(job_tx);
+            for (k, rs) in res_rx.iter() {
+                place(k, rs, &mut done);
+            }
+        });
+        let mut out = Vec::with_capacity(n);
+        for s in slots {
+            out.push(s.expect("every event has a result")?);
+        }
+        Ok(out)
+    }
+
+    /// The stored bytes of the mask chunk that holds event `first` (a multiple of
+    /// the chunk's events), for a file whose chunks hold whole `u8` frames.
+    fn raw_mask_chunk(&self, first: usize) -> Result<RawMaskChunk, IoError> {
+        let m = self
+            .mask
+            .as_ref()
+            .expect("only called for files with masks");
+        let pipeline = m
+            .plan
+            .clone()
+            .expect("only called for chunks of whole frames");
+        let count = m.block.min(m.n - first);
+        catch(|| {
+            m.ds.read_chunk_raw_at(&[first / m.block, 0, 0])
+                .map_err(|e| e.to_string())
+        })
+        .and_then(|r| r)
+        .map(|(stored, mask)| RawMaskChunk {
+            stored,
+            mask,
+            pipeline,
+            frames: m.block,
+            height: m.height,
+            width: m.width,
+        })
+        .map_err(|what| IoError::Dataset {
+            path: self.path.clone(),
+            dataset: format!("events/mask[{first}..{}]", first + count),
+            what,
+        })
+    }
+
+    /// The stored contour of event `i` as the reader hands it over: the stored bytes
+    /// of its chunk when it is one chunk of plain integers (what Shape-In, dclab and
+    /// guvsort write), to be decoded by a [`ContourDecoder`] on any thread; else the
+    /// points as the HDF5 reader decodes them.
+    ///
+    /// # Errors
+    /// As [`contour`](Self::contour), for a file with stored contours.
+    pub fn raw_contour(&mut self, i: usize) -> Result<RawContour, IoError> {
+        self.check_index(i)?;
+        if self.source != ContourSource::Contours {
+            return Err(self.ds_err("events/contour", "the file stores no contours"));
+        }
         let name = format!("events/contour/{i}");
-        let r = catch(|| -> Result<(), String> {
-            let ds = self.file.dataset(&name).map_err(|e| e.to_string())?;
+        let file = &self.file;
+        let cache = &mut self.pipeline;
+        let r = catch(|| -> Result<RawKind, String> {
+            let ds = file.dataset(&name).map_err(|e| e.to_string())?;
             let shape = ds.shape();
             let dt = ds.datatype().map_err(|e| e.to_string())?;
             let signed = int_signed(&dt);
@@ -728,7 +1238,31 @@ impl RtdcFile {
                     describe(&dt)
                 ));
             }
-            check_read_size(&ds, shape[0].saturating_mul(2), size_of::<i64>())?;
+            let chunk = ds.chunk_dims();
+            check_read_size_chunked(
+                &ds,
+                chunk.as_deref(),
+                shape[0].saturating_mul(2),
+                size_of::<i64>(),
+            )?;
+            if let (Some(layout), Some(chunk)) = (IntLayout::of(&dt), chunk) {
+                if chunk == shape {
+                    let filters = ds.filters().map_err(|e| e.to_string())?;
+                    let pipeline = match cache {
+                        Some(p) if p.filters == filters => p.clone(),
+                        _ => cache.insert(Arc::new(FilterPipeline { filters })).clone(),
+                    };
+                    let (stored, mask) =
+                        ds.read_chunk_raw_at(&[0, 0]).map_err(|e| e.to_string())?;
+                    return Ok(RawKind::Chunk {
+                        stored,
+                        mask,
+                        points: shape[0],
+                        layout,
+                        pipeline,
+                    });
+                }
+            }
             let v: Vec<i64> = if signed == Some(true) {
                 ds.read_numeric_as::<i64>().map_err(|e| e.to_string())?
             } else {
@@ -745,7 +1279,7 @@ impl RtdcFile {
                     shape[0] * 2
                 ));
             }
-            out.reserve(shape[0]);
+            let mut out = Vec::with_capacity(shape[0]);
             for (k, xy) in v.chunks_exact(2).enumerate() {
                 match (i32::try_from(xy[0]), i32::try_from(xy[1])) {
                     (Ok(x), Ok(y)) => out.push(Point::new(x, y)),
@@ -757,13 +1291,11 @@ impl RtdcFile {
                     }
                 }
             }
-            Ok(())
+            Ok(RawKind::Points(out))
         })
         .and_then(|r| r);
-        r.map_err(|e| {
-            out.clear();
-            self.ds_err(name, e)
-        })
+        r.map(|kind| RawContour { index: i, kind })
+            .map_err(|e| self.ds_err(name, e))
     }
 }
 
