@@ -550,12 +550,14 @@ impl Route {
     }
 }
 
+#[cfg(feature = "zenoh")]
 fn deploy_zenoh() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/zenoh")
 }
 
 /// The lab CA and identities, made once per process by `make-lab-certs.sh` in a
 /// temporary directory.
+#[cfg(feature = "zenoh")]
 fn lab_certs() -> Result<PathBuf> {
     static CERTS: std::sync::OnceLock<std::result::Result<PathBuf, String>> =
         std::sync::OnceLock::new();
@@ -583,6 +585,7 @@ fn lab_certs() -> Result<PathBuf> {
         .map_err(|e| anyhow!("lab certificates: {e}"))
 }
 
+#[cfg(feature = "zenoh")]
 fn free_udp_port() -> Result<u16> {
     Ok(std::net::UdpSocket::bind("127.0.0.1:0")?
         .local_addr()?
