@@ -2,12 +2,12 @@
 //! cycled to M events through decide + learn with in-line refits, for a reservoir
 //! size; prints the changes and, for each, the gain and the event.
 //! `cargo run --release --example stationary_study -- [SEEDS] [M] [RESERVOIR] [SCENE]`.
-use guvsort::client::{fill_event, measurement_info};
 use guvsort::measurement::Overrides;
 use guvsort::mixture::MixtureKind;
 use guvsort::service::Sorter;
 use guvsort::simulate::{simulate, Scene};
 use guvsort::study;
+use guvsort::wire::{fill_event, measurement_info};
 use guvsort_proto::ContourEvent;
 
 fn main() -> anyhow::Result<()> {
