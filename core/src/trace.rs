@@ -24,9 +24,9 @@
 //! border is followed). Pixels outside the image count as background, so blobs
 //! touching the border are traced along the image edge.
 //!
-//! [`Tracer`] keeps the scratch buffers (a visited map and a flood-fill stack), so
-//! tracing one event after another allocates nothing once the buffers have grown to
-//! the frame size and `out` to the longest contour.
+//! [`Tracer`] keeps the scratch buffers (the runs of set pixels and a union–find
+//! forest over their labels), so tracing one event after another allocates nothing
+//! once the buffers have grown to the frame's runs and `out` to the longest contour.
 
 use crate::geometry::Point;
 
@@ -81,8 +81,23 @@ const DIRS: [(i32, i32); 8] = [
 /// Mask tracer with reusable scratch buffers.
 #[derive(Debug, Default, Clone)]
 pub struct Tracer {
-    visited: Vec<u8>,
-    stack: Vec<u32>,
+    /// Runs of set pixels, row by row, left to right.
+    runs: Vec<Run>,
+    /// Union–find forest over run labels (a label is made by a run that touches no
+    /// run of the row above); `parent[l] == l` for a root.
+    parent: Vec<u32>,
+    /// Pixel index of each label's first run (its creating run).
+    first: Vec<u32>,
+    /// Pixel count per root label.
+    count: Vec<u32>,
+}
+
+/// A horizontal run of set pixels: columns `x0..x1` of one row, and its label.
+#[derive(Debug, Clone, Copy)]
+struct Run {
+    x0: u32,
+    x1: u32,
+    label: u32,
 }
 
 impl Tracer {
@@ -92,11 +107,14 @@ impl Tracer {
 
     /// Pre-sizes the scratch for frames of up to `width × height` pixels.
     pub fn with_frame(width: usize, height: usize) -> Self {
-        let n = width.saturating_mul(height);
-        // Each pixel is pushed on the flood-fill stack at most once.
+        // A row of `width` pixels holds at most `width / 2 + 1` runs; every label is
+        // made by a run.
+        let runs = (width / 2 + 1).saturating_mul(height);
         Tracer {
-            visited: Vec::with_capacity(n),
-            stack: Vec::with_capacity(n),
+            runs: Vec::with_capacity(runs),
+            parent: Vec::with_capacity(runs),
+            first: Vec::with_capacity(runs),
+            count: Vec::with_capacity(runs),
         }
     }
 
@@ -131,7 +149,7 @@ impl Tracer {
                 found: mask.len(),
             });
         }
-        let (start_idx, blob_pixels, blobs) = self.largest_blob(mask, width, height);
+        let (start_idx, blob_pixels, blobs) = self.largest_blob(mask, width);
         if blobs == 0 {
             return Err(TraceError::Empty);
         }
@@ -145,45 +163,105 @@ impl Tracer {
         })
     }
 
-    /// Flood-fills every 8-connected blob. Returns (raster-first pixel index of the
-    /// largest blob, its pixel count, number of blobs).
-    fn largest_blob(&mut self, mask: &[u8], width: usize, height: usize) -> (usize, usize, usize) {
-        self.visited.clear();
-        self.visited.resize(mask.len(), 0);
-        let (mut best_start, mut best_count, mut blobs) = (0usize, 0usize, 0usize);
-        for seed in 0..mask.len() {
-            if mask[seed] == 0 || self.visited[seed] != 0 {
-                continue;
+    /// Labels the 8-connected blobs by runs: each row's runs of set pixels are
+    /// joined (union–find) to the runs of the row above that touch them, diagonals
+    /// included. Returns (raster-first pixel index of the largest blob, its pixel
+    /// count, number of blobs); `mask.len()` is a multiple of `width`.
+    ///
+    /// The work is per run, not per pixel and neighbour as in a flood fill, which
+    /// makes it several times faster on vesicle masks (a few runs per row). The
+    /// result is the flood fill's (a property test checks it against one).
+    fn largest_blob(&mut self, mask: &[u8], width: usize) -> (usize, usize, usize) {
+        self.runs.clear();
+        self.parent.clear();
+        self.first.clear();
+        if width == 0 {
+            return (0, 0, 0);
+        }
+        // Runs of the previous row: `prev..row_start`.
+        let mut prev = 0usize;
+        for (y, row) in mask.chunks_exact(width).enumerate() {
+            let row_start = self.runs.len();
+            let mut j = prev; // first run above that may touch the current one
+            let mut x = 0usize;
+            while let Some(off) = row[x..].iter().position(|&v| v != 0) {
+                let x0 = x + off;
+                let len = row[x0..].iter().position(|&v| v == 0).unwrap_or(width - x0);
+                let x1 = x0 + len;
+                x = x1;
+                // A run above, columns p0..p1, touches x0..x1 (8-connected) when
+                // p1 ≥ x0 and p0 ≤ x1.
+                while j < row_start && (self.runs[j].x1 as usize) < x0 {
+                    j += 1;
+                }
+                let mut label = u32::MAX;
+                let mut k = j;
+                while k < row_start && self.runs[k].x0 as usize <= x1 {
+                    let l = find(&mut self.parent, self.runs[k].label);
+                    label = if label == u32::MAX {
+                        l
+                    } else {
+                        union(&mut self.parent, label, l)
+                    };
+                    k += 1;
+                }
+                if label == u32::MAX {
+                    label = self.parent.len() as u32;
+                    self.parent.push(label);
+                    self.first.push((y * width + x0) as u32);
+                }
+                self.runs.push(Run {
+                    x0: x0 as u32,
+                    x1: x1 as u32,
+                    label,
+                });
             }
-            blobs += 1;
-            // Raster scan: the seed is the blob's first pixel in raster order.
-            let mut count = 0usize;
-            self.visited[seed] = 1;
-            self.stack.clear();
-            self.stack.push(seed as u32);
-            while let Some(p) = self.stack.pop() {
-                count += 1;
-                let p = p as usize;
-                let (x, y) = ((p % width) as i64, (p / width) as i64);
-                for &(dx, dy) in &DIRS {
-                    let (qx, qy) = (x + dx as i64, y + dy as i64);
-                    if qx < 0 || qy < 0 || qx >= width as i64 || qy >= height as i64 {
-                        continue;
-                    }
-                    let q = qy as usize * width + qx as usize;
-                    if mask[q] != 0 && self.visited[q] == 0 {
-                        self.visited[q] = 1;
-                        self.stack.push(q as u32);
-                    }
+            prev = row_start;
+        }
+        self.count.clear();
+        self.count.resize(self.parent.len(), 0);
+        for i in 0..self.runs.len() {
+            let r = self.runs[i];
+            let root = find(&mut self.parent, r.label) as usize;
+            self.count[root] += r.x1 - r.x0;
+        }
+        // A root is its component's smallest label (unions keep the smaller one),
+        // made by the component's raster-first run, and labels are made in raster
+        // order: scanning roots by label breaks ties by raster order.
+        let (mut best, mut best_count, mut blobs) = (0usize, 0u32, 0usize);
+        for l in 0..self.parent.len() {
+            if self.parent[l] as usize == l {
+                blobs += 1;
+                if self.count[l] > best_count {
+                    best_count = self.count[l];
+                    best = l;
                 }
             }
-            if count > best_count {
-                best_count = count;
-                best_start = seed;
-            }
         }
-        (best_start, best_count, blobs)
+        if blobs == 0 {
+            return (0, 0, 0);
+        }
+        (self.first[best] as usize, best_count as usize, blobs)
     }
+}
+
+/// Root of `l`, halving the path on the way.
+#[inline]
+fn find(parent: &mut [u32], mut l: u32) -> u32 {
+    while parent[l as usize] != l {
+        let g = parent[parent[l as usize] as usize];
+        parent[l as usize] = g;
+        l = g;
+    }
+    l
+}
+
+/// Joins the trees of roots `a` and `b` under the smaller label; returns it.
+#[inline]
+fn union(parent: &mut [u32], a: u32, b: u32) -> u32 {
+    let (lo, hi) = if a <= b { (a, b) } else { (b, a) };
+    parent[hi as usize] = lo;
+    lo
 }
 
 /// Convenience wrapper: traces with a fresh [`Tracer`] (allocates its scratch; use a
@@ -443,16 +521,72 @@ mod tests {
         let mut t = Tracer::with_frame(w, h);
         let mut out = Vec::with_capacity(64);
         t.trace(&m, w, h, &mut out).unwrap();
-        let caps = (t.visited.capacity(), t.stack.capacity(), out.capacity());
-        let ptrs = (t.visited.as_ptr(), out.as_ptr());
+        let caps = |t: &Tracer, out: &Vec<Point>| {
+            [
+                t.runs.capacity(),
+                t.parent.capacity(),
+                t.first.capacity(),
+                t.count.capacity(),
+                out.capacity(),
+            ]
+        };
+        let before = (caps(&t, &out), t.runs.as_ptr(), out.as_ptr());
         for _ in 0..10 {
             t.trace(&m, w, h, &mut out).unwrap();
         }
-        assert_eq!(
-            caps,
-            (t.visited.capacity(), t.stack.capacity(), out.capacity())
-        );
-        assert_eq!(ptrs, (t.visited.as_ptr(), out.as_ptr()));
+        assert_eq!(before, (caps(&t, &out), t.runs.as_ptr(), out.as_ptr()));
+    }
+
+    /// The flood fill the run labelling replaced, kept as its oracle: (raster-first
+    /// pixel of the largest 8-connected blob, ties to the first in raster order, its
+    /// pixel count, number of blobs).
+    fn largest_blob_by_flood_fill(m: &[u8], w: usize, h: usize) -> (usize, usize, usize) {
+        let mut seen = vec![false; m.len()];
+        let (mut best, mut best_n, mut blobs) = (0, 0, 0);
+        for seed in 0..m.len() {
+            if m[seed] == 0 || seen[seed] {
+                continue;
+            }
+            blobs += 1;
+            seen[seed] = true;
+            let (mut stack, mut n) = (vec![seed], 0);
+            while let Some(p) = stack.pop() {
+                n += 1;
+                let (x, y) = ((p % w) as i64, (p / w) as i64);
+                for &(dx, dy) in &DIRS {
+                    let (qx, qy) = (x + dx as i64, y + dy as i64);
+                    if qx >= 0 && qy >= 0 && qx < w as i64 && qy < h as i64 {
+                        let q = qy as usize * w + qx as usize;
+                        if m[q] != 0 && !seen[q] {
+                            seen[q] = true;
+                            stack.push(q);
+                        }
+                    }
+                }
+            }
+            if n > best_n {
+                (best, best_n) = (seed, n);
+            }
+        }
+        (best, best_n, blobs)
+    }
+
+    #[test]
+    fn runs_join_through_diagonals_and_u_shapes() {
+        // A U whose arms meet only at the bottom row, a diagonal chain, a lone pixel.
+        let (m, w, h) = mask_from(&[
+            "#.#...#..",
+            "#.#....#.",
+            "###.....#",
+            ".........",
+            "....#....",
+        ]);
+        let mut t = Tracer::new();
+        assert_eq!(t.largest_blob(&m, w), (0, 7, 3));
+        assert_eq!(largest_blob_by_flood_fill(&m, w, h), (0, 7, 3));
+        // Two blobs of equal size: the first in raster order wins.
+        let (m, w, _) = mask_from(&["##..", "...#", "...#"]);
+        assert_eq!(t.largest_blob(&m, w), (0, 2, 2));
     }
 
     fn is_boundary(m: &[u8], w: usize, h: usize, p: Point) -> bool {
@@ -522,6 +656,19 @@ mod tests {
     }
 
     proptest! {
+        #[test]
+        fn run_labelling_finds_the_flood_fills_largest_blob(
+            w in 1usize..40, h in 1usize..30, density in 0.02f64..0.98, seed in any::<u64>(),
+        ) {
+            let mut rng = crate::rng::Rng::new(seed);
+            let m: Vec<u8> = (0..w * h).map(|_| if rng.uniform() < density { 1 } else { 0 }).collect();
+            let mut t = Tracer::new();
+            prop_assert_eq!(t.largest_blob(&m, w), largest_blob_by_flood_fill(&m, w, h));
+            // The scratch is reused: a second, different mask on the same tracer.
+            let m2: Vec<u8> = m.iter().rev().copied().collect();
+            prop_assert_eq!(t.largest_blob(&m2, w), largest_blob_by_flood_fill(&m2, w, h));
+        }
+
         #[test]
         fn random_masks_trace_boundary_pixels_8_connected(
             w in 1usize..24, h in 1usize..24, density in 0.05f64..0.95, seed in any::<u64>(),
