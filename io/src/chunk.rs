@@ -63,9 +63,9 @@ impl ChunkDecoder {
         image_len: usize,
         out: &mut Vec<u8>,
     ) -> Result<(), String> {
-        out.clear();
-        out.resize(image_len, 0);
         if !own_pipeline(pipeline) {
+            out.clear();
+            out.resize(image_len, 0);
             return reverse_filters_masked_into(pipeline, stored, mask, out)
                 .map(|_| ())
                 .map_err(|e| e.to_string());
@@ -137,7 +137,8 @@ impl ChunkDecoder {
         if res.is_ok() && live.is_empty() {
             // Every filter masked off: the stored bytes are the image.
             if stored.len() == image_len {
-                out.copy_from_slice(stored);
+                out.clear();
+                out.extend_from_slice(stored);
             } else {
                 res = Err(format!(
                     "stored chunk has {} bytes, its image is {image_len}",
@@ -161,8 +162,9 @@ fn zstd_into(
 ) -> Result<(), String> {
     let err = |e: String| format!("zstd: {e}");
     z.reset();
-    // One spare byte: content that fills it is past the bound.
-    dst.clear();
+    // One spare byte: content that fills it is past the bound. The decoder writes
+    // every byte it returns, so only room the buffer never had is zeroed, not the
+    // whole bound of every chunk again.
     dst.resize(bound + 1, 0);
     let (mut ip, mut op) = (0, 0);
     loop {
@@ -237,7 +239,7 @@ fn strip_fletcher32(src: &[u8], dst: &mut Vec<u8>) -> Result<(), String> {
 /// Reverses HDF5's byte shuffle of `size`-byte elements (bytes past the last whole
 /// element are kept as they are).
 fn unshuffle(src: &[u8], size: usize, dst: &mut Vec<u8>) {
-    dst.clear();
+    // Every byte is written below: old contents need no zeroing.
     dst.resize(src.len(), 0);
     let n = if size > 1 { src.len() / size } else { 0 };
     if n <= 1 {
