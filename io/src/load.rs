@@ -40,8 +40,8 @@ pub fn is_table(path: &Path) -> bool {
 /// Loads `path` (.rtdc via contours or traced masks; TSV/CSV via its columns).
 /// Features of contours are computed at `pixel_size_um` when given, else at the
 /// file's pixel size. Contours are decoded (masks traced) and their features computed
-/// on [`decode_threads`] threads ([`RtdcFile::map_contours`]), with the same result
-/// as one. `progress(done, total)` runs as events of an .rtdc file are done (a table
+/// on `threads` threads ([`RtdcFile::map_contours`]; [`decode_threads`] gives the
+/// machine's share), with the same result as one. `progress(done, total)` runs as events of an .rtdc file are done (a table
 /// is read at once and does not call it).
 ///
 /// # Errors
@@ -50,6 +50,7 @@ pub fn is_table(path: &Path) -> bool {
 pub fn load(
     path: &Path,
     pixel_size_um: Option<f64>,
+    threads: usize,
     progress: &mut dyn FnMut(usize, usize),
 ) -> Result<Loaded, IoError> {
     if is_table(path) {
@@ -88,7 +89,7 @@ pub fn load(
     // Without a pixel size the features cannot be computed; Measurement::resolve
     // reports that (with the flag to give it) before anything is used.
     let events = f.map_contours(
-        decode_threads(),
+        threads.max(1),
         progress,
         FeatureExtractor::new,
         |fx, contour: &[Point]| {
@@ -99,19 +100,25 @@ pub fn load(
     Ok(Loaded { meta, events })
 }
 
-/// Threads [`load`] decodes and computes features on: the machine's cores, at most 8
+/// Threads to decode and compute features on: the machine's cores, at most 8
 /// (`GUVSORT_DECODE_THREADS` overrides it; 1 reads serially).
 pub fn decode_threads() -> usize {
+    decode_threads_within(
+        std::thread::available_parallelism()
+            .map(|n| n.get())
+            .unwrap_or(1),
+    )
+}
+
+/// As [`decode_threads`], within a share of `cores` (at least 1, at most 8): what one
+/// of several files analysed at once may use, so that `analyze --jobs N` does not
+/// start N × cores threads. `GUVSORT_DECODE_THREADS` still overrides it.
+pub fn decode_threads_within(cores: usize) -> usize {
     std::env::var("GUVSORT_DECODE_THREADS")
         .ok()
         .and_then(|v| v.trim().parse::<usize>().ok())
         .filter(|&n| n > 0)
-        .unwrap_or_else(|| {
-            std::thread::available_parallelism()
-                .map(|n| n.get())
-                .unwrap_or(1)
-                .min(8)
-        })
+        .unwrap_or(cores.clamp(1, 8))
 }
 
 /// The batch method's result on one file.
@@ -150,9 +157,9 @@ pub enum FileError {
     },
 }
 
-/// Loads `path` ([`load`], features at `overrides.pixel_size_um` when given), resolves
-/// its metadata with `overrides` and runs the batch method with `cfg`: what `guvsort
-/// analyze FILE` computes.
+/// Loads `path` ([`load`], features at `overrides.pixel_size_um` when given, decoded on
+/// [`decode_threads_within`] `cfg.threads`), resolves its metadata with `overrides`
+/// and runs the batch method with `cfg`: what `guvsort analyze FILE` computes.
 ///
 /// # Errors
 /// [`FileError`]: the file (exit code 3 in the command), the metadata (3), no event
@@ -163,7 +170,12 @@ pub fn analyze_file(
     cfg: &AnalysisConfig,
     progress: &mut dyn FnMut(usize, usize),
 ) -> Result<FileAnalysis, FileError> {
-    let loaded = load(path, overrides.pixel_size_um, progress)?;
+    let loaded = load(
+        path,
+        overrides.pixel_size_um,
+        decode_threads_within(cfg.threads),
+        progress,
+    )?;
     let measurement =
         Measurement::resolve(&loaded.meta, overrides).map_err(|source| FileError::Meta {
             path: path.to_path_buf(),
