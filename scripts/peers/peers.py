@@ -208,6 +208,74 @@ try:
 except Exception as e:  # noqa: BLE001
     notes.append(f"{N_BIG}-event comparison: {type(e).__name__}: {e}")
 
+# --- 20 000 masks, no contours: the tracing path, guvsort against dcnum
+try:
+    import hdf5plugin
+    import dcnum
+    from dcnum.feat.feat_contour import moments_based_features
+
+    full = os.path.join(work, "masks_full.rtdc")
+    run([gv, "simulate", "--scene", "mixed", "--events", str(N_BIG), "--seed", "3", "--out", full, "--masks"])
+    # A copy without events/contour, the masks Zstd-compressed in the source's chunks:
+    # what a Shape-In file that stores only masks looks like, so guvsort traces them.
+    mfile = os.path.join(work, "masks_only.rtdc")
+    with h5py.File(full, "r") as src, h5py.File(mfile, "w") as dst:
+        for k, v in src.attrs.items():
+            dst.attrs[k] = v
+        g = dst.create_group("events")
+        for k in src["events"]:
+            if k in ("contour", "mask"):
+                continue
+            g.create_dataset(k, data=np.asarray(src["events"][k][:]))
+        sm = src["events/mask"]
+        dm = g.create_dataset("mask", shape=sm.shape, dtype=sm.dtype, chunks=sm.chunks,
+                              **hdf5plugin.Zstd(clevel=5))
+        step = sm.chunks[0]
+        for i in range(0, sm.shape[0], step):
+            dm[i:i + step] = sm[i:i + step]
+        for k, v in sm.attrs.items():
+            dm.attrs[k] = v
+        shape, chunks = sm.shape, sm.chunks
+    REPS = 3
+    m_tsv = os.path.join(work, "masks_events.tsv")
+    run([gv, "analyze", mfile, "--components", "1", "--json", "--events", m_tsv])
+    mcols = open(m_tsv).readline().rstrip("\n").split("\t")
+    mcol = {c: i for i, c in enumerate(mcols)}
+    mrows = [l.rstrip("\n").split("\t") for l in open(m_tsv).readlines()[1:]]
+    g_area = np.array([float(r[mcol["area_um"]]) if r[mcol["area_um"]] != "" else np.nan for r in mrows])
+    g_def = np.array([float(r[mcol["deform"]]) if r[mcol["deform"]] != "" else np.nan for r in mrows])
+    t_g, t_read, t_feat = [], [], []
+    for _ in range(REPS):
+        _, dt = run([gv, "analyze", mfile, "--components", "1", "--json"])
+        t_g.append(dt)
+        t = time.perf_counter()
+        with h5py.File(mfile, "r") as h:
+            masks = np.asarray(h["events/mask"][:]) > 0
+            px = float(h.attrs["imaging:pixel size"])
+        t_read.append(time.perf_counter() - t)
+        t = time.perf_counter()
+        f = moments_based_features(masks, pixel_size=px)
+        t_feat.append(time.perf_counter() - t)
+        del masks
+    dn_area, dn_def = np.asarray(f["area_um"]), np.asarray(f["deform"])
+    ok = np.isfinite(g_area) & np.isfinite(dn_area) & (dn_area > 0)
+    med = lambda v: float(np.median(v))
+    t_dn_total = [a + b for a, b in zip(t_read, t_feat)]
+    lines.append("")
+    lines.append(f"**{N_BIG} masks, no contours** ({shape[1]}×{shape[2]} px `uint8`, Zstd level 5 in chunks of {chunks[0]} frames, as Shape-In stores masks; the `simulate --masks` file above copied without `events/contour`, so guvsort traces every mask). Median of {REPS} runs each, guvsort and dcnum alternating.\n")
+    lines.append("| step | tool | time (s), median (min–max) | events/s |")
+    lines.append("|---|---|---|---|")
+    lines.append(f"| masks → contours → features → K → 1-component mixture (whole command) | guvsort `analyze MASKS.rtdc --components 1` | {med(t_g):.3f} ({min(t_g):.3f}–{max(t_g):.3f}) | {N_BIG / med(t_g):.0f} |")
+    lines.append(f"| read + decompress the masks (h5py + hdf5plugin) | h5py {h5py.__version__} | {med(t_read):.3f} ({min(t_read):.3f}–{max(t_read):.3f}) | {N_BIG / med(t_read):.0f} |")
+    lines.append(f"| masks → area_um, deform (`moments_based_features`) | dcnum {dcnum.__version__} | {med(t_feat):.3f} ({min(t_feat):.3f}–{max(t_feat):.3f}) | {N_BIG / med(t_feat):.0f} |")
+    lines.append(f"| read + features | h5py + dcnum | {med(t_dn_total):.3f} ({min(t_dn_total):.3f}–{max(t_dn_total):.3f}) | {N_BIG / med(t_dn_total):.0f} |")
+    lines.append("")
+    lines.append(f"guvsort's whole command against dcnum's read + features: **{med(t_dn_total) / med(t_g):.1f}×** faster (medians). "
+                 f"Features agree on {ok.sum()} events: max abs ΔD {np.nanmax(np.abs(dn_def[ok] - g_def[ok])):.2e} "
+                 f"(median {np.nanmedian(np.abs(dn_def[ok] - g_def[ok])):.2e}), max rel ΔA {np.nanmax(np.abs(dn_area[ok] / g_area[ok] - 1)):.2e}.")
+except Exception as e:  # noqa: BLE001
+    notes.append(f"{N_BIG}-mask comparison: {type(e).__name__}: {e}")
+
 if notes:
     lines.append("")
     for n in notes:
