@@ -2194,6 +2194,19 @@ fn peers(out: &Path, log: &mut dyn FnMut(&str)) -> Option<String> {
 // The run
 // ---------------------------------------------------------------------------------------
 
+/// The measurement the live sections replay: a `mixed` scene (2000 events quick, else
+/// 4000; seed 5), its contours, the default sorter config for it, and a prior fitted on
+/// another seed (6).
+fn replayed_scene(quick: bool) -> Result<(SimMeasurement, Vec<Vec<Point>>, SorterConfig, Gmm)> {
+    let scene = Scene::Mixed;
+    let sim = simulate::simulate(scene, if quick { 2000 } else { 4000 }, 5);
+    let contours: Vec<Vec<Point>> = sim.events.iter().map(|e| e.contour.clone()).collect();
+    let mut cfg = SorterConfig::default();
+    cfg.mixture.components = components_for(scene);
+    let prior = prior_model(&simulate::simulate(scene, 2000, 6), &cfg)?;
+    Ok((sim, contours, cfg, prior))
+}
+
 /// Runs the benchmark and writes `report.md`, `report.json` and the plots into
 /// `opts.out`.
 ///
@@ -2248,12 +2261,7 @@ pub fn run(opts: &BenchOptions) -> Result<BenchSummary> {
         log(&format!(
             "{ONLY_ENV}=zenoh-router: only the router comparison"
         ));
-        let scene = Scene::Mixed;
-        let sim = simulate::simulate(scene, if q { 2000 } else { 4000 }, 5);
-        let contours: Vec<Vec<Point>> = sim.events.iter().map(|e| e.contour.clone()).collect();
-        let mut cfg = SorterConfig::default();
-        cfg.mixture.components = components_for(scene);
-        let prior = prior_model(&simulate::simulate(scene, 2000, 6), &cfg)?;
+        let (sim, contours, cfg, prior) = replayed_scene(q)?;
         let x = router_section(
             q,
             &contours,
@@ -2288,13 +2296,7 @@ pub fn run(opts: &BenchOptions) -> Result<BenchSummary> {
         if q { 2_000 } else { 20_000 },
     )?;
 
-    // The replayed measurement: a mixed scene, a prior from another seed.
-    let scene = Scene::Mixed;
-    let sim = simulate::simulate(scene, if q { 2000 } else { 4000 }, 5);
-    let contours: Vec<Vec<Point>> = sim.events.iter().map(|e| e.contour.clone()).collect();
-    let mut cfg = SorterConfig::default();
-    cfg.mixture.components = components_for(scene);
-    let prior = prior_model(&simulate::simulate(scene, 2000, 6), &cfg)?;
+    let (sim, contours, cfg, prior) = replayed_scene(q)?;
 
     let rates: Vec<(Rate, usize)> = if q {
         vec![(Rate::Hz(4000.0), 2000)]

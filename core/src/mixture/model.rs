@@ -211,23 +211,25 @@ pub fn log_density(kind: MixtureKind, model: &Gmm, ev: &FitEvent) -> Option<f64>
         MixtureKind::Plain if ev.censored => None,
         MixtureKind::Plain => Some(model.log_pdf(ev.ln_k)),
         MixtureKind::Deconvolved => {
-            let k = model.n_components();
-            let mut q = [0.0; MAX_COMPONENTS];
-            let (mut eu, mut vu) = ([0.0; MAX_COMPONENTS], [0.0; MAX_COMPONENTS]);
-            Some(
-                deconv::posteriors(
-                    &ev.obs,
-                    model.weights(),
-                    model.means(),
-                    model.sds(),
-                    &mut q[..k],
-                    &mut eu[..k],
-                    &mut vu[..k],
-                )
-                .1,
-            )
+            Some(deconv_posteriors(model, ev, &mut [0.0; MAX_COMPONENTS]).1)
         }
     }
+}
+
+/// The deconvolved model's posteriors of `ev` into `post[..k]`: (most probable class,
+/// the event's log-density ln p(D)). No allocation.
+fn deconv_posteriors(model: &Gmm, ev: &FitEvent, post: &mut [f64; MAX_COMPONENTS]) -> (usize, f64) {
+    let k = model.n_components();
+    let (mut eu, mut vu) = ([0.0; MAX_COMPONENTS], [0.0; MAX_COMPONENTS]);
+    deconv::posteriors(
+        &ev.obs,
+        model.weights(),
+        model.means(),
+        model.sds(),
+        &mut post[..k],
+        &mut eu[..k],
+        &mut vu[..k],
+    )
 }
 
 /// Classifies one event under `model`: writes the posteriors into `post[..k]` and
@@ -246,18 +248,6 @@ pub fn classify(
             k - 1
         }
         MixtureKind::Plain => model.posteriors(ev.ln_k, &mut post[..k]),
-        MixtureKind::Deconvolved => {
-            let (mut eu, mut vu) = ([0.0; MAX_COMPONENTS], [0.0; MAX_COMPONENTS]);
-            deconv::posteriors(
-                &ev.obs,
-                model.weights(),
-                model.means(),
-                model.sds(),
-                &mut post[..k],
-                &mut eu[..k],
-                &mut vu[..k],
-            )
-            .0
-        }
+        MixtureKind::Deconvolved => deconv_posteriors(model, ev, post).0,
     }
 }
