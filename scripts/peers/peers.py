@@ -244,10 +244,14 @@ try:
     mrows = [l.rstrip("\n").split("\t") for l in open(m_tsv).readlines()[1:]]
     g_area = np.array([float(r[mcol["area_um"]]) if r[mcol["area_um"]] != "" else np.nan for r in mrows])
     g_def = np.array([float(r[mcol["deform"]]) if r[mcol["deform"]] != "" else np.nan for r in mrows])
-    t_g, t_read, t_feat = [], [], []
+    t_g, t_g1, t_read, t_feat = [], [], [], []
+    one = dict(os.environ, GUVSORT_DECODE_THREADS="1")
     for _ in range(REPS):
         _, dt = run([gv, "analyze", mfile, "--components", "1", "--json"])
         t_g.append(dt)
+        t = time.perf_counter()
+        subprocess.run([gv, "analyze", mfile, "--components", "1", "--json"], env=one, capture_output=True, check=True)
+        t_g1.append(time.perf_counter() - t)
         t = time.perf_counter()
         with h5py.File(mfile, "r") as h:
             masks = np.asarray(h["events/mask"][:]) > 0
@@ -266,11 +270,12 @@ try:
     lines.append("| step | tool | time (s), median (min–max) | events/s |")
     lines.append("|---|---|---|---|")
     lines.append(f"| masks → contours → features → K → 1-component mixture (whole command) | guvsort `analyze MASKS.rtdc --components 1` | {med(t_g):.3f} ({min(t_g):.3f}–{max(t_g):.3f}) | {N_BIG / med(t_g):.0f} |")
+    lines.append(f"| the same on one decode thread (`GUVSORT_DECODE_THREADS=1`; dcnum and h5py use one core) | guvsort | {med(t_g1):.3f} ({min(t_g1):.3f}–{max(t_g1):.3f}) | {N_BIG / med(t_g1):.0f} |")
     lines.append(f"| read + decompress the masks (h5py + hdf5plugin) | h5py {h5py.__version__} | {med(t_read):.3f} ({min(t_read):.3f}–{max(t_read):.3f}) | {N_BIG / med(t_read):.0f} |")
     lines.append(f"| masks → area_um, deform (`moments_based_features`) | dcnum {dcnum.__version__} | {med(t_feat):.3f} ({min(t_feat):.3f}–{max(t_feat):.3f}) | {N_BIG / med(t_feat):.0f} |")
     lines.append(f"| read + features | h5py + dcnum | {med(t_dn_total):.3f} ({min(t_dn_total):.3f}–{max(t_dn_total):.3f}) | {N_BIG / med(t_dn_total):.0f} |")
     lines.append("")
-    lines.append(f"guvsort's whole command against dcnum's read + features: **{med(t_dn_total) / med(t_g):.1f}×** faster (medians). "
+    lines.append(f"guvsort's whole command against dcnum's read + features: **{med(t_dn_total) / med(t_g):.1f}×** faster (medians; {med(t_dn_total) / med(t_g1):.1f}× on one decode thread, core for core). "
                  f"Features agree on {ok.sum()} events: max abs ΔD {np.nanmax(np.abs(dn_def[ok] - g_def[ok])):.2e} "
                  f"(median {np.nanmedian(np.abs(dn_def[ok] - g_def[ok])):.2e}), max rel ΔA {np.nanmax(np.abs(dn_area[ok] / g_area[ok] - 1)):.2e}.")
 except Exception as e:  # noqa: BLE001
