@@ -198,6 +198,25 @@ pub fn analyze_file(
 mod tests {
     use super::*;
 
+    /// A file's decode threads are its share of the cores, at least 1 and at most 8
+    /// (what `analyze --jobs N` gives each file); the environment variable wins.
+    #[test]
+    fn decode_threads_are_the_share_of_the_cores() {
+        match std::env::var("GUVSORT_DECODE_THREADS") {
+            Err(_) => {
+                assert_eq!(decode_threads_within(0), 1);
+                assert_eq!(decode_threads_within(3), 3);
+                assert_eq!(decode_threads_within(64), 8);
+            }
+            Ok(v) => {
+                let n: usize = v.trim().parse().unwrap_or(0);
+                if n > 0 {
+                    assert_eq!(decode_threads_within(64), n);
+                }
+            }
+        }
+    }
+
     #[test]
     fn errors_name_the_file() {
         let d = tempfile::tempdir().unwrap();
