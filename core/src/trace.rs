@@ -671,6 +671,23 @@ mod tests {
             prop_assert_eq!(t.largest_blob(&m2, w), largest_blob_by_flood_fill(&m2, w, h));
         }
 
+        /// Traced contours occupy every column they span, the case the column hull's
+        /// chord skip is for: its hull equals the sorting hull's.
+        #[test]
+        fn hull_of_a_traced_contour_equals_the_sorted_hull(
+            w in 1usize..40, h in 1usize..30, density in 0.3f64..0.98, seed in any::<u64>(),
+        ) {
+            let mut rng = crate::rng::Rng::new(seed);
+            let m: Vec<u8> = (0..w * h).map(|_| if rng.uniform() < density { 1 } else { 0 }).collect();
+            let mut out = Vec::new();
+            if Tracer::new().trace(&m, w, h, &mut out).is_ok() {
+                let (mut s, mut a, mut b) = (Vec::new(), Vec::new(), Vec::new());
+                crate::geometry::convex_hull(&out, &mut s, &mut a);
+                crate::geometry::convex_hull_sorted(&out, &mut s, &mut b);
+                prop_assert_eq!(a, b);
+            }
+        }
+
         #[test]
         fn random_masks_trace_boundary_pixels_8_connected(
             w in 1usize..24, h in 1usize..24, density in 0.05f64..0.95, seed in any::<u64>(),
