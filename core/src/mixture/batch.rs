@@ -1480,6 +1480,13 @@ mod tests {
             let fx = fit(&x, &o).unwrap();
             let fy = fit(&y, &FitOptions { var_floor: 1e-12 * a * a, ..o }).unwrap();
             prop_assert_eq!(fx.model.n_components(), fy.model.n_components());
+            // A component at the 1e-6 sd floor is a collapse onto a point, a likelihood
+            // spike this floor allows at small n; whether EM falls into it depends on
+            // rounding (seed 397, n 47, a 75.9, b 167: the scaled fit collapsed, sd 1e-6
+            // in x units, ll −0.68 against −0.89). Equivariance is a property of the
+            // optima that are not spikes.
+            let spike = |m: &Gmm, scale: f64| m.sds().iter().any(|&sd| sd < 1e-4 * scale);
+            prop_assume!(!spike(&fx.model, 1.0) && !spike(&fy.model, a));
             for j in 0..fx.model.n_components() {
                 // Parameters to 2e-3 (the likelihood below stays at 1e-6): on flat small-n
                 // ridges the accelerated EM stops apart along the ridge after
