@@ -236,7 +236,7 @@ try:
         for k, v in sm.attrs.items():
             dm.attrs[k] = v
         shape, chunks = sm.shape, sm.chunks
-    REPS = 3
+    REPS = 5
     m_tsv = os.path.join(work, "masks_events.tsv")
     run([gv, "analyze", mfile, "--components", "1", "--json", "--events", m_tsv])
     mcols = open(m_tsv).readline().rstrip("\n").split("\t")
