@@ -183,6 +183,10 @@ fn live_run(
     cfg.policy.deadline_us = 0;
     cfg.refit.nice = crate::bench::BENCH_REFIT_NICE;
     let mut replayer_rt = None;
+    // The CPUs this thread had, to give back after the run (a thread pinned to one
+    // CPU sees `available_parallelism` = 1, so it cannot be asked afterwards; the
+    // processes the bench starts later, the peers section's, inherit the mask).
+    let cpus_before = guvsort_service::realtime::allowed_cpus();
     if realtime {
         cfg.realtime = RealtimeSection {
             cpus: vec![1],
@@ -220,11 +224,9 @@ fn live_run(
         },
     );
     if replayer_rt.is_some() {
-        // Back to every CPU for the rest of the bench.
-        let all: Vec<usize> =
-            (0..std::thread::available_parallelism().map_or(1, |n| n.get())).collect();
+        // Back to the CPUs of before for the rest of the bench.
         guvsort_service::realtime::apply(&RealtimeSection {
-            cpus: all,
+            cpus: cpus_before,
             ..RealtimeSection::default()
         });
     }

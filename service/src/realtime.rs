@@ -144,6 +144,21 @@ fn lock_memory(on: bool) -> Applied {
     }
 }
 
+/// The CPUs the calling thread may run on (`sched_getaffinity`), to restore after a
+/// temporary pinning: `std::thread::available_parallelism` counts only these, so it
+/// cannot say what the set was before. Empty if the call fails.
+pub fn allowed_cpus() -> Vec<usize> {
+    // SAFETY: as in set_affinity; sched_getaffinity fills the set we own.
+    let mut set: libc::cpu_set_t = unsafe { std::mem::zeroed() };
+    let r = unsafe { libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut set) };
+    if r != 0 {
+        return Vec::new();
+    }
+    (0..1024)
+        .filter(|&c| unsafe { libc::CPU_ISSET(c, &set) })
+        .collect()
+}
+
 /// Applies `cfg` to the calling thread (the hot one) and the process, in the order
 /// affinity, mlockall, SCHED_FIFO; each refusal is reported, not fatal.
 pub fn apply(cfg: &RealtimeSection) -> RealtimeReport {
@@ -160,17 +175,6 @@ pub fn apply(cfg: &RealtimeSection) -> RealtimeReport {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    fn allowed_cpus() -> Vec<usize> {
-        // SAFETY: as in set_affinity; sched_getaffinity fills the set we own.
-        let mut set: libc::cpu_set_t = unsafe { std::mem::zeroed() };
-        let r =
-            unsafe { libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut set) };
-        assert_eq!(r, 0);
-        (0..1024)
-            .filter(|&c| unsafe { libc::CPU_ISSET(c, &set) })
-            .collect()
-    }
 
     #[test]
     fn nothing_asked_nothing_done() {
@@ -194,6 +198,14 @@ mod tests {
             // A thread started now inherits the pinning.
             let child = std::thread::spawn(allowed_cpus).join().unwrap();
             assert_eq!(child, vec![last]);
+            // What was read before restores it (the bench's gate section does so; a
+            // pinned thread's available_parallelism would say 1).
+            assert_eq!(
+                std::thread::available_parallelism().map(|n| n.get()).ok(),
+                Some(1)
+            );
+            set_affinity(&before);
+            assert_eq!(allowed_cpus(), before);
         })
         .join()
         .unwrap();
