@@ -183,10 +183,10 @@ fn live_run(
     cfg.policy.deadline_us = 0;
     cfg.refit.nice = crate::bench::BENCH_REFIT_NICE;
     let mut replayer_rt = None;
-    // The CPUs this thread had, to give back after the run (a thread pinned to one
-    // CPU sees `available_parallelism` = 1, so it cannot be asked afterwards; the
+    // The CPUs this thread had, to give back after a realtime run (a thread pinned to
+    // one CPU sees `available_parallelism` = 1, so it cannot be asked afterwards; the
     // processes the bench starts later, the peers section's, inherit the mask).
-    let cpus_before = guvsort_service::realtime::allowed_cpus();
+    let cpus_before = realtime.then(guvsort_service::realtime::allowed_cpus);
     if realtime {
         cfg.realtime = RealtimeSection {
             cpus: vec![1],
@@ -223,10 +223,10 @@ fn live_run(
             settle: Duration::ZERO,
         },
     );
-    if replayer_rt.is_some() {
+    if let Some(cpus) = cpus_before {
         // Back to the CPUs of before for the rest of the bench.
         guvsort_service::realtime::apply(&RealtimeSection {
-            cpus: cpus_before,
+            cpus,
             ..RealtimeSection::default()
         });
     }

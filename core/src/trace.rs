@@ -657,13 +657,20 @@ mod tests {
         res
     }
 
+    /// A `w × h` mask whose pixels are `on` with probability `density`, else 0.
+    fn random_mask(w: usize, h: usize, density: f64, seed: u64, on: u8) -> Vec<u8> {
+        let mut rng = crate::rng::Rng::new(seed);
+        (0..w * h)
+            .map(|_| if rng.uniform() < density { on } else { 0 })
+            .collect()
+    }
+
     proptest! {
         #[test]
         fn run_labelling_finds_the_flood_fills_largest_blob(
             w in 1usize..40, h in 1usize..30, density in 0.02f64..0.98, seed in any::<u64>(),
         ) {
-            let mut rng = crate::rng::Rng::new(seed);
-            let m: Vec<u8> = (0..w * h).map(|_| if rng.uniform() < density { 1 } else { 0 }).collect();
+            let m = random_mask(w, h, density, seed, 1);
             let mut t = Tracer::new();
             prop_assert_eq!(t.largest_blob(&m, w), largest_blob_by_flood_fill(&m, w, h));
             // The scratch is reused: a second, different mask on the same tracer.
@@ -677,8 +684,7 @@ mod tests {
         fn hull_of_a_traced_contour_equals_the_sorted_hull(
             w in 1usize..40, h in 1usize..30, density in 0.3f64..0.98, seed in any::<u64>(),
         ) {
-            let mut rng = crate::rng::Rng::new(seed);
-            let m: Vec<u8> = (0..w * h).map(|_| if rng.uniform() < density { 1 } else { 0 }).collect();
+            let m = random_mask(w, h, density, seed, 1);
             let mut out = Vec::new();
             if Tracer::new().trace(&m, w, h, &mut out).is_ok() {
                 let (mut s, mut a, mut b) = (Vec::new(), Vec::new(), Vec::new());
@@ -692,8 +698,7 @@ mod tests {
         fn random_masks_trace_boundary_pixels_8_connected(
             w in 1usize..24, h in 1usize..24, density in 0.05f64..0.95, seed in any::<u64>(),
         ) {
-            let mut rng = crate::rng::Rng::new(seed);
-            let m: Vec<u8> = (0..w * h).map(|_| if rng.uniform() < density { 255 } else { 0 }).collect();
+            let m = random_mask(w, h, density, seed, 255);
             let mut out = Vec::new();
             let mut t = Tracer::new();
             match t.trace(&m, w, h, &mut out) {

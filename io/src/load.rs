@@ -40,9 +40,9 @@ pub fn is_table(path: &Path) -> bool {
 /// Loads `path` (.rtdc via contours or traced masks; TSV/CSV via its columns).
 /// Features of contours are computed at `pixel_size_um` when given, else at the
 /// file's pixel size. Contours are decoded (masks traced) and their features computed
-/// on `threads` threads ([`RtdcFile::map_contours`]; [`decode_threads`] gives the
-/// machine's share), with the same result as one. `progress(done, total)` runs as events of an .rtdc file are done (a table
-/// is read at once and does not call it).
+/// on `threads` threads ([`RtdcFile::map_contours`]; [`decode_threads_within`] gives a
+/// share of the cores), with the same result as one. `progress(done, total)` runs as
+/// events of an .rtdc file are done (a table is read at once and does not call it).
 ///
 /// # Errors
 /// An [`IoError`] naming the file and the dataset, attribute, line or column that is
@@ -100,19 +100,10 @@ pub fn load(
     Ok(Loaded { meta, events })
 }
 
-/// Threads to decode and compute features on: the machine's cores, at most 8
-/// (`GUVSORT_DECODE_THREADS` overrides it; 1 reads serially).
-pub fn decode_threads() -> usize {
-    decode_threads_within(
-        std::thread::available_parallelism()
-            .map(|n| n.get())
-            .unwrap_or(1),
-    )
-}
-
-/// As [`decode_threads`], within a share of `cores` (at least 1, at most 8): what one
-/// of several files analysed at once may use, so that `analyze --jobs N` does not
-/// start N × cores threads. `GUVSORT_DECODE_THREADS` still overrides it.
+/// Threads to decode and compute features on within a share of `cores` (at least 1,
+/// at most 8): what one of several files analysed at once may use, so that `analyze
+/// --jobs N` does not start N × cores threads. `GUVSORT_DECODE_THREADS` overrides it
+/// (1 reads serially).
 pub fn decode_threads_within(cores: usize) -> usize {
     std::env::var("GUVSORT_DECODE_THREADS")
         .ok()
