@@ -75,6 +75,7 @@
 //! on all events. Each event's and component's Newton search for the quadrature's
 //! centre starts from where it ended at the previous EM step.
 
+use super::fast_exp::exp;
 use super::{Gmm, MixtureError, MAX_COMPONENTS};
 use crate::physics::laws::DirectLaw;
 
@@ -222,6 +223,7 @@ impl Raw {
 /// started at `*mode` when that is finite (the mode of the same event and component
 /// at the previous EM step: one or two Newton steps fewer), and the mode it found
 /// written back (unchanged by the banded rule).
+#[inline(always)]
 fn raw_term(obs: &DeformObs, mu: f64, sd: f64, mode: &mut f64) -> Raw {
     let (d, b, s) = (obs.d, obs.b, obs.sd_d);
     let m = ((obs.c - mu) / b).clamp(V_RANGE.0, V_RANGE.1);
@@ -307,7 +309,7 @@ fn banded(obs: &DeformObs, m: f64, tau: f64) -> Option<Raw> {
             let centre = a + h * (p as f64 + 0.5);
             for q in 0..4 {
                 let v = centre + 0.5 * h * GL_T[q];
-                let (zv, zd) = (v - m, d - v.exp());
+                let (zv, zd) = (v - m, d - exp(v));
                 lw[n] = ln_h + GL_LNW[q] - 0.5 * zv * zv * it2 - 0.5 * zd * zd * is2;
                 vs[n] = v;
                 mx = mx.max(lw[n]);
@@ -335,8 +337,11 @@ fn banded(obs: &DeformObs, m: f64, tau: f64) -> Option<Raw> {
         mx = mx.max(lt);
     }
     let (mut sw, mut s1, mut s2) = (0.0, 0.0, 0.0);
+    for l in lw[..n].iter_mut() {
+        *l = exp(*l - mx);
+    }
     for k in 0..n {
-        let w = (lw[k] - mx).exp();
+        let w = lw[k];
         sw += w;
         s1 += w * vs[k];
         s2 += w * vs[k] * vs[k];
@@ -362,6 +367,7 @@ fn banded(obs: &DeformObs, m: f64, tau: f64) -> Option<Raw> {
 
 /// Adaptive Gauss–Hermite around the mode of the integrand (module docs); the Newton
 /// search starts at `*mode` if finite, and the centre of the rule is written there.
+#[inline(always)]
 fn adaptive(obs: &DeformObs, m: f64, tau: f64, mode: &mut f64) -> Raw {
     let (d, s) = (obs.d, obs.sd_d);
     let (it2, is2) = (1.0 / (tau * tau), 1.0 / (s * s));
@@ -376,7 +382,7 @@ fn adaptive(obs: &DeformObs, m: f64, tau: f64, mode: &mut f64) -> Raw {
         m
     };
     let mut h2 = -it2;
-    let mut ev_hat = v.exp();
+    let mut ev_hat = exp(v);
     for _ in 0..30 {
         let e = ev_hat;
         let g = -(v - m) * it2 + (d - e) * e * is2;
@@ -393,7 +399,7 @@ fn adaptive(obs: &DeformObs, m: f64, tau: f64, mode: &mut f64) -> Raw {
             break;
         }
         v = (v + step).clamp(V_RANGE.0, V_RANGE.1);
-        ev_hat = v.exp();
+        ev_hat = exp(v);
     }
     let sh = 1.0 / (-h2).max(0.25 * it2).sqrt();
     let base = std::f64::consts::SQRT_2 * sh;
@@ -403,8 +409,11 @@ fn adaptive(obs: &DeformObs, m: f64, tau: f64, mode: &mut f64) -> Raw {
     // e^{v_k} = e^{v̂}·e^{±base·t_k}: the nodes are symmetric, so five exponentials
     // serve all ten. The constant −ln 2π − ln τ − ln s + ln base is added at the end
     // (one logarithm instead of three).
-    for (k, t) in GH_T.iter().enumerate().skip(5) {
-        let g = (base * t).exp();
+    let mut g5 = [0.0; 5];
+    for (g, t) in g5.iter_mut().zip(&GH_T[5..]) {
+        *g = exp(base * t);
+    }
+    for (k, &g) in (5..10).zip(&g5) {
         for (kk, e) in [(k, ev_hat * g), (9 - k, ev_hat / g)] {
             let vk = v + base * GH_T[kk];
             let zv = vk - m;
@@ -416,9 +425,12 @@ fn adaptive(obs: &DeformObs, m: f64, tau: f64, mode: &mut f64) -> Raw {
             }
         }
     }
+    for l in lw.iter_mut() {
+        *l = exp(*l - mx);
+    }
     let (mut sw, mut s1, mut s2) = (0.0, 0.0, 0.0);
     for k in 0..10 {
-        let w = (lw[k] - mx).exp();
+        let w = lw[k];
         sw += w;
         s1 += w * vs[k];
         s2 += w * vs[k] * vs[k];
@@ -471,6 +483,7 @@ struct Comps<'a> {
 
 /// [`posteriors`] with the weights' logarithms given and each component's Newton
 /// search warm-started from `modes[j]` (updated; see [`raw_term`]).
+#[inline(always)]
 fn posteriors_warm(
     obs: &DeformObs,
     c: &Comps,
@@ -495,7 +508,7 @@ fn posteriors_warm(
         let mut sum = 0.0;
         let mut e = [0.0; MAX_COMPONENTS];
         for j in 0..k {
-            e[j] = (q[j] - mx).exp() * lin[j];
+            e[j] = exp(q[j] - mx) * lin[j];
             sum += e[j];
         }
         if sum > 0.0 && sum.is_finite() {
@@ -751,7 +764,33 @@ fn em_step(
 
 /// The E-step's sums over `obs` under `c`, in event order (`modes`: as in [`em_step`],
 /// for these events).
+///
+/// On x86-64 with AVX2 the same code compiled for it: its loops over a rule's nodes
+/// (the exponentials of [`super::fast_exp`]) run four lanes wide instead of two. The
+/// arithmetic is the same operation for operation (no fused multiply–add, no
+/// reassociation), so both give bit-identical sums (test `avx2_sums_are_the_generic_ones`).
 fn block_sums(obs: &[DeformObs], c: &Comps, modes: &mut [f64]) -> Sums {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2, the only feature the function is compiled for.
+        return unsafe { block_sums_avx2(obs, c, modes) };
+    }
+    block_sums_generic(obs, c, modes)
+}
+
+/// [`block_sums_generic`] compiled for AVX2.
+///
+/// # Safety
+/// The CPU must support AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn block_sums_avx2(obs: &[DeformObs], c: &Comps, modes: &mut [f64]) -> Sums {
+    block_sums_generic(obs, c, modes)
+}
+
+/// [`block_sums`] for any CPU.
+#[inline(always)]
+fn block_sums_generic(obs: &[DeformObs], c: &Comps, modes: &mut [f64]) -> Sums {
     let k = c.w.len();
     let mut q = [0.0; MAX_COMPONENTS];
     let mut eu = [0.0; MAX_COMPONENTS];
@@ -1530,6 +1569,62 @@ mod tests {
             assert_eq!(r.model, one.model, "{t} threads");
             assert_eq!(r.n_iter, one.n_iter);
         }
+    }
+
+    /// The AVX2 build of the E-step's block sums is the generic one bit for bit: soft,
+    /// stiff (the banded rule), D ≤ 0 and outlier events under a broad and a narrow
+    /// component, cold and warm-started.
+    #[test]
+    fn avx2_sums_are_the_generic_ones() {
+        let law = DirectLaw::default();
+        let mut rng = Rng::new(5);
+        let obs: Vec<DeformObs> = (0..3000)
+            .map(|i| {
+                let mu = [0.9, -1.7, -3.0, 2.5][i % 4];
+                let (u, area) = (mu + 0.4 * rng.normal(), rng.range(30.0, 250.0));
+                obs_for(&mut rng, &law, u, area, 1.1e-3)
+            })
+            .collect();
+        assert!(obs.iter().any(|o| o.d <= 0.0));
+        let (w, ln_w) = ([0.2, 0.5, 0.3], [0.2f64.ln(), 0.5f64.ln(), 0.3f64.ln()]);
+        let (mu, sd) = ([-3.0, -1.7, 0.9], [1.2, 0.3, 0.25]);
+        let c = Comps {
+            w: &w,
+            ln_w: &ln_w,
+            mu: &mu,
+            sd: &sd,
+        };
+        let bits = |s: &Sums| {
+            let mut v = vec![s.ll.to_bits()];
+            for j in 0..3 {
+                v.extend([s.n[j].to_bits(), s.s1[j].to_bits(), s.s2[j].to_bits()]);
+            }
+            v
+        };
+        let mut m1 = vec![f64::NAN; obs.len() * 3];
+        let mut m2 = m1.clone();
+        let generic_cold = block_sums_generic(&obs, &c, &mut m1);
+        assert!(generic_cold.ll.is_finite());
+        let generic_warm = block_sums_generic(&obs, &c, &mut m1);
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2.
+            let (cold, warm) = unsafe {
+                (
+                    block_sums_avx2(&obs, &c, &mut m2),
+                    block_sums_avx2(&obs, &c, &mut m2),
+                )
+            };
+            assert_eq!(bits(&cold), bits(&generic_cold));
+            assert_eq!(bits(&warm), bits(&generic_warm));
+            assert_eq!(
+                m1.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+                m2.iter().map(|v| v.to_bits()).collect::<Vec<_>>()
+            );
+            return;
+        }
+        // Without AVX2 the dispatch takes the generic code.
+        assert_eq!(bits(&block_sums(&obs, &c, &mut m2)), bits(&generic_cold));
     }
 
     #[test]

@@ -25,6 +25,7 @@
 
 pub mod batch;
 pub mod deconv;
+pub mod fast_exp;
 pub mod model;
 pub mod online;
 
