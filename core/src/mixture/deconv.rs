@@ -210,6 +210,13 @@ struct Raw {
 }
 
 impl Raw {
+    const ZERO: Raw = Raw {
+        lmax: 0.0,
+        lin: 0.0,
+        mean_v: 0.0,
+        var_v: 0.0,
+    };
+
     fn term(self, obs: &DeformObs) -> Term {
         Term {
             log_like: self.lmax + self.lin.ln(),
@@ -446,6 +453,126 @@ fn adaptive(obs: &DeformObs, m: f64, tau: f64, mode: &mut f64) -> Raw {
     }
 }
 
+/// Width of [`adaptive_lanes`]: four (event, component) terms at a time, one AVX2
+/// register of f64.
+const LANES: usize = 4;
+
+/// [`adaptive`] for [`LANES`] terms at once, lane l being event `obs[l]` under a
+/// component with `m[l]`, `tau[l]` and the warm start `mode[l]` (updated). Each lane
+/// takes exactly the scalar function's operations in its order (a lane whose Newton
+/// search has stopped keeps its values while the others go on), so the results are
+/// the scalar ones bit for bit (test `lanes_are_the_scalar_terms`); written as loops
+/// over the lanes so that the compiler puts them in one vector register.
+#[inline(always)]
+fn adaptive_lanes(
+    obs: [&DeformObs; LANES],
+    m: [f64; LANES],
+    tau: [f64; LANES],
+    mode: &mut [f64; LANES],
+) -> [Raw; LANES] {
+    const L: usize = LANES;
+    let d: [f64; L] = std::array::from_fn(|l| obs[l].d);
+    let s: [f64; L] = std::array::from_fn(|l| obs[l].sd_d);
+    let it2: [f64; L] = std::array::from_fn(|l| 1.0 / (tau[l] * tau[l]));
+    let is2: [f64; L] = std::array::from_fn(|l| 1.0 / (s[l] * s[l]));
+    // The start, lane by lane (a logarithm only on a cold start).
+    let mut v = [0.0; L];
+    for l in 0..L {
+        v[l] = if mode[l].is_finite() {
+            mode[l].clamp(V_RANGE.0, V_RANGE.1)
+        } else if d[l] > 0.0 {
+            let pd = d[l] * d[l] * is2[l];
+            (m[l] * it2[l] + d[l].ln() * pd) / (it2[l] + pd)
+        } else {
+            m[l]
+        };
+    }
+    let mut h2: [f64; L] = std::array::from_fn(|l| -it2[l]);
+    let mut ev_hat = [0.0; L];
+    for l in 0..L {
+        ev_hat[l] = exp(v[l]);
+    }
+    let mut active = [true; L];
+    for _ in 0..30 {
+        let mut any = false;
+        for l in 0..L {
+            let e = ev_hat[l];
+            let g = -(v[l] - m[l]) * it2[l] + (d[l] - e) * e * is2[l];
+            let h = -it2[l] + (d[l] * e - 2.0 * e * e) * is2[l];
+            let curv = h.min(-it2[l]);
+            let step = (g / -curv).clamp(-2.0, 2.0);
+            let go = active[l] && !(step * step * -curv < 1e-6);
+            h2[l] = if active[l] { h } else { h2[l] };
+            let next = (v[l] + step).clamp(V_RANGE.0, V_RANGE.1);
+            v[l] = if go { next } else { v[l] };
+            active[l] = go;
+            any |= go;
+        }
+        if !any {
+            break;
+        }
+        for l in 0..L {
+            let e = exp(v[l]);
+            ev_hat[l] = if active[l] { e } else { ev_hat[l] };
+        }
+    }
+    let base: [f64; L] = std::array::from_fn(|l| {
+        let sh = 1.0 / (-h2[l]).max(0.25 * it2[l]).sqrt();
+        std::f64::consts::SQRT_2 * sh
+    });
+    let mut g5 = [[0.0; L]; 5];
+    for (g, t) in g5.iter_mut().zip(&GH_T[5..]) {
+        for l in 0..L {
+            g[l] = exp(base[l] * t);
+        }
+    }
+    let mut lw = [[0.0; L]; 10];
+    let mut vs = [[0.0; L]; 10];
+    let mut mx = [f64::NEG_INFINITY; L];
+    for (k, g) in (5..10).zip(&g5) {
+        for (kk, up) in [(k, true), (9 - k, false)] {
+            for l in 0..L {
+                let e = if up {
+                    ev_hat[l] * g[l]
+                } else {
+                    ev_hat[l] / g[l]
+                };
+                let vk = v[l] + base[l] * GH_T[kk];
+                let zv = vk - m[l];
+                let zd = d[l] - e;
+                let w = GH_LNW[kk] - 0.5 * zv * zv * it2[l] - 0.5 * zd * zd * is2[l];
+                lw[kk][l] = w;
+                vs[kk][l] = vk;
+                mx[l] = if w > mx[l] { w } else { mx[l] };
+            }
+        }
+    }
+    for row in lw.iter_mut() {
+        for l in 0..L {
+            row[l] = exp(row[l] - mx[l]);
+        }
+    }
+    let (mut sw, mut s1, mut s2) = ([0.0; L], [0.0; L], [0.0; L]);
+    for k in 0..10 {
+        for l in 0..L {
+            let w = lw[k][l];
+            sw[l] += w;
+            s1[l] += w * vs[k][l];
+            s2[l] += w * vs[k][l] * vs[k][l];
+        }
+    }
+    *mode = v;
+    std::array::from_fn(|l| {
+        let ev = s1[l] / sw[l];
+        Raw {
+            lmax: mx[l] - LN_2PI,
+            lin: sw[l] * base[l] / (tau[l] * s[l]),
+            mean_v: ev,
+            var_v: (s2[l] / sw[l] - ev * ev).max(0.0),
+        }
+    })
+}
+
 /// Posteriors of one event under a mixture (weights, means, sds of true ln K, in
 /// label order): writes qⱼ into `q[..k]`, the posterior moments into `mean_u[..k]`
 /// and `var_u[..k]`; returns (most probable label, ln p(d)). Allocation-free.
@@ -493,10 +620,29 @@ fn posteriors_warm(
     modes: &mut [f64],
 ) -> (usize, f64) {
     let k = c.w.len();
+    let mut raws = [Raw::ZERO; MAX_COMPONENTS];
+    for j in 0..k {
+        raws[j] = raw_term(obs, c.mu[j], c.sd[j], &mut modes[j]);
+    }
+    combine(obs, c, &raws[..k], q, mean_u, var_u)
+}
+
+/// The posteriors of one event from its components' raw terms (`raws[j]` of
+/// component j): as [`posteriors_warm`] returns them.
+#[inline(always)]
+fn combine(
+    obs: &DeformObs,
+    c: &Comps,
+    raws: &[Raw],
+    q: &mut [f64],
+    mean_u: &mut [f64],
+    var_u: &mut [f64],
+) -> (usize, f64) {
+    let k = c.w.len();
     let mut lin = [0.0; MAX_COMPONENTS];
     let mut mx = f64::NEG_INFINITY;
     for j in 0..k {
-        let r = raw_term(obs, c.mu[j], c.sd[j], &mut modes[j]);
+        let r = raws[j];
         q[j] = c.ln_w[j] + r.lmax;
         lin[j] = r.lin;
         mean_u[j] = obs.c - obs.b * r.mean_v;
@@ -800,16 +946,73 @@ fn block_sums_generic(obs: &[DeformObs], c: &Comps, modes: &mut [f64]) -> Sums {
     // the variances ≥ 1e-4, so no cancellation to speak of).
     let mut acc = Sums::ZERO;
     let Sums { n, s1, s2, ll } = &mut acc;
-    for (o, md) in obs.iter().zip(modes.chunks_mut(k)) {
-        let (_, lp) = posteriors_warm(o, c, &mut q[..k], &mut eu[..k], &mut vu[..k], md);
-        *ll += lp;
+    // The terms of SUB events at a time, component by component, four adaptive ones
+    // per call of `adaptive_lanes` (the banded ones one by one); then the events'
+    // posteriors in event order, as `posteriors_warm` would give them.
+    const SUB: usize = 64;
+    let mut raws = [Raw::ZERO; SUB * MAX_COMPONENTS];
+    for (evs, md) in obs.chunks(SUB).zip(modes.chunks_mut(SUB * k)) {
         for j in 0..k {
-            n[j] += q[j];
-            s1[j] += q[j] * eu[j];
-            s2[j] += q[j] * (vu[j] + eu[j] * eu[j]);
+            let (mu, sd) = (c.mu[j], c.sd[j]);
+            let mut lane = [0usize; LANES];
+            let mut nl = 0;
+            for (i, o) in evs.iter().enumerate() {
+                // `raw_term`'s choice of rule.
+                let m = ((o.c - mu) / o.b).clamp(V_RANGE.0, V_RANGE.1);
+                let tau = (sd / o.b).max(1e-12);
+                if o.d <= BANDED_BELOW * o.sd_d && tau >= BANDED_TAU {
+                    if let Some(t) = banded(o, m, tau) {
+                        raws[i * k + j] = t;
+                        continue;
+                    }
+                }
+                lane[nl] = i;
+                nl += 1;
+                if nl == LANES {
+                    lanes_into(evs, (mu, sd, j, k), &lane, nl, &mut raws, md);
+                    nl = 0;
+                }
+            }
+            if nl > 0 {
+                lanes_into(evs, (mu, sd, j, k), &lane, nl, &mut raws, md);
+            }
+        }
+        for i in 0..evs.len() {
+            let r = &raws[i * k..(i + 1) * k];
+            let (_, lp) = combine(&evs[i], c, r, &mut q[..k], &mut eu[..k], &mut vu[..k]);
+            *ll += lp;
+            for j in 0..k {
+                n[j] += q[j];
+                s1[j] += q[j] * eu[j];
+                s2[j] += q[j] * (vu[j] + eu[j] * eu[j]);
+            }
         }
     }
     acc
+}
+
+/// [`adaptive_lanes`] for the events `lane[..nl]` of `evs` under component `j` of `k`
+/// (mean `mu`, sd `sd`): their raw terms into `raws[i·k + j]`, their modes into
+/// `md[i·k + j]`. Lanes past `nl` repeat the first event; their results are dropped.
+#[inline(always)]
+fn lanes_into(
+    evs: &[DeformObs],
+    (mu, sd, j, k): (f64, f64, usize, usize),
+    lane: &[usize; LANES],
+    nl: usize,
+    raws: &mut [Raw],
+    md: &mut [f64],
+) {
+    let idx: [usize; LANES] = std::array::from_fn(|l| lane[if l < nl { l } else { 0 }]);
+    let o: [&DeformObs; LANES] = std::array::from_fn(|l| &evs[idx[l]]);
+    let m = std::array::from_fn(|l| ((o[l].c - mu) / o[l].b).clamp(V_RANGE.0, V_RANGE.1));
+    let tau = std::array::from_fn(|l| (sd / o[l].b).max(1e-12));
+    let mut mode: [f64; LANES] = std::array::from_fn(|l| md[idx[l] * k + j]);
+    let r = adaptive_lanes(o, m, tau, &mut mode);
+    for l in 0..nl {
+        raws[idx[l] * k + j] = r[l];
+        md[idx[l] * k + j] = mode[l];
+    }
 }
 
 /// How a run of EM ended.
@@ -1568,6 +1771,95 @@ mod tests {
             );
             assert_eq!(r.model, one.model, "{t} threads");
             assert_eq!(r.n_iter, one.n_iter);
+        }
+    }
+
+    /// Four lanes of the adaptive rule are four scalar calls bit for bit (terms and
+    /// modes), cold and warm-started, lanes whose Newton searches stop at different
+    /// steps side by side; and the block sums built from lanes are those of the scalar
+    /// posteriors event by event.
+    #[test]
+    fn lanes_are_the_scalar_terms() {
+        let law = DirectLaw::default();
+        let mut rng = Rng::new(23);
+        let obs: Vec<DeformObs> = (0..2001)
+            .map(|i| {
+                let mu = [0.9, -1.7, -3.0, 2.5, -0.5][i % 5];
+                let (u, area) = (mu + 0.5 * rng.normal(), rng.range(30.0, 250.0));
+                let s = rng.range(3e-4, 3e-3);
+                obs_for(&mut rng, &law, u, area, s)
+            })
+            .collect();
+        let bits = |r: &Raw| {
+            [
+                r.lmax.to_bits(),
+                r.lin.to_bits(),
+                r.mean_v.to_bits(),
+                r.var_v.to_bits(),
+            ]
+        };
+        let mut checked = 0;
+        for (mu, sd) in [(-3.0, 1.2), (-1.7, 0.3), (0.9, 0.25), (2.0, 0.02)] {
+            for g in obs.chunks_exact(LANES) {
+                let o: [&DeformObs; LANES] = std::array::from_fn(|l| &g[l]);
+                let m =
+                    std::array::from_fn(|l| ((o[l].c - mu) / o[l].b).clamp(V_RANGE.0, V_RANGE.1));
+                let tau = std::array::from_fn(|l| (sd / o[l].b).max(1e-12));
+                // Cold, then warm from the cold modes, then warm from shifted ones.
+                let mut lane_modes = [f64::NAN; LANES];
+                let mut scalar_modes = [f64::NAN; LANES];
+                for round in 0..3 {
+                    if round == 2 {
+                        for (l, md) in lane_modes.iter_mut().enumerate() {
+                            *md += 0.3 * (l as f64 - 1.5);
+                        }
+                        scalar_modes = lane_modes;
+                    }
+                    let r = adaptive_lanes(o, m, tau, &mut lane_modes);
+                    for l in 0..LANES {
+                        let t = adaptive(o[l], m[l], tau[l], &mut scalar_modes[l]);
+                        assert_eq!(bits(&r[l]), bits(&t), "mu {mu} sd {sd} {:?}", o[l]);
+                        assert_eq!(lane_modes[l].to_bits(), scalar_modes[l].to_bits());
+                        checked += 1;
+                    }
+                }
+            }
+        }
+        assert!(checked > 20_000);
+        // Block sums (banded terms and a short last group of lanes included).
+        let (w, ln_w) = ([0.2, 0.5, 0.3], [0.2f64.ln(), 0.5f64.ln(), 0.3f64.ln()]);
+        let (mu, sd) = ([-3.0, -1.7, 0.9], [1.2, 0.3, 0.25]);
+        let c = Comps {
+            w: &w,
+            ln_w: &ln_w,
+            mu: &mu,
+            sd: &sd,
+        };
+        let mut modes = vec![f64::NAN; obs.len() * 3];
+        let mut ref_modes = modes.clone();
+        for _ in 0..2 {
+            let got = block_sums_generic(&obs, &c, &mut modes);
+            let mut want = Sums::ZERO;
+            let (mut q, mut eu, mut vu) = ([0.0; 3], [0.0; 3], [0.0; 3]);
+            for (o, md) in obs.iter().zip(ref_modes.chunks_mut(3)) {
+                let (_, lp) = posteriors_warm(o, &c, &mut q, &mut eu, &mut vu, md);
+                want.ll += lp;
+                for j in 0..3 {
+                    want.n[j] += q[j];
+                    want.s1[j] += q[j] * eu[j];
+                    want.s2[j] += q[j] * (vu[j] + eu[j] * eu[j]);
+                }
+            }
+            assert_eq!(got.ll.to_bits(), want.ll.to_bits());
+            for j in 0..3 {
+                assert_eq!(got.n[j].to_bits(), want.n[j].to_bits());
+                assert_eq!(got.s1[j].to_bits(), want.s1[j].to_bits());
+                assert_eq!(got.s2[j].to_bits(), want.s2[j].to_bits());
+            }
+            assert!(modes
+                .iter()
+                .zip(&ref_modes)
+                .all(|(a, b)| a.to_bits() == b.to_bits()));
         }
     }
 
