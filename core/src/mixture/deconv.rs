@@ -585,6 +585,43 @@ pub fn posteriors(
     mean_u: &mut [f64],
     var_u: &mut [f64],
 ) -> (usize, f64) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2, the only feature the function is compiled for.
+        return unsafe { posteriors_avx2(obs, w, mu, sd, q, mean_u, var_u) };
+    }
+    posteriors_generic(obs, w, mu, sd, q, mean_u, var_u)
+}
+
+/// [`posteriors_generic`] compiled for AVX2 (the same bits; see [`block_sums`]).
+///
+/// # Safety
+/// The CPU must support AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn posteriors_avx2(
+    obs: &DeformObs,
+    w: &[f64],
+    mu: &[f64],
+    sd: &[f64],
+    q: &mut [f64],
+    mean_u: &mut [f64],
+    var_u: &mut [f64],
+) -> (usize, f64) {
+    posteriors_generic(obs, w, mu, sd, q, mean_u, var_u)
+}
+
+/// [`posteriors`] for any CPU.
+#[inline(always)]
+fn posteriors_generic(
+    obs: &DeformObs,
+    w: &[f64],
+    mu: &[f64],
+    sd: &[f64],
+    q: &mut [f64],
+    mean_u: &mut [f64],
+    var_u: &mut [f64],
+) -> (usize, f64) {
     let k = w.len();
     let mut ln_w = [0.0; MAX_COMPONENTS];
     let mut modes = [f64::NAN; MAX_COMPONENTS];
@@ -621,10 +658,52 @@ fn posteriors_warm(
 ) -> (usize, f64) {
     let k = c.w.len();
     let mut raws = [Raw::ZERO; MAX_COMPONENTS];
+    // `raw_term` of every component, the adaptive ones four at a time.
+    let mut lane = [0usize; LANES];
+    let mut nl = 0;
     for j in 0..k {
-        raws[j] = raw_term(obs, c.mu[j], c.sd[j], &mut modes[j]);
+        let m = ((obs.c - c.mu[j]) / obs.b).clamp(V_RANGE.0, V_RANGE.1);
+        let tau = (c.sd[j] / obs.b).max(1e-12);
+        if obs.d <= BANDED_BELOW * obs.sd_d && tau >= BANDED_TAU {
+            if let Some(t) = banded(obs, m, tau) {
+                raws[j] = t;
+                continue;
+            }
+        }
+        lane[nl] = j;
+        nl += 1;
+        if nl == LANES {
+            components_into(obs, c, &lane, nl, &mut raws, modes);
+            nl = 0;
+        }
+    }
+    if nl > 0 {
+        components_into(obs, c, &lane, nl, &mut raws, modes);
     }
     combine(obs, c, &raws[..k], q, mean_u, var_u)
+}
+
+/// [`adaptive_lanes`] for one event under the components `lane[..nl]` of `c`: their
+/// raw terms into `raws[j]`, their modes into `modes[j]`. Lanes past `nl` repeat the
+/// first component; their results are dropped.
+#[inline(always)]
+fn components_into(
+    obs: &DeformObs,
+    c: &Comps,
+    lane: &[usize; LANES],
+    nl: usize,
+    raws: &mut [Raw],
+    modes: &mut [f64],
+) {
+    let idx: [usize; LANES] = std::array::from_fn(|l| lane[if l < nl { l } else { 0 }]);
+    let m = std::array::from_fn(|l| ((obs.c - c.mu[idx[l]]) / obs.b).clamp(V_RANGE.0, V_RANGE.1));
+    let tau = std::array::from_fn(|l| (c.sd[idx[l]] / obs.b).max(1e-12));
+    let mut mode: [f64; LANES] = std::array::from_fn(|l| modes[idx[l]]);
+    let r = adaptive_lanes([obs; LANES], m, tau, &mut mode);
+    for l in 0..nl {
+        raws[idx[l]] = r[l];
+        modes[idx[l]] = mode[l];
+    }
 }
 
 /// The posteriors of one event from its components' raw terms (`raws[j]` of
@@ -1842,7 +1921,12 @@ mod tests {
             let mut want = Sums::ZERO;
             let (mut q, mut eu, mut vu) = ([0.0; 3], [0.0; 3], [0.0; 3]);
             for (o, md) in obs.iter().zip(ref_modes.chunks_mut(3)) {
-                let (_, lp) = posteriors_warm(o, &c, &mut q, &mut eu, &mut vu, md);
+                // The scalar reference: `raw_term` per component.
+                let mut raws = [Raw::ZERO; 3];
+                for j in 0..3 {
+                    raws[j] = raw_term(o, mu[j], sd[j], &mut md[j]);
+                }
+                let (_, lp) = combine(o, &c, &raws, &mut q, &mut eu, &mut vu);
                 want.ll += lp;
                 for j in 0..3 {
                     want.n[j] += q[j];
@@ -1861,6 +1945,66 @@ mod tests {
                 .zip(&ref_modes)
                 .all(|(a, b)| a.to_bits() == b.to_bits()));
         }
+    }
+
+    /// One event's posteriors (components four at a time in lanes, banded ones between
+    /// them) are those of the scalar terms bit for bit, for 1 to 8 components.
+    #[test]
+    fn posteriors_lanes_are_the_scalar_ones() {
+        let law = DirectLaw::default();
+        let mut rng = Rng::new(31);
+        let all_mu = [-3.0, -1.7, 0.9, -0.5, 2.0, -2.2, 0.3, 1.4];
+        let all_sd = [1.2, 0.3, 0.25, 0.9, 0.02, 2.0, 0.5, 0.1];
+        let mut banded_seen = 0;
+        for i in 0..1500 {
+            let (u, area) = (all_mu[i % 8] + 0.4 * rng.normal(), rng.range(30.0, 250.0));
+            let o = obs_for(&mut rng, &law, u, area, 1.1e-3);
+            for k in 1..=MAX_COMPONENTS {
+                let w: Vec<f64> = (0..k).map(|j| 1.0 + j as f64).collect();
+                let ln_w: Vec<f64> = w.iter().map(|v| v.ln()).collect();
+                let c = Comps {
+                    w: &w,
+                    ln_w: &ln_w,
+                    mu: &all_mu[..k],
+                    sd: &all_sd[..k],
+                };
+                let (mut q, mut eu, mut vu) = ([0.0; 8], [0.0; 8], [0.0; 8]);
+                let mut modes = [f64::NAN; 8];
+                let got = posteriors_warm(
+                    &o,
+                    &c,
+                    &mut q[..k],
+                    &mut eu[..k],
+                    &mut vu[..k],
+                    &mut modes[..k],
+                );
+                let mut raws = [Raw::ZERO; 8];
+                let mut ref_modes = [f64::NAN; 8];
+                for j in 0..k {
+                    raws[j] = raw_term(&o, all_mu[j], all_sd[j], &mut ref_modes[j]);
+                    let tau = all_sd[j] / o.b;
+                    banded_seen += usize::from(o.d <= BANDED_BELOW * o.sd_d && tau >= BANDED_TAU);
+                }
+                let (mut rq, mut reu, mut rvu) = ([0.0; 8], [0.0; 8], [0.0; 8]);
+                let want = combine(
+                    &o,
+                    &c,
+                    &raws[..k],
+                    &mut rq[..k],
+                    &mut reu[..k],
+                    &mut rvu[..k],
+                );
+                assert_eq!(got.0, want.0);
+                assert_eq!(got.1.to_bits(), want.1.to_bits(), "{o:?} k {k}");
+                for j in 0..k {
+                    assert_eq!(q[j].to_bits(), rq[j].to_bits());
+                    assert_eq!(eu[j].to_bits(), reu[j].to_bits());
+                    assert_eq!(vu[j].to_bits(), rvu[j].to_bits());
+                    assert_eq!(modes[j].to_bits(), ref_modes[j].to_bits());
+                }
+            }
+        }
+        assert!(banded_seen > 100, "{banded_seen}");
     }
 
     /// The AVX2 build of the E-step's block sums is the generic one bit for bit: soft,
