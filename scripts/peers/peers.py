@@ -174,10 +174,34 @@ try:
     big = os.path.join(work, "big.rtdc")
     run([gv, "simulate", "--scene", "mixed", "--events", str(N_BIG), "--seed", "3", "--out", big])
     big_tsv = os.path.join(work, "big_events.tsv")
-    out, t_big = run([gv, "analyze", big, "--components", str(COMPONENTS), "--json"])
-    a_big = json.loads(out)
-    out, t_big_plain = run([gv, "analyze", big, "--components", str(COMPONENTS), "--json", "--mixture", "plain", "--events", big_tsv])
-    a_big_plain = json.loads(out)
+    # Each command 5 times, in turn with the others (the machine is shared: a
+    # neighbour's burst then hits every command alike); median (min–max). With
+    # GUVSORT_BASELINE_BIN (an earlier build of guvsort, GUVSORT_BASELINE_LABEL naming
+    # it) the same commands of that build run in the same turns: the before and after.
+    base_bin = os.environ.get("GUVSORT_BASELINE_BIN")
+    base_label = os.environ.get("GUVSORT_BASELINE_LABEL", "baseline")
+    BIG_REPS = 5
+    big_cmds = {
+        "deconv": [gv, "analyze", big, "--components", str(COMPONENTS), "--json"],
+        "plain": [gv, "analyze", big, "--components", str(COMPONENTS), "--json", "--mixture", "plain", "--events", big_tsv],
+    }
+    if base_bin:
+        big_cmds["base_deconv"] = [base_bin] + big_cmds["deconv"][1:]
+        big_cmds["base_plain"] = [base_bin] + big_cmds["plain"][1:-1] + [os.path.join(work, "base_events.tsv")]
+    big_times = {k: [] for k in big_cmds}
+    big_out = {}
+    for _ in range(BIG_REPS):
+        for k, cmd in big_cmds.items():
+            out, dt = run(cmd)
+            big_times[k].append(dt)
+            big_out[k] = json.loads(out)
+
+    def med(ts):
+        ts = sorted(ts)
+        return f"{ts[len(ts) // 2]:.3f} ({ts[0]:.3f}–{ts[-1]:.3f})"
+
+    t_big, t_big_plain = med(big_times["deconv"]), med(big_times["plain"])
+    a_big, a_big_plain = big_out["deconv"], big_out["plain"]
     bcols = open(big_tsv).readline().rstrip("\n").split("\t")
     bcol = {c: i for i, c in enumerate(bcols)}
     brows = [l.rstrip("\n").split("\t") for l in open(big_tsv).readlines()[1:]]
@@ -193,7 +217,8 @@ try:
         means = np.sort(gm.means_.ravel())
         sk_rows.append((tol, max_iter, dt, float(gm.score(xb.reshape(-1, 1))), means, bool(gm.converged_)))
     lines.append("")
-    lines.append(f"**{N_BIG} events** (`guvsort simulate --scene mixed --events {N_BIG} --seed 3`, {COMPONENTS} components): `guvsort analyze` wall clock with each mixture model, and scikit-learn's EM (10 starts) on the same {len(xb)} ln K values the plain mixture is fitted on, at guvsort's tolerance (1e-10 on the change of the mean log-likelihood, max 2000 iterations) and at its own default (1e-3, 100).\n")
+    before = f" and the same commands of an earlier build ({base_label}) in the same turns" if base_bin else ""
+    lines.append(f"**{N_BIG} events** (`guvsort simulate --scene mixed --events {N_BIG} --seed 3`, {COMPONENTS} components): `guvsort analyze` wall clock with each mixture model, median (min–max) of {BIG_REPS} runs taken in turn{before}, and scikit-learn's EM (10 starts) on the same {len(xb)} ln K values the plain mixture is fitted on, at guvsort's tolerance (1e-10 on the change of the mean log-likelihood, max 2000 iterations) and at its own default (1e-3, 100).\n")
     lines.append("| fit | time (s) | mean log-likelihood of ln K | component means of ln K | converged |")
     lines.append("|---|---|---|---|---|")
     def fmt_means(ms):
@@ -201,8 +226,13 @@ try:
 
     deconv_means = fmt_means(p["lnk_mean"] for p in a_big["populations"])
     deconv_ll = a_big["mixture"]["log_likelihood"]
-    lines.append(f"| guvsort `analyze` (deconvolved, the default; whole command) | {t_big:.3f} | – (its likelihood is of D: {deconv_ll:.6f}) | {deconv_means} | {a_big['mixture']['converged']} |")
-    lines.append(f"| guvsort `analyze --mixture plain` (whole command) | {t_big_plain:.3f} | {g_ll:.8f} | {fmt_means(g_big_means)} | {a_big_plain['mixture']['converged']} |")
+    lines.append(f"| guvsort `analyze` (deconvolved, the default; whole command) | {t_big} | – (its likelihood is of D: {deconv_ll:.6f}) | {deconv_means} | {a_big['mixture']['converged']} |")
+    lines.append(f"| guvsort `analyze --mixture plain` (whole command) | {t_big_plain} | {g_ll:.8f} | {fmt_means(g_big_means)} | {a_big_plain['mixture']['converged']} |")
+    if base_bin:
+        bd, bp = big_out["base_deconv"], big_out["base_plain"]
+        d_ll = bd["mixture"]["log_likelihood"] - deconv_ll
+        lines.append(f"| the same, deconvolved, at {base_label} (before) | {med(big_times['base_deconv'])} | – (of D: {bd['mixture']['log_likelihood']:.6f}, {d_ll:+.1e} vs now) | {fmt_means(p['lnk_mean'] for p in bd['populations'])} | {bd['mixture']['converged']} |")
+        lines.append(f"| the same, `--mixture plain`, at {base_label} (before) | {med(big_times['base_plain'])} | {bp['mixture']['log_likelihood']:.8f} ({bp['mixture']['log_likelihood'] - g_ll:+.1e} vs now) | {fmt_means(p['lnk_mean'] for p in bp['populations'])} | {bp['mixture']['converged']} |")
     for tol, max_iter, dt, ll, means, conv in sk_rows:
         lines.append(f"| scikit-learn {sklearn.__version__} tol {tol:g}, max_iter {max_iter} (fit only) | {dt:.3f} | {ll:.8f} ({ll - g_ll:+.2e} vs guvsort plain) | {fmt_means(means)} | {conv} |")
 except Exception as e:  # noqa: BLE001

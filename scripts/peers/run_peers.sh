@@ -5,6 +5,8 @@
 #
 # usage: scripts/peers/run_peers.sh GUVSORT_BIN OUT.md [EVENTS]
 # The venv is made here (python3 -m venv) in $PEERS_VENV (default target/peers-venv).
+# GUVSORT_BASELINE_BIN=PATH [GUVSORT_BASELINE_LABEL=NAME]: also time an earlier build's
+# `analyze` of the 20 000-event file, in turn with this one's (before and after).
 set -euo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
 root="$(cd "$here/../.." && pwd)"

@@ -24,7 +24,9 @@ pub struct BenchArgs {
     #[arg(long)]
     pub json: bool,
     /// Also measure dclab / dcnum / scikit-learn side by side (scripts/peers/run_peers.sh;
-    /// makes its own Python venv).
+    /// makes its own Python venv). With GUVSORT_BASELINE_BIN=PATH (and
+    /// GUVSORT_BASELINE_LABEL=NAME) an earlier guvsort build's `analyze` of the
+    /// 20 000-event file is timed in turn with this one's: before and after.
     #[arg(long)]
     pub peers: bool,
 }
