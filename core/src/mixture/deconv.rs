@@ -79,6 +79,39 @@ use super::fast_exp::exp;
 use super::{Gmm, MixtureError, MAX_COMPONENTS};
 use crate::physics::laws::DirectLaw;
 
+/// `$name`: the function body, as `$generic` (`#[inline(always)]`), compiled a second
+/// time as `$avx` with AVX2 enabled, and chosen at run time when the CPU has it. The compiler
+/// then vectorises the loops over lanes and nodes four wide instead of two; it never
+/// fuses or reorders floating-point operations, so both builds give the same bits
+/// (tests `avx2_sums_are_the_generic_ones`, `posteriors_lanes_are_the_scalar_ones`).
+macro_rules! avx2_dispatch {
+    ($(#[$meta:meta])* $vis:vis fn $name:ident / $avx:ident / $generic:ident($($arg:ident: $ty:ty),* $(,)?) -> $ret:ty $body:block) => {
+        $(#[$meta])*
+        $vis fn $name($($arg: $ty),*) -> $ret {
+            #[cfg(target_arch = "x86_64")]
+            if std::arch::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU has AVX2, the only feature `$avx` is compiled for.
+                return unsafe { $avx($($arg),*) };
+            }
+            $generic($($arg),*)
+        }
+
+        /// The AVX2 build (see `avx2_dispatch!`).
+        ///
+        /// # Safety
+        /// The CPU must support AVX2.
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = "avx2")]
+        unsafe fn $avx($($arg: $ty),*) -> $ret {
+            $generic($($arg),*)
+        }
+
+        /// The function for any CPU (see `avx2_dispatch!`).
+        #[inline(always)]
+        fn $generic($($arg: $ty),*) -> $ret $body
+    };
+}
+
 /// Gauss–Hermite nodes tₖ (physicists', weight e^{−t²}), ten of them.
 const GH_T: [f64; 10] = [
     -3.4361591188377374,
@@ -232,15 +265,29 @@ impl Raw {
 /// written back (unchanged by the banded rule).
 #[inline(always)]
 fn raw_term(obs: &DeformObs, mu: f64, sd: f64, mode: &mut f64) -> Raw {
-    let (d, b, s) = (obs.d, obs.b, obs.sd_d);
-    let m = ((obs.c - mu) / b).clamp(V_RANGE.0, V_RANGE.1);
-    let tau = (sd / b).max(1e-12);
-    if d <= BANDED_BELOW * s && tau >= BANDED_TAU {
+    let (m, tau) = prior_v(obs, mu, sd);
+    if banded_regime(obs, tau) {
         if let Some(t) = banded(obs, m, tau) {
             return t;
         }
     }
     adaptive(obs, m, tau, mode)
+}
+
+/// The component (mean `mu`, sd `sd` of ln K) as a prior on the event's v = ln D:
+/// its mean m (confined to [`V_RANGE`]) and sd τ.
+#[inline(always)]
+fn prior_v(obs: &DeformObs, mu: f64, sd: f64) -> (f64, f64) {
+    (
+        ((obs.c - mu) / obs.b).clamp(V_RANGE.0, V_RANGE.1),
+        (sd / obs.b).max(1e-12),
+    )
+}
+
+/// Whether [`raw_term`] tries the [`banded`] rule for this event and a prior of sd τ.
+#[inline(always)]
+fn banded_regime(obs: &DeformObs, tau: f64) -> bool {
+    obs.d <= BANDED_BELOW * obs.sd_d && tau >= BANDED_TAU
 }
 
 /// Regime of [`banded`]: D within this many error sds of 0 …
@@ -573,68 +620,33 @@ fn adaptive_lanes(
     })
 }
 
-/// Posteriors of one event under a mixture (weights, means, sds of true ln K, in
-/// label order): writes qⱼ into `q[..k]`, the posterior moments into `mean_u[..k]`
-/// and `var_u[..k]`; returns (most probable label, ln p(d)). Allocation-free.
-pub fn posteriors(
-    obs: &DeformObs,
-    w: &[f64],
-    mu: &[f64],
-    sd: &[f64],
-    q: &mut [f64],
-    mean_u: &mut [f64],
-    var_u: &mut [f64],
-) -> (usize, f64) {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
-        // SAFETY: the CPU has AVX2, the only feature the function is compiled for.
-        return unsafe { posteriors_avx2(obs, w, mu, sd, q, mean_u, var_u) };
+avx2_dispatch! {
+    /// Posteriors of one event under a mixture (weights, means, sds of true ln K, in
+    /// label order): writes qⱼ into `q[..k]`, the posterior moments into `mean_u[..k]`
+    /// and `var_u[..k]`; returns (most probable label, ln p(d)). Allocation-free.
+    pub fn posteriors / posteriors_avx2 / posteriors_generic(
+        obs: &DeformObs,
+        w: &[f64],
+        mu: &[f64],
+        sd: &[f64],
+        q: &mut [f64],
+        mean_u: &mut [f64],
+        var_u: &mut [f64],
+    ) -> (usize, f64) {
+        let k = w.len();
+        let mut ln_w = [0.0; MAX_COMPONENTS];
+        let mut modes = [f64::NAN; MAX_COMPONENTS];
+        for j in 0..k {
+            ln_w[j] = w[j].ln();
+        }
+        let comps = Comps {
+            w,
+            ln_w: &ln_w[..k],
+            mu,
+            sd,
+        };
+        posteriors_warm(obs, &comps, q, mean_u, var_u, &mut modes[..k])
     }
-    posteriors_generic(obs, w, mu, sd, q, mean_u, var_u)
-}
-
-/// [`posteriors_generic`] compiled for AVX2 (the same bits; see [`block_sums`]).
-///
-/// # Safety
-/// The CPU must support AVX2.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn posteriors_avx2(
-    obs: &DeformObs,
-    w: &[f64],
-    mu: &[f64],
-    sd: &[f64],
-    q: &mut [f64],
-    mean_u: &mut [f64],
-    var_u: &mut [f64],
-) -> (usize, f64) {
-    posteriors_generic(obs, w, mu, sd, q, mean_u, var_u)
-}
-
-/// [`posteriors`] for any CPU.
-#[inline(always)]
-fn posteriors_generic(
-    obs: &DeformObs,
-    w: &[f64],
-    mu: &[f64],
-    sd: &[f64],
-    q: &mut [f64],
-    mean_u: &mut [f64],
-    var_u: &mut [f64],
-) -> (usize, f64) {
-    let k = w.len();
-    let mut ln_w = [0.0; MAX_COMPONENTS];
-    let mut modes = [f64::NAN; MAX_COMPONENTS];
-    for j in 0..k {
-        ln_w[j] = w[j].ln();
-    }
-    let comps = Comps {
-        w,
-        ln_w: &ln_w[..k],
-        mu,
-        sd,
-    };
-    posteriors_warm(obs, &comps, q, mean_u, var_u, &mut modes[..k])
 }
 
 /// A mixture as the E-step reads it: weights with their logarithms, means, sds.
@@ -659,51 +671,8 @@ fn posteriors_warm(
     let k = c.w.len();
     let mut raws = [Raw::ZERO; MAX_COMPONENTS];
     // `raw_term` of every component, the adaptive ones four at a time.
-    let mut lane = [0usize; LANES];
-    let mut nl = 0;
-    for j in 0..k {
-        let m = ((obs.c - c.mu[j]) / obs.b).clamp(V_RANGE.0, V_RANGE.1);
-        let tau = (c.sd[j] / obs.b).max(1e-12);
-        if obs.d <= BANDED_BELOW * obs.sd_d && tau >= BANDED_TAU {
-            if let Some(t) = banded(obs, m, tau) {
-                raws[j] = t;
-                continue;
-            }
-        }
-        lane[nl] = j;
-        nl += 1;
-        if nl == LANES {
-            components_into(obs, c, &lane, nl, &mut raws, modes);
-            nl = 0;
-        }
-    }
-    if nl > 0 {
-        components_into(obs, c, &lane, nl, &mut raws, modes);
-    }
+    raw_terms(k, |j| (obs, c.mu[j], c.sd[j], j), &mut raws, modes);
     combine(obs, c, &raws[..k], q, mean_u, var_u)
-}
-
-/// [`adaptive_lanes`] for one event under the components `lane[..nl]` of `c`: their
-/// raw terms into `raws[j]`, their modes into `modes[j]`. Lanes past `nl` repeat the
-/// first component; their results are dropped.
-#[inline(always)]
-fn components_into(
-    obs: &DeformObs,
-    c: &Comps,
-    lane: &[usize; LANES],
-    nl: usize,
-    raws: &mut [Raw],
-    modes: &mut [f64],
-) {
-    let idx: [usize; LANES] = std::array::from_fn(|l| lane[if l < nl { l } else { 0 }]);
-    let m = std::array::from_fn(|l| ((obs.c - c.mu[idx[l]]) / obs.b).clamp(V_RANGE.0, V_RANGE.1));
-    let tau = std::array::from_fn(|l| (c.sd[idx[l]] / obs.b).max(1e-12));
-    let mut mode: [f64; LANES] = std::array::from_fn(|l| modes[idx[l]]);
-    let r = adaptive_lanes([obs; LANES], m, tau, &mut mode);
-    for l in 0..nl {
-        raws[idx[l]] = r[l];
-        modes[idx[l]] = mode[l];
-    }
 }
 
 /// The posteriors of one event from its components' raw terms (`raws[j]` of
@@ -987,110 +956,110 @@ fn em_step(
     (out, t.ll / obs.len() as f64)
 }
 
-/// The E-step's sums over `obs` under `c`, in event order (`modes`: as in [`em_step`],
-/// for these events).
-///
-/// On x86-64 with AVX2 the same code compiled for it: its loops over a rule's nodes
-/// (the exponentials of [`super::fast_exp`]) run four lanes wide instead of two. The
-/// arithmetic is the same operation for operation (no fused multiply–add, no
-/// reassociation), so both give bit-identical sums (test `avx2_sums_are_the_generic_ones`).
-fn block_sums(obs: &[DeformObs], c: &Comps, modes: &mut [f64]) -> Sums {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
-        // SAFETY: the CPU has AVX2, the only feature the function is compiled for.
-        return unsafe { block_sums_avx2(obs, c, modes) };
-    }
-    block_sums_generic(obs, c, modes)
-}
-
-/// [`block_sums_generic`] compiled for AVX2.
-///
-/// # Safety
-/// The CPU must support AVX2.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn block_sums_avx2(obs: &[DeformObs], c: &Comps, modes: &mut [f64]) -> Sums {
-    block_sums_generic(obs, c, modes)
-}
-
-/// [`block_sums`] for any CPU.
-#[inline(always)]
-fn block_sums_generic(obs: &[DeformObs], c: &Comps, modes: &mut [f64]) -> Sums {
-    let k = c.w.len();
-    let mut q = [0.0; MAX_COMPONENTS];
-    let mut eu = [0.0; MAX_COMPONENTS];
-    let mut vu = [0.0; MAX_COMPONENTS];
-    // Two passes over the events would need the moments twice; instead accumulate the
-    // raw second moment Σ q·(Var + E²) and centre at the end (the means are O(1) and
-    // the variances ≥ 1e-4, so no cancellation to speak of).
-    let mut acc = Sums::ZERO;
-    let Sums { n, s1, s2, ll } = &mut acc;
-    // The terms of SUB events at a time, component by component, four adaptive ones
-    // per call of `adaptive_lanes` (the banded ones one by one); then the events'
-    // posteriors in event order, as `posteriors_warm` would give them.
-    const SUB: usize = 64;
-    let mut raws = [Raw::ZERO; SUB * MAX_COMPONENTS];
-    for (evs, md) in obs.chunks(SUB).zip(modes.chunks_mut(SUB * k)) {
-        for j in 0..k {
-            let (mu, sd) = (c.mu[j], c.sd[j]);
-            let mut lane = [0usize; LANES];
-            let mut nl = 0;
-            for (i, o) in evs.iter().enumerate() {
-                // `raw_term`'s choice of rule.
-                let m = ((o.c - mu) / o.b).clamp(V_RANGE.0, V_RANGE.1);
-                let tau = (sd / o.b).max(1e-12);
-                if o.d <= BANDED_BELOW * o.sd_d && tau >= BANDED_TAU {
-                    if let Some(t) = banded(o, m, tau) {
-                        raws[i * k + j] = t;
-                        continue;
-                    }
-                }
-                lane[nl] = i;
-                nl += 1;
-                if nl == LANES {
-                    lanes_into(evs, (mu, sd, j, k), &lane, nl, &mut raws, md);
-                    nl = 0;
-                }
-            }
-            if nl > 0 {
-                lanes_into(evs, (mu, sd, j, k), &lane, nl, &mut raws, md);
-            }
-        }
-        for i in 0..evs.len() {
-            let r = &raws[i * k..(i + 1) * k];
-            let (_, lp) = combine(&evs[i], c, r, &mut q[..k], &mut eu[..k], &mut vu[..k]);
-            *ll += lp;
+avx2_dispatch! {
+    /// The E-step's sums over `obs` under `c`, in event order (`modes`: as in [`em_step`],
+    /// for these events).
+    ///
+    /// On x86-64 with AVX2 the same code compiled for it: its loops over a rule's nodes
+    /// (the exponentials of [`super::fast_exp`]) run four lanes wide instead of two. The
+    /// arithmetic is the same operation for operation (no fused multiply–add, no
+    /// reassociation), so both give bit-identical sums (test `avx2_sums_are_the_generic_ones`).
+    fn block_sums / block_sums_avx2 / block_sums_generic(
+        obs: &[DeformObs],
+        c: &Comps,
+        modes: &mut [f64],
+    ) -> Sums     {
+        let k = c.w.len();
+        let mut q = [0.0; MAX_COMPONENTS];
+        let mut eu = [0.0; MAX_COMPONENTS];
+        let mut vu = [0.0; MAX_COMPONENTS];
+        // Two passes over the events would need the moments twice; instead accumulate the
+        // raw second moment Σ q·(Var + E²) and centre at the end (the means are O(1) and
+        // the variances ≥ 1e-4, so no cancellation to speak of).
+        let mut acc = Sums::ZERO;
+        let Sums { n, s1, s2, ll } = &mut acc;
+        // The terms of SUB events at a time, component by component, four adaptive ones
+        // per call of `adaptive_lanes` (the banded ones one by one); then the events'
+        // posteriors in event order, as `posteriors_warm` would give them.
+        const SUB: usize = 64;
+        let mut raws = [Raw::ZERO; SUB * MAX_COMPONENTS];
+        for (evs, md) in obs.chunks(SUB).zip(modes.chunks_mut(SUB * k)) {
             for j in 0..k {
-                n[j] += q[j];
-                s1[j] += q[j] * eu[j];
-                s2[j] += q[j] * (vu[j] + eu[j] * eu[j]);
+                let (mu, sd) = (c.mu[j], c.sd[j]);
+                raw_terms(evs.len(), |i| (&evs[i], mu, sd, i * k + j), &mut raws, md);
+            }
+            for i in 0..evs.len() {
+                let r = &raws[i * k..(i + 1) * k];
+                let (_, lp) = combine(&evs[i], c, r, &mut q[..k], &mut eu[..k], &mut vu[..k]);
+                *ll += lp;
+                for j in 0..k {
+                    n[j] += q[j];
+                    s1[j] += q[j] * eu[j];
+                    s2[j] += q[j] * (vu[j] + eu[j] * eu[j]);
+                }
             }
         }
+        acc
     }
-    acc
 }
 
-/// [`adaptive_lanes`] for the events `lane[..nl]` of `evs` under component `j` of `k`
-/// (mean `mu`, sd `sd`): their raw terms into `raws[i·k + j]`, their modes into
-/// `md[i·k + j]`. Lanes past `nl` repeat the first event; their results are dropped.
+/// [`raw_term`] of the terms `0..count`, the adaptive ones four at a time: `term(t)`
+/// is term t's event, the mean and sd of its component, and its slot in `raws` and
+/// `modes` (which get its raw term and, from the adaptive rule, its mode).
 #[inline(always)]
-fn lanes_into(
-    evs: &[DeformObs],
-    (mu, sd, j, k): (f64, f64, usize, usize),
+fn raw_terms<'o>(
+    count: usize,
+    term: impl Fn(usize) -> (&'o DeformObs, f64, f64, usize),
+    raws: &mut [Raw],
+    modes: &mut [f64],
+) {
+    let mut lane = [0usize; LANES];
+    let mut nl = 0;
+    for t in 0..count {
+        let (o, mu, sd, slot) = term(t);
+        let (m, tau) = prior_v(o, mu, sd);
+        if banded_regime(o, tau) {
+            if let Some(r) = banded(o, m, tau) {
+                raws[slot] = r;
+                continue;
+            }
+        }
+        lane[nl] = t;
+        nl += 1;
+        if nl == LANES {
+            lanes_into(&lane, nl, &term, raws, modes);
+            nl = 0;
+        }
+    }
+    if nl > 0 {
+        lanes_into(&lane, nl, &term, raws, modes);
+    }
+}
+
+/// [`adaptive_lanes`] for the terms `lane[..nl]`: `term(t)` is term t's event, the
+/// mean and sd of its component, and its slot in `raws` and `modes` (which get its raw
+/// term and mode). Lanes past `nl` repeat the first term; their results are dropped.
+#[inline(always)]
+fn lanes_into<'o>(
     lane: &[usize; LANES],
     nl: usize,
+    term: impl Fn(usize) -> (&'o DeformObs, f64, f64, usize),
     raws: &mut [Raw],
-    md: &mut [f64],
+    modes: &mut [f64],
 ) {
-    let idx: [usize; LANES] = std::array::from_fn(|l| lane[if l < nl { l } else { 0 }]);
-    let o: [&DeformObs; LANES] = std::array::from_fn(|l| &evs[idx[l]]);
-    let m = std::array::from_fn(|l| ((o[l].c - mu) / o[l].b).clamp(V_RANGE.0, V_RANGE.1));
-    let tau = std::array::from_fn(|l| (sd / o[l].b).max(1e-12));
-    let mut mode: [f64; LANES] = std::array::from_fn(|l| md[idx[l] * k + j]);
-    let r = adaptive_lanes(o, m, tau, &mut mode);
+    let t: [(&DeformObs, f64, f64, usize); LANES] =
+        std::array::from_fn(|l| term(lane[if l < nl { l } else { 0 }]));
+    let pv: [(f64, f64); LANES] = std::array::from_fn(|l| prior_v(t[l].0, t[l].1, t[l].2));
+    let mut mode: [f64; LANES] = std::array::from_fn(|l| modes[t[l].3]);
+    let r = adaptive_lanes(
+        std::array::from_fn(|l| t[l].0),
+        std::array::from_fn(|l| pv[l].0),
+        std::array::from_fn(|l| pv[l].1),
+        &mut mode,
+    );
     for l in 0..nl {
-        raws[idx[l] * k + j] = r[l];
-        md[idx[l] * k + j] = mode[l];
+        raws[t[l].3] = r[l];
+        modes[t[l].3] = mode[l];
     }
 }
 
@@ -1853,6 +1822,44 @@ mod tests {
         }
     }
 
+    /// A broad outlier component and two vesicle classes, for the E-step's tests.
+    struct Three {
+        w: [f64; 3],
+        ln_w: [f64; 3],
+        mu: [f64; 3],
+        sd: [f64; 3],
+    }
+
+    impl Three {
+        fn comps(&self) -> Comps<'_> {
+            Comps {
+                w: &self.w,
+                ln_w: &self.ln_w,
+                mu: &self.mu,
+                sd: &self.sd,
+            }
+        }
+    }
+
+    const THREE: Three = Three {
+        w: [0.2, 0.5, 0.3],
+        // ln 0.2, ln 0.5, ln 0.3 (checked below).
+        ln_w: [
+            -1.6094379124341003,
+            -std::f64::consts::LN_2,
+            -1.2039728043259361,
+        ],
+        mu: [-3.0, -1.7, 0.9],
+        sd: [1.2, 0.3, 0.25],
+    };
+
+    #[test]
+    fn three_components_fixture() {
+        for j in 0..3 {
+            assert_eq!(THREE.ln_w[j], THREE.w[j].ln());
+        }
+    }
+
     /// Four lanes of the adaptive rule are four scalar calls bit for bit (terms and
     /// modes), cold and warm-started, lanes whose Newton searches stop at different
     /// steps side by side; and the block sums built from lanes are those of the scalar
@@ -1906,14 +1913,7 @@ mod tests {
         }
         assert!(checked > 20_000);
         // Block sums (banded terms and a short last group of lanes included).
-        let (w, ln_w) = ([0.2, 0.5, 0.3], [0.2f64.ln(), 0.5f64.ln(), 0.3f64.ln()]);
-        let (mu, sd) = ([-3.0, -1.7, 0.9], [1.2, 0.3, 0.25]);
-        let c = Comps {
-            w: &w,
-            ln_w: &ln_w,
-            mu: &mu,
-            sd: &sd,
-        };
+        let c = THREE.comps();
         let mut modes = vec![f64::NAN; obs.len() * 3];
         let mut ref_modes = modes.clone();
         for _ in 0..2 {
@@ -1924,7 +1924,7 @@ mod tests {
                 // The scalar reference: `raw_term` per component.
                 let mut raws = [Raw::ZERO; 3];
                 for j in 0..3 {
-                    raws[j] = raw_term(o, mu[j], sd[j], &mut md[j]);
+                    raws[j] = raw_term(o, THREE.mu[j], THREE.sd[j], &mut md[j]);
                 }
                 let (_, lp) = combine(o, &c, &raws, &mut q, &mut eu, &mut vu);
                 want.ll += lp;
@@ -2022,14 +2022,7 @@ mod tests {
             })
             .collect();
         assert!(obs.iter().any(|o| o.d <= 0.0));
-        let (w, ln_w) = ([0.2, 0.5, 0.3], [0.2f64.ln(), 0.5f64.ln(), 0.3f64.ln()]);
-        let (mu, sd) = ([-3.0, -1.7, 0.9], [1.2, 0.3, 0.25]);
-        let c = Comps {
-            w: &w,
-            ln_w: &ln_w,
-            mu: &mu,
-            sd: &sd,
-        };
+        let c = THREE.comps();
         let bits = |s: &Sums| {
             let mut v = vec![s.ll.to_bits()];
             for j in 0..3 {
