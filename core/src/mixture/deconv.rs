@@ -74,6 +74,17 @@
 //! the starts are screened on a subsample first, so that usually one start alone runs
 //! on all events. Each event's and component's Newton search for the quadrature's
 //! centre starts from where it ended at the previous EM step.
+//!
+//! # Speed
+//! The adaptive rule runs four terms at a time in the lanes of one register
+//! (`adaptive_lanes`: four events under one component in the E-step, one event's
+//! components in [`posteriors`]), with an `exp` the compiler vectorises
+//! ([`super::fast_exp`]), and the E-step and [`posteriors`] are compiled a second time
+//! for AVX2 and chosen at run time (`avx2_dispatch!`). Every lane does the scalar
+//! rule's operations in its order, so all of it is bit-identical to one term at a time
+//! (the tests `lanes_are_the_scalar_terms`, `posteriors_lanes_are_the_scalar_ones`,
+//! `avx2_sums_are_the_generic_ones`). On 20 000 `mixed` events with 3 components the
+//! fit went from 988 to about 400 ms on one thread (`examples/deconv_compare.rs`).
 
 use super::fast_exp::exp;
 use super::{Gmm, MixtureError, MAX_COMPONENTS};
