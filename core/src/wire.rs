@@ -43,7 +43,7 @@ pub fn monotonic_ns() -> u64 {
     ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
 }
 
-/// The metadata a [`MeasurementInfo`] carries, as [`Measurement::resolve`] takes it: a
+/// The metadata a [`MeasurementInfo`] carries, as [`crate::measurement::Measurement::resolve`] takes it: a
 /// NaN number (unknown) and medium 0 (or a code this version does not know) are `None`.
 pub fn raw_meta(info: &MeasurementInfo) -> RawMeta {
     let known = |v: f64| (!v.is_nan()).then_some(v);

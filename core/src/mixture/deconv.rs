@@ -795,7 +795,7 @@ impl Default for DeconvOptions {
 /// A deconvolved fit.
 #[derive(Debug, Clone, PartialEq)]
 pub struct DeconvFit {
-    /// Components of the true ln K; sorted by mean for [`fit`], in the start's label
+    /// Components of the true ln K; sorted by mean for [`fit_from_starts`], in the start's label
     /// order for [`refine`].
     pub model: Gmm,
     /// Mean log-likelihood per event of the observed D (nats, ln(1/D units)).

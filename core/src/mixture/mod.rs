@@ -388,7 +388,7 @@ pub(crate) fn censored_terms(
 
 impl Gmm {
     /// Posteriors of a censored observation x ≥ `x_floor` into `out[..k]`; returns the
-    /// argmax. See [`censored_terms`].
+    /// argmax. See `censored_terms`.
     ///
     /// # Panics
     /// When `out.len() < self.n_components()`.

@@ -21,7 +21,7 @@
 //! ```
 //!
 //! which is exactly the recursion s ← (1 − ρ)·s + ρ·r·(1, x, x²) on the raw statistics,
-//! written without the cancellation of E[x²] − E[x]². With α ∈ (0.5, 1] and λ = 0 this
+//! written without the cancellation of `E[x²] − E[x]²`. With α ∈ (0.5, 1] and λ = 0 this
 //! is a Robbins–Monro scheme that converges for a stationary stream (α = 1: the running
 //! average over all events since warm-up); λ > 0 keeps a floor on the step so that the
 //! model forgets with a memory of about 1/λ events and tracks drift.
@@ -91,7 +91,7 @@ pub struct OnlineParams {
     pub alpha: f64,
     /// Step floor λ ∈ [0, 1) [5e-4]: memory ≈ 1/λ events once (n₀ + n)^(−α) < λ.
     pub lambda: f64,
-    /// Evidence of the warm-up model in events, n₀ ≥ 1 [1000]: the first step is
+    /// Evidence of the warm-up model in events, n₀ ≥ 1 (default 1000): the first step is
     /// (n₀ + 1)^(−α), so one event cannot overwrite the warm-up.
     pub warmup_events: f64,
     /// Variance floor in x units² (ln(N/m))², > 0 [1e-6].

@@ -10,7 +10,7 @@
 //!                                   running direct-law median
 //! ```
 //!
-//! The transport loop ([`serve`]) calls [`Sorter::decide`], publishes the decision, and
+//! The transport loop (`serve`, in the `guvsort-service` crate) calls [`Sorter::decide`], publishes the decision, and
 //! only then calls [`Sorter::learn`] with the [`Learn`] token `decide` returned. Nothing
 //! on the critical path allocates once the sorter is built: the contour buffer, the
 //! feature extractor's hull buffers and the warm-up buffers are sized at start-up.

@@ -3,9 +3,9 @@
 //!
 //! [`Sorter::snapshot`] copies the learned state into a [`SorterState`] (cheap: a few
 //! kB plus the non-empty histogram bins; it allocates, so the serve loop calls it
-//! between batches, never per event); [`write`] stores it as JSON atomically (a temp
+//! between batches, never per event); `guvsort_io::state::write` stores it as JSON atomically (a temp
 //! file in the same directory, fsync, rename, fsync of the directory: a SIGKILL at any
-//! moment leaves either the old file or the new one, never a torn one); [`read`] and
+//! moment leaves either the old file or the new one, never a torn one); `guvsort_io::state::read` and
 //! [`Sorter::restore`] bring it back. After a restore the sorter decides every event
 //! exactly as the original would have (same posteriors, ln K, running K, bit for bit;
 //! `serde_json` is built with `float_roundtrip`), test
@@ -483,8 +483,8 @@ fn params_differ(a: &OnlineParams, b: &OnlineParams) -> Option<(String, String, 
 
 impl SorterState {
     /// Checks the state in itself (not against a configuration): format, version,
-    /// every number finite, ranges, labels, counts. [`write`] refuses to write a state
-    /// that fails, [`read`] refuses to return one.
+    /// every number finite, ranges, labels, counts. `guvsort_io::state::write` refuses to
+    /// write a state that fails, `read` refuses to return one.
     ///
     /// # Errors
     /// The first problem found, with its field path.
