@@ -85,7 +85,7 @@ pub fn write(path: &Path, state: &SorterState) -> Result<(), StateError> {
     result
 }
 
-/// Removes temp files `.<name>.tmp-<pid>` that a [`write`] killed mid-way left next to
+/// Removes temp files `.<name>.tmp-<pid>` that a [`write()`] killed mid-way left next to
 /// `path` (the state file itself is untouched); returns how many. Called at start.
 pub fn remove_stale_temps(path: &Path) -> usize {
     let dir = path

@@ -26,8 +26,8 @@
 //!                                          "event_id_max_value", "notify_event_id" } } }
 //! ```
 //!
-//! Everything comes from `guvsort_proto` (fields, [`guvsort_proto::CONTRACTS`],
-//! [`guvsort_proto::SERVICES`], the enum and flag tables), which the transports use too:
+//! Everything comes from `guvsort_proto` (fields, [`crate::CONTRACTS`],
+//! [`crate::SERVICES`], the enum and flag tables), which the transports use too:
 //! one definition for the code, the JSON, the Markdown and the mirrors' tests.
 
 use std::fmt::Write as _;

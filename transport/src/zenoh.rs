@@ -274,7 +274,7 @@ pub struct Session {
     runtime: Arc<tokio::runtime::Runtime>,
 }
 
-/// How long a session with a QUIC endpoint waits before it closes ([`Linger`]).
+/// How long a session with a QUIC endpoint waits before it closes (`Linger`).
 pub const QUIC_CLOSE_LINGER: Duration = Duration::from_millis(200);
 
 /// Waits [`QUIC_CLOSE_LINGER`] when the last clone of a session over QUIC goes away,
