@@ -274,7 +274,6 @@ impl Raw {
 /// started at `*mode` when that is finite (the mode of the same event and component
 /// at the previous EM step: one or two Newton steps fewer), and the mode it found
 /// written back (unchanged by the banded rule).
-#[inline(always)]
 fn raw_term(obs: &DeformObs, mu: f64, sd: f64, mode: &mut f64) -> Raw {
     let (m, tau) = prior_v(obs, mu, sd);
     if banded_regime(obs, tau) {
@@ -432,7 +431,6 @@ fn banded(obs: &DeformObs, m: f64, tau: f64) -> Option<Raw> {
 
 /// Adaptive Gauss–Hermite around the mode of the integrand (module docs); the Newton
 /// search starts at `*mode` if finite, and the centre of the rule is written there.
-#[inline(always)]
 fn adaptive(obs: &DeformObs, m: f64, tau: f64, mode: &mut f64) -> Raw {
     let (d, s) = (obs.d, obs.sd_d);
     let (it2, is2) = (1.0 / (tau * tau), 1.0 / (s * s));
@@ -883,6 +881,21 @@ impl Sums {
         ll: 0.0,
     };
 
+    /// Adds one event: its log-density `lp` and, for each of the k components, its
+    /// responsibility `q[j]` and posterior mean `eu[j]` and variance `vu[j]`. The raw
+    /// second moment Σ q·(Var + E²) is kept and centred at the end (the means are O(1)
+    /// and the variances ≥ 1e-4, so no cancellation to speak of); two passes over the
+    /// events would need the moments twice.
+    #[inline(always)]
+    fn add_event(&mut self, lp: f64, q: &[f64], eu: &[f64], vu: &[f64]) {
+        self.ll += lp;
+        for j in 0..q.len() {
+            self.n[j] += q[j];
+            self.s1[j] += q[j] * eu[j];
+            self.s2[j] += q[j] * (vu[j] + eu[j] * eu[j]);
+        }
+    }
+
     fn add(&mut self, o: &Sums, k: usize) {
         for j in 0..k {
             self.n[j] += o.n[j];
@@ -979,16 +992,12 @@ avx2_dispatch! {
         obs: &[DeformObs],
         c: &Comps,
         modes: &mut [f64],
-    ) -> Sums     {
+    ) -> Sums {
         let k = c.w.len();
         let mut q = [0.0; MAX_COMPONENTS];
         let mut eu = [0.0; MAX_COMPONENTS];
         let mut vu = [0.0; MAX_COMPONENTS];
-        // Two passes over the events would need the moments twice; instead accumulate the
-        // raw second moment Σ q·(Var + E²) and centre at the end (the means are O(1) and
-        // the variances ≥ 1e-4, so no cancellation to speak of).
         let mut acc = Sums::ZERO;
-        let Sums { n, s1, s2, ll } = &mut acc;
         // The terms of SUB events at a time, component by component, four adaptive ones
         // per call of `adaptive_lanes` (the banded ones one by one); then the events'
         // posteriors in event order, as `posteriors_warm` would give them.
@@ -1002,12 +1011,7 @@ avx2_dispatch! {
             for i in 0..evs.len() {
                 let r = &raws[i * k..(i + 1) * k];
                 let (_, lp) = combine(&evs[i], c, r, &mut q[..k], &mut eu[..k], &mut vu[..k]);
-                *ll += lp;
-                for j in 0..k {
-                    n[j] += q[j];
-                    s1[j] += q[j] * eu[j];
-                    s2[j] += q[j] * (vu[j] + eu[j] * eu[j]);
-                }
+                acc.add_event(lp, &q[..k], &eu[..k], &vu[..k]);
             }
         }
         acc
@@ -1416,6 +1420,28 @@ mod tests {
         DeformObs::new(law, d_true + s * rng.normal(), area, 20.0, ln_scale, s).unwrap()
     }
 
+    /// `n` events from seed `seed`: event i has true ln K `means[i % len] + spread·z`,
+    /// an area uniform in `areas` (µm²) and the error sd `err(rng)` of D.
+    fn cycled_obs(
+        seed: u64,
+        n: usize,
+        means: &[f64],
+        spread: f64,
+        areas: (f64, f64),
+        err: impl Fn(&mut Rng) -> f64,
+    ) -> Vec<DeformObs> {
+        let law = DirectLaw::default();
+        let mut rng = Rng::new(seed);
+        (0..n)
+            .map(|i| {
+                let u = means[i % means.len()] + spread * rng.normal();
+                let area = rng.range(areas.0, areas.1);
+                let s = err(&mut rng);
+                obs_for(&mut rng, &law, u, area, s)
+            })
+            .collect()
+    }
+
     /// Brute-force trapezoid integration of Iᵢⱼ over a fine grid of u.
     fn brute(o: &DeformObs, mu: f64, sd: f64) -> (f64, f64, f64) {
         let (lo, hi, n) = (mu - 12.0 * sd, mu + 12.0 * sd, 200_000);
@@ -1797,15 +1823,7 @@ mod tests {
     /// threads, one short block at the end).
     #[test]
     fn threads_do_not_change_the_fit() {
-        let law = DirectLaw::default();
-        let mut rng = Rng::new(11);
-        let obs: Vec<DeformObs> = (0..6000)
-            .map(|i| {
-                let mu = if i % 3 == 0 { 0.9 } else { -1.7 };
-                let (u, area) = (mu + 0.3 * rng.normal(), rng.range(60.0, 225.0));
-                obs_for(&mut rng, &law, u, area, 1.1e-3)
-            })
-            .collect();
+        let obs = cycled_obs(11, 6000, &[0.9, -1.7, -1.7], 0.3, (60.0, 225.0), |_| 1.1e-3);
         assert!(obs.len() > 5 * E_BLOCK && !obs.len().is_multiple_of(E_BLOCK));
         let starts = default_starts(&obs, 2, None);
         let fit = |threads| {
@@ -1864,6 +1882,15 @@ mod tests {
         sd: [1.2, 0.3, 0.25],
     };
 
+    /// The bits of three components' sums and the log-likelihood, to compare exactly.
+    fn sums_bits(s: &Sums) -> Vec<u64> {
+        let mut v = vec![s.ll.to_bits()];
+        for j in 0..3 {
+            v.extend([s.n[j].to_bits(), s.s1[j].to_bits(), s.s2[j].to_bits()]);
+        }
+        v
+    }
+
     #[test]
     fn three_components_fixture() {
         for j in 0..3 {
@@ -1877,16 +1904,10 @@ mod tests {
     /// posteriors event by event.
     #[test]
     fn lanes_are_the_scalar_terms() {
-        let law = DirectLaw::default();
-        let mut rng = Rng::new(23);
-        let obs: Vec<DeformObs> = (0..2001)
-            .map(|i| {
-                let mu = [0.9, -1.7, -3.0, 2.5, -0.5][i % 5];
-                let (u, area) = (mu + 0.5 * rng.normal(), rng.range(30.0, 250.0));
-                let s = rng.range(3e-4, 3e-3);
-                obs_for(&mut rng, &law, u, area, s)
-            })
-            .collect();
+        let means = [0.9, -1.7, -3.0, 2.5, -0.5];
+        let obs = cycled_obs(23, 2001, &means, 0.5, (30.0, 250.0), |r| {
+            r.range(3e-4, 3e-3)
+        });
         let bits = |r: &Raw| {
             [
                 r.lmax.to_bits(),
@@ -1899,9 +1920,8 @@ mod tests {
         for (mu, sd) in [(-3.0, 1.2), (-1.7, 0.3), (0.9, 0.25), (2.0, 0.02)] {
             for g in obs.chunks_exact(LANES) {
                 let o: [&DeformObs; LANES] = std::array::from_fn(|l| &g[l]);
-                let m =
-                    std::array::from_fn(|l| ((o[l].c - mu) / o[l].b).clamp(V_RANGE.0, V_RANGE.1));
-                let tau = std::array::from_fn(|l| (sd / o[l].b).max(1e-12));
+                let m = std::array::from_fn(|l| prior_v(o[l], mu, sd).0);
+                let tau = std::array::from_fn(|l| prior_v(o[l], mu, sd).1);
                 // Cold, then warm from the cold modes, then warm from shifted ones.
                 let mut lane_modes = [f64::NAN; LANES];
                 let mut scalar_modes = [f64::NAN; LANES];
@@ -1938,19 +1958,9 @@ mod tests {
                     raws[j] = raw_term(o, THREE.mu[j], THREE.sd[j], &mut md[j]);
                 }
                 let (_, lp) = combine(o, &c, &raws, &mut q, &mut eu, &mut vu);
-                want.ll += lp;
-                for j in 0..3 {
-                    want.n[j] += q[j];
-                    want.s1[j] += q[j] * eu[j];
-                    want.s2[j] += q[j] * (vu[j] + eu[j] * eu[j]);
-                }
+                want.add_event(lp, &q, &eu, &vu);
             }
-            assert_eq!(got.ll.to_bits(), want.ll.to_bits());
-            for j in 0..3 {
-                assert_eq!(got.n[j].to_bits(), want.n[j].to_bits());
-                assert_eq!(got.s1[j].to_bits(), want.s1[j].to_bits());
-                assert_eq!(got.s2[j].to_bits(), want.s2[j].to_bits());
-            }
+            assert_eq!(sums_bits(&got), sums_bits(&want));
             assert!(modes
                 .iter()
                 .zip(&ref_modes)
@@ -1993,8 +2003,8 @@ mod tests {
                 let mut ref_modes = [f64::NAN; 8];
                 for j in 0..k {
                     raws[j] = raw_term(&o, all_mu[j], all_sd[j], &mut ref_modes[j]);
-                    let tau = all_sd[j] / o.b;
-                    banded_seen += usize::from(o.d <= BANDED_BELOW * o.sd_d && tau >= BANDED_TAU);
+                    let (_, tau) = prior_v(&o, all_mu[j], all_sd[j]);
+                    banded_seen += usize::from(banded_regime(&o, tau));
                 }
                 let (mut rq, mut reu, mut rvu) = ([0.0; 8], [0.0; 8], [0.0; 8]);
                 let want = combine(
@@ -2023,24 +2033,10 @@ mod tests {
     /// component, cold and warm-started.
     #[test]
     fn avx2_sums_are_the_generic_ones() {
-        let law = DirectLaw::default();
-        let mut rng = Rng::new(5);
-        let obs: Vec<DeformObs> = (0..3000)
-            .map(|i| {
-                let mu = [0.9, -1.7, -3.0, 2.5][i % 4];
-                let (u, area) = (mu + 0.4 * rng.normal(), rng.range(30.0, 250.0));
-                obs_for(&mut rng, &law, u, area, 1.1e-3)
-            })
-            .collect();
+        let means = [0.9, -1.7, -3.0, 2.5];
+        let obs = cycled_obs(5, 3000, &means, 0.4, (30.0, 250.0), |_| 1.1e-3);
         assert!(obs.iter().any(|o| o.d <= 0.0));
         let c = THREE.comps();
-        let bits = |s: &Sums| {
-            let mut v = vec![s.ll.to_bits()];
-            for j in 0..3 {
-                v.extend([s.n[j].to_bits(), s.s1[j].to_bits(), s.s2[j].to_bits()]);
-            }
-            v
-        };
         let mut m1 = vec![f64::NAN; obs.len() * 3];
         let mut m2 = m1.clone();
         let generic_cold = block_sums_generic(&obs, &c, &mut m1);
@@ -2055,8 +2051,8 @@ mod tests {
                     block_sums_avx2(&obs, &c, &mut m2),
                 )
             };
-            assert_eq!(bits(&cold), bits(&generic_cold));
-            assert_eq!(bits(&warm), bits(&generic_warm));
+            assert_eq!(sums_bits(&cold), sums_bits(&generic_cold));
+            assert_eq!(sums_bits(&warm), sums_bits(&generic_warm));
             assert_eq!(
                 m1.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
                 m2.iter().map(|v| v.to_bits()).collect::<Vec<_>>()
@@ -2064,7 +2060,10 @@ mod tests {
             return;
         }
         // Without AVX2 the dispatch takes the generic code.
-        assert_eq!(bits(&block_sums(&obs, &c, &mut m2)), bits(&generic_cold));
+        assert_eq!(
+            sums_bits(&block_sums(&obs, &c, &mut m2)),
+            sums_bits(&generic_cold)
+        );
     }
 
     #[test]
