@@ -34,6 +34,11 @@ def run(args):
     return p.stdout, dt
 
 
+def spread(ts):
+    """Times as "median (min–max)", in s."""
+    return f"{np.median(ts):.3f} ({min(ts):.3f}–{max(ts):.3f})"
+
+
 sim = os.path.join(work, "sim.rtdc")
 run([gv, "simulate", "--scene", "mixed", "--events", str(n_events), "--seed", "3", "--out", sim, "--masks"])
 
@@ -181,13 +186,16 @@ try:
     base_bin = os.environ.get("GUVSORT_BASELINE_BIN")
     base_label = os.environ.get("GUVSORT_BASELINE_LABEL", "baseline")
     BIG_REPS = 5
-    big_cmds = {
-        "deconv": [gv, "analyze", big, "--components", str(COMPONENTS), "--json"],
-        "plain": [gv, "analyze", big, "--components", str(COMPONENTS), "--json", "--mixture", "plain", "--events", big_tsv],
-    }
+    def deconv_cmd(binary):
+        return [binary, "analyze", big, "--components", str(COMPONENTS), "--json"]
+
+    def plain_cmd(binary, events):
+        return deconv_cmd(binary) + ["--mixture", "plain", "--events", events]
+
+    big_cmds = {"deconv": deconv_cmd(gv), "plain": plain_cmd(gv, big_tsv)}
     if base_bin:
-        big_cmds["base_deconv"] = [base_bin] + big_cmds["deconv"][1:]
-        big_cmds["base_plain"] = [base_bin] + big_cmds["plain"][1:-1] + [os.path.join(work, "base_events.tsv")]
+        big_cmds["base_deconv"] = deconv_cmd(base_bin)
+        big_cmds["base_plain"] = plain_cmd(base_bin, os.path.join(work, "base_events.tsv"))
     big_times = {k: [] for k in big_cmds}
     big_out = {}
     for _ in range(BIG_REPS):
@@ -195,12 +203,7 @@ try:
             out, dt = run(cmd)
             big_times[k].append(dt)
             big_out[k] = json.loads(out)
-
-    def med(ts):
-        ts = sorted(ts)
-        return f"{ts[len(ts) // 2]:.3f} ({ts[0]:.3f}–{ts[-1]:.3f})"
-
-    t_big, t_big_plain = med(big_times["deconv"]), med(big_times["plain"])
+    t_big, t_big_plain = spread(big_times["deconv"]), spread(big_times["plain"])
     a_big, a_big_plain = big_out["deconv"], big_out["plain"]
     bcols = open(big_tsv).readline().rstrip("\n").split("\t")
     bcol = {c: i for i, c in enumerate(bcols)}
@@ -231,8 +234,8 @@ try:
     if base_bin:
         bd, bp = big_out["base_deconv"], big_out["base_plain"]
         d_ll = bd["mixture"]["log_likelihood"] - deconv_ll
-        lines.append(f"| the same, deconvolved, at {base_label} (before) | {med(big_times['base_deconv'])} | – (of D: {bd['mixture']['log_likelihood']:.6f}, {d_ll:+.1e} vs now) | {fmt_means(p['lnk_mean'] for p in bd['populations'])} | {bd['mixture']['converged']} |")
-        lines.append(f"| the same, `--mixture plain`, at {base_label} (before) | {med(big_times['base_plain'])} | {bp['mixture']['log_likelihood']:.8f} ({bp['mixture']['log_likelihood'] - g_ll:+.1e} vs now) | {fmt_means(p['lnk_mean'] for p in bp['populations'])} | {bp['mixture']['converged']} |")
+        lines.append(f"| the same, deconvolved, at {base_label} (before) | {spread(big_times['base_deconv'])} | – (of D: {bd['mixture']['log_likelihood']:.6f}, {d_ll:+.1e} vs now) | {fmt_means(p['lnk_mean'] for p in bd['populations'])} | {bd['mixture']['converged']} |")
+        lines.append(f"| the same, `--mixture plain`, at {base_label} (before) | {spread(big_times['base_plain'])} | {bp['mixture']['log_likelihood']:.8f} ({bp['mixture']['log_likelihood'] - g_ll:+.1e} vs now) | {fmt_means(p['lnk_mean'] for p in bp['populations'])} | {bp['mixture']['converged']} |")
     for tol, max_iter, dt, ll, means, conv in sk_rows:
         lines.append(f"| scikit-learn {sklearn.__version__} tol {tol:g}, max_iter {max_iter} (fit only) | {dt:.3f} | {ll:.8f} ({ll - g_ll:+.2e} vs guvsort plain) | {fmt_means(means)} | {conv} |")
 except Exception as e:  # noqa: BLE001
@@ -299,11 +302,11 @@ try:
     lines.append(f"**{N_BIG} masks, no contours** ({shape[1]}×{shape[2]} px `uint8`, Zstd level 5 in chunks of {chunks[0]} frames, as Shape-In stores masks; the `simulate --masks` file above copied without `events/contour`, so guvsort traces every mask). Median of {REPS} runs each, guvsort and dcnum alternating.\n")
     lines.append("| step | tool | time (s), median (min–max) | events/s |")
     lines.append("|---|---|---|---|")
-    lines.append(f"| masks → contours → features → K → 1-component mixture (whole command) | guvsort `analyze MASKS.rtdc --components 1` | {med(t_g):.3f} ({min(t_g):.3f}–{max(t_g):.3f}) | {N_BIG / med(t_g):.0f} |")
-    lines.append(f"| the same on one decode thread (`GUVSORT_DECODE_THREADS=1`; dcnum and h5py use one core) | guvsort | {med(t_g1):.3f} ({min(t_g1):.3f}–{max(t_g1):.3f}) | {N_BIG / med(t_g1):.0f} |")
-    lines.append(f"| read + decompress the masks (h5py + hdf5plugin) | h5py {h5py.__version__} | {med(t_read):.3f} ({min(t_read):.3f}–{max(t_read):.3f}) | {N_BIG / med(t_read):.0f} |")
-    lines.append(f"| masks → area_um, deform (`moments_based_features`) | dcnum {dcnum.__version__} | {med(t_feat):.3f} ({min(t_feat):.3f}–{max(t_feat):.3f}) | {N_BIG / med(t_feat):.0f} |")
-    lines.append(f"| read + features | h5py + dcnum | {med(t_dn_total):.3f} ({min(t_dn_total):.3f}–{max(t_dn_total):.3f}) | {N_BIG / med(t_dn_total):.0f} |")
+    lines.append(f"| masks → contours → features → K → 1-component mixture (whole command) | guvsort `analyze MASKS.rtdc --components 1` | {spread(t_g)} | {N_BIG / med(t_g):.0f} |")
+    lines.append(f"| the same on one decode thread (`GUVSORT_DECODE_THREADS=1`; dcnum and h5py use one core) | guvsort | {spread(t_g1)} | {N_BIG / med(t_g1):.0f} |")
+    lines.append(f"| read + decompress the masks (h5py + hdf5plugin) | h5py {h5py.__version__} | {spread(t_read)} | {N_BIG / med(t_read):.0f} |")
+    lines.append(f"| masks → area_um, deform (`moments_based_features`) | dcnum {dcnum.__version__} | {spread(t_feat)} | {N_BIG / med(t_feat):.0f} |")
+    lines.append(f"| read + features | h5py + dcnum | {spread(t_dn_total)} | {N_BIG / med(t_dn_total):.0f} |")
     lines.append("")
     lines.append(f"guvsort's whole command against dcnum's read + features: **{med(t_dn_total) / med(t_g):.1f}×** faster (medians; {med(t_dn_total) / med(t_g1):.1f}× on one decode thread, core for core). "
                  f"Features agree on {ok.sum()} events: max abs ΔD {np.nanmax(np.abs(dn_def[ok] - g_def[ok])):.2e} "
