@@ -861,7 +861,13 @@ impl P {
 
 /// Events per block of the E-step: each block's sums are taken in event order and
 /// the blocks' added in block order, whatever the number of threads.
-pub const E_BLOCK: usize = 1024;
+///
+/// Small enough that the subsample screening of [`fit_from_starts`] (about 2000
+/// events) splits evenly over threads: with blocks of 1024 a 2084-event subsample was
+/// blocks of 1024, 1024 and 36 events, and on two threads one of them did 98 % of the
+/// work (on 20 000 `mixed` events the screening took 100–115 ms on one thread and on
+/// two alike; with 256, 65–73 ms on two).
+pub const E_BLOCK: usize = 256;
 
 /// The E-step's sums over some events: Σq, Σq·E[u], Σq·(Var + E²[u]) per component
 /// and Σ ln p(d).
@@ -946,19 +952,32 @@ fn em_step(
     if threads == 1 {
         run(obs, modes, scratch);
     } else {
-        // Contiguous runs of blocks per thread; the calling thread takes the first.
-        let per = blocks.div_ceil(threads);
+        // Contiguous runs of blocks per thread, about n/threads events each (whole
+        // blocks: the run of thread t ends at the block boundary nearest to
+        // (t+1)·n/threads); the calling thread takes the first.
         std::thread::scope(|sc| {
-            let mut runs = obs
-                .chunks(per * E_BLOCK)
-                .zip(modes.chunks_mut(per * E_BLOCK * k))
-                .zip(scratch.chunks_mut(per));
-            let first = runs.next();
-            for ((evs, md), outs) in runs {
-                sc.spawn(move || run(evs, md, outs));
+            let (mut evs, mut md, mut outs) = (obs, &mut *modes, &mut *scratch);
+            let mut first = None;
+            let mut done = 0;
+            for t in 0..threads {
+                let end = if t + 1 == threads {
+                    blocks
+                } else {
+                    (((t + 1) * obs.len() / threads + E_BLOCK / 2) / E_BLOCK).clamp(done, blocks)
+                };
+                let ne = ((end - done) * E_BLOCK).min(evs.len());
+                let (e, e_rest) = evs.split_at(ne);
+                let (m, m_rest) = md.split_at_mut(ne * k);
+                let (o, o_rest) = outs.split_at_mut(end - done);
+                (evs, md, outs, done) = (e_rest, m_rest, o_rest, end);
+                if t == 0 {
+                    first = Some((e, m, o));
+                } else if !e.is_empty() {
+                    sc.spawn(move || run(e, m, o));
+                }
             }
-            if let Some(((evs, md), outs)) = first {
-                run(evs, md, outs);
+            if let Some((e, m, o)) = first {
+                run(e, m, o);
             }
         });
     }
@@ -1819,8 +1838,8 @@ mod tests {
     }
 
     /// The E-step on several threads gives the fit of one, bit for bit: the sums are
-    /// over fixed blocks added in block order (6000 events: 6 blocks, uneven runs on 4
-    /// threads, one short block at the end).
+    /// over fixed blocks added in block order (6000 events: 24 blocks, one short at the
+    /// end; runs of different lengths on 3 threads, more threads than blocks at 64).
     #[test]
     fn threads_do_not_change_the_fit() {
         let obs = cycled_obs(11, 6000, &[0.9, -1.7, -1.7], 0.3, (60.0, 225.0), |_| 1.1e-3);
