@@ -85,6 +85,9 @@
 //! (the tests `lanes_are_the_scalar_terms`, `posteriors_lanes_are_the_scalar_ones`,
 //! `avx2_sums_are_the_generic_ones`). On 20 000 `mixed` events with 3 components the
 //! fit went from 988 to about 400 ms on one thread (`examples/deconv_compare.rs`).
+//! The banded rule evaluates its nodes in loops without a carried value, so that they
+//! vectorise too: with one component (where half of the events are stiff under a
+//! broad component and take it) the fit went from 276 to 140 ms on one thread.
 
 use super::fast_exp::exp;
 use super::{Gmm, MixtureError, MAX_COMPONENTS};
@@ -343,6 +346,7 @@ fn ln_phi_cdf(z: f64) -> f64 {
 /// ln(0.2·s), of 0.15 (the likelihood's width s/d ≥ 0.17 here) up to ln(d + 8s),
 /// beyond which the likelihood is below e⁻³² of its peak. `None` when the component
 /// has no mass in that range (the adaptive rule then answers).
+#[inline(always)]
 fn banded(obs: &DeformObs, m: f64, tau: f64) -> Option<Raw> {
     let (d, s) = (obs.d, obs.sd_d);
     let v_lo = (0.005 * s).ln();
@@ -356,10 +360,12 @@ fn banded(obs: &DeformObs, m: f64, tau: f64) -> Option<Raw> {
     }
     let (it2, is2) = (1.0 / (tau * tau), 1.0 / (s * s));
     let norm = -LN_2PI - tau.ln() - s.ln();
-    let mut lw = [0.0; 128];
+    // The nodes first (v and the log of their weight), then the integrand over all of
+    // them in loops without a carried value, which the compiler vectorises (with the
+    // `exp` of `fast_exp`); the sums stay in node order.
     let mut vs = [0.0; 128];
+    let mut lw = [0.0; 128];
     let mut n = 0;
-    let mut mx = f64::NEG_INFINITY;
     // Fine panels about as wide as the likelihood's peak in v (s/d), at least 0.15.
     let fine = (0.8 * s / d.max(s)).max(0.15);
     for (a, z, width, most) in [(lo, hi.min(v_mid), 1.0, 4), (lo.max(v_mid), hi, fine, 28)] {
@@ -372,14 +378,29 @@ fn banded(obs: &DeformObs, m: f64, tau: f64) -> Option<Raw> {
         for p in 0..np {
             let centre = a + h * (p as f64 + 0.5);
             for q in 0..4 {
-                let v = centre + 0.5 * h * GL_T[q];
-                let (zv, zd) = (v - m, d - exp(v));
-                lw[n] = ln_h + GL_LNW[q] - 0.5 * zv * zv * it2 - 0.5 * zd * zd * is2;
-                vs[n] = v;
-                mx = mx.max(lw[n]);
+                vs[n] = centre + 0.5 * h * GL_T[q];
+                lw[n] = ln_h + GL_LNW[q];
                 n += 1;
             }
         }
+    }
+    let (vs, lw) = (&vs[..n], &mut lw[..n]);
+    for (l, &v) in lw.iter_mut().zip(vs) {
+        let (zv, zd) = (v - m, d - exp(v));
+        *l = *l - 0.5 * zv * zv * it2 - 0.5 * zd * zd * is2;
+    }
+    // The largest log weight, in four running maxima (max is exact: any order gives
+    // the same value).
+    let mut mx4 = [f64::NEG_INFINITY; 4];
+    let mut quads = lw.chunks_exact(4);
+    for c in &mut quads {
+        for (m4, &l) in mx4.iter_mut().zip(c) {
+            *m4 = m4.max(l);
+        }
+    }
+    let mut mx = mx4[0].max(mx4[1]).max(mx4[2].max(mx4[3]));
+    for &l in quads.remainder() {
+        mx = mx.max(l);
     }
     // The plateau below v_lo, if the component reaches there.
     let tail = (lo == v_lo).then(|| {
@@ -401,14 +422,13 @@ fn banded(obs: &DeformObs, m: f64, tau: f64) -> Option<Raw> {
         mx = mx.max(lt);
     }
     let (mut sw, mut s1, mut s2) = (0.0, 0.0, 0.0);
-    for l in lw[..n].iter_mut() {
+    for l in lw.iter_mut() {
         *l = exp(*l - mx);
     }
-    for k in 0..n {
-        let w = lw[k];
+    for (&w, &v) in lw.iter().zip(vs) {
         sw += w;
-        s1 += w * vs[k];
-        s2 += w * vs[k] * vs[k];
+        s1 += w * v;
+        s2 += w * v * v;
     }
     if let Some((lt, ev, ev2)) = tail {
         let w = (lt - mx).exp();
