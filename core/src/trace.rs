@@ -171,8 +171,9 @@ impl Tracer {
     /// The work is per run, not per pixel and neighbour as in a flood fill: a vesicle
     /// mask has a few runs per row. Tracing an 80 × 250 mask (criterion
     /// `trace_mask_80x250`, border following included) went from 58 µs with the flood
-    /// fill to 19 µs. The result is the flood fill's (a property test checks it
-    /// against one).
+    /// fill to 19 µs, and from 12.5 to 2.5 µs (one run) when the runs were found eight
+    /// bytes at a time ([`next_set`], [`next_clear`]) instead of byte by byte. The
+    /// result is the flood fill's (a property test checks it against one).
     fn largest_blob(&mut self, mask: &[u8], width: usize) -> (usize, usize, usize) {
         self.runs.clear();
         self.parent.clear();
@@ -186,10 +187,8 @@ impl Tracer {
             let row_start = self.runs.len();
             let mut j = prev; // first run above that may touch the current one
             let mut x = 0usize;
-            while let Some(off) = row[x..].iter().position(|&v| v != 0) {
-                let x0 = x + off;
-                let len = row[x0..].iter().position(|&v| v == 0).unwrap_or(width - x0);
-                let x1 = x0 + len;
+            while let Some(x0) = next_set(row, x) {
+                let x1 = next_clear(row, x0);
                 x = x1;
                 // A run above, columns p0..p1, touches x0..x1 (8-connected) when
                 // p1 ≥ x0 and p0 ≤ x1.
@@ -245,6 +244,58 @@ impl Tracer {
         }
         (self.first[best] as usize, best_count as usize, blobs)
     }
+}
+
+/// The eight bytes of `row` from `i` as one word (byte `i` lowest).
+#[inline(always)]
+fn word(row: &[u8], i: usize) -> u64 {
+    let mut b = [0u8; 8];
+    b.copy_from_slice(&row[i..i + 8]);
+    u64::from_le_bytes(b)
+}
+
+/// Index of the first nonzero byte of `row` at or after `from`, if any: eight bytes
+/// at a time (a mask row is mostly background, and a byte-wise scan of it was most of
+/// the labelling's time).
+#[inline]
+fn next_set(row: &[u8], from: usize) -> Option<usize> {
+    let mut i = from;
+    while i + 32 <= row.len() {
+        if word(row, i) | word(row, i + 8) | word(row, i + 16) | word(row, i + 24) != 0 {
+            break;
+        }
+        i += 32;
+    }
+    while i + 8 <= row.len() {
+        let w = word(row, i);
+        if w != 0 {
+            return Some(i + (w.trailing_zeros() / 8) as usize);
+        }
+        i += 8;
+    }
+    row[i..].iter().position(|&v| v != 0).map(|o| i + o)
+}
+
+/// Index of the first zero byte of `row` at or after `from`, else `row.len()`: eight
+/// bytes at a time. The lowest flagged byte of `(w − 0x01…01) & !w & 0x80…80` is the
+/// lowest zero byte of `w` (a borrow only flags bytes above a zero byte).
+#[inline]
+fn next_clear(row: &[u8], from: usize) -> usize {
+    const LO: u64 = 0x0101_0101_0101_0101;
+    const HI: u64 = 0x8080_8080_8080_8080;
+    let mut i = from;
+    while i + 8 <= row.len() {
+        let w = word(row, i);
+        let z = w.wrapping_sub(LO) & !w & HI;
+        if z != 0 {
+            return i + (z.trailing_zeros() / 8) as usize;
+        }
+        i += 8;
+    }
+    row[i..]
+        .iter()
+        .position(|&v| v == 0)
+        .map_or(row.len(), |o| i + o)
 }
 
 /// Root of `l`, halving the path on the way.
@@ -666,6 +717,22 @@ mod tests {
     }
 
     proptest! {
+        /// The word-wise scans find what a byte-wise scan finds, for rows of any
+        /// length (the 32- and 8-byte loops and the tail), any start and any nonzero
+        /// values (0x01 and 0x80 are the borrow trick's edge cases).
+        #[test]
+        fn word_scans_are_the_byte_scans(
+            row in prop::collection::vec(prop::sample::select(vec![0u8, 0, 0, 1, 0x7f, 0x80, 0xff, 3]), 0..100),
+            from in 0usize..101,
+        ) {
+            let from = from.min(row.len());
+            prop_assert_eq!(next_set(&row, from), row[from..].iter().position(|&v| v != 0).map(|o| from + o));
+            prop_assert_eq!(
+                next_clear(&row, from),
+                row[from..].iter().position(|&v| v == 0).map_or(row.len(), |o| from + o)
+            );
+        }
+
         #[test]
         fn run_labelling_finds_the_flood_fills_largest_blob(
             w in 1usize..40, h in 1usize..30, density in 0.02f64..0.98, seed in any::<u64>(),
