@@ -122,7 +122,9 @@ impl FeatureExtractor {
         if !(px > 0.0 && px <= MAX_PIXEL_SIZE_UM) {
             return Err(ContourError::BadPixelSize(px));
         }
-        geometry::convex_hull(contour, &mut self.scratch, &mut self.hull);
+        // One pass for the bounding box (the hull's columns) and the raw area.
+        let ext = geometry::extent(contour);
+        geometry::convex_hull_in(contour, &ext, &mut self.scratch, &mut self.hull);
         let area_cvx = geometry::shoelace_area(&self.hull);
         if self.hull.len() < 3 || area_cvx <= 0.0 {
             // The rare degenerate case: count distinct points to say which it is.
@@ -133,21 +135,14 @@ impl FeatureExtractor {
                 ContourError::Collinear
             });
         }
-        let area_msd = geometry::shoelace_area(contour);
+        let area_msd = ext.area2.unsigned_abs() as f64 * 0.5;
         if area_msd <= 0.0 {
             return Err(ContourError::ZeroArea);
         }
         let perimeter_cvx = geometry::perimeter(&self.hull);
         let deform = 1.0 - 2.0 * (PI * area_cvx).sqrt() / perimeter_cvx;
         let (cx, cy) = geometry::centroid(&self.hull).ok_or(ContourError::Collinear)?;
-        // The bounding box of the points is that of their hull.
-        let (mut xmin, mut xmax, mut ymin, mut ymax) = (i32::MAX, i32::MIN, i32::MAX, i32::MIN);
-        for p in self.hull.iter() {
-            xmin = xmin.min(p.x);
-            xmax = xmax.max(p.x);
-            ymin = ymin.min(p.y);
-            ymax = ymax.max(p.y);
-        }
+        let (xmin, xmax, ymin, ymax) = (ext.xmin, ext.xmax, ext.ymin, ext.ymax);
         Ok(Features {
             area_msd,
             area_cvx,

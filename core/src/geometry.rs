@@ -8,6 +8,8 @@
 //!
 //! Mask tracing (masks → contours) lives in [`crate::trace`].
 
+use crate::simd::avx2_dispatch;
+
 /// One contour vertex: the centre of a boundary pixel, in pixel units.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Default)]
 pub struct Point {
@@ -45,6 +47,80 @@ pub fn shoelace_area(poly: &[Point]) -> f64 {
     signed_area2(poly).unsigned_abs() as f64 * 0.5
 }
 
+/// The bounding box of a closed polygon's vertices and twice its signed area
+/// ([`signed_area2`]), from one pass over the vertices ([`extent`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Extent {
+    pub xmin: i32,
+    pub xmax: i32,
+    pub ymin: i32,
+    pub ymax: i32,
+    /// [`signed_area2`] of the polygon.
+    pub area2: i128,
+}
+
+/// Spans below this (and fewer vertices than `EXTENT_MAX_POINTS`) keep the shoelace
+/// sum of [`extent`] exact in `i64`.
+const EXTENT_SMALL_SPAN: i64 = 1 << 20;
+const EXTENT_MAX_POINTS: usize = 1 << 21;
+
+avx2_dispatch! {
+    /// [`Extent`] of `poly`: the bounding box, and the shoelace sum taken in `i64` on
+    /// coordinates relative to the first vertex (the sum over a closed polygon does not
+    /// change under translation). With both spans below 2²⁰ and fewer than 2²¹
+    /// vertices every relative coordinate is below 2²⁰, every term below 2⁴¹ and every
+    /// partial sum below 2⁶², so the sum is exact; otherwise the area is taken again
+    /// with [`signed_area2`] (any `i32` coordinates).
+    ///
+    /// Two loops without a carried value but their sums, which the compiler vectorises
+    /// (AVX2 build: the `simd` module): on a 1024-point contour 0.14 µs for the box and
+    /// 0.56 µs for the area, against 0.49 and 1.29 µs for the box loop and
+    /// [`signed_area2`] of the generic build (measured in one process, best of 9).
+    pub fn extent / extent_avx2 / extent_generic(poly: &[Point]) -> Extent {
+        let (mut xmin, mut xmax, mut ymin, mut ymax) = (i32::MAX, i32::MIN, i32::MAX, i32::MIN);
+        for p in poly {
+            xmin = xmin.min(p.x);
+            xmax = xmax.max(p.x);
+            ymin = ymin.min(p.y);
+            ymax = ymax.max(p.y);
+        }
+        let small = (xmax as i64 - xmin as i64) < EXTENT_SMALL_SPAN
+            && (ymax as i64 - ymin as i64) < EXTENT_SMALL_SPAN
+            && poly.len() < EXTENT_MAX_POINTS;
+        let area2 = if poly.len() < 3 {
+            0
+        } else if small {
+            relative_area2(poly) as i128
+        } else {
+            signed_area2(poly)
+        };
+        Extent {
+            xmin,
+            xmax,
+            ymin,
+            ymax,
+            area2,
+        }
+    }
+}
+
+/// The shoelace sum of `poly` (at least one vertex) on coordinates relative to its first
+/// vertex, in wrapping `i64` arithmetic: exact under the bounds of [`extent`].
+#[inline(always)]
+fn relative_area2(poly: &[Point]) -> i64 {
+    let o = poly[0];
+    let rel = |p: Point| (p.x.wrapping_sub(o.x) as i64, p.y.wrapping_sub(o.y) as i64);
+    let term = |a: Point, b: Point| {
+        let ((ax, ay), (bx, by)) = (rel(a), rel(b));
+        ax.wrapping_mul(by).wrapping_sub(bx.wrapping_mul(ay))
+    };
+    let mut s = term(poly[poly.len() - 1], poly[0]);
+    for w in poly.windows(2) {
+        s = s.wrapping_add(term(w[0], w[1]));
+    }
+    s
+}
+
 /// Length of the closed polygon (last vertex joined to the first), in px.
 pub fn perimeter(poly: &[Point]) -> f64 {
     let n = poly.len();
@@ -71,21 +147,22 @@ pub fn centroid(poly: &[Point]) -> Option<(f64, f64)> {
     }
     // Centre on the first vertex: keeps the sums small and exact-ish in f64.
     let o = poly[0];
+    let d = |q: Point| {
+        (
+            (q.x as i64 - o.x as i64) as f64,
+            (q.y as i64 - o.y as i64) as f64,
+        )
+    };
     let (mut a2, mut cx, mut cy) = (0.0f64, 0.0f64, 0.0f64);
-    let mut prev = poly[n - 1];
+    // The previous vertex's coordinates are carried, not converted again.
+    let (mut x0, mut y0) = d(poly[n - 1]);
     for &p in poly {
-        let d = |q: Point| {
-            (
-                (q.x as i64 - o.x as i64) as f64,
-                (q.y as i64 - o.y as i64) as f64,
-            )
-        };
-        let ((x0, y0), (x1, y1)) = (d(prev), d(p));
+        let (x1, y1) = d(p);
         let c = x0 * y1 - x1 * y0;
         a2 += c;
         cx += (x0 + x1) * c;
         cy += (y0 + y1) * c;
-        prev = p;
+        (x0, y0) = (x1, y1);
     }
     if a2 == 0.0 {
         return None;
@@ -127,7 +204,8 @@ const SMALL_COORD: i32 = 1 << 30;
 /// sorted by x for free, so Andrew's monotone chain runs on them without a sort (3–5×
 /// faster than sorting for 64–4096 points, `benches/pipeline.rs`). A column's point on
 /// or beyond the chord of its neighbour columns' points is skipped before the chain's
-/// turn tests (features 1.2–1.3× faster at 64–4096 points, same bench). A point set spread
+/// turn tests (features 1.2–1.3× faster at 64–4096 points, same bench). Consecutive
+/// points of one column update it once (features another ~1.1×). A point set spread
 /// over more than `2n + 16` columns (no traced contour is) and one whose hull has
 /// fewer than three vertices take [`convex_hull_sorted`], which gives the same hull
 /// by sorting (a property test checks that they agree).
@@ -136,14 +214,20 @@ const SMALL_COORD: i32 = 1 << 30;
 /// and only grow when a contour is longer than any before, so a caller that keeps them
 /// does not allocate per event.
 pub fn convex_hull(points: &[Point], scratch: &mut Vec<Point>, hull: &mut Vec<Point>) {
+    convex_hull_in(points, &extent(points), scratch, hull);
+}
+
+/// [`convex_hull`] with the points' bounding box known (`ext`, from [`extent`]; its
+/// area is not used).
+pub fn convex_hull_in(
+    points: &[Point],
+    ext: &Extent,
+    scratch: &mut Vec<Point>,
+    hull: &mut Vec<Point>,
+) {
     hull.clear();
-    let (mut xmin, mut xmax, mut lo, mut hi) = (i32::MAX, i32::MIN, i32::MAX, i32::MIN);
-    for p in points {
-        xmin = xmin.min(p.x);
-        xmax = xmax.max(p.x);
-        lo = lo.min(p.x.min(p.y));
-        hi = hi.max(p.x.max(p.y));
-    }
+    let (xmin, xmax) = (ext.xmin, ext.xmax);
+    let (lo, hi) = (ext.xmin.min(ext.ymin), ext.xmax.max(ext.ymax));
     let span = xmax as i64 - xmin as i64 + 1;
     if points.len() < 3 || span > 2 * points.len() as i64 + 16 {
         return convex_hull_sorted(points, scratch, hull);
@@ -152,11 +236,25 @@ pub fn convex_hull(points: &[Point], scratch: &mut Vec<Point>, hull: &mut Vec<Po
     // (i32::MAX, i32::MIN).
     scratch.clear();
     scratch.resize(span as usize, Point::new(i32::MAX, i32::MIN));
-    for p in points {
-        let c = &mut scratch[(p.x as i64 - xmin as i64) as usize];
-        c.x = c.x.min(p.y);
-        c.y = c.y.max(p.y);
+    // Consecutive points in one column (a traced contour's steep parts) are merged in
+    // registers and their column updated once: updating it per point made each point
+    // wait for the previous one's store.
+    let mut col = |x: i32, y0: i32, y1: i32| {
+        let c = &mut scratch[(x as i64 - xmin as i64) as usize];
+        c.x = c.x.min(y0);
+        c.y = c.y.max(y1);
+    };
+    let (mut x, mut y0, mut y1) = (points[0].x, points[0].y, points[0].y);
+    for p in &points[1..] {
+        if p.x == x {
+            y0 = y0.min(p.y);
+            y1 = y1.max(p.y);
+        } else {
+            col(x, y0, y1);
+            (x, y0, y1) = (p.x, p.y, p.y);
+        }
     }
+    col(x, y0, y1);
     if lo > -SMALL_COORD && hi < SMALL_COORD {
         column_chain(scratch, xmin, hull, |o, a, b| cross_small(o, a, b) <= 0);
     } else {
@@ -345,6 +443,39 @@ mod tests {
             convex_hull(&p, &mut s, &mut a);
             convex_hull_sorted(&p, &mut s, &mut b);
             prop_assert_eq!(a, b);
+        }
+
+        /// The one-pass extent is the bounding box and the exact shoelace sum, on
+        /// camera-sized coordinates (the `i64` sum) and on huge ones (the fallback).
+        #[test]
+        fn extent_is_the_box_and_the_exact_area(
+            v in prop::collection::vec((-3000i32..3000, -3000i32..3000), 0..80),
+            scale in prop::sample::select(vec![1i32, 300, 1 << 20]),
+            dx in prop::sample::select(vec![0i32, 5000, -(1 << 30), i32::MAX / 2]),
+        ) {
+            let p: Vec<Point> = v.iter().map(|&(x, y)| Point::new(x.saturating_mul(scale).saturating_add(dx), y.saturating_mul(scale))).collect();
+            let e = extent(&p);
+            prop_assert_eq!(e.area2, signed_area2(&p));
+            prop_assert_eq!(e.xmin, p.iter().map(|q| q.x).min().unwrap_or(i32::MAX));
+            prop_assert_eq!(e.xmax, p.iter().map(|q| q.x).max().unwrap_or(i32::MIN));
+            prop_assert_eq!(e.ymin, p.iter().map(|q| q.y).min().unwrap_or(i32::MAX));
+            prop_assert_eq!(e.ymax, p.iter().map(|q| q.y).max().unwrap_or(i32::MIN));
+        }
+
+        /// The AVX2 build of [`extent`] is the generic one.
+        #[test]
+        fn extent_avx2_is_the_generic_one(
+            v in prop::collection::vec((-3000i32..3000, -3000i32..3000), 0..300),
+            dx in prop::sample::select(vec![0i32, -(1 << 30), i32::MAX / 2]),
+        ) {
+            let p: Vec<Point> = v.iter().map(|&(x, y)| Point::new(x.saturating_add(dx), y)).collect();
+            let g = extent_generic(&p);
+            prop_assert_eq!(extent(&p), g);
+            #[cfg(target_arch = "x86_64")]
+            if std::arch::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU has AVX2.
+                prop_assert_eq!(unsafe { extent_avx2(&p) }, g);
+            }
         }
 
         /// Translation and 90° rotation leave area, perimeter and hull area unchanged.

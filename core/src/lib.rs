@@ -16,6 +16,7 @@ pub mod physics;
 pub mod policy;
 pub mod population;
 pub mod rng;
+mod simd;
 pub mod simulate;
 pub mod sorter;
 pub mod trace;

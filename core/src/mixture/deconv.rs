@@ -92,39 +92,7 @@
 use super::fast_exp::exp;
 use super::{Gmm, MixtureError, MAX_COMPONENTS};
 use crate::physics::laws::DirectLaw;
-
-/// `$name`: the function body, as `$generic` (`#[inline(always)]`), compiled a second
-/// time as `$avx` with AVX2 enabled, and chosen at run time when the CPU has it. The compiler
-/// then vectorises the loops over lanes and nodes four wide instead of two; it never
-/// fuses or reorders floating-point operations, so both builds give the same bits
-/// (tests `avx2_sums_are_the_generic_ones`, `posteriors_lanes_are_the_scalar_ones`).
-macro_rules! avx2_dispatch {
-    ($(#[$meta:meta])* $vis:vis fn $name:ident / $avx:ident / $generic:ident($($arg:ident: $ty:ty),* $(,)?) -> $ret:ty $body:block) => {
-        $(#[$meta])*
-        $vis fn $name($($arg: $ty),*) -> $ret {
-            #[cfg(target_arch = "x86_64")]
-            if std::arch::is_x86_feature_detected!("avx2") {
-                // SAFETY: the CPU has AVX2, the only feature `$avx` is compiled for.
-                return unsafe { $avx($($arg),*) };
-            }
-            $generic($($arg),*)
-        }
-
-        /// The AVX2 build (see `avx2_dispatch!`).
-        ///
-        /// # Safety
-        /// The CPU must support AVX2.
-        #[cfg(target_arch = "x86_64")]
-        #[target_feature(enable = "avx2")]
-        unsafe fn $avx($($arg: $ty),*) -> $ret {
-            $generic($($arg),*)
-        }
-
-        /// The function for any CPU (see `avx2_dispatch!`).
-        #[inline(always)]
-        fn $generic($($arg: $ty),*) -> $ret $body
-    };
-}
+use crate::simd::avx2_dispatch;
 
 /// Gauss–Hermite nodes tₖ (physicists', weight e^{−t²}), ten of them.
 const GH_T: [f64; 10] = [
