@@ -122,7 +122,7 @@ impl FeatureExtractor {
         if !(px > 0.0 && px <= MAX_PIXEL_SIZE_UM) {
             return Err(ContourError::BadPixelSize(px));
         }
-        // One pass for the bounding box (the hull's columns) and the raw area.
+        // The bounding box (the hull's columns) and the raw area, in one call.
         let ext = geometry::extent(contour);
         geometry::convex_hull_in(contour, &ext, &mut self.scratch, &mut self.hull);
         let area_cvx = geometry::shoelace_area(&self.hull);

@@ -48,7 +48,7 @@ pub fn shoelace_area(poly: &[Point]) -> f64 {
 }
 
 /// The bounding box of a closed polygon's vertices and twice its signed area
-/// ([`signed_area2`]), from one pass over the vertices ([`extent`]).
+/// ([`signed_area2`]), as [`extent`] computes them together.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Extent {
     pub xmin: i32,
@@ -445,7 +445,7 @@ mod tests {
             prop_assert_eq!(a, b);
         }
 
-        /// The one-pass extent is the bounding box and the exact shoelace sum, on
+        /// [`extent`] is the bounding box and the exact shoelace sum, on
         /// camera-sized coordinates (the `i64` sum) and on huge ones (the fallback).
         #[test]
         fn extent_is_the_box_and_the_exact_area(
