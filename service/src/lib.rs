@@ -14,6 +14,7 @@ pub mod dashboard;
 pub mod gate;
 #[cfg(any(feature = "iceoryx2", feature = "zenoh"))]
 pub mod harness;
+mod idle;
 pub mod realtime;
 #[cfg(any(feature = "iceoryx2", feature = "zenoh"))]
 pub mod serve;

@@ -33,8 +33,10 @@
 //! ([`ServeSummary::decisions_discarded`], `RECEIVER_FULL`); a zenoh peer that goes away
 //! costs only the reports (and zenoh decisions) sent meanwhile — zenoh reconnects to
 //! `connect` endpoints by itself. `tests/it/live_faults.rs` exercises all three. With
-//! `transport.idle_timeout_ms > 0` the loop also ends after that long without events,
-//! and [`ServeOptions::max_events`] ends it after so many events.
+//! `transport.idle_timeout_ms > 0` the loop also ends after that long without events
+//! (proven by a wait that starts after the timeout and finds nothing: a serve paused
+//! for longer takes what queued up meanwhile first), and [`ServeOptions::max_events`]
+//! ends it after so many events.
 //!
 //! # Recording (`[record]`, `serve --record OUT.rtdc`)
 //! After a decision has been sent on every sink, the event — its contour, the shape
@@ -422,10 +424,11 @@ pub fn serve(cfg: &SorterConfig, opts: ServeOptions) -> Result<ServeSummary, Ser
     announce_rules(cfg);
     let started = Instant::now();
     let interval = Duration::from_millis(cfg.population.report_interval_ms.max(1));
-    let idle = (cfg.transport.idle_timeout_ms > 0)
-        .then(|| Duration::from_millis(cfg.transport.idle_timeout_ms));
+    let mut idle = crate::idle::Idle::new(
+        (cfg.transport.idle_timeout_ms > 0)
+            .then(|| Duration::from_millis(cfg.transport.idle_timeout_ms)),
+    );
     let mut last_report = Instant::now();
-    let mut last_event = Instant::now();
     let mut seen = LossSeen::default();
     let mut decisions_unsent = 0u64;
     let mut reports_sent = 0u64;
@@ -438,6 +441,7 @@ pub fn serve(cfg: &SorterConfig, opts: ServeOptions) -> Result<ServeSummary, Ser
     };
     loop {
         let mut got_event = false;
+        let timed_out = idle.before_look();
         let r = source.wait(Duration::from_millis(20), &mut |m| match m {
             Incoming::Measurement(info) => {
                 let (status, meas) = sorter.announce(&info);
@@ -494,9 +498,7 @@ pub fn serve(cfg: &SorterConfig, opts: ServeOptions) -> Result<ServeSummary, Ser
         }
         // What the transport lost counts as received and dropped.
         seen.account(&source.stats(), &mut sorter);
-        if got_event {
-            last_event = Instant::now();
-        }
+        let idle_now = idle.after_look(timed_out, got_event);
         peers.check(source.as_mut(), sorter.counters().events_in);
         if cfg.stages.population && last_report.elapsed() >= interval {
             last_report = Instant::now();
@@ -518,7 +520,7 @@ pub fn serve(cfg: &SorterConfig, opts: ServeOptions) -> Result<ServeSummary, Ser
         let done = opts
             .max_events
             .is_some_and(|m| sorter.counters().events_in - events_at_start >= m);
-        if done || stop_requested() || idle.is_some_and(|t| last_event.elapsed() >= t) {
+        if done || stop_requested() || idle_now {
             break;
         }
     }

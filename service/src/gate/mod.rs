@@ -251,17 +251,17 @@ pub fn run<C: Clock>(
         st.outcomes.reserve(opts.count.unwrap_or(0) as usize);
     }
     let mut start: Option<Instant> = None;
-    let mut last = Instant::now();
+    let mut idle = crate::idle::Idle::new(opts.idle_timeout);
     let mut done = false;
     let result = loop {
         // 1. What has arrived.
+        let timed_out = idle.before_look();
         let got = match feed.poll(&mut |d| take(d, clock.now_ns(), sched, &mut st, opts)) {
             Ok(n) => n,
             Err(e) => break Err(e),
         };
         if got > 0 {
-            last = Instant::now();
-            start.get_or_insert(last);
+            start.get_or_insert_with(Instant::now);
         }
         // 2. What is due.
         loop {
@@ -286,10 +286,10 @@ pub fn run<C: Clock>(
             break;
         }
         // 3. Stop?
+        let idle_now = idle.after_look(timed_out, got > 0) && st.decisions > 0;
         if !done {
             let counted = opts.count.is_some_and(|n| st.decisions >= n);
-            let idle = st.decisions > 0 && opts.idle_timeout.is_some_and(|t| last.elapsed() >= t);
-            done = counted || idle || stop();
+            done = counted || idle_now || stop();
         }
         if done && sched.idle() {
             break Ok(());

@@ -346,3 +346,70 @@ fn purity_and_yield_modes_match_their_closed_forms() {
         assert_eq!(st.counts.late + st.counts.dropped, 0);
     }
 }
+
+/// A feed whose reader is stopped (SIGSTOP, a debugger) right after a poll found
+/// nothing: the pause outlasts the idle timeout, and what arrived meanwhile waits in
+/// the buffer for the next poll.
+struct PausedAfterEmpty {
+    batches: std::collections::VecDeque<Vec<SortDecision>>,
+    pause: std::time::Duration,
+}
+
+impl Subscriber<SortDecision> for PausedAfterEmpty {
+    fn poll(&mut self, f: &mut dyn FnMut(&SortDecision)) -> Result<usize, TransportError> {
+        let batch = self.batches.pop_front().unwrap_or_default();
+        if batch.is_empty() {
+            std::thread::sleep(std::mem::take(&mut self.pause));
+        }
+        batch.iter().for_each(&mut *f);
+        Ok(batch.len())
+    }
+    fn wait(
+        &mut self,
+        _timeout: std::time::Duration,
+        f: &mut dyn FnMut(&SortDecision),
+    ) -> Result<usize, TransportError> {
+        self.poll(f)
+    }
+}
+
+#[test]
+fn a_gate_resumed_after_a_pause_longer_than_its_idle_timeout_reads_its_buffer_first() {
+    // Stop 25's CI: a gate SIGSTOPped for 4 s with `--idle-timeout 3` exited on resume
+    // and left ~950 decisions unread in its buffer, counted nowhere.
+    let idle = std::time::Duration::from_millis(20);
+    let mut feed = PausedAfterEmpty {
+        batches: [
+            vec![decision(0, false, 0)],
+            vec![],
+            (1..=5).map(|i| decision(i, i % 2 == 0, i * MS)).collect(),
+        ]
+        .into(),
+        pause: 3 * idle,
+    };
+    let clock = Simulated::new(0, 1);
+    let st = run(
+        &mut feed,
+        &mut Scheduler::new(timing(), Mode::Yield, 16, 1024),
+        &clock,
+        Waiting {
+            setting: WaitSetting::Sleep,
+            spin_ns: 10 * US,
+            poll_ns: 100 * US,
+        },
+        Outputs::new(),
+        &RunOptions {
+            count: None,
+            idle_timeout: Some(idle),
+            keep_outcomes: false,
+        },
+        &|| false,
+    )
+    .unwrap();
+    assert_eq!(
+        st.decisions, 6,
+        "the decisions waiting after the pause were not read"
+    );
+    assert_eq!(st.counts.read, 6);
+    assert!(feed.batches.is_empty());
+}
