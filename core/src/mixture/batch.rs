@@ -1470,7 +1470,35 @@ mod tests {
             prop_assert_eq!(a.log_likelihood, b.log_likelihood);
         }
 
-        /// x → a·x + b: means move, sds scale, weights stay, ll shifts by −ln a.
+        /// x → 2^k·x: the fit's arithmetic is equivariant, so the fit is the same to the
+        /// last bit (a power of two scales every intermediate exactly, and the floor is
+        /// scaled with it). Only the log-likelihood, a sum of logs, shifts by −k·ln 2 with
+        /// its own rounding.
+        #[test]
+        fn power_of_two_scaling_is_exact(seed in 0u64..1000, n in 20usize..300, k in -12i32..=12) {
+            let a = 2f64.powi(k);
+            let x = sample(seed, n);
+            let y: Vec<f64> = x.iter().map(|v| a * v).collect();
+            let o = FitOptions { n_init: 3, var_floor: 1e-12, ..FitOptions::default() };
+            let fx = fit(&x, &o).unwrap();
+            let fy = fit(&y, &FitOptions { var_floor: 1e-12 * a * a, ..o }).unwrap();
+            prop_assert_eq!(fx.model.n_components(), fy.model.n_components());
+            for j in 0..fx.model.n_components() {
+                prop_assert_eq!(fy.model.means()[j] / a, fx.model.means()[j]);
+                prop_assert_eq!(fy.model.sds()[j] / a, fx.model.sds()[j]);
+                prop_assert_eq!(fy.model.weights()[j], fx.model.weights()[j]);
+            }
+            prop_assert!((fy.log_likelihood - (fx.log_likelihood - a.ln())).abs() < 1e-12);
+        }
+
+        /// x → a·x + b, any a and b: the same optimum. Rounding differs from the scaled
+        /// fit's, so EM, whose stopping rule is a gain in log-likelihood, stops at another
+        /// point of a flat ridge (these samples are two close, overlapping Gaussians, the
+        /// flattest case): seed 681, n 167, a 0.01 stops a mean 0.005 (0.7 % of its sd)
+        /// and a weight 0.001 apart, with log-likelihoods 5e-8 per event apart. So the
+        /// likelihood is held to 1e-6 per event (another optimum is ≥ 1e-3 away), and the
+        /// parameters to what tells another decomposition or a label swap from a ridge:
+        /// 5 % of the sd for means and sds, 0.02 for weights.
         #[test]
         fn affine_equivariance(seed in 0u64..1000, n in 20usize..300, a in 0.01f64..100.0, b in -1e3f64..1e3) {
             let x = sample(seed, n);
@@ -1487,18 +1515,15 @@ mod tests {
             // optima that are not spikes.
             let spike = |m: &Gmm, scale: f64| m.sds().iter().any(|&sd| sd < 1e-4 * scale);
             prop_assume!(!spike(&fx.model, 1.0) && !spike(&fy.model, a));
-            for j in 0..fx.model.n_components() {
-                // Parameters to 2e-3 (the likelihood below stays at 1e-6): on flat small-n
-                // ridges the accelerated EM stops apart along the ridge after
-                // rounding-level differences — seed 349, n 205, a 0.01: a few 1e-5; seed
-                // 786, n 128, a 0.01, b 591: a 6 % component of ~8 points, likelihoods
-                // 5e-10 apart, its sd 8.6e-4 apart.
-                let tol = 2e-3 * (1.0 + b.abs() / a);
-                prop_assert!(((fy.model.means()[j] - b) / a - fx.model.means()[j]).abs() < tol);
-                prop_assert!((fy.model.sds()[j] / a / fx.model.sds()[j] - 1.0).abs() < 2e-3);
-                prop_assert!((fy.model.weights()[j] - fx.model.weights()[j]).abs() < 2e-3);
-            }
             prop_assert!((fy.log_likelihood - (fx.log_likelihood - a.ln())).abs() < 1e-6);
+            for j in 0..fx.model.n_components() {
+                let sd = fx.model.sds()[j];
+                // b/a: b itself carries rounding of |b|·ε, which is |b|/a·ε in x units.
+                let tol = 0.05 * sd + 1e-12 * (b.abs() / a);
+                prop_assert!(((fy.model.means()[j] - b) / a - fx.model.means()[j]).abs() < tol);
+                prop_assert!((fy.model.sds()[j] / a / sd - 1.0).abs() < 0.05);
+                prop_assert!((fy.model.weights()[j] - fx.model.weights()[j]).abs() < 0.02);
+            }
         }
 
         /// Any finite data, with duplicates: finite fit, posteriors sum to 1.
