@@ -168,6 +168,19 @@ fn sorter(c: &mut Criterion) {
             BatchSize::SmallInput,
         )
     });
+    // Issue 13's long contour: decide alone (as the bench's by-length row) on one
+    // 1024-point ellipse, its index moved on each call.
+    let mut long = Box::new(ContourEvent::new(1, 0, 0, 0));
+    fill_event(&mut long, &ellipse(1024));
+    c.bench_function("sorter_decide_1024_points", |b| {
+        b.iter(|| {
+            idx += 1;
+            long.event_index = idx;
+            let (d, l) = s.decide(black_box(&long), 0);
+            black_box(l);
+            d
+        })
+    });
 }
 
 criterion_group!(benches, features, tracing, laws, mixture_stages, sorter);

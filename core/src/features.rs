@@ -125,7 +125,8 @@ impl FeatureExtractor {
         // The bounding box (the hull's columns) and the raw area, in one call.
         let ext = geometry::extent(contour);
         geometry::convex_hull_in(contour, &ext, &mut self.scratch, &mut self.hull);
-        let area_cvx = geometry::shoelace_area(&self.hull);
+        let hm = geometry::hull_metrics(&self.hull, &ext);
+        let area_cvx = hm.area;
         if self.hull.len() < 3 || area_cvx <= 0.0 {
             // The rare degenerate case: count distinct points to say which it is.
             let distinct = geometry::distinct_count(contour, &mut self.scratch);
@@ -139,9 +140,9 @@ impl FeatureExtractor {
         if area_msd <= 0.0 {
             return Err(ContourError::ZeroArea);
         }
-        let perimeter_cvx = geometry::perimeter(&self.hull);
+        let perimeter_cvx = hm.perimeter;
         let deform = 1.0 - 2.0 * (PI * area_cvx).sqrt() / perimeter_cvx;
-        let (cx, cy) = geometry::centroid(&self.hull).ok_or(ContourError::Collinear)?;
+        let (cx, cy) = hm.centroid.ok_or(ContourError::Collinear)?;
         let (xmin, xmax, ymin, ymax) = (ext.xmin, ext.xmax, ext.ymin, ext.ymax);
         Ok(Features {
             area_msd,

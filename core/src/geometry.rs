@@ -8,10 +8,12 @@
 //!
 //! Mask tracing (masks → contours) lives in [`crate::trace`].
 
-use crate::simd::avx2_dispatch;
-
 /// One contour vertex: the centre of a boundary pixel, in pixel units.
+///
+/// `#[repr(C)]`: `x` then `y`, 8 bytes, so that a slice of points is a slice of `i32`
+/// pairs (the hull's AVX2 column filter loads it so).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Default)]
+#[repr(C)]
 pub struct Point {
     pub x: i32,
     pub y: i32,
@@ -64,43 +66,134 @@ pub struct Extent {
 const EXTENT_SMALL_SPAN: i64 = 1 << 20;
 const EXTENT_MAX_POINTS: usize = 1 << 21;
 
-avx2_dispatch! {
-    /// [`Extent`] of `poly`: the bounding box, and the shoelace sum taken in `i64` on
-    /// coordinates relative to the first vertex (the sum over a closed polygon does not
-    /// change under translation). With both spans below 2²⁰ and fewer than 2²¹
-    /// vertices every relative coordinate is below 2²⁰, every term below 2⁴¹ and every
-    /// partial sum below 2⁶², so the sum is exact; otherwise the area is taken again
-    /// with [`signed_area2`] (any `i32` coordinates).
-    ///
-    /// Two loops without a carried value but their sums, which the compiler vectorises
-    /// (AVX2 build: the `simd` module): on a 1024-point contour 0.14 µs for the box and
-    /// 0.56 µs for the area, against 0.49 and 1.29 µs for the box loop and
-    /// [`signed_area2`] of the generic build (measured in one process, best of 9).
-    pub fn extent / extent_avx2 / extent_generic(poly: &[Point]) -> Extent {
-        let (mut xmin, mut xmax, mut ymin, mut ymax) = (i32::MAX, i32::MIN, i32::MAX, i32::MIN);
-        for p in poly {
-            xmin = xmin.min(p.x);
-            xmax = xmax.max(p.x);
-            ymin = ymin.min(p.y);
-            ymax = ymax.max(p.y);
-        }
-        let small = (xmax as i64 - xmin as i64) < EXTENT_SMALL_SPAN
-            && (ymax as i64 - ymin as i64) < EXTENT_SMALL_SPAN
-            && poly.len() < EXTENT_MAX_POINTS;
-        let area2 = if poly.len() < 3 {
-            0
-        } else if small {
-            relative_area2(poly) as i128
-        } else {
-            signed_area2(poly)
+/// [`Extent`] of `poly`: the bounding box, and the shoelace sum taken in `i64` on
+/// coordinates relative to the first vertex (the sum over a closed polygon does not
+/// change under translation). With both spans below 2²⁰ and fewer than 2²¹ vertices
+/// every relative coordinate is below 2²⁰, every term below 2⁴¹ and every partial sum
+/// below 2⁶², so the sum is exact; otherwise the area is taken again with
+/// [`signed_area2`] (any `i32` coordinates).
+///
+/// With AVX2 ([`extent_avx2`]) the box and the sum are one loop, four points at a
+/// time: on a 1024-point contour 0.28 µs for both, against 0.14 µs for the box and
+/// 0.56 µs for the sum as the compiler vectorised the two loops of [`extent_generic`]
+/// for AVX2 (1.29 µs for [`signed_area2`] in the generic build; one process, best of
+/// 15 or 9).
+pub fn extent(poly: &[Point]) -> Extent {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2.
+        return unsafe { extent_avx2(poly) };
+    }
+    extent_generic(poly)
+}
+
+/// [`extent`] with AVX2: the box and the sum of [`relative_area2`] in one loop over
+/// the points, four at a time (eight `i32` per load). The box is the min and max of
+/// the loaded values (even lanes x, odd lanes y); the sum takes, for points i…i+3 and
+/// their successors (shifted by the first vertex, wrapping, as there), the `x·y'`
+/// products of the even lanes and the `y·x'` ones of the odd lanes by sign-extended
+/// 32×32→64-bit multiplies. The sums wrap in `i64`, so in any order they are the
+/// scalar function's, bit for bit (`extent_avx2_is_the_generic_one`).
+///
+/// # Safety
+/// The CPU must support AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn extent_avx2(poly: &[Point]) -> Extent {
+    use std::arch::x86_64::*;
+    let n = poly.len();
+    if n < 5 {
+        return extent_generic(poly);
+    }
+    let o = poly[0];
+    let v = poly.as_ptr().cast::<i32>();
+    // SAFETY: `Point` is two `i32` (`repr(C)`): `v` points at 2n values, and the loads
+    // below read values 2i … 2i + 9 with i + 5 ≤ n.
+    let at = |i: usize| unsafe { _mm256_loadu_si256(v.add(i).cast::<__m256i>()) };
+    let org = _mm256_setr_epi32(o.x, o.y, o.x, o.y, o.x, o.y, o.x, o.y);
+    let (mut acc, mut lo, mut hi) = (_mm256_setzero_si256(), at(0), at(0));
+    let mut i = 0;
+    while i + 5 <= n {
+        let raw = at(2 * i);
+        lo = _mm256_min_epi32(lo, raw);
+        hi = _mm256_max_epi32(hi, raw);
+        let a = _mm256_sub_epi32(raw, org);
+        // The successors with x and y swapped: (y', x') in each pair.
+        let b = _mm256_shuffle_epi32::<0b10_11_00_01>(_mm256_sub_epi32(at(2 * i + 2), org));
+        let xy = _mm256_mul_epi32(a, b);
+        let yx = _mm256_mul_epi32(_mm256_srli_epi64::<32>(a), _mm256_srli_epi64::<32>(b));
+        acc = _mm256_add_epi64(acc, _mm256_sub_epi64(xy, yx));
+        i += 4;
+    }
+    let (mut sums, mut los, mut his) = ([0i64; 4], [0i32; 8], [0i32; 8]);
+    // SAFETY: 32 bytes into each 32-byte array.
+    unsafe {
+        _mm256_storeu_si256(sums.as_mut_ptr().cast::<__m256i>(), acc);
+        _mm256_storeu_si256(los.as_mut_ptr().cast::<__m256i>(), lo);
+        _mm256_storeu_si256(his.as_mut_ptr().cast::<__m256i>(), hi);
+    }
+    let pick = |l: &[i32; 8], odd: usize, f: fn(i32, i32) -> i32| {
+        l.iter().skip(odd).step_by(2).copied().reduce(f).unwrap()
+    };
+    let (mut xmin, mut ymin) = (pick(&los, 0, i32::min), pick(&los, 1, i32::min));
+    let (mut xmax, mut ymax) = (pick(&his, 0, i32::max), pick(&his, 1, i32::max));
+    for p in &poly[i..] {
+        (xmin, xmax) = (xmin.min(p.x), xmax.max(p.x));
+        (ymin, ymax) = (ymin.min(p.y), ymax.max(p.y));
+    }
+    let small = (xmax as i64 - xmin as i64) < EXTENT_SMALL_SPAN
+        && (ymax as i64 - ymin as i64) < EXTENT_SMALL_SPAN
+        && n < EXTENT_MAX_POINTS;
+    let area2 = if small {
+        let rel = |p: Point| (p.x.wrapping_sub(o.x) as i64, p.y.wrapping_sub(o.y) as i64);
+        let term = |a: Point, b: Point| {
+            let ((ax, ay), (bx, by)) = (rel(a), rel(b));
+            ax.wrapping_mul(by).wrapping_sub(bx.wrapping_mul(ay))
         };
-        Extent {
-            xmin,
-            xmax,
-            ymin,
-            ymax,
-            area2,
+        let mut s = sums
+            .iter()
+            .fold(term(poly[n - 1], o), |s, &l| s.wrapping_add(l));
+        for w in poly[i..].windows(2) {
+            s = s.wrapping_add(term(w[0], w[1]));
         }
+        s as i128
+    } else {
+        signed_area2(poly)
+    };
+    Extent {
+        xmin,
+        xmax,
+        ymin,
+        ymax,
+        area2,
+    }
+}
+
+#[inline(always)]
+fn extent_generic(poly: &[Point]) -> Extent {
+    let (mut xmin, mut xmax, mut ymin, mut ymax) = (i32::MAX, i32::MIN, i32::MAX, i32::MIN);
+    for p in poly {
+        xmin = xmin.min(p.x);
+        xmax = xmax.max(p.x);
+        ymin = ymin.min(p.y);
+        ymax = ymax.max(p.y);
+    }
+    let small = (xmax as i64 - xmin as i64) < EXTENT_SMALL_SPAN
+        && (ymax as i64 - ymin as i64) < EXTENT_SMALL_SPAN
+        && poly.len() < EXTENT_MAX_POINTS;
+    let area2 = if poly.len() < 3 {
+        0
+    } else if small {
+        relative_area2(poly) as i128
+    } else {
+        signed_area2(poly)
+    };
+    Extent {
+        xmin,
+        xmax,
+        ymin,
+        ymax,
+        area2,
     }
 }
 
@@ -170,6 +263,61 @@ pub fn centroid(poly: &[Point]) -> Option<(f64, f64)> {
     Some((cx / (3.0 * a2) + o.x as f64, cy / (3.0 * a2) + o.y as f64))
 }
 
+/// Area (px²), perimeter (px) and area centroid (px; `None` for zero area) of a convex
+/// polygon, as [`shoelace_area`], [`perimeter`] and [`centroid`] give them, to the bit.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HullMetrics {
+    pub area: f64,
+    pub perimeter: f64,
+    pub centroid: Option<(f64, f64)>,
+}
+
+/// [`HullMetrics`] of the convex polygon `hull` of points within `ext` (the bounding
+/// box of the points it is the hull of, from [`extent`]).
+///
+/// One loop instead of three when `ext` spans less than 2²⁰ in x and y (every camera
+/// contour): coordinates relative to the first vertex are below 2²⁰, the shoelace
+/// terms below 2⁴¹ and exact in `i64` and in `f64`, and the prefix sums of a convex
+/// polygon's terms below twice its area, so the integer area sum converted to `f64`
+/// is the `f64` sum [`centroid`] forms, and the perimeter and centroid sums run in the
+/// same order as theirs. Their loop-carried additions, in one loop, overlap: at 100
+/// hull vertices about a quarter of the three loops' time. Other extents take the
+/// three functions.
+pub fn hull_metrics(hull: &[Point], ext: &Extent) -> HullMetrics {
+    let small = (ext.xmax as i64 - ext.xmin as i64) < EXTENT_SMALL_SPAN
+        && (ext.ymax as i64 - ext.ymin as i64) < EXTENT_SMALL_SPAN;
+    let n = hull.len();
+    if !small || n < 3 {
+        return HullMetrics {
+            area: shoelace_area(hull),
+            perimeter: perimeter(hull),
+            centroid: centroid(hull),
+        };
+    }
+    let o = hull[0];
+    // Within the extent: the differences fit i32 and are exact as i64.
+    let d = |q: Point| ((q.x - o.x) as i64, (q.y - o.y) as i64);
+    let (mut a2, mut per, mut cx, mut cy) = (0i64, 0.0f64, 0.0f64, 0.0f64);
+    let (mut x0, mut y0) = d(hull[n - 1]);
+    for &p in hull {
+        let (x1, y1) = d(p);
+        let c = x0 * y1 - x1 * y0;
+        a2 += c;
+        let (dx, dy) = ((x1 - x0) as f64, (y1 - y0) as f64);
+        per += (dx * dx + dy * dy).sqrt();
+        let c = c as f64;
+        cx += (x0 as f64 + x1 as f64) * c;
+        cy += (y0 as f64 + y1 as f64) * c;
+        (x0, y0) = (x1, y1);
+    }
+    let a2f = a2 as f64;
+    HullMetrics {
+        area: a2.unsigned_abs() as f64 * 0.5,
+        perimeter: per,
+        centroid: (a2 != 0).then(|| (cx / (3.0 * a2f) + o.x as f64, cy / (3.0 * a2f) + o.y as f64)),
+    }
+}
+
 /// Exact for any `i32` points: differences (< 2³²) in i64, products (< 2⁶⁴) in i128.
 fn cross(o: Point, a: Point, b: Point) -> i128 {
     let d = |p: Point, q: Point| {
@@ -203,9 +351,12 @@ const SMALL_COORD: i32 = 1 << 30;
 /// convex combination of those two and never a hull vertex, and the columns come
 /// sorted by x for free, so Andrew's monotone chain runs on them without a sort (3–5×
 /// faster than sorting for 64–4096 points, `benches/pipeline.rs`). A column's point on
-/// or beyond the chord of its neighbour columns' points is skipped before the chain's
-/// turn tests (features 1.2–1.3× faster at 64–4096 points, same bench). Consecutive
-/// points of one column update it once (features another ~1.1×). A point set spread
+/// or beyond a chord of the same chain's points up to four columns to either side is
+/// dropped before the chain's turn tests, eight points at a time with AVX2
+/// ([`filtered_chain`]; the hull of a 1024-point ellipse 1.8× faster than with the
+/// neighbour columns' chord, tested one column at a time, 100 points 1.3×).
+/// Consecutive points of one column update it once. Coordinates beyond the filter's
+/// ±2²⁸ in y take the chain with the neighbour test only. A point set spread
 /// over more than `2n + 16` columns (no traced contour is) and one whose hull has
 /// fewer than three vertices take [`convex_hull_sorted`], which gives the same hull
 /// by sorting (a property test checks that they agree).
@@ -235,15 +386,51 @@ pub fn convex_hull_in(
     // Column c holds (lowest y, highest y) of x = xmin + c; empty columns keep
     // (i32::MAX, i32::MIN).
     scratch.clear();
-    scratch.resize(span as usize, Point::new(i32::MAX, i32::MIN));
-    // Consecutive points in one column (a traced contour's steep parts) are merged in
-    // registers and their column updated once: updating it per point made each point
-    // wait for the previous one's store.
-    let mut col = |x: i32, y0: i32, y1: i32| {
-        let c = &mut scratch[(x as i64 - xmin as i64) as usize];
-        c.x = c.x.min(y0);
-        c.y = c.y.max(y1);
-    };
+    if ext.ymin > -FILTER_Y
+        && ext.ymax < FILTER_Y
+        && lo > -SMALL_COORD
+        && hi < SMALL_COORD
+        && 2 * (PAD + span as usize) <= MASK_WORDS * 64
+    {
+        // Columns as (lowest y, −highest y): both kept by `min`, and both chains' turn
+        // filters one comparison ([`filtered_chain`]).
+        let span = span as usize;
+        scratch.resize(padded_columns(span), Point::new(EMPTY, EMPTY));
+        fill_columns(points, xmin, &mut scratch[PAD..PAD + span], |c, y0, y1| {
+            c.x = c.x.min(y0);
+            c.y = c.y.min(-y1);
+        });
+        filtered_chain(scratch, span, xmin, hull);
+    } else {
+        scratch.resize(span as usize, Point::new(i32::MAX, i32::MIN));
+        fill_columns(points, xmin, scratch, |c, y0, y1| {
+            c.x = c.x.min(y0);
+            c.y = c.y.max(y1);
+        });
+        if lo > -SMALL_COORD && hi < SMALL_COORD {
+            column_chain(scratch, xmin, hull, |o, a, b| cross_small(o, a, b) <= 0);
+        } else {
+            column_chain(scratch, xmin, hull, |o, a, b| cross(o, a, b) <= 0);
+        }
+    }
+    if hull.len() < 3 {
+        convex_hull_sorted(points, scratch, hull);
+    }
+}
+
+/// Updates column `x − xmin` of `cols` with the lowest and highest y of each run of
+/// consecutive points in one column. A traced contour's steep parts are such runs:
+/// merged in registers, their column is updated once (updating it per point made each
+/// point wait for the previous one's store).
+#[inline(always)]
+fn fill_columns(
+    points: &[Point],
+    xmin: i32,
+    cols: &mut [Point],
+    update: impl Fn(&mut Point, i32, i32),
+) {
+    let mut col =
+        |x: i32, y0: i32, y1: i32| update(&mut cols[(x as i64 - xmin as i64) as usize], y0, y1);
     let (mut x, mut y0, mut y1) = (points[0].x, points[0].y, points[0].y);
     for p in &points[1..] {
         if p.x == x {
@@ -255,14 +442,170 @@ pub fn convex_hull_in(
         }
     }
     col(x, y0, y1);
-    if lo > -SMALL_COORD && hi < SMALL_COORD {
-        column_chain(scratch, xmin, hull, |o, a, b| cross_small(o, a, b) <= 0);
-    } else {
-        column_chain(scratch, xmin, hull, |o, a, b| cross(o, a, b) <= 0);
+}
+
+/// Chords to 1…`CHORDS` columns on each side that [`filtered_chain`] tests a column's
+/// point against. At 4 the points left for the chain are close to the hull's vertices
+/// (a 1024-point ellipse: 118 of 720, hull 101; chords to 1 column only left 233).
+const CHORDS: usize = 4;
+
+/// The filtered chain's y range, ±2²⁸ (camera contours are within a few thousand
+/// pixels). Its filter adds two values and doubles one in `i32`; within this range and
+/// with [`EMPTY`] for an empty column that never overflows, and a chord with an empty
+/// end never drops a point (`EMPTY + v > 2·w` for any values v, w in range).
+const FILTER_Y: i32 = 1 << 28;
+
+/// An empty column's lowest y and −highest y in the filtered chain: above every value
+/// in range, so that its point is dropped by every chord (`2·EMPTY ≥` any sum).
+const EMPTY: i32 = (1 << 30) - 1;
+
+/// Words of the filter's bit mask (two points per column, 64 per word): spans up to
+/// `MASK_WORDS · 32` columns take [`filtered_chain`].
+const MASK_WORDS: usize = 128;
+
+/// Empty columns on either side of the filtered chain's columns, so that every chord
+/// of every column exists (one with an empty end drops nothing, as a missing one).
+const PAD: usize = CHORDS;
+
+/// Columns of the filtered chain for `span` columns of points: [`PAD`] before them,
+/// and after them enough that the filter's eight-wide loads of the last points stay
+/// inside.
+fn padded_columns(span: usize) -> usize {
+    (2 * (PAD + span)).next_multiple_of(8) / 2 + PAD
+}
+
+/// The monotone chain over columns of `(lowest y, −highest y)` (y within ±[`FILTER_Y`],
+/// x within ±2³⁰, empty columns [`EMPTY`]; the points' columns start at `cols[PAD]`,
+/// `span` of them, with [`padded_columns`] in all), after a filter that drops every
+/// column point lying on or beyond the chord between the same chain's points
+/// 1…[`CHORDS`] columns to either side, and every empty column's. Such a point is not
+/// a vertex of the hull (it is a convex combination of the chord's ends, or collinear
+/// with them), and removing non-vertices leaves the hull of the rest unchanged, so the
+/// chain gives the hull [`column_chain`] gives (`filtered_hull_equals_sorted_hull`). A
+/// chord with an empty end drops nothing; the first and last columns are never empty.
+/// Storing −highest y makes the upper chain's test the lower one's
+/// (`2·v ≥ v₋ₖ + v₊ₖ`), so the filter is one loop over the columns as `i32` pairs,
+/// eight at a time with AVX2 ([`keep_masks`]), and the chain runs its branchy turn
+/// tests only on the few points left (a 1024-point ellipse: 118 of 720, hull 101;
+/// chords to one column only left 233).
+fn filtered_chain(cols: &[Point], span: usize, xmin: i32, hull: &mut Vec<Point>) {
+    let end = 2 * (PAD + span);
+    let words = end.div_ceil(64);
+    let mut masks = [0u64; MASK_WORDS];
+    let masks = &mut masks[..words];
+    keep_masks(cols, end, masks);
+    const LOWER: u64 = 0x5555_5555_5555_5555;
+    let (first, last) = (PAD, PAD + span - 1);
+    // xmin + (c − PAD) ≤ xmax: no overflow.
+    let at = |c: usize, y: i32| Point::new(xmin + (c - PAD) as i32, y);
+    let push = |hull: &mut Vec<Point>, floor: usize, p: Point| {
+        while hull.len() >= floor && cross_small(hull[hull.len() - 2], hull[hull.len() - 1], p) <= 0
+        {
+            hull.pop();
+        }
+        hull.push(p);
+    };
+    // The lower chain, left to right (bit 2c: column c's lowest point).
+    for (w, &word) in masks.iter().enumerate() {
+        let mut m = word & LOWER;
+        while m != 0 {
+            let c = (w * 64 + m.trailing_zeros() as usize) / 2;
+            m &= m - 1;
+            push(hull, 2, at(c, cols[c].x));
+        }
     }
-    if hull.len() < 3 {
-        convex_hull_sorted(points, scratch, hull);
+    let high = |c: usize| -cols[c].y;
+    if high(last) != cols[last].x {
+        push(hull, 2, at(last, high(last)));
     }
+    // The upper chain, right to left (bit 2c + 1), without the last column (done) and
+    // the first column's highest point when it is its lowest.
+    let floor = hull.len() + 1;
+    for (w, &word) in masks.iter().enumerate().rev() {
+        let mut m = word & !LOWER;
+        while m != 0 {
+            let b = 63 - m.leading_zeros() as usize;
+            m &= !(1u64 << b);
+            let c = (w * 64 + b) / 2;
+            if c != last && (c > first || high(first) != cols[first].x) {
+                push(hull, floor, at(c, high(c)));
+            }
+        }
+    }
+    push(hull, floor, at(first, cols[first].x));
+    hull.pop(); // the first point is repeated at the end
+}
+
+/// Whether value `j` of the columns as `i32` pairs (`2c`: column c's lowest y,
+/// `2c + 1`: its −highest y; `PAD ≤ c < cols.len() − PAD`) is strictly below every
+/// chord of its chain's values 1…[`CHORDS`] columns to either side. In `i32`, as the
+/// AVX2 build (no overflow for the values [`filtered_chain`] takes).
+#[inline(always)]
+fn keep_point(cols: &[Point], j: usize) -> bool {
+    let v = |j: usize| {
+        let p = cols[j / 2];
+        if j.is_multiple_of(2) {
+            p.x
+        } else {
+            p.y
+        }
+    };
+    let m2 = v(j).wrapping_mul(2);
+    (1..=CHORDS).all(|k| v(j - 2 * k).wrapping_add(v(j + 2 * k)) > m2)
+}
+
+/// [`keep_point`] of values `2·PAD .. end`, as bits (`j` at bit `j % 64` of word
+/// `j / 64`; the others 0).
+fn keep_masks(cols: &[Point], end: usize, masks: &mut [u64]) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2.
+        return unsafe { keep_masks_avx2(cols, end, masks) };
+    }
+    keep_masks_generic(cols, end, masks);
+}
+
+fn keep_masks_generic(cols: &[Point], end: usize, masks: &mut [u64]) {
+    masks.fill(0);
+    for j in 2 * PAD..end {
+        masks[j / 64] |= u64::from(keep_point(cols, j)) << (j % 64);
+    }
+}
+
+/// [`keep_masks`], eight values at a time.
+///
+/// # Safety
+/// The CPU must support AVX2.
+///
+/// # Panics
+/// If `cols` is shorter than [`padded_columns`] for `end / 2 − PAD` columns.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn keep_masks_avx2(cols: &[Point], end: usize, masks: &mut [u64]) {
+    use std::arch::x86_64::*;
+    masks.fill(0);
+    let stop = end.next_multiple_of(8);
+    assert!(end >= 2 * PAD && 2 * cols.len() >= stop + 2 * CHORDS);
+    let v = cols.as_ptr().cast::<i32>();
+    // SAFETY: `Point` is two `i32` (`repr(C)`), so `v` points at 2·cols.len() values,
+    // and the loads below reach from j − 2·CHORDS ≥ 0 to j + 7 + 2·CHORDS < stop +
+    // 2·CHORDS (asserted).
+    let at = |i: usize| unsafe { _mm256_loadu_si256(v.add(i).cast::<__m256i>()) };
+    // From 2·PAD, a multiple of 8: the eight bits of a step never straddle two words.
+    let mut j = 2 * PAD;
+    while j < stop {
+        let m = at(j);
+        let m2 = _mm256_add_epi32(m, m);
+        let mut keep = _mm256_set1_epi32(-1);
+        for k in 1..=CHORDS {
+            let s = _mm256_add_epi32(at(j - 2 * k), at(j + 2 * k));
+            keep = _mm256_and_si256(keep, _mm256_cmpgt_epi32(s, m2));
+        }
+        let bits = _mm256_movemask_ps(_mm256_castsi256_ps(keep)) as u32;
+        masks[j / 64] |= u64::from(bits) << (j % 64);
+        j += 8;
+    }
+    // Values from `end` on are padding, empty: their bits are 0 already.
 }
 
 /// Andrew's monotone chain over per-column extremes (see [`convex_hull`]); `turns_cw`
@@ -447,6 +790,88 @@ mod tests {
 
         /// [`extent`] is the bounding box and the exact shoelace sum, on
         /// camera-sized coordinates (the `i64` sum) and on huge ones (the fallback).
+        /// Spans of 1–200 columns, every column filled (as in a traced contour) or some
+        /// left empty (a sampled curve): the filtered chain's hull is the sorted one,
+        /// also with y scaled to the filter's ±2²⁸ bound and x shifted to ±2³⁰.
+        #[test]
+        fn filtered_hull_equals_sorted_hull(
+            span in 1i32..200,
+            extra in prop::collection::vec((0i32..200, -60i32..60), 0..300),
+            per_column in prop::collection::vec((-60i32..60, prop::bool::weighted(0.8)), 200),
+            scale in prop::sample::select(vec![1i32, 3, 1 << 10, (FILTER_Y - 1) / 60]),
+            dx in prop::sample::select(vec![0i32, 1000, -(1 << 30) + 300, (1 << 30) - 300]),
+            gaps in prop::bool::ANY,
+        ) {
+            let mut p: Vec<Point> = (0..span)
+                .filter(|&c| !gaps || c == 0 || c == span - 1 || per_column[c as usize].1)
+                .map(|c| Point::new(c, per_column[c as usize].0))
+                .collect();
+            p.extend(extra.iter().take(if gaps { 20 } else { 300 }).map(|&(x, y)| Point::new(x % span, y)));
+            for q in &mut p {
+                (q.x, q.y) = (q.x + dx, q.y * scale);
+            }
+            let (mut s, mut a, mut b) = (Vec::new(), Vec::new(), Vec::new());
+            convex_hull(&p, &mut s, &mut a);
+            convex_hull_sorted(&p, &mut s, &mut b);
+            prop_assert_eq!(a, b);
+        }
+
+        /// The AVX2 filter keeps exactly the points the scalar one keeps.
+        #[test]
+        fn keep_masks_avx2_are_the_generic_ones(
+            cols in prop::collection::vec((-FILTER_Y + 1..FILTER_Y, -FILTER_Y + 1..FILTER_Y, 0u8..8), 1..300),
+            small in prop::bool::ANY,
+        ) {
+            // Some columns empty (1 in 8), values near the range's ends or small ones.
+            let span = cols.len();
+            let mut padded = vec![Point::new(EMPTY, EMPTY); padded_columns(span)];
+            for (c, &(a, b, e)) in cols.iter().enumerate() {
+                padded[PAD + c] = match (e, small) {
+                    (0, _) => Point::new(EMPTY, EMPTY),
+                    (_, true) => Point::new(a % 7, b % 7),
+                    _ => Point::new(a, b),
+                };
+            }
+            let end = 2 * (PAD + span);
+            let words = end.div_ceil(64);
+            let mut g = vec![0u64; words];
+            keep_masks_generic(&padded, end, &mut g);
+            let mut d = vec![0u64; words];
+            keep_masks(&padded, end, &mut d);
+            prop_assert_eq!(&d, &g);
+            #[cfg(target_arch = "x86_64")]
+            if std::arch::is_x86_feature_detected!("avx2") {
+                let mut v = vec![0u64; words];
+                unsafe { keep_masks_avx2(&padded, end, &mut v) };
+                prop_assert_eq!(&v, &g);
+            }
+            // Empty columns and the padding keep nothing.
+            for j in 0..end {
+                if padded[j / 2].x == EMPTY {
+                    prop_assert_eq!(g[j / 64] >> (j % 64) & 1, 0);
+                }
+            }
+        }
+
+        /// One loop gives the three functions' bits: hulls of small and far-shifted
+        /// point sets, and of spans beyond 2²⁰ (the three functions themselves).
+        #[test]
+        fn hull_metrics_are_the_three_functions(
+            v in prop::collection::vec((-3000i32..3000, -3000i32..3000), 0..200),
+            scale in prop::sample::select(vec![1i32, 17, 1 << 9, 1 << 18]),
+            dx in prop::sample::select(vec![0i32, 5000, -(1 << 30), i32::MAX / 2]),
+        ) {
+            let p: Vec<Point> = v.iter().map(|&(x, y)| Point::new(x.saturating_mul(scale).saturating_add(dx), y.saturating_mul(scale))).collect();
+            let (mut s, mut h) = (Vec::new(), Vec::new());
+            let e = extent(&p);
+            convex_hull_in(&p, &e, &mut s, &mut h);
+            let m = hull_metrics(&h, &e);
+            prop_assert_eq!(m.area.to_bits(), shoelace_area(&h).to_bits());
+            prop_assert_eq!(m.perimeter.to_bits(), perimeter(&h).to_bits());
+            let bits = |c: Option<(f64, f64)>| c.map(|(x, y)| (x.to_bits(), y.to_bits()));
+            prop_assert_eq!(bits(m.centroid), bits(centroid(&h)));
+        }
+
         #[test]
         fn extent_is_the_box_and_the_exact_area(
             v in prop::collection::vec((-3000i32..3000, -3000i32..3000), 0..80),
@@ -467,9 +892,12 @@ mod tests {
         fn extent_avx2_is_the_generic_one(
             v in prop::collection::vec((-3000i32..3000, -3000i32..3000), 0..300),
             dx in prop::sample::select(vec![0i32, -(1 << 30), i32::MAX / 2]),
+            scale in prop::sample::select(vec![1i32, 349, 1 << 20]),
         ) {
-            let p: Vec<Point> = v.iter().map(|&(x, y)| Point::new(x.saturating_add(dx), y)).collect();
+            // Spans up to ±2³¹ (scaled y): the vector sum wraps and the i128 one is taken.
+            let p: Vec<Point> = v.iter().map(|&(x, y)| Point::new(x.saturating_add(dx), y.saturating_mul(scale))).collect();
             let g = extent_generic(&p);
+            prop_assert_eq!(g.area2, signed_area2(&p));
             prop_assert_eq!(extent(&p), g);
             #[cfg(target_arch = "x86_64")]
             if std::arch::is_x86_feature_detected!("avx2") {
