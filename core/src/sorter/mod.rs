@@ -865,14 +865,8 @@ impl Sorter {
             self.measurements[mi].ln_scale,
             self.measurements[mi].roi,
         );
-        // One pass: copy the points and find their largest coordinates for the ROI check.
-        let (mut x_max, mut y_max) = (0u16, 0u16);
-        self.contour.clear();
-        self.contour.extend(ev.points().iter().map(|p| {
-            x_max = x_max.max(p.x);
-            y_max = y_max.max(p.y);
-            Point::new(p.x as i32, p.y as i32)
-        }));
+        // The points, and their largest coordinates for the ROI check.
+        let (x_max, y_max) = crate::wire::widen_points(ev.points(), &mut self.contour);
         if roi_w > 0 && roi_h > 0 && (x_max >= roi_w || y_max >= roi_h) {
             // Outside the declared ROI: not a contour the camera could have traced.
             return (
