@@ -2527,10 +2527,14 @@ fn targets(s: &BenchSummary) -> Vec<Target> {
     let c = &s.compute.decide_learn_ns;
     let p = c.p999;
     let mut note = if p >= 5_000 && c.p99 < 5_000 {
-        format!(
-            "p99 {:.2} µs meets it; the 0.1 % above is descheduling: {}",
-            c.p99 as f64 / 1e3,
+        let why = if overloaded {
             sched("the timing thread is")
+        } else {
+            format!("load {load:.1} on {nproc} cores at the start, other tenants' time-slices")
+        };
+        format!(
+            "p99 {:.2} µs meets it; the 0.1 % above is descheduling ({why})",
+            c.p99 as f64 / 1e3
         )
     } else {
         String::new()
@@ -2560,7 +2564,7 @@ fn targets(s: &BenchSummary) -> Vec<Target> {
         if q.p999 >= 5_000 {
             met = false;
             let sep = if note.is_empty() { "" } else { "; " };
-            let _ = write!(note, "{sep}missed for the {n}-point contour by {:.1}× at p99.9 ({:.1}× at p50): features are linear in the point count, {:.1} ns per point at p50 here (the convex hull from per-column extremes, no sort); vesicle contours at RT-DC resolution have 60–200 points", q.p999 as f64 / 5_000.0, q.p50 as f64 / 5_000.0, q.p50 as f64 / *n as f64);
+            let _ = write!(note, "{sep}missed for the {n}-point contour by {:.1}× at p99.9 ({:.1}× at p50): features are linear in the point count, {:.1} ns per point at p50 here (the convex hull from per-column extremes, filtered against chords eight at a time, no sort); vesicle contours at RT-DC resolution have 60–200 points", q.p999 as f64 / 5_000.0, q.p50 as f64 / 5_000.0, q.p50 as f64 / *n as f64);
         }
     }
     t.push(Target {

@@ -4,13 +4,17 @@
 //! The release build targets baseline x86-64 (SSE2), where the compiler vectorises
 //! loops two `f64` wide and cannot use a signed 32-bit min/max or a 32×32→64-bit
 //! signed multiply in vector registers. The E-step of the deconvolved mixture
-//! ([`crate::mixture::deconv`]) and the contour's bounding box and shoelace sum
-//! ([`crate::geometry::extent`]) are compiled a second time with AVX2 enabled, and the
+//! ([`crate::mixture::deconv`]) is compiled a second time with AVX2 enabled, and the
 //! dispatcher calls that build when the CPU has it (a cached feature test). Neither
 //! build fuses or reorders floating-point operations, so both give the same bits
-//! (tests `avx2_sums_are_the_generic_ones`, `posteriors_lanes_are_the_scalar_ones`,
-//! `extent_avx2_is_the_generic_one`). Elsewhere than on x86-64 only the generic build
-//! exists.
+//! (tests `avx2_sums_are_the_generic_ones`, `posteriors_lanes_are_the_scalar_ones`).
+//! Elsewhere than on x86-64 only the generic build exists.
+//!
+//! Where the compiler does not vectorise the loop well even for AVX2 (interleaved
+//! `i32` pairs: the contour's box and shoelace sum, [`crate::geometry::extent`]; the
+//! hull's column filter; an event's `u16` points widened, [`crate::wire::widen_points`])
+//! the AVX2 build is written with intrinsics beside the generic one, the same
+//! run-time test picks it, and a property test holds it to the generic one's results.
 
 /// `$name`: the function body, as `$generic` (`#[inline(always)]`), compiled a second
 /// time as `$avx` with AVX2 enabled, and chosen at run time when the CPU has it (module
