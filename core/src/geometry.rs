@@ -141,32 +141,10 @@ unsafe fn extent_avx2(poly: &[Point]) -> Extent {
         (xmin, xmax) = (xmin.min(p.x), xmax.max(p.x));
         (ymin, ymax) = (ymin.min(p.y), ymax.max(p.y));
     }
-    let small = (xmax as i64 - xmin as i64) < EXTENT_SMALL_SPAN
-        && (ymax as i64 - ymin as i64) < EXTENT_SMALL_SPAN
-        && n < EXTENT_MAX_POINTS;
-    let area2 = if small {
-        let rel = |p: Point| (p.x.wrapping_sub(o.x) as i64, p.y.wrapping_sub(o.y) as i64);
-        let term = |a: Point, b: Point| {
-            let ((ax, ay), (bx, by)) = (rel(a), rel(b));
-            ax.wrapping_mul(by).wrapping_sub(bx.wrapping_mul(ay))
-        };
-        let mut s = sums
-            .iter()
-            .fold(term(poly[n - 1], o), |s, &l| s.wrapping_add(l));
-        for w in poly[i..].windows(2) {
-            s = s.wrapping_add(term(w[0], w[1]));
-        }
-        s as i128
-    } else {
-        signed_area2(poly)
-    };
-    Extent {
-        xmin,
-        xmax,
-        ymin,
-        ymax,
-        area2,
-    }
+    finish_extent(poly, (xmin, xmax, ymin, ymax), || {
+        sums.iter()
+            .fold(relative_chain(o, &poly[i..]), |s, &l| s.wrapping_add(l))
+    })
 }
 
 #[inline(always)]
@@ -178,13 +156,24 @@ fn extent_generic(poly: &[Point]) -> Extent {
         ymin = ymin.min(p.y);
         ymax = ymax.max(p.y);
     }
+    finish_extent(poly, (xmin, xmax, ymin, ymax), || relative_area2(poly))
+}
+
+/// [`Extent`] from `poly`'s box: the shoelace sum from `small_area2` where it is exact
+/// (both spans below 2²⁰, fewer than 2²¹ vertices), else [`signed_area2`].
+#[inline(always)]
+fn finish_extent(
+    poly: &[Point],
+    (xmin, xmax, ymin, ymax): (i32, i32, i32, i32),
+    small_area2: impl FnOnce() -> i64,
+) -> Extent {
     let small = (xmax as i64 - xmin as i64) < EXTENT_SMALL_SPAN
         && (ymax as i64 - ymin as i64) < EXTENT_SMALL_SPAN
         && poly.len() < EXTENT_MAX_POINTS;
     let area2 = if poly.len() < 3 {
         0
     } else if small {
-        relative_area2(poly) as i128
+        small_area2() as i128
     } else {
         signed_area2(poly)
     };
@@ -198,20 +187,22 @@ fn extent_generic(poly: &[Point]) -> Extent {
 }
 
 /// The shoelace sum of `poly` (at least one vertex) on coordinates relative to its first
-/// vertex, in wrapping `i64` arithmetic: exact under the bounds of [`extent`].
+/// vertex, in wrapping `i64` arithmetic: exact under the bounds of [`extent`]. The
+/// closing edge's term is 0 there (its end is the origin).
 #[inline(always)]
 fn relative_area2(poly: &[Point]) -> i64 {
-    let o = poly[0];
+    relative_chain(poly[0], poly)
+}
+
+/// The shoelace terms of the open chain `pts` (consecutive pairs) relative to `o`,
+/// summed wrapping in `i64`.
+#[inline(always)]
+fn relative_chain(o: Point, pts: &[Point]) -> i64 {
     let rel = |p: Point| (p.x.wrapping_sub(o.x) as i64, p.y.wrapping_sub(o.y) as i64);
-    let term = |a: Point, b: Point| {
-        let ((ax, ay), (bx, by)) = (rel(a), rel(b));
-        ax.wrapping_mul(by).wrapping_sub(bx.wrapping_mul(ay))
-    };
-    let mut s = term(poly[poly.len() - 1], poly[0]);
-    for w in poly.windows(2) {
-        s = s.wrapping_add(term(w[0], w[1]));
-    }
-    s
+    pts.windows(2).fold(0i64, |s, w| {
+        let ((ax, ay), (bx, by)) = (rel(w[0]), rel(w[1]));
+        s.wrapping_add(ax.wrapping_mul(by).wrapping_sub(bx.wrapping_mul(ay)))
+    })
 }
 
 /// Length of the closed polygon (last vertex joined to the first), in px.
