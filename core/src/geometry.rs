@@ -73,9 +73,9 @@ const EXTENT_MAX_POINTS: usize = 1 << 21;
 /// below 2⁶², so the sum is exact; otherwise the area is taken again with
 /// [`signed_area2`] (any `i32` coordinates).
 ///
-/// With AVX2 ([`extent_avx2`]) the box and the sum are one loop, four points at a
+/// With AVX2 (`extent_avx2`) the box and the sum are one loop, four points at a
 /// time: on a 1024-point contour 0.28 µs for both, against 0.14 µs for the box and
-/// 0.56 µs for the sum as the compiler vectorised the two loops of [`extent_generic`]
+/// 0.56 µs for the sum as the compiler vectorised the two loops of `extent_generic`
 /// for AVX2 (1.29 µs for [`signed_area2`] in the generic build; one process, best of
 /// 15 or 9).
 pub fn extent(poly: &[Point]) -> Extent {
@@ -344,7 +344,7 @@ const SMALL_COORD: i32 = 1 << 30;
 /// faster than sorting for 64–4096 points, `benches/pipeline.rs`). A column's point on
 /// or beyond a chord of the same chain's points up to four columns to either side is
 /// dropped before the chain's turn tests, eight points at a time with AVX2
-/// ([`filtered_chain`]; the hull of a 1024-point ellipse 1.8× faster than with the
+/// (`filtered_chain`; the hull of a 1024-point ellipse 1.8× faster than with the
 /// neighbour columns' chord, tested one column at a time, 100 points 1.3×).
 /// Consecutive points of one column update it once. Coordinates beyond the filter's
 /// ±2²⁸ in y take the chain with the neighbour test only. A point set spread

@@ -96,7 +96,7 @@ pub fn fill_event(ev: &mut ContourEvent, contour: &[Point]) {
 /// An event's points as [`Point`]s into `out` (cleared first), and their largest x
 /// and y (0 for none), for the sorter's check against the ROI.
 ///
-/// With AVX2 eight points at a time ([`widen_points_avx2`]): on 1024 points 0.10 µs
+/// With AVX2 eight points at a time (`widen_points_avx2`): on 1024 points 0.10 µs
 /// against 0.38 µs for the loop of the generic build (one process, best of 15).
 pub fn widen_points(points: &[PointU16], out: &mut Vec<Point>) -> (u16, u16) {
     #[cfg(target_arch = "x86_64")]

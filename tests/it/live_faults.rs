@@ -668,7 +668,7 @@ fn stopped_and_killed_gates_never_hold_up_decisions_and_discards_are_counted() {
     );
     // Every decision the stopped gate did not get was discarded for it and counted (the
     // killed gate's discards, before serve removed its dead node, come on top).
-    assert!(discarded >= st.decisions - got_stopped, "serve counted {discarded} discarded decision copies, the stopped gate alone missed {}: {s}", st.decisions - got_stopped);
+    assert!(discarded >= st.decisions - got_stopped, "serve counted {discarded} discarded decision copies, the stopped gate alone missed {}: serve {s}; stopped gate {g}", st.decisions - got_stopped);
     println!(
         "gate faults: discards for the killed gate: {}",
         discarded - (st.decisions - got_stopped)
