@@ -41,6 +41,7 @@ fn python_mirrors_match_layout_json() {
             "no:cacheprovider",
             "tests/test_layout.py",
             "tests/test_wire.py",
+            "tests/test_gate.py",
         ])
         .current_dir(&client)
         .env("GUVSORT_LAYOUT_JSON", &json_path)

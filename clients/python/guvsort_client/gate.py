@@ -68,6 +68,35 @@ class Tally:
             self.sorted.append([d.measurement_id, d.event_index])
 
 
+def receive(sub, reports, tally: Tally, count: int, idle: float, on_sort,
+            clock=time.monotonic) -> Optional[Any]:
+    """The gate's loop: decisions into ``tally`` (``on_sort`` for each SORT), until
+    ``count`` decisions (0: no limit) or ``idle`` seconds without one (0: never).
+    Returns the latest population report seen.
+
+    Idle is proven only by a wait that began after the timeout had run out and found
+    nothing: a process stopped after an empty wait (SIGSTOP, a debugger) resumes past
+    the timeout with its buffer full, and reads it first.
+    """
+    last_report = None
+    idle_since = clock()
+    while True:
+        timed_out = bool(idle) and clock() - idle_since >= idle
+        got = sub.wait(0.1)
+        for d in got:
+            tally.add(d)
+            if d.verdict == wire.Verdict.Sort:
+                on_sort(d)
+        for r in reports.poll():
+            last_report = r
+        if got:
+            idle_since = clock()
+        if count and tally.n >= count:
+            return last_report
+        if timed_out and not got:
+            return last_report
+
+
 def main(argv: Optional[List[str]] = None) -> int:
     p = argparse.ArgumentParser(prog="python -m guvsort_client.gate", description=__doc__.split("\n\n")[0])
     add_transport_args(p, "--from")
@@ -87,22 +116,8 @@ def main(argv: Optional[List[str]] = None) -> int:
           f"({args.transport})", file=sys.stderr, flush=True)
     tally = Tally()
     last_report = None
-    idle_since = time.monotonic()
     try:
-        while True:
-            got = sub.wait(0.1)
-            for d in got:
-                tally.add(d)
-                if d.verdict == wire.Verdict.Sort:
-                    trigger(d)
-            for r in reports.poll():
-                last_report = r
-            if got:
-                idle_since = time.monotonic()
-            if args.count and tally.n >= args.count:
-                break
-            if args.idle and time.monotonic() - idle_since >= args.idle:
-                break
+        last_report = receive(sub, reports, tally, args.count, args.idle, trigger)
     except KeyboardInterrupt:
         pass
     finally:
