@@ -168,6 +168,52 @@ mod tests {
     use super::*;
     use proptest::prelude::*;
 
+    /// Every medium goes to its code and back, and the code's dclab name is the
+    /// medium's name and parses to it (the wire's names and the viscosity model's
+    /// agree).
+    #[test]
+    fn medium_code_round_trip() {
+        for m in [
+            Medium::CellCarrier,
+            Medium::CellCarrierB,
+            Medium::Mc083,
+            Medium::Water,
+        ] {
+            let c = MediumCode::from(m);
+            assert_ne!(c, MediumCode::Unknown);
+            assert_eq!(Medium::try_from(c), Ok(m));
+            // proto cannot depend on core: two tables, held equal here.
+            let name = c.dclab_name().unwrap();
+            assert_eq!(name, m.to_string());
+            assert_eq!(name.parse::<Medium>().unwrap(), m, "{name}");
+        }
+        assert_eq!(
+            Medium::try_from(MediumCode::Unknown),
+            Err(MediumCode::Unknown)
+        );
+    }
+
+    /// A metadata set goes to a MeasurementInfo and back unchanged (NaN = unknown).
+    #[test]
+    fn measurement_info_round_trip() {
+        let meta = RawMeta {
+            pixel_size_um: Some(0.34),
+            flow_rate_ul_s: Some(0.04),
+            channel_width_um: Some(20.0),
+            medium: Some("CellCarrierB".into()),
+            temperature_c: Some(23.7),
+            viscosity_mpa_s: None,
+            ..RawMeta::default()
+        };
+        let back = raw_meta(&measurement_info(3, &meta, "x"));
+        assert_eq!(back.pixel_size_um, meta.pixel_size_um);
+        assert_eq!(back.flow_rate_ul_s, meta.flow_rate_ul_s);
+        assert_eq!(back.channel_width_um, meta.channel_width_um);
+        assert_eq!(back.medium, meta.medium);
+        assert_eq!(back.temperature_c, meta.temperature_c);
+        assert_eq!(back.viscosity_mpa_s, None);
+    }
+
     proptest! {
         /// Any length and values (the edges 0 and 0xFFFF among them): the points and
         /// maxima of the plain loop, from every build.
