@@ -167,22 +167,29 @@ fn finish_extent(
     (xmin, xmax, ymin, ymax): (i32, i32, i32, i32),
     small_area2: impl FnOnce() -> i64,
 ) -> Extent {
-    let small = (xmax as i64 - xmin as i64) < EXTENT_SMALL_SPAN
-        && (ymax as i64 - ymin as i64) < EXTENT_SMALL_SPAN
-        && poly.len() < EXTENT_MAX_POINTS;
-    let area2 = if poly.len() < 3 {
-        0
-    } else if small {
-        small_area2() as i128
-    } else {
-        signed_area2(poly)
-    };
-    Extent {
+    let mut e = Extent {
         xmin,
         xmax,
         ymin,
         ymax,
-        area2,
+        area2: 0,
+    };
+    if poly.len() >= 3 {
+        e.area2 = if e.small_spans() && poly.len() < EXTENT_MAX_POINTS {
+            small_area2() as i128
+        } else {
+            signed_area2(poly)
+        };
+    }
+    e
+}
+
+impl Extent {
+    /// Both spans below 2²⁰: coordinates relative to any point inside are below 2²⁰,
+    /// and their shoelace terms below 2⁴¹ ([`extent`], [`hull_metrics`]).
+    fn small_spans(&self) -> bool {
+        (self.xmax as i64 - self.xmin as i64) < EXTENT_SMALL_SPAN
+            && (self.ymax as i64 - self.ymin as i64) < EXTENT_SMALL_SPAN
     }
 }
 
@@ -275,10 +282,8 @@ pub struct HullMetrics {
 /// hull vertices about a quarter of the three loops' time. Other extents take the
 /// three functions.
 pub fn hull_metrics(hull: &[Point], ext: &Extent) -> HullMetrics {
-    let small = (ext.xmax as i64 - ext.xmin as i64) < EXTENT_SMALL_SPAN
-        && (ext.ymax as i64 - ext.ymin as i64) < EXTENT_SMALL_SPAN;
     let n = hull.len();
-    if !small || n < 3 {
+    if !ext.small_spans() || n < 3 {
         return HullMetrics {
             area: shoelace_area(hull),
             perimeter: perimeter(hull),
@@ -779,8 +784,6 @@ mod tests {
             prop_assert_eq!(a, b);
         }
 
-        /// [`extent`] is the bounding box and the exact shoelace sum, on
-        /// camera-sized coordinates (the `i64` sum) and on huge ones (the fallback).
         /// Spans of 1–200 columns, every column filled (as in a traced contour) or some
         /// left empty (a sampled curve): the filtered chain's hull is the sorted one,
         /// also with y scaled to the filter's ±2²⁸ bound and x shifted to ±2³⁰.
@@ -863,6 +866,8 @@ mod tests {
             prop_assert_eq!(bits(m.centroid), bits(centroid(&h)));
         }
 
+        /// [`extent`] is the bounding box and the exact shoelace sum, on
+        /// camera-sized coordinates (the `i64` sum) and on huge ones (the fallback).
         #[test]
         fn extent_is_the_box_and_the_exact_area(
             v in prop::collection::vec((-3000i32..3000, -3000i32..3000), 0..80),
