@@ -75,6 +75,27 @@
 //! on all events. Each event's and component's Newton search for the quadrature's
 //! centre starts from where it ended at the previous EM step.
 //!
+//! # Polish
+//! Near the optimum EM creeps along the likelihood's flat directions (the weight and
+//! spread of a weakly identified outlier component): on 20 000-event scenes the last
+//! three decades of the tolerance (gain per round 1e-6 → 1e-9) took as many E-steps
+//! as everything before. A run to the full tolerance (the best start's, and
+//! [`refine`]) therefore hands over, once a round gains less than [`POLISH_FROM`], to
+//! Newton steps in (μⱼ, ln σⱼ, ln(wⱼ/w₀)), with the gradient and the summed outer
+//! products of the events' scores — which the E-step computes from the same posterior
+//! moments as the M-step — for the negative Hessian (BHHH). A step is kept only if it
+//! does not lose likelihood (else halved, up to three times); the run ends when a kept
+//! step gains at most `tol` and its predicted gain ½·gᵀ·B⁻¹·g is below `tol` too, and
+//! goes back to EM if the steps stall (no step kept, a singular B). The fixed point is
+//! EM's: the zero of the same moment equations. Measured on 20 seeds × 4 scenes of
+//! 2000 events and 5 × 4 of 20 000, against EM alone to 1e-9: the likelihood within
+//! 4e-8 per event (within 5e-9 except on `drift`, where the two-component model does
+//! not fit and EM's own stopping point moves by as much), no run unconverged; the
+//! final runs on all of 20 000 events took 6–35 E-steps instead of 13–85 (the
+//! screening before them is unchanged), and the whole fit 8–33 % less time
+//! (`analyze` of a 20 000-event `mixed` file, 3 components: 0.81 → 0.69 s, medians of
+//! seven runs alternating with the build before).
+//!
 //! # Speed
 //! The adaptive rule runs four terms at a time in the lanes of one register
 //! (`adaptive_lanes`: four events under one component in the E-step, one event's
@@ -751,14 +772,18 @@ fn combine(
 }
 
 /// Options of the deconvolved fit. Defaults: `tol` 1e-9 (change of the mean
-/// log-likelihood per event, nats), `max_iter` 3000 EM steps, `var_floor` 1e-4
-/// ((ln N/m)²: sd ≥ 0.01), `threads` 1.
+/// log-likelihood per event, nats), `max_iter` 3000 E-steps, `var_floor` 1e-4
+/// ((ln N/m)²: sd ≥ 0.01), `polish` on, `threads` 1.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct DeconvOptions {
     pub tol: f64,
     pub max_iter: usize,
     pub var_floor: f64,
+    /// Whether a run to `tol` (not the screening) finishes with Newton steps once EM's
+    /// gain per round is below [`POLISH_FROM`] (module docs, "Polish"). Off: EM with
+    /// SQUAREM all the way, as before the polish existed (for comparisons).
+    pub polish: bool,
     /// Threads of the E-step (the batch analysis uses the machine's cores; the live
     /// sorter's warm-up and refit stay on one, beside the sort path). The fit is the
     /// same for any number: the E-step's sums are taken over fixed blocks of
@@ -773,6 +798,7 @@ impl Default for DeconvOptions {
             tol: 1e-9,
             max_iter: 3000,
             var_floor: 1e-4,
+            polish: true,
             threads: 1,
         }
     }
@@ -788,7 +814,8 @@ pub struct DeconvFit {
     pub log_likelihood: f64,
     /// `−2·n·log_likelihood + (3k − 1)·ln n`.
     pub bic: f64,
-    /// EM steps taken, over all starts (a SQUAREM cycle counts its three).
+    /// E-steps taken, over all starts (a SQUAREM cycle counts its three, a Newton step of
+    /// the polish one per trial point).
     pub n_iter: usize,
     pub converged: bool,
     pub n_events: usize,
@@ -817,6 +844,38 @@ impl P {
         }
         p
     }
+    /// `lam`·`d` added to the parameters of [`Scores`] (μⱼ, ln σⱼ, ln(wⱼ/w₀)), the sds
+    /// kept at the floor, the weights ≥ 1e-300 and normalised; `None` when not finite.
+    fn newton_moved(&self, d: &[f64; MAX_PARAMS], lam: f64, floor: f64) -> Option<P> {
+        let k = self.k;
+        let mut t = *self;
+        let mut logit = [0.0; MAX_COMPONENTS];
+        for j in 0..k {
+            t.m[j] = self.m[j] + lam * d[j];
+            t.s[j] = (self.s[j].ln() + lam * d[k + j])
+                .clamp(-300.0, 300.0)
+                .exp()
+                .max(floor.sqrt());
+        }
+        for j in 1..k {
+            logit[j] = (self.w[j] / self.w[0]).ln() + lam * d[2 * k + j - 1];
+        }
+        let mx = logit[..k].iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let mut tw = 0.0;
+        for (w, l) in t.w[..k].iter_mut().zip(&logit[..k]) {
+            *w = (l - mx).exp().max(1e-300);
+            tw += *w;
+        }
+        if !(tw.is_finite() && tw > 0.0)
+            || t.m[..k].iter().any(|m| !m.is_finite())
+            || t.s[..k].iter().any(|s| !s.is_finite())
+        {
+            return None;
+        }
+        t.w[..k].iter_mut().for_each(|w| *w /= tw);
+        Some(t)
+    }
+
     /// (ln w, μ, ln σ) as a flat vector for SQUAREM.
     fn to_vec(self, out: &mut [f64; 3 * MAX_COMPONENTS]) {
         for j in 0..self.k {
@@ -858,13 +917,71 @@ impl P {
 pub const E_BLOCK: usize = 256;
 
 /// The E-step's sums over some events: Σq, Σq·E[u], Σq·(Var + E²[u]) per component
-/// and Σ ln p(d).
+/// and Σ ln p(d); and, for the polish, the events' scores summed ([`Scores`]).
 #[derive(Clone, Copy)]
 struct Sums {
     n: [f64; MAX_COMPONENTS],
     s1: [f64; MAX_COMPONENTS],
     s2: [f64; MAX_COMPONENTS],
     ll: f64,
+    scores: Scores,
+}
+
+/// Free parameters of the polish for k components: μⱼ (k), ln σⱼ (k) and the logits
+/// ln(wⱼ/w₀) for j ≥ 1 (k − 1).
+const MAX_PARAMS: usize = 3 * MAX_COMPONENTS - 1;
+
+/// Σᵢ sᵢ and Σᵢ sᵢ·sᵢᵀ over events, sᵢ the gradient of ln p(dᵢ) in the polish's
+/// parameters ([`MAX_PARAMS`]; the lower triangle of the outer products, row-major
+/// np×np in the first np² entries). Σ sᵢ is the gradient of the log-likelihood, and
+/// Σ sᵢ·sᵢᵀ estimates its negative Hessian (the information, BHHH).
+#[derive(Clone, Copy)]
+struct Scores {
+    g: [f64; MAX_PARAMS],
+    b: [f64; MAX_PARAMS * MAX_PARAMS],
+}
+
+impl Scores {
+    const ZERO: Scores = Scores {
+        g: [0.0; MAX_PARAMS],
+        b: [0.0; MAX_PARAMS * MAX_PARAMS],
+    };
+
+    /// Adds one event's score from its responsibilities `q`, posterior means `eu` and
+    /// variances `vu` under `c` (`inv_var[j]` = 1/σⱼ²):
+    /// ∂ ln p/∂μⱼ = qⱼ·(E[u|j] − μⱼ)/σⱼ², ∂ ln p/∂ ln σⱼ = qⱼ·((Var[u|j] + (E[u|j] − μⱼ)²)/σⱼ² − 1),
+    /// ∂ ln p/∂ ln(wⱼ/w₀) = qⱼ − wⱼ.
+    #[inline(always)]
+    fn add_event(&mut self, c: &Comps, inv_var: &[f64], q: &[f64], eu: &[f64], vu: &[f64]) {
+        let k = q.len();
+        let np = 3 * k - 1;
+        let mut sc = [0.0; MAX_PARAMS];
+        for j in 0..k {
+            let z = eu[j] - c.mu[j];
+            sc[j] = q[j] * z * inv_var[j];
+            sc[k + j] = q[j] * ((vu[j] + z * z) * inv_var[j] - 1.0);
+        }
+        for j in 1..k {
+            sc[2 * k + j - 1] = q[j] - c.w[j];
+        }
+        for a in 0..np {
+            self.g[a] += sc[a];
+            let row = &mut self.b[a * np..a * np + a + 1];
+            for (b, &s) in row.iter_mut().zip(&sc[..=a]) {
+                *b += sc[a] * s;
+            }
+        }
+    }
+
+    fn add(&mut self, o: &Scores, k: usize) {
+        let np = 3 * k - 1;
+        for (a, b) in self.g[..np].iter_mut().zip(&o.g[..np]) {
+            *a += b;
+        }
+        for (a, b) in self.b[..np * np].iter_mut().zip(&o.b[..np * np]) {
+            *a += b;
+        }
+    }
 }
 
 impl Sums {
@@ -873,6 +990,7 @@ impl Sums {
         s1: [0.0; MAX_COMPONENTS],
         s2: [0.0; MAX_COMPONENTS],
         ll: 0.0,
+        scores: Scores::ZERO,
     };
 
     /// Adds one event: its log-density `lp` and, for each of the k components, its
@@ -890,20 +1008,23 @@ impl Sums {
         }
     }
 
-    fn add(&mut self, o: &Sums, k: usize) {
+    fn add(&mut self, o: &Sums, k: usize, scores: bool) {
         for j in 0..k {
             self.n[j] += o.n[j];
             self.s1[j] += o.s1[j];
             self.s2[j] += o.s2[j];
         }
         self.ll += o.ll;
+        if scores {
+            self.scores.add(&o.scores, k);
+        }
     }
 }
 
 /// One EM step from `p` on `threads` threads (`scratch`: one [`Sums`] per block, reused
 /// across steps; `modes`: each event's and component's last quadrature centre,
 /// `modes[i·k + j]`, updated); returns the new parameters and the mean log-likelihood
-/// of `p`.
+/// of `p`, and writes the events' [`Scores`] at `p` to `scores` when given.
 fn em_step(
     obs: &[DeformObs],
     p: &P,
@@ -911,7 +1032,9 @@ fn em_step(
     threads: usize,
     scratch: &mut [Sums],
     modes: &mut [f64],
+    scores: Option<&mut Scores>,
 ) -> (P, f64) {
+    let with_scores = scores.is_some();
     let k = p.k;
     let blocks = obs.len().div_ceil(E_BLOCK);
     let scratch = &mut scratch[..blocks];
@@ -934,7 +1057,7 @@ fn em_step(
             .zip(modes.chunks_mut(E_BLOCK * k))
             .zip(outs.iter_mut())
         {
-            *out = block_sums(b, comps, md);
+            *out = block_sums(b, comps, md, with_scores);
         }
     };
     if threads == 1 {
@@ -974,7 +1097,10 @@ fn em_step(
         ..Sums::ZERO
     };
     for b in scratch.iter() {
-        t.add(b, k);
+        t.add(b, k, with_scores);
+    }
+    if let Some(sc) = scores {
+        *sc = t.scores;
     }
     let tot: f64 = t.n[..k].iter().sum();
     let mut out = *p;
@@ -989,7 +1115,7 @@ fn em_step(
 
 avx2_dispatch! {
     /// The E-step's sums over `obs` under `c`, in event order (`modes`: as in [`em_step`],
-    /// for these events).
+    /// for these events), with the events' [`Scores`] when `scores`.
     ///
     /// On x86-64 with AVX2 the same code compiled for it: its loops over a rule's nodes
     /// (the exponentials of [`super::fast_exp`]) run four lanes wide instead of two. The
@@ -999,8 +1125,13 @@ avx2_dispatch! {
         obs: &[DeformObs],
         c: &Comps,
         modes: &mut [f64],
+        scores: bool,
     ) -> Sums {
         let k = c.w.len();
+        let mut inv_var = [0.0; MAX_COMPONENTS];
+        for (v, s) in inv_var.iter_mut().zip(c.sd) {
+            *v = 1.0 / (s * s);
+        }
         let mut q = [0.0; MAX_COMPONENTS];
         let mut eu = [0.0; MAX_COMPONENTS];
         let mut vu = [0.0; MAX_COMPONENTS];
@@ -1019,6 +1150,9 @@ avx2_dispatch! {
                 let r = &raws[i * k..(i + 1) * k];
                 let (_, lp) = combine(&evs[i], c, r, &mut q[..k], &mut eu[..k], &mut vu[..k]);
                 acc.add_event(lp, &q[..k], &eu[..k], &vu[..k]);
+                if scores {
+                    acc.scores.add_event(c, &inv_var[..k], &q[..k], &eu[..k], &vu[..k]);
+                }
             }
         }
         acc
@@ -1105,6 +1239,10 @@ struct EmRun {
 /// likelihoods) the run stops early, `merged`, once its parameters are [`near`] one
 /// of them at a lower likelihood: it is on its way to an answer already known, and
 /// finishing it would only pay again for that answer.
+///
+/// A `strict` run with `opts.polish` (and a `tol` below [`POLISH_FROM`]) hands over to
+/// [`newton`] once a round gains less than [`POLISH_FROM`]; if the Newton steps stall,
+/// EM goes on from where they stopped, without polishing again.
 fn run_em(
     obs: &[DeformObs],
     mut p: P,
@@ -1118,6 +1256,8 @@ fn run_em(
     let mut steps = 0;
     let mut prev_ll = f64::NEG_INFINITY;
     let mut rejected = false;
+    let mut polish = strict && opts.polish && opts.tol < POLISH_FROM;
+    let mut scores = Scores::ZERO;
     let (mut t0, mut t1, mut t2, mut tn) = (
         [0.0; 3 * MAX_COMPONENTS],
         [0.0; 3 * MAX_COMPONENTS],
@@ -1133,7 +1273,10 @@ fn run_em(
         merged,
     };
     loop {
-        let (p1, ll0) = em_step(obs, &p, floor, threads, &mut scratch, &mut modes);
+        // (The scores at the start of a round cost about 2 % of the round; they are
+        // what the polish starts from.)
+        let sc = polish.then_some(&mut scores);
+        let (p1, ll0) = em_step(obs, &p, floor, threads, &mut scratch, &mut modes, sc);
         steps += 1;
         let gain = ll0 - prev_ll;
         if gain.abs() <= opts.tol && !rejected {
@@ -1145,7 +1288,26 @@ fn run_em(
         if known.iter().any(|(kp, kll)| ll0 < *kll && near(&p, kp)) {
             return end(p, ll0, steps, false, true);
         }
-        let (p2, ll1) = em_step(obs, &p1, floor, threads, &mut scratch, &mut modes);
+        if polish && gain.abs() <= POLISH_FROM && !rejected {
+            let mut ws = Work {
+                obs,
+                opts,
+                scratch: &mut scratch,
+                modes: &mut modes,
+                steps: &mut steps,
+            };
+            match newton(&mut ws, p, ll0, &scores) {
+                (q, ll, Some(converged)) => return end(q, ll, steps, converged, false),
+                (q, _, None) => {
+                    // Stalled: EM from there, judged afresh.
+                    polish = false;
+                    p = q;
+                    prev_ll = f64::NEG_INFINITY;
+                    continue;
+                }
+            }
+        }
+        let (p2, ll1) = em_step(obs, &p1, floor, threads, &mut scratch, &mut modes, None);
         steps += 1;
         p.to_vec(&mut t0);
         p1.to_vec(&mut t1);
@@ -1169,7 +1331,7 @@ fn run_em(
             }
             if let Some(pe) = P::from_vec(k, &tn, floor) {
                 // Stabilise with one EM step; keep it only if it did not lose likelihood.
-                let (ps, lle) = em_step(obs, &pe, floor, threads, &mut scratch, &mut modes);
+                let (ps, lle) = em_step(obs, &pe, floor, threads, &mut scratch, &mut modes, None);
                 steps += 1;
                 if lle.is_finite() && lle >= ll1 {
                     next = ps;
@@ -1182,6 +1344,144 @@ fn run_em(
         prev_ll = ll0;
         p = next;
     }
+}
+
+/// Gain per EM round (mean log-likelihood, nats per event) below which a run to a
+/// tighter `tol` goes on with Newton steps (module docs, "Polish"). Measured on six runs of 20 000-event
+/// `mixed`, `dopc` and `smchol` scenes: handing over at 1e-4, 1e-5 or 1e-6 all end
+/// within 2e-9 of plain EM's optimum at tol 1e-9, in 2–7 Newton steps; from 1e-4 with
+/// the fewest E-steps in all (17–28 against plain EM's 25–79).
+pub const POLISH_FROM: f64 = 1e-4;
+
+/// Trial points of one Newton step: the full step, then halved up to this many − 1 times.
+const LINE_SEARCH: usize = 4;
+/// Newton steps of one polish at most (it usually needs 2–7).
+const NEWTON_STEPS: usize = 30;
+
+/// What [`newton`] works with: the events, the options, the E-step's buffers and the
+/// run's count of E-steps.
+struct Work<'a, 'o> {
+    obs: &'o [DeformObs],
+    opts: &'a DeconvOptions,
+    scratch: &'a mut [Sums],
+    modes: &'a mut [f64],
+    steps: &'a mut usize,
+}
+
+/// The polish: Newton steps on the log-likelihood from `p` (mean log-likelihood `ll`,
+/// events' scores `scores` there), in the parameters of [`Scores`], with the summed
+/// outer product of the events' scores for the negative Hessian (BHHH: Berndt, Hall,
+/// Hall & Hausman 1974). EM creeps along the likelihood's flat directions (a weakly
+/// identified outlier component) at a rate that the acceleration only partly cures;
+/// the Newton step takes them at once, and near the optimum each step gains one to two
+/// orders of magnitude. Each trial point costs one E-step (which also gives its scores);
+/// a step is kept when it does not lose likelihood, else halved ([`LINE_SEARCH`]).
+///
+/// Returns the last point kept, its mean log-likelihood, and `Some(true)` when a kept
+/// step gained at most `tol` (a full step, or one whose predicted gain ½·gᵀ·d is below
+/// `tol` too) or no step is kept and the predicted gain is below `tol`, `Some(false)`
+/// at `max_iter`, `None` when it stalls (no step kept, a singular information or
+/// [`NEWTON_STEPS`] steps).
+fn newton(w: &mut Work, mut p: P, mut ll: f64, scores: &Scores) -> (P, f64, Option<bool>) {
+    let (k, n) = (p.k, w.obs.len() as f64);
+    let np = 3 * k - 1;
+    let (floor, threads, tol) = (w.opts.var_floor, w.opts.threads, w.opts.tol);
+    let mut sc = *scores;
+    for _ in 0..NEWTON_STEPS {
+        if *w.steps >= w.opts.max_iter {
+            return (p, ll, Some(false));
+        }
+        let Some(d) = newton_direction(&sc, np) else {
+            return (p, ll, None);
+        };
+        let predicted = 0.5
+            * sc.g[..np]
+                .iter()
+                .zip(&d[..np])
+                .map(|(g, d)| g * d)
+                .sum::<f64>()
+            / n;
+        let mut lam = 1.0;
+        let mut kept = None;
+        for _ in 0..LINE_SEARCH {
+            if let Some(t) = p.newton_moved(&d, lam, floor) {
+                let mut sc2 = Scores::ZERO;
+                let (_, ll2) = em_step(
+                    w.obs,
+                    &t,
+                    floor,
+                    threads,
+                    w.scratch,
+                    w.modes,
+                    Some(&mut sc2),
+                );
+                *w.steps += 1;
+                if ll2.is_finite() && ll2 >= ll {
+                    kept = Some((t, ll2, sc2));
+                    break;
+                }
+                if *w.steps >= w.opts.max_iter {
+                    return (p, ll, Some(false));
+                }
+            }
+            lam *= 0.5;
+        }
+        let Some((t, ll2, sc2)) = kept else {
+            return (p, ll, None);
+        };
+        let gain = ll2 - ll;
+        (p, ll, sc) = (t, ll2, sc2);
+        if gain <= tol && predicted <= tol {
+            return (p, ll, Some(true));
+        }
+    }
+    (p, ll, None)
+}
+
+/// The Newton direction d = B⁻¹·g for the scores' B (lower triangle) and g, by
+/// Cholesky; `None` when B is not positive definite to working precision (a pivot
+/// below 1e-12 of the largest diagonal entry: a parameter the events say nothing about,
+/// such as the weight of an emptied component).
+fn newton_direction(sc: &Scores, np: usize) -> Option<[f64; MAX_PARAMS]> {
+    let b = &sc.b;
+    let big = (0..np).map(|a| b[a * np + a]).fold(0.0, f64::max);
+    if !(big > 0.0 && big.is_finite()) {
+        return None;
+    }
+    let mut l = [0.0; MAX_PARAMS * MAX_PARAMS];
+    for i in 0..np {
+        for j in 0..=i {
+            let mut sum = b[i * np + j];
+            for m in 0..j {
+                sum -= l[i * np + m] * l[j * np + m];
+            }
+            if i == j {
+                if !(sum > 1e-12 * big) {
+                    return None;
+                }
+                l[i * np + i] = sum.sqrt();
+            } else {
+                l[i * np + j] = sum / l[j * np + j];
+            }
+        }
+    }
+    let mut y = [0.0; MAX_PARAMS];
+    for i in 0..np {
+        let mut s = sc.g[i];
+        for m in 0..i {
+            s -= l[i * np + m] * y[m];
+        }
+        y[i] = s / l[i * np + i];
+    }
+    let mut x = [0.0; MAX_PARAMS];
+    for i in (0..np).rev() {
+        let mut s = y[i];
+        for m in i + 1..np {
+            s -= l[m * np + i] * x[m];
+        }
+        x[i] = s / l[i * np + i];
+    }
+    x[..np].iter().all(|v| v.is_finite()).then_some(x)
 }
 
 /// How close (components matched by rank of mean) a run must come to a known optimum
@@ -1664,6 +1964,124 @@ mod tests {
         assert!((again.model.means()[1] - r.model.means()[1]).abs() < 1e-3);
     }
 
+    /// The scores are the gradient of the log-likelihood: against central differences
+    /// of the E-step's log-likelihood in each of the polish's parameters (μⱼ, ln σⱼ,
+    /// ln(wⱼ/w₀)), at a point away from the optimum; their outer products give a
+    /// positive definite matrix (a Newton direction exists).
+    #[test]
+    fn scores_are_the_gradient_of_the_log_likelihood() {
+        let obs = cycled_obs(
+            3,
+            1500,
+            &[0.9, -1.7, -1.7, -3.0],
+            0.35,
+            (60.0, 225.0),
+            |_| 1.1e-3,
+        );
+        let g = Gmm::new(
+            vec![0.15, 0.5, 0.35],
+            vec![-2.8, -1.6, 0.8],
+            vec![0.6, 0.3, 0.35],
+        )
+        .unwrap();
+        let p = P::from_gmm(&g, 1e-4);
+        let (k, np, n) = (3, 8, obs.len() as f64);
+        let total_ll = |q: &P| {
+            let mut scratch = vec![Sums::ZERO; obs.len().div_ceil(E_BLOCK)];
+            let mut modes = vec![f64::NAN; obs.len() * k];
+            em_step(&obs, q, 1e-4, 1, &mut scratch, &mut modes, None).1 * n
+        };
+        let mut sc = Scores::ZERO;
+        let mut scratch = vec![Sums::ZERO; obs.len().div_ceil(E_BLOCK)];
+        let mut modes = vec![f64::NAN; obs.len() * k];
+        em_step(&obs, &p, 1e-4, 1, &mut scratch, &mut modes, Some(&mut sc));
+        let h = 1e-5;
+        for a in 0..np {
+            let mut d = [0.0; MAX_PARAMS];
+            d[a] = 1.0;
+            let up = p.newton_moved(&d, h, 1e-4).unwrap();
+            let down = p.newton_moved(&d, -h, 1e-4).unwrap();
+            let numeric = (total_ll(&up) - total_ll(&down)) / (2.0 * h);
+            // The logits' scores are qⱼ − wⱼ, exact; those of μ and ln σ are built from
+            // the rule's posterior moments, which are as accurate as the rule (the
+            // variance's to a few 1e-4 of it here), not from the derivative of its
+            // integral. EM's fixed point is the zero of the same moments.
+            let rel = if a >= 2 * k { 1e-7 } else { 1e-3 };
+            assert!(
+                (sc.g[a] - numeric).abs() <= rel * numeric.abs().max(1.0),
+                "parameter {a}: score {} vs central difference {numeric}",
+                sc.g[a]
+            );
+            assert!(sc.b[a * np + a] > 0.0);
+        }
+        assert!(newton_direction(&sc, np).is_some());
+    }
+
+    /// The polish ends at EM's optimum: on three populations with a weak outlier
+    /// component (the flat direction EM creeps along), the polished fit's likelihood is
+    /// that of EM run to a thousand times tighter a tolerance without it, to 1e-9, its
+    /// parameters within 1e-3 (means in sds, sds and weights relative), in fewer
+    /// E-steps than EM to the default tolerance; and a refine from a point off the
+    /// optimum lands there too.
+    #[test]
+    fn polish_reaches_the_em_optimum() {
+        // 5 % outliers, the rest soft and stiff in equal parts.
+        let means: Vec<f64> = (0..20)
+            .map(|i| match i {
+                0 => -3.0,
+                i if i % 2 == 0 => 0.9,
+                _ => -1.7,
+            })
+            .collect();
+        let obs = cycled_obs(8, 4000, &means, 0.3, (60.0, 225.0), |_| 1.1e-3);
+        let starts = default_starts(&obs, 3, None);
+        let em = |tol| DeconvOptions {
+            tol,
+            polish: false,
+            ..DeconvOptions::default()
+        };
+        let reference = fit_from_starts(&obs, &starts, &em(1e-12)).unwrap();
+        let plain_em = fit_from_starts(&obs, &starts, &em(1e-9)).unwrap();
+        let polished = fit_from_starts(&obs, &starts, &DeconvOptions::default()).unwrap();
+        assert!(reference.converged && polished.converged);
+        assert!(
+            (polished.log_likelihood - reference.log_likelihood).abs() < 1e-9,
+            "{} vs {}",
+            polished.log_likelihood,
+            reference.log_likelihood
+        );
+        let close = |f: &DeconvFit| {
+            (0..3).all(|j| {
+                let (a, b) = (&f.model, &reference.model);
+                (a.means()[j] - b.means()[j]).abs() / b.sds()[j] < 1e-3
+                    && (a.sds()[j] / b.sds()[j] - 1.0).abs() < 1e-3
+                    && (a.weights()[j] / b.weights()[j] - 1.0).abs() < 1e-3
+            })
+        };
+        assert!(
+            close(&polished),
+            "{:?} vs {:?}",
+            polished.model,
+            reference.model
+        );
+        assert!(
+            polished.n_iter < plain_em.n_iter,
+            "{} E-steps polished, {} without",
+            polished.n_iter,
+            plain_em.n_iter
+        );
+        let off = Gmm::new(
+            reference.model.weights().to_vec(),
+            reference.model.means().iter().map(|m| m + 0.05).collect(),
+            reference.model.sds().iter().map(|s| s * 1.1).collect(),
+        )
+        .unwrap();
+        let r = refine(&obs, &off, &DeconvOptions::default()).unwrap();
+        assert!(r.converged);
+        assert!((r.log_likelihood - reference.log_likelihood).abs() < 1e-9);
+        assert!(close(&r));
+    }
+
     /// The E-step's posteriors (the integrals' logarithms deferred to one per event)
     /// are those of the terms' log-densities combined in log space.
     #[test]
@@ -1889,12 +2307,15 @@ mod tests {
         sd: [1.2, 0.3, 0.25],
     };
 
-    /// The bits of three components' sums and the log-likelihood, to compare exactly.
+    /// The bits of three components' sums, the log-likelihood and the scores (zero
+    /// where not asked for), to compare exactly.
     fn sums_bits(s: &Sums) -> Vec<u64> {
         let mut v = vec![s.ll.to_bits()];
         for j in 0..3 {
             v.extend([s.n[j].to_bits(), s.s1[j].to_bits(), s.s2[j].to_bits()]);
         }
+        v.extend(s.scores.g[..8].iter().map(|x| x.to_bits()));
+        v.extend(s.scores.b[..64].iter().map(|x| x.to_bits()));
         v
     }
 
@@ -1955,7 +2376,7 @@ mod tests {
         let mut modes = vec![f64::NAN; obs.len() * 3];
         let mut ref_modes = modes.clone();
         for _ in 0..2 {
-            let got = block_sums_generic(&obs, &c, &mut modes);
+            let got = block_sums_generic(&obs, &c, &mut modes, false);
             let mut want = Sums::ZERO;
             let (mut q, mut eu, mut vu) = ([0.0; 3], [0.0; 3], [0.0; 3]);
             for (o, md) in obs.iter().zip(ref_modes.chunks_mut(3)) {
@@ -2046,16 +2467,16 @@ mod tests {
         let c = THREE.comps();
         let mut m1 = vec![f64::NAN; obs.len() * 3];
         let mut m2 = m1.clone();
-        let generic_cold = block_sums_generic(&obs, &c, &mut m1);
+        let generic_cold = block_sums_generic(&obs, &c, &mut m1, true);
         assert!(generic_cold.ll.is_finite());
-        let generic_warm = block_sums_generic(&obs, &c, &mut m1);
+        let generic_warm = block_sums_generic(&obs, &c, &mut m1, true);
         #[cfg(target_arch = "x86_64")]
         if std::arch::is_x86_feature_detected!("avx2") {
             // SAFETY: the CPU has AVX2.
             let (cold, warm) = unsafe {
                 (
-                    block_sums_avx2(&obs, &c, &mut m2),
-                    block_sums_avx2(&obs, &c, &mut m2),
+                    block_sums_avx2(&obs, &c, &mut m2, true),
+                    block_sums_avx2(&obs, &c, &mut m2, true),
                 )
             };
             assert_eq!(sums_bits(&cold), sums_bits(&generic_cold));
@@ -2068,7 +2489,7 @@ mod tests {
         }
         // Without AVX2 the dispatch takes the generic code.
         assert_eq!(
-            sums_bits(&block_sums(&obs, &c, &mut m2)),
+            sums_bits(&block_sums(&obs, &c, &mut m2, true)),
             sums_bits(&generic_cold)
         );
     }
