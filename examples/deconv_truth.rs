@@ -1,7 +1,8 @@
 //! The deconvolved mixture against the simulator's truth, over seeds: per vesicle
 //! class the fitted sd and mean of ln K against those of the true K of the events the
 //! batch put in that class, the plain mixture beside it, classification against the
-//! truth, and the number of components `auto` picks. `cargo run --release --example
+//! truth (over all events, the outlier class included, and over the vesicle events
+//! alone; for both models), and the number of components `auto` picks. `cargo run --release --example
 //! deconv_truth -- [SEEDS] [N] [lattice]`.
 //!
 //! `lattice`: each event's area is replaced by the lattice count of its hull (the
@@ -48,6 +49,11 @@ fn main() {
         let (mut worst_sd, mut worst_mean, mut auto_ok, mut worst_class) =
             (0.0f64, 0.0f64, 0, 1.0f64);
         let mut worst_plain_sd = 0.0f64;
+        // Classification of the plain mixture, and over vesicle events only (true class
+        // 1 or 2), for each model: worst seed, and seeds where the deconvolved is at
+        // least as good as the plain mixture.
+        let (mut worst_plain_class, mut worst_ves, mut worst_plain_ves) = (1.0f64, 1.0f64, 1.0f64);
+        let mut not_worse = 0;
         for seed in 0..seeds {
             let sim = simulate(scene, n, seed);
             let meas = Measurement::resolve(&sim.meta, &Overrides::default()).unwrap();
@@ -63,6 +69,7 @@ fn main() {
                 }
             }
             let mut line = format!("{} seed {seed:>2}:", scene.name());
+            let mut class_by_model = [0.0f64; 2];
             for model in [MixtureKind::Deconvolved, MixtureKind::Plain] {
                 let cfg = AnalysisConfig {
                     components: Components::Fixed(k_true),
@@ -71,6 +78,7 @@ fn main() {
                 };
                 let r = analysis::analyze(&feats, &meas, &cfg).unwrap();
                 let (mut right, mut total) = (0usize, 0usize);
+                let (mut right_ves, mut total_ves) = (0usize, 0usize);
                 for (c, p) in r.populations.iter().enumerate() {
                     if p.role != Role::Vesicle {
                         continue;
@@ -126,13 +134,28 @@ fn main() {
                         };
                         total += 1;
                         right += usize::from(c == want);
+                        if tc != 0 {
+                            total_ves += 1;
+                            right_ves += usize::from(c == want);
+                        }
                     }
                 }
+                let (all, ves) = (
+                    right as f64 / total as f64,
+                    right_ves as f64 / total_ves.max(1) as f64,
+                );
                 if model == MixtureKind::Deconvolved {
-                    worst_class = worst_class.min(right as f64 / total as f64);
+                    worst_class = worst_class.min(all);
+                    worst_ves = worst_ves.min(ves);
+                    class_by_model[0] = all;
+                } else {
+                    worst_plain_class = worst_plain_class.min(all);
+                    worst_plain_ves = worst_plain_ves.min(ves);
+                    class_by_model[1] = all;
                 }
-                line += &format!(" class {:.4};", right as f64 / total as f64);
+                line += &format!(" class {all:.4} (vesicles {ves:.4});");
             }
+            not_worse += usize::from(class_by_model[0] >= class_by_model[1]);
             let cfg = AnalysisConfig {
                 components: Components::Auto { max: 4 },
                 ..AnalysisConfig::default()
@@ -143,6 +166,6 @@ fn main() {
             line += &format!(" auto k {k}");
             println!("{line}");
         }
-        println!("SUMMARY {}: deconvolved worst |sd err| {:.1}%, worst |mean err| {:.2}% (K), plain worst |sd err| {:.0}%, auto right {auto_ok}/{seeds}, worst classification {:.4}", scene.name(), 100.0 * worst_sd, 100.0 * worst_mean, 100.0 * worst_plain_sd, worst_class);
+        println!("SUMMARY {}: deconvolved worst |sd err| {:.1}%, worst |mean err| {:.2}% (K), plain worst |sd err| {:.0}%, auto right {auto_ok}/{seeds}, worst classification {:.4} (vesicles {:.4}), plain {:.4} (vesicles {:.4}), deconvolved at least as good as plain on {not_worse}/{seeds} seeds", scene.name(), 100.0 * worst_sd, 100.0 * worst_mean, 100.0 * worst_plain_sd, worst_class, worst_ves, worst_plain_class, worst_plain_ves);
     }
 }
