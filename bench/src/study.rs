@@ -44,17 +44,31 @@ impl StudyScene {
             None => self.scene.name().to_string(),
         }
     }
-    /// A scene by name, as the study examples take it: a simulator scene name, or
-    /// `mixed10` for `mixed` with 10 % outliers (the issue-10 variant).
+    /// A scene by name, as the study examples take it: a simulator scene name,
+    /// `SCENE-outliersN` ([`label`](Self::label)'s form: the scene with N % outliers),
+    /// or `mixed10` for `mixed-outliers10` (the issue-10 variant).
     ///
     /// # Errors
-    /// The simulator's message for an unknown name.
+    /// The simulator's message for an unknown scene, or a bad outlier share.
     pub fn parse(name: &str) -> Result<StudyScene, String> {
-        if name == "mixed10" {
-            return Ok(StudyScene {
-                scene: Scene::Mixed,
-                unsteady_fraction: Some(0.10),
-            });
+        let name = if name == "mixed10" {
+            "mixed-outliers10"
+        } else {
+            name
+        };
+        if let Some((scene, pct)) = name.rsplit_once("-outliers") {
+            let pct: f64 = pct
+                .parse()
+                .ok()
+                .filter(|p: &f64| (0.0..=100.0).contains(p))
+                .ok_or_else(|| format!("{name:?}: the outlier share must be 0–100 (%)"))?;
+            return scene
+                .parse::<Scene>()
+                .map(|scene| StudyScene {
+                    scene,
+                    unsteady_fraction: Some(pct / 100.0),
+                })
+                .map_err(|e| e.to_string());
         }
         name.parse::<Scene>()
             .map(StudyScene::plain)
@@ -565,4 +579,31 @@ pub fn prior_model(sim: &SimMeasurement, cfg: &SorterConfig) -> Result<Gmm> {
     let a = analysis::analyze(&feats, &meas, &acfg).map_err(|e| anyhow!("{e}"))?;
     a.model
         .ok_or_else(|| anyhow!("the batch analysis gave no mixture model"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// What `label` prints, `parse` reads back; `mixed10` is the issue-10 variant's
+    /// short name; a share outside 0–100 % is refused with the name.
+    #[test]
+    fn scene_labels_parse_back() {
+        let ten = StudyScene::parse("mixed10").unwrap();
+        assert_eq!(
+            (ten.scene, ten.unsteady_fraction),
+            (Scene::Mixed, Some(0.10))
+        );
+        assert_eq!(ten.label(), "mixed-outliers10");
+        for s in [ten, StudyScene::plain(Scene::Dopc)] {
+            let back = StudyScene::parse(&s.label()).unwrap();
+            assert_eq!(
+                (back.scene, back.unsteady_fraction),
+                (s.scene, s.unsteady_fraction)
+            );
+        }
+        let e = StudyScene::parse("dopc-outliers150").unwrap_err();
+        assert!(e.contains("dopc-outliers150") && e.contains("0–100"), "{e}");
+        assert!(StudyScene::parse("nope-outliers5").is_err());
+    }
 }
