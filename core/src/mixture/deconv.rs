@@ -78,23 +78,29 @@
 //! # Polish
 //! Near the optimum EM creeps along the likelihood's flat directions (the weight and
 //! spread of a weakly identified outlier component): on 20 000-event scenes the last
-//! three decades of the tolerance (gain per round 1e-6 → 1e-9) took as many E-steps
-//! as everything before. A run to the full tolerance (the best start's, and
-//! [`refine`]) therefore hands over, once a round gains less than [`POLISH_FROM`], to
-//! Newton steps in (μⱼ, ln σⱼ, ln(wⱼ/w₀)), with the gradient and the summed outer
-//! products of the events' scores — which the E-step computes from the same posterior
-//! moments as the M-step — for the negative Hessian (BHHH). A step is kept only if it
-//! does not lose likelihood (else halved, up to three times); the run ends when a kept
-//! step gains at most `tol` and its predicted gain ½·gᵀ·B⁻¹·g is below `tol` too, and
-//! goes back to EM if the steps stall (no step kept, a singular B). The fixed point is
-//! EM's: the zero of the same moment equations. Measured on 20 seeds × 4 scenes of
-//! 2000 events and 5 × 4 of 20 000, against EM alone to 1e-9: the likelihood within
-//! 4e-8 per event (within 5e-9 except on `drift`, where the two-component model does
-//! not fit and EM's own stopping point moves by as much), no run unconverged; the
-//! final runs on all of 20 000 events took 6–35 E-steps instead of 13–85 (the
-//! screening before them is unchanged), and the whole fit 8–33 % less time
-//! (`analyze` of a 20 000-event `mixed` file, 3 components: 0.81 → 0.69 s, medians of
-//! seven runs alternating with the build before).
+//! three decades of the tolerance (gain per round 1e-6 → 1e-9) took as many E-steps as
+//! everything before. A run to the full tolerance (the best start's, and [`refine`])
+//! therefore hands over, once a round gains less than [`POLISH_FROM`], to Newton steps
+//! in (μⱼ, ln σⱼ, ln(wⱼ/w₀)), with the gradient and the summed outer products of the
+//! events' scores — which the E-step computes from the same posterior moments as the
+//! M-step — for the negative Hessian (BHHH). A step is kept only if it does not lose
+//! likelihood (else halved, up to three times); the run ends when a kept step gains at
+//! most `tol`, its predicted gain ½·gᵀ·B⁻¹·g is below `tol` too, and one EM step from
+//! there gains at most `tol` as well (where B overstates the curvature — a few very
+//! precise events a model cannot explain — Newton steps shrink while EM still gains).
+//! Otherwise — a step longer than 0.1 sd, no step kept, a singular B — EM goes on from
+//! where the polish began, with the quadratures' warm starts of then, exactly as if it
+//! had not been tried (at a first step that long, it hands over again later). The fixed
+//! point is EM's: the zero of the same moment equations. Measured against EM alone to
+//! 1e-9 (2 threads), on 20 seeds × 4 scenes of 2000 events and 5 × 4 of 20 000: the
+//! likelihood within 2e-8 per event (within 6e-9 except on `drift`, where the
+//! two-component model does not fit and EM's own stopping point moves by as much), no
+//! run unconverged; E-steps in all (screening included) at 20 000 events 532 instead of
+//! 614 (`mixed`), 720/828 (`dopc`), 374/412 (`smchol`), 1316/1400 (`drift`), fit time
+//! 1.35 → 0.99 s, 1.33 → 1.04, 1.04 → 1.00 and 3.20 → 2.51 s (five seeds); at 2000
+//! events 7–16 % fewer E-steps, `drift` unchanged. `analyze` of a 20 000-event `mixed`
+//! file (3 components): 0.81 → 0.62 s in the bench's peers section (medians of five
+//! runs alternating with the build before).
 //!
 //! # Speed
 //! The adaptive rule runs four terms at a time in the lanes of one register
@@ -1242,7 +1248,7 @@ struct EmRun {
 ///
 /// A `strict` run with `opts.polish` (and a `tol` below [`POLISH_FROM`]) hands over to
 /// [`newton`] once a round gains less than [`POLISH_FROM`]; if the Newton steps stall,
-/// EM goes on from where they stopped, without polishing again.
+/// EM goes on from where they began, without polishing again.
 fn run_em(
     obs: &[DeformObs],
     mut p: P,
@@ -1258,6 +1264,8 @@ fn run_em(
     let mut rejected = false;
     let mut polish = strict && opts.polish && opts.tol < POLISH_FROM;
     let mut scores = Scores::ZERO;
+    // The warm starts where a polish began, put back if it stalls.
+    let mut saved_modes = if polish { modes.clone() } else { Vec::new() };
     let (mut t0, mut t1, mut t2, mut tn) = (
         [0.0; 3 * MAX_COMPONENTS],
         [0.0; 3 * MAX_COMPONENTS],
@@ -1289,6 +1297,7 @@ fn run_em(
             return end(p, ll0, steps, false, true);
         }
         if polish && gain.abs() <= POLISH_FROM && !rejected {
+            saved_modes.copy_from_slice(&modes);
             let mut ws = Work {
                 obs,
                 opts,
@@ -1297,13 +1306,17 @@ fn run_em(
                 steps: &mut steps,
             };
             match newton(&mut ws, p, ll0, &scores) {
-                (q, ll, Some(converged)) => return end(q, ll, steps, converged, false),
-                (q, _, None) => {
-                    // Stalled: EM from there, judged afresh.
+                (q, ll, Polish::Converged) => return end(q, ll, steps, true, false),
+                (q, ll, Polish::OutOfSteps) => return end(q, ll, steps, false, false),
+                // Not near yet: EM's round goes on below, and may hand over later.
+                (_, _, Polish::NotNear) => {}
+                // Stalled: EM's round goes on below from where the polish began, with
+                // the warm starts it had then, as if it had not been tried (what the
+                // Newton steps gained is dropped, so that they cannot lead EM
+                // elsewhere), and no polish again.
+                (_, _, Polish::Stalled) => {
+                    modes.copy_from_slice(&saved_modes);
                     polish = false;
-                    p = q;
-                    prev_ll = f64::NEG_INFINITY;
-                    continue;
                 }
             }
         }
@@ -1355,8 +1368,16 @@ pub const POLISH_FROM: f64 = 1e-4;
 
 /// Trial points of one Newton step: the full step, then halved up to this many − 1 times.
 const LINE_SEARCH: usize = 4;
-/// Newton steps of one polish at most (it usually needs 2–7).
-const NEWTON_STEPS: usize = 30;
+/// Longest Newton step the polish takes: a mean by this many of its sds, an ln σ or a
+/// logit by this much (twice [`NEAR`]). Near the optimum the steps are far shorter; a
+/// longer one means EM handed over on a plateau it would have left. Without this bound
+/// (and EM going on from where the polish began), on small odd event sets
+/// (`small_and_odd_event_sets_fit_finitely`) the polish wandered from such a plateau,
+/// in many short steps on a poor information matrix, towards a lower optimum than EM
+/// alone reached.
+const TRUST: f64 = 0.1;
+/// Newton steps of one polish at most (near an optimum it needs 2–7).
+const NEWTON_STEPS: usize = 8;
 
 /// What [`newton`] works with: the events, the options, the E-step's buffers and the
 /// run's count of E-steps.
@@ -1368,32 +1389,62 @@ struct Work<'a, 'o> {
     steps: &'a mut usize,
 }
 
+/// How a [`newton`] polish ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Polish {
+    /// At the optimum, to `tol`.
+    Converged,
+    /// At `max_iter`.
+    OutOfSteps,
+    /// EM goes on (no step kept, a singular information, a long step,
+    /// [`NEWTON_STEPS`] steps, or an EM step that still gains more).
+    Stalled,
+    /// The first step was long ([`TRUST`]): not near an optimum yet; EM goes on from
+    /// the point given, no E-step spent, and may hand over again later.
+    NotNear,
+}
+
 /// The polish: Newton steps on the log-likelihood from `p` (mean log-likelihood `ll`,
-/// events' scores `scores` there), in the parameters of [`Scores`], with the summed
-/// outer product of the events' scores for the negative Hessian (BHHH: Berndt, Hall,
-/// Hall & Hausman 1974). EM creeps along the likelihood's flat directions (a weakly
-/// identified outlier component) at a rate that the acceleration only partly cures;
-/// the Newton step takes them at once, and near the optimum each step gains one to two
-/// orders of magnitude. Each trial point costs one E-step (which also gives its scores);
-/// a step is kept when it does not lose likelihood, else halved ([`LINE_SEARCH`]).
+/// events' scores `scores` there), in the parameters of
+/// [`Scores`], with the summed outer product of the events' scores for the negative
+/// Hessian (BHHH: Berndt, Hall, Hall & Hausman 1974). EM creeps along the likelihood's
+/// flat directions (a weakly identified outlier component) at a rate that the
+/// acceleration only partly cures; the Newton step takes them at once, and near the
+/// optimum each step gains one to two orders of magnitude. Each trial point costs one
+/// E-step (which also gives its scores); a step is kept when it does not lose
+/// likelihood, else halved ([`LINE_SEARCH`]); a step longer than [`TRUST`] is not
+/// taken.
 ///
-/// Returns the last point kept, its mean log-likelihood, and `Some(true)` when a kept
-/// step gained at most `tol` (a full step, or one whose predicted gain ½·gᵀ·d is below
-/// `tol` too) or no step is kept and the predicted gain is below `tol`, `Some(false)`
-/// at `max_iter`, `None` when it stalls (no step kept, a singular information or
-/// [`NEWTON_STEPS`] steps).
-fn newton(w: &mut Work, mut p: P, mut ll: f64, scores: &Scores) -> (P, f64, Option<bool>) {
+/// Ends [`Polish::Converged`] when a full step gained at most `tol`, its predicted gain
+/// ½·gᵀ·d is below `tol` too, and one EM step from there gains at most `tol` (the
+/// better of the two points is returned).
+fn newton(w: &mut Work, mut p: P, mut ll: f64, scores: &Scores) -> (P, f64, Polish) {
     let (k, n) = (p.k, w.obs.len() as f64);
     let np = 3 * k - 1;
     let (floor, threads, tol) = (w.opts.var_floor, w.opts.threads, w.opts.tol);
     let mut sc = *scores;
-    for _ in 0..NEWTON_STEPS {
+    for taken in 0..NEWTON_STEPS {
         if *w.steps >= w.opts.max_iter {
-            return (p, ll, Some(false));
+            return (p, ll, Polish::OutOfSteps);
         }
         let Some(d) = newton_direction(&sc, np) else {
-            return (p, ll, None);
+            return (p, ll, Polish::Stalled);
         };
+        // Near an optimum the Newton step is short; a long one says EM handed over on
+        // a plateau it would have left (a gain below POLISH_FROM is not proof of an
+        // optimum close by), where the information is a poor guide.
+        let reach = (0..k)
+            .map(|j| (d[j] / p.s[j]).abs().max(d[k + j].abs()))
+            .chain(d[2 * k..np].iter().map(|v| v.abs()))
+            .fold(0.0, f64::max);
+        if !(reach <= TRUST) {
+            let why = if taken == 0 {
+                Polish::NotNear
+            } else {
+                Polish::Stalled
+            };
+            return (p, ll, why);
+        }
         let predicted = 0.5
             * sc.g[..np]
                 .iter()
@@ -1406,7 +1457,7 @@ fn newton(w: &mut Work, mut p: P, mut ll: f64, scores: &Scores) -> (P, f64, Opti
         for _ in 0..LINE_SEARCH {
             if let Some(t) = p.newton_moved(&d, lam, floor) {
                 let mut sc2 = Scores::ZERO;
-                let (_, ll2) = em_step(
+                let (t_em, ll2) = em_step(
                     w.obs,
                     &t,
                     floor,
@@ -1417,25 +1468,42 @@ fn newton(w: &mut Work, mut p: P, mut ll: f64, scores: &Scores) -> (P, f64, Opti
                 );
                 *w.steps += 1;
                 if ll2.is_finite() && ll2 >= ll {
-                    kept = Some((t, ll2, sc2));
+                    kept = Some((t, ll2, sc2, t_em));
                     break;
                 }
                 if *w.steps >= w.opts.max_iter {
-                    return (p, ll, Some(false));
+                    return (p, ll, Polish::OutOfSteps);
                 }
             }
             lam *= 0.5;
         }
-        let Some((t, ll2, sc2)) = kept else {
-            return (p, ll, None);
+        let Some((t, ll2, sc2, t_em)) = kept else {
+            return (p, ll, Polish::Stalled);
         };
         let gain = ll2 - ll;
         (p, ll, sc) = (t, ll2, sc2);
-        if gain <= tol && predicted <= tol {
-            return (p, ll, Some(true));
+        if gain <= tol && predicted <= tol && lam == 1.0 {
+            // The check: where the information B overstates the curvature (the
+            // scores of a few very precise events under a model that cannot explain
+            // them), Newton steps shrink and gain little while EM still gains more.
+            // One EM step from here must gain at most `tol` too; if it gains more,
+            // EM goes on from it.
+            if *w.steps >= w.opts.max_iter {
+                return (p, ll, Polish::OutOfSteps);
+            }
+            let (_, ll_e) = em_step(w.obs, &t_em, floor, threads, w.scratch, w.modes, None);
+            *w.steps += 1;
+            if !(ll_e.is_finite() && ll_e - ll > tol) {
+                return if ll_e > ll {
+                    (t_em, ll_e, Polish::Converged)
+                } else {
+                    (p, ll, Polish::Converged)
+                };
+            }
+            return (t_em, ll_e, Polish::Stalled);
         }
     }
-    (p, ll, None)
+    (p, ll, Polish::Stalled)
 }
 
 /// The Newton direction d = B⁻¹·g for the scores' B (lower triangle) and g, by
@@ -2492,6 +2560,60 @@ mod tests {
             sums_bits(&block_sums(&obs, &c, &mut m2, true)),
             sums_bits(&generic_cold)
         );
+    }
+
+    use proptest::prelude::*;
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(48))]
+        /// Small and odd event sets (3–60 events; D from well below 0 to 0.2, repeated
+        /// values, errors from the smallest accepted to huge, areas 20–300 µm²), 1–4
+        /// components, polished and not: the fit returns finite weights summing to 1,
+        /// finite means, sds at or above the floor and a finite likelihood. Where both
+        /// runs converged and the model explains the events (mean ln p above −50; the
+        /// scenes give +3 to +5), the polished likelihood is not below plain EM's by
+        /// more than 1e-6 of its size. Where events measured to 1e-6 lie far from every
+        /// component, ln p is −10² to −10⁶ per event and both stop at a gain of 1e-9 on a
+        /// flat, rugged likelihood (a few such sets keep EM creeping to `max_iter`, with
+        /// or without the polish), at points that differ by a few 1e-6 of it.
+        #[test]
+        fn small_and_odd_event_sets_fit_finitely(
+            raw in prop::collection::vec((-0.02f64..0.2, 20.0f64..300.0, prop::sample::select(vec![MIN_SD_D, 1e-4, 1.1e-3, 0.05])), 3..60),
+            dup in 0usize..3,
+            k in 1usize..5,
+        ) {
+            let law = DirectLaw::default();
+            let ln_scale = crate::physics::laws::ln_scale(4.713, 0.08, 20.0);
+            let mut obs: Vec<DeformObs> = raw
+                .iter()
+                .map(|&(d, a, sd)| DeformObs::new(&law, d, a, 20.0, ln_scale, sd).unwrap())
+                .collect();
+            // Repeated events (a degenerate component's favourite).
+            for _ in 0..dup {
+                obs.push(obs[0]);
+                obs.push(obs[0]);
+            }
+            let starts = default_starts(&obs, k, None);
+            prop_assume!(!starts.is_empty());
+            let em = DeconvOptions { polish: false, ..DeconvOptions::default() };
+            let a = fit_from_starts(&obs, &starts, &em).unwrap();
+            let b = fit_from_starts(&obs, &starts, &DeconvOptions::default()).unwrap();
+            for f in [&a, &b] {
+                let m = &f.model;
+                prop_assert!(f.log_likelihood.is_finite(), "{f:?}");
+                prop_assert!((m.weights().iter().sum::<f64>() - 1.0).abs() < 1e-9, "{f:?}");
+                prop_assert!(m.weights().iter().all(|w| w.is_finite() && *w > 0.0), "{f:?}");
+                prop_assert!(m.means().iter().all(|v| v.is_finite()), "{f:?}");
+                prop_assert!(m.sds().iter().all(|s| s.is_finite() && *s >= 0.01 - 1e-12), "{f:?}");
+            }
+            let explained = a.log_likelihood > -50.0;
+            prop_assert!(
+                !(a.converged && b.converged && explained)
+                    || b.log_likelihood >= a.log_likelihood - 1e-6 * a.log_likelihood.abs().max(1.0),
+                "polished {} ({} steps, converged {}) vs EM {} ({} steps, converged {})",
+                b.log_likelihood, b.n_iter, b.converged, a.log_likelihood, a.n_iter, a.converged
+            );
+        }
     }
 
     #[test]
