@@ -1281,8 +1281,9 @@ fn run_em(
         merged,
     };
     loop {
-        // (The scores at the start of a round cost about 2 % of the round; they are
-        // what the polish starts from.)
+        // (The scores at the start of a round, what the polish starts from: for three
+        // components 8 scores and 36 products per event, little beside its three
+        // quadratures.)
         let sc = polish.then_some(&mut scores);
         let (p1, ll0) = em_step(obs, &p, floor, threads, &mut scratch, &mut modes, sc);
         steps += 1;
