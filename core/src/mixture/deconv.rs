@@ -99,8 +99,8 @@
 //! 614 (`mixed`), 720/828 (`dopc`), 374/412 (`smchol`), 1316/1400 (`drift`), fit time
 //! 1.35 → 0.99 s, 1.33 → 1.04, 1.04 → 1.00 and 3.20 → 2.51 s (five seeds); at 2000
 //! events 7–16 % fewer E-steps, `drift` unchanged. `analyze` of a 20 000-event `mixed`
-//! file (3 components): 0.81 → 0.62 s in the bench's peers section (medians of five
-//! runs alternating with the build before).
+//! file (3 components), in the bench's peers section (medians of five runs alternating
+//! with the build before): 0.55 → 0.48 s, and 0.81 → 0.62 s in a run an hour earlier.
 //!
 //! # Speed
 //! The adaptive rule runs four terms at a time in the lanes of one register
