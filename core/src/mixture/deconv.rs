@@ -1307,15 +1307,15 @@ fn run_em(
                 steps: &mut steps,
             };
             match newton(&mut ws, p, ll0, &scores) {
-                (q, ll, Polish::Converged) => return end(q, ll, steps, true, false),
-                (q, ll, Polish::OutOfSteps) => return end(q, ll, steps, false, false),
+                Polish::Converged(q, ll) => return end(q, ll, steps, true, false),
+                Polish::OutOfSteps(q, ll) => return end(q, ll, steps, false, false),
                 // Not near yet: EM's round goes on below, and may hand over later.
-                (_, _, Polish::NotNear) => {}
+                Polish::NotNear => {}
                 // Stalled: EM's round goes on below from where the polish began, with
                 // the warm starts it had then, as if it had not been tried (what the
                 // Newton steps gained is dropped, so that they cannot lead EM
                 // elsewhere), and no polish again.
-                (_, _, Polish::Stalled) => {
+                Polish::Stalled => {
                     modes.copy_from_slice(&saved_modes);
                     polish = false;
                 }
@@ -1390,18 +1390,18 @@ struct Work<'a, 'o> {
     steps: &'a mut usize,
 }
 
-/// How a [`newton`] polish ended.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+/// How a [`newton`] polish ended: at a point (with its mean log-likelihood), or with
+/// EM to go on from where it began.
 enum Polish {
     /// At the optimum, to `tol`.
-    Converged,
+    Converged(P, f64),
     /// At `max_iter`.
-    OutOfSteps,
+    OutOfSteps(P, f64),
     /// EM goes on (no step kept, a singular information, a long step,
     /// [`NEWTON_STEPS`] steps, or an EM step that still gains more).
     Stalled,
-    /// The first step was long ([`TRUST`]): not near an optimum yet; EM goes on from
-    /// the point given, no E-step spent, and may hand over again later.
+    /// The first step was long ([`TRUST`]): not near an optimum yet; EM goes on, no
+    /// E-step spent, and may hand over again later.
     NotNear,
 }
 
@@ -1419,17 +1419,17 @@ enum Polish {
 /// Ends [`Polish::Converged`] when a full step gained at most `tol`, its predicted gain
 /// ½·gᵀ·d is below `tol` too, and one EM step from there gains at most `tol` (the
 /// better of the two points is returned).
-fn newton(w: &mut Work, mut p: P, mut ll: f64, scores: &Scores) -> (P, f64, Polish) {
+fn newton(w: &mut Work, mut p: P, mut ll: f64, scores: &Scores) -> Polish {
     let (k, n) = (p.k, w.obs.len() as f64);
     let np = 3 * k - 1;
     let (floor, threads, tol) = (w.opts.var_floor, w.opts.threads, w.opts.tol);
     let mut sc = *scores;
     for taken in 0..NEWTON_STEPS {
         if *w.steps >= w.opts.max_iter {
-            return (p, ll, Polish::OutOfSteps);
+            return Polish::OutOfSteps(p, ll);
         }
         let Some(d) = newton_direction(&sc, np) else {
-            return (p, ll, Polish::Stalled);
+            return Polish::Stalled;
         };
         // Near an optimum the Newton step is short; a long one says EM handed over on
         // a plateau it would have left (a gain below POLISH_FROM is not proof of an
@@ -1439,12 +1439,11 @@ fn newton(w: &mut Work, mut p: P, mut ll: f64, scores: &Scores) -> (P, f64, Poli
             .chain(d[2 * k..np].iter().map(|v| v.abs()))
             .fold(0.0, f64::max);
         if !(reach <= TRUST) {
-            let why = if taken == 0 {
+            return if taken == 0 {
                 Polish::NotNear
             } else {
                 Polish::Stalled
             };
-            return (p, ll, why);
         }
         let predicted = 0.5
             * sc.g[..np]
@@ -1473,13 +1472,13 @@ fn newton(w: &mut Work, mut p: P, mut ll: f64, scores: &Scores) -> (P, f64, Poli
                     break;
                 }
                 if *w.steps >= w.opts.max_iter {
-                    return (p, ll, Polish::OutOfSteps);
+                    return Polish::OutOfSteps(p, ll);
                 }
             }
             lam *= 0.5;
         }
         let Some((t, ll2, sc2, t_em)) = kept else {
-            return (p, ll, Polish::Stalled);
+            return Polish::Stalled;
         };
         let gain = ll2 - ll;
         (p, ll, sc) = (t, ll2, sc2);
@@ -1488,23 +1487,23 @@ fn newton(w: &mut Work, mut p: P, mut ll: f64, scores: &Scores) -> (P, f64, Poli
             // scores of a few very precise events under a model that cannot explain
             // them), Newton steps shrink and gain little while EM still gains more.
             // One EM step from here must gain at most `tol` too; if it gains more,
-            // EM goes on from it.
+            // the polish has stalled.
             if *w.steps >= w.opts.max_iter {
-                return (p, ll, Polish::OutOfSteps);
+                return Polish::OutOfSteps(p, ll);
             }
             let (_, ll_e) = em_step(w.obs, &t_em, floor, threads, w.scratch, w.modes, None);
             *w.steps += 1;
             if !(ll_e.is_finite() && ll_e - ll > tol) {
                 return if ll_e > ll {
-                    (t_em, ll_e, Polish::Converged)
+                    Polish::Converged(t_em, ll_e)
                 } else {
-                    (p, ll, Polish::Converged)
+                    Polish::Converged(p, ll)
                 };
             }
-            return (t_em, ll_e, Polish::Stalled);
+            return Polish::Stalled;
         }
     }
-    (p, ll, Polish::Stalled)
+    Polish::Stalled
 }
 
 /// The Newton direction d = B⁻¹·g for the scores' B (lower triangle) and g, by
