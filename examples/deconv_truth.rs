@@ -5,6 +5,17 @@
 //! alone; for both models), and the number of components `auto` picks. `cargo run --release --example
 //! deconv_truth -- [SEEDS] [N] [lattice]`.
 //!
+//! Beside each model's classification, its **oracle**: the same classifier (the
+//! model's posterior, most probable class) with parameters fitted to each true class
+//! alone (one component per class on that class's events, weights the classes'
+//! shares). That is the model with the truth's decomposition and nothing left to
+//! estimate but each class's own mean and sd, so a fit of the mixture cannot expect
+//! to classify better: what it misses is the overlap of the classes' measured values,
+//! not the fit. Measured (20 seeds × 2000 events, deconvolved, vesicle events): on
+//! `mixed` the oracle gets 98.49–99.27 % (median 98.93 %) and the fit 98.21–99.38 %
+//! (median 98.99 %, within 0.2 points of the oracle on 17 seeds); on `dopc` the oracle
+//! gets ≥ 99.4 % on 19 seeds, the fit on 18; on `smchol` both on all 20.
+//!
 //! `lattice`: each event's area is replaced by the lattice count of its hull (the
 //! unbiased area of `examples/k_bias_budget.rs`) before the analysis, its corrected D
 //! kept as it was (the pixelation correction still reads the hull area). An
@@ -12,7 +23,11 @@
 use guvsort::analysis::{self, AnalysisConfig, Role};
 use guvsort::geometry::{convex_hull, Point};
 use guvsort::measurement::{Measurement, Overrides};
-use guvsort::mixture::{Components, MixtureKind};
+use guvsort::mixture::model::{classify, fit_events, FitEvent};
+use guvsort::mixture::{
+    Components, DeconvOptions, DeformObs, FitOptions, Gmm, MixtureKind, MAX_COMPONENTS,
+};
+use guvsort::physics::laws::LawFlags;
 use guvsort::physics::pixelation_offset;
 use guvsort::simulate::{simulate, Scene};
 
@@ -39,6 +54,82 @@ fn with_lattice_area(m: &mut analysis::Measured, contour: &[Point], px: f64) {
     m.area_um = lattice;
 }
 
+/// The events `analyze` fitted, as its models see them (`analysis::analyze`'s own
+/// construction), with each one's true class.
+fn fit_events_of(
+    r: &analysis::Analysis,
+    meas: &Measurement,
+    cfg: &AnalysisConfig,
+    true_class: impl Fn(usize) -> usize,
+) -> Vec<(FitEvent, usize)> {
+    r.per_event
+        .iter()
+        .filter(|e| e.class.is_some())
+        .map(|e| {
+            let a = e.measured.map_or(0.0, |m| m.area_um);
+            let dc = e.deform_corrected.unwrap_or_default();
+            let sd_d = guvsort::physics::resolution::deform_sd(a, meas.pixel_size_um, cfg.shape_sd);
+            let obs = DeformObs::new(
+                &cfg.direct_law,
+                dc,
+                a,
+                meas.channel_width_um,
+                meas.ln_scale(),
+                sd_d,
+            )
+            .expect("a fitted event has a valid observation");
+            let fe = FitEvent {
+                ln_k: e.ln_k.unwrap_or_default(),
+                censored: e.flags.contains(LawFlags::STIFF_CENSORED),
+                obs,
+            };
+            (fe, true_class(e.index))
+        })
+        .collect()
+}
+
+/// The oracle classification of `evs` by `kind` (module docs): (all events, vesicle
+/// events), or `None` when a true class has too few events to fit.
+fn oracle(kind: MixtureKind, evs: &[(FitEvent, usize)]) -> Option<(f64, f64)> {
+    let mut classes: Vec<usize> = evs.iter().map(|e| e.1).collect();
+    classes.sort_unstable();
+    classes.dedup();
+    let (mut w, mut m, mut sd) = (Vec::new(), Vec::new(), Vec::new());
+    for &t in &classes {
+        let own: Vec<FitEvent> = evs.iter().filter(|e| e.1 == t).map(|e| e.0).collect();
+        let one = FitOptions {
+            components: Components::Fixed(1),
+            ..FitOptions::default()
+        };
+        let f = fit_events(kind, &own, &one, &DeconvOptions::default()).ok()?;
+        w.push(own.len() as f64);
+        m.push(f.model.means()[0]);
+        sd.push(f.model.sds()[0]);
+    }
+    // In true-class order: component j stands for classes[j] (no sorting). The plain
+    // model puts a censored event in its last (stiffest) component, so the classes
+    // must come in increasing mean, as they do in every scene (outliers the softest).
+    assert!(
+        m.windows(2).all(|p| p[0] < p[1]),
+        "true classes not in mean order: {m:?}"
+    );
+    let g = Gmm::new_labelled(w, m, sd).ok()?;
+    let mut post = [0.0; MAX_COMPONENTS];
+    let (mut right, mut right_ves, mut ves) = (0usize, 0usize, 0usize);
+    for (fe, t) in evs {
+        let ok = classes[classify(kind, &g, fe, &mut post)] == *t;
+        right += usize::from(ok);
+        if *t != 0 {
+            ves += 1;
+            right_ves += usize::from(ok);
+        }
+    }
+    Some((
+        right as f64 / evs.len() as f64,
+        right_ves as f64 / ves.max(1) as f64,
+    ))
+}
+
 fn main() {
     let a: Vec<String> = std::env::args().skip(1).collect();
     let seeds: u64 = a.first().map_or(20, |s| s.parse().unwrap());
@@ -54,6 +145,8 @@ fn main() {
         // least as good as the plain mixture.
         let (mut worst_plain_class, mut worst_ves, mut worst_plain_ves) = (1.0f64, 1.0f64, 1.0f64);
         let mut not_worse = 0;
+        // The oracles' worst seeds (module docs), deconvolved then plain.
+        let (mut worst_oracle, mut worst_oracle_ves) = ([1.0f64; 2], [1.0f64; 2]);
         for seed in 0..seeds {
             let sim = simulate(scene, n, seed);
             let meas = Measurement::resolve(&sim.meta, &Overrides::default()).unwrap();
@@ -153,7 +246,14 @@ fn main() {
                     worst_plain_ves = worst_plain_ves.min(ves);
                     class_by_model[1] = all;
                 }
-                line += &format!(" class {all:.4} (vesicles {ves:.4});");
+                let evs = fit_events_of(&r, &meas, &cfg, |i| sim.events[i].true_class as usize);
+                let (o_all, o_ves) = oracle(model, &evs).expect("every true class can be fitted");
+                let o = usize::from(model == MixtureKind::Plain);
+                worst_oracle[o] = worst_oracle[o].min(o_all);
+                worst_oracle_ves[o] = worst_oracle_ves[o].min(o_ves);
+                line += &format!(
+                    " class {all:.4} (vesicles {ves:.4}), oracle {o_all:.4} (vesicles {o_ves:.4});"
+                );
             }
             not_worse += usize::from(class_by_model[0] >= class_by_model[1]);
             let cfg = AnalysisConfig {
@@ -166,6 +266,6 @@ fn main() {
             line += &format!(" auto k {k}");
             println!("{line}");
         }
-        println!("SUMMARY {}: deconvolved worst |sd err| {:.1}%, worst |mean err| {:.2}% (K), plain worst |sd err| {:.0}%, auto right {auto_ok}/{seeds}, worst classification {:.4} (vesicles {:.4}), plain {:.4} (vesicles {:.4}), deconvolved at least as good as plain on {not_worse}/{seeds} seeds", scene.name(), 100.0 * worst_sd, 100.0 * worst_mean, 100.0 * worst_plain_sd, worst_class, worst_ves, worst_plain_class, worst_plain_ves);
+        println!("SUMMARY {}: deconvolved worst |sd err| {:.1}%, worst |mean err| {:.2}% (K), plain worst |sd err| {:.0}%, auto right {auto_ok}/{seeds}, worst classification {:.4} (vesicles {:.4}), plain {:.4} (vesicles {:.4}), deconvolved at least as good as plain on {not_worse}/{seeds} seeds; oracle worst: deconvolved {:.4} (vesicles {:.4}), plain {:.4} (vesicles {:.4})", scene.name(), 100.0 * worst_sd, 100.0 * worst_mean, 100.0 * worst_plain_sd, worst_class, worst_ves, worst_plain_class, worst_plain_ves, worst_oracle[0], worst_oracle_ves[0], worst_oracle[1], worst_oracle_ves[1]);
     }
 }
