@@ -24,10 +24,7 @@ use guvsort::analysis::{self, AnalysisConfig, Role};
 use guvsort::geometry::{convex_hull, Point};
 use guvsort::measurement::{Measurement, Overrides};
 use guvsort::mixture::model::{classify, fit_events, FitEvent};
-use guvsort::mixture::{
-    Components, DeconvOptions, DeformObs, FitOptions, Gmm, MixtureKind, MAX_COMPONENTS,
-};
-use guvsort::physics::laws::LawFlags;
+use guvsort::mixture::{Components, DeconvOptions, FitOptions, Gmm, MixtureKind, MAX_COMPONENTS};
 use guvsort::physics::pixelation_offset;
 use guvsort::simulate::{simulate, Scene};
 
@@ -54,8 +51,8 @@ fn with_lattice_area(m: &mut analysis::Measured, contour: &[Point], px: f64) {
     m.area_um = lattice;
 }
 
-/// The events `analyze` fitted, as its models see them (`analysis::analyze`'s own
-/// construction), with each one's true class.
+/// The events `analyze` fitted, as its models see them ([`analysis::fit_event`]),
+/// with each one's true class.
 fn fit_events_of(
     r: &analysis::Analysis,
     meas: &Measurement,
@@ -65,26 +62,7 @@ fn fit_events_of(
     r.per_event
         .iter()
         .filter(|e| e.class.is_some())
-        .map(|e| {
-            let a = e.measured.map_or(0.0, |m| m.area_um);
-            let dc = e.deform_corrected.unwrap_or_default();
-            let sd_d = guvsort::physics::resolution::deform_sd(a, meas.pixel_size_um, cfg.shape_sd);
-            let obs = DeformObs::new(
-                &cfg.direct_law,
-                dc,
-                a,
-                meas.channel_width_um,
-                meas.ln_scale(),
-                sd_d,
-            )
-            .expect("a fitted event has a valid observation");
-            let fe = FitEvent {
-                ln_k: e.ln_k.unwrap_or_default(),
-                censored: e.flags.contains(LawFlags::STIFF_CENSORED),
-                obs,
-            };
-            (fe, true_class(e.index))
-        })
+        .map(|e| (analysis::fit_event(e, meas, cfg), true_class(e.index)))
         .collect()
 }
 

@@ -352,6 +352,38 @@ pub fn measure<'a>(
 /// Runs the batch method on the events of one measurement. `events[i]` is event i's
 /// measured values, or why its contour gave none.
 ///
+/// A used event (one that passed the filters) as [`analyze`]'s mixture models see it:
+/// its ln K, whether it is censored, and its measured D with that D's error (SCIENCE §3
+/// scatter, [`crate::physics::resolution`]).
+pub fn fit_event(e: &EventResult, meas: &Measurement, cfg: &AnalysisConfig) -> FitEvent {
+    let (a, dc) = (
+        e.measured.map_or(0.0, |m| m.area_um),
+        e.deform_corrected.unwrap_or_default(),
+    );
+    let sd_d = crate::physics::resolution::deform_sd(a, meas.pixel_size_um, cfg.shape_sd);
+    // Used events have a finite D and an area inside the filter range (> 0); the
+    // fallback keeps a pathological filter range (area 0 allowed) finite.
+    let obs = DeformObs::new(
+        &cfg.direct_law,
+        dc,
+        a,
+        meas.channel_width_um,
+        meas.ln_scale(),
+        sd_d,
+    )
+    .unwrap_or(DeformObs {
+        d: dc,
+        b: 1.0,
+        c: 0.0,
+        sd_d: 1.0,
+    });
+    FitEvent {
+        ln_k: e.ln_k.unwrap_or_default(),
+        censored: e.flags.contains(LawFlags::STIFF_CENSORED),
+        obs,
+    }
+}
+
 /// # Errors
 /// [`AnalysisError::NoEvents`] when no event passes the filters;
 /// [`AnalysisError::Mixture`] when the mixture cannot be fitted.
@@ -456,38 +488,9 @@ pub fn analyze(
         .map(|r| r.flags.contains(LawFlags::STIFF_CENSORED))
         .collect();
     let is_censored = |i: usize| censored[i];
-    // Every used event as the models see it: ln K, censoring, and the measured D with
-    // its error (SCIENCE §3 scatter, physics::resolution).
     let fit_events: Vec<FitEvent> = used
         .iter()
-        .map(|&i| {
-            let (a, dc) = (
-                rows[i].measured.map_or(0.0, |m| m.area_um),
-                rows[i].deform_corrected.unwrap_or_default(),
-            );
-            let sd_d = crate::physics::resolution::deform_sd(a, meas.pixel_size_um, cfg.shape_sd);
-            // Used events have a finite D and an area inside the filter range (> 0);
-            // the fallback keeps a pathological filter range (area 0 allowed) finite.
-            let obs = DeformObs::new(
-                &cfg.direct_law,
-                dc,
-                a,
-                meas.channel_width_um,
-                ln_scale,
-                sd_d,
-            )
-            .unwrap_or(DeformObs {
-                d: dc,
-                b: 1.0,
-                c: 0.0,
-                sd_d: 1.0,
-            });
-            FitEvent {
-                ln_k: rows[i].ln_k.unwrap_or_default(),
-                censored: is_censored(i),
-                obs,
-            }
-        })
+        .map(|&i| fit_event(&rows[i], meas, cfg))
         .collect();
     let n_uncensored = fit_events.iter().filter(|e| !e.censored).count();
     let can_fit = match cfg.mixture {
