@@ -404,7 +404,12 @@ pub fn analyze(
     } = meas.viscosity_source
     {
         let (lo, hi) = medium.valid_temperature();
-        warnings.push(format!("viscosity of {medium} extrapolated: temperature {:?} °C is outside the model's {lo}–{hi} °C", meas.temperature_c));
+        let t = meas
+            .temperature_c
+            .map_or("unknown".into(), |t| t.to_string());
+        warnings.push(format!(
+            "viscosity of {medium} extrapolated: temperature {t} °C is outside the model's {lo}–{hi} °C"
+        ));
     }
     let mut rows = Vec::with_capacity(events.len());
     for (index, ev) in events.iter().enumerate() {

@@ -8,7 +8,7 @@
 //! fails with an error that names the attribute *and* the flag when something needed is
 //! missing or invalid.
 
-use crate::physics::{self, Medium};
+use crate::physics::{self, Medium, ViscosityError};
 use serde::{Deserialize, Serialize};
 
 /// Metadata as stored by a source; `None` where the source has no such item.
@@ -219,12 +219,31 @@ impl Measurement {
             flag: "--temperature (needed to compute the viscosity; or give --viscosity)",
         })?;
         let viscosity_mpa_s = physics::viscosity_mpa_s(medium, t, flow_rate_ul_s, channel_width_um)
-            .map_err(|e| MetaError::Invalid {
-                what: VISC.what,
-                attribute: VISC.attribute,
-                flag: VISC.flag,
-                value: e.to_string(),
-                why: "the viscosity model failed",
+            .map_err(|e| {
+                let temperature = |why| MetaError::Invalid {
+                    what: TEMP.what,
+                    attribute: TEMP.attribute,
+                    flag: "--temperature (or --viscosity)",
+                    value: t.to_string(),
+                    why,
+                };
+                match e {
+                    ViscosityError::NotLiquid(_) => temperature(
+                        "outside 0–100 °C, where the aqueous medium is liquid; a misplaced \
+                         decimal point?",
+                    ),
+                    ViscosityError::NotThinning(_) => temperature(
+                        "the medium's viscosity model, extrapolated that far, no longer thins \
+                         as it warms",
+                    ),
+                    e => MetaError::Invalid {
+                        what: VISC.what,
+                        attribute: VISC.attribute,
+                        flag: VISC.flag,
+                        value: e.to_string(),
+                        why: "the viscosity model failed",
+                    },
+                }
             })?;
         let (lo, hi) = medium.valid_temperature();
         Ok(Measurement {
@@ -351,6 +370,43 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("honey") && e.contains("--medium"), "{e}");
+    }
+
+    /// A temperature where the medium is not liquid is refused, naming the attribute,
+    /// the flag and the value; with the viscosity given it is only reported.
+    #[test]
+    fn temperature_outside_the_liquid_is_refused() {
+        for t in [240.0, -4.0, 100.5] {
+            let raw = RawMeta {
+                temperature_c: Some(t),
+                ..dopc_raw()
+            };
+            let e = Measurement::resolve(&raw, &Overrides::default())
+                .unwrap_err()
+                .to_string();
+            assert!(
+                e.contains("setup:temperature")
+                    && e.contains("--temperature")
+                    && e.contains(&t.to_string()),
+                "{e}"
+            );
+            let given = Overrides {
+                viscosity_mpa_s: Some(4.7),
+                ..Overrides::default()
+            };
+            let m = Measurement::resolve(&raw, &given).unwrap();
+            assert_eq!((m.viscosity_mpa_s, m.temperature_c), (4.7, Some(t)));
+        }
+        for t in [0.0, 100.0] {
+            let raw = RawMeta {
+                temperature_c: Some(t),
+                ..dopc_raw()
+            };
+            assert!(
+                Measurement::resolve(&raw, &Overrides::default()).is_ok(),
+                "{t}"
+            );
+        }
     }
 
     #[test]

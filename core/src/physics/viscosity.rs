@@ -98,7 +98,28 @@ pub enum ViscosityError {
     NotPositive { what: &'static str, value: f64 },
     #[error("temperature {0} °C is not a finite number")]
     BadTemperature(f64),
+    #[error(
+        "temperature {0} °C is outside {lo}–{hi} °C, where an aqueous medium is liquid and \
+         its viscosity model means anything",
+        lo = LIQUID_C.0,
+        hi = LIQUID_C.1
+    )]
+    NotLiquid(f64),
+    #[error(
+        "temperature {0} °C is where the extrapolated MC-PBS model stops thinning as the \
+         medium warms (at this flow rate and channel width): no value there"
+    )]
+    NotThinning(f64),
 }
+
+/// Temperatures (°C) at which the media are liquid at ambient pressure, the widest
+/// range [`viscosity_mpa_s`] extrapolates to. Beyond it the MC-PBS power law runs away
+/// (its flow index passes 1 near 175 °C: 596 mPa·s for CellCarrierB at 500 °C, against
+/// 4.8 at 22 °C), and a value there is a typo (240 for 24.0) or a missing sensor's code.
+/// Inside it, an MC-PBS medium's extrapolation is also refused where it stops thinning
+/// with temperature ([`ViscosityError::NotThinning`]; from about 70 °C at 0.32 µL/s
+/// and 93 °C at 0.08 in a 20 µm channel).
+pub const LIQUID_C: (f64, f64) = (0.0, 100.0);
 
 fn positive(what: &'static str, value: f64) -> Result<f64, ViscosityError> {
     if value.is_finite() && value > 0.0 {
@@ -112,10 +133,14 @@ fn positive(what: &'static str, value: f64) -> Result<f64, ViscosityError> {
 /// `channel_width_um` (µm) at total flow rate `flow_rate_ul_s` (µL/s).
 ///
 /// Outside the model's temperature range the value is extrapolated; callers flag it
-/// with [`Medium::valid_temperature`].
+/// with [`Medium::valid_temperature`]. Outside [`LIQUID_C`] there is no value, nor
+/// where an MC-PBS medium's power law, extrapolated, would get thicker as it warms:
+/// d ln η / dT = −3379.7/T² + 0.00223·(ln γ̇ + (n − 1)·d ln γ̇/dn) ≥ 0, with T in K,
+/// n = 0.00223·T + b and γ̇ = 8Q/L³·(0.6671 + 0.2121/n).
 ///
 /// # Errors
-/// A non-finite temperature, or a non-positive flow rate or channel width.
+/// A non-finite temperature, one outside [`LIQUID_C`] or where the model stops
+/// thinning, or a non-positive flow rate or channel width.
 pub fn viscosity_mpa_s(
     medium: Medium,
     temperature_c: f64,
@@ -124,6 +149,9 @@ pub fn viscosity_mpa_s(
 ) -> Result<f64, ViscosityError> {
     if !temperature_c.is_finite() {
         return Err(ViscosityError::BadTemperature(temperature_c));
+    }
+    if !(LIQUID_C.0..=LIQUID_C.1).contains(&temperature_c) {
+        return Err(ViscosityError::NotLiquid(temperature_c));
     }
     match medium.mc_coefficients() {
         None => {
@@ -139,6 +167,11 @@ pub fn viscosity_mpa_s(
             let k = a * (3379.7 / tk).exp();
             let n = 0.00223 * tk + b;
             let shear = 8.0 * q / (l_mm * l_mm * l_mm) * (0.6671 + 0.2121 / n);
+            let dln_shear_dn = -0.2121 / (n * n) / (0.6671 + 0.2121 / n);
+            let slope = -3379.7 / (tk * tk) + 0.00223 * (shear.ln() + (n - 1.0) * dln_shear_dn);
+            if !(slope < 0.0) {
+                return Err(ViscosityError::NotThinning(temperature_c));
+            }
             Ok(1000.0 * k * shear.powf(n - 1.0))
         }
     }
@@ -174,6 +207,62 @@ mod tests {
         assert!(v(Medium::CellCarrierB, 24.0, 0.04) < v(Medium::Mc083, 24.0, 0.04));
         assert!(v(Medium::CellCarrierB, 24.0, 0.16) < v(Medium::CellCarrierB, 24.0, 0.04));
         assert!(v(Medium::CellCarrierB, 30.0, 0.04) < v(Medium::CellCarrierB, 24.0, 0.04));
+    }
+
+    /// Every value the model gives gets smaller as the medium warms (checked by finite
+    /// differences, independent of the analytic slope the function refuses by); a
+    /// refusal inside the liquid range is the model's turning point and lasts to its
+    /// end; nothing beyond the liquid range has a value.
+    #[test]
+    fn only_values_that_thin_with_temperature() {
+        for m in [
+            Medium::CellCarrier,
+            Medium::CellCarrierB,
+            Medium::Mc083,
+            Medium::Water,
+        ] {
+            for q in [0.02, 0.04, 0.08, 0.16, 0.32] {
+                let v = |t| viscosity_mpa_s(m, t, q, 20.0);
+                let mut last = f64::INFINITY;
+                let mut refused_from = None;
+                for k in 0..=1000 {
+                    let t = LIQUID_C.0 + (LIQUID_C.1 - LIQUID_C.0) * k as f64 / 1000.0;
+                    match (v(t), refused_from) {
+                        (Ok(eta), None) => {
+                            assert!(eta > 0.0 && eta < last, "{m} {q}: {eta} at {t} °C");
+                            assert!(
+                                v(t + 1e-3).is_ok_and(|e| e < eta) || v(t + 1e-3).is_err(),
+                                "{m} {q} {t}"
+                            );
+                            last = eta;
+                        }
+                        (Err(e), _) => {
+                            assert_eq!(e, ViscosityError::NotThinning(t), "{m} {q}");
+                            refused_from.get_or_insert(t);
+                        }
+                        (Ok(eta), Some(t0)) => {
+                            panic!("{m} {q}: {eta} at {t} after a refusal at {t0}")
+                        }
+                    }
+                }
+                // The turning point is far above any instrument's 22–37 °C.
+                assert!(
+                    refused_from.is_none_or(|t0| t0 > 65.0),
+                    "{m} {q}: {refused_from:?}"
+                );
+                if m == Medium::Water {
+                    assert_eq!(refused_from, None);
+                }
+                for t in [-0.5, 100.5, 240.0, -273.15] {
+                    let e = v(t).unwrap_err();
+                    assert_eq!(e, ViscosityError::NotLiquid(t), "{m} at {t}");
+                    assert!(e.to_string().contains(&t.to_string()), "{e}");
+                }
+            }
+        }
+        // The turning point of 0.59 % at 0.08 µL/s, by the slope: between 92 and 93 °C.
+        assert!(viscosity_mpa_s(Medium::CellCarrierB, 92.0, 0.08, 20.0).is_ok());
+        assert!(viscosity_mpa_s(Medium::CellCarrierB, 93.0, 0.08, 20.0).is_err());
     }
 
     #[test]

@@ -1800,7 +1800,9 @@ mod tests {
     fn broken_metadata_is_refused_naming_the_field_and_its_events_stay_unknown() {
         let mut s = Sorter::new(SorterConfig::default(), None).unwrap();
         type Breaker = fn(&mut MeasurementInfo);
-        let cases: [(&str, Breaker); 6] = [
+        let cases: [(&str, Breaker); 8] = [
+            ("temperature", |m| m.temperature_c = 240.0),
+            ("temperature", |m| m.temperature_c = -5.0),
             ("pixel", |m| m.pixel_size_um = f64::NAN),
             ("pixel", |m| m.pixel_size_um = 0.0),
             ("pixel", |m| m.pixel_size_um = -0.34),
