@@ -182,6 +182,13 @@ impl FilterArgs {
         if !(self.d_floor.is_finite() && self.d_floor > 0.0) {
             return Err(bad("--d-floor", "must be > 0", self.d_floor));
         }
+        if self.max_deform <= self.d_floor {
+            return Err(bad(
+                "--max-deform",
+                "must be above --d-floor: every event kept would be censored",
+                self.max_deform,
+            ));
+        }
         let mut cfg = AnalysisConfig {
             components,
             seed,

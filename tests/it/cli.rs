@@ -257,6 +257,32 @@ fn bad_input_exits_3_with_a_message_naming_the_problem() {
         ],
         "--medium",
     );
+    let meta = [
+        "--pixel-size",
+        "0.34",
+        "--flow-rate",
+        "0.16",
+        "--channel-width",
+        "20",
+        "--medium",
+        "CellCarrierB",
+    ];
+    let with = |more: &[&'static str]| {
+        let mut a = vec!["analyze", t];
+        a.extend_from_slice(&meta);
+        a.extend_from_slice(more);
+        a
+    };
+    // A temperature where the medium is not liquid (a slipped decimal point), and one
+    // where its extrapolated viscosity would rise with temperature (from 81 °C at
+    // 0.16 µL/s in 20 µm): refused, named.
+    assert_bad_input(&with(&["--temperature", "240"]), "setup:temperature");
+    assert_bad_input(&with(&["--temperature", "95"]), "--temperature");
+    // Filters that leave only censored events.
+    assert_bad_input(
+        &with(&["--temperature", "24", "--max-deform", "0"]),
+        "--d-floor",
+    );
 }
 
 #[test]

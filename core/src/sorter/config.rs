@@ -553,6 +553,16 @@ impl SorterConfig {
                 ),
             ));
         }
+        if self.policy.gates.max_deform <= self.laws.direct.d_floor {
+            return Err(ConfigError::invalid(
+                "policy.gates.max_deform",
+                format!(
+                    "policy.gates.max_deform = {} must be above laws.direct.d_floor = {}: every \
+                     event kept would be censored",
+                    self.policy.gates.max_deform, self.laws.direct.d_floor
+                ),
+            ));
+        }
         if self.record.flush_every_events == 0 {
             return Err(ConfigError::invalid(
                 "record.flush_every_events",
@@ -1077,6 +1087,21 @@ mod tests {
             Some("CellCarrierB")
         );
         assert_eq!(c.dashboard.http.as_deref(), Some("127.0.0.1:8080"));
+    }
+
+    /// A deformation gate at or below the resolution floor leaves only censored events
+    /// (no K but a lower bound): refused, naming both keys.
+    #[test]
+    fn a_deform_gate_below_the_floor_is_refused() {
+        let e = SorterConfig::from_toml("[policy.gates]\nmax_deform = 0.0\n", "t")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("policy.gates.max_deform") && e.contains("laws.direct.d_floor"),
+            "{e}"
+        );
+        let ok = SorterConfig::from_toml("[policy.gates]\nmax_deform = 0.05\n", "t").unwrap();
+        assert_eq!(ok.policy.gates.max_deform, 0.05);
     }
 
     #[test]
