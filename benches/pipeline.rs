@@ -6,8 +6,8 @@
 //! are the machine's; compare runs on one machine.
 
 use criterion::{criterion_group, criterion_main, BatchSize, BenchmarkId, Criterion, Throughput};
+use guvsort::bench::ellipse_contour as ellipse;
 use guvsort::features::FeatureExtractor;
-use guvsort::geometry::Point;
 use guvsort::mixture::{
     self, Components, FitOptions, Gmm, OnlineGmm, OnlineParams, MAX_COMPONENTS,
 };
@@ -19,23 +19,6 @@ use guvsort::trace::Tracer;
 use guvsort::wire::{fill_event, measurement_info};
 use guvsort_proto::ContourEvent;
 use std::hint::black_box;
-
-/// An ellipse-like closed contour of exactly `n` integer points (aspect 1.2), with a
-/// perimeter of about `n` pixels, as a traced boundary of that length would have.
-fn ellipse(n: usize) -> Vec<Point> {
-    let a = n as f64 / (2.0 * std::f64::consts::PI) * 1.1;
-    let b = a / 1.2;
-    let c = a + 2.0;
-    (0..n)
-        .map(|i| {
-            let t = 2.0 * std::f64::consts::PI * i as f64 / n as f64;
-            Point::new(
-                (c + a * t.cos()).round() as i32,
-                (c + b * t.sin()).round() as i32,
-            )
-        })
-        .collect()
-}
 
 fn features(c: &mut Criterion) {
     let mut g = c.benchmark_group("features");

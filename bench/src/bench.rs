@@ -386,7 +386,10 @@ fn events_of(contours: &[Vec<Point>], measurement_id: u32) -> Vec<Box<ContourEve
         .collect()
 }
 
-/// An ellipse-like closed contour of exactly `n` integer points (aspect 1.2).
+/// An ellipse-like closed contour of exactly `n` integer points (aspect 1.2), with a
+/// perimeter of about `n` pixels, as a traced boundary of that length would have. It
+/// samples cos/sin, so its flat parts skip pixel columns (a traced contour does not);
+/// the bench's by-length rows and `benches/pipeline.rs` both time this shape.
 pub fn ellipse_contour(n: usize) -> Vec<Point> {
     let a = n as f64 / (2.0 * std::f64::consts::PI) * 1.1;
     let b = a / 1.2;
