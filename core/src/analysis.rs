@@ -630,6 +630,19 @@ pub fn analyze(
             flags,
         });
     }
+    let empty: Vec<String> = (0..populations.len())
+        .filter(|&c| populations[c].n == 0)
+        .map(|c| c.to_string())
+        .collect();
+    if !empty.is_empty() {
+        warnings.push(format!(
+            "{} of {k} classes {} no event (class {}): the data do not support {k} \
+             components; fewer (or --components auto) describe them",
+            empty.len(),
+            if empty.len() == 1 { "holds" } else { "hold" },
+            empty.join(", ")
+        ));
+    }
     Ok(Analysis {
         measurement: meas.into(),
         events: counts,
@@ -700,6 +713,50 @@ mod tests {
                 "seed {seed}: the plain mixture inflates the stiff sd ({p:.3})"
             );
             assert_eq!(dc.mixture.as_ref().unwrap().model, "deconvolved");
+        }
+    }
+
+    /// A class that no event lands in is said in the warnings, naming it; a scene that
+    /// supports its components gets no such warning. Copies of one event all land in
+    /// one class, so a two-component deconvolved fit of them has an empty one (the
+    /// plain fit reduces itself to one component).
+    #[test]
+    fn an_empty_class_is_warned_about() {
+        let sim = simulate(Scene::Dopc, 600, 1);
+        let meas = Measurement::resolve(&sim.meta, &Overrides::default()).unwrap();
+        let feats = measure(
+            sim.events.iter().map(|e| e.contour.as_slice()),
+            meas.pixel_size_um,
+        );
+        let cfg = |mixture| AnalysisConfig {
+            components: Components::Fixed(2),
+            mixture,
+            ..AnalysisConfig::default()
+        };
+        let said = |a: &Analysis| a.warnings.iter().any(|w| w.contains("no event (class"));
+        for mixture in [MixtureKind::Deconvolved, MixtureKind::Plain] {
+            let full = analyze(&feats, &meas, &cfg(mixture)).unwrap();
+            assert!(full.populations.iter().all(|p| p.n > 0), "{mixture:?}");
+            assert!(!said(&full), "{mixture:?}: {:?}", full.warnings);
+            let first = full
+                .per_event
+                .iter()
+                .position(|r| r.class.is_some())
+                .expect("an event used in the fit");
+            let copies = vec![feats[first]; 5];
+            let a = analyze(&copies, &meas, &cfg(mixture)).unwrap();
+            if mixture == MixtureKind::Plain {
+                // The plain fit drops a component that collapses: one class, no warning.
+                assert_eq!(a.populations.len(), 1, "{:?}", a.populations);
+                assert!(!said(&a), "{:?}", a.warnings);
+                continue;
+            }
+            let empty: Vec<usize> = (0..a.populations.len())
+                .filter(|&c| a.populations[c].n == 0)
+                .collect();
+            assert_eq!(empty.len(), 1, "{mixture:?}: {:?}", a.populations);
+            let w = a.warnings.iter().find(|w| w.contains("no event")).unwrap();
+            assert!(w.contains(&format!("class {}", empty[0])), "{w}");
         }
     }
 }
