@@ -170,8 +170,16 @@ pub enum Wake<'a> {
 
 static LOG_LEVEL: Once = Once::new();
 
-fn node(name: &str) -> Result<Node<Ipc>, TransportError> {
+/// iceoryx2 logs errors only, unless `IOX2_LOG_LEVEL` says otherwise. Called before
+/// anything of iceoryx2 runs in this process: the first read of its global config
+/// otherwise warns on stderr that no config file was loaded (what every guvsort
+/// process does; the settings come from `guvsort_proto::SERVICES`).
+pub(crate) fn quiet_logs() {
     LOG_LEVEL.call_once(|| set_log_level_from_env_or(LogLevel::Error));
+}
+
+fn node(name: &str) -> Result<Node<Ipc>, TransportError> {
+    quiet_logs();
     let node_name = NodeName::new(name)
         .map_err(|e| TransportError::Config(format!("iceoryx2 node name {name:?}: {e:?}")))?;
     let node = NodeBuilder::new()

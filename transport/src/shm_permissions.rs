@@ -48,6 +48,7 @@ const WORLD_WRITABLE_BY_DESIGN: &str = ".global_mgmt";
 
 /// iceoryx2's root directory and file-name prefix in this process's configuration.
 pub fn iceoryx2_root_and_prefix() -> (PathBuf, String) {
+    crate::iceoryx2::quiet_logs();
     let g = &iceoryx2::config::Config::global_config().global;
     (
         PathBuf::from(g.root_path().to_string()),
