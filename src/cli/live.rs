@@ -522,9 +522,35 @@ pub fn run_monitor(a: &MonitorArgs) -> CliResult {
     let stop = crate::cli::signals::stop_flag();
     let mut seen = 0u64;
     let mut last: Option<(u64, u64)> = None;
+    // On stderr, so that stdout stays the table (or JSON lines): a silent screen looks
+    // like a hang when no sorter is running yet.
+    let from = match a.from {
+        TransportArg::Iceoryx2 => "iceoryx2",
+        TransportArg::Zenoh => "zenoh",
+    };
+    let what = format!(
+        "population reports of instrument {:?} over {from} (prefix {:?})",
+        a.client.instrument, a.client.service_prefix
+    );
+    eprintln!("guvsort monitor: waiting for {what}");
+    let started = std::time::Instant::now();
+    let mut hinted = false;
     while !stop.load(std::sync::atomic::Ordering::SeqCst) && a.count.is_none_or(|n| seen < n) {
         let mut out = Vec::new();
         r.wait(Duration::from_millis(200), |rep| out.push(*rep))?;
+        if seen == 0 && out.is_empty() && !hinted && started.elapsed() >= Duration::from_secs(5) {
+            hinted = true;
+            eprintln!(
+                "guvsort monitor: no report in 5 s. Is `guvsort serve` running for instrument \
+                 {:?}, with {from} in transport.reports?{}",
+                a.client.instrument,
+                if from == "zenoh" && a.client.connect.is_empty() {
+                    " (A sorter on another host: --connect tcp/HOST:PORT.)"
+                } else {
+                    ""
+                }
+            );
+        }
         for rep in out {
             seen += 1;
             let decided: u64 = rep.decisions.iter().sum();
