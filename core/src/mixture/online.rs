@@ -190,20 +190,15 @@ pub struct OnlineGmm {
 }
 
 impl OnlineGmm {
-    /// Starts from a warm-up model (labels = its component order).
+    /// `k` components, every number 0 and no update yet: what [`from_model`] and
+    /// [`from_state`](Self::from_state) fill in.
     ///
-    /// # Errors
-    /// [`MixtureError::InvalidOption`] from [`OnlineParams::validate`].
-    pub fn from_model(model: &Gmm, params: OnlineParams) -> Result<OnlineGmm, MixtureError> {
-        params.validate()?;
-        let k = model.n_components();
-        if k > MAX_COMPONENTS {
-            return Err(MixtureError::TooManyComponents(k));
-        }
+    /// [`from_model`]: Self::from_model
+    fn zeroed(k: usize, p: OnlineParams) -> OnlineGmm {
         let z = [0.0; MAX_COMPONENTS];
-        let mut g = OnlineGmm {
+        OnlineGmm {
             k,
-            p: params,
+            p,
             w0: z,
             mu0: z,
             sd0: z,
@@ -217,7 +212,20 @@ impl OnlineGmm {
             reseeds: [0; MAX_COMPONENTS],
             n: 0,
             skipped: 0,
-        };
+        }
+    }
+
+    /// Starts from a warm-up model (labels = its component order).
+    ///
+    /// # Errors
+    /// [`MixtureError::InvalidOption`] from [`OnlineParams::validate`].
+    pub fn from_model(model: &Gmm, params: OnlineParams) -> Result<OnlineGmm, MixtureError> {
+        params.validate()?;
+        let k = model.n_components();
+        if k > MAX_COMPONENTS {
+            return Err(MixtureError::TooManyComponents(k));
+        }
+        let mut g = OnlineGmm::zeroed(k, params);
         for j in 0..k {
             g.w0[j] = model.weights()[j];
             g.mu0[j] = model.means()[j];
@@ -563,24 +571,8 @@ impl OnlineGmm {
                 "a mixture state without components",
             ));
         }
-        let z = [0.0; MAX_COMPONENTS];
-        let mut g = OnlineGmm {
-            k,
-            p: s.params,
-            w0: z,
-            mu0: z,
-            sd0: z,
-            s0: z,
-            m: z,
-            v: z,
-            w: z,
-            mu: z,
-            sd: z,
-            starved_for: [0; MAX_COMPONENTS],
-            reseeds: [0; MAX_COMPONENTS],
-            n: s.n_updates,
-            skipped: s.skipped,
-        };
+        let mut g = OnlineGmm::zeroed(k, s.params);
+        (g.n, g.skipped) = (s.n_updates, s.skipped);
         for (j, c) in s.components.iter().enumerate() {
             g.w0[j] = c.prior_weight;
             g.mu0[j] = c.prior_mean;
