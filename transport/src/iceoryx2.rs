@@ -285,6 +285,23 @@ fn port_error(what: &str, name: &str, e: impl Debug) -> TransportError {
     }
 }
 
+/// Loans a sample of `publisher` (of service `service`, for the error), copies `value`
+/// into it and sends it: one copy into shared memory, no allocation.
+fn send_copy<T: Debug + Copy + ZeroCopySend>(
+    publisher: &Publisher<Ipc, T, ()>,
+    service: &str,
+    value: T,
+) -> Result<(), TransportError> {
+    let sample = publisher
+        .loan_uninit()
+        .map_err(|e| send_error(service, e))?;
+    sample
+        .write_payload(value)
+        .send()
+        .map_err(|e| send_error(service, e))?;
+    Ok(())
+}
+
 fn send_error(name: &str, e: impl Debug) -> TransportError {
     TransportError::Send {
         service: name.to_owned(),
@@ -631,41 +648,19 @@ impl Sink {
 
 impl DecisionSink for Sink {
     fn send_decision(&mut self, d: &SortDecision) -> Result<(), TransportError> {
-        let sample = self
-            .decisions
-            .loan_uninit()
-            .map_err(|e| send_error(&self.names.decisions, e))?;
-        sample
-            .write_payload(*d)
-            .send()
-            .map_err(|e| send_error(&self.names.decisions, e))?;
+        send_copy(&self.decisions, &self.names.decisions, *d)?;
         self.stats.decisions_sent += 1;
         Ok(())
     }
 
     fn send_report(&mut self, r: &PopulationReport) -> Result<(), TransportError> {
-        let sample = self
-            .population
-            .loan_uninit()
-            .map_err(|e| send_error(&self.names.population, e))?;
-        sample
-            .write_payload(*r)
-            .send()
-            .map_err(|e| send_error(&self.names.population, e))?;
+        send_copy(&self.population, &self.names.population, *r)?;
         self.stats.reports_sent += 1;
         Ok(())
     }
 
     fn send_status(&mut self, st: &MeasurementStatus) -> Result<(), TransportError> {
-        let sample = self
-            .status
-            .loan_uninit()
-            .map_err(|e| send_error(&self.names.measurement_status, e))?;
-        sample
-            .write_payload(*st)
-            .send()
-            .map_err(|e| send_error(&self.names.measurement_status, e))?;
-        Ok(())
+        send_copy(&self.status, &self.names.measurement_status, *st)
     }
 
     fn stats(&self) -> SinkStats {
@@ -736,14 +731,7 @@ impl EventPublisher {
     ///
     /// [`TransportError::Send`] if no sample could be loaned or sending failed.
     pub fn publish_measurement(&mut self, m: &MeasurementInfo) -> Result<(), TransportError> {
-        let sample = self
-            .measurements
-            .loan_uninit()
-            .map_err(|e| send_error(&self.names.measurements, e))?;
-        sample
-            .write_payload(*m)
-            .send()
-            .map_err(|e| send_error(&self.names.measurements, e))?;
+        send_copy(&self.measurements, &self.names.measurements, *m)?;
         self.notify()
     }
 
@@ -905,15 +893,7 @@ impl TriggerPublisher {
     ///
     /// The sample could not be loaned or sent.
     pub fn publish(&mut self, t: &GateTrigger) -> Result<(), TransportError> {
-        let sample = self
-            .publisher
-            .loan_uninit()
-            .map_err(|e| send_error(&self.name, e))?;
-        sample
-            .write_payload(*t)
-            .send()
-            .map_err(|e| send_error(&self.name, e))?;
-        Ok(())
+        send_copy(&self.publisher, &self.name, *t)
     }
 }
 
