@@ -6,7 +6,6 @@
 //! are the machine's; compare runs on one machine.
 
 use criterion::{criterion_group, criterion_main, BatchSize, BenchmarkId, Criterion, Throughput};
-use guvsort::bench::ellipse_contour as ellipse;
 use guvsort::features::FeatureExtractor;
 use guvsort::mixture::{
     self, Components, FitOptions, Gmm, OnlineGmm, OnlineParams, MAX_COMPONENTS,
@@ -14,6 +13,7 @@ use guvsort::mixture::{
 use guvsort::physics::laws::{ln_scale, DirectLaw};
 use guvsort::physics::pixelation_offset;
 use guvsort::service::{Sorter, SorterConfig};
+use guvsort::simulate::ellipse_contour as ellipse;
 use guvsort::simulate::{self, Scene};
 use guvsort::trace::Tracer;
 use guvsort::wire::{fill_event, measurement_info};

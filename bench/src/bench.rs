@@ -386,25 +386,6 @@ fn events_of(contours: &[Vec<Point>], measurement_id: u32) -> Vec<Box<ContourEve
         .collect()
 }
 
-/// An ellipse-like closed contour of exactly `n` integer points (aspect 1.2), with a
-/// perimeter of about `n` pixels, as a traced boundary of that length would have. It
-/// samples cos/sin, so its flat parts skip pixel columns (a traced contour does not);
-/// the bench's by-length rows and `benches/pipeline.rs` both time this shape.
-pub fn ellipse_contour(n: usize) -> Vec<Point> {
-    let a = n as f64 / (2.0 * std::f64::consts::PI) * 1.1;
-    let b = a / 1.2;
-    let c = a + 2.0;
-    (0..n)
-        .map(|i| {
-            let t = 2.0 * std::f64::consts::PI * i as f64 / n as f64;
-            Point::new(
-                (c + a * t.cos()).round() as i32,
-                (c + b * t.sin()).round() as i32,
-            )
-        })
-        .collect()
-}
-
 fn warmed_sorter(scene: Scene, seed: u64) -> Result<(Sorter, SimMeasurement)> {
     let mut cfg = SorterConfig {
         instrument: "bench".into(),
@@ -479,7 +460,7 @@ fn measure_compute(n: u64, per_length: u64) -> Result<ComputeResult> {
     )?;
     let mut by_length = Vec::new();
     for len in [64usize, 256, 1024] {
-        let mut ev = events_of(&[ellipse_contour(len)], 1).remove(0);
+        let mut ev = events_of(&[simulate::ellipse_contour(len)], 1).remove(0);
         let mut h = hist_ns();
         for _ in 0..per_length {
             idx += 1;

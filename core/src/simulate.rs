@@ -454,6 +454,25 @@ fn raster(
     }
 }
 
+/// An ellipse-like closed contour of exactly `n` integer points (aspect 1.2), with a
+/// perimeter of about `n` pixels, as a traced boundary of that length would have. It
+/// samples cos/sin, so its flat parts skip pixel columns (a traced contour does not);
+/// `guvsort bench`'s by-length rows and `benches/pipeline.rs` both time this shape.
+pub fn ellipse_contour(n: usize) -> Vec<Point> {
+    let a = n as f64 / (2.0 * std::f64::consts::PI) * 1.1;
+    let b = a / 1.2;
+    let c = a + 2.0;
+    (0..n)
+        .map(|i| {
+            let t = 2.0 * std::f64::consts::PI * i as f64 / n as f64;
+            Point::new(
+                (c + a * t.cos()).round() as i32,
+                (c + b * t.sin()).round() as i32,
+            )
+        })
+        .collect()
+}
+
 /// Mask of an ellipse with semi-axes `a`, `b` (px, `a` along x) centred at `(cx, cy)`.
 pub fn ellipse_mask(cx: f64, cy: f64, a: f64, b: f64) -> MaskCrop {
     raster(
