@@ -188,6 +188,23 @@ pub enum WriteError {
     },
     #[error("{}: {why}", file.display())]
     Invalid { file: PathBuf, why: String },
+    /// The file could not be created (its directory is missing, not writable, …).
+    #[error("{}: cannot create the file{}: {source}", file.display(), missing_dir(file))]
+    Create {
+        file: PathBuf,
+        #[source]
+        source: Box<rust_hdf5::Hdf5Error>,
+    },
+}
+
+/// ` (directory D does not exist)` when `file`'s directory is missing, else nothing.
+fn missing_dir(file: &Path) -> String {
+    match file.parent() {
+        Some(d) if !d.as_os_str().is_empty() && !d.exists() => {
+            format!(" (directory {} does not exist)", d.display())
+        }
+        _ => String::new(),
+    }
 }
 
 const SCALAR_FEATURES: [&str; 12] = [
@@ -277,7 +294,10 @@ impl RtdcWriter {
                 source: Box::new(source),
             }
         };
-        let file = H5File::create(&path).map_err(h5("/"))?;
+        let file = H5File::create(&path).map_err(|source| WriteError::Create {
+            file: path.clone(),
+            source: Box::new(source),
+        })?;
         let s = |file: &H5File, k: &str, v: &str| file.set_attr_string(k, v).map_err(h5(k));
         let i = |file: &H5File, k: &str, v: i64| file.set_attr_numeric(k, &v).map_err(h5(k));
         let f = |file: &H5File, k: &str, v: f64| file.set_attr_numeric(k, &v).map_err(h5(k));
@@ -601,6 +621,23 @@ pub(crate) mod tests {
         meta.userdef = (0..11).map(|k| format!("x{k}")).collect();
         let e = RtdcWriter::create(&p, &meta).unwrap_err().to_string();
         assert!(e.contains("bad.rtdc") && e.contains("11 extra"), "{e}");
+        // A file in a directory that is not there: the error says which directory.
+        let lost = dir.path().join("no such dir").join("x.rtdc");
+        let Err(e) = RtdcWriter::create(
+            &lost,
+            &WriteMeta::channel("t", 0.34, 20.0, 0.04, "CellCarrierB", 23.7),
+        ) else {
+            panic!("no directory, no file");
+        };
+        let e = e.to_string();
+        assert!(
+            e.contains("cannot create")
+                && e.contains(&format!(
+                    "directory {} does not exist",
+                    lost.parent().unwrap().display()
+                )),
+            "{e}"
+        );
         meta.userdef = vec!["true K".into()];
         let mut w = RtdcWriter::create(&p, &meta).unwrap();
         let e = w
