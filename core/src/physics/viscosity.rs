@@ -116,9 +116,11 @@ pub enum ViscosityError {
 /// range [`viscosity_mpa_s`] extrapolates to. Beyond it the MC-PBS power law runs away
 /// (its flow index passes 1 near 175 °C: 596 mPa·s for CellCarrierB at 500 °C, against
 /// 4.8 at 22 °C), and a value there is a typo (240 for 24.0) or a missing sensor's code.
-/// Inside it, an MC-PBS medium's extrapolation is also refused where it stops thinning
-/// with temperature ([`ViscosityError::NotThinning`]; from about 70 °C at 0.32 µL/s
-/// and 93 °C at 0.08 in a 20 µm channel).
+/// Inside it, an MC-PBS medium's extrapolation beyond its fitted 22–37 °C is also
+/// refused where it stops thinning with temperature ([`ViscosityError::NotThinning`]:
+/// from about 70 °C at 0.32 µL/s and 93 °C at 0.08 in a 20 µm channel; the turning
+/// point falls with the shear rate, to 23 °C at 0.32 µL/s in 5 µm, where the fitted
+/// range is still used as fitted).
 pub const LIQUID_C: (f64, f64) = (0.0, 100.0);
 
 fn positive(what: &'static str, value: f64) -> Result<f64, ViscosityError> {
@@ -134,7 +136,8 @@ fn positive(what: &'static str, value: f64) -> Result<f64, ViscosityError> {
 ///
 /// Outside the model's temperature range the value is extrapolated; callers flag it
 /// with [`Medium::valid_temperature`]. Outside [`LIQUID_C`] there is no value, nor
-/// where an MC-PBS medium's power law, extrapolated, would get thicker as it warms:
+/// where an MC-PBS medium's power law, extrapolated beyond its fitted temperatures,
+/// would get thicker as it warms:
 /// d ln η / dT = −3379.7/T² + 0.00223·(ln γ̇ + (n − 1)·d ln γ̇/dn) ≥ 0, with T in K,
 /// n = 0.00223·T + b and γ̇ = 8Q/L³·(0.6671 + 0.2121/n).
 ///
@@ -167,10 +170,15 @@ pub fn viscosity_mpa_s(
             let k = a * (3379.7 / tk).exp();
             let n = 0.00223 * tk + b;
             let shear = 8.0 * q / (l_mm * l_mm * l_mm) * (0.6671 + 0.2121 / n);
-            let dln_shear_dn = -0.2121 / (n * n) / (0.6671 + 0.2121 / n);
-            let slope = -3379.7 / (tk * tk) + 0.00223 * (shear.ln() + (n - 1.0) * dln_shear_dn);
-            if !(slope < 0.0) {
-                return Err(ViscosityError::NotThinning(temperature_c));
+            // Only where the law is extrapolated in temperature: inside its fitted range
+            // it is used as fitted, whatever the shear rate.
+            let (lo, hi) = medium.valid_temperature();
+            if !(lo..=hi).contains(&temperature_c) {
+                let dln_shear_dn = -0.2121 / (n * n) / (0.6671 + 0.2121 / n);
+                let slope = -3379.7 / (tk * tk) + 0.00223 * (shear.ln() + (n - 1.0) * dln_shear_dn);
+                if !(slope < 0.0) {
+                    return Err(ViscosityError::NotThinning(temperature_c));
+                }
             }
             Ok(1000.0 * k * shear.powf(n - 1.0))
         }
@@ -209,10 +217,10 @@ mod tests {
         assert!(v(Medium::CellCarrierB, 30.0, 0.04) < v(Medium::CellCarrierB, 24.0, 0.04));
     }
 
-    /// Every value the model gives gets smaller as the medium warms (checked by finite
-    /// differences, independent of the analytic slope the function refuses by); a
-    /// refusal inside the liquid range is the model's turning point and lasts to its
-    /// end; nothing beyond the liquid range has a value.
+    /// In a 20 µm channel at 0.02–0.32 µL/s every value the model gives gets smaller as
+    /// the medium warms (checked by finite differences, independent of the analytic
+    /// slope the function refuses by); a refusal inside the liquid range is the model's
+    /// turning point and lasts to its end; nothing beyond the liquid range has a value.
     #[test]
     fn only_values_that_thin_with_temperature() {
         for m in [
@@ -260,6 +268,13 @@ mod tests {
                 }
             }
         }
+        // At a shear rate far beyond the fit's (0.32 µL/s through 5 µm) the turning point
+        // is 23 °C: the fitted 22–37 °C still give their values, the extrapolation above
+        // does not.
+        let v = |t| viscosity_mpa_s(Medium::CellCarrierB, t, 0.32, 5.0);
+        assert!(v(30.0).is_ok() && v(37.0).is_ok());
+        assert_eq!(v(38.0), Err(ViscosityError::NotThinning(38.0)));
+        assert!(v(15.0).is_ok_and(|e| e > v(22.0).unwrap()));
         // The turning point of 0.59 % at 0.08 µL/s, by the slope: between 92 and 93 °C.
         assert!(viscosity_mpa_s(Medium::CellCarrierB, 92.0, 0.08, 20.0).is_ok());
         assert!(viscosity_mpa_s(Medium::CellCarrierB, 93.0, 0.08, 20.0).is_err());
