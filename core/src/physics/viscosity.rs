@@ -269,7 +269,7 @@ mod tests {
             }
         }
         // At a shear rate far beyond the fit's (0.32 µL/s through 5 µm) the turning point
-        // is 23 °C: the fitted 22–37 °C still give their values, the extrapolation above
+        // is 24.5 °C: the fitted 22–37 °C still give their values, the extrapolation above
         // does not.
         let v = |t| viscosity_mpa_s(Medium::CellCarrierB, t, 0.32, 5.0);
         assert!(v(30.0).is_ok() && v(37.0).is_ok());
