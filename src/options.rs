@@ -24,13 +24,13 @@ pub struct OptionError {
 #[derive(Debug, Clone, Default, Args)]
 pub struct MetaArgs {
     /// Pixel size in µm/pixel [file: imaging:pixel size].
-    #[arg(long, value_name = "UM")]
+    #[arg(long, allow_negative_numbers = true, value_name = "UM")]
     pub pixel_size: Option<f64>,
     /// Total flow rate (sample + sheath) in µL/s [file: setup:flow rate].
-    #[arg(long, value_name = "UL_S")]
+    #[arg(long, allow_negative_numbers = true, value_name = "UL_S")]
     pub flow_rate: Option<f64>,
     /// Channel width in µm [file: setup:channel width].
-    #[arg(long, value_name = "UM")]
+    #[arg(long, allow_negative_numbers = true, value_name = "UM")]
     pub channel_width: Option<f64>,
     /// Medium: CellCarrier (0.49 % MC-PBS), CellCarrierB (0.59 %), 0.83%, water
     /// [file: setup:medium]. Its viscosity is computed from temperature, flow rate and
@@ -38,10 +38,10 @@ pub struct MetaArgs {
     #[arg(long, value_name = "NAME")]
     pub medium: Option<String>,
     /// Temperature in °C [file: setup:temperature].
-    #[arg(long, value_name = "C")]
+    #[arg(long, allow_negative_numbers = true, value_name = "C")]
     pub temperature: Option<f64>,
     /// Viscosity in mPa·s; skips the medium model.
-    #[arg(long, value_name = "MPA_S")]
+    #[arg(long, allow_negative_numbers = true, value_name = "MPA_S")]
     pub viscosity: Option<f64>,
 }
 
@@ -132,20 +132,40 @@ pub struct AnalyzeArgs {
 #[derive(Debug, Clone, Args)]
 pub struct FilterArgs {
     /// Drop events with porosity (area_ratio) above this.
-    #[arg(long, default_value_t = 1.03, value_name = "RATIO")]
+    #[arg(
+        long,
+        allow_negative_numbers = true,
+        default_value_t = 1.03,
+        value_name = "RATIO"
+    )]
     pub max_area_ratio: f64,
     /// Smallest area kept, µm².
-    #[arg(long, default_value_t = 60.0, value_name = "UM2")]
+    #[arg(
+        long,
+        allow_negative_numbers = true,
+        default_value_t = 60.0,
+        value_name = "UM2"
+    )]
     pub area_min: f64,
     /// Largest area kept, µm².
-    #[arg(long, default_value_t = 225.0, value_name = "UM2")]
+    #[arg(
+        long,
+        allow_negative_numbers = true,
+        default_value_t = 225.0,
+        value_name = "UM2"
+    )]
     pub area_max: f64,
     /// Largest corrected D kept.
-    #[arg(long, default_value_t = 0.1, value_name = "D")]
+    #[arg(
+        long,
+        allow_negative_numbers = true,
+        default_value_t = 0.1,
+        value_name = "D"
+    )]
     pub max_deform: f64,
     /// Resolution floor of the corrected D: below it an event is censored (K is a
     /// lower bound, flag stiff_censored).
-    #[arg(long, default_value_t = crate::physics::DirectLaw::DEFAULT_D_FLOOR, value_name = "D")]
+    #[arg(long, allow_negative_numbers = true, default_value_t = crate::physics::DirectLaw::DEFAULT_D_FLOOR, value_name = "D")]
     pub d_floor: f64,
     /// Do not apply the pixelation correction (input already corrected).
     #[arg(long)]

@@ -278,6 +278,12 @@ fn bad_input_exits_3_with_a_message_naming_the_problem() {
     // 0.16 µL/s in 20 µm): refused, named.
     assert_bad_input(&with(&["--temperature", "240"]), "setup:temperature");
     assert_bad_input(&with(&["--temperature", "95"]), "--temperature");
+    // A negative number is a value, not a flag: it reaches the check that names it.
+    assert_bad_input(
+        &["analyze", t, "--pixel-size", "-1"],
+        "pixel size (µm) = -1",
+    );
+    assert_bad_input(&with(&["--temperature", "-5"]), "setup:temperature");
     // Filters that leave only censored events.
     assert_bad_input(
         &with(&["--temperature", "24", "--max-deform", "0"]),
