@@ -349,9 +349,6 @@ pub fn measure<'a>(
         .collect()
 }
 
-/// Runs the batch method on the events of one measurement. `events[i]` is event i's
-/// measured values, or why its contour gave none.
-///
 /// A used event (one that passed the filters) as [`analyze`]'s mixture models see it:
 /// its ln K, whether it is censored, and its measured D with that D's error (SCIENCE §3
 /// scatter, [`crate::physics::resolution`]).
@@ -384,6 +381,9 @@ pub fn fit_event(e: &EventResult, meas: &Measurement, cfg: &AnalysisConfig) -> F
     }
 }
 
+/// Runs the batch method on the events of one measurement. `events[i]` is event i's
+/// measured values, or why its contour gave none.
+///
 /// # Errors
 /// [`AnalysisError::NoEvents`] when no event passes the filters;
 /// [`AnalysisError::Mixture`] when the mixture cannot be fitted.

@@ -245,7 +245,6 @@ impl Measurement {
                     },
                 }
             })?;
-        let (lo, hi) = medium.valid_temperature();
         Ok(Measurement {
             pixel_size_um,
             flow_rate_ul_s,
@@ -254,7 +253,7 @@ impl Measurement {
             temperature_c: Some(t),
             viscosity_source: ViscositySource::Model {
                 medium,
-                extrapolated: !(lo..=hi).contains(&t),
+                extrapolated: medium.extrapolates(t),
             },
         })
     }

@@ -524,10 +524,8 @@ pub fn run_monitor(a: &MonitorArgs) -> CliResult {
     let mut last: Option<(u64, u64)> = None;
     // On stderr, so that stdout stays the table (or JSON lines): a silent screen looks
     // like a hang when no sorter is running yet.
-    let from = match a.from {
-        TransportArg::Iceoryx2 => "iceoryx2",
-        TransportArg::Zenoh => "zenoh",
-    };
+    let from = a.from.to_possible_value().expect("no variant is skipped");
+    let from = from.get_name();
     let what = format!(
         "population reports of instrument {:?} over {from} (prefix {:?})",
         a.client.instrument, a.client.service_prefix
@@ -544,7 +542,7 @@ pub fn run_monitor(a: &MonitorArgs) -> CliResult {
                 "guvsort monitor: no report in 5 s. Is `guvsort serve` running for instrument \
                  {:?}, with {from} in transport.reports?{}",
                 a.client.instrument,
-                if from == "zenoh" && a.client.connect.is_empty() {
+                if a.from == TransportArg::Zenoh && a.client.connect.is_empty() {
                     " (A sorter on another host: --connect tcp/HOST:PORT.)"
                 } else {
                     ""

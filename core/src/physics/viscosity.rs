@@ -53,6 +53,13 @@ impl Medium {
         }
     }
 
+    /// Whether `temperature_c` lies outside [`valid_temperature`](Self::valid_temperature),
+    /// so that a viscosity there is an extrapolation.
+    pub fn extrapolates(self, temperature_c: f64) -> bool {
+        let (lo, hi) = self.valid_temperature();
+        !(lo..=hi).contains(&temperature_c)
+    }
+
     /// The names accepted on the command line and in `.rtdc` files.
     pub const NAMES: &'static str =
         "CellCarrier (0.49 % MC-PBS), CellCarrierB (0.59 %), 0.83% (or mc0.83), water";
@@ -172,8 +179,7 @@ pub fn viscosity_mpa_s(
             let shear = 8.0 * q / (l_mm * l_mm * l_mm) * (0.6671 + 0.2121 / n);
             // Only where the law is extrapolated in temperature: inside its fitted range
             // it is used as fitted, whatever the shear rate.
-            let (lo, hi) = medium.valid_temperature();
-            if !(lo..=hi).contains(&temperature_c) {
+            if medium.extrapolates(temperature_c) {
                 let dln_shear_dn = -0.2121 / (n * n) / (0.6671 + 0.2121 / n);
                 let slope = -3379.7 / (tk * tk) + 0.00223 * (shear.ln() + (n - 1.0) * dln_shear_dn);
                 if !(slope < 0.0) {
