@@ -534,6 +534,9 @@ pub fn analyze(
         if !fit.converged {
             warnings.push("mixture EM did not converge within max_iter".into());
         }
+        if let Some(w) = few_events_warning(fit.n_fit, fit.model.n_components()) {
+            warnings.push(w);
+        }
         (Some(fit.model), Some(s))
     };
     let k = model.as_ref().map_or(1, Gmm::n_components);
@@ -654,6 +657,26 @@ pub fn analyze(
     })
 }
 
+/// Events per free parameter of a mixture below which [`analyze`] warns that the fit
+/// is not to be relied on. Ten per parameter is the usual rule of thumb for a
+/// maximum-likelihood fit; a `k`-component mixture on ln K has `3k − 1` parameters
+/// (k means, k sds, k − 1 weights), so 2 components want 50 events and 3 want 80.
+pub const MIN_EVENTS_PER_PARAMETER: usize = 10;
+
+/// The warning for a mixture of `k ≥ 2` components fitted to `n` events, fewer than
+/// [`MIN_EVENTS_PER_PARAMETER`] per parameter; `None` when there are enough (or one
+/// component: its mean and sd are the events' own).
+fn few_events_warning(n: usize, k: usize) -> Option<String> {
+    let p = 3 * k - 1;
+    (k >= 2 && n < MIN_EVENTS_PER_PARAMETER * p).then(|| {
+        format!(
+            "{n} events for {k} components ({p} free parameters, fewer than \
+             {MIN_EVENTS_PER_PARAMETER} events each): the decomposition and the classes' K \
+             are not reliable; measure more events, or fit fewer components"
+        )
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -758,5 +781,55 @@ mod tests {
             let w = a.warnings.iter().find(|w| w.contains("no event")).unwrap();
             assert!(w.contains(&format!("class {}", empty[0])), "{w}");
         }
+    }
+
+    /// A mixture fitted to fewer than ten events per parameter is warned about, with
+    /// the count of events and parameters; one with enough (or one component) is not.
+    /// The boundary is the rule's: 3k − 1 parameters, 50 events for 2 components.
+    #[test]
+    fn a_fit_to_few_events_is_warned_about() {
+        let sim = simulate(Scene::Dopc, 600, 2);
+        let meas = Measurement::resolve(&sim.meta, &Overrides::default()).unwrap();
+        let feats = measure(
+            sim.events.iter().map(|e| e.contour.as_slice()),
+            meas.pixel_size_um,
+        );
+        let said = |a: &Analysis| {
+            a.warnings
+                .iter()
+                .find(|w| w.contains("free parameters"))
+                .cloned()
+        };
+        let mut warned = 0;
+        for mixture in [MixtureKind::Deconvolved, MixtureKind::Plain] {
+            let cfg = |k| AnalysisConfig {
+                components: Components::Fixed(k),
+                mixture,
+                ..AnalysisConfig::default()
+            };
+            let full = analyze(&feats, &meas, &cfg(2)).unwrap();
+            assert!(said(&full).is_none(), "{mixture:?}: {:?}", full.warnings);
+            let a = analyze(&feats[..40], &meas, &cfg(2)).unwrap();
+            let n = a.mixture.as_ref().unwrap().n_fit;
+            assert!(n < 50, "{n}");
+            if a.populations.len() == 2 {
+                let w = said(&a).unwrap_or_else(|| panic!("{mixture:?}: {:?}", a.warnings));
+                assert!(
+                    w.contains(&format!("{n} events for 2 components (5 free")),
+                    "{w}"
+                );
+                warned += 1;
+            }
+            let one = analyze(&feats[..40], &meas, &cfg(1)).unwrap();
+            assert!(said(&one).is_none(), "{:?}", one.warnings);
+        }
+        assert!(warned >= 1, "no fit kept two classes on 40 events");
+        assert!(few_events_warning(49, 2).is_some());
+        assert_eq!(few_events_warning(50, 2), None);
+        assert!(few_events_warning(79, 3)
+            .unwrap()
+            .contains("8 free parameters"));
+        assert_eq!(few_events_warning(80, 3), None);
+        assert_eq!(few_events_warning(3, 1), None);
     }
 }
