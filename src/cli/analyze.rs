@@ -12,6 +12,16 @@ use std::path::Path;
 
 pub fn run(args: &AnalyzeArgs) -> CliResult {
     let cfg = config(args).map_err(CliError::bad_input)?;
+    for (flag, p) in [
+        ("--summary", &args.summary),
+        ("--events", &args.events),
+        ("--plot", &args.plot),
+        ("--export", &args.export),
+    ] {
+        if let Some(p) = p {
+            super::check_output(flag, p)?;
+        }
+    }
     let inputs = super::series::expand_inputs(&args.files)?;
     // A --summary makes a series of one file too (a pattern may match one file).
     if inputs.series || args.summary.is_some() {

@@ -198,6 +198,15 @@ pub fn run_serve(a: &ServeArgs) -> CliResult {
     a.realtime.apply_to(&mut cfg.realtime);
     cfg.validate()
         .map_err(|e| CliError::bad_input(anyhow::anyhow!("--cpus/--fifo-priority: {e}")))?;
+    // Where the recording and the state go, from the flags or the config: a missing
+    // directory is refused now, not found at the first measurement (the recording) or
+    // at every state write.
+    if let Some(p) = &cfg.record.path {
+        super::check_output("--record / [record] path", p)?;
+    }
+    if let Some(p) = &cfg.state.path {
+        super::check_output("--state / [state] path", p)?;
+    }
     let prior = a
         .prior
         .as_deref()
@@ -370,6 +379,18 @@ fn parse_rate(s: &str, window: usize) -> Result<Rate, CliError> {
 }
 
 pub fn run_replay(a: &ReplayArgs) -> CliResult {
+    let refuse = |m: String| Err(CliError::bad_input(anyhow::anyhow!(m)));
+    if a.loops == 0 {
+        return refuse(
+            "--loop 0: give at least 1 (the number of times the file is replayed)".into(),
+        );
+    }
+    if a.window == 0 {
+        return refuse("--window 0: give at least 1 (events in flight with --rate max)".into());
+    }
+    if !(a.timeout.is_finite() && a.timeout > 0.0) {
+        return refuse(format!("--timeout {}: give seconds > 0", a.timeout));
+    }
     let rate = parse_rate(&a.rate, a.window)?;
     let (meta, contours) = client::load_contours(&a.file).map_err(CliError::bad_input)?;
     if contours.is_empty() {

@@ -23,7 +23,8 @@ pub mod series;
 mod signals;
 pub mod simulate;
 
-use clap::{Parser, Subcommand};
+use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
+use std::path::Path;
 
 /// Exit codes of the `guvsort` binary.
 pub mod exit {
@@ -86,8 +87,9 @@ pub struct Cli {
 
 #[derive(Debug, Subcommand)]
 pub enum Command {
-    /// Batch analysis of one measurement (.rtdc, or a TSV/CSV export): features,
-    /// pixelation correction, direct-law K, Gaussian mixture, collective K per class.
+    /// Batch analysis of a measurement (.rtdc, or a TSV/CSV export) or of a series of
+    /// them in parallel: features, pixelation correction, direct-law K, Gaussian
+    /// mixture, collective K per class.
     // Boxed: 280 bytes, the others (without a transport) are < 50 (large_enum_variant).
     Analyze(Box<analyze::AnalyzeArgs>),
     /// Write a synthetic measurement (.rtdc) with ground truth, built as SCIENCE §8
@@ -130,7 +132,10 @@ where
     I: IntoIterator<Item = T>,
     T: Into<std::ffi::OsString> + Clone,
 {
-    let cli = match Cli::try_parse_from(args) {
+    let cli = match command()
+        .try_get_matches_from(args)
+        .and_then(|m| Cli::from_arg_matches(&m))
+    {
         Ok(c) => c,
         Err(e) => {
             let _ = e.print();
@@ -170,6 +175,53 @@ where
             eprintln!("guvsort: error: {}", error_chain(&e.error));
             e.code
         }
+    }
+}
+
+/// The command line, with every option that takes a value taking a negative number
+/// too (`--delay-us -5`, `--temperature -5`): clap would otherwise read `-5` as an
+/// unknown flag ("tip: use '-- -5'"), and the check that names the flag and the value
+/// would never run.
+fn command() -> clap::Command {
+    fn negative_values(c: clap::Command) -> clap::Command {
+        c.mut_args(|a| {
+            if a.get_action().takes_values() {
+                a.allow_negative_numbers(true)
+            } else {
+                a
+            }
+        })
+        .mut_subcommands(negative_values)
+    }
+    negative_values(Cli::command())
+}
+
+/// Refuses, before any work, an output file that cannot be written where it is asked
+/// for: its directory does not exist (or is not a directory), or the path is a
+/// directory. Exit 3, naming the option (`what`) and the path. Run at the start of a
+/// command, so that a long analysis or a live run does not end (or go on) without
+/// its output.
+pub fn check_output(what: &str, path: &Path) -> Result<(), CliError> {
+    let bad = |why: String| {
+        Err(CliError::bad_input(anyhow::anyhow!(
+            "{what} {}: {why}",
+            path.display()
+        )))
+    };
+    if path.is_dir() {
+        return bad("is a directory; give a file name".into());
+    }
+    match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() && !d.is_dir() => bad(format!(
+            "directory {} {}",
+            d.display(),
+            if d.exists() {
+                "is not a directory"
+            } else {
+                "does not exist"
+            }
+        )),
+        _ => Ok(()),
     }
 }
 

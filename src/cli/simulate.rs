@@ -50,6 +50,7 @@ pub fn run(a: &SimulateArgs) -> CliResult {
             "--events must be at least 1"
         )));
     }
+    super::check_output("--out", &a.out)?;
     let sim = simulate::simulate(a.scene, a.events, a.seed);
     let n = if a.masks {
         simulate::write_with_masks(&sim, &a.out)

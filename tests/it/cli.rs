@@ -310,3 +310,84 @@ fn every_subcommand_has_help() {
         assert!(!o.stdout.is_empty(), "{sub} --help printed nothing");
     }
 }
+
+/// Outputs are checked before any work: a missing directory or a directory given as
+/// the file is refused with exit 3, naming the option and the path (before, `analyze`
+/// analysed every file and then failed to write, `serve --state` ran with a failing
+/// state write every few seconds).
+#[test]
+fn an_output_that_cannot_be_written_is_refused_before_the_work() {
+    let dir = tempfile::tempdir().unwrap();
+    let m = simulated(dir.path(), "dopc", 60);
+    let m = m.to_str().unwrap();
+    let lost = dir.path().join("no such dir");
+    let into = |f: &str| lost.join(f).to_str().unwrap().to_owned();
+    let lost_dir = format!("directory {} does not exist", lost.display());
+    for flag in ["--summary", "--events", "--plot", "--export"] {
+        assert_bad_input(&["analyze", m, flag, &into("x")], &format!("{flag} "));
+        assert_bad_input(&["analyze", m, flag, &into("x")], &lost_dir);
+    }
+    let here = dir.path().to_str().unwrap();
+    assert_bad_input(&["analyze", m, "--events", here], "is a directory");
+    assert_bad_input(
+        &["simulate", "--scene", "dopc", "--out", &into("s.rtdc")],
+        &lost_dir,
+    );
+    if cfg!(any(feature = "iceoryx2", feature = "zenoh")) {
+        for flag in ["--state", "--record"] {
+            assert_bad_input(&["serve", flag, &into("x")], &lost_dir);
+        }
+    }
+}
+
+/// A negative number after any option is its value, so the check that names the
+/// option runs (clap would read `-5` as an unknown flag); and replay's counts refuse 0
+/// instead of taking 1.
+#[test]
+fn negative_and_zero_values_reach_the_checks() {
+    let o = guvsort(&[
+        "simulate", "--scene", "dopc", "--out", "x.rtdc", "--events", "-5",
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("invalid value '-5' for '--events"), "{err}");
+    if cfg!(any(feature = "iceoryx2", feature = "zenoh")) {
+        let t = if cfg!(feature = "zenoh") {
+            "zenoh"
+        } else {
+            "iceoryx2"
+        };
+        assert_bad_input(
+            &["gate", "--from", t, "--delay-us", "-5"],
+            "gate.delay_us = -5",
+        );
+        let dir = tempfile::tempdir().unwrap();
+        let m = simulated(dir.path(), "dopc", 20);
+        let m = m.to_str().unwrap();
+        assert_bad_input(&["replay", m, "--to", t, "--loop", "0"], "--loop 0");
+        assert_bad_input(&["replay", m, "--to", t, "--window", "0"], "--window 0");
+        assert_bad_input(&["replay", m, "--to", t, "--timeout", "-1"], "--timeout -1");
+        assert_bad_input(
+            &["replay", m, "--to", t, "--rate", "-4000"],
+            "--rate \"-4000\"",
+        );
+    }
+}
+
+/// `guvsort proto` prints the layout (all it prints) without `--layout` too, and
+/// `--json` alone its JSON form.
+#[test]
+fn proto_prints_the_layout_without_a_flag() {
+    let out = |a: &[&str]| {
+        let o = guvsort(a);
+        assert_eq!(o.status.code(), Some(0), "{a:?}");
+        o.stdout
+    };
+    let tables = out(&["proto", "--layout"]);
+    assert!(String::from_utf8_lossy(&tables).contains("ContourEvent"));
+    assert_eq!(out(&["proto"]), tables);
+    let json = out(&["proto", "--json"]);
+    assert_eq!(json, out(&["proto", "--layout", "--json"]));
+    let v: serde_json::Value = serde_json::from_slice(&json).unwrap();
+    assert!(v.is_object());
+}
