@@ -530,6 +530,11 @@ pub struct MonitorArgs {
 }
 
 pub fn run_monitor(a: &MonitorArgs) -> CliResult {
+    if a.events_every == 0 {
+        return Err(CliError::bad_input(anyhow::anyhow!(
+            "--events-every 0: give at least 1 (1 keeps every decision for the page)"
+        )));
+    }
     if let Some(addr) = &a.http {
         #[cfg(all(feature = "zenoh", feature = "dashboard"))]
         return monitor_http::run(a, addr);

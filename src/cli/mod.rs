@@ -52,10 +52,21 @@ impl CliError {
 }
 
 impl<E: Into<anyhow::Error>> From<E> for CliError {
+    /// Exit 1, or 3 for a transport configuration that cannot work (an endpoint that
+    /// is not one, a client that listens, …: the flags' or the config's fault).
     fn from(e: E) -> Self {
+        let error = e.into();
+        if error.chain().any(|c| {
+            matches!(
+                c.downcast_ref::<crate::transport::TransportError>(),
+                Some(crate::transport::TransportError::Config(_))
+            )
+        }) {
+            return CliError::bad_input(error);
+        }
         CliError {
             code: exit::FAILURE,
-            error: e.into(),
+            error,
         }
     }
 }

@@ -371,6 +371,18 @@ fn negative_and_zero_values_reach_the_checks() {
             &["replay", m, "--to", t, "--rate", "-4000"],
             "--rate \"-4000\"",
         );
+        assert_bad_input(
+            &["monitor", "--events-every", "0", "--http"],
+            "--events-every 0",
+        );
+    }
+    // A zenoh endpoint that is not one: named, with what one looks like, exit 3 (it
+    // was zenoh's message with its source file and line, exit 1).
+    if cfg!(feature = "zenoh") {
+        assert_bad_input(
+            &["monitor", "--connect", "garbage"],
+            "zenoh connect endpoint \"garbage\" is not an endpoint: give PROTOCOL/ADDRESS",
+        );
     }
 }
 

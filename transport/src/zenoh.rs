@@ -223,6 +223,18 @@ impl SessionConfig {
             }
         };
         c.insert_json5("mode", mode).map_err(|e| bad("mode", e))?;
+        // zenoh's own message for a malformed endpoint carries its source file and line
+        // and no example; say which endpoint, and what one looks like.
+        for (what, eps) in [("listen", &self.listen), ("connect", &self.connect)] {
+            if let Some(ep) = eps
+                .iter()
+                .find(|ep| ep.parse::<::zenoh::config::EndPoint>().is_err())
+            {
+                return Err(TransportError::Config(format!(
+                    "zenoh {what} endpoint {ep:?} is not an endpoint: give PROTOCOL/ADDRESS, e.g. tcp/127.0.0.1:7447 (or quic/…, tls/…)"
+                )));
+            }
+        }
         c.insert_json5("listen/endpoints", &list(&self.listen))
             .map_err(|e| bad("listen endpoints", e))?;
         c.insert_json5("connect/endpoints", &list(&self.connect))
