@@ -480,6 +480,18 @@ fn features<'py>(
     from_json(py, &to_json(&f)?)
 }
 
+/// guvsort's batch analysis of RT-DC measurements of giant unilamellar vesicles, as
+/// `guvsort analyze` does it: deformation and area from each contour, the pixelation
+/// correction, the direct law's K, a Gaussian mixture on ln K, and the collective K
+/// of each class.
+///
+/// - `analyze(path, *, per_event=False, **options) -> dict`: the JSON of
+///   `guvsort analyze FILE --json`; the options are the command's flags with
+///   underscores (`guvsort.ANALYZE_OPTIONS`), e.g. `components=3, temperature=24`.
+/// - `features(contour, pixel_size) -> dict`: the Shape-In features of one contour.
+///
+/// Errors are `GuvsortError` and its subclasses `ReadError`, `MetadataError` and
+/// `NoEventsError`; see each one's help.
 #[pymodule]
 #[pyo3(name = "guvsort")]
 fn guvsort_module(m: &Bound<'_, PyModule>) -> PyResult<()> {

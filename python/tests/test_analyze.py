@@ -339,6 +339,13 @@ def test_options_are_the_commands_flags():
     assert set(guvsort.ANALYZE_OPTIONS) == flags_in_help - not_options
 
 
+def test_the_module_and_its_functions_have_help():
+    # help(guvsort) in a notebook: what the module does and its two functions.
+    for text in (guvsort.__doc__, guvsort.analyze.__doc__, guvsort.features.__doc__):
+        assert text and len(text) > 100
+    assert "analyze(path" in guvsort.__doc__ and "features(contour" in guvsort.__doc__
+
+
 def test_features_equal_dclab_and_the_analysis():
     dclab = pytest.importorskip("dclab")
     checked = 0
