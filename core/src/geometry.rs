@@ -262,7 +262,7 @@ pub fn centroid(poly: &[Point]) -> Option<(f64, f64)> {
 }
 
 /// Area (px²), perimeter (px) and area centroid (px; `None` for zero area) of a convex
-/// polygon, as [`shoelace_area`], [`perimeter`] and [`centroid`] give them, to the bit.
+/// polygon: [`shoelace_area`] to the bit, [`perimeter`] and [`centroid`] to rounding.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct HullMetrics {
     pub area: f64,
@@ -270,48 +270,166 @@ pub struct HullMetrics {
     pub centroid: Option<(f64, f64)>,
 }
 
+/// Hull vertices up to which [`hull_metrics`] takes its four-lane sums (each lane's
+/// integer area sum, at most `HULL_LANES_MAX / 4` terms below 2⁴¹, stays exact in
+/// `f64`).
+const HULL_LANES_MAX: usize = 1 << 14;
+
 /// [`HullMetrics`] of the convex polygon `hull` of points within `ext` (the bounding
 /// box of the points it is the hull of, from [`extent`]).
 ///
-/// One loop instead of three when `ext` spans less than 2²⁰ in x and y (every camera
-/// contour): coordinates relative to the first vertex are below 2²⁰, the shoelace
-/// terms below 2⁴¹ and exact in `i64` and in `f64`, and the prefix sums of a convex
-/// polygon's terms below twice its area, so the integer area sum converted to `f64`
-/// is the `f64` sum [`centroid`] forms, and the perimeter and centroid sums run in the
-/// same order as theirs. Their loop-carried additions, in one loop, overlap: at 100
-/// hull vertices about a quarter of the three loops' time. Other extents take the
-/// three functions.
+/// One pass over the edges instead of three when `ext` spans less than 2²⁰ in x and
+/// y (every camera contour) and the hull has at most [`HULL_LANES_MAX`] vertices:
+/// coordinates relative to the first vertex are below 2²⁰, so the shoelace terms
+/// (below 2⁴¹), the edges' squared lengths and the coordinate sums are exact in
+/// `f64`. The edges are summed in four lanes — edge j (from vertex j − 1 to j, the
+/// closing edge last) in lane (j − 1) mod 4, the lanes added as (0 + 1) + (2 + 3) — so
+/// that with AVX2 four edges are one step (`hull_metrics_avx2`: on the 101-vertex
+/// hull of a 1024-point ellipse 0.15 µs against 0.37 µs for the one-lane loop before,
+/// most of it the one square root per edge; 24 vertices 0.06–0.09 µs against 0.09).
+/// The generic build sums in the same order, so both give the same bits on every CPU
+/// (`hull_metrics_avx2_is_the_generic_one`). The area is the exact integer sum; the
+/// perimeter and the centroid differ from [`perimeter`] and [`centroid`] (one lane,
+/// other order) by rounding only. Other extents take the three functions.
 pub fn hull_metrics(hull: &[Point], ext: &Extent) -> HullMetrics {
     let n = hull.len();
-    if !ext.small_spans() || n < 3 {
+    if !ext.small_spans() || !(3..=HULL_LANES_MAX).contains(&n) {
         return HullMetrics {
             area: shoelace_area(hull),
             perimeter: perimeter(hull),
             centroid: centroid(hull),
         };
     }
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2; 3 ≤ n ≤ HULL_LANES_MAX and small spans (checked).
+        return unsafe { hull_metrics_avx2(hull) };
+    }
+    hull_metrics_generic(hull)
+}
+
+/// The four lanes' perimeter, x-moment and y-moment sums (`per`, `cx`, `cy`) and the
+/// exact twice-area `a2` of a hull, finished into [`HullMetrics`] (`o`: the first
+/// vertex, which the coordinates are relative to).
+fn finish_hull_metrics(
+    o: Point,
+    a2: i64,
+    per: [f64; 4],
+    cx: [f64; 4],
+    cy: [f64; 4],
+) -> HullMetrics {
+    let sum = |a: [f64; 4]| (a[0] + a[1]) + (a[2] + a[3]);
+    let (cx, cy, a2f) = (sum(cx), sum(cy), a2 as f64);
+    HullMetrics {
+        area: a2.unsigned_abs() as f64 * 0.5,
+        perimeter: sum(per),
+        centroid: (a2 != 0).then(|| (cx / (3.0 * a2f) + o.x as f64, cy / (3.0 * a2f) + o.y as f64)),
+    }
+}
+
+/// Adds edge `(x0, y0) → (x1, y1)` (relative to the first vertex) to lane `l` of the
+/// sums of [`hull_metrics`]; returns its shoelace term.
+#[inline(always)]
+fn hull_edge(
+    (x0, y0): (i64, i64),
+    (x1, y1): (i64, i64),
+    l: usize,
+    sums: (&mut [f64; 4], &mut [f64; 4], &mut [f64; 4]),
+) -> i64 {
+    let c = x0 * y1 - x1 * y0;
+    let (dx, dy) = ((x1 - x0) as f64, (y1 - y0) as f64);
+    sums.0[l] += (dx * dx + dy * dy).sqrt();
+    let cf = c as f64;
+    sums.1[l] += (x0 as f64 + x1 as f64) * cf;
+    sums.2[l] += (y0 as f64 + y1 as f64) * cf;
+    c
+}
+
+/// [`hull_metrics`]' four-lane sums, one edge at a time (3 ≤ n, small spans).
+fn hull_metrics_generic(hull: &[Point]) -> HullMetrics {
     let o = hull[0];
     // Within the extent: the differences fit i32 and are exact as i64.
     let d = |q: Point| ((q.x - o.x) as i64, (q.y - o.y) as i64);
-    let (mut a2, mut per, mut cx, mut cy) = (0i64, 0.0f64, 0.0f64, 0.0f64);
-    let (mut x0, mut y0) = d(hull[n - 1]);
-    for &p in hull {
-        let (x1, y1) = d(p);
-        let c = x0 * y1 - x1 * y0;
-        a2 += c;
-        let (dx, dy) = ((x1 - x0) as f64, (y1 - y0) as f64);
-        per += (dx * dx + dy * dy).sqrt();
-        let c = c as f64;
-        cx += (x0 as f64 + x1 as f64) * c;
-        cy += (y0 as f64 + y1 as f64) * c;
-        (x0, y0) = (x1, y1);
+    let (mut per, mut cx, mut cy) = ([0.0f64; 4], [0.0f64; 4], [0.0f64; 4]);
+    let (mut a2, mut prev) = (0i64, (0i64, 0i64));
+    let mut chunks = hull[1..].chunks_exact(4);
+    for ch in &mut chunks {
+        for (l, &p) in ch.iter().enumerate() {
+            let q = d(p);
+            a2 += hull_edge(prev, q, l, (&mut per, &mut cx, &mut cy));
+            prev = q;
+        }
     }
-    let a2f = a2 as f64;
-    HullMetrics {
-        area: a2.unsigned_abs() as f64 * 0.5,
-        perimeter: per,
-        centroid: (a2 != 0).then(|| (cx / (3.0 * a2f) + o.x as f64, cy / (3.0 * a2f) + o.y as f64)),
+    // The rest, and the closing edge back to the first vertex.
+    for (l, &p) in chunks.remainder().iter().chain([&o]).enumerate() {
+        let q = d(p);
+        a2 += hull_edge(prev, q, l, (&mut per, &mut cx, &mut cy));
+        prev = q;
     }
+    finish_hull_metrics(o, a2, per, cx, cy)
+}
+
+/// [`hull_metrics_generic`] with four edges per step: vertices j − 1 … j + 2 and
+/// j … j + 3 loaded as `i32` pairs, made relative to the first vertex, split into x
+/// and y and widened to `f64` (exact), then the same operations lane by lane (no
+/// fused multiply-add, as there). The area's terms are summed in `f64` too: each lane
+/// adds at most `HULL_LANES_MAX / 4` = 2¹² terms below 2⁴¹, so every partial sum is
+/// an integer below 2⁵³, exact, and the lanes' sum converted back is the `i64` sum.
+///
+/// # Safety
+/// The CPU must support AVX2; `3 ≤ hull.len() ≤ HULL_LANES_MAX`, and the hull's
+/// spans below 2²⁰.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn hull_metrics_avx2(hull: &[Point]) -> HullMetrics {
+    use std::arch::x86_64::*;
+    let n = hull.len();
+    let o = hull[0];
+    let v = hull.as_ptr().cast::<i32>();
+    let org = _mm256_setr_epi32(o.x, o.y, o.x, o.y, o.x, o.y, o.x, o.y);
+    // x of the four points to the low half, y to the high half.
+    let split = _mm256_setr_epi32(0, 2, 4, 6, 1, 3, 5, 7);
+    // SAFETY: `Point` is two `i32` (`repr(C)`): vertices i … i + 3 are values 2i …
+    // 2i + 7, and the loop below loads from i ≤ n − 4.
+    let load = |i: usize| {
+        let r = _mm256_sub_epi32(unsafe { _mm256_loadu_si256(v.add(2 * i).cast()) }, org);
+        let r = _mm256_permutevar8x32_epi32(r, split);
+        (
+            _mm256_cvtepi32_pd(_mm256_castsi256_si128(r)),
+            _mm256_cvtepi32_pd(_mm256_extracti128_si256::<1>(r)),
+        )
+    };
+    let zero = _mm256_setzero_pd();
+    let (mut per, mut cx, mut cy, mut a2) = (zero, zero, zero, zero);
+    let mut j = 1;
+    while j + 4 <= n {
+        let ((x0, y0), (x1, y1)) = (load(j - 1), load(j));
+        let c = _mm256_sub_pd(_mm256_mul_pd(x0, y1), _mm256_mul_pd(x1, y0));
+        a2 = _mm256_add_pd(a2, c);
+        let (dx, dy) = (_mm256_sub_pd(x1, x0), _mm256_sub_pd(y1, y0));
+        let len2 = _mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy));
+        per = _mm256_add_pd(per, _mm256_sqrt_pd(len2));
+        cx = _mm256_add_pd(cx, _mm256_mul_pd(_mm256_add_pd(x0, x1), c));
+        cy = _mm256_add_pd(cy, _mm256_mul_pd(_mm256_add_pd(y0, y1), c));
+        j += 4;
+    }
+    let lanes = |r: __m256d| {
+        let mut a = [0.0f64; 4];
+        // SAFETY: 32 bytes into a 32-byte array.
+        unsafe { _mm256_storeu_pd(a.as_mut_ptr(), r) };
+        a
+    };
+    let (mut per, mut cx, mut cy) = (lanes(per), lanes(cx), lanes(cy));
+    let mut a2 = lanes(a2).iter().map(|&s| s as i64).sum::<i64>();
+    let d = |q: Point| ((q.x - o.x) as i64, (q.y - o.y) as i64);
+    let mut prev = d(hull[j - 1]);
+    // The rest, and the closing edge back to the first vertex, as the generic build.
+    for (l, &p) in hull[j..].iter().chain([&o]).enumerate() {
+        let q = d(p);
+        a2 += hull_edge(prev, q, l, (&mut per, &mut cx, &mut cy));
+        prev = q;
+    }
+    finish_hull_metrics(o, a2, per, cx, cy)
 }
 
 /// Exact for any `i32` points: differences (< 2³²) in i64, products (< 2⁶⁴) in i128.
@@ -751,6 +869,25 @@ mod tests {
         assert_eq!(centroid(&pts(&[(0, 0), (1, 1), (2, 2)])), None);
     }
 
+    /// Long hulls (of the bench's ellipses, 64 to 4096 points) take the AVX2 loop many
+    /// times: the same bits as the generic sums, and the one-lane functions' values to
+    /// rounding.
+    #[test]
+    fn hull_metrics_of_long_hulls() {
+        let (mut s, mut h) = (Vec::new(), Vec::new());
+        for n in [64, 100, 255, 1024, 4096] {
+            let p = crate::simulate::ellipse_contour(n);
+            let e = extent(&p);
+            convex_hull_in(&p, &e, &mut s, &mut h);
+            let (m, g) = (hull_metrics(&h, &e), hull_metrics_generic(&h));
+            assert_eq!(m, g, "{n}");
+            assert_eq!(m.area, shoelace_area(&h));
+            assert!((m.perimeter / perimeter(&h) - 1.0).abs() < 1e-14, "{n}");
+            let ((x, y), (u, w)) = (m.centroid.unwrap(), centroid(&h).unwrap());
+            assert!((x - u).abs() < 1e-10 && (y - w).abs() < 1e-10, "{n}");
+        }
+    }
+
     proptest! {
         /// Every point lies inside or on the (counter-clockwise) hull.
         #[test]
@@ -861,9 +998,54 @@ mod tests {
             convex_hull_in(&p, &e, &mut s, &mut h);
             let m = hull_metrics(&h, &e);
             prop_assert_eq!(m.area.to_bits(), shoelace_area(&h).to_bits());
-            prop_assert_eq!(m.perimeter.to_bits(), perimeter(&h).to_bits());
-            let bits = |c: Option<(f64, f64)>| c.map(|(x, y)| (x.to_bits(), y.to_bits()));
-            prop_assert_eq!(bits(m.centroid), bits(centroid(&h)));
+            // Four lanes against one: the same sums in another order, each within the
+            // rounding bound of a sum of n terms, 2n·ε·Σ|term|.
+            let n = h.len() as f64;
+            let bound = |abs_sum: f64| 2.0 * n * f64::EPSILON * abs_sum;
+            prop_assert!((m.perimeter - perimeter(&h)).abs() <= bound(m.perimeter), "{} {}", m.perimeter, perimeter(&h));
+            match (m.centroid, centroid(&h)) {
+                (Some((x, y)), Some((u, w))) => {
+                    // Σ|(x₀ + x₁)·c| over the edges, relative to the first vertex, over 3·2A.
+                    let o = h[0];
+                    let (mut sx, mut sy) = (0.0f64, 0.0f64);
+                    for (a, b) in h.iter().zip(h.iter().cycle().skip(1)) {
+                        let (x0, y0) = ((a.x - o.x) as f64, (a.y - o.y) as f64);
+                        let (x1, y1) = ((b.x - o.x) as f64, (b.y - o.y) as f64);
+                        let c = (x0 * y1 - x1 * y0).abs();
+                        sx += (x0 + x1).abs() * c;
+                        sy += (y0 + y1).abs() * c;
+                    }
+                    let a6 = 6.0 * m.area;
+                    let tol = |s: f64, at: f64| bound(s) / a6 + 4.0 * f64::EPSILON * at.abs();
+                    prop_assert!((x - u).abs() <= tol(sx, u) && (y - w).abs() <= tol(sy, w), "{x} {y} against {u} {w}");
+                }
+                (a, b) => prop_assert_eq!(a, b),
+            }
+        }
+
+        /// The AVX2 build of [`hull_metrics`] is the generic one, bit for bit (the
+        /// features, and so the decisions, do not depend on the CPU): hulls of 3 to
+        /// ~200 vertices, every remainder of four, small and far-shifted coordinates.
+        #[test]
+        fn hull_metrics_avx2_is_the_generic_one(
+            v in prop::collection::vec((-3000i32..3000, -3000i32..3000), 3..400),
+            // Spans up to 2·3000·170 < 2²⁰: the four-lane sums (checked below).
+            scale in prop::sample::select(vec![1i32, 17, 170]),
+            dx in prop::sample::select(vec![0i32, 5000, -(1 << 30), i32::MAX / 2]),
+        ) {
+            let p: Vec<Point> = v.iter().map(|&(x, y)| Point::new(x.saturating_mul(scale).saturating_add(dx), y.saturating_mul(scale))).collect();
+            let (mut s, mut h) = (Vec::new(), Vec::new());
+            let e = extent(&p);
+            convex_hull_in(&p, &e, &mut s, &mut h);
+            prop_assume!(h.len() >= 3 && e.small_spans());
+            let g = hull_metrics_generic(&h);
+            let bits = |m: HullMetrics| (m.area.to_bits(), m.perimeter.to_bits(), m.centroid.map(|(x, y)| (x.to_bits(), y.to_bits())));
+            prop_assert_eq!(bits(hull_metrics(&h, &e)), bits(g));
+            #[cfg(target_arch = "x86_64")]
+            if std::arch::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU has AVX2; the length and spans are checked above.
+                prop_assert_eq!(bits(unsafe { hull_metrics_avx2(&h) }), bits(g));
+            }
         }
 
         /// [`extent`] is the bounding box and the exact shoelace sum, on
