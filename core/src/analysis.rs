@@ -291,6 +291,18 @@ impl From<&Measurement> for MeasurementSummary {
     }
 }
 
+/// [`AnalysisError::NoEvents`]'s message: a file without events says so; otherwise
+/// how many were read and why they were rejected.
+fn no_events_message(total: usize, rejected: &str) -> String {
+    if total == 0 {
+        "no event passed the filters: the input has no events".into()
+    } else {
+        format!(
+            "no event passed the filters ({total} read; rejected: {rejected}) — loosen the filters or check the metadata"
+        )
+    }
+}
+
 /// Why the batch method could not run.
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
@@ -298,7 +310,7 @@ pub enum AnalysisError {
     /// `partial` is the analysis without a mixture: every event's measured values and
     /// why it was rejected, no populations — what `analyze --events` and `--export`
     /// still write, since a user needs the features most when nothing passes.
-    #[error("no event passed the filters ({total} read; rejected: {rejected}) — loosen the filters or check the metadata")]
+    #[error("{}", no_events_message(*total, rejected))]
     NoEvents {
         total: usize,
         rejected: String,
@@ -781,6 +793,35 @@ mod tests {
             let w = a.warnings.iter().find(|w| w.contains("no event")).unwrap();
             assert!(w.contains(&format!("class {}", empty[0])), "{w}");
         }
+    }
+
+    /// No events at all: the error says the input has none, not "0 read; rejected: ".
+    #[test]
+    fn no_events_says_so() {
+        let sim = simulate(Scene::Dopc, 5, 1);
+        let meas = Measurement::resolve(&sim.meta, &Overrides::default()).unwrap();
+        let e = analyze(&[], &meas, &AnalysisConfig::default()).unwrap_err();
+        assert!(matches!(e, AnalysisError::NoEvents { total: 0, .. }));
+        assert_eq!(
+            e.to_string(),
+            "no event passed the filters: the input has no events"
+        );
+        let cfg = AnalysisConfig {
+            filters: Filters {
+                area_um: (0.0, 1.0),
+                ..Filters::default()
+            },
+            ..AnalysisConfig::default()
+        };
+        let feats = measure(
+            sim.events.iter().map(|e| e.contour.as_slice()),
+            meas.pixel_size_um,
+        );
+        let e = analyze(&feats, &meas, &cfg).unwrap_err().to_string();
+        assert!(
+            e.starts_with("no event passed the filters (5 read; rejected: area 5)"),
+            "{e}"
+        );
     }
 
     /// A mixture fitted to fewer than ten events per parameter is warned about, with

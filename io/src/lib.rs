@@ -76,8 +76,9 @@ pub enum IoError {
     /// The file has neither `events/contour` nor `events/mask`.
     #[error("{}: no contours: the file has neither events/contour nor events/mask", path.display())]
     NoContours { path: PathBuf },
-    /// A text table with a malformed line or value.
-    #[error("{}: line {line}{}: {what}", path.display(), column.as_ref().map(|c| format!(", column {c:?}")).unwrap_or_default())]
+    /// A text table with a malformed line or value (`line` 0: the whole file, not one
+    /// line: not text, no header).
+    #[error("{}: {}{what}", path.display(), table_place(*line, column.as_deref()))]
     Table {
         path: PathBuf,
         line: usize,
@@ -91,4 +92,13 @@ pub enum IoError {
         column: String,
         found: String,
     },
+}
+
+/// `line N, column "C": ` of a [`IoError::Table`], or nothing for the whole file.
+fn table_place(line: usize, column: Option<&str>) -> String {
+    match (line, column) {
+        (0, _) => String::new(),
+        (l, None) => format!("line {l}: "),
+        (l, Some(c)) => format!("line {l}, column {c:?}: "),
+    }
 }

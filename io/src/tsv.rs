@@ -191,7 +191,11 @@ fn parse_table(p: &Path, text: &str) -> Result<Table, IoError> {
         return Err(terr(
             0,
             None,
-            "no header line of feature names found".into(),
+            if text.trim().is_empty() {
+                "the file is empty: no header line of feature names".into()
+            } else {
+                "no header line of feature names found".into()
+            },
         ));
     };
     if data.is_empty() {
@@ -367,10 +371,23 @@ mod tests {
             IoError::Table { line: 1, .. }
         ));
         let f = write(b"# only comments\n");
-        assert!(matches!(
-            read_table(f.path()).unwrap_err(),
-            IoError::Table { .. }
-        ));
+        let e = read_table(f.path()).unwrap_err();
+        assert!(matches!(e, IoError::Table { line: 0, .. }), "{e}");
+        assert!(
+            e.to_string()
+                .ends_with(": no header line of feature names found"),
+            "{e}"
+        );
+        // An empty file says so; a whole-file problem names no line ("line 0").
+        let f = write(b"");
+        let e = read_table(f.path()).unwrap_err().to_string();
+        assert!(
+            e.ends_with(": the file is empty: no header line of feature names"),
+            "{e}"
+        );
+        let f = write(b"\xff\xfearea_um\n");
+        let e = read_table(f.path()).unwrap_err().to_string();
+        assert!(e.contains(": not UTF-8 text") && !e.contains("line"), "{e}");
         let e = read_table(Path::new("/nonexistent/x.tsv")).unwrap_err();
         assert!(matches!(e, IoError::Os { .. }) && e.to_string().contains("/nonexistent/x.tsv"));
     }
