@@ -27,8 +27,10 @@ use crate::physics::LawFlags;
 use guvsort_proto::{ReasonCode, Verdict};
 use serde::{Deserialize, Serialize};
 
-/// Which events to sort.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+/// Which events to sort. In a config: `"stiff"`, `"soft"`, a class index, or
+/// `{ k_min = …, k_max = … }` (N/m); anything else is refused with these forms named
+/// (a derived untagged enum said only "data did not match any variant").
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 #[serde(rename_all = "snake_case", untagged)]
 pub enum Target {
     /// A named class: `"stiff"` or `"soft"`.
@@ -44,6 +46,54 @@ pub enum Target {
 pub enum NamedTarget {
     Stiff,
     Soft,
+}
+
+impl<'de> Deserialize<'de> for Target {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        use serde::de::{self, Unexpected};
+        struct Forms;
+        impl<'de> de::Visitor<'de> for Forms {
+            type Value = Target;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str(
+                    r#""stiff", "soft", a class index (0, 1, …) or { k_min = …, k_max = … } (N/m)"#,
+                )
+            }
+            fn visit_str<E: de::Error>(self, v: &str) -> Result<Target, E> {
+                match v {
+                    "stiff" => Ok(Target::Named(NamedTarget::Stiff)),
+                    "soft" => Ok(Target::Named(NamedTarget::Soft)),
+                    _ => Err(E::invalid_value(Unexpected::Str(v), &self)),
+                }
+            }
+            fn visit_u64<E: de::Error>(self, v: u64) -> Result<Target, E> {
+                usize::try_from(v)
+                    .map(Target::Class)
+                    .map_err(|_| E::invalid_value(Unexpected::Unsigned(v), &self))
+            }
+            fn visit_i64<E: de::Error>(self, v: i64) -> Result<Target, E> {
+                match u64::try_from(v) {
+                    Ok(u) => self.visit_u64(u),
+                    Err(_) => Err(E::invalid_value(Unexpected::Signed(v), &self)),
+                }
+            }
+            fn visit_map<A: de::MapAccess<'de>>(self, mut m: A) -> Result<Target, A::Error> {
+                let (mut k_min, mut k_max) = (None, None);
+                while let Some(key) = m.next_key::<String>()? {
+                    match key.as_str() {
+                        "k_min" => k_min = Some(m.next_value::<f64>()?),
+                        "k_max" => k_max = Some(m.next_value::<f64>()?),
+                        other => return Err(de::Error::unknown_field(other, &["k_min", "k_max"])),
+                    }
+                }
+                Ok(Target::KRange {
+                    k_min: k_min.ok_or_else(|| de::Error::missing_field("k_min"))?,
+                    k_max: k_max.ok_or_else(|| de::Error::missing_field("k_max"))?,
+                })
+            }
+        }
+        d.deserialize_any(Forms)
+    }
 }
 
 /// What to do with a kind of event.
@@ -224,6 +274,56 @@ mod tests {
             class,
             posterior,
             n_classes: 3,
+        }
+    }
+
+    /// Every form of a target reads from TOML and JSON (the config and the state
+    /// file) and writes back the same; a wrong one is refused naming the forms.
+    #[test]
+    fn targets_read_in_every_form_and_refuse_others_naming_the_forms() {
+        #[derive(Debug, serde::Deserialize, serde::Serialize)]
+        struct W {
+            target: Target,
+        }
+        let forms = [
+            ("\"stiff\"", Target::Named(NamedTarget::Stiff)),
+            ("\"soft\"", Target::Named(NamedTarget::Soft)),
+            ("2", Target::Class(2)),
+            (
+                "{ k_min = 0.5, k_max = 4.0 }",
+                Target::KRange {
+                    k_min: 0.5,
+                    k_max: 4.0,
+                },
+            ),
+        ];
+        for (text, want) in forms {
+            let w: W = toml::from_str(&format!("target = {text}")).unwrap();
+            assert_eq!(w.target, want, "{text}");
+            let json = serde_json::to_string(&w).unwrap();
+            assert_eq!(
+                serde_json::from_str::<W>(&json).unwrap().target,
+                want,
+                "{json}"
+            );
+        }
+        for bad in [
+            "\"stif\"",
+            "-1",
+            "0.5",
+            "{ k_min = 0.5 }",
+            "{ k_min = 0.5, k_max = 1, kmax = 2 }",
+        ] {
+            let e = toml::from_str::<W>(&format!("target = {bad}"))
+                .unwrap_err()
+                .to_string();
+            let named = e.contains(r#""stiff", "soft", a class index"#)
+                || e.contains("k_max")
+                || e.contains("kmax");
+            assert!(
+                named && !e.contains("did not match any variant"),
+                "{bad}: {e}"
+            );
         }
     }
 
