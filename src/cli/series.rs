@@ -230,6 +230,13 @@ pub fn run(args: &AnalyzeArgs, cfg: &AnalysisConfig, files: &[PathBuf]) -> CliRe
         writeln!(out)?;
     } else {
         print_series(&mut out, &rows)?;
+        // What each file's numbers should be read with, as `analyze FILE` prints it
+        // under its classes.
+        for f in &outcomes {
+            for w in f.analysis.iter().flat_map(|a| &a.warnings) {
+                writeln!(out, "  {}: warning: {w}", short_name(&f.file))?;
+            }
+        }
         for f in outcomes.iter().filter(|f| f.exit_code != exit::OK) {
             eprintln!(
                 "guvsort: {} (exit {})",
@@ -249,6 +256,13 @@ pub fn run(args: &AnalyzeArgs, cfg: &AnalysisConfig, files: &[PathBuf]) -> CliRe
     }
 }
 
+/// The file name of a series file, for the table (its path is in the summary).
+fn short_name(file: &str) -> String {
+    Path::new(file)
+        .file_name()
+        .map_or(file.to_owned(), |n| n.to_string_lossy().into_owned())
+}
+
 fn print_series(out: &mut impl Write, rows: &[SummaryRow]) -> std::io::Result<()> {
     writeln!(
         out,
@@ -257,9 +271,7 @@ fn print_series(out: &mut impl Write, rows: &[SummaryRow]) -> std::io::Result<()
     )?;
     let mn = |v: Option<f64>| v.map_or("-".to_string(), |k| format!("{:.1}", k * 1e3));
     for r in rows {
-        let name = Path::new(&r.file)
-            .file_name()
-            .map_or(r.file.clone(), |n| n.to_string_lossy().into_owned());
+        let name = short_name(&r.file);
         writeln!(
             out,
             "{:<40} {:>8} {:>6} {:>7} {:>10} {:>22}  {}",
@@ -268,12 +280,10 @@ fn print_series(out: &mut impl Write, rows: &[SummaryRow]) -> std::io::Result<()
             r.n.map_or("-".into(), |n| n.to_string()),
             r.weight.map_or("-".into(), |w| format!("{w:.3}")),
             mn(r.k_direct_median),
-            format!(
-                "{} ({}–{})",
-                mn(r.k_collective),
-                mn(r.k_collective_lo),
-                mn(r.k_collective_hi)
-            ),
+            match (r.k_collective_lo, r.k_collective_hi) {
+                (None, None) => mn(r.k_collective),
+                (lo, hi) => format!("{} ({}–{})", mn(r.k_collective), mn(lo), mn(hi)),
+            },
             r.error.as_deref().unwrap_or("")
         )?;
     }

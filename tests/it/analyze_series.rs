@@ -234,6 +234,34 @@ fn a_missing_file_in_a_series_is_listed_and_the_others_analysed() {
     assert!(String::from_utf8_lossy(&o.stderr).contains("--summary"));
 }
 
+/// The series table prints each file's warnings under it, as `analyze FILE` does, and
+/// a K without an interval without an empty "(-–-)".
+#[test]
+fn the_series_table_says_each_files_warnings() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (big, tiny) = (tmp.path().join("big.rtdc"), tmp.path().join("tiny.rtdc"));
+    simulate(&big, "dopc", 300, 2);
+    simulate(&tiny, "dopc", 6, 2);
+    let o = guvsort(&["analyze", big.to_str().unwrap(), tiny.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(0));
+    let out = String::from_utf8_lossy(&o.stdout);
+    let warned: Vec<&str> = out.lines().filter(|l| l.contains(": warning: ")).collect();
+    assert!(
+        warned
+            .iter()
+            .any(|l| l.trim_start().starts_with("tiny.rtdc: warning: ")
+                && l.contains("free parameters")),
+        "{out}"
+    );
+    assert!(
+        !warned
+            .iter()
+            .any(|l| l.contains("big.rtdc") && l.contains("free parameters")),
+        "{out}"
+    );
+    assert!(!out.contains("(-–-)"), "{out}");
+}
+
 #[test]
 fn events_are_written_when_no_event_passes_the_filters() {
     let beads =
