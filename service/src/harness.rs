@@ -79,6 +79,10 @@ pub fn run(
     opts.gate
         .timing()
         .map_err(|e| HarnessError::Gate(e.to_string()))?;
+    // A config the sorter refuses is said as such, not as the replayer's timeout
+    // waiting for a sorter that never started.
+    cfg.validate()
+        .map_err(|e| HarnessError::Serve(ServeError::Service(e.into())))?;
     let n = (contours.len() * opts.replay.loops.max(1)) as u64;
     let names = ServiceNames::new(&cfg.transport.service_prefix, &cfg.instrument)?;
     let serve_cfg = cfg.clone();
@@ -133,7 +137,15 @@ pub fn run(
     let c = Client::open(opts.client.clone(), names)?;
     let mut feeder = c.feeder(true)?;
     let mut decisions = c.decisions()?;
-    feeder.wait_for_sorter(opts.connect_timeout)?;
+    if let Err(e) = feeder.wait_for_sorter(opts.connect_timeout) {
+        // The sorter may have stopped with an error of its own: that is the cause.
+        if server.is_finished() {
+            if let Ok(Err(s)) = server.join() {
+                return Err(HarnessError::Serve(s));
+            }
+        }
+        return Err(e.into());
+    }
     std::thread::sleep(opts.settle);
     let replay = client::replay(contours, info, &mut feeder, &mut decisions, &opts.replay)?;
     let summary = server.join().map_err(|_| HarnessError::Thread("serve"))??;

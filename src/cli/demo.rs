@@ -213,6 +213,12 @@ pub fn demo(a: &DemoArgs) -> Result<DemoResult, CliError> {
         cfg.warmup.wait_after = a.warmup;
     }
     cfg.policy.deadline_us = 0;
+    cfg.validate().map_err(|e| {
+        CliError::bad_input(anyhow::anyhow!(
+            "--warmup {}: the live sorter refuses it: {e}",
+            a.warmup
+        ))
+    })?;
     let info = client::measurement_info(1, &sim.meta, instrument);
     let gate_cfg = GateSection {
         mode: a.gate_mode,

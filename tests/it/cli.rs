@@ -375,6 +375,12 @@ fn negative_and_zero_values_reach_the_checks() {
             &["monitor", "--events-every", "0", "--http"],
             "--events-every 0",
         );
+        // A warm-up the sorter refuses is said before the run (it was the replayer's
+        // timeout waiting for a sorter that never started, exit 1).
+        assert_bad_input(
+            &["demo", "--warmup", "0"],
+            "--warmup 0: the live sorter refuses it",
+        );
     }
     // A zenoh endpoint that is not one: named, with what one looks like, exit 3 (it
     // was zenoh's message with its source file and line, exit 1).
