@@ -54,7 +54,9 @@
 //! segments of an earlier run that did not finish are found for the path at start (a
 //! failing recovery is the run's error), they are first merged by [`guvsort_io::record::recover`] and the merged file is moved aside to
 //! `<stem>.recovered-<n>.rtdc` (said on stderr; [`ServeSummary::recovered`]), so that
-//! this run's recording does not overwrite it. A recorder that cannot start is said on
+//! this run's recording does not overwrite it. A finished recording already at the path
+//! (a restart with the same `--record`) is moved aside the same way, to
+//! `<stem>.previous-<n>.rtdc`: no run replaces another's file. A recorder that cannot start is said on
 //! stderr and the service runs on without recording. At shutdown the recorder is
 //! finished with the final report (a failing merge is the run's error; the segments
 //! stay for `recover`).
@@ -804,22 +806,35 @@ impl RecordTap {
     }
 
     /// At start: segments of an earlier recording at the path that did not finish are
-    /// merged by `recover` and the result moved aside, before this run records there.
+    /// merged by `recover` and the result moved aside, before this run records there;
+    /// a finished recording already at the path (an earlier run's, restarted with the
+    /// same `--record`) is moved aside too, so that this run's does not replace it.
     fn recover_leftovers(&mut self) -> Result<(), RecordError> {
         let Some(path) = self.path.clone() else {
             return Ok(());
         };
-        if record::segments(&path)?.is_empty() {
-            return Ok(());
+        let move_aside = |kind: &str| {
+            let aside = aside_name(&path, kind);
+            std::fs::rename(&path, &aside).map_err(|source| RecordError::Os {
+                path: aside.clone(),
+                source,
+            })?;
+            Ok::<_, RecordError>(aside)
+        };
+        if !record::segments(&path)?.is_empty() {
+            let r = record::recover(&path)?;
+            let aside = move_aside("recovered")?;
+            log::info!("recovered {} events in {} segments of an earlier recording that did not finish into {} (this run records to {})", r.events, r.segments, aside.display(), path.display());
+            self.recovered = Some(guvsort_io::record::RecordSummary { path: aside, ..r });
+        } else if path.is_file() {
+            let aside = move_aside("previous")?;
+            log::info!(
+                "{} holds an earlier recording: moved to {} (this run records to {})",
+                path.display(),
+                aside.display(),
+                path.display()
+            );
         }
-        let r = record::recover(&path)?;
-        let aside = aside_name(&path);
-        std::fs::rename(&path, &aside).map_err(|source| RecordError::Os {
-            path: aside.clone(),
-            source,
-        })?;
-        log::info!("recovered {} events in {} segments of an earlier recording that did not finish into {} (this run records to {})", r.events, r.segments, aside.display(), path.display());
-        self.recovered = Some(guvsort_io::record::RecordSummary { path: aside, ..r });
         Ok(())
     }
 
@@ -936,8 +951,8 @@ impl Tap for RecordTap {
     }
 }
 
-/// `<stem>.recovered-<n>.rtdc`, the first that does not exist.
-fn aside_name(path: &Path) -> std::path::PathBuf {
+/// `<stem>.<kind>-<n>.rtdc` beside `path`, the first that does not exist.
+fn aside_name(path: &Path, kind: &str) -> std::path::PathBuf {
     let stem = path
         .file_stem()
         .map(|s| s.to_string_lossy().into_owned())
@@ -947,7 +962,7 @@ fn aside_name(path: &Path) -> std::path::PathBuf {
         .filter(|p| !p.as_os_str().is_empty())
         .unwrap_or(Path::new("."));
     (1..)
-        .map(|n| dir.join(format!("{stem}.recovered-{n}.rtdc")))
+        .map(|n| dir.join(format!("{stem}.{kind}-{n}.rtdc")))
         .find(|p| !p.exists())
         .expect("a free name")
 }
@@ -1147,6 +1162,27 @@ pub fn report_line(r: &PopulationReport) -> String {
 #[cfg(test)]
 mod tests {
     use super::utc_date_time;
+
+    /// A finished recording at the path is moved aside at start, to the first free
+    /// `<stem>.previous-<n>.rtdc`, its bytes kept; no file at the path, nothing moved.
+    #[test]
+    fn an_earlier_recording_at_the_path_is_moved_aside() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("run1.rtdc");
+        let mut cfg = crate::SorterConfig::default();
+        cfg.record.path = Some(path.clone());
+        let mut tap = super::RecordTap::new(&cfg, String::new());
+        tap.recover_leftovers().unwrap();
+        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 0);
+        for (n, bytes) in [(1, "first run"), (2, "second run")] {
+            std::fs::write(&path, bytes).unwrap();
+            tap.recover_leftovers().unwrap();
+            assert!(!path.exists());
+            let aside = dir.path().join(format!("run1.previous-{n}.rtdc"));
+            assert_eq!(std::fs::read_to_string(&aside).unwrap(), bytes);
+        }
+        assert!(tap.recovered.is_none());
+    }
     use std::time::{Duration, UNIX_EPOCH};
 
     /// Known instants (seconds since the epoch, from `date -u -d @N`): the epoch, a

@@ -107,7 +107,9 @@ The scene config (TOML) is documented in guvsort::service::config and in deploy/
 SIGINT/SIGTERM: the events already received are decided, the final report is emitted,
 exit 0 (a recording is finished first: merged into OUT.rtdc with the final report).
 --record OUT.rtdc / [record]: every decided event with its result, crash-safe segments;
-leftover segments of a run that did not finish are recovered first (OUT.recovered-N.rtdc).
+leftover segments of a run that did not finish are recovered first (OUT.recovered-N.rtdc),
+and a finished recording already at OUT.rtdc is moved to OUT.previous-N.rtdc: no run
+replaces another's file.
 --state S.json / [state]: resume from S.json if it exists (no new warm-up; a corrupt or
 mismatching file is exit 3, never a silent fresh start), persist to it every
 [state] interval_s (default 5 s) and at shutdown, atomically. Format, field by field:
