@@ -751,18 +751,24 @@ mod tests {
         }
     }
 
+    /// `n` events of the `dopc` scene (seed `seed`): its measurement and features.
+    fn dopc(n: usize, seed: u64) -> (Measurement, Vec<Result<Measured, ContourError>>) {
+        let sim = simulate(Scene::Dopc, n, seed);
+        let meas = Measurement::resolve(&sim.meta, &Overrides::default()).unwrap();
+        let feats = measure(
+            sim.events.iter().map(|e| e.contour.as_slice()),
+            meas.pixel_size_um,
+        );
+        (meas, feats)
+    }
+
     /// A class that no event lands in is said in the warnings, naming it; a scene that
     /// supports its components gets no such warning. Copies of one event all land in
     /// one class, so a two-component deconvolved fit of them has an empty one (the
     /// plain fit reduces itself to one component).
     #[test]
     fn an_empty_class_is_warned_about() {
-        let sim = simulate(Scene::Dopc, 600, 1);
-        let meas = Measurement::resolve(&sim.meta, &Overrides::default()).unwrap();
-        let feats = measure(
-            sim.events.iter().map(|e| e.contour.as_slice()),
-            meas.pixel_size_um,
-        );
+        let (meas, feats) = dopc(600, 1);
         let cfg = |mixture| AnalysisConfig {
             components: Components::Fixed(2),
             mixture,
@@ -798,8 +804,7 @@ mod tests {
     /// No events at all: the error says the input has none, not "0 read; rejected: ".
     #[test]
     fn no_events_says_so() {
-        let sim = simulate(Scene::Dopc, 5, 1);
-        let meas = Measurement::resolve(&sim.meta, &Overrides::default()).unwrap();
+        let (meas, feats) = dopc(5, 1);
         let e = analyze(&[], &meas, &AnalysisConfig::default()).unwrap_err();
         assert!(matches!(e, AnalysisError::NoEvents { total: 0, .. }));
         assert_eq!(
@@ -813,10 +818,6 @@ mod tests {
             },
             ..AnalysisConfig::default()
         };
-        let feats = measure(
-            sim.events.iter().map(|e| e.contour.as_slice()),
-            meas.pixel_size_um,
-        );
         let e = analyze(&feats, &meas, &cfg).unwrap_err().to_string();
         assert!(
             e.starts_with("no event passed the filters (5 read; rejected: area 5)"),
@@ -829,12 +830,7 @@ mod tests {
     /// The boundary is the rule's: 3k − 1 parameters, 50 events for 2 components.
     #[test]
     fn a_fit_to_few_events_is_warned_about() {
-        let sim = simulate(Scene::Dopc, 600, 2);
-        let meas = Measurement::resolve(&sim.meta, &Overrides::default()).unwrap();
-        let feats = measure(
-            sim.events.iter().map(|e| e.contour.as_slice()),
-            meas.pixel_size_um,
-        );
+        let (meas, feats) = dopc(600, 2);
         let said = |a: &Analysis| {
             a.warnings
                 .iter()
