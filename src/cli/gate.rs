@@ -71,7 +71,7 @@ pub struct GateArgs {
     /// Imaging region → actuator distance, µm (with --flow-rate, for the delay).
     #[arg(long)]
     pub distance_um: Option<f64>,
-    /// Flow rate, µl/s.
+    /// Total flow rate (sample + sheath), µL/s (with --distance-um, for the delay).
     #[arg(long)]
     pub flow_rate: Option<f64>,
     /// Channel width, µm.

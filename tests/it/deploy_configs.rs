@@ -86,7 +86,7 @@ fn config_errors_name_the_key() {
 }
 
 /// The example gate config parses, and its delay is the one its comment states (1 mm at
-/// the Poiseuille centre-line speed of 0.04 µl/s in a 20 × 20 µm channel).
+/// the Poiseuille centre-line speed of 0.04 µL/s in a 20 × 20 µm channel).
 #[test]
 fn the_example_gate_config_says_what_it_does() {
     let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("deploy/gate/gate.toml");

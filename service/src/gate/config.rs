@@ -77,7 +77,8 @@ pub struct GateSection {
     pub delay_us: Option<f64>,
     /// Imaging region → actuator distance along the channel, µm.
     pub distance_um: Option<f64>,
-    /// Flow rate, µl/s (for the delay from `distance_um`).
+    /// Total flow rate (sample + sheath), µL/s, as the measurement's `setup:flow rate`
+    /// (for the delay from `distance_um`).
     pub flow_rate_ul_s: Option<f64>,
     /// Channel width, µm.
     pub channel_width_um: f64,
@@ -149,7 +150,7 @@ pub const GATE_KEYS: &[KeyDoc] = &[
     KeyDoc::new("gate.mode", "\"purity\" | \"yield\" | \"single\"", "coincidence rule: purity = abort a target's pulse when a non-target event is in its window; yield = fire anyway; single = abort when any other event is in it"),
     KeyDoc::optional("gate.delay_us", "float, µs", "acquisition → actuator transit of a vesicle (unset: distance_um over the vesicle's speed from the flow)", "2000.0"),
     KeyDoc::optional("gate.distance_um", "float, µm", "distance from the imaging region to the actuator along the channel (with flow_rate_ul_s, when delay_us is unset)", "1000.0"),
-    KeyDoc::optional("gate.flow_rate_ul_s", "float, µl/s", "flow rate of the sample (for the delay from distance_um)", "0.04"),
+    KeyDoc::optional("gate.flow_rate_ul_s", "float, µL/s", "total flow rate, sample + sheath, as the measurement's setup:flow rate (for the delay from distance_um)", "0.04"),
     KeyDoc::new("gate.channel_width_um", "float, µm", "channel width (for the delay from distance_um)"),
     KeyDoc::optional("gate.channel_height_um", "float, µm", "channel height (unset: the width, a square channel)", "20.0"),
     KeyDoc::optional("gate.speed_factor", "float > 0", "vesicle speed / mean flow speed (unset: Poiseuille centre line, 2.096 in a square channel; large vesicles lag: calibrate, or set delay_us)", "1.8"),
@@ -300,7 +301,7 @@ impl GateSection {
         Ok((
             d,
             format!(
-                "delay {d:.1} µs = {dist} µm at {speed:.4} m/s ({q} µl/s through {w} × {h} µm: mean {mean:.4} m/s × {factor:.4}, {which})"
+                "delay {d:.1} µs = {dist} µm at {speed:.4} m/s ({q} µL/s through {w} × {h} µm: mean {mean:.4} m/s × {factor:.4}, {which})"
             ),
         ))
     }

@@ -54,7 +54,7 @@ pub fn centre_line_factor(width: f64, height: f64) -> f64 {
     u_max / u_mean
 }
 
-/// Mean speed of the flow, m/s, for a flow rate in µl/s and a channel in µm.
+/// Mean speed of the flow, m/s, for a flow rate in µL/s and a channel in µm.
 pub fn mean_speed_m_s(flow_rate_ul_s: f64, width_um: f64, height_um: f64) -> f64 {
     (flow_rate_ul_s * 1e-9) / (width_um * 1e-6 * height_um * 1e-6)
 }
@@ -95,7 +95,7 @@ mod tests {
 
     #[test]
     fn transit_of_one_millimetre_at_rt_dc_flow() {
-        // 0.04 µl/s through 20 × 20 µm: 0.1 m/s mean; 1 mm at 0.2096 m/s is 4.77 ms.
+        // 0.04 µL/s through 20 × 20 µm: 0.1 m/s mean; 1 mm at 0.2096 m/s is 4.77 ms.
         let u = mean_speed_m_s(0.04, 20.0, 20.0);
         assert!((u - 0.1).abs() < 1e-12);
         let t = transit_ns(1000.0, u * centre_line_factor(20.0, 20.0));
