@@ -279,7 +279,7 @@ const HULL_LANES_MAX: usize = 1 << 14;
 /// box of the points it is the hull of, from [`extent`]).
 ///
 /// One pass over the edges instead of three when `ext` spans less than 2²⁰ in x and
-/// y (every camera contour) and the hull has at most [`HULL_LANES_MAX`] vertices:
+/// y (every camera contour) and the hull has at most 2¹⁴ (`HULL_LANES_MAX`) vertices:
 /// coordinates relative to the first vertex are below 2²⁰, so the shoelace terms
 /// (below 2⁴¹), the edges' squared lengths and the coordinate sums are exact in
 /// `f64`. The edges are summed in four lanes — edge j (from vertex j − 1 to j, the
