@@ -22,6 +22,15 @@ pub fn run(args: &AnalyzeArgs) -> CliResult {
             super::check_output(flag, p)?;
         }
     }
+    // The figure is SVG: a .png (or .pdf) name would hold text no viewer opens.
+    if let Some(ext) = args.plot.as_deref().and_then(|p| p.extension()) {
+        if !ext.eq_ignore_ascii_case("svg") {
+            return Err(CliError::bad_input(anyhow::anyhow!(
+                "--plot {}: the figure is SVG; give a .svg file name",
+                args.plot.as_deref().unwrap_or(Path::new("")).display()
+            )));
+        }
+    }
     let inputs = super::series::expand_inputs(&args.files)?;
     // A --summary makes a series of one file too (a pattern may match one file).
     if inputs.series || args.summary.is_some() {

@@ -532,6 +532,11 @@ pub struct MonitorArgs {
 }
 
 pub fn run_monitor(a: &MonitorArgs) -> CliResult {
+    if a.count == Some(0) {
+        return Err(CliError::bad_input(anyhow::anyhow!(
+            "--count 0: give at least 1 (the reports to print before stopping), or leave it out to run until stopped"
+        )));
+    }
     if a.events_every == 0 {
         return Err(CliError::bad_input(anyhow::anyhow!(
             "--events-every 0: give at least 1 (1 keeps every decision for the page)"

@@ -329,6 +329,13 @@ fn an_output_that_cannot_be_written_is_refused_before_the_work() {
     }
     let here = dir.path().to_str().unwrap();
     assert_bad_input(&["analyze", m, "--events", here], "is a directory");
+    // The figure is SVG: another extension is refused, naming it.
+    let png = dir.path().join("fig.png");
+    assert_bad_input(
+        &["analyze", m, "--plot", png.to_str().unwrap()],
+        "the figure is SVG; give a .svg file name",
+    );
+    assert!(!png.exists());
     assert_bad_input(
         &["simulate", "--scene", "dopc", "--out", &into("s.rtdc")],
         &lost_dir,
@@ -375,6 +382,7 @@ fn negative_and_zero_values_reach_the_checks() {
             &["monitor", "--events-every", "0", "--http"],
             "--events-every 0",
         );
+        assert_bad_input(&["monitor", "--count", "0"], "--count 0");
         // A warm-up the sorter refuses is said before the run (it was the replayer's
         // timeout waiting for a sorter that never started, exit 1).
         assert_bad_input(
