@@ -8,6 +8,23 @@ use crate::mixture::Components;
 use clap::Args;
 use std::path::PathBuf;
 
+/// `cmd` with every option that takes a value taking a negative number too
+/// (`--temperature -5`, `--delay-us -5`), in `cmd` and all its subcommands. Without it
+/// clap reads `-5` as an unknown flag ("tip: use '-- -5'"), and the check that names
+/// the option and the value never runs. The binary parses its whole command line with
+/// it; a program that builds a [`clap::Command`] from [`AnalyzeArgs`] can do the same
+/// (`--flag=-5` needs nothing).
+pub fn with_negative_values(cmd: clap::Command) -> clap::Command {
+    cmd.mut_args(|a| {
+        if a.get_action().takes_values() {
+            a.allow_negative_numbers(true)
+        } else {
+            a
+        }
+    })
+    .mut_subcommands(with_negative_values)
+}
+
 /// An option's value is out of its range.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[error("{option}{} = {value} is not valid", if rule.is_empty() { String::new() } else { format!(" ({rule})") })]
@@ -24,13 +41,13 @@ pub struct OptionError {
 #[derive(Debug, Clone, Default, Args)]
 pub struct MetaArgs {
     /// Pixel size in µm/pixel [file: imaging:pixel size].
-    #[arg(long, allow_negative_numbers = true, value_name = "UM")]
+    #[arg(long, value_name = "UM")]
     pub pixel_size: Option<f64>,
     /// Total flow rate (sample + sheath) in µL/s [file: setup:flow rate].
-    #[arg(long, allow_negative_numbers = true, value_name = "UL_S")]
+    #[arg(long, value_name = "UL_S")]
     pub flow_rate: Option<f64>,
     /// Channel width in µm [file: setup:channel width].
-    #[arg(long, allow_negative_numbers = true, value_name = "UM")]
+    #[arg(long, value_name = "UM")]
     pub channel_width: Option<f64>,
     /// Medium: CellCarrier (0.49 % MC-PBS), CellCarrierB (0.59 %), 0.83%, water
     /// [file: setup:medium]. Its viscosity is computed from temperature, flow rate and
@@ -38,10 +55,10 @@ pub struct MetaArgs {
     #[arg(long, value_name = "NAME")]
     pub medium: Option<String>,
     /// Temperature in °C [file: setup:temperature].
-    #[arg(long, allow_negative_numbers = true, value_name = "C")]
+    #[arg(long, value_name = "C")]
     pub temperature: Option<f64>,
     /// Viscosity in mPa·s; skips the medium model.
-    #[arg(long, allow_negative_numbers = true, value_name = "MPA_S")]
+    #[arg(long, value_name = "MPA_S")]
     pub viscosity: Option<f64>,
 }
 
@@ -132,40 +149,20 @@ pub struct AnalyzeArgs {
 #[derive(Debug, Clone, Args)]
 pub struct FilterArgs {
     /// Drop events with porosity (area_ratio) above this.
-    #[arg(
-        long,
-        allow_negative_numbers = true,
-        default_value_t = 1.03,
-        value_name = "RATIO"
-    )]
+    #[arg(long, default_value_t = 1.03, value_name = "RATIO")]
     pub max_area_ratio: f64,
     /// Smallest area kept, µm².
-    #[arg(
-        long,
-        allow_negative_numbers = true,
-        default_value_t = 60.0,
-        value_name = "UM2"
-    )]
+    #[arg(long, default_value_t = 60.0, value_name = "UM2")]
     pub area_min: f64,
     /// Largest area kept, µm².
-    #[arg(
-        long,
-        allow_negative_numbers = true,
-        default_value_t = 225.0,
-        value_name = "UM2"
-    )]
+    #[arg(long, default_value_t = 225.0, value_name = "UM2")]
     pub area_max: f64,
     /// Largest corrected D kept.
-    #[arg(
-        long,
-        allow_negative_numbers = true,
-        default_value_t = 0.1,
-        value_name = "D"
-    )]
+    #[arg(long, default_value_t = 0.1, value_name = "D")]
     pub max_deform: f64,
     /// Resolution floor of the corrected D: below it an event is censored (K is a
     /// lower bound, flag stiff_censored).
-    #[arg(long, allow_negative_numbers = true, default_value_t = crate::physics::DirectLaw::DEFAULT_D_FLOOR, value_name = "D")]
+    #[arg(long, default_value_t = crate::physics::DirectLaw::DEFAULT_D_FLOOR, value_name = "D")]
     pub d_floor: f64,
     /// Do not apply the pixelation correction (input already corrected).
     #[arg(long)]

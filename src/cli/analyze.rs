@@ -23,13 +23,14 @@ pub fn run(args: &AnalyzeArgs) -> CliResult {
         }
     }
     // The figure is SVG: a .png (or .pdf) name would hold text no viewer opens.
-    if let Some(ext) = args.plot.as_deref().and_then(|p| p.extension()) {
-        if !ext.eq_ignore_ascii_case("svg") {
-            return Err(CliError::bad_input(anyhow::anyhow!(
-                "--plot {}: the figure is SVG; give a .svg file name",
-                args.plot.as_deref().unwrap_or(Path::new("")).display()
-            )));
-        }
+    if let Some(p) = args.plot.as_deref().filter(|p| {
+        p.extension()
+            .is_some_and(|e| !e.eq_ignore_ascii_case("svg"))
+    }) {
+        return Err(CliError::bad_input(anyhow::anyhow!(
+            "--plot {}: the figure is SVG; give a .svg file name",
+            p.display()
+        )));
     }
     let inputs = super::series::expand_inputs(&args.files)?;
     // A --summary makes a series of one file too (a pattern may match one file).

@@ -189,22 +189,10 @@ where
     }
 }
 
-/// The command line, with every option that takes a value taking a negative number
-/// too (`--delay-us -5`, `--temperature -5`): clap would otherwise read `-5` as an
-/// unknown flag ("tip: use '-- -5'"), and the check that names the flag and the value
-/// would never run.
+/// The command line, every option taking negative numbers
+/// ([`crate::options::with_negative_values`]).
 fn command() -> clap::Command {
-    fn negative_values(c: clap::Command) -> clap::Command {
-        c.mut_args(|a| {
-            if a.get_action().takes_values() {
-                a.allow_negative_numbers(true)
-            } else {
-                a
-            }
-        })
-        .mut_subcommands(negative_values)
-    }
-    negative_values(Cli::command())
+    crate::options::with_negative_values(Cli::command())
 }
 
 /// Refuses, before any work, an output file that cannot be written where it is asked
