@@ -95,8 +95,10 @@ analysed, else that of the first failing file in input order.
 
 The JSON schema is documented in the README (`analyze --json`).")]
 pub struct AnalyzeArgs {
-    /// Measurements: .rtdc files (HDF5, Shape-In/dclab) or TSV/CSV exports with at
-    /// least `area_um` and `deform` columns; a directory stands for its .rtdc, .tsv
+    /// Measurements: .rtdc files (HDF5, Shape-In/dclab; features computed from the
+    /// contours or the masks, or, in a file with neither, its stored `area_um` and
+    /// `deform` used as they are) or TSV/CSV exports with at least `area_um` and
+    /// `deform` columns; a directory stands for its .rtdc, .tsv
     /// and .csv files (not recursive), a file name with `*` or `?` for the files it
     /// matches in its directory.
     #[arg(required = true, num_args = 1.., value_name = "FILE")]
@@ -128,7 +130,7 @@ pub struct AnalyzeArgs {
     /// results as dclab user-defined features (`userdef0..9`, see
     /// `guvsort_io::export::EXPORT_USERDEF`) and the analysis JSON as the log
     /// `guvsort-analysis`, to this .rtdc file; also when no event passes the
-    /// filters. Needs one .rtdc input.
+    /// filters. Needs one .rtdc input with contours or masks.
     #[arg(long, value_name = "OUT.rtdc")]
     pub export: Option<PathBuf>,
     #[command(flatten)]

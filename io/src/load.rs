@@ -10,7 +10,7 @@
 //! Errors are typed and name the file: [`IoError`] for the file itself (with the
 //! dataset, attribute, line or column), [`FileError`] for the steps after it.
 
-use super::rtdc::RtdcFile;
+use super::rtdc::{ContourSource, RtdcFile};
 use super::{tsv, IoError};
 use guvsort_core::analysis::{self, Analysis, AnalysisConfig, AnalysisError, Measured};
 use guvsort_core::features::{ContourError, FeatureExtractor};
@@ -23,6 +23,22 @@ pub struct Loaded {
     pub meta: RawMeta,
     /// Event i's measured values, or why its contour gives none.
     pub events: Vec<Result<Measured, ContourError>>,
+    /// Where the features come from.
+    pub features: FeatureSource,
+}
+
+/// Where [`load`] took the events' features from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FeatureSource {
+    /// Computed from the stored contours (`events/contour`).
+    Contours,
+    /// Computed from the contours traced from the stored masks (`events/mask`).
+    Masks,
+    /// An .rtdc file with neither: its stored `area_um`, `deform` (and `area_ratio`,
+    /// … where present), used as they are.
+    Stored,
+    /// A dclab TSV/CSV export's columns, used as they are.
+    Table,
 }
 
 /// A dclab-style text export rather than an HDF5 file: by extension, `.tsv`, `.csv`,
@@ -37,8 +53,8 @@ pub fn is_table(path: &Path) -> bool {
     )
 }
 
-/// Loads `path` (.rtdc via contours or traced masks; TSV/CSV via its columns).
-/// Features of contours are computed at `pixel_size_um` when given, else at the
+/// Loads `path` (.rtdc via contours or traced masks, or its stored features when it
+/// has neither; TSV/CSV via its columns). Features of contours are computed at `pixel_size_um` when given, else at the
 /// file's pixel size. Contours are decoded (masks traced) and their features computed
 /// on `threads` threads ([`RtdcFile::map_contours`]; [`decode_threads_within`] gives a
 /// share of the cores), with the same result as one. `progress(done, total)` runs as
@@ -56,35 +72,27 @@ pub fn load(
     if is_table(path) {
         let t = tsv::read_table(path)?;
         let col = |n: &str| t.column(n);
-        let (area, deform) = (
+        let events = from_columns(
             col("area_um").unwrap_or_default(),
             col("deform").unwrap_or_default(),
+            [
+                col("area_ratio"),
+                col("area_msd"),
+                col("pos_x"),
+                col("size_x"),
+            ],
         );
-        let (ratio, msd, posx, sizex) = (
-            col("area_ratio"),
-            col("area_msd"),
-            col("pos_x"),
-            col("size_x"),
-        );
-        let events = (0..area.len())
-            .map(|i| {
-                Ok(Measured {
-                    area_um: area[i],
-                    deform: deform[i],
-                    area_ratio: ratio.map(|c| c[i]),
-                    area_msd: msd.map(|c| c[i]),
-                    pos_x: posx.map(|c| c[i]),
-                    size_x: sizex.map(|c| c[i]),
-                })
-            })
-            .collect();
         return Ok(Loaded {
             meta: t.meta.clone(),
             events,
+            features: FeatureSource::Table,
         });
     }
     let mut f = RtdcFile::open(path)?;
     let meta = f.meta().clone();
+    if f.source() == ContourSource::None {
+        return stored_features(&f, meta);
+    }
     let px = pixel_size_um.or(meta.pixel_size_um);
     // Without a pixel size the features cannot be computed; Measurement::resolve
     // reports that (with the flag to give it) before anything is used.
@@ -97,7 +105,70 @@ pub fn load(
                 .map(|ft| Measured::from(&ft))
         },
     )?;
-    Ok(Loaded { meta, events })
+    let features = match f.source() {
+        ContourSource::Masks { .. } => FeatureSource::Masks,
+        _ => FeatureSource::Contours,
+    };
+    Ok(Loaded {
+        meta,
+        events,
+        features,
+    })
+}
+
+/// Per-event measured values from feature columns (a table's, or an .rtdc file's
+/// stored features): `area_um` and `deform` (of equal length), and optional
+/// `area_ratio`, `area_msd`, `pos_x`, `size_x`.
+fn from_columns(
+    area: &[f64],
+    deform: &[f64],
+    [ratio, msd, posx, sizex]: [Option<&[f64]>; 4],
+) -> Vec<Result<Measured, ContourError>> {
+    (0..area.len())
+        .map(|i| {
+            Ok(Measured {
+                area_um: area[i],
+                deform: deform[i],
+                area_ratio: ratio.map(|c| c[i]),
+                area_msd: msd.map(|c| c[i]),
+                pos_x: posx.map(|c| c[i]),
+                size_x: sizex.map(|c| c[i]),
+            })
+        })
+        .collect()
+}
+
+/// The measured values of an .rtdc file that stores no contours or masks (a dclab or
+/// dcnum export of features only): its stored `area_um` and `deform`, as a table's.
+fn stored_features(f: &RtdcFile, meta: RawMeta) -> Result<Loaded, IoError> {
+    let mut required = [None, None];
+    for (slot, name) in required.iter_mut().zip(tsv::REQUIRED) {
+        *slot = Some(f.feature(name)?.ok_or_else(|| IoError::Dataset {
+            path: f.path().to_path_buf(),
+            dataset: format!("events/{name}"),
+            what: format!(
+                "missing: the file stores no contours (events/contour) or masks \
+                 (events/mask) to compute the features from, and no stored {name} to \
+                 use instead"
+            ),
+        })?);
+    }
+    let [Some(area), Some(deform)] = required else {
+        unreachable!("both required features were read")
+    };
+    let mut optional = [None, None, None, None];
+    for (slot, name) in optional
+        .iter_mut()
+        .zip(["area_ratio", "area_msd", "pos_x", "size_x"])
+    {
+        *slot = f.feature(name)?;
+    }
+    let events = from_columns(&area, &deform, optional.each_ref().map(|c| c.as_deref()));
+    Ok(Loaded {
+        meta,
+        events,
+        features: FeatureSource::Stored,
+    })
 }
 
 /// Threads to decode and compute features on within a share of `cores` (at least 1,
@@ -152,6 +223,11 @@ pub enum FileError {
 /// [`decode_threads_within`] `cfg.threads`), resolves its metadata with `overrides`
 /// and runs the batch method with `cfg`: what `guvsort analyze FILE` computes.
 ///
+/// The analysis' warnings (also a partial analysis') say so when the features are
+/// the file's stored ones ([`FeatureSource::Stored`]), and when a pixel size given in
+/// `overrides` differs from the file's while stored features or a table's are used
+/// (their `area_um` was computed at the file's pixel size and is used as it is).
+///
 /// # Errors
 /// [`FileError`]: the file (exit code 3 in the command), the metadata (3), no event
 /// passing the filters (4, with the partial analysis), the mixture fit (1).
@@ -172,17 +248,56 @@ pub fn analyze_file(
             path: path.to_path_buf(),
             source,
         })?;
+    let notes = feature_notes(&loaded, overrides.pixel_size_um);
+    let with_notes = |a: &mut Analysis| {
+        a.warnings.splice(0..0, notes.iter().cloned());
+    };
     match analysis::analyze(&loaded.events, &measurement, cfg) {
-        Ok(analysis) => Ok(FileAnalysis {
-            measurement,
-            analysis,
-        }),
-        Err(source) => Err(FileError::Analysis {
-            path: path.to_path_buf(),
-            measurement: Box::new(measurement),
-            source,
-        }),
+        Ok(mut analysis) => {
+            with_notes(&mut analysis);
+            Ok(FileAnalysis {
+                measurement,
+                analysis,
+            })
+        }
+        Err(mut source) => {
+            if let AnalysisError::NoEvents { partial, .. } = &mut source {
+                with_notes(partial);
+            }
+            Err(FileError::Analysis {
+                path: path.to_path_buf(),
+                measurement: Box::new(measurement),
+                source,
+            })
+        }
     }
+}
+
+/// The warnings [`analyze_file`] puts first: features used as stored, and a pixel
+/// size given that does not match the one their `area_um` was computed at.
+fn feature_notes(loaded: &Loaded, pixel_size_um: Option<f64>) -> Vec<String> {
+    let mut notes = Vec::new();
+    if loaded.features == FeatureSource::Stored {
+        notes.push(
+            "the file stores no contours or masks: its stored area_um and deform are used \
+             as they are (features not computed by guvsort)"
+                .to_string(),
+        );
+    }
+    let stored = matches!(
+        loaded.features,
+        FeatureSource::Stored | FeatureSource::Table
+    );
+    if let (true, Some(given), Some(file)) = (stored, pixel_size_um, loaded.meta.pixel_size_um) {
+        if given != file {
+            notes.push(format!(
+                "pixel size {given} µm given, the file's is {file} µm: the stored area_um \
+                 (computed at the file's pixel size) is used as it is; the pixel size given \
+                 sets the pixelation correction only"
+            ));
+        }
+    }
+    notes
 }
 
 #[cfg(test)]

@@ -375,13 +375,13 @@ fn file_error(py: Python<'_>, path: &Path, e: FileError, per_event: bool) -> PyR
 
 /// Analyse one measurement with the batch method of `guvsort analyze`.
 ///
-/// `path`: an .rtdc file (contours, or masks) or a dclab TSV/CSV export. The options
-/// are `guvsort analyze`'s flags with underscores, with the same defaults (the list is
-/// `guvsort.ANALYZE_OPTIONS`): `components` (1–8 or "auto"), `seed`, `mixture`
-/// ("deconvolved" or "plain"), the metadata `pixel_size`, `flow_rate`,
-/// `channel_width`, `medium`, `temperature`, `viscosity` (None: the file's value), the
-/// filters `max_area_ratio`, `area_min`, `area_max`, `max_deform`, `d_floor`, and
-/// `no_pixelation_correction` (bool).
+/// `path`: an .rtdc file (contours, masks, or only stored features) or a dclab TSV/CSV
+/// export. The options are `guvsort analyze`'s flags with underscores, with the same
+/// defaults (the list is `guvsort.ANALYZE_OPTIONS`): `components` (1–8 or "auto"),
+/// `seed`, `mixture` ("deconvolved" or "plain"), the metadata `pixel_size`,
+/// `flow_rate`, `channel_width`, `medium`, `temperature`, `viscosity` (None: the
+/// file's value), the filters `max_area_ratio`, `area_min`, `area_max`, `max_deform`,
+/// `d_floor`, and `no_pixelation_correction` (bool).
 ///
 /// Returns the dict of `guvsort analyze FILE --json`. With `per_event=True` it also
 /// has "per_event": a dict of numpy arrays, one per event (pandas.DataFrame takes it):

@@ -367,6 +367,24 @@ def test_features_equal_dclab_and_the_analysis():
     assert checked > 0
 
 
+def test_a_dclab_export_of_features_only_gives_the_analysis_of_its_contours(series, tmp_path):
+    # dclab's `export.hdf5` leaves contours out by default: the file holds features
+    # only. Its stored area_um and deform (f64, as `simulate` stored them) are the
+    # features of the contours, so the populations are those of the original file.
+    dclab = pytest.importorskip("dclab")
+    out = tmp_path / "features.rtdc"
+    with dclab.new_dataset(series / "mixed.rtdc") as ds:
+        ds.export.hdf5(out, features=["area_um", "deform", "area_ratio", "pos_x"])
+    with dclab.new_dataset(out) as ds:
+        assert "contour" not in ds.features_innate and "mask" not in ds.features_innate
+    a = guvsort.analyze(out, components=3)
+    want = guvsort.analyze(series / "mixed.rtdc", components=3)
+    assert_same(a["populations"], want["populations"])
+    assert_same(a["events"], want["events"])
+    assert "stored area_um and deform" in a["warnings"][0]
+    assert check_file(out, dict(components=3), tmp_path) == 0
+
+
 def test_features_refuse_what_is_no_contour():
     square = [[0, 0], [10, 0], [10, 10], [0, 10]]
     f = guvsort.features(np.array(square, dtype=np.uint16), 0.5)

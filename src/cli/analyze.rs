@@ -6,6 +6,7 @@ use super::{CliError, CliResult};
 use crate::analysis::Analysis;
 use crate::io::export::{export, write_events};
 use crate::io::load::is_table;
+use crate::io::ContourSource;
 pub use crate::options::{config, AnalyzeArgs};
 use std::io::Write;
 use std::path::Path;
@@ -41,6 +42,15 @@ pub fn run(args: &AnalyzeArgs) -> CliResult {
     if args.export.is_some() && is_table(file) {
         return Err(CliError::bad_input(anyhow::anyhow!(
             "--export needs an .rtdc input (with contours or masks); {} is a table",
+            file.display()
+        )));
+    }
+    // (A file that cannot be opened is reported by the analysis below.)
+    if args.export.is_some()
+        && crate::io::RtdcFile::open(file).is_ok_and(|f| f.source() == ContourSource::None)
+    {
+        return Err(CliError::bad_input(anyhow::anyhow!(
+            "--export needs an .rtdc input with contours or masks; {} stores features only",
             file.display()
         )));
     }

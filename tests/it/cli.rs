@@ -417,3 +417,135 @@ fn proto_prints_the_layout_without_a_flag() {
     let v: serde_json::Value = serde_json::from_slice(&json).unwrap();
     assert!(v.is_object());
 }
+
+/// An .rtdc file of `n` events' features only — what `ds.export.hdf5(…)` of dclab
+/// writes by default (no contour, no mask) — with `src`'s metadata: `area_um`, `deform`
+/// and, unless `only_required`, `area_ratio`, `area_msd`, `pos_x`, `size_x`, as f64.
+fn features_only(src: &Path, out: &Path, only_required: bool) -> usize {
+    use guvsort::io::load::load;
+    let l = load(src, None, 1, &mut |_, _| {}).unwrap();
+    let m = &l.meta;
+    let f = rust_hdf5::H5File::create(out).unwrap();
+    f.set_attr_numeric("imaging:pixel size", &m.pixel_size_um.unwrap())
+        .unwrap();
+    f.set_attr_numeric("setup:flow rate", &m.flow_rate_ul_s.unwrap())
+        .unwrap();
+    f.set_attr_numeric("setup:channel width", &m.channel_width_um.unwrap())
+        .unwrap();
+    f.set_attr_numeric("setup:temperature", &m.temperature_c.unwrap())
+        .unwrap();
+    f.set_attr_string("setup:medium", m.medium.as_deref().unwrap())
+        .unwrap();
+    let ev = f.create_group("events").unwrap();
+    let measured: Vec<_> = l.events.iter().map(|e| e.as_ref().unwrap()).collect();
+    let mut columns: Vec<(&str, Vec<f64>)> = vec![
+        ("area_um", measured.iter().map(|m| m.area_um).collect()),
+        ("deform", measured.iter().map(|m| m.deform).collect()),
+    ];
+    if !only_required {
+        columns.extend([
+            (
+                "area_ratio",
+                measured.iter().map(|m| m.area_ratio.unwrap()).collect(),
+            ),
+            (
+                "area_msd",
+                measured.iter().map(|m| m.area_msd.unwrap()).collect(),
+            ),
+            ("pos_x", measured.iter().map(|m| m.pos_x.unwrap()).collect()),
+            (
+                "size_x",
+                measured.iter().map(|m| m.size_x.unwrap()).collect(),
+            ),
+        ]);
+    }
+    for (name, v) in &columns {
+        ev.new_dataset::<f64>()
+            .shape([v.len()])
+            .create(name)
+            .unwrap()
+            .write_raw(v)
+            .unwrap();
+    }
+    f.close().unwrap();
+    measured.len()
+}
+
+/// A file that stores features but no contours or masks (a dclab export) is analysed
+/// from its stored `area_um` and `deform`: the same numbers as from the contours they
+/// were computed from, and a warning that says so. `--export` (which writes contours)
+/// is refused before the work; a file without `area_um` names the dataset.
+#[test]
+fn an_rtdc_of_features_only_is_analysed_from_its_stored_features() {
+    let d = tempfile::tempdir().unwrap();
+    let sim = simulated(d.path(), "mixed", 600);
+    let stored = d.path().join("features.rtdc");
+    // Every simulated event has a contour: all 600 are written.
+    assert_eq!(features_only(&sim, &stored, false), 600);
+    let s = |p: &Path| p.to_str().unwrap().to_string();
+    let (sim_s, stored_s) = (s(&sim), s(&stored));
+    let args = ["analyze", "--components", "3", "--json"];
+    let from_contours = ok_json(&[&args[..], &[&sim_s]].concat());
+    let from_stored = ok_json(&[&args[..], &[&stored_s]].concat());
+    assert_eq!(from_stored["populations"], from_contours["populations"]);
+    assert_eq!(from_stored["events"], from_contours["events"]);
+    let warnings = from_stored["warnings"].as_array().unwrap();
+    assert!(
+        warnings[0]
+            .as_str()
+            .unwrap()
+            .contains("stored area_um and deform"),
+        "{warnings:?}"
+    );
+    assert!(!from_contours["warnings"]
+        .to_string()
+        .contains("stored area_um"));
+    // A pixel size other than the file's: said, since the stored area_um is not redone.
+    let other = ok_json(&[&args[..], &[&stored_s, "--pixel-size", "0.3"]].concat());
+    assert!(
+        other["warnings"][1]
+            .as_str()
+            .unwrap()
+            .starts_with("pixel size 0.3 µm given, the file's is 0.34 µm"),
+        "{}",
+        other["warnings"]
+    );
+    // Without area_ratio the porosity filter is off (as for a table), and said.
+    let bare = d.path().join("bare.rtdc");
+    features_only(&sim, &bare, true);
+    let b = ok_json(&[&args[..], &[&s(&bare)]].concat());
+    assert!(b["warnings"]
+        .to_string()
+        .contains("porosity filter was not applied"));
+    assert_eq!(b["events"]["rejected"].get("porosity"), None);
+    // --export needs contours.
+    let o = guvsort(&[
+        "analyze",
+        &stored_s,
+        "--export",
+        &s(&d.path().join("x.rtdc")),
+    ]);
+    assert_eq!(o.status.code(), Some(3));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("stores features only"), "{err}");
+    assert!(!d.path().join("x.rtdc").exists());
+    // Neither contours nor area_um: the dataset is named.
+    let none = d.path().join("none.rtdc");
+    let f = rust_hdf5::H5File::create(&none).unwrap();
+    f.set_attr_numeric("imaging:pixel size", &0.34f64).unwrap();
+    let ev = f.create_group("events").unwrap();
+    ev.new_dataset::<f64>()
+        .shape([3])
+        .create("deform")
+        .unwrap()
+        .write_raw(&[0.01f64, 0.02, 0.03])
+        .unwrap();
+    f.close().unwrap();
+    let o = guvsort(&["analyze", &s(&none)]);
+    assert_eq!(o.status.code(), Some(3));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("events/area_um") && err.contains("no contours"),
+        "{err}"
+    );
+}
