@@ -236,6 +236,15 @@ impl Measurement {
                         "the medium's viscosity model, extrapolated that far, no longer thins \
                          as it warms",
                     ),
+                    ViscosityError::ThinnerThanWater { .. } => MetaError::Invalid {
+                        what: FLOW.what,
+                        attribute: FLOW.attribute,
+                        flag: "--flow-rate (or --channel-width, or --viscosity)",
+                        value: format!("{flow_rate_ul_s} through a {channel_width_um} µm channel"),
+                        why: "the medium's viscosity model gives less than water's viscosity \
+                              there, at a shear rate far beyond the model's: check the units of \
+                              both, µL/s and µm",
+                    },
                     e => MetaError::Invalid {
                         what: VISC.what,
                         attribute: VISC.attribute,

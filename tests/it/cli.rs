@@ -284,6 +284,27 @@ fn bad_input_exits_3_with_a_message_naming_the_problem() {
         "pixel size (µm) = -1",
     );
     assert_bad_input(&with(&["--temperature", "-5"]), "setup:temperature");
+    // A flow rate in nL/s where µL/s is meant, a channel width in mm: the medium's
+    // model would be thinner than water there. Refused, naming both and the flags.
+    for (flag, value, named) in [
+        (
+            "--flow-rate",
+            "160",
+            "flow rate (µL/s) = 160 through a 20 µm channel",
+        ),
+        (
+            "--channel-width",
+            "0.02",
+            "= 0.16 through a 0.02 µm channel",
+        ),
+    ] {
+        let mut a = with(&["--temperature", "24"]);
+        let at = a.iter().position(|&x| x == flag).unwrap();
+        a[at + 1] = value;
+        assert_bad_input(&a, named);
+        assert_bad_input(&a, "less than water's viscosity");
+        assert_bad_input(&a, "give --flow-rate (or --channel-width, or --viscosity)");
+    }
     // Filters that leave only censored events.
     assert_bad_input(
         &with(&["--temperature", "24", "--max-deform", "0"]),

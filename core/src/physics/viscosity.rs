@@ -117,6 +117,12 @@ pub enum ViscosityError {
          medium warms (at this flow rate and channel width): no value there"
     )]
     NotThinning(f64),
+    #[error(
+        "the MC-PBS model gives {value:.3} mPa·s at this flow rate and channel width, less \
+         than water's {water:.3} mPa·s at the same temperature: a shear rate of {shear:.2e} /s, \
+         far beyond the model's (check the units: µL/s, µm)"
+    )]
+    ThinnerThanWater { value: f64, water: f64, shear: f64 },
 }
 
 /// Temperatures (°C) at which the media are liquid at ambient pressure, the widest
@@ -126,8 +132,9 @@ pub enum ViscosityError {
 /// Inside it, an MC-PBS medium's extrapolation beyond its fitted 22–37 °C is also
 /// refused where it stops thinning with temperature ([`ViscosityError::NotThinning`]:
 /// from about 70 °C at 0.32 µL/s and 93 °C at 0.08 in a 20 µm channel; the turning
-/// point falls with the shear rate, to 23 °C at 0.32 µL/s in 5 µm, where the fitted
-/// range is still used as fitted).
+/// point falls with the shear rate, to 38 °C at 0.32 µL/s in 8 µm, and about where it
+/// falls into the fitted range the model's value falls below water's, which is refused
+/// too: [`ViscosityError::ThinnerThanWater`]).
 pub const LIQUID_C: (f64, f64) = (0.0, 100.0);
 
 fn positive(what: &'static str, value: f64) -> Result<f64, ViscosityError> {
@@ -148,9 +155,16 @@ fn positive(what: &'static str, value: f64) -> Result<f64, ViscosityError> {
 /// d ln η / dT = −3379.7/T² + 0.00223·(ln γ̇ + (n − 1)·d ln γ̇/dn) ≥ 0, with T in K,
 /// n = 0.00223·T + b and γ̇ = 8Q/L³·(0.6671 + 0.2121/n).
 ///
+/// An MC-PBS medium is never thinner than its solvent: a value below water's at the
+/// same temperature ([`ViscosityError::ThinnerThanWater`]) means a shear rate beyond
+/// the power law's, about 4·10⁶ /s and more. A unit slip gets there by far (80 µL/s
+/// for 0.08 through 20 µm: 8·10⁷ /s); RT-DC's channels of 10–40 µm at up to
+/// 0.32 µL/s stay above the floor (closest: 0.83 % through 10 µm at 0.32 µL/s and
+/// 22 °C, 1.13 against 0.955 mPa·s).
+///
 /// # Errors
 /// A non-finite temperature, one outside [`LIQUID_C`] or where the model stops
-/// thinning, or a non-positive flow rate or channel width.
+/// thinning, a non-positive flow rate or channel width, or a value below water's.
 pub fn viscosity_mpa_s(
     medium: Medium,
     temperature_c: f64,
@@ -164,12 +178,7 @@ pub fn viscosity_mpa_s(
         return Err(ViscosityError::NotLiquid(temperature_c));
     }
     match medium.mc_coefficients() {
-        None => {
-            let d = 20.0 - temperature_c;
-            let e = d * (1.2378 - 1.303e-3 * d + 3.06e-6 * d * d + 2.55e-8 * d * d * d)
-                / (96.0 + temperature_c);
-            Ok(1.002 * 10f64.powf(e))
-        }
+        None => Ok(water_mpa_s(temperature_c)),
         Some((a, b)) => {
             let q = positive("flow rate (µL/s)", flow_rate_ul_s)?;
             let l_mm = positive("channel width (µm)", channel_width_um)? * 1e-3;
@@ -178,7 +187,7 @@ pub fn viscosity_mpa_s(
             let n = 0.00223 * tk + b;
             let shear = 8.0 * q / (l_mm * l_mm * l_mm) * (0.6671 + 0.2121 / n);
             // Only where the law is extrapolated in temperature: inside its fitted range
-            // it is used as fitted, whatever the shear rate.
+            // it is used as fitted, down to water's viscosity (below).
             if medium.extrapolates(temperature_c) {
                 let dln_shear_dn = -0.2121 / (n * n) / (0.6671 + 0.2121 / n);
                 let slope = -3379.7 / (tk * tk) + 0.00223 * (shear.ln() + (n - 1.0) * dln_shear_dn);
@@ -186,9 +195,26 @@ pub fn viscosity_mpa_s(
                     return Err(ViscosityError::NotThinning(temperature_c));
                 }
             }
-            Ok(1000.0 * k * shear.powf(n - 1.0))
+            let value = 1000.0 * k * shear.powf(n - 1.0);
+            let water = water_mpa_s(temperature_c);
+            if !(value >= water) {
+                return Err(ViscosityError::ThinnerThanWater {
+                    value,
+                    water,
+                    shear,
+                });
+            }
+            Ok(value)
         }
     }
+}
+
+/// Water's viscosity at `temperature_c` (Kestin et al. 1978), mPa·s.
+fn water_mpa_s(temperature_c: f64) -> f64 {
+    let d = 20.0 - temperature_c;
+    let e = d * (1.2378 - 1.303e-3 * d + 3.06e-6 * d * d + 2.55e-8 * d * d * d)
+        / (96.0 + temperature_c);
+    1.002 * 10f64.powf(e)
 }
 
 #[cfg(test)]
@@ -206,6 +232,50 @@ mod tests {
     }
 
     /// Water: 1.002 mPa·s at 20 °C by construction; 0.890 at 25 °C (CRC handbook 0.8900).
+    /// An MC-PBS value below water's is refused, naming both and the shear rate: a
+    /// flow rate or channel width off by a factor of 1000 (µL/s read as nL/s, mm as
+    /// µm). Over every medium, 22–37 °C, 0.004–0.32 µL/s and 10–40 µm channels (RT-DC's
+    /// range and beyond: 0.32 µL/s through 10 µm is 3.2 m/s) the model stays above
+    /// water and gives a value; the closest is 1.13 against 0.955 mPa·s.
+    #[test]
+    fn never_thinner_than_water() {
+        let e = viscosity_mpa_s(Medium::CellCarrierB, 23.7, 80.0, 20.0).unwrap_err();
+        let ViscosityError::ThinnerThanWater {
+            value,
+            water,
+            shear,
+        } = e
+        else {
+            panic!("{e:?}")
+        };
+        // Water at 23.7 °C: 0.917 mPa·s (CRC: 0.890 at 25, 0.932 at 23).
+        assert!(
+            value < water && (water - 0.917).abs() < 0.001,
+            "{value} {water}"
+        );
+        // 8·80/0.02³·(0.6671 + 0.2121/n), n = 0.00223·296.85 − 0.0744 = 0.5876.
+        let n = 0.00223 * 296.85 - 0.0744;
+        assert!((shear / (8.0 * 80.0 / 8e-6 * (0.6671 + 0.2121 / n)) - 1.0).abs() < 1e-12);
+        assert!(
+            e.to_string().contains("less than water's 0.917 mPa·s"),
+            "{e}"
+        );
+        assert!(matches!(
+            viscosity_mpa_s(Medium::CellCarrier, 23.7, 0.08, 0.02),
+            Err(ViscosityError::ThinnerThanWater { .. })
+        ));
+        for medium in [Medium::CellCarrier, Medium::CellCarrierB, Medium::Mc083] {
+            for t in [22.0, 24.0, 30.0, 37.0] {
+                for q in [0.004, 0.01, 0.04, 0.08, 0.16, 0.32] {
+                    for l in [10.0, 15.0, 20.0, 30.0, 40.0] {
+                        let v = viscosity_mpa_s(medium, t, q, l).unwrap();
+                        assert!(v > water_mpa_s(t), "{medium} {t} °C {q} µL/s {l} µm: {v}");
+                    }
+                }
+            }
+        }
+    }
+
     #[test]
     fn water() {
         assert!((viscosity_mpa_s(Medium::Water, 20.0, 0.04, 20.0).unwrap() - 1.002).abs() < 1e-12);
@@ -274,13 +344,17 @@ mod tests {
                 }
             }
         }
-        // At a shear rate far beyond the fit's (0.32 µL/s through 5 µm) the turning point
-        // is 24.5 °C: the fitted 22–37 °C still give their values, the extrapolation above
-        // does not.
-        let v = |t| viscosity_mpa_s(Medium::CellCarrierB, t, 0.32, 5.0);
+        // At a shear rate far beyond the fit's (0.32 µL/s through 8 µm, 5 m/s) the turning
+        // point is 38.2 °C: the fitted 22–37 °C still give their values where they are
+        // above water's, the extrapolation above the turning point does not, and at 22 °C
+        // the model is below water's 0.955 mPa·s (0.862) and refused as that.
+        let v = |t| viscosity_mpa_s(Medium::CellCarrierB, t, 0.32, 8.0);
         assert!(v(30.0).is_ok() && v(37.0).is_ok());
-        assert_eq!(v(38.0), Err(ViscosityError::NotThinning(38.0)));
-        assert!(v(15.0).is_ok_and(|e| e > v(22.0).unwrap()));
+        assert_eq!(v(39.0), Err(ViscosityError::NotThinning(39.0)));
+        assert!(matches!(
+            v(22.0),
+            Err(ViscosityError::ThinnerThanWater { .. })
+        ));
         // The turning point of 0.59 % at 0.08 µL/s, by the slope: between 92 and 93 °C.
         assert!(viscosity_mpa_s(Medium::CellCarrierB, 92.0, 0.08, 20.0).is_ok());
         assert!(viscosity_mpa_s(Medium::CellCarrierB, 93.0, 0.08, 20.0).is_err());
