@@ -26,7 +26,7 @@ use crate::features::{ContourError, Features};
 use crate::measurement::Measurement;
 use crate::mixture::model::{self as mixture_model, FitEvent, MixtureKind};
 use crate::mixture::{self, Components, DeconvOptions, DeformObs, FitOptions, Gmm, MAX_COMPONENTS};
-use crate::physics::laws::{CollectiveLaw, DirectLaw, LawFlags};
+use crate::physics::laws::{CollectiveLaw, DirectLaw, LawFlags, A_HAT_RANGE};
 use crate::physics::pixelation::pixelation_offset;
 use crate::population::{self, CollectiveK};
 use serde::{Deserialize, Serialize};
@@ -216,9 +216,11 @@ pub struct Population {
     /// sd of the measured (direct-law) ln K of the class's uncensored events: the
     /// population's spread plus the camera's; `null` with fewer than two.
     pub lnk_sd_measured: Option<f64>,
-    /// Median of the direct-law K of the class's events (censored at their bound), N/m.
+    /// Median of the direct-law K of the class's events (censored at their bound), N/m;
+    /// `null` beyond the range of a double.
     pub k_direct_median: Option<f64>,
-    /// Mean of the direct-law K of the class's uncensored events, N/m.
+    /// Mean of the direct-law K of the class's uncensored events, N/m; `null` without
+    /// one, or beyond the range of a double.
     pub k_direct_mean: Option<f64>,
     /// K from the collective law on the class's events ("combined" K), N/m.
     pub k_collective: Option<f64>,
@@ -318,6 +320,36 @@ pub enum AnalysisError {
     },
     #[error("mixture fit failed: {0}")]
     Mixture(#[from] mixture::MixtureError),
+}
+
+/// A warning when most used events lie outside the laws' stated range of Â = A/L²
+/// ([`A_HAT_RANGE`]): K there is extrapolated, and for most of a measurement that is a
+/// wrong channel width or pixel size (a unit slip: 0.02 for 20 µm) more often than a
+/// scene. In a 20 µm channel the default area filter (60–225 µm²) leaves almost no
+/// event outside (none in 2000 of each simulated scene); in a 40 µm channel most are.
+fn area_range_warning(rows: &[EventResult], channel_width_um: f64) -> Option<String> {
+    let (lo, hi) = A_HAT_RANGE;
+    let l2 = channel_width_um * channel_width_um;
+    let used = rows.iter().filter(|r| r.reject.is_none());
+    let (n, outside) = used.fold((0usize, 0usize), |(n, o), r| {
+        let a_hat = r.measured.map_or(f64::NAN, |m| m.area_um / l2);
+        (n + 1, o + usize::from(!(lo..=hi).contains(&a_hat)))
+    });
+    // Three significant digits: 48–224 µm² in 20 µm, 4.8e-5–0.000224 in 0.02 µm.
+    let sig3 = |x: f64| {
+        let p = 2 - x.abs().log10().floor() as i32;
+        format!("{}", (x * 10f64.powi(p)).round() / 10f64.powi(p))
+    };
+    (2 * outside > n).then(|| {
+        format!(
+            "{outside} of {n} used events ({:.0} %) have A/L² outside the laws' stated \
+             {lo}–{hi} (A outside {}–{} µm² in a {channel_width_um} µm channel): their K is \
+             extrapolated; check the channel width and the pixel size",
+            100.0 * outside as f64 / n as f64,
+            sig3(lo * l2),
+            sig3(hi * l2),
+        )
+    })
 }
 
 /// Per-event stage shared by the batch method and the live service: correction, direct
@@ -500,6 +532,9 @@ pub fn analyze(
             }),
         });
     }
+    if let Some(w) = area_range_warning(&rows, meas.channel_width_um) {
+        warnings.push(w);
+    }
     let censored: Vec<bool> = rows
         .iter()
         .map(|r| r.flags.contains(LawFlags::STIFF_CENSORED))
@@ -585,16 +620,20 @@ pub fn analyze(
             .map(|&i| rows[i].ln_k.unwrap_or_default())
             .collect();
         lnk.sort_by(f64::total_cmp);
-        let k_direct_median = median_sorted(&lnk).map(f64::exp);
+        // A K beyond f64 (ln K in the thousands: metadata far off, said in the
+        // warnings) has no value rather than an infinite one.
+        let k_direct_median = median_sorted(&lnk).map(f64::exp).filter(|k| k.is_finite());
         let unc: Vec<f64> = members
             .iter()
             .filter(|&&i| !is_censored(i))
-            .map(|&i| rows[i].ln_k.unwrap_or_default().exp())
+            .map(|&i| rows[i].ln_k.unwrap_or_default())
             .collect();
-        let k_direct_mean = (!unc.is_empty()).then(|| unc.iter().sum::<f64>() / unc.len() as f64);
+        let k_direct_mean = (!unc.is_empty())
+            .then(|| unc.iter().map(|x| x.exp()).sum::<f64>() / unc.len() as f64)
+            .filter(|k| k.is_finite());
         let lnk_sd_measured = (unc.len() >= 2).then(|| {
-            let m = unc.iter().map(|k| k.ln()).sum::<f64>() / unc.len() as f64;
-            (unc.iter().map(|k| (k.ln() - m).powi(2)).sum::<f64>() / unc.len() as f64).sqrt()
+            let m = unc.iter().sum::<f64>() / unc.len() as f64;
+            (unc.iter().map(|x| (x - m).powi(2)).sum::<f64>() / unc.len() as f64).sqrt()
         });
         let mut flags = Vec::new();
         if n_censored * 2 >= members.len().max(1) && n_censored > 0 {
@@ -823,6 +862,52 @@ mod tests {
             e.starts_with("no event passed the filters (5 read; rejected: area 5)"),
             "{e}"
         );
+    }
+
+    /// Most events outside the laws' Â range (events of a 20 µm channel analysed as of
+    /// 40 µm, or as of 0.02 µm: a unit slip) are warned about, with the A range the
+    /// channel width means; the same events at their own 20 µm are not. At 0.02 µm
+    /// ln K runs into the thousands: the direct K has no value (`null`, "-"), never an
+    /// infinite one, and every number that has one is finite.
+    #[test]
+    fn a_channel_width_that_puts_most_events_outside_the_law_is_warned_about() {
+        let (meas, feats) = dopc(400, 3);
+        let said = |a: &Analysis| a.warnings.iter().find(|w| w.contains("A/L²")).cloned();
+        let own = analyze(&feats, &meas, &AnalysisConfig::default()).unwrap();
+        assert_eq!(said(&own), None, "{:?}", own.warnings);
+        let at = |l: f64| {
+            let m = Measurement {
+                channel_width_um: l,
+                ..meas
+            };
+            analyze(&feats, &m, &AnalysisConfig::default()).unwrap()
+        };
+        let wide = at(40.0);
+        let w = said(&wide).expect("warned at 40 µm");
+        // 0.12·40² = 192 and 0.56·40² = 896 µm²; the events have A ≤ 225 µm².
+        let n = wide.events.used;
+        let outside = wide
+            .per_event
+            .iter()
+            .filter(|r| r.reject.is_none())
+            .filter(|r| r.measured.unwrap().area_um < 192.0)
+            .count();
+        assert!(2 * outside > n, "{outside} of {n}");
+        assert!(
+            w.starts_with(&format!("{outside} of {n} used events"))
+                && w.contains("A outside 192–896 µm² in a 40 µm channel"),
+            "{w}"
+        );
+        let slip = at(0.02);
+        let w = said(&slip).expect("warned at 0.02 µm");
+        assert!(w.contains("A outside 0.000048–0.000224 µm²"), "{w}");
+        for p in &slip.populations {
+            assert!(p.lnk_mean > 1000.0, "{}", p.lnk_mean);
+            assert_eq!((p.k_direct_median, p.k_direct_mean), (None, None));
+            for v in [Some(p.lnk_sd), p.lnk_sd_measured, p.k_collective] {
+                assert!(v.is_none_or(f64::is_finite), "{p:?}");
+            }
+        }
     }
 
     /// A mixture fitted to fewer than ten events per parameter is warned about, with
