@@ -27,12 +27,12 @@ pub fn with_negative_values(cmd: clap::Command) -> clap::Command {
 
 /// An option's value is out of its range.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[error("{option}{} = {value} is not valid", if rule.is_empty() { String::new() } else { format!(" ({rule})") })]
+#[error("{option} = {value} is not valid ({rule})")]
 pub struct OptionError {
     /// The option (flag), e.g. `--d-floor`.
     pub option: &'static str,
-    /// Its rule, e.g. `must be > 0` (may be empty).
-    pub rule: &'static str,
+    /// Its rule, e.g. `must be > 0`.
+    pub rule: String,
     /// The value given.
     pub value: f64,
 }
@@ -177,26 +177,28 @@ impl FilterArgs {
     /// # Errors
     /// A value out of its range (the option, its value and the rule).
     pub fn config(&self, components: Components, seed: u64) -> Result<AnalysisConfig, OptionError> {
-        let bad = |option: &'static str, rule: &'static str, value: f64| OptionError {
+        let bad = |option: &'static str, rule: &str, value: f64| OptionError {
             option,
-            rule,
+            rule: rule.to_string(),
             value,
         };
         if !(self.max_area_ratio.is_finite() && self.max_area_ratio >= 1.0) {
             return Err(bad("--max-area-ratio", "must be ≥ 1", self.max_area_ratio));
         }
-        if !(self.area_min.is_finite()
-            && self.area_max.is_finite()
-            && self.area_min < self.area_max)
-        {
+        for (option, v) in [("--area-min", self.area_min), ("--area-max", self.area_max)] {
+            if !v.is_finite() {
+                return Err(bad(option, "must be finite", v));
+            }
+        }
+        if self.area_min >= self.area_max {
             return Err(bad(
-                "--area-min/--area-max",
-                "need min < max",
+                "--area-min",
+                &format!("must be below --area-max = {}", self.area_max),
                 self.area_min,
             ));
         }
         if !self.max_deform.is_finite() {
-            return Err(bad("--max-deform", "", self.max_deform));
+            return Err(bad("--max-deform", "must be finite", self.max_deform));
         }
         if !(self.d_floor.is_finite() && self.d_floor > 0.0) {
             return Err(bad("--d-floor", "must be > 0", self.d_floor));

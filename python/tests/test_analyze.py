@@ -319,8 +319,9 @@ def test_bad_keywords_and_values():
         ("temperature", "warm", "temperature='warm' is not valid"),
         ("no_pixelation_correction", 1, "no_pixelation_correction=1 is not valid"),
         ("area_min", True, "area_min=True is not valid"),
-        ("max_area_ratio", 0.5, "max_area_ratio (must be ≥ 1) = 0.5 is not valid"),
-        ("d_floor", -1e-4, "d_floor (must be > 0) = -0.0001 is not valid"),
+        ("max_area_ratio", 0.5, "max_area_ratio = 0.5 is not valid (must be ≥ 1)"),
+        ("d_floor", -1e-4, "d_floor = -0.0001 is not valid (must be > 0)"),
+        ("area_min", 300, "area_min = 300 is not valid (must be below area_max = 225)"),
     ]:
         with pytest.raises(ValueError) as e:
             guvsort.analyze(path, **{"temperature": 24, key: value})

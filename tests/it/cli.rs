@@ -305,6 +305,11 @@ fn bad_input_exits_3_with_a_message_naming_the_problem() {
         assert_bad_input(&a, "less than water's viscosity");
         assert_bad_input(&a, "give --flow-rate (or --channel-width, or --viscosity)");
     }
+    // A filter range that is empty names both ends.
+    assert_bad_input(
+        &["analyze", t, "--area-min", "300"],
+        "--area-min = 300 is not valid (must be below --area-max = 225)",
+    );
     // Filters that leave only censored events.
     assert_bad_input(
         &with(&["--temperature", "24", "--max-deform", "0"]),
