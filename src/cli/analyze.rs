@@ -93,18 +93,34 @@ pub fn run(args: &AnalyzeArgs) -> CliResult {
     Ok(())
 }
 
+/// `x` to six significant digits without trailing zeros, for the table's metadata line:
+/// Shape-In stores float32 values as doubles (0.3400000035762787 for 0.34); the JSON
+/// keeps every digit.
+fn six_digits(x: f64) -> String {
+    if !x.is_finite() || x == 0.0 {
+        return x.to_string();
+    }
+    let decimals = (5 - x.abs().log10().floor() as i32).max(0) as usize;
+    let s = format!("{x:.decimals$}");
+    if s.contains('.') {
+        s.trim_end_matches('0').trim_end_matches('.').to_string()
+    } else {
+        s
+    }
+}
+
 fn print_table(out: &mut impl Write, file: &Path, a: &Analysis) -> std::io::Result<()> {
     let m = &a.measurement;
     writeln!(out, "{}", file.display())?;
     writeln!(
         out,
         "  pixel {} µm, flow {} µL/s, channel {} µm, viscosity {:.3} mPa·s{}",
-        m.pixel_size_um,
-        m.flow_rate_ul_s,
-        m.channel_width_um,
+        six_digits(m.pixel_size_um),
+        six_digits(m.flow_rate_ul_s),
+        six_digits(m.channel_width_um),
         m.viscosity_mpa_s,
         m.temperature_c
-            .map_or(String::new(), |t| format!(", {t} °C"))
+            .map_or(String::new(), |t| format!(", {} °C", six_digits(t)))
     )?;
     let rej: Vec<String> = a
         .events
@@ -152,4 +168,28 @@ fn print_table(out: &mut impl Write, file: &Path, a: &Analysis) -> std::io::Resu
         writeln!(out, "  warning: {w}")?;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::six_digits;
+
+    /// Shape-In's float32 metadata print as the values they are; exact ones unchanged.
+    #[test]
+    fn metadata_to_six_digits() {
+        for (x, want) in [
+            (0.3400000035762787, "0.34"),
+            (0.05999999865889549, "0.06"),
+            (0.1899999976158142, "0.19"),
+            (20.0, "20"),
+            (23.7, "23.7"),
+            (0.0001, "0.0001"),
+            (123456789.0, "123456789"),
+            (0.68, "0.68"),
+            (-5.25, "-5.25"),
+            (0.0, "0"),
+        ] {
+            assert_eq!(six_digits(x), want, "{x}");
+        }
+    }
 }
