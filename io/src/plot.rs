@@ -170,7 +170,7 @@ fn xml_escape(t: &str) -> String {
 fn class_color(a: &Analysis, c: usize) -> &'static str {
     match a.populations.get(c).map(|p| p.role) {
         Some(Role::Outlier) => COLORS[0],
-        _ => COLORS[1 + (c % (COLORS.len() - 1))],
+        _ => series_color(c),
     }
 }
 
@@ -346,10 +346,10 @@ fn scatter_panel(s: &mut String, a: &Analysis, x0: f64, y0: f64) {
 }
 
 /// The series figure of `analyze` on many files: K (collective law, N/m, log axis)
-/// with its 95 % CI per file (x, in input order) and population (a colour per
-/// population index within its file; outlier classes grey). Files without a K are
-/// named on the axis and marked "no K". Readable for about 30 files (the width grows
-/// with the count).
+/// with its 95 % CI per file (x, in input order) and population (a colour per class
+/// index, as in a file's own figure; outlier classes grey; a legend names them). Files
+/// without a K are named on the axis and marked "no K". Readable for about 30 files
+/// (the width grows with the count).
 pub fn render_series(rows: &[crate::series::SummaryRow], title: &str) -> String {
     let mut files: Vec<&str> = Vec::new();
     for r in rows {
@@ -357,10 +357,21 @@ pub fn render_series(rows: &[crate::series::SummaryRow], title: &str) -> String 
             files.push(&r.file);
         }
     }
-    let (left, right, top, bottom) = (70.0, 20.0, 40.0, 150.0);
+    // A file's rows are its populations in class order (0 the outlier class when there
+    // is one, then the vesicle classes by mean ln K): a point's colour is its class's,
+    // as in a file's own figure, so that "class 2" is the same colour in every file.
+    let is_outlier = |r: &crate::series::SummaryRow| r.role.as_deref() == Some("outlier");
+    let mut legend = std::collections::BTreeSet::new();
+    for f in &files {
+        let mine = rows.iter().filter(|r| r.file == *f && r.role.is_some());
+        for (class, r) in mine.enumerate() {
+            legend.insert((class, is_outlier(r)));
+        }
+    }
+    let (left, right, top, bottom) = (70.0, 20.0, 58.0, 150.0);
     let step = 28.0;
-    let width = left + right + step * files.len().max(1) as f64;
-    let height = 420.0;
+    let width = (left + right + step * files.len().max(1) as f64).max(340.0);
+    let height = 438.0;
     let ks: Vec<f64> = rows
         .iter()
         .flat_map(|r| [r.k_collective, r.k_collective_lo, r.k_collective_hi])
@@ -387,6 +398,22 @@ pub fn render_series(rows: &[crate::series::SummaryRow], title: &str) -> String 
         xml_escape(title)
     );
     let (l, r, t, b) = (left, width - right, top, height - bottom);
+    // The legend: one entry per class present, in a row under the title.
+    let mut lx = l;
+    for &(c, outlier) in &legend {
+        let (color, label) = if outlier {
+            (COLORS[0], format!("class {c} (outlier)"))
+        } else {
+            (series_color(c), format!("class {c}"))
+        };
+        let _ = write!(
+            s,
+            r##"<circle cx="{:.1}" cy="38" r="3" fill="{color}"/><text x="{:.1}" y="42" font-size="11">{label}</text>"##,
+            lx + 4.0,
+            lx + 11.0
+        );
+        lx += 18.0 + 6.5 * label.chars().count() as f64;
+    }
     let _ = write!(
         s,
         r##"<rect x="{l:.1}" y="{t:.1}" width="{:.1}" height="{:.1}" fill="none" stroke="#333"/>"##,
@@ -409,7 +436,7 @@ pub fn render_series(rows: &[crate::series::SummaryRow], title: &str) -> String 
             l - 4.0,
             l - 6.0,
             y + 3.0,
-            fmt_sig(k)
+            fmt_tick(k)
         );
         decade += 1;
     }
@@ -425,9 +452,11 @@ pub fn render_series(rows: &[crate::series::SummaryRow], title: &str) -> String 
             b + 10.0,
             xml_escape(&name)
         );
-        let mine: Vec<&crate::series::SummaryRow> = rows.iter().filter(|r| r.file == *f).collect();
-        let with_k: Vec<_> = mine.iter().filter(|r| r.k_collective.is_some()).collect();
-        if with_k.is_empty() {
+        let mine: Vec<&crate::series::SummaryRow> = rows
+            .iter()
+            .filter(|r| r.file == *f && r.role.is_some())
+            .collect();
+        if mine.iter().all(|r| r.k_collective.is_none()) {
             let _ = write!(
                 s,
                 r##"<text x="{x:.1}" y="{:.1}" text-anchor="middle" font-size="9" fill="#a00" transform="rotate(-90 {x:.1} {:.1})">no K</text>"##,
@@ -436,16 +465,17 @@ pub fn render_series(rows: &[crate::series::SummaryRow], title: &str) -> String 
             );
             continue;
         }
-        let nk = with_k.len() as f64;
-        for (pi, row) in with_k.iter().enumerate() {
-            let dx = (pi as f64 - (nk - 1.0) / 2.0) * 6.0;
-            let xx = x + dx;
-            let color = if row.role.as_deref() == Some("outlier") {
+        let nk = mine.len() as f64;
+        for (class, row) in mine.iter().enumerate() {
+            let Some(k) = row.k_collective.filter(|&k| k > 0.0) else {
+                continue;
+            };
+            let xx = x + (class as f64 - (nk - 1.0) / 2.0) * 6.0;
+            let color = if is_outlier(row) {
                 COLORS[0]
             } else {
-                COLORS[1 + pi % (COLORS.len() - 1)]
+                series_color(class)
             };
-            let k = row.k_collective.unwrap_or(f64::NAN);
             if let (Some(a), Some(c)) = (row.k_collective_lo, row.k_collective_hi) {
                 if a > 0.0 && c > 0.0 {
                     let _ = write!(
@@ -456,20 +486,24 @@ pub fn render_series(rows: &[crate::series::SummaryRow], title: &str) -> String 
                     );
                 }
             }
-            if k > 0.0 {
-                let _ = write!(
-                    s,
-                    r##"<circle cx="{xx:.1}" cy="{:.1}" r="3" fill="{color}"><title>{}: {} K = {} N/m</title></circle>"##,
-                    py(k),
-                    xml_escape(&name),
-                    row.role.as_deref().unwrap_or("?"),
-                    fmt_sig(k)
-                );
-            }
+            let _ = write!(
+                s,
+                r##"<circle cx="{xx:.1}" cy="{:.1}" r="3" fill="{color}"><title>{}: class {class} ({}) K = {} N/m</title></circle>"##,
+                py(k),
+                xml_escape(&name),
+                row.role.as_deref().unwrap_or("?"),
+                fmt_sig(k)
+            );
         }
     }
     s.push_str("</svg>\n");
     s
+}
+
+/// The colour of vesicle class `c` (≥ 1), as [`class_color`] gives it in a file's
+/// figure.
+fn series_color(c: usize) -> &'static str {
+    COLORS[1 + (c % (COLORS.len() - 1))]
 }
 
 // ---------------------------------------------------------------------------------------
@@ -684,6 +718,68 @@ pub fn line_plot(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The series figure colours a point by its class, as a file's own figure does
+    /// (class 2 green in every file, whatever other classes have a K; a one-component
+    /// fit's class 0 is a vesicle, red, not the outlier grey), names every class drawn
+    /// in its legend, labels the decades plainly and marks a file without K.
+    #[test]
+    fn series_points_take_their_class_colour() {
+        use crate::series::SummaryRow;
+        let row = |file: &str, role: &str, k: Option<f64>| SummaryRow {
+            file: file.into(),
+            role: Some(role.into()),
+            k_collective: k,
+            k_collective_lo: k.map(|k| k * 0.8),
+            k_collective_hi: k.map(|k| k * 1.25),
+            ..SummaryRow::default()
+        };
+        let rows = vec![
+            row("a.rtdc", "outlier", Some(0.05)),
+            row("a.rtdc", "vesicle", Some(0.2)),
+            row("a.rtdc", "vesicle", Some(2.5)),
+            // The outlier class without K: the vesicles keep their classes' colours.
+            row("b.rtdc", "outlier", None),
+            row("b.rtdc", "vesicle", Some(0.19)),
+            row("b.rtdc", "vesicle", Some(2.4)),
+            row("c.rtdc", "vesicle", Some(0.3)),
+            SummaryRow {
+                file: "d.rtdc".into(),
+                error: Some("no event passed the filters".into()),
+                exit_code: 4,
+                ..SummaryRow::default()
+            },
+        ];
+        let svg = render_series(&rows, "t");
+        let fill_of = |title: &str| {
+            let at = svg
+                .find(title)
+                .unwrap_or_else(|| panic!("no point {title}"));
+            let circle = svg[..at].rfind("<circle").unwrap();
+            let f = svg[circle..].find("fill=\"").unwrap() + circle + 6;
+            svg[f..f + 7].to_string()
+        };
+        assert_eq!(fill_of("a.rtdc: class 0 (outlier)"), COLORS[0]);
+        assert_eq!(fill_of("a.rtdc: class 1 (vesicle)"), class_colour_of(1));
+        assert_eq!(fill_of("a.rtdc: class 2 (vesicle)"), class_colour_of(2));
+        assert_eq!(fill_of("b.rtdc: class 1 (vesicle)"), class_colour_of(1));
+        assert_eq!(fill_of("b.rtdc: class 2 (vesicle)"), class_colour_of(2));
+        assert_eq!(fill_of("c.rtdc: class 0 (vesicle)"), class_colour_of(0));
+        assert!(!svg.contains("b.rtdc: class 0"), "no K, no point");
+        for label in ["class 0 (outlier)<", "class 0<", "class 1<", "class 2<"] {
+            assert!(svg.contains(&format!(">{label}")), "legend {label}");
+        }
+        for decade in [">0.01<", ">0.1<", ">1<", ">10<"] {
+            assert!(svg.contains(decade), "{decade}");
+        }
+        assert!(!svg.contains("e1<") && !svg.contains("e2<"));
+        assert!(svg.contains(">d.rtdc<") && svg.contains(">no K<"));
+    }
+
+    /// The colour a file's own figure gives vesicle class `c`.
+    fn class_colour_of(c: usize) -> &'static str {
+        COLORS[1 + c % (COLORS.len() - 1)]
+    }
 
     #[test]
     fn ticks_are_round_and_cover() {

@@ -22,7 +22,7 @@ pub struct SeriesFile {
 
 /// One row of the summary: a file × population, or a file without population (its
 /// error, or no vesicle found).
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Default, Serialize)]
 pub struct SummaryRow {
     pub file: String,
     pub pixel_size_um: Option<f64>,
