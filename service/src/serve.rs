@@ -444,6 +444,7 @@ pub fn serve(cfg: &SorterConfig, opts: ServeOptions) -> Result<ServeSummary, Ser
     loop {
         let mut got_event = false;
         let timed_out = idle.before_look();
+        source.yield_while_idle(sorter.fit_running());
         let r = source.wait(Duration::from_millis(20), &mut |m| match m {
             Incoming::Measurement(info) => {
                 let (status, meas) = sorter.announce(&info);

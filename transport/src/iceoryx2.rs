@@ -331,6 +331,8 @@ fn wait_error(name: &str, e: ListenerWaitError) -> TransportError {
 pub struct Source {
     names: ServiceNames,
     mode: WaitMode,
+    /// [`EventSource::yield_while_idle`]: busy-poll sleeps on the listener meanwhile.
+    yield_cpu: bool,
     events: Subscriber<Ipc, ContourEvent, ()>,
     measurements: Subscriber<Ipc, MeasurementInfo, ()>,
     listener: Listener<Ipc>,
@@ -380,6 +382,7 @@ impl Source {
         Ok(Source {
             names: names.clone(),
             mode,
+            yield_cpu: false,
             events,
             measurements,
             listener,
@@ -549,7 +552,14 @@ impl EventSource for Source {
                 return Ok(0);
             }
             match self.mode {
-                WaitMode::BusyPoll => core::hint::spin_loop(),
+                WaitMode::BusyPoll if !self.yield_cpu => core::hint::spin_loop(),
+                WaitMode::BusyPoll => {
+                    // Asked to leave the core to a fit: sleep until a notify, at most
+                    // YIELD_WAIT (a publisher that does not notify is still read).
+                    self.listener
+                        .timed_wait(|_| {}, (deadline - now).min(crate::YIELD_WAIT))
+                        .map_err(|e| wait_error(&self.names.events, e))?;
+                }
                 WaitMode::EventDriven => {
                     // A notification for samples already drained makes this return early;
                     // the loop then polls, finds nothing and waits for the rest.
@@ -563,6 +573,10 @@ impl EventSource for Source {
 
     fn stats(&self) -> SourceStats {
         self.stats
+    }
+
+    fn yield_while_idle(&mut self, on: bool) {
+        self.yield_cpu = on;
     }
 
     fn maintain(&mut self) -> Maintenance {
@@ -1053,6 +1067,61 @@ mod tests {
     #[test]
     fn events_round_trip_event_driven() {
         round_trip("evdriven", WaitMode::EventDriven);
+    }
+
+    /// A busy-polling source told to yield while a fit runs (`yield_while_idle`) still
+    /// gets every event: a notifying publisher's (the round trip), one sent by a
+    /// publisher that never notifies (read after a sleep of at most YIELD_WAIT, long
+    /// before the wait's 10 s timeout), and a silent wait ends at its timeout with
+    /// nothing. Spinning again afterwards reads the next event too.
+    #[test]
+    fn a_yielding_busy_poll_source_reads_every_publisher() {
+        let names = names("yield");
+        let mut src = Source::new(&names, WaitMode::BusyPoll).unwrap();
+        src.yield_while_idle(true);
+        let mut publ = EventPublisher::new(&names).unwrap();
+        publ.wait_for_subscribers(1, TIMEOUT).unwrap();
+        publ.publish_measurement(&MeasurementInfo::new(5, 0.34, 0.04, 20.0))
+            .unwrap();
+        for i in 0..10 {
+            publ.publish_event(&event(5, i)).unwrap();
+        }
+        let (_, got) = collect(&mut src, 10);
+        assert_eq!(got.len(), 10);
+        // A publisher without a notifier on the same service.
+        let node = node("guvsort-test-silent").unwrap();
+        let svc = open_pubsub::<ContourEvent>(&node, &names.events, EVENTS_QOS).unwrap();
+        let raw = svc.publisher_builder().create().unwrap();
+        let silent_send = |i: u64| {
+            let mut sample = raw.loan_uninit().unwrap();
+            sample.payload_mut().write(event(5, i));
+            // SAFETY: written on the line above.
+            unsafe { sample.assume_init() }.send().unwrap();
+        };
+        let wait_one = |src: &mut Source| {
+            let t = Instant::now();
+            let mut seen = Vec::new();
+            while seen.is_empty() && t.elapsed() < Duration::from_secs(10) {
+                src.wait(Duration::from_secs(10), &mut |m| {
+                    if let Incoming::Event(e) = m {
+                        seen.push(e.event_index);
+                    }
+                })
+                .unwrap();
+            }
+            (seen, t.elapsed())
+        };
+        silent_send(10);
+        let (seen, took) = wait_one(&mut src);
+        assert_eq!(seen, [10]);
+        assert!(took < Duration::from_secs(5), "{took:?}");
+        let t = Instant::now();
+        let n = src.wait(Duration::from_millis(30), &mut |_| {}).unwrap();
+        assert_eq!(n, 0);
+        assert!(t.elapsed() >= Duration::from_millis(30));
+        src.yield_while_idle(false);
+        silent_send(11);
+        assert_eq!(wait_one(&mut src).0, [11]);
     }
 
     #[test]

@@ -122,6 +122,12 @@ pub struct SinkStats {
     pub reports_sent: u64,
 }
 
+/// Longest sleep of a busy-polling source told to yield
+/// ([`EventSource::yield_while_idle`]): what a message from a publisher that does not
+/// notify waits at most beyond its arrival. A notifying publisher (guvsort's, the Python
+/// and C clients') wakes the source at once.
+pub const YIELD_WAIT: Duration = Duration::from_micros(100);
+
 /// Where the sorter's incoming messages come from.
 pub trait EventSource {
     /// Hands every message that has arrived to `f`, without waiting; returns how many.
@@ -148,6 +154,16 @@ pub trait EventSource {
 
     /// The counters so far.
     fn stats(&self) -> SourceStats;
+
+    /// While `on`, a busy-polling source sleeps on its wake-up service between messages
+    /// (each sleep ends at a publisher's notify, or after at most
+    /// [`YIELD_WAIT`](crate::YIELD_WAIT)) instead of spinning: the serve loop sets it
+    /// while a fit runs on a thread of its own, so that on a machine with as many busy
+    /// threads as cores the fit does not take the sort path's core by preemption. A
+    /// source that does not spin ignores it (the default).
+    fn yield_while_idle(&mut self, on: bool) {
+        let _ = on;
+    }
 
     /// Housekeeping off the hot path (the serve loop calls it about twice a second,
     /// between batches of events): removes what crashed peers left behind and says how

@@ -718,7 +718,7 @@ pub const CONFIG_KEYS: &[KeyDoc] = &[
     k("transport.input", "\"iceoryx2\" | \"zenoh\"", "where events and measurement infos come in (the measurement status goes back on it too)"),
     k("transport.decisions", "array of \"iceoryx2\" | \"zenoh\"", "where decisions go out (any of them, or both)"),
     k("transport.reports", "array of \"iceoryx2\" | \"zenoh\"", "where population reports go out (empty: none)"),
-    k("transport.wait", "\"busy\" | \"event\"", "iceoryx2 input: busy = spin on the subscriber (lowest latency, one core at 100 %); event = sleep until the acquisition notifies the events event service (see proto/README.md)"),
+    k("transport.wait", "\"busy\" | \"event\"", "iceoryx2 input: busy = spin on the subscriber (lowest latency, one core at 100 %; while the warm-up fit or a refit runs on its thread it sleeps between events instead, woken by the acquisition's notify or after 100 µs, so that the fit does not take its core by preemption); event = sleep until the acquisition notifies the events event service (see proto/README.md)"),
     k("transport.service_prefix", "string", "prefix of the service names / key expressions"),
     k("transport.idle_timeout_ms", "integer, ms", "exit after this long without events (0 = never)"),
     k("transport.acquisition_clock", "\"monotonic\" | \"foreign\"", "clock of ContourEvent.timestamp_ns: monotonic = this host's CLOCK_MONOTONIC, the deadline counts from it (an event stamped 0 counts from receipt); foreign = not comparable (a remote zenoh feed), the deadline counts from receipt"),

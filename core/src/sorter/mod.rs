@@ -1100,6 +1100,14 @@ impl Sorter {
         }
     }
 
+    /// Whether a fit runs on a thread of its own now: the background warm-up fit, or a
+    /// refit. The serve loop then lets a busy-polling hot thread sleep between events
+    /// (`EventSource::yield_while_idle`), so that the fit does not take its core.
+    pub fn fit_running(&self) -> bool {
+        matches!(self.model, Model::Fitting { .. })
+            || (self.refit.worker.is_some() && self.refit.spare.is_none())
+    }
+
     /// Takes a finished background refit, if any (called by `learn` and by the serve
     /// loop between batches).
     ///
@@ -1717,6 +1725,56 @@ mod tests {
         s.on_measurement(&info(1), &Overrides::default()).unwrap();
         let (d, _) = s.decide(&event(1, 0, &good), monotonic_ns());
         assert_ne!(d.reason, ReasonCode::DEADLINE.code());
+    }
+
+    /// `fit_running` (what lets the serve loop's busy poll sleep) is true from the start
+    /// of the background warm-up fit until its model is taken, and again while a
+    /// background refit's job is out; false before, between and with the fits in line.
+    #[test]
+    fn fit_running_while_a_fit_is_on_its_thread() {
+        use crate::simulate::{simulate, Scene};
+        let sim = simulate(Scene::Dopc, 700, 4);
+        let info = crate::wire::measurement_info(1, &sim.meta, "t");
+        let events: Vec<Box<ContourEvent>> = sim
+            .events
+            .iter()
+            .enumerate()
+            .map(|(i, e)| {
+                let mut ev = Box::new(ContourEvent::new(1, i as u64, 0, 0));
+                crate::wire::fill_event(&mut ev, &e.contour);
+                ev
+            })
+            .collect();
+        let run = |background: bool| {
+            let mut cfg = SorterConfig::default();
+            cfg.warmup.events = 150;
+            cfg.warmup.background = background;
+            cfg.refit.background = background;
+            cfg.policy.deadline_us = 0;
+            let mut s = Sorter::new(cfg, None).unwrap();
+            s.on_measurement(&info, &Overrides::default()).unwrap();
+            let (mut warmup_seen, mut refit_seen) = (false, false);
+            for ev in &events {
+                let (_, l) = s.decide(ev, monotonic_ns());
+                s.learn(l).unwrap();
+                let running = s.fit_running();
+                warmup_seen |= running && matches!(s.model, Model::Fitting { .. });
+                refit_seen |= running && s.refit.spare.is_none();
+                // Wait for each fit, so that the next one is scheduled in this stream.
+                let t = std::time::Instant::now();
+                while s.fit_running() && t.elapsed() < std::time::Duration::from_secs(60) {
+                    std::thread::sleep(std::time::Duration::from_millis(1));
+                    s.poll_background().unwrap();
+                    s.poll_refit().unwrap();
+                }
+                assert!(!s.fit_running(), "a fit did not finish in 60 s");
+            }
+            assert!(matches!(s.model, Model::Online(_)));
+            assert!(s.refit.runs >= 1, "no refit ran");
+            (warmup_seen, refit_seen)
+        };
+        assert_eq!(run(true), (true, true));
+        assert_eq!(run(false), (false, false));
     }
 
     /// `[measurement]`: defaults fill only what the acquisition leaves unknown, overrides

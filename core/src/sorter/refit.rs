@@ -412,7 +412,9 @@ pub struct Worker {
 /// any event rate: where the refit has no core of its own it then takes ~70× longer
 /// (a debug-build test that waits for an adoption never saw one). So the default is
 /// 0; 19 suits a machine where throughput at full load matters more than a prompt
-/// refit.
+/// refit. A paced stream is another case: there the serve loop lets a busy-polling
+/// sorter sleep between events while a fit runs (`EventSource::yield_while_idle`), so
+/// the fit gets that core's idle time at any nice value.
 pub fn set_nice(nice: i32) {
     #[cfg(target_os = "linux")]
     // SAFETY: gettid takes no arguments; setpriority with a thread id only changes
