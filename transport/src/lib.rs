@@ -156,11 +156,11 @@ pub trait EventSource {
     fn stats(&self) -> SourceStats;
 
     /// While `on`, a busy-polling source sleeps on its wake-up service between messages
-    /// (each sleep ends at a publisher's notify, or after at most
-    /// [`YIELD_WAIT`](crate::YIELD_WAIT)) instead of spinning: the serve loop sets it
-    /// while a fit runs on a thread of its own, so that on a machine with as many busy
-    /// threads as cores the fit does not take the sort path's core by preemption. A
-    /// source that does not spin ignores it (the default).
+    /// (each sleep ends at a publisher's notify, or after at most [`YIELD_WAIT`])
+    /// instead of spinning: the serve loop sets it while a fit runs on a thread of its
+    /// own, so that on a machine with as many busy threads as cores the fit does not
+    /// take the sort path's core by preemption. A source that does not spin ignores it
+    /// (the default).
     fn yield_while_idle(&mut self, on: bool) {
         let _ = on;
     }
