@@ -335,11 +335,8 @@ fn area_range_warning(rows: &[EventResult], channel_width_um: f64) -> Option<Str
         let a_hat = r.measured.map_or(f64::NAN, |m| m.area_um / l2);
         (n + 1, o + usize::from(!(lo..=hi).contains(&a_hat)))
     });
-    // Three significant digits: 48–224 µm² in 20 µm, 4.8e-5–0.000224 in 0.02 µm.
-    let sig3 = |x: f64| {
-        let p = 2 - x.abs().log10().floor() as i32;
-        format!("{}", (x * 10f64.powi(p)).round() / 10f64.powi(p))
-    };
+    // 48–224 µm² in 20 µm, 0.000048–0.000224 in 0.02 µm.
+    let sig3 = |x: f64| significant(x, 3);
     (2 * outside > n).then(|| {
         format!(
             "{outside} of {n} used events ({:.0} %) have A/L² outside the laws' stated \
@@ -350,6 +347,21 @@ fn area_range_warning(rows: &[EventResult], channel_width_um: f64) -> Option<Str
             sig3(hi * l2),
         )
     })
+}
+
+/// `x` to `digits` significant digits without trailing zeros (`0.3400000035762787` to
+/// six: `0.34`; `224.0` to three: `224`), for numbers in messages and tables.
+pub fn significant(x: f64, digits: i32) -> String {
+    if !x.is_finite() || x == 0.0 {
+        return x.to_string();
+    }
+    let decimals = (digits - 1 - x.abs().log10().floor() as i32).max(0) as usize;
+    let s = format!("{x:.decimals$}");
+    if s.contains('.') {
+        s.trim_end_matches('0').trim_end_matches('.').to_string()
+    } else {
+        s
+    }
 }
 
 /// Per-event stage shared by the batch method and the live service: correction, direct

@@ -54,10 +54,11 @@ pub fn is_table(path: &Path) -> bool {
 }
 
 /// Loads `path` (.rtdc via contours or traced masks, or its stored features when it
-/// has neither; TSV/CSV via its columns). Features of contours are computed at `pixel_size_um` when given, else at the
-/// file's pixel size. Contours are decoded (masks traced) and their features computed
-/// on `threads` threads ([`RtdcFile::map_contours`]; [`decode_threads_within`] gives a
-/// share of the cores), with the same result as one. `progress(done, total)` runs as
+/// has neither; TSV/CSV via its columns). Features of contours are computed at
+/// `pixel_size_um` when given, else at the file's pixel size. Contours are decoded
+/// (masks traced) and their features computed on `threads` threads
+/// ([`RtdcFile::map_contours`]; [`decode_threads_within`] gives a share of the cores),
+/// with the same result as one. `progress(done, total)` runs as
 /// events of an .rtdc file are done (a table is read at once and does not call it).
 ///
 /// # Errors
@@ -141,9 +142,8 @@ fn from_columns(
 /// The measured values of an .rtdc file that stores no contours or masks (a dclab or
 /// dcnum export of features only): its stored `area_um` and `deform`, as a table's.
 fn stored_features(f: &RtdcFile, meta: RawMeta) -> Result<Loaded, IoError> {
-    let mut required = [None, None];
-    for (slot, name) in required.iter_mut().zip(tsv::REQUIRED) {
-        *slot = Some(f.feature(name)?.ok_or_else(|| IoError::Dataset {
+    let required = |name: &str| {
+        f.feature(name)?.ok_or_else(|| IoError::Dataset {
             path: f.path().to_path_buf(),
             dataset: format!("events/{name}"),
             what: format!(
@@ -151,18 +151,12 @@ fn stored_features(f: &RtdcFile, meta: RawMeta) -> Result<Loaded, IoError> {
                  (events/mask) to compute the features from, and no stored {name} to \
                  use instead"
             ),
-        })?);
-    }
-    let [Some(area), Some(deform)] = required else {
-        unreachable!("both required features were read")
+        })
     };
-    let mut optional = [None, None, None, None];
-    for (slot, name) in optional
-        .iter_mut()
-        .zip(["area_ratio", "area_msd", "pos_x", "size_x"])
-    {
-        *slot = f.feature(name)?;
-    }
+    let (area, deform) = (required("area_um")?, required("deform")?);
+    let [ratio, msd, posx, sizex] =
+        ["area_ratio", "area_msd", "pos_x", "size_x"].map(|n| f.feature(n));
+    let optional = [ratio?, msd?, posx?, sizex?];
     let events = from_columns(&area, &deform, optional.each_ref().map(|c| c.as_deref()));
     Ok(Loaded {
         meta,

@@ -93,20 +93,10 @@ pub fn run(args: &AnalyzeArgs) -> CliResult {
     Ok(())
 }
 
-/// `x` to six significant digits without trailing zeros, for the table's metadata line:
-/// Shape-In stores float32 values as doubles (0.3400000035762787 for 0.34); the JSON
-/// keeps every digit.
+/// `x` to six significant digits, for the table's metadata line: Shape-In stores
+/// float32 values as doubles (0.3400000035762787 for 0.34); the JSON keeps every digit.
 fn six_digits(x: f64) -> String {
-    if !x.is_finite() || x == 0.0 {
-        return x.to_string();
-    }
-    let decimals = (5 - x.abs().log10().floor() as i32).max(0) as usize;
-    let s = format!("{x:.decimals$}");
-    if s.contains('.') {
-        s.trim_end_matches('0').trim_end_matches('.').to_string()
-    } else {
-        s
-    }
+    crate::analysis::significant(x, 6)
 }
 
 fn print_table(out: &mut impl Write, file: &Path, a: &Analysis) -> std::io::Result<()> {
