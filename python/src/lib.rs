@@ -407,6 +407,20 @@ fn analyze<'py>(
             pythonize(&analyze_command(), &e.to_string())
         ))
     })?;
+    if path.is_dir() {
+        // The command takes a directory as a series; this function takes one file.
+        return Err(error::<ReadError>(
+            py,
+            format!(
+                "{}: is a directory: analyze() takes one measurement file; call it for each \
+                 file (`guvsort analyze DIR` analyses a directory's files as a series)",
+                path.display()
+            ),
+            &path,
+            None,
+            3,
+        )?);
+    }
     let overrides = args.meta.overrides();
     // The GIL is released while the file is read and analysed.
     let out = py.detach(|| analyze_file(&path, &overrides, &cfg, &mut |_, _| {}));
@@ -430,8 +444,19 @@ fn analyze<'py>(
 fn features<'py>(
     py: Python<'py>,
     contour: &Bound<'py, PyAny>,
-    pixel_size: f64,
+    pixel_size: &Bound<'py, PyAny>,
 ) -> PyResult<Bound<'py, PyAny>> {
+    // Named here: pyo3's own message for a float argument does not name it.
+    let pixel_size: f64 = match pixel_size.extract() {
+        // (A bool would pass as 0 or 1 µm.)
+        Ok(v) if !pixel_size.is_instance_of::<pyo3::types::PyBool>() => v,
+        _ => {
+            return Err(PyTypeError::new_err(format!(
+                "features(): pixel_size must be a number (µm per pixel); got {}",
+                pixel_size.get_type().name()?
+            )))
+        }
+    };
     let np = py.import("numpy")?;
     let arr = np.call_method1("asarray", (contour,))?;
     let shape: Vec<usize> = arr.getattr("shape")?.extract()?;

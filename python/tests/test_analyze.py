@@ -292,6 +292,10 @@ def test_broken_files_raise_read_error_naming_the_file(tmp_path):
     assert check_file(missing, {}, tmp_path) == 3
     with pytest.raises(guvsort.ReadError, match="No such file"):
         guvsort.analyze(missing)
+    # A directory is a series for the command, not a file for analyze().
+    with pytest.raises(guvsort.ReadError, match="is a directory: analyze\\(\\) takes one measurement file") as e:
+        guvsort.analyze(tmp_path)
+    assert (e.value.file, e.value.exit_code) == (str(tmp_path), 3)
 
 
 def test_a_table_needs_its_metadata(tmp_path):
@@ -401,6 +405,11 @@ def test_features_refuse_what_is_no_contour():
         assert words in str(e.value), str(e.value)
     with pytest.raises(ValueError, match="pixel size"):
         guvsort.features(square, 0.0)
+    # A pixel size that is no number is named (a bool is not 0 or 1 µm).
+    for bad in ["0.34", True, None]:
+        with pytest.raises(TypeError, match="features\\(\\): pixel_size must be a number"):
+            guvsort.features(square, bad)
+    assert guvsort.features(square, np.float32(0.5)) == f
 
 
 def test_the_extension_is_abi3():
