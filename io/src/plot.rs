@@ -170,7 +170,7 @@ fn xml_escape(t: &str) -> String {
 fn class_color(a: &Analysis, c: usize) -> &'static str {
     match a.populations.get(c).map(|p| p.role) {
         Some(Role::Outlier) => COLORS[0],
-        _ => series_color(c),
+        _ => vesicle_color(c),
     }
 }
 
@@ -351,23 +351,28 @@ fn scatter_panel(s: &mut String, a: &Analysis, x0: f64, y0: f64) {
 /// without a K are named on the axis and marked "no K". Readable for about 30 files
 /// (the width grows with the count).
 pub fn render_series(rows: &[crate::series::SummaryRow], title: &str) -> String {
-    let mut files: Vec<&str> = Vec::new();
+    // Each file (in input order) with its populations' rows, in class order (0 the
+    // outlier class when there is one, then the vesicle classes by mean ln K): a
+    // point's colour is its class's, as in a file's own figure, so that "class 2" is
+    // the same colour in every file.
+    let mut files: Vec<(&str, Vec<&crate::series::SummaryRow>)> = Vec::new();
     for r in rows {
-        if !files.contains(&r.file.as_str()) {
-            files.push(&r.file);
+        let at = match files.iter().position(|(f, _)| *f == r.file) {
+            Some(at) => at,
+            None => {
+                files.push((&r.file, Vec::new()));
+                files.len() - 1
+            }
+        };
+        if r.role.is_some() {
+            files[at].1.push(r);
         }
     }
-    // A file's rows are its populations in class order (0 the outlier class when there
-    // is one, then the vesicle classes by mean ln K): a point's colour is its class's,
-    // as in a file's own figure, so that "class 2" is the same colour in every file.
     let is_outlier = |r: &crate::series::SummaryRow| r.role.as_deref() == Some("outlier");
-    let mut legend = std::collections::BTreeSet::new();
-    for f in &files {
-        let mine = rows.iter().filter(|r| r.file == *f && r.role.is_some());
-        for (class, r) in mine.enumerate() {
-            legend.insert((class, is_outlier(r)));
-        }
-    }
+    let legend: std::collections::BTreeSet<(usize, bool)> = files
+        .iter()
+        .flat_map(|(_, pops)| pops.iter().enumerate().map(|(c, r)| (c, is_outlier(r))))
+        .collect();
     let (left, right, top, bottom) = (70.0, 20.0, 58.0, 150.0);
     let step = 28.0;
     let width = (left + right + step * files.len().max(1) as f64).max(340.0);
@@ -404,7 +409,7 @@ pub fn render_series(rows: &[crate::series::SummaryRow], title: &str) -> String 
         let (color, label) = if outlier {
             (COLORS[0], format!("class {c} (outlier)"))
         } else {
-            (series_color(c), format!("class {c}"))
+            (vesicle_color(c), format!("class {c}"))
         };
         let _ = write!(
             s,
@@ -440,7 +445,7 @@ pub fn render_series(rows: &[crate::series::SummaryRow], title: &str) -> String 
         );
         decade += 1;
     }
-    for (fi, f) in files.iter().enumerate() {
+    for (fi, (f, mine)) in files.iter().enumerate() {
         let x = l + step * (fi as f64 + 0.5);
         let name = std::path::Path::new(f)
             .file_name()
@@ -452,10 +457,6 @@ pub fn render_series(rows: &[crate::series::SummaryRow], title: &str) -> String 
             b + 10.0,
             xml_escape(&name)
         );
-        let mine: Vec<&crate::series::SummaryRow> = rows
-            .iter()
-            .filter(|r| r.file == *f && r.role.is_some())
-            .collect();
         if mine.iter().all(|r| r.k_collective.is_none()) {
             let _ = write!(
                 s,
@@ -474,7 +475,7 @@ pub fn render_series(rows: &[crate::series::SummaryRow], title: &str) -> String 
             let color = if is_outlier(row) {
                 COLORS[0]
             } else {
-                series_color(class)
+                vesicle_color(class)
             };
             if let (Some(a), Some(c)) = (row.k_collective_lo, row.k_collective_hi) {
                 if a > 0.0 && c > 0.0 {
@@ -500,9 +501,9 @@ pub fn render_series(rows: &[crate::series::SummaryRow], title: &str) -> String 
     s
 }
 
-/// The colour of vesicle class `c` (≥ 1), as [`class_color`] gives it in a file's
-/// figure.
-fn series_color(c: usize) -> &'static str {
+/// The colour of class `c` when it is a vesicle class (class 0 is one in a
+/// one-component fit), in a file's figure ([`class_color`]) and in the series figure.
+fn vesicle_color(c: usize) -> &'static str {
     COLORS[1 + (c % (COLORS.len() - 1))]
 }
 
@@ -760,11 +761,11 @@ mod tests {
             svg[f..f + 7].to_string()
         };
         assert_eq!(fill_of("a.rtdc: class 0 (outlier)"), COLORS[0]);
-        assert_eq!(fill_of("a.rtdc: class 1 (vesicle)"), class_colour_of(1));
-        assert_eq!(fill_of("a.rtdc: class 2 (vesicle)"), class_colour_of(2));
-        assert_eq!(fill_of("b.rtdc: class 1 (vesicle)"), class_colour_of(1));
-        assert_eq!(fill_of("b.rtdc: class 2 (vesicle)"), class_colour_of(2));
-        assert_eq!(fill_of("c.rtdc: class 0 (vesicle)"), class_colour_of(0));
+        assert_eq!(fill_of("a.rtdc: class 1 (vesicle)"), vesicle_color(1));
+        assert_eq!(fill_of("a.rtdc: class 2 (vesicle)"), vesicle_color(2));
+        assert_eq!(fill_of("b.rtdc: class 1 (vesicle)"), vesicle_color(1));
+        assert_eq!(fill_of("b.rtdc: class 2 (vesicle)"), vesicle_color(2));
+        assert_eq!(fill_of("c.rtdc: class 0 (vesicle)"), vesicle_color(0));
         assert!(!svg.contains("b.rtdc: class 0"), "no K, no point");
         for label in ["class 0 (outlier)<", "class 0<", "class 1<", "class 2<"] {
             assert!(svg.contains(&format!(">{label}")), "legend {label}");
@@ -774,11 +775,6 @@ mod tests {
         }
         assert!(!svg.contains("e1<") && !svg.contains("e2<"));
         assert!(svg.contains(">d.rtdc<") && svg.contains(">no K<"));
-    }
-
-    /// The colour a file's own figure gives vesicle class `c`.
-    fn class_colour_of(c: usize) -> &'static str {
-        COLORS[1 + c % (COLORS.len() - 1)]
     }
 
     #[test]

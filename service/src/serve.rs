@@ -52,14 +52,15 @@
 //! configuration (`toml::to_string`) is its `guvsort-config` log. Events decided before
 //! any measurement was accepted (all `UNKNOWN_MEASUREMENT`) are not recorded. If
 //! segments of an earlier run that did not finish are found for the path at start (a
-//! failing recovery is the run's error), they are first merged by [`guvsort_io::record::recover`] and the merged file is moved aside to
+//! failing recovery is the run's error), they are first merged by
+//! [`guvsort_io::record::recover`] and the merged file is moved aside to
 //! `<stem>.recovered-<n>.rtdc` (said on stderr; [`ServeSummary::recovered`]), so that
 //! this run's recording does not overwrite it. A finished recording already at the path
 //! (a restart with the same `--record`) is moved aside the same way, to
-//! `<stem>.previous-<n>.rtdc`: no run replaces another's file. A recorder that cannot start is said on
-//! stderr and the service runs on without recording. At shutdown the recorder is
-//! finished with the final report (a failing merge is the run's error; the segments
-//! stay for `recover`).
+//! `<stem>.previous-<n>.rtdc`: no run replaces another's file. A recorder that cannot
+//! start is said on stderr and the service runs on without recording. At shutdown the
+//! recorder is finished with the final report (a failing merge is the run's error; the
+//! segments stay for `recover`).
 //!
 //! # Persisted state (`[state]`, `serve --state PATH`)
 //! At start, if the state file exists, it is read and [`Sorter::restore`]d (said on
@@ -1163,6 +1164,7 @@ pub fn report_line(r: &PopulationReport) -> String {
 #[cfg(test)]
 mod tests {
     use super::utc_date_time;
+    use std::time::{Duration, UNIX_EPOCH};
 
     /// A finished recording at the path is moved aside at start, to the first free
     /// `<stem>.previous-<n>.rtdc`, its bytes kept; no file at the path, nothing moved.
@@ -1184,7 +1186,6 @@ mod tests {
         }
         assert!(tap.recovered.is_none());
     }
-    use std::time::{Duration, UNIX_EPOCH};
 
     /// Known instants (seconds since the epoch, from `date -u -d @N`): the epoch, a
     /// leap day, the last second of a century year that is a leap year.
